@@ -1,0 +1,1 @@
+"""Riverine missions: river maps, coverage planners, metrics, plan files, post-survey products."""

@@ -1,0 +1,60 @@
+"""The ``riverine`` command.
+
+One entry point; each package registers its own subcommands. A registering module
+exposes ``register(subparsers)``, which adds its parsers and sets ``func`` to a
+handler ``(argparse.Namespace) -> int``. Registering modules must import only the
+standard library at module level: heavy imports (numpy, shapely, matplotlib,
+mavsdk) go inside the handlers so that ``riverine status`` over SSH starts fast.
+
+Exit codes: 0 success, 2 bad input, 1 failure at run time. Any exception carrying
+an integer ``exit_code`` attribute is reported as one line on stderr and exits
+with that code (each package's error root defines it); anything else is a bug and
+keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from onboard import __version__
+
+# Order is the order of ``riverine --help``.
+COMMAND_MODULES: tuple[str, ...] = ()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="riverine",
+        description="Plan, fly and record bathymetric river surveys with an autonomous boat.",
+    )
+    parser.add_argument("--version", action="version", version=f"riverine {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(func(args))
+    except KeyboardInterrupt:
+        return 130
+    except Exception as err:
+        code = getattr(err, "exit_code", None)
+        if isinstance(code, int):
+            print(f"riverine: {err}", file=sys.stderr)
+            return code
+        raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())
