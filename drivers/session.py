@@ -1,0 +1,448 @@
+"""Session layer: one device on one port — state, reconnects, statistics, events.
+
+:class:`LinkMonitor` is the pure state machine (times passed in, no I/O, testable
+with a fake clock). :class:`SerialSession` runs it: it opens the port by URL,
+starts a :class:`~drivers.transport.PortReader`, reconnects with capped
+exponential backoff when the port is lost (WARNING on the first failure of an
+outage, DEBUG after), and publishes readings and events on bounded queues.
+
+States (:class:`LinkState`):
+
+- ``disconnected`` — the port is not open (never opened, unplugged, failing to open);
+- ``connected`` — the port is open and a valid sentence arrived within ``silent_after_s``
+  (also the state right after opening, until ``silent_after_s`` passes);
+- ``silent`` — the port is open but no valid sentence for ``silent_after_s``:
+  sounder off, wrong baud rate (bytes arrive, sentences do not), cable broken.
+
+Detecting a device's return: while disconnected the session retries every
+``backoff`` seconds, doubling from ``backoff_initial_s`` to ``backoff_max_s``
+(default 0.1 → 1.0 s), so a re-plugged device is open again within
+``backoff_max_s`` plus the open time — under the required 2 s.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import enum
+import logging
+import time
+from collections.abc import AsyncIterator, Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Generic, TypeVar
+
+from drivers.errors import DriverConfigError, DriverRuntimeError
+from drivers.nmea import MAX_LINE_BYTES, NmeaDecoder
+from drivers.transport import PortLost, PortReader, Received, open_port_async
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+#: How often the supervisor wakes when nothing arrives (state and timer checks).
+TICK_S = 0.1
+
+
+class LinkState(enum.StrEnum):
+    DISCONNECTED = "disconnected"
+    CONNECTED = "connected"
+    SILENT = "silent"
+
+
+@dataclass(frozen=True, slots=True)
+class PortConfig:
+    """Where and how to open the device. Validated on construction."""
+
+    url: str
+    baudrate: int = 4800
+    require_checksum: bool = True
+    max_line_bytes: int = MAX_LINE_BYTES
+    silent_after_s: float = 3.0
+    open_timeout_s: float = 2.0
+    backoff_initial_s: float = 0.1
+    backoff_max_s: float = 1.0
+    queue_size: int = 256
+
+    def __post_init__(self) -> None:
+        if not self.url:
+            raise DriverConfigError("port url: expected a device path or URL, got ''")
+        if not 50 <= self.baudrate <= 4_000_000:
+            raise DriverConfigError(f"port baudrate: expected 50..4000000, got {self.baudrate}")
+        if not 8 <= self.max_line_bytes <= 65536:
+            raise DriverConfigError(
+                f"port max_line_bytes: expected 8..65536, got {self.max_line_bytes}"
+            )
+        for name in ("silent_after_s", "open_timeout_s", "backoff_initial_s", "backoff_max_s"):
+            value = getattr(self, name)
+            if not value > 0:
+                raise DriverConfigError(f"port {name}: expected > 0, got {value}")
+        if self.backoff_max_s < self.backoff_initial_s:
+            raise DriverConfigError(
+                f"port backoff_max_s: expected >= backoff_initial_s ({self.backoff_initial_s}),"
+                f" got {self.backoff_max_s}"
+            )
+        if self.queue_size < 1:
+            raise DriverConfigError(f"port queue_size: expected >= 1, got {self.queue_size}")
+
+
+@dataclass(frozen=True, slots=True)
+class SessionEvent:
+    """Something a crew or a log should know about.
+
+    ``kind``: ``"state"`` (``state`` changed), ``"resumed"`` (valid sentences again
+    after an outage; ``gap_s`` is the time since the last valid sentence before it),
+    and the side-scan's ``"not_recording"``, ``"recording"``, ``"no_status"``,
+    ``"status_resumed"``, ``"errors"``.
+    """
+
+    device: str
+    kind: str
+    state: LinkState
+    message: str
+    t_mono_ns: int
+    t_utc_ns: int
+    gap_s: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True, slots=True)
+class SessionStatus:
+    """The link's state now, with a sentence a human can act on."""
+
+    device: str
+    url: str
+    state: LinkState
+    message: str
+    since_mono_ns: int
+    last_sentence_mono_ns: int | None
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True, slots=True)
+class Statistics:
+    """Counters since the session started (snapshot)."""
+
+    device: str
+    url: str
+    state: LinkState
+    parsed: int  # sentences that framed and passed the checksum
+    readings: int  # readings published (depth: after de-duplication)
+    checksum_errors: int
+    format_errors: int  # bad characters, bad address, bad fields
+    unknown: int  # valid sentences of a type this session does not use
+    garbage_bytes: int
+    overlong_lines: int
+    bytes_received: int
+    reconnects: int  # successful re-opens after the port was lost
+    open_failures: int
+    gaps: int  # outages (disconnected or silent) that ended with valid sentences again
+    longest_gap_s: float
+    dropped: int  # oldest items dropped because a queue was full
+    duplicates: int = 0  # depth: a ping already reported by another sentence type
+    out_of_range: int = 0  # depth: readings flagged out of the sanity range
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(slots=True)
+class Counters:
+    """Mutable counters owned by a session (the loop thread only)."""
+
+    unknown: int = 0
+    format_errors: int = 0
+    readings: int = 0
+    reconnects: int = 0
+    open_failures: int = 0
+    gaps: int = 0
+    longest_gap_s: float = 0.0
+    dropped: int = 0
+    duplicates: int = 0
+    out_of_range: int = 0
+
+
+def _ns_to_s(ns: int) -> float:
+    return ns / 1e9
+
+
+@dataclass(slots=True)
+class LinkMonitor:
+    """Pure link state machine; every method takes the monotonic time in ns.
+
+    Methods return the :class:`SessionEvent` objects to publish.
+    """
+
+    device: str
+    silent_after_s: float
+    state: LinkState = LinkState.DISCONNECTED
+    message: str = "not opened yet"
+    since_ns: int = 0
+    opened_ns: int | None = None
+    last_valid_ns: int | None = None
+    outage: bool = False  # an outage started after valid data and has not ended
+    counters: Counters = field(default_factory=Counters)
+
+    def _set(self, state: LinkState, message: str, now_ns: int, utc_ns: int) -> list[SessionEvent]:
+        self.message = message
+        if state is self.state:
+            return []
+        self.state = state
+        self.since_ns = now_ns
+        return [SessionEvent(self.device, "state", state, message, now_ns, utc_ns)]
+
+    def opened(self, now_ns: int, utc_ns: int, url: str) -> list[SessionEvent]:
+        self.opened_ns = now_ns
+        return self._set(LinkState.CONNECTED, f"port {url} open", now_ns, utc_ns)
+
+    def lost(self, now_ns: int, utc_ns: int, reason: str) -> list[SessionEvent]:
+        self.opened_ns = None
+        if self.last_valid_ns is not None:
+            self.outage = True
+        return self._set(LinkState.DISCONNECTED, reason, now_ns, utc_ns)
+
+    def open_failed(self, now_ns: int, utc_ns: int, reason: str) -> list[SessionEvent]:
+        return self._set(LinkState.DISCONNECTED, reason, now_ns, utc_ns)
+
+    def sentence(self, now_ns: int, utc_ns: int) -> list[SessionEvent]:
+        """A valid sentence arrived at ``now_ns``."""
+        events: list[SessionEvent] = []
+        if self.outage and self.last_valid_ns is not None:
+            gap_s = _ns_to_s(now_ns - self.last_valid_ns)
+            self.counters.gaps += 1
+            self.counters.longest_gap_s = max(self.counters.longest_gap_s, gap_s)
+            events.append(
+                SessionEvent(
+                    self.device,
+                    "resumed",
+                    LinkState.CONNECTED,
+                    f"valid sentences again after a gap of {gap_s:.2f} s",
+                    now_ns,
+                    utc_ns,
+                    gap_s,
+                )
+            )
+            self.outage = False
+        self.last_valid_ns = now_ns
+        events[:0] = self._set(LinkState.CONNECTED, "receiving", now_ns, utc_ns)
+        return events
+
+    def tick(self, now_ns: int, utc_ns: int, bytes_seen_ns: int, garbage_bytes: int) -> list[SessionEvent]:
+        """Check for silence; ``bytes_seen_ns`` is when any byte last arrived."""
+        if self.state is not LinkState.CONNECTED or self.opened_ns is None:
+            return []
+        reference = max(self.opened_ns, self.last_valid_ns or 0)
+        if now_ns - reference < self.silent_after_s * 1e9:
+            return []
+        quiet_s = _ns_to_s(now_ns - reference)
+        if bytes_seen_ns > reference:
+            why = (
+                f"bytes arrive but no valid sentence for {quiet_s:.1f} s"
+                f" ({garbage_bytes} garbage bytes so far): wrong baud rate or line noise?"
+            )
+        else:
+            why = f"no data for {quiet_s:.1f} s: sounder off or cable broken?"
+        if self.last_valid_ns is not None:
+            self.outage = True
+        return self._set(LinkState.SILENT, why, now_ns, utc_ns)
+
+
+class SerialSession(Generic[T]):
+    """Base of :class:`~drivers.depth.DepthSession` and
+    :class:`~drivers.sidescan.SidescanSession`.
+
+    Use as ``async with Session(...) as s: async for r in s.readings(): ...``.
+    ``readings()`` and ``events()`` are single-consumer bounded queues (drop
+    oldest, counted in ``Statistics.dropped``); for several consumers register
+    synchronous listeners with :meth:`add_listener` (called in the loop thread,
+    must not block).
+    """
+
+    device = "serial"
+
+    def __init__(self, port: PortConfig) -> None:
+        self.port = port
+        self.decoder = NmeaDecoder(
+            require_checksum=port.require_checksum, max_line_bytes=port.max_line_bytes
+        )
+        self.monitor = LinkMonitor(self.device, port.silent_after_s)
+        self.counters = self.monitor.counters
+        self._readings: asyncio.Queue[T | None] = asyncio.Queue(port.queue_size)
+        self._events: asyncio.Queue[SessionEvent | None] = asyncio.Queue(port.queue_size)
+        self._listeners: list[Callable[[T | SessionEvent], None]] = []
+        self._task: asyncio.Task[None] | None = None
+        self._reader: PortReader | None = None
+        self._bytes_before = 0  # bytes received on earlier connections
+        self._closing = False
+
+    # -- public API ---------------------------------------------------------
+
+    async def start(self) -> None:
+        if self._task is not None:
+            return
+        self._task = asyncio.get_running_loop().create_task(
+            self._supervise(), name=f"riverine-{self.device}-session"
+        )
+
+    async def close(self) -> None:
+        """Stop reading and close the port; ends ``readings()`` and ``events()``."""
+        self._closing = True
+        task, self._task = self._task, None
+        if task is not None:
+            task.cancel()
+            try:
+                await task
+            except asyncio.CancelledError:
+                current = asyncio.current_task()
+                if current is not None and current.cancelling():
+                    raise  # we are being cancelled ourselves: do not swallow it
+        for q in (self._readings, self._events):
+            self._put(q, None)
+
+    async def __aenter__(self) -> SerialSession[T]:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    async def readings(self) -> AsyncIterator[T]:
+        while True:
+            item = await self._readings.get()
+            if item is None:
+                return
+            yield item
+
+    async def events(self) -> AsyncIterator[SessionEvent]:
+        while True:
+            item = await self._events.get()
+            if item is None:
+                return
+            yield item
+
+    def add_listener(self, callback: Callable[[T | SessionEvent], None]) -> None:
+        self._listeners.append(callback)
+
+    @property
+    def status(self) -> SessionStatus:
+        m = self.monitor
+        return SessionStatus(
+            self.device, self.port.url, m.state, m.message, m.since_ns, m.last_valid_ns
+        )
+
+    def statistics(self) -> Statistics:
+        d, f, c = self.decoder, self.decoder.framer, self.counters
+        reader = self._reader
+        return Statistics(
+            device=self.device,
+            url=self.port.url,
+            state=self.monitor.state,
+            parsed=d.sentences,
+            readings=c.readings,
+            checksum_errors=d.checksum_errors,
+            format_errors=d.format_errors + c.format_errors,
+            unknown=c.unknown,
+            garbage_bytes=f.garbage_bytes,
+            overlong_lines=f.overlong,
+            bytes_received=self._bytes_before + (reader.bytes_received if reader else 0),
+            reconnects=c.reconnects,
+            open_failures=c.open_failures,
+            gaps=c.gaps,
+            longest_gap_s=c.longest_gap_s,
+            dropped=c.dropped + (reader.inbox.dropped if reader else 0),
+            duplicates=c.duplicates,
+            out_of_range=c.out_of_range,
+        )
+
+    # -- for subclasses -----------------------------------------------------
+
+    def handle(self, rx: Received) -> None:
+        """Interpret one verified sentence; call :meth:`publish` / :meth:`emit`."""
+        raise NotImplementedError
+
+    def on_tick(self, now_ns: int, utc_ns: int) -> None:
+        """Timers of the subclass (called at least every ``TICK_S``)."""
+
+    def publish(self, item: T) -> None:
+        self.counters.readings += 1
+        self._put(self._readings, item)
+        for cb in self._listeners:
+            cb(item)
+
+    def emit(self, events: list[SessionEvent]) -> None:
+        for ev in events:
+            level = logging.INFO if ev.kind in ("state", "resumed") else logging.WARNING
+            log.log(level, "%s %s: %s", self.device, ev.kind, ev.message)
+            self._put(self._events, ev)
+            for cb in self._listeners:
+                cb(ev)
+
+    # -- internals ----------------------------------------------------------
+
+    def _put(self, q: asyncio.Queue[Any], item: Any) -> None:
+        if q.full():
+            q.get_nowait()
+            self.counters.dropped += 1
+        q.put_nowait(item)
+
+    async def _supervise(self) -> None:
+        loop = asyncio.get_running_loop()
+        backoff = self.port.backoff_initial_s
+        ever_opened = False
+        failures = 0
+        while not self._closing:
+            try:
+                port = await open_port_async(
+                    self.port.url, self.port.baudrate, self.port.open_timeout_s
+                )
+            except DriverRuntimeError as err:
+                self.counters.open_failures += 1
+                failures += 1
+                level = logging.WARNING if failures == 1 else logging.DEBUG
+                log.log(level, "%s: %s; retrying in %.1f s", self.device, err, backoff)
+                self.emit(
+                    self.monitor.open_failed(
+                        time.monotonic_ns(), time.time_ns(), f"{err}; retrying"
+                    )
+                )
+                self.on_tick(time.monotonic_ns(), time.time_ns())
+                await asyncio.sleep(backoff)
+                backoff = min(backoff * 2, self.port.backoff_max_s)
+                continue
+            if failures:
+                log.info("%s: port %s open again after %d failures", self.device, self.port.url, failures)
+            failures = 0
+            backoff = self.port.backoff_initial_s
+            if ever_opened:
+                self.counters.reconnects += 1
+            ever_opened = True
+            reader = PortReader(port, self.port.url, self.decoder, loop, self.port.queue_size)
+            self._reader = reader
+            self.emit(self.monitor.opened(time.monotonic_ns(), time.time_ns(), self.port.url))
+            try:
+                await self._pump(reader)
+            except PortLost as err:
+                log.warning("%s: %s", self.device, err)
+                self.emit(self.monitor.lost(time.monotonic_ns(), time.time_ns(), str(err)))
+            finally:
+                await reader.close()
+                self._bytes_before += reader.bytes_received
+                self.counters.dropped += reader.inbox.dropped
+                self._reader = None
+
+    async def _pump(self, reader: PortReader) -> None:
+        monitor = self.monitor
+        while True:
+            batch = await reader.inbox.get(TICK_S)
+            for rx in batch:
+                self.emit(monitor.sentence(rx.t_mono_ns, rx.t_utc_ns))
+                self.handle(rx)
+            now_ns, utc_ns = time.monotonic_ns(), time.time_ns()
+            self.emit(
+                monitor.tick(
+                    now_ns, utc_ns, reader.last_bytes_mono_ns, self.decoder.framer.garbage_bytes
+                )
+            )
+            self.on_tick(now_ns, utc_ns)
