@@ -18,10 +18,13 @@ One ping, one reading
     1. a higher-ranked source was seen on this port within ``source_hold_s``
        (default 5 s): once a sounder is known to send DPT, its DBT only duplicates
        it; if DPT stops, DBT takes over after ``source_hold_s``; or
-    2. the reading published just before came from a lower-ranked source less
-       than ``same_ping_window_s`` (0.5 s) earlier with the same raw depth within
-       ``same_ping_tolerance_m`` (5 cm, covering feet/metres rounding): the first
-       ping after start-up, when DBT happened to arrive before the first DPT.
+    2. the depth sentence just before it was published, came from a lower-ranked
+       source less than ``same_ping_window_s`` (0.5 s) earlier, and has the same
+       depth within ``same_ping_tolerance_m`` (5 cm, covering feet/metres
+       rounding): the first ping after start-up (or after DPT was lost for
+       ``source_hold_s``), when DBT happened to arrive before DPT. Ambiguity
+       accepted: a sounder that switches from DBT-only to DPT between two pings of
+       the same depth loses that one ping.
 
     The rule uses arrival order only, never a fixed delay, so it does not hold a
     reading back (latency) and works at 4800 baud where one burst takes longer
@@ -145,7 +148,8 @@ class DepthRules:
     def __init__(self, config: DepthConfig) -> None:
         self.config = config
         self._last_seen_ns: dict[str, int] = {}
-        self._last_published: DepthReading | None = None
+        # The previous depth sentence, if it was published (rule 2 looks one back).
+        self._previous_published: DepthReading | None = None
         self._temperature: tuple[float | None, int] | None = None
         self._seq = 0
         self.duplicates = 0
@@ -166,6 +170,7 @@ class DepthRules:
         now = rx.t_mono_ns
         hold_ns = cfg.source_hold_s * 1e9
         self._last_seen_ns[source] = now
+        previous, self._previous_published = self._previous_published, None
         for other, other_rank in _RANK.items():
             seen = self._last_seen_ns.get(other)
             if other_rank < rank and seen is not None and now - seen < hold_ns:
@@ -197,7 +202,7 @@ class DepthRules:
             flags.append("out_of_range")
             self.out_of_range += 1
 
-        last = self._last_published
+        last = previous
         if (
             last is not None
             and _RANK[last.source] > rank
@@ -228,7 +233,7 @@ class DepthRules:
             t_utc_ns=rx.t_utc_ns,
             latency_ns=round(cfg.sensor_latency_s * 1e9),
         )
-        self._last_published = reading
+        self._previous_published = reading
         return reading
 
 

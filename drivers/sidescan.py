@@ -18,8 +18,9 @@ simulator's ``$PRVNS,<recording>,<ping_hz>,<range_m>,<file>,<errors>*hh`` from
 
 ``field`` counts data fields after the address, from 1 (as NMEA tables do).
 Types: ``bool`` (true when the text is one of ``true``), ``float`` (times
-``scale``), ``int``, ``hex``, ``text`` (empty → ``None``). Every target but
-``recording`` may be omitted.
+``scale``), ``int``, ``hex``, ``text`` (empty → ``None``). A target set to
+``false`` (TOML has no null) is not in this sonar's sentence; ``recording`` is
+required, the others default to the simulator's positions.
 
 Events (:class:`~drivers.session.SessionEvent`, ``device="sidescan"``):
 ``not_recording`` (first status says not recording, or recording stopped),
@@ -144,7 +145,7 @@ class SidescanMapping:
             if target not in data:
                 continue
             spec = data[target]
-            if spec is None and target != "recording":
+            if (spec is None or spec is False) and target != "recording":
                 kwargs[target] = None
                 continue
             if not isinstance(spec, Mapping):
@@ -178,7 +179,9 @@ class SidescanMapping:
         out: dict[str, Any] = {"version": self.version, "sentence": self.sentence}
         for target in _TARGETS:
             fm: FieldMap | None = getattr(self, target)
-            if fm is not None:
+            if fm is None:
+                out[target] = False
+            else:
                 d: dict[str, Any] = {"field": fm.field, "type": fm.type}
                 if fm.type == "bool":
                     d["true"] = list(fm.true)
