@@ -48,7 +48,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from drivers.errors import DriverConfigError, SentenceFormatError
-from drivers.session import PortConfig, SerialSession
+from drivers.session import PortConfig, SerialSession, check_field_types
 from drivers.sounder import Dbs, Dbt, Dpt, Mtw, decode_sounder
 from drivers.transport import Received
 
@@ -69,6 +69,7 @@ class DepthConfig:
     temperature_max_age_s: float = 10.0
 
     def __post_init__(self) -> None:
+        check_field_types(self, "depth")
         if self.transducer_draft_m is not None and not 0 <= self.transducer_draft_m <= 10:
             raise DriverConfigError(
                 f"depth transducer_draft_m: expected 0..10 m, got {self.transducer_draft_m}"

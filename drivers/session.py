@@ -26,8 +26,8 @@ import asyncio
 import enum
 import logging
 import time
-from collections.abc import AsyncIterator, Callable
-from dataclasses import asdict, dataclass, field
+from collections.abc import AsyncIterator, Callable, Mapping
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Generic, TypeVar
 
 from drivers.errors import DriverConfigError, DriverRuntimeError
@@ -37,6 +37,7 @@ from drivers.transport import PortLost, PortReader, Received, open_port_async
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
+C = TypeVar("C")
 
 #: How often the supervisor wakes when nothing arrives (state and timer checks).
 TICK_S = 0.1
@@ -46,6 +47,42 @@ class LinkState(enum.StrEnum):
     DISCONNECTED = "disconnected"
     CONNECTED = "connected"
     SILENT = "silent"
+
+
+def check_field_types(obj: Any, where: str) -> None:
+    """Reject values of the wrong type (a TOML string where a number belongs)."""
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        hint = str(f.type)
+        if value is None and "None" in hint:
+            continue
+        if "bool" in hint:
+            ok = isinstance(value, bool)
+        elif "int" in hint:
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        elif "float" in hint:
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+        elif "str" in hint:
+            ok = isinstance(value, str)
+        else:
+            continue
+        if not ok:
+            raise DriverConfigError(f"{where} {f.name}: expected {hint}, got {value!r}")
+
+
+def config_from_dict(cls: type[C], data: Mapping[str, Any], where: str) -> C:
+    """Build a config dataclass from a TOML/JSON table; unknown keys and wrong
+    types are :class:`DriverConfigError` naming ``where`` and the key."""
+    if not isinstance(data, Mapping):
+        raise DriverConfigError(f"{where}: expected a table, got {data!r}")
+    known = {f.name: f for f in fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise DriverConfigError(f"{where}: unknown keys {unknown}; expected some of {sorted(known)}")
+    try:
+        return cls(**data)
+    except TypeError as err:
+        raise DriverConfigError(f"{where}: {err}") from err
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +100,7 @@ class PortConfig:
     queue_size: int = 256
 
     def __post_init__(self) -> None:
+        check_field_types(self, "port")
         if not self.url:
             raise DriverConfigError("port url: expected a device path or URL, got ''")
         if not 50 <= self.baudrate <= 4_000_000:
@@ -285,6 +323,22 @@ class SerialSession(Generic[T]):
         self._task = asyncio.get_running_loop().create_task(
             self._supervise(), name=f"riverine-{self.device}-session"
         )
+        self._task.add_done_callback(self._supervisor_done)
+
+    def _supervisor_done(self, task: asyncio.Task[None]) -> None:
+        # Supervision point: a bug in a handler must not leave a session that
+        # looks alive. Log it with its type, and let the status say so.
+        if task.cancelled() or task.exception() is None:
+            return
+        err = task.exception()
+        log.error("%s session stopped: %s: %s", self.device, type(err).__name__, err, exc_info=err)
+        self.emit(
+            self.monitor.lost(
+                time.monotonic_ns(), time.time_ns(), f"driver failed: {type(err).__name__}: {err}"
+            )
+        )
+        for q in (self._readings, self._events):
+            self._put(q, None)
 
     async def close(self) -> None:
         """Stop reading and close the port; ends ``readings()`` and ``events()``."""
@@ -373,7 +427,8 @@ class SerialSession(Generic[T]):
 
     def emit(self, events: list[SessionEvent]) -> None:
         for ev in events:
-            level = logging.INFO if ev.kind in ("state", "resumed") else logging.WARNING
+            bad = ev.state is not LinkState.CONNECTED or ev.kind not in ("state", "resumed")
+            level = logging.WARNING if bad else logging.INFO
             log.log(level, "%s %s: %s", self.device, ev.kind, ev.message)
             self._put(self._events, ev)
             for cb in self._listeners:
@@ -424,7 +479,7 @@ class SerialSession(Generic[T]):
             try:
                 await self._pump(reader)
             except PortLost as err:
-                log.warning("%s: %s", self.device, err)
+                # logged at WARNING by emit() as the change to "disconnected"
                 self.emit(self.monitor.lost(time.monotonic_ns(), time.time_ns(), str(err)))
             finally:
                 await reader.close()

@@ -246,6 +246,18 @@ class SidescanConfig:
     mapping: SidescanMapping = field(default_factory=SidescanMapping)
     status_timeout_s: float = 3.0
 
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str = "sidescan") -> SidescanConfig:
+        """``{"status_timeout_s": 3, "mapping": {...}}`` from TOML/JSON."""
+        unknown = sorted(set(data) - {"mapping", "status_timeout_s"})
+        if unknown:
+            raise DriverConfigError(f"{where}: unknown keys {unknown}")
+        mapping = SidescanMapping.from_dict(data.get("mapping", {}), f"{where} mapping")
+        timeout = data.get("status_timeout_s", 3.0)
+        if isinstance(timeout, bool) or not isinstance(timeout, int | float):
+            raise DriverConfigError(f"{where} status_timeout_s: expected seconds, got {timeout!r}")
+        return cls(mapping, float(timeout))
+
     def __post_init__(self) -> None:
         if not self.status_timeout_s > 0:
             raise DriverConfigError(

@@ -315,3 +315,12 @@ def test_cli_sensors_json(device: FakeDevice, capsys: pytest.CaptureFixture[str]
     assert len(depth) >= 5 and stats["readings"] >= len(depth)
     assert all(x["source"] == "DPT" and x["valid"] for x in depth)
     assert stats["duplicates"] >= len(depth) - 1
+
+
+async def test_loop_url_opens_and_goes_silent() -> None:
+    session = DepthSession(PortConfig("loop://", silent_after_s=0.3))
+    got = Collector(session)  # type: ignore[arg-type]
+    async with session:
+        await until(lambda: session.status.state is LinkState.SILENT, 2, "silent")
+    assert [e.state for e in got.events] == [LinkState.CONNECTED, LinkState.SILENT]
+    assert "no data" in got.events[-1].message

@@ -185,3 +185,54 @@ def test_sidescan_events_not_recording_and_no_status() -> None:
     assert [(e.kind, e.gap_s) for e in ev][:2] == [("status_resumed", 5.5), ("recording", None)]
     fresh = SidescanWatch(status_timeout_s=2.0, start_ns=0)
     assert [e.kind for e in fresh.tick(2 * S, 0, LinkState.DISCONNECTED)] == ["no_status"]
+
+
+def test_configs_from_toml_tables() -> None:
+    from drivers.session import config_from_dict
+    from drivers.sidescan import SidescanConfig
+
+    doc = tomllib.loads(
+        """
+        [depth.port]
+        url = "/dev/serial/by-id/usb-CruzPro-if00"
+        baudrate = 4800
+        require_checksum = false
+        [depth.rules]
+        transducer_draft_m = 0.3
+        sensor_latency_s = 0.05
+        [sidescan]
+        status_timeout_s = 5
+        mapping = { sentence = "PRVNS", file = false }
+        """
+    )
+    port = config_from_dict(PortConfig, doc["depth"]["port"], "depth.port")
+    assert (port.baudrate, port.require_checksum) == (4800, False)
+    rules = config_from_dict(DepthConfig, doc["depth"]["rules"], "depth.rules")
+    assert rules.transducer_draft_m == 0.3
+    side = SidescanConfig.from_dict(doc["sidescan"])
+    assert side.status_timeout_s == 5 and side.mapping.file is None
+    with pytest.raises(DriverConfigError, match="depth.port: unknown keys \\['baud'\\]"):
+        config_from_dict(PortConfig, {"url": "x", "baud": 9600}, "depth.port")
+    with pytest.raises(DriverConfigError, match="port baudrate: expected int, got '4800'"):
+        config_from_dict(PortConfig, {"url": "x", "baudrate": "4800"}, "depth.port")
+    with pytest.raises(DriverConfigError, match="depth.port"):
+        config_from_dict(PortConfig, {}, "depth.port")
+
+
+async def test_inbox_is_bounded_and_counts_what_it_drops() -> None:
+    import asyncio
+    import threading
+
+    from drivers.transport import Inbox, PortLost
+
+    inbox = Inbox(asyncio.get_running_loop(), maxlen=3)
+    items = [rx(Dpt("SD", float(i)), i) for i in range(5)]
+    t = threading.Thread(target=lambda: (inbox.put(items[:2]), inbox.put(items[2:])))
+    t.start()
+    t.join()
+    got = await inbox.get(1.0)
+    assert got == items[2:] and inbox.dropped == 2
+    assert await inbox.get(0.01) == []
+    inbox.close(OSError(5, "Input/output error"))
+    with pytest.raises(PortLost, match="Input/output error"):
+        await inbox.get(1.0)
