@@ -32,7 +32,8 @@ pytestmark = pytest.mark.timeout(30)
 
 
 class FakeDevice:
-    """A pty behind a stable symlink, as udev's by-id links behave."""
+    """A pty behind a stable symlink, as udev's by-id links behave (the link
+    goes away on unplug and comes back, pointing at the new device, on re-plug)."""
 
     def __init__(self, link: Path) -> None:
         self.link = link
@@ -49,6 +50,9 @@ class FakeDevice:
         os.replace(tmp, self.link)
 
     def unplug(self) -> None:
+        # udev removes the by-id link on unplug; a dangling link would be worse than
+        # wrong here: pty numbers are reused, so it could point at someone else's pty.
+        self.link.unlink(missing_ok=True)
         os.close(self.master)
         os.close(self.slave)
         self.master = self.slave = -1
