@@ -14,6 +14,7 @@ arguments.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Any
 
@@ -36,6 +37,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-checksum", action="store_true",
                    help="accept sentences without a *hh checksum (some units omit it)")
     p.add_argument("--json", action="store_true", help="one JSON object per reading, then statistics")
+    p.add_argument("-v", "--verbose", action="store_true", help="log the drivers' details to stderr")
     p.set_defaults(func=run)
 
 
@@ -57,12 +59,20 @@ async def _watch(args: argparse.Namespace) -> int:
     import asyncio
     import datetime
     import json
+    import logging
     import signal
 
     from drivers.depth import DepthConfig, DepthReading, DepthSession, TemperatureReading
     from drivers.session import PortConfig, SerialSession, SessionEvent
     from drivers.sidescan import SidescanSession, SidescanStatus
 
+    # The events are printed below; the drivers' log is for --verbose only
+    # (without a handler, Python's last-resort handler would print warnings twice).
+    drivers_log = logging.getLogger("drivers")
+    if args.verbose:
+        logging.basicConfig(level=logging.DEBUG, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    else:
+        drivers_log.addHandler(logging.NullHandler())
     checksum = not args.no_checksum
     sessions: list[SerialSession[Any]] = [
         DepthSession(
@@ -80,7 +90,15 @@ async def _watch(args: argparse.Namespace) -> int:
         t = datetime.datetime.fromtimestamp(t_utc_ns / 1e9, datetime.UTC)
         return t.strftime("%H:%M:%S.%f")[:-3]
 
+    stop = asyncio.Event()
+
     def show(item: object) -> None:
+        try:
+            _show(item)
+        except BrokenPipeError:  # `riverine sensors | head`: the reader has gone
+            stop.set()
+
+    def _show(item: object) -> None:
         nonlocal valid
         if isinstance(item, SessionEvent):
             print(f"{clock(item.t_utc_ns)} {item.device} {item.kind}: {item.message}",
@@ -108,7 +126,6 @@ async def _watch(args: argparse.Namespace) -> int:
         else:
             print(f"{clock(t_utc_ns)} {text}", flush=True)
 
-    stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     try:
         loop.add_signal_handler(signal.SIGINT, stop.set)
@@ -131,7 +148,19 @@ async def _watch(args: argparse.Namespace) -> int:
             pass
 
     stats = [s.statistics() for s in sessions]
-    if args.json:
+    try:
+        _print_statistics(stats, args.json)
+    except BrokenPipeError:
+        # Python would complain again when flushing stdout at exit (see the
+        # "Note on SIGPIPE" in the signal module's documentation).
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 0 if valid else 1
+
+
+def _print_statistics(stats: list[Any], as_json: bool) -> None:
+    import json
+
+    if as_json:
         print(json.dumps({"type": "statistics", **{st.device: st.as_dict() for st in stats}}))
     else:
         print()
@@ -140,4 +169,4 @@ async def _watch(args: argparse.Namespace) -> int:
             for key, value in st.as_dict().items():
                 if key not in ("device", "url", "state"):
                     print(f"  {key:16} {value}")
-    return 0 if valid else 1
+    sys.stdout.flush()

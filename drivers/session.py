@@ -310,6 +310,7 @@ class SerialSession(Generic[T]):
         self._readings: asyncio.Queue[T | None] = asyncio.Queue(port.queue_size)
         self._events: asyncio.Queue[SessionEvent | None] = asyncio.Queue(port.queue_size)
         self._listeners: list[Callable[[T | SessionEvent], None]] = []
+        self._failed_listeners: set[int] = set()
         self._task: asyncio.Task[None] | None = None
         self._reader: PortReader | None = None
         self._bytes_before = 0  # bytes received on earlier connections
@@ -352,6 +353,8 @@ class SerialSession(Generic[T]):
                 current = asyncio.current_task()
                 if current is not None and current.cancelling():
                     raise  # we are being cancelled ourselves: do not swallow it
+            except Exception as err:  # already logged and reported by _supervisor_done
+                log.debug("%s session had failed: %s: %s", self.device, type(err).__name__, err)
         for q in (self._readings, self._events):
             self._put(q, None)
 
@@ -422,8 +425,7 @@ class SerialSession(Generic[T]):
     def publish(self, item: T) -> None:
         self.counters.readings += 1
         self._put(self._readings, item)
-        for cb in self._listeners:
-            cb(item)
+        self._notify(item)
 
     def emit(self, events: list[SessionEvent]) -> None:
         for ev in events:
@@ -431,8 +433,23 @@ class SerialSession(Generic[T]):
             level = logging.WARNING if bad else logging.INFO
             log.log(level, "%s %s: %s", self.device, ev.kind, ev.message)
             self._put(self._events, ev)
-            for cb in self._listeners:
-                cb(ev)
+            self._notify(ev)
+
+    def _notify(self, item: T | SessionEvent) -> None:
+        # Supervision point: a failing listener (a closed pipe, a bug in a
+        # consumer) must not stop the driver. ERROR once per listener, then DEBUG.
+        for cb in self._listeners:
+            try:
+                cb(item)
+            except Exception as err:
+                first = id(cb) not in self._failed_listeners
+                self._failed_listeners.add(id(cb))
+                log.log(
+                    logging.ERROR if first else logging.DEBUG,
+                    "%s listener %r failed: %s: %s",
+                    self.device, cb, type(err).__name__, err,
+                    exc_info=first,
+                )
 
     # -- internals ----------------------------------------------------------
 

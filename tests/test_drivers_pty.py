@@ -328,3 +328,32 @@ async def test_loop_url_opens_and_goes_silent() -> None:
         await until(lambda: session.status.state is LinkState.SILENT, 2, "silent")
     assert [e.state for e in got.events] == [LinkState.CONNECTED, LinkState.SILENT]
     assert "no data" in got.events[-1].message
+
+
+async def test_a_failing_listener_does_not_stop_the_driver(device: FakeDevice) -> None:
+    session = DepthSession(port(device))
+
+    def broken(item: object) -> None:
+        raise BrokenPipeError("consumer gone")
+
+    session.add_listener(broken)
+    got = Collector(session)  # type: ignore[arg-type]
+    async with session:
+        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        device.write(ping(3.0) + ping(3.1))
+        await until(lambda: len(got.readings(DepthReading)) == 2, 2, "readings despite listener")
+        assert session.statistics().readings == 4  # two depth, two temperature
+
+
+async def test_a_bug_in_a_handler_is_reported_in_the_status(device: FakeDevice) -> None:
+    class Buggy(DepthSession):
+        def handle(self, rx: object) -> None:
+            raise ZeroDivisionError("bug")
+
+    session = Buggy(port(device))
+    async with session:
+        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        device.write(ping(3.0))
+        await until(lambda: session.status.state is LinkState.DISCONNECTED, 2, "failure status")
+        assert "driver failed: ZeroDivisionError: bug" in session.status.message
+    assert [r async for r in session.readings()] == []
