@@ -357,3 +357,57 @@ async def test_a_bug_in_a_handler_is_reported_in_the_status(device: FakeDevice) 
         await until(lambda: session.status.state is LinkState.DISCONNECTED, 2, "failure status")
         assert "driver failed: ZeroDivisionError: bug" in session.status.message
     assert [r async for r in session.readings()] == []
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # inside pyserial 3.5's rfc2217
+async def test_rfc2217_url() -> None:
+    """A minimal RFC 2217 server (pyserial's PortManager over a loop:// port)."""
+    import serial
+    import serial.rfc2217
+
+    server = socket.create_server(("127.0.0.1", 0))
+    server.settimeout(5)
+    host, port_no = server.getsockname()
+    done = threading.Event()
+
+    class Conn:
+        def __init__(self, sock: socket.socket) -> None:
+            self.sock, self.lock = sock, threading.Lock()
+
+        def write(self, data: bytes) -> None:
+            with self.lock:
+                self.sock.sendall(data)
+
+    def serve() -> None:
+        sock, _ = server.accept()
+        conn = Conn(sock)
+        manager = serial.rfc2217.PortManager(serial.serial_for_url("loop://"), conn)
+        sock.settimeout(0.05)
+        sent = 0
+        deadline = time.monotonic() + 5
+        next_send = time.monotonic() + 0.2
+        while not done.is_set() and time.monotonic() < deadline:
+            try:
+                data = sock.recv(1024)
+                if not data:
+                    break
+                for _ in manager.filter(data):
+                    pass  # bytes for the serial line: nothing to do with them here
+            except TimeoutError:
+                pass
+            if time.monotonic() > next_send:  # until the client has one
+                conn.write(b"".join(manager.escape(Dpt("SD", 7.0 + sent % 3, 0.5).to_bytes())))
+                sent += 1
+                next_send += 0.2
+        sock.close()
+
+    thread = threading.Thread(target=serve, name="fake-rfc2217", daemon=True)
+    thread.start()
+    session = DepthSession(PortConfig(f"rfc2217://{host}:{port_no}", baudrate=9600))
+    got = Collector(session)  # type: ignore[arg-type]
+    async with session:
+        await until(lambda: len(got.readings(DepthReading)) >= 1, 5, "a reading over RFC 2217")
+        done.set()
+    thread.join(5)
+    server.close()
+    assert got.readings(DepthReading)[0].depth_m in (7.5, 8.5, 9.5)
