@@ -369,6 +369,7 @@ class SerialSession(Generic[T]):
         while True:
             item = await self._readings.get()
             if item is None:
+                self._readings.put_nowait(None)  # so that a later iterator ends too
                 return
             yield item
 
@@ -376,6 +377,7 @@ class SerialSession(Generic[T]):
         while True:
             item = await self._events.get()
             if item is None:
+                self._events.put_nowait(None)  # so that a later iterator ends too
                 return
             yield item
 
