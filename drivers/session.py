@@ -28,7 +28,7 @@ import logging
 import time
 from collections.abc import AsyncIterator, Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, Self, TypeVar
 
 from drivers.errors import DriverConfigError, DriverRuntimeError
 from drivers.nmea import MAX_LINE_BYTES, NmeaDecoder
@@ -41,6 +41,8 @@ C = TypeVar("C")
 
 #: How often the supervisor wakes when nothing arrives (state and timer checks).
 TICK_S = 0.1
+#: A connection that lasted this long resets the reconnect backoff.
+HEALTHY_S = 2.0
 
 
 class LinkState(enum.StrEnum):
@@ -358,7 +360,7 @@ class SerialSession(Generic[T]):
         for q in (self._readings, self._events):
             self._put(q, None)
 
-    async def __aenter__(self) -> SerialSession[T]:
+    async def __aenter__(self) -> Self:
         await self.start()
         return self
 
@@ -488,7 +490,7 @@ class SerialSession(Generic[T]):
             if failures:
                 log.info("%s: port %s open again after %d failures", self.device, self.port.url, failures)
             failures = 0
-            backoff = self.port.backoff_initial_s
+            opened_at = loop.time()
             if ever_opened:
                 self.counters.reconnects += 1
             ever_opened = True
@@ -505,6 +507,14 @@ class SerialSession(Generic[T]):
                 self._bytes_before += reader.bytes_received
                 self.counters.dropped += reader.inbox.dropped
                 self._reader = None
+            # A port that opens and fails at once (flaky USB, a peer that hangs
+            # up) must not be re-opened in a tight loop: keep backing off until a
+            # connection has lasted HEALTHY_S.
+            if loop.time() - opened_at < HEALTHY_S:
+                await asyncio.sleep(backoff)
+                backoff = min(backoff * 2, self.port.backoff_max_s)
+            else:
+                backoff = self.port.backoff_initial_s
 
     async def _pump(self, reader: PortReader) -> None:
         monitor = self.monitor

@@ -61,7 +61,12 @@ def open_port(url: str, baudrate: int) -> Any:
     import serial  # pyserial; imported here so the CLI starts without it
 
     try:
-        return serial.serial_for_url(url, baudrate=baudrate, timeout=READ_TIMEOUT_S)
+        # exclusive: a second reader (``riverine sensors`` while the daemon runs)
+        # would steal half the bytes of every sentence; it gets a clear open
+        # error instead ("Could not exclusively lock port").
+        return serial.serial_for_url(
+            url, baudrate=baudrate, timeout=READ_TIMEOUT_S, exclusive=True
+        )
     except (serial.SerialException, OSError, ValueError) as err:
         raise DriverRuntimeError(f"cannot open serial port {url!r} at {baudrate} baud: {err}") from err
 

@@ -411,3 +411,48 @@ async def test_rfc2217_url() -> None:
     thread.join(5)
     server.close()
     assert got.readings(DepthReading)[0].depth_m in (7.5, 8.5, 9.5)
+
+
+async def test_second_reader_of_a_port_is_refused_not_fed_half_the_bytes(
+    device: FakeDevice,
+) -> None:
+    first = DepthSession(port(device, silent_after_s=10))
+    second = DepthSession(port(device, backoff_max_s=0.2))
+    async with first:
+        await until(lambda: first.status.state is LinkState.CONNECTED, 3, "first open")
+        await second.start()
+        await until(lambda: second.statistics().open_failures >= 2, 3, "second refused")
+        assert second.status.state is LinkState.DISCONNECTED
+        assert "lock" in second.status.message
+        await second.close()
+
+
+async def test_a_port_that_fails_at_once_is_not_reopened_in_a_tight_loop() -> None:
+    server = socket.create_server(("127.0.0.1", 0))
+    server.settimeout(0.1)
+    host, port_no = server.getsockname()
+    accepted = 0
+    stop = threading.Event()
+
+    def hang_up() -> None:
+        nonlocal accepted
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except TimeoutError:
+                continue
+            accepted += 1
+            conn.close()
+
+    thread = threading.Thread(target=hang_up, name="fake-hang-up", daemon=True)
+    thread.start()
+    session = DepthSession(PortConfig(f"socket://{host}:{port_no}", backoff_max_s=0.8))
+    async with session:
+        await asyncio.sleep(1.6)
+        stats = session.statistics()
+    stop.set()
+    thread.join(2)
+    server.close()
+    # backoff 0.1, 0.2, 0.4, 0.8 s: about five connections in 1.6 s, not hundreds
+    assert 2 <= accepted <= 8
+    assert stats.reconnects == accepted - 1
