@@ -78,16 +78,19 @@ async def open_port_async(url: str, baudrate: int, timeout_s: float) -> Any:
     """
     loop = asyncio.get_running_loop()
     fut = loop.run_in_executor(None, open_port, url, baudrate)
+
+    def _close_late(f: asyncio.Future[Any]) -> None:
+        if not f.cancelled() and f.exception() is None:
+            f.result().close()
+
     try:
         return await asyncio.wait_for(asyncio.shield(fut), timeout_s)
     except TimeoutError as err:
-
-        def _close_late(f: asyncio.Future[Any]) -> None:
-            if not f.cancelled() and f.exception() is None:
-                f.result().close()
-
         fut.add_done_callback(_close_late)
         raise DeviceTimeoutError(f"timeout opening serial port {url!r} after {timeout_s}s") from err
+    except asyncio.CancelledError:
+        fut.add_done_callback(_close_late)  # the session is closing: do not leak the port
+        raise
 
 
 class Inbox:

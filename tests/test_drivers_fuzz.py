@@ -117,3 +117,44 @@ def test_one_byte_at_a_time_and_many_per_read(size: int) -> None:
     out = feed_all(d, [stream[i : i + size] for i in range(0, len(stream), size)])
     assert [decode_sounder(s) for s in out] == msgs
     assert d.framer.garbage_bytes == 0
+
+
+def reference_frames(data: bytes, limit: int) -> list[bytes]:
+    """The framing rules, written the obvious way: one byte at a time."""
+    frames: list[bytes] = []
+    line: bytearray | None = None
+    for b in data:
+        if b in b"$!":
+            line = bytearray([b])
+        elif b in b"\r\n":
+            if line is not None:
+                frames.append(bytes(line))
+            line = None
+        elif line is not None:
+            line.append(b)
+            if len(line) > limit:
+                line = None
+    return frames
+
+
+@SETTINGS
+@given(
+    st.lists(
+        st.one_of(st.binary(max_size=50), messages.map(lambda m: m.to_bytes()),
+                  st.sampled_from([b"$", b"!", b"\r", b"\n", b"*", b"\x00" * 300])),
+        max_size=30,
+    ),
+    st.lists(st.integers(0, 10_000), max_size=40),
+    st.sampled_from([16, 64, MAX_LINE_BYTES]),
+)
+def test_framer_matches_a_byte_at_a_time_reference(
+    parts: list[bytes], cuts: list[int], limit: int
+) -> None:
+    from drivers.nmea import LineFramer
+
+    data = b"".join(parts)
+    framer = LineFramer(limit)
+    got: list[bytes] = []
+    for chunk in chunked(data, cuts):
+        got += framer.feed(chunk)
+    assert got == reference_frames(data, limit)
