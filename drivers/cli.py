@@ -29,7 +29,9 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--depth", required=True, metavar="URL", help="depth sounder port")
     p.add_argument("--sidescan", metavar="URL", help="side-scan status port")
-    p.add_argument("--baud", type=int, default=4800, help="baud rate of both ports (default 4800)")
+    p.add_argument("--baud", type=int, default=4800, help="baud rate (default 4800)")
+    p.add_argument("--sidescan-baud", type=int, metavar="N",
+                   help="baud rate of the side-scan port if it differs from --baud")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     p.add_argument("--draft", type=float, metavar="M", help="transducer draft in metres")
     p.add_argument("--latency", type=float, default=0.0, metavar="S",
@@ -82,7 +84,13 @@ async def _watch(args: argparse.Namespace) -> int:
     ]
     if args.sidescan:
         sessions.append(
-            SidescanSession(PortConfig(args.sidescan, baudrate=args.baud, require_checksum=checksum))
+            SidescanSession(
+                PortConfig(
+                    args.sidescan,
+                    baudrate=args.sidescan_baud or args.baud,
+                    require_checksum=checksum,
+                )
+            )
         )
     valid = 0
 
@@ -149,7 +157,7 @@ async def _watch(args: argparse.Namespace) -> int:
 
     stats = [s.statistics() for s in sessions]
     try:
-        _print_statistics(stats, args.json)
+        _print_statistics(stats, [s.status.message for s in sessions], args.json)
     except BrokenPipeError:
         # Python would complain again when flushing stdout at exit (see the
         # "Note on SIGPIPE" in the signal module's documentation).
@@ -157,16 +165,17 @@ async def _watch(args: argparse.Namespace) -> int:
     return 0 if valid else 1
 
 
-def _print_statistics(stats: list[Any], as_json: bool) -> None:
+def _print_statistics(stats: list[Any], messages: list[str], as_json: bool) -> None:
     import json
 
     if as_json:
         print(json.dumps({"type": "statistics", **{st.device: st.as_dict() for st in stats}}))
     else:
         print()
-        for st in stats:
-            print(f"{st.device} ({st.url}): {st.state}")
+        for st, message in zip(stats, messages, strict=True):
+            print(f"{st.device} ({st.url}): {st.state}: {message}")
             for key, value in st.as_dict().items():
-                if key not in ("device", "url", "state"):
+                depth_only = key in ("duplicates", "out_of_range") and st.device != "depth"
+                if key not in ("device", "url", "state") and not depth_only:
                     print(f"  {key:16} {value}")
     sys.stdout.flush()

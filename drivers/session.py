@@ -128,7 +128,8 @@ class PortConfig:
 class SessionEvent:
     """Something a crew or a log should know about.
 
-    ``kind``: ``"state"`` (``state`` changed), ``"resumed"`` (valid sentences again
+    ``kind``: ``"state"`` (``state`` changed), ``"open_failed"`` (the first failed
+    open of an outage, when the state was already ``disconnected``), ``"resumed"`` (valid sentences again
     after an outage; ``gap_s`` is the time since the last valid sentence before it),
     and the side-scan's ``"not_recording"``, ``"recording"``, ``"no_status"``,
     ``"status_resumed"``, ``"errors"``.
@@ -243,8 +244,14 @@ class LinkMonitor:
             self.outage = True
         return self._set(LinkState.DISCONNECTED, reason, now_ns, utc_ns)
 
-    def open_failed(self, now_ns: int, utc_ns: int, reason: str) -> list[SessionEvent]:
-        return self._set(LinkState.DISCONNECTED, reason, now_ns, utc_ns)
+    def open_failed(self, now_ns: int, utc_ns: int, reason: str, first: bool) -> list[SessionEvent]:
+        """The port could not be opened; ``first`` of this outage gives an event."""
+        events = self._set(LinkState.DISCONNECTED, reason, now_ns, utc_ns)
+        if first and not events:
+            events.append(
+                SessionEvent(self.device, "open_failed", LinkState.DISCONNECTED, reason, now_ns, utc_ns)
+            )
+        return events
 
     def sentence(self, now_ns: int, utc_ns: int) -> list[SessionEvent]:
         """A valid sentence arrived at ``now_ns``."""
@@ -480,7 +487,7 @@ class SerialSession(Generic[T]):
                 log.log(level, "%s: %s; retrying in %.1f s", self.device, err, backoff)
                 self.emit(
                     self.monitor.open_failed(
-                        time.monotonic_ns(), time.time_ns(), f"{err}; retrying"
+                        time.monotonic_ns(), time.time_ns(), f"{err}; retrying", failures == 1
                     )
                 )
                 self.on_tick(time.monotonic_ns(), time.time_ns())

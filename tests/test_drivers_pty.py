@@ -290,10 +290,13 @@ async def test_sidescan_status_and_events(device: FakeDevice) -> None:
 async def test_readings_iterator_and_missing_device(tmp_path: Path) -> None:
     # Never plugged in: no exception, state disconnected, open failures counted.
     session = DepthSession(PortConfig(str(tmp_path / "nothing"), backoff_max_s=0.2))
+    got = Collector(session)  # type: ignore[arg-type]
     async with session:
-        await until(lambda: session.statistics().open_failures >= 2, 3, "retries")
+        await until(lambda: session.statistics().open_failures >= 3, 3, "retries")
         assert session.status.state is LinkState.DISCONNECTED
         assert "nothing" in session.status.message
+    # one event for the outage, not one per retry
+    assert [e.kind for e in got.events] == ["open_failed"]
     # The iterators end when the session closes.
     assert [r async for r in session.readings()] == []
 
