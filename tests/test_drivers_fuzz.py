@@ -158,3 +158,16 @@ def test_framer_matches_a_byte_at_a_time_reference(
     for chunk in chunked(data, cuts):
         got += framer.feed(chunk)
     assert got == reference_frames(data, limit)
+
+
+@SETTINGS
+@given(st.lists(st.text(alphabet="01AR.-xyz,F9 ", max_size=8), max_size=8))
+def test_sidescan_mapping_raises_only_format_errors(fields: list[str]) -> None:
+    from drivers.sidescan import SidescanMapping
+
+    s = Sentence("PRVNS", tuple(fields))
+    try:
+        status = SidescanMapping().decode(s)
+    except SentenceFormatError:
+        return
+    assert status.recording in (True, False, None)

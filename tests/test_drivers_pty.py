@@ -459,3 +459,19 @@ async def test_a_port_that_fails_at_once_is_not_reopened_in_a_tight_loop() -> No
     # backoff 0.1, 0.2, 0.4, 0.8 s: about five connections in 1.6 s, not hundreds
     assert 2 <= accepted <= 8
     assert stats.reconnects == accepted - 1
+
+
+@pytest.mark.skipif(
+    not os.environ.get("RIVERINE_SOUNDER_URL"),
+    reason="set RIVERINE_SOUNDER_URL (and RIVERINE_SOUNDER_BAUD) to test a real sounder",
+)
+async def test_real_sounder_gives_valid_readings() -> None:
+    """The same checks against hardware: e.g. RIVERINE_SOUNDER_URL=/dev/serial/by-id/..."""
+    url = os.environ["RIVERINE_SOUNDER_URL"]
+    baud = int(os.environ.get("RIVERINE_SOUNDER_BAUD", "4800"))
+    session = DepthSession(PortConfig(url, baudrate=baud))
+    got = Collector(session)  # type: ignore[arg-type]
+    async with session:
+        await until(lambda: any(r.valid for r in got.readings(DepthReading)), 10, "a valid reading")
+        stats = session.statistics()
+    assert stats.parsed > 0 and session.status.state is not LinkState.DISCONNECTED
