@@ -37,7 +37,7 @@ from drivers.errors import ChecksumError, SentenceFormatError
 MAX_LINE_BYTES = 256
 
 _START = frozenset(b"$!")
-_TOKENS = re.compile(rb"[$!]|[\r\n]+|[^$!\r\n]+")
+_TOKENS = re.compile(rb"[$!][^$!\r\n]*|[\r\n]+|[^$!\r\n]+")
 _ADDRESS = re.compile(r"[A-Z0-9]{3,16}")
 _HEX = frozenset("0123456789ABCDEFabcdef")
 
@@ -141,7 +141,7 @@ class LineFramer:
         if max_line_bytes < 8:
             raise ValueError(f"max_line_bytes: expected >= 8, got {max_line_bytes}")
         self.max_line_bytes = max_line_bytes
-        self._line: bytearray | None = None
+        self._line: bytes | None = None
         self.frames = 0
         self.frame_bytes = 0
         self.garbage_bytes = 0
@@ -163,33 +163,46 @@ class LineFramer:
 
     def feed(self, data: bytes) -> list[bytes]:
         """Consume a chunk; return the frames it completed, in order."""
+        # One token per frame start (with as much body as the chunk holds), one
+        # per run of CR/LF, one per run of anything else. Counters are kept in
+        # locals in the loop and written back once (this is the hot path).
         out: list[bytes] = []
         line = self._line
         limit = self.max_line_bytes
-        for match in _TOKENS.finditer(data):
-            tok = match.group()
+        garbage = overlong = dropped = frame_bytes = delimiters = 0
+        for tok in _TOKENS.findall(data):
             first = tok[0]
             if first == 0x24 or first == 0x21:  # '$' or '!'
                 if line is not None:
-                    self.garbage_bytes += len(line)
-                    self.partial_dropped += 1
-                line = bytearray(tok)
+                    garbage += len(line)
+                    dropped += 1
+                if len(tok) > limit:
+                    garbage += len(tok)
+                    overlong += 1
+                    line = None
+                else:
+                    line = tok
             elif first == 0x0D or first == 0x0A:  # CR or LF
                 if line is not None:
-                    out.append(bytes(line))
-                    self.frame_bytes += len(line)
+                    out.append(line)
+                    frame_bytes += len(line)
                     line = None
-                self.delimiter_bytes += len(tok)
+                delimiters += len(tok)
             elif line is None:
-                self.garbage_bytes += len(tok)
+                garbage += len(tok)
             elif len(line) + len(tok) > limit:
-                self.garbage_bytes += len(line) + len(tok)
-                self.overlong += 1
+                garbage += len(line) + len(tok)
+                overlong += 1
                 line = None
             else:
                 line += tok
         self._line = line
         self.frames += len(out)
+        self.garbage_bytes += garbage
+        self.overlong += overlong
+        self.partial_dropped += dropped
+        self.frame_bytes += frame_bytes
+        self.delimiter_bytes += delimiters
         return out
 
 
