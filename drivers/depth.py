@@ -196,12 +196,11 @@ class DepthRules:
             raw = None if depth is None or offset is None else depth - offset
         if raw is None and depth is None:
             flags.append("no_bottom")
-        elif offset is None:
+        elif depth is None:  # below the transducer only: the surface is unknown
             flags.append("unknown_draft")
         checked = depth if depth is not None else raw
         if checked is not None and not cfg.min_depth_m <= checked <= cfg.max_depth_m:
             flags.append("out_of_range")
-            self.out_of_range += 1
 
         last = previous
         if (
@@ -213,6 +212,8 @@ class DepthRules:
             self.duplicates += 1
             return None
 
+        if "out_of_range" in flags:
+            self.out_of_range += 1
         temperature = None
         if self._temperature is not None:
             value, t_ns = self._temperature

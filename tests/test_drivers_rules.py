@@ -67,6 +67,13 @@ def test_depth_below_surface_precedence() -> None:
     dbs = DepthRules(DepthConfig(transducer_draft_m=0.25))
     r = dbs.depth(Dbs("SD", None, 5.0, None), rx(Dbs("SD", None, 5.0, None), 0))
     assert r is not None and (r.depth_m, r.raw_depth_m) == (5.0, 4.75)
+    # DBS is already below the surface: no draft needed for a valid reading.
+    dbs_only = DepthRules(DepthConfig())
+    r = dbs_only.depth(Dbs("SD", None, 5.0, None), rx(Dbs("SD", None, 5.0, None), 0))
+    assert r is not None and (r.depth_m, r.raw_depth_m, r.flags) == (5.0, None, ())
+    dbt_only = DepthRules(DepthConfig())
+    r = dbt_only.depth(Dbt("SD", None, 5.0, None), rx(Dbt("SD", None, 5.0, None), 0))
+    assert r is not None and (r.depth_m, r.raw_depth_m, r.flags) == (None, 5.0, ("unknown_draft",))
 
 
 def test_out_of_range_and_no_bottom_are_flagged_not_dropped() -> None:
