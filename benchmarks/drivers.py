@@ -48,28 +48,34 @@ def codec_throughput(n: int) -> dict[str, float]:
                      Mtw("SD", 15.5))[i % 3].to_bytes())
     stream = b"".join(msgs)
     chunks = [stream[i : i + 4096] for i in range(0, len(stream), 4096)]
-    best_frame = best_full = float("inf")
+    # Wall time and CPU time of this thread, best of three: on a machine shared
+    # with other jobs the wall figure drops with the load, the CPU figure does not.
+    best = {"frame_wall": 1e9, "frame_cpu": 1e9, "full_wall": 1e9, "full_cpu": 1e9}
     for _ in range(3):
         d = NmeaDecoder()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         for c in chunks:
             d.feed(c)
-        best_frame = min(best_frame, time.perf_counter() - t0)
+        best["frame_wall"] = min(best["frame_wall"], time.perf_counter() - t0)
+        best["frame_cpu"] = min(best["frame_cpu"], time.thread_time() - c0)
         assert d.sentences == n, (d.sentences, n)
         d = NmeaDecoder()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         count = 0
         for c in chunks:
             for s in d.feed(c):
                 if decode_sounder(s) is not None:
                     count += 1
-        best_full = min(best_full, time.perf_counter() - t0)
+        best["full_wall"] = min(best["full_wall"], time.perf_counter() - t0)
+        best["full_cpu"] = min(best["full_cpu"], time.thread_time() - c0)
         assert count == n
     return {
         "sentences": n,
         "bytes": len(stream),
-        "framing_checksum_per_s": n / best_frame,
-        "full_decode_per_s": n / best_full,
+        "framing_checksum_per_s": n / best["frame_wall"],
+        "framing_checksum_per_cpu_s": n / best["frame_cpu"],
+        "full_decode_per_s": n / best["full_wall"],
+        "full_decode_per_cpu_s": n / best["full_cpu"],
     }
 
 
@@ -152,8 +158,10 @@ def main() -> int:
         print(json.dumps({"codec": codec, "latency": latency}, indent=2))
         return 0
     rows = [
-        ("codec: framing + checksum", f"{codec['framing_checksum_per_s']:,.0f} sentences/s", ">= 50,000/s"),
-        ("codec: + DPT/DBT/MTW fields", f"{codec['full_decode_per_s']:,.0f} sentences/s", ">= 50,000/s"),
+        ("codec: framing + checksum (wall)", f"{codec['framing_checksum_per_s']:,.0f} sentences/s", ""),
+        ("codec: framing + checksum (CPU)", f"{codec['framing_checksum_per_cpu_s']:,.0f} sentences/s", ""),
+        ("codec: + DPT/DBT/MTW fields (wall)", f"{codec['full_decode_per_s']:,.0f} sentences/s", ">= 50,000/s"),
+        ("codec: + DPT/DBT/MTW fields (CPU)", f"{codec['full_decode_per_cpu_s']:,.0f} sentences/s", ">= 50,000/s"),
         (f"pty {BAUD} baud {RATE_HZ:g} Hz: samples", f"{latency['samples']:.0f}", ""),
         ("last byte -> arrival stamp p50", f"{latency['stamp_p50_ms']:.3f} ms", ""),
         ("last byte -> arrival stamp p99", f"{latency['stamp_p99_ms']:.3f} ms", ""),

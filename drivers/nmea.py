@@ -38,7 +38,7 @@ MAX_LINE_BYTES = 256
 
 _START = frozenset(b"$!")
 _TOKENS = re.compile(rb"[$!][^$!\r\n]*|[\r\n]+|[^$!\r\n]+")
-_ADDRESS = re.compile(r"[A-Z0-9]{3,16}")
+_ADDRESS_CHARS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789")
 _HEX = frozenset("0123456789ABCDEFabcdef")
 
 
@@ -115,7 +115,7 @@ def parse_sentence(frame: bytes, *, require_checksum: bool = True) -> Sentence:
         body = text[1:]
     parts = body.split(",")
     address = parts[0]
-    if _ADDRESS.fullmatch(address) is None:
+    if not 3 <= len(address) <= 16 or not _ADDRESS_CHARS.issuperset(address):
         raise SentenceFormatError(f"bad address field {address[:20]!r} in {text[:40]!r}")
     return Sentence(address, tuple(parts[1:]), text[0], star >= 0, text)
 
