@@ -475,3 +475,38 @@ async def test_real_sounder_gives_valid_readings() -> None:
         await until(lambda: any(r.valid for r in got.readings(DepthReading)), 10, "a valid reading")
         stats = session.statistics()
     assert stats.parsed > 0 and session.status.state is not LinkState.DISCONNECTED
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+async def test_lossy_line_split_dropped_and_paused(device: FakeDevice, seed: int) -> None:
+    """A noisy line (seeded): random chunking, pauses and lost bytes. Exactly the
+    sentences that arrive intact (body, checksum and a terminator byte) come out."""
+    import random
+
+    rng = random.Random(seed)
+    session = DepthSession(port(device, silent_after_s=5), DepthConfig(max_depth_m=1000))
+    got = Collector(session)  # type: ignore[arg-type]
+    expected: list[str] = []
+    wire = bytearray()
+    for i in range(300):
+        sentence = Dpt("SD", round(1 + i / 100, 2), 0.5).to_bytes()
+        keep = [rng.random() > 0.004 for _ in sentence]
+        if all(keep[:-2]) and any(keep[-2:]):  # body intact, CR or LF arrived
+            expected.append(sentence[:-2].decode())
+        wire += bytes(b for b, k in zip(sentence, keep, strict=True) if k)
+    async with session:
+        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        pos = 0
+        while pos < len(wire):
+            n = rng.randint(1, 64)
+            device.write(bytes(wire[pos : pos + n]))
+            pos += n
+            if rng.random() < 0.05:
+                await asyncio.sleep(rng.random() * 0.005)
+        device.write(b"\r\n")
+        await until(lambda: session.statistics().bytes_received == len(wire) + 2, 3, "all bytes")
+        await asyncio.sleep(0.05)
+        stats = session.statistics()
+    assert 250 < len(expected) < 300  # the line did lose sentences
+    assert [r.sentence for r in got.readings(DepthReading)] == expected
+    assert stats.parsed == len(expected)
