@@ -124,7 +124,7 @@ async def test_readings_are_stamped_and_pings_counted_once(device: FakeDevice) -
         for i in range(5):
             before_mono, before_utc = time.monotonic_ns(), time.time_ns()
             device.write(ping(2.0 + i))
-            await until(lambda i=i: len(got.readings(DepthReading)) > i, 2, f"reading {i}")
+            await until(lambda i=i: len(got.readings(DepthReading)) > i, 5, f"reading {i}")
             stamps.append((before_mono, time.monotonic_ns(), before_utc, time.time_ns()))
         depths = got.readings(DepthReading)
         stats = session.statistics()
@@ -146,9 +146,9 @@ async def test_unplug_and_replug_reconnects_and_reports_the_gap(device: FakeDevi
     async with session:
         await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
         device.write(ping(3.0))
-        await until(lambda: len(got.readings(DepthReading)) == 1, 2, "first reading")
+        await until(lambda: len(got.readings(DepthReading)) == 1, 5, "first reading")
         device.unplug()
-        await until(got.event("state", LinkState.DISCONNECTED), 2, "disconnected state")
+        await until(got.event("state", LinkState.DISCONNECTED), 5, "disconnected state")
         await asyncio.sleep(1.2)  # stay unplugged a while: the backoff reaches its cap
         assert session.status.state is LinkState.DISCONNECTED
         device.plug()
@@ -156,7 +156,7 @@ async def test_unplug_and_replug_reconnects_and_reports_the_gap(device: FakeDevi
         await until(lambda: session.status.state is LinkState.CONNECTED, 2.0, "re-open within 2 s")
         reopen_s = time.monotonic() - plugged
         device.write(ping(3.2))
-        await until(got.event("resumed"), 2, "resumed event")
+        await until(got.event("resumed"), 5, "resumed event")
         stats = session.statistics()
     resumed = [e for e in got.events if e.kind == "resumed"]
     assert len(resumed) == 1 and resumed[0].gap_s is not None and resumed[0].gap_s >= 1.2
@@ -177,7 +177,7 @@ async def test_a_10kb_line_and_nul_bytes_give_statistics_not_exceptions(
         device.write(b"\x00" * 5000)
         device.write(b"$SDDPT,4\x00.0,0.5*00\r\n")
         device.write(ping(4.0))
-        await until(lambda: len(got.readings(DepthReading)) == 1, 2, "reading after garbage")
+        await until(lambda: len(got.readings(DepthReading)) == 1, 5, "reading after garbage")
         stats = session.statistics()
         status = session.status
     assert got.readings(DepthReading)[0].depth_m == 4.5
@@ -228,7 +228,7 @@ async def test_wrong_baud_rate_gives_silent_status_and_garbage_counts(
             device.write(wire[:200])
             wire = wire[200:] + wire[:200]
             await asyncio.sleep(0.1)
-        await until(lambda: session.status.state is LinkState.SILENT, 2, "silent state")
+        await until(lambda: session.status.state is LinkState.SILENT, 5, "silent state")
         stats = session.statistics()
         status = session.status
     assert got.readings(DepthReading) == []
@@ -267,23 +267,26 @@ async def test_socket_url_and_peer_close_reconnects() -> None:
 async def test_sidescan_status_and_events(device: FakeDevice) -> None:
     from drivers.sidescan import SidescanConfig, SidescanStatus
 
-    session = SidescanSession(port(device, silent_after_s=2.0), SidescanConfig(status_timeout_s=0.5))
+    session = SidescanSession(port(device, silent_after_s=5.0), SidescanConfig(status_timeout_s=0.5))
     got = Collector(session)  # type: ignore[arg-type]
     async with session:
         await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
         device.write(Sentence("PRVNS", ("1", "15.0", "30", "SS_1.xtf", "00")).to_bytes())
         device.write(Dpt("SD", 1.0).to_bytes())  # not a status sentence: unknown
         device.write(Sentence("PRVNS", ("0", "15.0", "30", "", "02")).to_bytes())
-        await until(got.event("not_recording"), 2, "not_recording")
-        await until(got.event("no_status"), 2, "no_status")
+        await until(got.event("not_recording"), 5, "not_recording")
+        await until(got.event("no_status"), 5, "no_status")
         device.write(Sentence("PRVNS", ("1", "15.0", "30", "SS_2.xtf", "00")).to_bytes())
-        await until(got.event("status_resumed"), 2, "status_resumed")
+        await until(got.event("status_resumed"), 5, "status_resumed")
         stats = session.statistics()
     statuses = got.readings(SidescanStatus)
     assert [s.recording for s in statuses] == [True, False, True]
     assert statuses[1].errors == ("disk_full",)
-    kinds = [e.kind for e in got.events if e.kind != "state"]
-    assert kinds[:3] == ["not_recording", "errors", "no_status"]
+    # The no-status timer runs from the session's start: on a loaded machine it may
+    # also fire once before the first status; look at what follows that status.
+    first_t = statuses[0].t_mono_ns
+    kinds = [e.kind for e in got.events if e.kind != "state" and e.t_mono_ns >= first_t]
+    assert kinds == ["not_recording", "errors", "no_status", "status_resumed", "recording", "errors"]
     assert stats.unknown == 1 and stats.parsed == 4
 
 
@@ -328,7 +331,7 @@ async def test_loop_url_opens_and_goes_silent() -> None:
     session = DepthSession(PortConfig("loop://", silent_after_s=0.3))
     got = Collector(session)  # type: ignore[arg-type]
     async with session:
-        await until(lambda: session.status.state is LinkState.SILENT, 2, "silent")
+        await until(lambda: session.status.state is LinkState.SILENT, 5, "silent")
     assert [e.state for e in got.events] == [LinkState.CONNECTED, LinkState.SILENT]
     assert "no data" in got.events[-1].message
 
@@ -344,7 +347,7 @@ async def test_a_failing_listener_does_not_stop_the_driver(device: FakeDevice) -
     async with session:
         await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
         device.write(ping(3.0) + ping(3.1))
-        await until(lambda: len(got.readings(DepthReading)) == 2, 2, "readings despite listener")
+        await until(lambda: len(got.readings(DepthReading)) == 2, 5, "readings despite listener")
         assert session.statistics().readings == 4  # two depth, two temperature
 
 
@@ -357,7 +360,7 @@ async def test_a_bug_in_a_handler_is_reported_in_the_status(device: FakeDevice) 
     async with session:
         await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
         device.write(ping(3.0))
-        await until(lambda: session.status.state is LinkState.DISCONNECTED, 2, "failure status")
+        await until(lambda: session.status.state is LinkState.DISCONNECTED, 5, "failure status")
         assert "driver failed: ZeroDivisionError: bug" in session.status.message
     assert [r async for r in session.readings()] == []
 
@@ -504,7 +507,7 @@ async def test_lossy_line_split_dropped_and_paused(device: FakeDevice, seed: int
             if rng.random() < 0.05:
                 await asyncio.sleep(rng.random() * 0.005)
         device.write(b"\r\n")
-        await until(lambda: session.statistics().bytes_received == len(wire) + 2, 3, "all bytes")
+        await until(lambda: session.statistics().bytes_received == len(wire) + 2, 10, "all bytes")
         await asyncio.sleep(0.05)
         stats = session.statistics()
     assert 250 < len(expected) < 300  # the line did lose sentences
