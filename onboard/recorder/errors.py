@@ -1,0 +1,28 @@
+"""Errors raised by the recorder and the ``riverine logs`` commands.
+
+``exit_code`` 2 means bad input (a file that is not an MCAP log, an unknown run),
+1 a failure at run time (the disk). The ``riverine`` dispatcher prints the
+message and exits with the code. (Kept local to the recorder so that it has no
+dependency on the daemon; re-parent under ``onboard.errors.OnboardError`` when
+both are on main.)
+"""
+
+from __future__ import annotations
+
+
+class RecorderError(Exception):
+    """Root of every error the recorder raises on purpose."""
+
+    exit_code = 1
+
+
+class LogFileError(RecorderError):
+    """A file given on the command line is missing, unreadable or not an MCAP log."""
+
+    exit_code = 2
+
+
+class RunNotFoundError(RecorderError):
+    """No log file matches the run the user named."""
+
+    exit_code = 2

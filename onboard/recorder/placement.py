@@ -1,0 +1,212 @@
+"""Placing soundings: the boat's position at the time of each sounding.
+
+A sounding happened at its receipt time minus the sounder's latency. Its position
+is interpolated linearly (in latitude/longitude: over a fifth of a second the
+error of that is far below a millimetre) between the two position fixes that
+bracket that time, with each fix timed by the autopilot's clock
+(``time_boot_ms`` mapped onto the Pi's monotonic clock, see ``BootClock``), not by
+when its message happened to arrive. "Latest fix" tagging, by comparison, is late
+by the fix's age plus the link's delay: tens of centimetres at survey speeds.
+
+A sounding whose later fix has not arrived yet waits for it, at most
+``max_wait_s`` of receipt time; then it is placed by extrapolating the last two
+fixes (flag ``extrapolated``, if the gap is at most ``max_extrapolation_s``) or
+left without a position (``no_position``). A bracket wider than
+``wide_bracket_s`` is used but flagged ``wide_bracket``.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+from onboard.recorder.inputs import DepthReading
+
+
+@dataclass(frozen=True, slots=True)
+class PlacementSettings:
+    wide_bracket_s: float = 0.5
+    max_wait_s: float = 0.5
+    max_extrapolation_s: float = 1.0
+    stale_link_s: float = 2.0
+    min_depth_m: float = 0.1
+    max_depth_m: float = 200.0
+    transducer_draft_m: float | None = None  # used when a reading has no offset
+    max_pending: int = 256
+    fix_history: int = 512
+
+
+@dataclass(frozen=True, slots=True)
+class Placement:
+    """Where and how well one sounding was placed."""
+
+    reading: DepthReading
+    t_sounding_mono_ns: int
+    latitude: float | None
+    longitude: float | None
+    position_age_s: float | None
+    bracket_s: float | None
+    depth_m: float | None
+    raw_depth_m: float | None
+    offset_m: float | None
+    flags: tuple[str, ...] = field(default=())
+
+    @property
+    def valid(self) -> bool:
+        return (
+            self.depth_m is not None
+            and self.latitude is not None
+            and not {"out_of_range", "no_position", "stale_link"} & set(self.flags)
+        )
+
+
+class Placer:
+    """Holds recent fixes and soundings that wait for their later fix."""
+
+    def __init__(self, settings: PlacementSettings | None = None) -> None:
+        self.s = settings or PlacementSettings()
+        self._t: list[int] = []  # fix times, monotonic ns, increasing
+        self._lat: list[float] = []
+        self._lon: list[float] = []
+        self._last_fix_receipt_ns: int | None = None
+        self._pending: deque[DepthReading] = deque()
+        self.link_lost = False
+        self.pending_overflow = 0
+
+    # ------------------------------------------------------------------ fixes
+
+    def add_fix(self, t_fix_mono_ns: int, lat: float, lon: float, t_receipt_ns: int) -> list[Placement]:
+        """Add a fix; returns the soundings it completes."""
+        self._last_fix_receipt_ns = t_receipt_ns
+        if self._t and t_fix_mono_ns <= self._t[-1]:
+            if t_fix_mono_ns == self._t[-1]:
+                return []  # a repeated fix
+            # Out of order (rare): insert in place.
+            i = bisect.bisect_left(self._t, t_fix_mono_ns)
+            self._t.insert(i, t_fix_mono_ns)
+            self._lat.insert(i, lat)
+            self._lon.insert(i, lon)
+        else:
+            self._t.append(t_fix_mono_ns)
+            self._lat.append(lat)
+            self._lon.append(lon)
+        if len(self._t) > 2 * self.s.fix_history:
+            cut = len(self._t) - self.s.fix_history
+            del self._t[:cut], self._lat[:cut], self._lon[:cut]
+        done: list[Placement] = []
+        while self._pending and self._pending[0].t_sounding_mono_ns <= self._t[-1]:
+            done.append(self.place(self._pending.popleft()))
+        return done
+
+    # -------------------------------------------------------------- soundings
+
+    def add_depth(self, reading: DepthReading) -> list[Placement]:
+        """Add a sounding; returns it placed if its bracket is already complete."""
+        if self._t and reading.t_sounding_mono_ns <= self._t[-1] and not self._pending:
+            return [self.place(reading)]
+        self._pending.append(reading)
+        out: list[Placement] = []
+        while len(self._pending) > self.s.max_pending:
+            self.pending_overflow += 1
+            out.append(self.place(self._pending.popleft()))
+        return out
+
+    def poll(self, now_mono_ns: int) -> list[Placement]:
+        """Soundings that waited ``max_wait_s`` are placed with what there is."""
+        limit = now_mono_ns - int(self.s.max_wait_s * 1e9)
+        out: list[Placement] = []
+        while self._pending and self._pending[0].t_mono_ns <= limit:
+            out.append(self.place(self._pending.popleft()))
+        return out
+
+    def drain(self) -> list[Placement]:
+        """Everything still waiting (the file is closing)."""
+        out = [self.place(r) for r in self._pending]
+        self._pending.clear()
+        return out
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    # ---------------------------------------------------------------- placing
+
+    def position_at(
+        self, ts: int
+    ) -> tuple[float | None, float | None, float | None, float | None, list[str]]:
+        """(lat, lon, age_s, bracket_s, flags) at monotonic time ``ts``."""
+        t = self._t
+        n = len(t)
+        if n == 0:
+            return None, None, None, None, ["no_position"]
+        i = bisect.bisect_right(t, ts)  # t[i-1] <= ts < t[i]
+        if i == n and ts == t[-1] and n >= 2:
+            i = n - 1
+        if 1 <= i < n:
+            a, b, flags = i - 1, i, []
+            bracket: float | None = (t[b] - t[a]) / 1e9
+            if bracket is not None and bracket > self.s.wide_bracket_s:
+                flags.append("wide_bracket")
+            ref = a
+        else:
+            max_x = int(self.s.max_extrapolation_s * 1e9)
+            if n == 1:
+                if abs(ts - t[0]) <= max_x // 5:  # one fix, very close: use it as it is
+                    return self._lat[0], self._lon[0], (ts - t[0]) / 1e9, None, ["extrapolated"]
+                return None, None, None, None, ["no_position"]
+            a, b = (n - 2, n - 1) if i == n else (0, 1)
+            ref = b if i == n else a
+            if abs(ts - t[ref]) > max_x:
+                return None, None, None, None, ["no_position"]
+            bracket, flags = None, ["extrapolated"]
+        frac = (ts - t[a]) / (t[b] - t[a])
+        lat = self._lat[a] + frac * (self._lat[b] - self._lat[a])
+        lon = self._lon[a] + frac * _dlon(self._lon[a], self._lon[b])
+        return lat, _wrap(lon), (ts - t[ref]) / 1e9, bracket, flags
+
+    def place(self, r: DepthReading) -> Placement:
+        ts = r.t_sounding_mono_ns
+        lat, lon, age, bracket, flags = self.position_at(ts)
+        offset = r.offset_m if r.offset_m is not None else self.s.transducer_draft_m
+        raw = r.raw_depth_m
+        depth: float | None
+        if r.depth_below_surface_m is not None:
+            depth = r.depth_below_surface_m
+            if raw is None and offset is not None:
+                raw = r.depth_below_surface_m - offset
+        else:
+            depth = raw + offset if raw is not None and offset is not None else None
+        if depth is not None and not (
+            math.isfinite(depth) and self.s.min_depth_m <= depth <= self.s.max_depth_m
+        ):
+            flags.append("out_of_range")
+        last = self._last_fix_receipt_ns
+        if self.link_lost or (
+            last is not None and r.t_mono_ns - last > int(self.s.stale_link_s * 1e9)
+        ):
+            flags.append("stale_link")
+        return Placement(
+            reading=r, t_sounding_mono_ns=ts, latitude=lat, longitude=lon,
+            position_age_s=age, bracket_s=bracket, depth_m=depth, raw_depth_m=raw,
+            offset_m=offset, flags=tuple(dict.fromkeys(flags)),
+        )
+
+    def latest_fix_before(self, t_mono_ns: int) -> tuple[float, float] | None:
+        """The newest fix timed at or before ``t_mono_ns`` ("latest fix" tagging)."""
+        i = bisect.bisect_right(self._t, t_mono_ns)
+        return None if i == 0 else (self._lat[i - 1], self._lon[i - 1])
+
+
+def _dlon(a: float, b: float) -> float:
+    d = b - a
+    if d > 180.0:
+        d -= 360.0
+    elif d < -180.0:
+        d += 360.0
+    return d
+
+
+def _wrap(lon: float) -> float:
+    return (lon + 180.0) % 360.0 - 180.0 if not -180.0 <= lon <= 180.0 else lon

@@ -1,0 +1,563 @@
+"""The recorder: everything the daemon sees, synchronised, into MCAP files.
+
+Synchronous and non-blocking except for ``fsync`` (which ``run()`` moves to a
+worker thread): the daemon calls ``record_*`` from its event loop as data arrive
+and ``tick()`` (or awaits ``run()``) every ~50 ms. No ``record_*`` call and no
+tick ever raises: a full disk or a write error stops the recording cleanly,
+raises a ``disk_full`` event through ``on_event`` and leaves the mission alone.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import errno
+import json
+import logging
+import math
+import os
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from onboard import __version__
+from onboard.recorder import schemas
+from onboard.recorder.clock import BootClock, Clock, ClockPolicy, SystemClock, TimeBase
+from onboard.recorder.inputs import (
+    DepthReading,
+    GpsTime,
+    LogLine,
+    MissionEvent,
+    MissionEventKind,
+    PositionFix,
+    SidescanStatus,
+    VehicleState,
+)
+from onboard.recorder.placement import Placement, PlacementSettings, Placer
+from onboard.recorder.sink import Sink
+
+log = logging.getLogger(__name__)
+
+RecorderState = Literal["idle", "recording", "stopped"]
+_RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9-]{0,63}")
+MiB = 1024 * 1024
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderSettings:
+    """What the recorder needs; the daemon builds it from its configuration."""
+
+    logs_dir: Path
+    boat_id: str = "riverine"
+    software: str = f"riverine {__version__}"
+    config_json: str = "{}"  # the daemon's configuration, recorded in the metadata
+    flush_interval_s: float = 1.0  # data older than this is on disk (fsynced)
+    chunk_size_bytes: int = 256 * 1024  # upper bound; chunks close at each flush anyway
+    compression: Literal["zstd", "lz4", "none"] = "zstd"
+    split_bytes: int = 512 * MiB
+    split_s: float = 3600.0
+    min_free_bytes: int = 200 * MiB  # stop writing below this much free space
+    record_idle: bool = False  # also record between missions, into "<stamp>_idle.mcap"
+    clock_policy: ClockPolicy = "auto"
+    clock_split_threshold_s: float = 2.0
+    state_interval_s: float = 1.0
+    track_interval_s: float = 5.0
+    track_max_points: int = 2000
+    track_min_step_m: float = 0.5
+    placement: PlacementSettings = field(default_factory=PlacementSettings)
+
+
+@dataclass(slots=True)
+class _Track:
+    points: list[tuple[float, float]] = field(default_factory=list)
+    last_emit_ns: int | None = None
+    dirty: bool = False
+
+
+class Recorder:
+    """Writes one MCAP file per mission run (split into parts), optionally an idle file."""
+
+    def __init__(
+        self,
+        settings: RecorderSettings,
+        clock: Clock | None = None,
+        on_event: Callable[[MissionEvent], None] | None = None,
+        free_bytes: Callable[[Path], int] | None = None,
+    ) -> None:
+        self.settings = settings
+        self.clock: Clock = clock or SystemClock()
+        self.on_event = on_event
+        self._free_bytes = free_bytes or _statvfs_free
+        self.timebase = TimeBase(settings.clock_policy, settings.clock_split_threshold_s)
+        self.boot_clock = BootClock()
+        self.placer = Placer(settings.placement)
+        self.state: RecorderState = "idle"
+        self.stop_reason = ""
+        self._sink: Sink | None = None
+        self._run_id: str | None = None
+        self._run_stamp = ""
+        self._part = 1
+        self._plan: bytes | None = None
+        self._opened_mono_ns = 0
+        self._track = _Track()
+        self._last_state: VehicleState | None = None
+        self._last_state_written_ns: int | None = None
+        self._state_unwritten = False
+        self.dropped = 0  # messages received while not writing
+        self.files: list[Path] = []  # every file this recorder opened
+
+    # ------------------------------------------------------------ life cycle
+
+    def start(self) -> list[Any]:
+        """Create the logs directory and recover any file left unfinished by a crash."""
+        from onboard.recorder.recover import recover_unfinished
+
+        self.settings.logs_dir.mkdir(parents=True, exist_ok=True)
+        reports = recover_unfinished(self.settings.logs_dir)
+        for rep in reports:
+            log.warning("recovered unfinished log %s: %s", rep.path.name, rep.summary())
+        self._observe_now()
+        if self.settings.record_idle:
+            self._open("idle", None)
+        return reports
+
+    def start_run(self, run_id: str, plan: bytes | None = None) -> Path | None:
+        """Close the idle file (if any) and open the mission run's first file."""
+        if not _RUN_ID.fullmatch(run_id):
+            raise ValueError(f"run id {run_id!r}: expected letters, digits and '-' (<= 64)")
+        self._observe_now()
+        self._close_current(drain=True)
+        if self.state == "stopped":
+            self.state = "idle"  # try again: the disk may have been cleared
+        self._open(run_id, plan)
+        return self._sink.path if self._sink else None
+
+    def end_run(self) -> None:
+        """Close the run's file; reopen the idle file if configured."""
+        self._observe_now()
+        self._close_current(drain=True)
+        if self.state != "stopped":
+            self.state = "idle"
+            if self.settings.record_idle:
+                self._open("idle", None)
+
+    def close(self) -> None:
+        self._close_current(drain=True)
+        if self.state != "stopped":
+            self.state = "idle"
+
+    @property
+    def path(self) -> Path | None:
+        return self._sink.path if self._sink else None
+
+    @property
+    def run_id(self) -> str | None:
+        return self._run_id
+
+    def status(self) -> dict[str, Any]:
+        sink = self._sink
+        return {
+            "state": self.state,
+            "stop_reason": self.stop_reason,
+            "file": str(sink.path) if sink else None,
+            "bytes": sink.bytes_written if sink else 0,
+            "messages": sink.messages if sink else 0,
+            "clock_source": self.timebase.source,
+            "pending_soundings": self.placer.pending,
+            "dropped": self.dropped,
+        }
+
+    # --------------------------------------------------------------- inputs
+
+    def record_fix(self, fix: PositionFix) -> None:
+        self._observe(fix.t_utc_ns, fix.t_mono_ns)
+        t_fix = fix.t_mono_ns
+        if fix.time_boot_ms is not None:
+            self.boot_clock.observe(fix.time_boot_ms, fix.t_mono_ns)
+            mapped = self.boot_clock.to_mono_ns(fix.time_boot_ms)
+            if mapped is not None:
+                t_fix = mapped
+        placed = self.placer.add_fix(t_fix, fix.latitude_deg, fix.longitude_deg, fix.t_mono_ns)
+        if self._sink is not None:
+            msg: dict[str, Any] = {
+                "timestamp": schemas.time_field(self.timebase.utc_ns(t_fix)),
+                "frame_id": "wgs84",
+                "latitude": fix.latitude_deg,
+                "longitude": fix.longitude_deg,
+                "altitude": fix.altitude_m,
+                "position_covariance": [0.0] * 9,
+                "position_covariance_type": 0,
+                "t_mono_ns": fix.t_mono_ns,
+                "time_boot_ms": fix.time_boot_ms,
+                "t_fix_mono_ns": t_fix,
+            }
+            self._write("/gps/fix", fix.t_mono_ns, msg)
+            self._track_add(fix.latitude_deg, fix.longitude_deg)
+        else:
+            self.dropped += 1
+        self._write_placements(placed)
+
+    def record_gps_time(self, gt: GpsTime) -> None:
+        self.boot_clock.observe(gt.time_boot_ms, gt.t_mono_ns)
+        mapped = self.boot_clock.to_mono_ns(gt.time_boot_ms)
+        if gt.time_unix_usec > 0:
+            self.timebase.observe_gps(gt.time_unix_usec * 1000, mapped if mapped else gt.t_mono_ns)
+        self._observe(gt.t_utc_ns, gt.t_mono_ns)
+
+    def record_depth(self, reading: DepthReading) -> None:
+        self._observe(reading.t_utc_ns, reading.t_mono_ns)
+        self._write_placements(self.placer.add_depth(reading))
+
+    def record_sidescan(self, st: SidescanStatus) -> None:
+        self._observe(st.t_utc_ns, st.t_mono_ns)
+        self._write("/sidescan/status", st.t_mono_ns, {
+            "timestamp": schemas.time_field(self.timebase.utc_ns(st.t_mono_ns)),
+            "t_mono_ns": st.t_mono_ns,
+            "recording": st.recording,
+            "ping_hz": _finite(st.ping_hz),
+            "range_m": _finite(st.range_m),
+            "file": st.file,
+            "errors": st.errors,
+            "error_names": st.error_names,
+            "sentence": st.sentence,
+        })
+
+    def record_vehicle_state(self, vs: VehicleState) -> None:
+        self._observe(vs.t_utc_ns, vs.t_mono_ns)
+        changed = not vs.same_as(self._last_state)
+        self._last_state = vs
+        self._state_unwritten = True
+        due = (
+            self._last_state_written_ns is None
+            or vs.t_mono_ns - self._last_state_written_ns >= int(self.settings.state_interval_s * 1e9)
+        )
+        if changed or due:
+            self._write_state(vs)
+
+    def record_event(self, ev: MissionEvent) -> None:
+        self._observe(ev.t_utc_ns, ev.t_mono_ns)
+        if ev.kind == "link_lost":
+            self.placer.link_lost = True
+        elif ev.kind == "link_regained":
+            self.placer.link_lost = False
+        self._write("/mission/events", ev.t_mono_ns, {
+            "timestamp": schemas.time_field(self.timebase.utc_ns(ev.t_mono_ns)),
+            "t_mono_ns": ev.t_mono_ns,
+            "kind": ev.kind,
+            "item": ev.item,
+            "detail": ev.detail,
+        })
+
+    def record_log(self, line: LogLine) -> None:
+        self._observe(line.t_utc_ns, line.t_mono_ns)
+        self._write("/log", line.t_mono_ns, {
+            "timestamp": schemas.time_field(self.timebase.utc_ns(line.t_mono_ns)),
+            "level": schemas.foxglove_log_level(line.level),
+            "message": line.message,
+            "name": line.name,
+            "file": line.file,
+            "line": max(0, line.line),
+            "t_mono_ns": line.t_mono_ns,
+        })
+
+    # ----------------------------------------------------------------- tick
+
+    def tick(self, now_mono_ns: int | None = None, fsync: bool = True) -> int | None:
+        """Periodic work. With ``fsync=False`` a due flush returns an fd to fsync and close."""
+        now = self.clock.monotonic_ns() if now_mono_ns is None else now_mono_ns
+        self._observe_now(now)
+        self._write_placements(self.placer.poll(now))
+        if self._sink is None:
+            return None
+        if (
+            self._state_unwritten
+            and self._last_state is not None
+            and self._last_state_written_ns is not None
+            and now - self._last_state_written_ns >= int(self.settings.state_interval_s * 1e9)
+        ):
+            self._write_state(self._last_state, now)
+        self._track_emit(now)
+        sink = self._sink
+        if sink is None:
+            return None
+        if (
+            sink.bytes_written >= self.settings.split_bytes
+            or now - self._opened_mono_ns >= int(self.settings.split_s * 1e9)
+        ):
+            self._split("size" if sink.bytes_written >= self.settings.split_bytes else "time")
+            return None
+        if not sink.sync_due(now):
+            return None
+        try:
+            if fsync:
+                sink.flush(fsync=True)
+                fd = None
+            else:
+                fd = sink.flush_no_fsync()
+        except OSError as err:
+            self._fail(err)
+            return None
+        self._disk_guard()
+        return fd
+
+    async def run(self, period_s: float = 0.05) -> None:
+        """Tick forever; fsync happens in a worker thread so the loop never blocks on it."""
+        while True:
+            fd = self.tick(fsync=False)
+            if fd is not None:
+                try:
+                    await asyncio.to_thread(_fsync_close, fd)
+                except OSError as err:
+                    self._fail(err)
+            await asyncio.sleep(period_s)
+
+    # -------------------------------------------------------------- internals
+
+    def _observe_now(self, now: int | None = None) -> None:
+        mono = self.clock.monotonic_ns() if now is None else now
+        self._observe(self.clock.time_ns() + (mono - self.clock.monotonic_ns()), mono)
+
+    def _observe(self, utc_ns: int, mono_ns: int) -> None:
+        self.timebase.observe_system(utc_ns, mono_ns, self.clock.synchronised())
+        for c in self.timebase.take_changes():
+            what = "step back: new file part" if c.split else f"source {c.source}"
+            self._event("clock", f"{what}, step {c.step_ns / 1e9:+.3f} s", c.t_mono_ns)
+        if self.timebase.needs_split and self._sink is not None:
+            self._split("clock")
+
+    def _event(self, kind: MissionEventKind, detail: str, mono_ns: int | None = None) -> None:
+        mono = self.clock.monotonic_ns() if mono_ns is None else mono_ns
+        ev = MissionEvent(t_mono_ns=mono, t_utc_ns=self.clock.time_ns(), kind=kind, detail=detail)
+        if self._sink is not None:
+            self._write("/mission/events", mono, {
+                "timestamp": schemas.time_field(self.timebase.utc_ns(mono)),
+                "t_mono_ns": mono, "kind": kind, "item": None, "detail": detail,
+            })
+        if self.on_event is not None:
+            try:
+                self.on_event(ev)
+            except Exception:  # a broken callback must not stop the recording
+                log.exception("recorder event callback failed for %s", kind)
+
+    def _write(self, topic: str, mono_ns: int, msg: dict[str, Any]) -> None:
+        sink = self._sink
+        if sink is None:
+            self.dropped += 1
+            return
+        try:
+            sink.write(topic, self.timebase.utc_ns(mono_ns), msg, mono_ns)
+        except OSError as err:
+            self._fail(err)
+        except ValueError as err:  # not JSON-serialisable (NaN): a bug upstream, keep going
+            log.error("recorder: dropped a %s message: %s", topic, err)
+
+    def _write_state(self, vs: VehicleState, now: int | None = None) -> None:
+        self._last_state_written_ns = vs.t_mono_ns if now is None else now
+        self._state_unwritten = False
+        self._write("/vehicle/state", vs.t_mono_ns, {
+            "timestamp": schemas.time_field(self.timebase.utc_ns(vs.t_mono_ns)),
+            "t_mono_ns": vs.t_mono_ns,
+            "mode": vs.mode,
+            "armed": vs.armed,
+            "battery_voltage_v": _finite(vs.battery_voltage_v),
+            "battery_remaining_pct": _finite(vs.battery_remaining_pct),
+            "fix_type": vs.fix_type,
+            "satellites": vs.satellites,
+            "hdop": _finite(vs.hdop),
+            "link_ok": vs.link_ok,
+        })
+
+    def _write_placements(self, placed: list[Placement]) -> None:
+        for p in placed:
+            r = p.reading
+            self._write("/depth", r.t_mono_ns, {
+                "timestamp": schemas.time_field(self.timebase.utc_ns(p.t_sounding_mono_ns)),
+                "t_mono_ns": r.t_mono_ns,
+                "t_sounding_mono_ns": p.t_sounding_mono_ns,
+                "depth_m": _finite(p.depth_m),
+                "raw_depth_m": _finite(p.raw_depth_m),
+                "offset_m": _finite(p.offset_m),
+                "temperature_c": _finite(r.temperature_c),
+                "sentence": r.sentence,
+                "talker": r.talker,
+                "source": r.source,
+                "latitude": p.latitude,
+                "longitude": p.longitude,
+                "position_age_s": p.position_age_s,
+                "bracket_s": p.bracket_s,
+                "flags": list(p.flags),
+                "valid": p.valid,
+            })
+
+    # ---------------------------------------------------------------- track
+
+    def _track_add(self, lat: float, lon: float) -> None:
+        pts = self._track.points
+        if pts:
+            plat, plon = pts[-1]
+            dy = (lat - plat) * 111_320.0
+            dx = (lon - plon) * 111_320.0 * math.cos(math.radians(lat))
+            if dx * dx + dy * dy < self.settings.track_min_step_m**2:
+                return
+        pts.append((lat, lon))
+        self._track.dirty = True
+        if len(pts) > self.settings.track_max_points:
+            # Halve the resolution, keep the newest point: the Map panel needs the shape.
+            self._track.points = pts[:-1:2] + [pts[-1]]
+
+    def _track_emit(self, now: int) -> None:
+        tr = self._track
+        if not tr.dirty or len(tr.points) < 2:
+            return
+        if tr.last_emit_ns is not None and now - tr.last_emit_ns < int(self.settings.track_interval_s * 1e9):
+            return
+        tr.last_emit_ns = now
+        tr.dirty = False
+        geo = {
+            "type": "Feature",
+            "properties": {"name": "track", "run": self._run_id},
+            "geometry": {"type": "LineString", "coordinates": [[lon, lat] for lat, lon in tr.points]},
+        }
+        self._write("/track", now, {"geojson": json.dumps(geo, separators=(",", ":")), "t_mono_ns": now})
+
+    # ---------------------------------------------------------------- files
+
+    def _file_name(self) -> str:
+        part = "" if self._part == 1 else f"_part{self._part:02d}"
+        return f"{self._run_stamp}_{self._run_id}{part}.mcap"
+
+    def _open(self, run_id: str, plan: bytes | None) -> None:
+        now = self.clock.monotonic_ns()
+        self._run_id = run_id
+        self._plan = plan
+        self._part = 1
+        self._run_stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(self.timebase.utc_ns(now) / 1e9))
+        self._open_part()
+
+    def _open_part(self) -> None:
+        now = self.clock.monotonic_ns()
+        if not self._space_ok():
+            return
+        self.timebase.start_new_file(now)
+        path = self.settings.logs_dir / self._file_name()
+        while path.exists():  # same second, same run id: never overwrite
+            self._part += 1
+            path = self.settings.logs_dir / self._file_name()
+        try:
+            sink = Sink(
+                path,
+                flush_interval_s=self.settings.flush_interval_s,
+                chunk_size=self.settings.chunk_size_bytes,
+                compression=self.settings.compression,
+                library=self.settings.software,
+            )
+            sink.add_metadata("riverine", {
+                "format_version": "1",
+                "software": self.settings.software,
+                "boat_id": self.settings.boat_id,
+                "run_id": self._run_id or "",
+                "part": str(self._part),
+                "config": self.settings.config_json,
+                "clock_source": self.timebase.source,
+                "clock_policy": self.settings.clock_policy,
+                "flush_interval_s": repr(self.settings.flush_interval_s),
+            })
+            if self._plan is not None:
+                sink.add_attachment("plan.plan", "application/json", self._plan, self.timebase.utc_ns(now))
+            sink.flush(fsync=True)
+        except OSError as err:
+            self._fail(err)
+            return
+        self._sink = sink
+        self._opened_mono_ns = now
+        self._track = _Track()
+        self._last_state_written_ns = None
+        self.files.append(path)
+        self.state = "recording"
+        self._event("recorder", f"open {path.name}")
+        if self._last_state is not None:
+            self._write_state(self._last_state, now)
+
+    def _split(self, reason: str) -> None:
+        self._event("recorder", f"split ({reason})")
+        self._close_current(drain=False)
+        if self.state == "stopped":
+            return
+        self._part += 1
+        self._open_part()
+
+    def _close_current(self, drain: bool) -> None:
+        if drain:
+            self._write_placements(self.placer.drain())
+        sink = self._sink
+        if sink is None:
+            return
+        self._track.last_emit_ns = None
+        self._track_emit(self.clock.monotonic_ns())
+        self._event("recorder", f"close {sink.path.name}")
+        self._sink = None
+        try:
+            sink.add_metadata("riverine.clock", {
+                "sources_used": ",".join(sorted(self.timebase.sources_used)),
+                "clock_source": self.timebase.source,
+            })
+            sink.close()
+        except OSError as err:
+            sink.abandon()
+            self._fail(err)
+
+    def _space_ok(self) -> bool:
+        try:
+            free = self._free_bytes(self.settings.logs_dir)
+        except OSError:
+            return True
+        if free >= self.settings.min_free_bytes:
+            return True
+        self._stop(f"disk nearly full: {free // MiB} MiB free, "
+                   f"minimum {self.settings.min_free_bytes // MiB} MiB")
+        return False
+
+    def _disk_guard(self) -> None:
+        self._space_ok()
+
+    def _stop(self, reason: str) -> None:
+        """Stop writing cleanly: event into the file, summary written, file closed."""
+        self.stop_reason = reason
+        log.error("recorder stopped: %s", reason)
+        self._event("disk_full", reason)
+        sink, self._sink = self._sink, None
+        self.state = "stopped"
+        if sink is not None:
+            try:
+                sink.close()
+            except OSError:
+                sink.abandon()
+
+    def _fail(self, err: OSError) -> None:
+        """A write failed: keep what is on disk (``recover`` rebuilds it), raise the event."""
+        sink, self._sink = self._sink, None
+        if sink is not None:
+            sink.abandon()
+        self.state = "stopped"
+        full = err.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
+        self.stop_reason = f"{'disk full' if full else 'write error'}: {err}"
+        log.error("recorder stopped: %s", self.stop_reason)
+        self._event("disk_full" if full else "recorder", self.stop_reason)
+
+
+def _finite(x: float | None) -> float | None:
+    return x if x is not None and math.isfinite(x) else None
+
+
+def _statvfs_free(path: Path) -> int:
+    st = os.statvfs(path)
+    return st.f_bavail * st.f_frsize
+
+
+def _fsync_close(fd: int) -> None:
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

@@ -1,0 +1,238 @@
+"""Topics and JSON schemas of the Riverine MCAP log (docs/contracts.md).
+
+Foxglove's well-known schemas are given under Foxglove's names with the fields
+Foxglove's panels read; Riverine adds ``t_mono_ns`` to every message (an extra
+property, which Foxglove ignores). Riverine's own schemas list every field as
+required: a field that is unknown is ``null``, never absent.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from onboard.recorder.inputs import MISSION_EVENT_KINDS
+
+MESSAGE_ENCODING = "json"
+SCHEMA_ENCODING = "jsonschema"
+PROFILE = ""
+
+_TIME: dict[str, Any] = {
+    "type": "object",
+    "title": "time",
+    "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999},
+    },
+    "required": ["sec", "nsec"],
+}
+_MONO: dict[str, Any] = {
+    "type": "integer",
+    "description": "the Pi's monotonic receipt time, ns (CLOCK_MONOTONIC)",
+}
+_NUM_OR_NULL: dict[str, Any] = {"type": ["number", "null"]}
+_INT_OR_NULL: dict[str, Any] = {"type": ["integer", "null"]}
+
+
+def _enum(title: str, names: list[str]) -> dict[str, Any]:
+    return {
+        "title": title,
+        "oneOf": [{"title": name, "const": value} for value, name in enumerate(names)],
+    }
+
+
+LOCATION_FIX: dict[str, Any] = {
+    "title": "foxglove.LocationFix",
+    "description": "A navigation satellite fix for any Global Navigation Satellite System",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "frame_id": {"type": "string"},
+        "latitude": {"type": "number", "description": "degrees"},
+        "longitude": {"type": "number", "description": "degrees"},
+        "altitude": {"type": "number", "description": "metres"},
+        "position_covariance": {
+            "type": "array", "items": {"type": "number"}, "minItems": 9, "maxItems": 9,
+        },
+        "position_covariance_type": _enum(
+            "foxglove.PositionCovarianceType",
+            ["UNKNOWN", "APPROXIMATED", "DIAGONAL_KNOWN", "KNOWN"],
+        ),
+        "t_mono_ns": _MONO,
+        "time_boot_ms": {**_INT_OR_NULL, "description": "the autopilot's time_boot_ms"},
+        "t_fix_mono_ns": {
+            "type": "integer",
+            "description": "the fix's time on the Pi's monotonic clock (from time_boot_ms)",
+        },
+    },
+    "required": [
+        "timestamp", "frame_id", "latitude", "longitude", "altitude",
+        "position_covariance", "position_covariance_type",
+    ],
+}
+
+LOG: dict[str, Any] = {
+    "title": "foxglove.Log",
+    "description": "A log message",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "level": _enum("foxglove.LogLevel", ["UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"]),
+        "message": {"type": "string"},
+        "name": {"type": "string"},
+        "file": {"type": "string"},
+        "line": {"type": "integer", "minimum": 0},
+        "t_mono_ns": _MONO,
+    },
+    "required": ["timestamp", "level", "message", "name", "file", "line"],
+}
+
+GEOJSON: dict[str, Any] = {
+    "title": "foxglove.GeoJSON",
+    "description": "GeoJSON data for annotating maps",
+    "type": "object",
+    "properties": {
+        "geojson": {"type": "string", "description": "GeoJSON data encoded as a UTF-8 string"},
+        "t_mono_ns": _MONO,
+    },
+    "required": ["geojson"],
+}
+
+DEPTH_FLAGS = ["out_of_range", "wide_bracket", "extrapolated", "no_position", "stale_link"]
+
+DEPTH_SAMPLE: dict[str, Any] = {
+    "title": "riverine.DepthSample",
+    "description": "One sounding, placed at the boat's position at the sounding's time",
+    "type": "object",
+    "properties": {
+        "timestamp": {**_TIME, "description": "the sounding's UTC time"},
+        "t_mono_ns": _MONO,
+        "t_sounding_mono_ns": {
+            "type": "integer",
+            "description": "receipt time minus the sounder's latency, monotonic ns",
+        },
+        "depth_m": {**_NUM_OR_NULL, "description": "below the water surface"},
+        "raw_depth_m": {**_NUM_OR_NULL, "description": "below the transducer"},
+        "offset_m": {**_NUM_OR_NULL, "description": "transducer depth below the surface"},
+        "temperature_c": _NUM_OR_NULL,
+        "sentence": {"type": "string", "description": "the raw NMEA sentence"},
+        "talker": {"type": "string"},
+        "source": {"enum": ["DPT", "DBT", "DBS"]},
+        "latitude": {**_NUM_OR_NULL, "description": "degrees, at the sounding's time"},
+        "longitude": {**_NUM_OR_NULL, "description": "degrees, at the sounding's time"},
+        "position_age_s": {
+            **_NUM_OR_NULL,
+            "description": "sounding time minus the time of the earlier fix used",
+        },
+        "bracket_s": {**_NUM_OR_NULL, "description": "time between the bracketing fixes"},
+        "flags": {"type": "array", "items": {"enum": DEPTH_FLAGS}, "uniqueItems": True},
+        "valid": {"type": "boolean", "description": "usable for the depth map"},
+    },
+    "required": [
+        "timestamp", "t_mono_ns", "t_sounding_mono_ns", "depth_m", "raw_depth_m", "offset_m",
+        "temperature_c", "sentence", "talker", "source", "latitude", "longitude",
+        "position_age_s", "bracket_s", "flags", "valid",
+    ],
+}
+
+SIDESCAN_STATUS: dict[str, Any] = {
+    "title": "riverine.SidescanStatus",
+    "description": "One side-scan sonar status sentence",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "t_mono_ns": _MONO,
+        "recording": {"type": "boolean"},
+        "ping_hz": _NUM_OR_NULL,
+        "range_m": {**_NUM_OR_NULL, "description": "range per side"},
+        "file": {"type": "string", "description": "current recording file, empty if none"},
+        "errors": {"type": "integer", "minimum": 0, "description": "error bitmask"},
+        "error_names": {"type": "array", "items": {"type": "string"}},
+        "sentence": {"type": "string"},
+    },
+    "required": [
+        "timestamp", "t_mono_ns", "recording", "ping_hz", "range_m", "file", "errors",
+        "error_names", "sentence",
+    ],
+}
+
+VEHICLE_STATE: dict[str, Any] = {
+    "title": "riverine.VehicleState",
+    "description": "The autopilot's state: 1 Hz and on change",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "t_mono_ns": _MONO,
+        "mode": {"type": "string"},
+        "armed": {"type": "boolean"},
+        "battery_voltage_v": _NUM_OR_NULL,
+        "battery_remaining_pct": _NUM_OR_NULL,
+        "fix_type": _INT_OR_NULL,
+        "satellites": _INT_OR_NULL,
+        "hdop": _NUM_OR_NULL,
+        "link_ok": {"type": "boolean"},
+    },
+    "required": [
+        "timestamp", "t_mono_ns", "mode", "armed", "battery_voltage_v",
+        "battery_remaining_pct", "fix_type", "satellites", "hdop", "link_ok",
+    ],
+}
+
+
+def _mission_event(kinds: tuple[str, ...]) -> dict[str, Any]:
+    return {
+        "title": "riverine.MissionEvent",
+        "description": "Something that happened to the mission, the links or the recorder",
+        "type": "object",
+        "properties": {
+            "timestamp": _TIME,
+            "t_mono_ns": _MONO,
+            "kind": {"enum": list(kinds)},
+            "item": {**_INT_OR_NULL, "description": "mission item index, if any"},
+            "detail": {"type": "string"},
+        },
+        "required": ["timestamp", "t_mono_ns", "kind", "item", "detail"],
+    }
+
+
+MISSION_EVENT: dict[str, Any] = _mission_event(MISSION_EVENT_KINDS)
+
+#: topic -> JSON schema, in the order channels are registered.
+TOPICS: dict[str, dict[str, Any]] = {
+    "/gps/fix": LOCATION_FIX,
+    "/depth": DEPTH_SAMPLE,
+    "/sidescan/status": SIDESCAN_STATUS,
+    "/vehicle/state": VEHICLE_STATE,
+    "/mission/events": MISSION_EVENT,
+    "/log": LOG,
+    "/track": GEOJSON,
+}
+
+
+def schema_name(topic: str) -> str:
+    return str(TOPICS[topic]["title"])
+
+
+def schema_bytes(topic: str) -> bytes:
+    return json.dumps(TOPICS[topic], separators=(",", ":")).encode()
+
+
+def time_field(utc_ns: int) -> dict[str, int]:
+    """A Foxglove ``time`` ({sec, nsec}) from UTC nanoseconds."""
+    sec, nsec = divmod(max(utc_ns, 0), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def foxglove_log_level(python_level: int) -> int:
+    """Python logging level -> foxglove.LogLevel."""
+    if python_level >= 50:
+        return 5
+    if python_level >= 40:
+        return 4
+    if python_level >= 30:
+        return 3
+    if python_level >= 20:
+        return 2
+    if python_level >= 1:
+        return 1
+    return 0

@@ -1,0 +1,219 @@
+"""Georeferencing: soundings placed at the boat's position at the time of the sounding.
+
+A known trajectory (straight runs joined by 180-degree turns of 12 m radius) is
+sampled the way the boat samples it: GLOBAL_POSITION_INT at 5 Hz, timed by the
+autopilot's boot clock (which drifts 40 ppm against the Pi's) and delivered over
+a link with 1-21 ms of jitter and occasional 150-300 ms stalls; soundings at
+10 Hz, received a known 120 ms (+-2 ms) after the ping. GPS noise is off, so the
+error measured is timing and interpolation only. The positions logged in the
+MCAP file are compared with the truth at each sounding's time.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import statistics
+from pathlib import Path
+
+import numpy as np
+import pytest
+from recorder_helpers import T0_MONO_NS, FakeClock, read_log
+
+from missions.geo import LocalProjection
+from onboard.recorder import (
+    DepthReading,
+    PlacementSettings,
+    PositionFix,
+    Recorder,
+    RecorderSettings,
+)
+
+LAT0, LON0 = 33.80, -80.85  # the Congaree, where the paper's boat ran
+PROJ = LocalProjection(LON0, LAT0)
+LATENCY_S = 0.12
+
+
+def truth_xy(t_s: float, speed_mps: float) -> tuple[float, float]:
+    """Racetrack: 120 m straights joined by semicircles of radius 12 m."""
+    straight, radius = 120.0, 12.0
+    lap = 2 * straight + 2 * math.pi * radius
+    s = (t_s * speed_mps) % lap
+    if s < straight:
+        return s, 0.0
+    s -= straight
+    if s < math.pi * radius:
+        a = s / radius
+        return straight + radius * math.sin(a), radius - radius * math.cos(a)
+    s -= math.pi * radius
+    if s < straight:
+        return straight - s, 2 * radius
+    a = (s - straight) / radius
+    return -radius * math.sin(a), radius + radius * math.cos(a)
+
+
+def simulate(tmp_path: Path, speed_mps: float, seed: int, duration_s: float = 90.0):
+    rng = random.Random(seed)
+    clock = FakeClock()
+    rec = Recorder(
+        RecorderSettings(logs_dir=tmp_path, min_free_bytes=0, placement=PlacementSettings()),
+        clock=clock,
+    )
+    rec.start()
+    rec.start_run("sync")
+    events: list[tuple[int, str, object]] = []  # (receipt mono, kind, payload)
+    boot0_ms = 250_000
+    drift = 40e-6
+    # Fixes: 5 Hz on the autopilot's clock, delivered late by the link.
+    stall_until = -1.0
+    for k in range(int(duration_s * 5)):
+        t = k / 5.0  # true time, s since T0
+        if rng.random() < 0.02:
+            stall_until = t + rng.uniform(0.15, 0.3)
+        delay = 0.001 + rng.uniform(0, 0.02)
+        if t < stall_until:
+            delay += stall_until - t  # queued behind a stall, then delivered in a burst
+        x, y = truth_xy(t, speed_mps)
+        lon, lat = PROJ.to_wgs84(np.array([x]), np.array([y]))
+        boot_ms = boot0_ms + round(t * (1 + drift) * 1000)
+        events.append((T0_MONO_NS + round((t + delay) * 1e9), "fix", (float(lat[0]), float(lon[0]), boot_ms)))
+    truth: dict[int, tuple[float, float]] = {}
+    for k in range(int(duration_s * 10)):
+        ts = 0.05 + k / 10.0  # the ping
+        receipt = ts + LATENCY_S + rng.uniform(-0.002, 0.002)
+        truth[k] = truth_xy(ts, speed_mps)
+        events.append((T0_MONO_NS + round(receipt * 1e9), "depth", k))
+    events.sort(key=lambda e: e[0])
+    latest: tuple[float, float] | None = None
+    latest_fix_xy: dict[int, tuple[float, float]] = {}
+    next_tick = T0_MONO_NS
+    for mono, kind, payload in events:
+        while next_tick <= mono:
+            clock.advance_to(next_tick)
+            rec.tick()
+            next_tick += 50_000_000
+        clock.advance_to(mono)
+        utc = clock.time_ns()
+        if kind == "fix":
+            lat, lon, boot_ms = payload  # type: ignore[misc]
+            rec.record_fix(PositionFix(mono, utc, lat, lon, 0.0, time_boot_ms=boot_ms))
+            latest = (lat, lon)
+        else:
+            k = payload  # type: ignore[assignment]
+            rec.record_depth(DepthReading(
+                mono, utc, raw_depth_m=3.0, offset_m=0.2, source="DPT", talker="SD",
+                sentence=f"$SDDPT,3.0,0.2*00 k={k}", latency_s=LATENCY_S,
+            ))
+            if latest is not None:
+                x, y = PROJ.to_local(np.array([latest[1]]), np.array([latest[0]]))
+                latest_fix_xy[k] = (float(x[0]), float(y[0]))
+    rec.end_run()
+    (path,) = rec.files
+    placed: dict[int, tuple[float, float]] = {}
+    flags: dict[int, list[str]] = {}
+    for _lt, m in read_log(path)["/depth"]:
+        k = int(m["sentence"].rsplit("k=", 1)[1])
+        flags[k] = m["flags"]
+        if m["latitude"] is not None:
+            x, y = PROJ.to_local(np.array([m["longitude"]]), np.array([m["latitude"]]))
+            placed[k] = (float(x[0]), float(y[0]))
+    err = [math.dist(placed[k], truth[k]) for k in placed]
+    err_latest = [math.dist(latest_fix_xy[k], truth[k]) for k in latest_fix_xy]
+    return err, err_latest, flags, len(truth)
+
+
+def p99(xs: list[float]) -> float:
+    return float(np.percentile(xs, 99))
+
+
+@pytest.mark.parametrize("speed_mps", [2.0, 5.0])
+def test_soundings_are_placed_within_centimetres_of_the_truth(tmp_path: Path, speed_mps: float) -> None:
+    err, err_latest, flags, n = simulate(tmp_path, speed_mps, seed=int(speed_mps * 10))
+    assert len(err) == n, "every sounding is logged with a position"
+    med, top = statistics.median(err), p99(err)
+    med_l, top_l = statistics.median(err_latest), p99(err_latest)
+    print(f"{speed_mps} m/s: interpolated median {med * 1000:.1f} mm p99 {top * 1000:.1f} mm; "
+          f"latest fix median {med_l:.3f} m p99 {top_l:.3f} m")
+    # The issue's acceptance: median <= 0.1 m, p99 <= 0.5 m ...
+    assert med <= 0.1 and top <= 0.5
+    # ... and what the bracketing interpolation actually achieves: centimetre level
+    # (DESIGN.md measured 3-8 mm median, 2-4 cm p99 on the real autopilot).
+    assert med <= 0.01 * speed_mps / 2 + 0.005
+    assert top <= 0.05 * speed_mps / 2 + 0.01
+    # "Latest fix" tagging is an order of magnitude worse.
+    assert med_l >= 0.04 * speed_mps
+    assert med_l >= 10 * med
+    assert sum("extrapolated" in f for f in flags.values()) <= 0.01 * n
+
+
+def _gap_run(tmp_path: Path, settings: RecorderSettings) -> dict[str, dict[str, object]]:
+    clock = FakeClock()
+    rec = Recorder(settings, clock=clock)
+    rec.start()
+    rec.start_run("gap")
+    fixes = [0.0, 0.2, 0.4, 1.6, 1.8, 2.0]  # a 1.2 s gap in the fixes
+    sound = [round(0.1 * k, 1) for k in range(1, 19)]
+    ev = [(t, "f") for t in fixes] + [(t, "d") for t in sound]
+    for t, kind in sorted(ev, key=lambda e: (e[0], e[1] == "d")):
+        mono = T0_MONO_NS + round(t * 1e9) + (1 if kind == "d" else 0)
+        clock.advance_to(mono)
+        if kind == "f":
+            rec.record_fix(PositionFix(mono, clock.time_ns(), LAT0 + t * 1e-5, LON0, 0.0,
+                                       time_boot_ms=1_000_000 + round(t * 1000)))
+        else:
+            rec.record_depth(DepthReading(mono, clock.time_ns(), 4.0, 0.0, "DBT", sentence=f"t={t}"))
+        rec.tick()
+    rec.end_run()
+    depth = {m["sentence"]: m for _lt, m in read_log(rec.files[0])["/depth"]}
+    assert len(depth) == len(sound), "no sounding is dropped"
+    outside = [m for s, m in depth.items() if float(s[2:]) < 0.4 or float(s[2:]) > 1.6]
+    assert all(m["flags"] == [] and m["valid"] for m in outside)
+    return {s: m for s, m in depth.items() if 0.4 < float(s[2:]) < 1.6}
+
+
+def test_wide_bracket_is_flagged_not_dropped(tmp_path: Path) -> None:
+    # Waiting long enough for the fix after the gap: every sounding is interpolated.
+    settings = RecorderSettings(
+        logs_dir=tmp_path, min_free_bytes=0, flush_interval_s=3.0,
+        placement=PlacementSettings(max_wait_s=1.5, wide_bracket_s=0.5),
+    )
+    in_gap = _gap_run(tmp_path, settings)
+    assert in_gap and all(m["flags"] == ["wide_bracket"] for m in in_gap.values())
+    assert all(m["valid"] and abs(m["bracket_s"] - 1.2) < 1e-6 for m in in_gap.values())
+    assert in_gap["t=1.0"]["latitude"] == pytest.approx(LAT0 + 1.0 * 1e-5, abs=1e-9)
+
+
+def test_with_the_default_wait_a_long_gap_is_extrapolated_then_flagged(tmp_path: Path) -> None:
+    in_gap = _gap_run(tmp_path, RecorderSettings(logs_dir=tmp_path, min_free_bytes=0))
+    kinds = {s: m["flags"] for s, m in in_gap.items()}
+    # 0.5 s waits: soundings up to 1.0 s gave up on the fix at 1.6 s and extrapolated.
+    assert all(kinds[f"t={t / 10:.1f}"] == ["extrapolated"] for t in range(5, 11))
+    assert all(kinds[f"t={t / 10:.1f}"] == ["wide_bracket"] for t in range(11, 16))
+
+
+def test_a_sounding_waits_for_its_later_fix_but_not_forever(tmp_path: Path) -> None:
+    clock = FakeClock()
+    settings = RecorderSettings(
+        logs_dir=tmp_path, min_free_bytes=0, placement=PlacementSettings(max_wait_s=0.4)
+    )
+    rec = Recorder(settings, clock=clock)
+    rec.start()
+    rec.start_run("wait")
+    for k in range(3):  # fixes at 0, 0.2, 0.4 s; then the link goes quiet
+        mono = T0_MONO_NS + k * 200_000_000
+        clock.advance_to(mono)
+        rec.record_fix(PositionFix(mono, clock.time_ns(), LAT0 + k * 1e-5, LON0, 0.0))
+    mono = T0_MONO_NS + 500_000_000
+    clock.advance_to(mono)
+    rec.record_depth(DepthReading(mono, clock.time_ns(), 2.0, 0.1, "DPT", sentence="late"))
+    assert rec.placer.pending == 1, "waits for the fix after it"
+    clock.advance_to(mono + 300_000_000)
+    rec.tick()
+    assert rec.placer.pending == 1
+    clock.advance_to(mono + 450_000_000)
+    rec.tick()
+    assert rec.placer.pending == 0, "placed once max_wait_s has passed"
+    rec.end_run()
+    (m,) = [m for _lt, m in read_log(rec.files[0])["/depth"]]
+    assert m["flags"] == ["extrapolated"] and m["valid"]
+    assert m["latitude"] == pytest.approx(LAT0 + 2.5e-5, abs=1e-9)
