@@ -10,7 +10,7 @@ from typing import Any
 from mcap.reader import make_reader
 
 T0_MONO_NS = 1_000_000_000_000  # 1000 s after the Pi booted
-UTC0_NS = 1_797_210_000_000_000_000  # 2026-12-14T00:20Z
+UTC0_NS = 1_797_210_000_000_000_000  # 2026-12-14T01:00:00Z
 
 
 @dataclass

@@ -173,10 +173,13 @@ class LogLine:
     line: int = 0
 
     @classmethod
-    def from_record(cls, record: logging.LogRecord) -> LogLine:
+    def from_record(
+        cls, record: logging.LogRecord, t_mono_ns: int | None = None, t_utc_ns: int | None = None
+    ) -> LogLine:
+        """A log line from a ``logging`` record, received now (or at the times given)."""
         return cls(
-            t_mono_ns=time.monotonic_ns(),
-            t_utc_ns=round(record.created * 1e9),
+            t_mono_ns=time.monotonic_ns() if t_mono_ns is None else t_mono_ns,
+            t_utc_ns=time.time_ns() if t_utc_ns is None else t_utc_ns,
             level=record.levelno,
             message=record.getMessage(),
             name=record.name,

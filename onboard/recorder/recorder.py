@@ -547,6 +547,23 @@ class Recorder:
         self._event("disk_full" if full else "recorder", self.stop_reason)
 
 
+class RecorderLogHandler(logging.Handler):
+    """A logging handler that sends the daemon's log lines to ``/log``."""
+
+    def __init__(self, recorder: Recorder, level: int = logging.INFO) -> None:
+        super().__init__(level)
+        self.recorder = recorder
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if record.name.startswith(__name__):
+            return  # the recorder's own complaints would loop back into it
+        try:
+            clock = self.recorder.clock
+            self.recorder.record_log(LogLine.from_record(record, clock.monotonic_ns(), clock.time_ns()))
+        except Exception:
+            self.handleError(record)
+
+
 def _finite(x: float | None) -> float | None:
     return x if x is not None and math.isfinite(x) else None
 

@@ -216,7 +216,8 @@ def _scan(data: bytes) -> tuple[list[tuple[Any, ...]], int, str]:
                 elif kind == "message":
                     out.append(("message", rec, chunks))
                 elif kind == "attachment":
-                    if rec.crc and zlib.crc32(body[: len(body) - 4]) != rec.crc:
+                    (crc,) = struct.unpack_from("<I", body, len(body) - 4)
+                    if crc and zlib.crc32(body[: len(body) - 4]) != crc:
                         return out, good, "attachment CRC mismatch"
                     out.append(("attachment", rec))
                 else:

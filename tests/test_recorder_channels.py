@@ -1,0 +1,164 @@
+"""Every channel, read back with the mcap reader and validated against its schema."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import jsonschema
+from mcap.reader import make_reader
+from recorder_helpers import T0_MONO_NS, FakeClock, read_log
+
+from onboard.recorder import (
+    DepthReading,
+    GpsTime,
+    LogLine,
+    MissionEvent,
+    PositionFix,
+    Recorder,
+    RecorderSettings,
+    SidescanStatus,
+    VehicleState,
+)
+from onboard.recorder.recorder import RecorderLogHandler
+
+# Field names and types as Foxglove publishes them (foxglove/foxglove-sdk,
+# schemas/jsonschema/*.json): the Map, Plot and Log panels read these.
+FOXGLOVE_REQUIRED = {
+    "foxglove.LocationFix": {
+        "timestamp": "object", "frame_id": "string", "latitude": "number",
+        "longitude": "number", "altitude": "number", "position_covariance": "array",
+        "position_covariance_type": None,
+    },
+    "foxglove.Log": {
+        "timestamp": "object", "level": None, "message": "string", "name": "string",
+        "file": "string", "line": "integer",
+    },
+    "foxglove.GeoJSON": {"geojson": "string"},
+}
+EXPECTED = {
+    "/gps/fix": "foxglove.LocationFix",
+    "/depth": "riverine.DepthSample",
+    "/sidescan/status": "riverine.SidescanStatus",
+    "/vehicle/state": "riverine.VehicleState",
+    "/mission/events": "riverine.MissionEvent",
+    "/log": "foxglove.Log",
+    "/track": "foxglove.GeoJSON",
+}
+PLAN = json.dumps({"fileType": "Plan", "version": 1, "riverine": {"format_version": 1}}).encode()
+
+
+def write_everything(tmp_path: Path) -> Path:
+    clock = FakeClock()
+    rec = Recorder(
+        RecorderSettings(logs_dir=tmp_path, min_free_bytes=0, boat_id="congaree-1",
+                         config_json='{"boat_id": "congaree-1"}', track_interval_s=1.0),
+        clock=clock,
+    )
+    rec.start()
+    rec.start_run("r42", PLAN)
+    handler = RecorderLogHandler(rec)
+    logger = logging.getLogger("test.recorder.channels")
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        for k in range(60):  # 6 s at 10 Hz
+            mono = T0_MONO_NS + k * 100_000_000
+            clock.advance_to(mono)
+            utc = clock.time_ns()
+            if k % 2 == 0:
+                rec.record_fix(PositionFix(mono, utc, 33.8 + k * 1e-5, -80.85 + k * 1e-5, 21.5,
+                                           time_boot_ms=500_000 + k * 100))
+            rec.record_depth(DepthReading(
+                mono, utc, raw_depth_m=2.5 + k / 100, offset_m=0.3, source="DPT", talker="SD",
+                sentence="$SDDPT,2.5,0.3*6C", latency_s=0.05, temperature_c=14.5,
+            ))
+            if k % 10 == 0:
+                rec.record_gps_time(GpsTime(mono, utc, time_unix_usec=utc // 1000, time_boot_ms=500_000 + k * 100))
+                rec.record_sidescan(SidescanStatus(mono, utc, True, 15.0, 30.0, "SS_1.xtf", 0x05,
+                                                   "$PRVNS,1,15.0,30,SS_1.xtf,05*00"))
+                rec.record_vehicle_state(VehicleState(mono, utc, "AUTO", True, 12.4, 77.0, 3, 14, 0.7))
+            if k == 5:
+                rec.record_event(MissionEvent(mono, utc, "start"))
+                logger.warning("mission %s started", "r42")
+            if k == 30:
+                rec.record_event(MissionEvent(mono, utc, "item_reached", "line 0 start", item=3))
+                rec.record_log(LogLine(mono, utc, logging.ERROR, "sonar: checksum", "drivers", "x.py", 7))
+            # A reading without depth and one out of range: logged, invalid.
+            if k == 40:
+                rec.record_depth(DepthReading(mono, utc, None, 0.3, "DBT", sentence="$SDDBT,,f,,M,,F*00"))
+                rec.record_depth(DepthReading(mono, utc, 999.0, 0.3, "DBT", sentence="$SDDBT,,f,999,M,,F*00"))
+            rec.tick()
+    finally:
+        logger.removeHandler(handler)
+    rec.end_run()
+    (path,) = rec.files
+    return path
+
+
+def test_every_channel_reads_back_and_validates(tmp_path: Path) -> None:
+    path = write_everything(tmp_path)
+    counts: dict[str, int] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        assert header.profile == ""
+        summary = reader.get_summary()
+        assert summary is not None
+        topics = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+        assert {t: s.name for t, s in topics.items()} == EXPECTED, "Foxglove's names, exactly"
+        validators = {}
+        for topic, schema in topics.items():
+            assert schema.encoding == "jsonschema"
+            doc = json.loads(schema.data)
+            jsonschema.Draft202012Validator.check_schema(doc)
+            validators[topic] = jsonschema.Draft202012Validator(doc)
+            if schema.name in FOXGLOVE_REQUIRED:
+                want = FOXGLOVE_REQUIRED[schema.name]
+                assert set(want) <= set(doc["required"])
+                for fld, typ in want.items():
+                    if typ is not None:
+                        assert doc["properties"][fld]["type"] == typ, (schema.name, fld)
+        for c in summary.channels.values():
+            assert c.message_encoding == "json"
+        last_per_topic: dict[str, int] = {}
+        for _schema, channel, msg in reader.iter_messages(log_time_order=False):
+            m = json.loads(msg.data)
+            validators[channel.topic].validate(m)
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            assert msg.log_time > 1.7e18, "UTC nanoseconds"
+            if "t_mono_ns" in m:
+                assert last_per_topic.get(channel.topic, 0) <= m["t_mono_ns"]
+                last_per_topic[channel.topic] = m["t_mono_ns"]
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert meta["riverine"]["boat_id"] == "congaree-1"
+        assert meta["riverine"]["software"].startswith("riverine ")
+        assert json.loads(meta["riverine"]["config"]) == {"boat_id": "congaree-1"}
+        assert meta["riverine"]["clock_source"] == "system"
+        (att,) = list(reader.iter_attachments())
+        assert att.name == "plan.plan" and att.media_type == "application/json" and att.data == PLAN
+    assert set(counts) == set(EXPECTED), f"every channel has messages: {counts}"
+    assert counts["/depth"] == 62 and counts["/gps/fix"] == 30
+    assert counts["/log"] == 2
+
+
+def test_depth_samples_carry_the_contract_fields(tmp_path: Path) -> None:
+    path = write_everything(tmp_path)
+    with open(path, "rb") as f:
+        depth = [json.loads(m.data) for _s, _c, m in make_reader(f).iter_messages(topics=["/depth"])]
+    good = depth[10]
+    assert good["depth_m"] == good["raw_depth_m"] + 0.3
+    assert good["t_sounding_mono_ns"] == good["t_mono_ns"] - 50_000_000
+    assert good["temperature_c"] == 14.5 and good["source"] == "DPT" and good["talker"] == "SD"
+    assert good["valid"] and good["flags"] == [] and good["bracket_s"] == 0.2
+    no_depth = [d for d in depth if d["sentence"].startswith("$SDDBT,,f,,")]
+    assert no_depth[0]["depth_m"] is None and not no_depth[0]["valid"]
+    deep = [d for d in depth if "999" in d["sentence"]]
+    assert deep[0]["flags"] == ["out_of_range"] and not deep[0]["valid"]
+    side = [m for _lt, m in read_log(path)["/sidescan/status"]]
+    track = [m for _lt, m in read_log(path)["/track"]]
+    assert side[0]["error_names"] == ["transducer_fault", "over_temperature"]
+    line = json.loads(track[-1]["geojson"])
+    assert line["geometry"]["type"] == "LineString"
+    assert line["geometry"]["coordinates"][0] == [-80.85, 33.8], "GeoJSON is [lon, lat]"

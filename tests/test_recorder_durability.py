@@ -1,0 +1,162 @@
+"""Never lose more than the flush interval: SIGKILL at random moments, full disks."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from recorder_helpers import T0_MONO_NS, FakeClock, read_log
+
+from onboard.cli import main as cli_main
+from onboard.recorder import DepthReading, MissionEvent, PositionFix, Recorder, RecorderSettings
+from onboard.recorder.recover import is_complete, recover
+
+HERE = Path(__file__).parent
+ROOT = HERE.parent
+FLUSH_S = 1.0
+KILLS = 24
+PARALLEL = 8
+
+
+def _spawn(logs: Path) -> subprocess.Popen[str]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen(
+        [sys.executable, str(HERE / "recorder_kill_child.py"), str(logs), str(FLUSH_S)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+
+
+@pytest.mark.timeout(120)
+def test_sigkill_at_random_moments_loses_at_most_the_flush_interval(tmp_path: Path) -> None:
+    rng = random.Random(20261214)
+    results = []
+    for batch in range(KILLS // PARALLEL):
+        procs = []
+        for i in range(PARALLEL):
+            logs = tmp_path / f"kill{batch * PARALLEL + i:02d}"
+            logs.mkdir()
+            procs.append((logs, _spawn(logs), rng.uniform(0.3, 3.5)))
+        started = []
+        for logs, p, after_s in procs:
+            assert p.stdout is not None
+            line = p.stdout.readline()
+            assert line.strip() == "READY", p.stderr.read() if p.stderr else ""
+            ready = time.monotonic_ns()
+            started.append((logs, p, ready, ready + int(after_s * 1e9)))
+        for logs, p, ready, kill_at in sorted(started, key=lambda s: s[3]):
+            time.sleep(max(0.0, (kill_at - time.monotonic_ns()) / 1e9))
+            killed_ns = time.monotonic_ns()
+            p.send_signal(signal.SIGKILL)
+            p.wait()
+            results.append((logs, ready, killed_ns))
+    worst_loss_s = 0.0
+    for n, (logs, ready_ns, killed_ns) in enumerate(results):
+        files = sorted(logs.glob("*.mcap"))
+        assert files, f"{logs}: no file at all"
+        # Half the time the operator recovers by hand, half the daemon does it on start.
+        if n % 2:
+            for f in files:
+                if not is_complete(f):
+                    assert cli_main(["logs", "recover", str(f)]) == 0
+        else:
+            Recorder(RecorderSettings(logs_dir=logs, min_free_bytes=0)).start()
+        receipts: list[int] = []
+        for f in files:
+            assert is_complete(f), f"{f} still unfinished"
+            with open(f, "rb") as fh:  # readable with the stock reader, summary and all
+                reader = make_reader(fh)
+                assert reader.get_summary() is not None
+                receipts += [json.loads(m.data)["t_mono_ns"]
+                             for _s, _c, m in reader.iter_messages(topics=["/depth"])]
+        receipts.sort()
+        if not receipts:  # killed before the first flush: only allowed that early
+            assert killed_ns - ready_ns <= FLUSH_S * 1e9, f"{logs}: nothing recorded"
+            continue
+        assert len(receipts) == len(set(receipts)), "no duplicates"
+        # Soundings come every 100 ms: no hole inside what was kept ...
+        gaps = [b - a for a, b in zip(receipts, receipts[1:], strict=False)]
+        assert max(gaps, default=0) < 250_000_000, f"{logs}: hole of {max(gaps) / 1e9:.2f} s"
+        # ... and what is lost at the end is at most the flush interval.
+        loss_s = (killed_ns - receipts[-1]) / 1e9
+        worst_loss_s = max(worst_loss_s, loss_s)
+        assert loss_s <= FLUSH_S, f"{logs}: lost the last {loss_s:.2f} s"
+    print(f"{len(results)} kills, worst loss {worst_loss_s:.3f} s (flush interval {FLUSH_S} s)")
+
+
+def _feed(rec: Recorder, clock: FakeClock, seconds: float) -> None:
+    for k in range(int(seconds * 10)):
+        mono = T0_MONO_NS + k * 100_000_000
+        clock.advance_to(mono)
+        if k % 2 == 0:
+            rec.record_fix(PositionFix(mono, clock.time_ns(), 33.8 + k * 1e-6, -80.85, 0.0))
+        rec.record_depth(DepthReading(mono, clock.time_ns(), 3.0, 0.2, "DPT", sentence="x" * 60))
+        rec.tick()
+
+
+def test_disk_guard_stops_cleanly_raises_an_event_and_never_raises(tmp_path: Path) -> None:
+    clock = FakeClock()
+    quota = 60_000  # what the disk has for us
+    used = lambda: sum(p.stat().st_size for p in tmp_path.glob("*.mcap"))  # noqa: E731
+    events: list[MissionEvent] = []
+    rec = Recorder(
+        RecorderSettings(logs_dir=tmp_path, min_free_bytes=20_000),
+        clock=clock, on_event=events.append, free_bytes=lambda _p: quota - used(),
+    )
+    rec.start()
+    rec.start_run("full")
+    _feed(rec, clock, 60)  # keeps "running the mission" after the stop: nothing raises
+    assert rec.state == "stopped" and "disk nearly full" in rec.stop_reason
+    assert [e.kind for e in events if e.kind == "disk_full"] == ["disk_full"]
+    (path,) = rec.files
+    assert is_complete(path), "stopped cleanly: summary and footer written"
+    assert used() <= quota
+    evs = [m for _lt, m in read_log(path)["/mission/events"]]
+    assert evs[-1]["kind"] == "disk_full", "the event is in the file too"
+    assert rec.dropped > 0 and rec.status()["state"] == "stopped"
+
+
+_FSIZE_CHILD = r"""
+import json, resource, signal, sys
+from pathlib import Path
+sys.path.insert(0, sys.argv[2])
+from recorder_helpers import FakeClock, T0_MONO_NS
+from onboard.recorder import DepthReading, PositionFix, Recorder, RecorderSettings
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # get EFBIG instead of being killed
+resource.setrlimit(resource.RLIMIT_FSIZE, (150_000, 150_000))
+clock = FakeClock(); events = []
+rec = Recorder(RecorderSettings(logs_dir=Path(sys.argv[1]), min_free_bytes=0),
+               clock=clock, on_event=events.append)
+rec.start(); rec.start_run("fsize")
+for k in range(3000):
+    mono = T0_MONO_NS + k * 100_000_000
+    clock.advance_to(mono)
+    if k % 2 == 0:
+        rec.record_fix(PositionFix(mono, clock.time_ns(), 33.8, -80.85, 0.0))
+    rec.record_depth(DepthReading(mono, clock.time_ns(), 3.0, 0.2, "DPT", sentence="x" * 60))
+    rec.tick()
+print(json.dumps({"state": rec.state, "reason": rec.stop_reason,
+                  "events": [e.kind for e in events], "files": [str(p) for p in rec.files]}))
+"""
+
+
+def test_file_size_limit_hit_mid_write_stops_with_an_event_and_recovers(tmp_path: Path) -> None:
+    out = subprocess.run(
+        [sys.executable, "-c", _FSIZE_CHILD, str(tmp_path), str(HERE)],
+        capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=60,
+    )
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    assert res["state"] == "stopped" and "disk full" in res["reason"]
+    assert "disk_full" in res["events"]
+    (path,) = map(Path, res["files"])
+    rep = recover(path)
+    assert rep.total_messages > 500 and rep.messages["/depth"] > 300
+    assert is_complete(path)
