@@ -9,6 +9,9 @@ from typing import Any
 
 from mcap.reader import make_reader
 
+from drivers.depth import DepthReading
+from drivers.sidescan import SidescanStatus
+
 T0_MONO_NS = 1_000_000_000_000  # 1000 s after the Pi booted
 UTC0_NS = 1_797_210_000_000_000_000  # 2026-12-14T01:00:00Z
 
@@ -43,3 +46,37 @@ def read_log(path: Path) -> dict[str, list[tuple[int, dict[str, Any]]]]:
         for _schema, channel, msg in reader.iter_messages(log_time_order=False):
             out.setdefault(channel.topic, []).append((msg.log_time, json.loads(msg.data)))
     return out
+
+
+_seq = iter(range(1, 10**9))
+
+
+def depth_reading(
+    mono: int, utc: int, raw: float | None, offset: float | None, source: str = "DPT",
+    talker: str = "SD", sentence: str = "", *, latency_s: float = 0.0,
+    temperature_c: float | None = None, min_depth_m: float = 0.3, max_depth_m: float = 100.0,
+) -> DepthReading:
+    """A reading as ``drivers.depth.DepthSession`` publishes it (its rules, simplified)."""
+    depth = raw + offset if raw is not None and offset is not None else None
+    flags: list[str] = []
+    if raw is None:
+        flags.append("no_bottom")
+    elif offset is None:
+        flags.append("unknown_draft")
+    elif depth is not None and not min_depth_m <= depth <= max_depth_m:
+        flags.append("out_of_range")
+    return DepthReading(
+        seq=next(_seq), source=source, talker=talker, depth_m=depth, raw_depth_m=raw,
+        offset_m=offset, temperature_c=temperature_c, flags=tuple(flags), valid=not flags,
+        sentence=sentence, t_mono_ns=mono, t_utc_ns=utc, latency_ns=round(latency_s * 1e9),
+    )
+
+
+def sidescan_status(mono: int, utc: int, recording: bool, ping_hz: float, range_m: float,
+                    file: str, mask: int, sentence: str = "") -> SidescanStatus:
+    names = {1: "transducer_fault", 2: "disk_full", 4: "over_temperature", 8: "low_voltage"}
+    return SidescanStatus(
+        seq=next(_seq), recording=recording, ping_hz=ping_hz, range_m=range_m, file=file,
+        error_mask=mask, errors=tuple(n for b, n in names.items() if mask & b),
+        sentence=sentence, t_mono_ns=mono, t_utc_ns=utc,
+    )

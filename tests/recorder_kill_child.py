@@ -13,13 +13,13 @@ import sys
 import time
 from pathlib import Path
 
+from recorder_helpers import depth_reading, sidescan_status
+
 from onboard.recorder import (
-    DepthReading,
     LogLine,
     PositionFix,
     Recorder,
     RecorderSettings,
-    SidescanStatus,
     VehicleState,
 )
 
@@ -32,11 +32,11 @@ async def feed(rec: Recorder) -> None:
         if k % 2 == 0:
             rec.record_fix(PositionFix(mono, utc, 33.8 + k * 1e-6, -80.85, 0.0,
                                        time_boot_ms=(mono // 1_000_000) - 5))
-        rec.record_depth(DepthReading(mono, utc, 3.0, 0.2, "DPT", "SD", f"$SDDPT,3.0,0.2 t={mono}",
+        rec.record_depth(depth_reading(mono, utc, 3.0, 0.2, "DPT", "SD", f"$SDDPT,3.0,0.2 t={mono}",
                                       latency_s=0.05))
         if k % 10 == 0:
             rec.record_vehicle_state(VehicleState(mono, utc, "AUTO", True, 12.0, 80.0, 3, 12, 0.8))
-            rec.record_sidescan(SidescanStatus(mono, utc, True, 15.0, 30.0, "SS.xtf", 0))
+            rec.record_sidescan(sidescan_status(mono, utc, True, 15.0, 30.0, "SS.xtf", 0))
             rec.record_log(LogLine(mono, utc, 20, f"tick {k}", "child"))
         k += 1
         await asyncio.sleep(max(0.0, start + k * 0.1 - time.monotonic()))

@@ -8,17 +8,15 @@ from pathlib import Path
 
 import jsonschema
 from mcap.reader import make_reader
-from recorder_helpers import T0_MONO_NS, FakeClock, read_log
+from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading, read_log, sidescan_status
 
 from onboard.recorder import (
-    DepthReading,
     GpsTime,
     LogLine,
     MissionEvent,
     PositionFix,
     Recorder,
     RecorderSettings,
-    SidescanStatus,
     VehicleState,
 )
 from onboard.recorder.recorder import RecorderLogHandler
@@ -70,13 +68,13 @@ def write_everything(tmp_path: Path) -> Path:
             if k % 2 == 0:
                 rec.record_fix(PositionFix(mono, utc, 33.8 + k * 1e-5, -80.85 + k * 1e-5, 21.5,
                                            time_boot_ms=500_000 + k * 100))
-            rec.record_depth(DepthReading(
-                mono, utc, raw_depth_m=2.5 + k / 100, offset_m=0.3, source="DPT", talker="SD",
+            rec.record_depth(depth_reading(
+                mono, utc, raw=2.5 + k / 100, offset=0.3, source="DPT", talker="SD",
                 sentence="$SDDPT,2.5,0.3*6C", latency_s=0.05, temperature_c=14.5,
             ))
             if k % 10 == 0:
                 rec.record_gps_time(GpsTime(mono, utc, time_unix_usec=utc // 1000, time_boot_ms=500_000 + k * 100))
-                rec.record_sidescan(SidescanStatus(mono, utc, True, 15.0, 30.0, "SS_1.xtf", 0x05,
+                rec.record_sidescan(sidescan_status(mono, utc, True, 15.0, 30.0, "SS_1.xtf", 0x05,
                                                    "$PRVNS,1,15.0,30,SS_1.xtf,05*00"))
                 rec.record_vehicle_state(VehicleState(mono, utc, "AUTO", True, 12.4, 77.0, 3, 14, 0.7))
             if k == 5:
@@ -87,8 +85,8 @@ def write_everything(tmp_path: Path) -> Path:
                 rec.record_log(LogLine(mono, utc, logging.ERROR, "sonar: checksum", "drivers", "x.py", 7))
             # A reading without depth and one out of range: logged, invalid.
             if k == 40:
-                rec.record_depth(DepthReading(mono, utc, None, 0.3, "DBT", sentence="$SDDBT,,f,,M,,F*00"))
-                rec.record_depth(DepthReading(mono, utc, 999.0, 0.3, "DBT", sentence="$SDDBT,,f,999,M,,F*00"))
+                rec.record_depth(depth_reading(mono, utc, None, 0.3, "DBT", sentence="$SDDBT,,f,,M,,F*00"))
+                rec.record_depth(depth_reading(mono, utc, 999.0, 0.3, "DBT", sentence="$SDDBT,,f,999,M,,F*00"))
             rec.tick()
     finally:
         logger.removeHandler(handler)
@@ -154,11 +152,12 @@ def test_depth_samples_carry_the_contract_fields(tmp_path: Path) -> None:
     assert good["valid"] and good["flags"] == [] and good["bracket_s"] == 0.2
     no_depth = [d for d in depth if d["sentence"].startswith("$SDDBT,,f,,")]
     assert no_depth[0]["depth_m"] is None and not no_depth[0]["valid"]
+    assert no_depth[0]["flags"] == ["no_bottom"]
     deep = [d for d in depth if "999" in d["sentence"]]
     assert deep[0]["flags"] == ["out_of_range"] and not deep[0]["valid"]
     side = [m for _lt, m in read_log(path)["/sidescan/status"]]
     track = [m for _lt, m in read_log(path)["/track"]]
-    assert side[0]["error_names"] == ["transducer_fault", "over_temperature"]
+    assert side[0]["errors"] == ["transducer_fault", "over_temperature"] and side[0]["error_mask"] == 5
     line = json.loads(track[-1]["geojson"])
     assert line["geometry"]["type"] == "LineString"
     assert line["geometry"]["coordinates"][0] == [-80.85, 33.8], "GeoJSON is [lon, lat]"

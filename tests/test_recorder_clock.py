@@ -7,10 +7,9 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from recorder_helpers import T0_MONO_NS, UTC0_NS, FakeClock, read_log
+from recorder_helpers import T0_MONO_NS, UTC0_NS, FakeClock, depth_reading, read_log
 
 from onboard.recorder import (
-    DepthReading,
     GpsTime,
     PositionFix,
     Recorder,
@@ -38,7 +37,7 @@ def run(tmp_path: Path, clock: FakeClock, seconds: float, jump_at_s: float | Non
             rec.record_gps_time(GpsTime(mono, utc, (mono + gps_offset_ns) // 1000, boot_ms))
         if k % 2 == 0:
             rec.record_fix(PositionFix(mono, utc, 33.8 + k * 1e-6, -80.85, 0.0, time_boot_ms=boot_ms))
-        rec.record_depth(DepthReading(mono, utc, 3.0, 0.2, "DPT", sentence=str(k)))
+        rec.record_depth(depth_reading(mono, utc, 3.0, 0.2, "DPT", sentence=str(k)))
         rec.tick()
     rec.end_run()
     return rec

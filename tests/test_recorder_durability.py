@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from recorder_helpers import T0_MONO_NS, FakeClock, read_log
+from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading, read_log
 
 from onboard.cli import main as cli_main
-from onboard.recorder import DepthReading, MissionEvent, PositionFix, Recorder, RecorderSettings
+from onboard.recorder import MissionEvent, PositionFix, Recorder, RecorderSettings
 from onboard.recorder.recover import is_complete, recover
 
 HERE = Path(__file__).parent
@@ -97,7 +97,7 @@ def _feed(rec: Recorder, clock: FakeClock, seconds: float) -> None:
         clock.advance_to(mono)
         if k % 2 == 0:
             rec.record_fix(PositionFix(mono, clock.time_ns(), 33.8 + k * 1e-6, -80.85, 0.0))
-        rec.record_depth(DepthReading(mono, clock.time_ns(), 3.0, 0.2, "DPT", sentence="x" * 60))
+        rec.record_depth(depth_reading(mono, clock.time_ns(), 3.0, 0.2, "DPT", sentence="x" * 60))
         rec.tick()
 
 
@@ -127,8 +127,8 @@ _FSIZE_CHILD = r"""
 import json, resource, signal, sys
 from pathlib import Path
 sys.path.insert(0, sys.argv[2])
-from recorder_helpers import FakeClock, T0_MONO_NS
-from onboard.recorder import DepthReading, PositionFix, Recorder, RecorderSettings
+from recorder_helpers import FakeClock, T0_MONO_NS, depth_reading
+from onboard.recorder import PositionFix, Recorder, RecorderSettings
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # get EFBIG instead of being killed
 resource.setrlimit(resource.RLIMIT_FSIZE, (150_000, 150_000))
 clock = FakeClock(); events = []
@@ -140,7 +140,7 @@ for k in range(3000):
     clock.advance_to(mono)
     if k % 2 == 0:
         rec.record_fix(PositionFix(mono, clock.time_ns(), 33.8, -80.85, 0.0))
-    rec.record_depth(DepthReading(mono, clock.time_ns(), 3.0, 0.2, "DPT", sentence="x" * 60))
+    rec.record_depth(depth_reading(mono, clock.time_ns(), 3.0, 0.2, "DPT", sentence="x" * 60))
     rec.tick()
 print(json.dumps({"state": rec.state, "reason": rec.stop_reason,
                   "events": [e.kind for e in events], "files": [str(p) for p in rec.files]}))

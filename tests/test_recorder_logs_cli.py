@@ -11,10 +11,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from recorder_helpers import T0_MONO_NS, FakeClock
+from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading
 
 from onboard.cli import main
-from onboard.recorder import DepthReading, PositionFix, Recorder, RecorderSettings
+from onboard.recorder import PositionFix, Recorder, RecorderSettings
 
 
 @pytest.fixture()
@@ -30,7 +30,7 @@ def logs(tmp_path: Path) -> Path:
         if k % 2 == 0:
             rec.record_fix(PositionFix(mono, clock.time_ns(), 33.8 + k * 1e-5, -80.85 + k * 1e-5, 0.0))
         raw = 999.0 if k == 40 else 2.0 + k / 100  # one out of range: invalid
-        rec.record_depth(DepthReading(mono, clock.time_ns(), raw, 0.5, "DPT", sentence=f"k={k}"))
+        rec.record_depth(depth_reading(mono, clock.time_ns(), raw, 0.5, "DPT", sentence=f"k={k}"))
         rec.tick()
     rec.end_run()
     # An unfinished file left by a crash, from another run.

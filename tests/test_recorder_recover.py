@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from recorder_helpers import T0_MONO_NS, FakeClock
+from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading
 
-from onboard.recorder import DepthReading, PositionFix, Recorder, RecorderSettings
+from onboard.recorder import PositionFix, Recorder, RecorderSettings
 from onboard.recorder.errors import LogFileError
 from onboard.recorder.recover import is_complete, recover
 
@@ -27,7 +27,7 @@ def log_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
         clock.advance_to(mono)
         if k % 2 == 0:
             rec.record_fix(PositionFix(mono, clock.time_ns(), 33.8 + k * 1e-6, -80.85, 0.0))
-        rec.record_depth(DepthReading(mono, clock.time_ns(), 3.0 + k / 1000, 0.2, "DPT", sentence=str(k)))
+        rec.record_depth(depth_reading(mono, clock.time_ns(), 3.0 + k / 1000, 0.2, "DPT", sentence=str(k)))
         rec.tick()
     rec.end_run()
     return rec.files[0]

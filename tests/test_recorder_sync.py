@@ -18,11 +18,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from recorder_helpers import T0_MONO_NS, FakeClock, read_log
+from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading, read_log
 
 from missions.geo import LocalProjection
 from onboard.recorder import (
-    DepthReading,
     PlacementSettings,
     PositionFix,
     Recorder,
@@ -100,8 +99,8 @@ def simulate(tmp_path: Path, speed_mps: float, seed: int, duration_s: float = 90
             latest = (lat, lon)
         else:
             k = payload  # type: ignore[assignment]
-            rec.record_depth(DepthReading(
-                mono, utc, raw_depth_m=3.0, offset_m=0.2, source="DPT", talker="SD",
+            rec.record_depth(depth_reading(
+                mono, utc, raw=3.0, offset=0.2, source="DPT", talker="SD",
                 sentence=f"$SDDPT,3.0,0.2*00 k={k}", latency_s=LATENCY_S,
             ))
             if latest is not None:
@@ -161,7 +160,7 @@ def _gap_run(tmp_path: Path, settings: RecorderSettings) -> dict[str, dict[str, 
             rec.record_fix(PositionFix(mono, clock.time_ns(), LAT0 + t * 1e-5, LON0, 0.0,
                                        time_boot_ms=1_000_000 + round(t * 1000)))
         else:
-            rec.record_depth(DepthReading(mono, clock.time_ns(), 4.0, 0.0, "DBT", sentence=f"t={t}"))
+            rec.record_depth(depth_reading(mono, clock.time_ns(), 4.0, 0.0, "DBT", sentence=f"t={t}"))
         rec.tick()
     rec.end_run()
     depth = {m["sentence"]: m for _lt, m in read_log(rec.files[0])["/depth"]}
@@ -205,7 +204,7 @@ def test_a_sounding_waits_for_its_later_fix_but_not_forever(tmp_path: Path) -> N
         rec.record_fix(PositionFix(mono, clock.time_ns(), LAT0 + k * 1e-5, LON0, 0.0))
     mono = T0_MONO_NS + 500_000_000
     clock.advance_to(mono)
-    rec.record_depth(DepthReading(mono, clock.time_ns(), 2.0, 0.1, "DPT", sentence="late"))
+    rec.record_depth(depth_reading(mono, clock.time_ns(), 2.0, 0.1, "DPT", sentence="late"))
     assert rec.placer.pending == 1, "waits for the fix after it"
     clock.advance_to(mono + 300_000_000)
     rec.tick()

@@ -3,8 +3,10 @@
 Every record carries the Pi's receipt times: ``t_mono_ns`` from
 ``time.monotonic_ns()`` (for ordering, rates and synchronisation) and ``t_utc_ns``
 from ``time.time_ns()`` (the system clock at receipt, which may jump; the recorder
-decides which UTC goes into the log). The daemon adapts the drivers' and the
-vehicle link's outputs to these.
+decides which UTC goes into the log). The depth and side-scan records are the
+drivers' own (``drivers.depth.DepthReading``, ``drivers.sidescan.SidescanStatus``,
+see docs/drivers.md): the recorder accepts them as the drivers publish them. The
+daemon adapts the vehicle link's and the executor's outputs to the others.
 """
 
 from __future__ import annotations
@@ -14,7 +16,13 @@ import time
 from dataclasses import dataclass
 from typing import Literal
 
-DepthSource = Literal["DPT", "DBT", "DBS"]
+from drivers.depth import DepthReading
+from drivers.sidescan import SidescanStatus
+
+__all__ = [
+    "DepthReading", "GpsTime", "LogLine", "MissionEvent", "MISSION_EVENT_KINDS", "PositionFix",
+    "SidescanStatus", "VehicleState", "now_ns",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,74 +51,6 @@ class GpsTime:
     t_utc_ns: int
     time_unix_usec: int  # 0 when the autopilot has no GPS time yet
     time_boot_ms: int
-
-
-@dataclass(frozen=True, slots=True)
-class DepthReading:
-    """One sounding, as the depth driver decoded it.
-
-    ``raw_depth_m`` is below the transducer; ``offset_m`` is the transducer's depth
-    below the water surface (DPT's positive offset, or the configured draft), so the
-    depth below the surface is their sum. A DBS sentence gives the depth below the
-    surface directly: then ``raw_depth_m`` may be ``None`` and
-    ``depth_below_surface_m`` is set. ``latency_s`` is the sounder's delay from the
-    ping to the end of its sentence; the sounding happened at
-    ``t_mono_ns - latency_s``.
-    """
-
-    t_mono_ns: int
-    t_utc_ns: int
-    raw_depth_m: float | None
-    offset_m: float | None
-    source: DepthSource
-    talker: str = ""
-    sentence: str = ""
-    latency_s: float = 0.0
-    temperature_c: float | None = None
-    depth_below_surface_m: float | None = None
-
-    @property
-    def depth_m(self) -> float | None:
-        """Depth below the water surface, when it is known."""
-        if self.depth_below_surface_m is not None:
-            return self.depth_below_surface_m
-        if self.raw_depth_m is not None and self.offset_m is not None:
-            return self.raw_depth_m + self.offset_m
-        return None
-
-    @property
-    def t_sounding_mono_ns(self) -> int:
-        return self.t_mono_ns - round(self.latency_s * 1e9)
-
-
-SIDESCAN_ERROR_BITS: dict[int, str] = {
-    0x01: "transducer_fault",
-    0x02: "disk_full",
-    0x04: "over_temperature",
-    0x08: "low_voltage",
-}
-
-
-@dataclass(frozen=True, slots=True)
-class SidescanStatus:
-    """One side-scan status sentence (see docs/contracts.md, ``$PRVNS``)."""
-
-    t_mono_ns: int
-    t_utc_ns: int
-    recording: bool
-    ping_hz: float | None = None
-    range_m: float | None = None
-    file: str = ""
-    errors: int = 0
-    sentence: str = ""
-
-    @property
-    def error_names(self) -> list[str]:
-        names = [name for bit, name in SIDESCAN_ERROR_BITS.items() if self.errors & bit]
-        unknown = self.errors & ~sum(SIDESCAN_ERROR_BITS)
-        if unknown:
-            names.append(f"unknown_0x{unknown:02x}")
-        return names
 
 
 @dataclass(frozen=True, slots=True)

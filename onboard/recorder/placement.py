@@ -18,7 +18,6 @@ left without a position (``no_position``). A bracket wider than
 from __future__ import annotations
 
 import bisect
-import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -31,9 +30,6 @@ class PlacementSettings:
     max_wait_s: float = 0.5
     max_extrapolation_s: float = 1.0
     stale_link_s: float = 2.0
-    min_depth_m: float = 0.1
-    max_depth_m: float = 200.0
-    transducer_draft_m: float | None = None  # used when a reading has no offset
     max_pending: int = 256
     fix_history: int = 512
 
@@ -48,17 +44,16 @@ class Placement:
     longitude: float | None
     position_age_s: float | None
     bracket_s: float | None
-    depth_m: float | None
-    raw_depth_m: float | None
-    offset_m: float | None
-    flags: tuple[str, ...] = field(default=())
+    flags: tuple[str, ...] = field(default=())  # the driver's, then the placement's
 
     @property
     def valid(self) -> bool:
+        """The driver's verdict on the depth, and a position that can be trusted."""
         return (
-            self.depth_m is not None
+            self.reading.valid
+            and self.reading.depth_m is not None
             and self.latitude is not None
-            and not {"out_of_range", "no_position", "stale_link"} & set(self.flags)
+            and not {"no_position", "stale_link"} & set(self.flags)
         )
 
 
@@ -169,19 +164,6 @@ class Placer:
     def place(self, r: DepthReading) -> Placement:
         ts = r.t_sounding_mono_ns
         lat, lon, age, bracket, flags = self.position_at(ts)
-        offset = r.offset_m if r.offset_m is not None else self.s.transducer_draft_m
-        raw = r.raw_depth_m
-        depth: float | None
-        if r.depth_below_surface_m is not None:
-            depth = r.depth_below_surface_m
-            if raw is None and offset is not None:
-                raw = r.depth_below_surface_m - offset
-        else:
-            depth = raw + offset if raw is not None and offset is not None else None
-        if depth is not None and not (
-            math.isfinite(depth) and self.s.min_depth_m <= depth <= self.s.max_depth_m
-        ):
-            flags.append("out_of_range")
         last = self._last_fix_receipt_ns
         if self.link_lost or (
             last is not None and r.t_mono_ns - last > int(self.s.stale_link_s * 1e9)
@@ -189,8 +171,8 @@ class Placer:
             flags.append("stale_link")
         return Placement(
             reading=r, t_sounding_mono_ns=ts, latitude=lat, longitude=lon,
-            position_age_s=age, bracket_s=bracket, depth_m=depth, raw_depth_m=raw,
-            offset_m=offset, flags=tuple(dict.fromkeys(flags)),
+            position_age_s=age, bracket_s=bracket,
+            flags=tuple(dict.fromkeys([*r.flags, *flags])),
         )
 
     def latest_fix_before(self, t_mono_ns: int) -> tuple[float, float] | None:

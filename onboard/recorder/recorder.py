@@ -219,8 +219,8 @@ class Recorder:
             "ping_hz": _finite(st.ping_hz),
             "range_m": _finite(st.range_m),
             "file": st.file,
-            "errors": st.errors,
-            "error_names": st.error_names,
+            "error_mask": st.error_mask,
+            "errors": list(st.errors),
             "sentence": st.sentence,
         })
 
@@ -376,9 +376,9 @@ class Recorder:
                 "timestamp": schemas.time_field(self.timebase.utc_ns(p.t_sounding_mono_ns)),
                 "t_mono_ns": r.t_mono_ns,
                 "t_sounding_mono_ns": p.t_sounding_mono_ns,
-                "depth_m": _finite(p.depth_m),
-                "raw_depth_m": _finite(p.raw_depth_m),
-                "offset_m": _finite(p.offset_m),
+                "depth_m": _finite(r.depth_m),
+                "raw_depth_m": _finite(r.raw_depth_m),
+                "offset_m": _finite(r.offset_m),
                 "temperature_c": _finite(r.temperature_c),
                 "sentence": r.sentence,
                 "talker": r.talker,

@@ -98,7 +98,12 @@ GEOJSON: dict[str, Any] = {
     "required": ["geojson"],
 }
 
-DEPTH_FLAGS = ["out_of_range", "wide_bracket", "extrapolated", "no_position", "stale_link"]
+DEPTH_FLAGS = [
+    # the depth driver's (drivers/depth.py) ...
+    "out_of_range", "no_bottom", "unknown_draft",
+    # ... and the placement's
+    "wide_bracket", "extrapolated", "no_position", "stale_link",
+]
 
 DEPTH_SAMPLE: dict[str, Any] = {
     "title": "riverine.DepthSample",
@@ -142,17 +147,17 @@ SIDESCAN_STATUS: dict[str, Any] = {
     "properties": {
         "timestamp": _TIME,
         "t_mono_ns": _MONO,
-        "recording": {"type": "boolean"},
+        "recording": {"type": ["boolean", "null"]},
         "ping_hz": _NUM_OR_NULL,
         "range_m": {**_NUM_OR_NULL, "description": "range per side"},
-        "file": {"type": "string", "description": "current recording file, empty if none"},
-        "errors": {"type": "integer", "minimum": 0, "description": "error bitmask"},
-        "error_names": {"type": "array", "items": {"type": "string"}},
+        "file": {"type": ["string", "null"], "description": "current recording file"},
+        "error_mask": {**_INT_OR_NULL, "description": "the sonar's error bitmask"},
+        "errors": {"type": "array", "items": {"type": "string"}, "description": "error names"},
         "sentence": {"type": "string"},
     },
     "required": [
-        "timestamp", "t_mono_ns", "recording", "ping_hz", "range_m", "file", "errors",
-        "error_names", "sentence",
+        "timestamp", "t_mono_ns", "recording", "ping_hz", "range_m", "file", "error_mask",
+        "errors", "sentence",
     ],
 }
 
