@@ -10,7 +10,7 @@ import pytest
 from mcap.reader import make_reader
 from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading
 
-from onboard.recorder import PositionFix, Recorder, RecorderSettings
+from onboard.recorder import PlacementSettings, PositionFix, Recorder, RecorderSettings
 from onboard.recorder.errors import LogFileError
 from onboard.recorder.recover import is_complete, recover
 
@@ -19,7 +19,8 @@ from onboard.recorder.recover import is_complete, recover
 def log_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("rec")
     clock = FakeClock()
-    rec = Recorder(RecorderSettings(logs_dir=d, min_free_bytes=0, flush_interval_s=0.4), clock=clock)
+    rec = Recorder(RecorderSettings(logs_dir=d, min_free_bytes=0, flush_interval_s=0.4,
+                                    placement=PlacementSettings(max_wait_s=0.2)), clock=clock)
     rec.start()
     rec.start_run("trunc", b'{"fileType": "Plan"}')
     for k in range(200):  # 20 s: ~100 small chunks

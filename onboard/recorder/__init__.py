@@ -10,9 +10,9 @@ from onboard.recorder.inputs import (
     VehicleState,
 )
 from onboard.recorder.placement import PlacementSettings
-from onboard.recorder.recorder import Recorder, RecorderSettings
+from onboard.recorder.recorder import Recorder, RecorderLogHandler, RecorderSettings
 
 __all__ = [
     "DepthReading", "GpsTime", "LogLine", "MissionEvent", "PlacementSettings",
-    "PositionFix", "Recorder", "RecorderSettings", "SidescanStatus", "VehicleState",
+    "PositionFix", "Recorder", "RecorderLogHandler", "RecorderSettings", "SidescanStatus", "VehicleState",
 ]

@@ -26,3 +26,9 @@ class RunNotFoundError(RecorderError):
     """No log file matches the run the user named."""
 
     exit_code = 2
+
+
+class RecorderSettingsError(RecorderError):
+    """The recorder's settings are out of range; the message names each field and value."""
+
+    exit_code = 2

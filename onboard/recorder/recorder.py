@@ -25,6 +25,7 @@ from typing import Any, Literal
 from onboard import __version__
 from onboard.recorder import schemas
 from onboard.recorder.clock import BootClock, Clock, ClockPolicy, SystemClock, TimeBase
+from onboard.recorder.errors import RecorderSettingsError
 from onboard.recorder.inputs import (
     DepthReading,
     GpsTime,
@@ -67,6 +68,35 @@ class RecorderSettings:
     track_max_points: int = 2000
     track_min_step_m: float = 0.5
     placement: PlacementSettings = field(default_factory=PlacementSettings)
+
+    def __post_init__(self) -> None:
+        problems = []
+
+        def need(ok: bool, name: str, expected: str) -> None:
+            if not ok:
+                problems.append(f"{name}: expected {expected}, got {getattr(self, name, None)!r}")
+
+        need(0.1 <= self.flush_interval_s <= 60, "flush_interval_s", "0.1..60 s")
+        need(self.chunk_size_bytes >= 1024, "chunk_size_bytes", ">= 1024")
+        need(self.compression in ("zstd", "lz4", "none"), "compression", "zstd, lz4 or none")
+        need(self.split_bytes >= 64 * 1024, "split_bytes", ">= 65536")
+        need(self.split_s >= 1, "split_s", ">= 1 s")
+        need(self.min_free_bytes >= 0, "min_free_bytes", ">= 0")
+        need(self.clock_policy in ("auto", "system", "gps"), "clock_policy", "auto, system or gps")
+        need(self.clock_split_threshold_s >= 0.5, "clock_split_threshold_s", ">= 0.5 s")
+        need(self.state_interval_s > 0, "state_interval_s", "> 0")
+        need(self.track_interval_s > 0, "track_interval_s", "> 0")
+        need(self.track_max_points >= 2, "track_max_points", ">= 2")
+        wait = self.placement.max_wait_s
+        if not 0 <= wait <= self.flush_interval_s / 2:
+            # A sounding waiting for its fix is in memory only: the wait and the flush
+            # together must stay within the promised interval.
+            problems.append(
+                f"placement.max_wait_s: expected 0..flush_interval_s/2 "
+                f"({self.flush_interval_s / 2:g} s), got {wait!r}"
+            )
+        if problems:
+            raise RecorderSettingsError("recorder settings: " + "; ".join(problems))
 
 
 @dataclass(slots=True)

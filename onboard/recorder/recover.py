@@ -11,10 +11,13 @@ rename). Nothing that was readable is lost; the cut tail is reported.
 from __future__ import annotations
 
 import contextlib
+import itertools
+import mmap
 import os
 import struct
 import zlib
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -96,28 +99,62 @@ def is_complete(path: Path) -> bool:
 
 def recover(path: Path, output: Path | None = None, force: bool = False) -> RecoveryReport:
     """Rebuild ``path`` (in place unless ``output`` is given) and say what was kept."""
-    from mcap.writer import CompressionType, Writer
-
     path = Path(path)
     try:
-        data = path.read_bytes()
+        with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            # Mapped, not read: a 512 MiB part must not need 512 MiB of RAM on a Pi.
+            data: bytes | mmap.mmap = (
+                mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if size else b""
+            )
     except OSError as err:
         raise LogFileError(f"{path}: cannot read: {err.strerror}") from err
+    try:
+        return _rebuild(path, data, output, force)
+    finally:
+        if isinstance(data, mmap.mmap):
+            data.close()
+
+
+def _rebuild(path: Path, data: bytes | mmap.mmap, output: Path | None, force: bool) -> RecoveryReport:
     complete = is_complete(path)
     report = RecoveryReport(path=path, was_complete=complete, size_before=len(data))
     if complete and not force and output is None:
         report.bytes_kept = len(data)
         return report
     if len(data) >= len(MAGIC) and data[: len(MAGIC)] != MAGIC:
-        raise LogFileError(f"{path}: not an MCAP file (bad magic {data[:8]!r})")
+        raise LogFileError(f"{path}: not an MCAP file (bad magic {bytes(data[:8])!r})")
 
-    records, report.bytes_kept, report.error = _scan(data)
     target = output or path
     tmp = target.with_name(target.name + _TMP_SUFFIX)
+    try:
+        _write(tmp, _scan(data, report), report)
+        os.replace(tmp, target)
+    except OSError:
+        tmp.unlink(missing_ok=True)  # e.g. no room for the copy: the original is intact
+        raise
+    with contextlib.suppress(OSError):
+        fd = os.open(target.parent, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    report.written = target
+    return report
+
+
+def _write(tmp: Path, records: Iterator[tuple[Any, ...]], report: RecoveryReport) -> None:
+    """Stream the readable records into a new file (memory: one chunk at a time)."""
+    from mcap.writer import CompressionType, Writer
+
     with open(tmp, "wb") as f:
         w = Writer(f, compression=CompressionType.ZSTD)
-        header = next((r for r in records if r[0] == "header"), None)
-        w.start(profile=header[1] if header else "", library=header[2] if header else "riverine")
+        first = next(records, None)
+        if first is not None and first[0] == "header":
+            w.start(profile=first[1], library=first[2])
+        else:
+            w.start(profile="", library="riverine recover")
+            records = itertools.chain([first] if first is not None else [], records)
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
         pending_channels: dict[int, Any] = {}
@@ -153,28 +190,19 @@ def recover(path: Path, output: Path | None = None, force: bool = False) -> Reco
         w.finish()  # type: ignore[no-untyped-call]
         f.flush()
         os.fsync(f.fileno())
-    os.replace(tmp, target)
-    with contextlib.suppress(OSError):
-        fd = os.open(target.parent, os.O_RDONLY | os.O_DIRECTORY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    report.written = target
-    return report
 
 
-def _scan(data: bytes) -> tuple[list[tuple[Any, ...]], int, str]:
-    """Whole, CRC-checked records from the start; (records, readable length, why it stopped)."""
+def _scan(data: bytes | mmap.mmap, report: RecoveryReport) -> Iterator[tuple[Any, ...]]:
+    """Whole, CRC-checked records from the start; sets the readable length and why it stopped."""
     from io import BytesIO
 
     from mcap.data_stream import ReadDataStream
     from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema
     from mcap.stream_reader import breakup_chunk
 
-    out: list[tuple[Any, ...]] = []
     if len(data) < len(MAGIC):
-        return out, 0, "shorter than the MCAP magic"
+        report.bytes_kept, report.error = 0, "shorter than the MCAP magic"
+        return
     pos = len(MAGIC)
     good = pos
     chunks = 0
@@ -185,45 +213,51 @@ def _scan(data: bytes) -> tuple[list[tuple[Any, ...]], int, str]:
     }
     while True:
         if pos + 9 > len(data):
-            return out, good, "" if pos == len(data) else "cut inside a record header"
+            cut = "" if pos == len(data) else "cut inside a record header"
+            report.bytes_kept, report.error = good, cut
+            return
         op = data[pos]
         (length,) = struct.unpack_from("<Q", data, pos + 1)
         end = pos + 9 + length
         if end > len(data):
-            return out, good, f"cut inside a record (opcode 0x{op:02x}, {length} bytes)"
+            report.bytes_kept = good
+            report.error = f"cut inside a record (opcode 0x{op:02x}, {length} bytes)"
+            return
         body = data[pos + 9 : end]
-        if op == 0x0F:  # data end: the summary follows and is rebuilt anyway
-            return out, end, ""
-        if op == _OP_FOOTER:
-            return out, end, ""
+        if op in (0x0F, _OP_FOOTER):  # data end / footer: the summary is rebuilt anyway
+            report.bytes_kept, report.error = end, ""
+            return
         try:
             if op in readers:
                 kind, cls = readers[op]
                 stream = ReadDataStream(BytesIO(body))
                 rec = cls.read(stream, length) if cls is Message else cls.read(stream)
                 if kind == "header":
-                    out.append(("header", rec.profile, rec.library))
+                    yield ("header", rec.profile, rec.library)
                 elif kind == "chunk":
                     inner_records = breakup_chunk(rec, validate_crc=True)  # raises on a bad CRC
                     chunks += 1
                     for inner in inner_records:
                         if isinstance(inner, Message):
-                            out.append(("message", inner, chunks))
+                            yield ("message", inner, chunks)
                         elif isinstance(inner, Schema):
-                            out.append(("schema", inner))
+                            yield ("schema", inner)
                         elif isinstance(inner, Channel):
-                            out.append(("channel", inner))
+                            yield ("channel", inner)
                 elif kind == "message":
-                    out.append(("message", rec, chunks))
+                    yield ("message", rec, chunks)
                 elif kind == "attachment":
                     (crc,) = struct.unpack_from("<I", body, len(body) - 4)
                     if crc and zlib.crc32(body[: len(body) - 4]) != crc:
-                        return out, good, "attachment CRC mismatch"
-                    out.append(("attachment", rec))
+                        report.bytes_kept, report.error = good, "attachment CRC mismatch"
+                        return
+                    yield ("attachment", rec)
                 else:
-                    out.append((kind, rec))
+                    yield (kind, rec)
         except Exception as err:  # any decoding failure ends the readable prefix
-            return out, good, f"unreadable record at byte {pos}: {type(err).__name__}: {err}"
+            report.bytes_kept = good
+            report.error = f"unreadable record at byte {pos}: {type(err).__name__}: {err}"
+            return
         pos = end
         good = end
 
