@@ -37,6 +37,7 @@ from onboard.recorder.inputs import (
     VehicleState,
 )
 from onboard.recorder.placement import Placement, PlacementSettings, Placer
+from onboard.recorder.recover import RecoveryReport, recover_unfinished
 from onboard.recorder.sink import Sink
 
 log = logging.getLogger(__name__)
@@ -140,10 +141,8 @@ class Recorder:
 
     # ------------------------------------------------------------ life cycle
 
-    def start(self) -> list[Any]:
+    def start(self) -> list[RecoveryReport]:
         """Create the logs directory and recover any file left unfinished by a crash."""
-        from onboard.recorder.recover import recover_unfinished
-
         self.settings.logs_dir.mkdir(parents=True, exist_ok=True)
         reports = recover_unfinished(self.settings.logs_dir)
         for rep in reports:
