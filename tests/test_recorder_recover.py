@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading
 
 from onboard.recorder import PlacementSettings, PositionFix, Recorder, RecorderSettings
-from onboard.recorder.errors import LogFileError
+from onboard.recorder.errors import FileBusyError, LogFileError
 from onboard.recorder.recover import is_complete, recover
 
 
@@ -96,3 +96,16 @@ def test_recorder_start_recovers_unfinished_files(log_file: Path, tmp_path: Path
     assert reports[0].messages["/depth"] > 50
     assert is_complete(tmp_path / log_file.name)
     assert not (tmp_path / "x.mcap.recovering").exists()
+
+
+def test_the_file_being_recorded_is_not_recovered_under_the_recorder(tmp_path: Path) -> None:
+    clock = FakeClock()
+    rec = Recorder(RecorderSettings(logs_dir=tmp_path, min_free_bytes=0), clock=clock)
+    rec.start()
+    path = rec.start_run("live")
+    assert path is not None and not is_complete(path)
+    with pytest.raises(FileBusyError, match="being recorded right now"):
+        recover(path)
+    assert Recorder(RecorderSettings(logs_dir=tmp_path, min_free_bytes=0)).start() == []
+    rec.end_run()
+    assert is_complete(path)

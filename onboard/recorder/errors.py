@@ -32,3 +32,9 @@ class RecorderSettingsError(RecorderError):
     """The recorder's settings are out of range; the message names each field and value."""
 
     exit_code = 2
+
+
+class FileBusyError(RecorderError):
+    """The file is being written by a running recorder."""
+
+    exit_code = 1

@@ -11,6 +11,7 @@ rename). Nothing that was readable is lost; the cut tail is reported.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import itertools
 import mmap
 import os
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from onboard.recorder.errors import LogFileError
+from onboard.recorder.errors import FileBusyError, LogFileError
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_FOOTER = 0x02
@@ -102,6 +103,13 @@ def recover(path: Path, output: Path | None = None, force: bool = False) -> Reco
     path = Path(path)
     try:
         with open(path, "rb") as f:
+            try:
+                fcntl.flock(f.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise FileBusyError(
+                    f"{path}: being recorded right now (a running recorder holds it); "
+                    "it is finished when the run ends"
+                ) from None
             size = os.fstat(f.fileno()).st_size
             # Mapped, not read: a 512 MiB part must not need 512 MiB of RAM on a Pi.
             data: bytes | mmap.mmap = (
@@ -273,6 +281,8 @@ def recover_unfinished(logs_dir: Path) -> list[RecoveryReport]:
             continue
         try:
             reports.append(recover(path))
+        except FileBusyError:
+            continue  # another recorder is writing it (a second daemon would be a bug)
         except (LogFileError, OSError) as err:
             rep = RecoveryReport(path=path, was_complete=False, size_before=0, error=str(err))
             reports.append(rep)

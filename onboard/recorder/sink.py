@@ -11,6 +11,7 @@ an interval of data, ~5 kB at survey rates); zstd still compresses them ~4x.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 from pathlib import Path
@@ -36,6 +37,9 @@ class Sink:
         self.path = path
         self._flush_after_ns = int(flush_interval_s * 1e9 / 2)
         self._file: IO[bytes] | None = open(path, "xb")
+        # While this file is being written, `riverine logs recover` must not replace it
+        # (the recorder would go on writing into the replaced inode): it checks this lock.
+        fcntl.flock(self._file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
         self._writer.start(profile=schemas.PROFILE, library=library)
