@@ -111,7 +111,12 @@ def _cmd_export(args: argparse.Namespace) -> int:
         os.replace(tmp, args.output)
         print(f"{n} soundings from {len(paths)} file(s) -> {args.output}", file=sys.stderr)
     else:
-        export_depth(paths, args.format, sys.stdout, valid_only)
+        try:
+            export_depth(paths, args.format, sys.stdout, valid_only)
+            sys.stdout.flush()
+        except BrokenPipeError:
+            # `... | head`: the reader has had enough; not an error.
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
 
 
