@@ -22,6 +22,7 @@ from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading, read_log
 
 from missions.geo import LocalProjection
 from onboard.recorder import (
+    MissionEvent,
     PlacementSettings,
     PositionFix,
     Recorder,
@@ -216,3 +217,28 @@ def test_a_sounding_waits_for_its_later_fix_but_not_forever(tmp_path: Path) -> N
     (m,) = [m for _lt, m in read_log(rec.files[0])["/depth"]]
     assert m["flags"] == ["extrapolated"] and m["valid"]
     assert m["latitude"] == pytest.approx(LAT0 + 2.5e-5, abs=1e-9)
+
+
+def test_soundings_while_the_link_is_lost_are_flagged_stale_and_invalid(tmp_path: Path) -> None:
+    clock = FakeClock()
+    rec = Recorder(RecorderSettings(logs_dir=tmp_path, min_free_bytes=0), clock=clock)
+    rec.start()
+    rec.start_run("link")
+    for k in range(40):
+        mono = T0_MONO_NS + k * 100_000_000
+        clock.advance_to(mono)
+        if k == 10:
+            rec.record_event(MissionEvent(mono, clock.time_ns(), "link_lost"))
+        if k == 20:
+            rec.record_event(MissionEvent(mono, clock.time_ns(), "link_regained"))
+        if k % 2 == 0:
+            rec.record_fix(PositionFix(mono, clock.time_ns(), LAT0 + k * 1e-6, LON0, 0.0))
+        rec.record_depth(depth_reading(mono, clock.time_ns(), 3.0, 0.2, sentence=str(k)))
+        rec.tick()
+    rec.end_run()
+    depth = {int(m["sentence"]): m for _lt, m in read_log(rec.files[0])["/depth"]}
+    assert len(depth) == 40
+    for k, m in depth.items():
+        lost = 10 <= k < 20
+        assert ("stale_link" in m["flags"]) == lost, k
+        assert m["valid"] == (not lost), k

@@ -67,7 +67,8 @@ class Placer:
         self._lon: list[float] = []
         self._last_fix_receipt_ns: int | None = None
         self._pending: deque[DepthReading] = deque()
-        self.link_lost = False
+        # Periods the daemon reported the vehicle link lost: (from, to or None), monotonic ns.
+        self._link_lost: deque[tuple[int, int | None]] = deque(maxlen=16)
         self.pending_overflow = 0
 
     # ------------------------------------------------------------------ fixes
@@ -126,6 +127,21 @@ class Placer:
     def pending(self) -> int:
         return len(self._pending)
 
+    def set_link_lost(self, lost: bool, t_mono_ns: int) -> None:
+        """The vehicle link was lost (or regained) at ``t_mono_ns``."""
+        open_ = bool(self._link_lost) and self._link_lost[-1][1] is None
+        if lost and not open_:
+            self._link_lost.append((t_mono_ns, None))
+        elif not lost and open_:
+            self._link_lost[-1] = (self._link_lost[-1][0], t_mono_ns)
+
+    @property
+    def link_lost(self) -> bool:
+        return bool(self._link_lost) and self._link_lost[-1][1] is None
+
+    def _link_lost_at(self, t_mono_ns: int) -> bool:
+        return any(a <= t_mono_ns and (b is None or t_mono_ns < b) for a, b in self._link_lost)
+
     # ---------------------------------------------------------------- placing
 
     def position_at(
@@ -165,7 +181,7 @@ class Placer:
         ts = r.t_sounding_mono_ns
         lat, lon, age, bracket, flags = self.position_at(ts)
         last = self._last_fix_receipt_ns
-        if self.link_lost or (
+        if self._link_lost_at(r.t_mono_ns) or (
             last is not None and r.t_mono_ns - last > int(self.s.stale_link_s * 1e9)
         ):
             flags.append("stale_link")

@@ -267,10 +267,8 @@ class Recorder:
 
     def record_event(self, ev: MissionEvent) -> None:
         self._observe(ev.t_utc_ns, ev.t_mono_ns)
-        if ev.kind == "link_lost":
-            self.placer.link_lost = True
-        elif ev.kind == "link_regained":
-            self.placer.link_lost = False
+        if ev.kind in ("link_lost", "link_regained"):
+            self.placer.set_link_lost(ev.kind == "link_lost", ev.t_mono_ns)
         self._write("/mission/events", ev.t_mono_ns, {
             "timestamp": schemas.time_field(self.timebase.utc_ns(ev.t_mono_ns)),
             "t_mono_ns": ev.t_mono_ns,
