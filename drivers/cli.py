@@ -14,6 +14,7 @@ arguments.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Any
 
@@ -28,7 +29,9 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--depth", required=True, metavar="URL", help="depth sounder port")
     p.add_argument("--sidescan", metavar="URL", help="side-scan status port")
-    p.add_argument("--baud", type=int, default=4800, help="baud rate of both ports (default 4800)")
+    p.add_argument("--baud", type=int, default=4800, help="baud rate (default 4800)")
+    p.add_argument("--sidescan-baud", type=int, metavar="N",
+                   help="baud rate of the side-scan port if it differs from --baud")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     p.add_argument("--draft", type=float, metavar="M", help="transducer draft in metres")
     p.add_argument("--latency", type=float, default=0.0, metavar="S",
@@ -36,6 +39,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-checksum", action="store_true",
                    help="accept sentences without a *hh checksum (some units omit it)")
     p.add_argument("--json", action="store_true", help="one JSON object per reading, then statistics")
+    p.add_argument("-v", "--verbose", action="store_true", help="log the drivers' details to stderr")
     p.set_defaults(func=run)
 
 
@@ -57,12 +61,20 @@ async def _watch(args: argparse.Namespace) -> int:
     import asyncio
     import datetime
     import json
+    import logging
     import signal
 
     from drivers.depth import DepthConfig, DepthReading, DepthSession, TemperatureReading
     from drivers.session import PortConfig, SerialSession, SessionEvent
     from drivers.sidescan import SidescanSession, SidescanStatus
 
+    # The events are printed below; the drivers' log is for --verbose only
+    # (without a handler, Python's last-resort handler would print warnings twice).
+    drivers_log = logging.getLogger("drivers")
+    if args.verbose:
+        logging.basicConfig(level=logging.DEBUG, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    else:
+        drivers_log.addHandler(logging.NullHandler())
     checksum = not args.no_checksum
     sessions: list[SerialSession[Any]] = [
         DepthSession(
@@ -72,7 +84,13 @@ async def _watch(args: argparse.Namespace) -> int:
     ]
     if args.sidescan:
         sessions.append(
-            SidescanSession(PortConfig(args.sidescan, baudrate=args.baud, require_checksum=checksum))
+            SidescanSession(
+                PortConfig(
+                    args.sidescan,
+                    baudrate=args.sidescan_baud or args.baud,
+                    require_checksum=checksum,
+                )
+            )
         )
     valid = 0
 
@@ -80,7 +98,15 @@ async def _watch(args: argparse.Namespace) -> int:
         t = datetime.datetime.fromtimestamp(t_utc_ns / 1e9, datetime.UTC)
         return t.strftime("%H:%M:%S.%f")[:-3]
 
+    stop = asyncio.Event()
+
     def show(item: object) -> None:
+        try:
+            _show(item)
+        except BrokenPipeError:  # `riverine sensors | head`: the reader has gone
+            stop.set()
+
+    def _show(item: object) -> None:
         nonlocal valid
         if isinstance(item, SessionEvent):
             print(f"{clock(item.t_utc_ns)} {item.device} {item.kind}: {item.message}",
@@ -108,7 +134,6 @@ async def _watch(args: argparse.Namespace) -> int:
         else:
             print(f"{clock(t_utc_ns)} {text}", flush=True)
 
-    stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     try:
         loop.add_signal_handler(signal.SIGINT, stop.set)
@@ -131,13 +156,26 @@ async def _watch(args: argparse.Namespace) -> int:
             pass
 
     stats = [s.statistics() for s in sessions]
-    if args.json:
+    try:
+        _print_statistics(stats, [s.status.message for s in sessions], args.json)
+    except BrokenPipeError:
+        # Python would complain again when flushing stdout at exit (see the
+        # "Note on SIGPIPE" in the signal module's documentation).
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 0 if valid else 1
+
+
+def _print_statistics(stats: list[Any], messages: list[str], as_json: bool) -> None:
+    import json
+
+    if as_json:
         print(json.dumps({"type": "statistics", **{st.device: st.as_dict() for st in stats}}))
     else:
         print()
-        for st in stats:
-            print(f"{st.device} ({st.url}): {st.state}")
+        for st, message in zip(stats, messages, strict=True):
+            print(f"{st.device} ({st.url}): {st.state}: {message}")
             for key, value in st.as_dict().items():
-                if key not in ("device", "url", "state"):
+                depth_only = key in ("duplicates", "out_of_range") and st.device != "depth"
+                if key not in ("device", "url", "state") and not depth_only:
                     print(f"  {key:16} {value}")
-    return 0 if valid else 1
+    sys.stdout.flush()

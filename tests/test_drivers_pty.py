@@ -32,7 +32,8 @@ pytestmark = pytest.mark.timeout(30)
 
 
 class FakeDevice:
-    """A pty behind a stable symlink, as udev's by-id links behave."""
+    """A pty behind a stable symlink, as udev's by-id links behave (the link
+    goes away on unplug and comes back, pointing at the new device, on re-plug)."""
 
     def __init__(self, link: Path) -> None:
         self.link = link
@@ -49,6 +50,9 @@ class FakeDevice:
         os.replace(tmp, self.link)
 
     def unplug(self) -> None:
+        # udev removes the by-id link on unplug; a dangling link would be worse than
+        # wrong here: pty numbers are reused, so it could point at someone else's pty.
+        self.link.unlink(missing_ok=True)
         os.close(self.master)
         os.close(self.slave)
         self.master = self.slave = -1
@@ -286,10 +290,13 @@ async def test_sidescan_status_and_events(device: FakeDevice) -> None:
 async def test_readings_iterator_and_missing_device(tmp_path: Path) -> None:
     # Never plugged in: no exception, state disconnected, open failures counted.
     session = DepthSession(PortConfig(str(tmp_path / "nothing"), backoff_max_s=0.2))
+    got = Collector(session)  # type: ignore[arg-type]
     async with session:
-        await until(lambda: session.statistics().open_failures >= 2, 3, "retries")
+        await until(lambda: session.statistics().open_failures >= 3, 3, "retries")
         assert session.status.state is LinkState.DISCONNECTED
         assert "nothing" in session.status.message
+    # one event for the outage, not one per retry
+    assert [e.kind for e in got.events] == ["open_failed"]
     # The iterators end when the session closes.
     assert [r async for r in session.readings()] == []
 
@@ -324,3 +331,182 @@ async def test_loop_url_opens_and_goes_silent() -> None:
         await until(lambda: session.status.state is LinkState.SILENT, 2, "silent")
     assert [e.state for e in got.events] == [LinkState.CONNECTED, LinkState.SILENT]
     assert "no data" in got.events[-1].message
+
+
+async def test_a_failing_listener_does_not_stop_the_driver(device: FakeDevice) -> None:
+    session = DepthSession(port(device))
+
+    def broken(item: object) -> None:
+        raise BrokenPipeError("consumer gone")
+
+    session.add_listener(broken)
+    got = Collector(session)  # type: ignore[arg-type]
+    async with session:
+        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        device.write(ping(3.0) + ping(3.1))
+        await until(lambda: len(got.readings(DepthReading)) == 2, 2, "readings despite listener")
+        assert session.statistics().readings == 4  # two depth, two temperature
+
+
+async def test_a_bug_in_a_handler_is_reported_in_the_status(device: FakeDevice) -> None:
+    class Buggy(DepthSession):
+        def handle(self, rx: object) -> None:
+            raise ZeroDivisionError("bug")
+
+    session = Buggy(port(device))
+    async with session:
+        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        device.write(ping(3.0))
+        await until(lambda: session.status.state is LinkState.DISCONNECTED, 2, "failure status")
+        assert "driver failed: ZeroDivisionError: bug" in session.status.message
+    assert [r async for r in session.readings()] == []
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # inside pyserial 3.5's rfc2217
+async def test_rfc2217_url() -> None:
+    """A minimal RFC 2217 server (pyserial's PortManager over a loop:// port)."""
+    import serial
+    import serial.rfc2217
+
+    server = socket.create_server(("127.0.0.1", 0))
+    server.settimeout(5)
+    host, port_no = server.getsockname()
+    done = threading.Event()
+
+    class Conn:
+        def __init__(self, sock: socket.socket) -> None:
+            self.sock, self.lock = sock, threading.Lock()
+
+        def write(self, data: bytes) -> None:
+            with self.lock:
+                self.sock.sendall(data)
+
+    def serve() -> None:
+        sock, _ = server.accept()
+        conn = Conn(sock)
+        manager = serial.rfc2217.PortManager(serial.serial_for_url("loop://"), conn)
+        sock.settimeout(0.05)
+        sent = 0
+        deadline = time.monotonic() + 5
+        next_send = time.monotonic() + 0.2
+        while not done.is_set() and time.monotonic() < deadline:
+            try:
+                data = sock.recv(1024)
+                if not data:
+                    break
+                for _ in manager.filter(data):
+                    pass  # bytes for the serial line: nothing to do with them here
+            except TimeoutError:
+                pass
+            if time.monotonic() > next_send:  # until the client has one
+                conn.write(b"".join(manager.escape(Dpt("SD", 7.0 + sent % 3, 0.5).to_bytes())))
+                sent += 1
+                next_send += 0.2
+        sock.close()
+
+    thread = threading.Thread(target=serve, name="fake-rfc2217", daemon=True)
+    thread.start()
+    session = DepthSession(PortConfig(f"rfc2217://{host}:{port_no}", baudrate=9600))
+    got = Collector(session)  # type: ignore[arg-type]
+    async with session:
+        await until(lambda: len(got.readings(DepthReading)) >= 1, 5, "a reading over RFC 2217")
+        done.set()
+    thread.join(5)
+    server.close()
+    assert got.readings(DepthReading)[0].depth_m in (7.5, 8.5, 9.5)
+
+
+async def test_second_reader_of_a_port_is_refused_not_fed_half_the_bytes(
+    device: FakeDevice,
+) -> None:
+    first = DepthSession(port(device, silent_after_s=10))
+    second = DepthSession(port(device, backoff_max_s=0.2))
+    async with first:
+        await until(lambda: first.status.state is LinkState.CONNECTED, 3, "first open")
+        await second.start()
+        await until(lambda: second.statistics().open_failures >= 2, 3, "second refused")
+        assert second.status.state is LinkState.DISCONNECTED
+        assert "lock" in second.status.message
+        await second.close()
+
+
+async def test_a_port_that_fails_at_once_is_not_reopened_in_a_tight_loop() -> None:
+    server = socket.create_server(("127.0.0.1", 0))
+    server.settimeout(0.1)
+    host, port_no = server.getsockname()
+    accepted = 0
+    stop = threading.Event()
+
+    def hang_up() -> None:
+        nonlocal accepted
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except TimeoutError:
+                continue
+            accepted += 1
+            conn.close()
+
+    thread = threading.Thread(target=hang_up, name="fake-hang-up", daemon=True)
+    thread.start()
+    session = DepthSession(PortConfig(f"socket://{host}:{port_no}", backoff_max_s=0.8))
+    async with session:
+        await asyncio.sleep(1.6)
+        stats = session.statistics()
+    stop.set()
+    thread.join(2)
+    server.close()
+    # backoff 0.1, 0.2, 0.4, 0.8 s: about five connections in 1.6 s, not hundreds
+    assert 2 <= accepted <= 8
+    assert stats.reconnects == accepted - 1
+
+
+@pytest.mark.skipif(
+    not os.environ.get("RIVERINE_SOUNDER_URL"),
+    reason="set RIVERINE_SOUNDER_URL (and RIVERINE_SOUNDER_BAUD) to test a real sounder",
+)
+async def test_real_sounder_gives_valid_readings() -> None:
+    """The same checks against hardware: e.g. RIVERINE_SOUNDER_URL=/dev/serial/by-id/..."""
+    url = os.environ["RIVERINE_SOUNDER_URL"]
+    baud = int(os.environ.get("RIVERINE_SOUNDER_BAUD", "4800"))
+    session = DepthSession(PortConfig(url, baudrate=baud))
+    got = Collector(session)  # type: ignore[arg-type]
+    async with session:
+        await until(lambda: any(r.valid for r in got.readings(DepthReading)), 10, "a valid reading")
+        stats = session.statistics()
+    assert stats.parsed > 0 and session.status.state is not LinkState.DISCONNECTED
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+async def test_lossy_line_split_dropped_and_paused(device: FakeDevice, seed: int) -> None:
+    """A noisy line (seeded): random chunking, pauses and lost bytes. Exactly the
+    sentences that arrive intact (body, checksum and a terminator byte) come out."""
+    import random
+
+    rng = random.Random(seed)
+    session = DepthSession(port(device, silent_after_s=5), DepthConfig(max_depth_m=1000))
+    got = Collector(session)  # type: ignore[arg-type]
+    expected: list[str] = []
+    wire = bytearray()
+    for i in range(300):
+        sentence = Dpt("SD", round(1 + i / 100, 2), 0.5).to_bytes()
+        keep = [rng.random() > 0.004 for _ in sentence]
+        if all(keep[:-2]) and any(keep[-2:]):  # body intact, CR or LF arrived
+            expected.append(sentence[:-2].decode())
+        wire += bytes(b for b, k in zip(sentence, keep, strict=True) if k)
+    async with session:
+        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        pos = 0
+        while pos < len(wire):
+            n = rng.randint(1, 64)
+            device.write(bytes(wire[pos : pos + n]))
+            pos += n
+            if rng.random() < 0.05:
+                await asyncio.sleep(rng.random() * 0.005)
+        device.write(b"\r\n")
+        await until(lambda: session.statistics().bytes_received == len(wire) + 2, 3, "all bytes")
+        await asyncio.sleep(0.05)
+        stats = session.statistics()
+    assert 250 < len(expected) < 300  # the line did lose sentences
+    assert [r.sentence for r in got.readings(DepthReading)] == expected
+    assert stats.parsed == len(expected)
