@@ -1,0 +1,129 @@
+"""``riverine logs list|export|recover|pull`` on a real logs directory."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import stat
+import sys
+from pathlib import Path
+
+import pytest
+from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading
+
+from onboard.cli import main
+from onboard.recorder import PositionFix, Recorder, RecorderSettings
+
+
+@pytest.fixture()
+def logs(tmp_path: Path) -> Path:
+    d = tmp_path / "logs"
+    clock = FakeClock()
+    rec = Recorder(RecorderSettings(logs_dir=d, min_free_bytes=0, split_s=5.0), clock=clock)
+    rec.start()
+    rec.start_run("r7", b'{"fileType": "Plan"}')
+    for k in range(80):  # 8 s: two parts
+        mono = T0_MONO_NS + k * 100_000_000
+        clock.advance_to(mono)
+        if k % 2 == 0:
+            rec.record_fix(PositionFix(mono, clock.time_ns(), 33.8 + k * 1e-5, -80.85 + k * 1e-5, 0.0))
+        raw = 999.0 if k == 40 else 2.0 + k / 100  # one out of range: invalid
+        rec.record_depth(depth_reading(mono, clock.time_ns(), raw, 0.5, "DPT", sentence=f"k={k}"))
+        rec.tick()
+    rec.end_run()
+    # An unfinished file left by a crash, from another run.
+    data = rec.files[0].read_bytes()
+    (d / "20261214T020000Z_r8.mcap").write_bytes(data[: len(data) // 2])
+    return d
+
+
+def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_list_json_shows_runs_parts_and_state(logs: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run_cli(capsys, "logs", "list", "--json", "--logs-dir", str(logs))
+    assert code == 0
+    files = json.loads(out)
+    assert [(f["run"], f["part"], f["complete"]) for f in files] == [
+        ("20261214T010000Z_r7", 1, True), ("20261214T010000Z_r7", 2, True),
+        ("20261214T020000Z_r8", 1, False),
+    ]
+    assert sum(f["messages"].get("/depth", 0) for f in files[:2]) == 80
+    code, out, _ = run_cli(capsys, "logs", "list", "--logs-dir", str(logs))
+    assert code == 0 and "20261214T010000Z_r7_part02.mcap" in out and "unfinished" in out
+
+
+def test_export_csv_xyz_geojson(logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    code, out, _ = run_cli(capsys, "logs", "export", "r7", "--format", "csv", "--logs-dir", str(logs))
+    assert code == 0
+    rows = list(csv.DictReader(io.StringIO(out)))
+    assert len(rows) == 80, "csv holds every sounding, both parts"
+    assert [r["valid"] for r in rows].count("0") == 1
+    assert float(rows[1]["depth_m"]) == pytest.approx(2.01 + 0.5)
+    xyz = tmp_path / "r7.xyz"
+    code, _, err = run_cli(capsys, "logs", "export", "r7", "--format", "xyz", "-o", str(xyz),
+                           "--logs-dir", str(logs))
+    assert code == 0 and "79 soundings" in err
+    lines = xyz.read_text().splitlines()
+    assert len(lines) == 79, "xyz holds the valid soundings"
+    lon, lat, depth = map(float, lines[0].split())
+    assert -81 < lon < -80 and 33 < lat < 34 and depth == pytest.approx(2.5), "lon lat depth"
+    code, out, _ = run_cli(capsys, "logs", "export", "20261214T010000Z_r7", "--format", "geojson",
+                           "--logs-dir", str(logs))
+    fc = json.loads(out)
+    assert fc["type"] == "FeatureCollection" and len(fc["features"]) == 79
+    assert fc["features"][0]["geometry"]["coordinates"] == [lon, lat]
+
+
+def test_bad_runs_and_files_are_bad_input(logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    code, _, err = run_cli(capsys, "logs", "export", "nope", "--logs-dir", str(logs))
+    assert code == 2 and "run 'nope': not found" in err
+    code, _, err = run_cli(capsys, "logs", "export", "r8", "--logs-dir", str(logs))
+    assert code == 2 and "unfinished" in err and "logs recover" in err
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap")
+    code, _, err = run_cli(capsys, "logs", "recover", str(junk))
+    assert code == 2 and "junk.mcap: not an MCAP file" in err
+
+
+def test_recover_reports_what_it_kept(logs: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = logs / "20261214T020000Z_r8.mcap"
+    code, out, _ = run_cli(capsys, "logs", "recover", str(path), "--json")
+    assert code == 0
+    rep = json.loads(out)
+    assert not rep["was_complete"] and rep["messages"]["/depth"] > 10 and rep["bytes_discarded"] > 0
+    code, out, _ = run_cli(capsys, "logs", "export", "r8", "--format", "xyz", "--logs-dir", str(logs))
+    # Every recovered sounding but the one out of range (k=40).
+    assert code == 0 and len(out.splitlines()) == rep["messages"]["/depth"] - 1
+    code, out, _ = run_cli(capsys, "logs", "recover", str(path))
+    assert code == 0 and "complete, nothing to do" in out
+
+
+def test_pull_over_ssh_copies_new_and_changed_files(
+    logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A stand-in for ssh that runs the command here, the way sshd runs it on the boat.
+    fake = tmp_path / "fake-ssh"
+    fake.write_text('#!/bin/sh\nshift\nexec sh -c "$*"\n')
+    fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
+    monkeypatch.setenv("RIVERINE_SSH", str(fake))
+    monkeypatch.setenv("PATH", f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    dest = tmp_path / "laptop"
+    code, out, err = run_cli(capsys, "logs", "pull", f"pi@boat:{logs}", str(dest), "--json")
+    assert code == 0, err
+    got = {g["file"]: g for g in json.loads(out)}
+    assert len(got) == 3 and all(g["action"] == "copied" for g in got.values())
+    for name in got:
+        assert (dest / name).read_bytes() == (logs / name).read_bytes()
+    assert not list(dest.glob("*.part"))
+    # Again: complete files are skipped, the unfinished one is fetched again.
+    code, out, _ = run_cli(capsys, "logs", "pull", f"pi@boat:{logs}", str(dest), "--json")
+    actions = {g["file"]: g["action"] for g in json.loads(out)}
+    assert sorted(actions.values()) == ["skipped", "skipped", "updated"]
+    code, _, err = run_cli(capsys, "logs", "pull", "no/such/dir", str(dest))
+    assert code == 1 and "not a directory" in err
