@@ -1,0 +1,7 @@
+"""``python -m onboard.sim ...`` is ``riverine sim ...``."""
+
+import sys
+
+from onboard.cli import main
+
+sys.exit(main(["sim", *sys.argv[1:]]))

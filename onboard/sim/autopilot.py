@@ -1,0 +1,1238 @@
+"""An ArduPilot-Rover-like autopilot (boat frame) speaking MAVLink 2.
+
+Transport-free: :meth:`Autopilot.handle` takes a decoded message and the link it
+came on; replies and streams go out through :class:`LinkLike` objects. The
+behaviour copies what ArduPilot Rover 4.7 does, as recorded in
+``/work/shared/captures`` and described in ``docs/simulator.md``; where this file
+and ArduPilot differ, this file is wrong.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import random
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from onboard.sim.clock import SimClock
+from onboard.sim.params import ParamTable
+from onboard.sim.physics import Boat, Command, bearing_rad
+
+log = logging.getLogger(__name__)
+
+# Rover custom modes.
+MANUAL, ACRO, STEERING, HOLD, LOITER, FOLLOW, SIMPLE, DOCK, CIRCLE = 0, 1, 3, 4, 5, 6, 7, 8, 9
+AUTO, RTL, SMART_RTL, GUIDED, INITIALISING = 10, 11, 12, 15, 16
+MODE_NAMES = {MANUAL: "MANUAL", ACRO: "ACRO", STEERING: "STEERING", HOLD: "HOLD", LOITER: "LOITER",
+              FOLLOW: "FOLLOW", SIMPLE: "SIMPLE", DOCK: "DOCK", CIRCLE: "CIRCLE", AUTO: "AUTO",
+              RTL: "RTL", SMART_RTL: "SMART_RTL", GUIDED: "GUIDED", INITIALISING: "INITIALISING"}
+_MANUAL_INPUT_MODES = {MANUAL, ACRO, STEERING}
+_NAV_MODES = {AUTO, RTL, SMART_RTL, GUIDED, LOITER, FOLLOW, DOCK, CIRCLE}
+#: Modes a GCS may select (FOLLOW, SIMPLE, DOCK, CIRCLE behave like HOLD here).
+SETTABLE_MODES = {MANUAL, ACRO, STEERING, HOLD, LOITER, FOLLOW, SIMPLE, DOCK, CIRCLE,
+                  AUTO, RTL, SMART_RTL, GUIDED}
+
+FORCE_MAGIC = 21196  # param2 of MAV_CMD_COMPONENT_ARM_DISARM: force
+REBOOT_FORCE_MAGIC = 20190226  # param4 of PREFLIGHT_REBOOT_SHUTDOWN: reboot even when armed
+
+#: ArduPilot's AUTOPILOT_VERSION in the capture, without FTP (bit 5): the simulator
+#: has no MAVLink FTP server and MAVSDK would try it for parameters.
+CAPABILITIES = 61935 & ~mavlink.MAV_PROTOCOL_CAPABILITY_FTP
+FLIGHT_SW_VERSION = 67567616  # 4.7.0-dev, as in the capture
+MAX_MISSION_ITEMS = 700  # ArduPilot's limit depends on storage; 700 is a SITL-like figure
+MIN_INTERVAL_S = 0.025  # Rover sends at most at 80 % of its 50 Hz loop
+
+# Sensors as SYS_STATUS reports them (bits of the capture).
+_SENSORS_PRESENT = 322034735
+_SENSORS_ENABLED = 320986159
+_SENSORS_HEALTH = 322034991
+_GPS_BIT = mavlink.MAV_SYS_STATUS_SENSOR_GPS
+
+# Message ids.
+HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+SYS_STATUS = mavlink.MAVLINK_MSG_ID_SYS_STATUS
+SYSTEM_TIME = mavlink.MAVLINK_MSG_ID_SYSTEM_TIME
+GPS_RAW_INT = mavlink.MAVLINK_MSG_ID_GPS_RAW_INT
+ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
+LOCAL_POSITION_NED = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+GLOBAL_POSITION_INT = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+MISSION_CURRENT = mavlink.MAVLINK_MSG_ID_MISSION_CURRENT
+NAV_CONTROLLER_OUTPUT = mavlink.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT
+VFR_HUD = mavlink.MAVLINK_MSG_ID_VFR_HUD
+BATTERY_STATUS = mavlink.MAVLINK_MSG_ID_BATTERY_STATUS
+EXTENDED_SYS_STATE = mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
+HOME_POSITION = mavlink.MAVLINK_MSG_ID_HOME_POSITION
+GPS_GLOBAL_ORIGIN = mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN
+AUTOPILOT_VERSION = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+POWER_STATUS = mavlink.MAVLINK_MSG_ID_POWER_STATUS
+MEMINFO = mavlink.MAVLINK_MSG_ID_MEMINFO
+EKF_STATUS_REPORT = mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT
+POSITION_TARGET_GLOBAL_INT = mavlink.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT
+RC_CHANNELS = mavlink.MAVLINK_MSG_ID_RC_CHANNELS
+SERVO_OUTPUT_RAW = mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW
+
+#: What Rover sends unrequested on a fresh link, 1 Hz each (the capture).
+DEFAULT_STREAMS: dict[int, float] = {
+    m: 1.0 for m in (HEARTBEAT, SYS_STATUS, POWER_STATUS, MEMINFO, MISSION_CURRENT, GPS_RAW_INT,
+                     NAV_CONTROLLER_OUTPUT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE,
+                     VFR_HUD, SYSTEM_TIME, BATTERY_STATUS, EXTENDED_SYS_STATE, EKF_STATUS_REPORT,
+                     RC_CHANNELS, SERVO_OUTPUT_RAW, POSITION_TARGET_GLOBAL_INT)
+}
+#: REQUEST_DATA_STREAM groups (ArduPilot's SRn_ streams) -> message ids.
+STREAM_GROUPS: dict[int, tuple[int, ...]] = {
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (SYS_STATUS, POWER_STATUS, MEMINFO, MISSION_CURRENT,
+                                              GPS_RAW_INT, NAV_CONTROLLER_OUTPUT),
+    mavlink.MAV_DATA_STREAM_POSITION: (GLOBAL_POSITION_INT, LOCAL_POSITION_NED),
+    mavlink.MAV_DATA_STREAM_EXTRA1: (ATTITUDE,),
+    mavlink.MAV_DATA_STREAM_EXTRA2: (VFR_HUD,),
+    mavlink.MAV_DATA_STREAM_EXTRA3: (SYSTEM_TIME, BATTERY_STATUS, EKF_STATUS_REPORT, EXTENDED_SYS_STATE),
+    mavlink.MAV_DATA_STREAM_RC_CHANNELS: (RC_CHANNELS, SERVO_OUTPUT_RAW),
+    mavlink.MAV_DATA_STREAM_RAW_CONTROLLER: (POSITION_TARGET_GLOBAL_INT,),
+}
+_NAV_ONLY = {NAV_CONTROLLER_OUTPUT, POSITION_TARGET_GLOBAL_INT}
+
+_CMD_NAMES = {16: "WP", 17: "LoitUnlim", 19: "LoitTime", 20: "RTL", 177: "Jump", 178: "ChangeSpeed",
+              179: "SetHome"}
+_SUPPORTED_ITEM_CMDS = {16, 17, 19, 20, 21, 22, 31, 93, 112, 113, 114, 177, 178, 179, 181, 183, 184,
+                        189, 200, 201, 203, 205, 206, 211, 214, 215, 216, 217, 218, 3000, 3001}
+_GLOBAL_FRAMES = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                  mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                  mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+                  mavlink.MAV_FRAME_MISSION}
+_INT_TO_FLOAT_FRAME = {mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
+                       mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                       mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT}
+
+
+class LinkLike(Protocol):
+    """One MAVLink channel (a TCP client, a UDP peer)."""
+
+    name: str
+    streams: dict[int, float]
+    next_due: dict[int, float]
+
+    def send(self, msg: Any) -> None: ...
+
+
+@dataclass
+class MissionItem:
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    p1: float
+    p2: float
+    p3: float
+    p4: float
+    x: int  # latitude * 1e7 for global frames
+    y: int
+    z: float
+    mission_type: int = 0
+
+    @property
+    def lat(self) -> float:
+        return self.x / 1e7
+
+    @property
+    def lon(self) -> float:
+        return self.y / 1e7
+
+
+@dataclass
+class Upload:
+    """An upload in progress on one link (ArduPilot pulls items one by one)."""
+
+    link: LinkLike
+    sysid: int
+    compid: int
+    mission_type: int
+    count: int
+    items: list[MissionItem] = field(default_factory=list)
+    last_request_wall: float = 0.0
+    started_wall: float = 0.0
+    retries: int = 0
+
+
+@dataclass
+class Faults:
+    link_down_until: float = -1.0  # simulated seconds
+    gps_lost_until: float = -1.0
+    battery_low: bool = False
+
+
+Geo = Callable[[float, float], tuple[float, float]]
+
+
+class Autopilot:
+    """The vehicle's brain: modes, mission, parameters, MAVLink protocols."""
+
+    def __init__(
+        self,
+        clock: SimClock,
+        boat: Boat,
+        to_lonlat: Geo,
+        to_xy: Geo,
+        *,
+        gps_noise_m: float = 0.3,
+        seed: int = 0,
+        speed_of: Callable[[float, float], tuple[float, float]] | None = None,
+    ) -> None:
+        self.clock = clock
+        self.boat = boat
+        self.to_lonlat = to_lonlat
+        self.to_xy = to_xy
+        self.current_at = speed_of
+        self.params = ParamTable()
+        self.links: list[LinkLike] = []
+        self.rng = random.Random(seed)
+        self.gps_noise_m = gps_noise_m
+        self.faults = Faults()
+        self.on_reboot: list[Callable[[], None]] = []
+        self._boot(first=True)
+        # Missions survive a reboot (they are in storage): kept outside _boot.
+        self.missions: dict[int, list[MissionItem]] = {0: [self._home_item()], 1: [], 2: []}
+
+    # -- lifecycle ----------------------------------------------------------------------
+
+    def _boot(self, first: bool = False) -> None:
+        t = self.clock.now()
+        self.boot_t = t
+        self.ready_t = t + 2.0  # INITIALISING, then the boot mode
+        self.fix_t = t + 4.0  # first GPS fix
+        self.mode = INITIALISING
+        self.armed = False
+        self.home: tuple[float, float] | None = None  # lon, lat
+        self._home_sent: tuple[float, float] | None = None
+        self.home_last_update = -1e9
+        self.cur = 0
+        self.mission_state = "stopped"  # stopped | running | complete
+        self.nav_target: tuple[float, float] | None = None  # x, y
+        self.nav_origin: tuple[float, float] | None = None
+        self.loiter_point: tuple[float, float] | None = None
+        self.hold_until: float | None = None
+        self.speed_override: float | None = None
+        self.jump_counts: dict[int, int] = {}
+        self.reached_destination = False
+        self.uploads: dict[int, Upload] = {}
+        self.gps_bias = [0.0, 0.0]
+        self.dr_error = [0.0, 0.0]
+        self.gps_sample: tuple[float, float, float, float, float] | None = None  # t, x, y, vx, vy
+        self.last_gps_t = -1.0
+        self.ekf_failsafe = False
+        self.batt_failsafe = False
+        self.consumed_mah = 0.0 if first else getattr(self, "consumed_mah", 0.0)
+        self.throttle_pct = 0.0
+        self.last_timesync_t = t
+        for link in self.links:
+            reset_streams(link, t)
+        if not first:
+            for cb in self.on_reboot:
+                cb()
+
+    def reboot(self) -> None:
+        """Power-cycle the autopilot: disarmed, MANUAL after boot, mission at item 0."""
+        log.info("autopilot reboot")
+        self._boot()
+
+    def add_link(self, link: LinkLike) -> None:
+        reset_streams(link, self.clock.now())
+        self.links.append(link)
+
+    def remove_link(self, link: LinkLike) -> None:
+        if link in self.links:
+            self.links.remove(link)
+        self.uploads = {k: u for k, u in self.uploads.items() if u.link is not link}
+
+    @property
+    def booted(self) -> bool:
+        return self.clock.now() >= self.ready_t
+
+    @property
+    def link_up(self) -> bool:
+        return self.clock.now() >= self.faults.link_down_until
+
+    def time_boot_ms(self, t: float | None = None) -> int:
+        return int(((self.clock.now() if t is None else t) - self.boot_t) * 1000)
+
+    # -- sending ------------------------------------------------------------------------
+
+    def _send(self, msg: Any, link: LinkLike | None = None) -> None:
+        if not self.link_up or not self.booted:
+            return
+        for lk in (self.links if link is None else [link]):
+            lk.send(msg)
+
+    def statustext(self, severity: int, text: str) -> None:
+        self._send(mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0))
+
+    def _ack(self, link: LinkLike, msg: Any, command: int, result: int) -> None:
+        self._send(mavlink.MAVLink_command_ack_message(
+            command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()), link)
+
+    # -- position -----------------------------------------------------------------------
+
+    @property
+    def has_fix(self) -> bool:
+        t = self.clock.now()
+        return t >= self.fix_t and t >= self.faults.gps_lost_until
+
+    def ekf_xy(self) -> tuple[float, float]:
+        """The autopilot's estimate of its position: truth + GPS bias (+ dead-reckoning drift)."""
+        s = self.boat.state
+        return (s.x + self.gps_bias[0] + self.dr_error[0], s.y + self.gps_bias[1] + self.dr_error[1])
+
+    def gps_tick(self, t: float, dt: float) -> None:
+        """A 5 Hz GPS solution; also evolves the slow bias and dead-reckoning error."""
+        # First-order Gauss-Markov bias, time constant 60 s (typical of a non-RTK receiver).
+        tau = 60.0
+        a = math.exp(-dt / tau)
+        sd = self.gps_noise_m * math.sqrt(max(0.0, 1 - a * a))
+        self.gps_bias = [a * b + self.rng.gauss(0, sd) for b in self.gps_bias]
+        s = self.boat.state
+        if t < self.faults.gps_lost_until:
+            # Dead reckoning: the estimate walks away at ~0.3 m/s.
+            self.dr_error = [e + self.rng.gauss(0, 0.3 * math.sqrt(dt)) + 0.2 * dt for e in self.dr_error]
+        else:
+            self.dr_error = [e * math.exp(-dt / 2.0) for e in self.dr_error]
+        if self.has_fix:
+            white = 0.3 * self.gps_noise_m
+            # GPS_RAW_INT reports the solution 120 ms behind the EKF's output.
+            lag = 0.12
+            self.gps_sample = (t - lag,
+                               s.x - s.vx * lag + self.gps_bias[0] + self.rng.gauss(0, white),
+                               s.y - s.vy * lag + self.gps_bias[1] + self.rng.gauss(0, white),
+                               s.vx, s.vy)
+        self.last_gps_t = t
+
+    def _home_item(self) -> MissionItem:
+        lon, lat = self.home if self.home is not None else (0.0, 0.0)
+        return MissionItem(0, mavlink.MAV_FRAME_GLOBAL, 16, 0, 1, 0, 0, 0, 0,
+                           int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0)
+
+    def _set_home_here(self) -> None:
+        x, y = self.ekf_xy()
+        lon, lat = self.to_lonlat(x, y)
+        self._set_home(lon, lat)
+
+    def _set_home(self, lon: float, lat: float) -> None:
+        self.home = (lon, lat)
+        self.home_last_update = self.clock.now()
+        self.missions[0][0] = self._home_item()
+
+    # -- modes --------------------------------------------------------------------------
+
+    def set_mode(self, mode: int, reason: str = "gcs") -> bool:
+        if mode not in SETTABLE_MODES:
+            return False
+        if mode == AUTO and len(self.missions[0]) <= 1:
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, "Flight mode change failed")
+            return False
+        if mode in (AUTO, RTL, SMART_RTL, GUIDED, LOITER) and not self.has_fix and not self.ekf_failsafe:
+            # Position modes need a position estimate.
+            pass
+        if mode in (RTL, SMART_RTL) and self.home is None:
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, "Flight mode change failed")
+            return False
+        prev = self.mode
+        if prev == AUTO and mode != AUTO and self.mission_state == "running":
+            self.mission_state = "stopped"
+        self.mode = mode
+        self.reached_destination = False
+        self.nav_target = None
+        self.loiter_point = None
+        x, y = self.ekf_xy()
+        if mode == LOITER:
+            self.loiter_point = (x, y)
+        elif mode in (RTL, SMART_RTL) and self.home is not None:
+            self.nav_origin = (x, y)
+            self.nav_target = self.to_xy(*self.home)
+        elif mode == GUIDED:
+            self.loiter_point = (x, y)
+        elif mode == AUTO:
+            self._start_or_resume()
+        log.info("mode %s -> %s (%s)", MODE_NAMES.get(prev), MODE_NAMES.get(mode), reason)
+        return True
+
+    def arm(self, force: bool) -> tuple[bool, str]:
+        if self.armed:
+            return True, ""
+        if not force:
+            if not self.has_fix or self.ekf_failsafe:
+                return False, "PreArm: Need Position Estimate"
+            if self.batt_failsafe:
+                return False, "PreArm: Battery 1 low voltage failsafe"
+        self.armed = True
+        if self.home is None or not self.armed:
+            self._set_home_here()
+        self.boat.moored = False
+        self.statustext(mavlink.MAV_SEVERITY_INFO, "Throttle armed")
+        return True, ""
+
+    def disarm(self) -> None:
+        if not self.armed:
+            return
+        self.armed = False
+        # ArduPilot resets the mission to its first item on disarm.
+        self.cur = 0
+        self.hold_until = None
+        self.jump_counts.clear()
+        self.statustext(mavlink.MAV_SEVERITY_INFO, "Throttle disarmed")
+
+    # -- mission execution --------------------------------------------------------------
+
+    def _start_or_resume(self) -> None:
+        items = self.missions[0]
+        if self.mission_state == "complete" or self.cur == 0 or self.cur >= len(items):
+            self._start_item(1)
+        else:
+            self._start_item(self.cur)
+        self.mission_state = "running"
+
+    def _start_item(self, seq: int) -> None:
+        items = self.missions[0]
+        hops = 0
+        while True:
+            hops += 1
+            if seq >= len(items) or hops > 1000:
+                self._mission_complete()
+                return
+            it = items[seq]
+            self.cur = seq
+            name = _CMD_NAMES.get(it.command, f"Cmd{it.command}")
+            if it.command == 177:  # DO_JUMP
+                target, repeat = int(it.p1), int(it.p2)
+                done = self.jump_counts.get(seq, 0)
+                if repeat < 0 or done < repeat:
+                    self.jump_counts[seq] = done + 1
+                    self.statustext(mavlink.MAV_SEVERITY_INFO, f"Mission: {seq} {name}")
+                    seq = max(1, target)
+                    continue
+                seq += 1
+                continue
+            self.statustext(mavlink.MAV_SEVERITY_INFO, f"Mission: {seq} {name}")
+            if it.command == 178:  # DO_CHANGE_SPEED
+                if it.p2 > 0:
+                    self.speed_override = float(it.p2)
+                seq += 1
+                continue
+            if it.command == 179:  # DO_SET_HOME
+                if it.p1 >= 1:
+                    self._set_home_here()
+                else:
+                    self._set_home(it.lon, it.lat)
+                seq += 1
+                continue
+            if it.command in (16, 17, 19, 21, 31):
+                x, y = self.ekf_xy()
+                self.nav_origin = self.nav_target if self.nav_target is not None else (x, y)
+                if it.x == 0 and it.y == 0:
+                    self.nav_target = (x, y)  # no position: here
+                else:
+                    self.nav_target = self.to_xy(it.lon, it.lat)
+                self.hold_until = None
+                self.reached_destination = False
+                return
+            if it.command == 20:  # NAV_RETURN_TO_LAUNCH
+                x, y = self.ekf_xy()
+                self.nav_origin = (x, y)
+                self.nav_target = self.to_xy(*self.home) if self.home else (x, y)
+                self.reached_destination = False
+                return
+            # Any other DO command: executed instantly (no effect on the simulated boat).
+            seq += 1
+
+    def _mission_complete(self) -> None:
+        self.mission_state = "complete"
+        self.statustext(mavlink.MAV_SEVERITY_NOTICE, "Mission Complete")
+        behave = int(self.params.get("MIS_DONE_BEHAVE"))
+        x, y = self.ekf_xy()
+        last = self.nav_target
+        self.nav_target = None
+        if behave == 1:
+            self.set_mode(LOITER, "mission done")
+        elif behave == 2:
+            self.set_mode(ACRO, "mission done")
+        elif behave == 3:
+            self.set_mode(MANUAL, "mission done")
+        else:
+            # Stays in AUTO holding position at the last waypoint.
+            self.loiter_point = last if last is not None else (x, y)
+
+    def _reached(self, it: MissionItem) -> None:
+        self._send(mavlink.MAVLink_mission_item_reached_message(it.seq))
+        self.statustext(mavlink.MAV_SEVERITY_INFO, f"Reached waypoint #{it.seq}")
+        self._start_item(it.seq + 1)
+
+    # -- control loop -------------------------------------------------------------------
+
+    def update(self, t: float, dt: float) -> Command:
+        """Run the autopilot for one step; returns what to ask of the hull."""
+        if self.mode == INITIALISING and t >= self.ready_t:
+            self.mode = int(self.params.get("INITIAL_MODE"))
+        self._update_failsafes(t)
+        if self.has_fix and not self.armed and t - self.home_last_update >= 5.0:
+            # ArduPilot keeps moving home to the vehicle while disarmed.
+            self._set_home_here()
+        self._update_battery(dt)
+        if not self.armed:
+            self.throttle_pct = 0.0
+            return Command(0.0, None)
+        cmd = self._nav(t)
+        self.throttle_pct = 100.0 * min(1.0, abs(cmd.speed_mps) / self.boat.limits.max_speed_mps)
+        return cmd
+
+    def _cruise_speed(self) -> float:
+        if self.speed_override is not None:
+            return self.speed_override
+        if self.mode in (RTL, SMART_RTL) and self.params.get("RTL_SPEED") > 0:
+            return self.params.get("RTL_SPEED")
+        return self.params.get("WP_SPEED")
+
+    def _nav(self, t: float) -> Command:
+        mode = self.mode
+        if mode in _MANUAL_INPUT_MODES or mode in (HOLD, FOLLOW, SIMPLE, DOCK, CIRCLE, INITIALISING):
+            return Command(0.0, None)  # no RC input: motor stopped, the boat drifts
+        x, y = self.ekf_xy()
+        if mode == LOITER or (mode == GUIDED and self.nav_target is None) or \
+                (mode == AUTO and self.mission_state != "running") or \
+                (mode in (RTL, SMART_RTL, GUIDED) and self.reached_destination):
+            return self._hold_station(x, y, self.loiter_point or (x, y))
+        if mode == AUTO:
+            it = self.missions[0][self.cur] if self.cur < len(self.missions[0]) else None
+            if it is None or self.nav_target is None:
+                return self._hold_station(x, y, self.loiter_point or (x, y))
+            if it.command == 17:  # LOITER_UNLIM
+                return self._hold_station(x, y, self.nav_target)
+            if self.hold_until is not None:
+                if t >= self.hold_until:
+                    self.hold_until = None
+                    self._reached(it)
+                    return Command(0.0, None)
+                return self._hold_station(x, y, self.nav_target)
+            if self._arrived(x, y):
+                delay = it.p1 if it.command in (16, 19) else 0.0
+                if delay > 0:
+                    self.hold_until = t + delay
+                    return self._hold_station(x, y, self.nav_target)
+                if it.command == 20:
+                    self._reached(it)
+                    return Command(0.0, None)
+                self._reached(it)
+                if self.mission_state != "running":
+                    return self._hold_station(x, y, self.loiter_point or (x, y))
+                return self._follow(x, y)
+            return self._follow(x, y)
+        # RTL / GUIDED on their way.
+        if self.nav_target is None:
+            return self._hold_station(x, y, (x, y))
+        if self._arrived(x, y):
+            self.reached_destination = True
+            self.loiter_point = self.nav_target
+            self.statustext(mavlink.MAV_SEVERITY_INFO, "Reached destination")
+            return self._hold_station(x, y, self.nav_target)
+        return self._follow(x, y)
+
+    def _arrived(self, x: float, y: float) -> bool:
+        assert self.nav_target is not None
+        tx, ty = self.nav_target
+        radius = self.params.get("WP_RADIUS")
+        if math.hypot(tx - x, ty - y) <= radius:
+            return True
+        # Rover also counts a waypoint as reached once the boat has passed it.
+        if self.nav_origin is not None:
+            ox, oy = self.nav_origin
+            sx, sy = tx - ox, ty - oy
+            seg = math.hypot(sx, sy)
+            if seg > 1e-6:
+                along = ((x - ox) * sx + (y - oy) * sy) / seg
+                return along >= seg
+        return False
+
+    def _current_estimate(self, x: float, y: float) -> tuple[float, float]:
+        # The navigation controller corrects for the current through its cross-track
+        # and speed loops; using the local current here gives the same steady state.
+        return self.current_at(x, y) if self.current_at is not None else (0.0, 0.0)
+
+    def _follow(self, x: float, y: float) -> Command:
+        """Track the line from nav_origin to nav_target at cruise speed (pure pursuit)."""
+        assert self.nav_target is not None
+        tx, ty = self.nav_target
+        ox, oy = self.nav_origin if self.nav_origin is not None else (x, y)
+        sx, sy = tx - ox, ty - oy
+        seg = math.hypot(sx, sy)
+        lookahead = max(3.0 * self.params.get("WP_RADIUS"), 5.0)
+        if seg > 1e-6:
+            ux, uy = sx / seg, sy / seg
+            along = (x - ox) * ux + (y - oy) * uy
+            a = min(seg, along + lookahead)
+            px, py = ox + a * ux, oy + a * uy
+        else:
+            px, py = tx, ty
+        speed = self._cruise_speed()
+        return self._ground_velocity(x, y, px, py, speed)
+
+    def _hold_station(self, x: float, y: float, point: tuple[float, float]) -> Command:
+        px, py = point
+        d = math.hypot(px - x, py - y)
+        speed = min(self._cruise_speed(), 0.5 * d)
+        if d < 0.3:
+            speed = 0.0
+        return self._ground_velocity(x, y, px, py, speed, hold=True)
+
+    def _ground_velocity(self, x: float, y: float, px: float, py: float, speed: float,
+                         hold: bool = False) -> Command:
+        d = math.hypot(px - x, py - y)
+        if d < 1e-6:
+            dx = dy = 0.0
+        else:
+            dx, dy = (px - x) / d * speed, (py - y) / d * speed
+        cx, cy = self._current_estimate(x, y)
+        wx, wy = dx - cx, dy - cy
+        w = math.hypot(wx, wy)
+        if w < 0.05:
+            return Command(0.0, None)
+        heading = math.atan2(wx, wy)
+        err = abs((heading - self.boat.state.heading_rad + math.pi) % (2 * math.pi) - math.pi)
+        # Slow down while turning hard, as Rover's speed controller does in corners.
+        factor = max(0.2, math.cos(min(err, math.pi / 2)))
+        return Command(min(w, self.boat.limits.max_speed_mps) * factor if not hold else
+                       min(w, self.boat.limits.max_speed_mps), heading)
+
+    def _update_failsafes(self, t: float) -> None:
+        lost = t < self.faults.gps_lost_until
+        if lost and not self.ekf_failsafe and t - self.faults.gps_lost_until + 1e9 >= 0:
+            if t >= getattr(self, "_gps_lost_since", t) + 5.0:
+                self.ekf_failsafe = True
+                self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "EKF failsafe")
+                if self.armed and self.mode in _NAV_MODES and int(self.params.get("FS_EKF_ACTION")) == 1:
+                    self.set_mode(HOLD, "ekf failsafe")
+        if not lost:
+            self._gps_lost_since = t
+            if self.ekf_failsafe:
+                self.ekf_failsafe = False
+                self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "EKF failsafe cleared")
+
+    def _update_battery(self, dt: float) -> None:
+        current_a = 0.8 + 12.0 * (self.throttle_pct / 100.0) ** 2
+        self.consumed_mah += current_a * dt / 3.6
+        self.current_a = current_a
+        if self.faults.battery_low and not self.batt_failsafe:
+            self.batt_failsafe = True
+            self.statustext(mavlink.MAV_SEVERITY_CRITICAL,
+                            f"Battery 1 is low {self.voltage():.2f}V used {self.consumed_mah:.0f} mAh")
+            act = int(self.params.get("BATT_FS_LOW_ACT"))
+            if self.armed and act in (1, 3, 4):
+                self.set_mode(RTL, "battery failsafe")
+            elif self.armed and act == 2:
+                self.set_mode(HOLD, "battery failsafe")
+
+    def voltage(self) -> float:
+        if self.faults.battery_low:
+            return 10.4
+        cap = max(1.0, self.params.get("BATT_CAPACITY"))
+        frac = max(0.0, 1.0 - self.consumed_mah / cap)
+        return 11.1 + 1.5 * frac - 0.02 * getattr(self, "current_a", 0.8)
+
+    def battery_remaining(self) -> int:
+        if self.faults.battery_low:
+            return 9
+        cap = max(1.0, self.params.get("BATT_CAPACITY"))
+        return max(0, min(100, int(round(100 * (1.0 - self.consumed_mah / cap)))))
+
+    # -- periodic messages --------------------------------------------------------------
+
+    def mission_current_msg(self) -> Any:
+        items = self.missions[0]
+        total = len(items) - 1
+        if total <= 0:
+            state = mavlink.MISSION_STATE_NO_MISSION
+        elif self.mission_state == "running":
+            state = mavlink.MISSION_STATE_ACTIVE
+        elif self.mission_state == "complete":
+            state = mavlink.MISSION_STATE_COMPLETE
+        else:
+            state = mavlink.MISSION_STATE_NOT_STARTED
+        return mavlink.MAVLink_mission_current_message(self.cur, total, state, 1 if self.mode == AUTO else 0)
+
+    def heartbeat_msg(self) -> Any:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.mode in _MANUAL_INPUT_MODES or self.mode == INITIALISING:
+            base |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if self.mode in _NAV_MODES:
+            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.mode == INITIALISING:
+            status = mavlink.MAV_STATE_CALIBRATING
+        elif self.batt_failsafe or self.ekf_failsafe:
+            status = mavlink.MAV_STATE_CRITICAL
+        elif self.mode == HOLD:
+            status = mavlink.MAV_STATE_STANDBY
+        else:
+            status = mavlink.MAV_STATE_ACTIVE
+        return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_SURFACE_BOAT,
+                                                 mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                                 base, self.mode, status, 3)
+
+    def build(self, msgid: int, t: float) -> Any | None:
+        """The message ``msgid`` as it stands at simulated time ``t`` (None: not now)."""
+        s = self.boat.state
+        tb = self.time_boot_ms(t)
+        if msgid == HEARTBEAT:
+            return self.heartbeat_msg()
+        if msgid == MISSION_CURRENT:
+            return self.mission_current_msg()
+        if msgid == SYS_STATUS:
+            health = _SENSORS_HEALTH if self.has_fix else _SENSORS_HEALTH & ~_GPS_BIT
+            return mavlink.MAVLink_sys_status_message(
+                _SENSORS_PRESENT, _SENSORS_ENABLED, health, 0, int(self.voltage() * 1000),
+                int(getattr(self, "current_a", 0.8) * 100), self.battery_remaining(),
+                0, 0, 0, 0, 0, 0, 0, 0, 0)
+        if msgid == BATTERY_STATUS:
+            v = int(self.voltage() * 1000)
+            return mavlink.MAVLink_battery_status_message(
+                0, 0, 0, 32767, [v] + [65535] * 9, int(getattr(self, "current_a", 0.8) * 100),
+                int(self.consumed_mah), int(self.consumed_mah * 0.012 * 36), self.battery_remaining(),
+                0, 3 if self.batt_failsafe else 1, [0, 0, 0, 0], 0, 0)
+        if msgid == POWER_STATUS:
+            return mavlink.MAVLink_power_status_message(5000, 0, 0)
+        if msgid == MEMINFO:
+            return mavlink.MAVLink_meminfo_message(0, 65535, 131072)
+        if msgid == GPS_RAW_INT:
+            if not self.has_fix or self.gps_sample is None:
+                return mavlink.MAVLink_gps_raw_int_message(
+                    0, 1 if t >= self.fix_t else 0, 0, 0, 0, 65535, 65535, 0, 0, 0 if t < self.fix_t else 3,
+                    0, 0, 0, 0, 0, 0)
+            gt, gx, gy, gvx, gvy = self.gps_sample
+            lon, lat = self.to_lonlat(gx, gy)
+            vel = math.hypot(gvx, gvy)
+            cog = (math.degrees(math.atan2(gvx, gvy)) + 360.0) % 360.0
+            return mavlink.MAVLink_gps_raw_int_message(
+                int(gt * 1e6), mavlink.GPS_FIX_TYPE_RTK_FIXED if False else mavlink.GPS_FIX_TYPE_3D_FIX,
+                int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 121, 200, int(vel * 100),
+                int(cog * 100) if vel > 0.2 else 0, 10, 0, int(1000 * max(0.3, self.gps_noise_m)), 300, 0, 0, 0)
+        if msgid == GLOBAL_POSITION_INT:
+            if t < self.fix_t:
+                return mavlink.MAVLink_global_position_int_message(tb, 0, 0, 0, 0, 0, 0, 0, 0)
+            x, y = self.ekf_xy()
+            lon, lat = self.to_lonlat(x, y)
+            hdg = int((math.degrees(s.heading_rad) % 360.0) * 100)
+            return mavlink.MAVLink_global_position_int_message(
+                tb, int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 0,
+                int(round(s.vy * 100)), int(round(s.vx * 100)), 0, hdg)
+        if msgid == LOCAL_POSITION_NED:
+            if self.home is None:
+                return None
+            hx, hy = self.to_xy(*self.home)
+            x, y = self.ekf_xy()
+            return mavlink.MAVLink_local_position_ned_message(tb, y - hy, x - hx, 0.0, s.vy, s.vx, 0.0)
+        if msgid == ATTITUDE:
+            yaw = (s.heading_rad + math.pi) % (2 * math.pi) - math.pi
+            return mavlink.MAVLink_attitude_message(tb, 0.0, 0.0, yaw, 0.0, 0.0, s.yaw_rate_rps)
+        if msgid == VFR_HUD:
+            gs = math.hypot(s.vx, s.vy)
+            hdg = int(round(math.degrees(s.heading_rad) % 360.0)) % 360
+            return mavlink.MAVLink_vfr_hud_message(abs(s.speed_mps), gs, hdg, int(self.throttle_pct), 0.0, 0.0)
+        if msgid == SYSTEM_TIME:
+            utc_us = int(self.clock.utc_of(t) * 1e6) if self.has_fix else 0
+            return mavlink.MAVLink_system_time_message(utc_us, tb)
+        if msgid == EXTENDED_SYS_STATE:
+            return mavlink.MAVLink_extended_sys_state_message(0, 0)
+        if msgid == HOME_POSITION:
+            return self.home_msg()
+        if msgid == EKF_STATUS_REPORT:
+            flags = 0 if t < self.fix_t else (0x3FF if not self.ekf_failsafe else 0x0A7)
+            var = 0.1 if not self.ekf_failsafe else 1.2
+            return mavlink.MAVLink_ekf_status_report_message(flags, var, var, var, 0.05, 0.0, 0.0)
+        if msgid == RC_CHANNELS:
+            return mavlink.MAVLink_rc_channels_message(tb, 16, *([1500] * 18), 0)
+        if msgid == SERVO_OUTPUT_RAW:
+            thr = int(1500 + 5 * self.throttle_pct) if self.armed else 1500
+            return mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, 1500, 0, thr,
+                                                            *([0] * 13))
+        if msgid in _NAV_ONLY:
+            if self.mode not in _NAV_MODES or not self.armed:
+                return None
+            x, y = self.ekf_xy()
+            target = self.nav_target or self.loiter_point or (x, y)
+            brg = int(round(math.degrees(bearing_rad(x, y, *target)))) % 360
+            if msgid == NAV_CONTROLLER_OUTPUT:
+                dist = int(min(65535, math.hypot(target[0] - x, target[1] - y)))
+                return mavlink.MAVLink_nav_controller_output_message(0.0, 0.0, brg, brg, dist, 0.0, 0.0, 0.0)
+            lon, lat = self.to_lonlat(*target)
+            return mavlink.MAVLink_position_target_global_int_message(
+                tb, 0, 65016, int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        if msgid == AUTOPILOT_VERSION:
+            return mavlink.MAVLink_autopilot_version_message(
+                CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, list(b"riverine"), [0] * 8, [0] * 8, 0, 0, 0,
+                list(b"riverine-sim-0001\x00"))
+        if msgid == GPS_GLOBAL_ORIGIN:
+            if self.home is None:
+                return None
+            lon, lat = self.home
+            return mavlink.MAVLink_gps_global_origin_message(int(round(lat * 1e7)), int(round(lon * 1e7)), 0,
+                                                             int(t * 1e6))
+        return None
+
+    def home_msg(self) -> Any | None:
+        if self.home is None:
+            return None
+        lon, lat = self.home
+        return mavlink.MAVLink_home_position_message(
+            int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 0.0, 0.0, 0.0,
+            [math.nan] * 4, 0.0, 0.0, 0.0, int(self.clock.now() * 1e6))
+
+    def periodic(self, t: float) -> None:
+        """Send whatever is due on every link."""
+        if not self.link_up or not self.booted:
+            for link in self.links:
+                for mid, due in link.next_due.items():
+                    if due <= t:
+                        link.next_due[mid] = t + link.streams.get(mid, 1.0)
+            return
+        if self.home is not None and self.home != self._home_sent:
+            self._home_sent = self.home
+            msg = self.home_msg()
+            origin = self.build(GPS_GLOBAL_ORIGIN, t)
+            if origin is not None:
+                self._send(origin)
+            self._send(msg)
+        if t - self.last_timesync_t >= 10.0:
+            self.last_timesync_t = t
+            self._send(mavlink.MAVLink_timesync_message(0, int((t - self.boot_t) * 1e9)))
+        cache: dict[int, Any] = {}
+        for link in self.links:
+            for mid, interval in link.streams.items():
+                if interval <= 0:
+                    continue
+                due = link.next_due.get(mid, t)
+                if due > t:
+                    continue
+                nxt = due + interval
+                link.next_due[mid] = nxt if nxt > t else t + interval
+                if mid not in cache:
+                    cache[mid] = self.build(mid, t)
+                m = cache[mid]
+                if m is not None:
+                    link.send(m)
+
+    def next_stream_time(self) -> float:
+        """Earliest simulated time at which some stream is due."""
+        best = math.inf
+        for link in self.links:
+            for mid, interval in link.streams.items():
+                if interval > 0:
+                    best = min(best, link.next_due.get(mid, 0.0))
+        return best
+
+    # -- incoming -----------------------------------------------------------------------
+
+    def handle(self, link: LinkLike, msg: Any) -> None:
+        """Process one message received on ``link``."""
+        if not self.link_up or not self.booted:
+            return  # not listening: link down or still booting
+        name = msg.get_type()
+        tgt_sys = getattr(msg, "target_system", None)
+        if tgt_sys not in (None, 0, 1):
+            return
+        handler = getattr(self, f"_on_{name.lower()}", None)
+        if handler is not None:
+            handler(link, msg)
+
+    def _on_heartbeat(self, link: LinkLike, msg: Any) -> None:
+        pass
+
+    def _on_timesync(self, link: LinkLike, msg: Any) -> None:
+        if msg.tc1 == 0:
+            now_ns = int((self.clock.now() - self.boot_t) * 1e9)
+            self._send(mavlink.MAVLink_timesync_message(now_ns, msg.ts1), link)
+
+    # commands
+    def _on_command_long(self, link: LinkLike, msg: Any) -> None:
+        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+        self._command(link, msg, msg.command, p, frame=None)
+
+    def _on_command_int(self, link: LinkLike, msg: Any) -> None:
+        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z]
+        self._command(link, msg, msg.command, p, frame=msg.frame)
+
+    def _command(self, link: LinkLike, msg: Any, cmd: int, p: list[float], frame: int | None) -> None:
+        A = mavlink
+        result = A.MAV_RESULT_ACCEPTED
+        after: Callable[[], None] | None = None
+        if cmd == A.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = int(round(p[1])) == FORCE_MAGIC
+            if p[0] >= 0.5:
+                ok, why = self.arm(force)
+                if not ok:
+                    result = A.MAV_RESULT_FAILED
+                    self.statustext(A.MAV_SEVERITY_CRITICAL, why)
+            else:
+                self.disarm()
+        elif cmd == A.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                result = A.MAV_RESULT_UNSUPPORTED
+            elif not self.set_mode(int(p[1])):
+                result = A.MAV_RESULT_FAILED
+        elif cmd == A.MAV_CMD_MISSION_START:
+            if len(self.missions[0]) <= 1:
+                result = A.MAV_RESULT_FAILED
+            elif self.mode != AUTO and not self.set_mode(AUTO):
+                result = A.MAV_RESULT_FAILED
+            elif self.mode == AUTO and self.mission_state != "running":
+                self._start_or_resume()
+        elif cmd == A.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            if not self.set_mode(RTL):
+                result = A.MAV_RESULT_FAILED
+        elif cmd == A.MAV_CMD_DO_SET_HOME:
+            if p[0] >= 1:
+                self._set_home_here()
+            else:
+                self._set_home(p[5], p[4])
+        elif cmd == A.MAV_CMD_DO_CHANGE_SPEED:
+            if p[1] > 0:
+                self.speed_override = float(p[1])
+            else:
+                result = A.MAV_RESULT_DENIED
+        elif cmd == A.MAV_CMD_DO_SET_MISSION_CURRENT:
+            seq = int(p[0])
+            if not 0 <= seq < len(self.missions[0]):
+                result = A.MAV_RESULT_DENIED
+            else:
+                self._set_current(seq)
+        elif cmd == A.MAV_CMD_DO_REPOSITION:
+            if frame is None:
+                result = A.MAV_RESULT_UNSUPPORTED  # COMMAND_INT only, as in ArduPilot
+            elif self.mode != GUIDED and not (int(p[1]) & 1 and self.set_mode(GUIDED)):
+                result = A.MAV_RESULT_DENIED
+            else:
+                self._guided_to(p[5], p[4])
+        elif cmd == A.MAV_CMD_REQUEST_MESSAGE:
+            mid = int(p[0])
+            if mid == HOME_POSITION:
+                after = (lambda: self._send(self.home_msg(), link)) if self.home is not None else None
+            elif mid in (AUTOPILOT_VERSION, *DEFAULT_STREAMS, GPS_GLOBAL_ORIGIN):
+                built = self.build(mid, self.clock.now())
+                after = (lambda: self._send(built, link)) if built is not None else None
+            elif mid == mavlink.MAVLINK_MSG_ID_PARAM_VALUE:
+                result = A.MAV_RESULT_DENIED
+            else:
+                result = A.MAV_RESULT_DENIED
+        elif cmd == A.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            built = self.build(AUTOPILOT_VERSION, self.clock.now())
+            after = lambda: self._send(built, link)  # noqa: E731
+        elif cmd == A.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(link, int(p[0]), p[1])
+        elif cmd == A.MAV_CMD_GET_MESSAGE_INTERVAL:
+            mid = int(p[0])
+            iv = link.streams.get(mid, 0.0)
+            after = lambda: self._send(mavlink.MAVLink_message_interval_message(  # noqa: E731
+                mid, int(iv * 1e6) if iv > 0 else -1), link)
+        elif cmd == A.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            if int(p[0]) not in (1, 3):
+                result = A.MAV_RESULT_UNSUPPORTED
+            elif self.armed and int(p[3]) != REBOOT_FORCE_MAGIC:
+                result = A.MAV_RESULT_FAILED
+            else:
+                after = self.reboot
+        elif cmd == A.MAV_CMD_NAV_LOITER_UNLIM:
+            if not self.set_mode(LOITER):
+                result = A.MAV_RESULT_FAILED
+        else:
+            result = A.MAV_RESULT_UNSUPPORTED
+        self._ack(link, msg, cmd, result)
+        if after is not None:
+            after()
+
+    def _set_interval(self, link: LinkLike, mid: int, interval_us: float) -> int:
+        known = set(DEFAULT_STREAMS) | {HOME_POSITION, GPS_GLOBAL_ORIGIN, AUTOPILOT_VERSION}
+        if mid not in known:
+            self.statustext(mavlink.MAV_SEVERITY_INFO, f"No ap_message for mavlink id ({mid})")
+            return int(mavlink.MAV_RESULT_DENIED)
+        iv = int(interval_us)
+        if iv == 0:
+            interval = DEFAULT_STREAMS.get(mid, 0.0)
+        elif iv < 0:
+            interval = 0.0
+        else:
+            # ArduPilot clamps (it does not refuse): at most 80 % of its loop rate.
+            interval = max(MIN_INTERVAL_S, min(60.0, iv / 1e6))
+        link.streams[mid] = interval
+        link.next_due[mid] = self.clock.now()
+        return int(mavlink.MAV_RESULT_ACCEPTED)
+
+    def _on_request_data_stream(self, link: LinkLike, msg: Any) -> None:
+        groups = list(STREAM_GROUPS) if msg.req_stream_id == mavlink.MAV_DATA_STREAM_ALL else \
+            [msg.req_stream_id]
+        for g in groups:
+            for mid in STREAM_GROUPS.get(g, ()):
+                if msg.start_stop and msg.req_message_rate > 0:
+                    link.streams[mid] = max(MIN_INTERVAL_S, 1.0 / msg.req_message_rate)
+                else:
+                    link.streams[mid] = 0.0
+                link.next_due[mid] = self.clock.now()
+
+    def _guided_to(self, lon: float, lat: float) -> None:
+        x, y = self.ekf_xy()
+        self.nav_origin = (x, y)
+        self.nav_target = self.to_xy(lon, lat)
+        self.reached_destination = False
+
+    def _on_set_position_target_global_int(self, link: LinkLike, msg: Any) -> None:
+        if self.mode == GUIDED and not (msg.type_mask & 0b111):
+            self._guided_to(msg.lon_int / 1e7, msg.lat_int / 1e7)
+
+    def _set_current(self, seq: int) -> None:
+        items = self.missions[0]
+        if self.mode == AUTO and self.mission_state == "running":
+            self._start_item(max(1, seq))
+        else:
+            self.cur = seq
+            if self.mission_state == "complete":
+                self.mission_state = "stopped"
+        self._send(self.mission_current_msg())
+        del items
+
+    # parameters
+    def _param_msg(self, index: int, name: str, value: float, ptype: int) -> Any:
+        return mavlink.MAVLink_param_value_message(name.encode(), value, ptype, len(self.params), index)
+
+    def _on_param_request_list(self, link: LinkLike, msg: Any) -> None:
+        for i, p in enumerate(self.params):
+            self._send(self._param_msg(i, p.name, p.value, p.ptype), link)
+
+    def _on_param_request_read(self, link: LinkLike, msg: Any) -> None:
+        if msg.param_index >= 0:
+            p = self.params.by_index(msg.param_index)
+            if p is not None:
+                self._send(self._param_msg(msg.param_index, p.name, p.value, p.ptype), link)
+            return
+        name = _param_name(msg.param_id)
+        found = self.params.by_name(name)
+        if found is not None:
+            i, p = found
+            self._send(self._param_msg(i, p.name, p.value, p.ptype), link)
+
+    def _on_param_set(self, link: LinkLike, msg: Any) -> None:
+        name = _param_name(msg.param_id)
+        p = self.params.set(name, float(msg.param_value))
+        if p is None:
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"Param write denied ({name})"[:50])
+            return
+        if name == "WP_SPEED":
+            self.speed_override = None
+        self._send(self._param_msg(65535, p.name, p.value, p.ptype))
+
+    # mission protocol
+    def _mission_ack(self, link: LinkLike, sysid: int, compid: int, result: int, mtype: int) -> None:
+        self._send(mavlink.MAVLink_mission_ack_message(sysid, compid, result, mtype), link)
+
+    def _on_mission_count(self, link: LinkLike, msg: Any) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        if mtype not in self.missions:
+            self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        if msg.count > MAX_MISSION_ITEMS:
+            self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_NO_SPACE, mtype)
+            return
+        if msg.count == 0:
+            self._clear(mtype)
+            self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_ACCEPTED, mtype)
+            return
+        now = time.monotonic()
+        self.uploads[mtype] = Upload(link, sysid, compid, mtype, msg.count, [], now, now)
+        self._request_next(self.uploads[mtype])
+
+    def _request_next(self, up: Upload) -> None:
+        up.last_request_wall = time.monotonic()
+        # ArduPilot asks with MISSION_REQUEST (not _INT) and accepts either item form.
+        self._send(mavlink.MAVLink_mission_request_message(up.sysid, up.compid, len(up.items),
+                                                           up.mission_type), up.link)
+
+    def _on_mission_item_int(self, link: LinkLike, msg: Any) -> None:
+        self._receive_item(link, msg, int(msg.x), int(msg.y))
+
+    def _on_mission_item(self, link: LinkLike, msg: Any) -> None:
+        self._receive_item(link, msg, int(round(msg.x * 1e7)), int(round(msg.y * 1e7)))
+
+    def _receive_item(self, link: LinkLike, msg: Any, x: int, y: int) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        up = self.uploads.get(mtype)
+        if up is None or up.link is not link:
+            if msg.current == 2 and self.mode == GUIDED:  # guided-mode waypoint (legacy GCS)
+                self._guided_to(y / 1e7, x / 1e7)
+                self._mission_ack(link, msg.get_srcSystem(), msg.get_srcComponent(),
+                                  mavlink.MAV_MISSION_ACCEPTED, mtype)
+            return
+        if msg.seq != len(up.items):
+            # Out of sequence: ask again for the one we need (ArduPilot does the same).
+            self._request_next(up)
+            return
+        err = None
+        if mtype == 0 and msg.seq > 0:
+            if msg.command not in _SUPPORTED_ITEM_CMDS:
+                err = mavlink.MAV_MISSION_UNSUPPORTED
+            elif msg.frame not in _GLOBAL_FRAMES:
+                err = mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+            elif msg.command in (16, 17, 19, 21, 31, 179) and not (-900000000 <= x <= 900000000):
+                err = mavlink.MAV_MISSION_INVALID_PARAM5_X
+            elif msg.command in (16, 17, 19, 21, 31, 179) and not (-1800000000 <= y <= 1800000000):
+                err = mavlink.MAV_MISSION_INVALID_PARAM6_Y
+        if err is not None:
+            del self.uploads[mtype]
+            self._mission_ack(link, up.sysid, up.compid, err, mtype)
+            return
+        frame = _INT_TO_FLOAT_FRAME.get(msg.frame, msg.frame)
+        up.items.append(MissionItem(msg.seq, frame, msg.command, 0, msg.autocontinue, msg.param1,
+                                    msg.param2, msg.param3, msg.param4, x, y, msg.z, mtype))
+        if len(up.items) < up.count:
+            up.retries = 0
+            self._request_next(up)
+            return
+        del self.uploads[mtype]
+        self._commit(mtype, up.items)
+        self._mission_ack(link, up.sysid, up.compid, mavlink.MAV_MISSION_ACCEPTED, mtype)
+        if mtype == 0:
+            self.statustext(mavlink.MAV_SEVERITY_INFO, "Flight plan received")
+            self._send(self._param_msg(65535, "MIS_TOTAL", float(len(up.items)), 4))
+
+    def _commit(self, mtype: int, items: list[MissionItem]) -> None:
+        if mtype == 0:
+            items[0] = self._home_item()  # whatever came at seq 0 is replaced by home
+            self.params.set("MIS_TOTAL", len(items))
+            running = self.mode == AUTO and self.mission_state == "running"
+            self.missions[0] = items
+            self.jump_counts.clear()
+            if running:
+                self._start_item(min(max(1, self.cur), len(items) - 1) if len(items) > 1 else 1)
+            else:
+                self.mission_state = "stopped"
+                if self.cur >= len(items):
+                    self.cur = 0
+        else:
+            self.missions[mtype] = items
+
+    def _clear(self, mtype: int) -> None:
+        if mtype == 0:
+            self.missions[0] = [self._home_item()]
+            self.params.set("MIS_TOTAL", 1)
+            self.cur = 0
+            self.mission_state = "stopped"
+        else:
+            self.missions[mtype] = []
+
+    def _on_mission_clear_all(self, link: LinkLike, msg: Any) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        types = list(self.missions) if mtype == mavlink.MAV_MISSION_TYPE_ALL else [mtype]
+        for mt in types:
+            if mt in self.missions:
+                self._clear(mt)
+        self._mission_ack(link, msg.get_srcSystem(), msg.get_srcComponent(), mavlink.MAV_MISSION_ACCEPTED,
+                          mtype)
+
+    def _on_mission_request_list(self, link: LinkLike, msg: Any) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        if mtype not in self.missions:
+            self._mission_ack(link, msg.get_srcSystem(), msg.get_srcComponent(),
+                              mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        self._send(mavlink.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                         len(self.missions[mtype]), mtype), link)
+
+    def _on_mission_request_int(self, link: LinkLike, msg: Any) -> None:
+        self._send_item(link, msg, as_int=True)
+
+    def _on_mission_request(self, link: LinkLike, msg: Any) -> None:
+        self._send_item(link, msg, as_int=False)
+
+    def _send_item(self, link: LinkLike, msg: Any, as_int: bool) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        items = self.missions.get(mtype)
+        if items is None or not 0 <= msg.seq < len(items):
+            self._mission_ack(link, msg.get_srcSystem(), msg.get_srcComponent(),
+                              mavlink.MAV_MISSION_INVALID_SEQUENCE, mtype)
+            return
+        it = items[msg.seq]
+        current = 1 if (mtype == 0 and msg.seq == self.cur and self.cur > 0) else 0
+        if as_int:
+            out = mavlink.MAVLink_mission_item_int_message(
+                msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame, it.command, current,
+                it.autocontinue, it.p1, it.p2, it.p3, it.p4, it.x, it.y, it.z, mtype)
+        else:
+            out = mavlink.MAVLink_mission_item_message(
+                msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame, it.command, current,
+                it.autocontinue, it.p1, it.p2, it.p3, it.p4, it.x / 1e7, it.y / 1e7, it.z, mtype)
+        self._send(out, link)
+
+    def _on_mission_set_current(self, link: LinkLike, msg: Any) -> None:
+        if 0 <= msg.seq < len(self.missions[0]):
+            self._set_current(msg.seq)
+
+    def _on_mission_ack(self, link: LinkLike, msg: Any) -> None:
+        pass  # end of a download
+
+    def protocol_timers(self) -> None:
+        """Re-request missing upload items; give up after 8 s of silence (wall time)."""
+        now = time.monotonic()
+        for mtype, up in list(self.uploads.items()):
+            if now - up.last_request_wall < 1.0:
+                continue
+            up.retries += 1
+            if up.retries > 8:
+                del self.uploads[mtype]
+                self._mission_ack(up.link, up.sysid, up.compid, mavlink.MAV_MISSION_OPERATION_CANCELLED, mtype)
+                continue
+            self._request_next(up)
+
+    # -- state for the control interface ------------------------------------------------
+
+    def snapshot(self) -> dict[str, Any]:
+        s = self.boat.state
+        lon, lat = self.to_lonlat(s.x, s.y)
+        return {
+            "t_sim_s": round(self.clock.now(), 3),
+            "mode": MODE_NAMES.get(self.mode, str(self.mode)),
+            "custom_mode": self.mode,
+            "armed": self.armed,
+            "mission_seq": self.cur,
+            "mission_count": len(self.missions[0]),
+            "mission_state": self.mission_state,
+            "true_lon": lon,
+            "true_lat": lat,
+            "x_m": round(s.x, 3),
+            "y_m": round(s.y, 3),
+            "heading_deg": round(math.degrees(s.heading_rad) % 360.0, 2),
+            "speed_water_mps": round(s.speed_mps, 3),
+            "ground_speed_mps": round(math.hypot(s.vx, s.vy), 3),
+            "home": list(self.home) if self.home else None,
+            "gps_fix": self.has_fix,
+            "ekf_failsafe": self.ekf_failsafe,
+            "battery_failsafe": self.batt_failsafe,
+            "link_up": self.link_up,
+            "booted": self.booted,
+            "aground": s.aground,
+            "links": len(self.links),
+        }
+
+
+def reset_streams(link: LinkLike, t: float) -> None:
+    """Back to the rates a fresh link gets (after connect or reboot)."""
+    link.streams.clear()
+    link.streams.update(DEFAULT_STREAMS)
+    link.next_due.clear()
+    for i, mid in enumerate(link.streams):
+        # Spread the 1 Hz burst over a few ms of sim time, as a real autopilot does.
+        link.next_due[mid] = t + 0.001 * i
+
+
+def _param_name(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0]

@@ -1,0 +1,247 @@
+"""MAVLink transports for the simulator, opened by MAVSDK-style URLs.
+
+``tcpin://HOST:PORT`` (a server; every client is its own channel, like ArduPilot's
+SITL ports), ``tcpout://HOST:PORT`` (connect and reconnect), ``udpin://HOST:PORT``
+(bind; talk to whoever sent last) and ``udpout://HOST:PORT`` (send to that address;
+``udp://`` is an alias). Port 0 binds a free port; :attr:`Endpoint.url` then names
+the real one. Frames are MAVLink 2 from sysid 1 / compid 1, one encoder per channel
+(so sequence numbers are per channel, as on the autopilot).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+from urllib.parse import urlsplit
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from onboard.sim.errors import SimConfigError, SimRuntimeError
+
+log = logging.getLogger(__name__)
+
+#: Bytes queued for a slow TCP client before frames are dropped (and counted):
+#: about 2 s of a busy link; a real telemetry radio drops too.
+MAX_TCP_BACKLOG = 256 * 1024
+
+Handler = Callable[["Channel", Any], None]
+
+
+class Channel:
+    """One MAVLink conversation: an encoder/decoder pair and per-channel stream rates."""
+
+    def __init__(self, name: str, write: Callable[[bytes], None]) -> None:
+        self.name = name
+        self._write = write
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.mav.robust_parsing = True
+        self.streams: dict[int, float] = {}
+        self.next_due: dict[int, float] = {}
+        self.sent = 0
+        self.dropped = 0
+        self.received = 0
+        self.bad = 0
+
+    def send(self, msg: Any) -> None:
+        try:
+            self._write(msg.pack(self.mav))
+            self.sent += 1
+        except (OSError, RuntimeError) as err:
+            self.dropped += 1
+            log.debug("%s: send failed: %s", self.name, err)
+
+    def feed(self, data: bytes) -> list[Any]:
+        msgs = self.mav.parse_buffer(data) or []
+        out = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.bad += 1
+                continue
+            self.received += 1
+            out.append(m)
+        return out
+
+
+@dataclass
+class Endpoint:
+    """A listening or connecting transport; :attr:`url` is what it really uses."""
+
+    kind: str
+    host: str
+    port: int
+    channels: list[Channel] = field(default_factory=list)
+    closers: list[Callable[[], None]] = field(default_factory=list)
+
+    @property
+    def url(self) -> str:
+        return f"{self.kind}://{self.host}:{self.port}"
+
+    @property
+    def client_url(self) -> str:
+        """The MAVSDK URL a client uses to reach this endpoint."""
+        peer = {"tcpin": "tcpout", "tcpout": "tcpin", "udpin": "udpout", "udpout": "udpin"}[self.kind]
+        return f"{peer}://{self.host}:{self.port}"
+
+    def close(self) -> None:
+        for c in self.closers:
+            try:
+                c()
+            except (OSError, RuntimeError) as err:
+                log.debug("close %s: %s", self.url, err)
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    parts = urlsplit(url)
+    kind = parts.scheme
+    if kind == "udp":
+        kind = "udpout"
+    if kind == "tcp":
+        kind = "tcpout"
+    if kind not in ("tcpin", "tcpout", "udpin", "udpout"):
+        raise SimConfigError(f"--listen {url!r}: scheme must be tcpin, tcpout, udpin or udpout")
+    host = parts.hostname or ("0.0.0.0" if kind.endswith("in") else "127.0.0.1")
+    try:
+        port = parts.port
+    except ValueError as err:
+        raise SimConfigError(f"--listen {url!r}: bad port") from err
+    if port is None:
+        raise SimConfigError(f"--listen {url!r}: a port is required (0 picks a free one)")
+    return kind, host, port
+
+
+class Transports:
+    """All MAVLink endpoints of one simulator; new channels are announced to ``on_channel``."""
+
+    def __init__(self, on_message: Handler, on_channel: Callable[[Channel], None],
+                 on_close: Callable[[Channel], None]) -> None:
+        self.on_message = on_message
+        self.on_channel = on_channel
+        self.on_close = on_close
+        self.endpoints: list[Endpoint] = []
+        self._tasks: set[asyncio.Task[None]] = set()
+
+    async def open(self, url: str) -> Endpoint:
+        kind, host, port = parse_url(url)
+        ep = Endpoint(kind, host, port)
+        try:
+            if kind == "tcpin":
+                await self._tcpin(ep)
+            elif kind == "tcpout":
+                self._spawn(self._tcpout(ep), f"mavlink-{ep.url}")
+            else:
+                await self._udp(ep)
+        except OSError as err:
+            raise SimRuntimeError(f"--listen {url}: cannot open: {err}") from err
+        self.endpoints.append(ep)
+        return ep
+
+    def _spawn(self, coro: Any, name: str) -> None:
+        task = asyncio.get_running_loop().create_task(coro, name=name)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def close(self) -> None:
+        for ep in self.endpoints:
+            ep.close()
+        for t in list(self._tasks):
+            t.cancel()
+        for t in list(self._tasks):
+            try:
+                await t
+            except asyncio.CancelledError:
+                pass
+
+    # -- TCP ----------------------------------------------------------------------------
+
+    async def _tcpin(self, ep: Endpoint) -> None:
+        async def client(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            peer = writer.get_extra_info("peername")
+            await self._serve_stream(ep, f"{ep.url}<-{peer[0]}:{peer[1]}", reader, writer)
+
+        server = await asyncio.start_server(client, ep.host, ep.port)
+        ep.port = int(server.sockets[0].getsockname()[1])
+        ep.closers.append(server.close)
+
+    async def _tcpout(self, ep: Endpoint) -> None:
+        delay = 0.5
+        while True:
+            try:
+                reader, writer = await asyncio.open_connection(ep.host, ep.port)
+            except OSError as err:
+                log.debug("%s: connect failed: %s", ep.url, err)
+                await asyncio.sleep(delay)
+                delay = min(5.0, delay * 2)
+                continue
+            delay = 0.5
+            await self._serve_stream(ep, ep.url, reader, writer)
+            await asyncio.sleep(delay)
+
+    async def _serve_stream(self, ep: Endpoint, name: str, reader: asyncio.StreamReader,
+                            writer: asyncio.StreamWriter) -> None:
+        def write(data: bytes) -> None:
+            if writer.is_closing():
+                raise RuntimeError("closed")
+            if writer.transport.get_write_buffer_size() > MAX_TCP_BACKLOG:
+                raise RuntimeError("backlog full")
+            writer.write(data)
+
+        ch = Channel(name, write)
+        ep.channels.append(ch)
+        self.on_channel(ch)
+        try:
+            while True:
+                data = await reader.read(4096)
+                if not data:
+                    break
+                for m in ch.feed(data):
+                    self.on_message(ch, m)
+        except (ConnectionError, OSError) as err:
+            log.debug("%s: %s", name, err)
+        finally:
+            ep.channels.remove(ch)
+            self.on_close(ch)
+            writer.close()
+
+    # -- UDP ----------------------------------------------------------------------------
+
+    async def _udp(self, ep: Endpoint) -> None:
+        loop = asyncio.get_running_loop()
+        outer = self
+        target: list[tuple[str, int] | None] = [None]
+        transport_box: list[asyncio.DatagramTransport] = []
+
+        def write(data: bytes) -> None:
+            if target[0] is None or not transport_box:
+                return  # udpin: nobody has spoken yet
+            transport_box[0].sendto(data, target[0])
+
+        ch = Channel(ep.url, write)
+
+        class Proto(asyncio.DatagramProtocol):
+            def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+                if ep.kind == "udpin":
+                    target[0] = addr
+                for m in ch.feed(data):
+                    outer.on_message(ch, m)
+
+            def error_received(self, exc: Exception) -> None:
+                log.debug("%s: %s", ep.url, exc)
+
+        if ep.kind == "udpin":
+            transport, _ = await loop.create_datagram_endpoint(Proto, local_addr=(ep.host, ep.port))
+            ep.port = int(transport.get_extra_info("sockname")[1])
+        else:
+            transport, _ = await loop.create_datagram_endpoint(Proto, local_addr=("0.0.0.0", 0))
+            target[0] = (ep.host, ep.port)
+        transport_box.append(transport)
+        ep.channels.append(ch)
+        ep.closers.append(transport.close)
+        self.on_channel(ch)
+
+
+def monotonic() -> float:
+    return time.monotonic()

@@ -1,0 +1,392 @@
+"""The simulator's main loop: one clock, one event order, one asyncio loop.
+
+Work is event-driven on the simulated clock: the loop advances the boat's physics
+exactly to the time of the next event (a GPS solution, a sounding, a sentence's
+last byte, a due MAVLink stream, a fault), runs it, and sleeps until the wall
+instant of the next one (at most 50 ms, at least 2 ms so that high speed-ups
+batch their events). At 1x a typical session wakes 20-40 times a second.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from onboard.sim.autopilot import MANUAL, Autopilot
+from onboard.sim.bathymetry import Bathymetry
+from onboard.sim.clock import SimClock
+from onboard.sim.errors import SimConfigError
+from onboard.sim.mavlink_io import Channel, Transports
+from onboard.sim.physics import Boat, BoatLimits, BoatState
+from onboard.sim.river import River
+from onboard.sim.sensors import Sidescan, Sounder
+from onboard.sim.serialport import PtyDevice, SerialDevice, open_device
+
+log = logging.getLogger(__name__)
+
+PHYSICS_STEP_S = 0.05  # simulated seconds per physics step (Rover's loop is 50 Hz)
+GPS_PERIOD_S = 0.2  # 5 Hz
+MAX_SLEEP_S = 0.05
+MIN_SLEEP_S = 0.002
+
+FAULTS = ("link_drop", "gps_loss", "gps_restore", "mode_manual", "battery_failsafe", "reboot",
+          "sounder_silent", "sounder_garbage", "sounder_hangup", "sounder_plug", "sidescan_stop",
+          "sidescan_start", "sidescan_hangup", "sidescan_plug")
+
+
+@dataclass
+class SimConfig:
+    map_path: str
+    listen: list[str] = field(default_factory=lambda: ["tcpin://127.0.0.1:5760"])
+    speedup: float = 1.0
+    depth_link: str | None = None
+    sidescan_link: str | None = None
+    truth: str | None = None
+    home: tuple[float, float] | None = None  # lon, lat
+    control: str | None = None
+    seed: int = 0
+    depth_baud: int = 4800
+    depth_rate_hz: float = 5.0
+    depth_latency_s: float = 0.05
+    depth_noise_m: float = 0.02
+    draft_m: float = 0.2
+    current_mps: float = 0.5
+    wind: tuple[float, float] = (0.0, 0.0)  # speed m/s, direction it blows FROM, degrees
+    gps_noise_m: float = 0.3
+    max_speed_mps: float = 5.0
+    faults: list[str] = field(default_factory=list)  # NAME@T[:ARG]
+
+
+@dataclass(order=True)
+class Scheduled:
+    t: float
+    name: str = field(compare=False)
+    arg: float | None = field(compare=False, default=None)
+
+
+def parse_fault(spec: str) -> Scheduled:
+    """``NAME@T[:ARG]`` -> a fault at simulated time T (s) with an optional argument."""
+    name, _, rest = spec.partition("@")
+    if name not in FAULTS or not rest:
+        raise SimConfigError(f"--fault {spec!r}: expected NAME@T[:ARG] with NAME one of {', '.join(FAULTS)}")
+    t_s, _, arg_s = rest.partition(":")
+    try:
+        return Scheduled(float(t_s), name, float(arg_s) if arg_s else None)
+    except ValueError as err:
+        raise SimConfigError(f"--fault {spec!r}: T and ARG must be numbers") from err
+
+
+class Simulator:
+    def __init__(self, cfg: SimConfig) -> None:
+        self.cfg = cfg
+        self.clock = SimClock(cfg.speedup)
+        self.river = River.load(cfg.map_path, current_max_mps=cfg.current_mps)
+        self.bathy = Bathymetry(self.river, cfg.seed)
+        proj = self.river.proj
+        hx: float
+        hy: float
+        if cfg.home is not None:
+            ax, ay = proj.to_local(*cfg.home)
+            hx, hy = float(ax), float(ay)
+            if not bool(self.river.field.is_wet(hx, hy)):
+                raise SimConfigError(f"--home {cfg.home[0]},{cfg.home[1]}: not on the water of {cfg.map_path}")
+        else:
+            hx, hy = self.river.nearest_water_start()
+        fx = self.river.field.sample_scalar(self.river.field.flow_x, hx, hy)
+        fy = self.river.field.sample_scalar(self.river.field.flow_y, hx, hy)
+        heading = math.atan2(fx, fy) if math.isfinite(fx) and math.hypot(fx, fy) > 0 else 0.0
+        wind_speed, wind_from = cfg.wind
+        # Wind blowing FROM a direction pushes TOWARDS the opposite one.
+        we = -wind_speed * math.sin(math.radians(wind_from))
+        wn = -wind_speed * math.cos(math.radians(wind_from))
+        field_ = self.river.field
+        self.boat = Boat(
+            BoatState(hx, hy, heading),
+            BoatLimits(max_speed_mps=cfg.max_speed_mps),
+            current=self.river.current if cfg.current_mps > 0 else None,
+            wet=lambda x, y: bool(field_.is_wet(x, y)),
+            wind_east_mps=we, wind_north_mps=wn,
+            # Tied up at the launch point until first armed (crews hold the boat).
+            moored=True,
+        )
+
+        def to_lonlat(x: float, y: float) -> tuple[float, float]:
+            lon, lat = proj.to_wgs84(x, y)
+            return float(lon), float(lat)
+
+        def to_xy(lon: float, lat: float) -> tuple[float, float]:
+            x, y = proj.to_local(lon, lat)
+            return float(x), float(y)
+
+        self.to_lonlat = to_lonlat
+        self.ap = Autopilot(self.clock, self.boat, to_lonlat, to_xy, gps_noise_m=cfg.gps_noise_m,
+                            seed=cfg.seed, speed_of=self.boat.current)
+        self.transports = Transports(self._on_message, self.ap.add_link, self.ap.remove_link)
+        self.tmpdir = Path(tempfile.mkdtemp(prefix="riverine-sim-"))
+        self.truth_file: IO[str] | None = open(cfg.truth, "a", encoding="utf-8") if cfg.truth else None
+        self.depth_dev = open_device(cfg.depth_link or str(self.tmpdir / "depth"), cfg.depth_baud)
+        self.sidescan_dev = open_device(cfg.sidescan_link or str(self.tmpdir / "sidescan"), 9600)
+        self.sounder = Sounder(self.depth_dev, self.clock, baud=cfg.depth_baud, rate_hz=cfg.depth_rate_hz,
+                               latency_s=cfg.depth_latency_s, draft_m=cfg.draft_m,
+                               noise_m=cfg.depth_noise_m, truth=self.truth_file, seed=cfg.seed)
+        self.sidescan = Sidescan(self.sidescan_dev, self.clock)
+        self.control_path = cfg.control or str(self.tmpdir / "control.sock")
+        self.faults: list[Scheduled] = sorted(parse_fault(f) for f in cfg.faults)
+        self.t_phys = 0.0
+        self.next_gps = 0.0
+        self.stop_event = asyncio.Event()
+        self.wakeups = 0
+        self._server: asyncio.AbstractServer | None = None
+        self._tasks: set[asyncio.Task[Any]] = set()
+
+    # -- wiring -------------------------------------------------------------------------
+
+    def _on_message(self, ch: Channel, msg: Any) -> None:
+        self.ap.handle(ch, msg)
+
+    def advance(self, t: float) -> None:
+        while self.t_phys < t - 1e-9:
+            dt = min(PHYSICS_STEP_S, t - self.t_phys)
+            cmd = self.ap.update(self.t_phys + dt, dt)
+            self.boat.step(dt, cmd)
+            self.t_phys += dt
+
+    def next_event(self) -> float:
+        t = min(self.next_gps, self.sounder.next_time(), self.sidescan.next_time(), self.ap.next_stream_time())
+        if self.faults:
+            t = min(t, self.faults[0].t)
+        return t
+
+    def run_due(self, t: float) -> None:
+        """Run every event due at or before ``t``, in time order, physics kept exact."""
+        for _ in range(10_000):
+            te = self.next_event()
+            if te > t:
+                break
+            self.advance(te)
+            if self.next_gps <= te:
+                self.ap.gps_tick(te, GPS_PERIOD_S)
+                self.next_gps = te + GPS_PERIOD_S
+            if self.sounder.next_sounding <= te:
+                s = self.boat.state
+                lon, lat = self.to_lonlat(s.x, s.y)
+                self.sounder.sound(te, s.x, s.y, lon, lat, float(self.bathy.depth(s.x, s.y)))
+            if self.sounder.next_mtw <= te:
+                self.sounder.mtw(te)
+            self.sounder.flush_due(te)
+            if self.sidescan.next_status <= te:
+                self.sidescan.status(te)
+            self.sidescan.flush_due(te)
+            while self.faults and self.faults[0].t <= te:
+                f = self.faults.pop(0)
+                self.inject(f.name, f.arg)
+            self.ap.periodic(te)
+        self.advance(t)
+
+    # -- faults -------------------------------------------------------------------------
+
+    def inject(self, name: str, arg: float | None = None) -> dict[str, Any]:
+        """Apply a fault now; ``arg`` is a duration in simulated seconds where one applies."""
+        t = self.clock.now()
+        dur = math.inf if arg is None else float(arg)
+        log.info("fault %s (%s) at t=%.2f", name, arg, t)
+        if name == "link_drop":
+            self.ap.faults.link_down_until = t + (dur if arg is not None else 10.0)
+        elif name == "gps_loss":
+            self.ap.faults.gps_lost_until = t + dur
+        elif name == "gps_restore":
+            self.ap.faults.gps_lost_until = -1.0
+        elif name == "mode_manual":
+            self.ap.set_mode(MANUAL, "operator")
+        elif name == "battery_failsafe":
+            self.ap.faults.battery_low = True
+        elif name == "reboot":
+            self.ap.reboot()
+        elif name == "sounder_silent":
+            self.sounder.silent_until = t + dur
+        elif name == "sounder_garbage":
+            self.sounder.garbage_until = t + dur
+        elif name == "sounder_hangup":
+            self.depth_dev.hangup()
+            if arg is not None:
+                self.faults.append(Scheduled(t + dur, "sounder_plug"))
+                self.faults.sort()
+        elif name == "sounder_plug":
+            self.depth_dev.plug()
+        elif name == "sidescan_stop":
+            self.sidescan.stop_recording(int(arg or 0))
+        elif name == "sidescan_start":
+            self.sidescan.errors = 0
+            self.sidescan.start_recording(t)
+        elif name == "sidescan_hangup":
+            self.sidescan_dev.hangup()
+            if arg is not None:
+                self.faults.append(Scheduled(t + dur, "sidescan_plug"))
+                self.faults.sort()
+        elif name == "sidescan_plug":
+            self.sidescan_dev.plug()
+        else:
+            raise SimConfigError(f"fault {name!r}: unknown; one of {', '.join(FAULTS)}")
+        return {"ok": True, "fault": name, "t_sim_s": round(t, 3)}
+
+    # -- control socket -----------------------------------------------------------------
+
+    async def _control_client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        try:
+            while True:
+                line = await reader.readline()
+                if not line:
+                    break
+                writer.write((json.dumps(self.control(line)) + "\n").encode())
+                await writer.drain()
+        except (ConnectionError, OSError) as err:
+            log.debug("control client: %s", err)
+        finally:
+            writer.close()
+
+    def control(self, line: bytes) -> dict[str, Any]:
+        try:
+            req = json.loads(line)
+            if not isinstance(req, dict) or not isinstance(req.get("cmd"), str):
+                raise ValueError("expected an object with a string 'cmd'")
+        except ValueError as err:
+            return {"ok": False, "error": f"bad request: {err}"}
+        cmd = req["cmd"]
+        if cmd == "state":
+            return {"ok": True, **self.state()}
+        if cmd == "at":
+            # {"cmd": "at", "t_sim_s": 120, "fault": "link_drop", "seconds": 5}
+            try:
+                f = Scheduled(float(req["t_sim_s"]), str(req["fault"]), _opt_float(req.get("seconds")))
+            except (KeyError, TypeError, ValueError) as err:
+                return {"ok": False, "error": f"at: {err}"}
+            if f.name not in FAULTS:
+                return {"ok": False, "error": f"unknown fault {f.name!r}"}
+            self.faults.append(f)
+            self.faults.sort()
+            return {"ok": True, "scheduled": f.name, "t_sim_s": f.t}
+        if cmd not in FAULTS:
+            return {"ok": False, "error": f"unknown cmd {cmd!r}; one of state, at, {', '.join(FAULTS)}"}
+        try:
+            seconds = _opt_float(req.get("seconds"))
+            if req.get("wall_seconds") is not None:
+                seconds = float(req["wall_seconds"]) * self.clock.speedup
+            if cmd == "sidescan_stop" and req.get("errors") is not None:
+                seconds = float(int(str(req["errors"]), 16))
+        except (TypeError, ValueError) as err:
+            return {"ok": False, "error": f"{cmd}: seconds: {err}"}
+        return self.inject(cmd, seconds)
+
+    def state(self) -> dict[str, Any]:
+        s = self.ap.snapshot()
+        s.update({
+            "depth_m": _finite(float(self.bathy.depth(self.boat.state.x, self.boat.state.y))),
+            "sounder": {"present": self.depth_dev.present, "mode": self.sounder.mode(self.clock.now()),
+                        "soundings": self.sounder.seq, "sent": self.sounder.sent,
+                        "suppressed": self.sounder.suppressed,
+                        "overflow_dropped": self.sounder.wire.dropped_sentences,
+                        "bytes_written": self.depth_dev.bytes_written,
+                        "bytes_dropped": self.depth_dev.bytes_dropped},
+            "sidescan": {"present": self.sidescan_dev.present, "recording": self.sidescan.recording,
+                         "file": self.sidescan.file, "errors": f"{self.sidescan.errors:02X}"},
+            "mavlink": [{"name": c.name, "sent": c.sent, "received": c.received, "dropped": c.dropped}
+                        for ep in self.transports.endpoints for c in ep.channels],
+            "wakeups": self.wakeups,
+        })
+        return s
+
+    # -- main ---------------------------------------------------------------------------
+
+    async def start(self) -> dict[str, Any]:
+        endpoints = [await self.transports.open(u) for u in self.cfg.listen]
+        _unlink_quietly(self.control_path)
+        self._server = await asyncio.start_unix_server(self._control_client, path=self.control_path)
+        home_lon, home_lat = self.to_lonlat(self.boat.state.x, self.boat.state.y)
+        return {
+            "event": "started",
+            "pid": os.getpid(),
+            "mavlink": [{"url": ep.url, "client_url": ep.client_url} for ep in endpoints],
+            "depth": {"path": self.depth_dev.path, "baud": self.cfg.depth_baud,
+                      "rate_hz": self.cfg.depth_rate_hz, "latency_s": self.cfg.depth_latency_s,
+                      "pty": getattr(self.depth_dev, "slave_name", None)},
+            "sidescan": {"path": self.sidescan_dev.path, "pty": getattr(self.sidescan_dev, "slave_name", None)},
+            "control": self.control_path,
+            "truth": self.cfg.truth,
+            "home": [round(home_lon, 8), round(home_lat, 8)],
+            "speedup": self.cfg.speedup,
+            "map": self.cfg.map_path,
+            "utc0": self.clock.utc0,
+            "mono0_ns": self.clock.mono_ns_of(0.0),
+            "bathymetry": self.bathy.describe(),
+        }
+
+    async def loop(self) -> None:
+        while not self.stop_event.is_set():
+            now = self.clock.now()
+            self.run_due(now)
+            self.ap.protocol_timers()
+            self.wakeups += 1
+            nxt = self.next_event()
+            delay = self.clock.wall_of(nxt) - time.monotonic() if math.isfinite(nxt) else MAX_SLEEP_S
+            delay = min(MAX_SLEEP_S, max(MIN_SLEEP_S, delay))
+            try:
+                await asyncio.wait_for(self.stop_event.wait(), timeout=delay)
+            except TimeoutError:
+                pass
+
+    async def close(self) -> None:
+        if self._server is not None:
+            self._server.close()
+        await self.transports.close()
+        for dev in (self.depth_dev, self.sidescan_dev):
+            dev.close()
+        if self.truth_file is not None:
+            self.truth_file.close()
+        _unlink_quietly(self.control_path)
+        shutil.rmtree(self.tmpdir, ignore_errors=True)
+
+
+async def run(cfg: SimConfig, out: IO[str] | None = None) -> int:
+    sim = Simulator(cfg)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, sim.stop_event.set)
+    try:
+        info = await sim.start()
+        stream = out or sys.stdout
+        stream.write(json.dumps(info) + "\n")
+        stream.flush()
+        await sim.loop()
+    finally:
+        await sim.close()
+    return 0
+
+
+def _unlink_quietly(path: str) -> None:
+    # A few microseconds of blocking file-system work at start and stop only.
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
+
+
+def _opt_float(v: Any) -> float | None:
+    return None if v is None else float(v)
+
+
+def _finite(v: float) -> float | None:
+    return round(v, 3) if math.isfinite(v) else None
+
+
+__all__ = ["SimConfig", "Simulator", "run", "parse_fault", "FAULTS", "PtyDevice", "SerialDevice"]

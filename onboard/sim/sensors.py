@@ -1,0 +1,243 @@
+"""The simulated depth sounder and side-scan, as they appear on their serial lines.
+
+**Depth sounder** (CruzPro-style NMEA 0183, talker ``SD``): every sounding produces
+``$SDDPT,<depth below transducer m>,<transducer offset m>`` and
+``$SDDBT,<ft>,f,<m>,M,<fathoms>,F``; once a second ``$SDMTW,<water temp>,C``. A
+sounding is taken at simulated time *t* from the true position at *t*; its
+sentences reach the wire ``latency_s`` later, plus the time the bytes take at the
+line's baud rate (10 bits a byte). When the line cannot keep up (10 Hz of DPT+DBT
+does not fit in 4800 baud) the queue is bounded at one second: the oldest
+sentences are dropped and counted, as a real unit's output buffer would.
+
+**Side-scan**: once a second ``$PRVNS,<recording>,<ping_hz>,<range_m>,<file>,<errors>``
+(``docs/contracts.md``).
+
+Ground truth of every sounding (true position and depth, times on the simulated
+clock and on CLOCK_MONOTONIC) goes to a JSON-lines file when one is given.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+import time
+from collections import deque
+from dataclasses import dataclass
+from functools import reduce
+from typing import IO, Any
+
+from onboard.sim.clock import SimClock
+from onboard.sim.serialport import Device
+
+
+def nmea(body: str) -> bytes:
+    """``$<body>*hh\\r\\n`` with the XOR checksum of ``body``."""
+    cs = reduce(lambda a, c: a ^ ord(c), body, 0)
+    return f"${body}*{cs:02X}\r\n".encode("ascii")
+
+
+@dataclass
+class Pending:
+    t_ready: float  # simulated time it is ready to go on the wire
+    data: bytes
+    truth: dict[str, Any] | None = None
+
+
+class Wire:
+    """A serial line of finite speed with a one-second bounded output queue."""
+
+    def __init__(self, device: Device, baud: int, max_queue_s: float = 1.0) -> None:
+        self.device = device
+        self.baud = baud
+        self.max_queue_s = max_queue_s
+        self.queue: deque[tuple[float, Pending]] = deque()  # (t_done, item)
+        self.busy_until = 0.0
+        self.dropped_sentences = 0
+
+    def byte_time(self, n: int) -> float:
+        return n * 10.0 / self.baud
+
+    def put(self, item: Pending) -> Pending | None:
+        """Queue ``item``; returns the item dropped to make room, if any."""
+        start = max(item.t_ready, self.busy_until)
+        if start - item.t_ready > self.max_queue_s:
+            self.dropped_sentences += 1
+            return item
+        done = start + self.byte_time(len(item.data))
+        self.busy_until = done
+        self.queue.append((done, item))
+        return None
+
+    def next_time(self) -> float:
+        return self.queue[0][0] if self.queue else math.inf
+
+    def pop_due(self, t: float) -> list[Pending]:
+        out = []
+        while self.queue and self.queue[0][0] <= t:
+            out.append(self.queue.popleft()[1])
+        return out
+
+
+class Sounder:
+    """Depth sounder: soundings at ``rate_hz`` over the synthetic bathymetry."""
+
+    def __init__(self, device: Device, clock: SimClock, *, baud: int = 4800, rate_hz: float = 5.0,
+                 latency_s: float = 0.05, draft_m: float = 0.2, noise_m: float = 0.02,
+                 noise_frac: float = 0.005, temperature_c: float = 12.5,
+                 truth: IO[str] | None = None, seed: int = 0) -> None:
+        self.wire = Wire(device, baud)
+        self.clock = clock
+        self.rate_hz = rate_hz
+        self.latency_s = latency_s
+        self.draft_m = draft_m
+        self.noise_m = noise_m
+        self.noise_frac = noise_frac
+        self.temperature_c = temperature_c
+        self.truth = truth
+        self.rng = random.Random(seed + 17)
+        self.next_sounding = 1.0 / rate_hz
+        self.next_mtw = 1.0
+        self.seq = 0
+        self.silent_until = -1.0
+        self.garbage_until = -1.0
+        self.sent = 0
+        self.suppressed = 0
+
+    # -- scheduling ---------------------------------------------------------------------
+
+    def next_time(self) -> float:
+        return min(self.next_sounding, self.next_mtw, self.wire.next_time())
+
+    def mode(self, t: float) -> str:
+        if not self.wire.device.present:
+            return "unplugged"
+        if t < self.silent_until:
+            return "silent"
+        if t < self.garbage_until:
+            return "garbage"
+        return "ok"
+
+    def sound(self, t: float, x: float, y: float, lon: float, lat: float, depth_m: float) -> None:
+        """Take a sounding at simulated time ``t`` at the true position given."""
+        self.next_sounding = t + 1.0 / self.rate_hz
+        self.seq += 1
+        valid = math.isfinite(depth_m) and depth_m > self.draft_m + 0.05
+        raw = None
+        if valid:
+            raw = depth_m - self.draft_m + self.rng.gauss(0.0, self.noise_m + self.noise_frac * depth_m)
+            raw = max(0.05, raw)
+        if raw is None:
+            body_dpt = f"SDDPT,,{self.draft_m:.2f}"
+            body_dbt = "SDDBT,,f,,M,,F"
+        else:
+            body_dpt = f"SDDPT,{raw:.2f},{self.draft_m:.2f}"
+            body_dbt = f"SDDBT,{raw / 0.3048:.1f},f,{raw:.2f},M,{raw / 1.8288:.1f},F"
+        dpt, dbt = nmea(body_dpt), nmea(body_dbt)
+        truth = {
+            "seq": self.seq, "t_sim_s": round(t, 4), "utc_s": round(self.clock.utc_of(t), 4),
+            "t_mono_ns_sounding": self.clock.mono_ns_of(t), "lon": round(lon, 9), "lat": round(lat, 9),
+            "x_m": round(x, 3), "y_m": round(y, 3),
+            "depth_m": round(depth_m, 4) if math.isfinite(depth_m) else None,
+            "raw_depth_m": round(raw, 4) if raw is not None else None,
+            "offset_m": self.draft_m, "temperature_c": self.temperature_c,
+            "sentence": dpt.decode().strip(),
+        }
+        mode = self.mode(t)
+        if mode != "ok":
+            self.suppressed += 1
+            if mode == "garbage":
+                self._garbage(t)
+            self._write_truth(truth, sent=False, reason=mode, t_sent=None)
+            return
+        dropped = self.wire.put(Pending(t + self.latency_s, dpt, truth))
+        if dropped is not None:
+            self._write_truth(truth, sent=False, reason="overflow", t_sent=None)
+            return
+        self.wire.put(Pending(t + self.latency_s, dbt))
+
+    def mtw(self, t: float) -> None:
+        self.next_mtw = t + 1.0
+        if self.mode(t) == "ok":
+            self.wire.put(Pending(t + self.latency_s, nmea(f"SDMTW,{self.temperature_c:.1f},C")))
+
+    def _garbage(self, t: float) -> None:
+        r = self.rng
+        kind = r.choice(("random", "bad_checksum", "truncated", "long_line", "nul"))
+        if kind == "random":
+            data = bytes(r.getrandbits(8) for _ in range(r.randint(8, 80)))
+        elif kind == "bad_checksum":
+            good = nmea(f"SDDPT,{r.uniform(1, 9):.2f},{self.draft_m:.2f}")
+            data = good[:-4] + b"00\r\n" if not good.endswith(b"00\r\n") else good[:-4] + b"FF\r\n"
+        elif kind == "truncated":
+            good = nmea(f"SDDBT,{r.uniform(3, 30):.1f},f,{r.uniform(1, 9):.2f},M,1.0,F")
+            data = good[: r.randint(3, len(good) - 3)]
+        elif kind == "long_line":
+            data = b"$SDDPT," + b"9" * 10_240 + b"\r\n"
+        else:
+            data = b"\0" * r.randint(1, 64)
+        # Garbage skips the line's pacing queue: it models a unit spewing noise.
+        self.wire.device.write(data)
+
+    def flush_due(self, t: float) -> None:
+        """Put on the wire every sentence whose last byte is due by ``t``."""
+        for p in self.wire.pop_due(t):
+            if self.mode(t) in ("silent", "unplugged"):
+                if p.truth is not None:
+                    self._write_truth(p.truth, sent=False, reason=self.mode(t), t_sent=None)
+                continue
+            self.wire.device.write(p.data)
+            if p.truth is not None:
+                self.sent += 1
+                self._write_truth(p.truth, sent=True, reason=None, t_sent=t)
+
+    def _write_truth(self, truth: dict[str, Any], *, sent: bool, reason: str | None,
+                     t_sent: float | None) -> None:
+        if self.truth is None:
+            return
+        rec = dict(truth)
+        rec["sent"] = sent
+        rec["reason"] = reason
+        rec["t_sim_sent_s"] = round(t_sent, 4) if t_sent is not None else None
+        rec["t_mono_ns_sent"] = time.monotonic_ns() if t_sent is not None else None
+        self.truth.write(json.dumps(rec, separators=(",", ":")) + "\n")
+        self.truth.flush()
+
+
+class Sidescan:
+    """Side-scan status sentence once a second (recording, ping rate, range, file, errors)."""
+
+    def __init__(self, device: Device, clock: SimClock, *, ping_hz: float = 15.0, range_m: int = 30,
+                 baud: int = 9600) -> None:
+        self.wire = Wire(device, baud)
+        self.clock = clock
+        self.ping_hz = ping_hz
+        self.range_m = range_m
+        self.errors = 0
+        self.recording = False
+        self.file = ""
+        self.next_status = 1.0
+        self.start_recording(0.0)
+
+    def start_recording(self, t: float) -> None:
+        self.recording = True
+        stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(self.clock.utc_of(t)))
+        self.file = f"SS_{stamp}.xtf"
+
+    def stop_recording(self, errors: int = 0) -> None:
+        self.recording = False
+        self.file = ""
+        self.errors = errors
+
+    def next_time(self) -> float:
+        return min(self.next_status, self.wire.next_time())
+
+    def status(self, t: float) -> None:
+        self.next_status = t + 1.0
+        body = (f"PRVNS,{1 if self.recording else 0},{self.ping_hz:.1f},{self.range_m},"
+                f"{self.file},{self.errors:02X}")
+        self.wire.put(Pending(t, nmea(body)))
+
+    def flush_due(self, t: float) -> None:
+        for p in self.wire.pop_due(t):
+            self.wire.device.write(p.data)

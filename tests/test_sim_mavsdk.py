@@ -1,0 +1,133 @@
+"""Acceptance: mavsdk.asyncio flies a 200-waypoint mission on the simulated boat.
+
+One suite, two backends: set RIVERINE_SITL_URL (e.g. tcpout://127.0.0.1:5760) to run
+the same test against a real ArduPilot Rover SITL; the simulator is then not started.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+mavsdk_asyncio = pytest.importorskip("mavsdk.asyncio")
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
+from mavsdk.asyncio.plugins.action.action import ActionAsync  # noqa: E402
+from mavsdk.asyncio.plugins.mission_raw.mission_raw import MissionRawAsync  # noqa: E402
+from mavsdk.asyncio.plugins.param.param import ParamAsync  # noqa: E402
+from mavsdk.asyncio.plugins.telemetry.telemetry import TelemetryAsync  # noqa: E402
+from mavsdk.autopilot import Autopilot  # noqa: E402
+from mavsdk.plugins.mission_raw import MissionItem  # noqa: E402
+from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
+
+from onboard.sim.harness import backend  # noqa: E402
+from onboard.sim.missiongen import open_water_zigzag, river_zigzag  # noqa: E402
+from onboard.sim.river import River  # noqa: E402
+
+MAP = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"
+N_WAYPOINTS = 200
+SPEEDUP = 50
+WALL_BUDGET_S = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "60"))
+
+
+async def _until(agen, pred, timeout_s: float, what: str):  # type: ignore[no-untyped-def]
+    async def scan():  # type: ignore[no-untyped-def]
+        async for v in agen:
+            if pred(v):
+                return v
+        return None
+
+    try:
+        return await asyncio.wait_for(scan(), timeout_s)
+    except TimeoutError as err:
+        raise AssertionError(f"timed out after {timeout_s} s waiting for {what}") from err
+
+
+def _waypoints(is_sim: bool, home_lat: float, home_lon: float) -> list[tuple[float, float]]:
+    if is_sim:
+        return river_zigzag(River.load(MAP), N_WAYPOINTS)
+    return open_water_zigzag(home_lat, home_lon, N_WAYPOINTS)
+
+
+@pytest.mark.timeout(120)
+async def test_mavsdk_flies_200_item_mission_to_completion() -> None:
+    t_start = time.monotonic()
+    async with backend(MAP, speedup=SPEEDUP) as be:
+        cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        async with Mavsdk(cfg) as mav:
+            await mav.add_any_connection(be.mavsdk_url)
+            system = await mav.first_autopilot(timeout_s=15.0)
+            assert system is not None, f"no autopilot on {be.mavsdk_url}"
+            assert await system.autopilot_type() == Autopilot.ARDUPILOT
+            tel, act, mission, param = (TelemetryAsync(system), ActionAsync(system),
+                                        MissionRawAsync(system), ParamAsync(system))
+
+            await _until(tel.subscribe_health(), lambda h: h.is_global_position_ok and h.is_home_position_ok,
+                         30.0, "global position and home")
+            home = await tel.home()
+            gps = await tel.gps_info()
+            assert gps.num_satellites >= 6
+            battery = await tel.battery()
+            assert 0.5 < battery.remaining_percent <= 100.0
+            if be.is_sim:
+                assert await tel.flight_mode() == FlightMode.MANUAL  # Rover boots in MANUAL
+                lon0, lat0 = be.sim.home  # type: ignore[union-attr]
+                assert abs(home.latitude_deg - lat0) < 1e-4 and abs(home.longitude_deg - lon0) < 1e-4
+
+            await param.set_param_float("WP_SPEED", 4.0)
+            assert await param.get_param_float("WP_SPEED") == pytest.approx(4.0)
+
+            wps = _waypoints(be.is_sim, home.latitude_deg, home.longitude_deg)
+            items = [MissionItem(0, 0, 16, 1, 1, 0.0, 0.0, 0.0, 0.0,
+                                 int(home.latitude_deg * 1e7), int(home.longitude_deg * 1e7), 0.0, 0)]
+            for k, (lat, lon) in enumerate(wps, start=1):
+                items.append(MissionItem(k, 6, 16, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                                         int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, 0))
+            await mission.upload_mission(items)
+            back = await mission.download_mission()
+            assert len(back) == N_WAYPOINTS + 1
+            assert [(it.x, it.y) for it in back[1:]] == [(it.x, it.y) for it in items[1:]]
+
+            texts: list[str] = []
+
+            async def collect() -> None:
+                async for st in tel.subscribe_status_text():
+                    texts.append(st.text)
+
+            collector = asyncio.create_task(collect(), name="statustext-collector")
+            try:
+                await act.hold()
+                await act.arm()
+                await mission.start_mission()
+                seen: list[int] = []
+
+                def done(p) -> bool:  # type: ignore[no-untyped-def]
+                    seen.append(p.current)
+                    return p.total > 0 and p.current == p.total
+
+                left = WALL_BUDGET_S - (time.monotonic() - t_start)
+                await _until(mission.subscribe_mission_progress(), done, left, "mission completion")
+                # MAVSDK counts item 0: total = items + 1.
+                assert max(seen) == N_WAYPOINTS + 1
+                assert sorted(set(seen)) == sorted(seen[i] for i in range(len(seen))
+                                                   if i == 0 or seen[i] != seen[i - 1])
+                # Rover stays in AUTO, holding position, when the mission is complete.
+                await asyncio.sleep(0.3)
+                assert await tel.flight_mode() == FlightMode.MISSION
+                pos = await tel.position()
+                lat_end, lon_end = wps[-1]
+                d = math.hypot((pos.latitude_deg - lat_end) * 111_320,
+                               (pos.longitude_deg - lon_end) * 111_320 * math.cos(math.radians(lat_end)))
+                assert d < 10.0, f"boat {d:.1f} m from the last waypoint after completion"
+                await act.disarm()
+            finally:
+                collector.cancel()
+            assert "Mission Complete" in texts
+            assert "Throttle armed" in texts
+    elapsed = time.monotonic() - t_start
+    assert elapsed <= WALL_BUDGET_S + 10, f"took {elapsed:.1f} s"
