@@ -26,7 +26,7 @@ from mavsdk.plugins.mission_raw import MissionItem  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
 
 from onboard.sim.harness import backend  # noqa: E402
-from onboard.sim.missiongen import open_water_zigzag, river_zigzag  # noqa: E402
+from onboard.sim.missiongen import open_water_survey, river_survey  # noqa: E402
 from onboard.sim.river import River  # noqa: E402
 
 MAP = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"
@@ -50,8 +50,8 @@ async def _until(agen, pred, timeout_s: float, what: str):  # type: ignore[no-un
 
 def _waypoints(is_sim: bool, home_lat: float, home_lon: float) -> list[tuple[float, float]]:
     if is_sim:
-        return river_zigzag(River.load(MAP), N_WAYPOINTS)
-    return open_water_zigzag(home_lat, home_lon, N_WAYPOINTS)
+        return river_survey(River.load(MAP), N_WAYPOINTS)
+    return open_water_survey(home_lat, home_lon, N_WAYPOINTS)
 
 
 @pytest.mark.timeout(120)

@@ -202,9 +202,12 @@ class Autopilot:
 
     def _boot(self, first: bool = False) -> None:
         t = self.clock.now()
-        self.boot_t = t
-        self.ready_t = t + 2.0  # INITIALISING, then the boot mode
-        self.fix_t = t + 4.0  # first GPS fix
+        # A reboot is silent for a few seconds (bootloader, drivers); then MAVLink is
+        # up while the vehicle reports INITIALISING for 2 s, as in the capture.
+        self.alive_t = t if first else t + 3.0
+        self.boot_t = self.alive_t
+        self.ready_t = self.alive_t + 2.0
+        self.fix_t = self.alive_t + 4.0  # first GPS fix
         self.mode = INITIALISING
         self.armed = False
         self.home: tuple[float, float] | None = None  # lon, lat
@@ -251,7 +254,8 @@ class Autopilot:
 
     @property
     def booted(self) -> bool:
-        return self.clock.now() >= self.ready_t
+        """MAVLink is up (possibly still INITIALISING)."""
+        return self.clock.now() >= self.alive_t
 
     @property
     def link_up(self) -> bool:
@@ -947,6 +951,9 @@ class Autopilot:
         else:
             result = A.MAV_RESULT_UNSUPPORTED
         self._ack(link, msg, cmd, result)
+        if cmd == A.MAV_CMD_DO_SET_MODE and result == A.MAV_RESULT_ACCEPTED:
+            # Rover announces a mode change with an immediate HEARTBEAT (the capture).
+            self._send(self.heartbeat_msg())
         if after is not None:
             after()
 

@@ -1,7 +1,10 @@
-"""Survey-like test missions: a zig-zag down the middle of a river, or in open water.
+"""Survey-like test missions: boustrophedon lines along a river, or in open water.
 
 For tests, benchmarks and rehearsals of the simulator; the real planners live in
-``missions/``. Items are ``(lat, lon)`` pairs; callers add home at seq 0.
+``missions/``. A mission of ``n`` waypoints is cut into lines of ``per_line``
+waypoints ``spacing_m`` apart, running along the river (alternately downstream and
+upstream) and ``line_gap_m`` apart across it, centred on the channel's middle.
+Items are ``(lat, lon)`` pairs; callers add home at seq 0.
 """
 
 from __future__ import annotations
@@ -14,9 +17,21 @@ from missions.geo import LocalProjection
 from onboard.sim.river import River
 
 
-def river_zigzag(river: River, n: int, *, leg_m: float = 20.0, spacing_m: float = 5.0,
-                 start_along_m: float | None = None) -> list[tuple[float, float]]:
-    """``n`` waypoints crossing the channel's middle, advancing ``spacing_m`` downstream each."""
+def _offsets(n: int, per_line: int, spacing_m: float, line_gap_m: float) -> list[tuple[float, float]]:
+    """(along, across) of each waypoint in a boustrophedon pattern."""
+    lines = math.ceil(n / per_line)
+    out = []
+    for k in range(n):
+        line, i = divmod(k, per_line)
+        along = (i if line % 2 == 0 else per_line - 1 - i) * spacing_m
+        across = (line - (lines - 1) / 2.0) * line_gap_m
+        out.append((along, across))
+    return out
+
+
+def river_survey(river: River, n: int, *, per_line: int = 25, spacing_m: float = 10.0,
+                 line_gap_m: float = 10.0, start_along_m: float | None = None) -> list[tuple[float, float]]:
+    """``n`` waypoints on lines that follow the channel's middle from the launch point down."""
     f = river.field
     ii, jj = np.nonzero(f.wet & (f.dist_bank_m > 0.7 * f.half_width_m))
     along = f.along_m[ii, jj]
@@ -25,38 +40,36 @@ def river_zigzag(river: River, n: int, *, leg_m: float = 20.0, spacing_m: float 
     if start_along_m is None:
         hx, hy = river.nearest_water_start()
         k = int(np.argmin((xs - hx) ** 2 + (ys - hy) ** 2))
-        start_along_m = float(along[k])
+        start_along_m = float(along[k]) + 20.0
     order = np.argsort(along)
     along_s, xs_s, ys_s = along[order], xs[order], ys[order]
-    out: list[tuple[float, float]] = []
     window = max(f.cell_m, 5.0)
-    for k in range(n):
-        s = start_along_m + k * spacing_m
+    out: list[tuple[float, float]] = []
+    for k, (a, c) in enumerate(_offsets(n, per_line, spacing_m, line_gap_m)):
+        s = start_along_m + a
         lo, hi = np.searchsorted(along_s, [s - window, s + window])
         if hi <= lo:
-            raise ValueError(f"river_zigzag: the river ends before {n} waypoints (at item {k})")
+            raise ValueError(f"river_survey: the river ends before item {k}")
         cx, cy = float(xs_s[lo:hi].mean()), float(ys_s[lo:hi].mean())
         fx = f.sample_scalar(f.flow_x, cx, cy)
         fy = f.sample_scalar(f.flow_y, cx, cy)
         norm = math.hypot(fx, fy) or 1.0
-        side = 0.5 * leg_m * (1 if k % 2 else -1)
-        px, py = cx + side * fy / norm, cy - side * fx / norm
+        px, py = cx + c * fy / norm, cy - c * fx / norm
         lon, lat = river.proj.to_wgs84(px, py)
         out.append((float(lat), float(lon)))
     return out
 
 
-def open_water_zigzag(lat0: float, lon0: float, n: int, *, leg_m: float = 20.0, spacing_m: float = 5.0,
-                      bearing_deg: float = 0.0) -> list[tuple[float, float]]:
-    """The same pattern around a start point, advancing along ``bearing_deg`` (for a SITL)."""
+def open_water_survey(lat0: float, lon0: float, n: int, *, per_line: int = 25, spacing_m: float = 10.0,
+                      line_gap_m: float = 10.0, bearing_deg: float = 0.0) -> list[tuple[float, float]]:
+    """The same pattern starting 20 m from a point, lines along ``bearing_deg`` (for a SITL)."""
     proj = LocalProjection(lon0, lat0)
     b = math.radians(bearing_deg)
     ux, uy = math.sin(b), math.cos(b)
     out = []
-    for k in range(n):
-        a = (k + 1) * spacing_m
-        side = 0.5 * leg_m * (1 if k % 2 else -1)
-        x, y = a * ux + side * uy, a * uy - side * ux
+    for a, c in _offsets(n, per_line, spacing_m, line_gap_m):
+        a += 20.0
+        x, y = a * ux + c * uy, a * uy - c * ux
         lon, lat = proj.to_wgs84(x, y)
         out.append((float(lat), float(lon)))
     return out

@@ -88,9 +88,9 @@ def parse_fault(spec: str) -> Scheduled:
 
 
 class Simulator:
-    def __init__(self, cfg: SimConfig) -> None:
+    def __init__(self, cfg: SimConfig, clock: SimClock | None = None) -> None:
         self.cfg = cfg
-        self.clock = SimClock(cfg.speedup)
+        self.clock = clock if clock is not None else SimClock(cfg.speedup)
         self.river = River.load(cfg.map_path, current_max_mps=cfg.current_mps)
         self.bathy = Bathymetry(self.river, cfg.seed)
         proj = self.river.proj

@@ -1,0 +1,120 @@
+"""Acceptance: plain pymavlink flies the same 200-waypoint mission.
+
+Speaks the protocols by hand, the way a ground station without MAVSDK does: mission
+upload answering MISSION_REQUEST / MISSION_REQUEST_INT, DO_SET_MODE, arming,
+MISSION_START, MISSION_ITEM_REACHED for every item, MISSION_CURRENT to completion.
+Runs against a real ArduPilot Rover SITL when RIVERINE_SITL_URL is set.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from pymavlink import mavutil
+
+from onboard.sim.harness import backend
+from onboard.sim.missiongen import open_water_survey, river_survey
+from onboard.sim.river import River
+
+MAP = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"
+N_WAYPOINTS = 200
+SPEEDUP = 50
+WALL_BUDGET_S = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "60"))
+M = mavutil.mavlink
+
+
+def _recv(conn: Any, types: str | list[str], timeout_s: float, pred: Any = None) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise AssertionError(f"no {types} within {timeout_s} s")
+        m = conn.recv_match(type=types, blocking=True, timeout=min(left, 0.5))
+        if m is not None and (pred is None or pred(m)):
+            return m
+
+
+def _command(conn: Any, cmd: int, *params: float, timeout_s: float = 5.0) -> int:
+    p = list(params) + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(1, 1, cmd, 0, *p)
+    ack = _recv(conn, "COMMAND_ACK", timeout_s, lambda m: m.command == cmd)
+    return int(ack.result)
+
+
+def _set_mode(conn: Any, mode: int) -> None:
+    assert _command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode) == M.MAV_RESULT_ACCEPTED
+    _recv(conn, "HEARTBEAT", 5.0, lambda m: m.custom_mode == mode)
+
+
+@pytest.mark.timeout(120)
+def test_pymavlink_flies_200_item_mission_to_completion() -> None:
+    t_start = time.monotonic()
+    with backend(MAP, speedup=SPEEDUP) as be:
+        conn = mavutil.mavlink_connection(be.pymavlink_url, source_system=250, source_component=190,
+                                          dialect="ardupilotmega", autoreconnect=False)
+        try:
+            hb = conn.wait_heartbeat(timeout=15)
+            assert hb is not None, f"no heartbeat on {be.pymavlink_url}"
+            assert hb.type == M.MAV_TYPE_SURFACE_BOAT and hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
+            # Position and home first, as a ground station would wait for them.
+            _recv(conn, "GPS_RAW_INT", 30.0, lambda m: m.fix_type >= 3)
+            assert _command(conn, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == M.MAV_RESULT_ACCEPTED
+            home = _recv(conn, "HOME_POSITION", 10.0)
+            conn.mav.param_set_send(1, 1, b"WP_SPEED", 4.0, M.MAV_PARAM_TYPE_REAL32)
+            pv = _recv(conn, "PARAM_VALUE", 5.0, lambda m: m.param_id == "WP_SPEED")
+            assert pv.param_value == pytest.approx(4.0)
+            # A telemetry rate request (Rover clamps to 25 ms at the fastest).
+            assert _command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                            200_000) == M.MAV_RESULT_ACCEPTED
+
+            lat0, lon0 = home.latitude / 1e7, home.longitude / 1e7
+            wps = river_survey(River.load(MAP), N_WAYPOINTS) if be.is_sim else \
+                open_water_survey(lat0, lon0, N_WAYPOINTS)
+            items = [(0, M.MAV_FRAME_GLOBAL, home.latitude, home.longitude)] + [
+                (k, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, int(round(lat * 1e7)), int(round(lon * 1e7)))
+                for k, (lat, lon) in enumerate(wps, start=1)]
+            conn.mav.mission_count_send(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
+            while True:
+                req = _recv(conn, ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], 5.0)
+                if req.get_type() == "MISSION_ACK":
+                    assert req.type == M.MAV_MISSION_ACCEPTED, f"upload refused: {req.type}"
+                    break
+                seq, frame, x, y = items[req.seq]
+                conn.mav.mission_item_int_send(1, 1, seq, frame, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
+                                               0, 0, 0, 0, x, y, 0.0, M.MAV_MISSION_TYPE_MISSION)
+
+            _set_mode(conn, 4)  # HOLD: Rover boots in MANUAL
+            assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+            _set_mode(conn, 10)  # AUTO
+            assert _command(conn, M.MAV_CMD_MISSION_START, 0, 0) == M.MAV_RESULT_ACCEPTED
+
+            reached: list[int] = []
+            positions = 0
+            deadline = t_start + WALL_BUDGET_S
+            state = None
+            while time.monotonic() < deadline:
+                m = conn.recv_match(type=["MISSION_ITEM_REACHED", "MISSION_CURRENT", "GLOBAL_POSITION_INT"],
+                                    blocking=True, timeout=0.5)
+                if m is None:
+                    continue
+                if m.get_type() == "MISSION_ITEM_REACHED":
+                    reached.append(m.seq)
+                elif m.get_type() == "GLOBAL_POSITION_INT":
+                    positions += 1
+                elif m.mission_state == M.MISSION_STATE_COMPLETE:
+                    state = m
+                    break
+            assert state is not None, f"mission not complete within {WALL_BUDGET_S} s; reached {len(reached)}"
+            assert reached == list(range(1, N_WAYPOINTS + 1))
+            assert state.seq == N_WAYPOINTS and state.total == N_WAYPOINTS  # total = last seq
+            assert state.mission_mode == 1  # still in AUTO, holding position
+            assert positions > 0
+            assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
+            # ArduPilot resets the mission to its first item on disarm.
+            _recv(conn, "MISSION_CURRENT", 5.0, lambda m: m.seq == 0)
+        finally:
+            conn.close()
