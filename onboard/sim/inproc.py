@@ -94,8 +94,9 @@ class InProcessSim:
 
     def run_until(self, t: float, step_s: float = 0.05) -> None:
         """Advance simulated time to ``t`` in steps (events run in order inside each)."""
-        while self.clock.t < t - 1e-12:
-            self.clock.t = min(t, self.clock.t + step_s)
+        while self.clock.t < t:
+            nxt = self.clock.t + step_s
+            self.clock.t = t if nxt >= t - 1e-9 else nxt
             self.sim.run_due(self.clock.t)
 
     def close(self) -> None:

@@ -10,6 +10,7 @@ batch their events). At 1x a typical session wakes 20-40 times a second.
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import logging
 import math
@@ -91,7 +92,7 @@ class Simulator:
     def __init__(self, cfg: SimConfig, clock: SimClock | None = None) -> None:
         self.cfg = cfg
         self.clock = clock if clock is not None else SimClock(cfg.speedup)
-        self.river = River.load(cfg.map_path, current_max_mps=cfg.current_mps)
+        self.river = _load_river(cfg.map_path, cfg.current_mps)
         self.bathy = Bathymetry(self.river, cfg.seed)
         proj = self.river.proj
         hx: float
@@ -371,6 +372,12 @@ async def run(cfg: SimConfig, out: IO[str] | None = None) -> int:
     finally:
         await sim.close()
     return 0
+
+
+@functools.lru_cache(maxsize=4)
+def _load_river(path: str, current_mps: float) -> River:
+    # Rasterising a reach takes ~0.3-1.5 s; in-process tests build many simulators.
+    return River.load(path, current_max_mps=current_mps)
 
 
 def _unlink_quietly(path: str) -> None:
