@@ -248,3 +248,52 @@ def test_timesync_is_answered(sim: InProcessSim) -> None:
     gcs.send_to_vehicle(M.MAVLink_timesync_message(0, 123456789))
     reply = gcs.wait_for("TIMESYNC", 0.1, lambda m: m.ts1 == 123456789)
     assert reply.tc1 == pytest.approx(sim.clock.t * 1e9, rel=1e-3)
+
+
+def test_wind_pushes_a_drifting_boat_downwind(tmp_path: Path) -> None:
+    s = InProcessSim(SimConfig(map_path=MAP, listen=[], depth_link=str(tmp_path / "depth"),
+                               sidescan_link=str(tmp_path / "sidescan"), current_mps=0.0,
+                               wind=(10.0, 270.0)))  # 10 m/s from the west
+    try:
+        gcs = ready(s)
+        set_mode(gcs, 4)
+        cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        st = s.sim.boat.state
+        x0, y0 = st.x, st.y
+        s.run_until(s.clock.t + 30.0)
+        assert st.x - x0 == pytest.approx(0.3 * 30.0, rel=0.05)  # 3 % of the wind, eastwards
+        assert abs(st.y - y0) < 0.5
+    finally:
+        s.close()
+
+
+def test_gps_raw_updates_at_5_hz_and_lags_the_ekf(sim: InProcessSim) -> None:
+    gcs = ready(sim)
+    cmd(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GPS_RAW_INT, 50_000)
+    cmd(gcs, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 50_000)
+    gcs.mark()
+    sim.run_until(sim.clock.t + 4.0, step_s=0.01)
+    raw = gcs.received("GPS_RAW_INT")[-60:]
+    stamps = sorted({m.time_usec for m in raw})
+    gaps = {round((b - a) / 1e6, 2) for a, b in zip(stamps, stamps[1:], strict=False)}
+    assert gaps == {0.2}
+    assert all(m.fix_type >= 3 and m.satellites_visible >= 6 and m.eph < 200 for m in raw)
+    gpi = gcs.received("GLOBAL_POSITION_INT")[-1]
+    # Sent together; the GPS solution is 120 ms older than the EKF's output.
+    assert 0.1 <= gpi.time_boot_ms / 1000 - raw[-1].time_usec / 1e6 <= 0.35
+
+
+def test_guided_reposition_goes_there_and_holds(sim: InProcessSim) -> None:
+    gcs = ready(sim)
+    set_mode(gcs, 4)
+    cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    (lat, lon), = river_survey(sim.sim.river, 1, spacing_m=0.0)
+    gcs.mark()
+    gcs.send_to_vehicle(M.MAVLink_command_int_message(1, 1, 0, M.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 0,
+                                                      math.nan, int(lat * 1e7), int(lon * 1e7), 0))
+    assert gcs.wait_for("COMMAND_ACK", 1.0).result == M.MAV_RESULT_ACCEPTED
+    assert sim.ap.mode == 15
+    gcs.wait_for("STATUSTEXT", 120.0, lambda m: m.text == "Reached destination")
+    tx, ty = sim.sim.river.proj.to_local(lon, lat)
+    sim.run_until(sim.clock.t + 30.0)
+    assert dist(sim, float(tx), float(ty)) < 3.0

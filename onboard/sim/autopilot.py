@@ -718,7 +718,7 @@ class Autopilot:
             vel = math.hypot(gvx, gvy)
             cog = (math.degrees(math.atan2(gvx, gvy)) + 360.0) % 360.0
             return mavlink.MAVLink_gps_raw_int_message(
-                int(gt * 1e6), mavlink.GPS_FIX_TYPE_RTK_FIXED if False else mavlink.GPS_FIX_TYPE_3D_FIX,
+                max(0, int((gt - self.boot_t) * 1e6)), mavlink.GPS_FIX_TYPE_3D_FIX,
                 int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 121, 200, int(vel * 100),
                 int(cog * 100) if vel > 0.2 else 0, 10, 0, int(1000 * max(0.3, self.gps_noise_m)), 300, 0, 0, 0)
         if msgid == GLOBAL_POSITION_INT:

@@ -60,6 +60,12 @@ class Boat:
     wind_east_mps: float = 0.0
     wind_north_mps: float = 0.0
     moored: bool = False
+    #: The current at the hull in the last step (the autopilot's estimate of it).
+    last_current: tuple[float, float] = (0.0, 0.0)
+
+    def current_estimate(self, x: float, y: float) -> tuple[float, float]:
+        """What the navigation controller effectively corrects for: the current it is in."""
+        return self.last_current
 
     def step(self, dt: float, cmd: Command) -> None:
         """Advance ``dt`` seconds of simulated time."""
@@ -81,6 +87,7 @@ class Boat:
         else:
             s.yaw_rate_rps = 0.0
         cx, cy = self.current(s.x, s.y) if self.current is not None else (0.0, 0.0)
+        self.last_current = (cx, cy)
         vx = s.speed_mps * math.sin(s.heading_rad) + cx + WIND_DRIFT_FACTOR * self.wind_east_mps
         vy = s.speed_mps * math.cos(s.heading_rad) + cy + WIND_DRIFT_FACTOR * self.wind_north_mps
         nx, ny = s.x + vx * dt, s.y + vy * dt

@@ -132,7 +132,7 @@ class Simulator:
 
         self.to_lonlat = to_lonlat
         self.ap = Autopilot(self.clock, self.boat, to_lonlat, to_xy, gps_noise_m=cfg.gps_noise_m,
-                            seed=cfg.seed, speed_of=self.boat.current)
+                            seed=cfg.seed, speed_of=self.boat.current_estimate)
         self.transports = Transports(self._on_message, self.ap.add_link, self.ap.remove_link)
         self.tmpdir = Path(tempfile.mkdtemp(prefix="riverine-sim-"))
         self.truth_file: IO[str] | None = open(cfg.truth, "a", encoding="utf-8") if cfg.truth else None
@@ -341,10 +341,9 @@ class Simulator:
             nxt = self.next_event()
             delay = self.clock.wall_of(nxt) - time.monotonic() if math.isfinite(nxt) else MAX_SLEEP_S
             delay = min(MAX_SLEEP_S, max(MIN_SLEEP_S, delay))
-            try:
-                await asyncio.wait_for(self.stop_event.wait(), timeout=delay)
-            except TimeoutError:
-                pass
+            # A plain sleep: wait_for() would build a task and a timer per wake-up,
+            # which is most of the loop's cost at 1x. Stopping waits <= 50 ms.
+            await asyncio.sleep(delay)
 
     async def close(self) -> None:
         if self._server is not None:
