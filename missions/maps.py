@@ -1,0 +1,324 @@
+"""River maps: load a water polygon or an occupancy grid into one ``RiverMap``.
+
+Every consumer (planner, simulator, executor, survey tool) loads maps through
+:func:`load_map`. A map exposes the water in WGS84 and in a local metric frame,
+its :class:`~missions.geo.LocalProjection`, where it came from, and the reach's
+default start and end points.
+
+Default end points: a shared GeoJSON file's feature properties ``start_lonlat``
+/ ``end_lonlat`` are used when present (they are the reach's cut ends, upstream
+first). Otherwise the two ends of the medial axis's longest path are the reach's
+ends, and v_s is the western one (the one with the smaller longitude; on a
+north-south reach, within 1e-4 degree, the northern one). We cannot know which
+end is upstream from a mask alone: give ``--start`` when it matters.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry import MultiPolygon, Point, Polygon, shape
+from shapely.geometry.base import BaseGeometry
+
+from missions.errors import MapError
+from missions.geo import LocalProjection
+from missions.medial import MedialGraph
+
+log = logging.getLogger(__name__)
+
+LonLat = tuple[float, float]
+XY = tuple[float, float]
+
+#: Water parts and holes smaller than this (m²) are specks: dropped with a note.
+MIN_PART_M2 = 200.0
+#: How far (m) a given start or end point may lie from the water and be snapped in.
+SNAP_TOLERANCE_M = 30.0
+
+RASTER_SUFFIXES = {".png", ".tif", ".tiff"}
+
+
+@dataclass(frozen=True)
+class MapProvenance:
+    """Where a map came from (recorded in the plan file's ``riverine.map``)."""
+
+    source: str
+    sha256: str
+    kind: str  # "polygon" | "grid"
+    crs: str
+    attribution: str | None = None
+    resolution_m: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "source": self.source, "sha256": self.sha256, "kind": self.kind,
+            "crs": self.crs, "attribution": self.attribution,
+        }
+        if self.resolution_m is not None:
+            out["resolution_m"] = self.resolution_m
+        return out
+
+
+@dataclass(frozen=True)
+class RiverMap:
+    """One body of water, in WGS84 and in a local metric frame."""
+
+    water_wgs84: Polygon
+    projection: LocalProjection
+    water_local: Polygon
+    provenance: MapProvenance
+    start_lonlat: LonLat
+    end_lonlat: LonLat
+    endpoints_from: str  # "properties" | "medial-axis" | "given"
+    warnings: tuple[str, ...] = field(default=())
+
+    @property
+    def islands_local(self) -> list[Polygon]:
+        return [Polygon(r) for r in self.water_local.interiors]
+
+    def to_local(self, lonlat: LonLat) -> XY:
+        x, y = self.projection.to_local(lonlat[0], lonlat[1])
+        return float(x), float(y)
+
+    def to_lonlat(self, xy: XY) -> LonLat:
+        lon, lat = self.projection.to_wgs84(xy[0], xy[1])
+        return float(lon), float(lat)
+
+    @property
+    def start_local(self) -> XY:
+        return self.to_local(self.start_lonlat)
+
+    @property
+    def end_local(self) -> XY:
+        return self.to_local(self.end_lonlat)
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def load_map(
+    path: str | Path,
+    *,
+    crs: str | None = None,
+    polarity: str = "white",
+    start: LonLat | None = None,
+    end: LonLat | None = None,
+) -> RiverMap:
+    """Load a GeoJSON water polygon, an occupancy grid with a world file, or a GeoTIFF.
+
+    Parameters
+    ----------
+    crs : the grid's CRS (``EPSG:n``) when no ``.prj`` or GeoTIFF key gives it.
+    polarity : ``"white"`` (default: bright pixels are water) or ``"black"``.
+    start, end : (lon, lat) of v_s and the far end; defaults as the module says.
+    """
+    p = Path(path)
+    src = str(path)
+    if not p.exists():
+        raise MapError(src, "file", "does not exist")
+    if not p.is_file():
+        raise MapError(src, "file", "is not a regular file")
+    suffix = p.suffix.lower()
+    notes: list[str] = []
+    props: dict[str, Any] = {}
+    if suffix in RASTER_SUFFIXES:
+        from missions.raster import load_grid
+
+        hint = start
+        grid = load_grid(p, crs=crs, polarity=polarity, near_lonlat=hint)
+        water = grid.water_wgs84
+        notes.extend(grid.notes)
+        provenance = MapProvenance(p.name, sha256_file(p), "grid", grid.crs, None, grid.resolution_m)
+    elif suffix in {".geojson", ".json"}:
+        water, props, gnotes = _read_geojson(p, start)
+        notes.extend(gnotes)
+        provenance = MapProvenance(p.name, sha256_file(p), "polygon", "EPSG:4326", _attribution(props))
+    else:
+        raise MapError(src, "file", f"unknown map type {suffix!r}; expected .geojson, .json, .png, .tif or .tiff")
+    return _finish(src, water, provenance, props, start, end, notes)
+
+
+def _finish(
+    src: str,
+    water: Polygon,
+    provenance: MapProvenance,
+    props: dict[str, Any],
+    start: LonLat | None,
+    end: LonLat | None,
+    notes: list[str],
+) -> RiverMap:
+    proj = LocalProjection.around(water)
+    local = proj.geometry_to_local(water)
+    endpoints_from = "given"
+    graph: MedialGraph | None = None
+    defaults: tuple[LonLat, LonLat] | None = None
+    if "start_lonlat" in props and "end_lonlat" in props:
+        defaults = (_lonlat(src, "properties.start_lonlat", props["start_lonlat"]),
+                    _lonlat(src, "properties.end_lonlat", props["end_lonlat"]))
+        from_what = "properties"
+    else:
+        graph = MedialGraph.build(local)
+        if len(graph.nodes) == 0:
+            raise MapError(src, "geometry", "the water is too small or thin to find a reach in it")
+        a, b = graph.diameter_ends()
+        la, lb = _xy_to_lonlat(proj, a), _xy_to_lonlat(proj, b)
+        west_first = lb[0] < la[0] if abs(lb[0] - la[0]) > 1e-4 else lb[1] > la[1]
+        if west_first:
+            la, lb = lb, la
+        defaults = (la, lb)
+        from_what = "medial-axis"
+    if start is None and end is None:
+        endpoints_from = from_what
+    s = start if start is not None else defaults[0]
+    e = end if end is not None else defaults[1]
+    if start is not None and end is None and defaults is not None:
+        # The far end is whichever default end is farther from the given start.
+        d0 = _dist(proj, s, defaults[0])
+        d1 = _dist(proj, s, defaults[1])
+        e = defaults[1] if d1 >= d0 else defaults[0]
+    s = _check_point(src, "start", s, proj, local)
+    e = _check_point(src, "end", e, proj, local)
+    for n in notes:
+        log.warning("%s: %s", src, n)
+    return RiverMap(water, proj, local, provenance, s, e, endpoints_from, tuple(notes))
+
+
+def _dist(proj: LocalProjection, a: LonLat, b: LonLat) -> float:
+    ax, ay = proj.to_local(*a)
+    bx, by = proj.to_local(*b)
+    return float(np.hypot(ax - bx, ay - by))
+
+
+def _xy_to_lonlat(proj: LocalProjection, xy: XY) -> LonLat:
+    lon, lat = proj.to_wgs84(xy[0], xy[1])
+    return float(lon), float(lat)
+
+
+def _check_point(src: str, name: str, lonlat: LonLat, proj: LocalProjection, local: Polygon) -> LonLat:
+    x, y = proj.to_local(*lonlat)
+    d = float(local.distance(Point(float(x), float(y))))
+    if d > SNAP_TOLERANCE_M:
+        where = "on land" if Polygon(local.exterior).covers(Point(float(x), float(y))) else "outside the water"
+        raise MapError(
+            src, name,
+            f"({lonlat[0]:.6f}, {lonlat[1]:.6f}) is {where}, {d:.0f} m from the water "
+            f"(at most {SNAP_TOLERANCE_M:g} m allowed)",
+        )
+    return (float(lonlat[0]), float(lonlat[1]))
+
+
+def _lonlat(src: str, field_name: str, value: Any) -> LonLat:
+    try:
+        lon, lat = float(value[0]), float(value[1])
+    except (TypeError, ValueError, IndexError) as err:
+        raise MapError(src, field_name, f"expected [lon, lat], got {value!r}") from err
+    if not (-180 <= lon <= 180 and -90 <= lat <= 90):
+        raise MapError(src, field_name, f"({lon}, {lat}) is not a WGS84 lon, lat")
+    return lon, lat
+
+
+def _attribution(props: dict[str, Any]) -> str | None:
+    for key in ("attribution", "license", "licence"):
+        if isinstance(props.get(key), str):
+            return str(props[key])
+    title = str(props.get("title", ""))
+    if "OSM" in title or "OpenStreetMap" in title:
+        return "© OpenStreetMap contributors, ODbL 1.0"
+    if "USGS" in title or "NHD" in title:
+        return "USGS National Hydrography Dataset (public domain)"
+    return None
+
+
+def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any], list[str]]:
+    src = str(p)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as err:
+        raise MapError(src, "file", f"cannot be read ({err})") from err
+    except json.JSONDecodeError as err:
+        raise MapError(src, f"line {err.lineno}", f"not JSON: {err.msg}") from err
+    if not isinstance(doc, dict) or "type" not in doc:
+        raise MapError(src, "type", f"expected a GeoJSON object, got {type(doc).__name__}")
+    props: dict[str, Any] = {}
+    geoms: list[BaseGeometry] = []
+    kind = doc.get("type")
+    if kind == "FeatureCollection":
+        feats = doc.get("features")
+        if not isinstance(feats, list) or not feats:
+            raise MapError(src, "features", "empty: no water polygon in the file")
+        for i, f in enumerate(feats):
+            geoms.append(_geometry(src, f"features[{i}].geometry", (f or {}).get("geometry")))
+            if not props and isinstance(f.get("properties"), dict):
+                props = dict(f["properties"])
+    elif kind == "Feature":
+        geoms.append(_geometry(src, "geometry", doc.get("geometry")))
+        props = dict(doc.get("properties") or {})
+    else:
+        geoms.append(_geometry(src, "geometry", doc))
+    notes: list[str] = []
+    parts: list[Polygon] = []
+    for g in geoms:
+        if not g.is_valid:
+            reason = shapely.is_valid_reason(g)
+            before = g.area
+            fixed = shapely.make_valid(g)
+            polys = [q for q in shapely.get_parts(fixed) if isinstance(q, Polygon)]
+            if not polys:
+                raise MapError(src, "geometry", f"invalid ({reason}) and cannot be repaired into a polygon")
+            g = MultiPolygon(polys) if len(polys) > 1 else polys[0]
+            notes.append(f"repaired invalid geometry ({reason}); area {before:.3g} -> {g.area:.3g} deg²")
+        parts.extend(q for q in shapely.get_parts(g) if isinstance(q, Polygon) and not q.is_empty)
+    if not parts:
+        raise MapError(src, "geometry", "empty: no polygon area")
+    merged = shapely.union_all(parts)
+    pieces = [q for q in shapely.get_parts(merged) if isinstance(q, Polygon)]
+    if len(pieces) == 1:
+        return pieces[0], props, notes
+    proj = LocalProjection.around(merged)
+    areas = [proj.geometry_to_local(q).area for q in pieces]
+    big = [q for q, a in zip(pieces, areas, strict=True) if a >= MIN_PART_M2]
+    if len(big) < len(pieces):
+        notes.append(f"removed {len(pieces) - len(big)} water speck(s) smaller than {MIN_PART_M2:g} m²")
+    if len(big) == 1:
+        return big[0], props, notes
+    hint = start if start is not None else props.get("start_lonlat")
+    if hint is not None:
+        pt = Point(float(hint[0]), float(hint[1]))
+        chosen = min(big, key=lambda q: q.distance(pt))
+        notes.append(f"{len(big)} disconnected water bodies; planning the one at the start point")
+        return chosen, props, notes
+    sizes = ", ".join(f"{a / 1e6:.3f} km²" for a in sorted(areas, reverse=True)[:5])
+    raise MapError(
+        src, "geometry",
+        f"{len(big)} disconnected water bodies ({sizes}); give --start (lon,lat) inside the one to plan",
+    )
+
+
+def _geometry(src: str, field_name: str, g: Any) -> BaseGeometry:
+    if not isinstance(g, dict):
+        raise MapError(src, field_name, f"expected a GeoJSON geometry, got {g!r:.60}")
+    t = g.get("type")
+    if t not in ("Polygon", "MultiPolygon"):
+        raise MapError(src, f"{field_name}.type", f"expected Polygon or MultiPolygon, got {t!r}")
+    try:
+        geom = shape(g)
+    except (ValueError, TypeError, AttributeError, IndexError) as err:
+        raise MapError(src, f"{field_name}.coordinates", f"malformed: {err}") from err
+    if geom.is_empty or (geom.is_valid and geom.area == 0):
+        raise MapError(src, f"{field_name}.coordinates", "empty: the polygon has no area")
+    lon0, lat0, lon1, lat1 = geom.bounds
+    if lon0 < -180 or lon1 > 180 or lat0 < -90 or lat1 > 90:
+        raise MapError(src, f"{field_name}.coordinates",
+                       f"bounds {geom.bounds} are not WGS84 degrees (lon, lat)")
+    return geom

@@ -1,0 +1,219 @@
+"""The plan file (``*.plan``): a QGroundControl plan with a ``"riverine"`` block.
+
+docs/contracts.md is the contract; this module is its only writer and the
+reader that ``onboard`` (executor) and ``missions`` (survey) use. Writing is
+atomic (temp file, fsync, rename).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from missions.errors import PlanFileError
+from missions.fileio import atomic_write
+
+FORMAT_VERSION = 1
+ROLES = ("survey", "turn", "transit")
+PATTERNS = ("lcover", "zcover", "zcover-fixed", "tcover")
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+FIRMWARE_ARDUPILOT = 3
+VEHICLE_SURFACE_BOAT = 11
+
+LatLon = tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class PlanItem:
+    """One waypoint; ``role``/``line`` describe the leg that ends here."""
+
+    lat: float
+    lon: float
+    role: str
+    line: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class SurveyLine:
+    id: int
+    first_item: int
+    last_item: int
+    length_m: float
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Everything in a plan file. Rings are ``[(lat, lon), ...]``, not closed."""
+
+    items: tuple[PlanItem, ...]
+    pattern: str
+    parameters: dict[str, Any]
+    map: dict[str, Any]
+    metrics: dict[str, Any]
+    fence_inclusion: tuple[tuple[LatLon, ...], ...]
+    fence_exclusion: tuple[tuple[LatLon, ...], ...]
+    home: LatLon
+    cruise_speed_mps: float = 2.0
+    software: str = "riverine 0.1.0"
+    created_utc: str = field(default_factory=lambda: datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"))
+    lines: tuple[SurveyLine, ...] = ()
+
+    @property
+    def start_lonlat(self) -> tuple[float, float]:
+        s = self.parameters["start_lonlat"]
+        return float(s[0]), float(s[1])
+
+
+def survey_lines(items: tuple[PlanItem, ...], lengths_m: list[float]) -> tuple[SurveyLine, ...]:
+    """Maximal runs of legs with the same line id; ``lengths_m[k]`` is leg k's length."""
+    out: list[SurveyLine] = []
+    k = 0
+    while k < len(items):
+        lid = items[k].line
+        if lid is None:
+            k += 1
+            continue
+        j = k
+        while j + 1 < len(items) and items[j + 1].line == lid:
+            j += 1
+        # The leg ending at item k is the line's first leg: the line starts at item k-1.
+        first = max(k - 1, 0)
+        out.append(SurveyLine(lid, first, j, round(sum(lengths_m[k : j + 1]), 2)))
+        k = j + 1
+    return tuple(out)
+
+
+def to_json(plan: Plan) -> dict[str, Any]:
+    items = []
+    for k, it in enumerate(plan.items):
+        items.append({
+            "type": "SimpleItem", "autoContinue": True, "command": MAV_CMD_NAV_WAYPOINT,
+            "doJumpId": k + 1, "frame": MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            "params": [0, 0, 0, None, round(it.lat, 8), round(it.lon, 8), 0],
+            "Altitude": 0, "AltitudeMode": 1, "AMSLAltAboveTerrain": None,
+        })
+    polygons = [{"version": 1, "inclusion": True, "polygon": [[round(a, 8), round(b, 8)] for a, b in r]}
+                for r in plan.fence_inclusion]
+    polygons += [{"version": 1, "inclusion": False, "polygon": [[round(a, 8), round(b, 8)] for a, b in r]}
+                 for r in plan.fence_exclusion]
+    return {
+        "fileType": "Plan", "version": 1, "groundStation": "Riverine",
+        "mission": {
+            "version": 2, "firmwareType": FIRMWARE_ARDUPILOT, "vehicleType": VEHICLE_SURFACE_BOAT,
+            "cruiseSpeed": plan.cruise_speed_mps, "hoverSpeed": plan.cruise_speed_mps,
+            "plannedHomePosition": [round(plan.home[0], 8), round(plan.home[1], 8), 0],
+            "items": items,
+        },
+        "geoFence": {"version": 2, "circles": [], "polygons": polygons},
+        "rallyPoints": {"version": 2, "points": []},
+        "riverine": {
+            "format_version": FORMAT_VERSION,
+            "software": plan.software,
+            "created_utc": plan.created_utc,
+            "pattern": plan.pattern,
+            "parameters": plan.parameters,
+            "map": plan.map,
+            "items": [{"role": it.role, "line": it.line} for it in plan.items],
+            "lines": [{"id": ln.id, "first_item": ln.first_item, "last_item": ln.last_item,
+                       "length_m": ln.length_m} for ln in plan.lines],
+            "metrics": plan.metrics,
+        },
+    }
+
+
+def dumps(plan: Plan) -> bytes:
+    return (json.dumps(to_json(plan), indent=1, allow_nan=False) + "\n").encode()
+
+
+def write_plan(path: str | Path, plan: Plan) -> None:
+    atomic_write(path, dumps(plan))
+
+
+def read_plan(path: str | Path) -> Plan:
+    """Read and check a plan file; errors name the file, the field and the value."""
+    src = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError as err:
+        raise PlanFileError(src, "file", "does not exist") from err
+    except (OSError, UnicodeDecodeError) as err:
+        raise PlanFileError(src, "file", f"cannot be read ({err})") from err
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise PlanFileError(src, f"line {err.lineno}", f"not JSON: {err.msg}") from err
+    return from_json(doc, src)
+
+
+def from_json(doc: Any, src: str = "<plan>") -> Plan:
+    def need(obj: Any, key: str, where: str, kind: type | tuple[type, ...]) -> Any:
+        if not isinstance(obj, dict) or key not in obj:
+            raise PlanFileError(src, f"{where}{key}", "missing")
+        val = obj[key]
+        if not isinstance(val, kind) or isinstance(val, bool) and kind is not bool:
+            raise PlanFileError(src, f"{where}{key}", f"expected {getattr(kind, '__name__', kind)}, got {val!r:.60}")
+        return val
+
+    if need(doc, "fileType", "", str) != "Plan":
+        raise PlanFileError(src, "fileType", f"expected 'Plan', got {doc['fileType']!r}")
+    mission = need(doc, "mission", "", dict)
+    raw_items = need(mission, "items", "mission.", list)
+    rv = need(doc, "riverine", "", dict)
+    ver = need(rv, "format_version", "riverine.", int)
+    if ver != FORMAT_VERSION:
+        raise PlanFileError(src, "riverine.format_version", f"expected {FORMAT_VERSION}, got {ver}")
+    pattern = need(rv, "pattern", "riverine.", str)
+    if pattern not in PATTERNS:
+        raise PlanFileError(src, "riverine.pattern", f"expected one of {PATTERNS}, got {pattern!r}")
+    roles = need(rv, "items", "riverine.", list)
+    if len(roles) != len(raw_items):
+        raise PlanFileError(src, "riverine.items", f"{len(roles)} entries for {len(raw_items)} mission items")
+    items: list[PlanItem] = []
+    for k, (it, rl) in enumerate(zip(raw_items, roles, strict=True)):
+        where = f"mission.items[{k}]."
+        cmd = need(it, "command", where, int)
+        if cmd != MAV_CMD_NAV_WAYPOINT:
+            raise PlanFileError(src, f"{where}command", f"expected {MAV_CMD_NAV_WAYPOINT}, got {cmd}")
+        params = need(it, "params", where, list)
+        try:
+            lat, lon = float(params[4]), float(params[5])
+        except (IndexError, TypeError, ValueError) as err:
+            raise PlanFileError(src, f"{where}params", f"no lat, lon in {params!r:.60}") from err
+        if not (math.isfinite(lat) and math.isfinite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180):
+            raise PlanFileError(src, f"{where}params", f"({lat}, {lon}) is not a lat, lon")
+        role = need(rl, "role", f"riverine.items[{k}].", str)
+        if role not in ROLES:
+            raise PlanFileError(src, f"riverine.items[{k}].role", f"expected one of {ROLES}, got {role!r}")
+        line = rl.get("line") if isinstance(rl, dict) else None
+        if line is not None and not isinstance(line, int):
+            raise PlanFileError(src, f"riverine.items[{k}].line", f"expected int or null, got {line!r}")
+        items.append(PlanItem(lat, lon, role, line))
+    params_rv = need(rv, "parameters", "riverine.", dict)
+    start = need(params_rv, "start_lonlat", "riverine.parameters.", list)
+    if len(start) != 2:
+        raise PlanFileError(src, "riverine.parameters.start_lonlat", f"expected [lon, lat], got {start!r}")
+    fence = doc.get("geoFence", {}) or {}
+    inc: list[tuple[LatLon, ...]] = []
+    exc: list[tuple[LatLon, ...]] = []
+    for i, poly in enumerate(fence.get("polygons", []) or []):
+        ring = tuple((float(a), float(b)) for a, b in need(poly, "polygon", f"geoFence.polygons[{i}].", list))
+        (inc if poly.get("inclusion", True) else exc).append(ring)
+    home = mission.get("plannedHomePosition") or ([items[0].lat, items[0].lon, 0] if items else [0, 0, 0])
+    lines = tuple(
+        SurveyLine(int(ln["id"]), int(ln["first_item"]), int(ln["last_item"]), float(ln["length_m"]))
+        for ln in rv.get("lines", []) or []
+    )
+    return Plan(
+        items=tuple(items), pattern=pattern, parameters=params_rv,
+        map=dict(rv.get("map") or {}), metrics=dict(rv.get("metrics") or {}),
+        fence_inclusion=tuple(inc), fence_exclusion=tuple(exc),
+        home=(float(home[0]), float(home[1])),
+        cruise_speed_mps=float(mission.get("cruiseSpeed", 2.0)),
+        software=str(rv.get("software", "")), created_utc=str(rv.get("created_utc", "")),
+        lines=lines,
+    )
