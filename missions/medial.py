@@ -38,7 +38,7 @@ class MedialGraph:
     @classmethod
     def build(cls, poly: Polygon, spacing_m: float | None = None) -> MedialGraph:
         if spacing_m is None:
-            spacing_m = min(25.0, max(0.5, typical_width_m(poly) / 6.0))
+            spacing_m = min(25.0, max(0.5, typical_width_m(poly) / 4.0))
         dense = shapely.segmentize(poly, spacing_m)
         pts = shapely.get_coordinates(dense.boundary)
         pts = np.unique(np.round(pts, 3), axis=0)

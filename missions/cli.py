@@ -1,0 +1,143 @@
+"""``riverine plan``, ``riverine metrics`` and ``riverine demo``.
+
+Standard library only at module level (the dispatcher imports every command
+module at start-up); numpy, shapely and matplotlib load inside the handlers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+PATTERN_CHOICES = ("lcover", "zcover", "zcover-fixed", "tcover")
+
+
+def _lonlat(text: str) -> tuple[float, float]:
+    try:
+        lon, lat = (float(v) for v in text.split(","))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected LON,LAT in degrees, got {text!r}") from err
+    if not (-180 <= lon <= 180 and -90 <= lat <= 90):
+        raise argparse.ArgumentTypeError(f"({lon}, {lat}) is not a WGS84 LON,LAT")
+    return lon, lat
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("plan", help="plan a coverage survey of a river map",
+                              description="Plan L-Cover, Z-Cover or T-Cover coverage of a river map "
+                              "(GeoJSON water polygon, PNG/TIFF mask + world file, or GeoTIFF).")
+    p.add_argument("map", metavar="MAP", help="GeoJSON polygon, PNG/TIFF with .pgw/.wld/.tfw (+ .prj), or GeoTIFF")
+    p.add_argument("--pattern", required=True, choices=PATTERN_CHOICES)
+    p.add_argument("--spacing", required=True, type=float, metavar="M", help="pass spacing s, metres")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.plan", help="plan file to write")
+    p.add_argument("--preview", metavar="FILE.png", help="also write a picture of the plan")
+    p.add_argument("--export", action="append", default=[], metavar="FILE",
+                   help="also export: .waypoints (QGC WPL 110), .geojson or .kml (repeatable)")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.add_argument("--footprint", type=float, metavar="M", help="swath width for coverage (default: spacing)")
+    p.add_argument("--margin", type=float, default=3.0, metavar="M", help="distance kept from banks and islands (default 3)")
+    p.add_argument("--start", type=_lonlat, metavar="LON,LAT", help="v_s (default: the map's upstream end, docs/planner.md)")
+    p.add_argument("--end", type=_lonlat, metavar="LON,LAT", help="the far end (default: the other end of the reach)")
+    p.add_argument("--end-behaviour", choices=("far_end", "return"), default="far_end",
+                   help="finish at the far end (default) or come back to v_s")
+    p.add_argument("--crs", metavar="EPSG:N", help="CRS of a grid without .prj or GeoTIFF keys")
+    p.add_argument("--polarity", choices=("white", "black"), default="white", help="which grid pixels are water")
+    p.add_argument("--delta-w", type=float, metavar="M", help="L-Cover: cross-section spacing Δw (default min(s, 10))")
+    p.add_argument("--min-cluster", type=float, metavar="M", help="L-Cover: shortest cluster before merging")
+    p.add_argument("--rays", type=int, default=7, metavar="D", help="Z-Cover: rays per step d (default 7)")
+    p.add_argument("--alpha", type=float, default=5.0, metavar="DEG", help="Z-Cover: angle between rays α (default 5)")
+    p.add_argument("--theta0", type=float, default=45.0, metavar="DEG", help="Z-Cover: first ray angle θ0 (default 45)")
+    p.add_argument("--delta-eps", type=float, default=0.10, metavar="F", help="Z-Cover: allowed relative area change Δε (default 0.10)")
+    p.add_argument("--fixed-angle", type=float, default=45.0, metavar="DEG", help="fixed-angle baseline's angle (default 45)")
+    p.set_defaults(func=cmd_plan)
+
+    m = subparsers.add_parser("metrics", help="print a plan file's metrics",
+                              description="Recompute a plan's metrics (coverage, return path, turns, segments).")
+    m.add_argument("plan", metavar="FILE.plan")
+    m.add_argument("--map", metavar="MAP", help="measure against this map (default: the plan's geofence)")
+    m.add_argument("--crs", metavar="EPSG:N", help="CRS of a grid map without .prj")
+    m.add_argument("--json", action="store_true", help="print JSON")
+    m.set_defaults(func=cmd_metrics)
+
+    d = subparsers.add_parser("demo", help="plan the bundled example river (Roanoke, VA)",
+                              description="Plan the bundled Roanoke River reach with L-Cover and write the plan and its picture.")
+    d.add_argument("-o", "--outdir", default="riverine-demo", metavar="DIR", help="where to write (default ./riverine-demo)")
+    d.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    d.set_defaults(func=cmd_demo)
+
+
+def _params(args: argparse.Namespace) -> Any:
+    from missions.planner.base import PlanParams
+
+    return PlanParams(
+        spacing_m=args.spacing, footprint_m=args.footprint, margin_m=args.margin,
+        end_behaviour=args.end_behaviour, delta_w_m=args.delta_w, min_cluster_m=args.min_cluster,
+        z_rays=args.rays, z_alpha_deg=args.alpha, z_theta0_deg=args.theta0,
+        z_delta_eps=args.delta_eps, z_fixed_deg=args.fixed_angle,
+    )
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from missions.errors import BadInputError
+    from missions.service import plan_outputs
+
+    params = _params(args)
+    params.check("command line")
+    outputs: list[tuple[Path, str]] = [(Path(args.output), "plan")]
+    if args.preview:
+        outputs.append((Path(args.preview), "preview"))
+    outputs.extend((Path(e), "export") for e in args.export)
+    for path, what in outputs:
+        if not path.parent.exists() and str(path.parent):
+            raise BadInputError(str(path), f"--{'output' if what == 'plan' else what}",
+                                f"directory {str(path.parent)!r} does not exist")
+    result = plan_outputs(Path(args.map), args.pattern, params, outputs, crs=args.crs,
+                          polarity=args.polarity, start=args.start, end=args.end)
+    _print(result, args.json)
+    return 0
+
+
+def cmd_metrics(args: argparse.Namespace) -> int:
+    from missions.service import plan_metrics
+
+    result = plan_metrics(Path(args.plan), Path(args.map) if args.map else None, crs=args.crs)
+    _print(result, args.json)
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from importlib.resources import files
+
+    from missions.planner.base import PlanParams
+    from missions.service import plan_outputs
+
+    out = Path(args.outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    src = Path(str(files("missions") / "data" / "roanoke_river_va.geojson"))
+    outputs = [(out / "roanoke.plan", "plan"), (out / "roanoke.png", "preview"),
+               (out / "roanoke.waypoints", "export")]
+    result = plan_outputs(src, "lcover", PlanParams(spacing_m=10.0), outputs)
+    if not args.json:
+        print(f"wrote {', '.join(str(p) for p, _ in outputs)}")
+    _print(result, args.json)
+    return 0
+
+
+def _print(result: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        json.dump(result, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+        return
+    for w in result.get("warnings", []):
+        print(f"warning: {w}", file=sys.stderr)
+    m = result["metrics"]
+    print(f"{result.get('pattern', '')} plan: {m['waypoints']} waypoints, {m['path_length_m'] / 1000:.2f} km "
+          f"(survey {m['survey_length_m'] / 1000:.2f} km, transit {m['transit_length_m'] / 1000:.2f} km)")
+    print(f"  covered {m['covered_area_pct']:.1f}% of the water, {m['covered_reachable_pct']:.1f}% of the reachable water")
+    print(f"  return path {m['return_path_pct']:.1f}% ({m['return_path_m'] / 1000:.2f} km back to v_s)")
+    print(f"  turns over 30°: {m['turns_over_30deg']}, total turning {m['total_turning_deg']:.0f}°")
+    print(f"  segments: mean {m['segment_length_mean_m']:.1f} m, SD {m['segment_length_sd_m']:.1f} m, "
+          f"max {m['segment_length_max_m']:.1f} m")

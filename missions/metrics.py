@@ -1,0 +1,86 @@
+"""Plan metrics: coverage, return path, length, turns and segment spread.
+
+- covered_area_pct: the footprint (width ``footprint_m``) swept along the whole
+  path, clipped to the water, over the water's area.
+- covered_reachable_pct: the same over the *reachable* water, i.e. what a
+  footprint can sweep while the boat keeps the margin (water ∩ (water minus
+  margin) grown by half the footprint).
+- return_path_pct: the distance through the water from the path's end back to
+  v_s, over the whole trip (path + return), × 100. It is 0 for a plan that
+  ends at v_s.
+- turns_over_30deg, total_turning_deg: heading changes at waypoints.
+- segment_length_*: legs between consecutive waypoints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Polygon
+
+from missions.geo import FloatArray
+from missions.medial import water_distance_m
+
+
+@dataclass(frozen=True)
+class Metrics:
+    covered_area_pct: float
+    covered_reachable_pct: float
+    return_path_pct: float
+    return_path_m: float
+    path_length_m: float
+    survey_length_m: float
+    transit_length_m: float
+    turn_length_m: float
+    turns_over_30deg: int
+    total_turning_deg: float
+    segment_length_mean_m: float
+    segment_length_sd_m: float
+    segment_length_max_m: float
+    waypoints: int
+
+    def to_json(self) -> dict[str, float | int]:
+        return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
+
+
+def compute(pts: FloatArray, roles: list[str], water: Polygon, *, footprint_m: float, margin_m: float,
+            start: tuple[float, float]) -> Metrics:
+    """Metrics of a path (local metres) over a water polygon (local metres)."""
+    seg = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
+    role_arr = np.asarray(roles[1:])
+    path_len = float(seg.sum())
+    survey = float(seg[role_arr == "survey"].sum())
+    turn = float(seg[role_arr == "turn"].sum())
+    line = LineString(pts) if len(pts) > 1 else LineString([pts[0], pts[0]])
+    swept = line.buffer(footprint_m / 2.0, quad_segs=4)
+    water_area = water.area
+    covered = shapely.intersection(swept, water).area
+    free = water.buffer(-margin_m) if margin_m > 0 else water
+    reachable = shapely.intersection(free.buffer(footprint_m / 2.0, quad_segs=4), water)
+    cov_reach = shapely.intersection(swept, reachable).area
+    end = (float(pts[-1, 0]), float(pts[-1, 1]))
+    ret = water_distance_m(water, end, start)
+    # Heading changes at interior waypoints, skipping zero-length legs.
+    nz = seg > 1e-6
+    d = np.diff(pts, axis=0)[nz]
+    head = np.arctan2(d[:, 1], d[:, 0])
+    turn_deg = np.degrees(np.abs((np.diff(head) + np.pi) % (2 * np.pi) - np.pi)) if len(head) > 1 else np.zeros(0)
+    s = seg[nz]
+    return Metrics(
+        covered_area_pct=100.0 * covered / water_area,
+        covered_reachable_pct=100.0 * cov_reach / max(reachable.area, 1e-9),
+        return_path_pct=100.0 * ret / max(path_len + ret, 1e-9),
+        return_path_m=ret,
+        path_length_m=path_len,
+        survey_length_m=survey,
+        transit_length_m=path_len - survey,
+        turn_length_m=turn,
+        turns_over_30deg=int((turn_deg > 30.0).sum()),
+        total_turning_deg=float(turn_deg.sum()),
+        segment_length_mean_m=float(s.mean()) if len(s) else 0.0,
+        segment_length_sd_m=float(s.std()) if len(s) else 0.0,
+        segment_length_max_m=float(s.max()) if len(s) else 0.0,
+        waypoints=len(pts),
+    )

@@ -1,0 +1,148 @@
+"""Parameters, runs of waypoints, and the strategy interface every pattern implements."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from missions.errors import BadInputError
+from missions.geo import FloatArray
+from missions.planner.frame import ReachFrame, Station
+
+PATTERNS = ("lcover", "zcover", "zcover-fixed", "tcover")
+END_BEHAVIOURS = ("far_end", "return")
+
+
+@dataclass(frozen=True)
+class PlanParams:
+    """Everything a pattern needs; defaults are the documented ones (docs/planner.md).
+
+    Parameters
+    ----------
+    spacing_m : s, distance between passes (L-Cover, T-Cover); the sensor scale for Z-Cover.
+    footprint_m : swath width for the coverage metric; default s.
+    margin_m : keep-out distance from every bank and island.
+    end_behaviour : ``"far_end"`` (finish at the far end) or ``"return"`` (finish at v_s).
+    delta_w_m : Δw, cross-section spacing for L-Cover width clustering; default min(s, 10).
+    min_cluster_m : L-Cover clusters shorter than this merge into a neighbour;
+        default max(10·Δw, 2 × typical width).
+    z_rays, z_alpha_deg, z_theta0_deg, z_delta_eps : Z-Cover equal triangles: d rays at
+        θ0 + iα (defaults 7, 5°, 45°: 45°…75° from the downriver direction) and the
+        allowed relative change Δε of the triangle area (default 0.10).
+    z_fixed_deg : the fixed-angle baseline's angle (default 45°).
+    simplify_m : waypoints are thinned within this tolerance (legs stay legal).
+    """
+
+    spacing_m: float
+    footprint_m: float | None = None
+    margin_m: float = 3.0
+    end_behaviour: str = "far_end"
+    delta_w_m: float | None = None
+    min_cluster_m: float | None = None
+    z_rays: int = 7
+    z_alpha_deg: float = 5.0
+    z_theta0_deg: float = 45.0
+    z_delta_eps: float = 0.10
+    z_fixed_deg: float = 45.0
+    simplify_m: float = 0.5
+
+    @property
+    def footprint(self) -> float:
+        return self.footprint_m if self.footprint_m is not None else self.spacing_m
+
+    @property
+    def delta_w(self) -> float:
+        return self.delta_w_m if self.delta_w_m is not None else min(self.spacing_m, 10.0)
+
+    def check(self, source: str = "parameters") -> None:
+        def bad(name: str, value: object, why: str) -> BadInputError:
+            return BadInputError(source, name, f"{value!r}: {why}")
+
+        for name in ("spacing_m", "footprint_m", "delta_w_m", "min_cluster_m", "z_alpha_deg"):
+            v = getattr(self, name)
+            if v is not None and (not math.isfinite(v) or v <= 0):
+                raise bad(name, v, "must be a positive number")
+        if not math.isfinite(self.margin_m) or self.margin_m < 0:
+            raise bad("margin_m", self.margin_m, "must be zero or positive")
+        if self.end_behaviour not in END_BEHAVIOURS:
+            raise bad("end_behaviour", self.end_behaviour, f"expected one of {END_BEHAVIOURS}")
+        if self.z_rays < 1:
+            raise bad("z_rays", self.z_rays, "need at least one ray")
+        for name in ("z_theta0_deg", "z_fixed_deg"):
+            v = getattr(self, name)
+            if not 0 < v < 90:
+                raise bad(name, v, "must be between 0 and 90 degrees")
+        if not 0 < self.z_theta0_deg + (self.z_rays - 1) * self.z_alpha_deg < 90:
+            raise bad("z_alpha_deg", self.z_alpha_deg, "the last ray must stay under 90 degrees")
+        if not 0 <= self.z_delta_eps:
+            raise bad("z_delta_eps", self.z_delta_eps, "must be zero or positive")
+
+
+@dataclass
+class Run:
+    """A polyline with one role; consecutive runs share their end points."""
+
+    pts: FloatArray
+    role: str
+    line: int | None = None
+
+
+@dataclass
+class Cluster:
+    """An L-Cover width cluster: stations [i0, i1] covered by ``passes`` passes."""
+
+    u0_m: float
+    u1_m: float
+    passes: int
+    chord0: tuple[tuple[float, float], tuple[float, float]]
+
+
+@dataclass
+class Proposal:
+    runs: list[Run]
+    clusters: list[Cluster] = field(default_factory=list)
+
+
+class PatternStrategy(Protocol):
+    """One coverage pattern: proposes runs on a reach frame; the pipeline makes them legal."""
+
+    name: str
+
+    def station_step_m(self, params: PlanParams) -> float: ...
+
+    def propose(self, frame: ReachFrame, params: PlanParams) -> Proposal: ...
+
+
+class RunBuilder:
+    """Collects runs so that each starts where the previous one ended."""
+
+    def __init__(self) -> None:
+        self.runs: list[Run] = []
+        self.next_line = 0
+
+    @property
+    def cur(self) -> FloatArray | None:
+        return self.runs[-1].pts[-1] if self.runs else None
+
+    def add(self, pts: FloatArray | list[tuple[float, float]], role: str, connect: str = "turn") -> None:
+        arr = np.asarray(pts, float).reshape(-1, 2)
+        if len(arr) == 0:
+            return
+        cur = self.cur
+        if cur is not None and not np.allclose(cur, arr[0]):
+            self.runs.append(Run(np.vstack([cur, arr[0]]), connect, None))
+        if len(arr) >= 2:
+            line = None
+            if role == "survey":
+                line = self.next_line
+                self.next_line += 1
+            self.runs.append(Run(arr, role, line))
+        elif cur is None:
+            self.runs.append(Run(arr, "transit", None))
+
+
+def middle_points(stations: list[Station]) -> FloatArray:
+    return np.asarray([st.at_free_coordinate(st.free_length_m / 2.0) for st in stations], float)

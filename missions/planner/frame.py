@@ -1,0 +1,228 @@
+"""The reach frame: centreline from v_s to the far end, and cross-sections along it.
+
+Every pattern works on the same frame: stations every ``step_m`` along a smoothed
+mid-channel centreline, each with its bank-to-bank chord and the intervals of
+that chord inside the free water (water minus the safety margin, islands cut
+out). "Directional banks": interval ends ordered by the chord's lateral
+coordinate ``t`` (positive = left of the downriver direction from v_s).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Point, Polygon
+from shapely.ops import nearest_points
+
+from missions.errors import BadInputError
+from missions.geo import FloatArray
+from missions.medial import MedialGraph, typical_width_m
+
+XY = tuple[float, float]
+
+#: Planned points keep this much (m) more than the margin from the banks, so that
+#: float noise never puts a leg on the margin line itself.
+INSET_M = 0.5
+
+
+@dataclass(frozen=True)
+class Station:
+    u_m: float  # arc length along the centreline
+    centre: XY
+    normal: XY  # unit, pointing to the left bank
+    intervals: tuple[tuple[float, float], ...]  # free-water t ranges, ascending (right → left)
+    water_width_m: float  # bank-to-bank water along the chord (islands excluded)
+
+    @property
+    def free_length_m(self) -> float:
+        return sum(b - a for a, b in self.intervals)
+
+    def point(self, t: float) -> XY:
+        return (self.centre[0] + t * self.normal[0], self.centre[1] + t * self.normal[1])
+
+    def at_free_coordinate(self, f: float) -> XY:
+        """The point ``f`` metres into the free intervals, counted from the right bank."""
+        for a, b in self.intervals:
+            if f <= b - a:
+                return self.point(a + max(0.0, f))
+            f -= b - a
+        return self.point(self.intervals[-1][1])
+
+
+@dataclass
+class ReachFrame:
+    water: Polygon  # local metres
+    free_check: Polygon  # water minus the margin: every leg must lie in it
+    free: Polygon  # the part of the water the boat plans in (component of v_s, inset)
+    centreline: LineString
+    stations: list[Station]
+    start: XY
+    end: XY
+    margin_m: float
+    width_m: float  # typical width, 2·area/perimeter
+    skipped: list[str]
+
+    @classmethod
+    def build(cls, water: Polygon, start: XY, end: XY, *, margin_m: float, step_m: float,
+              source: str = "map") -> ReachFrame:
+        width = typical_width_m(water)
+        free_check = _largest_polygon(water.buffer(-margin_m)) if margin_m > 0 else water
+        build = water.buffer(-(margin_m + INSET_M))
+        parts = [p for p in shapely.get_parts(build) if isinstance(p, Polygon) and not p.is_empty]
+        if not parts:
+            raise BadInputError(source, "margin_m", f"{margin_m:g} m leaves no water "
+                                f"(typical width {width:.0f} m)")
+        sp = Point(start)
+        free = min(parts, key=lambda p: (p.distance(sp), -p.area))
+        skipped = []
+        for p in parts:
+            if p is not free and p.area > 1.0:
+                c = p.representative_point()
+                skipped.append(f"free water of {p.area:.0f} m² near local ({c.x:.0f}, {c.y:.0f}) "
+                               f"is cut off by a stretch narrower than 2 × margin")
+        start_in = nearest_inside(free, start)
+        end_in = nearest_inside(free, end)
+        if free.distance(Point(end)) > max(2 * width, 50.0):
+            skipped.append("the far end lies beyond a stretch narrower than 2 × margin; "
+                           "planning stops at that stretch")
+        graph = MedialGraph.build(water)
+        mid = graph.path(start_in, end_in)
+        pts = np.vstack([np.asarray([start_in]), mid, np.asarray([end_in])])
+        centre = _smooth(pts, width)
+        line = LineString(centre)
+        stations = _stations(line, water, free, step_m, width)
+        if not stations:
+            raise BadInputError(source, "geometry", "no cross-section of the reach has free water")
+        shapely.prepare(free_check)
+        shapely.prepare(free)
+        return cls(water, free_check, free, line, stations, start_in, end_in, margin_m, width, skipped)
+
+    @property
+    def max_water_width_m(self) -> float:
+        return max(s.water_width_m for s in self.stations)
+
+
+def _largest_polygon(g: shapely.Geometry) -> Polygon:
+    parts = [p for p in shapely.get_parts(g) if isinstance(p, Polygon)]
+    if len(parts) == 1:
+        return parts[0]
+    return shapely.MultiPolygon(parts) if parts else Polygon()
+
+
+def nearest_inside(poly: Polygon, xy: XY) -> XY:
+    """``xy`` if the polygon covers it, else the nearest point a hair inside."""
+    p = Point(xy)
+    if poly.covers(p):
+        return (float(xy[0]), float(xy[1]))
+    # On the boundary is enough: legs are checked against a region INSET_M larger.
+    q = nearest_points(poly, p)[0]
+    return (float(q.x), float(q.y))
+
+
+def _smooth(pts: FloatArray, width: float) -> FloatArray:
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    u = np.concatenate([[0.0], np.cumsum(seg)])
+    total = float(u[-1])
+    if total <= 0:
+        return pts
+    h = max(0.5, min(width / 4.0, 10.0))
+    n = max(2, int(math.ceil(total / h)) + 1)
+    us = np.linspace(0.0, total, n)
+    xs = np.interp(us, u, pts[:, 0])
+    ys = np.interp(us, u, pts[:, 1])
+    k = max(1, int(round(width / h)))
+    if n > 2 * k + 1:
+        kernel = np.ones(2 * k + 1) / (2 * k + 1)
+        xs = np.convolve(np.pad(xs, k, mode="edge"), kernel, mode="valid")
+        ys = np.convolve(np.pad(ys, k, mode="edge"), kernel, mode="valid")
+    return np.column_stack([xs, ys])
+
+
+def _boundary_segments(poly: shapely.Geometry) -> tuple[FloatArray, FloatArray]:
+    """Start and end points of every edge of every ring."""
+    starts, ends = [], []
+    for ring in shapely.get_rings(poly):
+        xy = shapely.get_coordinates(ring)
+        starts.append(xy[:-1])
+        ends.append(xy[1:])
+    return np.vstack(starts), np.vstack(ends)
+
+
+def _crossings(poly: shapely.Geometry, p0: FloatArray, d: FloatArray, length: float) -> list[FloatArray]:
+    """Sorted parameters t in [0, length] where rays p0 + t·d cross the rings of ``poly``."""
+    a, b = _boundary_segments(poly)
+    tree = shapely.STRtree(shapely.linestrings(np.stack([a, b], axis=1)))
+    rays = shapely.linestrings(np.stack([p0, p0 + length * d], axis=1))
+    ri, si = tree.query(rays)
+    e = b[si] - a[si]
+    r = d[ri]
+    w = a[si] - p0[ri]
+    den = r[:, 0] * e[:, 1] - r[:, 1] * e[:, 0]
+    ok = np.abs(den) > 1e-12
+    den = np.where(ok, den, 1.0)
+    t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / den
+    v = (w[:, 0] * r[:, 1] - w[:, 1] * r[:, 0]) / den
+    hit = ok & (t >= 0) & (t <= length) & (v >= 0) & (v < 1)
+    ri, t = ri[hit], t[hit]
+    order = np.lexsort((t, ri))
+    ri, t = ri[order], t[order]
+    bounds = np.searchsorted(ri, np.arange(len(p0) + 1))
+    return [t[bounds[k] : bounds[k + 1]] for k in range(len(p0))]
+
+
+def _inside_intervals(ts: FloatArray, inside_at_0: bool, length: float) -> list[tuple[float, float]]:
+    edges = np.concatenate([[0.0] if inside_at_0 else [], ts, [length] if (len(ts) + inside_at_0) % 2 else []])
+    return [(float(edges[k]), float(edges[k + 1])) for k in range(0, len(edges) - 1, 2)]
+
+
+def _clip(ivals: list[tuple[float, float]], lo: float, hi: float) -> list[tuple[float, float]]:
+    return [(max(a, lo), min(b, hi)) for a, b in ivals if min(b, hi) > max(a, lo)]
+
+
+def _stations(line: LineString, water: Polygon, free: Polygon, step_m: float, width: float) -> list[Station]:
+    total = line.length
+    a = min(step_m / 2.0, total / 2.0)
+    count = max(1, int(math.ceil((total - 2 * a) / step_m)) + 1)
+    us = np.linspace(a, total - a, count) if count > 1 else np.asarray([total / 2.0])
+    d = min(step_m / 2.0, width / 4.0, 5.0)
+    xy = shapely.get_coordinates(line)
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+
+    def at(u: FloatArray) -> FloatArray:
+        return np.column_stack([np.interp(u, cum, xy[:, 0]), np.interp(u, cum, xy[:, 1])])
+
+    p = at(us)
+    tan = at(np.clip(us + d, 0, total)) - at(np.clip(us - d, 0, total))
+    tan /= np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-12)[:, None]
+    nrm = np.column_stack([-tan[:, 1], tan[:, 0]])
+    half = max(4.0 * width, 100.0)
+    p0 = p - half * nrm
+    length = 2 * half
+    hull = Polygon(water.exterior)
+    starts = shapely.points(p0)
+    cross_h = _crossings(hull, p0, nrm, length)
+    cross_w = _crossings(water, p0, nrm, length)
+    cross_f = _crossings(free, p0, nrm, length)
+    in_h = shapely.contains_xy(hull, p0[:, 0], p0[:, 1])
+    in_w = shapely.contains_xy(water, p0[:, 0], p0[:, 1])
+    in_f = shapely.contains_xy(free, p0[:, 0], p0[:, 1])
+    del starts
+    out: list[Station] = []
+    for i in range(len(us)):
+        hull_iv = _inside_intervals(cross_h[i], bool(in_h[i]), length)
+        if not hull_iv:
+            continue
+        # The bank-to-bank chord is the hull interval at (or nearest to) the centre.
+        lo, hi = min(hull_iv, key=lambda iv: 0.0 if iv[0] <= half <= iv[1] else min(abs(iv[0] - half), abs(iv[1] - half)))
+        wiv = _clip(_inside_intervals(cross_w[i], bool(in_w[i]), length), lo, hi)
+        fiv = _clip(_inside_intervals(cross_f[i], bool(in_f[i]), length), lo, hi)
+        fiv = [(x - half, y - half) for x, y in fiv if y - x > 1e-6]
+        if not fiv:
+            continue
+        out.append(Station(float(us[i]), (float(p[i, 0]), float(p[i, 1])),
+                           (float(nrm[i, 0]), float(nrm[i, 1])), tuple(fiv),
+                           float(sum(y - x for x, y in wiv))))
+    return out

@@ -1,0 +1,89 @@
+"""The one pipeline every pattern runs through.
+
+frame (cross-sections) → strategy (proposed runs) → legaliser (route round land,
+thin waypoints) → a :class:`PlannedPath` in local metres with a role per point.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from missions.errors import BadInputError
+from missions.geo import FloatArray
+from missions.maps import RiverMap
+from missions.planner.base import PATTERNS, Cluster, PatternStrategy, PlanParams
+from missions.planner.frame import ReachFrame
+from missions.planner.lcover import LCover
+from missions.planner.routing import Router
+from missions.planner.tcover import TCover
+from missions.planner.zcover import zcover_equal_triangles, zcover_fixed
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class PlannedPath:
+    """Waypoints in local metres; ``roles[k]``/``lines[k]`` describe the leg ending at k."""
+
+    pts: FloatArray
+    roles: list[str]
+    lines: list[int | None]
+    frame: ReachFrame
+    clusters: list[Cluster] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def strategy_for(pattern: str, params: PlanParams) -> PatternStrategy:
+    if pattern == "lcover":
+        return LCover()
+    if pattern == "tcover":
+        return TCover()
+    if pattern == "zcover":
+        return zcover_equal_triangles(params)
+    if pattern == "zcover-fixed":
+        return zcover_fixed(params)
+    raise BadInputError("--pattern", "pattern", f"{pattern!r}: expected one of {PATTERNS}")
+
+
+def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: ReachFrame | None = None) -> PlannedPath:
+    src = river.provenance.source
+    params.check("parameters")
+    strategy = strategy_for(pattern, params)
+    if frame is None:
+        frame = ReachFrame.build(river.water_local, river.start_local, river.end_local,
+                                 margin_m=params.margin_m, step_m=strategy.station_step_m(params), source=src)
+    widest = frame.max_water_width_m
+    if params.spacing_m > widest:
+        raise BadInputError(src, "spacing_m", f"{params.spacing_m:g} m is wider than the river "
+                            f"(widest cross-section {widest:.0f} m)")
+    proposal = strategy.propose(frame, params)
+    router = Router(frame.free, frame.free_check)
+    pts: list[FloatArray] = []
+    roles: list[str] = []
+    lines: list[int | None] = []
+    for r, run in enumerate(proposal.runs):
+        legal, _ = router.legalise(run.pts)
+        thin = router.simplify(legal, params.simplify_m) if run.role != "turn" else legal
+        body = thin if r == 0 else thin[1:]
+        if r == 0:
+            roles.append("transit")
+            lines.append(None)
+            body = thin[1:]
+            pts.append(thin[:1])
+        pts.append(body)
+        roles.extend([run.role] * len(body))
+        lines.extend([run.line] * len(body))
+    allpts = np.vstack(pts)
+    # Drop zero-length legs (runs that met exactly).
+    keep = np.ones(len(allpts), bool)
+    keep[1:] = np.any(np.abs(np.diff(allpts, axis=0)) > 1e-6, axis=1)
+    allpts = allpts[keep]
+    roles = [r for r, k in zip(roles, keep, strict=True) if k]
+    lines = [ln for ln, k in zip(lines, keep, strict=True) if k]
+    warnings = list(river.warnings) + frame.skipped
+    if router.routed:
+        log.info("%s: %d legs routed round land", src, router.routed)
+    return PlannedPath(allpts, roles, lines, frame, proposal.clusters, warnings)

@@ -1,0 +1,185 @@
+"""Keep every leg in the free water: check legs, route the illegal ones round land.
+
+A leg is legal when the water minus the margin (``free_check``) covers it. The
+planner proposes points in a slightly smaller region (``free``, INSET_M inside),
+so routes along its boundary are legal with room to spare. Illegal legs are
+replaced by the shortest path in a visibility graph of the reflex corners of
+``free`` within a window round the leg, widened until the ends connect.
+"""
+
+from __future__ import annotations
+
+import heapq
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Point, Polygon, box
+from shapely.geometry.polygon import orient
+
+from missions.errors import PlanningError
+from missions.geo import FloatArray
+
+XY = tuple[float, float]
+#: Visibility-graph size cap per routing window (pairs grow with its square).
+MAX_NODES = 160
+
+
+class Router:
+    def __init__(self, free: Polygon, free_check: Polygon) -> None:
+        # Simplifying by less than the inset keeps the routing region inside the
+        # legal one and drops the many reflex vertices of buffered arcs.
+        self.free = free.simplify(0.3, preserve_topology=True)
+        self.check = free_check
+        shapely.prepare(self.check)
+        shapely.prepare(self.free)
+        self.routed = 0
+
+    def legal_legs(self, pts: FloatArray) -> np.ndarray:
+        """Boolean per leg of the polyline ``pts`` (N points → N−1 legs)."""
+        if len(pts) < 2:
+            return np.zeros(0, bool)
+        segs = shapely.linestrings(np.stack([pts[:-1], pts[1:]], axis=1))
+        same = np.all(pts[:-1] == pts[1:], axis=1)
+        ok = np.asarray(shapely.covers(self.check, segs), bool)
+        if same.any():
+            ok[same] = shapely.covers(self.check, shapely.points(pts[:-1][same]))
+        return ok
+
+    def route(self, a: XY, b: XY) -> FloatArray:
+        """A legal polyline from ``a`` to ``b`` (both in the free water)."""
+        if shapely.covers(self.check, LineString([a, b])):
+            return np.asarray([a, b], float)
+        d = float(np.hypot(a[0] - b[0], a[1] - b[1]))
+        pad = max(15.0, 0.25 * d)
+        x0, x1 = min(a[0], b[0]), max(a[0], b[0])
+        y0, y1 = min(a[1], b[1]), max(a[1], b[1])
+        full = self.free.bounds
+        for _ in range(8):
+            win = box(x0 - pad, y0 - pad, x1 + pad, y1 + pad)
+            path = self._route_in(a, b, win)
+            if path is not None:
+                self.routed += 1
+                return path
+            if win.contains(box(*full)):
+                break
+            pad *= 2.0
+        raise PlanningError(f"no path through the free water from local {a} to {b}")
+
+    def _route_in(self, a: XY, b: XY, win: Polygon) -> FloatArray | None:
+        region = self.free.intersection(win)
+        check = self.check.intersection(win)
+        pa, pb = Point(a), Point(b)
+        comp = None
+        for part in shapely.get_parts(region):
+            if isinstance(part, Polygon) and part.distance(pa) < 1.0 and part.distance(pb) < 1.0:
+                comp = part
+                break
+        if comp is None:
+            return None
+        nodes = [np.asarray(a), np.asarray(b)]
+        for ring in shapely.get_rings(orient(comp, 1.0)):
+            xy = shapely.get_coordinates(ring)[:-1]
+            if len(xy) < 3:
+                continue
+            prev = np.roll(xy, 1, axis=0)
+            nxt = np.roll(xy, -1, axis=0)
+            cross = (xy[:, 0] - prev[:, 0]) * (nxt[:, 1] - xy[:, 1]) - (xy[:, 1] - prev[:, 1]) * (nxt[:, 0] - xy[:, 0])
+            nodes.extend(xy[cross < -1e-9])
+        pts = np.asarray(nodes, float)
+        if len(pts) > MAX_NODES:
+            # Keep the corners nearest the straight leg: a detour bends round those.
+            seg = LineString([a, b])
+            dist = shapely.distance(seg, shapely.points(pts[2:]))
+            pts = np.vstack([pts[:2], pts[2:][np.argsort(dist)[: MAX_NODES - 2]]])
+        n = len(pts)
+        ii, jj = np.triu_indices(n, 1)
+        segs = shapely.linestrings(np.stack([pts[ii], pts[jj]], axis=1))
+        shapely.prepare(check)
+        ok = np.asarray(shapely.covers(check, segs), bool)
+        ii, jj = ii[ok], jj[ok]
+        w = np.hypot(*(pts[ii] - pts[jj]).T)
+        adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
+        for i, j, ww in zip(ii.tolist(), jj.tolist(), w.tolist(), strict=True):
+            adj[i].append((j, ww))
+            adj[j].append((i, ww))
+        dist = [float("inf")] * n
+        prev_i = [-1] * n
+        dist[0] = 0.0
+        heap = [(0.0, 0)]
+        while heap:
+            dd, u = heapq.heappop(heap)
+            if u == 1:
+                break
+            if dd > dist[u]:
+                continue
+            for v, ww in adj[u]:
+                if dd + ww < dist[v]:
+                    dist[v] = dd + ww
+                    prev_i[v] = u
+                    heapq.heappush(heap, (dd + ww, v))
+        if not np.isfinite(dist[1]):
+            return None
+        seq = [1]
+        while seq[-1] != 0:
+            seq.append(prev_i[seq[-1]])
+        return np.asarray(pts[np.asarray(seq[::-1])], float)
+
+    def legalise(self, pts: FloatArray) -> tuple[FloatArray, np.ndarray]:
+        """Route every illegal leg; returns points and, per point, whether it was inserted."""
+        ok = self.legal_legs(pts)
+        if ok.all():
+            return pts, np.zeros(len(pts), bool)
+        out = [pts[0]]
+        inserted = [False]
+        for k in range(len(pts) - 1):
+            if not ok[k]:
+                path = self.route((float(pts[k, 0]), float(pts[k, 1])), (float(pts[k + 1, 0]), float(pts[k + 1, 1])))
+                for q in path[1:-1]:
+                    out.append(q)
+                    inserted.append(True)
+            out.append(pts[k + 1])
+            inserted.append(False)
+        return np.asarray(out), np.asarray(inserted, bool)
+
+    def simplify(self, pts: FloatArray, tol_m: float) -> FloatArray:
+        """Douglas–Peucker within ``tol_m``, keeping original points where a shortcut is illegal."""
+        if len(pts) <= 2 or tol_m <= 0:
+            return pts
+        keep = _dp_indices(pts, tol_m)
+        kept = pts[keep]
+        ok = self.legal_legs(kept)
+        if ok.all():
+            return np.asarray(kept, float)
+        idx: list[int] = [int(keep[0])]
+        for k in range(len(keep) - 1):
+            if not ok[k]:
+                idx.extend(range(int(keep[k]) + 1, int(keep[k + 1])))
+            idx.append(int(keep[k + 1]))
+        return np.asarray(pts[np.asarray(idx)], float)
+
+
+def _dp_indices(pts: FloatArray, tol: float) -> np.ndarray:
+    """Indices kept by Douglas–Peucker (iterative, vectorised distance)."""
+    n = len(pts)
+    keep = np.zeros(n, bool)
+    keep[0] = keep[-1] = True
+    stack = [(0, n - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j <= i + 1:
+            continue
+        a, b = pts[i], pts[j]
+        seg = b - a
+        L = float(np.hypot(*seg))
+        mid = pts[i + 1 : j]
+        if L < 1e-12:
+            dist = np.hypot(*(mid - a).T)
+        else:
+            dist = np.abs(seg[0] * (mid[:, 1] - a[1]) - seg[1] * (mid[:, 0] - a[0])) / L
+        k = int(np.argmax(dist))
+        if dist[k] > tol:
+            m = i + 1 + k
+            keep[m] = True
+            stack.append((i, m))
+            stack.append((m, j))
+    return np.nonzero(keep)[0]

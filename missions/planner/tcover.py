@@ -1,0 +1,59 @@
+"""T-Cover: transverse lawn-mower lines, perpendicular to the banks, following the meanders.
+
+Cross-sections come from a fine station grid; the next line is the farthest
+cross-section whose ends and centre are all within s of the previous line's
+(:class:`MaxGap`), so no gap along either bank exceeds the spacing on bends.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from missions.planner.base import PlanParams, Proposal, RunBuilder, middle_points
+from missions.planner.frame import ReachFrame, Station
+
+
+@dataclass(frozen=True)
+class MaxGap:
+    """Objective: advance as far as possible with every bank gap at most ``spacing_m``."""
+
+    spacing_m: float
+
+    def select(self, sts: list[Station]) -> list[int]:
+        ends = np.asarray([[*st.point(st.intervals[0][0]), *st.point(st.intervals[-1][1]), *st.centre]
+                           for st in sts])
+        chosen = [0]
+        i = 0
+        while i < len(sts) - 1:
+            j = i + 1
+            while j + 1 < len(sts):
+                d = ends[j + 1] - ends[i]
+                gaps = np.hypot(d[0::2], d[1::2])
+                if gaps.max() > self.spacing_m:
+                    break
+                j += 1
+            chosen.append(j)
+            i = j
+        return chosen
+
+
+class TCover:
+    name = "tcover"
+
+    def station_step_m(self, params: PlanParams) -> float:
+        return max(0.5, min(params.spacing_m / 4.0, 2.5))
+
+    def propose(self, frame: ReachFrame, params: PlanParams) -> Proposal:
+        sts = frame.stations
+        picks = MaxGap(params.spacing_m).select(sts)
+        b = RunBuilder()
+        for j, i in enumerate(picks):
+            st = sts[i]
+            ivals = list(st.intervals) if j % 2 == 0 else [(bb, aa) for aa, bb in st.intervals[::-1]]
+            for a, e in ivals:
+                b.add([st.point(a), st.point(e)], "survey", connect="turn" if (a, e) == ivals[0] else "transit")
+        if params.end_behaviour == "return":
+            b.add(middle_points(sts[::-1]), "transit")
+        return Proposal(b.runs)

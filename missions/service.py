@@ -1,0 +1,79 @@
+"""What the CLI commands do, without argparse: plan a map into files, measure a plan."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from shapely.geometry import Polygon
+
+from missions import metrics as metrics_mod
+from missions.assemble import to_plan
+from missions.exports import export_bytes
+from missions.fileio import write_all
+from missions.geo import LocalProjection
+from missions.maps import LonLat, load_map
+from missions.planfile import dumps, read_plan
+from missions.planner.base import PlanParams
+from missions.planner.pipeline import plan_path
+from missions.preview import caption_text, cluster_regions, render_png
+
+
+def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list[tuple[Path, str]], *,
+                 crs: str | None = None, polarity: str = "white", start: LonLat | None = None,
+                 end: LonLat | None = None) -> dict[str, Any]:
+    """Plan and write every output at once (all or nothing). Returns the metrics summary."""
+    t0 = time.monotonic()
+    river = load_map(map_path, crs=crs, polarity=polarity, start=start, end=end)
+    path = plan_path(river, pattern, params)
+    m = metrics_mod.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
+                            margin_m=params.margin_m, start=river.start_local)
+    plan = to_plan(river, pattern, params, path, m, river.end_lonlat)
+    blobs: list[tuple[Path, bytes]] = []
+    for target, what in outputs:
+        if what == "plan":
+            blobs.append((target, dumps(plan)))
+        elif what == "preview":
+            regions = (cluster_regions(river.water_local, path.frame.centreline, path.clusters,
+                                       path.frame.max_water_width_m * 2)
+                       if path.clusters else None)
+            title = (f"{river.provenance.source}: {pattern}, s = {params.spacing_m:g} m, margin "
+                     f"{params.margin_m:g} m" + (f"  ({river.provenance.attribution})" if river.provenance.attribution else ""))
+            blobs.append((target, render_png(river.water_local, path.pts, path.roles, start=river.start_local,
+                                             title=title, caption=caption_text(pattern, params.spacing_m, plan.metrics),
+                                             cluster_polys=regions)))
+        else:
+            blobs.append((target, export_bytes(plan, target)))
+    write_all(blobs)
+    return {"pattern": pattern, "map": river.provenance.to_json(), "metrics": m.to_json(),
+            "warnings": list(path.warnings), "outputs": [str(p) for p, _ in outputs],
+            "elapsed_s": round(time.monotonic() - t0, 3)}
+
+
+def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None) -> dict[str, Any]:
+    plan = read_plan(plan_path_)
+    if map_path is not None:
+        river = load_map(map_path, crs=crs, start=plan.start_lonlat)
+        water, proj = river.water_local, river.projection
+    else:
+        if not plan.fence_inclusion:
+            from missions.errors import PlanFileError
+
+            raise PlanFileError(str(plan_path_), "geoFence.polygons", "no inclusion polygon; give --map")
+        outer = [(lon, lat) for lat, lon in plan.fence_inclusion[0]]
+        holes = [[(lon, lat) for lat, lon in r] for r in plan.fence_exclusion]
+        wgs = Polygon(outer, holes)
+        proj = LocalProjection.around(wgs)
+        water = proj.geometry_to_local(wgs)
+    import numpy as np
+
+    x, y = proj.to_local(np.asarray([it.lon for it in plan.items]), np.asarray([it.lat for it in plan.items]))
+    pts = np.column_stack([x, y])
+    sx, sy = proj.to_local(*plan.start_lonlat)
+    p = plan.parameters
+    m = metrics_mod.compute(pts, [it.role for it in plan.items], water,
+                            footprint_m=float(p.get("footprint_m", p.get("spacing_m", 1.0))),
+                            margin_m=float(p.get("margin_m", 0.0)), start=(float(sx), float(sy)))
+    return {"pattern": plan.pattern, "plan": str(plan_path_), "metrics": m.to_json(),
+            "warnings": list(plan.metrics.get("warnings", []))}
