@@ -50,7 +50,7 @@ def _lake(tmp: Path, lat: float, lon: float) -> Path:
     d = 0.004
     ring = [[lon - d, lat - d], [lon + d, lat - d], [lon + d, lat + d], [lon - d, lat + d], [lon - d, lat - d]]
     doc = {"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {
-        "name": "capture_lake", "start_lonlat": [lon - d, lat]},
+        "name": "capture_lake", "start_lonlat": [lon - d * 0.9, lat], "end_lonlat": [lon + d * 0.9, lat]},
         "geometry": {"type": "Polygon", "coordinates": [ring]}}]}
     p = tmp / "lake.geojson"
     p.write_text(json.dumps(doc))

@@ -1,8 +1,8 @@
 """The river the simulated boat floats on: water polygon, channel fields, current.
 
-The map loader (:func:`load_water_polygon`) is deliberately small and isolated:
-``missions/maps.py`` will own map reading, and this function is the one place to
-swap for it. Everything else works on a local metric frame (``missions.geo``).
+Maps are read by ``missions.maps.load_map`` (through :func:`load_water_polygon`,
+the one place that touches it); everything else works on the map's local metric
+frame (``missions.geo.LocalProjection``).
 
 :class:`ChannelField` rasterises the water once at start-up into a coarse grid
 (about 40 000 water cells whatever the reach) holding, per cell, the distance to
@@ -14,7 +14,6 @@ microseconds per query on a Pi.
 
 from __future__ import annotations
 
-import json
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -24,10 +23,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import shapely
-from shapely.geometry import MultiPolygon, Polygon, shape
+from shapely.geometry import MultiPolygon, Polygon
 
 from missions.geo import LocalProjection
-from onboard.sim.errors import SimConfigError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -40,57 +38,34 @@ MAX_GRID_CELLS = 1_500_000
 
 @dataclass(frozen=True)
 class RiverMap:
-    """A water polygon in WGS84 plus its two cut ends (upstream first)."""
+    """A water polygon in WGS84 plus its two cut ends (upstream first) and its frame."""
 
     name: str
     water_wgs84: Polygon | MultiPolygon
+    water_local: Polygon | MultiPolygon
+    projection: LocalProjection
     start_lonlat: tuple[float, float]
     end_lonlat: tuple[float, float] | None
     source: str
 
 
 def load_water_polygon(path: str | Path) -> RiverMap:
-    """Read a GeoJSON water polygon (FeatureCollection, Feature or bare geometry)."""
-    p = Path(path)
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as err:
-        raise SimConfigError(f"{p}: cannot read map: {err}") from err
-    except json.JSONDecodeError as err:
-        raise SimConfigError(f"{p}: not JSON (line {err.lineno}): {err.msg}") from err
-    props: dict[str, Any] = {}
-    geom_doc: Any = doc
-    if isinstance(doc, dict) and doc.get("type") == "FeatureCollection":
-        feats = doc.get("features") or []
-        polys = [f for f in feats if (f.get("geometry") or {}).get("type") in ("Polygon", "MultiPolygon")]
-        if not polys:
-            raise SimConfigError(f"{p}: features: no Polygon or MultiPolygon feature")
-        geom_doc, props = polys[0]["geometry"], polys[0].get("properties") or {}
-    elif isinstance(doc, dict) and doc.get("type") == "Feature":
-        geom_doc, props = doc.get("geometry"), doc.get("properties") or {}
-    try:
-        geom = shape(geom_doc)
-    except (AttributeError, KeyError, TypeError, ValueError) as err:
-        raise SimConfigError(f"{p}: geometry: not a GeoJSON geometry: {err}") from err
-    if not isinstance(geom, Polygon | MultiPolygon) or geom.is_empty:
-        raise SimConfigError(f"{p}: geometry: expected a Polygon or MultiPolygon, got {geom.geom_type}")
-    if not geom.is_valid:
-        geom = geom.buffer(0)
-    start = props.get("start_lonlat")
-    end = props.get("end_lonlat")
-    if start is None:
-        # No declared upstream end: take the westernmost vertex (documented guess).
-        xs, ys = np.asarray(geom.envelope.exterior.coords.xy)
-        coords = np.asarray(shapely.get_coordinates(geom))
-        k = int(np.argmin(coords[:, 0]))
-        start = [float(coords[k, 0]), float(coords[k, 1])]
-        del xs, ys
+    """Read a river map with ``missions.maps.load_map`` (GeoJSON polygon or grid).
+
+    The one place the simulator reads maps: the planner, the simulator and the
+    post-survey tool then agree on the water and on the local frame.
+    """
+    from missions.maps import load_map
+
+    m = load_map(path)
     return RiverMap(
-        name=str(props.get("name") or p.stem),
-        water_wgs84=geom,
-        start_lonlat=(float(start[0]), float(start[1])),
-        end_lonlat=(float(end[0]), float(end[1])) if end is not None else None,
-        source=p.name,
+        name=Path(path).stem,
+        water_wgs84=m.water_wgs84,
+        water_local=m.water_local,
+        projection=m.projection,
+        start_lonlat=(float(m.start_lonlat[0]), float(m.start_lonlat[1])),
+        end_lonlat=(float(m.end_lonlat[0]), float(m.end_lonlat[1])),
+        source=m.provenance.source,
     )
 
 
@@ -274,8 +249,8 @@ class River:
     @classmethod
     def load(cls, path: str | Path, current_max_mps: float = 0.5) -> River:
         rmap = load_water_polygon(path)
-        proj = LocalProjection.around(rmap.water_wgs84)
-        water = proj.geometry_to_local(rmap.water_wgs84)
+        proj = rmap.projection
+        water = rmap.water_local
         sx, sy = proj.to_local(*rmap.start_lonlat)
         end = None
         if rmap.end_lonlat is not None:
