@@ -188,3 +188,25 @@ def test_python_m_entry_point_prints_help() -> None:
     r = subprocess.run([sys.executable, "-m", "onboard.sim", "--help"], capture_output=True, text=True,
                        timeout=30)
     assert r.returncode == 0 and "--speedup" in r.stdout and "--depth-link" in r.stdout
+
+
+def test_several_listen_urls_at_once() -> None:
+    udp = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=251, dialect="ardupilotmega")
+    port = udp.port.getsockname()[1]
+    try:
+        with SimProcess.start(MAP, speedup=5, truth=False,
+                              listen=["tcpin://127.0.0.1:0", f"udpout://127.0.0.1:{port}"]) as s:
+            urls = [e["url"] for e in s.info["mavlink"]]
+            assert urls[0].startswith("tcpin://127.0.0.1:") and urls[1] == f"udpout://127.0.0.1:{port}"
+            assert udp.wait_heartbeat(timeout=5) is not None
+            tcp = mavutil.mavlink_connection(s.pymavlink_url, source_system=250, dialect="ardupilotmega")
+            try:
+                assert tcp.wait_heartbeat(timeout=5) is not None
+                # Each channel gets its own replies.
+                tcp.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
+                                          M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+                assert recv(tcp, "AUTOPILOT_VERSION", 3.0) is not None
+            finally:
+                tcp.close()
+    finally:
+        udp.close()

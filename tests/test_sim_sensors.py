@@ -236,3 +236,49 @@ def test_bathymetry_is_a_seeded_vectorised_river_bed(tmp_path: Path) -> None:
     lon, lat = b.river.proj.to_wgs84(hole.x, hole.y)
     assert float(b.depth_lonlat(lon, lat)) == pytest.approx(float(b.depth(hole.x, hole.y)), abs=1e-6)
     assert math.isfinite(b.thalweg_depth_m)
+
+
+def test_truth_lets_a_test_score_georeferencing(tmp_path: Path) -> None:
+    """Interpolating GLOBAL_POSITION_INT at each sounding's time lands on the truth."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from onboard.sim.missiongen import river_survey
+
+    sim = make(tmp_path, gps_noise_m=0.0)
+    try:
+        gcs = sim.gcs()
+        sim.run_until(6.0)
+        ap = sim.ap
+        ap.params.set("WP_SPEED", 4.0)
+        send = gcs.send_to_vehicle
+        send(mav.MAVLink_command_long_message(1, 1, 511, 0, 33, 100_000, 0, 0, 0, 0, 0))
+        wps = river_survey(sim.sim.river, 8, per_line=4, spacing_m=20.0)
+        items = [(0.0, 0.0)] + wps
+        send(mav.MAVLink_mission_count_message(1, 1, len(items), 0))
+        for _ in items:
+            m = gcs.wait_for("MISSION_REQUEST", 1.0)
+            lat, lon = items[m.seq]
+            send(mav.MAVLink_mission_item_int_message(1, 1, m.seq, 6, 16, 0, 1, 0, 0, 0, 0,
+                                                      int(lat * 1e7), int(lon * 1e7), 0, 0))
+        send(mav.MAVLink_command_long_message(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0))
+        send(mav.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+        send(mav.MAVLink_command_long_message(1, 1, 176, 0, 1, 10, 0, 0, 0, 0, 0))
+        r = Reader(str(tmp_path / "depth"))
+        run_reading(sim, r, 40.0)
+        r.close()
+        fixes = [(m.time_boot_ms, m.lat / 1e7, m.lon / 1e7) for m in gcs.received("GLOBAL_POSITION_INT")
+                 if m.lat != 0]
+        ft = np.array([f[0] for f in fixes], float)
+        recs = [t for t in truth(tmp_path) if t["sent"] and ft[0] < t["t_boot_ms"] < ft[-1]]
+        assert len(recs) > 100
+        tb = np.array([t["t_boot_ms"] for t in recs], float)
+        lat = np.interp(tb, ft, [f[1] for f in fixes])
+        lon = np.interp(tb, ft, [f[2] for f in fixes])
+        x, y = sim.sim.river.proj.to_local(lon, lat)
+        err = np.hypot(x - np.array([t["x_m"] for t in recs]), y - np.array([t["y_m"] for t in recs]))
+        speed = max(m.groundspeed for m in gcs.received("VFR_HUD"))
+        assert speed > 3.0
+        # 1e-7 degree quantisation (~1 cm) and turns between 10 Hz fixes; no timing error.
+        assert float(np.median(err)) < 0.03 and float(np.percentile(err, 99)) < 0.25
+    finally:
+        sim.close()

@@ -140,7 +140,8 @@ class Simulator:
         self.sidescan_dev = open_device(cfg.sidescan_link or str(self.tmpdir / "sidescan"), 9600)
         self.sounder = Sounder(self.depth_dev, self.clock, baud=cfg.depth_baud, rate_hz=cfg.depth_rate_hz,
                                latency_s=cfg.depth_latency_s, draft_m=cfg.draft_m,
-                               noise_m=cfg.depth_noise_m, truth=self.truth_file, seed=cfg.seed)
+                               noise_m=cfg.depth_noise_m, truth=self.truth_file, seed=cfg.seed,
+                               boot_ms_of=self.ap.time_boot_ms)
         self.sidescan = Sidescan(self.sidescan_dev, self.clock)
         self.control_path = cfg.control or str(self.tmpdir / "control.sock")
         self.faults: list[Scheduled] = sorted(parse_fault(f) for f in cfg.faults)

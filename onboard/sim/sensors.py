@@ -23,6 +23,7 @@ import math
 import random
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import reduce
 from typing import IO, Any
@@ -85,8 +86,10 @@ class Sounder:
     def __init__(self, device: Device, clock: SimClock, *, baud: int = 4800, rate_hz: float = 5.0,
                  latency_s: float = 0.05, draft_m: float = 0.2, noise_m: float = 0.02,
                  noise_frac: float = 0.005, temperature_c: float = 12.5,
-                 truth: IO[str] | None = None, seed: int = 0) -> None:
+                 truth: IO[str] | None = None, seed: int = 0,
+                 boot_ms_of: Callable[[float], int] | None = None) -> None:
         self.wire = Wire(device, baud)
+        self.boot_ms_of = boot_ms_of
         self.clock = clock
         self.rate_hz = rate_hz
         self.latency_s = latency_s
@@ -136,7 +139,8 @@ class Sounder:
         dpt, dbt = nmea(body_dpt), nmea(body_dbt)
         truth = {
             "seq": self.seq, "t_sim_s": round(t, 4), "utc_s": round(self.clock.utc_of(t), 4),
-            "t_mono_ns_sounding": self.clock.mono_ns_of(t), "lon": round(lon, 9), "lat": round(lat, 9),
+            "t_mono_ns_sounding": self.clock.mono_ns_of(t),
+            "t_boot_ms": self.boot_ms_of(t) if self.boot_ms_of is not None else None, "lon": round(lon, 9), "lat": round(lat, 9),
             "x_m": round(x, 3), "y_m": round(y, 3),
             "depth_m": round(depth_m, 4) if math.isfinite(depth_m) else None,
             "raw_depth_m": round(raw, 4) if raw is not None else None,
