@@ -54,7 +54,7 @@ def _waypoints(is_sim: bool, home_lat: float, home_lon: float) -> list[tuple[flo
     return open_water_survey(home_lat, home_lon, N_WAYPOINTS)
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(max(120, int(WALL_BUDGET_S) + 60))
 async def test_mavsdk_flies_200_item_mission_to_completion() -> None:
     t_start = time.monotonic()
     async with backend(MAP, speedup=SPEEDUP) as be:
@@ -70,7 +70,7 @@ async def test_mavsdk_flies_200_item_mission_to_completion() -> None:
             await _until(tel.subscribe_health(), lambda h: h.is_global_position_ok and h.is_home_position_ok,
                          30.0, "global position and home")
             home = await tel.home()
-            gps = await tel.gps_info()
+            gps = await _until(tel.subscribe_gps_info(), lambda g: g.num_satellites >= 6, 10.0, "a GPS fix")
             assert gps.num_satellites >= 6
             battery = await tel.battery()
             assert 0.5 < battery.remaining_percent <= 100.0

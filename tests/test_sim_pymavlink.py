@@ -50,7 +50,7 @@ def _set_mode(conn: Any, mode: int) -> None:
     _recv(conn, "HEARTBEAT", 5.0, lambda m: m.custom_mode == mode)
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(max(120, int(WALL_BUDGET_S) + 60))
 def test_pymavlink_flies_200_item_mission_to_completion() -> None:
     t_start = time.monotonic()
     with backend(MAP, speedup=SPEEDUP) as be:

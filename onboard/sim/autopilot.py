@@ -228,6 +228,7 @@ class Autopilot:
         self.gps_sample: tuple[float, float, float, float, float] | None = None  # t, x, y, vx, vy
         self.last_gps_t = -1.0
         self.ekf_failsafe = False
+        self._gps_lost_since = t
         self.batt_failsafe = False
         self.consumed_mah = 0.0 if first else getattr(self, "consumed_mah", 0.0)
         self.throttle_pct = 0.0
@@ -337,9 +338,11 @@ class Autopilot:
         if mode == AUTO and len(self.missions[0]) <= 1:
             self.statustext(mavlink.MAV_SEVERITY_WARNING, "Flight mode change failed")
             return False
-        if mode in (AUTO, RTL, SMART_RTL, GUIDED, LOITER) and not self.has_fix and not self.ekf_failsafe:
-            # Position modes need a position estimate.
-            pass
+        if mode in _NAV_MODES and (self.ekf_failsafe or self.clock.now() < self.fix_t):
+            # Navigation modes need a position estimate (none before the first fix,
+            # none once the EKF failsafe has tripped).
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, "Flight mode change failed")
+            return False
         if mode in (RTL, SMART_RTL) and self.home is None:
             self.statustext(mavlink.MAV_SEVERITY_WARNING, "Flight mode change failed")
             return False
@@ -372,8 +375,7 @@ class Autopilot:
             if self.batt_failsafe:
                 return False, "PreArm: Battery 1 low voltage failsafe"
         self.armed = True
-        if self.home is None or not self.armed:
-            self._set_home_here()
+        self._set_home_here()  # ArduPilot sets home where it is armed
         self.boat.moored = False
         self.statustext(mavlink.MAV_SEVERITY_INFO, "Throttle armed")
         return True, ""
@@ -610,8 +612,9 @@ class Autopilot:
 
     def _update_failsafes(self, t: float) -> None:
         lost = t < self.faults.gps_lost_until
-        if lost and not self.ekf_failsafe and t - self.faults.gps_lost_until + 1e9 >= 0:
-            if t >= getattr(self, "_gps_lost_since", t) + 5.0:
+        if lost and not self.ekf_failsafe:
+            # The EKF dead-reckons for a while; its failsafe trips after ~5 s.
+            if t >= self._gps_lost_since + 5.0:
                 self.ekf_failsafe = True
                 self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "EKF failsafe")
                 if self.armed and self.mode in _NAV_MODES and int(self.params.get("FS_EKF_ACTION")) == 1:
@@ -709,7 +712,7 @@ class Autopilot:
         if msgid == MEMINFO:
             return mavlink.MAVLink_meminfo_message(0, 65535, 131072)
         if msgid == GPS_RAW_INT:
-            if not self.has_fix or self.gps_sample is None:
+            if not self.has_fix or self.gps_sample is None or self.gps_sample[0] < self.fix_t - 0.2:
                 return mavlink.MAVLink_gps_raw_int_message(
                     0, 1 if t >= self.fix_t else 0, 0, 0, 0, 65535, 65535, 0, 0, 0 if t < self.fix_t else 3,
                     0, 0, 0, 0, 0, 0)
