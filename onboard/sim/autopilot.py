@@ -1237,9 +1237,9 @@ def reset_streams(link: LinkLike, t: float) -> None:
     link.streams.clear()
     link.streams.update(DEFAULT_STREAMS)
     link.next_due.clear()
-    for i, mid in enumerate(link.streams):
-        # Spread the 1 Hz burst over a few ms of sim time, as a real autopilot does.
-        link.next_due[mid] = t + 0.001 * i
+    for mid in link.streams:
+        # One burst a second, as Rover sends its 1 Hz group (and one wake-up here).
+        link.next_due[mid] = t
 
 
 def _param_name(raw: Any) -> str:

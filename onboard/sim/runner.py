@@ -3,7 +3,7 @@
 Work is event-driven on the simulated clock: the loop advances the boat's physics
 exactly to the time of the next event (a GPS solution, a sounding, a sentence's
 last byte, a due MAVLink stream, a fault), runs it, and sleeps until the wall
-instant of the next one (at most 50 ms, at least 2 ms so that high speed-ups
+instant of the next one (at most 200 ms, at least 2 ms so that high speed-ups
 batch their events). At 1x a typical session wakes 20-40 times a second.
 """
 
@@ -38,7 +38,9 @@ log = logging.getLogger(__name__)
 
 PHYSICS_STEP_S = 0.05  # simulated seconds per physics step (Rover's loop is 50 Hz)
 GPS_PERIOD_S = 0.2  # 5 Hz
-MAX_SLEEP_S = 0.05
+# Physics catches up at the next event. A command arriving in between acts from the
+# previous physics step on, at most 200 ms simulated early: below a boat's reaction.
+MAX_SLEEP_S = 0.2
 MIN_SLEEP_S = 0.002
 
 FAULTS = ("link_drop", "gps_loss", "gps_restore", "mode_manual", "battery_failsafe", "reboot",
@@ -343,7 +345,7 @@ class Simulator:
             delay = self.clock.wall_of(nxt) - time.monotonic() if math.isfinite(nxt) else MAX_SLEEP_S
             delay = min(MAX_SLEEP_S, max(MIN_SLEEP_S, delay))
             # A plain sleep: wait_for() would build a task and a timer per wake-up,
-            # which is most of the loop's cost at 1x. Stopping waits <= 50 ms.
+            # which is most of the loop's cost at 1x. Stopping waits <= 200 ms.
             await asyncio.sleep(delay)
 
     async def close(self) -> None:
