@@ -282,3 +282,45 @@ def test_truth_lets_a_test_score_georeferencing(tmp_path: Path) -> None:
         assert float(np.median(err)) < 0.03 and float(np.percentile(err, 99)) < 0.25
     finally:
         sim.close()
+
+
+def test_pty_advertises_the_baud_rate(tmp_path: Path) -> None:
+    import termios
+
+    sim = make(tmp_path, depth_baud=9600)
+    try:
+        fd = os.open(str(tmp_path / "depth"), os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+        try:
+            attrs = termios.tcgetattr(fd)
+            assert attrs[4] == attrs[5] == termios.B9600
+        finally:
+            os.close(fd)
+    finally:
+        sim.close()
+
+
+def test_sounder_writes_to_a_serial_url(tmp_path: Path) -> None:
+    """``--depth-link socket://...`` (any pyserial URL): the same sentences over TCP."""
+    import socket
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    port = srv.getsockname()[1]
+    cfg = SimConfig(map_path=MAP, listen=[], depth_link=f"socket://127.0.0.1:{port}",
+                    sidescan_link=str(tmp_path / "sidescan"))
+    sim = InProcessSim(cfg)
+    conn, _ = srv.accept()
+    conn.settimeout(2.0)
+    try:
+        sim.run_until(3.0)
+        data = b""
+        while data.count(b"\r\n") < 10:
+            data += conn.recv(4096)
+        lines = [ln for ln in data.split(b"\r\n") if ln]
+        assert any(ln.startswith(b"$SDDPT") for ln in lines)
+        assert all(checksum_ok(ln) for ln in lines[:-1])
+    finally:
+        conn.close()
+        srv.close()
+        sim.close()

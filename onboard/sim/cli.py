@@ -15,7 +15,7 @@ def register(subparsers: Any) -> None:
         "until interrupted. See docs/simulator.md.",
     )
     p.add_argument("--map", required=True, metavar="FILE", help="GeoJSON water polygon of the river")
-    p.add_argument("--listen", action="append", metavar="URL",
+    p.add_argument("--listen", action="extend", nargs="+", metavar="URL",
                    help="MAVLink endpoint, MAVSDK-style: tcpin://HOST:PORT, tcpout://, udpin://, "
                    "udpout:// (repeatable; port 0 picks a free port; default tcpin://127.0.0.1:5760)")
     p.add_argument("--speedup", type=float, default=1.0, metavar="N",

@@ -50,8 +50,9 @@ class Device(Protocol):
 class PtyDevice:
     """A pseudo-terminal published at ``path`` (a symlink to the slave)."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, baud: int = 4800) -> None:
         self.path = str(path)
+        self.baud = baud
         self.master: int | None = None
         self.slave: int | None = None
         self.slave_name = ""
@@ -72,6 +73,12 @@ class PtyDevice:
             return
         master, slave = os.openpty()
         tty.setraw(slave)
+        # Advertise the line speed (a pty ignores it; readers that check see the truth).
+        attrs = termios.tcgetattr(slave)
+        speed = getattr(termios, f"B{self.baud}", None)
+        if speed is not None:
+            attrs[4] = attrs[5] = speed
+            termios.tcsetattr(slave, termios.TCSANOW, attrs)
         os.set_blocking(master, False)
         self.master, self.slave = master, slave
         self.slave_name = os.ttyname(slave)
@@ -166,7 +173,7 @@ class SerialDevice:
 def open_device(spec: str, baud: int) -> PtyDevice | SerialDevice:
     """A path (or ``pty:PATH``) makes a pty published there; a URL or a tty opens it."""
     if spec.startswith("pty:"):
-        return PtyDevice(spec[4:])
+        return PtyDevice(spec[4:], baud)
     if "://" in spec or (os.path.exists(spec) and not os.path.islink(spec)):
         return SerialDevice(spec, baud)
-    return PtyDevice(spec)
+    return PtyDevice(spec, baud)
