@@ -210,3 +210,27 @@ def test_several_listen_urls_at_once() -> None:
                 tcp.close()
     finally:
         udp.close()
+
+
+def test_simulator_exits_when_its_parent_dies(tmp_path: Path) -> None:
+    code = (
+        f"import sys, time; sys.path.insert(0, {str(Path(__file__).resolve().parent.parent)!r})\n"
+        "from onboard.sim.harness import SimProcess\n"
+        f"s = SimProcess.start({str(MAP)!r}, workdir={str(tmp_path)!r}, truth=False)\n"
+        "print(s.proc.pid, flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert parent.stdout is not None
+    child = int(parent.stdout.readline())
+    parent.kill()
+    parent.wait()
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    os.kill(child, 9)
+    raise AssertionError("the simulator outlived its parent")

@@ -72,7 +72,9 @@ class SimProcess:
         wd.mkdir(parents=True, exist_ok=True)
         args = [sys.executable, "-m", "onboard.sim", "--map", str(map_path), "--speedup", str(speedup),
                 "--depth-link", str(wd / "depth"), "--sidescan-link", str(wd / "sidescan"),
-                "--control", str(wd / "control.sock")]
+                "--control", str(wd / "control.sock"),
+                # A killed test run must not leave simulators behind (own session).
+                "--parent-pid", str(os.getpid())]
         for url in listen or ["tcpin://127.0.0.1:0"]:
             args += ["--listen", url]
         if truth:

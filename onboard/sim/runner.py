@@ -69,6 +69,7 @@ class SimConfig:
     gps_noise_m: float = 0.3
     max_speed_mps: float = 5.0
     faults: list[str] = field(default_factory=list)  # NAME@T[:ARG]
+    parent_pid: int | None = None  # exit when this process is no longer our parent
 
 
 @dataclass(order=True)
@@ -337,6 +338,9 @@ class Simulator:
 
     async def loop(self) -> None:
         while not self.stop_event.is_set():
+            if self.cfg.parent_pid is not None and os.getppid() != self.cfg.parent_pid:
+                log.warning("parent %d is gone: stopping", self.cfg.parent_pid)
+                break
             now = self.clock.now()
             self.run_due(now)
             self.ap.protocol_timers()
