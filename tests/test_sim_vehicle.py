@@ -194,6 +194,13 @@ def test_mission_upload_errors(sim: InProcessSim) -> None:
     assert upload(gcs, river_survey(sim.sim.river, 2), frame=M.MAV_FRAME_LOCAL_NED) == \
         M.MAV_MISSION_UNSUPPORTED_FRAME
     assert len(sim.ap.missions[0]) == 1  # nothing stored
+    # A second ground station is refused while an upload is in progress.
+    other = sim.gcs(sysid=246)
+    gcs.send_to_vehicle(M.MAVLink_mission_count_message(1, 1, 3, 0))
+    other.send_to_vehicle(M.MAVLink_mission_count_message(1, 1, 3, 0))
+    assert other.wait_for("MISSION_ACK", 1.0).type == M.MAV_MISSION_DENIED
+    gcs.send_to_vehicle(M.MAVLink_mission_count_message(1, 1, 0, 0))  # count 0 clears, ends it
+    assert sim.ap.uploads == {}
     # Seq 0 is replaced by home whatever was sent there.
     assert upload(gcs, river_survey(sim.sim.river, 2)) == 0
     gcs.send_to_vehicle(M.MAVLink_mission_request_int_message(1, 1, 0, 0))

@@ -1053,8 +1053,15 @@ class Autopilot:
             self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_NO_SPACE, mtype)
             return
         if msg.count == 0:
+            if mtype in self.uploads and self.uploads[mtype].link is link:
+                del self.uploads[mtype]
             self._clear(mtype)
             self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_ACCEPTED, mtype)
+            return
+        busy = self.uploads.get(mtype)
+        if busy is not None and (busy.link is not link or busy.sysid != sysid):
+            # One transfer at a time, as ArduPilot: the other ground station is refused.
+            self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_DENIED, mtype)
             return
         now = time.monotonic()
         self.uploads[mtype] = Upload(link, sysid, compid, mtype, msg.count, [], now, now)
