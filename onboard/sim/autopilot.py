@@ -193,6 +193,8 @@ class Autopilot:
         self.rng = random.Random(seed)
         self.gps_noise_m = gps_noise_m
         self.faults = Faults()
+        #: Mission storage capacity (items incl. home); ArduPilot's depends on the board.
+        self.max_mission_items = MAX_MISSION_ITEMS
         self.on_reboot: list[Callable[[], None]] = []
         self._boot(first=True)
         # Missions survive a reboot (they are in storage): kept outside _boot.
@@ -1049,7 +1051,7 @@ class Autopilot:
         if mtype not in self.missions:
             self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
             return
-        if msg.count > MAX_MISSION_ITEMS:
+        if msg.count > self.max_mission_items:
             self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_NO_SPACE, mtype)
             return
         if msg.count == 0:

@@ -41,6 +41,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--max-speed", type=float, default=5.0, metavar="MPS", help="hull speed limit")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T[:ARG]",
                    help="inject a fault at simulated time T (e.g. link_drop@60:5); see docs/simulator.md")
+    p.add_argument("--mission-capacity", type=int, default=700, metavar="N",
+                   help="mission items the autopilot stores, home included (default 700)")
     p.add_argument("--parent-pid", type=int, metavar="PID",
                    help="exit when process PID is no longer the parent (test harnesses)")
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
@@ -93,5 +95,6 @@ def _run(args: argparse.Namespace) -> int:
         max_speed_mps=args.max_speed,
         faults=list(args.fault),
         parent_pid=args.parent_pid,
+        mission_capacity=args.mission_capacity,
     )
     return asyncio.run(run(cfg))
