@@ -41,7 +41,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--max-speed", type=float, default=5.0, metavar="MPS", help="hull speed limit")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T[:ARG]",
                    help="inject a fault at simulated time T (e.g. link_drop@60:5); see docs/simulator.md")
-    p.add_argument("--mission-capacity", type=int, default=700, metavar="N",
+    p.add_argument("--mission-capacity", type=int, metavar="N",
                    help="mission items the autopilot stores, home included (default 700)")
     p.add_argument("--parent-pid", type=int, metavar="PID",
                    help="exit when process PID is no longer the parent (test harnesses)")

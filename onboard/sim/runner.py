@@ -70,7 +70,7 @@ class SimConfig:
     max_speed_mps: float = 5.0
     faults: list[str] = field(default_factory=list)  # NAME@T[:ARG]
     parent_pid: int | None = None  # exit when this process is no longer our parent
-    mission_capacity: int = 700
+    mission_capacity: int | None = None  # None: autopilot.MAX_MISSION_ITEMS (700)
 
 
 @dataclass(order=True)
@@ -137,7 +137,8 @@ class Simulator:
         self.to_lonlat = to_lonlat
         self.ap = Autopilot(self.clock, self.boat, to_lonlat, to_xy, gps_noise_m=cfg.gps_noise_m,
                             seed=cfg.seed, speed_of=self.boat.current_estimate)
-        self.ap.max_mission_items = cfg.mission_capacity
+        if cfg.mission_capacity is not None:
+            self.ap.max_mission_items = cfg.mission_capacity
         self.transports = Transports(self._on_message, self.ap.add_link, self.ap.remove_link)
         self.tmpdir = Path(tempfile.mkdtemp(prefix="riverine-sim-"))
         self.truth_file: IO[str] | None = open(cfg.truth, "a", encoding="utf-8") if cfg.truth else None
