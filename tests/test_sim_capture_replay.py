@@ -19,9 +19,9 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
-from onboard.sim.autopilot import CAPABILITIES, DEFAULT_STREAMS, FLIGHT_SW_VERSION
 from onboard.sim.inproc import InProcessSim
 from onboard.sim.runner import SimConfig
+from onboard.sim.telemetry import CAPABILITIES, DEFAULT_STREAMS, FLIGHT_SW_VERSION
 
 DATA = Path(__file__).parent / "data"
 TO_VEHICLE = DATA / "ardurover_mavsdk_session_gcs_to_vehicle.tlog"

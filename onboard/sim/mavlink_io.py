@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -242,6 +241,3 @@ class Transports:
         ep.closers.append(transport.close)
         self.on_channel(ch)
 
-
-def monotonic() -> float:
-    return time.monotonic()

@@ -24,15 +24,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from onboard.sim.autopilot import MANUAL, Autopilot
+from onboard.sim.autopilot import Autopilot
 from onboard.sim.bathymetry import Bathymetry
 from onboard.sim.clock import SimClock
 from onboard.sim.errors import SimConfigError
 from onboard.sim.mavlink_io import Channel, Transports
+from onboard.sim.modes import MANUAL
 from onboard.sim.physics import Boat, BoatLimits, BoatState
 from onboard.sim.river import River
 from onboard.sim.sensors import Sidescan, Sounder
-from onboard.sim.serialport import PtyDevice, SerialDevice, open_device
+from onboard.sim.serialport import open_device
 
 log = logging.getLogger(__name__)
 
@@ -405,4 +406,4 @@ def _finite(v: float) -> float | None:
     return round(v, 3) if math.isfinite(v) else None
 
 
-__all__ = ["SimConfig", "Simulator", "run", "parse_fault", "FAULTS", "PtyDevice", "SerialDevice"]
+__all__ = ["SimConfig", "Simulator", "run", "parse_fault", "FAULTS"]
