@@ -1,0 +1,147 @@
+"""Read the recorder's MCAP logs (docs/contracts.md) into arrays.
+
+Only the ``mcap`` package and the contract: ``missions`` never imports ``onboard``.
+Several files (a split run, or a day of runs) are read as one survey, in time order.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from missions.survey.errors import NoSoundingsError, SurveyInputError
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+DEPTH_TOPIC = "/depth"
+FIX_TOPIC = "/gps/fix"
+PLAN_ATTACHMENT = "plan.plan"
+
+
+@dataclass(frozen=True, slots=True)
+class SurveyLog:
+    """Soundings and fixes of one or more runs, each in time order.
+
+    ``sounding_ok`` marks soundings usable for the map: the recorder's ``valid``
+    flag, a depth and a position. Times are the log times (UTC ns).
+    """
+
+    sounding_t_ns: IntArray
+    latitude: FloatArray
+    longitude: FloatArray
+    depth_m: FloatArray
+    sounding_ok: BoolArray
+    fix_t_ns: IntArray
+    fix_latitude: FloatArray
+    fix_longitude: FloatArray
+    plans: tuple[str, ...]
+    files: tuple[str, ...]
+
+    @property
+    def n_valid(self) -> int:
+        return int(self.sounding_ok.sum())
+
+    def valid_soundings(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(lon, lat, depth_m)`` of the usable soundings, in time order."""
+        ok = self.sounding_ok
+        if not ok.any():
+            raise NoSoundingsError(
+                f"no valid positioned sounding on {DEPTH_TOPIC} in {', '.join(self.files)} "
+                f"({len(ok)} depth messages)"
+            )
+        return self.longitude[ok], self.latitude[ok], self.depth_m[ok]
+
+
+def _num(v: Any) -> float:
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else float("nan")
+
+
+def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
+    """Read ``/depth`` and ``/gps/fix`` (and the attached plan) from MCAP files."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    if not paths:
+        raise SurveyInputError("no MCAP log given")
+    s_t: list[int] = []
+    s_lat: list[float] = []
+    s_lon: list[float] = []
+    s_d: list[float] = []
+    s_ok: list[bool] = []
+    f_t: list[int] = []
+    f_lat: list[float] = []
+    f_lon: list[float] = []
+    plans: list[str] = []
+    for path in paths:
+        p = Path(path)
+        try:
+            with p.open("rb") as fh:
+                reader = make_reader(fh)
+                for _schema, channel, msg in reader.iter_messages(topics=[DEPTH_TOPIC, FIX_TOPIC]):
+                    try:
+                        body = json.loads(msg.data)
+                    except (ValueError, UnicodeDecodeError) as err:
+                        raise SurveyInputError(
+                            f"{p}: message on {channel.topic} at log_time {msg.log_time} is not JSON: {err}"
+                        ) from err
+                    if channel.topic == DEPTH_TOPIC:
+                        lat, lon = _num(body.get("latitude")), _num(body.get("longitude"))
+                        depth = _num(body.get("depth_m"))
+                        s_t.append(msg.log_time)
+                        s_lat.append(lat)
+                        s_lon.append(lon)
+                        s_d.append(depth)
+                        s_ok.append(
+                            body.get("valid") is True
+                            and np.isfinite(lat)
+                            and np.isfinite(lon)
+                            and np.isfinite(depth)
+                        )
+                    else:
+                        lat, lon = _num(body.get("latitude")), _num(body.get("longitude"))
+                        if np.isfinite(lat) and np.isfinite(lon):
+                            f_t.append(msg.log_time)
+                            f_lat.append(lat)
+                            f_lon.append(lon)
+                fh.seek(0)
+                plans.extend(_plan_attachments(make_reader(fh).iter_attachments()))
+        except FileNotFoundError as err:
+            raise SurveyInputError(f"{p}: no such log file") from err
+        except McapError as err:
+            raise SurveyInputError(
+                f"{p}: not a readable MCAP log ({type(err).__name__}: {err}); "
+                "a log cut short by a power loss can be rebuilt with `riverine logs recover`"
+            ) from err
+    st = np.asarray(s_t, np.int64)
+    order = np.argsort(st, kind="stable")
+    ft = np.asarray(f_t, np.int64)
+    forder = np.argsort(ft, kind="stable")
+    return SurveyLog(
+        sounding_t_ns=st[order],
+        latitude=np.asarray(s_lat, float)[order],
+        longitude=np.asarray(s_lon, float)[order],
+        depth_m=np.asarray(s_d, float)[order],
+        sounding_ok=np.asarray(s_ok, bool)[order],
+        fix_t_ns=ft[forder],
+        fix_latitude=np.asarray(f_lat, float)[forder],
+        fix_longitude=np.asarray(f_lon, float)[forder],
+        plans=tuple(plans),
+        files=tuple(str(p) for p in paths),
+    )
+
+
+def _plan_attachments(attachments: Iterable[Any]) -> list[str]:
+    out = []
+    for att in attachments:
+        if att.name == PLAN_ATTACHMENT:
+            out.append(bytes(att.data).decode("utf-8"))
+    return out

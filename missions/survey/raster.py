@@ -1,0 +1,99 @@
+"""Grid outputs: a two-band GeoTIFF (depth, sigma) and an XYZ/CSV table.
+
+The GeoTIFF is written with tifffile and the GeoTIFF 1.1 tags by hand: model
+type projected, the UTM EPSG code, pixel scale and tie point, and GDAL's
+no-data and band-description tags, which QGIS/GDAL read. GDAL itself (or
+rasterio) would be a 20–60 MB native dependency on the Pi for four tags.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from missions.survey.depthmap import DepthMap
+
+# GeoTIFF tag and key numbers (OGC GeoTIFF 1.1).
+TAG_MODEL_PIXEL_SCALE = 33550
+TAG_MODEL_TIEPOINT = 33922
+TAG_GEO_KEY_DIRECTORY = 34735
+TAG_GEO_ASCII_PARAMS = 34737
+TAG_GDAL_METADATA = 42112
+TAG_GDAL_NODATA = 42113
+KEY_MODEL_TYPE = 1024
+KEY_RASTER_TYPE = 1025
+KEY_CITATION = 1026
+KEY_PROJECTED_CRS = 3072
+KEY_PROJ_LINEAR_UNITS = 3076
+MODEL_TYPE_PROJECTED = 1
+RASTER_PIXEL_IS_AREA = 1
+UNIT_METRE = 9001
+BANDS = ("depth_m", "sigma_m")
+
+
+def geotiff_bytes(dm: DepthMap) -> bytes:
+    import tifffile
+
+    spec = dm.grid.spec
+    citation = f"{dm.frame.name}|"
+    keys = [
+        (KEY_MODEL_TYPE, 0, 1, MODEL_TYPE_PROJECTED),
+        (KEY_RASTER_TYPE, 0, 1, RASTER_PIXEL_IS_AREA),
+        (KEY_CITATION, TAG_GEO_ASCII_PARAMS, len(citation), 0),
+        (KEY_PROJECTED_CRS, 0, 1, dm.frame.epsg),
+        (KEY_PROJ_LINEAR_UNITS, 0, 1, UNIT_METRE),
+    ]
+    directory = [1, 1, 0, len(keys)] + [v for key in keys for v in key]
+    half = spec.resolution_m / 2.0
+    gdal_meta = "<GDALMetadata>" + "".join(
+        f'<Item name="DESCRIPTION" sample="{i}" role="description">{name}</Item>'
+        for i, name in enumerate(BANDS)
+    ) + '<Item name="UNITTYPE" sample="0" role="unittype">m</Item>' \
+        '<Item name="UNITTYPE" sample="1" role="unittype">m</Item></GDALMetadata>'
+    extratags: list[tuple[int, int, int, Any, bool]] = [
+        (TAG_MODEL_PIXEL_SCALE, 12, 3, (spec.resolution_m, spec.resolution_m, 0.0), True),
+        (TAG_MODEL_TIEPOINT, 12, 6, (0.0, 0.0, 0.0, spec.x0_m - half, spec.y0_m + half, 0.0), True),
+        (TAG_GEO_KEY_DIRECTORY, 3, len(directory), tuple(directory), True),
+        (TAG_GEO_ASCII_PARAMS, 2, 0, citation, True),
+        (TAG_GDAL_METADATA, 2, 0, gdal_meta, True),
+        (TAG_GDAL_NODATA, 2, 0, "nan", True),
+    ]
+    data = np.stack([dm.grid.depth_m, dm.grid.sigma_m]).astype(np.float32)
+    buf = io.BytesIO()
+    tifffile.imwrite(
+        buf,
+        data,
+        photometric="minisblack",
+        planarconfig="separate",
+        compression="zlib",
+        extratags=extratags,
+        software="riverine survey",
+    )
+    return buf.getvalue()
+
+
+def xyz_csv_bytes(dm: DepthMap) -> bytes:
+    """One row per estimated node: UTM easting/northing, WGS84, depth and sigma."""
+    gx, gy = dm.grid.spec.centres()
+    ok = np.isfinite(dm.grid.depth_m)
+    lon, lat = dm.frame.to_lonlat(gx[ok], gy[ok])
+    table = np.column_stack([gx[ok], gy[ok], lon, lat, dm.grid.depth_m[ok], dm.grid.sigma_m[ok]])
+    out = io.StringIO()
+    out.write(f"# riverine survey depth grid, EPSG:{dm.frame.epsg}, resolution {dm.grid.spec.resolution_m} m\n")
+    out.write("easting_m,northing_m,longitude,latitude,depth_m,sigma_m\n")
+    np.savetxt(out, table, delimiter=",", fmt=["%.2f", "%.2f", "%.8f", "%.8f", "%.3f", "%.3f"])
+    return out.getvalue().encode()
+
+
+def read_geotiff(path: str | os.PathLike[str]) -> tuple[np.ndarray, dict[str, Any]]:
+    """Read back a GeoTIFF written here: ``(bands, geotiff metadata)`` (for tests and tools)."""
+    import tifffile
+
+    with tifffile.TiffFile(Path(path)) as tif:
+        data = tif.asarray()
+        meta = tif.geotiff_metadata or {}
+    return data, meta
