@@ -12,6 +12,7 @@ from missions.survey.depthmap import DepthMap, water_polygon_xy
 
 if TYPE_CHECKING:
     from missions.survey.coverage import CoverageReport
+    from missions.survey.fill import FillRoute
 
 
 def _figure(width_m: float, height_m: float, panels: int) -> tuple[Any, Any]:
@@ -100,7 +101,7 @@ def _contour_step(span_m: float) -> float:
     return 20.0
 
 
-def coverage_png(report: CoverageReport, title: str) -> bytes:
+def coverage_png(report: CoverageReport, title: str, route: FillRoute | None = None) -> bytes:
     """Water, planned swath, achieved coverage, gaps and the lines flown with the sonar off."""
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
@@ -136,6 +137,12 @@ def coverage_png(report: CoverageReport, title: str) -> bytes:
         if line.status == "sonar_off" and line.geometry_xy is not None:
             c = np.asarray(line.geometry_xy.coords)
             ax.plot(c[:, 0] - minx, c[:, 1] - miny, color="#7a1f1c", ls="--", lw=1.2)
+    extra = []
+    if route is not None:
+        path = np.vstack([np.asarray(route.start_xy)[None, :], route.xy]) - (minx, miny)
+        ax.plot(path[:, 0], path[:, 1], color="#f0ad4e", lw=1.4)
+        ax.plot(*path[0], marker="o", color="#f0ad4e", ms=7)
+        extra.append(Line2D([], [], color="#f0ad4e", lw=1.4, marker="o", label="gap route from start"))
     _outline(ax, report.water_xy, minx, miny)
     ax.set_aspect("equal")
     ax.set_xlabel(f"east (m) from {minx:.0f} E, EPSG:{report.frame.epsg}")
@@ -151,7 +158,8 @@ def coverage_png(report: CoverageReport, title: str) -> bytes:
             Patch(color="#d9534f", label="gap"),
             Line2D([], [], color="0.3", lw=0.6, label="track"),
             Line2D([], [], color="#7a1f1c", ls="--", label="line flown, sonar off"),
+            *extra,
         ],
-        loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=5, fontsize=8, frameon=False,
+        loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=6, fontsize=8, frameon=False,
     )
     return _png(fig)

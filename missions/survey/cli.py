@@ -1,0 +1,277 @@
+"""``riverine survey map|coverage|fill``: the crew's questions at the end of the day.
+
+Registered by ``onboard/cli.py``; standard-library imports only at module level
+(numpy, scipy, shapely and matplotlib load inside the handlers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from missions.survey.errors import SurveyInputError
+
+if TYPE_CHECKING:
+    from missions.survey.logs import SurveyLog
+    from missions.survey.plans import SurveyPlan
+
+
+def register(subparsers: Any) -> None:
+    survey = subparsers.add_parser(
+        "survey",
+        help="after the run: depth map, coverage achieved, plan for the gaps",
+        description="Post-survey products from the recorder's MCAP logs.",
+    )
+    sub = survey.add_subparsers(dest="survey_command", metavar="SUBCOMMAND")
+    survey.set_defaults(func=lambda _args: _usage(survey))
+
+    def logs_and_plan(p: argparse.ArgumentParser, plan_required: bool = False) -> None:
+        p.add_argument("logs", nargs="+", metavar="RUN.mcap", help="MCAP logs of one survey")
+        p.add_argument(
+            "--plan", metavar="FILE.plan", required=plan_required,
+            help="the plan flown (default: the plan attached to the first log)"
+            if not plan_required else "the plan flown",
+        )
+        p.add_argument("--json", action="store_true", help="print the results as JSON")
+
+    m = sub.add_parser("map", help="bathymetric grid with uncertainty: GeoTIFF, PNG, XYZ/CSV")
+    logs_and_plan(m)
+    m.add_argument("-o", "--output", required=True, metavar="depth.tif", help="GeoTIFF (bands: depth_m, sigma_m)")
+    m.add_argument("--png", metavar="depth.png", help="picture (default: beside the GeoTIFF)")
+    m.add_argument("--xyz", metavar="depth.csv", help="XYZ/CSV grid (default: beside the GeoTIFF)")
+    m.add_argument("--resolution", type=float, default=2.0, metavar="M", help="grid cell size in metres (2)")
+    m.add_argument("--neighbours", type=int, default=32, metavar="K", help="soundings bins per kriged node (32)")
+    m.add_argument(
+        "--max-distance", type=float, default=20.0, metavar="M",
+        help="leave nodes farther than this from any sounding empty (20 m)",
+    )
+    m.set_defaults(func=_map)
+
+    c = sub.add_parser("coverage", help="area sounded against the plan, gaps, lines flown with the sonar off")
+    logs_and_plan(c)
+    c.add_argument("--footprint", type=float, metavar="M", help="swath width (default: the plan's footprint_m)")
+    c.add_argument("--png", metavar="coverage.png", help="write an overlay picture")
+    c.set_defaults(func=_coverage)
+
+    f = sub.add_parser("fill", help="a plan that covers only what was missed")
+    logs_and_plan(f, plan_required=True)
+    f.add_argument("-o", "--output", required=True, metavar="gaps.plan", help="the gap plan to write")
+    f.add_argument(
+        "--start", metavar="LON,LAT",
+        help="where the boat sets off (default: the plan's start_lonlat)",
+    )
+    f.add_argument("--return", dest="return_to_start", action="store_true", help="end back at the start")
+    f.add_argument("--footprint", type=float, metavar="M", help="swath width (default: the plan's footprint_m)")
+    f.add_argument("--png", metavar="gaps.png", help="write an overlay of the gaps and the gap route")
+    f.set_defaults(func=_fill)
+
+
+def _usage(parser: argparse.ArgumentParser) -> int:
+    parser.print_help(sys.stderr)
+    return 2
+
+
+def _write_all(outputs: list[tuple[Path, bytes]]) -> None:
+    """Write every output through a temp file and rename, so none is left half-written."""
+    staged: list[tuple[str, Path]] = []
+    try:
+        for target, data in outputs:
+            if not target.parent.is_dir():
+                raise SurveyInputError(f"{target}: directory {target.parent} does not exist")
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+            staged.append((tmp, target))
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+        for tmp, target in staged:
+            os.replace(tmp, target)
+        staged = []
+    finally:
+        for tmp, _ in staged:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+
+def _load(args: argparse.Namespace) -> tuple[SurveyLog, SurveyPlan | None]:
+    from missions.survey.logs import read_logs
+    from missions.survey.plans import parse_plan, read_plan
+
+    log = read_logs(args.logs)
+    if args.plan:
+        return log, read_plan(args.plan)
+    if log.plans:
+        return log, parse_plan(log.plans[0], f"{args.logs[0]}:plan.plan")
+    return log, None
+
+
+def _emit(args: argparse.Namespace, result: dict[str, Any], lines: list[str]) -> None:
+    if args.json:
+        print(json.dumps(result, indent=2, allow_nan=False))
+    else:
+        print("\n".join(lines))
+
+
+def _map(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from missions.survey import raster, render
+    from missions.survey.depthmap import build_depth_map
+
+    out = Path(args.output)
+    png = Path(args.png) if args.png else out.with_suffix(".png")
+    xyz = Path(args.xyz) if args.xyz else out.with_suffix(".csv")
+    if args.neighbours < 4:
+        raise SurveyInputError(f"--neighbours: need at least 4, got {args.neighbours}")
+    t0 = time.perf_counter()
+    log, plan = _load(args)
+    t_read = time.perf_counter() - t0
+    dm = build_depth_map(
+        log, plan, resolution_m=args.resolution, k=args.neighbours, max_distance_m=args.max_distance
+    )
+    t_grid = time.perf_counter() - t0 - t_read
+    _write_all([
+        (out, raster.geotiff_bytes(dm)),
+        (xyz, raster.xyz_csv_bytes(dm)),
+        (png, render.depth_png(dm, Path(args.logs[0]).stem)),
+    ])
+    g = dm.grid
+    est = np.isfinite(g.depth_m)
+    result = {
+        "geotiff": str(out), "png": str(png), "xyz": str(xyz),
+        "crs": f"EPSG:{dm.frame.epsg}", "resolution_m": g.spec.resolution_m,
+        "width": g.spec.nx, "height": g.spec.ny, "nodes_estimated": int(est.sum()),
+        "soundings": len(log.sounding_ok), "valid_soundings": g.n_soundings, "bins": g.n_bins,
+        "plan": plan.source if plan is not None else None,
+        "variogram": g.variogram.to_dict(),
+        "depth_min_m": float(np.nanmin(g.depth_m)) if est.any() else None,
+        "depth_max_m": float(np.nanmax(g.depth_m)) if est.any() else None,
+        "sigma_median_m": float(np.nanmedian(g.sigma_m)) if est.any() else None,
+        "read_s": round(t_read, 2), "grid_s": round(t_grid, 2),
+    }
+    v = g.variogram
+    _emit(args, result, [
+        f"{g.n_soundings} valid soundings of {len(log.sounding_ok)} ({g.n_bins} bins) -> "
+        f"{int(est.sum())} nodes at {g.spec.resolution_m:g} m, EPSG:{dm.frame.epsg}",
+        f"variogram: nugget {v.nugget_m2 ** 0.5:.3f} m (sd), sill {v.sill_m2 ** 0.5:.2f} m (sd), "
+        f"range {v.range_m:.1f} m (Matern 3/2)",
+        f"depth {result['depth_min_m']:.2f}..{result['depth_max_m']:.2f} m, median sigma "
+        f"{result['sigma_median_m']:.3f} m" if est.any() else "no node estimated",
+        f"wrote {out}, {xyz}, {png} (read {t_read:.1f} s, grid {t_grid:.1f} s)",
+    ])
+    return 0
+
+
+def _coverage(args: argparse.Namespace) -> int:
+    from missions.survey import render
+    from missions.survey.coverage import assess_coverage
+
+    log, plan = _load(args)
+    rep = assess_coverage(log, plan, footprint_m=args.footprint)
+    result = rep.to_dict()
+    result["plan"] = plan.source if plan is not None else None
+    if args.png:
+        _write_all([(Path(args.png), render.coverage_png(rep, Path(args.logs[0]).stem))])
+        result["png"] = args.png
+    lines = [
+        f"sounded {rep.achieved_area_m2:.0f} m² = {rep.achieved_pct_of_water:.1f} % of the water "
+        f"({rep.n_valid} valid soundings of {rep.n_soundings}, footprint {rep.footprint_m:g} m)",
+    ]
+    if rep.planned_pct_of_water is not None:
+        lines.append(
+            f"planned swath {rep.planned_pct_of_water:.1f} % of the water; sounded "
+            f"{rep.achieved_pct_of_planned:.1f} % of it"
+            + (f" (plan's own metric: {rep.plan_metric_pct:.1f} %)" if rep.plan_metric_pct is not None else "")
+        )
+    for i, g in enumerate(rep.gaps):
+        lines.append(
+            f"gap {i + 1}: {g.area_m2:.0f} m² around {g.inside_lonlat[1]:.6f}, {g.inside_lonlat[0]:.6f} "
+            f"(lat, lon); lines {', '.join(map(str, g.lines)) or '-'}"
+        )
+    off = [ln for ln in rep.lines if ln.status == "sonar_off"]
+    for ln in off:
+        lines.append(f"line {ln.id} flown with the sonar off: flown {ln.flown_pct:.0f} %, sounded {ln.sounded_pct:.0f} %")
+    if rep.planned_xy is not None and not rep.gaps:
+        lines.append("no gap")
+    if args.png:
+        lines.append(f"wrote {args.png}")
+    _emit(args, result, lines)
+    return 0
+
+
+def _parse_lonlat(text: str) -> tuple[float, float]:
+    try:
+        lon_s, lat_s = text.split(",")
+        lon, lat = float(lon_s), float(lat_s)
+    except ValueError as err:
+        raise SurveyInputError(f"--start: expected LON,LAT in degrees, got {text!r}") from err
+    if not (-180 <= lon <= 180 and -90 <= lat <= 90):
+        raise SurveyInputError(f"--start: {text!r} is not a longitude,latitude pair")
+    return lon, lat
+
+
+def _fill(args: argparse.Namespace) -> int:
+    import numpy as np
+    from shapely.geometry import Point
+
+    from missions.survey import render
+    from missions.survey.coverage import assess_coverage
+    from missions.survey.fill import plan_fill, route_metrics
+    from missions.survey.planout import fill_plan_doc, plan_json_bytes
+
+    log, plan = _load(args)
+    assert plan is not None  # --plan is required
+    rep = assess_coverage(log, plan, footprint_m=args.footprint)
+    if args.start:
+        start = _parse_lonlat(args.start)
+    elif plan.start_lonlat is not None:
+        start = plan.start_lonlat
+    else:
+        start = (float(plan.lon[0]), float(plan.lat[0]))
+    sx, sy = rep.frame.to_xy(*start)
+    if not rep.water_xy.buffer(rep.footprint_m).contains(Point(float(sx), float(sy))):
+        raise SurveyInputError(f"--start: {start[0]},{start[1]} is not on the plan's water ({plan.source})")
+    route = plan_fill(rep, plan, start_xy=(float(sx), float(sy)), return_to_start=args.return_to_start)
+    metrics = route_metrics(route, rep.water_xy, rep.footprint_m)
+    doc = fill_plan_doc(
+        plan, route, rep.frame, metrics, source_logs=[str(p) for p in args.logs],
+        end_behaviour="return" if args.return_to_start else "far_end",
+    )
+    outputs = [(Path(args.output), plan_json_bytes(doc))]
+    if args.png:
+        outputs.append((Path(args.png), render.coverage_png(rep, Path(args.logs[0]).stem, route=route)))
+    _write_all(outputs)
+    result = {
+        "plan": str(args.output),
+        "source_plan": plan.source,
+        "lines": [
+            {"id": i, "source_line": s.source_line, "length_m": round(s.length_m, 1)}
+            for i, s in enumerate(route.stretches)
+        ],
+        "items": int(len(route.xy)),
+        "survey_length_m": round(route.survey_m, 1),
+        "transit_length_m": round(route.transit_m, 1),
+        "gap_area_m2": round(sum(g.area_m2 for g in rep.gaps), 1),
+        "gap_area_left_m2": round(route.unfilled_gap_m2, 1),
+        "start_lonlat": list(start),
+        "metrics": metrics,
+    }
+    lines = [
+        f"{len(route.stretches)} stretch(es) to re-fly, {route.survey_m:.0f} m of survey and "
+        f"{route.transit_m:.0f} m of transit from {start[1]:.6f}, {start[0]:.6f} (lat, lon)",
+        *(
+            f"  {i}: from line {s.source_line}, {s.length_m:.0f} m"
+            for i, s in enumerate(route.stretches)
+        ),
+        f"wrote {args.output} ({len(route.xy)} items)",
+    ]
+    if float(np.round(route.unfilled_gap_m2)) > 0:
+        lines.append(f"gap area not on any survey line (left unplanned): {route.unfilled_gap_m2:.0f} m²")
+    _emit(args, result, lines)
+    return 0
