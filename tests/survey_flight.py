@@ -162,6 +162,7 @@ def fly(
     depth_noise_m: float = 0.05,
     position_noise_m: float = 0.1,
     seed: int = 1,
+    t0_ns: int = T0_NS,
 ) -> Flight:
     """Soundings and fixes along the plan's path at constant speed."""
     rng = np.random.default_rng(seed)
@@ -183,13 +184,13 @@ def fly(
     tf = np.arange(0.0, duration_s, 1.0 / fix_rate_hz)
     fx, fy, _ = at(tf * speed_mps)
     return Flight(
-        t_ns=T0_NS + (ts * 1e9).astype(np.int64),
+        t_ns=t0_ns + (ts * 1e9).astype(np.int64),
         x=x + rng.normal(0.0, position_noise_m, len(ts)),
         y=y + rng.normal(0.0, position_noise_m, len(ts)),
         depth_m=depth,
         valid=np.ones(len(ts), bool),
         line=line,
-        fix_t_ns=T0_NS + (tf * 1e9).astype(np.int64),
+        fix_t_ns=t0_ns + (tf * 1e9).astype(np.int64),
         fix_x=fx,
         fix_y=fy,
     )

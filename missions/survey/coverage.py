@@ -156,9 +156,9 @@ def assess_coverage(
     # Simplifying the track first keeps the buffer fast and free of the pinholes
     # that GPS jitter (decimetres, ping to ping) leaves in a buffered polyline;
     # 0.5 m is a tenth of a typical half-footprint.
-    valid_track = track_lines(x, y, t, max_gap_s=MAX_GAP_S, max_jump_m=MAX_JUMP_M).simplify(0.5)
+    valid_track = track_lines(x, y, t, log.sounding_run[log.sounding_ok], max_gap_s=MAX_GAP_S, max_jump_m=MAX_JUMP_M).simplify(0.5)
     fx, fy = frame.to_xy(log.fix_longitude, log.fix_latitude)
-    flown_track = track_lines(fx, fy, log.fix_t_ns, max_gap_s=5.0, max_jump_m=50.0).simplify(0.5)
+    flown_track = track_lines(fx, fy, log.fix_t_ns, log.fix_run, max_gap_s=5.0, max_jump_m=50.0).simplify(0.5)
     swath = _fill_pinholes(valid_track.buffer(half, quad_segs=4), footprint_m**2 / 4.0)
 
     if plan is not None:

@@ -39,12 +39,22 @@ class DepthMap:
 
 
 def track_lines(
-    x: FloatArray, y: FloatArray, t_ns: npt.NDArray[np.int64], *, max_gap_s: float, max_jump_m: float
+    x: FloatArray,
+    y: FloatArray,
+    t_ns: npt.NDArray[np.int64],
+    run: npt.NDArray[np.int64],
+    *,
+    max_gap_s: float,
+    max_jump_m: float,
 ) -> BaseGeometry:
-    """The track as lines, broken wherever consecutive points are far apart in time or space."""
+    """The track as lines, broken between files and wherever consecutive points are far apart."""
     if len(x) < 2:
         return MultiLineString([])
-    gap = (np.diff(t_ns) > max_gap_s * 1e9) | (np.hypot(np.diff(x), np.diff(y)) > max_jump_m)
+    gap = (
+        (np.abs(np.diff(t_ns)) > max_gap_s * 1e9)
+        | (np.hypot(np.diff(x), np.diff(y)) > max_jump_m)
+        | (np.diff(run) != 0)
+    )
     cuts = np.flatnonzero(gap) + 1
     parts = []
     for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(x)], strict=True):
@@ -66,7 +76,7 @@ def build_depth_map(
     frame = UtmFrame.for_lonlat(float(np.median(lon)), float(np.median(lat)))
     x, y = frame.to_xy(lon, lat)
     t = log.sounding_t_ns[log.sounding_ok]
-    track = track_lines(x, y, t, max_gap_s=2.0, max_jump_m=20.0)
+    track = track_lines(x, y, t, log.sounding_run[log.sounding_ok], max_gap_s=2.0, max_jump_m=20.0)
     if plan is not None:
         water = frame.geometry_to_xy(plan.water_wgs84)
         if not shapely.intersects(water, shapely.multipoints(np.column_stack([x, y]))):

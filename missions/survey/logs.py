@@ -40,9 +40,11 @@ class SurveyLog:
     longitude: FloatArray
     depth_m: FloatArray
     sounding_ok: BoolArray
+    sounding_run: IntArray  # index into ``files``: tracks never join across files
     fix_t_ns: IntArray
     fix_latitude: FloatArray
     fix_longitude: FloatArray
+    fix_run: IntArray
     plans: tuple[str, ...]
     files: tuple[str, ...]
 
@@ -77,11 +79,13 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
     s_lon: list[float] = []
     s_d: list[float] = []
     s_ok: list[bool] = []
+    s_run: list[int] = []
+    f_run: list[int] = []
     f_t: list[int] = []
     f_lat: list[float] = []
     f_lon: list[float] = []
     plans: list[str] = []
-    for path in paths:
+    for run, path in enumerate(paths):
         p = Path(path)
         try:
             with p.open("rb") as fh:
@@ -97,6 +101,7 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
                         lat, lon = _num(body.get("latitude")), _num(body.get("longitude"))
                         depth = _num(body.get("depth_m"))
                         s_t.append(msg.log_time)
+                        s_run.append(run)
                         s_lat.append(lat)
                         s_lon.append(lon)
                         s_d.append(depth)
@@ -110,6 +115,7 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
                         lat, lon = _num(body.get("latitude")), _num(body.get("longitude"))
                         if np.isfinite(lat) and np.isfinite(lon):
                             f_t.append(msg.log_time)
+                            f_run.append(run)
                             f_lat.append(lat)
                             f_lon.append(lon)
                 fh.seek(0)
@@ -121,19 +127,24 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
                 f"{p}: not a readable MCAP log ({type(err).__name__}: {err}); "
                 "a log cut short by a power loss can be rebuilt with `riverine logs recover`"
             ) from err
+    # Time order within each file; files in the order given.
     st = np.asarray(s_t, np.int64)
-    order = np.argsort(st, kind="stable")
+    srun = np.asarray(s_run, np.int64)
+    order = np.lexsort((st, srun))
     ft = np.asarray(f_t, np.int64)
-    forder = np.argsort(ft, kind="stable")
+    frun = np.asarray(f_run, np.int64)
+    forder = np.lexsort((ft, frun))
     return SurveyLog(
         sounding_t_ns=st[order],
         latitude=np.asarray(s_lat, float)[order],
         longitude=np.asarray(s_lon, float)[order],
         depth_m=np.asarray(s_d, float)[order],
         sounding_ok=np.asarray(s_ok, bool)[order],
+        sounding_run=srun[order],
         fix_t_ns=ft[forder],
         fix_latitude=np.asarray(f_lat, float)[forder],
         fix_longitude=np.asarray(f_lon, float)[forder],
+        fix_run=frun[forder],
         plans=tuple(plans),
         files=tuple(str(p) for p in paths),
     )
