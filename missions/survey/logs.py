@@ -32,7 +32,8 @@ class SurveyLog:
     """Soundings and fixes of one or more runs, each in time order.
 
     ``sounding_ok`` marks soundings usable for the map: the recorder's ``valid``
-    flag, a depth and a position. Times are the log times (UTC ns).
+    flag, a depth and a position. Times are UTC ns: the sounding's ``timestamp``
+    (falling back to the log time), the fixes' log time.
     """
 
     sounding_t_ns: IntArray
@@ -100,7 +101,9 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
                     if channel.topic == DEPTH_TOPIC:
                         lat, lon = _num(body.get("latitude")), _num(body.get("longitude"))
                         depth = _num(body.get("depth_m"))
-                        s_t.append(msg.log_time)
+                        # Order by the sounding's own time where given: the recorder
+                        # logs a sounding once its bracketing fix has arrived.
+                        s_t.append(_stamp_ns(body.get("timestamp"), msg.log_time))
                         s_run.append(run)
                         s_lat.append(lat)
                         s_lon.append(lon)
@@ -148,6 +151,14 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
         plans=tuple(plans),
         files=tuple(str(p) for p in paths),
     )
+
+
+def _stamp_ns(stamp: Any, default: int) -> int:
+    if isinstance(stamp, dict):
+        sec, nsec = stamp.get("sec"), stamp.get("nsec")
+        if isinstance(sec, int) and isinstance(nsec, int):
+            return sec * 1_000_000_000 + nsec
+    return default
 
 
 def _plan_attachments(attachments: Iterable[Any]) -> list[str]:
