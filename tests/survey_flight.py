@@ -43,7 +43,7 @@ class Reach:
 def meander_reach(length_m: float = 600.0, width_m: float = 60.0, amp_m: float = 40.0) -> Reach:
     """A meandering reach with a parabolic channel, deeper on the outside of bends, and dunes."""
     wave = 400.0
-    s = np.linspace(-30.0, length_m + 30.0, 400)
+    s = np.linspace(-30.0, length_m + 30.0, max(400, int(length_m)))
     cl = LineString(np.column_stack([s, amp_m * np.sin(2 * np.pi * s / wave)]))
     water = cl.buffer(width_m / 2, cap_style="flat").intersection(
         shapely.box(0.0, -amp_m - width_m, length_m, amp_m + width_m)

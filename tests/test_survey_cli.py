@@ -54,7 +54,7 @@ def test_fill_writes_a_plan_of_the_silent_line(run: tuple[Path, Path], capsys: p
     assert [ln["source_line"] for ln in res["lines"]] == [1]
     gaps = read_plan(out)
     assert len(gaps.lines) == 1
-    assert gaps.doc["riverine"]["parameters"]["fill"]["source_lines"] == [1]
+    assert gaps.plan.parameters["fill"]["source_lines"] == [1]
 
 
 def test_bad_inputs_exit_2_naming_the_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

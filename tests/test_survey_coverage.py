@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 from pathlib import Path
 
 import numpy as np
@@ -11,10 +12,11 @@ import shapely
 import survey_flight as sf
 from shapely.geometry import LineString, Point
 
+from missions import planfile
 from missions.survey.coverage import CoverageReport, assess_coverage
 from missions.survey.fill import WaterRouter, _order, plan_fill, route_metrics
 from missions.survey.logs import read_logs
-from missions.survey.planout import fill_plan_doc, plan_json_bytes
+from missions.survey.planout import fill_plan
 from missions.survey.plans import SurveyPlan, parse_plan
 
 SILENT = 2
@@ -72,12 +74,11 @@ def test_fill_plans_exactly_the_silent_line_and_reflying_it_closes_the_gap(
     plan, flight, d = flown
     run = sf.write_mcap(d / "gap.mcap", reach, plan, flight, silent_lines=[SILENT])
     rep, splan = _report(run)
-    assert splan.start_lonlat is not None
     start = rep.frame.to_xy(*splan.start_lonlat)
     route = plan_fill(rep, splan, start_xy=(float(start[0]), float(start[1])))
-    doc = fill_plan_doc(splan, route, rep.frame, route_metrics(route, rep.water_xy, 10.0),
-                        source_logs=[str(run)], end_behaviour="far_end")
-    gaps = parse_plan(plan_json_bytes(doc).decode(), "gaps.plan")
+    written = fill_plan(splan, route, rep.frame, route_metrics(route, rep.water_xy, 10.0), source_logs=[str(run)])
+    doc = json.loads(planfile.dumps(written))
+    gaps = parse_plan(json.dumps(doc), "gaps.plan")
     # Exactly one line, on the silent line, covering it end to end.
     assert [s.source_line for s in route.stretches] == [SILENT]
     assert len(gaps.lines) == 1

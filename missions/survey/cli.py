@@ -8,9 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -78,25 +76,13 @@ def _usage(parser: argparse.ArgumentParser) -> int:
 
 
 def _write_all(outputs: list[tuple[Path, bytes]]) -> None:
-    """Write every output through a temp file and rename, so none is left half-written."""
-    staged: list[tuple[str, Path]] = []
-    try:
-        for target, data in outputs:
-            if not target.parent.is_dir():
-                raise SurveyInputError(f"{target}: directory {target.parent} does not exist")
-            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-            staged.append((tmp, target))
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(data)
-                fh.flush()
-                os.fsync(fh.fileno())
-        for tmp, target in staged:
-            os.replace(tmp, target)
-        staged = []
-    finally:
-        for tmp, _ in staged:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+    """All outputs or none (temp file, fsync, rename): ``missions.fileio``."""
+    from missions.fileio import write_all
+
+    for target, _ in outputs:
+        if not target.parent.is_dir():
+            raise SurveyInputError(f"{target}: directory {target.parent} does not exist")
+    write_all(outputs)
 
 
 def _load(args: argparse.Namespace) -> tuple[SurveyLog, SurveyPlan | None]:
@@ -220,30 +206,26 @@ def _fill(args: argparse.Namespace) -> int:
     import numpy as np
     from shapely.geometry import Point
 
+    from missions import planfile
     from missions.survey import render
     from missions.survey.coverage import assess_coverage
     from missions.survey.fill import plan_fill, route_metrics
-    from missions.survey.planout import fill_plan_doc, plan_json_bytes
+    from missions.survey.planout import fill_plan
 
     log, plan = _load(args)
     assert plan is not None  # --plan is required
     rep = assess_coverage(log, plan, footprint_m=args.footprint)
     if args.start:
         start = _parse_lonlat(args.start)
-    elif plan.start_lonlat is not None:
-        start = plan.start_lonlat
     else:
-        start = (float(plan.lon[0]), float(plan.lat[0]))
+        start = plan.start_lonlat
     sx, sy = rep.frame.to_xy(*start)
     if not rep.water_xy.buffer(rep.footprint_m).contains(Point(float(sx), float(sy))):
         raise SurveyInputError(f"--start: {start[0]},{start[1]} is not on the plan's water ({plan.source})")
     route = plan_fill(rep, plan, start_xy=(float(sx), float(sy)), return_to_start=args.return_to_start)
     metrics = route_metrics(route, rep.water_xy, rep.footprint_m)
-    doc = fill_plan_doc(
-        plan, route, rep.frame, metrics, source_logs=[str(p) for p in args.logs],
-        end_behaviour="return" if args.return_to_start else "far_end",
-    )
-    outputs = [(Path(args.output), plan_json_bytes(doc))]
+    gap_plan = fill_plan(plan, route, rep.frame, metrics, source_logs=[str(p) for p in args.logs])
+    outputs = [(Path(args.output), planfile.dumps(gap_plan))]
     if args.png:
         outputs.append((Path(args.png), render.coverage_png(rep, Path(args.logs[0]).stem, route=route)))
     _write_all(outputs)

@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+from missions.errors import MissionsError
 
-class SurveyError(Exception):
-    """Root of the post-survey errors: a failure at run time (exit code 1)."""
+
+class SurveyError(MissionsError):
+    """Root of the post-survey errors: a failure at run time (exit code 1).
+
+    Plan files are read by ``missions.planfile``, whose ``PlanFileError`` (exit
+    code 2) passes through unchanged.
+    """
 
     exit_code = 1
 

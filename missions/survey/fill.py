@@ -230,8 +230,7 @@ def plan_fill(
             f"(within {report.footprint_m / 2:g} m of valid data)"
         )
     if margin_m is None:
-        margin_param = plan.doc.get("riverine", {}).get("parameters", {}).get("margin_m")
-        margin_m = float(margin_param) if isinstance(margin_param, int | float) else report.footprint_m / 2
+        margin_m = plan.margin_m if plan.margin_m is not None else report.footprint_m / 2
     router = WaterRouter(report.water_xy, margin_m)
     pts = [np.asarray(start_xy, float)]
     for s in stretches:
