@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import shapely
+import shapely.geometry
 from mcap.writer import Writer
 from shapely.geometry import LineString, Polygon
 
@@ -59,6 +60,40 @@ def meander_reach(length_m: float = 600.0, width_m: float = 60.0, amp_m: float =
         return out
 
     return Reach(LocalProjection(-80.95, 33.80), water, cl, truth)
+
+
+def sim_reach(
+    directory: Path, *, seed: int = 0, length_m: float = 600.0, width_m: float = 60.0, amp_m: float = 40.0
+) -> Reach:
+    """The meander's water, with the simulator's seeded bathymetry as the truth.
+
+    The water polygon is written as a GeoJSON map and loaded by
+    ``onboard.sim.bathymetry.Bathymetry.from_map``, exactly as ``riverine sim``
+    does, so the depth the tests compare with is the simulator's river bed.
+    """
+    from onboard.sim.bathymetry import Bathymetry
+
+    base = meander_reach(length_m=length_m, width_m=width_m, amp_m=amp_m)
+    water = base.water_wgs84
+    x0, y0 = base.centreline_local.interpolate(30.0).coords[0]
+    x1, y1 = base.centreline_local.interpolate(base.centreline_local.length - 30.0).coords[0]
+    (slon, elon), (slat, elat) = base.proj.to_wgs84(np.array([x0, x1]), np.array([y0, y1]))
+    doc = {
+        "type": "Feature",
+        "properties": {"name": "meander fixture", "start_lonlat": [float(slon), float(slat)],
+                       "end_lonlat": [float(elon), float(elat)]},
+        "geometry": shapely.geometry.mapping(water),
+    }
+    path = directory / f"meander_{seed}.geojson"
+    path.write_text(json.dumps(doc))
+    bathy = Bathymetry.from_map(path, seed=seed)
+
+    def truth(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        lon, lat = base.proj.to_wgs84(x, y)
+        out: np.ndarray = bathy.depth_lonlat(lon, lat)
+        return out
+
+    return Reach(base.proj, base.water_local, base.centreline_local, truth)
 
 
 @dataclass

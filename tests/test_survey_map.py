@@ -20,11 +20,12 @@ from missions.survey.plans import parse_plan
 
 @pytest.fixture(scope="module")
 def survey(tmp_path_factory: pytest.TempPathFactory) -> tuple[sf.Reach, Path]:
-    reach = sf.meander_reach()
+    d = tmp_path_factory.mktemp("map")
+    # The truth is the simulator's seeded river bed (onboard.sim.bathymetry).
+    reach = sf.sim_reach(d, seed=1)
     plan = sf.lines_plan(reach, spacing_m=10.0)
     flight = sf.fly(reach, plan, depth_noise_m=0.05, position_noise_m=0.1, seed=7)
-    path = tmp_path_factory.mktemp("map") / "full.mcap"
-    return reach, sf.write_mcap(path, reach, plan, flight)
+    return reach, sf.write_mcap(d / "full.mcap", reach, plan, flight)
 
 
 @pytest.fixture(scope="module")
@@ -45,15 +46,20 @@ def test_depth_rmse_and_uncertainty_calibration_against_truth(
     depth_map: tuple[DepthMap, np.ndarray, np.ndarray],
 ) -> None:
     dm, truth, covered = depth_map
+    covered &= np.isfinite(truth)
     est = covered & np.isfinite(dm.grid.depth_m)
     assert est.sum() > 0.95 * covered.sum(), "covered water left unestimated"
     err = dm.grid.depth_m[est] - truth[est]
     rmse = float(np.sqrt(np.mean(err**2)))
-    # 10 m line spacing over a bed that drops 3.5 m across 30 m: measured 0.17 m.
-    assert rmse < 0.25, f"RMSE {rmse:.3f} m over the covered water"
+    # 10 m line spacing over a 5 m deep channel with a scour hole and a bar:
+    # measured 0.076-0.091 m over seeds 0-3 (docs/survey.md).
+    assert rmse < 0.15, f"RMSE {rmse:.3f} m over the covered water"
     within = float(np.mean(np.abs(err) <= 2.0 * dm.grid.sigma_m[est]))
-    # ±2σ should hold ~95 % of the truth; measured 97.8 %.
-    assert 0.90 <= within <= 0.995, f"{within:.3f} of true depths within ±2σ"
+    # ±2σ should hold ~95 % of the truth; measured 98.9-99.7 % (conservative near
+    # the lines, where the isotropic model overstates the roughness along them).
+    assert 0.90 <= within <= 0.999, f"{within:.3f} of true depths within ±2σ"
+    # And not uselessly wide: the typical 2σ is well under the depth range.
+    assert 2.0 * float(np.median(dm.grid.sigma_m[est])) < 0.1 * float(np.ptp(truth[est]))
     # Sharper where there is data: on the lines sigma is a fraction of between them.
     assert np.nanpercentile(dm.grid.sigma_m[est], 10) < 0.5 * np.nanpercentile(dm.grid.sigma_m[est], 90)
 

@@ -37,6 +37,8 @@ _SQRT3 = float(np.sqrt(3.0))
 # 10 m line spacing (docs/survey.md): 1 m bins left 32 neighbours crowded along the
 # nearest line (RMSE 0.21 m), 2 m bins reach across lines (0.14 m) in less time.
 DEFAULT_BIN_M = 2.0
+# Cross-validation leaves out whole stretches of track this long (see calibrate_sigma).
+PASS_M = 150.0
 
 
 def matern32(h_over_range: FloatArray) -> FloatArray:
@@ -204,21 +206,26 @@ class Bins:
     y: FloatArray
     z: FloatArray
     count: FloatArray
+    pass_id: IntArray  # stretch of track (PASS_M long) the bin's first sounding is on
 
 
 def bin_soundings(x: FloatArray, y: FloatArray, z: FloatArray, bin_m: float) -> Bins:
+    """Average soundings (in acquisition order) per ``bin_m`` cell."""
     if bin_m <= 0:
         raise SurveyInputError(f"bin size must be positive, got {bin_m} m")
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    passes = (along // PASS_M).astype(np.int64)
     ix = np.floor((x - x.min()) / bin_m).astype(np.int64)
     iy = np.floor((y - y.min()) / bin_m).astype(np.int64)
     key = ix * (int(iy.max()) + 1) + iy
-    _, inv, count = np.unique(key, return_inverse=True, return_counts=True)
+    _, first, inv, count = np.unique(key, return_index=True, return_inverse=True, return_counts=True)
     c = count.astype(float)
     return Bins(
         x=np.bincount(inv, weights=x) / c,
         y=np.bincount(inv, weights=y) / c,
         z=np.bincount(inv, weights=z) / c,
         count=c,
+        pass_id=passes[first],
     )
 
 
@@ -230,6 +237,7 @@ def krige(
     *,
     k: int = 32,
     linear_drift: bool = False,
+    exclude_pass: IntArray | None = None,
     chunk: int = 2048,
     progress: Callable[[int, int], None] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -237,7 +245,9 @@ def krige(
 
     With ``linear_drift`` the local mean is a plane instead of a constant
     (universal kriging): better where the bed slopes steadily, such as towards a
-    bank beyond the outermost line.
+    bank beyond the outermost line. ``exclude_pass`` (one per query) ignores the
+    bins of that stretch of track: cross-validation predicts a bin from the
+    *other* lines, as the map does between lines.
 
     Returns ``(depth_m, sigma_m, nearest_m)``: the estimate, its standard deviation
     (of the bed, not of a sounding) and the distance to the nearest bin.
@@ -259,7 +269,10 @@ def krige(
     for start in range(0, m, chunk):
         stop = min(start + chunk, m)
         q = np.column_stack([xq[start:stop], yq[start:stop]])
-        dist, nb = _quadrant_neighbours(tree, bins, q, k, min(n, 4 * k))
+        excl = None if exclude_pass is None else exclude_pass[start:stop]
+        # A left-out stretch holds PASS_M / bin bins: search past them.
+        k_search = min(n, 4 * k + (int(PASS_M) if excl is not None else 0))
+        dist, nb = _quadrant_neighbours(tree, bins, q, k, k_search, excl)
         b = stop - start
         px, py = bins.x[nb], bins.y[nb]
         dij = np.hypot(px[:, :, None] - px[:, None, :], py[:, :, None] - py[:, None, :])
@@ -294,7 +307,12 @@ def krige(
 
 
 def _quadrant_neighbours(
-    tree: object, bins: Bins, q: FloatArray, k: int, k_search: int
+    tree: object,
+    bins: Bins,
+    q: FloatArray,
+    k: int,
+    k_search: int,
+    exclude_pass: IntArray | None = None,
 ) -> tuple[FloatArray, IntArray]:
     """The ``k`` nearest bins with at most ``k/4`` from each quadrant around the node.
 
@@ -306,20 +324,49 @@ def _quadrant_neighbours(
     dist, nb = tree.query(q, k=k_search)  # type: ignore[attr-defined]
     if k_search == 1:
         dist, nb = dist[:, None], nb[:, None]
-    if k_search == k:
-        return np.asarray(dist, float), np.asarray(nb, np.int64)
+    dist = np.asarray(dist, float)
+    nb = np.asarray(nb, np.int64)
+    if k_search == k and exclude_pass is None:
+        return dist, nb
+    usable = np.ones(dist.shape, bool) if exclude_pass is None else bins.pass_id[nb] != exclude_pass[:, None]
     dx = bins.x[nb] - q[:, 0:1]
     dy = bins.y[nb] - q[:, 1:2]
     quad = (dx >= 0).astype(np.int64) + 2 * (dy >= 0).astype(np.int64)
-    onehot = quad[:, :, None] == np.arange(4)[None, None, :]
+    onehot = (quad[:, :, None] == np.arange(4)[None, None, :]) & usable[:, :, None]
     rank = np.take_along_axis(np.cumsum(onehot, axis=1), quad[:, :, None], axis=2)[:, :, 0]
-    take = rank <= max(k // 4, 1)
-    # Candidates are in distance order: stable-sort the taken ones first, keep k.
-    order = np.argsort(~take, axis=1, kind="stable")[:, :k]
-    return (
-        np.take_along_axis(np.asarray(dist, float), order, axis=1),
-        np.take_along_axis(np.asarray(nb, np.int64), order, axis=1),
-    )
+    take = usable & (rank <= max(k // 4, 1))
+    # Candidates are in distance order: quadrant picks first, then the other usable
+    # ones, excluded ones last (stable sort keeps distance order within each).
+    tier = np.where(take, 0, np.where(usable, 1, 2))
+    order = np.argsort(tier, axis=1, kind="stable")[:, :k]
+    return np.take_along_axis(dist, order, axis=1), np.take_along_axis(nb, order, axis=1)
+
+
+def calibrate_sigma(
+    bins: Bins,
+    vario: Variogram,
+    *,
+    k: int,
+    n_test: int = 400,
+    seed: int = 0,
+) -> float:
+    """Scale for the kriging sigma that makes ±1.96 sigma hold 95 % in cross-validation.
+
+    Leave-one-line-out: a random sample of bins is predicted with the whole
+    stretch of track it lies on (``PASS_M``) left out, so from the neighbouring
+    lines, as the map is between lines. The variogram is isotropic while a river
+    bed is smooth along the channel and steep across it, so the model's sigma
+    alone is off by a factor; this puts it back on the errors actually made.
+    """
+    n_pass = len(np.unique(bins.pass_id))
+    if len(bins.z) < 4 * k or n_pass < 3:
+        return 1.0
+    rng = np.random.default_rng(seed)
+    test = rng.choice(len(bins.z), size=min(n_test, len(bins.z) // 4), replace=False)
+    d, s, _ = krige(bins, bins.x[test], bins.y[test], vario, k=k, exclude_pass=bins.pass_id[test])
+    total = np.sqrt(s**2 + vario.nugget_m2 / bins.count[test])
+    z = np.abs(bins.z[test] - d) / np.maximum(total, 1e-9)
+    return float(np.clip(np.quantile(z, 0.95) / 1.96, 0.25, 4.0))
 
 
 @dataclass(frozen=True, slots=True)
@@ -360,6 +407,7 @@ class DepthGrid:
     variogram: Variogram
     n_soundings: int
     n_bins: int
+    sigma_scale: float = 1.0  # cross-validated factor already applied to sigma_m
 
 
 def grid_depth(
@@ -372,12 +420,14 @@ def grid_depth(
     bin_m: float | None = None,
     k: int = 32,
     max_distance_m: float = 20.0,
+    calibrate: bool = True,
     seed: int = 0,
 ) -> DepthGrid:
     """Grid soundings (local metres, acquisition order) onto ``spec`` where ``mask`` is set.
 
     Nodes farther than ``max_distance_m`` from any sounding are left NaN: beyond
-    the data the map would only show the prior.
+    the data the map would only show the prior. With ``calibrate`` the sigma is
+    scaled by :func:`calibrate_sigma`.
     """
     x, y, z = (np.asarray(v, float) for v in (x, y, z))
     if len(z) < 10:
@@ -392,13 +442,16 @@ def grid_depth(
     sel = np.flatnonzero(mask.ravel())
     depth = np.full(spec.nx * spec.ny, np.nan)
     sigma = np.full(spec.nx * spec.ny, np.nan)
+    scale = 1.0
     if len(sel):
         d, s, near = krige(bins, gx.ravel()[sel], gy.ravel()[sel], vario, k=k)
         far = near > max_distance_m
+        if calibrate:
+            scale = calibrate_sigma(bins, vario, k=k, seed=seed)
         d[far] = np.nan
         s[far] = np.nan
         depth[sel] = d
-        sigma[sel] = s
+        sigma[sel] = s * scale
     return DepthGrid(
         spec=spec,
         depth_m=depth.reshape(spec.ny, spec.nx),
@@ -406,4 +459,5 @@ def grid_depth(
         variogram=vario,
         n_soundings=len(z),
         n_bins=len(bins.z),
+        sigma_scale=scale,
     )
