@@ -1,6 +1,7 @@
 """Benchmark `riverine survey`: time and peak memory at 10k, 100k and 1M soundings.
 
-Each size runs in a fresh subprocess (so peak RSS is that size's alone): a
+Wall and CPU time are both printed: the machine is shared, and CPU time (all
+threads of the process) is the steadier figure. Each size runs in a fresh subprocess (so peak RSS is that size's alone): a
 meandering reach 120 m wide with passes every 10 m, long enough for the boat at
 2 m/s and 10 Hz to log N soundings; the log is written as MCAP by the contract
 (up to --mcap-max soundings; above that the arrays go straight to the gridder),
@@ -47,13 +48,15 @@ def one(n: int, mcap_max: int) -> dict[str, float | int | str]:
         with tempfile.TemporaryDirectory() as d:
             path = sf.write_mcap(Path(d) / "run.mcap", reach, plan, flight)
             out["mcap_mb"] = round(path.stat().st_size / 1e6, 1)
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             log = read_logs([path])
             out["read_s"] = round(time.perf_counter() - t, 2)
+            out["read_cpu_s"] = round(time.process_time() - c, 2)
         splan = parse_plan(log.plans[0], "attached")
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         dm = build_depth_map(log, splan, resolution_m=2.0)
         out["grid_s"] = round(time.perf_counter() - t, 2)
+        out["grid_cpu_s"] = round(time.process_time() - c, 2)
         out["nodes"] = int(np.isfinite(dm.grid.depth_m).sum())
         t = time.perf_counter()
         assess_coverage(log, splan)
@@ -64,9 +67,10 @@ def one(n: int, mcap_max: int) -> dict[str, float | int | str]:
         spec = GridSpec.covering(*reach.water_local.bounds, 2.0)
         gx, gy = spec.centres()
         mask = shapely.contains_xy(reach.water_local, gx, gy)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         g = grid_depth(x, y, z, spec, mask)
         out["grid_s"] = round(time.perf_counter() - t, 2)
+        out["grid_cpu_s"] = round(time.process_time() - c, 2)
         out["nodes"] = int(np.isfinite(g.depth_m).sum())
     out["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 0)
     return out
@@ -92,7 +96,8 @@ def main() -> int:
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
-    cols = ["soundings", "reach_m", "nodes", "mcap_mb", "read_s", "grid_s", "coverage_s", "peak_rss_mb"]
+    cols = ["soundings", "reach_m", "nodes", "mcap_mb", "read_s", "read_cpu_s", "grid_s", "grid_cpu_s",
+            "coverage_s", "peak_rss_mb"]
     print(" ".join(f"{c:>12}" for c in cols))
     for r in rows:
         print(" ".join(f"{r.get(c, '-')!s:>12}" for c in cols))
