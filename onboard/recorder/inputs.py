@@ -1,0 +1,133 @@
+"""What the recorder accepts: small frozen records, one per thing the daemon sees.
+
+Every record carries the Pi's receipt times: ``t_mono_ns`` from
+``time.monotonic_ns()`` (for ordering, rates and synchronisation) and ``t_utc_ns``
+from ``time.time_ns()`` (the system clock at receipt, which may jump; the recorder
+decides which UTC goes into the log). The depth and side-scan records are the
+drivers' own (``drivers.depth.DepthReading``, ``drivers.sidescan.SidescanStatus``,
+see docs/drivers.md): the recorder accepts them as the drivers publish them. The
+daemon adapts the vehicle link's and the executor's outputs to the others.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+from drivers.depth import DepthReading
+from drivers.sidescan import SidescanStatus
+
+__all__ = [
+    "DepthReading", "GpsTime", "LogLine", "MissionEvent", "MISSION_EVENT_KINDS", "PositionFix",
+    "SidescanStatus", "VehicleState", "now_ns",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class PositionFix:
+    """One GLOBAL_POSITION_INT from the autopilot (the EKF's position)."""
+
+    t_mono_ns: int
+    t_utc_ns: int
+    latitude_deg: float
+    longitude_deg: float
+    altitude_m: float  # above mean sea level
+    #: The autopilot's ``time_boot_ms`` of the message; lets the recorder time the
+    #: fix by the autopilot's clock instead of the (jittery) receipt time.
+    time_boot_ms: int | None = None
+    relative_altitude_m: float | None = None
+    velocity_north_mps: float | None = None
+    velocity_east_mps: float | None = None
+    heading_deg: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class GpsTime:
+    """One SYSTEM_TIME from the autopilot: its GPS-derived UTC at its boot time."""
+
+    t_mono_ns: int
+    t_utc_ns: int
+    time_unix_usec: int  # 0 when the autopilot has no GPS time yet
+    time_boot_ms: int
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleState:
+    """The autopilot's state as the vehicle link last saw it."""
+
+    t_mono_ns: int
+    t_utc_ns: int
+    mode: str
+    armed: bool
+    battery_voltage_v: float | None = None
+    battery_remaining_pct: float | None = None
+    fix_type: int | None = None  # GPS_FIX_TYPE: 0 none ... 3 3D, 4 DGPS, 5/6 RTK
+    satellites: int | None = None
+    hdop: float | None = None
+    link_ok: bool = True
+
+    def same_as(self, other: VehicleState | None) -> bool:
+        """Equal but for the receipt times (and small battery noise)."""
+        if other is None:
+            return False
+        return (
+            self.mode == other.mode
+            and self.armed == other.armed
+            and self.fix_type == other.fix_type
+            and self.satellites == other.satellites
+            and self.link_ok == other.link_ok
+        )
+
+
+MissionEventKind = Literal[
+    "load", "start", "item_reached", "pause", "resume", "abort", "complete",
+    "override", "link_lost", "link_regained", "sensor_lost", "sensor_regained",
+    "disk_full", "clock", "recorder", "other",
+]
+MISSION_EVENT_KINDS: tuple[str, ...] = MissionEventKind.__args__  # type: ignore[attr-defined]
+
+
+@dataclass(frozen=True, slots=True)
+class MissionEvent:
+    """Something that happened to the mission, the links or the recorder."""
+
+    t_mono_ns: int
+    t_utc_ns: int
+    kind: MissionEventKind
+    detail: str = ""
+    item: int | None = None  # the mission item (index into the plan's items), if any
+
+
+@dataclass(frozen=True, slots=True)
+class LogLine:
+    """One of the daemon's log lines (goes to ``/log`` as ``foxglove.Log``)."""
+
+    t_mono_ns: int
+    t_utc_ns: int
+    level: int  # Python logging level (10 DEBUG ... 50 CRITICAL)
+    message: str
+    name: str = ""
+    file: str = ""
+    line: int = 0
+
+    @classmethod
+    def from_record(
+        cls, record: logging.LogRecord, t_mono_ns: int | None = None, t_utc_ns: int | None = None
+    ) -> LogLine:
+        """A log line from a ``logging`` record, received now (or at the times given)."""
+        return cls(
+            t_mono_ns=time.monotonic_ns() if t_mono_ns is None else t_mono_ns,
+            t_utc_ns=time.time_ns() if t_utc_ns is None else t_utc_ns,
+            level=record.levelno,
+            message=record.getMessage(),
+            name=record.name,
+            file=record.pathname,
+            line=record.lineno or 0,
+        )
+
+
+def now_ns() -> tuple[int, int]:
+    """(monotonic, UTC) receipt times, now."""
+    return time.monotonic_ns(), time.time_ns()
