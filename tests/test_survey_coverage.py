@@ -159,3 +159,24 @@ def test_transits_stay_on_the_water_round_a_bend(reach: sf.Reach) -> None:
     assert water.buffer(1e-6).contains(LineString(path))
     assert dist[0, 1] == pytest.approx(LineString(path).length)
     assert Point(path[0]).distance(Point(a)) < 1e-9
+
+
+def test_an_aborted_run_leaves_the_unflown_lines_to_fill(
+    reach: sf.Reach, flown: tuple[sf.Plan, sf.Flight, Path]
+) -> None:
+    plan, flight, d = flown
+    # The run stops for good at the end of line 2: lines 3 and 4 were never flown.
+    stop = int(np.flatnonzero(flight.line == 2)[-1])
+    cut = sf.Flight(
+        flight.t_ns[:stop], flight.x[:stop], flight.y[:stop], flight.depth_m[:stop], flight.valid[:stop],
+        flight.line[:stop], flight.fix_t_ns[flight.fix_t_ns <= flight.t_ns[stop]],
+        flight.fix_x[flight.fix_t_ns <= flight.t_ns[stop]], flight.fix_y[flight.fix_t_ns <= flight.t_ns[stop]],
+    )
+    rep, splan = _report(sf.write_mcap(d / "aborted.mcap", reach, plan, cut))
+    status = {ln.id: ln.status for ln in rep.lines}
+    assert status == {0: "sounded", 1: "sounded", 2: "sounded", 3: "not_flown", 4: "not_flown"}
+    # From where the boat stopped, line 3 first (it is next to the boat), then line 4.
+    bx, by = rep.frame.to_xy(*reach.proj.to_wgs84(cut.x[-1], cut.y[-1]))
+    route = plan_fill(rep, splan, start_xy=(float(bx), float(by)))
+    assert [s.source_line for s in route.stretches] == [3, 4]
+    assert route.transit_m < 40.0
