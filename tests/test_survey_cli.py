@@ -72,3 +72,21 @@ def test_start_off_the_water_is_bad_input(run: tuple[Path, Path], capsys: pytest
     out = log.parent / "never.plan"
     assert main(["survey", "fill", str(log), "--plan", str(plan), "-o", str(out), "--start", "0,0"]) == 2
     assert "--start" in capsys.readouterr().err and not out.exists()
+
+
+def test_fill_after_a_complete_run_writes_nothing_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    reach = sf.meander_reach(length_m=200.0)
+    plan = sf.lines_plan(reach)
+    (tmp_path / "r.plan").write_text(json.dumps(plan.doc))
+    log = sf.write_mcap(tmp_path / "all.mcap", reach, plan, sf.fly(reach, plan))
+    out = tmp_path / "gaps.plan"
+    assert main(["survey", "fill", str(log), "--plan", str(tmp_path / "r.plan"), "-o", str(out)]) == 0
+    assert "nothing to fill" in capsys.readouterr().out and not out.exists()
+    # Without a plan (none given, none attached) coverage needs a footprint.
+    bare = tmp_path / "bare.mcap"
+    flight = sf.fly(reach, plan)
+    sf.write_mcap(bare, reach, plan, flight)
+    assert main(["survey", "coverage", str(bare), "--footprint", "0"]) == 2
+    assert "--footprint" in capsys.readouterr().err

@@ -209,7 +209,7 @@ def _fill(args: argparse.Namespace) -> int:
     from missions import planfile
     from missions.survey import render
     from missions.survey.coverage import assess_coverage
-    from missions.survey.fill import plan_fill, route_metrics
+    from missions.survey.fill import NothingToFill, plan_fill, route_metrics
     from missions.survey.planout import fill_plan
 
     log, plan = _load(args)
@@ -222,7 +222,12 @@ def _fill(args: argparse.Namespace) -> int:
     sx, sy = rep.frame.to_xy(*start)
     if not rep.water_xy.buffer(rep.footprint_m).contains(Point(float(sx), float(sy))):
         raise SurveyInputError(f"--start: {start[0]},{start[1]} is not on the plan's water ({plan.source})")
-    route = plan_fill(rep, plan, start_xy=(float(sx), float(sy)), return_to_start=args.return_to_start)
+    try:
+        route = plan_fill(rep, plan, start_xy=(float(sx), float(sy)), return_to_start=args.return_to_start)
+    except NothingToFill as done:
+        # Good news, not a failure: say so, and write no (empty, invalid) plan.
+        _emit(args, {"plan": None, "source_plan": plan.source, "lines": [], "message": str(done)}, [str(done)])
+        return 0
     metrics = route_metrics(route, rep.water_xy, rep.footprint_m)
     gap_plan = fill_plan(plan, route, rep.frame, metrics, source_logs=[str(p) for p in args.logs])
     outputs = [(Path(args.output), planfile.dumps(gap_plan))]

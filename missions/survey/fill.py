@@ -23,7 +23,7 @@ from shapely.geometry.base import BaseGeometry
 from shapely.ops import substring
 
 from missions.survey.coverage import CoverageReport, _polygons
-from missions.survey.errors import SurveyInputError
+from missions.survey.errors import SurveyError, SurveyInputError
 from missions.survey.plans import SurveyPlan
 
 FloatArray = npt.NDArray[np.float64]
@@ -87,6 +87,10 @@ def missed_stretches(report: CoverageReport, *, min_length_m: float | None = Non
             piece = substring(line, a2, b2)
             out.append(Stretch(ln.id, np.asarray(piece.coords, float)))
     return out
+
+
+class NothingToFill(SurveyError):
+    """Every survey line was sounded: there is no gap plan to write (not an error for the CLI)."""
 
 
 class WaterRouter:
@@ -225,7 +229,7 @@ def plan_fill(
 ) -> FillRoute:
     stretches = missed_stretches(report, min_length_m=min_length_m)
     if not stretches:
-        raise SurveyInputError(
+        raise NothingToFill(
             f"{plan.source}: nothing to fill: every survey line was sounded "
             f"(within {report.footprint_m / 2:g} m of valid data)"
         )
