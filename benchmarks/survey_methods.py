@@ -93,7 +93,7 @@ def run(method: str, name: str) -> dict[str, object]:
     elif method == "gstools":
         import gstools as gs
 
-        model = gs.Matern(dim=2, var=vario.sill_m2, len_scale=vario.range_m, nu=1.5, nugget=0.0)
+        model = gs.Matern(dim=2, var=vario.sill_m2, len_scale=vario.range_m, nu=2.5, nugget=0.0)
         krig = gs.krige.Ordinary(model, cond_pos=[bins.x, bins.y], cond_val=bins.z,
                                  cond_err=vario.nugget_m2 / bins.count)
         d, var = krig([xq, yq], return_var=True)

@@ -146,7 +146,7 @@ def _map(args: argparse.Namespace) -> int:
         f"{g.n_soundings} valid soundings of {len(log.sounding_ok)} ({g.n_bins} bins) -> "
         f"{int(est.sum())} nodes at {g.spec.resolution_m:g} m, EPSG:{dm.frame.epsg}",
         f"variogram: nugget {v.nugget_m2 ** 0.5:.3f} m (sd), sill {v.sill_m2 ** 0.5:.2f} m (sd), "
-        f"range {v.range_m:.1f} m (Matern 3/2)",
+        f"range {v.range_m:.1f} m (Matern 5/2)",
         f"depth {result['depth_min_m']:.2f}..{result['depth_max_m']:.2f} m, median sigma "
         f"{result['sigma_median_m']:.3f} m" if est.any() else "no node estimated",
         f"wrote {out}, {xyz}, {png} (read {t_read:.1f} s, grid {t_grid:.1f} s)",

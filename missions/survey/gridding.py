@@ -9,7 +9,7 @@ memory: out of reach on a Pi. Measured alternatives are recorded in
    observation whose noise variance is ``nugget / n``. At 10 Hz and 2 m/s a 1 m
    bin holds ~5 soundings, so this shrinks the data five-fold without losing
    information the map can show at metre resolution.
-2. **Fit a variogram** (Matérn 3/2 covariance plus nugget) to the raw soundings: a
+2. **Fit a variogram** (Matérn 5/2 covariance plus nugget) to the raw soundings: a
    random subsample gives the long lags, consecutive soundings along the track
    give the short lags, where the nugget (sounder noise) lives.
 3. **Krige each grid node** from its ``k`` nearest bins (scipy's cKDTree), with an
@@ -31,7 +31,7 @@ from missions.survey.errors import NoSoundingsError, SurveyInputError
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-_SQRT3 = float(np.sqrt(3.0))
+_SQRT5 = float(np.sqrt(5.0))
 
 # 2 m bins hold ~10 pings at 2 m/s and 10 Hz. Measured on a synthetic reach with
 # 10 m line spacing (docs/survey.md): 1 m bins left 32 neighbours crowded along the
@@ -41,16 +41,20 @@ DEFAULT_BIN_M = 2.0
 PASS_M = 150.0
 
 
-def matern32(h_over_range: FloatArray) -> FloatArray:
-    """Matérn 3/2 correlation: once differentiable, a fair prior for a river bed."""
-    r = _SQRT3 * h_over_range
-    out: FloatArray = (1.0 + r) * np.exp(-r)
+def matern52(h_over_range: FloatArray) -> FloatArray:
+    """Matérn 5/2 correlation: twice differentiable, a smooth bed with room for bedforms.
+
+    Measured against Matérn 5/2 on the simulator's beds (docs/survey.md): lower
+    RMSE (0.071-0.085 m against 0.076-0.091 m) and a sigma closer to calibrated.
+    """
+    r = _SQRT5 * h_over_range
+    out: FloatArray = (1.0 + r + r * r / 3.0) * np.exp(-r)
     return out
 
 
 @dataclass(frozen=True, slots=True)
 class Variogram:
-    """Nugget (sounder noise variance) plus a Matérn 3/2 structure.
+    """Nugget (sounder noise variance) plus a Matérn 5/2 structure.
 
     ``gamma(h) = nugget + sill * (1 - rho(h / range))``; depths in metres, so the
     variances are in m^2.
@@ -62,7 +66,7 @@ class Variogram:
 
     def covariance(self, h_m: FloatArray) -> FloatArray:
         """Covariance of the latent depth at lag ``h_m`` (excludes the nugget)."""
-        out: FloatArray = self.sill_m2 * matern32(np.asarray(h_m, float) / self.range_m)
+        out: FloatArray = self.sill_m2 * matern52(np.asarray(h_m, float) / self.range_m)
         return out
 
     def gamma(self, h_m: FloatArray) -> FloatArray:
@@ -72,7 +76,7 @@ class Variogram:
 
     def to_dict(self) -> dict[str, float | str]:
         return {
-            "model": "matern32+nugget",
+            "model": "matern52+nugget",
             "nugget_m2": self.nugget_m2,
             "sill_m2": self.sill_m2,
             "range_m": self.range_m,
@@ -163,7 +167,7 @@ def fit_variogram(
     w = np.sqrt(pairs / np.maximum(lag, 1e-3))
     best: tuple[float, Variogram] | None = None
     for range_m in np.geomspace(min_range_m, max_range_m, 60):
-        struct = 1.0 - matern32(lag / range_m)
+        struct = 1.0 - matern52(lag / range_m)
         if nugget is not None:
             sw = struct * w
             sill = max(float(sw @ ((gam - nugget) * w)) / float(sw @ sw), 0.0)
