@@ -52,12 +52,13 @@ def test_depth_rmse_and_uncertainty_calibration_against_truth(
     err = dm.grid.depth_m[est] - truth[est]
     rmse = float(np.sqrt(np.mean(err**2)))
     # 10 m line spacing over a 5 m deep channel with a scour hole and a bar:
-    # measured 0.076-0.091 m over seeds 0-3 (docs/survey.md).
+    # measured 0.087 m here, 0.071-0.085 m over bed seeds 0-3 (docs/survey.md).
     assert rmse < 0.15, f"RMSE {rmse:.3f} m over the covered water"
     within = float(np.mean(np.abs(err) <= 2.0 * dm.grid.sigma_m[est]))
-    # ±2σ should hold ~95 % of the truth; measured 98.9-99.7 % (conservative near
-    # the lines, where the isotropic model overstates the roughness along them).
-    assert 0.90 <= within <= 0.999, f"{within:.3f} of true depths within ±2σ"
+    # ±2σ should hold ~95 % of the truth; measured 97.9 % here, 98.2-99.3 % over
+    # seeds 0-3: a little conservative (the errors are heavier-tailed than Gaussian
+    # round the scour hole and the bar, and the model is isotropic).
+    assert 0.90 <= within <= 0.995, f"{within:.3f} of true depths within ±2σ"
     # And not uselessly wide: the typical 2σ is well under the depth range.
     assert 2.0 * float(np.median(dm.grid.sigma_m[est])) < 0.1 * float(np.ptp(truth[est]))
     # Sharper where there is data: on the lines sigma is a fraction of between them.
