@@ -118,7 +118,7 @@ class CoverageReport:
         }
 
 
-def _polygons(geom: BaseGeometry) -> list[Polygon]:
+def polygons(geom: BaseGeometry) -> list[Polygon]:
     if isinstance(geom, Polygon):
         return [] if geom.is_empty else [geom]
     return [g for g in getattr(geom, "geoms", []) if isinstance(g, Polygon) and not g.is_empty]
@@ -127,7 +127,7 @@ def _polygons(geom: BaseGeometry) -> list[Polygon]:
 def _fill_pinholes(geom: BaseGeometry, max_area_m2: float) -> BaseGeometry:
     """Drop holes smaller than ``max_area_m2``: a self-crossing track's artefacts, not gaps."""
     out = []
-    for poly in _polygons(geom):
+    for poly in polygons(geom):
         holes = [h for h in poly.interiors if Polygon(h).area >= max_area_m2]
         out.append(Polygon(poly.exterior, holes))
     return MultiPolygon(out) if len(out) != 1 else out[0]
@@ -200,7 +200,7 @@ def assess_coverage(
             lines.append(LineCoverage(pl.id, length, flown, sounded, status, geom, missing))
     min_area = min_gap_area_m2 if min_gap_area_m2 is not None else footprint_m**2
     gaps = []
-    for poly in sorted(_polygons(gaps_geom), key=lambda p: -p.area):
+    for poly in sorted(polygons(gaps_geom), key=lambda p: -p.area):
         if poly.area < min_area:
             continue
         c = poly.centroid

@@ -22,7 +22,7 @@ from shapely.geometry import LineString, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import substring
 
-from missions.survey.coverage import CoverageReport, _polygons
+from missions.survey.coverage import CoverageReport, polygons
 from missions.survey.errors import SurveyError, SurveyInputError
 from missions.survey.plans import SurveyPlan
 
@@ -97,7 +97,7 @@ class WaterRouter:
     """Shortest paths inside a polygon: a visibility graph over its (simplified) vertices."""
 
     def __init__(self, water: BaseGeometry, margin_m: float) -> None:
-        polys = _polygons(water)
+        polys = polygons(water)
         if not polys:
             raise SurveyInputError("the plan's water polygon is empty")
         inner = water.buffer(-margin_m) if margin_m > 0 else water
