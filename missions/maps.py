@@ -149,6 +149,19 @@ def load_map(
     return _finish(src, water, provenance, props, start, end, notes)
 
 
+def from_polygon(
+    water_wgs84: Polygon,
+    provenance: MapProvenance,
+    *,
+    start: LonLat | None = None,
+    end: LonLat | None = None,
+) -> RiverMap:
+    """A map from a WGS84 water polygon already in hand (a crop, a simulator's river)."""
+    if not water_wgs84.is_valid or water_wgs84.is_empty:
+        raise MapError(provenance.source, "geometry", "the polygon is empty or invalid")
+    return _finish(provenance.source, water_wgs84, provenance, {}, start, end, [])
+
+
 def _finish(
     src: str,
     water: Polygon,

@@ -19,6 +19,8 @@ from missions.geo import FloatArray
 from missions.planner.base import Cluster, PlanParams, Proposal, RunBuilder, middle_points
 from missions.planner.frame import INSET_M, ReachFrame, Station
 
+SLACK_PASSES = 0.02
+
 
 @dataclass(frozen=True)
 class FewestPasses:
@@ -26,7 +28,9 @@ class FewestPasses:
 
     Each free interval reaches min(margin, s/2) beyond its ends (the footprint's
     half-width past the margin line), so a strip of width W needs
-    ceil((W − 2·max(0, margin − s/2)) / s) passes.
+    ceil((W − 2·max(0, margin − s/2)) / s) passes. A width that overshoots a
+    whole number of passes by under SLACK_PASSES·s (2 cm per metre of spacing:
+    chord noise on bends) does not get an extra pass.
     """
 
     spacing_m: float
@@ -34,7 +38,7 @@ class FewestPasses:
 
     def passes(self, st: Station) -> int:
         reach = st.free_length_m + len(st.intervals) * 2.0 * (INSET_M + min(self.margin_m, self.spacing_m / 2.0))
-        return max(1, math.ceil(reach / self.spacing_m - 1e-6))
+        return max(1, math.ceil(reach / self.spacing_m - SLACK_PASSES))
 
 
 @dataclass(frozen=True)
@@ -60,6 +64,8 @@ class WidthClustering:
                 break
             left = runs[k - 1] if k > 0 else None
             right = runs[k + 1] if k + 1 < len(runs) else None
+            # The neighbour needing more passes absorbs it, with the larger count:
+            # coverage first, a few extra metres of passes second.
             nb = max((r for r in (left, right) if r is not None), key=lambda r: r[2])
             nb[2] = max(nb[2], runs[k][2])
             nb[0] = min(nb[0], runs[k][0])

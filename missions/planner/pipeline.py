@@ -16,6 +16,7 @@ from missions.geo import FloatArray
 from missions.maps import RiverMap
 from missions.planner.base import PATTERNS, Cluster, PatternStrategy, PlanParams
 from missions.planner.frame import ReachFrame
+from missions.planner.gapfill import GapFill
 from missions.planner.lcover import LCover
 from missions.planner.routing import Router
 from missions.planner.tcover import TCover
@@ -83,6 +84,8 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     allpts = allpts[keep]
     roles = [r for r, k in zip(roles, keep, strict=True) if k]
     lines = [ln for ln, k in zip(lines, keep, strict=True) if k]
+    if pattern in ("lcover", "tcover"):
+        allpts, roles, lines = GapFill(params.spacing_m, params.footprint).apply(frame, router, allpts, roles, lines)
     warnings = list(river.warnings) + frame.skipped
     if router.routed:
         log.info("%s: %d legs routed round land", src, router.routed)

@@ -54,9 +54,9 @@ class Router:
         x0, x1 = min(a[0], b[0]), max(a[0], b[0])
         y0, y1 = min(a[1], b[1]), max(a[1], b[1])
         full = self.free.bounds
-        for _ in range(8):
+        for attempt in range(8):
             win = box(x0 - pad, y0 - pad, x1 + pad, y1 + pad)
-            path = self._route_in(a, b, win)
+            path = self._route_in(a, b, win, MAX_NODES * (1, 3, 6, 6, 8, 8, 8, 8)[attempt])
             if path is not None:
                 self.routed += 1
                 return path
@@ -65,7 +65,7 @@ class Router:
             pad *= 2.0
         raise PlanningError(f"no path through the free water from local {a} to {b}")
 
-    def _route_in(self, a: XY, b: XY, win: Polygon) -> FloatArray | None:
+    def _route_in(self, a: XY, b: XY, win: Polygon, max_nodes: int) -> FloatArray | None:
         region = self.free.intersection(win)
         check = self.check.intersection(win)
         pa, pb = Point(a), Point(b)
@@ -86,11 +86,11 @@ class Router:
             cross = (xy[:, 0] - prev[:, 0]) * (nxt[:, 1] - xy[:, 1]) - (xy[:, 1] - prev[:, 1]) * (nxt[:, 0] - xy[:, 0])
             nodes.extend(xy[cross < -1e-9])
         pts = np.asarray(nodes, float)
-        if len(pts) > MAX_NODES:
+        if len(pts) > max_nodes:
             # Keep the corners nearest the straight leg: a detour bends round those.
             seg = LineString([a, b])
             dist = shapely.distance(seg, shapely.points(pts[2:]))
-            pts = np.vstack([pts[:2], pts[2:][np.argsort(dist)[: MAX_NODES - 2]]])
+            pts = np.vstack([pts[:2], pts[2:][np.argsort(dist)[: max_nodes - 2]]])
         n = len(pts)
         ii, jj = np.triu_indices(n, 1)
         segs = shapely.linestrings(np.stack([pts[ii], pts[jj]], axis=1))

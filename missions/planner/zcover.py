@@ -95,6 +95,7 @@ class ZCover:
         verts = [right[0]]
         prev_area: float | None = None
         n = len(sts)
+        advances = [float(u[0])]
         while True:
             k = int(i)
             p = verts[-1]
@@ -145,11 +146,17 @@ class ZCover:
             if j >= n - 1:
                 break
             verts.append(q)
+            advances.append(float(np.interp(j, np.arange(n), u)))
             if len(verts) == 3:
                 prev_area = triangle_area(verts[0], verts[1], verts[2])
             i = j
             side = 1 - side
-        verts.append(banks[1 - side][-1])
+        # Finish on the far bank at the last station, unless that is a stub much
+        # shorter than the legs so far (its area is covered by the previous leg's swath).
+        adv = np.diff([st_u for st_u in advances]) if len(advances) > 1 else np.asarray([0.0])
+        remaining = float(u[-1] - advances[-1])
+        if remaining >= 0.5 * float(np.median(adv)) or len(verts) < 3:
+            verts.append(banks[1 - side][-1])
         b = RunBuilder()
         b.add([tuple(verts[0])], "transit")
         for v in verts[1:]:
