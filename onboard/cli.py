@@ -22,7 +22,9 @@ from collections.abc import Sequence
 from onboard import __version__
 
 # Order is the order of ``riverine --help``.
-COMMAND_MODULES: tuple[str, ...] = ("onboard.sim.cli", "drivers.cli", "onboard.logs_cli", "missions.survey.cli")
+COMMAND_MODULES: tuple[str, ...] = (
+    "missions.cli", "onboard.sim.cli", "drivers.cli", "onboard.logs_cli", "missions.survey.cli",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
