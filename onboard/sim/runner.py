@@ -10,6 +10,7 @@ batch their events). At 1x a typical session wakes 20-40 times a second.
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import logging
 import math
@@ -91,7 +92,7 @@ class Simulator:
     def __init__(self, cfg: SimConfig, clock: SimClock | None = None) -> None:
         self.cfg = cfg
         self.clock = clock if clock is not None else SimClock(cfg.speedup)
-        self.river = River.load(cfg.map_path, current_max_mps=cfg.current_mps)
+        self.river = _load_river(cfg.map_path, cfg.current_mps)
         self.bathy = Bathymetry(self.river, cfg.seed)
         proj = self.river.proj
         hx: float
@@ -131,7 +132,7 @@ class Simulator:
 
         self.to_lonlat = to_lonlat
         self.ap = Autopilot(self.clock, self.boat, to_lonlat, to_xy, gps_noise_m=cfg.gps_noise_m,
-                            seed=cfg.seed, speed_of=self.boat.current)
+                            seed=cfg.seed, speed_of=self.boat.current_estimate)
         self.transports = Transports(self._on_message, self.ap.add_link, self.ap.remove_link)
         self.tmpdir = Path(tempfile.mkdtemp(prefix="riverine-sim-"))
         self.truth_file: IO[str] | None = open(cfg.truth, "a", encoding="utf-8") if cfg.truth else None
@@ -139,7 +140,8 @@ class Simulator:
         self.sidescan_dev = open_device(cfg.sidescan_link or str(self.tmpdir / "sidescan"), 9600)
         self.sounder = Sounder(self.depth_dev, self.clock, baud=cfg.depth_baud, rate_hz=cfg.depth_rate_hz,
                                latency_s=cfg.depth_latency_s, draft_m=cfg.draft_m,
-                               noise_m=cfg.depth_noise_m, truth=self.truth_file, seed=cfg.seed)
+                               noise_m=cfg.depth_noise_m, truth=self.truth_file, seed=cfg.seed,
+                               boot_ms_of=self.ap.time_boot_ms)
         self.sidescan = Sidescan(self.sidescan_dev, self.clock)
         self.control_path = cfg.control or str(self.tmpdir / "control.sock")
         self.faults: list[Scheduled] = sorted(parse_fault(f) for f in cfg.faults)
@@ -340,10 +342,9 @@ class Simulator:
             nxt = self.next_event()
             delay = self.clock.wall_of(nxt) - time.monotonic() if math.isfinite(nxt) else MAX_SLEEP_S
             delay = min(MAX_SLEEP_S, max(MIN_SLEEP_S, delay))
-            try:
-                await asyncio.wait_for(self.stop_event.wait(), timeout=delay)
-            except TimeoutError:
-                pass
+            # A plain sleep: wait_for() would build a task and a timer per wake-up,
+            # which is most of the loop's cost at 1x. Stopping waits <= 50 ms.
+            await asyncio.sleep(delay)
 
     async def close(self) -> None:
         if self._server is not None:
@@ -371,6 +372,12 @@ async def run(cfg: SimConfig, out: IO[str] | None = None) -> int:
     finally:
         await sim.close()
     return 0
+
+
+@functools.lru_cache(maxsize=4)
+def _load_river(path: str, current_mps: float) -> River:
+    # Rasterising a reach takes ~0.3-1.5 s; in-process tests build many simulators.
+    return River.load(path, current_max_mps=current_mps)
 
 
 def _unlink_quietly(path: str) -> None:
