@@ -288,3 +288,16 @@ def write_mcap(
         w.add_metadata("riverine", {"software": "riverine test fixture", "clock_source": "fixture"})
         w.finish()
     return path
+
+
+def plan_from_doc(doc: dict[str, Any], reach: Reach) -> Plan:
+    """A plan file (any writer's) as the fixture flies it: items in the reach's frame, line ids."""
+    lat = np.array([it["params"][4] for it in doc["mission"]["items"]], float)
+    lon = np.array([it["params"][5] for it in doc["mission"]["items"]], float)
+    x, y = reach.proj.to_local(lon, lat)
+    lines = [it.get("line") for it in doc["riverine"]["items"]]
+    xy = np.column_stack([x, y])
+    lines_local = [
+        LineString(xy[ln["first_item"] : ln["last_item"] + 1]) for ln in doc["riverine"]["lines"]
+    ]
+    return Plan(doc, xy, lines, lines_local)

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from shapely.geometry import LineString, MultiPolygon, Polygon
+import numpy.typing as npt
+from shapely.geometry import LineString, MultiLineString, MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from missions.survey.depthmap import track_lines
@@ -23,12 +24,16 @@ from missions.survey.frame import UtmFrame
 from missions.survey.logs import SurveyLog
 from missions.survey.plans import SurveyPlan
 
-# A line is "sounded" when at least this share of it has valid data, and "flown
-# with the sonar off" when the boat ran along at least SONAR_OFF_FLOWN of it but
-# the sounder delivered on less than SONAR_OFF_SOUNDED.
+# A line is "sounded" when at least this share of it has valid data; "flown with
+# the sonar off" when, for at least SONAR_OFF_SHARE of it, the boat ran along it
+# (within a quarter footprint) at a time with no valid sounding within MAX_GAP_S;
+# "not flown" when the boat came within half a footprint of less than
+# NOT_FLOWN_SHARE of it. Judging "sonar off" from the track at the time, not
+# from the swath, keeps a transit sounded alongside from hiding it.
 SOUNDED_SHARE = 0.9
-SONAR_OFF_FLOWN = 0.5
-SONAR_OFF_SOUNDED = 0.5
+LINE_SOUNDED_FRACTION = 0.8  # of the half footprint
+SONAR_OFF_SHARE = 0.5
+NOT_FLOWN_SHARE = 0.5
 # Breaks in the valid track: longer than this without a valid sounding is a hole.
 MAX_GAP_S = 2.0
 MAX_JUMP_M = 20.0
@@ -61,6 +66,7 @@ class LineCoverage:
     length_m: float
     flown_pct: float
     sounded_pct: float
+    sonar_off_pct: float
     status: str  # "sounded" | "partial" | "sonar_off" | "not_flown"
     geometry_xy: LineString | None
     missing_xy: BaseGeometry | None
@@ -71,6 +77,7 @@ class LineCoverage:
             "length_m": round(self.length_m, 1),
             "flown_pct": round(self.flown_pct, 1),
             "sounded_pct": round(self.sounded_pct, 1),
+            "sonar_off_pct": round(self.sonar_off_pct, 1),
             "status": self.status,
         }
 
@@ -122,6 +129,31 @@ def polygons(geom: BaseGeometry) -> list[Polygon]:
     if isinstance(geom, Polygon):
         return [] if geom.is_empty else [geom]
     return [g for g in getattr(geom, "geoms", []) if isinstance(g, Polygon) and not g.is_empty]
+
+
+def _sonar_off_track(log: SurveyLog, fx: npt.NDArray[np.float64], fy: npt.NDArray[np.float64]) -> BaseGeometry:
+    """The GPS track where no valid sounding came within ``MAX_GAP_S`` of the fix."""
+    valid_t = np.sort(log.sounding_t_ns[log.sounding_ok])
+    t = log.fix_t_ns
+    if len(t) == 0:
+        return MultiLineString([])
+    if len(valid_t) == 0:
+        gap = np.full(len(t), np.inf)
+    else:
+        i = np.searchsorted(valid_t, t)
+        before = np.abs(t - valid_t[np.clip(i - 1, 0, len(valid_t) - 1)])
+        after = np.abs(valid_t[np.clip(i, 0, len(valid_t) - 1)] - t)
+        gap = np.minimum(before, after) / 1e9
+    off = gap > MAX_GAP_S
+    # Runs of consecutive "off" fixes, in the same file.
+    parts = []
+    edges = np.flatnonzero(np.diff(np.r_[0, off.astype(np.int8), 0]))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        for run in np.unique(log.fix_run[a:b]):
+            sel = np.arange(a, b)[log.fix_run[a:b] == run]
+            if len(sel) >= 2:
+                parts.append(LineString(np.column_stack([fx[sel], fy[sel]])))
+    return MultiLineString(parts).simplify(0.5)
 
 
 def _fill_pinholes(geom: BaseGeometry, max_area_m2: float) -> BaseGeometry:
@@ -181,23 +213,29 @@ def assess_coverage(
         eps = footprint_m / 10.0
         gaps_geom = planned.difference(achieved).buffer(-eps).buffer(eps).intersection(planned)
         flown_band = flown_track.buffer(half, quad_segs=4)
+        off_band = _sonar_off_track(log, fx, fy).buffer(footprint_m / 4.0, quad_segs=4)
+        # A point of a line counts as sounded well inside a swath, not on its edge:
+        # a transit flown alongside at half a footprint would otherwise "sound"
+        # the line in noisy patches, and the fill would chop it into pieces.
+        line_swath = valid_track.buffer(LINE_SOUNDED_FRACTION * half, quad_segs=4)
         for pl in plan.lines:
             geom = LineString(np.column_stack([px[pl.first_item : pl.last_item + 1], py[pl.first_item : pl.last_item + 1]]))
             length = float(geom.length)
             if length <= 0:
                 continue
             flown = 100.0 * geom.intersection(flown_band).length / length
-            sounded = 100.0 * geom.intersection(swath).length / length
+            sounded = 100.0 * geom.intersection(line_swath).length / length
+            off = 100.0 * geom.intersection(off_band).length / length
             if sounded >= 100.0 * SOUNDED_SHARE:
                 status = "sounded"
-            elif flown >= 100.0 * SONAR_OFF_FLOWN and sounded < 100.0 * SONAR_OFF_SOUNDED:
+            elif off >= 100.0 * SONAR_OFF_SHARE:
                 status = "sonar_off"
-            elif flown < 100.0 * SONAR_OFF_FLOWN and sounded < 100.0 * SONAR_OFF_SOUNDED:
+            elif flown < 100.0 * NOT_FLOWN_SHARE:
                 status = "not_flown"
             else:
                 status = "partial"
-            missing = geom.difference(swath)
-            lines.append(LineCoverage(pl.id, length, flown, sounded, status, geom, missing))
+            missing = geom.difference(line_swath)
+            lines.append(LineCoverage(pl.id, length, flown, sounded, off, status, geom, missing))
     min_area = min_gap_area_m2 if min_gap_area_m2 is not None else footprint_m**2
     gaps = []
     for poly in sorted(polygons(gaps_geom), key=lambda p: -p.area):

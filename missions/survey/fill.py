@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 import shapely
+import shapely.ops
 from shapely.geometry import LineString, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import substring
@@ -107,12 +108,28 @@ class WaterRouter:
         if self._free.is_empty:
             self._free = water
         shapely.prepare(self._free)
+        # The start and the line ends may sit on the margin itself (a plan's start
+        # is often at the bank): their own legs only need to stay on the water.
+        self._water = water.buffer(0.5)
+        shapely.prepare(self._water)
         simple = inner.simplify(max(margin_m, 1.0) / 2)
         self._nodes = np.unique(np.round(shapely.get_coordinates(simple.boundary), 3), axis=0)
 
-    def _visible(self, a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_]:
+    def snap(self, p: FloatArray) -> FloatArray:
+        """``p`` itself if it is on the open water, else the nearest point that is."""
+        pt = Point(float(p[0]), float(p[1]))
+        if self._free.covers(pt):
+            return np.asarray(p, float)
+        inner = self._free.buffer(-0.1)
+        target = inner if not inner.is_empty else self._free
+        q = shapely.ops.nearest_points(target, pt)[0]
+        return np.array([q.x, q.y])
+
+    def _visible(self, a: FloatArray, b: FloatArray, loose: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
         segs = shapely.linestrings(np.stack([a, b], axis=1))
         ok: npt.NDArray[np.bool_] = shapely.covers(self._free, segs)
+        if loose.any():
+            ok[loose] |= shapely.covers(self._water, segs[loose])
         return ok
 
     def distances(self, points: FloatArray) -> tuple[FloatArray, npt.NDArray[np.int64], FloatArray]:
@@ -123,7 +140,7 @@ class WaterRouter:
         allp = np.vstack([points, self._nodes])
         n = len(allp)
         i, j = np.triu_indices(n, k=1)
-        vis = self._visible(allp[i], allp[j])
+        vis = self._visible(allp[i], allp[j], i < len(points))
         i, j = i[vis], j[vis]
         w = np.hypot(*(allp[i] - allp[j]).T)
         graph = coo_matrix((np.r_[w, w], (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
@@ -236,7 +253,8 @@ def plan_fill(
     if margin_m is None:
         margin_m = plan.margin_m if plan.margin_m is not None else report.footprint_m / 2
     router = WaterRouter(report.water_xy, margin_m)
-    pts = [np.asarray(start_xy, float)]
+    # A start on the bank (or just off the fence) routes from the nearest open water.
+    pts = [router.snap(np.asarray(start_xy, float))]
     for s in stretches:
         pts += [s.coords[0], s.coords[-1]]
     points = np.vstack(pts)
@@ -247,6 +265,12 @@ def plan_fill(
     lines: list[int | None] = []
     node = 0
     transit = 0.0
+    if np.hypot(*(points[0] - np.asarray(start_xy, float))) > 0.01:
+        # First onto the open water, then the route.
+        xy.append(points[0])
+        roles.append("transit")
+        lines.append(None)
+        transit += float(np.hypot(*(points[0] - np.asarray(start_xy, float))))
     survey = 0.0
     flown: list[Stretch] = []
     for new_id, (k, rev) in enumerate(order):
