@@ -7,17 +7,13 @@ budget; benchmarks/plan.py plans the full rivers and reports the same figures.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import shapely
-from shapely.geometry import LineString
-
-sys.path.insert(0, str(Path(__file__).parent))
-
 from rivercrops import CROPS, crop
+from shapely.geometry import LineString
 
 from missions import metrics
 from missions.maps import load_map
