@@ -22,11 +22,14 @@ def write_all(outputs: Iterable[tuple[Path, bytes]]) -> None:
     removes the temp files and leaves the targets untouched.
     """
     staged: list[tuple[str, Path]] = []
+    umask = os.umask(0)
+    os.umask(umask)
     try:
         for target, data in outputs:
             target = Path(target)
             fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent or ".")
             staged.append((tmp, target))
+            os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; outputs get normal modes
             with os.fdopen(fd, "wb") as fh:
                 fh.write(data)
                 fh.flush()

@@ -17,7 +17,7 @@ from missions.maps import LonLat, load_map
 from missions.planfile import dumps, read_plan
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import plan_path
-from missions.preview import caption_text, cluster_regions, render_png
+from missions.preview import caption_text, cluster_regions, detail_window, render_png
 
 
 def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list[tuple[Path, str]], *,
@@ -40,9 +40,10 @@ def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list
                        if path.clusters else None)
             title = (f"{river.provenance.source}: {pattern}, s = {params.spacing_m:g} m, margin "
                      f"{params.margin_m:g} m" + (f"  ({river.provenance.attribution})" if river.provenance.attribution else ""))
+            centre, size = detail_window(river.water_local, path.frame.width_m)
             blobs.append((target, render_png(river.water_local, path.pts, path.roles, start=river.start_local,
                                              title=title, caption=caption_text(pattern, params.spacing_m, plan.metrics),
-                                             cluster_polys=regions)))
+                                             cluster_polys=regions, detail_centre=centre, detail_size_m=size)))
         else:
             blobs.append((target, export_bytes(plan, target)))
     write_all(blobs)

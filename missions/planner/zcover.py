@@ -9,12 +9,10 @@ triangle's area within Δε of the previous one (the paper's Z-Cover);
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-import shapely
 from shapely.geometry import LineString
 
 from missions.geo import FloatArray
@@ -106,23 +104,9 @@ class ZCover:
             sub = other[k : min(hi, n)]
             cands: list[tuple[FloatArray, float]] = []
             if len(sub) >= 2:
-                bank_line = LineString(sub)
-                sub_u = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(sub, axis=0).T))])
-                for ang in angles:
-                    th = math.radians(ang)
-                    d = math.cos(th) * tang[k] + toward * math.sin(th) * nrm[k]
-                    ray = LineString([p, p + reach * d])
-                    hit = ray.intersection(bank_line)
-                    pts = shapely.get_coordinates(hit)
-                    if len(pts) == 0:
-                        continue
-                    q = pts[np.argmin(np.hypot(*(pts - p).T))]
-                    along = bank_line.project(shapely.Point(q))
-                    seg = int(np.clip(np.searchsorted(sub_u, along) - 1, 0, len(sub) - 2))
-                    frac = (along - sub_u[seg]) / max(sub_u[seg + 1] - sub_u[seg], 1e-12)
-                    j = k + seg + frac
+                for q, j in _ray_hits(p, tang[k], toward * nrm[k], angles, sub, reach):
+                    j += k
                     if j > i + 1e-6:
-                        q = np.asarray(nearest_inside(frame.free, (float(q[0]), float(q[1]))))
                         cands.append((q, j))
             if not cands:
                 # No ray reached the other bank (a bend, an island): cross at the
@@ -143,6 +127,8 @@ class ZCover:
             else:
                 pick = self.objective.choose([0.0] * len(cands), None)
             q, j = cands[pick]
+            # Bank polylines join chord ends, so a hit can sit a hair outside the free water.
+            q = np.asarray(nearest_inside(frame.free, (float(q[0]), float(q[1]))))
             if j >= n - 1:
                 break
             verts.append(q)
@@ -164,6 +150,29 @@ class ZCover:
         if params.end_behaviour == "return":
             b.add(middle_points(sts[::-1]), "transit")
         return Proposal(b.runs)
+
+
+def _ray_hits(p: FloatArray, tangent: FloatArray, across: FloatArray, angles: list[float],
+              bank: FloatArray, reach: float) -> list[tuple[FloatArray, float]]:
+    """First hit of each ray with the bank polyline: (point, fractional bank index)."""
+    th = np.radians(np.asarray(angles))
+    d = np.cos(th)[:, None] * tangent[None, :] + np.sin(th)[:, None] * across[None, :]  # (R, 2)
+    a, e = bank[:-1], np.diff(bank, axis=0)  # (S, 2)
+    w = a[None, :, :] - p[None, None, :]  # (1, S, 2)
+    den = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]  # (R, S)
+    ok = np.abs(den) > 1e-12
+    den = np.where(ok, den, 1.0)
+    t = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / den
+    v = (w[..., 0] * d[:, None, 1] - w[..., 1] * d[:, None, 0]) / den
+    hit = ok & (t > 1e-9) & (t <= reach) & (v >= 0) & (v <= 1)
+    t = np.where(hit, t, np.inf)
+    out = []
+    for r in range(len(angles)):
+        s_idx = int(np.argmin(t[r]))
+        if not np.isfinite(t[r, s_idx]):
+            continue
+        out.append((p + t[r, s_idx] * d[r], float(s_idx + v[r, s_idx])))
+    return out
 
 
 def zcover_equal_triangles(params: PlanParams) -> ZCover:

@@ -1,0 +1,108 @@
+"""Plan every pattern on every shared river and both rasters: wall time, peak RSS, metrics.
+
+Each (map, pattern) runs in its own process, so peak RSS is that plan's own
+(map loading included, end to end as ``riverine plan`` does it).
+
+    python benchmarks/plan.py [--rivers DIR] [--spacing 10] [--json] [--only NAME]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import resource
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+PATTERNS = ("lcover", "tcover", "zcover", "zcover-fixed")
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_RIVERS = ROOT.parent.parent / "shared" / "rivers"
+if not DEFAULT_RIVERS.exists():
+    DEFAULT_RIVERS = Path("/work/shared/rivers")
+# The shared rasters carry no start/end; use the polygons' cut ends (upstream first).
+RASTER_ENDS = {
+    "roanoke_river_va_1m": ((-80.086859, 37.283044), (-79.843314, 37.228552)),
+    "neckar_heidelberg_de_2m": ((8.676032, 49.410235), (8.902588, 49.450417)),
+}
+
+
+def _one(map_path: str, pattern: str, spacing: float, queue: Any) -> None:
+    sys.path.insert(0, str(ROOT))
+    from missions import metrics
+    from missions.maps import load_map
+    from missions.planner.base import PlanParams
+    from missions.planner.pipeline import plan_path
+
+    t0 = time.monotonic()
+    ends = RASTER_ENDS.get(Path(map_path).stem, (None, None))
+    river = load_map(map_path, start=ends[0], end=ends[1])
+    t1 = time.monotonic()
+    params = PlanParams(spacing_m=spacing)
+    path = plan_path(river, pattern, params)
+    t2 = time.monotonic()
+    m = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
+                        margin_m=params.margin_m, start=river.start_local)
+    t3 = time.monotonic()
+    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    queue.put({"map": Path(map_path).name, "pattern": pattern, "load_s": round(t1 - t0, 2),
+               "plan_s": round(t2 - t1, 2), "metrics_s": round(t3 - t2, 2), "total_s": round(t3 - t0, 2),
+               "peak_rss_mb": round(rss_mb, 1), **m.to_json()})
+
+
+def run(map_path: Path, pattern: str, spacing: float) -> dict[str, Any]:
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    p = ctx.Process(target=_one, args=(str(map_path), pattern, spacing, q))
+    p.start()
+    result: dict[str, Any] = q.get() if p.is_alive() or not q.empty() else {}
+    p.join()
+    if p.exitcode != 0 or not result:
+        return {"map": map_path.name, "pattern": pattern, "error": f"exit {p.exitcode}"}
+    return result
+
+
+HEADER = (f"{'map':34} {'pattern':12} {'load s':>6} {'plan s':>6} {'total s':>7} {'RSS MB':>7} "
+          f"{'cov %':>6} {'reach %':>7} {'ret %':>6} {'km':>7} {'transit':>7} {'turns':>6} {'seg SD':>7}")
+
+
+def _row(r: dict[str, Any]) -> str:
+    if "error" in r:
+        return f"{r['map']:34} {r['pattern']:12} ERROR {r['error']}"
+    return (f"{r['map']:34} {r['pattern']:12} {r['load_s']:6.2f} {r['plan_s']:6.2f} {r['total_s']:7.2f} "
+            f"{r['peak_rss_mb']:7.0f} {r['covered_area_pct']:6.1f} {r['covered_reachable_pct']:7.1f} "
+            f"{r['return_path_pct']:6.1f} {r['path_length_m'] / 1000:7.1f} {r['transit_length_m'] / 1000:7.1f} "
+            f"{r['turns_over_30deg']:6d} {r['segment_length_sd_m']:7.1f}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description="Plan every pattern on every shared river and raster.")
+    ap.add_argument("--rivers", type=Path, default=DEFAULT_RIVERS)
+    ap.add_argument("--spacing", type=float, default=10.0)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--only", help="substring of the map file names to run")
+    ap.add_argument("--patterns", default=",".join(PATTERNS))
+    args = ap.parse_args()
+    maps = sorted(p for p in args.rivers.glob("*.geojson") if "centerline" not in p.name)
+    maps += sorted((args.rivers / "raster").glob("*.png"))
+    if args.only:
+        maps = [m for m in maps if args.only in m.name]
+    rows = []
+    if not args.json:
+        print(HEADER, flush=True)
+    for map_path in maps:
+        for pat in args.patterns.split(","):
+            r = run(map_path, pat, args.spacing)
+            rows.append(r)
+            if not args.json:
+                print(_row(r), flush=True)
+    if args.json:
+        json.dump(rows, sys.stdout, indent=1)
+        print()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
