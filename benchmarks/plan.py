@@ -44,7 +44,7 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any) -> None:
     path = plan_path(river, pattern, params)
     t2 = time.monotonic()
     m = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
-                        margin_m=params.margin_m, start=river.start_local)
+                        margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph)
     t3 = time.monotonic()
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     queue.put({"map": Path(map_path).name, "pattern": pattern, "load_s": round(t1 - t0, 2),

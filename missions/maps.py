@@ -176,7 +176,10 @@ def _finish(
     endpoints_from = "given"
     graph: MedialGraph | None = None
     defaults: tuple[LonLat, LonLat] | None = None
-    if "start_lonlat" in props and "end_lonlat" in props:
+    if start is not None and end is not None:
+        defaults = (start, end)
+        from_what = "given"
+    elif "start_lonlat" in props and "end_lonlat" in props:
         defaults = (_lonlat(src, "properties.start_lonlat", props["start_lonlat"]),
                     _lonlat(src, "properties.end_lonlat", props["end_lonlat"]))
         from_what = "properties"

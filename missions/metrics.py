@@ -21,7 +21,7 @@ import shapely
 from shapely.geometry import LineString, Polygon
 
 from missions.geo import FloatArray
-from missions.medial import water_distance_m
+from missions.medial import MedialGraph, water_distance_m
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ class Metrics:
 
 
 def compute(pts: FloatArray, roles: list[str], water: Polygon, *, footprint_m: float, margin_m: float,
-            start: tuple[float, float]) -> Metrics:
+            start: tuple[float, float], graph: MedialGraph | None = None) -> Metrics:
     """Metrics of a path (local metres) over a water polygon (local metres)."""
     seg = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
     role_arr = np.asarray(roles[1:])
@@ -61,7 +61,7 @@ def compute(pts: FloatArray, roles: list[str], water: Polygon, *, footprint_m: f
     reachable = shapely.intersection(free.buffer(footprint_m / 2.0, quad_segs=4), water)
     cov_reach = shapely.intersection(swept, reachable).area
     end = (float(pts[-1, 0]), float(pts[-1, 1]))
-    ret = water_distance_m(water, end, start)
+    ret = water_distance_m(water, end, start, graph)
     # Heading changes at interior waypoints, skipping zero-length legs.
     nz = seg > 1e-6
     d = np.diff(pts, axis=0)[nz]

@@ -148,7 +148,9 @@ def _vectorise(water: npt.NDArray[np.bool_]) -> shapely.Geometry:
                 if len(rings[0]) >= 4:
                     pieces.append(Polygon(rings[0], [r for r in rings[1:] if len(r) >= 4]))
     merged = shapely.union_all(pieces) if len(pieces) > 1 else (pieces[0] if pieces else box(0, 0, 0, 0))
-    return shapely.simplify(merged, 0.4, preserve_topology=True)
+    # One pixel: the mask cannot place a bank more precisely, and far fewer vertices
+    # make every later geometric step faster.
+    return shapely.simplify(merged, 1.0, preserve_topology=True)
 
 
 def _world_file(path: Path) -> Affine:

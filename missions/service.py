@@ -28,7 +28,7 @@ def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list
     river = load_map(map_path, crs=crs, polarity=polarity, start=start, end=end)
     path = plan_path(river, pattern, params)
     m = metrics_mod.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
-                            margin_m=params.margin_m, start=river.start_local)
+                            margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph)
     plan = to_plan(river, pattern, params, path, m, river.end_lonlat)
     blobs: list[tuple[Path, bytes]] = []
     for target, what in outputs:

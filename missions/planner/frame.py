@@ -64,6 +64,7 @@ class ReachFrame:
     margin_m: float
     width_m: float  # typical width, 2·area/perimeter
     skipped: list[str]
+    graph: MedialGraph | None = None  # medial axis of the water (reused for return distances)
 
     @classmethod
     def build(cls, water: Polygon, start: XY, end: XY, *, margin_m: float, step_m: float,
@@ -98,7 +99,7 @@ class ReachFrame:
             raise BadInputError(source, "geometry", "no cross-section of the reach has free water")
         shapely.prepare(free_check)
         shapely.prepare(free)
-        return cls(water, free_check, free, line, stations, start_in, end_in, margin_m, width, skipped)
+        return cls(water, free_check, free, line, stations, start_in, end_in, margin_m, width, skipped, graph)
 
     @property
     def max_water_width_m(self) -> float:

@@ -65,8 +65,9 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     pts: list[FloatArray] = []
     roles: list[str] = []
     lines: list[int | None] = []
+    oks = router.legal_runs([run.pts for run in proposal.runs])
     for r, run in enumerate(proposal.runs):
-        legal, _ = router.legalise(run.pts)
+        legal, _ = router.legalise(run.pts, oks[r])
         thin = router.simplify(legal, params.simplify_m) if run.role != "turn" else legal
         body = thin if r == 0 else thin[1:]
         if r == 0:

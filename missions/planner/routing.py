@@ -124,9 +124,31 @@ class Router:
             seq.append(prev_i[seq[-1]])
         return np.asarray(pts[np.asarray(seq[::-1])], float)
 
-    def legalise(self, pts: FloatArray) -> tuple[FloatArray, np.ndarray]:
+    def legal_runs(self, runs: list[FloatArray]) -> list[np.ndarray]:
+        """:meth:`legal_legs` for many polylines in one vectorised check."""
+        legs = [np.stack([r[:-1], r[1:]], axis=1) for r in runs if len(r) >= 2]
+        if not legs:
+            return [np.zeros(0, bool) for _ in runs]
+        ok_all = self.legal_legs_array(np.concatenate(legs))
+        out, k = [], 0
+        for r in runs:
+            n = max(len(r) - 1, 0)
+            out.append(ok_all[k : k + n])
+            k += n
+        return out
+
+    def legal_legs_array(self, legs: FloatArray) -> np.ndarray:
+        segs = shapely.linestrings(legs)
+        ok = np.asarray(shapely.covers(self.check, segs), bool)
+        same = np.all(legs[:, 0] == legs[:, 1], axis=1)
+        if same.any():
+            ok[same] = shapely.covers(self.check, shapely.points(legs[same, 0]))
+        return ok
+
+    def legalise(self, pts: FloatArray, ok: np.ndarray | None = None) -> tuple[FloatArray, np.ndarray]:
         """Route every illegal leg; returns points and, per point, whether it was inserted."""
-        ok = self.legal_legs(pts)
+        if ok is None:
+            ok = self.legal_legs(pts)
         if ok.all():
             return pts, np.zeros(len(pts), bool)
         out = [pts[0]]
