@@ -46,10 +46,23 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any) -> None:
     m = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
                         margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph)
     t3 = time.monotonic()
+    # The legality target on the full map: path length outside water minus margin, island crossings.
+    import numpy as np
+    import shapely
+    from shapely.geometry import LineString
+
+    legal = river.water_local.buffer(-params.margin_m + 1e-3)
+    outside = LineString(path.pts).difference(legal).length
+    islands = [shapely.Polygon(r) for r in river.water_local.interiors]
+    crossings = 0
+    if islands:
+        legs = shapely.linestrings(np.stack([path.pts[:-1], path.pts[1:]], axis=1))
+        crossings = int(shapely.STRtree(islands).query(legs, predicate="intersects").shape[1])
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     queue.put({"map": Path(map_path).name, "pattern": pattern, "load_s": round(t1 - t0, 2),
                "plan_s": round(t2 - t1, 2), "metrics_s": round(t3 - t2, 2), "total_s": round(t3 - t0, 2),
-               "peak_rss_mb": round(rss_mb, 1), **m.to_json()})
+               "peak_rss_mb": round(rss_mb, 1), "outside_m": round(outside, 3),
+               "island_crossings": crossings, **m.to_json()})
 
 
 def run(map_path: Path, pattern: str, spacing: float) -> dict[str, Any]:
@@ -65,7 +78,8 @@ def run(map_path: Path, pattern: str, spacing: float) -> dict[str, Any]:
 
 
 HEADER = (f"{'map':34} {'pattern':12} {'load s':>6} {'plan s':>6} {'total s':>7} {'RSS MB':>7} "
-          f"{'cov %':>6} {'reach %':>7} {'ret %':>6} {'km':>7} {'transit':>7} {'turns':>6} {'seg SD':>7}")
+          f"{'cov %':>6} {'reach %':>7} {'ret %':>6} {'km':>7} {'transit':>7} {'turns':>6} {'seg SD':>7} "
+          f"{'out m':>6} {'isl':>4}")
 
 
 def _row(r: dict[str, Any]) -> str:
@@ -74,7 +88,8 @@ def _row(r: dict[str, Any]) -> str:
     return (f"{r['map']:34} {r['pattern']:12} {r['load_s']:6.2f} {r['plan_s']:6.2f} {r['total_s']:7.2f} "
             f"{r['peak_rss_mb']:7.0f} {r['covered_area_pct']:6.1f} {r['covered_reachable_pct']:7.1f} "
             f"{r['return_path_pct']:6.1f} {r['path_length_m'] / 1000:7.1f} {r['transit_length_m'] / 1000:7.1f} "
-            f"{r['turns_over_30deg']:6d} {r['segment_length_sd_m']:7.1f}")
+            f"{r['turns_over_30deg']:6d} {r['segment_length_sd_m']:7.1f} {r['outside_m']:6.2f} "
+            f"{r['island_crossings']:4d}")
 
 
 def main() -> int:

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import shapely
 from shapely.geometry import Polygon
+from shapely.ops import substring
 
 from missions.geo import FloatArray
 
@@ -121,11 +122,7 @@ def cluster_regions(water: Polygon, centreline: Any, clusters: list[Any], half_w
     """Each L-Cover cluster as the water within its stretch of the centreline."""
     out = []
     for c in clusters:
-        piece = shapely.ops.substring(centreline, c.u0_m, c.u1_m) if hasattr(shapely, "ops") else None
-        if piece is None:
-            from shapely.ops import substring
-
-            piece = substring(centreline, c.u0_m, c.u1_m)
+        piece = substring(centreline, c.u0_m, c.u1_m)
         region = shapely.intersection(piece.buffer(half_width_m, cap_style="flat"), water)
         out.append((region, c.passes))
     return out

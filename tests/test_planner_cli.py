@@ -107,3 +107,13 @@ def test_grid_map_plans(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     plan = read_plan(out)
     assert plan.map["kind"] == "grid" and plan.map["crs"] == "EPSG:32617"
     assert len(plan.items) >= 10
+
+
+@pytest.mark.timeout(120)
+def test_demo_plans_bundled_river(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "-o", str(tmp_path / "demo"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    plan = read_plan(tmp_path / "demo" / "roanoke.plan")
+    assert plan.map["source"] == "roanoke_river_va.geojson" and "public domain" in plan.map["attribution"]
+    assert out["metrics"]["covered_reachable_pct"] >= 97.0
+    assert (tmp_path / "demo" / "roanoke.png").stat().st_size > 20_000

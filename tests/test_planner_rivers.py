@@ -93,3 +93,24 @@ def test_return_behaviour_ends_at_start() -> None:
     end = p.pts[-1]
     assert np.hypot(*(end - np.asarray(m.start_local))) < 0.6 * 220
     assert p.roles[-1] == "transit"
+
+
+def test_narrows_are_skipped_and_reported() -> None:
+    """A stretch narrower than 2 × margin is not entered; the warning says where."""
+    from missions.geo import LocalProjection
+    from missions.maps import MapProvenance, from_polygon
+
+    proj = LocalProjection(10.0, 45.0)
+    # 600 m long, 40 m wide, pinched to 6 m (< 2 × 5 m margin) at x = 300.
+    local = shapely.Polygon([(0, -20), (290, -20), (300, -3), (310, -20), (600, -20),
+                             (600, 20), (310, 20), (300, 3), (290, 20), (0, 20)])
+    wgs = proj.geometry_to_wgs84(local)
+    s = proj.to_wgs84(0.0, 0.0)
+    e = proj.to_wgs84(600.0, 0.0)
+    river = from_polygon(wgs, MapProvenance("pinch", "0" * 64, "polygon", "EPSG:4326", None),
+                         start=(float(s[0]), float(s[1])), end=(float(e[0]), float(e[1])))
+    p = plan_path(river, "lcover", PlanParams(spacing_m=10.0, margin_m=5.0))
+    assert any("narrower than 2 × margin (10 m)" in w and "at 10.00" in w for w in p.warnings)
+    assert p.pts[:, 0].max() < 300.0  # never past the pinch, in local x
+    legal = river.water_local.buffer(-5.0 + 1e-3)
+    assert LineString(p.pts).difference(legal).length == 0.0

@@ -63,7 +63,7 @@ class ReachFrame:
     end: XY
     margin_m: float
     width_m: float  # typical width, 2·area/perimeter
-    skipped: list[str]
+    skipped: list[tuple[str, XY]]  # (what, where in local metres)
     graph: MedialGraph | None = None  # medial axis of the water (reused for return distances)
 
     @classmethod
@@ -78,17 +78,18 @@ class ReachFrame:
                                 f"(typical width {width:.0f} m)")
         sp = Point(start)
         free = min(parts, key=lambda p: (p.distance(sp), -p.area))
-        skipped = []
+        skipped: list[tuple[str, XY]] = []
         for p in parts:
             if p is not free and p.area > 1.0:
                 c = p.representative_point()
-                skipped.append(f"free water of {p.area:.0f} m² near local ({c.x:.0f}, {c.y:.0f}) "
-                               f"is cut off by a stretch narrower than 2 × margin")
+                skipped.append((f"skipped {p.area:.0f} m² of water cut off by a stretch narrower than "
+                                f"2 × margin ({2 * margin_m:g} m)", (c.x, c.y)))
         start_in = nearest_inside(free, start)
         end_in = nearest_inside(free, end)
         if free.distance(Point(end)) > max(2 * width, 50.0):
-            skipped.append("the far end lies beyond a stretch narrower than 2 × margin; "
-                           "planning stops at that stretch")
+            # Where the free water ends on the way: the nearest free point to the far end.
+            skipped.append((f"the reach is narrower than 2 × margin ({2 * margin_m:g} m) on the way to the "
+                            "far end; planning stops there", end_in))
         graph = MedialGraph.build(water)
         mid = graph.path(start_in, end_in)
         pts = np.vstack([np.asarray([start_in]), mid, np.asarray([end_in])])

@@ -87,7 +87,10 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     lines = [ln for ln, k in zip(lines, keep, strict=True) if k]
     if pattern in ("lcover", "tcover"):
         allpts, roles, lines = GapFill(params.spacing_m, params.footprint).apply(frame, router, allpts, roles, lines)
-    warnings = list(river.warnings) + frame.skipped
+    warnings = list(river.warnings)
+    for what, xy in frame.skipped:
+        lon, lat = river.to_lonlat(xy)
+        warnings.append(f"{src}: {what} (at {lon:.6f}, {lat:.6f})")
     if router.routed:
         log.info("%s: %d legs routed round land", src, router.routed)
     return PlannedPath(allpts, roles, lines, frame, proposal.clusters, warnings)
