@@ -80,7 +80,7 @@ class ReachFrame:
         free = min(parts, key=lambda p: (p.distance(sp), -p.area))
         skipped: list[tuple[str, XY]] = []
         for p in parts:
-            if p is not free and p.area > 1.0:
+            if p is not free and p.area > 100.0:  # smaller bits are buffer slivers, not reaches
                 c = p.representative_point()
                 skipped.append((f"skipped {p.area:.0f} m² of water cut off by a stretch narrower than "
                                 f"2 × margin ({2 * margin_m:g} m)", (c.x, c.y)))
