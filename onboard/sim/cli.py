@@ -15,7 +15,7 @@ def register(subparsers: Any) -> None:
         "until interrupted. See docs/simulator.md.",
     )
     p.add_argument("--map", required=True, metavar="FILE", help="GeoJSON water polygon of the river")
-    p.add_argument("--listen", action="append", metavar="URL",
+    p.add_argument("--listen", action="extend", nargs="+", metavar="URL",
                    help="MAVLink endpoint, MAVSDK-style: tcpin://HOST:PORT, tcpout://, udpin://, "
                    "udpout:// (repeatable; port 0 picks a free port; default tcpin://127.0.0.1:5760)")
     p.add_argument("--speedup", type=float, default=1.0, metavar="N",
@@ -41,6 +41,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--max-speed", type=float, default=5.0, metavar="MPS", help="hull speed limit")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T[:ARG]",
                    help="inject a fault at simulated time T (e.g. link_drop@60:5); see docs/simulator.md")
+    p.add_argument("--mission-capacity", type=int, metavar="N",
+                   help="mission items the autopilot stores, home included (default 700)")
+    p.add_argument("--parent-pid", type=int, metavar="PID",
+                   help="exit when process PID is no longer the parent (test harnesses)")
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
     p.set_defaults(func=_run)
 
@@ -90,5 +94,7 @@ def _run(args: argparse.Namespace) -> int:
         gps_noise_m=args.gps_noise,
         max_speed_mps=args.max_speed,
         faults=list(args.fault),
+        parent_pid=args.parent_pid,
+        mission_capacity=args.mission_capacity,
     )
     return asyncio.run(run(cfg))
