@@ -27,6 +27,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "onboard.sim.cli",
     "drivers.cli",
     "onboard.logs_cli",
+    "missions.survey.cli",
 )
 
 
