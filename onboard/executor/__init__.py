@@ -1,0 +1,42 @@
+"""The mission executor: fly a plan file on the vehicle link, safely, and resume it.
+
+Public API (see docs/executor.md)::
+
+    from onboard.executor import ExecutorConfig, MissionExecutor
+    from onboard.vehicle.link import LinkConfig, VehicleLink
+"""
+
+from onboard.executor.config import ExecutorConfig
+from onboard.executor.errors import (
+    CommandRefused,
+    ConfigError,
+    ExecutorError,
+    PlanRejected,
+    PreflightFailed,
+    UploadFailed,
+)
+from onboard.executor.events import EventBus, EventKind, MissionEvent
+from onboard.executor.executor import ExecState, ExecutorStatus, MissionExecutor
+from onboard.executor.plan import Plan, load_plan, parse_plan
+from onboard.executor.progress import Progress, ResumePoint
+
+__all__ = [
+    "CommandRefused",
+    "ConfigError",
+    "EventBus",
+    "EventKind",
+    "ExecState",
+    "ExecutorConfig",
+    "ExecutorError",
+    "ExecutorStatus",
+    "MissionEvent",
+    "MissionExecutor",
+    "Plan",
+    "PlanRejected",
+    "PreflightFailed",
+    "Progress",
+    "ResumePoint",
+    "UploadFailed",
+    "load_plan",
+    "parse_plan",
+]

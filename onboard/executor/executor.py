@@ -1,0 +1,728 @@
+"""The mission executor: load, upload, start, pause, resume, abort, and pick up again.
+
+One :class:`MissionExecutor` per daemon, on one :class:`~onboard.vehicle.link.VehicleLink`.
+Commands (``load``, ``start``, ``pause``, ``resume``, ``abort``) are serialised by a
+lock; a supervisor task follows the vehicle's telemetry to track progress, persist
+it, and notice what the daemon did not do itself:
+
+- a mode change the daemon did not command (RC, a GCS, a failsafe) -> OVERRIDDEN:
+  the daemon stops commanding and waits for an explicit ``resume``;
+- a disarm or an autopilot reboot mid-mission (ArduPilot then resets the mission
+  to its first item) -> INTERRUPTED: the resume point is computed from the
+  persisted progress, and ``resume`` re-seats the mission there;
+- a link loss: the autopilot carries on; the executor records it and, when the
+  link returns, reconciles its state with the vehicle's.
+
+The state machine and the API are documented in docs/executor.md.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import inspect
+import logging
+import secrets
+import shutil
+import time
+from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import asdict, dataclass
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+from onboard.executor.config import ExecutorConfig
+from onboard.executor.errors import (
+    CommandRefused,
+    ExecutorError,
+    PlanRejected,
+    PreflightFailed,
+    UploadFailed,
+)
+from onboard.executor.events import EventBus, EventKind, make_event
+from onboard.executor.plan import Plan, load_plan, parse_plan
+from onboard.executor.progress import (
+    Progress,
+    ResumePoint,
+    along_path_latlon,
+    compute_progress,
+    resume_point,
+)
+from onboard.executor.state import MissionRecord, StateStore
+from onboard.executor.upload import compare_missions, fence_items, mission_items
+from onboard.vehicle import telemetry as tm
+from onboard.vehicle.errors import VehicleError
+from onboard.vehicle.link import VehicleLink
+from onboard.vehicle.modes import RoverMode, mode_name
+
+log = logging.getLogger(__name__)
+
+# What a sensors check returns: the problems found (empty when all required sensors are alive).
+SensorsCheck = Callable[[], Sequence[str] | Awaitable[Sequence[str]]]
+
+MISSION_STATE_COMPLETE = 5
+
+
+class ExecState(StrEnum):
+    IDLE = "idle"
+    LOADED = "loaded"
+    """Validated, not (or no longer) on the vehicle."""
+    READY = "ready"
+    """Uploaded and verified; ``start`` may be called."""
+    STARTING = "starting"
+    RUNNING = "running"
+    PAUSED = "paused"
+    OVERRIDDEN = "overridden"
+    INTERRUPTED = "interrupted"
+    ABORTED = "aborted"
+    COMPLETE = "complete"
+
+
+ACTIVE = (ExecState.RUNNING, ExecState.PAUSED, ExecState.OVERRIDDEN, ExecState.INTERRUPTED)
+
+
+@dataclass(frozen=True, slots=True)
+class ExecutorStatus:
+    """A snapshot for ``riverine status`` (``to_dict`` is JSON-ready)."""
+
+    state: str
+    plan: str | None
+    plan_sha256: str | None
+    run_id: str | None
+    current_index: int | None
+    current_seq: int | None
+    role: str | None
+    line: int | None
+    items_reached: int
+    total_items: int
+    distance_done_m: float
+    distance_left_m: float
+    eta_s: float | None
+    sog_mps: float | None
+    mode: str
+    armed: bool | None
+    link_connected: bool
+    resume_index: int | None
+    last_event: str | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class MissionExecutor:
+    """Flies one plan at a time on ``link``; see the module docstring."""
+
+    def __init__(
+        self,
+        link: VehicleLink,
+        config: ExecutorConfig,
+        *,
+        sensors_check: SensorsCheck | None = None,
+        events: EventBus | None = None,
+    ) -> None:
+        self.link = link
+        self.config = config
+        self.events = events or EventBus()
+        self.sensors_check = sensors_check
+        self.store = StateStore(config.data_dir)
+        self.state = ExecState.IDLE
+        self.plan: Plan | None = None
+        self.record: MissionRecord | None = None
+        self.uploads = 0
+        self._lock = asyncio.Lock()
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._expected_mode: RoverMode | None = None
+        self._settle_until = 0.0
+        self._last_persist = 0.0
+        self._last_armed: bool | None = None
+        self._reboots_seen = link.reboots
+
+    # -- lifecycle -------------------------------------------------------------------
+
+    async def __aenter__(self) -> MissionExecutor:
+        self.start_supervision()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    def start_supervision(self) -> None:
+        """Start following the vehicle. Call once, after the link is connected."""
+        if self._tasks:
+            return
+        for coro, name in (
+            (self._follow_heartbeat(), "exec-heartbeat"),
+            (self._follow_mission_current(), "exec-mission-current"),
+            (self._follow_item_reached(), "exec-item-reached"),
+            (self._follow_position(), "exec-position"),
+            (self._follow_link(), "exec-link"),
+            (self._follow_statustext(), "exec-statustext"),
+        ):
+            t = asyncio.create_task(coro, name=name)
+            self._tasks.add(t)
+            t.add_done_callback(self._task_done)
+
+    def _task_done(self, task: asyncio.Task[None]) -> None:
+        self._tasks.discard(task)
+        if not task.cancelled() and task.exception() is not None:
+            err = task.exception()
+            log.error("executor task %s died: %s: %s", task.get_name(), type(err).__name__, err)
+
+    async def close(self) -> None:
+        tasks = list(self._tasks)
+        for t in tasks:
+            t.cancel()
+        for t in tasks:
+            try:
+                await t
+            except asyncio.CancelledError:
+                pass
+        if self.record is not None:
+            await self._persist(force=True)
+
+    # -- helpers ---------------------------------------------------------------------
+
+    def _emit(self, kind: EventKind, message: str, **data: Any) -> None:
+        self.events.publish(make_event(kind, message, **data))
+
+    def _set_state(self, state: ExecState) -> None:
+        self.state = state
+        if self.record is not None:
+            self.record.state = state.value
+
+    def _refuse(self, command: str, why: str) -> CommandRefused:
+        msg = f"{command} refused: {why} (state {self.state.value})"
+        self._emit(EventKind.COMMAND_REFUSED, msg, command=command, state=self.state.value)
+        return CommandRefused(msg)
+
+    async def _persist(self, *, force: bool = False) -> None:
+        rec = self.record
+        if rec is None:
+            return
+        now = time.monotonic()
+        if not force and now - self._last_persist < self.config.persist_interval_s:
+            return
+        self._last_persist = now
+        rec.updated_utc_ns = time.time_ns()
+        await asyncio.to_thread(self.store.save, MissionRecord.from_dict(asdict(rec)))
+
+    async def _command_mode(self, mode: RoverMode) -> None:
+        """Set a mode, marking it as the daemon's own so it is not taken for an override."""
+        self._expected_mode = mode
+        self._settle_until = time.monotonic() + self.config.mode_settle_s
+        await self.link.set_mode(mode, confirm_timeout_s=self.config.mode_command_timeout_s)
+        self._settle_until = time.monotonic() + self.config.mode_settle_s
+
+    def _hb(self) -> tm.Heartbeat | None:
+        return self.link.heartbeat.latest
+
+    # -- load and upload -------------------------------------------------------------
+
+    async def load(self, path: str | Path, *, upload: bool = True) -> Plan:
+        """Validate a plan (nothing is sent if it fails), then upload and verify it."""
+        async with self._lock:
+            if self.state in (ExecState.STARTING, *ACTIVE):
+                raise self._refuse("load", "a mission is in progress; abort it first")
+            try:
+                plan = await asyncio.to_thread(
+                    load_plan,
+                    path,
+                    max_items=self.config.max_mission_items,
+                    water_tolerance_m=self.config.water_tolerance_m,
+                )
+            except PlanRejected as err:
+                self._emit(EventKind.REJECTED, str(err), path=str(path))
+                raise
+            self.plan = plan
+            self.record = MissionRecord(plan.sha256, plan.source, len(plan.items), secrets.token_hex(4))
+            self._set_state(ExecState.LOADED)
+            await asyncio.to_thread(self.store.save_plan, plan.text)
+            await self._persist(force=True)
+            self._emit(
+                EventKind.LOADED,
+                f"plan {plan.source}: {len(plan.items)} items, {len(plan.lines)} lines, "
+                f"{plan.total_length_m:.0f} m",
+                path=plan.source,
+                sha256=plan.sha256,
+                items=len(plan.items),
+                lines=len(plan.lines),
+                length_m=plan.total_length_m,
+            )
+            if upload:
+                await self._upload()
+            return plan
+
+    async def upload(self) -> None:
+        async with self._lock:
+            if self.plan is None:
+                raise self._refuse("upload", "no plan loaded")
+            if self.state in (ExecState.STARTING, *ACTIVE):
+                raise self._refuse("upload", "a mission is in progress; abort it first")
+            await self._upload()
+
+    async def _upload(self) -> None:
+        plan, rec = self.plan, self.record
+        assert plan is not None and rec is not None
+        items = mission_items(plan)
+        t0 = time.monotonic()
+        try:
+            await self.link.upload_mission(items)
+            self.uploads += 1
+            self._emit(
+                EventKind.UPLOADED,
+                f"uploaded {len(items)} items (home + {len(plan.items)}) in {time.monotonic() - t0:.1f} s",
+                items=len(items),
+                seconds=time.monotonic() - t0,
+            )
+            if self.config.verify_upload:
+                await self._verify(items)
+            if self.config.upload_geofence:
+                fence = fence_items(plan)
+                await self.link.upload_geofence(fence)
+                self._emit(EventKind.GEOFENCE_UPLOADED, f"uploaded geofence, {len(fence)} vertices")
+        except VehicleError as err:
+            self._set_state(ExecState.LOADED)
+            rec.uploaded = False
+            await self._persist(force=True)
+            raise UploadFailed(f"upload of {plan.source} failed: {err}") from err
+        rec.uploaded = True
+        rec.current_index, rec.reached_index, rec.along_m, rec.resume_index = None, -1, 0.0, None
+        self._set_state(ExecState.READY)
+        await self._persist(force=True)
+
+    async def _verify(self, items: Sequence[Any]) -> None:
+        got = await self.link.download_mission()
+        problems = compare_missions(items, got)
+        if problems:
+            raise UploadFailed("read-back differs from the upload: " + "; ".join(problems))
+        self._emit(EventKind.VERIFIED, f"read back {len(got)} items: identical")
+
+    # -- start -----------------------------------------------------------------------
+
+    async def preflight(self) -> list[str]:
+        """The pre-start checks; returns the problems (empty = go)."""
+        problems: list[str] = []
+        gps, home, bat = self.link.gps.latest, self.link.home.latest, self.link.battery.latest
+        if not self.link.connected:
+            problems.append("no heartbeat from the autopilot")
+        if gps is None or not gps.has_3d_fix:
+            problems.append(f"GPS: need a 3D fix, have fix type {gps.fix_type if gps else 'none'}")
+        if home is None:
+            problems.append("home position not set")
+        if self.config.min_battery_pct > 0:
+            if bat is None or bat.remaining_pct is None:
+                problems.append("battery: remaining charge unknown")
+            elif bat.remaining_pct < self.config.min_battery_pct:
+                problems.append(
+                    f"battery: {bat.remaining_pct:.0f} % < required {self.config.min_battery_pct:.0f} %"
+                )
+        try:
+            free_mb = shutil.disk_usage(self.config.data_dir).free / 1e6
+        except OSError as err:
+            problems.append(f"disk: cannot check {self.config.data_dir}: {err.strerror}")
+        else:
+            if free_mb < self.config.min_free_disk_mb:
+                problems.append(
+                    f"disk: {free_mb:.0f} MB free in {self.config.data_dir} < required "
+                    f"{self.config.min_free_disk_mb:.0f} MB"
+                )
+        if self.sensors_check is not None:
+            res = self.sensors_check()
+            if inspect.isawaitable(res):
+                res = await res
+            problems.extend(f"sensors: {p}" for p in res)
+        mc = self.link.mission_current.latest
+        if self.plan is not None and mc is not None and mc.total is not None and mc.total != len(self.plan.items):
+            problems.append(
+                f"autopilot mission has last seq {mc.total}, the plan needs {len(self.plan.items)}"
+            )
+        return problems
+
+    async def start(self) -> None:
+        """Pre-start checks, arm (or wait for the operator to arm), then AUTO from item 1."""
+        async with self._lock:
+            if self.state != ExecState.READY:
+                why = {
+                    ExecState.IDLE: "no plan loaded",
+                    ExecState.LOADED: "the plan is not uploaded",
+                }.get(self.state, "a mission is already in progress")
+                raise self._refuse("start", why)
+            problems = await self.preflight()
+            if problems:
+                msg = "pre-start checks failed: " + "; ".join(problems)
+                self._emit(EventKind.PREFLIGHT_FAILED, msg, problems=problems)
+                raise PreflightFailed(msg)
+            self._set_state(ExecState.STARTING)
+            try:
+                await self._arm_and_go(seq=1)
+            except (VehicleError, ExecutorError):
+                self._set_state(ExecState.READY)
+                self._expected_mode = None
+                raise
+            rec = self.record
+            assert rec is not None
+            rec.current_index, rec.reached_index, rec.along_m = 0, -1, 0.0
+            self._set_state(ExecState.RUNNING)
+            await self._persist(force=True)
+            self._emit(EventKind.STARTED, f"mission started, run {rec.run_id}", run_id=rec.run_id)
+
+    async def _arm_and_go(self, seq: int) -> None:
+        hb = self._hb()
+        if hb is None or not hb.armed:
+            # Rover boots into MANUAL: be in HOLD before arming so nothing moves.
+            await self._command_mode(RoverMode.HOLD)
+            if self.config.arm == "daemon":
+                await self.link.arm(confirm_timeout_s=self.config.mode_command_timeout_s)
+                self._emit(EventKind.ARMED, "armed by the daemon")
+            else:
+                self._emit(EventKind.ARMED, "waiting for the operator to arm")
+                await self.link.heartbeat.next(
+                    lambda h: h.armed, self.config.operator_arm_timeout_s, "the operator to arm"
+                )
+        await self.link.set_current_item(seq)
+        await self._command_mode(RoverMode.AUTO)
+
+    # -- pause, resume, abort --------------------------------------------------------
+
+    async def pause(self) -> None:
+        async with self._lock:
+            if self.state != ExecState.RUNNING:
+                raise self._refuse("pause", "the mission is not running")
+            mode = RoverMode.LOITER if self.config.pause_mode == "loiter" else RoverMode.HOLD
+            await self._command_mode(mode)
+            self._set_state(ExecState.PAUSED)
+            await self._persist(force=True)
+            pos = self.link.position.latest
+            self._emit(
+                EventKind.PAUSED,
+                f"paused in {mode.name}",
+                mode=mode.name,
+                lat=pos.lat_deg if pos else None,
+                lon=pos.lon_deg if pos else None,
+            )
+
+    async def resume(self) -> ResumePoint | None:
+        """Continue the mission: at the same item after a pause; from the resume point otherwise."""
+        async with self._lock:
+            rec, plan = self.record, self.plan
+            if self.state not in (ExecState.PAUSED, ExecState.OVERRIDDEN, ExecState.INTERRUPTED):
+                raise self._refuse("resume", "nothing to resume")
+            assert rec is not None and plan is not None
+            hb = self._hb()
+            if self.state == ExecState.PAUSED and hb is not None and hb.armed:
+                await self._command_mode(RoverMode.AUTO)
+                self._set_state(ExecState.RUNNING)
+                await self._persist(force=True)
+                self._emit(EventKind.RESUMED, "resumed in AUTO at the same item", index=rec.current_index)
+                return None
+            rp = resume_point(plan, rec.current_index or 0, rec.along_m, self.config.resume_rewind_m)
+            if not await self._vehicle_has_plan():
+                await self._upload()
+            rec.resume_index = rp.index
+            await self._arm_and_go(seq=rp.seq)
+            rec.current_index = rp.index
+            rec.along_m = float(plan.cum_m[rp.index - 1]) if rp.index > 0 else 0.0
+            self._set_state(ExecState.RUNNING)
+            await self._persist(force=True)
+            self._emit(
+                EventKind.RESEATED,
+                f"re-seated at item {rp.index} (seq {rp.seq}): {rp.reason}",
+                index=rp.index,
+                seq=rp.seq,
+                line=rp.line,
+                rewind_m=rp.rewind_m,
+            )
+            self._emit(EventKind.RESUMED, f"resumed in AUTO from item {rp.index}", index=rp.index)
+            return rp
+
+    async def abort(self) -> None:
+        async with self._lock:
+            if self.state not in (ExecState.STARTING, *ACTIVE):
+                raise self._refuse("abort", "no mission in progress")
+            mode = {"rtl": RoverMode.RTL, "hold": RoverMode.HOLD, "smart_rtl": RoverMode.SMART_RTL}[
+                self.config.abort_mode
+            ]
+            await self._command_mode(mode)
+            self._set_state(ExecState.ABORTED)
+            self._expected_mode = None
+            await self._persist(force=True)
+            self._emit(EventKind.ABORTED, f"aborted: {mode.name}", mode=mode.name)
+
+    async def _vehicle_has_plan(self) -> bool:
+        """Whether the autopilot still holds our mission (download and compare)."""
+        plan = self.plan
+        assert plan is not None
+        mc = self.link.mission_current.latest
+        if mc is not None and mc.total is not None and mc.total != len(plan.items):
+            return False
+        if not self.config.verify_on_attach:
+            return mc is not None
+        try:
+            got = await self.link.download_mission()
+        except VehicleError as err:
+            log.warning("mission download for comparison failed: %s", err)
+            return False
+        return not compare_missions(mission_items(plan), got)
+
+    # -- re-attach after a daemon restart --------------------------------------------
+
+    async def attach(self) -> bool:
+        """Re-attach to a mission this daemon left in progress; never re-uploads.
+
+        Returns ``True`` if a persisted run was found and re-attached (in whatever
+        state the vehicle is now: running, paused, overridden or interrupted).
+        """
+        async with self._lock:
+            rec = await asyncio.to_thread(self.store.load)
+            if rec is None or rec.state in ("complete", "aborted", "idle"):
+                return False
+            try:
+                text = self.store.plan_path.read_text(encoding="utf-8")
+                plan = parse_plan(
+                    text,
+                    source=rec.plan_source,
+                    max_items=self.config.max_mission_items,
+                    water_tolerance_m=self.config.water_tolerance_m,
+                )
+            except (OSError, PlanRejected) as err:
+                log.warning("cannot re-attach: persisted plan unusable: %s", err)
+                return False
+            if plan.sha256 != rec.plan_sha256:
+                log.warning("cannot re-attach: persisted plan does not match the record")
+                return False
+            self.plan, self.record = plan, rec
+            try:
+                await self.link.mission_current.next(lambda _: True, 5.0, "MISSION_CURRENT")
+            except VehicleError:
+                pass
+            on_vehicle = await self._vehicle_has_plan()
+            if rec.state in ("loaded", "ready") or not on_vehicle:
+                self._set_state(ExecState.READY if on_vehicle else ExecState.LOADED)
+                await self._persist(force=True)
+                self._emit(EventKind.REATTACHED, f"re-attached: plan {'on' if on_vehicle else 'not on'} the vehicle",
+                           state=self.state.value)
+                return True
+            self._reconcile(ExecState(rec.state))
+            await self._persist(force=True)
+            self._emit(
+                EventKind.REATTACHED,
+                f"re-attached to run {rec.run_id} at item {rec.current_index}: {self.state.value}",
+                state=self.state.value,
+                run_id=rec.run_id,
+                index=rec.current_index,
+            )
+            return True
+
+    def _reconcile(self, was: ExecState) -> None:
+        """Decide our state from what the vehicle is doing now (after a restart or link loss)."""
+        hb, mc, plan, rec = self._hb(), self.link.mission_current.latest, self.plan, self.record
+        assert plan is not None and rec is not None
+        armed = bool(hb and hb.armed)
+        mode = hb.custom_mode if hb else None
+        if mc is not None and mc.mission_state == MISSION_STATE_COMPLETE and mode == RoverMode.AUTO:
+            self._complete()
+            return
+        if was in (ExecState.OVERRIDDEN, ExecState.INTERRUPTED):
+            self._set_state(was)
+            return
+        if not armed:
+            self._interrupt("vehicle disarmed")
+            return
+        if was == ExecState.RUNNING and mode == RoverMode.AUTO:
+            self._expected_mode = RoverMode.AUTO
+            if mc is not None and mc.seq >= 1:
+                rec.current_index = mc.seq - 1
+            self._set_state(ExecState.RUNNING)
+        elif was == ExecState.PAUSED and mode in (RoverMode.LOITER, RoverMode.HOLD):
+            self._expected_mode = RoverMode(mode)
+            self._set_state(ExecState.PAUSED)
+        else:
+            self._override(f"vehicle in {mode_name(mode)} while the record says {was.value}")
+
+    # -- supervision -----------------------------------------------------------------
+
+    def _override(self, why: str) -> None:
+        self._set_state(ExecState.OVERRIDDEN)
+        self._expected_mode = None
+        hb = self._hb()
+        self._emit(
+            EventKind.OVERRIDE,
+            f"operator override: {why}; standing down until resume",
+            mode=mode_name(hb.custom_mode if hb else None),
+        )
+
+    def _interrupt(self, why: str) -> None:
+        rec, plan = self.record, self.plan
+        assert rec is not None and plan is not None
+        self._set_state(ExecState.INTERRUPTED)
+        self._expected_mode = None
+        rp = resume_point(plan, rec.current_index or 0, rec.along_m, self.config.resume_rewind_m)
+        rec.resume_index = rp.index
+        self._emit(
+            EventKind.INTERRUPTED,
+            f"mission interrupted: {why}; resume will re-seat at item {rp.index} ({rp.reason})",
+            index=rp.index,
+            line=rp.line,
+            rewind_m=rp.rewind_m,
+        )
+
+    def _complete(self) -> None:
+        rec = self.record
+        self._set_state(ExecState.COMPLETE)
+        self._expected_mode = None
+        if rec is not None and self.plan is not None:
+            rec.reached_index = len(self.plan.items) - 1
+            rec.current_index = None
+            rec.along_m = self.plan.total_length_m
+        self._emit(EventKind.COMPLETED, "mission complete")
+
+    async def _follow_heartbeat(self) -> None:
+        async for hb in self.link.heartbeat.stream():
+            was_armed, self._last_armed = self._last_armed, hb.armed
+            if self._lock.locked() or self.state not in (ExecState.RUNNING, ExecState.PAUSED):
+                continue
+            if self.link.reboots != self._reboots_seen:
+                self._reboots_seen = self.link.reboots
+                self._interrupt("autopilot rebooted")
+                await self._persist(force=True)
+                continue
+            if not hb.armed:
+                self._interrupt("vehicle disarmed" if was_armed else "vehicle not armed")
+                await self._persist(force=True)
+                continue
+            expected = self._expected_mode
+            if expected is not None and hb.custom_mode != int(expected):
+                if time.monotonic() < self._settle_until:
+                    continue
+                self._override(f"mode changed to {hb.mode}, the daemon set {expected.name}")
+                await self._persist(force=True)
+
+    async def _follow_mission_current(self) -> None:
+        async for mc in self.link.mission_current.stream():
+            rec, plan = self.record, self.plan
+            if rec is None or plan is None or self.state != ExecState.RUNNING or self._lock.locked():
+                continue
+            if mc.mission_state == MISSION_STATE_COMPLETE:
+                self._complete()
+                await self._persist(force=True)
+                continue
+            idx = mc.seq - 1
+            if 0 <= idx < len(plan.items) and idx != rec.current_index:
+                prev = rec.current_index
+                rec.current_index = idx
+                it = plan.items[idx]
+                self._emit(
+                    EventKind.CURRENT_ITEM,
+                    f"heading to item {idx} ({it.role}{'' if it.line is None else f' line {it.line}'})",
+                    index=idx, seq=mc.seq, role=it.role, line=it.line,
+                )
+                if prev is not None and idx < prev and mc.seq <= 1:
+                    # ArduPilot reset its mission under us (a reboot we missed).
+                    rec.current_index = prev
+                    self._interrupt("autopilot reset its mission to the start")
+                await self._persist(force=True)
+
+    async def _follow_item_reached(self) -> None:
+        async for r in self.link.item_reached.stream():
+            rec, plan = self.record, self.plan
+            if rec is None or plan is None or self.state != ExecState.RUNNING:
+                continue
+            idx = r.seq - 1
+            if not 0 <= idx < len(plan.items) or idx <= rec.reached_index and idx != 0:
+                continue
+            rec.reached_index = max(rec.reached_index, idx)
+            rec.along_m = max(rec.along_m, float(plan.cum_m[idx]))
+            self._emit(EventKind.ITEM_REACHED, f"reached item {idx}", index=idx, seq=r.seq)
+            for line in plan.lines:
+                if line.first_item == idx:
+                    self._emit(EventKind.LINE_STARTED, f"survey line {line.id} started", line=line.id)
+                if line.last_item == idx:
+                    self._emit(EventKind.LINE_FINISHED, f"survey line {line.id} finished", line=line.id)
+            if idx == len(plan.items) - 1:
+                self._complete()
+            await self._persist(force=True)
+
+    async def _follow_position(self) -> None:
+        async for pos in self.link.position.stream():
+            rec, plan, hb = self.record, self.plan, self._hb()
+            if rec is None or plan is None or self.state != ExecState.RUNNING:
+                continue
+            if hb is None or hb.custom_mode != RoverMode.AUTO or not hb.armed or rec.current_index is None:
+                continue
+            along = along_path_latlon(plan, rec.current_index, pos.lat_deg, pos.lon_deg)
+            # Only forward: a boat pushed back by the current must not "un-survey" the line.
+            rec.along_m = max(rec.along_m, along) if rec.current_index > 0 else along
+            rec.last_lat, rec.last_lon = pos.lat_deg, pos.lon_deg
+            await self._persist()
+
+    async def _follow_link(self) -> None:
+        async for ls in self.link.link_state.stream():
+            if not ls.connected:
+                self._emit(EventKind.LINK_LOST, f"link lost: {ls.reason}; the autopilot carries on")
+                continue
+            self._emit(EventKind.LINK_REGAINED, "link regained")
+            if self.state not in (ExecState.RUNNING, ExecState.PAUSED) or self._lock.locked():
+                continue
+            # Let fresh telemetry arrive before judging what the vehicle did meanwhile.
+            await asyncio.sleep(1.5)
+            if self.state not in (ExecState.RUNNING, ExecState.PAUSED):
+                continue
+            if self.link.reboots != self._reboots_seen:
+                self._reboots_seen = self.link.reboots
+                self._interrupt("autopilot rebooted during the link loss")
+            else:
+                self._reconcile(self.state)
+            await self._persist(force=True)
+            if self.state == ExecState.RUNNING and self.config.on_link_regained == "pause":
+                try:
+                    await self.pause()
+                except ExecutorError as err:
+                    log.warning("pause after link loss failed: %s", err)
+                except VehicleError as err:
+                    log.warning("pause after link loss failed: %s", err)
+
+    async def _follow_statustext(self) -> None:
+        async for st in self.link.statustext.stream():
+            if self.state in (ExecState.STARTING, *ACTIVE):
+                self._emit(EventKind.STATUSTEXT, st.text, severity=st.severity)
+
+    # -- status ----------------------------------------------------------------------
+
+    def progress(self) -> Progress | None:
+        plan, rec = self.plan, self.record
+        if plan is None or rec is None:
+            return None
+        pos = self.link.position.latest
+        return compute_progress(
+            plan,
+            rec.current_index,
+            rec.reached_index,
+            rec.along_m,
+            pos.sog_mps if pos and self.link.connected else None,
+            complete=self.state == ExecState.COMPLETE,
+        )
+
+    def status(self) -> ExecutorStatus:
+        plan, rec, hb = self.plan, self.record, self._hb()
+        p = self.progress()
+        hist = self.events.history
+        return ExecutorStatus(
+            state=self.state.value,
+            plan=plan.source if plan else None,
+            plan_sha256=plan.sha256 if plan else None,
+            run_id=rec.run_id if rec else None,
+            current_index=p.current_index if p else None,
+            current_seq=(p.current_index + 1) if p and p.current_index is not None else None,
+            role=p.role if p else None,
+            line=p.line if p else None,
+            items_reached=p.items_reached if p else 0,
+            total_items=p.total_items if p else 0,
+            distance_done_m=p.distance_done_m if p else 0.0,
+            distance_left_m=p.distance_left_m if p else 0.0,
+            eta_s=p.eta_s if p else None,
+            sog_mps=p.sog_mps if p else None,
+            mode=mode_name(hb.custom_mode if hb else None),
+            armed=hb.armed if hb else None,
+            link_connected=self.link.connected,
+            resume_index=rec.resume_index if rec else None,
+            last_event=hist[-1].message if hist else None,
+        )

@@ -1,0 +1,101 @@
+"""The executor's persisted record of a mission run, written atomically.
+
+One JSON file, ``<data_dir>/executor/mission.json``, plus a copy of the plan it
+refers to (``current.plan``), so a restarted daemon can re-attach even if the
+original plan file has moved. Writes go to a temporary file in the same
+directory, are fsynced, renamed over the old file, and the directory is fsynced:
+after a power cut the record is either the old one or the new one, never half.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+RECORD_VERSION = 1
+
+
+@dataclass(slots=True)
+class MissionRecord:
+    """Where the mission stands, as far as the executor knows."""
+
+    plan_sha256: str
+    plan_source: str
+    n_items: int
+    run_id: str
+    state: str = "loaded"
+    current_index: int | None = None
+    reached_index: int = -1
+    along_m: float = 0.0
+    """Distance along the plan's path of the last on-mission position."""
+    last_lat: float | None = None
+    last_lon: float | None = None
+    uploaded: bool = False
+    resume_index: int | None = None
+    updated_utc_ns: int = 0
+    version: int = RECORD_VERSION
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=1, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> MissionRecord:
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that readers see the old or the new file, never half."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    dfd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dfd)
+    finally:
+        os.close(dfd)
+
+
+class StateStore:
+    """Reads and writes the mission record and the plan copy under ``<data_dir>/executor``."""
+
+    def __init__(self, data_dir: Path) -> None:
+        self.dir = Path(data_dir) / "executor"
+        self.record_path = self.dir / "mission.json"
+        self.plan_path = self.dir / "current.plan"
+
+    def save(self, record: MissionRecord) -> None:
+        atomic_write(self.record_path, record.to_json().encode("utf-8"))
+
+    def save_plan(self, text: str) -> None:
+        atomic_write(self.plan_path, text.encode("utf-8"))
+
+    def load(self) -> MissionRecord | None:
+        """The last record, or ``None`` if there is none or it is unreadable (a bug or disk fault)."""
+        try:
+            d = json.loads(self.record_path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError):
+            return None
+        if not isinstance(d, dict) or d.get("version") != RECORD_VERSION:
+            return None
+        try:
+            return MissionRecord.from_dict(d)
+        except TypeError:
+            return None
+
+    def clear(self) -> None:
+        self.record_path.unlink(missing_ok=True)

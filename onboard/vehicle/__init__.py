@@ -1,0 +1,1 @@
+"""The vehicle link: one MAVSDK connection to the autopilot, typed telemetry streams."""

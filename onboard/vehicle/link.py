@@ -1,0 +1,548 @@
+"""One MAVSDK connection to the autopilot, shared by the whole daemon.
+
+:class:`VehicleLink` opens a connection URL as MAVSDK spells it, waits for the
+autopilot with a deadline, and turns the autopilot's messages into typed samples
+(:mod:`onboard.vehicle.telemetry`) published on :class:`Broadcast` streams. It
+watches the heartbeat: no heartbeat for ``heartbeat_timeout_s`` means the link is
+lost (``link_state`` publishes ``False``, positions become stale); after
+``reconnect_after_s`` more the connection is removed and added again with capped
+exponential backoff, until heartbeats return.
+
+Telemetry comes from ``mavlink_direct`` subscriptions to the raw messages, not
+from MAVSDK's telemetry plugin, because the recorder needs ``time_boot_ms`` and
+the exact ArduPilot mode number (MAVSDK's flight-mode enum has no LOITER).
+Commands go out as COMMAND_LONG through ``mavlink_direct.send_command`` on the same
+connection; missions through ``mission_raw``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import time
+from collections import deque
+from collections.abc import AsyncIterator, Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
+
+from onboard.vehicle import telemetry as tm
+from onboard.vehicle.errors import (
+    CommandRejected,
+    LinkConfigError,
+    LinkTimeout,
+    MissionTransferError,
+    NotConnected,
+)
+from onboard.vehicle.modes import RoverMode, mode_name
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_DO_SET_MISSION_CURRENT = 224
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+FORCE_ARM_MAGIC = 21196
+MAV_RESULT = {
+    0: "ACCEPTED",
+    1: "TEMPORARILY_REJECTED",
+    2: "DENIED",
+    3: "UNSUPPORTED",
+    4: "FAILED",
+    5: "IN_PROGRESS",
+    6: "CANCELLED",
+}
+URL_SCHEMES = ("serial://", "udpin://", "udpout://", "tcpin://", "tcpout://", "udp://", "tcp://")
+
+# Message ids for SET_MESSAGE_INTERVAL.
+MESSAGE_IDS = {
+    "SYS_STATUS": 1,
+    "GPS_RAW_INT": 24,
+    "ATTITUDE": 30,
+    "GLOBAL_POSITION_INT": 33,
+    "MISSION_CURRENT": 42,
+    "HOME_POSITION": 242,
+}
+
+
+class Broadcast(Generic[T]):
+    """The latest value of a stream, and a bounded queue per subscriber.
+
+    Overflow policy: a subscriber that falls behind loses its oldest samples,
+    counted in ``dropped``; the publisher never waits.
+    """
+
+    def __init__(self, name: str, maxlen: int = 256) -> None:
+        self.name = name
+        self.latest: T | None = None
+        self.count = 0
+        self.dropped = 0
+        self._maxlen = maxlen
+        self._subs: list[tuple[deque[T], asyncio.Event]] = []
+
+    def publish(self, value: T) -> None:
+        self.latest = value
+        self.count += 1
+        for buf, ev in self._subs:
+            if len(buf) == self._maxlen:
+                self.dropped += 1
+            buf.append(value)
+            ev.set()
+
+    async def stream(self, *, latest_first: bool = False) -> AsyncIterator[T]:
+        """Every value published from now on (and the latest one first, if asked)."""
+        buf: deque[T] = deque(maxlen=self._maxlen)
+        ev = asyncio.Event()
+        if latest_first and self.latest is not None:
+            buf.append(self.latest)
+            ev.set()
+        entry = (buf, ev)
+        self._subs.append(entry)
+        try:
+            while True:
+                await ev.wait()
+                ev.clear()
+                while buf:
+                    yield buf.popleft()
+        finally:
+            self._subs.remove(entry)
+
+    async def next(self, predicate: Callable[[T], bool], timeout_s: float, what: str) -> T:
+        """The first value from now on for which ``predicate`` holds, within ``timeout_s``."""
+        try:
+            async with asyncio.timeout(timeout_s):
+                async for v in self.stream(latest_first=True):
+                    if predicate(v):
+                        return v
+        except TimeoutError as err:
+            raise LinkTimeout(f"timeout waiting for {what} after {timeout_s:g} s") from err
+        raise AssertionError("unreachable")
+
+
+@dataclass(frozen=True, slots=True)
+class LinkConfig:
+    url: str
+    connect_timeout_s: float = 30.0
+    heartbeat_timeout_s: float = 3.0
+    reconnect_after_s: float = 3.0
+    reconnect_backoff_max_s: float = 30.0
+    command_timeout_s: float = 5.0
+    gcs_heartbeats: bool = False
+    """Send 1 Hz GCS heartbeats (MAV_TYPE_GCS) so ArduPilot's GCS failsafe means something;
+    set the autopilot's MAV_GCS_SYSID / SYSID_MYGCS to ``system_id``."""
+    system_id: int = 245
+    component_id: int = 191
+    target_system: int = 1
+    target_component: int = 1
+    rates_hz: dict[str, float] = field(
+        default_factory=lambda: {
+            "GLOBAL_POSITION_INT": 10.0,
+            "ATTITUDE": 5.0,
+            "GPS_RAW_INT": 2.0,
+            "SYS_STATUS": 1.0,
+            "MISSION_CURRENT": 2.0,
+        }
+    )
+
+    def __post_init__(self) -> None:
+        if not self.url.startswith(URL_SCHEMES):
+            raise LinkConfigError(
+                f"vehicle.url: expected a MAVSDK connection URL ({', '.join(URL_SCHEMES)}), "
+                f"got {self.url!r}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class LinkState:
+    t_mono_ns: int
+    connected: bool
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class RawItem:
+    """A mission item exactly as MISSION_ITEM_INT carries it."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = 0
+
+
+class VehicleLink:
+    """The autopilot, as typed streams and awaitable commands. Use ``async with``."""
+
+    # Telemetry messages subscribed to, and how each is decoded and published.
+    _MESSAGES = (
+        "HEARTBEAT",
+        "GLOBAL_POSITION_INT",
+        "ATTITUDE",
+        "GPS_RAW_INT",
+        "SYS_STATUS",
+        "MISSION_CURRENT",
+        "MISSION_ITEM_REACHED",
+        "HOME_POSITION",
+        "STATUSTEXT",
+    )
+
+    def __init__(self, config: LinkConfig) -> None:
+        self.config = config
+        self.position: Broadcast[tm.Position] = Broadcast("position")
+        self.attitude: Broadcast[tm.Attitude] = Broadcast("attitude")
+        self.gps: Broadcast[tm.GpsFix] = Broadcast("gps")
+        self.battery: Broadcast[tm.Battery] = Broadcast("battery")
+        self.heartbeat: Broadcast[tm.Heartbeat] = Broadcast("heartbeat")
+        self.mission_current: Broadcast[tm.MissionCurrent] = Broadcast("mission_current")
+        self.item_reached: Broadcast[tm.ItemReached] = Broadcast("item_reached")
+        self.home: Broadcast[tm.Home] = Broadcast("home")
+        self.statustext: Broadcast[tm.StatusText] = Broadcast("statustext")
+        self.link_state: Broadcast[LinkState] = Broadcast("link_state")
+        self.reboots = 0
+        self._mavsdk: Any = None
+        self._system: Any = None
+        self._direct: Any = None
+        self._mission: Any = None
+        self._conn_handle: Any = None
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._connected = False
+        self._last_hb_mono = 0.0
+        self._last_boot_ms: int | None = None
+        self._closing = False
+
+    # -- lifecycle -------------------------------------------------------------------
+
+    async def __aenter__(self) -> VehicleLink:
+        await self.connect()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    async def connect(self) -> None:
+        """Open the connection and wait for the autopilot's heartbeat (deadline ``connect_timeout_s``)."""
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+
+        c = self.config
+        kind = ComponentType.GROUND_STATION if c.gcs_heartbeats else ComponentType.COMPANION_COMPUTER
+        cfg = Configuration.create_with_component_type(kind)
+        cfg.system_id = c.system_id
+        cfg.component_id = c.component_id
+        self._mavsdk = Mavsdk(cfg)
+        await self._add_connection()
+        system = await self._mavsdk.first_autopilot(timeout_s=c.connect_timeout_s)
+        if system is None:
+            await self.close()
+            raise LinkTimeout(
+                f"timeout waiting for an autopilot on {c.url} after {c.connect_timeout_s:g} s"
+            )
+        self._system = system
+        self._direct = MavlinkDirectAsync(system)
+        self._mission = MissionRawAsync(system)
+        for name in self._MESSAGES:
+            self._spawn(self._pump(name), f"link-rx-{name}")
+        await self.heartbeat.next(lambda _: True, c.connect_timeout_s, f"HEARTBEAT on {c.url}")
+        self._spawn(self._watchdog(), "link-watchdog")
+        await self.request_rates()
+
+    async def close(self) -> None:
+        self._closing = True
+        for t in list(self._tasks):
+            t.cancel()
+        for t in list(self._tasks):
+            try:
+                await t
+            except asyncio.CancelledError:
+                pass
+        for plugin in (self._direct, self._mission):
+            if plugin is not None:
+                plugin.destroy()
+        self._direct = self._mission = None
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
+            self._mavsdk = None
+
+    def _spawn(self, coro: Any, name: str) -> None:
+        task = asyncio.create_task(coro, name=name)
+        self._tasks.add(task)
+        task.add_done_callback(self._task_done)
+
+    def _task_done(self, task: asyncio.Task[None]) -> None:
+        self._tasks.discard(task)
+        if not task.cancelled() and task.exception() is not None:
+            err = task.exception()
+            log.error("link task %s died: %s: %s", task.get_name(), type(err).__name__, err)
+
+    async def _add_connection(self) -> None:
+        from mavsdk.asyncio import MavsdkConnectionError
+
+        try:
+            self._conn_handle = await self._mavsdk.add_any_connection(self.config.url)
+        except MavsdkConnectionError as err:
+            raise LinkConfigError(f"cannot open {self.config.url!r}: {err}") from err
+
+    @property
+    def connected(self) -> bool:
+        return self._connected
+
+    # -- receive ---------------------------------------------------------------------
+
+    async def _pump(self, name: str) -> None:
+        decode: dict[str, Callable[[dict[str, Any], int], Any]] = {
+            "HEARTBEAT": tm.decode_heartbeat,
+            "GLOBAL_POSITION_INT": tm.decode_position,
+            "ATTITUDE": tm.decode_attitude,
+            "GPS_RAW_INT": tm.decode_gps,
+            "SYS_STATUS": tm.decode_battery,
+            "MISSION_CURRENT": tm.decode_mission_current,
+            "MISSION_ITEM_REACHED": tm.decode_item_reached,
+            "HOME_POSITION": tm.decode_home,
+            "STATUSTEXT": tm.decode_statustext,
+        }
+        target: dict[str, Broadcast[Any]] = {
+            "HEARTBEAT": self.heartbeat,
+            "GLOBAL_POSITION_INT": self.position,
+            "ATTITUDE": self.attitude,
+            "GPS_RAW_INT": self.gps,
+            "SYS_STATUS": self.battery,
+            "MISSION_CURRENT": self.mission_current,
+            "MISSION_ITEM_REACHED": self.item_reached,
+            "HOME_POSITION": self.home,
+            "STATUSTEXT": self.statustext,
+        }
+        fn, out = decode[name], target[name]
+        async for msg in self._direct.subscribe_message(name):
+            if msg.system_id != self.config.target_system or msg.component_id != self.config.target_component:
+                continue
+            t = time.monotonic_ns()
+            try:
+                fields = json.loads(msg.fields_json)
+            except ValueError:
+                log.debug("undecodable %s: %r", name, msg.fields_json[:80])
+                continue
+            if name == "HEARTBEAT":
+                if fields.get("type") == 6:  # a GCS forwarded through the autopilot, not it
+                    continue
+                self._on_heartbeat()
+            elif name in ("GLOBAL_POSITION_INT", "ATTITUDE"):
+                self._check_reboot(int(fields.get("time_boot_ms", 0)))
+            out.publish(fn(fields, t))
+
+    def _on_heartbeat(self) -> None:
+        self._last_hb_mono = time.monotonic()
+        if not self._connected:
+            self._connected = True
+            self.link_state.publish(LinkState(time.monotonic_ns(), True, "heartbeat received"))
+
+    def _check_reboot(self, boot_ms: int) -> None:
+        # time_boot_ms going backwards by more than jitter means the autopilot rebooted.
+        last = self._last_boot_ms
+        self._last_boot_ms = boot_ms
+        if last is not None and boot_ms + 2000 < last:
+            self.reboots += 1
+            log.warning("autopilot rebooted (time_boot_ms %d -> %d)", last, boot_ms)
+
+    async def _watchdog(self) -> None:
+        """Heartbeat supervision and the reconnect state machine."""
+        c = self.config
+        backoff = 1.0
+        lost_since: float | None = None
+        warned = False
+        while True:
+            await asyncio.sleep(0.25)
+            now = time.monotonic()
+            if now - self._last_hb_mono <= c.heartbeat_timeout_s:
+                lost_since, backoff, warned = None, 1.0, False
+                continue
+            if self._connected:
+                self._connected = False
+                self.link_state.publish(
+                    LinkState(time.monotonic_ns(), False, f"no heartbeat for {c.heartbeat_timeout_s:g} s")
+                )
+                lost_since = now
+            if lost_since is None:
+                lost_since = now
+            if now - lost_since >= c.reconnect_after_s:
+                if not warned:
+                    log.warning("link lost on %s; reconnecting", c.url)
+                    warned = True
+                else:
+                    log.debug("still no heartbeat on %s; reconnecting (backoff %.0f s)", c.url, backoff)
+                await self._reconnect()
+                lost_since = time.monotonic() + backoff - c.reconnect_after_s
+                backoff = min(backoff * 2.0, c.reconnect_backoff_max_s)
+
+    async def _reconnect(self) -> None:
+        if self._conn_handle is not None:
+            await self._mavsdk.remove_connection(self._conn_handle)
+            self._conn_handle = None
+        try:
+            await self._add_connection()
+        except LinkConfigError as err:
+            log.debug("reconnect failed: %s", err)
+        else:
+            # The autopilot may have rebooted meanwhile and forgotten our rates.
+            self._spawn(self._rates_when_back(), "link-rates")
+
+    async def _rates_when_back(self) -> None:
+        try:
+            await self.heartbeat.next(lambda _: True, 60.0, "heartbeat after reconnect")
+            await self.request_rates()
+        except Exception as err:  # supervision point: rates are best effort
+            log.debug("re-requesting rates failed: %s: %s", type(err).__name__, err)
+
+    # -- commands --------------------------------------------------------------------
+
+    def _require(self) -> None:
+        if self._direct is None:
+            raise NotConnected(f"not connected to {self.config.url}")
+
+    async def command_long(self, command: int, *params: float, what: str = "") -> None:
+        """Send COMMAND_LONG and require MAV_RESULT_ACCEPTED."""
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectError, MavlinkMessage
+
+        self._require()
+        c = self.config
+        p = list(params) + [0.0] * (7 - len(params))
+        fields = {
+            "target_system": c.target_system,
+            "target_component": c.target_component,
+            "command": command,
+            "confirmation": 0,
+            **{f"param{i + 1}": float(p[i]) for i in range(7)},
+        }
+        msg = MavlinkMessage(
+            message_name="COMMAND_LONG",
+            target_system_id=c.target_system,
+            target_component_id=c.target_component,
+            fields_json=json.dumps(fields),
+        )
+        label = what or f"command {command}"
+        try:
+            async with asyncio.timeout(c.command_timeout_s):
+                ack = await self._direct.send_command(msg)
+        except TimeoutError as err:
+            raise LinkTimeout(f"timeout waiting for COMMAND_ACK to {label} after {c.command_timeout_s:g} s") from err
+        except MavlinkDirectError as err:
+            raise LinkTimeout(f"no COMMAND_ACK to {label}: {err.result.name}") from err
+        result = int(json.loads(ack.fields_json).get("result", -1))
+        if result != 0:
+            raise CommandRejected(
+                f"autopilot refused {label}: {MAV_RESULT.get(result, result)}", result
+            )
+
+    async def set_mode(self, mode: RoverMode, *, confirm_timeout_s: float = 5.0) -> None:
+        """DO_SET_MODE with the custom mode, then wait for the heartbeat to show it."""
+        await self.command_long(
+            MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode), what=f"set mode {mode.name}"
+        )
+        await self.heartbeat.next(
+            lambda hb: hb.custom_mode == int(mode), confirm_timeout_s, f"mode {mode.name} in HEARTBEAT"
+        )
+
+    async def arm(self, *, force: bool = False, confirm_timeout_s: float = 5.0) -> None:
+        # Sent by hand: mavsdk 4.1's action.arm_force() sends a forced *disarm*.
+        await self.command_long(
+            MAV_CMD_COMPONENT_ARM_DISARM, 1.0, FORCE_ARM_MAGIC if force else 0.0, what="arm"
+        )
+        await self.heartbeat.next(lambda hb: hb.armed, confirm_timeout_s, "armed in HEARTBEAT")
+
+    async def disarm(self, *, confirm_timeout_s: float = 5.0) -> None:
+        await self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, 0.0, what="disarm")
+        await self.heartbeat.next(lambda hb: not hb.armed, confirm_timeout_s, "disarmed in HEARTBEAT")
+
+    async def set_current_item(self, seq: int, *, confirm_timeout_s: float = 5.0) -> None:
+        """Make ``seq`` the mission's current item (MAV_CMD_DO_SET_MISSION_CURRENT)."""
+        await self.command_long(MAV_CMD_DO_SET_MISSION_CURRENT, float(seq), what=f"set current item {seq}")
+        await self.mission_current.next(
+            lambda mc: mc.seq == seq, confirm_timeout_s, f"MISSION_CURRENT seq {seq}"
+        )
+
+    async def request_rates(self) -> None:
+        for name, hz in self.config.rates_hz.items():
+            mid = MESSAGE_IDS.get(name)
+            if mid is None or hz <= 0:
+                continue
+            try:
+                await self.command_long(
+                    MAV_CMD_SET_MESSAGE_INTERVAL, mid, 1e6 / hz, what=f"set {name} rate {hz:g} Hz"
+                )
+            except (CommandRejected, LinkTimeout) as err:
+                log.warning("%s", err)
+
+    # -- missions --------------------------------------------------------------------
+
+    async def upload_mission(self, items: Sequence[RawItem], *, timeout_s: float | None = None) -> None:
+        from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawError
+
+        self._require()
+        mitems = [MissionItem(**_item_kwargs(it)) for it in items]
+        try:
+            if timeout_s is None:
+                await self._mission.upload_mission(mitems)
+            else:
+                async with asyncio.timeout(timeout_s):
+                    await self._mission.upload_mission(mitems)
+        except TimeoutError as err:
+            raise MissionTransferError(f"mission upload of {len(items)} items timed out after {timeout_s:g} s") from err
+        except MissionRawError as err:
+            raise MissionTransferError(f"mission upload of {len(items)} items failed: {err.result.name}") from err
+
+    async def upload_geofence(self, items: Sequence[RawItem]) -> None:
+        from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawError
+
+        self._require()
+        try:
+            await self._mission.upload_geofence([MissionItem(**_item_kwargs(it)) for it in items])
+        except MissionRawError as err:
+            raise MissionTransferError(f"geofence upload of {len(items)} items failed: {err.result.name}") from err
+
+    async def download_mission(self) -> list[RawItem]:
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawError
+
+        self._require()
+        try:
+            got = await self._mission.download_mission()
+        except MissionRawError as err:
+            raise MissionTransferError(f"mission download failed: {err.result.name}") from err
+        return [
+            RawItem(
+                int(m.seq), int(m.frame), int(m.command), int(m.current), int(m.autocontinue),
+                float(m.param1), float(m.param2), float(m.param3), float(m.param4),
+                int(m.x), int(m.y), float(m.z), int(m.mission_type),
+            )
+            for m in got
+        ]
+
+    def describe(self) -> dict[str, Any]:
+        hb = self.heartbeat.latest
+        return {
+            "url": self.config.url,
+            "connected": self._connected,
+            "mode": mode_name(hb.custom_mode if hb else None),
+            "armed": bool(hb.armed) if hb else None,
+            "heartbeat_age_s": (time.monotonic() - self._last_hb_mono) if self._last_hb_mono else None,
+            "reboots_seen": self.reboots,
+        }
+
+
+def _item_kwargs(it: RawItem) -> dict[str, Any]:
+    return {
+        "seq": it.seq, "frame": it.frame, "command": it.command, "current": it.current,
+        "autocontinue": it.autocontinue, "param1": it.param1, "param2": it.param2,
+        "param3": it.param3, "param4": it.param4, "x": it.x, "y": it.y, "z": it.z,
+        "mission_type": it.mission_type,
+    }

@@ -1,0 +1,202 @@
+"""Typed telemetry samples, decoded from MAVLink message fields.
+
+Pure: a dict of MAVLink fields (as ``mavlink_direct`` delivers them, JSON-decoded)
+in, a frozen dataclass out. Every sample carries ``t_mono_ns``, the monotonic
+receipt time on this computer, so the recorder can place soundings between fixes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from onboard.vehicle.modes import mode_name
+
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+
+@dataclass(frozen=True, slots=True)
+class Position:
+    """GLOBAL_POSITION_INT: the EKF position (use this, not GPS_RAW_INT, to place data)."""
+
+    t_mono_ns: int
+    time_boot_ms: int
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    relative_alt_m: float
+    vn_mps: float
+    ve_mps: float
+    heading_deg: float | None
+
+    @property
+    def sog_mps(self) -> float:
+        return math.hypot(self.vn_mps, self.ve_mps)
+
+
+@dataclass(frozen=True, slots=True)
+class Attitude:
+    t_mono_ns: int
+    time_boot_ms: int
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class GpsFix:
+    """GPS_RAW_INT: fix type (3 = 3D), satellites, HDOP."""
+
+    t_mono_ns: int
+    fix_type: int
+    satellites: int | None
+    hdop: float | None
+
+    @property
+    def has_3d_fix(self) -> bool:
+        return self.fix_type >= 3
+
+
+@dataclass(frozen=True, slots=True)
+class Battery:
+    """SYS_STATUS: pack voltage and remaining charge."""
+
+    t_mono_ns: int
+    voltage_v: float | None
+    current_a: float | None
+    remaining_pct: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    t_mono_ns: int
+    custom_mode: int
+    armed: bool
+    system_status: int
+
+    @property
+    def mode(self) -> str:
+        return mode_name(self.custom_mode)
+
+
+@dataclass(frozen=True, slots=True)
+class MissionCurrent:
+    """MISSION_CURRENT: ``seq`` the item being flown to, ``total`` the last seq (ArduPilot)."""
+
+    t_mono_ns: int
+    seq: int
+    total: int | None
+    mission_state: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class ItemReached:
+    t_mono_ns: int
+    seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class Home:
+    t_mono_ns: int
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class StatusText:
+    t_mono_ns: int
+    severity: int
+    text: str
+
+
+def _f(d: dict[str, Any], key: str, default: float = 0.0) -> float:
+    v = d.get(key, default)
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return default
+
+
+def _i(d: dict[str, Any], key: str, default: int = 0) -> int:
+    v = d.get(key, default)
+    try:
+        return int(v)
+    except (TypeError, ValueError):
+        return default
+
+
+def decode_position(d: dict[str, Any], t_mono_ns: int) -> Position:
+    hdg = _i(d, "hdg", 65535)
+    return Position(
+        t_mono_ns=t_mono_ns,
+        time_boot_ms=_i(d, "time_boot_ms"),
+        lat_deg=_i(d, "lat") * 1e-7,
+        lon_deg=_i(d, "lon") * 1e-7,
+        alt_m=_i(d, "alt") * 1e-3,
+        relative_alt_m=_i(d, "relative_alt") * 1e-3,
+        vn_mps=_i(d, "vx") * 1e-2,
+        ve_mps=_i(d, "vy") * 1e-2,
+        heading_deg=None if hdg == 65535 else hdg * 1e-2,
+    )
+
+
+def decode_attitude(d: dict[str, Any], t_mono_ns: int) -> Attitude:
+    return Attitude(t_mono_ns, _i(d, "time_boot_ms"), _f(d, "roll"), _f(d, "pitch"), _f(d, "yaw"))
+
+
+def decode_gps(d: dict[str, Any], t_mono_ns: int) -> GpsFix:
+    sats = _i(d, "satellites_visible", 255)
+    eph = _i(d, "eph", 65535)
+    return GpsFix(
+        t_mono_ns,
+        _i(d, "fix_type"),
+        None if sats == 255 else sats,
+        None if eph == 65535 else eph / 100.0,
+    )
+
+
+def decode_battery(d: dict[str, Any], t_mono_ns: int) -> Battery:
+    mv = _i(d, "voltage_battery", 65535)
+    ca = _i(d, "current_battery", -1)
+    rem = _i(d, "battery_remaining", -1)
+    return Battery(
+        t_mono_ns,
+        None if mv in (65535, 0xFFFF) else mv / 1000.0,
+        None if ca == -1 else ca / 100.0,
+        None if rem < 0 else float(rem),
+    )
+
+
+def decode_heartbeat(d: dict[str, Any], t_mono_ns: int) -> Heartbeat:
+    return Heartbeat(
+        t_mono_ns,
+        _i(d, "custom_mode"),
+        bool(_i(d, "base_mode") & MAV_MODE_FLAG_SAFETY_ARMED),
+        _i(d, "system_status"),
+    )
+
+
+def decode_mission_current(d: dict[str, Any], t_mono_ns: int) -> MissionCurrent:
+    total = d.get("total")
+    state = d.get("mission_state")
+    return MissionCurrent(
+        t_mono_ns,
+        _i(d, "seq"),
+        None if total is None or int(total) == 65535 else int(total),
+        None if state is None else int(state),
+    )
+
+
+def decode_item_reached(d: dict[str, Any], t_mono_ns: int) -> ItemReached:
+    return ItemReached(t_mono_ns, _i(d, "seq"))
+
+
+def decode_home(d: dict[str, Any], t_mono_ns: int) -> Home:
+    return Home(t_mono_ns, _i(d, "latitude") * 1e-7, _i(d, "longitude") * 1e-7, _i(d, "altitude") * 1e-3)
+
+
+def decode_statustext(d: dict[str, Any], t_mono_ns: int) -> StatusText:
+    text = d.get("text", "")
+    return StatusText(t_mono_ns, _i(d, "severity"), str(text).rstrip("\x00"))

@@ -1,0 +1,156 @@
+"""Plan validation: every kind of bad plan is rejected with a message naming file, field, value."""
+
+from __future__ import annotations
+
+import copy
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from executor_plans import make_plan_doc, write_plan
+
+from missions.geo import LocalProjection
+from onboard.executor import PlanRejected, load_plan
+from onboard.executor.plan import parse_plan
+from onboard.executor.upload import compare_missions, fence_items, mission_items
+
+Doc = dict[str, Any]
+
+
+def test_good_plan_loads_with_geometry(tmp_path: Path) -> None:
+    p = write_plan(tmp_path / "ok.plan", island=False)
+    plan = load_plan(p)
+    assert len(plan.items) == len(json.loads(p.read_text())["mission"]["items"])
+    assert plan.items[0].seq == 1
+    assert plan.lines[0].first_item == 0
+    # Lines are 280 m long at 20 m spacing: path = lines + turns between them.
+    n_lines = len(plan.lines)
+    assert plan.total_length_m == pytest.approx(n_lines * 280.0 + (n_lines - 1) * 20.0, rel=1e-3)
+
+
+def test_mission_items_put_home_at_seq0_and_waypoints_from_seq1(tmp_path: Path) -> None:
+    plan = load_plan(write_plan(tmp_path / "ok.plan"))
+    items = mission_items(plan)
+    assert [it.seq for it in items] == list(range(len(plan.items) + 1))
+    assert items[0].current == 1 and all(it.current == 0 for it in items[1:])
+    assert items[1].x == round(plan.items[0].lat * 1e7) and items[1].y == round(plan.items[0].lon * 1e7)
+    assert all(it.command == 16 and it.frame == 3 for it in items[1:])
+    assert compare_missions(items, items) == []
+    # A read-back with one coordinate changed is caught; seq 0 (home) is ignored.
+    bad = [*items[:3], _with(items[3], x=items[3].x + 1), *items[4:]]
+    assert compare_missions(items, bad) and "seq 3" in compare_missions(items, bad)[0]
+    assert compare_missions(items, [_with(items[0], x=0), *items[1:]]) == []
+    assert compare_missions(items, items[:-1])
+
+
+def _with(item: Any, **kw: Any) -> Any:
+    d = {f: getattr(item, f) for f in item.__slots__}
+    d.update(kw)
+    return type(item)(**d)
+
+
+def test_fence_items_count_and_types(tmp_path: Path) -> None:
+    plan = load_plan(write_plan(tmp_path / "i.plan", island=True))
+    fence = fence_items(plan)
+    assert len(fence) == 4 + 4
+    assert [f.command for f in fence] == [5001] * 4 + [5002] * 4
+    assert all(f.mission_type == 1 and f.param1 == 4 for f in fence)
+
+
+def _move_item(doc: Doc, k: int, x: float, y: float) -> None:
+    proj = LocalProjection(8.69, 49.41)
+    lon, lat = proj.to_wgs84(x, y)
+    doc["mission"]["items"][k]["params"][4] = float(lat)
+    doc["mission"]["items"][k]["params"][5] = float(lon)
+
+
+def _set(path: str, value: Any) -> Callable[[Doc], None]:
+    def f(doc: Doc) -> None:
+        keys = path.split(".")
+        d = doc
+        for key in keys[:-1]:
+            d = d[int(key)] if key.isdigit() else d[key]
+        last = keys[-1]
+        if value is _DELETE:
+            del d[last]
+        else:
+            d[int(last) if last.isdigit() else last] = value
+
+    return f
+
+
+_DELETE = object()
+
+
+def _too_many(doc: Doc) -> None:
+    items = doc["mission"]["items"]
+    roles = doc["riverine"]["items"]
+    while len(items) < 730:
+        items.append(copy.deepcopy(items[-1]))
+        roles.append(copy.deepcopy(roles[-1]))
+
+
+def _leg_across_island(doc: Doc) -> None:
+    # Both ends in water, the straight leg between them crosses the island.
+    _move_item(doc, 0, 100.0, 40.0)
+    _move_item(doc, 1, 200.0, 40.0)
+
+
+BAD: list[tuple[str, Callable[[Doc], None], str]] = [
+    ("file type", _set("fileType", "Mission"), "fileType"),
+    ("mission version", _set("mission.version", 1), "mission.version"),
+    ("firmware", _set("mission.firmwareType", 12), "mission.firmwareType"),
+    ("vehicle type", _set("mission.vehicleType", 2), "mission.vehicleType"),
+    ("no riverine block", _set("riverine", _DELETE), "riverine"),
+    ("format version", _set("riverine.format_version", 99), "riverine.format_version"),
+    ("empty mission", _set("mission.items", []), "mission.items"),
+    ("command", _set("mission.items.2.command", 21), "mission.items[2].command"),
+    ("frame", _set("mission.items.2.frame", 0), "mission.items[2].frame"),
+    ("latitude not a number", _set("mission.items.2.params.4", None), "mission.items[2].params"),
+    ("null island", _set("mission.items.2.params", [0, 0, 0, None, 0.0, 0.0, 0]), "mission.items[2]"),
+    ("roles short", lambda d: d["riverine"]["items"].pop(), "riverine.items"),
+    ("bad role", _set("riverine.items.3.role", "loop"), "riverine.items[3].role"),
+    ("survey without line", _set("riverine.items.3.line", None), "riverine.items[3].line"),
+    ("line range", _set("riverine.lines.0.last_item", 999), "riverine.lines[0]"),
+    ("no geofence", _set("geoFence", _DELETE), "geoFence"),
+    ("no inclusion", _set("geoFence.polygons.0.inclusion", False), "geoFence.polygons"),
+    ("waypoint on land", lambda d: _move_item(d, 4, 150.0, 120.0), "mission.items[4]"),
+    ("waypoint on the island", lambda d: _move_item(d, 4, 150.0, 40.0), "mission.items[4]"),
+    ("leg across the island", _leg_across_island, "mission.items[1]"),
+    ("too many items", _too_many, "exceeds the autopilot's limit of 724"),
+]
+
+
+@pytest.mark.parametrize(("name", "mutate", "field"), BAD, ids=[b[0] for b in BAD])
+def test_bad_plans_are_rejected_naming_the_field(
+    tmp_path: Path, name: str, mutate: Callable[[Doc], None], field: str
+) -> None:
+    doc = make_plan_doc(island=True)
+    mutate(doc)
+    path = write_plan(tmp_path / "bad.plan", doc)
+    with pytest.raises(PlanRejected) as info:
+        load_plan(path)
+    msg = str(info.value)
+    assert msg.startswith(str(path)), msg
+    assert field in msg, msg
+    assert info.value.exit_code == 2
+
+
+def test_not_json_and_missing_file(tmp_path: Path) -> None:
+    p = tmp_path / "broken.plan"
+    p.write_text('{"fileType": "Plan", ')
+    with pytest.raises(PlanRejected, match="not valid JSON"):
+        load_plan(p)
+    with pytest.raises(PlanRejected, match="cannot read"):
+        load_plan(tmp_path / "nope.plan")
+
+
+def test_item_limit_is_configurable(tmp_path: Path) -> None:
+    doc = make_plan_doc()
+    n = len(doc["mission"]["items"])
+    text = json.dumps(doc)
+    parse_plan(text, max_items=n + 1)
+    with pytest.raises(PlanRejected, match=f"{n + 1} exceeds the autopilot's limit of {n}"):
+        parse_plan(text, max_items=n)
