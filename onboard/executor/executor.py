@@ -330,11 +330,18 @@ class MissionExecutor:
             if inspect.isawaitable(res):
                 res = await res
             problems.extend(f"sensors: {p}" for p in res)
-        mc = self.link.mission_current.latest
-        if self.plan is not None and mc is not None and mc.total is not None and mc.total != len(self.plan.items):
-            problems.append(
-                f"autopilot mission has last seq {mc.total}, the plan needs {len(self.plan.items)}"
-            )
+        if self.plan is not None:
+            n = len(self.plan.items)
+            try:
+                # MISSION_CURRENT arrives at ~2 Hz; the one before the upload may still be the latest.
+                await self.link.mission_current.next(
+                    lambda mc: mc.total is None or mc.total == n, 3.0, f"MISSION_CURRENT total {n}"
+                )
+            except VehicleError:
+                mc = self.link.mission_current.latest
+                problems.append(
+                    f"autopilot mission has last seq {mc.total if mc else 'unknown'}, the plan needs {n}"
+                )
         return problems
 
     async def start(self) -> None:

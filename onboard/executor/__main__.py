@@ -1,0 +1,87 @@
+"""Fly one plan without the daemon: ``python -m onboard.executor``.
+
+For bench tests, the simulator and field checks. It connects, re-attaches to a
+mission it left in progress (a previous run killed mid-mission) or loads,
+uploads and starts the given plan, prints every mission event as one JSON line
+on stdout, and exits 0 when the mission completes or is aborted (1 on a failure,
+2 on bad input). The daemon does the same through :class:`MissionExecutor`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import signal
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from onboard.executor.config import ExecutorConfig
+from onboard.executor.errors import ExecutorError
+from onboard.executor.events import MissionEvent
+from onboard.executor.executor import ExecState, MissionExecutor
+from onboard.vehicle.errors import VehicleError
+from onboard.vehicle.link import LinkConfig, VehicleLink
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m onboard.executor", description=__doc__.splitlines()[0])
+    p.add_argument("--url", required=True, help="MAVSDK connection URL, e.g. tcpout://127.0.0.1:5760")
+    p.add_argument("--data-dir", required=True, type=Path, help="where the mission record lives")
+    p.add_argument("--plan", type=Path, help="plan file to load, upload and start (if nothing to re-attach)")
+    p.add_argument("--executor", default="{}", help="executor settings as a JSON object")
+    p.add_argument("--link", default="{}", help="link settings as a JSON object")
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def _print_event(ev: MissionEvent) -> None:
+    sys.stdout.write(json.dumps(ev.to_dict(), default=str) + "\n")
+    sys.stdout.flush()
+
+
+async def _run(args: argparse.Namespace) -> int:
+    exec_cfg = ExecutorConfig.from_mapping(json.loads(args.executor), data_dir=args.data_dir)
+    link_cfg = LinkConfig(url=args.url, **json.loads(args.link))
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    loop.add_signal_handler(signal.SIGTERM, stop.set)
+    async with VehicleLink(link_cfg) as link:
+        executor = MissionExecutor(link, exec_cfg)
+        executor.events.add_callback(_print_event)
+        async with executor:
+            if not await executor.attach():
+                if args.plan is None:
+                    print("nothing to re-attach to and no --plan given", file=sys.stderr)
+                    return 2
+                await executor.load(args.plan)
+            if executor.state == ExecState.READY:
+                await executor.start()
+            while executor.state not in (ExecState.COMPLETE, ExecState.ABORTED) and not stop.is_set():
+                try:
+                    await asyncio.wait_for(stop.wait(), 0.2)
+                except TimeoutError:
+                    pass
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.WARNING,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    try:
+        return asyncio.run(_run(args))
+    except (ExecutorError, VehicleError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return err.exit_code
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
