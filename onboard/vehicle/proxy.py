@@ -1,0 +1,156 @@
+"""A TCP relay between the daemon and an autopilot, for bench tests and fault injection.
+
+It sits in front of any TCP MAVLink endpoint (the simulator or a real ArduPilot
+SITL) and can throttle each direction to a serial baud rate (10 bits per byte,
+8N1, as a telemetry radio would) and cut the link for a while (bytes are
+discarded, as a radio out of range loses them). Listening on port 0, so tests
+never collide on fixed ports.
+
+Buffers are bounded: when the throttled direction is more than
+``max_backlog_bytes`` behind, the oldest bytes are dropped and counted — a radio
+loses packets, it does not queue minutes of telemetry.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections import deque
+
+log = logging.getLogger(__name__)
+
+
+class LinkProxy:
+    def __init__(
+        self,
+        upstream_host: str,
+        upstream_port: int,
+        *,
+        baud: int | None = None,
+        max_backlog_bytes: int = 16384,
+        listen_host: str = "127.0.0.1",
+    ) -> None:
+        self.upstream = (upstream_host, upstream_port)
+        self.baud = baud
+        self.max_backlog_bytes = max_backlog_bytes
+        self.listen_host = listen_host
+        self.port = 0
+        self.dropped_bytes = 0
+        self.forwarded_bytes = 0
+        self._cut_until = 0.0
+        self._server: asyncio.Server | None = None
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._writers: list[asyncio.StreamWriter] = []
+
+    @property
+    def url(self) -> str:
+        return f"tcpout://{self.listen_host}:{self.port}"
+
+    async def start(self) -> LinkProxy:
+        self._server = await asyncio.start_server(self._client, self.listen_host, 0)
+        self.port = self._server.sockets[0].getsockname()[1]
+        return self
+
+    async def close(self) -> None:
+        if self._server is not None:
+            self._server.close()
+        for t in list(self._tasks):
+            t.cancel()
+        for t in list(self._tasks):
+            with contextlib.suppress(asyncio.CancelledError, OSError):
+                await t
+        for w in self._writers:
+            w.close()
+        if self._server is not None:
+            await self._server.wait_closed()
+
+    async def __aenter__(self) -> LinkProxy:
+        return await self.start()
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    def cut(self, seconds: float) -> None:
+        """Lose everything in both directions for ``seconds`` (wall time)."""
+        self._cut_until = time.monotonic() + seconds
+
+    @property
+    def is_cut(self) -> bool:
+        return time.monotonic() < self._cut_until
+
+    async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        try:
+            ureader, uwriter = await asyncio.open_connection(*self.upstream)
+        except OSError as err:
+            log.warning("proxy: cannot reach %s:%d: %s", *self.upstream, err)
+            writer.close()
+            return
+        self._writers += [writer, uwriter]
+        for r, w, name in ((reader, uwriter, "up"), (ureader, writer, "down")):
+            t = asyncio.create_task(self._pump(r, w), name=f"proxy-{name}")
+            self._tasks.add(t)
+            t.add_done_callback(self._tasks.discard)
+
+    async def _pump(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        backlog: deque[bytes] = deque()
+        size = 0
+        data_ready = asyncio.Event()
+        eof = False
+
+        async def read() -> None:
+            nonlocal size, eof
+            while True:
+                chunk = await reader.read(4096)
+                if not chunk:
+                    eof = True
+                    data_ready.set()
+                    return
+                if self.is_cut:
+                    self.dropped_bytes += len(chunk)
+                    continue
+                backlog.append(chunk)
+                size += len(chunk)
+                while size > self.max_backlog_bytes and backlog:
+                    old = backlog.popleft()
+                    size -= len(old)
+                    self.dropped_bytes += len(old)
+                data_ready.set()
+
+        rt = asyncio.create_task(read(), name="proxy-read")
+        try:
+            byte_s = self.baud / 10.0 if self.baud else None
+            next_t = 0.0
+            while True:
+                await data_ready.wait()
+                data_ready.clear()
+                while backlog:
+                    chunk = backlog.popleft()
+                    size -= len(chunk)
+                    if self.is_cut:
+                        self.dropped_bytes += len(chunk)
+                        continue
+                    if byte_s is not None:
+                        # Pace in small slices against a deadline (sleep overshoot does not
+                        # accumulate); an idle line does not bank credit.
+                        next_t = max(next_t, time.monotonic())
+                        for i in range(0, len(chunk), 64):
+                            piece = chunk[i : i + 64]
+                            next_t += len(piece) / byte_s
+                            await asyncio.sleep(max(0.0, next_t - time.monotonic()))
+                            writer.write(piece)
+                            await writer.drain()
+                    else:
+                        writer.write(chunk)
+                        await writer.drain()
+                    self.forwarded_bytes += len(chunk)
+                if eof:
+                    return
+        except (ConnectionError, OSError):
+            return
+        finally:
+            rt.cancel()
+            with contextlib.suppress(asyncio.CancelledError, OSError):
+                await rt
+            writer.close()

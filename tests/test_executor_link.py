@@ -1,0 +1,146 @@
+"""Vehicle link pieces that need no vehicle: decoding, streams, the event bus, the proxy."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import pytest
+
+from onboard.executor.events import EventBus, EventKind, make_event
+from onboard.vehicle import telemetry as tm
+from onboard.vehicle.errors import LinkConfigError, LinkTimeout
+from onboard.vehicle.link import Broadcast, LinkConfig
+from onboard.vehicle.modes import RoverMode, mode_name, parse_mode
+from onboard.vehicle.proxy import LinkProxy
+
+
+def test_decode_messages_as_mavlink_direct_delivers_them() -> None:
+    # fields_json as mavsdk 4.1's mavlink_direct hands it over (seen on the wire).
+    hb = tm.decode_heartbeat(
+        {"message_id": 0, "autopilot": 3, "base_mode": 129, "custom_mode": 5, "system_status": 4, "type": 11}, 7
+    )
+    assert hb.armed and hb.custom_mode == 5 and hb.mode == "LOITER" and hb.t_mono_ns == 7
+    pos = tm.decode_position(
+        {"alt": 100000, "hdg": 9000, "lat": 494000000, "lon": 87000000, "relative_alt": -30,
+         "time_boot_ms": 401, "vx": 300, "vy": -400, "vz": 0}, 1
+    )
+    assert pos.lat_deg == pytest.approx(49.4) and pos.lon_deg == pytest.approx(8.7)
+    assert pos.sog_mps == pytest.approx(5.0) and pos.heading_deg == pytest.approx(90.0)
+    assert pos.relative_alt_m == pytest.approx(-0.03) and pos.time_boot_ms == 401
+    assert tm.decode_position({"hdg": 65535}, 0).heading_deg is None
+    gps = tm.decode_gps({"fix_type": 3, "satellites_visible": 12, "eph": 121}, 0)
+    assert gps.has_3d_fix and gps.satellites == 12 and gps.hdop == pytest.approx(1.21)
+    assert not tm.decode_gps({"fix_type": 2, "satellites_visible": 255, "eph": 65535}, 0).has_3d_fix
+    bat = tm.decode_battery({"voltage_battery": 12600, "current_battery": -1, "battery_remaining": 87}, 0)
+    assert bat.voltage_v == pytest.approx(12.6) and bat.current_a is None and bat.remaining_pct == 87
+    mc = tm.decode_mission_current({"seq": 4, "total": 14, "mission_state": 3}, 0)
+    assert (mc.seq, mc.total, mc.mission_state) == (4, 14, 3)
+    assert tm.decode_statustext({"severity": 6, "text": "Mission: 1 WP\x00\x00"}, 0).text == "Mission: 1 WP"
+
+
+def test_modes() -> None:
+    assert parse_mode("loiter") is RoverMode.LOITER and int(RoverMode.AUTO) == 10
+    assert mode_name(12) == "SMART_RTL" and mode_name(99) == "MODE_99" and mode_name(None) == "UNKNOWN"
+    with pytest.raises(ValueError, match="unknown Rover mode 'drift'"):
+        parse_mode("drift")
+
+
+def test_link_config_rejects_urls_mavsdk_cannot_open() -> None:
+    with pytest.raises(LinkConfigError, match="'/dev/ttyAMA0'"):
+        LinkConfig(url="/dev/ttyAMA0")
+    assert LinkConfig(url="serial:///dev/ttyAMA0:921600").url.startswith("serial://")
+
+
+async def test_broadcast_fans_out_and_drops_oldest_for_slow_subscribers() -> None:
+    b: Broadcast[int] = Broadcast("n", maxlen=4)
+    got_fast: list[int] = []
+
+    async def fast() -> None:
+        async for v in b.stream():
+            got_fast.append(v)
+            if v == 9:
+                return
+
+    slow = b.stream()
+    first = asyncio.ensure_future(slow.__anext__())
+    task = asyncio.create_task(fast())
+    await asyncio.sleep(0)
+    for i in range(10):
+        b.publish(i)
+        await asyncio.sleep(0)
+    await task
+    assert got_fast == list(range(10))
+    assert await first == 0
+    # The slow subscriber kept only the newest 4 after its first value; the rest were counted.
+    rest = [await slow.__anext__() for _ in range(4)]
+    assert rest == [6, 7, 8, 9]
+    assert b.dropped >= 5
+    await slow.aclose()
+    assert b.latest == 9
+
+
+async def test_broadcast_next_has_a_deadline_naming_what_it_awaited() -> None:
+    b: Broadcast[int] = Broadcast("n")
+    with pytest.raises(LinkTimeout, match="timeout waiting for an even number after 0.05 s"):
+        await b.next(lambda v: v % 2 == 0, 0.05, "an even number")
+    b.publish(3)
+    asyncio.get_running_loop().call_later(0.01, b.publish, 4)
+    assert await b.next(lambda v: v % 2 == 0, 1.0, "an even number") == 4
+
+
+async def test_event_bus_never_blocks_and_counts_drops() -> None:
+    bus = EventBus()
+    q = bus.subscribe(maxsize=3)
+    seen: list[str] = []
+    bus.add_callback(lambda e: seen.append(e.kind.value))
+
+    def broken(_: object) -> None:
+        raise RuntimeError("consumer bug")
+
+    bus.add_callback(broken)
+    for i in range(5):
+        bus.publish(make_event(EventKind.ITEM_REACHED, f"reached item {i}", index=i))
+    assert bus.dropped == 2
+    assert [q.get_nowait().data["index"] for _ in range(3)] == [2, 3, 4]
+    assert seen == ["item_reached"] * 5
+    d = bus.history[-1].to_dict()
+    assert d["kind"] == "item_reached" and d["data"] == {"index": 4} and d["t_utc_ns"] > 0
+
+
+async def _echo_server() -> tuple[asyncio.Server, int]:
+    async def echo(r: asyncio.StreamReader, w: asyncio.StreamWriter) -> None:
+        while data := await r.read(4096):
+            w.write(data)
+            await w.drain()
+        w.close()
+
+    srv = await asyncio.start_server(echo, "127.0.0.1", 0)
+    return srv, srv.sockets[0].getsockname()[1]
+
+
+async def test_proxy_throttles_to_the_baud_rate_and_cuts_the_link() -> None:
+    srv, port = await _echo_server()
+    async with LinkProxy("127.0.0.1", port, baud=57600) as proxy:
+        r, w = await asyncio.open_connection("127.0.0.1", proxy.port)
+        payload = bytes(range(256)) * 12  # 3,072 bytes each way
+        t0 = time.monotonic()
+        w.write(payload)
+        got = await asyncio.wait_for(r.readexactly(len(payload)), 10)
+        dt = time.monotonic() - t0
+        assert got == payload
+        # 3,072 bytes at 5,760 B/s = 0.53 s one way; the echo streams back through the
+        # other direction's throttle while the first is still sending (full duplex).
+        one_way = len(payload) / 5760
+        assert 0.95 * one_way < dt < 2 * one_way + 0.3
+        proxy.cut(0.3)
+        w.write(b"lost in the cut")
+        await w.drain()
+        await asyncio.sleep(0.4)
+        w.write(b"after")
+        assert await asyncio.wait_for(r.readexactly(5), 5) == b"after"
+        assert proxy.dropped_bytes >= len(b"lost in the cut")
+        w.close()
+    await asyncio.sleep(0.05)  # let the echo handler see EOF before the server goes
+    srv.close()
+    await srv.wait_closed()
