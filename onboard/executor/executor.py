@@ -373,6 +373,7 @@ class MissionExecutor:
             self._emit(EventKind.STARTED, f"mission started, run {rec.run_id}", run_id=rec.run_id)
 
     async def _arm_and_go(self, seq: int) -> None:
+        self._reboots_seen = self.link.reboots
         hb = self._hb()
         if hb is None or not hb.armed:
             # Rover boots into MANUAL: be in HOLD before arming so nothing moves.
@@ -562,6 +563,7 @@ class MissionExecutor:
         assert rec is not None and plan is not None
         self._set_state(ExecState.INTERRUPTED)
         self._expected_mode = None
+        self._reboots_seen = self.link.reboots
         rp = resume_point(plan, rec.current_index or 0, rec.along_m, self.config.resume_rewind_m)
         rec.resume_index = rp.index
         self._emit(

@@ -6,6 +6,10 @@ SITL) and can throttle each direction to a serial baud rate (10 bits per byte,
 discarded, as a radio out of range loses them). Listening on port 0, so tests
 never collide on fixed ports.
 
+With ``sniff=True`` it also decodes what the daemon sends (pymavlink) and counts
+it by message name in ``sent`` — how the tests prove that a rejected plan sent
+nothing and that a re-attach did not re-upload, on any backend.
+
 Buffers are bounded: when the throttled direction is more than
 ``max_backlog_bytes`` behind, the oldest bytes are dropped and counted — a radio
 loses packets, it does not queue minutes of telemetry.
@@ -17,7 +21,8 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections import deque
+from collections import Counter, deque
+from typing import Any
 
 log = logging.getLogger(__name__)
 
@@ -31,6 +36,7 @@ class LinkProxy:
         baud: int | None = None,
         max_backlog_bytes: int = 16384,
         listen_host: str = "127.0.0.1",
+        sniff: bool = False,
     ) -> None:
         self.upstream = (upstream_host, upstream_port)
         self.baud = baud
@@ -43,6 +49,9 @@ class LinkProxy:
         self._server: asyncio.Server | None = None
         self._tasks: set[asyncio.Task[None]] = set()
         self._writers: list[asyncio.StreamWriter] = []
+        self.sent: Counter[str] = Counter()
+        self._sniff = sniff
+        self._parser: Any = None
 
     @property
     def url(self) -> str:
@@ -89,11 +98,20 @@ class LinkProxy:
             return
         self._writers += [writer, uwriter]
         for r, w, name in ((reader, uwriter, "up"), (ureader, writer, "down")):
-            t = asyncio.create_task(self._pump(r, w), name=f"proxy-{name}")
+            t = asyncio.create_task(self._pump(r, w, name == "up"), name=f"proxy-{name}")
             self._tasks.add(t)
             t.add_done_callback(self._tasks.discard)
 
-    async def _pump(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+    def _count(self, chunk: bytes) -> None:
+        if self._parser is None:
+            from pymavlink.dialects.v20 import ardupilotmega
+
+            self._parser = ardupilotmega.MAVLink(None)
+            self._parser.robust_parsing = True
+        for msg in self._parser.parse_buffer(chunk) or []:
+            self.sent[msg.get_type()] += 1
+
+    async def _pump(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, upstream: bool) -> None:
         backlog: deque[bytes] = deque()
         size = 0
         data_ready = asyncio.Event()
@@ -110,6 +128,8 @@ class LinkProxy:
                 if self.is_cut:
                     self.dropped_bytes += len(chunk)
                     continue
+                if upstream and self._sniff:
+                    self._count(chunk)
                 backlog.append(chunk)
                 size += len(chunk)
                 while size > self.max_backlog_bytes and backlog:
