@@ -7,7 +7,7 @@ discarded, as a radio out of range loses them). Listening on port 0, so tests
 never collide on fixed ports.
 
 With ``sniff=True`` it also decodes what the daemon sends (pymavlink) and counts
-it by message name in ``sent`` — how the tests prove that a rejected plan sent
+it by message name in ``sent`` (commands also as ``"COMMAND_LONG:176"``) — how the tests prove that a rejected plan sent
 nothing and that a re-attach did not re-upload, on any backend.
 
 Buffers are bounded: when the throttled direction is more than
@@ -50,6 +50,7 @@ class LinkProxy:
         self._tasks: set[asyncio.Task[None]] = set()
         self._writers: list[asyncio.StreamWriter] = []
         self.sent: Counter[str] = Counter()
+        self._upstream_writers: list[asyncio.StreamWriter] = []
         self._sniff = sniff
         self._parser: Any = None
 
@@ -81,6 +82,13 @@ class LinkProxy:
     async def __aexit__(self, *exc: object) -> None:
         await self.close()
 
+    def inject(self, data: bytes) -> None:
+        """Send raw bytes to the vehicle on every connection, as if from another GCS
+        sharing the radio (how tests play the operator on any backend)."""
+        for w in self._upstream_writers:
+            if not w.is_closing():
+                w.write(data)
+
     def cut(self, seconds: float) -> None:
         """Lose everything in both directions for ``seconds`` (wall time)."""
         self._cut_until = time.monotonic() + seconds
@@ -97,6 +105,7 @@ class LinkProxy:
             writer.close()
             return
         self._writers += [writer, uwriter]
+        self._upstream_writers.append(uwriter)
         for r, w, name in ((reader, uwriter, "up"), (ureader, writer, "down")):
             t = asyncio.create_task(self._pump(r, w, name == "up"), name=f"proxy-{name}")
             self._tasks.add(t)
@@ -109,7 +118,10 @@ class LinkProxy:
             self._parser = ardupilotmega.MAVLink(None)
             self._parser.robust_parsing = True
         for msg in self._parser.parse_buffer(chunk) or []:
-            self.sent[msg.get_type()] += 1
+            kind = msg.get_type()
+            self.sent[kind] += 1
+            if kind in ("COMMAND_LONG", "COMMAND_INT"):
+                self.sent[f"{kind}:{msg.command}"] += 1
 
     async def _pump(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, upstream: bool) -> None:
         backlog: deque[bytes] = deque()
