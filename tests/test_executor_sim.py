@@ -5,8 +5,8 @@ from __future__ import annotations
 import asyncio
 import importlib.util
 import json
-import os
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -36,9 +36,7 @@ def exec_config(tmp_path: Path, **kw: Any) -> ExecutorConfig:
 
 
 async def wait_state(ex: MissionExecutor, states: tuple[ExecState, ...], timeout_s: float) -> None:
-    async with asyncio.timeout(timeout_s):
-        while ex.state not in states:
-            await asyncio.sleep(0.05)
+    await wait_for(lambda: ex.state in states, timeout_s, f"state in {states}")
 
 
 def kinds(ex: MissionExecutor) -> list[str]:
@@ -75,9 +73,12 @@ def _dist_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
 
 
 async def wait_for(pred: Any, timeout_s: float, what: str) -> None:
+    # Polling the executor's public state, as `riverine status` would (test helper).
     try:
         async with asyncio.timeout(timeout_s):
-            while not pred():
+            while True:
+                if pred():
+                    return
                 await asyncio.sleep(0.05)
     except TimeoutError as err:
         raise AssertionError(f"timeout waiting for {what} after {timeout_s} s") from err
