@@ -7,13 +7,14 @@ import importlib.util
 import json
 import math
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 from executor_backend import SITL_URL, vehicle
 
-from onboard.executor import EventKind, ExecState, ExecutorConfig, MissionExecutor
+from onboard.executor import EventKind, ExecState, ExecutorConfig, MissionExecutor, PlanRejected
 
 pytestmark = pytest.mark.slow
 
@@ -189,3 +190,177 @@ async def test_operator_override_stands_down_until_explicit_resume(tmp_path: Pat
             mc = await link.mission_current.next(lambda m: m.seq == rp.seq, 5, "the re-seated item")
             assert link.heartbeat.latest.mode == "AUTO" and mc.seq == rp.seq
             await ex.abort()
+
+
+@pytest.mark.timeout(120)
+async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path: Path) -> None:
+    async with vehicle(tmp_path) as v, v.link() as link:
+        plan_path = write(tmp_path, v.plan_doc(n_lines=3, length_m=200.0, vertex_step_m=40.0))
+        cfg = exec_config(tmp_path, resume_rewind_m=15.0)
+        async with MissionExecutor(link, cfg) as ex:
+            plan = await ex.load(plan_path)
+            await ex.start()
+            rec = ex.record
+            assert rec is not None
+            line = plan.lines[1]
+            k = line.first_item + 3  # heading to the 3rd vertex of line 1
+            await wait_for(lambda: rec.current_index == k, v.wall(300) + 10, f"item {k} current")
+            await v.sleep_sim(4)  # ~16 m into the 40 m leg
+            along = rec.along_m
+            assert plan.cum_m[k - 1] + 5 < along < plan.cum_m[k]
+            v.reboot()
+            await wait_for(lambda: ex.state == ExecState.INTERRUPTED, 10, "the interruption")
+            assert "interrupted" in kinds(ex)
+            # ArduPilot forgot where it was: disarmed, mission back at the start.
+            await link.heartbeat.next(lambda h: not h.armed, 5, "disarmed after reboot")
+            await link.mission_current.next(lambda m: m.seq == 0, 10, "mission reset to 0")
+            await link.gps.next(lambda g: g.has_3d_fix, v.wall(30) + 10, "a fix after reboot")
+            await link.heartbeat.next(lambda h: h.mode != "INITIALISING", 10, "booted")
+            rp = await ex.resume()
+            assert rp is not None
+            assert rp.line == line.id, "resumes on the line it was surveying"
+            assert line.first_item <= rp.index < k
+            assert plan.cum_m[rp.index] <= along - 15.0 or rp.index == line.first_item
+            assert rp.rewind_m >= 15.0
+            mc = await link.mission_current.next(lambda m: m.seq == rp.seq, 5, "re-seated item")
+            assert mc.seq == rp.seq and link.heartbeat.latest is not None
+            assert link.heartbeat.latest.armed and link.heartbeat.latest.mode == "AUTO"
+            await wait_state(ex, (ExecState.COMPLETE,), v.wall(400) + 20)
+            hist = ex.events.history
+            seat = max(i for i, e in enumerate(hist) if e.kind == EventKind.RESEATED)
+            before = [e.data["index"] for e in hist[:seat] if e.kind == EventKind.ITEM_REACHED]
+            after = [e.data["index"] for e in hist[seat:] if e.kind == EventKind.ITEM_REACHED]
+            assert before[-1] == k - 1  # interrupted on the leg to item k
+            # The re-flown part starts at the re-seated vertex, behind the interruption, and
+            # goes on along the line to the end: overlap, no gap.
+            assert after == list(range(rp.index, len(plan.items)))
+            assert rp.index <= before[-1]
+            # The mission survived the reboot in the autopilot's storage: never re-uploaded.
+            assert v.proxy.sent["MISSION_COUNT"] == 1
+
+
+@pytest.mark.timeout(120)
+async def test_executor_sigkill_and_restart_continues_the_same_mission_without_reupload(
+    tmp_path: Path,
+) -> None:
+    async with vehicle(tmp_path) as v:
+        plan_path = write(tmp_path, v.plan_doc(n_lines=3, length_m=200.0))
+        data = tmp_path / "data"
+        link_json = json.dumps({k: getattr(v.link_config(), k) for k in (
+            "connect_timeout_s", "heartbeat_timeout_s", "command_timeout_s", "rates_hz")})
+        exec_json = json.dumps({"min_free_disk_mb": 1, "min_battery_pct": 20, "persist_interval_s": 0.2,
+                                "mode_settle_s": 1.0})
+
+        async def spawn(*extra: str) -> asyncio.subprocess.Process:
+            return await asyncio.create_subprocess_exec(
+                sys.executable, "-m", "onboard.executor", "--url", v.url, "--data-dir", str(data),
+                "--link", link_json, "--executor", exec_json, *extra,
+                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL,
+            )
+
+        async def events_until(proc: asyncio.subprocess.Process, done: Any, timeout_s: float) -> list[dict[str, Any]]:
+            seen: list[dict[str, Any]] = []
+            assert proc.stdout is not None
+            async with asyncio.timeout(timeout_s):
+                while True:
+                    line = await proc.stdout.readline()
+                    assert line, f"executor exited early; events: {[e['kind'] for e in seen]}"
+                    ev = json.loads(line)
+                    seen.append(ev)
+                    if ev["kind"] == "loaded":
+                        v.set_param("WP_SPEED", v.wp_speed_mps)
+                    if done(ev):
+                        return seen
+
+        first = await spawn("--plan", str(plan_path))
+        try:
+            ev1 = await events_until(
+                first, lambda e: e["kind"] == "item_reached" and e["data"]["index"] >= 3, v.wall(200) + 20)
+        finally:
+            first.kill()  # SIGKILL: no clean-up, no goodbye
+            await first.wait()
+        assert [e["kind"] for e in ev1].count("uploaded") == 1
+        assert v.proxy.sent["MISSION_COUNT"] == 1
+        run_id = next(e["data"]["run_id"] for e in ev1 if e["kind"] == "started")
+        commands_before = v.proxy.sent["COMMAND_LONG:176"], v.proxy.sent["COMMAND_LONG:224"]
+
+        second = await spawn()  # no plan: it must find the run it left
+        try:
+            ev2 = await events_until(second, lambda e: e["kind"] == "completed", v.wall(400) + 30)
+            assert await asyncio.wait_for(second.wait(), 10) == 0
+        finally:
+            if second.returncode is None:
+                second.kill()
+                await second.wait()
+        reattached = next(e for e in ev2 if e["kind"] == "reattached")
+        assert reattached["data"]["state"] == "running" and reattached["data"]["run_id"] == run_id
+        assert reattached["data"]["index"] >= 3, "continues where the boat is, not from the start"
+        assert "uploaded" not in [e["kind"] for e in ev2] and "started" not in [e["kind"] for e in ev2]
+        # Nothing re-uploaded, no mode or current-item command: the mission just went on.
+        assert v.proxy.sent["MISSION_COUNT"] == 1
+        assert (v.proxy.sent["COMMAND_LONG:176"], v.proxy.sent["COMMAND_LONG:224"]) == commands_before
+        reached = [e["data"]["index"] for e in ev2 if e["kind"] == "item_reached"]
+        assert reached and reached[-1] == len(json.loads(plan_path.read_text())["mission"]["items"]) - 1
+
+
+@pytest.mark.timeout(90)
+async def test_ten_second_link_drop_mission_completes(tmp_path: Path) -> None:
+    async with vehicle(tmp_path, speedup=5.0) as v, v.link(reconnect_after_s=1.0) as link:
+        plan_path = write(tmp_path, v.plan_doc(n_lines=2, length_m=100.0))
+        async with MissionExecutor(link, exec_config(tmp_path)) as ex:
+            plan = await ex.load(plan_path)
+            await ex.start()
+            rec = ex.record
+            assert rec is not None
+            await wait_for(lambda: rec.reached_index >= 1, v.wall(60) + 10, "item 1 reached")
+            v.cut_link(10.0)
+            await wait_for(lambda: not link.connected, v.wall(10), "the link loss to be noticed")
+            assert ex.state == ExecState.RUNNING  # the autopilot carries on; so does the executor
+            await wait_for(lambda: link.connected, v.wall(10) + 15, "the link to come back")
+            await wait_state(ex, (ExecState.COMPLETE,), v.wall(plan.total_length_m / 2.0) + 30)
+            k = kinds(ex)
+            assert k.index("link_lost") < k.index("link_regained") < k.index("completed")
+            assert "override" not in k and "interrupted" not in k
+            assert ex.status().distance_left_m == 0.0
+
+
+BAD_PLANS: list[tuple[str, Any]] = [
+    ("not JSON", lambda d: "{ this is not json"),
+    ("wrong file type", lambda d: {**d, "fileType": "Mission"}),
+    ("unknown format version", lambda d: {**d, "riverine": {**d["riverine"], "format_version": 2}}),
+    ("waypoint outside the geofence", lambda d: _moved(d, 2, 0.02, 0.0)),
+    ("too many items", None),
+    ("roles do not match items", lambda d: {**d, "riverine": {**d["riverine"], "items": d["riverine"]["items"][:-1]}}),
+]
+
+
+def _moved(doc: dict[str, Any], k: int, dlat: float, dlon: float) -> dict[str, Any]:
+    d = json.loads(json.dumps(doc))
+    d["mission"]["items"][k]["params"][4] += dlat
+    d["mission"]["items"][k]["params"][5] += dlon
+    return d
+
+
+@pytest.mark.timeout(60)
+async def test_every_kind_of_bad_plan_is_rejected_with_nothing_sent(tmp_path: Path) -> None:
+    async with vehicle(tmp_path) as v, v.link() as link:
+        async with MissionExecutor(link, exec_config(tmp_path)) as ex:
+            good = v.plan_doc()
+            for name, mutate in BAD_PLANS:
+                doc = v.plan_doc(vertex_step_m=0.5) if mutate is None else mutate(good)
+                p = tmp_path / f"{name.replace(' ', '_')}.plan"
+                p.write_text(doc if isinstance(doc, str) else json.dumps(doc))
+                with pytest.raises(PlanRejected) as info:
+                    await ex.load(p)
+                assert str(p) in str(info.value), name
+            await v.sleep_sim(5)
+            uploads = {k: n for k, n in v.proxy.sent.items() if k.startswith("MISSION_")}
+            assert uploads == {}, uploads
+            assert ex.state == ExecState.IDLE
+            assert kinds(ex).count("rejected") == len(BAD_PLANS)
+            truth = await v.truth()
+            if truth is not None:
+                assert truth["mission_count"] == 1  # home only
+            # The sniffer does see an upload when there is one.
+            await ex.load(write(tmp_path, good, "good.plan"))
+            assert v.proxy.sent["MISSION_COUNT"] == 1

@@ -427,7 +427,9 @@ class MissionExecutor:
                 await self._upload()
             rec.resume_index = rp.index
             await self._arm_and_go(seq=rp.seq)
+            # Progress rewinds with the boat: the items from the resume point are flown again.
             rec.current_index = rp.index
+            rec.reached_index = min(rec.reached_index, rp.index - 1)
             rec.along_m = float(plan.cum_m[rp.index - 1]) if rp.index > 0 else 0.0
             self._set_state(ExecState.RUNNING)
             await self._persist(force=True)
