@@ -154,3 +154,33 @@ def test_item_limit_is_configurable(tmp_path: Path) -> None:
     parse_plan(text, max_items=n + 1)
     with pytest.raises(PlanRejected, match=f"{n + 1} exceeds the autopilot's limit of {n}"):
         parse_plan(text, max_items=n)
+
+
+def test_plans_written_by_the_planner_module_load(tmp_path: Path) -> None:
+    from missions.planfile import dumps, from_json
+
+    doc = make_plan_doc(island=True)
+    planner_plan = from_json(doc)
+    p = tmp_path / "from_planner.plan"
+    p.write_bytes(dumps(planner_plan))
+    plan = load_plan(p)
+    assert [(it.role, it.line) for it in plan.items] == [(it.role, it.line) for it in planner_plan.items]
+    assert [(ln.id, ln.first_item, ln.last_item) for ln in plan.lines] == [
+        (ln.id, ln.first_item, ln.last_item) for ln in planner_plan.lines
+    ]
+    assert len(plan.fence_exclusions) == 1
+
+
+def test_waypoints_in_a_second_inclusion_polygon_are_inside(tmp_path: Path) -> None:
+    # Two inclusion rings (a reach split at a weir, say): inside either one is inside.
+    doc = make_plan_doc()
+    proj = LocalProjection(8.69, 49.41)
+    ring = []
+    for x, y in ((300, 0), (600, 0), (600, 80), (300, 80)):
+        lon, lat = proj.to_wgs84(x, y)
+        ring.append([float(lat), float(lon)])
+    doc["geoFence"]["polygons"].append({"version": 1, "inclusion": True, "polygon": ring})
+    _move_item(doc, len(doc["mission"]["items"]) - 1, 450.0, 40.0)  # only in the second ring
+    plan = load_plan(write_plan(tmp_path / "two.plan", doc))
+    assert len(plan.fence_inclusions) == 2
+    assert len(fence_items(plan)) == 8

@@ -75,7 +75,8 @@ class Plan:
     lines: tuple[SurveyLine, ...]
     home_latlon: tuple[float, float]
     cruise_speed_mps: float
-    fence_inclusion: tuple[tuple[float, float], ...]
+    fence_inclusions: tuple[tuple[tuple[float, float], ...], ...]
+    """Inclusion rings, ``(lat, lon)``; the first is the water's outer ring."""
     fence_exclusions: tuple[tuple[tuple[float, float], ...], ...]
     projection: LocalProjection
     xy: FloatArray
@@ -92,6 +93,10 @@ class Plan:
         line_id = self.items[index].line
         if line_id is None:
             return None
+        # By range, not only by id: a line id may label more than one run of legs.
+        for line in self.lines:
+            if line.id == line_id and line.first_item < index <= line.last_item:
+                return line
         for line in self.lines:
             if line.id == line_id:
                 return line
@@ -189,12 +194,12 @@ def parse_plan(
         home = (float(home_raw[0]), float(home_raw[1]))
         v.latlon("mission.plannedHomePosition", home[0], home[1])
 
-    inclusion, exclusions = v.fence(doc.get("geoFence"))
+    inclusions, exclusions = v.fence(doc.get("geoFence"))
 
-    lons = [lon for _, lon in inclusion]
-    lats = [lat for lat, _ in inclusion]
+    lons = [lon for r in inclusions for _, lon in r]
+    lats = [lat for r in inclusions for lat, _ in r]
     proj = LocalProjection((min(lons) + max(lons)) / 2.0, (min(lats) + max(lats)) / 2.0)
-    water = _water_polygon(proj, inclusion, exclusions, v)
+    water = _water_polygon(proj, inclusions, exclusions, v)
 
     ix, iy = proj.to_local([it.lon for it in items], [it.lat for it in items])
     xy = np.column_stack([ix, iy])
@@ -225,7 +230,7 @@ def parse_plan(
         lines=tuple(lines),
         home_latlon=home,
         cruise_speed_mps=float(cruise),
-        fence_inclusion=tuple(inclusion),
+        fence_inclusions=tuple(tuple(r) for r in inclusions),
         fence_exclusions=tuple(tuple(r) for r in exclusions),
         projection=proj,
         xy=xy,
@@ -235,18 +240,22 @@ def parse_plan(
 
 def _water_polygon(
     proj: LocalProjection,
-    inclusion: Sequence[tuple[float, float]],
+    inclusions: Sequence[Sequence[tuple[float, float]]],
     exclusions: Sequence[Sequence[tuple[float, float]]],
     v: _Validator,
 ) -> Any:
+    """Inside any inclusion polygon and outside every exclusion (QGroundControl's meaning)."""
+
     def ring(r: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
         x, y = proj.to_local([lon for _, lon in r], [lat for lat, _ in r])
         return list(zip(x.tolist(), y.tolist(), strict=True))
 
-    outer = Polygon(ring(inclusion))
-    if not outer.is_valid:
-        v.fail("geoFence.polygons[0]", "inclusion polygon is not a valid (simple) ring")
-    water = outer
+    water: Any = None
+    for k, r in enumerate(inclusions):
+        outer = Polygon(ring(r))
+        if not outer.is_valid:
+            v.fail(f"geoFence.polygons (inclusion {k})", "inclusion polygon is not a valid (simple) ring")
+        water = outer if water is None else water.union(outer)
     for k, r in enumerate(exclusions):
         hole = Polygon(ring(r))
         if not hole.is_valid:
@@ -256,8 +265,7 @@ def _water_polygon(
 
 
 def _where(water: Any, x: float, y: float) -> str:
-    d = water.exterior.distance(Point(x, y)) if water.geom_type == "Polygon" else 0.0
-    return f"{d:.1f} m from the water's edge"
+    return f"{water.boundary.distance(Point(x, y)):.1f} m from the water's edge"
 
 
 def _is_number(x: object) -> bool:
@@ -366,7 +374,7 @@ class _Validator:
 
     def fence(
         self, raw: object
-    ) -> tuple[list[tuple[float, float]], list[list[tuple[float, float]]]]:
+    ) -> tuple[list[list[tuple[float, float]]], list[list[tuple[float, float]]]]:
         if not isinstance(raw, dict):
             self.fail("geoFence", f"expected a JSON object with polygons, got {_short(raw)}")
         assert isinstance(raw, dict)
@@ -374,7 +382,7 @@ class _Validator:
         if not isinstance(polys, list):
             self.fail("geoFence.polygons", f"expected a list, got {_short(polys)}")
         assert isinstance(polys, list)
-        inclusion: list[tuple[float, float]] | None = None
+        inclusions: list[list[tuple[float, float]]] = []
         exclusions: list[list[tuple[float, float]]] = []
         for i, poly in enumerate(polys):
             f = f"geoFence.polygons[{i}]"
@@ -392,11 +400,9 @@ class _Validator:
                 self.latlon(f"{f}.polygon[{j}]", float(pt[0]), float(pt[1]))
                 pts.append((float(pt[0]), float(pt[1])))
             if poly.get("inclusion") is True:
-                if inclusion is None:
-                    inclusion = pts
+                inclusions.append(pts)
             else:
                 exclusions.append(pts)
-        if inclusion is None:
+        if not inclusions:
             self.fail("geoFence.polygons", "no inclusion polygon (the water's outer ring)")
-        assert inclusion is not None
-        return inclusion, exclusions
+        return inclusions, exclusions

@@ -40,7 +40,7 @@ def mission_items(plan: Plan) -> list[RawItem]:
 def fence_items(plan: Plan) -> list[RawItem]:
     """The water as fence polygons: the inclusion ring, then one exclusion ring per island."""
     out: list[RawItem] = []
-    rings = [(MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, plan.fence_inclusion)] + [
+    rings = [(MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, r) for r in plan.fence_inclusions] + [
         (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, r) for r in plan.fence_exclusions
     ]
     for cmd, ring in rings:
