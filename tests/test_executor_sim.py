@@ -14,7 +14,14 @@ from typing import Any
 import pytest
 from executor_backend import SITL_URL, vehicle
 
-from onboard.executor import EventKind, ExecState, ExecutorConfig, MissionExecutor, PlanRejected
+from onboard.executor import (
+    EventKind,
+    ExecState,
+    ExecutorConfig,
+    MissionExecutor,
+    PlanRejected,
+    PreflightFailed,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -364,3 +371,52 @@ async def test_every_kind_of_bad_plan_is_rejected_with_nothing_sent(tmp_path: Pa
             # The sniffer does see an upload when there is one.
             await ex.load(write(tmp_path, good, "good.plan"))
             assert v.proxy.sent["MISSION_COUNT"] == 1
+
+
+@pytest.mark.timeout(60)
+async def test_preflight_refuses_then_operator_arms(tmp_path: Path) -> None:
+    problems = ["sounder: no sentence for 12 s"]
+    async with vehicle(tmp_path) as v, v.link() as link:
+        cfg = exec_config(tmp_path, arm="operator", min_free_disk_mb=1e12)
+        async with MissionExecutor(link, cfg, sensors_check=lambda: list(problems)) as ex:
+            await ex.load(write(tmp_path, v.plan_doc()))
+            with pytest.raises(PreflightFailed) as info:
+                await ex.start()
+            msg = str(info.value)
+            assert "sensors: sounder: no sentence for 12 s" in msg, msg
+            assert "disk: " in msg and "< required 1000000000000 MB" in msg, msg
+            assert v.proxy.sent["COMMAND_LONG:400"] == 0 and ex.state == ExecState.READY
+            problems.clear()
+            ex.config = ExecutorConfig(**{**_cfg_dict(ex.config), "min_free_disk_mb": 1.0})
+            starting = asyncio.create_task(ex.start())
+            await v.sleep_sim(10)
+            # The daemon does not arm: it waits for the operator.
+            assert not starting.done() and v.proxy.sent["COMMAND_LONG:400"] == 0
+            assert link.heartbeat.latest is not None and not link.heartbeat.latest.armed
+            v.operator_command(400, 1)  # the operator arms
+            await asyncio.wait_for(starting, 10)
+            assert ex.state == ExecState.RUNNING and link.heartbeat.latest.mode == "AUTO"
+            status = ex.status().to_dict()
+            json.dumps(status)
+            assert status["state"] == "running" and status["total_items"] > 0
+            assert status["eta_s"] is not None and status["eta_s"] > 0
+            await ex.abort()
+
+
+@pytest.mark.timeout(60)
+async def test_link_regained_pause_policy_and_gcs_heartbeats(tmp_path: Path) -> None:
+    async with vehicle(tmp_path) as v, v.link(gcs_heartbeats=True, system_id=246) as link:
+        async with MissionExecutor(link, exec_config(tmp_path, on_link_regained="pause")) as ex:
+            await ex.load(write(tmp_path, v.plan_doc()))
+            await ex.start()
+            hb0 = v.proxy.sent["HEARTBEAT"]
+            await asyncio.sleep(2.5)
+            # 1 Hz GCS heartbeats (wall time), so the autopilot's GCS failsafe can work.
+            assert 2 <= v.proxy.sent["HEARTBEAT"] - hb0 <= 4
+            v.cut_link(v.speedup * 2.0)  # 2 s of wall time
+            await wait_for(lambda: not link.connected, 5, "link loss")
+            await wait_for(lambda: ex.state == ExecState.PAUSED, 15, "paused after the link came back")
+            k = kinds(ex)
+            assert k.index("link_lost") < k.index("link_regained") < k.index("paused")
+            assert link.heartbeat.latest is not None and link.heartbeat.latest.mode == "LOITER"
+            await ex.abort()
