@@ -35,7 +35,7 @@ from onboard.vehicle.proxy import LinkProxy
 
 SITL_URL = os.environ.get("RIVERINE_SITL_URL")
 SITL_SPEEDUP = float(os.environ.get("RIVERINE_SITL_SPEEDUP", "1"))
-RIVER_MAP = Path("/work/shared/rivers/rhine_ketsch_mannheim_de.geojson")
+RIVER_MAP = Path(__file__).resolve().parent / "data" / "rhine_ketsch_mannheim_de.geojson"
 REPO = Path(__file__).resolve().parents[1]
 
 #: The operator's GCS, as ArduPilot expects it by default (SYSID_MYGCS 255).
@@ -222,14 +222,6 @@ def plan_in_water(
     }
 
 
-def _sim_env() -> dict[str, str]:
-    env = dict(os.environ)
-    extra = os.environ.get("RIVERINE_SIM_PYTHONPATH")  # development only: a simulator checkout
-    if extra:
-        env["PYTHONPATH"] = extra
-    return env
-
-
 @asynccontextmanager
 async def vehicle(tmp_path: Path, *, speedup: float = 20.0, current_mps: float = 0.5,
                   wp_speed_mps: float = 4.0) -> AsyncIterator[Vehicle]:
@@ -248,7 +240,7 @@ async def vehicle(tmp_path: Path, *, speedup: float = 20.0, current_mps: float =
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "onboard.sim", "--map", str(RIVER_MAP), "--listen", "tcpin://127.0.0.1:0",
         "--speedup", str(speedup), "--current", str(current_mps), "--control", control,
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=_sim_env(), cwd=str(tmp_path),
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=str(tmp_path),
     )
     try:
         assert proc.stdout is not None

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 import json
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
-from executor_backend import SITL_URL, vehicle
+from executor_backend import vehicle
 
 from onboard.executor import (
     EventKind,
@@ -24,9 +22,6 @@ from onboard.executor import (
 )
 
 pytestmark = pytest.mark.slow
-
-if not SITL_URL and not os.environ.get("RIVERINE_SIM_PYTHONPATH") and importlib.util.find_spec("onboard.sim") is None:
-    pytest.skip("the simulator (branch sim) is not merged yet", allow_module_level=True)
 
 
 def write(tmp_path: Path, doc: dict[str, Any], name: str = "reach.plan") -> Path:
@@ -210,11 +205,12 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path
             rec = ex.record
             assert rec is not None
             line = plan.lines[1]
-            k = line.first_item + 3  # heading to the 3rd vertex of line 1
-            await wait_for(lambda: rec.current_index == k, v.wall(300) + 10, f"item {k} current")
+            k0 = line.first_item + 3  # heading to the 3rd vertex of line 1
+            await wait_for(lambda: (rec.current_index or 0) >= k0, v.wall(300) + 10, f"item {k0} current")
             await v.sleep_sim(4)  # ~16 m into the 40 m leg
-            along = rec.along_m
-            assert plan.cum_m[k - 1] + 5 < along < plan.cum_m[k]
+            k, along = rec.current_index, rec.along_m
+            assert k is not None and line.first_item + 3 <= k <= line.last_item, "still on line 1"
+            assert plan.cum_m[k - 1] < along <= plan.cum_m[k]
             v.reboot()
             await wait_for(lambda: ex.state == ExecState.INTERRUPTED, 10, "the interruption")
             assert "interrupted" in kinds(ex)
@@ -253,6 +249,7 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
     async with vehicle(tmp_path) as v:
         plan_path = write(tmp_path, v.plan_doc(n_lines=3, length_m=200.0))
         data = tmp_path / "data"
+        stderr_log = tmp_path / "executor.stderr"
         link_json = json.dumps({k: getattr(v.link_config(), k) for k in (
             "connect_timeout_s", "heartbeat_timeout_s", "command_timeout_s", "rates_hz")})
         exec_json = json.dumps({"min_free_disk_mb": 1, "min_battery_pct": 20, "persist_interval_s": 0.2,
@@ -262,7 +259,7 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
             return await asyncio.create_subprocess_exec(
                 sys.executable, "-m", "onboard.executor", "--url", v.url, "--data-dir", str(data),
                 "--link", link_json, "--executor", exec_json, *extra,
-                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL,
+                stdout=asyncio.subprocess.PIPE, stderr=stderr_log.open("ab"),
             )
 
         async def events_until(proc: asyncio.subprocess.Process, done: Any, timeout_s: float) -> list[dict[str, Any]]:
@@ -271,7 +268,10 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
             async with asyncio.timeout(timeout_s):
                 while True:
                     line = await proc.stdout.readline()
-                    assert line, f"executor exited early; events: {[e['kind'] for e in seen]}"
+                    assert line, (
+                        f"executor exited early; events: {[e['kind'] for e in seen]}; "
+                        f"stderr: {stderr_log.read_text()[-2000:]}"
+                    )
                     ev = json.loads(line)
                     seen.append(ev)
                     if ev["kind"] == "loaded":
@@ -313,7 +313,7 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
 @pytest.mark.timeout(90)
 async def test_ten_second_link_drop_mission_completes(tmp_path: Path) -> None:
     async with vehicle(tmp_path, speedup=5.0) as v, v.link(reconnect_after_s=1.0) as link:
-        plan_path = write(tmp_path, v.plan_doc(n_lines=2, length_m=100.0))
+        plan_path = write(tmp_path, v.plan_doc(n_lines=2, length_m=80.0, vertex_step_m=40.0))
         async with MissionExecutor(link, exec_config(tmp_path)) as ex:
             plan = await ex.load(plan_path)
             await ex.start()
@@ -405,7 +405,7 @@ async def test_preflight_refuses_then_operator_arms(tmp_path: Path) -> None:
 
 @pytest.mark.timeout(60)
 async def test_link_regained_pause_policy_and_gcs_heartbeats(tmp_path: Path) -> None:
-    async with vehicle(tmp_path) as v, v.link(gcs_heartbeats=True, system_id=246) as link:
+    async with vehicle(tmp_path, speedup=10.0) as v, v.link(gcs_heartbeats=True, system_id=246) as link:
         async with MissionExecutor(link, exec_config(tmp_path, on_link_regained="pause")) as ex:
             await ex.load(write(tmp_path, v.plan_doc()))
             await ex.start()

@@ -31,6 +31,8 @@ class ExecutorConfig:
     """"daemon": the daemon arms; "operator": start waits for the operator to arm."""
     operator_arm_timeout_s: float = 120.0
     min_battery_pct: float = 30.0
+    preflight_wait_s: float = 5.0
+    """How long ``start`` waits for telemetry it has not seen yet (fix, home, battery)."""
     min_free_disk_mb: float = 200.0
     max_mission_items: int = 724
     """ArduPilot's mission capacity including home; 724 fits 16 KiB of storage."""
@@ -59,6 +61,7 @@ class ExecutorConfig:
         choice("on_link_regained", LINK_REGAINED_POLICIES)
         for name in (
             "operator_arm_timeout_s",
+            "preflight_wait_s",
             "min_free_disk_mb",
             "water_tolerance_m",
             "resume_rewind_m",

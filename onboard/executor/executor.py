@@ -51,7 +51,7 @@ from onboard.executor.state import MissionRecord, StateStore
 from onboard.executor.upload import compare_missions, fence_items, mission_items
 from onboard.vehicle import telemetry as tm
 from onboard.vehicle.errors import VehicleError
-from onboard.vehicle.link import VehicleLink
+from onboard.vehicle.link import Broadcast, VehicleLink
 from onboard.vehicle.modes import RoverMode, mode_name
 
 log = logging.getLogger(__name__)
@@ -301,6 +301,20 @@ class MissionExecutor:
     async def preflight(self) -> list[str]:
         """The pre-start checks; returns the problems (empty = go)."""
         problems: list[str] = []
+        # Right after connecting some telemetry may not have arrived yet: wait a little
+        # for it (and for a 3D fix) rather than refuse a start that would succeed.
+        wait = self.config.preflight_wait_s
+        waits: list[tuple[Broadcast[Any], Callable[[Any], bool], str]] = [
+            (self.link.gps, lambda g: g.has_3d_fix, "a 3D fix"),
+            (self.link.home, lambda _: True, "home"),
+            (self.link.battery, lambda _: True, "battery status"),
+        ]
+        for stream, pred, what in waits:
+            if stream.latest is None or not pred(stream.latest):
+                try:
+                    await stream.next(pred, wait, what)
+                except VehicleError:
+                    pass
         gps, home, bat = self.link.gps.latest, self.link.home.latest, self.link.battery.latest
         if not self.link.connected:
             problems.append("no heartbeat from the autopilot")
