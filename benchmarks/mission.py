@@ -8,8 +8,9 @@ The MAVLink mission protocol is one request/response round trip per item (the
 autopilot asks for item k with MISSION_REQUEST, the sender answers with
 MISSION_ITEM_INT), so an upload cannot beat ``items x RTT``. RTT is measured on
 the same link as the median of a COMMAND_LONG -> COMMAND_ACK exchange (a
-similar-sized pair of messages). The ratio column says how close the upload
-gets to that bound.
+similar-sized pair of messages, on a second connection through the same proxy).
+The ratio column says how close the upload gets to that bound; "wire s" is the
+pure serialisation time of one request and one item per item at that baud.
 
 The vehicle is the simulator at 1x (protocol timing is wall time), or a real
 SITL when ``RIVERINE_SITL_URL=tcpout://host:port`` is set.
@@ -26,6 +27,7 @@ import os
 import statistics
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from onboard.vehicle.link import LinkConfig, RawItem, VehicleLink
@@ -48,21 +50,45 @@ def grid_items(n: int, lat0: float, lon0: float) -> list[RawItem]:
     return items
 
 
-async def measure_rtt(link: VehicleLink, n: int = 15) -> float:
+async def measure_rtt(host: str, port: int, n: int = 21) -> float:
+    """Median MAVLink round trip on its own connection through the same link.
+
+    Raw sockets and pymavlink, not MAVSDK: a MAVSDK ``send_command`` adds its own
+    queueing (~0.3 ms), which its mission transfer, running in C++, does not pay.
+    COMMAND_LONG + COMMAND_ACK are 45 + 22 bytes on the wire, close to one
+    MISSION_REQUEST + MISSION_ITEM_INT (16 + 50).
+    """
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    reader, writer = await asyncio.open_connection(host, port)
+    enc = mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
+    dec = mavlink.MAVLink(None)
+    dec.robust_parsing = True
     rtts = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        await link.command_long(MAV_CMD_SET_MESSAGE_INTERVAL, 33, 1e5, what="rtt probe")
-        rtts.append(time.perf_counter() - t0)
+    try:
+        for _ in range(n):
+            msg = mavlink.MAVLink_command_long_message(1, 1, MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 1e6, 0, 0, 0, 0, 0)
+            t0 = time.perf_counter()
+            writer.write(msg.pack(enc))
+            await writer.drain()
+            acked = False
+            while not acked:
+                data = await asyncio.wait_for(reader.read(4096), 10)
+                for m in dec.parse_buffer(data) or []:
+                    if m.get_type() == "COMMAND_ACK" and m.command == MAV_CMD_SET_MESSAGE_INTERVAL:
+                        acked = True
+            rtts.append(time.perf_counter() - t0)
+    finally:
+        writer.close()
     return statistics.median(rtts)
 
 
-async def bench_one(url: str, sizes: list[int], label: str, baud: int | None) -> list[dict[str, Any]]:
+async def bench_one(proxy: LinkProxy, sizes: list[int], label: str, baud: int | None) -> list[dict[str, Any]]:
     rows = []
-    cfg = LinkConfig(url=url, connect_timeout_s=20, command_timeout_s=10, heartbeat_timeout_s=10)
+    cfg = LinkConfig(url=proxy.url, connect_timeout_s=20, command_timeout_s=10, heartbeat_timeout_s=10)
     async with VehicleLink(cfg) as link:
         pos = await link.position.next(lambda _: True, 10.0, "a position")
-        rtt = await measure_rtt(link)
+        rtt = await measure_rtt(proxy.listen_host, proxy.port)
         for n in sizes:
             items = grid_items(n, pos.lat_deg, pos.lon_deg)
             t0 = time.perf_counter()
@@ -78,12 +104,36 @@ async def bench_one(url: str, sizes: list[int], label: str, baud: int | None) ->
     return rows
 
 
-async def start_sim() -> tuple[Any, str, int]:
-    """The simulator at 1x; returns (handle, host, port)."""
-    from onboard.sim.testing import start_simulator  # type: ignore[import-not-found]
+MAP = Path(__file__).resolve().parents[1] / "tests" / "data" / "rhine_ketsch_mannheim_de.geojson"
+# The simulator caps missions at 700 items (a SITL-like figure; it has no flag for it
+# yet). ArduPilot with missions on the SD card (BRD_SD_MISSION) takes thousands, so
+# the benchmark lifts the cap in its own simulator process.
+_SIM_BOOT = (
+    "import sys, onboard.sim.autopilot as a; a.MAX_MISSION_ITEMS = 10000; "
+    "from onboard.cli import main; sys.exit(main(['sim', *sys.argv[1:]]))"
+)
 
-    sim = await start_simulator(speedup=1.0)
-    return sim, sim.host, sim.port
+
+class _Sim:
+    def __init__(self, proc: asyncio.subprocess.Process, host: str, port: int) -> None:
+        self.proc, self.host, self.port = proc, host, port
+
+    async def close(self) -> None:
+        if self.proc.returncode is None:
+            self.proc.terminate()
+            await self.proc.wait()
+
+
+async def start_sim() -> tuple[_Sim, str, int]:
+    """The simulator at 1x (protocol timing is wall time); returns (handle, host, port)."""
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-c", _SIM_BOOT, "--map", str(MAP), "--listen", "tcpin://127.0.0.1:0",
+        "--speedup", "1", stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL,
+    )
+    assert proc.stdout is not None
+    info = json.loads(await asyncio.wait_for(proc.stdout.readline(), 60))
+    host, port = info["mavlink"][0]["client_url"].split("://", 1)[1].rsplit(":", 1)
+    return _Sim(proc, host, int(port)), host, int(port)
 
 
 async def main_async(sizes: list[int], baud: int) -> list[dict[str, Any]]:
@@ -99,9 +149,9 @@ async def main_async(sizes: list[int], baud: int) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
     try:
         async with LinkProxy(*upstream) as direct:
-            rows += await bench_one(direct.url, sizes, "tcp", None)
+            rows += await bench_one(direct, sizes, "tcp", None)
         async with LinkProxy(*upstream, baud=baud) as slow:
-            rows += await bench_one(slow.url, sizes, f"{baud} baud", baud)
+            rows += await bench_one(slow, sizes, f"{baud} baud", baud)
     finally:
         if sim is not None:
             await sim.close()

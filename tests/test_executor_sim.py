@@ -329,6 +329,8 @@ async def test_ten_second_link_drop_mission_completes(tmp_path: Path) -> None:
             assert k.index("link_lost") < k.index("link_regained") < k.index("completed")
             assert "override" not in k and "interrupted" not in k
             assert ex.status().distance_left_m == 0.0
+            # The link dropped its connection and made a new one (reconnect_after_s = 1 s).
+            assert v.proxy.connections >= 2
 
 
 BAD_PLANS: list[tuple[str, Any]] = [

@@ -525,7 +525,9 @@ class MissionExecutor:
                 self._emit(EventKind.REATTACHED, f"re-attached: plan {'on' if on_vehicle else 'not on'} the vehicle",
                            state=self.state.value)
                 return True
-            self._reconcile(ExecState(rec.state))
+            was = ExecState(rec.state)
+            # Killed half-way through start: the vehicle tells whether it got going.
+            self._reconcile(ExecState.RUNNING if was == ExecState.STARTING else was)
             await self._persist(force=True)
             self._emit(
                 EventKind.REATTACHED,

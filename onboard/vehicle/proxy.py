@@ -45,6 +45,7 @@ class LinkProxy:
         self.port = 0
         self.dropped_bytes = 0
         self.forwarded_bytes = 0
+        self.connections = 0
         self._cut_until = 0.0
         self._server: asyncio.Server | None = None
         self._tasks: set[asyncio.Task[None]] = set()
@@ -98,6 +99,7 @@ class LinkProxy:
         return time.monotonic() < self._cut_until
 
     async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        self.connections += 1
         try:
             ureader, uwriter = await asyncio.open_connection(*self.upstream)
         except OSError as err:
