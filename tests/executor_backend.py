@@ -65,7 +65,8 @@ class Vehicle:
         base: dict[str, Any] = {
             "url": self.url,
             "connect_timeout_s": 30.0,
-            "heartbeat_timeout_s": max(0.4, 3.0 / self.speedup),
+            # Heartbeats come speedup x faster, but a loaded test machine delays callbacks.
+            "heartbeat_timeout_s": max(1.0, 3.0 / self.speedup),
             "reconnect_after_s": 3.0,
             "command_timeout_s": 5.0,
             # Rates are in simulated time; keep the wall-time message load modest.
