@@ -42,6 +42,13 @@ async def wait_state(ex: MissionExecutor, states: tuple[ExecState, ...], timeout
     await wait_for(lambda: ex.state in states, timeout_s, f"state in {states}")
 
 
+async def wait_last_reached(ex: MissionExecutor, index: int) -> None:
+    # MISSION_CURRENT may report "complete" just before the last MISSION_ITEM_REACHED.
+    await wait_for(
+        lambda: any(e.kind == EventKind.ITEM_REACHED and e.data["index"] == index for e in ex.events.history),
+        5, f"item {index} reached")
+
+
 def kinds(ex: MissionExecutor) -> list[str]:
     return [e.kind.value for e in ex.events.history]
 
@@ -56,6 +63,7 @@ async def test_full_mission_to_completion(tmp_path: Path) -> None:
             await ex.start()
             assert ex.state == ExecState.RUNNING
             await wait_state(ex, (ExecState.COMPLETE,), v.wall(plan.total_length_m / 2.0) + 30)
+            await wait_last_reached(ex, len(plan.items) - 1)
             st = ex.status()
             assert st.items_reached == st.total_items == len(plan.items)
             assert st.distance_left_m == 0.0
@@ -229,6 +237,7 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path
             assert mc.seq == rp.seq and link.heartbeat.latest is not None
             assert link.heartbeat.latest.armed and link.heartbeat.latest.mode == "AUTO"
             await wait_state(ex, (ExecState.COMPLETE,), v.wall(400) + 20)
+            await wait_last_reached(ex, len(plan.items) - 1)
             hist = ex.events.history
             seat = max(i for i, e in enumerate(hist) if e.kind == EventKind.RESEATED)
             before = [e.data["index"] for e in hist[:seat] if e.kind == EventKind.ITEM_REACHED]
@@ -246,7 +255,8 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path
 async def test_executor_sigkill_and_restart_continues_the_same_mission_without_reupload(
     tmp_path: Path,
 ) -> None:
-    async with vehicle(tmp_path) as v:
+    # 10x, so that the mission outlasts a restart of the executor on a loaded machine.
+    async with vehicle(tmp_path, speedup=10.0) as v:
         plan_path = write(tmp_path, v.plan_doc(n_lines=3, length_m=200.0))
         data = tmp_path / "data"
         stderr_log = tmp_path / "executor.stderr"
@@ -268,6 +278,8 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
             async with asyncio.timeout(timeout_s):
                 while True:
                     line = await proc.stdout.readline()
+                    if not line and done is None:
+                        return seen
                     assert line, (
                         f"executor exited early; events: {[e['kind'] for e in seen]}; "
                         f"stderr: {stderr_log.read_text()[-2000:]}"
@@ -276,13 +288,13 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
                     seen.append(ev)
                     if ev["kind"] == "loaded":
                         v.set_param("WP_SPEED", v.wp_speed_mps)
-                    if done(ev):
+                    if done is not None and done(ev):
                         return seen
 
         first = await spawn("--plan", str(plan_path))
         try:
             ev1 = await events_until(
-                first, lambda e: e["kind"] == "item_reached" and e["data"]["index"] >= 3, v.wall(200) + 20)
+                first, lambda e: e["kind"] == "item_reached" and e["data"]["index"] >= 2, v.wall(200) + 20)
         finally:
             first.kill()  # SIGKILL: no clean-up, no goodbye
             await first.wait()
@@ -293,15 +305,17 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
 
         second = await spawn()  # no plan: it must find the run it left
         try:
-            ev2 = await events_until(second, lambda e: e["kind"] == "completed", v.wall(400) + 30)
+            ev2 = await events_until(second, None, v.wall(400) + 30)  # until it exits
             assert await asyncio.wait_for(second.wait(), 10) == 0
         finally:
             if second.returncode is None:
                 second.kill()
                 await second.wait()
+        assert "completed" in [e["kind"] for e in ev2]
         reattached = next(e for e in ev2 if e["kind"] == "reattached")
         assert reattached["data"]["state"] == "running" and reattached["data"]["run_id"] == run_id
         assert reattached["data"]["index"] >= 3, "continues where the boat is, not from the start"
+        assert reattached["data"]["index"] < len(json.loads(plan_path.read_text())["mission"]["items"]) - 1
         assert "uploaded" not in [e["kind"] for e in ev2] and "started" not in [e["kind"] for e in ev2]
         # Nothing re-uploaded, no mode or current-item command: the mission just went on.
         assert v.proxy.sent["MISSION_COUNT"] == 1

@@ -64,6 +64,8 @@ async def _run(args: argparse.Namespace) -> int:
                     await asyncio.wait_for(stop.wait(), 0.2)
                 except TimeoutError:
                     pass
+            # The last MISSION_ITEM_REACHED may trail "mission complete": let it in.
+            await asyncio.sleep(1.0)
     return 0
 
 

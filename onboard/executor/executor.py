@@ -597,7 +597,8 @@ class MissionExecutor:
         self._set_state(ExecState.COMPLETE)
         self._expected_mode = None
         if rec is not None and self.plan is not None:
-            rec.reached_index = len(self.plan.items) - 1
+            # reached_index is left alone: the last MISSION_ITEM_REACHED may still be on
+            # its way (MISSION_CURRENT can say "complete" first) and is reported then.
             rec.current_index = None
             rec.along_m = self.plan.total_length_m
         self._emit(EventKind.COMPLETED, "mission complete")
@@ -651,7 +652,7 @@ class MissionExecutor:
     async def _follow_item_reached(self) -> None:
         async for r in self.link.item_reached.stream():
             rec, plan = self.record, self.plan
-            if rec is None or plan is None or self.state != ExecState.RUNNING:
+            if rec is None or plan is None or self.state not in (ExecState.RUNNING, ExecState.COMPLETE):
                 continue
             idx = r.seq - 1
             if not 0 <= idx < len(plan.items) or idx <= rec.reached_index and idx != 0:
@@ -664,7 +665,7 @@ class MissionExecutor:
                     self._emit(EventKind.LINE_STARTED, f"survey line {line.id} started", line=line.id)
                 if line.last_item == idx:
                     self._emit(EventKind.LINE_FINISHED, f"survey line {line.id} finished", line=line.id)
-            if idx == len(plan.items) - 1:
+            if idx == len(plan.items) - 1 and self.state == ExecState.RUNNING:
                 self._complete()
             await self._persist(force=True)
 
