@@ -222,6 +222,8 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path
             v.reboot()
             await wait_for(lambda: ex.state == ExecState.INTERRUPTED, 10, "the interruption")
             assert "interrupted" in kinds(ex)
+            why = next(e.message for e in ex.events.history if e.kind == EventKind.INTERRUPTED)
+            assert "autopilot rebooted" in why, why
             # ArduPilot forgot where it was: disarmed, mission back at the start.
             await link.heartbeat.next(lambda h: not h.armed, 5, "disarmed after reboot")
             await link.mission_current.next(lambda m: m.seq == 0, 10, "mission reset to 0")

@@ -614,7 +614,11 @@ class MissionExecutor:
                 await self._persist(force=True)
                 continue
             if not hb.armed:
-                self._interrupt("vehicle disarmed" if was_armed else "vehicle not armed")
+                if hb.custom_mode == RoverMode.INITIALISING:
+                    why = "autopilot rebooted"  # seen before time_boot_ms tells the link
+                else:
+                    why = "vehicle disarmed" if was_armed else "vehicle not armed"
+                self._interrupt(why)
                 await self._persist(force=True)
                 continue
             expected = self._expected_mode
