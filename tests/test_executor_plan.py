@@ -184,3 +184,19 @@ def test_waypoints_in_a_second_inclusion_polygon_are_inside(tmp_path: Path) -> N
     plan = load_plan(write_plan(tmp_path / "two.plan", doc))
     assert len(plan.fence_inclusions) == 2
     assert len(fence_items(plan)) == 8
+
+
+@pytest.mark.timeout(120)
+def test_a_plan_from_riverine_plan_passes_validation(tmp_path: Path) -> None:
+    # The planner's own output on a real river: every item in the fence, every leg in
+    # the water, within the default item limit.
+    from onboard.cli import main
+
+    river = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"
+    out = tmp_path / "rhine.plan"
+    assert main(["plan", str(river), "--pattern", "tcover", "--spacing", "40", "-o", str(out)]) == 0
+    plan = load_plan(out)
+    assert 100 < len(plan.items) < 724
+    assert plan.lines and all(plan.items[k].role == "survey" for ln in plan.lines
+                              for k in range(ln.first_item + 1, ln.last_item + 1))
+    assert mission_items(plan)[1].seq == 1
