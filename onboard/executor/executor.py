@@ -383,8 +383,8 @@ class MissionExecutor:
             assert rec is not None
             rec.current_index, rec.reached_index, rec.along_m = 0, -1, 0.0
             self._set_state(ExecState.RUNNING)
-            await self._persist(force=True)
             self._emit(EventKind.STARTED, f"mission started, run {rec.run_id}", run_id=rec.run_id)
+            await self._persist(force=True)
 
     async def _arm_and_go(self, seq: int) -> None:
         self._reboots_seen = self.link.reboots
@@ -412,7 +412,6 @@ class MissionExecutor:
             mode = RoverMode.LOITER if self.config.pause_mode == "loiter" else RoverMode.HOLD
             await self._command_mode(mode)
             self._set_state(ExecState.PAUSED)
-            await self._persist(force=True)
             pos = self.link.position.latest
             self._emit(
                 EventKind.PAUSED,
@@ -421,6 +420,7 @@ class MissionExecutor:
                 lat=pos.lat_deg if pos else None,
                 lon=pos.lon_deg if pos else None,
             )
+            await self._persist(force=True)
 
     async def resume(self) -> ResumePoint | None:
         """Continue the mission: at the same item after a pause; from the resume point otherwise."""
@@ -433,8 +433,8 @@ class MissionExecutor:
             if self.state == ExecState.PAUSED and hb is not None and hb.armed:
                 await self._command_mode(RoverMode.AUTO)
                 self._set_state(ExecState.RUNNING)
-                await self._persist(force=True)
                 self._emit(EventKind.RESUMED, "resumed in AUTO at the same item", index=rec.current_index)
+                await self._persist(force=True)
                 return None
             rp = resume_point(plan, rec.current_index or 0, rec.along_m, self.config.resume_rewind_m)
             if not await self._vehicle_has_plan():
@@ -446,7 +446,6 @@ class MissionExecutor:
             rec.reached_index = min(rec.reached_index, rp.index - 1)
             rec.along_m = float(plan.cum_m[rp.index - 1]) if rp.index > 0 else 0.0
             self._set_state(ExecState.RUNNING)
-            await self._persist(force=True)
             self._emit(
                 EventKind.RESEATED,
                 f"re-seated at item {rp.index} (seq {rp.seq}): {rp.reason}",
@@ -456,6 +455,7 @@ class MissionExecutor:
                 rewind_m=rp.rewind_m,
             )
             self._emit(EventKind.RESUMED, f"resumed in AUTO from item {rp.index}", index=rp.index)
+            await self._persist(force=True)
             return rp
 
     async def abort(self) -> None:
@@ -468,8 +468,8 @@ class MissionExecutor:
             await self._command_mode(mode)
             self._set_state(ExecState.ABORTED)
             self._expected_mode = None
-            await self._persist(force=True)
             self._emit(EventKind.ABORTED, f"aborted: {mode.name}", mode=mode.name)
+            await self._persist(force=True)
 
     async def _vehicle_has_plan(self) -> bool:
         """Whether the autopilot still holds our mission (download and compare)."""
