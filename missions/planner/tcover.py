@@ -39,6 +39,17 @@ class MaxGap:
         return chosen
 
 
+def _sections(sts: list[Station], picks: list[int]) -> list[list[int]]:
+    """Consecutive picked cross-sections with the same number of free intervals (channels)."""
+    out: list[list[int]] = []
+    for i in picks:
+        if out and len(sts[out[-1][-1]].intervals) == len(sts[i].intervals):
+            out[-1].append(i)
+        else:
+            out.append([i])
+    return out
+
+
 class TCover:
     name = "tcover"
 
@@ -49,11 +60,29 @@ class TCover:
         sts = frame.stations
         picks = MaxGap(params.spacing_m).select(sts)
         b = RunBuilder()
-        for j, i in enumerate(picks):
-            st = sts[i]
-            ivals = list(st.intervals) if j % 2 == 0 else [(bb, aa) for aa, bb in st.intervals[::-1]]
-            for a, e in ivals:
-                b.add([st.point(a), st.point(e)], "survey", connect="turn" if (a, e) == ivals[0] else "transit")
+        j = 0
+        for section in _sections(sts, picks):
+            channels = len(sts[section[0]].intervals)
+            if channels == 1:
+                for i in section:
+                    st = sts[i]
+                    a, e = st.intervals[0]
+                    ends = [st.point(a), st.point(e)]
+                    b.add(ends if j % 2 == 0 else ends[::-1], "survey")
+                    j += 1
+                continue
+            # Islands split the river into channels: cover each channel with its own
+            # transverse lines (down one, back up the next) instead of detouring round
+            # the island on every line; the channels rejoin below the island.
+            for k in range(channels):
+                order = section if k % 2 == 0 else section[::-1]
+                for i in order:
+                    st = sts[i]
+                    a, e = st.intervals[k]
+                    ends = [st.point(a), st.point(e)]
+                    b.add(ends if j % 2 == 0 else ends[::-1], "survey",
+                          connect="turn" if i != order[0] else "transit")
+                    j += 1
         if params.end_behaviour == "return":
             b.add(middle_points(sts[::-1]), "transit")
         return Proposal(b.runs)
