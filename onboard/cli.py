@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from onboard import __version__
 
 # Order is the order of ``riverine --help``.
-COMMAND_MODULES: tuple[str, ...] = ()
+COMMAND_MODULES: tuple[str, ...] = ("onboard.daemon_cli",)
 
 
 def build_parser() -> argparse.ArgumentParser:

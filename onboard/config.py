@@ -1,0 +1,473 @@
+"""The daemon's configuration: a typed, versioned model validated at start-up.
+
+Precedence, lowest to highest (the one place it is defined; docs/daemon.md
+repeats it for users):
+
+1. defaults (the dataclass fields below);
+2. the TOML file (``--config FILE``, else ``$RIVERINE_CONFIG``, else
+   ``/etc/riverine/riverine.toml`` if it exists);
+3. environment variables ``RIVERINE_<SECTION>_<KEY>`` (``RIVERINE_BOAT_ID``,
+   ``RIVERINE_VEHICLE_URL``, ``RIVERINE_SENSORS_DEPTH_URL`` for a sensor named
+   ``depth`` in the file, ...);
+4. the command line (``--set section.key=value``, repeatable, and the shorthand
+   options of ``riverine daemon``).
+
+Values from the environment and the command line are strings; a key whose type is
+not a string is read as a TOML value (``true``, ``8765``, ``0.5``, ``[1000]``).
+Every problem is collected and reported together, each naming the key, the value
+and where the value came from; unknown keys are errors (a typo must not silently
+fall back to a default).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import tomllib
+import typing
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from onboard.errors import ConfigError
+
+CONFIG_VERSION = 1
+DEFAULT_CONFIG_PATH = Path("/etc/riverine/riverine.toml")
+ENV_PREFIX = "RIVERINE_"
+
+# MAVSDK's connection URL schemes (mavsdk 4): serial, UDP and TCP, in and out.
+_VEHICLE_SCHEMES = ("serial://", "serialin://", "udp://", "udpin://", "udpout://",
+                    "tcp://", "tcpin://", "tcpout://")
+# pyserial's serial_for_url handlers plus plain device paths.
+_SERIAL_SCHEMES = ("socket://", "loop://", "rfc2217://", "spy://", "alt://", "hwgrep://")
+_BAUDS = (300, 600, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400,
+          460800, 921600)
+
+Check = Callable[[Any], str | None]
+
+
+def _meta(doc: str, check: Check | None = None) -> dict[str, Any]:
+    return {"doc": doc, "check": check}
+
+
+def _range(lo: float, hi: float) -> Check:
+    def check(v: Any) -> str | None:
+        return None if lo <= v <= hi else f"expected a number from {lo:g} to {hi:g}"
+    return check
+
+
+def _vehicle_url(v: str) -> str | None:
+    if v.startswith(_VEHICLE_SCHEMES) and len(v.split("://", 1)[1]) > 0:
+        return None
+    return f"expected a MAVSDK connection URL starting with one of {', '.join(_VEHICLE_SCHEMES)}"
+
+
+def _serial_url(v: str) -> str | None:
+    if v.startswith("/") or v.startswith(_SERIAL_SCHEMES):
+        return None
+    return f"expected a device path (/dev/ttyUSB0) or a pyserial URL ({', '.join(_SERIAL_SCHEMES)})"
+
+
+def _absolute(v: str) -> str | None:
+    return None if v.startswith("/") else "expected an absolute path"
+
+
+def _baud(v: int) -> str | None:
+    return None if v in _BAUDS else f"expected a standard baud rate ({', '.join(map(str, _BAUDS))})"
+
+
+def _boat_id(v: str) -> str | None:
+    return None if re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", v) else (
+        "expected 1-64 letters, digits, '.', '_' or '-' (it goes into file names)")
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleConfig:
+    url: str = field(default="serial:///dev/ttyAMA0:921600",
+                     metadata=_meta("MAVSDK connection URL of the autopilot", _vehicle_url))
+    connect_timeout_s: float = field(default=30.0, metadata=_meta(
+        "how long to wait for the autopilot's first heartbeat", _range(1, 600)))
+    position_rate_hz: float = field(default=10.0, metadata=_meta(
+        "GLOBAL_POSITION_INT rate; Rover refuses intervals under 25 ms", _range(1, 40)))
+
+
+@dataclass(frozen=True, slots=True)
+class SensorConfig:
+    name: str
+    kind: Literal["depth", "sidescan"] = field(default="depth", metadata=_meta(
+        "depth: NMEA 0183 sounder (DPT/DBT/DBS/MTW); sidescan: side-scan status sentence"))
+    url: str = field(default="/dev/ttyUSB0", metadata=_meta(
+        "serial device or pyserial URL", _serial_url))
+    baud: int = field(default=4800, metadata=_meta("baud rate", _baud))
+    latency_s: float = field(default=0.0, metadata=_meta(
+        "fixed delay from measurement to the end of its sentence, subtracted when "
+        "placing a sample", _range(0, 5)))
+    offset_m: float = field(default=0.0, metadata=_meta(
+        "transducer depth below the water surface (depth sensors)", _range(-5, 5)))
+    required: bool = field(default=True, metadata=_meta(
+        "a required sensor must open before the daemon reports READY"))
+
+
+@dataclass(frozen=True, slots=True)
+class DataConfig:
+    dir: str = field(default="/var/lib/riverine", metadata=_meta(
+        "state, plans and MCAP logs (logs under <dir>/logs)", _absolute))
+    min_free_mb: int = field(default=200, metadata=_meta(
+        "stop recording new files below this much free space", _range(0, 1_000_000)))
+
+
+@dataclass(frozen=True, slots=True)
+class ControlConfig:
+    socket: str = field(default="/run/riverine/control.sock", metadata=_meta(
+        "Unix control socket (mode 0660)", _absolute))
+    group: str = field(default="riverine", metadata=_meta(
+        "group owning the socket and allowed to use it; empty = the daemon's group"))
+    allowed_uids: tuple[int, ...] = field(default=(), metadata=_meta(
+        "further uids allowed besides root, the daemon's user and members of group"))
+    tcp_port: int = field(default=0, metadata=_meta(
+        "TCP control port; 0 = no TCP port (the default)", _range(0, 65535)))
+    tcp_bind: str = field(default="127.0.0.1", metadata=_meta(
+        "address of the TCP port, when enabled"))
+    tcp_allow_commands: bool = field(default=False, metadata=_meta(
+        "TCP has no peer credentials: without this, TCP clients may only read status and logs"))
+
+
+@dataclass(frozen=True, slots=True)
+class MissionConfig:
+    pause: Literal["loiter", "hold"] = field(default="loiter", metadata=_meta(
+        "pause mode; on moving water HOLD drifts downstream, LOITER holds position"))
+    abort: Literal["rtl", "smart_rtl", "loiter", "hold"] = field(default="rtl", metadata=_meta(
+        "what abort does"))
+    arming: Literal["operator", "daemon"] = field(default="operator", metadata=_meta(
+        "operator: start requires an armed vehicle; daemon: start sets HOLD and arms"))
+
+
+@dataclass(frozen=True, slots=True)
+class LinkConfig:
+    gcs_heartbeat_hz: float = field(default=1.0, metadata=_meta(
+        "GCS heartbeats sent to the autopilot so its GCS failsafe can trigger "
+        "if the daemon or the link dies; 0 = none (then ArduPilot's GCS failsafe never fires)",
+        _range(0, 10)))
+    lost_after_s: float = field(default=3.0, metadata=_meta(
+        "no vehicle heartbeat for this long = link lost", _range(0.5, 60)))
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderConfig:
+    flush_interval_s: float = field(default=1.0, metadata=_meta(
+        "flush and fsync the MCAP file this often (data at risk in a power cut)",
+        _range(0.1, 60)))
+    split_mb: int = field(default=512, metadata=_meta(
+        "start a new part after this many MiB", _range(1, 100_000)))
+    split_minutes: float = field(default=60.0, metadata=_meta(
+        "start a new part after this many minutes", _range(1, 24 * 60)))
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    version: int = field(default=CONFIG_VERSION, metadata=_meta("config format version"))
+    boat_id: str = field(default="riverine", metadata=_meta("name of this boat", _boat_id))
+    log_level: Literal["debug", "info", "warning", "error"] = field(
+        default="info", metadata=_meta("daemon log level"))
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    sensors: tuple[SensorConfig, ...] = ()
+    data: DataConfig = field(default_factory=DataConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    mission: MissionConfig = field(default_factory=MissionConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
+    recorder: RecorderConfig = field(default_factory=RecorderConfig)
+
+    @property
+    def logs_dir(self) -> Path:
+        return Path(self.data.dir) / "logs"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (for the MCAP metadata record and ``config check --json``)."""
+        d = dataclasses.asdict(self)
+        d["sensors"] = {s.pop("name"): s for s in d["sensors"]}
+        return d
+
+
+_SECTIONS: dict[str, type[Any]] = {
+    "vehicle": VehicleConfig, "data": DataConfig, "control": ControlConfig,
+    "mission": MissionConfig, "link": LinkConfig, "recorder": RecorderConfig,
+}
+
+
+# --------------------------------------------------------------------------- loading
+
+
+@dataclass(slots=True)
+class _Layered:
+    """The raw merged tree plus, for every dotted key, where its value came from."""
+
+    tree: dict[str, Any] = field(default_factory=dict)
+    origin: dict[str, str] = field(default_factory=dict)
+
+    def put(self, dotted: str, value: Any, origin: str) -> None:
+        parts = dotted.split(".")
+        node = self.tree
+        for p in parts[:-1]:
+            nxt = node.setdefault(p, {})
+            if not isinstance(nxt, dict):
+                nxt = node[p] = {}
+            node = nxt
+        node[parts[-1]] = value
+        self.origin[dotted] = origin
+
+    def merge(self, tree: Mapping[str, Any], origin: str, prefix: str = "") -> None:
+        for k, v in tree.items():
+            key = f"{prefix}{k}"
+            if isinstance(v, dict) and v:
+                self.merge(v, origin, key + ".")
+            else:
+                self.put(key, v, origin)
+
+
+def _hints(cls: type[Any]) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if origin is tuple:
+        return f"a list of {_type_name(typing.get_args(tp)[0])}"
+    return {str: "a string", int: "an integer", float: "a number", bool: "true or false"}.get(
+        tp, str(tp))
+
+
+def _coerce(tp: Any, value: Any) -> tuple[bool, Any]:
+    """Check ``value`` against ``tp``; ints are accepted for floats."""
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return value in typing.get_args(tp), value
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            return False, value
+        inner = typing.get_args(tp)[0]
+        out = []
+        for item in value:
+            ok, item = _coerce(inner, item)
+            if not ok:
+                return False, value
+            out.append(item)
+        return True, tuple(out)
+    if tp is bool:
+        return isinstance(value, bool), value
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool), value
+    if tp is float:
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        return ok, float(value) if ok else value
+    if tp is str:
+        return isinstance(value, str), value
+    return False, value
+
+
+def _from_string(tp: Any, text: str) -> Any:
+    """A value given as text (environment, command line), typed by the field."""
+    if tp is str or (typing.get_origin(tp) is Literal and all(
+            isinstance(a, str) for a in typing.get_args(tp))):
+        return text
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _build(cls: type[Any], raw: Mapping[str, Any], prefix: str, layered: _Layered,
+           problems: list[str], extra: Mapping[str, Any] | None = None) -> Any:
+    hints = _hints(cls)
+    names = {f.name: f for f in dataclasses.fields(cls) if f.name != "name"}
+    kwargs: dict[str, Any] = dict(extra or {})
+    for key, value in raw.items():
+        dotted = f"{prefix}{key}"
+        if key not in names:
+            problems.append(f"{dotted} = {value!r} ({layered.origin.get(dotted, '?')}): "
+                            f"unknown key; known keys: {', '.join(sorted(names))}")
+            continue
+        tp = hints[key]
+        ok, typed = _coerce(tp, value)
+        where = layered.origin.get(dotted, "?")
+        if not ok:
+            problems.append(f"{dotted} = {value!r} ({where}): expected {_type_name(tp)}")
+            continue
+        check = names[key].metadata.get("check")
+        msg = check(typed) if check else None
+        if msg:
+            problems.append(f"{dotted} = {value!r} ({where}): {msg}")
+            continue
+        kwargs[key] = typed
+    return cls(**kwargs)
+
+
+def _validate(layered: _Layered) -> tuple[Config | None, list[str]]:
+    problems: list[str] = []
+    tree = layered.tree
+    top: dict[str, Any] = {}
+    sections: dict[str, Any] = {}
+    sensors: list[SensorConfig] = []
+    for key, value in tree.items():
+        if key in _SECTIONS:
+            if not isinstance(value, dict):
+                problems.append(f"{key} = {value!r}: expected a table [{key}]")
+                continue
+            sections[key] = _build(_SECTIONS[key], value, f"{key}.", layered, problems)
+        elif key == "sensors":
+            if not isinstance(value, dict):
+                problems.append(f"sensors = {value!r}: expected tables [sensors.<name>]")
+                continue
+            for name, body in value.items():
+                if not isinstance(body, dict):
+                    problems.append(f"sensors.{name} = {body!r}: expected a table "
+                                    f"[sensors.{name}]")
+                    continue
+                if not re.fullmatch(r"[a-z][a-z0-9_]{0,31}", name):
+                    problems.append(f"sensors.{name} = {name!r}: a sensor name is 1-32 "
+                                    "lower-case letters, digits or '_', starting with a letter")
+                    continue
+                sensors.append(_build(SensorConfig, body, f"sensors.{name}.", layered,
+                                      problems, extra={"name": name}))
+        else:
+            top[key] = value
+    cfg_top = _build(Config, {k: v for k, v in top.items()}, "", layered, problems)
+    if cfg_top.version != CONFIG_VERSION:
+        problems.append(f"version = {cfg_top.version!r} ({layered.origin.get('version', '?')}): "
+                        f"this riverine reads config version {CONFIG_VERSION}")
+    urls: dict[str, str] = {}
+    for s in sensors:
+        if s.url in urls and not s.url.startswith("loop://"):
+            problems.append(f"sensors.{s.name}.url = {s.url!r}: already used by "
+                            f"sensors.{urls[s.url]}")
+        urls.setdefault(s.url, s.name)
+    if problems:
+        return None, problems
+    cfg = dataclasses.replace(cfg_top, sensors=tuple(sensors), **sections)
+    return cfg, []
+
+
+def _env_keys(layered: _Layered) -> dict[str, tuple[str, Any]]:
+    """Environment variable name -> (dotted key, field type), for every settable key."""
+    out: dict[str, tuple[str, Any]] = {}
+    top_hints = _hints(Config)
+    for f in dataclasses.fields(Config):
+        if f.name not in _SECTIONS and f.name != "sensors":
+            out[f"{ENV_PREFIX}{f.name.upper()}"] = (f.name, top_hints[f.name])
+    for sec, cls in _SECTIONS.items():
+        hints = _hints(cls)
+        for f in dataclasses.fields(cls):
+            out[f"{ENV_PREFIX}{sec.upper()}_{f.name.upper()}"] = (f"{sec}.{f.name}", hints[f.name])
+    sensors = layered.tree.get("sensors")
+    if isinstance(sensors, dict):
+        hints = _hints(SensorConfig)
+        for name in sensors:
+            for f in dataclasses.fields(SensorConfig):
+                if f.name != "name":
+                    out[f"{ENV_PREFIX}SENSORS_{name.upper()}_{f.name.upper()}"] = (
+                        f"sensors.{name}.{f.name}", hints[f.name])
+    return out
+
+
+def _field_type(dotted: str) -> Any:
+    parts = dotted.split(".")
+    try:
+        if len(parts) == 1:
+            return _hints(Config)[parts[0]]
+        if parts[0] in _SECTIONS and len(parts) == 2:
+            return _hints(_SECTIONS[parts[0]])[parts[1]]
+        if parts[0] == "sensors" and len(parts) == 3:
+            return _hints(SensorConfig)[parts[2]]
+    except KeyError:
+        pass
+    return str
+
+
+def default_path(environ: Mapping[str, str]) -> Path | None:
+    """The config file to read when none was named."""
+    env = environ.get(f"{ENV_PREFIX}CONFIG")
+    if env:
+        return Path(env)
+    return DEFAULT_CONFIG_PATH if DEFAULT_CONFIG_PATH.exists() else None
+
+
+def load_config(path: Path | str | None = None, *, environ: Mapping[str, str] | None = None,
+                overrides: Mapping[str, str] | None = None,
+                use_default_path: bool = True) -> Config:
+    """Defaults < file < environment < ``overrides`` (dotted key -> text).
+
+    Raises
+    ------
+    ConfigError
+        With every problem found, each naming the key, the value and its origin.
+    """
+    environ = os.environ if environ is None else environ
+    layered = _Layered()
+    source = "configuration"
+    if path is None and use_default_path:
+        path = default_path(environ)
+    if path is not None:
+        path = Path(path)
+        source = str(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as err:
+            raise ConfigError([f"cannot read the file: {err.strerror or err}"], source) from err
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError([f"not valid TOML: {err}"], source) from err
+        layered.merge(data, f"file {path.name}")
+    env_map = _env_keys(layered)
+    env_problems: list[str] = []
+    section_prefixes = tuple(f"{ENV_PREFIX}{s.upper()}_" for s in (*_SECTIONS, "sensors"))
+    for name, text in sorted(environ.items()):
+        if name in env_map:
+            dotted, tp = env_map[name]
+            layered.put(dotted, _from_string(tp, text), f"environment {name}")
+        elif name.startswith(section_prefixes):
+            # Aimed at a section but matching no key: a typo must not pass silently.
+            env_problems.append(f"environment {name} = {text!r}: no such configuration key "
+                                "(sensor keys exist only for sensors named in the file)")
+    for dotted, text in (overrides or {}).items():
+        layered.put(dotted, _from_string(_field_type(dotted), text), "command line")
+    cfg, problems = _validate(layered)
+    problems = env_problems + problems
+    if cfg is None or problems:
+        raise ConfigError(problems, source)
+    return cfg
+
+
+def parse_set_options(items: list[str] | None) -> dict[str, str]:
+    """``["vehicle.url=udpin://..."]`` -> ``{"vehicle.url": "udpin://..."}``."""
+    out: dict[str, str] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError([f"--set {item!r}: expected section.key=value"], "command line")
+        out[key.strip()] = value
+    return out
+
+
+def describe_keys() -> list[tuple[str, str, str, str]]:
+    """(key, type, default, meaning) for every key, for ``riverine config keys``."""
+    rows: list[tuple[str, str, str, str]] = []
+
+    def add(prefix: str, cls: type[Any], skip: tuple[str, ...] = ()) -> None:
+        hints = _hints(cls)
+        for f in dataclasses.fields(cls):
+            if f.name in skip or f.name == "name":
+                continue
+            default: Any = f.default if f.default is not dataclasses.MISSING else ""
+            rows.append((f"{prefix}{f.name}", _type_name(hints[f.name]), repr(default),
+                         f.metadata.get("doc", "")))
+
+    add("", Config, skip=tuple(_SECTIONS) + ("sensors",))
+    for sec, cls in _SECTIONS.items():
+        add(f"{sec}.", cls)
+    add("sensors.<name>.", SensorConfig)
+    return rows
+

@@ -1,0 +1,224 @@
+"""``riverine daemon``: the one process on the boat.
+
+One asyncio loop owns the control socket, the vehicle link, the sensors, the
+recorder and the mission executor, each as a named task under a
+:class:`~onboard.supervisor.Supervisor`. Sensor tasks are restartable (a
+sounder unplugged and plugged back is a WARNING, not a restart of the daemon);
+the control socket and the health task are critical.
+
+Shutdown (SIGTERM from ``systemctl stop``, or SIGINT): the vehicle is left doing
+what it was doing — no mode change is sent, so a boat in AUTO keeps surveying and
+ArduPilot's own failsafes stay in charge — the sensors are closed, the MCAP file
+is finished (summary and footer written), the socket is removed, and the process
+exits 0.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+from onboard import __version__
+from onboard.config import Config
+from onboard.control import ControlServer, Peer
+from onboard.errors import CommandError, OnboardError
+from onboard.supervisor import Supervisor
+from onboard.systemd_notify import SystemdNotifier
+
+log = logging.getLogger(__name__)
+
+HEALTH_PERIOD_S = 1.0
+# A loop that wakes this late is not keeping up with 10 Hz soundings.
+MAX_LOOP_LAG_S = 2.0
+
+
+class Daemon:
+    """Owns every long-running part; ``run()`` returns the exit code."""
+
+    def __init__(self, cfg: Config, notifier: SystemdNotifier | None = None) -> None:
+        self.cfg = cfg
+        self.notifier = notifier or SystemdNotifier()
+        self.supervisor = Supervisor()
+        self.control = ControlServer(cfg.control, self.handle)
+        self.started_mono = time.monotonic()
+        self.stop_event = asyncio.Event()
+        self.stop_reason = ""
+        self.loop_lag_s = 0.0
+        self.last_health: tuple[bool, str] = (False, "starting")
+        self.watchdog_pings = 0
+        self.plan: dict[str, Any] | None = None
+        self.plan_name: str | None = None
+        self.mission_state = "idle"
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def request_stop(self, reason: str) -> None:
+        if not self.stop_event.is_set():
+            log.info("stopping: %s", reason)
+            self.stop_reason = reason
+            self.stop_event.set()
+
+    async def run(self) -> int:
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, self.request_stop, signal.Signals(sig).name)
+        self._prepare_dirs()
+        exit_code = 0
+        try:
+            await self.control.start()
+            await self.open_devices()
+            self.supervisor.start("control", self._control_task, critical=True)
+            self.supervisor.start("health", self._health_task, critical=True)
+            self.notifier.ready(self.sentence())
+            log.info("riverine %s ready: %s", __version__, self.sentence())
+            assert self.supervisor.fatal is not None
+            stop: asyncio.Future[Any] = asyncio.ensure_future(self.stop_event.wait())
+            fatal: asyncio.Future[Any] = self.supervisor.fatal
+            done, _ = await asyncio.wait({stop, fatal},
+                                         return_when=asyncio.FIRST_COMPLETED)
+            if self.supervisor.fatal in done:
+                log.error("stopping: %s", self.supervisor.fatal.result())
+                self.stop_reason = self.supervisor.fatal.result()
+                exit_code = 1
+            stop.cancel()
+        except OnboardError as err:
+            log.error("%s", err)
+            self.stop_reason = str(err)
+            exit_code = err.exit_code
+        finally:
+            self.notifier.stopping(f"Stopping: {self.stop_reason or 'shutdown'}.")
+            await self.shutdown()
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                loop.remove_signal_handler(sig)
+        log.info("stopped (exit %d)", exit_code)
+        return exit_code
+
+    def _prepare_dirs(self) -> None:
+        Path(self.cfg.data.dir).mkdir(parents=True, exist_ok=True)
+        self.cfg.logs_dir.mkdir(parents=True, exist_ok=True)
+
+    async def open_devices(self) -> None:
+        """Open the vehicle link and the sensors (before READY)."""
+
+    async def shutdown(self) -> None:
+        await self.supervisor.stop()
+        await self.control.close()
+
+    # ------------------------------------------------------------------ tasks
+
+    async def _control_task(self) -> None:
+        while True:
+            if not self.control.serving:
+                raise OnboardError("the control socket stopped serving")
+            await asyncio.sleep(HEALTH_PERIOD_S)
+
+    async def _health_task(self) -> None:
+        loop = asyncio.get_running_loop()
+        interval = self.notifier.watchdog_interval_s
+        # Check at least as often as systemd wants pings (half of WATCHDOG_USEC).
+        period = min(HEALTH_PERIOD_S, interval) if interval else HEALTH_PERIOD_S
+        last_ping = -1e9
+        while True:
+            t0 = loop.time()
+            await asyncio.sleep(period)
+            self.loop_lag_s = max(0.0, loop.time() - t0 - period)
+            self.last_health = await self.health_check()
+            ok, why = self.last_health
+            if not ok:
+                log.warning("health check failed: %s", why)
+            if interval is not None and ok and loop.time() - last_ping >= interval * 0.9:
+                if self.notifier.watchdog_ping():
+                    self.watchdog_pings += 1
+                last_ping = loop.time()
+            self.notifier.status(self.sentence())
+
+    async def health_check(self) -> tuple[bool, str]:
+        """The check behind every WATCHDOG=1: loop, tasks, and a real socket round trip."""
+        if self.loop_lag_s > MAX_LOOP_LAG_S:
+            return False, f"event loop lagging {self.loop_lag_s:.1f} s"
+        ok, why = self.supervisor.healthy()
+        if not ok:
+            return False, why
+        try:
+            reader, writer = await asyncio.wait_for(
+                asyncio.open_unix_connection(str(self.control.path)), 2.0)
+            try:
+                writer.write(b'{"id":0,"cmd":"ping"}\n')
+                line = await asyncio.wait_for(reader.readline(), 2.0)
+            finally:
+                writer.close()
+                with contextlib.suppress(Exception):
+                    await writer.wait_closed()
+            if not json.loads(line).get("ok"):
+                return False, "control socket answered ping with an error"
+        except (OSError, TimeoutError, ValueError) as err:
+            return False, f"control socket round trip failed: {type(err).__name__}: {err}"
+        return True, "ok"
+
+    # ------------------------------------------------------------------ status
+
+    def sentence(self) -> str:
+        """One human sentence for systemd's STATUS= and the log."""
+        parts = [f"Mission {self.mission_state}"]
+        if self.plan_name:
+            parts[0] += f" ({self.plan_name})"
+        ok, why = self.last_health
+        if not ok and why != "starting":
+            parts.append(f"unhealthy: {why}")
+        return "; ".join(parts) + "."
+
+    def status(self) -> dict[str, Any]:
+        return {
+            "boat_id": self.cfg.boat_id,
+            "version": __version__,
+            "pid": os.getpid(),
+            "uptime_s": round(time.monotonic() - self.started_mono, 1),
+            "sentence": self.sentence(),
+            "health": {"ok": self.last_health[0], "detail": self.last_health[1],
+                       "loop_lag_s": round(self.loop_lag_s, 3),
+                       "watchdog_pings": self.watchdog_pings},
+            "mission": {"state": self.mission_state, "name": self.plan_name},
+            "tasks": {n: t.as_dict() for n, t in self.supervisor.tasks.items()},
+        }
+
+    def logs(self) -> dict[str, Any]:
+        files = []
+        for p in sorted(self.cfg.logs_dir.glob("*.mcap*")):
+            with contextlib.suppress(OSError):
+                st = p.stat()
+                files.append({"name": p.name, "bytes": st.st_size,
+                              "modified_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ",
+                                                            time.gmtime(st.st_mtime))})
+        return {"dir": str(self.cfg.logs_dir), "files": files}
+
+    # ------------------------------------------------------------------ commands
+
+    async def handle(self, cmd: str, req: dict[str, Any], peer: Peer) -> dict[str, Any]:
+        if cmd == "ping":
+            return {"pong": True}
+        if cmd == "status":
+            return self.status()
+        if cmd == "logs":
+            return self.logs()
+        if cmd == "mission.load":
+            return await self.mission_load(req.get("plan"), str(req.get("name") or "plan"))
+        action = cmd.removeprefix("mission.")
+        return await self.mission_action(action)
+
+    async def mission_load(self, plan: Any, name: str) -> dict[str, Any]:
+        raise CommandError("mission.load: no mission executor in this build")
+
+    async def mission_action(self, action: str) -> dict[str, Any]:
+        raise CommandError(f"mission.{action}: no mission executor in this build")
+
+
+async def run_daemon(cfg: Config, notifier: SystemdNotifier | None = None) -> int:
+    """Run the daemon until SIGTERM/SIGINT or a critical failure; the exit code."""
+    return await Daemon(cfg, notifier).run()

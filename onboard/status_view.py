@@ -1,0 +1,104 @@
+"""The text views of ``riverine status``: one-shot and ``--watch``.
+
+``--watch`` is read on a phone over SSH, so every line fits in 60 columns and
+nothing depends on colour. Pure functions of the status dict: tested directly.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+WIDTH = 60
+
+
+def _get(d: Any, *path: str) -> Any:
+    for p in path:
+        if not isinstance(d, dict):
+            return None
+        d = d.get(p)
+    return d
+
+
+def _num(v: Any, fmt: str, unit: str = "", missing: str = "--") -> str:
+    if v is None:
+        return missing
+    try:
+        return f"{format(float(v), fmt)}{unit}"
+    except (TypeError, ValueError):
+        return missing
+
+
+def _bytes(n: Any) -> str:
+    if not isinstance(n, int | float):
+        return "--"
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return "--"
+
+
+def progress_bar(fraction: float, width: int) -> str:
+    fraction = min(1.0, max(0.0, fraction))
+    filled = round(fraction * width)
+    return "[" + "#" * filled + "-" * (width - filled) + "]"
+
+
+def render(status: dict[str, Any], width: int = WIDTH) -> list[str]:
+    """The status as lines of at most ``width`` columns."""
+    m = status.get("mission") or {}
+    v = status.get("vehicle") or {}
+    lines: list[str] = []
+    state = str(m.get("state", "?")).upper()
+    mode = v.get("mode") or "no link"
+    armed = "armed" if v.get("armed") else "disarmed" if v.get("connected") else ""
+    lines.append(f"{status.get('boat_id', '?')}  {state}  {mode} {armed}".rstrip())
+    name = m.get("name")
+    if name:
+        lines.append(f"plan {name}")
+    frac = float(m.get("progress") or 0.0)
+    pct = f"{frac * 100:3.0f}%"
+    item = ""
+    if m.get("items"):
+        item = f" {m.get('current_item', 0)}/{m['items']}"
+    bar_w = width - len(pct) - len(item) - 3
+    lines.append(f"{progress_bar(frac, bar_w)} {pct}{item}")
+    line = m.get("line")
+    if isinstance(line, dict) and line.get("count"):
+        role = f" ({line['role']})" if line.get("role") else ""
+        lines.append(f"line  {line.get('index', 0)}/{line['count']}{role}")
+    else:
+        lines.append("line  --")
+    d = status.get("depth") or {}
+    depth = _num(d.get("depth_m"), ".2f", " m")
+    age = _num(d.get("age_s"), ".1f", " s ago", "")
+    temp = _num(d.get("temperature_c"), ".1f", " C", "")
+    lines.append(f"depth {depth}  {age}  {temp}".rstrip())
+    fix = v.get("fix") or {}
+    lines.append(f"fix   {fix.get('type') or '--'}  sats {fix.get('satellites', '--')}  "
+                 f"hdop {_num(fix.get('hdop'), '.1f')}")
+    s = status.get("sonar") or {}
+    if s:
+        rec = "REC" if s.get("recording") else "idle"
+        errs = ",".join(s.get("errors") or []) or "ok"
+        lines.append(f"sonar {rec} {_num(s.get('ping_hz'), '.0f', ' Hz')} "
+                     f"{_num(s.get('range_m'), '.0f', ' m')} {errs}")
+    else:
+        lines.append("sonar --")
+    b = v.get("battery") or {}
+    lines.append(f"batt  {_num(b.get('voltage_v'), '.1f', ' V')}  "
+                 f"{_num(b.get('remaining_pct'), '.0f', ' %')}")
+    r = status.get("recorder") or {}
+    fname = r.get("file") or "not recording"
+    size = _bytes(r.get("bytes")) if r.get("file") else ""
+    room = width - 6 - len(size) - 2
+    if len(fname) > room:
+        fname = "~" + fname[-(room - 1):]
+    lines.append(f"log   {fname}  {size}".rstrip())
+    for name, t in (status.get("tasks") or {}).items():
+        if isinstance(t, dict) and t.get("state") not in ("running", None):
+            lines.append(f"! {name}: {t.get('state')} {t.get('last_error') or ''}".rstrip())
+    health = status.get("health") or {}
+    if health and not health.get("ok") and health.get("detail") != "starting":
+        lines.append(f"! {health.get('detail')}")
+    return [ln[:width] for ln in lines]

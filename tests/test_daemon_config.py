@@ -1,0 +1,131 @@
+"""Daemon configuration: the example, precedence, and errors that name key and value."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from onboard.cli import main
+from onboard.config import Config, describe_keys, load_config
+from onboard.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "systemd" / "riverine.toml.example"
+
+
+def test_example_passes_check_and_means_what_it_says(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["config", "check", str(EXAMPLE)]) == 0
+    cfg = load_config(EXAMPLE, environ={})
+    assert cfg.vehicle.url == "serial:///dev/ttyAMA0:921600"
+    assert [s.name for s in cfg.sensors] == ["depth", "sidescan"]
+    assert cfg.sensors[0].baud == 4800 and cfg.sensors[0].required
+    assert not cfg.sensors[1].required
+    assert cfg.control.tcp_port == 0, "the example must not open a TCP port"
+    assert cfg.mission.pause == "loiter"
+
+
+def test_every_key_of_the_model_is_in_the_example() -> None:
+    text = EXAMPLE.read_text()
+    for key, *_ in describe_keys():
+        leaf = key.rsplit(".", 1)[-1]
+        assert f"{leaf} =" in text, f"{key} is not documented in the example"
+
+
+def test_defaults_alone_are_valid_and_open_no_tcp_port() -> None:
+    cfg = load_config(None, environ={}, use_default_path=False)
+    assert cfg == Config()
+    assert cfg.control.tcp_port == 0
+    assert cfg.control.socket == "/run/riverine/control.sock"
+    assert cfg.data.dir == "/var/lib/riverine"
+
+
+def test_precedence_defaults_file_environment_command_line(tmp_path: Path) -> None:
+    f = tmp_path / "r.toml"
+    f.write_text('boat_id = "file"\n[vehicle]\nurl = "udpin://0.0.0.0:1"\n'
+                 'connect_timeout_s = 5\n[sensors.depth]\nurl = "/dev/ttyUSB3"\n')
+    env = {"RIVERINE_VEHICLE_URL": "udpin://0.0.0.0:2", "RIVERINE_BOAT_ID": "env",
+           "RIVERINE_SENSORS_DEPTH_BAUD": "9600", "RIVERINE_LINK_GCS_HEARTBEAT_HZ": "0"}
+    cfg = load_config(f, environ=env, overrides={"vehicle.url": "udpin://0.0.0.0:3"})
+    assert cfg.vehicle.url == "udpin://0.0.0.0:3"          # command line wins
+    assert cfg.boat_id == "env"                            # environment beats file
+    assert cfg.vehicle.connect_timeout_s == 5.0            # file beats default
+    assert cfg.vehicle.position_rate_hz == 10.0            # default
+    assert cfg.sensors[0].baud == 9600 and cfg.sensors[0].url == "/dev/ttyUSB3"
+    assert cfg.link.gcs_heartbeat_hz == 0.0
+
+
+def test_config_file_from_environment(tmp_path: Path) -> None:
+    f = tmp_path / "r.toml"
+    f.write_text('boat_id = "from-env-path"\n')
+    assert load_config(environ={"RIVERINE_CONFIG": str(f)}).boat_id == "from-env-path"
+
+
+BAD = [
+    ('version = 3\n', "version", "3"),
+    ('boat_id = "has space"\n', "boat_id", "'has space'"),
+    ('log_level = "loud"\n', "log_level", "'loud'"),
+    ('[vehicle]\nurl = "COM3"\n', "vehicle.url", "'COM3'"),
+    ('[vehicle]\nconnect_timeout_s = "soon"\n', "vehicle.connect_timeout_s", "'soon'"),
+    ('[vehicle]\nposition_rate_hz = 50\n', "vehicle.position_rate_hz", "50"),
+    ('[vehicle]\nspeed = 2\n', "vehicle.speed", "2"),
+    ('[sensors.depth]\nbaud = 4801\n', "sensors.depth.baud", "4801"),
+    ('[sensors.depth]\nkind = "lidar"\n', "sensors.depth.kind", "'lidar'"),
+    ('[sensors.depth]\nurl = "COM4"\n', "sensors.depth.url", "'COM4'"),
+    ('[sensors.depth]\nrequired = "yes"\n', "sensors.depth.required", "'yes'"),
+    ('[sensors.a]\nurl = "/dev/x"\n[sensors.b]\nurl = "/dev/x"\n', "sensors.b.url", "'/dev/x'"),
+    ('[sensors.Depth]\n', "sensors.Depth", "'Depth'"),
+    ('[data]\ndir = "relative/dir"\n', "data.dir", "'relative/dir'"),
+    ('[control]\ntcp_port = 70000\n', "control.tcp_port", "70000"),
+    ('[control]\nallowed_uids = ["pi"]\n', "control.allowed_uids", "['pi']"),
+    ('[mission]\npause = "drift"\n', "mission.pause", "'drift'"),
+    ('[mission]\nabort = "sink"\n', "mission.abort", "'sink'"),
+    ('[link]\ngcs_heartbeat_hz = -1\n', "link.gcs_heartbeat_hz", "-1"),
+    ('[recorder]\nflush_interval_s = 0\n', "recorder.flush_interval_s", "0"),
+    ('vehicle = 1\n', "vehicle", "1"),
+]
+
+
+@pytest.mark.parametrize(("text", "key", "value"), BAD, ids=[b[1] for b in BAD])
+def test_each_error_names_key_and_value(tmp_path: Path, text: str, key: str, value: str,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_config(f, environ={})
+    msg = str(info.value)
+    assert f"{key} = {value}" in msg, msg
+    assert str(f) in msg
+    assert main(["config", "check", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert f"{key} = {value}" in err
+
+
+def test_all_errors_reported_at_once_with_their_origin(tmp_path: Path) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text('[vehicle]\nurl = "x"\n[recorder]\nsplit_mb = 0\n')
+    env = {"RIVERINE_LINK_LOST_AFTER_S": "never", "RIVERINE_VEHICLE_URLL": "typo"}
+    with pytest.raises(ConfigError) as info:
+        load_config(f, environ=env, overrides={"mission.arming": "robot"})
+    msg = str(info.value)
+    assert len(info.value.problems) == 5, msg
+    assert "vehicle.url = 'x' (file bad.toml)" in msg
+    assert "recorder.split_mb = 0 (file bad.toml)" in msg
+    assert "link.lost_after_s = 'never' (environment RIVERINE_LINK_LOST_AFTER_S)" in msg
+    assert "RIVERINE_VEHICLE_URLL = 'typo'" in msg
+    assert "mission.arming = 'robot' (command line)" in msg
+
+
+def test_unreadable_and_invalid_toml_are_bad_input(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["config", "check", str(tmp_path / "missing.toml")]) == 2
+    assert "missing.toml" in capsys.readouterr().err
+    f = tmp_path / "broken.toml"
+    f.write_text("[vehicle\nurl=1\n")
+    assert main(["config", "check", str(f)]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+
+
+def test_bad_set_option_is_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["config", "check", str(EXAMPLE), "--set", "novalue"]) == 2
+    assert "'novalue'" in capsys.readouterr().err

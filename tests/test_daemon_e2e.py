@@ -1,0 +1,105 @@
+"""The daemon as a process: READY, the real CLI over the real socket, watchdog, SIGTERM."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+RIVERINE = [sys.executable, "-m", "onboard.cli"]
+
+
+@dataclass
+class Running:
+    proc: subprocess.Popen[str]
+    sock: Path
+    data: Path
+    notify: socket.socket
+
+    def messages(self, timeout_s: float = 10.0) -> Iterator[list[str]]:
+        self.notify.settimeout(timeout_s)
+        while True:
+            yield self.notify.recv(4096).decode().split("\n")
+
+    def wait_for(self, line: str, timeout_s: float = 15.0) -> list[list[str]]:
+        seen = []
+        deadline = time.monotonic() + timeout_s
+        for msg in self.messages(timeout_s):
+            seen.append(msg)
+            if line in msg:
+                return seen
+            if time.monotonic() > deadline:
+                break
+        raise AssertionError(f"{line} not received; got {seen}")
+
+
+def cli(*args: str, sock: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*RIVERINE, *args, "--socket", str(sock)], capture_output=True,
+                          text=True, timeout=30, check=False)
+
+
+@pytest.fixture
+def daemon(tmp_path: Path) -> Iterator[Running]:
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(tmp_path / "notify"))
+    env = dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify"), WATCHDOG_USEC="1000000")
+    sock = tmp_path / "run" / "control.sock"
+    proc = subprocess.Popen(
+        [*RIVERINE, "daemon", "--data-dir", str(tmp_path / "data"), "--socket", str(sock),
+         "--set", "control.group="], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True)
+    running = Running(proc, sock, tmp_path / "data", notify)
+    try:
+        running.wait_for("READY=1")
+        yield running
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(10)
+        notify.close()
+
+
+@pytest.mark.timeout(60)
+def test_ready_status_watch_watchdog_and_sigterm(daemon: Running) -> None:
+    # WATCHDOG=1 arrives, at least once per half of WATCHDOG_USEC, after health checks.
+    daemon.wait_for("WATCHDOG=1")
+    out = cli("status", "--json", sock=daemon.sock)
+    assert out.returncode == 0, out.stderr
+    status = json.loads(out.stdout)
+    assert status["mission"]["state"] == "idle"
+    assert status["health"]["ok"] is True
+    assert status["tasks"]["control"]["state"] == "running"
+    assert status["pid"] == daemon.proc.pid
+
+    watch = cli("status", "--watch", "--count", "2", "--interval", "0.1", sock=daemon.sock)
+    assert watch.returncode == 0, watch.stderr
+    lines = watch.stdout.splitlines()
+    assert len([ln for ln in lines if ln.startswith("---")]) == 2
+    assert max(len(ln) for ln in lines) <= 60, lines
+    for label in ("line", "depth", "fix", "sonar", "batt", "log"):
+        assert any(ln.startswith(label) for ln in lines), label
+    assert any(ln.startswith("[") and ln.rstrip().endswith("%") for ln in lines)
+
+    logs = cli("mission", "load", str(daemon.sock.parent / "missing.plan"), sock=daemon.sock)
+    assert logs.returncode == 2 and "missing.plan" in logs.stderr
+
+    daemon.proc.send_signal(signal.SIGTERM)
+    assert daemon.proc.wait(15) == 0
+    daemon.wait_for("STOPPING=1")
+    assert not daemon.sock.exists(), "the socket is removed on exit"
+    assert "permission denied" not in (daemon.proc.stdout.read() if daemon.proc.stdout else "")
+
+
+def test_status_without_daemon_is_a_runtime_failure(tmp_path: Path) -> None:
+    out = cli("status", sock=tmp_path / "none.sock")
+    assert out.returncode == 1
+    assert "does not exist: is the daemon running" in out.stderr

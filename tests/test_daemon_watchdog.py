@@ -1,0 +1,57 @@
+"""WATCHDOG=1 only while the health check passes (real AF_UNIX datagram socket)."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+from pathlib import Path
+
+import pytest
+
+from onboard.config import Config, ControlConfig, DataConfig
+from onboard.daemon import Daemon
+from onboard.systemd_notify import SystemdNotifier
+
+
+async def _collect(sock: socket.socket, seconds: float) -> list[str]:
+    loop = asyncio.get_running_loop()
+    out: list[str] = []
+    end = loop.time() + seconds
+    while (left := end - loop.time()) > 0:
+        try:
+            data = await asyncio.wait_for(loop.sock_recv(sock, 4096), left)
+        except TimeoutError:
+            break
+        out.extend(data.decode().split("\n"))
+    return out
+
+
+@pytest.mark.timeout(30)
+async def test_watchdog_stops_when_the_health_check_fails(tmp_path: Path) -> None:
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(tmp_path / "notify"))
+    notify.setblocking(False)
+    cfg = Config(data=DataConfig(dir=str(tmp_path / "data")),
+                 control=ControlConfig(socket=str(tmp_path / "c.sock"), group=""))
+    notifier = SystemdNotifier({"NOTIFY_SOCKET": str(tmp_path / "notify"),
+                                "WATCHDOG_USEC": "200000"})
+    daemon = Daemon(cfg, notifier)
+    run = asyncio.create_task(daemon.run(), name="daemon-under-test")
+    try:
+        healthy = await _collect(notify, 1.0)
+        assert "READY=1" in healthy
+        assert healthy.count("WATCHDOG=1") >= 4, healthy   # every 0.1 s, give or take
+        # Break something the health check really exercises: the socket file vanishes,
+        # so no client can reach the daemon any more.
+        os.unlink(cfg.control.socket)
+        await asyncio.sleep(0.25)  # the check in flight may still pass
+        broken = await _collect(notify, 1.0)
+        assert "WATCHDOG=1" not in broken, broken
+        assert any(m.startswith("STATUS=") and "unhealthy: control socket round trip failed"
+                   in m for m in broken), broken
+        assert daemon.last_health[0] is False
+    finally:
+        daemon.request_stop("test over")
+        assert await asyncio.wait_for(run, 10) == 0
+        notify.close()
