@@ -103,9 +103,10 @@ class SensorConfig:
     baud: int = field(default=4800, metadata=_meta("baud rate", _baud))
     latency_s: float = field(default=0.0, metadata=_meta(
         "fixed delay from measurement to the end of its sentence, subtracted when "
-        "placing a sample", _range(0, 5)))
+        "placing a sample", _range(0, 4.9)))
     offset_m: float = field(default=0.0, metadata=_meta(
-        "transducer depth below the water surface (depth sensors)", _range(-5, 5)))
+        "transducer depth below the water surface, added to DBT (depth sensors)",
+        _range(0, 10)))
     required: bool = field(default=True, metadata=_meta(
         "a required sensor must open before the daemon reports READY"))
 

@@ -29,12 +29,17 @@ from onboard import __version__
 from onboard.config import Config
 from onboard.control import ControlServer, Peer
 from onboard.errors import CommandError, OnboardError
+from onboard.sensors import SensorHub
 from onboard.supervisor import Supervisor
 from onboard.systemd_notify import SystemdNotifier
 
 log = logging.getLogger(__name__)
 
 HEALTH_PERIOD_S = 1.0
+# READY waits this long for required devices, then goes on and says what is missing:
+# a daemon that restarts in a loop because a sounder is unplugged helps nobody, one
+# that answers `riverine status` with "depth: disconnected" does.
+STARTUP_WAIT_S = 20.0
 # A loop that wakes this late is not keeping up with 10 Hz soundings.
 MAX_LOOP_LAG_S = 2.0
 
@@ -56,6 +61,8 @@ class Daemon:
         self.plan: dict[str, Any] | None = None
         self.plan_name: str | None = None
         self.mission_state = "idle"
+        self.sensors = SensorHub(cfg.sensors)
+        self.missing_at_start: list[str] = []
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -106,6 +113,12 @@ class Daemon:
 
     async def open_devices(self) -> None:
         """Open the vehicle link and the sensors (before READY)."""
+        for name in self.sensors.states:
+            self.supervisor.start(f"sensor:{name}", self.sensors.task(name))
+        self.missing_at_start = await self.sensors.wait_required(STARTUP_WAIT_S)
+        for name in self.missing_at_start:
+            log.warning("required sensor %s is not open after %.0f s; going on without it",
+                        name, STARTUP_WAIT_S)
 
     async def shutdown(self) -> None:
         await self.supervisor.stop()
@@ -169,6 +182,12 @@ class Daemon:
         parts = [f"Mission {self.mission_state}"]
         if self.plan_name:
             parts[0] += f" ({self.plan_name})"
+        down = [f"{n} {st.state}" for n, st in self.sensors.states.items()
+                 if st.state != "connected"]
+        if down:
+            parts.append("sensors: " + ", ".join(down))
+        elif self.sensors.states:
+            parts.append(f"{len(self.sensors.states)} sensor(s) connected")
         ok, why = self.last_health
         if not ok and why != "starting":
             parts.append(f"unhealthy: {why}")
@@ -186,6 +205,9 @@ class Daemon:
                        "watchdog_pings": self.watchdog_pings},
             "mission": {"state": self.mission_state, "name": self.plan_name},
             "tasks": {n: t.as_dict() for n, t in self.supervisor.tasks.items()},
+            "depth": self.sensors.depth_status(),
+            "sonar": self.sensors.sonar_status(),
+            "sensors": self.sensors.as_dict(),
         }
 
     def logs(self) -> dict[str, Any]:

@@ -73,12 +73,16 @@ def render(status: dict[str, Any], width: int = WIDTH) -> list[str]:
     depth = _num(d.get("depth_m"), ".2f", " m")
     age = _num(d.get("age_s"), ".1f", " s ago", "")
     temp = _num(d.get("temperature_c"), ".1f", " C", "")
+    if d and "depth_m" not in d:
+        depth = str(d.get("state", "--"))
     lines.append(f"depth {depth}  {age}  {temp}".rstrip())
     fix = v.get("fix") or {}
     lines.append(f"fix   {fix.get('type') or '--'}  sats {fix.get('satellites', '--')}  "
                  f"hdop {_num(fix.get('hdop'), '.1f')}")
     s = status.get("sonar") or {}
-    if s:
+    if s and "recording" not in s:
+        lines.append(f"sonar {s.get('state', '--')}")
+    elif s:
         rec = "REC" if s.get("recording") else "idle"
         errs = ",".join(s.get("errors") or []) or "ok"
         lines.append(f"sonar {rec} {_num(s.get('ping_hz'), '.0f', ' Hz')} "

@@ -80,7 +80,15 @@ class Supervisor:
             task = loop.create_task(_await(factory), name=info.name)
             info.task = task
             try:
-                await task
+                try:
+                    await task
+                except asyncio.CancelledError as err:
+                    me = asyncio.current_task()
+                    if me is not None and me.cancelling():
+                        raise  # we are being stopped: never swallow that
+                    # The task was cancelled by something else (a library cancelling
+                    # itself): for supervision that is a failure like any other.
+                    raise RuntimeError("the task was cancelled from inside") from err
             except asyncio.CancelledError:
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError, Exception):
