@@ -139,7 +139,7 @@ class ControlConfig:
 class MissionConfig:
     pause: Literal["loiter", "hold"] = field(default="loiter", metadata=_meta(
         "pause mode; on moving water HOLD drifts downstream, LOITER holds position"))
-    abort: Literal["rtl", "smart_rtl", "loiter", "hold"] = field(default="rtl", metadata=_meta(
+    abort: Literal["rtl", "smart_rtl", "hold"] = field(default="rtl", metadata=_meta(
         "what abort does"))
     arming: Literal["operator", "daemon"] = field(default="operator", metadata=_meta(
         "operator: start requires an armed vehicle; daemon: start sets HOLD and arms"))
@@ -147,10 +147,12 @@ class MissionConfig:
 
 @dataclass(frozen=True, slots=True)
 class LinkConfig:
-    gcs_heartbeat_hz: float = field(default=1.0, metadata=_meta(
-        "GCS heartbeats sent to the autopilot so its GCS failsafe can trigger "
-        "if the daemon or the link dies; 0 = none (then ArduPilot's GCS failsafe never fires)",
-        _range(0, 10)))
+    gcs_heartbeats: bool = field(default=True, metadata=_meta(
+        "send 1 Hz GCS heartbeats so ArduPilot's GCS failsafe (FS_GCS_ENABLE) fires if "
+        "the daemon or the link dies; false = none, and the GCS failsafe never fires"))
+    system_id: int = field(default=245, metadata=_meta(
+        "the daemon's MAVLink system id; set the autopilot's SYSID_MYGCS to it",
+        _range(1, 255)))
     lost_after_s: float = field(default=3.0, metadata=_meta(
         "no vehicle heartbeat for this long = link lost", _range(0.5, 60)))
 
@@ -179,6 +181,9 @@ class Config:
     mission: MissionConfig = field(default_factory=MissionConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
     recorder: RecorderConfig = field(default_factory=RecorderConfig)
+    # Further settings of the mission executor, passed to
+    # onboard.executor.ExecutorConfig and validated by it at load time.
+    executor: dict[str, Any] = field(default_factory=dict)
 
     @property
     def logs_dir(self) -> Path:
@@ -318,6 +323,11 @@ def _validate(layered: _Layered) -> tuple[Config | None, list[str]]:
                 problems.append(f"{key} = {value!r}: expected a table [{key}]")
                 continue
             sections[key] = _build(_SECTIONS[key], value, f"{key}.", layered, problems)
+        elif key == "executor":
+            if not isinstance(value, dict):
+                problems.append(f"executor = {value!r}: expected a table [executor]")
+                continue
+            sections["executor"] = dict(value)
         elif key == "sensors":
             if not isinstance(value, dict):
                 problems.append(f"sensors = {value!r}: expected tables [sensors.<name>]")
@@ -348,7 +358,41 @@ def _validate(layered: _Layered) -> tuple[Config | None, list[str]]:
     if problems:
         return None, problems
     cfg = dataclasses.replace(cfg_top, sensors=tuple(sensors), **sections)
-    return cfg, []
+    problems.extend(_check_executor(cfg, layered))
+    return (None, problems) if problems else (cfg, [])
+
+
+# Keys of the executor's own model that this config sets from its own sections.
+_EXECUTOR_FROM = {"data_dir": "data.dir", "pause_mode": "mission.pause",
+                  "abort_mode": "mission.abort", "arm": "mission.arming",
+                  "min_free_disk_mb": "data.min_free_mb"}
+
+
+def executor_settings(cfg: Config) -> dict[str, Any]:
+    """The keyword arguments of ``ExecutorConfig.from_mapping`` for ``cfg``."""
+    return {"data_dir": cfg.data.dir, "pause_mode": cfg.mission.pause,
+            "abort_mode": cfg.mission.abort, "arm": cfg.mission.arming,
+            "min_free_disk_mb": float(cfg.data.min_free_mb)}
+
+
+def _check_executor(cfg: Config, layered: _Layered) -> list[str]:
+    problems = []
+    for key, value in cfg.executor.items():
+        if key in _EXECUTOR_FROM:
+            problems.append(f"executor.{key} = {value!r} ({layered.origin.get('executor.' + key, '?')})"
+                            f": set {_EXECUTOR_FROM[key]} instead")
+    if problems:
+        return problems
+    # Imported here: the executor package is not needed by `riverine status`.
+    from onboard.executor.config import ExecutorConfig
+    from onboard.executor.errors import ConfigError as ExecutorConfigError
+    try:
+        ExecutorConfig.from_mapping(cfg.executor, **executor_settings(cfg))
+    except ExecutorConfigError as err:
+        key = str(err).split(":", 1)[0]
+        value = cfg.executor.get(key.removeprefix("executor."), "?")
+        problems.append(f"{key} = {value!r} ({layered.origin.get(key, '?')}): {err}")
+    return problems
 
 
 def _env_keys(layered: _Layered) -> dict[str, tuple[str, Any]]:
@@ -356,12 +400,18 @@ def _env_keys(layered: _Layered) -> dict[str, tuple[str, Any]]:
     out: dict[str, tuple[str, Any]] = {}
     top_hints = _hints(Config)
     for f in dataclasses.fields(Config):
-        if f.name not in _SECTIONS and f.name != "sensors":
+        if f.name not in _SECTIONS and f.name not in ("sensors", "executor"):
             out[f"{ENV_PREFIX}{f.name.upper()}"] = (f.name, top_hints[f.name])
     for sec, cls in _SECTIONS.items():
         hints = _hints(cls)
         for f in dataclasses.fields(cls):
             out[f"{ENV_PREFIX}{sec.upper()}_{f.name.upper()}"] = (f"{sec}.{f.name}", hints[f.name])
+    from onboard.executor.config import ExecutorConfig
+    exec_hints = typing.get_type_hints(ExecutorConfig)
+    for f in dataclasses.fields(ExecutorConfig):
+        if f.name not in _EXECUTOR_FROM:
+            out[f"{ENV_PREFIX}EXECUTOR_{f.name.upper()}"] = (f"executor.{f.name}",
+                                                              exec_hints[f.name])
     sensors = layered.tree.get("sensors")
     if isinstance(sensors, dict):
         hints = _hints(SensorConfig)
@@ -382,6 +432,9 @@ def _field_type(dotted: str) -> Any:
             return _hints(_SECTIONS[parts[0]])[parts[1]]
         if parts[0] == "sensors" and len(parts) == 3:
             return _hints(SensorConfig)[parts[2]]
+        if parts[0] == "executor" and len(parts) == 2:
+            from onboard.executor.config import ExecutorConfig
+            return typing.get_type_hints(ExecutorConfig)[parts[1]]
     except KeyError:
         pass
     return str
@@ -424,7 +477,8 @@ def load_config(path: Path | str | None = None, *, environ: Mapping[str, str] | 
         layered.merge(data, f"file {path.name}")
     env_map = _env_keys(layered)
     env_problems: list[str] = []
-    section_prefixes = tuple(f"{ENV_PREFIX}{s.upper()}_" for s in (*_SECTIONS, "sensors"))
+    section_prefixes = tuple(f"{ENV_PREFIX}{s.upper()}_"
+                             for s in (*_SECTIONS, "sensors", "executor"))
     for name, text in sorted(environ.items()):
         if name in env_map:
             dotted, tp = env_map[name]
@@ -466,9 +520,15 @@ def describe_keys() -> list[tuple[str, str, str, str]]:
             rows.append((f"{prefix}{f.name}", _type_name(hints[f.name]), repr(default),
                          f.metadata.get("doc", "")))
 
-    add("", Config, skip=tuple(_SECTIONS) + ("sensors",))
+    add("", Config, skip=tuple(_SECTIONS) + ("sensors", "executor"))
     for sec, cls in _SECTIONS.items():
         add(f"{sec}.", cls)
     add("sensors.<name>.", SensorConfig)
+    from onboard.executor.config import ExecutorConfig
+    hints = typing.get_type_hints(ExecutorConfig)
+    for f in dataclasses.fields(ExecutorConfig):
+        if f.name not in _EXECUTOR_FROM:
+            rows.append((f"executor.{f.name}", _type_name(hints[f.name]), repr(f.default),
+                         "mission executor setting (docs/executor.md)"))
     return rows
 

@@ -28,7 +28,8 @@ from typing import Any
 from onboard import __version__
 from onboard.config import Config
 from onboard.control import ControlServer, Peer
-from onboard.errors import CommandError, OnboardError
+from onboard.errors import OnboardError
+from onboard.mission_service import MissionService
 from onboard.sensors import SensorHub
 from onboard.supervisor import Supervisor
 from onboard.systemd_notify import SystemdNotifier
@@ -58,10 +59,8 @@ class Daemon:
         self.loop_lag_s = 0.0
         self.last_health: tuple[bool, str] = (False, "starting")
         self.watchdog_pings = 0
-        self.plan: dict[str, Any] | None = None
-        self.plan_name: str | None = None
-        self.mission_state = "idle"
         self.sensors = SensorHub(cfg.sensors)
+        self.mission = MissionService(cfg, sensors_check=self.sensors_problems)
         self.missing_at_start: list[str] = []
 
     # ------------------------------------------------------------------ lifecycle
@@ -115,10 +114,26 @@ class Daemon:
         """Open the vehicle link and the sensors (before READY)."""
         for name in self.sensors.states:
             self.supervisor.start(f"sensor:{name}", self.sensors.task(name))
-        self.missing_at_start = await self.sensors.wait_required(STARTUP_WAIT_S)
+        self.supervisor.start("vehicle", self.mission.run)
+        vehicle_wait = min(self.cfg.vehicle.connect_timeout_s, STARTUP_WAIT_S)
+        sensors, vehicle = await asyncio.gather(
+            self.sensors.wait_required(STARTUP_WAIT_S), self._wait_vehicle(vehicle_wait))
+        self.missing_at_start = sensors + ([] if vehicle else ["vehicle"])
         for name in self.missing_at_start:
-            log.warning("required sensor %s is not open after %.0f s; going on without it",
-                        name, STARTUP_WAIT_S)
+            log.warning("%s is not connected after %.0f s; going on, it is retried", name,
+                        vehicle_wait if name == "vehicle" else STARTUP_WAIT_S)
+
+    async def _wait_vehicle(self, timeout_s: float) -> bool:
+        try:
+            await asyncio.wait_for(self.mission.ready.wait(), timeout_s)
+        except TimeoutError:
+            return False
+        return True
+
+    def sensors_problems(self) -> list[str]:
+        """For the executor's pre-start check: required sensors that are not delivering."""
+        return [f"{n} is {st.state}" for n, st in self.sensors.states.items()
+                if st.cfg.required and st.state != "connected"]
 
     async def shutdown(self) -> None:
         await self.supervisor.stop()
@@ -179,9 +194,12 @@ class Daemon:
 
     def sentence(self) -> str:
         """One human sentence for systemd's STATUS= and the log."""
-        parts = [f"Mission {self.mission_state}"]
-        if self.plan_name:
-            parts[0] += f" ({self.plan_name})"
+        m = self.mission.mission_status()
+        parts = [f"Mission {m.get('state')}"]
+        if m.get("name"):
+            parts[0] += f" ({m['name']}, {m['progress'] * 100:.0f} %)"
+        if not self.mission.ready.is_set():
+            parts.append(f"no autopilot on {self.cfg.vehicle.url}")
         down = [f"{n} {st.state}" for n, st in self.sensors.states.items()
                  if st.state != "connected"]
         if down:
@@ -203,7 +221,8 @@ class Daemon:
             "health": {"ok": self.last_health[0], "detail": self.last_health[1],
                        "loop_lag_s": round(self.loop_lag_s, 3),
                        "watchdog_pings": self.watchdog_pings},
-            "mission": {"state": self.mission_state, "name": self.plan_name},
+            "mission": self.mission.mission_status(),
+            "vehicle": self.mission.vehicle_status(),
             "tasks": {n: t.as_dict() for n, t in self.supervisor.tasks.items()},
             "depth": self.sensors.depth_status(),
             "sonar": self.sensors.sonar_status(),
@@ -230,15 +249,8 @@ class Daemon:
         if cmd == "logs":
             return self.logs()
         if cmd == "mission.load":
-            return await self.mission_load(req.get("plan"), str(req.get("name") or "plan"))
-        action = cmd.removeprefix("mission.")
-        return await self.mission_action(action)
-
-    async def mission_load(self, plan: Any, name: str) -> dict[str, Any]:
-        raise CommandError("mission.load: no mission executor in this build")
-
-    async def mission_action(self, action: str) -> dict[str, Any]:
-        raise CommandError(f"mission.{action}: no mission executor in this build")
+            return await self.mission.load(req.get("plan"), str(req.get("name") or "plan"))
+        return await self.mission.action(cmd.removeprefix("mission."))
 
 
 async def run_daemon(cfg: Config, notifier: SystemdNotifier | None = None) -> int:

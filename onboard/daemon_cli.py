@@ -181,7 +181,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         except json.JSONDecodeError as err:
             raise CommandError(f"{args.plan}: not JSON (line {err.lineno}): {err.msg}") from err
         extra["name"] = args.plan.name
-    with ControlClient(_socket_path(args)) as client:
+    # start may wait for the operator to arm (executor.operator_arm_timeout_s, 120 s).
+    with ControlClient(_socket_path(args), timeout_s=300.0) as client:
         result = client.request(f"mission.{args.action}", **extra)
     if args.json:
         print(json.dumps(result, indent=2))

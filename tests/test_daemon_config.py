@@ -28,6 +28,8 @@ def test_example_passes_check_and_means_what_it_says(capsys: pytest.CaptureFixtu
 def test_every_key_of_the_model_is_in_the_example() -> None:
     text = EXAMPLE.read_text()
     for key, *_ in describe_keys():
+        if key.startswith("executor."):
+            continue  # the executor's own model documents its keys (docs/executor.md)
         leaf = key.rsplit(".", 1)[-1]
         assert f"{leaf} =" in text, f"{key} is not documented in the example"
 
@@ -45,14 +47,16 @@ def test_precedence_defaults_file_environment_command_line(tmp_path: Path) -> No
     f.write_text('boat_id = "file"\n[vehicle]\nurl = "udpin://0.0.0.0:1"\n'
                  'connect_timeout_s = 5\n[sensors.depth]\nurl = "/dev/ttyUSB3"\n')
     env = {"RIVERINE_VEHICLE_URL": "udpin://0.0.0.0:2", "RIVERINE_BOAT_ID": "env",
-           "RIVERINE_SENSORS_DEPTH_BAUD": "9600", "RIVERINE_LINK_GCS_HEARTBEAT_HZ": "0"}
+           "RIVERINE_SENSORS_DEPTH_BAUD": "9600", "RIVERINE_LINK_GCS_HEARTBEATS": "false",
+           "RIVERINE_EXECUTOR_MIN_BATTERY_PCT": "45"}
     cfg = load_config(f, environ=env, overrides={"vehicle.url": "udpin://0.0.0.0:3"})
     assert cfg.vehicle.url == "udpin://0.0.0.0:3"          # command line wins
     assert cfg.boat_id == "env"                            # environment beats file
     assert cfg.vehicle.connect_timeout_s == 5.0            # file beats default
     assert cfg.vehicle.position_rate_hz == 10.0            # default
     assert cfg.sensors[0].baud == 9600 and cfg.sensors[0].url == "/dev/ttyUSB3"
-    assert cfg.link.gcs_heartbeat_hz == 0.0
+    assert cfg.link.gcs_heartbeats is False
+    assert cfg.executor == {"min_battery_pct": 45}
 
 
 def test_config_file_from_environment(tmp_path: Path) -> None:
@@ -80,7 +84,11 @@ BAD = [
     ('[control]\nallowed_uids = ["pi"]\n', "control.allowed_uids", "['pi']"),
     ('[mission]\npause = "drift"\n', "mission.pause", "'drift'"),
     ('[mission]\nabort = "sink"\n', "mission.abort", "'sink'"),
-    ('[link]\ngcs_heartbeat_hz = -1\n', "link.gcs_heartbeat_hz", "-1"),
+    ('[link]\ngcs_heartbeats = 1\n', "link.gcs_heartbeats", "1"),
+    ('[link]\nsystem_id = 0\n', "link.system_id", "0"),
+    ('[executor]\nmin_battery_pct = 150\n', "executor.min_battery_pct", "150"),
+    ('[executor]\nflying = true\n', "executor.flying", "True"),
+    ('[executor]\npause_mode = "hold"\n', "executor.pause_mode", "'hold'"),
     ('[recorder]\nflush_interval_s = 0\n', "recorder.flush_interval_s", "0"),
     ('vehicle = 1\n', "vehicle", "1"),
 ]

@@ -42,6 +42,12 @@ class Running:
         raise AssertionError(f"{line} not received; got {seen}")
 
 
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 def cli(*args: str, sock: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run([*RIVERINE, *args, "--socket", str(sock)], capture_output=True,
                           text=True, timeout=30, check=False)
@@ -55,7 +61,8 @@ def daemon(tmp_path: Path) -> Iterator[Running]:
     sock = tmp_path / "run" / "control.sock"
     proc = subprocess.Popen(
         [*RIVERINE, "daemon", "--data-dir", str(tmp_path / "data"), "--socket", str(sock),
-         "--set", "control.group="], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+         "--set", "control.group=", "--set", "vehicle.connect_timeout_s=1",
+         "--vehicle-url", f"udpin://127.0.0.1:{free_udp_port()}"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True)
     running = Running(proc, sock, tmp_path / "data", notify)
     try:
@@ -75,7 +82,8 @@ def test_ready_status_watch_watchdog_and_sigterm(daemon: Running) -> None:
     out = cli("status", "--json", sock=daemon.sock)
     assert out.returncode == 0, out.stderr
     status = json.loads(out.stdout)
-    assert status["mission"]["state"] == "idle"
+    assert status["mission"]["state"] == "no link"
+    assert status["vehicle"]["connected"] is False
     assert status["health"]["ok"] is True
     assert status["tasks"]["control"]["state"] == "running"
     assert status["pid"] == daemon.proc.pid
@@ -91,6 +99,9 @@ def test_ready_status_watch_watchdog_and_sigterm(daemon: Running) -> None:
 
     logs = cli("mission", "load", str(daemon.sock.parent / "missing.plan"), sock=daemon.sock)
     assert logs.returncode == 2 and "missing.plan" in logs.stderr
+
+    start = cli("mission", "start", sock=daemon.sock)
+    assert start.returncode == 1 and "no link to the autopilot" in start.stderr
 
     daemon.proc.send_signal(signal.SIGTERM)
     assert daemon.proc.wait(15) == 0

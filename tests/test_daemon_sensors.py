@@ -13,9 +13,16 @@ from typing import Any
 
 import pytest
 
-from onboard.config import Config, ControlConfig, DataConfig, SensorConfig
+from onboard.config import Config, ControlConfig, DataConfig, SensorConfig, VehicleConfig
 from onboard.daemon import Daemon
 from onboard.supervisor import Supervisor
+
+
+def free_udp_port() -> int:
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 def nmea(body: str) -> bytes:
@@ -26,7 +33,8 @@ def nmea(body: str) -> bytes:
 @pytest.fixture
 async def sounder_daemon(tmp_path: Path) -> AsyncIterator[tuple[Daemon, int]]:
     master, slave = pty.openpty()
-    cfg = Config(data=DataConfig(dir=str(tmp_path / "data")),
+    cfg = Config(vehicle=VehicleConfig(url=f"udpin://127.0.0.1:{free_udp_port()}", connect_timeout_s=1),
+                 data=DataConfig(dir=str(tmp_path / "data")),
                  control=ControlConfig(socket=str(tmp_path / "c.sock"), group=""),
                  sensors=(SensorConfig("depth", url=os.ttyname(slave), baud=4800,
                                        offset_m=0.5),

@@ -9,9 +9,15 @@ from pathlib import Path
 
 import pytest
 
-from onboard.config import Config, ControlConfig, DataConfig
+from onboard.config import Config, ControlConfig, DataConfig, VehicleConfig
 from onboard.daemon import Daemon
 from onboard.systemd_notify import SystemdNotifier
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 async def _collect(sock: socket.socket, seconds: float) -> list[str]:
@@ -32,15 +38,18 @@ async def test_watchdog_stops_when_the_health_check_fails(tmp_path: Path) -> Non
     notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     notify.bind(str(tmp_path / "notify"))
     notify.setblocking(False)
-    cfg = Config(data=DataConfig(dir=str(tmp_path / "data")),
+    cfg = Config(vehicle=VehicleConfig(url=f"udpin://127.0.0.1:{free_udp_port()}", connect_timeout_s=1),
+                 data=DataConfig(dir=str(tmp_path / "data")),
                  control=ControlConfig(socket=str(tmp_path / "c.sock"), group=""))
     notifier = SystemdNotifier({"NOTIFY_SOCKET": str(tmp_path / "notify"),
                                 "WATCHDOG_USEC": "200000"})
     daemon = Daemon(cfg, notifier)
     run = asyncio.create_task(daemon.run(), name="daemon-under-test")
     try:
+        loop = asyncio.get_running_loop()
+        first = await asyncio.wait_for(loop.sock_recv(notify, 4096), 10)
+        assert first.startswith(b"READY=1"), first
         healthy = await _collect(notify, 1.0)
-        assert "READY=1" in healthy
         assert healthy.count("WATCHDOG=1") >= 4, healthy   # every 0.1 s, give or take
         # Break something the health check really exercises: the socket file vanishes,
         # so no client can reach the daemon any more.
