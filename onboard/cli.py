@@ -22,7 +22,10 @@ from collections.abc import Sequence
 from onboard import __version__
 
 # Order is the order of ``riverine --help``.
-COMMAND_MODULES: tuple[str, ...] = ("onboard.daemon_cli",)
+COMMAND_MODULES: tuple[str, ...] = (
+    "onboard.daemon_cli",
+    "drivers.cli",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
