@@ -25,6 +25,7 @@ from onboard import __version__
 COMMAND_MODULES: tuple[str, ...] = (
     "onboard.daemon_cli",
     "drivers.cli",
+    "onboard.logs_cli",
 )
 
 
