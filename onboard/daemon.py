@@ -29,7 +29,9 @@ from onboard import __version__
 from onboard.config import Config
 from onboard.control import ControlServer, Peer
 from onboard.errors import OnboardError
+from onboard.executor import MissionEvent
 from onboard.mission_service import MissionService
+from onboard.recording import Recording
 from onboard.sensors import SensorHub
 from onboard.supervisor import Supervisor
 from onboard.systemd_notify import SystemdNotifier
@@ -60,7 +62,11 @@ class Daemon:
         self.last_health: tuple[bool, str] = (False, "starting")
         self.watchdog_pings = 0
         self.sensors = SensorHub(cfg.sensors)
-        self.mission = MissionService(cfg, sensors_check=self.sensors_problems)
+        self.recording = Recording(cfg)
+        self.sensors.add_sink(self.recording.on_sensor)
+        self.mission = MissionService(cfg, sensors_check=self.sensors_problems,
+                                      telemetry=self.recording.follow_link)
+        self.mission.events.add_callback(self._on_exec_event)
         self.missing_at_start: list[str] = []
 
     # ------------------------------------------------------------------ lifecycle
@@ -79,6 +85,8 @@ class Daemon:
         exit_code = 0
         try:
             await self.control.start()
+            await self.recording.start()
+            self.supervisor.start("recorder", self.recording.run, critical=True)
             await self.open_devices()
             self.supervisor.start("control", self._control_task, critical=True)
             self.supervisor.start("health", self._health_task, critical=True)
@@ -136,8 +144,21 @@ class Daemon:
                 if st.cfg.required and st.state != "connected"]
 
     async def shutdown(self) -> None:
+        # Sensors and the link first (nothing is sent to the vehicle), then the MCAP
+        # file is finished with everything they delivered, then the socket goes.
         await self.supervisor.stop()
+        try:
+            self.recording.close()
+        except OSError as err:
+            log.error("finishing the log file failed: %s: %s", type(err).__name__, err)
         await self.control.close()
+
+    def _on_exec_event(self, ev: MissionEvent) -> None:
+        try:
+            self.recording.on_exec_event(ev, self.mission.plan_text)
+        except Exception as err:  # supervision point: the executor must not see our bugs
+            log.error("recording mission event %s failed: %s: %s", ev.kind, type(err).__name__,
+                      err)
 
     # ------------------------------------------------------------------ tasks
 
@@ -227,6 +248,7 @@ class Daemon:
             "depth": self.sensors.depth_status(),
             "sonar": self.sensors.sonar_status(),
             "sensors": self.sensors.as_dict(),
+            "recorder": self.recording.status(),
         }
 
     def logs(self) -> dict[str, Any]:

@@ -18,7 +18,7 @@ import os
 import re
 import tempfile
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +45,7 @@ class MissionService:
     """Owns the link and the executor; the daemon's commands go through it."""
 
     def __init__(self, cfg: Config, sensors_check: Callable[[], list[str]] | None = None,
-                 on_link: Callable[[VehicleLink], None] | None = None) -> None:
+                 telemetry: Callable[[VehicleLink], Awaitable[None]] | None = None) -> None:
         self.cfg = cfg
         self.exec_config = ExecutorConfig.from_mapping(cfg.executor, **executor_settings(cfg))
         self.events = EventBus()
@@ -56,7 +56,7 @@ class MissionService:
         self.ready = asyncio.Event()
         self.plans_dir = Path(cfg.data.dir) / "plans"
         self._sensors_check = sensors_check
-        self._on_link = on_link
+        self._telemetry = telemetry
 
     async def run(self) -> None:
         """The ``vehicle`` task."""
@@ -70,12 +70,13 @@ class MissionService:
                                        sensors_check=self._sensors_check)
             self.executor = executor
             executor.start_supervision()
-            if self._on_link is not None:
-                self._on_link(link)
             if await executor.attach():
                 log.info("re-attached to the mission in progress: %s", executor.state.value)
             self.ready.set()
-            await asyncio.Event().wait()
+            if self._telemetry is not None:
+                await self._telemetry(link)  # returns only by failing: then we restart
+            else:
+                await asyncio.Event().wait()
         finally:
             self.ready.clear()
             self.executor = None
@@ -84,6 +85,11 @@ class MissionService:
             await asyncio.shield(link.close())
 
     # ------------------------------------------------------------------ commands
+
+    @property
+    def plan_text(self) -> str | None:
+        ex = self.executor
+        return ex.plan.text if ex is not None and ex.plan is not None else None
 
     def _require(self, what: str) -> MissionExecutor:
         if self.executor is None:

@@ -65,8 +65,11 @@ async def _until(pred: Any, timeout_s: float = 5.0) -> None:
 async def test_sounding_on_a_pty_reaches_status(sounder_daemon: tuple[Daemon, int]) -> None:
     daemon, master = sounder_daemon
     await _until(lambda: daemon.sensors.states["depth"].opened.is_set())
-    os.write(master, nmea("SDDBT,11.2,f,3.42,M,1.8,F"))
-    await _until(lambda: daemon.status()["depth"].get("depth_m") is not None)
+    for _ in range(100):  # a sounder repeats itself; the first may race the port opening
+        os.write(master, nmea("SDDBT,11.2,f,3.42,M,1.8,F"))
+        await asyncio.sleep(0.05)
+        if daemon.status()["depth"].get("depth_m") is not None:
+            break
     status = daemon.status()
     assert status["depth"]["depth_m"] == pytest.approx(3.92)   # 3.42 + 0.5 draft
     assert status["sensors"]["depth"]["state"] == "connected"

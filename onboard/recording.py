@@ -1,0 +1,212 @@
+"""Wiring the recorder into the daemon: adapters from what the drivers, the link
+and the executor publish to what :mod:`onboard.recorder` accepts, and the run
+life cycle (a mission start opens the run's MCAP file, completion or abort closes
+it; SIGTERM finishes it).
+
+The adapters are plain functions, so the mapping is tested without a vehicle.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+from drivers.depth import DepthReading as DriverDepth
+from drivers.depth import TemperatureReading
+from drivers.session import LinkState, SessionEvent
+from drivers.sidescan import SidescanStatus as DriverSidescan
+from onboard import recorder as rec
+from onboard.config import Config
+from onboard.executor import EventKind
+from onboard.executor import MissionEvent as ExecEvent
+from onboard.vehicle import telemetry as tm
+from onboard.vehicle.link import VehicleLink
+
+log = logging.getLogger(__name__)
+
+MiB = 1024 * 1024
+
+# Executor event kinds -> the MCAP contract's mission event kinds.
+_KINDS: dict[str, rec.inputs.MissionEventKind] = {
+    EventKind.LOADED: "load", EventKind.STARTED: "start", EventKind.ITEM_REACHED: "item_reached",
+    EventKind.PAUSED: "pause", EventKind.RESUMED: "resume", EventKind.ABORTED: "abort",
+    EventKind.COMPLETED: "complete", EventKind.OVERRIDE: "override",
+    EventKind.LINK_LOST: "link_lost", EventKind.LINK_REGAINED: "link_regained",
+}
+
+
+def settings(cfg: Config) -> rec.RecorderSettings:
+    return rec.RecorderSettings(
+        logs_dir=cfg.logs_dir, boat_id=cfg.boat_id,
+        config_json=json.dumps(cfg.to_dict(), sort_keys=True),
+        flush_interval_s=cfg.recorder.flush_interval_s,
+        split_bytes=cfg.recorder.split_mb * MiB, split_s=cfg.recorder.split_minutes * 60,
+        min_free_bytes=cfg.data.min_free_mb * MiB)
+
+
+def _utc_of(t_mono_ns: int) -> int:
+    """The system clock's reading at an earlier monotonic time."""
+    return time.time_ns() - (time.monotonic_ns() - t_mono_ns)
+
+
+def depth_input(r: DriverDepth) -> rec.DepthReading:
+    return rec.DepthReading(
+        t_mono_ns=r.t_mono_ns, t_utc_ns=r.t_utc_ns, raw_depth_m=r.raw_depth_m,
+        offset_m=r.offset_m, source=r.source,  # type: ignore[arg-type]
+        talker=r.talker, sentence=r.sentence, latency_s=r.latency_ns / 1e9,
+        temperature_c=r.temperature_c,
+        depth_below_surface_m=r.depth_m if r.source == "DBS" or r.raw_depth_m is None else None)
+
+
+def sidescan_input(s: DriverSidescan) -> rec.SidescanStatus:
+    return rec.SidescanStatus(
+        t_mono_ns=s.t_mono_ns, t_utc_ns=s.t_utc_ns, recording=bool(s.recording),
+        ping_hz=s.ping_hz, range_m=s.range_m, file=s.file or "", errors=s.error_mask or 0,
+        sentence=s.sentence)
+
+
+def sensor_event_input(name: str, ev: SessionEvent) -> rec.MissionEvent | None:
+    if ev.kind == "state":
+        kind: rec.inputs.MissionEventKind = (
+            "sensor_regained" if ev.state == LinkState.CONNECTED else "sensor_lost")
+    elif ev.kind in ("not_recording", "no_status", "errors"):
+        kind = "sensor_lost"
+    elif ev.kind in ("resumed", "recording", "status_resumed"):
+        kind = "sensor_regained"
+    else:
+        kind = "other"
+    return rec.MissionEvent(ev.t_mono_ns, ev.t_utc_ns, kind, f"{name}: {ev.kind}: {ev.message}")
+
+
+def exec_event_input(ev: ExecEvent) -> rec.MissionEvent:
+    kind = _KINDS.get(ev.kind, "other")
+    detail = ev.message if kind != "other" else f"{ev.kind.value}: {ev.message}"
+    item = ev.data.get("index")
+    return rec.MissionEvent(ev.t_mono_ns, ev.t_utc_ns, kind, detail,
+                            item if isinstance(item, int) else None)
+
+
+def fix_input(p: tm.Position) -> rec.PositionFix:
+    return rec.PositionFix(
+        t_mono_ns=p.t_mono_ns, t_utc_ns=_utc_of(p.t_mono_ns), latitude_deg=p.lat_deg,
+        longitude_deg=p.lon_deg, altitude_m=p.alt_m, time_boot_ms=p.time_boot_ms,
+        relative_altitude_m=p.relative_alt_m, velocity_north_mps=p.vn_mps,
+        velocity_east_mps=p.ve_mps, heading_deg=p.heading_deg)
+
+
+def state_input(link: VehicleLink, hb: tm.Heartbeat) -> rec.VehicleState:
+    bat, gps = link.battery.latest, link.gps.latest
+    return rec.VehicleState(
+        t_mono_ns=hb.t_mono_ns, t_utc_ns=_utc_of(hb.t_mono_ns), mode=hb.mode, armed=hb.armed,
+        battery_voltage_v=bat.voltage_v if bat else None,
+        battery_remaining_pct=bat.remaining_pct if bat else None,
+        fix_type=gps.fix_type if gps else None, satellites=gps.satellites if gps else None,
+        hdop=gps.hdop if gps else None, link_ok=link.connected)
+
+
+class _LogForwarder(logging.Handler):
+    """The daemon's INFO+ log lines into ``/log`` (never recursing into itself)."""
+
+    def __init__(self, recorder: rec.Recorder) -> None:
+        super().__init__(logging.INFO)
+        self.recorder = recorder
+        self._busy = False
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self._busy:
+            return
+        self._busy = True
+        try:
+            self.recorder.record_log(rec.LogLine.from_record(record))
+        except Exception:  # a log handler must never raise into the code that logs
+            self.handleError(record)
+        finally:
+            self._busy = False
+
+
+class Recording:
+    """The recorder and what feeds it."""
+
+    def __init__(self, cfg: Config) -> None:
+        self.cfg = cfg
+        self.recorder = rec.Recorder(settings(cfg))
+        self._handler = _LogForwarder(self.recorder)
+        self.plan_text: str | None = None
+
+    async def start(self) -> None:
+        reports = await asyncio.to_thread(self.recorder.start)
+        for r in reports:
+            log.warning("recovered %s", getattr(r, "path", r))
+        logging.getLogger().addHandler(self._handler)
+
+    async def run(self) -> None:
+        """The ``recorder`` task: ticks, flushes and fsyncs."""
+        await self.recorder.run()
+
+    def close(self) -> None:
+        """Finish the current file (summary, footer); called on SIGTERM."""
+        logging.getLogger().removeHandler(self._handler)
+        self.recorder.close()
+        log.info("recorder closed: %s", ", ".join(p.name for p in self.recorder.files) or
+                 "no files")
+
+    # ------------------------------------------------------------ inputs
+
+    def on_sensor(self, name: str, item: Any) -> None:
+        if isinstance(item, DriverDepth):
+            self.recorder.record_depth(depth_input(item))
+        elif isinstance(item, DriverSidescan):
+            self.recorder.record_sidescan(sidescan_input(item))
+        elif isinstance(item, SessionEvent):
+            ev = sensor_event_input(name, item)
+            if ev is not None:
+                self.recorder.record_event(ev)
+        elif isinstance(item, TemperatureReading):
+            pass  # carried on the next DepthReading (temperature_c)
+
+    def on_exec_event(self, ev: ExecEvent, plan_text: str | None) -> None:
+        r = self.recorder
+        if ev.kind == EventKind.STARTED or (
+                ev.kind == EventKind.REATTACHED and ev.data.get("state") in
+                ("running", "paused", "overridden", "interrupted")):
+            run_id = str(ev.data.get("run_id") or "run")
+            path = r.start_run(run_id, plan_text.encode() if plan_text else None)
+            log.info("recording run %s to %s", run_id, path)
+        r.record_event(exec_event_input(ev))
+        if ev.kind in (EventKind.COMPLETED, EventKind.ABORTED):
+            r.end_run()
+
+    async def follow_link(self, link: VehicleLink) -> None:
+        """Positions and vehicle state from the link into the recorder (the ``telemetry`` task)."""
+        async def positions() -> None:
+            async for p in link.position.stream():
+                self.recorder.record_fix(fix_input(p))
+
+        async def states() -> None:
+            async for hb in link.heartbeat.stream():
+                self.recorder.record_vehicle_state(state_input(link, hb))
+
+        loop = asyncio.get_running_loop()
+        tasks = [loop.create_task(positions(), name="telemetry:positions"),
+                 loop.create_task(states(), name="telemetry:states")]
+        try:
+            done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_EXCEPTION)
+            for t in done:
+                exc = None if t.cancelled() else t.exception()
+                if exc is not None:
+                    raise exc
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.wait(tasks)
+
+    def status(self) -> dict[str, Any]:
+        st = self.recorder.status()
+        if st.get("file"):
+            st["path"] = st["file"]
+            st["file"] = Path(st["file"]).name
+        return st
