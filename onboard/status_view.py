@@ -52,7 +52,12 @@ def render(status: dict[str, Any], width: int = WIDTH) -> list[str]:
     state = str(m.get("state", "?")).upper()
     mode = v.get("mode") or "no link"
     armed = "armed" if v.get("armed") else "disarmed" if v.get("connected") else ""
-    lines.append(f"{status.get('boat_id', '?')}  {state}  {mode} {armed}".rstrip())
+    head = f"  {state}  {mode} {armed}".rstrip()
+    boat = str(status.get("boat_id", "?"))
+    room = width - len(head)
+    if len(boat) > room:
+        boat = boat[:max(1, room - 1)] + "~"
+    lines.append(boat + head)
     name = m.get("name")
     if name:
         lines.append(f"plan {name}")
