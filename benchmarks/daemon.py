@@ -1,0 +1,129 @@
+"""Daemon footprint: RSS and CPU of ``riverine daemon`` over a simulated mission.
+
+Starts ``riverine sim`` at 1x (real time) on the demo river, the real daemon
+against it (MAVSDK link, sounder and side-scan on ptys, recorder), loads and
+starts an L-Cover plan over the control socket, and samples the daemon's
+/proc/<pid> every second for ``--duration`` seconds (the issue asks for 10
+minutes). Prints a table, or ``--json``. Targets: <= 80 MB RSS, <= 5 % of one core.
+
+    .venv/bin/python benchmarks/daemon.py --duration 600
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from onboard.sim.harness import SimProcess
+
+from onboard.control import ControlClient
+from onboard.demo import DEMO_MAP, RIVERINE, _wait_ready, _wait_state, write_config
+
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def proc_sample(pid: int) -> tuple[float, int, int]:
+    """(CPU seconds, RSS bytes, peak RSS bytes) of ``pid``."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    cpu = (int(fields[11]) + int(fields[12])) / TICK
+    rss = hwm = 0
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            rss = int(line.split()[1]) * 1024
+        elif line.startswith("VmHWM:"):
+            hwm = int(line.split()[1]) * 1024
+    return cpu, rss, hwm
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration", type=float, default=600.0, help="seconds to measure (600)")
+    ap.add_argument("--speedup", type=float, default=1.0, help="simulator speedup (1)")
+    ap.add_argument("--spacing", type=float, default=25.0)
+    ap.add_argument("--map", type=Path, default=DEMO_MAP)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+
+    work = Path(tempfile.mkdtemp(prefix="riverine-bench-daemon-"))
+    plan_path = work / "bench.plan"
+    subprocess.run([*RIVERINE, "plan", str(args.map), "--pattern", "lcover", "--spacing",
+                    str(args.spacing), "-o", str(plan_path)], check=True, capture_output=True)
+    plan = json.loads(plan_path.read_text())
+    start = plan.get("riverine", {}).get("parameters", {}).get("start_lonlat")
+    sim = SimProcess.start(args.map, speedup=args.speedup, workdir=work / "sim",
+                           home=(float(start[0]), float(start[1])) if start else None)
+    notify_path = work / "notify.sock"
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(notify_path))
+    cfg = work / "riverine.toml"
+    sock = work / "control.sock"
+    write_config(cfg, vehicle_url=sim.mavsdk_url, depth=sim.depth_path,
+                 sidescan=sim.sidescan_path, data_dir=work / "data", socket_path=sock)
+    log = open(work / "daemon.log", "wb")
+    daemon = subprocess.Popen([*RIVERINE, "daemon", "--config", str(cfg)], stdout=log,
+                              stderr=subprocess.STDOUT,
+                              env=dict(os.environ, NOTIFY_SOCKET=str(notify_path)))
+    samples: list[tuple[float, float, int]] = []
+    state = "?"
+    progress = 0.0
+    try:
+        _wait_ready(notify, daemon, 60.0)
+        with ControlClient(sock, timeout_s=60) as client:
+            client.request("mission.load", plan=plan, name=plan_path.name)
+            _wait_state(client, ("ready",), 30.0)
+            client.request("mission.start")
+            t0 = time.monotonic()
+            cpu0, _, _ = proc_sample(daemon.pid)
+            while time.monotonic() - t0 < args.duration:
+                time.sleep(1.0)
+                cpu, rss, _hwm = proc_sample(daemon.pid)
+                samples.append((time.monotonic() - t0, cpu - cpu0, rss))
+                m = client.request("status").get("mission", {})
+                state, progress = m.get("state", "?"), float(m.get("progress") or 0)
+                if state == "complete":
+                    break
+            _, _, hwm = proc_sample(daemon.pid)
+            mcap_bytes = client.request("status").get("recorder", {}).get("bytes", 0)
+    finally:
+        daemon.send_signal(signal.SIGTERM)
+        exit_code = daemon.wait(30)
+        log.close()
+        sim.stop()
+        notify.close()
+    elapsed, cpu_s, _ = samples[-1]
+    rss_vals = [r for *_x, r in samples]
+    result: dict[str, Any] = {
+        "measured_s": round(elapsed, 1), "requested_s": args.duration,
+        "speedup": args.speedup, "mission_state": state, "mission_progress": round(progress, 3),
+        "cpu_pct_one_core": round(100 * cpu_s / elapsed, 2),
+        "rss_mean_mb": round(sum(rss_vals) / len(rss_vals) / 1e6, 1),
+        "rss_max_mb": round(max(rss_vals) / 1e6, 1), "rss_peak_hwm_mb": round(hwm / 1e6, 1),
+        "mcap_bytes": mcap_bytes, "daemon_exit_on_sigterm": exit_code,
+        "targets": {"rss_mb": 80, "cpu_pct": 5},
+    }
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"daemon over {result['measured_s']:.0f} s of a simulated mission at "
+              f"{args.speedup:g}x ({state}, {progress * 100:.0f} %)")
+        print(f"{'metric':28} {'measured':>10} {'target':>8}")
+        print(f"{'CPU, % of one core':28} {result['cpu_pct_one_core']:>10.2f} {'<= 5':>8}")
+        print(f"{'RSS mean, MB':28} {result['rss_mean_mb']:>10.1f} {'':>8}")
+        print(f"{'RSS max, MB':28} {result['rss_max_mb']:>10.1f} {'<= 80':>8}")
+        print(f"{'RSS peak (VmHWM), MB':28} {result['rss_peak_hwm_mb']:>10.1f} {'<= 80':>8}")
+        print(f"{'MCAP written, bytes':28} {mcap_bytes:>10d}")
+        print(f"{'exit code on SIGTERM':28} {exit_code:>10d} {'0':>8}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

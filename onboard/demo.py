@@ -1,0 +1,371 @@
+"""``riverine demo``: a whole simulated survey with one command.
+
+1. takes a bundled reach of a real river (``onboard/data/demo/``, ODbL, with its
+   attribution) or ``--map FILE``;
+2. plans an L-Cover mission with ``riverine plan`` (the planner's own CLI);
+3. starts ``riverine sim`` on that river at ``--speedup``;
+4. starts the real ``riverine daemon`` as a process against the simulator's
+   MAVLink port and its two serial ptys (sounder, side-scan), with a config file
+   written beside the results;
+5. loads and starts the mission over the control socket, as a crew would, and
+   follows it until the autopilot reports it complete;
+6. stops the daemon with SIGTERM (the MCAP file is finished) and the simulator;
+7. reads the MCAP file back and prints a summary — distance, duration, soundings,
+   coverage achieved, where the files are (``--json`` for JSON) — and draws the
+   track over the plan to a PNG.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+DEMO_MAP = Path(__file__).resolve().parent / "data" / "demo" / "neckar_heidelberg_demo.geojson"
+RIVERINE = [sys.executable, "-m", "onboard.cli"]
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser(
+        "demo", help="a whole simulated survey: plan, fly, record, summarise (about a minute)",
+        description="Plan an L-Cover survey of a real river reach, fly it on the simulator "
+        "through the real daemon, record it to MCAP, and summarise it with a picture.")
+    p.add_argument("--map", type=Path, default=DEMO_MAP,
+                   help="river GeoJSON (default: a 450 m reach of the Neckar at Heidelberg)")
+    p.add_argument("--spacing", type=float, default=25.0, help="pass spacing, m (default 25)")
+    p.add_argument("--speedup", type=float, default=30.0,
+                   help="simulated seconds per second (default 30)")
+    p.add_argument("--out", type=Path, default=Path("riverine-demo"),
+                   help="directory for the plan, config, logs and picture (default ./riverine-demo)")
+    p.add_argument("--timeout", type=float, default=150.0,
+                   help="give up after this many seconds (default 150)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=_cmd_demo)
+
+
+@dataclass(frozen=True, slots=True)
+class DemoSummary:
+    river: str
+    attribution: str
+    plan: str
+    pattern: str
+    planned_length_m: float
+    planned_coverage_pct: float | None
+    distance_m: float
+    duration_s: float
+    simulated_duration_s: float
+    wall_s: float
+    soundings: int
+    valid_soundings: int
+    depth_min_m: float | None
+    depth_max_m: float | None
+    coverage_pct: float
+    fixes: int
+    events: int
+    mcap: list[str]
+    picture: str
+    config: str
+    daemon_log: str
+    daemon_exit: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class DemoError(Exception):
+    """The demo could not run (a part failed); the message says which and where."""
+
+    exit_code = 1
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    summary = run_demo(args.map, args.out, spacing_m=args.spacing, speedup=args.speedup,
+                       timeout_s=args.timeout, quiet=args.json)
+    if args.json:
+        print(json.dumps(summary.to_dict(), indent=2))
+    else:
+        print(format_summary(summary))
+    return 0
+
+
+def format_summary(s: DemoSummary) -> str:
+    cov = f"{s.planned_coverage_pct:.1f} %" if s.planned_coverage_pct is not None else "n/a"
+    depth = (f"{s.depth_min_m:.1f}-{s.depth_max_m:.1f} m" if s.depth_min_m is not None
+             and s.depth_max_m is not None else "n/a")
+    lines = [
+        f"Survey of {s.river} ({s.pattern}, plan {s.planned_length_m:.0f} m, "
+        f"planned coverage {cov})",
+        f"  distance   {s.distance_m:8.0f} m",
+        f"  duration   {s.simulated_duration_s / 60:8.1f} min at the boat "
+        f"({s.wall_s:.0f} s here at {s.simulated_duration_s / max(s.duration_s, 1e-9):.0f}x)",
+        f"  soundings  {s.soundings:8d} ({s.valid_soundings} valid, depth {depth})",
+        f"  coverage   {s.coverage_pct:8.1f} % of the river (track swept at the pass spacing)",
+        f"  fixes      {s.fixes:8d}; mission events {s.events}",
+        f"  MCAP       {', '.join(s.mcap)}",
+        f"  picture    {s.picture}",
+        f"  config     {s.config}; daemon log {s.daemon_log} (exit {s.daemon_exit})",
+        f"  map data   {s.attribution}",
+    ]
+    return "\n".join(lines)
+
+
+def _say(quiet: bool, text: str) -> None:
+    if not quiet:
+        print(text, file=sys.stderr, flush=True)
+
+
+def _wait_ready(notify: socket.socket, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise DemoError(f"the daemon exited with {proc.returncode} before READY")
+        notify.settimeout(0.5)
+        try:
+            msg = notify.recv(4096).decode()
+        except TimeoutError:
+            continue
+        if "READY=1" in msg.split("\n"):
+            return
+    raise DemoError(f"the daemon was not READY after {timeout_s:.0f} s")
+
+
+def write_config(path: Path, *, vehicle_url: str, depth: str, sidescan: str, data_dir: Path,
+                 socket_path: Path) -> None:
+    """The daemon's config for the demo: the simulator's ports, everything else default."""
+    path.write_text(f"""# Written by riverine demo: the daemon against the simulator.
+version = 1
+boat_id = "demo"
+
+[vehicle]
+url = "{vehicle_url}"
+connect_timeout_s = 20
+
+[sensors.depth]
+kind = "depth"
+url = "{depth}"
+baud = 4800
+latency_s = 0.05
+
+[sensors.sidescan]
+kind = "sidescan"
+url = "{sidescan}"
+required = false
+
+[data]
+dir = "{data_dir}"
+min_free_mb = 50
+
+[control]
+socket = "{socket_path}"
+group = ""
+
+[mission]
+arming = "daemon"
+
+[recorder]
+flush_interval_s = 1.0
+""")
+
+
+def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: float = 30.0,
+             timeout_s: float = 150.0, quiet: bool = False) -> DemoSummary:
+    from onboard.control import ControlClient
+    from onboard.sim.harness import SimProcess  # type: ignore[import-not-found,unused-ignore]
+
+    t_start = time.monotonic()
+    map_path = Path(map_path)
+    if not map_path.exists():
+        raise DemoError(f"{map_path}: no such river map")
+    out = out.resolve()
+    if out.exists():
+        shutil.rmtree(out / "data", ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+    river = json.loads(map_path.read_text())["features"][0]["properties"]
+    attribution = str(river.get("attribution") or river.get("title") or map_path.name)
+
+    plan_path = out / "demo.plan"
+    _say(quiet, f"planning an L-Cover survey of {river.get('title', map_path.name)} ...")
+    planned = subprocess.run(
+        [*RIVERINE, "plan", str(map_path), "--pattern", "lcover", "--spacing", str(spacing_m),
+         "-o", str(plan_path)], capture_output=True, text=True, timeout=120, check=False)
+    if planned.returncode != 0 or not plan_path.exists():
+        raise DemoError(f"riverine plan failed ({planned.returncode}): "
+                        f"{(planned.stderr or planned.stdout).strip()[-800:]}")
+    plan = json.loads(plan_path.read_text())
+    meta = plan.get("riverine", {})
+    metrics = meta.get("metrics", {})
+
+    start = (meta.get("parameters") or {}).get("start_lonlat") or river.get("start_lonlat")
+    home = (float(start[0]), float(start[1])) if start else None
+    _say(quiet, f"starting the simulator at {speedup:g}x ...")
+    sim = SimProcess.start(map_path, speedup=speedup, workdir=out / "sim", home=home)
+    daemon: subprocess.Popen[bytes] | None = None
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify_path = out / "notify.sock"
+    notify_path.unlink(missing_ok=True)
+    notify.bind(str(notify_path))
+    daemon_log = out / "daemon.log"
+    try:
+        cfg_path = out / "riverine.toml"
+        sock_path = out / "control.sock"
+        write_config(cfg_path, vehicle_url=sim.mavsdk_url, depth=sim.depth_path,
+                     sidescan=sim.sidescan_path, data_dir=out / "data", socket_path=sock_path)
+        _say(quiet, "starting the daemon ...")
+        env = dict(os.environ, NOTIFY_SOCKET=str(notify_path))
+        with open(daemon_log, "wb") as logf:
+            daemon = subprocess.Popen([*RIVERINE, "daemon", "--config", str(cfg_path)],
+                                      stdout=logf, stderr=subprocess.STDOUT, env=env)
+        _wait_ready(notify, daemon, 40.0)
+        with ControlClient(sock_path, timeout_s=60.0) as client:
+            client.request("mission.load", plan=plan, name=plan_path.name)
+            _wait_state(client, ("ready",), 30.0)
+            client.request("mission.start")
+            _say(quiet, "flying the mission ...")
+            deadline = t_start + timeout_s
+            last = ""
+            while True:
+                st = client.request("status")
+                m = st.get("mission", {})
+                if m.get("state") == "complete":
+                    break
+                if m.get("state") in ("aborted", "overridden", "interrupted", "idle"):
+                    raise DemoError(f"the mission ended {m.get('state')}: {m.get('last_event')}")
+                if time.monotonic() > deadline:
+                    raise DemoError(f"the mission did not complete within {timeout_s:.0f} s "
+                                    f"(at {m.get('progress', 0) * 100:.0f} %)")
+                line = f"  {m.get('progress', 0) * 100:3.0f} %  item {m.get('current_item')}/" \
+                       f"{m.get('items')}  depth {st.get('depth', {}).get('depth_m')}"
+                if line != last:
+                    _say(quiet, line)
+                    last = line
+                time.sleep(0.5)
+        daemon.send_signal(signal.SIGTERM)
+        daemon_exit = daemon.wait(30)
+    finally:
+        if daemon is not None and daemon.poll() is None:
+            daemon.kill()
+            daemon.wait()
+        sim.stop()
+        notify.close()
+        notify_path.unlink(missing_ok=True)
+    if daemon_exit != 0:
+        raise DemoError(f"the daemon exited {daemon_exit} on SIGTERM; see {daemon_log}")
+    wall_s = time.monotonic() - t_start
+    return summarise(out, map_path, plan_path, plan, metrics, attribution, speedup, wall_s,
+                     spacing_m, daemon_log, daemon_exit, cfg_path)
+
+
+def _wait_state(client: Any, states: tuple[str, ...], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        st = client.request("status").get("mission", {}).get("state")
+        if st in states:
+            return
+        if time.monotonic() > deadline:
+            raise DemoError(f"mission state {st!r}, expected {' or '.join(states)}")
+        time.sleep(0.2)
+
+
+def summarise(out: Path, map_path: Path, plan_path: Path, plan: dict[str, Any],
+              metrics: dict[str, Any], attribution: str, speedup: float, wall_s: float,
+              spacing_m: float, daemon_log: Path, daemon_exit: int,
+              cfg_path: Path) -> DemoSummary:
+    """Read the run's MCAP back: distance, duration, soundings, coverage; draw the PNG."""
+    from shapely.geometry import LineString, shape
+
+    from missions.geo import LocalProjection
+    from onboard.recorder.catalog import iter_topic
+
+    files = sorted((out / "data" / "logs").glob("*.mcap"))
+    runs = [f for f in files if "_idle" not in f.name]
+    if not runs:
+        raise DemoError(f"no MCAP file under {out / 'data' / 'logs'}")
+    fixes: list[tuple[int, float, float]] = []
+    depths: list[tuple[float, float, float]] = []
+    soundings = 0
+    events = 0
+    for f in runs:
+        for t, msg in iter_topic(f, "/gps/fix"):
+            fixes.append((t, float(msg["longitude"]), float(msg["latitude"])))
+        for _t, msg in iter_topic(f, "/depth"):
+            soundings += 1
+            if msg.get("valid") and msg.get("latitude") is not None:
+                depths.append((float(msg["longitude"]), float(msg["latitude"]),
+                               float(msg["depth_m"])))
+        events += sum(1 for _ in iter_topic(f, "/mission/events"))
+    if len(fixes) < 2:
+        raise DemoError(f"{runs[0].name}: fewer than two GPS fixes recorded")
+    water = shape(json.loads(map_path.read_text())["features"][0]["geometry"])
+    c = water.centroid
+    proj = LocalProjection(c.x, c.y)
+    w_local = proj.geometry_to_local(water)
+    xy = [proj.to_local(lon, lat) for _t, lon, lat in fixes]
+    track = LineString([(float(x), float(y)) for x, y in xy])
+    distance = track.length
+    swept = track.buffer(spacing_m / 2, cap_style="flat").intersection(w_local)
+    coverage = 100.0 * swept.area / w_local.area
+    duration_s = (fixes[-1][0] - fixes[0][0]) / 1e9
+    picture = out / "demo.png"
+    _draw(picture, w_local, proj, plan, track, depths, attribution)
+    dvals = [d for *_ll, d in depths]
+    return DemoSummary(
+        river=str(map_path.name), attribution=attribution, plan=str(plan_path),
+        pattern=str(plan.get("riverine", {}).get("pattern", "lcover")),
+        planned_length_m=float(metrics.get("path_length_m") or 0.0),
+        planned_coverage_pct=metrics.get("covered_area_pct"),
+        distance_m=round(distance, 1), duration_s=round(duration_s, 1),
+        simulated_duration_s=round(duration_s * speedup, 1), wall_s=round(wall_s, 1),
+        soundings=soundings, valid_soundings=len(depths),
+        depth_min_m=round(min(dvals), 2) if dvals else None,
+        depth_max_m=round(max(dvals), 2) if dvals else None,
+        coverage_pct=round(coverage, 1), fixes=len(fixes), events=events,
+        mcap=[str(f) for f in runs], picture=str(picture), config=str(cfg_path),
+        daemon_log=str(daemon_log), daemon_exit=daemon_exit)
+
+
+def _draw(path: Path, water: Any, proj: Any, plan: dict[str, Any], track: Any,
+          depths: list[tuple[float, float, float]], attribution: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 6), dpi=110)
+    polys = list(getattr(water, "geoms", [water]))
+    for poly in polys:
+        x, y = poly.exterior.xy
+        ax.fill(x, y, color="#cfe8f7", zorder=0)
+        ax.plot(x, y, color="#4a90c2", lw=0.8, zorder=1)
+        for hole in poly.interiors:
+            hx, hy = hole.xy
+            ax.fill(hx, hy, color="white", zorder=1)
+    items = plan["mission"]["items"]
+    pxy = [proj.to_local(float(it["params"][5]), float(it["params"][4])) for it in items]
+    ax.plot([p[0] for p in pxy], [p[1] for p in pxy], "--", color="#555555", lw=1.0,
+            label=f"plan ({len(items)} items)", zorder=2)
+    tx, ty = track.xy
+    ax.plot(tx, ty, color="#d9480f", lw=1.4, label="track (recorded GPS fixes)", zorder=3)
+    if depths:
+        dxy = [proj.to_local(lon, lat) for lon, lat, _d in depths]
+        sc = ax.scatter([p[0] for p in dxy], [p[1] for p in dxy], c=[d for *_x, d in depths],
+                        s=4, cmap="viridis_r", zorder=4, label="soundings")
+        fig.colorbar(sc, ax=ax, label="depth below surface, m", shrink=0.8)
+    ax.plot(tx[0], ty[0], "o", color="green", zorder=5, label="start")
+    ax.set_aspect("equal")
+    ax.set_xlabel("east, m")
+    ax.set_ylabel("north, m")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("riverine demo: recorded track over the L-Cover plan")
+    fig.text(0.01, 0.01, f"Map: {attribution}", fontsize=7, color="#555555")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,169 @@
+"""A mission through the real daemon, socket and CLI, on the simulator.
+
+One simulator, one plan in the water of the bundled Neckar reach; the daemon is a
+real process started with a config file. Load, start, pause (the boat must hold
+station: LOITER), resume; SIGTERM mid-mission (exit 0, the MCAP file finished,
+the boat still surveying in AUTO); a new daemon re-attaches and the mission
+completes; the recording has placed soundings.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("onboard.sim.harness")
+
+from executor_plans import make_plan_doc
+from onboard.sim.harness import SimProcess
+from shapely.geometry import Point, shape
+
+from onboard.demo import DEMO_MAP, write_config
+from onboard.recorder.catalog import describe, iter_topic
+
+RIVERINE = [sys.executable, "-m", "onboard.cli"]
+SPEEDUP = 20.0
+
+
+def _plan() -> dict[str, Any]:
+    props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
+    (lon_a, lat_a), (lon_b, lat_b) = props["start_lonlat"], props["end_lonlat"]
+    doc = make_plan_doc(length_m=160, width_m=36, spacing_m=16, margin_m=10,
+                        vertex_step_m=40, lon0=(lon_a + lon_b) / 2, lat0=(lat_a + lat_b) / 2,
+                        origin_xy=(-80, -18))
+    water = shape(json.loads(DEMO_MAP.read_text())["features"][0]["geometry"])
+    for it in doc["mission"]["items"]:
+        lat, lon = it["params"][4], it["params"][5]
+        assert water.contains(Point(lon, lat)), "test plan must be in the river"
+    return doc
+
+
+class Daemon:
+    def __init__(self, work: Path, cfg: Path) -> None:
+        self.work = work
+        self.sock = work / "control.sock"
+        notify_path = work / f"notify-{time.monotonic_ns()}"
+        self.notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.notify.bind(str(notify_path))
+        self.log = open(work / "daemon.log", "ab")
+        self.proc = subprocess.Popen([*RIVERINE, "daemon", "--config", str(cfg)],
+                                     stdout=self.log, stderr=subprocess.STDOUT,
+                                     env=dict(os.environ, NOTIFY_SOCKET=str(notify_path)))
+        self.notify.settimeout(40)
+        while b"READY=1" not in self.notify.recv(4096):
+            pass
+
+    def cli(self, *args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([*RIVERINE, *args, "--socket", str(self.sock)],
+                              capture_output=True, text=True, timeout=60, check=False)
+
+    def status(self) -> dict[str, Any]:
+        out = self.cli("status", "--json")
+        assert out.returncode == 0, out.stderr
+        return dict(json.loads(out.stdout))
+
+    def wait(self, pred: Any, timeout_s: float, what: str) -> dict[str, Any]:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            st = self.status()
+            if pred(st):
+                return st
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out waiting for {what}: {st['mission']}")
+            time.sleep(0.3)
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        code = self.proc.wait(30)
+        self.log.close()
+        self.notify.close()
+        return code
+
+
+@pytest.fixture
+def sim_and_config(tmp_path: Path) -> Iterator[tuple[SimProcess, Path, Path]]:
+    plan_path = tmp_path / "reach.plan"
+    plan_path.write_text(json.dumps(_plan()))
+    props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
+    sim = SimProcess.start(DEMO_MAP, speedup=SPEEDUP, workdir=tmp_path / "sim",
+                           home=tuple(props["start_lonlat"]))
+    cfg = tmp_path / "riverine.toml"
+    write_config(cfg, vehicle_url=sim.mavsdk_url, depth=sim.depth_path,
+                 sidescan=sim.sidescan_path, data_dir=tmp_path / "data",
+                 socket_path=tmp_path / "control.sock")
+    try:
+        yield sim, cfg, plan_path
+    finally:
+        sim.stop()
+
+
+@pytest.mark.timeout(150)
+def test_mission_over_the_cli_survives_sigterm_and_completes(
+        sim_and_config: tuple[SimProcess, Path, Path], tmp_path: Path) -> None:
+    sim, cfg, plan_path = sim_and_config
+    d = Daemon(tmp_path, cfg)
+    try:
+        load = d.cli("mission", "load", str(plan_path))
+        assert load.returncode == 0, load.stderr
+        assert "loaded reach.plan" in load.stdout
+        d.wait(lambda s: s["mission"]["state"] == "ready", 30, "upload")
+        start = d.cli("mission", "start")
+        assert start.returncode == 0, start.stderr
+        st = d.wait(lambda s: s["mission"]["state"] == "running"
+                    and s["mission"]["progress"] > 0.1, 60, "10 % progress")
+        assert st["vehicle"]["mode"] == "AUTO" and st["vehicle"]["armed"] is True
+        assert st["recorder"]["file"], "a mission start opens its MCAP file"
+
+        assert d.cli("mission", "pause").returncode == 0
+        d.wait(lambda s: s["mission"]["state"] == "paused", 10, "pause")
+        assert sim.state()["mode"] == "LOITER", "pause holds station on moving water"
+        assert d.cli("mission", "resume").returncode == 0
+        d.wait(lambda s: s["mission"]["state"] == "running", 10, "resume")
+
+        watch = d.cli("status", "--watch", "--count", "1")
+        assert max(len(ln) for ln in watch.stdout.splitlines()) <= 60
+        assert "AUTO armed" in watch.stdout and "depth " in watch.stdout
+
+        # SIGTERM mid-mission: exit 0, file finished, the boat carries on.
+        before = sim.state()
+        assert d.stop() == 0
+        files = sorted((tmp_path / "data" / "logs").glob("*.mcap"))
+        assert files and all(describe(f).complete for f in files), files
+        time.sleep(1.0)
+        after = sim.state()
+        assert after["mode"] == "AUTO" and after["armed"], "the daemon left the boat alone"
+        assert after["mission_seq"] >= before["mission_seq"]
+        assert (after["x_m"], after["y_m"]) != (before["x_m"], before["y_m"])
+    finally:
+        if d.proc.poll() is None:
+            d.stop()
+
+    # A new daemon re-attaches to the run in progress and sees it through.
+    d2 = Daemon(tmp_path, cfg)
+    try:
+        st = d2.wait(lambda s: s["mission"]["state"] in ("running", "complete"), 30,
+                     "re-attach")
+        d2.wait(lambda s: s["mission"]["state"] == "complete", 90, "completion")
+        logs = d2.cli("status", "--json")
+        assert logs.returncode == 0
+    finally:
+        assert d2.stop() == 0
+    files = sorted((tmp_path / "data" / "logs").glob("*.mcap"))
+    assert all(describe(f).complete for f in files)
+    placed = [m for f in files for _t, m in iter_topic(f, "/depth")
+              if m.get("valid") and m.get("latitude") is not None]
+    fixes = [m for f in files for _t, m in iter_topic(f, "/gps/fix")]
+    assert len(placed) > 50 and len(fixes) > 50
+    kinds = {m["kind"] for f in files for _t, m in iter_topic(f, "/mission/events")}
+    assert {"start", "pause", "resume", "complete"} <= kinds, kinds
