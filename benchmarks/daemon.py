@@ -23,10 +23,16 @@ import time
 from pathlib import Path
 from typing import Any
 
-from onboard.sim.harness import SimProcess
-
 from onboard.control import ControlClient
-from onboard.demo import DEMO_MAP, RIVERINE, _wait_ready, _wait_state, write_config
+from onboard.demo import (
+    DEMO_MAP,
+    RIVERINE,
+    _wait_fix,
+    _wait_ready,
+    _wait_state,
+    drain,
+    write_config,
+)
 
 TICK = os.sysconf("SC_CLK_TCK")
 
@@ -44,20 +50,56 @@ def proc_sample(pid: int) -> tuple[float, int, int]:
     return cpu, rss, hwm
 
 
+def synthetic_plan(map_path: Path) -> dict[str, Any]:
+    """Lawn-mower passes in the middle of the reach, shrunk until every item is in the water."""
+    from shapely.geometry import Point, shape
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from executor_plans import make_plan_doc
+
+    feature = json.loads(map_path.read_text())["features"][0]
+    water = shape(feature["geometry"])
+    (lon_a, lat_a), (lon_b, lat_b) = (feature["properties"]["start_lonlat"],
+                                      feature["properties"]["end_lonlat"])
+    for length, width in ((300, 60), (260, 50), (220, 40), (160, 36)):
+        doc = make_plan_doc(length_m=length, width_m=width, spacing_m=10, margin_m=5,
+                            vertex_step_m=40, lon0=(lon_a + lon_b) / 2, lat0=(lat_a + lat_b) / 2,
+                            origin_xy=(-length / 2, -width / 2))
+        if all(water.contains(Point(it["params"][5], it["params"][4]))
+               for it in doc["mission"]["items"]):
+            return dict(doc)
+    raise SystemExit(f"{map_path}: no synthetic plan fits in the water")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=600.0, help="seconds to measure (600)")
     ap.add_argument("--speedup", type=float, default=1.0, help="simulator speedup (1)")
     ap.add_argument("--spacing", type=float, default=25.0)
     ap.add_argument("--map", type=Path, default=DEMO_MAP)
+    ap.add_argument("--plan", type=Path, help="a plan file (default: riverine plan lcover)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
+    from onboard.sim.harness import SimProcess
+
     work = Path(tempfile.mkdtemp(prefix="riverine-bench-daemon-"))
     plan_path = work / "bench.plan"
-    subprocess.run([*RIVERINE, "plan", str(args.map), "--pattern", "lcover", "--spacing",
-                    str(args.spacing), "-o", str(plan_path)], check=True, capture_output=True)
-    plan = json.loads(plan_path.read_text())
+    if args.plan is not None:
+        plan = json.loads(args.plan.read_text())
+        plan_source = str(args.plan)
+    else:
+        planned = subprocess.run([*RIVERINE, "plan", str(args.map), "--pattern", "lcover",
+                                  "--spacing", str(args.spacing), "-o", str(plan_path)],
+                                 capture_output=True, check=False)
+        if planned.returncode == 0:
+            plan = json.loads(plan_path.read_text())
+            plan_source = "riverine plan (L-Cover)"
+        else:
+            # Without the planner: parallel passes in the same reach (tests' helper).
+            plan = synthetic_plan(args.map)
+            plan_source = "synthetic passes (riverine plan unavailable)"
+    plan_path.write_text(json.dumps(plan))
     start = plan.get("riverine", {}).get("parameters", {}).get("start_lonlat")
     sim = SimProcess.start(args.map, speedup=args.speedup, workdir=work / "sim",
                            home=(float(start[0]), float(start[1])) if start else None)
@@ -77,9 +119,11 @@ def main(argv: list[str] | None = None) -> int:
     progress = 0.0
     try:
         _wait_ready(notify, daemon, 60.0)
+        drain(notify)
         with ControlClient(sock, timeout_s=60) as client:
             client.request("mission.load", plan=plan, name=plan_path.name)
             _wait_state(client, ("ready",), 30.0)
+            _wait_fix(client, 180.0)
             client.request("mission.start")
             t0 = time.monotonic()
             cpu0, _, _ = proc_sample(daemon.pid)
@@ -103,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     rss_vals = [r for *_x, r in samples]
     result: dict[str, Any] = {
         "measured_s": round(elapsed, 1), "requested_s": args.duration,
-        "speedup": args.speedup, "mission_state": state, "mission_progress": round(progress, 3),
+        "speedup": args.speedup, "plan": plan_source, "mission_state": state, "mission_progress": round(progress, 3),
         "cpu_pct_one_core": round(100 * cpu_s / elapsed, 2),
         "rss_mean_mb": round(sum(rss_vals) / len(rss_vals) / 1e6, 1),
         "rss_max_mb": round(max(rss_vals) / 1e6, 1), "rss_peak_hwm_mb": round(hwm / 1e6, 1),
@@ -114,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result, indent=2))
     else:
         print(f"daemon over {result['measured_s']:.0f} s of a simulated mission at "
-              f"{args.speedup:g}x ({state}, {progress * 100:.0f} %)")
+              f"{args.speedup:g}x ({state}, {progress * 100:.0f} %; plan: {plan_source})")
         print(f"{'metric':28} {'measured':>10} {'target':>8}")
         print(f"{'CPU, % of one core':28} {result['cpu_pct_one_core']:>10.2f} {'<= 5':>8}")
         print(f"{'RSS mean, MB':28} {result['rss_mean_mb']:>10.1f} {'':>8}")

@@ -174,6 +174,7 @@ class Daemon:
         # Check at least as often as systemd wants pings (half of WATCHDOG_USEC).
         period = min(HEALTH_PERIOD_S, interval) if interval else HEALTH_PERIOD_S
         last_ping = -1e9
+        last_status = ""
         while True:
             t0 = loop.time()
             await asyncio.sleep(period)
@@ -186,7 +187,10 @@ class Daemon:
                 if self.notifier.watchdog_ping():
                     self.watchdog_pings += 1
                 last_ping = loop.time()
-            self.notifier.status(self.sentence())
+            sentence = self.sentence()
+            if sentence != last_status:  # STATUS= only when it changes
+                self.notifier.status(sentence)
+                last_status = sentence
 
     async def health_check(self) -> tuple[bool, str]:
         """The check behind every WATCHDOG=1: loop, tasks, and a real socket round trip."""

@@ -25,6 +25,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -138,6 +139,21 @@ def _wait_ready(notify: socket.socket, proc: subprocess.Popen[bytes], timeout_s:
     raise DemoError(f"the daemon was not READY after {timeout_s:.0f} s")
 
 
+def drain(notify: socket.socket) -> threading.Thread:
+    """Keep reading the notify socket after READY, as systemd does."""
+    def run() -> None:
+        notify.settimeout(None)
+        while True:
+            try:
+                if not notify.recv(4096):
+                    return
+            except OSError:
+                return
+    t = threading.Thread(target=run, name="notify-drain", daemon=True)
+    t.start()
+    return t
+
+
 def write_config(path: Path, *, vehicle_url: str, depth: str, sidescan: str, data_dir: Path,
                  socket_path: Path) -> None:
     """The daemon's config for the demo: the simulator's ports, everything else default."""
@@ -225,9 +241,11 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
             daemon = subprocess.Popen([*RIVERINE, "daemon", "--config", str(cfg_path)],
                                       stdout=logf, stderr=subprocess.STDOUT, env=env)
         _wait_ready(notify, daemon, 40.0)
+        drain(notify)
         with ControlClient(sock_path, timeout_s=60.0) as client:
             client.request("mission.load", plan=plan, name=plan_path.name)
             _wait_state(client, ("ready",), 30.0)
+            _wait_fix(client, 60.0)
             client.request("mission.start")
             _say(quiet, "flying the mission ...")
             deadline = t_start + timeout_s
@@ -272,6 +290,19 @@ def _wait_state(client: Any, states: tuple[str, ...], timeout_s: float) -> None:
             return
         if time.monotonic() > deadline:
             raise DemoError(f"mission state {st!r}, expected {' or '.join(states)}")
+        time.sleep(0.2)
+
+
+def _wait_fix(client: Any, timeout_s: float) -> None:
+    """Until the autopilot has a 3D fix and a home position (the pre-start checks' needs)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        v = client.request("status").get("vehicle", {})
+        if (v.get("fix") or {}).get("type") in ("3D", "DGPS", "RTK float", "RTK fixed") \
+                and v.get("position"):
+            return
+        if time.monotonic() > deadline:
+            raise DemoError(f"no 3D GPS fix from the autopilot after {timeout_s:.0f} s")
         time.sleep(0.2)
 
 

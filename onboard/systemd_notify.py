@@ -62,8 +62,8 @@ class SystemdNotifier:
         payload = "\n".join(lines).encode("utf-8", "replace")
         try:
             with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC) as sock:
-                sock.settimeout(1.0)
-                sock.sendto(payload, self._address)
+                # Never block the event loop: if systemd's queue is full, drop this one.
+                sock.sendto(payload, socket.MSG_DONTWAIT, self._address)
         except OSError as err:
             level = logging.DEBUG if self._failed_once else logging.WARNING
             self._failed_once = True

@@ -22,14 +22,13 @@ from typing import Any
 
 import pytest
 
-pytest.importorskip("onboard.sim.harness")
-
 from executor_plans import make_plan_doc
-from onboard.sim.harness import SimProcess
 from shapely.geometry import Point, shape
 
 from onboard.demo import DEMO_MAP, write_config
 from onboard.recorder.catalog import describe, iter_topic
+
+harness = pytest.importorskip("onboard.sim.harness")
 
 RIVERINE = [sys.executable, "-m", "onboard.cli"]
 SPEEDUP = 20.0
@@ -92,11 +91,11 @@ class Daemon:
 
 
 @pytest.fixture
-def sim_and_config(tmp_path: Path) -> Iterator[tuple[SimProcess, Path, Path]]:
+def sim_and_config(tmp_path: Path) -> Iterator[tuple[Any, Path, Path]]:
     plan_path = tmp_path / "reach.plan"
     plan_path.write_text(json.dumps(_plan()))
     props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
-    sim = SimProcess.start(DEMO_MAP, speedup=SPEEDUP, workdir=tmp_path / "sim",
+    sim = harness.SimProcess.start(DEMO_MAP, speedup=SPEEDUP, workdir=tmp_path / "sim",
                            home=tuple(props["start_lonlat"]))
     cfg = tmp_path / "riverine.toml"
     write_config(cfg, vehicle_url=sim.mavsdk_url, depth=sim.depth_path,
@@ -110,7 +109,7 @@ def sim_and_config(tmp_path: Path) -> Iterator[tuple[SimProcess, Path, Path]]:
 
 @pytest.mark.timeout(150)
 def test_mission_over_the_cli_survives_sigterm_and_completes(
-        sim_and_config: tuple[SimProcess, Path, Path], tmp_path: Path) -> None:
+        sim_and_config: tuple[Any, Path, Path], tmp_path: Path) -> None:
     sim, cfg, plan_path = sim_and_config
     d = Daemon(tmp_path, cfg)
     try:
