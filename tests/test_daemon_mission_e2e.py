@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
 from executor_plans import make_plan_doc
 from shapely.geometry import Point, shape
 
