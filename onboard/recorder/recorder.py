@@ -25,6 +25,7 @@ from typing import Any, Literal
 from onboard import __version__
 from onboard.recorder import schemas
 from onboard.recorder.clock import BootClock, Clock, ClockPolicy, SystemClock, TimeBase
+from onboard.recorder.errors import RecorderSettingsError
 from onboard.recorder.inputs import (
     DepthReading,
     GpsTime,
@@ -36,6 +37,7 @@ from onboard.recorder.inputs import (
     VehicleState,
 )
 from onboard.recorder.placement import Placement, PlacementSettings, Placer
+from onboard.recorder.recover import RecoveryReport, recover_unfinished
 from onboard.recorder.sink import Sink
 
 log = logging.getLogger(__name__)
@@ -67,6 +69,35 @@ class RecorderSettings:
     track_max_points: int = 2000
     track_min_step_m: float = 0.5
     placement: PlacementSettings = field(default_factory=PlacementSettings)
+
+    def __post_init__(self) -> None:
+        problems = []
+
+        def need(ok: bool, name: str, expected: str) -> None:
+            if not ok:
+                problems.append(f"{name}: expected {expected}, got {getattr(self, name, None)!r}")
+
+        need(0.1 <= self.flush_interval_s <= 60, "flush_interval_s", "0.1..60 s")
+        need(self.chunk_size_bytes >= 1024, "chunk_size_bytes", ">= 1024")
+        need(self.compression in ("zstd", "lz4", "none"), "compression", "zstd, lz4 or none")
+        need(self.split_bytes >= 64 * 1024, "split_bytes", ">= 65536")
+        need(self.split_s >= 1, "split_s", ">= 1 s")
+        need(self.min_free_bytes >= 0, "min_free_bytes", ">= 0")
+        need(self.clock_policy in ("auto", "system", "gps"), "clock_policy", "auto, system or gps")
+        need(self.clock_split_threshold_s >= 0.5, "clock_split_threshold_s", ">= 0.5 s")
+        need(self.state_interval_s > 0, "state_interval_s", "> 0")
+        need(self.track_interval_s > 0, "track_interval_s", "> 0")
+        need(self.track_max_points >= 2, "track_max_points", ">= 2")
+        wait = self.placement.max_wait_s
+        if not 0 <= wait <= self.flush_interval_s / 2:
+            # A sounding waiting for its fix is in memory only: the wait and the flush
+            # together must stay within the promised interval.
+            problems.append(
+                f"placement.max_wait_s: expected 0..flush_interval_s/2 "
+                f"({self.flush_interval_s / 2:g} s), got {wait!r}"
+            )
+        if problems:
+            raise RecorderSettingsError("recorder settings: " + "; ".join(problems))
 
 
 @dataclass(slots=True)
@@ -110,10 +141,8 @@ class Recorder:
 
     # ------------------------------------------------------------ life cycle
 
-    def start(self) -> list[Any]:
+    def start(self) -> list[RecoveryReport]:
         """Create the logs directory and recover any file left unfinished by a crash."""
-        from onboard.recorder.recover import recover_unfinished
-
         self.settings.logs_dir.mkdir(parents=True, exist_ok=True)
         reports = recover_unfinished(self.settings.logs_dir)
         for rep in reports:
@@ -219,8 +248,8 @@ class Recorder:
             "ping_hz": _finite(st.ping_hz),
             "range_m": _finite(st.range_m),
             "file": st.file,
-            "errors": st.errors,
-            "error_names": st.error_names,
+            "error_mask": st.error_mask,
+            "errors": list(st.errors),
             "sentence": st.sentence,
         })
 
@@ -238,10 +267,8 @@ class Recorder:
 
     def record_event(self, ev: MissionEvent) -> None:
         self._observe(ev.t_utc_ns, ev.t_mono_ns)
-        if ev.kind == "link_lost":
-            self.placer.link_lost = True
-        elif ev.kind == "link_regained":
-            self.placer.link_lost = False
+        if ev.kind in ("link_lost", "link_regained"):
+            self.placer.set_link_lost(ev.kind == "link_lost", ev.t_mono_ns)
         self._write("/mission/events", ev.t_mono_ns, {
             "timestamp": schemas.time_field(self.timebase.utc_ns(ev.t_mono_ns)),
             "t_mono_ns": ev.t_mono_ns,
@@ -376,9 +403,9 @@ class Recorder:
                 "timestamp": schemas.time_field(self.timebase.utc_ns(p.t_sounding_mono_ns)),
                 "t_mono_ns": r.t_mono_ns,
                 "t_sounding_mono_ns": p.t_sounding_mono_ns,
-                "depth_m": _finite(p.depth_m),
-                "raw_depth_m": _finite(p.raw_depth_m),
-                "offset_m": _finite(p.offset_m),
+                "depth_m": _finite(r.depth_m),
+                "raw_depth_m": _finite(r.raw_depth_m),
+                "offset_m": _finite(r.offset_m),
                 "temperature_c": _finite(r.temperature_c),
                 "sentence": r.sentence,
                 "talker": r.talker,
@@ -545,6 +572,23 @@ class Recorder:
         self.stop_reason = f"{'disk full' if full else 'write error'}: {err}"
         log.error("recorder stopped: %s", self.stop_reason)
         self._event("disk_full" if full else "recorder", self.stop_reason)
+
+
+class RecorderLogHandler(logging.Handler):
+    """A logging handler that sends the daemon's log lines to ``/log``."""
+
+    def __init__(self, recorder: Recorder, level: int = logging.INFO) -> None:
+        super().__init__(level)
+        self.recorder = recorder
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if record.name.startswith(__name__):
+            return  # the recorder's own complaints would loop back into it
+        try:
+            clock = self.recorder.clock
+            self.recorder.record_log(LogLine.from_record(record, clock.monotonic_ns(), clock.time_ns()))
+        except Exception:
+            self.handleError(record)
 
 
 def _finite(x: float | None) -> float | None:
