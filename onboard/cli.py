@@ -22,7 +22,9 @@ from collections.abc import Sequence
 from onboard import __version__
 
 # Order is the order of ``riverine --help``.
-COMMAND_MODULES: tuple[str, ...] = ("drivers.cli", "onboard.logs_cli", "onboard.daemon_cli")
+COMMAND_MODULES: tuple[str, ...] = (
+    "onboard.sim.cli", "drivers.cli", "onboard.logs_cli", "onboard.daemon_cli",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
