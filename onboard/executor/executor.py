@@ -373,6 +373,7 @@ class MissionExecutor:
             self._emit(EventKind.STARTED, f"mission started, run {rec.run_id}", run_id=rec.run_id)
 
     async def _arm_and_go(self, seq: int) -> None:
+        self._reboots_seen = self.link.reboots
         hb = self._hb()
         if hb is None or not hb.armed:
             # Rover boots into MANUAL: be in HOLD before arming so nothing moves.
@@ -426,7 +427,9 @@ class MissionExecutor:
                 await self._upload()
             rec.resume_index = rp.index
             await self._arm_and_go(seq=rp.seq)
+            # Progress rewinds with the boat: the items from the resume point are flown again.
             rec.current_index = rp.index
+            rec.reached_index = min(rec.reached_index, rp.index - 1)
             rec.along_m = float(plan.cum_m[rp.index - 1]) if rp.index > 0 else 0.0
             self._set_state(ExecState.RUNNING)
             await self._persist(force=True)
@@ -562,6 +565,7 @@ class MissionExecutor:
         assert rec is not None and plan is not None
         self._set_state(ExecState.INTERRUPTED)
         self._expected_mode = None
+        self._reboots_seen = self.link.reboots
         rp = resume_point(plan, rec.current_index or 0, rec.along_m, self.config.resume_rewind_m)
         rec.resume_index = rp.index
         self._emit(
