@@ -28,7 +28,7 @@ import logging
 import time
 from collections.abc import AsyncIterator, Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, Self, TypeVar
 
 from drivers.errors import DriverConfigError, DriverRuntimeError
 from drivers.nmea import MAX_LINE_BYTES, NmeaDecoder
@@ -41,6 +41,8 @@ C = TypeVar("C")
 
 #: How often the supervisor wakes when nothing arrives (state and timer checks).
 TICK_S = 0.1
+#: A connection that lasted this long resets the reconnect backoff.
+HEALTHY_S = 2.0
 
 
 class LinkState(enum.StrEnum):
@@ -126,7 +128,8 @@ class PortConfig:
 class SessionEvent:
     """Something a crew or a log should know about.
 
-    ``kind``: ``"state"`` (``state`` changed), ``"resumed"`` (valid sentences again
+    ``kind``: ``"state"`` (``state`` changed), ``"open_failed"`` (the first failed
+    open of an outage, when the state was already ``disconnected``), ``"resumed"`` (valid sentences again
     after an outage; ``gap_s`` is the time since the last valid sentence before it),
     and the side-scan's ``"not_recording"``, ``"recording"``, ``"no_status"``,
     ``"status_resumed"``, ``"errors"``.
@@ -241,8 +244,14 @@ class LinkMonitor:
             self.outage = True
         return self._set(LinkState.DISCONNECTED, reason, now_ns, utc_ns)
 
-    def open_failed(self, now_ns: int, utc_ns: int, reason: str) -> list[SessionEvent]:
-        return self._set(LinkState.DISCONNECTED, reason, now_ns, utc_ns)
+    def open_failed(self, now_ns: int, utc_ns: int, reason: str, first: bool) -> list[SessionEvent]:
+        """The port could not be opened; ``first`` of this outage gives an event."""
+        events = self._set(LinkState.DISCONNECTED, reason, now_ns, utc_ns)
+        if first and not events:
+            events.append(
+                SessionEvent(self.device, "open_failed", LinkState.DISCONNECTED, reason, now_ns, utc_ns)
+            )
+        return events
 
     def sentence(self, now_ns: int, utc_ns: int) -> list[SessionEvent]:
         """A valid sentence arrived at ``now_ns``."""
@@ -310,6 +319,7 @@ class SerialSession(Generic[T]):
         self._readings: asyncio.Queue[T | None] = asyncio.Queue(port.queue_size)
         self._events: asyncio.Queue[SessionEvent | None] = asyncio.Queue(port.queue_size)
         self._listeners: list[Callable[[T | SessionEvent], None]] = []
+        self._failed_listeners: set[int] = set()
         self._task: asyncio.Task[None] | None = None
         self._reader: PortReader | None = None
         self._bytes_before = 0  # bytes received on earlier connections
@@ -352,10 +362,12 @@ class SerialSession(Generic[T]):
                 current = asyncio.current_task()
                 if current is not None and current.cancelling():
                     raise  # we are being cancelled ourselves: do not swallow it
+            except Exception as err:  # already logged and reported by _supervisor_done
+                log.debug("%s session had failed: %s: %s", self.device, type(err).__name__, err)
         for q in (self._readings, self._events):
             self._put(q, None)
 
-    async def __aenter__(self) -> SerialSession[T]:
+    async def __aenter__(self) -> Self:
         await self.start()
         return self
 
@@ -366,6 +378,7 @@ class SerialSession(Generic[T]):
         while True:
             item = await self._readings.get()
             if item is None:
+                self._readings.put_nowait(None)  # so that a later iterator ends too
                 return
             yield item
 
@@ -373,6 +386,7 @@ class SerialSession(Generic[T]):
         while True:
             item = await self._events.get()
             if item is None:
+                self._events.put_nowait(None)  # so that a later iterator ends too
                 return
             yield item
 
@@ -422,8 +436,7 @@ class SerialSession(Generic[T]):
     def publish(self, item: T) -> None:
         self.counters.readings += 1
         self._put(self._readings, item)
-        for cb in self._listeners:
-            cb(item)
+        self._notify(item)
 
     def emit(self, events: list[SessionEvent]) -> None:
         for ev in events:
@@ -431,8 +444,23 @@ class SerialSession(Generic[T]):
             level = logging.WARNING if bad else logging.INFO
             log.log(level, "%s %s: %s", self.device, ev.kind, ev.message)
             self._put(self._events, ev)
-            for cb in self._listeners:
-                cb(ev)
+            self._notify(ev)
+
+    def _notify(self, item: T | SessionEvent) -> None:
+        # Supervision point: a failing listener (a closed pipe, a bug in a
+        # consumer) must not stop the driver. ERROR once per listener, then DEBUG.
+        for cb in self._listeners:
+            try:
+                cb(item)
+            except Exception as err:
+                first = id(cb) not in self._failed_listeners
+                self._failed_listeners.add(id(cb))
+                log.log(
+                    logging.ERROR if first else logging.DEBUG,
+                    "%s listener %r failed: %s: %s",
+                    self.device, cb, type(err).__name__, err,
+                    exc_info=first,
+                )
 
     # -- internals ----------------------------------------------------------
 
@@ -459,7 +487,7 @@ class SerialSession(Generic[T]):
                 log.log(level, "%s: %s; retrying in %.1f s", self.device, err, backoff)
                 self.emit(
                     self.monitor.open_failed(
-                        time.monotonic_ns(), time.time_ns(), f"{err}; retrying"
+                        time.monotonic_ns(), time.time_ns(), f"{err}; retrying", failures == 1
                     )
                 )
                 self.on_tick(time.monotonic_ns(), time.time_ns())
@@ -469,7 +497,7 @@ class SerialSession(Generic[T]):
             if failures:
                 log.info("%s: port %s open again after %d failures", self.device, self.port.url, failures)
             failures = 0
-            backoff = self.port.backoff_initial_s
+            opened_at = loop.time()
             if ever_opened:
                 self.counters.reconnects += 1
             ever_opened = True
@@ -486,6 +514,14 @@ class SerialSession(Generic[T]):
                 self._bytes_before += reader.bytes_received
                 self.counters.dropped += reader.inbox.dropped
                 self._reader = None
+            # A port that opens and fails at once (flaky USB, a peer that hangs
+            # up) must not be re-opened in a tight loop: keep backing off until a
+            # connection has lasted HEALTHY_S.
+            if loop.time() - opened_at < HEALTHY_S:
+                await asyncio.sleep(backoff)
+                backoff = min(backoff * 2, self.port.backoff_max_s)
+            else:
+                backoff = self.port.backoff_initial_s
 
     async def _pump(self, reader: PortReader) -> None:
         monitor = self.monitor

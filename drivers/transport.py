@@ -61,7 +61,12 @@ def open_port(url: str, baudrate: int) -> Any:
     import serial  # pyserial; imported here so the CLI starts without it
 
     try:
-        return serial.serial_for_url(url, baudrate=baudrate, timeout=READ_TIMEOUT_S)
+        # exclusive: a second reader (``riverine sensors`` while the daemon runs)
+        # would steal half the bytes of every sentence; it gets a clear open
+        # error instead ("Could not exclusively lock port").
+        return serial.serial_for_url(
+            url, baudrate=baudrate, timeout=READ_TIMEOUT_S, exclusive=True
+        )
     except (serial.SerialException, OSError, ValueError) as err:
         raise DriverRuntimeError(f"cannot open serial port {url!r} at {baudrate} baud: {err}") from err
 
@@ -73,16 +78,19 @@ async def open_port_async(url: str, baudrate: int, timeout_s: float) -> Any:
     """
     loop = asyncio.get_running_loop()
     fut = loop.run_in_executor(None, open_port, url, baudrate)
+
+    def _close_late(f: asyncio.Future[Any]) -> None:
+        if not f.cancelled() and f.exception() is None:
+            f.result().close()
+
     try:
         return await asyncio.wait_for(asyncio.shield(fut), timeout_s)
     except TimeoutError as err:
-
-        def _close_late(f: asyncio.Future[Any]) -> None:
-            if not f.cancelled() and f.exception() is None:
-                f.result().close()
-
         fut.add_done_callback(_close_late)
         raise DeviceTimeoutError(f"timeout opening serial port {url!r} after {timeout_s}s") from err
+    except asyncio.CancelledError:
+        fut.add_done_callback(_close_late)  # the session is closing: do not leak the port
+        raise
 
 
 class Inbox:
