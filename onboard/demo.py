@@ -195,7 +195,7 @@ flush_interval_s = 1.0
 def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: float = 30.0,
              timeout_s: float = 150.0, quiet: bool = False) -> DemoSummary:
     from onboard.control import ControlClient
-    from onboard.sim.harness import SimProcess  # type: ignore[import-not-found,unused-ignore]
+    from onboard.sim.harness import SimProcess
 
     t_start = time.monotonic()
     map_path = Path(map_path)

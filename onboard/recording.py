@@ -53,22 +53,6 @@ def _utc_of(t_mono_ns: int) -> int:
     return time.time_ns() - (time.monotonic_ns() - t_mono_ns)
 
 
-def depth_input(r: DriverDepth) -> rec.DepthReading:
-    return rec.DepthReading(
-        t_mono_ns=r.t_mono_ns, t_utc_ns=r.t_utc_ns, raw_depth_m=r.raw_depth_m,
-        offset_m=r.offset_m, source=r.source,  # type: ignore[arg-type]
-        talker=r.talker, sentence=r.sentence, latency_s=r.latency_ns / 1e9,
-        temperature_c=r.temperature_c,
-        depth_below_surface_m=r.depth_m if r.source == "DBS" or r.raw_depth_m is None else None)
-
-
-def sidescan_input(s: DriverSidescan) -> rec.SidescanStatus:
-    return rec.SidescanStatus(
-        t_mono_ns=s.t_mono_ns, t_utc_ns=s.t_utc_ns, recording=bool(s.recording),
-        ping_hz=s.ping_hz, range_m=s.range_m, file=s.file or "", errors=s.error_mask or 0,
-        sentence=s.sentence)
-
-
 def sensor_event_input(name: str, ev: SessionEvent) -> rec.MissionEvent | None:
     if ev.kind == "state":
         kind: rec.inputs.MissionEventKind = (
@@ -108,33 +92,13 @@ def state_input(link: VehicleLink, hb: tm.Heartbeat) -> rec.VehicleState:
         hdop=gps.hdop if gps else None, link_ok=link.connected)
 
 
-class _LogForwarder(logging.Handler):
-    """The daemon's INFO+ log lines into ``/log`` (never recursing into itself)."""
-
-    def __init__(self, recorder: rec.Recorder) -> None:
-        super().__init__(logging.INFO)
-        self.recorder = recorder
-        self._busy = False
-
-    def emit(self, record: logging.LogRecord) -> None:
-        if self._busy:
-            return
-        self._busy = True
-        try:
-            self.recorder.record_log(rec.LogLine.from_record(record))
-        except Exception:  # a log handler must never raise into the code that logs
-            self.handleError(record)
-        finally:
-            self._busy = False
-
-
 class Recording:
     """The recorder and what feeds it."""
 
     def __init__(self, cfg: Config) -> None:
         self.cfg = cfg
         self.recorder = rec.Recorder(settings(cfg))
-        self._handler = _LogForwarder(self.recorder)
+        self._handler = rec.RecorderLogHandler(self.recorder)
         self.plan_text: str | None = None
 
     async def start(self) -> None:
@@ -158,9 +122,9 @@ class Recording:
 
     def on_sensor(self, name: str, item: Any) -> None:
         if isinstance(item, DriverDepth):
-            self.recorder.record_depth(depth_input(item))
+            self.recorder.record_depth(item)  # the drivers' records, as the recorder takes them
         elif isinstance(item, DriverSidescan):
-            self.recorder.record_sidescan(sidescan_input(item))
+            self.recorder.record_sidescan(item)
         elif isinstance(item, SessionEvent):
             ev = sensor_event_input(name, item)
             if ev is not None:
