@@ -23,7 +23,7 @@ from onboard import __version__
 
 # Order is the order of ``riverine --help``.
 COMMAND_MODULES: tuple[str, ...] = (
-    "onboard.sim.cli", "drivers.cli", "onboard.logs_cli", "onboard.daemon_cli",
+    "onboard.sim.cli", "drivers.cli", "onboard.logs_cli", "onboard.daemon_cli", "onboard.demo",
 )
 
 

@@ -49,6 +49,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="directory for the plan, config, logs and picture (default ./riverine-demo)")
     p.add_argument("--timeout", type=float, default=150.0,
                    help="give up after this many seconds (default 150)")
+    p.add_argument("--plan", type=Path,
+                   help="fly this plan file instead of planning one (it must lie on --map)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_demo)
 
@@ -90,7 +92,7 @@ class DemoError(Exception):
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     summary = run_demo(args.map, args.out, spacing_m=args.spacing, speedup=args.speedup,
-                       timeout_s=args.timeout, quiet=args.json)
+                       timeout_s=args.timeout, quiet=args.json, plan_file=args.plan)
     if args.json:
         print(json.dumps(summary.to_dict(), indent=2))
     else:
@@ -193,7 +195,8 @@ flush_interval_s = 1.0
 
 
 def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: float = 30.0,
-             timeout_s: float = 150.0, quiet: bool = False) -> DemoSummary:
+             timeout_s: float = 150.0, quiet: bool = False,
+             plan_file: Path | None = None) -> DemoSummary:
     from onboard.control import ControlClient
     from onboard.sim.harness import SimProcess
 
@@ -209,13 +212,18 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
     attribution = str(river.get("attribution") or river.get("title") or map_path.name)
 
     plan_path = out / "demo.plan"
-    _say(quiet, f"planning an L-Cover survey of {river.get('title', map_path.name)} ...")
-    planned = subprocess.run(
-        [*RIVERINE, "plan", str(map_path), "--pattern", "lcover", "--spacing", str(spacing_m),
-         "-o", str(plan_path)], capture_output=True, text=True, timeout=120, check=False)
-    if planned.returncode != 0 or not plan_path.exists():
-        raise DemoError(f"riverine plan failed ({planned.returncode}): "
-                        f"{(planned.stderr or planned.stdout).strip()[-800:]}")
+    plan_path.unlink(missing_ok=True)
+    if plan_file is not None:
+        shutil.copyfile(plan_file, plan_path)
+    else:
+        _say(quiet, f"planning an L-Cover survey of {river.get('title', map_path.name)} ...")
+        planned = subprocess.run(
+            [*RIVERINE, "plan", str(map_path), "--pattern", "lcover", "--spacing",
+             str(spacing_m), "-o", str(plan_path)],
+            capture_output=True, text=True, timeout=120, check=False)
+        if planned.returncode != 0 or not plan_path.exists():
+            raise DemoError(f"riverine plan failed ({planned.returncode}): "
+                            f"{(planned.stderr or planned.stdout).strip()[-800:]}")
     plan = json.loads(plan_path.read_text())
     meta = plan.get("riverine", {})
     metrics = meta.get("metrics", {})
@@ -351,7 +359,7 @@ def summarise(out: Path, map_path: Path, plan_path: Path, plan: dict[str, Any],
     return DemoSummary(
         river=str(map_path.name), attribution=attribution, plan=str(plan_path),
         pattern=str(plan.get("riverine", {}).get("pattern", "lcover")),
-        planned_length_m=float(metrics.get("path_length_m") or 0.0),
+        planned_length_m=round(float(metrics.get("path_length_m") or _plan_length(plan, proj)), 1),
         planned_coverage_pct=metrics.get("covered_area_pct"),
         distance_m=round(distance, 1), duration_s=round(duration_s, 1),
         simulated_duration_s=round(duration_s * speedup, 1), wall_s=round(wall_s, 1),
@@ -361,6 +369,15 @@ def summarise(out: Path, map_path: Path, plan_path: Path, plan: dict[str, Any],
         coverage_pct=round(coverage, 1), fixes=len(fixes), events=events,
         mcap=[str(f) for f in runs], picture=str(picture), config=str(cfg_path),
         daemon_log=str(daemon_log), daemon_exit=daemon_exit)
+
+
+def _plan_length(plan: dict[str, Any], proj: Any) -> float:
+    """Length of the plan's path through its waypoints, m (when it carries no metrics)."""
+    from shapely.geometry import LineString
+
+    pts = [proj.to_local(float(it["params"][5]), float(it["params"][4]))
+           for it in plan["mission"]["items"]]
+    return float(LineString(pts).length) if len(pts) > 1 else 0.0
 
 
 def _draw(path: Path, water: Any, proj: Any, plan: dict[str, Any], track: Any,
@@ -379,23 +396,25 @@ def _draw(path: Path, water: Any, proj: Any, plan: dict[str, Any], track: Any,
         for hole in poly.interiors:
             hx, hy = hole.xy
             ax.fill(hx, hy, color="white", zorder=1)
-    items = plan["mission"]["items"]
-    pxy = [proj.to_local(float(it["params"][5]), float(it["params"][4])) for it in items]
-    ax.plot([p[0] for p in pxy], [p[1] for p in pxy], "--", color="#555555", lw=1.0,
-            label=f"plan ({len(items)} items)", zorder=2)
-    tx, ty = track.xy
-    ax.plot(tx, ty, color="#d9480f", lw=1.4, label="track (recorded GPS fixes)", zorder=3)
     if depths:
         dxy = [proj.to_local(lon, lat) for lon, lat, _d in depths]
         sc = ax.scatter([p[0] for p in dxy], [p[1] for p in dxy], c=[d for *_x, d in depths],
-                        s=4, cmap="viridis_r", zorder=4, label="soundings")
+                        s=9, cmap="viridis_r", zorder=2, label="soundings (placed)",
+                        linewidths=0)
         fig.colorbar(sc, ax=ax, label="depth below surface, m", shrink=0.8)
+    items = plan["mission"]["items"]
+    pxy = [proj.to_local(float(it["params"][5]), float(it["params"][4])) for it in items]
+    ax.plot([p[0] for p in pxy], [p[1] for p in pxy], "--", color="black", lw=0.9,
+            label=f"plan ({len(items)} waypoints)", zorder=3)
+    tx, ty = track.xy
+    ax.plot(tx, ty, color="#d9480f", lw=0.8, label="track (recorded GPS fixes)", zorder=4)
     ax.plot(tx[0], ty[0], "o", color="green", zorder=5, label="start")
     ax.set_aspect("equal")
     ax.set_xlabel("east, m")
     ax.set_ylabel("north, m")
     ax.legend(loc="best", fontsize=8)
-    ax.set_title("riverine demo: recorded track over the L-Cover plan")
+    pattern = str(plan.get("riverine", {}).get("pattern", "")) or "survey"
+    ax.set_title(f"riverine demo: recorded track over the {pattern} plan")
     fig.text(0.01, 0.01, f"Map: {attribution}", fontsize=7, color="#555555")
     fig.tight_layout()
     fig.savefig(path)

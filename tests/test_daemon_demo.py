@@ -1,0 +1,58 @@
+"""`riverine demo`: the README's main command, end to end, with --json."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from executor_plans import make_plan_doc
+from shapely.geometry import Point, shape
+
+from onboard.cli import build_parser
+from onboard.demo import DEMO_MAP
+from onboard.recorder.catalog import describe
+
+pytest.importorskip("onboard.sim.harness")
+
+
+def _have_planner() -> bool:
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    return "plan" in getattr(sub, "choices", {})
+
+
+def _passes_in_the_reach(path: Path) -> Path:
+    props = json.loads(DEMO_MAP.read_text())["features"][0]
+    (la, pa), (lb, pb) = props["properties"]["start_lonlat"], props["properties"]["end_lonlat"]
+    doc = make_plan_doc(length_m=200, width_m=40, spacing_m=20, margin_m=5, vertex_step_m=50,
+                        lon0=(la + lb) / 2, lat0=(pa + pb) / 2, origin_xy=(-100, -20))
+    water = shape(props["geometry"])
+    assert all(water.contains(Point(it["params"][5], it["params"][4]))
+               for it in doc["mission"]["items"])
+    path.write_text(json.dumps(doc))
+    return path
+
+
+@pytest.mark.timeout(170)
+def test_demo_flies_records_and_summarises(tmp_path: Path) -> None:
+    args = [sys.executable, "-m", "onboard.cli", "demo", "--json", "--out", str(tmp_path / "d")]
+    if not _have_planner():
+        # The planner's `riverine plan` is not in this build: fly a given plan instead.
+        args += ["--plan", str(_passes_in_the_reach(tmp_path / "passes.plan"))]
+    out = subprocess.run(args, capture_output=True, text=True, timeout=160, check=False)
+    assert out.returncode == 0, out.stderr[-3000:]
+    s = json.loads(out.stdout)
+    assert s["daemon_exit"] == 0
+    assert s["wall_s"] < 120, "the demo must take at most 2 minutes"
+    assert s["soundings"] > 200 and s["valid_soundings"] > 0.9 * s["soundings"]
+    assert s["fixes"] > 200
+    # The boat flew the plan: distance close to the plan's length (plus the transit).
+    assert 0.8 * s["planned_length_m"] < s["distance_m"] < 1.6 * s["planned_length_m"] + 400
+    assert s["coverage_pct"] > (70 if _have_planner() else 10)
+    assert s["depth_min_m"] is not None and 0 < s["depth_min_m"] < s["depth_max_m"] < 30
+    assert "OpenStreetMap" in s["attribution"]
+    assert s["mcap"] and all(describe(Path(f)).complete for f in s["mcap"])
+    png = Path(s["picture"]).read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
