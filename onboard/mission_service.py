@@ -158,7 +158,7 @@ class MissionService:
         st["progress"] = done / (done + left) if done + left > 0 else 0.0
         st["items"] = total
         st["current_item"] = (st.get("current_index") or 0) + 1 if total else 0
-        st["name"] = st.get("plan")
+        st["name"] = Path(st["plan"]).name if st.get("plan") else None
         plan = ex.plan
         if plan is not None and st.get("line") is not None:
             st["line"] = {"id": st["line"], "index": int(st["line"]) + 1,
