@@ -81,32 +81,44 @@ class Daemon:
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_stop, signal.Signals(sig).name)
-        self._prepare_dirs()
         exit_code = 0
+        stop: asyncio.Future[Any] = asyncio.ensure_future(self.stop_event.wait())
         try:
+            self._prepare_dirs()
             await self.control.start()
             await self.recording.start()
             self.supervisor.start("recorder", self.recording.run, critical=True)
-            await self.open_devices()
-            self.supervisor.start("control", self._control_task, critical=True)
-            self.supervisor.start("health", self._health_task, critical=True)
-            self.notifier.ready(self.sentence())
-            log.info("riverine %s ready: %s", __version__, self.sentence())
             assert self.supervisor.fatal is not None
-            stop: asyncio.Future[Any] = asyncio.ensure_future(self.stop_event.wait())
             fatal: asyncio.Future[Any] = self.supervisor.fatal
-            done, _ = await asyncio.wait({stop, fatal},
+            # SIGTERM or a critical failure while the devices open ends the wait at once.
+            opening: asyncio.Future[Any] = asyncio.ensure_future(self.open_devices())
+            done, _ = await asyncio.wait({opening, stop, fatal},
                                          return_when=asyncio.FIRST_COMPLETED)
-            if self.supervisor.fatal in done:
-                log.error("stopping: %s", self.supervisor.fatal.result())
-                self.stop_reason = self.supervisor.fatal.result()
+            if opening in done:
+                opening.result()
+                self.supervisor.start("control", self._control_task, critical=True)
+                self.supervisor.start("health", self._health_task, critical=True)
+                self.notifier.ready(self.sentence())
+                log.info("riverine %s ready: %s", __version__, self.sentence())
+                done, _ = await asyncio.wait({stop, fatal},
+                                             return_when=asyncio.FIRST_COMPLETED)
+            else:
+                opening.cancel()
+                await asyncio.wait({opening})
+            if fatal in done:
+                log.error("stopping: %s", fatal.result())
+                self.stop_reason = fatal.result()
                 exit_code = 1
-            stop.cancel()
         except OnboardError as err:
             log.error("%s", err)
             self.stop_reason = str(err)
             exit_code = err.exit_code
+        except OSError as err:  # a directory or socket path we cannot create
+            log.error("cannot start: %s: %s", type(err).__name__, err)
+            self.stop_reason = str(err)
+            exit_code = 1
         finally:
+            stop.cancel()
             self.notifier.stopping(f"Stopping: {self.stop_reason or 'shutdown'}.")
             await self.shutdown()
             for sig in (signal.SIGTERM, signal.SIGINT):

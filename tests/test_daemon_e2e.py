@@ -114,3 +114,26 @@ def test_status_without_daemon_is_a_runtime_failure(tmp_path: Path) -> None:
     out = cli("status", sock=tmp_path / "none.sock")
     assert out.returncode == 1
     assert "does not exist: is the daemon running" in out.stderr
+
+
+@pytest.mark.timeout(60)
+def test_sigterm_while_waiting_for_the_autopilot_exits_0_at_once(tmp_path: Path) -> None:
+    sock = tmp_path / "control.sock"
+    proc = subprocess.Popen(
+        [*RIVERINE, "daemon", "--data-dir", str(tmp_path / "data"), "--socket", str(sock),
+         "--set", "control.group=", "--set", "vehicle.connect_timeout_s=30",
+         "--vehicle-url", f"udpin://127.0.0.1:{free_udp_port()}"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 20
+        while not sock.exists():
+            assert time.monotonic() < deadline, "the control socket never appeared"
+            time.sleep(0.05)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(10) == 0
+        assert time.monotonic() - t0 < 5, "SIGTERM must not wait out the 20 s start-up wait"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
