@@ -62,7 +62,9 @@ def register(subparsers: Any) -> None:
     m.add_argument("--json", action="store_true", help="print JSON")
     m.set_defaults(func=cmd_metrics)
 
-    d = subparsers.add_parser("demo", help="plan the bundled example river (Roanoke, VA)",
+    # `riverine demo` is the whole simulated survey (onboard/demo.py, issue 7); planning
+    # alone of the bundled river is `riverine plan-demo`.
+    d = subparsers.add_parser("plan-demo", help="plan the bundled example river (Roanoke, VA)",
                               description="Plan the bundled Roanoke River reach with L-Cover and write the plan and its picture.")
     d.add_argument("-o", "--outdir", default="riverine-demo", metavar="DIR", help="where to write (default ./riverine-demo)")
     d.add_argument("--json", action="store_true", help="print the metrics as JSON")

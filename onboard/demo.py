@@ -413,8 +413,10 @@ def _draw(path: Path, water: Any, proj: Any, plan: dict[str, Any], track: Any,
     ax.set_xlabel("east, m")
     ax.set_ylabel("north, m")
     ax.legend(loc="best", fontsize=8)
-    pattern = str(plan.get("riverine", {}).get("pattern", "")) or "survey"
-    ax.set_title(f"riverine demo: recorded track over the {pattern} plan")
+    pattern = str(plan.get("riverine", {}).get("pattern", ""))
+    pretty = {"lcover": "L-Cover", "zcover": "Z-Cover", "zcover-fixed": "fixed-angle Z-Cover",
+              "tcover": "T-Cover"}.get(pattern, pattern or "survey")
+    ax.set_title(f"riverine demo: recorded track over the {pretty} plan")
     fig.text(0.01, 0.01, f"Map: {attribution}", fontsize=7, color="#555555")
     fig.tight_layout()
     fig.savefig(path)

@@ -218,7 +218,10 @@ class VehicleLink:
         self._tasks: set[asyncio.Task[None]] = set()
         self._connected = False
         self._last_hb_mono = 0.0
-        self._last_boot_ms: int | None = None
+        # Per message stream: each stream arrives in order, but two streams' pump tasks
+        # interleave, and at a simulator's speedup tens of ms of wall time are seconds
+        # of time_boot_ms (seen at 40x: a "reboot" of 3.5 s backwards).
+        self._last_boot_ms: dict[str, int] = {}
         self._closing = False
 
     # -- lifecycle -------------------------------------------------------------------
@@ -338,7 +341,7 @@ class VehicleLink:
                     continue
                 self._on_heartbeat()
             elif name in ("GLOBAL_POSITION_INT", "ATTITUDE"):
-                self._check_reboot(int(fields.get("time_boot_ms", 0)))
+                self._check_reboot(int(fields.get("time_boot_ms", 0)), name)
             out.publish(fn(fields, t))
 
     def _on_heartbeat(self) -> None:
@@ -347,11 +350,13 @@ class VehicleLink:
             self._connected = True
             self.link_state.publish(LinkState(time.monotonic_ns(), True, "heartbeat received"))
 
-    def _check_reboot(self, boot_ms: int) -> None:
+    def _check_reboot(self, boot_ms: int, stream: str = "") -> None:
         # time_boot_ms going backwards by more than jitter means the autopilot rebooted.
-        last = self._last_boot_ms
-        self._last_boot_ms = boot_ms
+        last = self._last_boot_ms.get(stream)
+        self._last_boot_ms[stream] = boot_ms
         if last is not None and boot_ms + 2000 < last:
+            # One reboot, counted once: the other streams start afresh from here.
+            self._last_boot_ms = {stream: boot_ms}
             self.reboots += 1
             log.warning("autopilot rebooted (time_boot_ms %d -> %d)", last, boot_ms)
 
