@@ -43,8 +43,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--map", type=Path, default=DEMO_MAP,
                    help="river GeoJSON (default: a 450 m reach of the Neckar at Heidelberg)")
     p.add_argument("--spacing", type=float, default=25.0, help="pass spacing, m (default 25)")
-    p.add_argument("--speedup", type=float, default=30.0,
-                   help="simulated seconds per second (default 30)")
+    p.add_argument("--speedup", type=float, default=40.0,
+                   help="simulated seconds per second (default 40)")
     p.add_argument("--out", type=Path, default=Path("riverine-demo"),
                    help="directory for the plan, config, logs and picture (default ./riverine-demo)")
     p.add_argument("--timeout", type=float, default=150.0,
@@ -108,8 +108,8 @@ def format_summary(s: DemoSummary) -> str:
         f"Survey of {s.river} ({s.pattern}, plan {s.planned_length_m:.0f} m, "
         f"planned coverage {cov})",
         f"  distance   {s.distance_m:8.0f} m",
-        f"  duration   {s.simulated_duration_s / 60:8.1f} min at the boat "
-        f"({s.wall_s:.0f} s here at {s.simulated_duration_s / max(s.duration_s, 1e-9):.0f}x)",
+        f"  duration   {s.simulated_duration_s / 60:8.1f} min at the boat (simulated clock; "
+        f"{s.duration_s:.0f} s here, {s.wall_s:.0f} s for the whole demo)",
         f"  soundings  {s.soundings:8d} ({s.valid_soundings} valid, depth {depth})",
         f"  coverage   {s.coverage_pct:8.1f} % of the river (track swept at the pass spacing)",
         f"  fixes      {s.fixes:8d}; mission events {s.events}",
@@ -194,7 +194,7 @@ flush_interval_s = 1.0
 """)
 
 
-def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: float = 30.0,
+def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: float = 40.0,
              timeout_s: float = 150.0, quiet: bool = False,
              plan_file: Path | None = None) -> DemoSummary:
     from onboard.control import ControlClient
@@ -255,6 +255,7 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
             _wait_state(client, ("ready",), 30.0)
             _wait_fix(client, 60.0)
             client.request("mission.start")
+            t_sim_start = float(sim.state().get("t_sim_s", 0.0))
             _say(quiet, "flying the mission ...")
             deadline = t_start + timeout_s
             last = ""
@@ -262,6 +263,7 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
                 st = client.request("status")
                 m = st.get("mission", {})
                 if m.get("state") == "complete":
+                    simulated_s = float(sim.state().get("t_sim_s", 0.0)) - t_sim_start
                     break
                 if m.get("state") in ("aborted", "overridden", "interrupted", "idle"):
                     raise DemoError(f"the mission ended {m.get('state')}: {m.get('last_event')}")
@@ -286,7 +288,7 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
     if daemon_exit != 0:
         raise DemoError(f"the daemon exited {daemon_exit} on SIGTERM; see {daemon_log}")
     wall_s = time.monotonic() - t_start
-    return summarise(out, map_path, plan_path, plan, metrics, attribution, speedup, wall_s,
+    return summarise(out, map_path, plan_path, plan, metrics, attribution, simulated_s, wall_s,
                      spacing_m, daemon_log, daemon_exit, cfg_path)
 
 
@@ -315,7 +317,7 @@ def _wait_fix(client: Any, timeout_s: float) -> None:
 
 
 def summarise(out: Path, map_path: Path, plan_path: Path, plan: dict[str, Any],
-              metrics: dict[str, Any], attribution: str, speedup: float, wall_s: float,
+              metrics: dict[str, Any], attribution: str, simulated_s: float, wall_s: float,
               spacing_m: float, daemon_log: Path, daemon_exit: int,
               cfg_path: Path) -> DemoSummary:
     """Read the run's MCAP back: distance, duration, soundings, coverage; draw the PNG."""
@@ -362,7 +364,7 @@ def summarise(out: Path, map_path: Path, plan_path: Path, plan: dict[str, Any],
         planned_length_m=round(float(metrics.get("path_length_m") or _plan_length(plan, proj)), 1),
         planned_coverage_pct=metrics.get("covered_area_pct"),
         distance_m=round(distance, 1), duration_s=round(duration_s, 1),
-        simulated_duration_s=round(duration_s * speedup, 1), wall_s=round(wall_s, 1),
+        simulated_duration_s=round(simulated_s, 1), wall_s=round(wall_s, 1),
         soundings=soundings, valid_soundings=len(depths),
         depth_min_m=round(min(dvals), 2) if dvals else None,
         depth_max_m=round(max(dvals), 2) if dvals else None,
