@@ -313,6 +313,7 @@ class ControlClient:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
+        self._buf = b""
 
     def _connect(self) -> socket.socket:
         if self._sock is not None:

@@ -133,6 +133,7 @@ def _cmd_daemon(args: argparse.Namespace) -> int:
 
 def _cmd_status(args: argparse.Namespace) -> int:
     from onboard.control import ControlClient
+    from onboard.errors import ControlError
     from onboard.status_view import render
 
     with ControlClient(_socket_path(args)) as client:
@@ -147,7 +148,13 @@ def _cmd_status(args: argparse.Namespace) -> int:
         n = 0
         try:
             while True:
-                status = client.request("status")
+                try:
+                    status = client.request("status")
+                except ControlError as err:
+                    # The daemon restarting (systemd) must not end a crew's watch.
+                    client.close()
+                    status = {"boat_id": "?", "health": {"ok": False,
+                                                         "detail": f"no daemon: {err}"[:58]}}
                 if args.json:
                     print(json.dumps(status), flush=True)
                 else:

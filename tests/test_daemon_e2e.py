@@ -114,6 +114,11 @@ def test_status_without_daemon_is_a_runtime_failure(tmp_path: Path) -> None:
     out = cli("status", sock=tmp_path / "none.sock")
     assert out.returncode == 1
     assert "does not exist: is the daemon running" in out.stderr
+    # --watch keeps watching (the daemon may be restarting) and says why it sees nothing.
+    watch = cli("status", "--watch", "--count", "2", "--interval", "0.1",
+                sock=tmp_path / "none.sock")
+    assert watch.returncode == 0
+    assert watch.stdout.count("! no daemon: control socket") == 2
 
 
 @pytest.mark.timeout(60)
