@@ -23,7 +23,12 @@ from onboard import __version__
 
 # Order is the order of ``riverine --help``.
 COMMAND_MODULES: tuple[str, ...] = (
-    "missions.cli", "onboard.sim.cli", "drivers.cli", "onboard.logs_cli", "onboard.daemon_cli",
+    "missions.cli",
+    "onboard.sim.cli",
+    "drivers.cli",
+    "onboard.logs_cli",
+    "missions.survey.cli",
+    "onboard.daemon_cli",
     "onboard.demo",
 )
 

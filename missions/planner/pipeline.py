@@ -16,6 +16,7 @@ from missions.geo import FloatArray
 from missions.maps import RiverMap
 from missions.planner.base import PATTERNS, Cluster, PatternStrategy, PlanParams
 from missions.planner.frame import ReachFrame
+from missions.planner.gapfill import GapFill
 from missions.planner.lcover import LCover
 from missions.planner.routing import Router
 from missions.planner.tcover import TCover
@@ -64,8 +65,9 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     pts: list[FloatArray] = []
     roles: list[str] = []
     lines: list[int | None] = []
+    oks = router.legal_runs([run.pts for run in proposal.runs])
     for r, run in enumerate(proposal.runs):
-        legal, _ = router.legalise(run.pts)
+        legal, _ = router.legalise(run.pts, oks[r])
         thin = router.simplify(legal, params.simplify_m) if run.role != "turn" else legal
         body = thin if r == 0 else thin[1:]
         if r == 0:
@@ -83,7 +85,12 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     allpts = allpts[keep]
     roles = [r for r, k in zip(roles, keep, strict=True) if k]
     lines = [ln for ln, k in zip(lines, keep, strict=True) if k]
-    warnings = list(river.warnings) + frame.skipped
+    if pattern in ("lcover", "tcover"):
+        allpts, roles, lines = GapFill(params.spacing_m, params.footprint).apply(frame, router, allpts, roles, lines)
+    warnings = list(river.warnings)
+    for what, xy in frame.skipped:
+        lon, lat = river.to_lonlat(xy)
+        warnings.append(f"{src}: {what} (at {lon:.6f}, {lat:.6f})")
     if router.routed:
         log.info("%s: %d legs routed round land", src, router.routed)
     return PlannedPath(allpts, roles, lines, frame, proposal.clusters, warnings)

@@ -383,8 +383,8 @@ class MissionExecutor:
             assert rec is not None
             rec.current_index, rec.reached_index, rec.along_m = 0, -1, 0.0
             self._set_state(ExecState.RUNNING)
-            await self._persist(force=True)
             self._emit(EventKind.STARTED, f"mission started, run {rec.run_id}", run_id=rec.run_id)
+            await self._persist(force=True)
 
     async def _arm_and_go(self, seq: int) -> None:
         self._reboots_seen = self.link.reboots
@@ -412,7 +412,6 @@ class MissionExecutor:
             mode = RoverMode.LOITER if self.config.pause_mode == "loiter" else RoverMode.HOLD
             await self._command_mode(mode)
             self._set_state(ExecState.PAUSED)
-            await self._persist(force=True)
             pos = self.link.position.latest
             self._emit(
                 EventKind.PAUSED,
@@ -421,6 +420,7 @@ class MissionExecutor:
                 lat=pos.lat_deg if pos else None,
                 lon=pos.lon_deg if pos else None,
             )
+            await self._persist(force=True)
 
     async def resume(self) -> ResumePoint | None:
         """Continue the mission: at the same item after a pause; from the resume point otherwise."""
@@ -433,8 +433,8 @@ class MissionExecutor:
             if self.state == ExecState.PAUSED and hb is not None and hb.armed:
                 await self._command_mode(RoverMode.AUTO)
                 self._set_state(ExecState.RUNNING)
-                await self._persist(force=True)
                 self._emit(EventKind.RESUMED, "resumed in AUTO at the same item", index=rec.current_index)
+                await self._persist(force=True)
                 return None
             rp = resume_point(plan, rec.current_index or 0, rec.along_m, self.config.resume_rewind_m)
             if not await self._vehicle_has_plan():
@@ -446,7 +446,6 @@ class MissionExecutor:
             rec.reached_index = min(rec.reached_index, rp.index - 1)
             rec.along_m = float(plan.cum_m[rp.index - 1]) if rp.index > 0 else 0.0
             self._set_state(ExecState.RUNNING)
-            await self._persist(force=True)
             self._emit(
                 EventKind.RESEATED,
                 f"re-seated at item {rp.index} (seq {rp.seq}): {rp.reason}",
@@ -456,6 +455,7 @@ class MissionExecutor:
                 rewind_m=rp.rewind_m,
             )
             self._emit(EventKind.RESUMED, f"resumed in AUTO from item {rp.index}", index=rp.index)
+            await self._persist(force=True)
             return rp
 
     async def abort(self) -> None:
@@ -468,8 +468,8 @@ class MissionExecutor:
             await self._command_mode(mode)
             self._set_state(ExecState.ABORTED)
             self._expected_mode = None
-            await self._persist(force=True)
             self._emit(EventKind.ABORTED, f"aborted: {mode.name}", mode=mode.name)
+            await self._persist(force=True)
 
     async def _vehicle_has_plan(self) -> bool:
         """Whether the autopilot still holds our mission (download and compare)."""
@@ -597,7 +597,8 @@ class MissionExecutor:
         self._set_state(ExecState.COMPLETE)
         self._expected_mode = None
         if rec is not None and self.plan is not None:
-            rec.reached_index = len(self.plan.items) - 1
+            # reached_index is left alone: the last MISSION_ITEM_REACHED may still be on
+            # its way (MISSION_CURRENT can say "complete" first) and is reported then.
             rec.current_index = None
             rec.along_m = self.plan.total_length_m
         self._emit(EventKind.COMPLETED, "mission complete")
@@ -613,7 +614,11 @@ class MissionExecutor:
                 await self._persist(force=True)
                 continue
             if not hb.armed:
-                self._interrupt("vehicle disarmed" if was_armed else "vehicle not armed")
+                if hb.custom_mode == RoverMode.INITIALISING:
+                    why = "autopilot rebooted"  # seen before time_boot_ms tells the link
+                else:
+                    why = "vehicle disarmed" if was_armed else "vehicle not armed"
+                self._interrupt(why)
                 await self._persist(force=True)
                 continue
             expected = self._expected_mode
@@ -651,7 +656,7 @@ class MissionExecutor:
     async def _follow_item_reached(self) -> None:
         async for r in self.link.item_reached.stream():
             rec, plan = self.record, self.plan
-            if rec is None or plan is None or self.state != ExecState.RUNNING:
+            if rec is None or plan is None or self.state not in (ExecState.RUNNING, ExecState.COMPLETE):
                 continue
             idx = r.seq - 1
             if not 0 <= idx < len(plan.items) or idx <= rec.reached_index and idx != 0:
@@ -664,7 +669,7 @@ class MissionExecutor:
                     self._emit(EventKind.LINE_STARTED, f"survey line {line.id} started", line=line.id)
                 if line.last_item == idx:
                     self._emit(EventKind.LINE_FINISHED, f"survey line {line.id} finished", line=line.id)
-            if idx == len(plan.items) - 1:
+            if idx == len(plan.items) - 1 and self.state == ExecState.RUNNING:
                 self._complete()
             await self._persist(force=True)
 

@@ -3,7 +3,7 @@
 Work is event-driven on the simulated clock: the loop advances the boat's physics
 exactly to the time of the next event (a GPS solution, a sounding, a sentence's
 last byte, a due MAVLink stream, a fault), runs it, and sleeps until the wall
-instant of the next one (at most 50 ms, at least 2 ms so that high speed-ups
+instant of the next one (at most 200 ms, at least 2 ms so that high speed-ups
 batch their events). At 1x a typical session wakes 20-40 times a second.
 """
 
@@ -24,21 +24,24 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from onboard.sim.autopilot import MANUAL, Autopilot
+from onboard.sim.autopilot import Autopilot
 from onboard.sim.bathymetry import Bathymetry
 from onboard.sim.clock import SimClock
 from onboard.sim.errors import SimConfigError
 from onboard.sim.mavlink_io import Channel, Transports
+from onboard.sim.modes import MANUAL
 from onboard.sim.physics import Boat, BoatLimits, BoatState
 from onboard.sim.river import River
 from onboard.sim.sensors import Sidescan, Sounder
-from onboard.sim.serialport import PtyDevice, SerialDevice, open_device
+from onboard.sim.serialport import open_device
 
 log = logging.getLogger(__name__)
 
 PHYSICS_STEP_S = 0.05  # simulated seconds per physics step (Rover's loop is 50 Hz)
 GPS_PERIOD_S = 0.2  # 5 Hz
-MAX_SLEEP_S = 0.05
+# Physics catches up at the next event. A command arriving in between acts from the
+# previous physics step on, at most 200 ms simulated early: below a boat's reaction.
+MAX_SLEEP_S = 0.2
 MIN_SLEEP_S = 0.002
 
 FAULTS = ("link_drop", "gps_loss", "gps_restore", "mode_manual", "battery_failsafe", "reboot",
@@ -67,6 +70,8 @@ class SimConfig:
     gps_noise_m: float = 0.3
     max_speed_mps: float = 5.0
     faults: list[str] = field(default_factory=list)  # NAME@T[:ARG]
+    parent_pid: int | None = None  # exit when this process is no longer our parent
+    mission_capacity: int | None = None  # None: autopilot.MAX_MISSION_ITEMS (700)
 
 
 @dataclass(order=True)
@@ -132,7 +137,9 @@ class Simulator:
 
         self.to_lonlat = to_lonlat
         self.ap = Autopilot(self.clock, self.boat, to_lonlat, to_xy, gps_noise_m=cfg.gps_noise_m,
-                            seed=cfg.seed, speed_of=self.boat.current)
+                            seed=cfg.seed, speed_of=self.boat.current_estimate)
+        if cfg.mission_capacity is not None:
+            self.ap.max_mission_items = cfg.mission_capacity
         self.transports = Transports(self._on_message, self.ap.add_link, self.ap.remove_link)
         self.tmpdir = Path(tempfile.mkdtemp(prefix="riverine-sim-"))
         self.truth_file: IO[str] | None = open(cfg.truth, "a", encoding="utf-8") if cfg.truth else None
@@ -140,7 +147,8 @@ class Simulator:
         self.sidescan_dev = open_device(cfg.sidescan_link or str(self.tmpdir / "sidescan"), 9600)
         self.sounder = Sounder(self.depth_dev, self.clock, baud=cfg.depth_baud, rate_hz=cfg.depth_rate_hz,
                                latency_s=cfg.depth_latency_s, draft_m=cfg.draft_m,
-                               noise_m=cfg.depth_noise_m, truth=self.truth_file, seed=cfg.seed)
+                               noise_m=cfg.depth_noise_m, truth=self.truth_file, seed=cfg.seed,
+                               boot_ms_of=self.ap.time_boot_ms)
         self.sidescan = Sidescan(self.sidescan_dev, self.clock)
         self.control_path = cfg.control or str(self.tmpdir / "control.sock")
         self.faults: list[Scheduled] = sorted(parse_fault(f) for f in cfg.faults)
@@ -334,6 +342,9 @@ class Simulator:
 
     async def loop(self) -> None:
         while not self.stop_event.is_set():
+            if self.cfg.parent_pid is not None and os.getppid() != self.cfg.parent_pid:
+                log.warning("parent %d is gone: stopping", self.cfg.parent_pid)
+                break
             now = self.clock.now()
             self.run_due(now)
             self.ap.protocol_timers()
@@ -341,10 +352,9 @@ class Simulator:
             nxt = self.next_event()
             delay = self.clock.wall_of(nxt) - time.monotonic() if math.isfinite(nxt) else MAX_SLEEP_S
             delay = min(MAX_SLEEP_S, max(MIN_SLEEP_S, delay))
-            try:
-                await asyncio.wait_for(self.stop_event.wait(), timeout=delay)
-            except TimeoutError:
-                pass
+            # A plain sleep: wait_for() would build a task and a timer per wake-up,
+            # which is most of the loop's cost at 1x. Stopping waits <= 200 ms.
+            await asyncio.sleep(delay)
 
     async def close(self) -> None:
         if self._server is not None:
@@ -396,4 +406,4 @@ def _finite(v: float) -> float | None:
     return round(v, 3) if math.isfinite(v) else None
 
 
-__all__ = ["SimConfig", "Simulator", "run", "parse_fault", "FAULTS", "PtyDevice", "SerialDevice"]
+__all__ = ["SimConfig", "Simulator", "run", "parse_fault", "FAULTS"]
