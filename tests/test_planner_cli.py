@@ -111,7 +111,7 @@ def test_grid_map_plans(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
 
 @pytest.mark.timeout(120)
 def test_demo_plans_bundled_river(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["demo", "-o", str(tmp_path / "demo"), "--json"]) == 0
+    assert main(["plan-demo", "-o", str(tmp_path / "demo"), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     plan = read_plan(tmp_path / "demo" / "roanoke.plan")
     assert plan.map["source"] == "roanoke_river_va.geojson" and "public domain" in plan.map["attribution"]
