@@ -28,6 +28,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "drivers.cli",
     "onboard.logs_cli",
     "missions.survey.cli",
+    "onboard.daemon_cli",
+    "onboard.demo",
 )
 
 

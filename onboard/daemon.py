@@ -1,0 +1,296 @@
+"""``riverine daemon``: the one process on the boat.
+
+One asyncio loop owns the control socket, the vehicle link, the sensors, the
+recorder and the mission executor, each as a named task under a
+:class:`~onboard.supervisor.Supervisor`. Sensor tasks are restartable (a
+sounder unplugged and plugged back is a WARNING, not a restart of the daemon);
+the control socket and the health task are critical.
+
+Shutdown (SIGTERM from ``systemctl stop``, or SIGINT): the vehicle is left doing
+what it was doing — no mode change is sent, so a boat in AUTO keeps surveying and
+ArduPilot's own failsafes stay in charge — the sensors are closed, the MCAP file
+is finished (summary and footer written), the socket is removed, and the process
+exits 0.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+from onboard import __version__
+from onboard.config import Config
+from onboard.control import ControlServer, Peer
+from onboard.errors import OnboardError
+from onboard.executor import MissionEvent
+from onboard.mission_service import MissionService
+from onboard.recording import Recording
+from onboard.sensors import SensorHub
+from onboard.supervisor import Supervisor
+from onboard.systemd_notify import SystemdNotifier
+
+log = logging.getLogger(__name__)
+
+HEALTH_PERIOD_S = 1.0
+# READY waits this long for required devices, then goes on and says what is missing:
+# a daemon that restarts in a loop because a sounder is unplugged helps nobody, one
+# that answers `riverine status` with "depth: disconnected" does.
+STARTUP_WAIT_S = 20.0
+# A loop that wakes this late is not keeping up with 10 Hz soundings.
+MAX_LOOP_LAG_S = 2.0
+
+
+class Daemon:
+    """Owns every long-running part; ``run()`` returns the exit code."""
+
+    def __init__(self, cfg: Config, notifier: SystemdNotifier | None = None) -> None:
+        self.cfg = cfg
+        self.notifier = notifier or SystemdNotifier()
+        self.supervisor = Supervisor()
+        self.control = ControlServer(cfg.control, self.handle)
+        self.started_mono = time.monotonic()
+        self.stop_event = asyncio.Event()
+        self.stop_reason = ""
+        self.loop_lag_s = 0.0
+        self.last_health: tuple[bool, str] = (False, "starting")
+        self.watchdog_pings = 0
+        self.sensors = SensorHub(cfg.sensors)
+        self.recording = Recording(cfg)
+        self.sensors.add_sink(self.recording.on_sensor)
+        self.mission = MissionService(cfg, sensors_check=self.sensors_problems,
+                                      telemetry=self.recording.follow_link)
+        self.mission.events.add_callback(self._on_exec_event)
+        self.missing_at_start: list[str] = []
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def request_stop(self, reason: str) -> None:
+        if not self.stop_event.is_set():
+            log.info("stopping: %s", reason)
+            self.stop_reason = reason
+            self.stop_event.set()
+
+    async def run(self) -> int:
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, self.request_stop, signal.Signals(sig).name)
+        exit_code = 0
+        stop: asyncio.Future[Any] = asyncio.ensure_future(self.stop_event.wait())
+        try:
+            self._prepare_dirs()
+            await self.control.start()
+            await self.recording.start()
+            self.supervisor.start("recorder", self.recording.run, critical=True)
+            assert self.supervisor.fatal is not None
+            fatal: asyncio.Future[Any] = self.supervisor.fatal
+            # SIGTERM or a critical failure while the devices open ends the wait at once.
+            opening: asyncio.Future[Any] = asyncio.ensure_future(self.open_devices())
+            done, _ = await asyncio.wait({opening, stop, fatal},
+                                         return_when=asyncio.FIRST_COMPLETED)
+            if opening in done:
+                opening.result()
+                self.supervisor.start("control", self._control_task, critical=True)
+                self.supervisor.start("health", self._health_task, critical=True)
+                self.notifier.ready(self.sentence())
+                log.info("riverine %s ready: %s", __version__, self.sentence())
+                done, _ = await asyncio.wait({stop, fatal},
+                                             return_when=asyncio.FIRST_COMPLETED)
+            else:
+                opening.cancel()
+                await asyncio.wait({opening})
+            if fatal in done:
+                log.error("stopping: %s", fatal.result())
+                self.stop_reason = fatal.result()
+                exit_code = 1
+        except OnboardError as err:
+            log.error("%s", err)
+            self.stop_reason = str(err)
+            exit_code = err.exit_code
+        except OSError as err:  # a directory or socket path we cannot create
+            log.error("cannot start: %s: %s", type(err).__name__, err)
+            self.stop_reason = str(err)
+            exit_code = 1
+        finally:
+            stop.cancel()
+            self.notifier.stopping(f"Stopping: {self.stop_reason or 'shutdown'}.")
+            await self.shutdown()
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                loop.remove_signal_handler(sig)
+        log.info("stopped (exit %d)", exit_code)
+        return exit_code
+
+    def _prepare_dirs(self) -> None:
+        Path(self.cfg.data.dir).mkdir(parents=True, exist_ok=True)
+        self.cfg.logs_dir.mkdir(parents=True, exist_ok=True)
+
+    async def open_devices(self) -> None:
+        """Open the vehicle link and the sensors (before READY)."""
+        for name in self.sensors.states:
+            self.supervisor.start(f"sensor:{name}", self.sensors.task(name))
+        self.supervisor.start("vehicle", self.mission.run)
+        vehicle_wait = min(self.cfg.vehicle.connect_timeout_s, STARTUP_WAIT_S)
+        sensors, vehicle = await asyncio.gather(
+            self.sensors.wait_required(STARTUP_WAIT_S), self._wait_vehicle(vehicle_wait))
+        self.missing_at_start = sensors + ([] if vehicle else ["vehicle"])
+        for name in self.missing_at_start:
+            log.warning("%s is not connected after %.0f s; going on, it is retried", name,
+                        vehicle_wait if name == "vehicle" else STARTUP_WAIT_S)
+
+    async def _wait_vehicle(self, timeout_s: float) -> bool:
+        try:
+            await asyncio.wait_for(self.mission.ready.wait(), timeout_s)
+        except TimeoutError:
+            return False
+        return True
+
+    def sensors_problems(self) -> list[str]:
+        """For the executor's pre-start check: required sensors that are not delivering."""
+        return [f"{n} is {st.state}" for n, st in self.sensors.states.items()
+                if st.cfg.required and st.state != "connected"]
+
+    async def shutdown(self) -> None:
+        # Sensors and the link first (nothing is sent to the vehicle), then the MCAP
+        # file is finished with everything they delivered, then the socket goes.
+        await self.supervisor.stop()
+        try:
+            self.recording.close()
+        except OSError as err:
+            log.error("finishing the log file failed: %s: %s", type(err).__name__, err)
+        await self.control.close()
+
+    def _on_exec_event(self, ev: MissionEvent) -> None:
+        try:
+            self.recording.on_exec_event(ev, self.mission.plan_text)
+        except Exception as err:  # supervision point: the executor must not see our bugs
+            log.error("recording mission event %s failed: %s: %s", ev.kind, type(err).__name__,
+                      err)
+
+    # ------------------------------------------------------------------ tasks
+
+    async def _control_task(self) -> None:
+        while True:
+            if not self.control.serving:
+                raise OnboardError("the control socket stopped serving")
+            await asyncio.sleep(HEALTH_PERIOD_S)
+
+    async def _health_task(self) -> None:
+        loop = asyncio.get_running_loop()
+        interval = self.notifier.watchdog_interval_s
+        # Check at least as often as systemd wants pings (half of WATCHDOG_USEC).
+        period = min(HEALTH_PERIOD_S, interval) if interval else HEALTH_PERIOD_S
+        last_ping = -1e9
+        last_status = ""
+        while True:
+            t0 = loop.time()
+            await asyncio.sleep(period)
+            self.loop_lag_s = max(0.0, loop.time() - t0 - period)
+            self.last_health = await self.health_check()
+            ok, why = self.last_health
+            if not ok:
+                log.warning("health check failed: %s", why)
+            if interval is not None and ok and loop.time() - last_ping >= interval * 0.9:
+                if self.notifier.watchdog_ping():
+                    self.watchdog_pings += 1
+                last_ping = loop.time()
+            sentence = self.sentence()
+            if sentence != last_status:  # STATUS= only when it changes
+                self.notifier.status(sentence)
+                last_status = sentence
+
+    async def health_check(self) -> tuple[bool, str]:
+        """The check behind every WATCHDOG=1: loop, tasks, and a real socket round trip."""
+        if self.loop_lag_s > MAX_LOOP_LAG_S:
+            return False, f"event loop lagging {self.loop_lag_s:.1f} s"
+        ok, why = self.supervisor.healthy()
+        if not ok:
+            return False, why
+        try:
+            reader, writer = await asyncio.wait_for(
+                asyncio.open_unix_connection(str(self.control.path)), 2.0)
+            try:
+                writer.write(b'{"id":0,"cmd":"ping"}\n')
+                line = await asyncio.wait_for(reader.readline(), 2.0)
+            finally:
+                writer.close()
+                with contextlib.suppress(Exception):
+                    await writer.wait_closed()
+            if not json.loads(line).get("ok"):
+                return False, "control socket answered ping with an error"
+        except (OSError, TimeoutError, ValueError) as err:
+            return False, f"control socket round trip failed: {type(err).__name__}: {err}"
+        return True, "ok"
+
+    # ------------------------------------------------------------------ status
+
+    def sentence(self) -> str:
+        """One human sentence for systemd's STATUS= and the log."""
+        m = self.mission.mission_status()
+        parts = [f"Mission {m.get('state')}"]
+        if m.get("name"):
+            parts[0] += f" ({m['name']}, {m['progress'] * 100:.0f} %)"
+        if not self.mission.ready.is_set():
+            parts.append(f"no autopilot on {self.cfg.vehicle.url}")
+        down = [f"{n} {st.state}" for n, st in self.sensors.states.items()
+                 if st.state != "connected"]
+        if down:
+            parts.append("sensors: " + ", ".join(down))
+        elif self.sensors.states:
+            parts.append(f"{len(self.sensors.states)} sensor(s) connected")
+        ok, why = self.last_health
+        if not ok and why != "starting":
+            parts.append(f"unhealthy: {why}")
+        return "; ".join(parts) + "."
+
+    def status(self) -> dict[str, Any]:
+        return {
+            "boat_id": self.cfg.boat_id,
+            "version": __version__,
+            "pid": os.getpid(),
+            "uptime_s": round(time.monotonic() - self.started_mono, 1),
+            "sentence": self.sentence(),
+            "health": {"ok": self.last_health[0], "detail": self.last_health[1],
+                       "loop_lag_s": round(self.loop_lag_s, 3),
+                       "watchdog_pings": self.watchdog_pings},
+            "mission": self.mission.mission_status(),
+            "vehicle": self.mission.vehicle_status(),
+            "tasks": {n: t.as_dict() for n, t in self.supervisor.tasks.items()},
+            "depth": self.sensors.depth_status(),
+            "sonar": self.sensors.sonar_status(),
+            "sensors": self.sensors.as_dict(),
+            "recorder": self.recording.status(),
+        }
+
+    def logs(self) -> dict[str, Any]:
+        files = []
+        for p in sorted(self.cfg.logs_dir.glob("*.mcap*")):
+            with contextlib.suppress(OSError):
+                st = p.stat()
+                files.append({"name": p.name, "bytes": st.st_size,
+                              "modified_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ",
+                                                            time.gmtime(st.st_mtime))})
+        return {"dir": str(self.cfg.logs_dir), "files": files}
+
+    # ------------------------------------------------------------------ commands
+
+    async def handle(self, cmd: str, req: dict[str, Any], peer: Peer) -> dict[str, Any]:
+        if cmd == "ping":
+            return {"pong": True}
+        if cmd == "status":
+            return self.status()
+        if cmd == "logs":
+            return self.logs()
+        if cmd == "mission.load":
+            return await self.mission.load(req.get("plan"), str(req.get("name") or "plan"))
+        return await self.mission.action(cmd.removeprefix("mission."))
+
+
+async def run_daemon(cfg: Config, notifier: SystemdNotifier | None = None) -> int:
+    """Run the daemon until SIGTERM/SIGINT or a critical failure; the exit code."""
+    return await Daemon(cfg, notifier).run()
