@@ -233,7 +233,11 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path
             assert rp is not None
             assert rp.line == line.id, "resumes on the line it was surveying"
             assert line.first_item <= rp.index < k
-            assert plan.cum_m[rp.index] <= along - 15.0 or rp.index == line.first_item
+            # The boat went on a few metres between our snapshot and the reboot, so
+            # the rewind is measured from where the executor saw it interrupted,
+            # which is no earlier than our snapshot.
+            assert along - 0.5 <= rp.along_m <= along + 30.0
+            assert plan.cum_m[rp.index] <= rp.along_m - 15.0 or rp.index == line.first_item
             assert rp.rewind_m >= 15.0
             mc = await link.mission_current.next(lambda m: m.seq == rp.seq, 5, "re-seated item")
             assert mc.seq == rp.seq and link.heartbeat.latest is not None
