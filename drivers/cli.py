@@ -80,6 +80,7 @@ async def _watch(args: argparse.Namespace) -> int:
         DepthSession(
             PortConfig(args.depth, baudrate=args.baud, require_checksum=checksum),
             DepthConfig(transducer_draft_m=args.draft, sensor_latency_s=args.latency),
+            queues=False,  # everything goes through the listener below
         )
     ]
     if args.sidescan:
@@ -89,7 +90,8 @@ async def _watch(args: argparse.Namespace) -> int:
                     args.sidescan,
                     baudrate=args.sidescan_baud or args.baud,
                     require_checksum=checksum,
-                )
+                ),
+                queues=False,
             )
         )
     valid = 0

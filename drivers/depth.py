@@ -253,8 +253,10 @@ class DepthSession(SerialSession[SounderReading]):
 
     device = "depth"
 
-    def __init__(self, port: PortConfig, config: DepthConfig | None = None) -> None:
-        super().__init__(port)
+    def __init__(
+        self, port: PortConfig, config: DepthConfig | None = None, *, queues: bool = True
+    ) -> None:
+        super().__init__(port, queues=queues)
         self.rules = DepthRules(config or DepthConfig())
 
     def handle(self, rx: Received) -> None:

@@ -304,13 +304,16 @@ class SerialSession(Generic[T]):
     ``readings()`` and ``events()`` are single-consumer bounded queues (drop
     oldest, counted in ``Statistics.dropped``); for several consumers register
     synchronous listeners with :meth:`add_listener` (called in the loop thread,
-    must not block).
+    must not block). A consumer that uses only listeners passes ``queues=False``:
+    otherwise the queues nobody reads fill up, and every later item is counted
+    in ``Statistics.dropped`` as if data had been lost.
     """
 
     device = "serial"
 
-    def __init__(self, port: PortConfig) -> None:
+    def __init__(self, port: PortConfig, *, queues: bool = True) -> None:
         self.port = port
+        self._queues = queues
         self.decoder = NmeaDecoder(
             require_checksum=port.require_checksum, max_line_bytes=port.max_line_bytes
         )
@@ -435,7 +438,8 @@ class SerialSession(Generic[T]):
 
     def publish(self, item: T) -> None:
         self.counters.readings += 1
-        self._put(self._readings, item)
+        if self._queues:
+            self._put(self._readings, item)
         self._notify(item)
 
     def emit(self, events: list[SessionEvent]) -> None:
@@ -443,7 +447,8 @@ class SerialSession(Generic[T]):
             bad = ev.state is not LinkState.CONNECTED or ev.kind not in ("state", "resumed")
             level = logging.WARNING if bad else logging.INFO
             log.log(level, "%s %s: %s", self.device, ev.kind, ev.message)
-            self._put(self._events, ev)
+            if self._queues:
+                self._put(self._events, ev)
             self._notify(ev)
 
     def _notify(self, item: T | SessionEvent) -> None:

@@ -317,8 +317,10 @@ class SidescanSession(SerialSession[SidescanStatus]):
 
     device = "sidescan"
 
-    def __init__(self, port: PortConfig, config: SidescanConfig | None = None) -> None:
-        super().__init__(port)
+    def __init__(
+        self, port: PortConfig, config: SidescanConfig | None = None, *, queues: bool = True
+    ) -> None:
+        super().__init__(port, queues=queues)
         self.config = config or SidescanConfig()
         self.watch = SidescanWatch(self.config.status_timeout_s, time.monotonic_ns())
         self._seq = 0

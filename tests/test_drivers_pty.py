@@ -305,13 +305,15 @@ async def test_readings_iterator_and_missing_device(tmp_path: Path) -> None:
 
 
 def test_cli_sensors_json(device: FakeDevice, capsys: pytest.CaptureFixture[str]) -> None:
+    # 150 pings = 300 readings (depth + temperature): more than the session's
+    # queue_size (256), so a queue nobody reads would count drops.
     def feed() -> None:
-        for i in range(40):
+        for i in range(150):
             try:
-                device.write(ping(2.0 + i / 100))
+                device.write(ping(2.0 + i / 1000))
             except OSError:
                 return
-            time.sleep(0.05)
+            time.sleep(0.005)
 
     writer = threading.Thread(target=feed, name="fake-sounder", daemon=True)
     writer.start()
@@ -325,6 +327,7 @@ def test_cli_sensors_json(device: FakeDevice, capsys: pytest.CaptureFixture[str]
     assert len(depth) >= 5 and stats["readings"] >= len(depth)
     assert all(x["source"] == "DPT" and x["valid"] for x in depth)
     assert stats["duplicates"] >= len(depth) - 1
+    assert stats["readings"] > 256 and stats["dropped"] == 0
 
 
 async def test_loop_url_opens_and_goes_silent() -> None:
