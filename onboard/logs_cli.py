@@ -55,6 +55,37 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_cmd_recover)
 
 
+def _output_path(value: str, option: str) -> Path:
+    """``value`` as an output file whose directory exists (else bad input, exit 2)."""
+    from onboard.recorder.errors import LogFileError
+
+    path = Path(value)
+    parent = path.parent
+    if not parent.is_dir():
+        raise LogFileError(f"{option} {value}: directory {parent} does not exist")
+    if path.is_dir():
+        raise LogFileError(f"{option} {value}: is a directory")
+    return path
+
+
+def _stdout_gone() -> None:
+    """The reader of stdout has gone (``... | head``): not an error.
+
+    Python would complain again when flushing stdout at exit (see the "Note on
+    SIGPIPE" in the signal module's documentation).
+    """
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
+def _dump_json(obj: Any) -> None:
+    try:
+        json.dump(obj, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _stdout_gone()
+
+
 def _fmt_time(ns: int | None) -> str:
     if ns is None:
         return "-"
@@ -68,19 +99,26 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
     files = list_logs(_logs_dir(args))
     if args.json:
-        json.dump([f.to_json() for f in files], sys.stdout, indent=1)
-        sys.stdout.write("\n")
+        _dump_json([f.to_json() for f in files])
         return 0
+    try:
+        _print_list(files, _logs_dir(args))
+    except BrokenPipeError:
+        _stdout_gone()
+    return 0
+
+
+def _print_list(files: list[Any], logs_dir: Path) -> None:
     if not files:
-        print(f"no logs in {_logs_dir(args)}")
-        return 0
+        print(f"no logs in {logs_dir}")
+        return
     print(f"{'file':<44} {'MiB':>7} {'start (UTC)':<19} {'min':>6} {'depth':>7} {'fixes':>7}  state")
     for f in files:
         dur = "-" if f.start_ns is None or f.end_ns is None else f"{(f.end_ns - f.start_ns) / 60e9:.1f}"
         state = "complete" if f.complete else "unfinished (recording, or run `logs recover`)"
         print(f"{f.path.name:<44} {f.size / 2**20:7.2f} {_fmt_time(f.start_ns):<19} {dur:>6} "
               f"{f.messages.get('/depth', 0):7d} {f.messages.get('/gps/fix', 0):7d}  {state}")
-    return 0
+    sys.stdout.flush()
 
 
 def _cmd_pull(args: argparse.Namespace) -> int:
@@ -88,8 +126,7 @@ def _cmd_pull(args: argparse.Namespace) -> int:
 
     got = pull(args.source, Path(args.dest))
     if args.json:
-        json.dump([g.to_json() for g in got], sys.stdout, indent=1)
-        sys.stdout.write("\n")
+        _dump_json([g.to_json() for g in got])
         return 0
     for g in got:
         note = "" if g.complete else "  (unfinished: still recording, or recover it)"
@@ -101,32 +138,38 @@ def _cmd_pull(args: argparse.Namespace) -> int:
 
 def _cmd_export(args: argparse.Namespace) -> int:
     from onboard.recorder.catalog import export_depth, run_files
+    from onboard.recorder.errors import RecorderError
 
+    output = _output_path(args.output, "-o") if args.output else None
     paths = run_files(_logs_dir(args), args.run)
     valid_only = False if args.all else None
-    if args.output:
-        tmp = Path(args.output + ".tmp")
-        with open(tmp, "w", encoding="utf-8", newline="") as f:
-            n = export_depth(paths, args.format, f, valid_only)
-        os.replace(tmp, args.output)
-        print(f"{n} soundings from {len(paths)} file(s) -> {args.output}", file=sys.stderr)
+    if output is not None:
+        tmp = output.with_name(output.name + ".tmp")
+        try:
+            with open(tmp, "w", encoding="utf-8", newline="") as f:
+                n = export_depth(paths, args.format, f, valid_only)
+            os.replace(tmp, output)
+        except OSError as err:
+            raise RecorderError(f"-o {output}: cannot write: {err.strerror or err}") from err
+        finally:
+            tmp.unlink(missing_ok=True)  # a failed export leaves no half file behind
+        print(f"{n} soundings from {len(paths)} file(s) -> {output}", file=sys.stderr)
     else:
         try:
             export_depth(paths, args.format, sys.stdout, valid_only)
             sys.stdout.flush()
         except BrokenPipeError:
-            # `... | head`: the reader has had enough; not an error.
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            _stdout_gone()
     return 0
 
 
 def _cmd_recover(args: argparse.Namespace) -> int:
     from onboard.recorder.recover import recover
 
-    rep = recover(Path(args.file), Path(args.output) if args.output else None, force=args.force)
+    output = _output_path(args.output, "-o") if args.output else None
+    rep = recover(Path(args.file), output, force=args.force)
     if args.json:
-        json.dump(rep.to_json(), sys.stdout, indent=1)
-        sys.stdout.write("\n")
+        _dump_json(rep.to_json())
     else:
         print(f"{args.file}: {rep.summary()}")
     return 0

@@ -127,3 +127,26 @@ def test_pull_over_ssh_copies_new_and_changed_files(
     assert sorted(actions.values()) == ["skipped", "skipped", "updated"]
     code, _, err = run_cli(capsys, "logs", "pull", "no/such/dir", str(dest))
     assert code == 1 and "not a directory" in err
+
+
+def test_outputs_in_a_missing_directory_are_bad_input_naming_it(
+    logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    missing = tmp_path / "no-such-dir"
+    for argv in (
+        ("logs", "export", "r7", "--format", "xyz", "-o", str(missing / "r7.xyz"), "--logs-dir", str(logs)),
+        ("logs", "recover", str(logs / "20261214T020000Z_r8.mcap"), "-o", str(missing / "r8.mcap")),
+    ):
+        code, _, err = run_cli(capsys, *argv)
+        assert code == 2 and f"directory {missing} does not exist" in err, argv
+    assert not missing.exists()
+
+
+def test_a_failed_export_leaves_no_half_file(
+    logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    out = tmp_path / "r8.xyz"
+    code, _, err = run_cli(capsys, "logs", "export", "r8", "--format", "xyz", "-o", str(out),
+                           "--logs-dir", str(logs))
+    assert code == 2 and "unfinished" in err
+    assert list(tmp_path.glob("r8.xyz*")) == []

@@ -34,6 +34,12 @@ class RecorderSettingsError(RecorderError):
     exit_code = 2
 
 
+class RecoveryWriteError(RecorderError):
+    """The rebuilt file could not be written (disk full, read-only); the original is intact."""
+
+    exit_code = 1
+
+
 class FileBusyError(RecorderError):
     """The file is being written by a running recorder."""
 

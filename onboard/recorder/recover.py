@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from onboard.recorder.errors import FileBusyError, LogFileError
+from onboard.recorder.errors import FileBusyError, LogFileError, RecorderError, RecoveryWriteError
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_FOOTER = 0x02
@@ -138,9 +138,11 @@ def _rebuild(path: Path, data: bytes | mmap.mmap, output: Path | None, force: bo
     try:
         _write(tmp, _scan(data, report), report)
         os.replace(tmp, target)
-    except OSError:
+    except OSError as err:
         tmp.unlink(missing_ok=True)  # e.g. no room for the copy: the original is intact
-        raise
+        raise RecoveryWriteError(
+            f"{target}: cannot write the rebuilt file ({err.strerror or err}); {path} is unchanged"
+        ) from err
     with contextlib.suppress(OSError):
         fd = os.open(target.parent, os.O_RDONLY | os.O_DIRECTORY)
         try:
@@ -283,7 +285,7 @@ def recover_unfinished(logs_dir: Path) -> list[RecoveryReport]:
             reports.append(recover(path))
         except FileBusyError:
             continue  # another recorder is writing it (a second daemon would be a bug)
-        except (LogFileError, OSError) as err:
+        except (RecorderError, OSError) as err:
             rep = RecoveryReport(path=path, was_complete=False, size_before=0, error=str(err))
             reports.append(rep)
     return reports
