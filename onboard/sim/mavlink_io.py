@@ -146,13 +146,14 @@ class Transports:
     async def close(self) -> None:
         for ep in self.endpoints:
             ep.close()
-        for t in list(self._tasks):
+        tasks = list(self._tasks)
+        for t in tasks:
             t.cancel()
-        for t in list(self._tasks):
-            try:
-                await t
-            except asyncio.CancelledError:
-                pass
+        # gather, not ``except CancelledError: pass``: if close() itself is
+        # cancelled, that cancellation propagates instead of being swallowed.
+        for t, result in zip(tasks, await asyncio.gather(*tasks, return_exceptions=True), strict=True):
+            if isinstance(result, Exception):
+                log.warning("%s ended with %s: %s", t.get_name(), type(result).__name__, result)
 
     # -- TCP ----------------------------------------------------------------------------
 

@@ -261,6 +261,8 @@ class Simulator:
                 await writer.drain()
         except (ConnectionError, OSError) as err:
             log.debug("control client: %s", err)
+        except ValueError as err:  # a line over the stream limit (64 KiB): drop the client
+            log.warning("control client: %s", err)
         finally:
             writer.close()
 
