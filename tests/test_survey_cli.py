@@ -84,9 +84,33 @@ def test_fill_after_a_complete_run_writes_nothing_and_says_so(
     out = tmp_path / "gaps.plan"
     assert main(["survey", "fill", str(log), "--plan", str(tmp_path / "r.plan"), "-o", str(out)]) == 0
     assert "nothing to fill" in capsys.readouterr().out and not out.exists()
+    # The overlay of a run without a gap (an empty gap polygon) is still drawn.
+    png = tmp_path / "cov.png"
+    assert main(["survey", "coverage", str(log), "--png", str(png)]) == 0
+    assert "no gap" in capsys.readouterr().out and png.read_bytes()[:4] == b"\x89PNG"
     # Without a plan (none given, none attached) coverage needs a footprint.
     bare = tmp_path / "bare.mcap"
     flight = sf.fly(reach, plan)
     sf.write_mcap(bare, reach, plan, flight)
     assert main(["survey", "coverage", str(bare), "--footprint", "0"]) == 2
     assert "--footprint" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["map", "-o", "x.tif", "--resolution", "nan"], "--resolution"),
+        (["map", "-o", "x.tif", "--max-distance", "-1"], "--max-distance"),
+        (["map", "-o", "x.tif", "--neighbours", "100000"], "--neighbours: expected 4..64"),
+        (["coverage", "--footprint", "inf"], "--footprint"),
+        (["fill", "--plan", "PLAN", "-o", "g.plan", "--footprint", "nan"], "--footprint"),
+    ],
+)
+def test_bad_numbers_exit_2_naming_the_option(
+    run: tuple[Path, Path], capsys: pytest.CaptureFixture[str], argv: list[str], message: str
+) -> None:
+    log, plan = run
+    argv = [str(plan) if a == "PLAN" else str(log.parent / a) if a.endswith((".tif", ".plan")) else a
+            for a in argv]
+    assert main(["survey", argv[0], str(log), *argv[1:]]) == 2
+    assert message in capsys.readouterr().err

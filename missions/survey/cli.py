@@ -70,6 +70,22 @@ def register(subparsers: Any) -> None:
     f.set_defaults(func=_fill)
 
 
+#: Kriging solves a (K+3)-square system per node, 2,048 nodes at a time: K = 64
+#: keeps that under ~100 MB per batch, well inside the 2 GB budget on a Pi.
+MAX_NEIGHBOURS = 64
+
+
+def _positive(args: argparse.Namespace, *names: str) -> None:
+    """Each named option, if given, is a finite number > 0 (NaN and inf are bad input)."""
+    import math
+
+    for name in names:
+        value = getattr(args, name, None)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            flag = "--" + name.replace("_", "-")
+            raise SurveyInputError(f"{flag}: expected a finite number > 0 (metres), got {value}")
+
+
 def _usage(parser: argparse.ArgumentParser) -> int:
     parser.print_help(sys.stderr)
     return 2
@@ -113,8 +129,9 @@ def _map(args: argparse.Namespace) -> int:
     out = Path(args.output)
     png = Path(args.png) if args.png else out.with_suffix(".png")
     xyz = Path(args.xyz) if args.xyz else out.with_suffix(".csv")
-    if args.neighbours < 4:
-        raise SurveyInputError(f"--neighbours: need at least 4, got {args.neighbours}")
+    if not 4 <= args.neighbours <= MAX_NEIGHBOURS:
+        raise SurveyInputError(f"--neighbours: expected 4..{MAX_NEIGHBOURS}, got {args.neighbours}")
+    _positive(args, "resolution", "max_distance")
     t0 = time.perf_counter()
     log, plan = _load(args)
     t_read = time.perf_counter() - t0
@@ -158,6 +175,7 @@ def _coverage(args: argparse.Namespace) -> int:
     from missions.survey import render
     from missions.survey.coverage import assess_coverage
 
+    _positive(args, "footprint")
     log, plan = _load(args)
     rep = assess_coverage(log, plan, footprint_m=args.footprint)
     result = rep.to_dict()
@@ -212,6 +230,7 @@ def _fill(args: argparse.Namespace) -> int:
     from missions.survey.fill import NothingToFill, plan_fill, route_metrics
     from missions.survey.planout import fill_plan
 
+    _positive(args, "footprint")
     log, plan = _load(args)
     assert plan is not None  # --plan is required
     rep = assess_coverage(log, plan, footprint_m=args.footprint)

@@ -114,6 +114,8 @@ def coverage_png(report: CoverageReport, title: str, route: FillRoute | None = N
         from matplotlib.path import Path as MplPath
 
         for poly in water_polygon_xy(geom):
+            if poly.is_empty:  # no gap at all (a complete run): nothing to draw
+                continue
             rings = [np.asarray(poly.exterior.coords)] + [np.asarray(h.coords) for h in poly.interiors]
             verts = np.concatenate([r - (minx, miny) for r in rings])
             codes = np.concatenate(
