@@ -182,6 +182,14 @@ def test_cli_bad_input_exits_2_naming_the_problem(tmp_path: Path, capsys: pytest
     assert code == 2 and "--listen" in err
     code, err = run("--map", str(MAP), "--home", "0,0")
     assert code == 2 and "--home" in err
+    # Numbers that would hang, crash or fly backwards later are refused up front.
+    for flag, value in (("--speedup", "inf"), ("--max-speed", "-1"), ("--depth-rate", "0"),
+                        ("--gps-noise", "nan"), ("--mission-capacity", "-1"), ("--depth-baud", "0"),
+                        ("--wind", "nan,90")):
+        code, err = run("--map", str(MAP), flag, value)
+        assert code == 2 and f"{flag} " in err, (flag, err)
+    code, err = run("--map", str(MAP), "--truth", str(tmp_path / "no-dir" / "t.jsonl"))
+    assert code == 2 and f"directory {tmp_path / 'no-dir'} does not exist" in err
 
 
 def test_python_m_entry_point_prints_help() -> None:

@@ -61,17 +61,66 @@ def _pair(text: str | None, flag: str) -> tuple[float, float] | None:
     return a, b
 
 
+def _check_numbers(args: argparse.Namespace) -> None:
+    """Every numeric option is finite and in range, or a :class:`SimConfigError` naming it."""
+    import math
+
+    from onboard.sim.errors import SimConfigError
+
+    # option, value, lowest, lowest allowed itself?, highest
+    ranges: list[tuple[str, float | None, float, bool, float]] = [
+        ("--speedup", args.speedup, 0.0, False, 1e6),
+        ("--depth-rate", args.depth_rate, 0.0, False, 50.0),
+        ("--depth-latency", args.depth_latency, 0.0, True, 10.0),
+        ("--depth-noise", args.depth_noise, 0.0, True, 10.0),
+        ("--draft", args.draft, 0.0, True, 10.0),
+        ("--current", args.current, 0.0, True, 10.0),
+        ("--gps-noise", args.gps_noise, 0.0, True, 100.0),
+        ("--max-speed", args.max_speed, 0.0, False, 50.0),
+    ]
+    for flag, value, low, low_ok, high in ranges:
+        if value is None:
+            continue
+        above = value >= low if low_ok else value > low
+        if not (math.isfinite(value) and above and value <= high):
+            bracket = "[" if low_ok else "("
+            raise SimConfigError(f"{flag} {value}: expected a number in {bracket}{low:g}, {high:g}]")
+    if not 50 <= args.depth_baud <= 4_000_000:
+        raise SimConfigError(f"--depth-baud {args.depth_baud}: expected 50..4000000")
+    if args.mission_capacity is not None and args.mission_capacity < 2:
+        raise SimConfigError(f"--mission-capacity {args.mission_capacity}: expected >= 2 (home and one item)")
+
+
+def _check_paths(args: argparse.Namespace) -> None:
+    """Files the simulator creates must have an existing directory (URLs are opened later)."""
+    from pathlib import Path
+
+    from onboard.sim.errors import SimConfigError
+
+    for flag, value in (("--truth", args.truth), ("--depth-link", args.depth_link),
+                        ("--sidescan-link", args.sidescan_link), ("--control", args.control)):
+        if value is None or "://" in value:
+            continue
+        parent = Path(value.removeprefix("pty:")).parent
+        if not parent.is_dir():
+            raise SimConfigError(f"{flag} {value}: directory {parent} does not exist")
+
+
 def _run(args: argparse.Namespace) -> int:
     import asyncio
     import logging
+    import math
 
     from onboard.sim.errors import SimConfigError
     from onboard.sim.runner import SimConfig, parse_fault, run
 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    if not args.speedup > 0:
-        raise SimConfigError(f"--speedup {args.speedup}: must be > 0")
+    _check_numbers(args)
+    _check_paths(args)
+    wind = _pair(args.wind, "--wind")
+    if wind is not None and not (all(math.isfinite(v) for v in wind) and wind[0] >= 0):
+        raise SimConfigError(f"--wind {args.wind}: expected a speed >= 0 and a direction in degrees")
     for f in args.fault:
         parse_fault(f)
     cfg = SimConfig(
@@ -90,7 +139,7 @@ def _run(args: argparse.Namespace) -> int:
         depth_noise_m=args.depth_noise,
         draft_m=args.draft,
         current_mps=args.current,
-        wind=_pair(args.wind, "--wind") or (0.0, 0.0),
+        wind=wind or (0.0, 0.0),
         gps_noise_m=args.gps_noise,
         max_speed_mps=args.max_speed,
         faults=list(args.fault),
