@@ -88,7 +88,7 @@ async def _watch(args: argparse.Namespace) -> int:
             SidescanSession(
                 PortConfig(
                     args.sidescan,
-                    baudrate=args.sidescan_baud or args.baud,
+                    baudrate=args.baud if args.sidescan_baud is None else args.sidescan_baud,
                     require_checksum=checksum,
                 ),
                 queues=False,

@@ -516,3 +516,9 @@ async def test_lossy_line_split_dropped_and_paused(device: FakeDevice, seed: int
     assert 250 < len(expected) < 300  # the line did lose sentences
     assert [r.sentence for r in got.readings(DepthReading)] == expected
     assert stats.parsed == len(expected)
+
+
+def test_cli_bad_baud_rates_exit_2_naming_the_value(capsys: pytest.CaptureFixture[str]) -> None:
+    for argv in (["--baud", "0"], ["--sidescan", "loop://", "--sidescan-baud", "0"]):
+        assert main(["sensors", "--depth", "loop://", "--duration", "0.1", *argv]) == 2
+        assert "baudrate: expected 50..4000000, got 0" in capsys.readouterr().err
