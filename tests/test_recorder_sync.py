@@ -11,6 +11,7 @@ MCAP file are compared with the truth at each sounding's time.
 
 from __future__ import annotations
 
+import json
 import math
 import random
 import statistics
@@ -242,3 +243,116 @@ def test_soundings_while_the_link_is_lost_are_flagged_stale_and_invalid(tmp_path
         lost = 10 <= k < 20
         assert ("stale_link" in m["flags"]) == lost, k
         assert m["valid"] == (not lost), k
+
+
+def test_soundings_from_the_simulator_land_on_its_truth(tmp_path: Path) -> None:
+    """The issue's set-up, end to end: the simulator flies a survey at 2 m/s with
+    GPS noise off, GLOBAL_POSITION_INT at 5 Hz, soundings at 10 Hz with a known
+    latency; the recorder places each sounding and the simulator's ground truth
+    (its true position at the ping) scores it. The Pi-side receipt times are the
+    simulator's clock plus a seeded 1-21 ms link jitter for the fixes."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from onboard.sim.inproc import InProcessSim
+    from onboard.sim.missiongen import river_survey
+    from onboard.sim.runner import SimConfig
+
+    latency_s = 0.08
+    sim = InProcessSim(SimConfig(
+        map_path=str(Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"),
+        listen=[], depth_link=str(tmp_path / "depth"), sidescan_link=str(tmp_path / "sidescan"),
+        truth=str(tmp_path / "truth.jsonl"), gps_noise_m=0.0, depth_rate_hz=10.0,
+        depth_latency_s=latency_s, depth_baud=38400,  # 10 Hz of DPT+DBT does not fit in 4800 baud
+    ))
+    try:
+        gcs = sim.gcs()
+        sim.run_until(6.0)
+        sim.ap.params.set("WP_SPEED", 2.0)
+        send = gcs.send_to_vehicle
+        send(mav.MAVLink_command_long_message(1, 1, 511, 0, 33, 200_000, 0, 0, 0, 0, 0))  # 5 Hz
+        items = [(0.0, 0.0), *river_survey(sim.sim.river, 6, per_line=3, spacing_m=15.0)]
+        send(mav.MAVLink_mission_count_message(1, 1, len(items), 0))
+        for _ in items:
+            m = gcs.wait_for("MISSION_REQUEST", 1.0)
+            lat, lon = items[m.seq]
+            send(mav.MAVLink_mission_item_int_message(1, 1, m.seq, 6, 16, 0, 1, 0, 0, 0, 0,
+                                                      int(lat * 1e7), int(lon * 1e7), 0, 0))
+        send(mav.MAVLink_command_long_message(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0))  # HOLD
+        send(mav.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))  # arm
+        send(mav.MAVLink_command_long_message(1, 1, 176, 0, 1, 10, 0, 0, 0, 0, 0))  # AUTO
+        sim.run_until(sim.clock.t + 45.0)
+        fixes = [m for m in gcs.received("GLOBAL_POSITION_INT") if m.lat != 0]
+        speed = max(m.groundspeed for m in gcs.received("VFR_HUD"))
+    finally:
+        sim.close()
+    records = [json.loads(line) for line in (tmp_path / "truth.jsonl").read_text().splitlines()]
+    assert 1.8 < speed < 2.3, f"the boat ran at {speed:.2f} m/s, not 2"
+    # Score from 2 s after the stream was set to 5 Hz (before it, the 1 Hz boot
+    # default leaves soundings waiting longer than max_wait_s for their later fix).
+    t0_ms = fixes[-1].time_boot_ms - 45_000 + 2_000
+    fast = [m for m in fixes if m.time_boot_ms >= t0_ms]
+    rate_hz = (len(fast) - 1) / ((fast[-1].time_boot_ms - fast[0].time_boot_ms) / 1000)
+    assert 4.5 < rate_hz < 5.5, f"fixes at {rate_hz:.1f} Hz"
+
+    rng = random.Random(3)
+    base_ns = T0_MONO_NS + 100 * 10**9  # the Pi's monotonic time at the autopilot's boot
+    events: list[tuple[int, str, object]] = []
+    for m in fixes:
+        delay_ns = round((0.001 + rng.uniform(0, 0.02)) * 1e9)
+        events.append((base_ns + m.time_boot_ms * 10**6 + delay_ns, "fix", m))
+    truth: dict[int, tuple[float, float]] = {}
+    for r in records:
+        if not r["sent"] or not fast[0].time_boot_ms < r["t_boot_ms"] < fast[-1].time_boot_ms:
+            continue
+        truth[r["seq"]] = (r["lon"], r["lat"])
+        sent_ms = r["t_boot_ms"] + (r["t_sim_sent_s"] - r["t_sim_s"]) * 1000
+        events.append((base_ns + round(sent_ms * 1e6), "depth", r))
+    assert len(truth) > 300
+    events.sort(key=lambda e: e[0])
+    # "Sounder latency known": ping to the sentence's last byte, as a crew calibrates
+    # it (the simulator's latency plus the bytes' time on the wire, ~6 ms at 38400).
+    known_latency_s = statistics.median(
+        r["t_sim_sent_s"] - r["t_sim_s"] for r in records if r["seq"] in truth
+    )
+    assert latency_s < known_latency_s < latency_s + 0.02
+
+    clock = FakeClock()
+    rec = Recorder(RecorderSettings(logs_dir=tmp_path / "logs", min_free_bytes=0), clock=clock)
+    rec.start()
+    rec.start_run("sim")
+    next_tick = events[0][0]
+    for mono, kind, payload in events:
+        while next_tick <= mono:
+            clock.advance_to(next_tick)
+            rec.tick()
+            next_tick += 50_000_000
+        clock.advance_to(mono)
+        if kind == "fix":
+            m = payload
+            rec.record_fix(PositionFix(mono, clock.time_ns(), m.lat / 1e7, m.lon / 1e7,  # type: ignore[attr-defined]
+                                       0.0, time_boot_ms=m.time_boot_ms))  # type: ignore[attr-defined]
+        else:
+            r = payload
+            rec.record_depth(depth_reading(
+                mono, clock.time_ns(), raw=r["raw_depth_m"], offset=r["offset_m"],  # type: ignore[index]
+                sentence=f"seq={r['seq']}", latency_s=known_latency_s,  # type: ignore[index]
+            ))
+    rec.end_run()
+    (path,) = rec.files
+    proj = LocalProjection(*next(iter(truth.values())))
+    err = []
+    for _lt, m in read_log(path)["/depth"]:
+        seq = int(m["sentence"].removeprefix("seq="))
+        if seq not in truth:
+            continue
+        assert m["latitude"] is not None, f"sounding {seq} has no position: {m}"
+        got = proj.to_local(np.array([m["longitude"]]), np.array([m["latitude"]]))
+        want = proj.to_local(np.array([truth[seq][0]]), np.array([truth[seq][1]]))
+        err.append(math.hypot(float(got[0][0] - want[0][0]), float(got[1][0] - want[1][0])))
+    assert len(err) == len(truth), "every sounding is logged"
+    med, top = statistics.median(err), p99(err)
+    print(f"simulator, 2 m/s, 5 Hz fixes, 10 Hz soundings: median {med * 1000:.1f} mm, p99 {top * 1000:.1f} mm")
+    # The issue's acceptance: median <= 0.1 m, p99 <= 0.5 m; measured 3.8 / 13 mm
+    # ("latest fix" tagging would be ~0.2-0.4 m at this speed and rate).
+    assert med <= 0.1 and top <= 0.5
+    assert med <= 0.02 and top <= 0.1
