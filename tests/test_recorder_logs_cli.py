@@ -150,3 +150,19 @@ def test_a_failed_export_leaves_no_half_file(
                            "--logs-dir", str(logs))
     assert code == 2 and "unfinished" in err
     assert list(tmp_path.glob("r8.xyz*")) == []
+
+
+def test_pull_failures_are_messages_not_tracebacks(
+    logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # An "ssh" whose remote side prints something that is not the JSON list.
+    fake = tmp_path / "fake-ssh"
+    fake.write_text('#!/bin/sh\necho "Welcome to the boat"\n')
+    fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
+    monkeypatch.setenv("RIVERINE_SSH", str(fake))
+    code, _, err = run_cli(capsys, "logs", "pull", "pi@boat", str(tmp_path / "laptop"))
+    assert code == 1 and "did not print a JSON list" in err
+    a_file = tmp_path / "a-file"
+    a_file.write_text("")
+    code, _, err = run_cli(capsys, "logs", "pull", str(logs), str(a_file / "sub"))
+    assert code == 1 and f"pull destination {a_file / 'sub'}: cannot create" in err

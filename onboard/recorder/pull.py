@@ -51,11 +51,16 @@ def _ssh(host: str, command: str, **kw: Any) -> subprocess.CompletedProcess[byte
         return subprocess.run(argv, check=False, **kw)
     except FileNotFoundError as err:
         raise RecorderError(f"pull: {argv[0]!r} not found (set RIVERINE_SSH)") from err
+    except subprocess.TimeoutExpired as err:
+        raise RecorderError(f"pull: {host}: `{command}` did not finish within {err.timeout:g} s") from err
 
 
 def pull(source: str, dest: Path) -> list[Pulled]:
     host, remote_dir = split_source(source)
-    dest.mkdir(parents=True, exist_ok=True)
+    try:
+        dest.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RecorderError(f"pull destination {dest}: cannot create the directory: {err.strerror or err}") from err
     if host is None:
         from onboard.recorder.catalog import list_logs
 
@@ -68,7 +73,10 @@ def pull(source: str, dest: Path) -> list[Pulled]:
                 f"pull: {host}: `{cmd}` failed ({res.returncode}): "
                 f"{res.stderr.decode(errors='replace').strip()}"
             )
-        entries = json.loads(res.stdout)
+        try:
+            entries = json.loads(res.stdout)
+        except ValueError as err:
+            raise RecorderError(f"pull: {host}: `{cmd}` did not print a JSON list: {err}") from err
     out: list[Pulled] = []
     for e in entries:
         name, size, complete = e["file"], int(e["bytes"]), bool(e["complete"])
