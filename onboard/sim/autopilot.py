@@ -12,15 +12,23 @@ from __future__ import annotations
 import logging
 import math
 import random
-import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from dataclasses import dataclass
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from onboard.sim import telemetry
 from onboard.sim.clock import SimClock
+
+# Re-exported: these names were defined here before the protocols were split out.
+from onboard.sim.commands import FORCE_MAGIC as FORCE_MAGIC
+from onboard.sim.commands import REBOOT_FORCE_MAGIC as REBOOT_FORCE_MAGIC
+from onboard.sim.commands import CommandProtocol
+from onboard.sim.mission_protocol import LinkLike as LinkLike
+from onboard.sim.mission_protocol import MissionItem as MissionItem
+from onboard.sim.mission_protocol import MissionProtocol
+from onboard.sim.mission_protocol import Upload as Upload
 from onboard.sim.modes import (
     _MANUAL_INPUT_MODES,
     _NAV_MODES,
@@ -43,81 +51,15 @@ from onboard.sim.modes import (
 from onboard.sim.params import ParamTable
 from onboard.sim.physics import Boat, Command
 from onboard.sim.telemetry import (
-    AUTOPILOT_VERSION,
     DEFAULT_STREAMS,
     GPS_GLOBAL_ORIGIN,
-    HOME_POSITION,
     MAX_MISSION_ITEMS,
-    MIN_INTERVAL_S,
-    STREAM_GROUPS,
 )
 
 log = logging.getLogger(__name__)
 
-FORCE_MAGIC = 21196  # param2 of MAV_CMD_COMPONENT_ARM_DISARM: force
-REBOOT_FORCE_MAGIC = 20190226  # param4 of PREFLIGHT_REBOOT_SHUTDOWN: reboot even when armed
-
 _CMD_NAMES = {16: "WP", 17: "LoitUnlim", 19: "LoitTime", 20: "RTL", 177: "Jump", 178: "ChangeSpeed",
               179: "SetHome"}
-_SUPPORTED_ITEM_CMDS = {16, 17, 19, 20, 21, 22, 31, 93, 112, 113, 114, 177, 178, 179, 181, 183, 184,
-                        189, 200, 201, 203, 205, 206, 211, 214, 215, 216, 217, 218, 3000, 3001}
-_GLOBAL_FRAMES = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                  mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                  mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
-                  mavlink.MAV_FRAME_MISSION}
-_INT_TO_FLOAT_FRAME = {mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
-                       mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                       mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT}
-
-
-class LinkLike(Protocol):
-    """One MAVLink channel (a TCP client, a UDP peer)."""
-
-    name: str
-    streams: dict[int, float]
-    next_due: dict[int, float]
-
-    def send(self, msg: Any) -> None: ...
-
-
-@dataclass
-class MissionItem:
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    p1: float
-    p2: float
-    p3: float
-    p4: float
-    x: int  # latitude * 1e7 for global frames
-    y: int
-    z: float
-    mission_type: int = 0
-
-    @property
-    def lat(self) -> float:
-        return self.x / 1e7
-
-    @property
-    def lon(self) -> float:
-        return self.y / 1e7
-
-
-@dataclass
-class Upload:
-    """An upload in progress on one link (ArduPilot pulls items one by one)."""
-
-    link: LinkLike
-    sysid: int
-    compid: int
-    mission_type: int
-    count: int
-    items: list[MissionItem] = field(default_factory=list)
-    last_request_wall: float = 0.0
-    started_wall: float = 0.0
-    retries: int = 0
 
 
 @dataclass
@@ -130,8 +72,13 @@ class Faults:
 Geo = Callable[[float, float], tuple[float, float]]
 
 
-class Autopilot:
-    """The vehicle's brain: modes, mission, parameters, MAVLink protocols."""
+class Autopilot(CommandProtocol, MissionProtocol):
+    """The vehicle's brain: modes, mission, parameters, MAVLink protocols.
+
+    The message handlers live in the mixins: commands, intervals and parameters
+    in :mod:`onboard.sim.commands`, the mission protocol in
+    :mod:`onboard.sim.mission_protocol`; :meth:`handle` dispatches to them.
+    """
 
     def __init__(
         self,
@@ -687,149 +634,11 @@ class Autopilot:
         if handler is not None:
             handler(link, msg)
 
-    def _on_heartbeat(self, link: LinkLike, msg: Any) -> None:
-        pass
-
-    def _on_timesync(self, link: LinkLike, msg: Any) -> None:
-        if msg.tc1 == 0:
-            now_ns = int((self.clock.now() - self.boot_t) * 1e9)
-            self._send(mavlink.MAVLink_timesync_message(now_ns, msg.ts1), link)
-
-    # commands
-    def _on_command_long(self, link: LinkLike, msg: Any) -> None:
-        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
-        self._command(link, msg, msg.command, p, frame=None)
-
-    def _on_command_int(self, link: LinkLike, msg: Any) -> None:
-        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z]
-        self._command(link, msg, msg.command, p, frame=msg.frame)
-
-    def _command(self, link: LinkLike, msg: Any, cmd: int, p: list[float], frame: int | None) -> None:
-        A = mavlink
-        result = A.MAV_RESULT_ACCEPTED
-        after: Callable[[], None] | None = None
-        if cmd == A.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = int(round(p[1])) == FORCE_MAGIC
-            if p[0] >= 0.5:
-                ok, why = self.arm(force)
-                if not ok:
-                    result = A.MAV_RESULT_FAILED
-                    self.statustext(A.MAV_SEVERITY_CRITICAL, why)
-            else:
-                self.disarm()
-        elif cmd == A.MAV_CMD_DO_SET_MODE:
-            if not int(p[0]) & A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                result = A.MAV_RESULT_UNSUPPORTED
-            elif not self.set_mode(int(p[1])):
-                result = A.MAV_RESULT_FAILED
-        elif cmd == A.MAV_CMD_MISSION_START:
-            if len(self.missions[0]) <= 1:
-                result = A.MAV_RESULT_FAILED
-            elif self.mode != AUTO and not self.set_mode(AUTO):
-                result = A.MAV_RESULT_FAILED
-            elif self.mode == AUTO and self.mission_state != "running":
-                self._start_or_resume()
-        elif cmd == A.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            if not self.set_mode(RTL):
-                result = A.MAV_RESULT_FAILED
-        elif cmd == A.MAV_CMD_DO_SET_HOME:
-            if p[0] >= 1:
-                self._set_home_here()
-            else:
-                self._set_home(p[5], p[4])
-        elif cmd == A.MAV_CMD_DO_CHANGE_SPEED:
-            if p[1] > 0:
-                self.speed_override = float(p[1])
-            else:
-                result = A.MAV_RESULT_DENIED
-        elif cmd == A.MAV_CMD_DO_SET_MISSION_CURRENT:
-            seq = int(p[0])
-            if not 0 <= seq < len(self.missions[0]):
-                result = A.MAV_RESULT_DENIED
-            else:
-                self._set_current(seq)
-        elif cmd == A.MAV_CMD_DO_REPOSITION:
-            if frame is None:
-                result = A.MAV_RESULT_UNSUPPORTED  # COMMAND_INT only, as in ArduPilot
-            elif self.mode != GUIDED and not (int(p[1]) & 1 and self.set_mode(GUIDED)):
-                result = A.MAV_RESULT_DENIED
-            else:
-                self._guided_to(p[5], p[4])
-        elif cmd == A.MAV_CMD_REQUEST_MESSAGE:
-            mid = int(p[0])
-            if mid == HOME_POSITION:
-                after = (lambda: self._send(self.home_msg(), link)) if self.home is not None else None
-            elif mid in (AUTOPILOT_VERSION, *DEFAULT_STREAMS, GPS_GLOBAL_ORIGIN):
-                built = self.build(mid, self.clock.now())
-                after = (lambda: self._send(built, link)) if built is not None else None
-            else:
-                result = A.MAV_RESULT_DENIED
-        elif cmd == A.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            built = self.build(AUTOPILOT_VERSION, self.clock.now())
-            after = lambda: self._send(built, link)  # noqa: E731
-        elif cmd == A.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self._set_interval(link, int(p[0]), p[1])
-        elif cmd == A.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = int(p[0])
-            iv = link.streams.get(mid, 0.0)
-            after = lambda: self._send(mavlink.MAVLink_message_interval_message(  # noqa: E731
-                mid, int(iv * 1e6) if iv > 0 else -1), link)
-        elif cmd == A.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
-            if int(p[0]) not in (1, 3):
-                result = A.MAV_RESULT_UNSUPPORTED
-            elif self.armed and int(p[3]) != REBOOT_FORCE_MAGIC:
-                result = A.MAV_RESULT_FAILED
-            else:
-                after = self.reboot
-        elif cmd == A.MAV_CMD_NAV_LOITER_UNLIM:
-            if not self.set_mode(LOITER):
-                result = A.MAV_RESULT_FAILED
-        else:
-            result = A.MAV_RESULT_UNSUPPORTED
-        self._ack(link, msg, cmd, result)
-        if cmd == A.MAV_CMD_DO_SET_MODE and result == A.MAV_RESULT_ACCEPTED:
-            # Rover announces a mode change with an immediate HEARTBEAT (the capture).
-            self._send(self.heartbeat_msg())
-        if after is not None:
-            after()
-
-    def _set_interval(self, link: LinkLike, mid: int, interval_us: float) -> int:
-        known = set(DEFAULT_STREAMS) | {HOME_POSITION, GPS_GLOBAL_ORIGIN, AUTOPILOT_VERSION}
-        if mid not in known:
-            self.statustext(mavlink.MAV_SEVERITY_INFO, f"No ap_message for mavlink id ({mid})")
-            return int(mavlink.MAV_RESULT_DENIED)
-        iv = int(interval_us)
-        if iv == 0:
-            interval = DEFAULT_STREAMS.get(mid, 0.0)
-        elif iv < 0:
-            interval = 0.0
-        else:
-            # ArduPilot clamps (it does not refuse): at most 80 % of its loop rate.
-            interval = max(MIN_INTERVAL_S, min(60.0, iv / 1e6))
-        link.streams[mid] = interval
-        link.next_due[mid] = self.clock.now()
-        return int(mavlink.MAV_RESULT_ACCEPTED)
-
-    def _on_request_data_stream(self, link: LinkLike, msg: Any) -> None:
-        groups = list(STREAM_GROUPS) if msg.req_stream_id == mavlink.MAV_DATA_STREAM_ALL else \
-            [msg.req_stream_id]
-        for g in groups:
-            for mid in STREAM_GROUPS.get(g, ()):
-                if msg.start_stop and msg.req_message_rate > 0:
-                    link.streams[mid] = max(MIN_INTERVAL_S, 1.0 / msg.req_message_rate)
-                else:
-                    link.streams[mid] = 0.0
-                link.next_due[mid] = self.clock.now()
-
     def _guided_to(self, lon: float, lat: float) -> None:
         x, y = self.ekf_xy()
         self.nav_origin = (x, y)
         self.nav_target = self.to_xy(lon, lat)
         self.reached_destination = False
-
-    def _on_set_position_target_global_int(self, link: LinkLike, msg: Any) -> None:
-        if self.mode == GUIDED and not (msg.type_mask & 0b111):
-            self._guided_to(msg.lon_int / 1e7, msg.lat_int / 1e7)
 
     def _set_current(self, seq: int) -> None:
         if self.mode == AUTO and self.mission_state == "running":
@@ -839,205 +648,6 @@ class Autopilot:
             if self.mission_state == "complete":
                 self.mission_state = "stopped"
         self._send(self.mission_current_msg())
-
-    # parameters
-    def _param_msg(self, index: int, name: str, value: float, ptype: int) -> Any:
-        return mavlink.MAVLink_param_value_message(name.encode(), value, ptype, len(self.params), index)
-
-    def _on_param_request_list(self, link: LinkLike, msg: Any) -> None:
-        for i, p in enumerate(self.params):
-            self._send(self._param_msg(i, p.name, p.value, p.ptype), link)
-
-    def _on_param_request_read(self, link: LinkLike, msg: Any) -> None:
-        if msg.param_index >= 0:
-            p = self.params.by_index(msg.param_index)
-            if p is not None:
-                self._send(self._param_msg(msg.param_index, p.name, p.value, p.ptype), link)
-            return
-        name = _param_name(msg.param_id)
-        found = self.params.by_name(name)
-        if found is not None:
-            i, p = found
-            self._send(self._param_msg(i, p.name, p.value, p.ptype), link)
-
-    def _on_param_set(self, link: LinkLike, msg: Any) -> None:
-        name = _param_name(msg.param_id)
-        p = self.params.set(name, float(msg.param_value))
-        if p is None:
-            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"Param write denied ({name})"[:50])
-            return
-        if name == "WP_SPEED":
-            self.speed_override = None
-        self._send(self._param_msg(65535, p.name, p.value, p.ptype))
-
-    # mission protocol
-    def _mission_ack(self, link: LinkLike, sysid: int, compid: int, result: int, mtype: int) -> None:
-        self._send(mavlink.MAVLink_mission_ack_message(sysid, compid, result, mtype), link)
-
-    def _on_mission_count(self, link: LinkLike, msg: Any) -> None:
-        mtype = getattr(msg, "mission_type", 0)
-        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-        if mtype not in self.missions:
-            self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
-            return
-        if msg.count > self.max_mission_items:
-            self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_NO_SPACE, mtype)
-            return
-        if msg.count == 0:
-            if mtype in self.uploads and self.uploads[mtype].link is link:
-                del self.uploads[mtype]
-            self._clear(mtype)
-            self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_ACCEPTED, mtype)
-            return
-        busy = self.uploads.get(mtype)
-        if busy is not None and (busy.link is not link or busy.sysid != sysid):
-            # One transfer at a time, as ArduPilot: the other ground station is refused.
-            self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_DENIED, mtype)
-            return
-        now = time.monotonic()
-        self.uploads[mtype] = Upload(link, sysid, compid, mtype, msg.count, [], now, now)
-        self._request_next(self.uploads[mtype])
-
-    def _request_next(self, up: Upload) -> None:
-        up.last_request_wall = time.monotonic()
-        # ArduPilot asks with MISSION_REQUEST (not _INT) and accepts either item form.
-        self._send(mavlink.MAVLink_mission_request_message(up.sysid, up.compid, len(up.items),
-                                                           up.mission_type), up.link)
-
-    def _on_mission_item_int(self, link: LinkLike, msg: Any) -> None:
-        self._receive_item(link, msg, int(msg.x), int(msg.y))
-
-    def _on_mission_item(self, link: LinkLike, msg: Any) -> None:
-        self._receive_item(link, msg, int(round(msg.x * 1e7)), int(round(msg.y * 1e7)))
-
-    def _receive_item(self, link: LinkLike, msg: Any, x: int, y: int) -> None:
-        mtype = getattr(msg, "mission_type", 0)
-        up = self.uploads.get(mtype)
-        if up is None or up.link is not link:
-            if msg.current == 2 and self.mode == GUIDED:  # guided-mode waypoint (legacy GCS)
-                self._guided_to(y / 1e7, x / 1e7)
-                self._mission_ack(link, msg.get_srcSystem(), msg.get_srcComponent(),
-                                  mavlink.MAV_MISSION_ACCEPTED, mtype)
-            return
-        if msg.seq != len(up.items):
-            # Out of sequence: ask again for the one we need (ArduPilot does the same).
-            self._request_next(up)
-            return
-        err = None
-        if mtype == 0 and msg.seq > 0:
-            if msg.command not in _SUPPORTED_ITEM_CMDS:
-                err = mavlink.MAV_MISSION_UNSUPPORTED
-            elif msg.frame not in _GLOBAL_FRAMES:
-                err = mavlink.MAV_MISSION_UNSUPPORTED_FRAME
-            elif msg.command in (16, 17, 19, 21, 31, 179) and not (-900000000 <= x <= 900000000):
-                err = mavlink.MAV_MISSION_INVALID_PARAM5_X
-            elif msg.command in (16, 17, 19, 21, 31, 179) and not (-1800000000 <= y <= 1800000000):
-                err = mavlink.MAV_MISSION_INVALID_PARAM6_Y
-        if err is not None:
-            del self.uploads[mtype]
-            self._mission_ack(link, up.sysid, up.compid, err, mtype)
-            return
-        frame = _INT_TO_FLOAT_FRAME.get(msg.frame, msg.frame)
-        up.items.append(MissionItem(msg.seq, frame, msg.command, 0, msg.autocontinue, msg.param1,
-                                    msg.param2, msg.param3, msg.param4, x, y, msg.z, mtype))
-        if len(up.items) < up.count:
-            up.retries = 0
-            self._request_next(up)
-            return
-        del self.uploads[mtype]
-        self._commit(mtype, up.items)
-        self._mission_ack(link, up.sysid, up.compid, mavlink.MAV_MISSION_ACCEPTED, mtype)
-        if mtype == 0:
-            self.statustext(mavlink.MAV_SEVERITY_INFO, "Flight plan received")
-            self._send(self._param_msg(65535, "MIS_TOTAL", float(len(up.items)), 4))
-
-    def _commit(self, mtype: int, items: list[MissionItem]) -> None:
-        if mtype == 0:
-            items[0] = self._home_item()  # whatever came at seq 0 is replaced by home
-            self.params.set("MIS_TOTAL", len(items))
-            running = self.mode == AUTO and self.mission_state == "running"
-            self.missions[0] = items
-            self.jump_counts.clear()
-            if running:
-                self._start_item(min(max(1, self.cur), len(items) - 1) if len(items) > 1 else 1)
-            else:
-                self.mission_state = "stopped"
-                if self.cur >= len(items):
-                    self.cur = 0
-        else:
-            self.missions[mtype] = items
-
-    def _clear(self, mtype: int) -> None:
-        if mtype == 0:
-            self.missions[0] = [self._home_item()]
-            self.params.set("MIS_TOTAL", 1)
-            self.cur = 0
-            self.mission_state = "stopped"
-        else:
-            self.missions[mtype] = []
-
-    def _on_mission_clear_all(self, link: LinkLike, msg: Any) -> None:
-        mtype = getattr(msg, "mission_type", 0)
-        types = list(self.missions) if mtype == mavlink.MAV_MISSION_TYPE_ALL else [mtype]
-        for mt in types:
-            if mt in self.missions:
-                self._clear(mt)
-        self._mission_ack(link, msg.get_srcSystem(), msg.get_srcComponent(), mavlink.MAV_MISSION_ACCEPTED,
-                          mtype)
-
-    def _on_mission_request_list(self, link: LinkLike, msg: Any) -> None:
-        mtype = getattr(msg, "mission_type", 0)
-        if mtype not in self.missions:
-            self._mission_ack(link, msg.get_srcSystem(), msg.get_srcComponent(),
-                              mavlink.MAV_MISSION_UNSUPPORTED, mtype)
-            return
-        self._send(mavlink.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                         len(self.missions[mtype]), mtype), link)
-
-    def _on_mission_request_int(self, link: LinkLike, msg: Any) -> None:
-        self._send_item(link, msg, as_int=True)
-
-    def _on_mission_request(self, link: LinkLike, msg: Any) -> None:
-        self._send_item(link, msg, as_int=False)
-
-    def _send_item(self, link: LinkLike, msg: Any, as_int: bool) -> None:
-        mtype = getattr(msg, "mission_type", 0)
-        items = self.missions.get(mtype)
-        if items is None or not 0 <= msg.seq < len(items):
-            self._mission_ack(link, msg.get_srcSystem(), msg.get_srcComponent(),
-                              mavlink.MAV_MISSION_INVALID_SEQUENCE, mtype)
-            return
-        it = items[msg.seq]
-        current = 1 if (mtype == 0 and msg.seq == self.cur and self.cur > 0) else 0
-        if as_int:
-            out = mavlink.MAVLink_mission_item_int_message(
-                msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame, it.command, current,
-                it.autocontinue, it.p1, it.p2, it.p3, it.p4, it.x, it.y, it.z, mtype)
-        else:
-            out = mavlink.MAVLink_mission_item_message(
-                msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame, it.command, current,
-                it.autocontinue, it.p1, it.p2, it.p3, it.p4, it.x / 1e7, it.y / 1e7, it.z, mtype)
-        self._send(out, link)
-
-    def _on_mission_set_current(self, link: LinkLike, msg: Any) -> None:
-        if 0 <= msg.seq < len(self.missions[0]):
-            self._set_current(msg.seq)
-
-    def _on_mission_ack(self, link: LinkLike, msg: Any) -> None:
-        pass  # end of a download
-
-    def protocol_timers(self) -> None:
-        """Re-request missing upload items; give up after 8 s of silence (wall time)."""
-        now = time.monotonic()
-        for mtype, up in list(self.uploads.items()):
-            if now - up.last_request_wall < 1.0:
-                continue
-            up.retries += 1
-            if up.retries > 8:
-                del self.uploads[mtype]
-                self._mission_ack(up.link, up.sysid, up.compid, mavlink.MAV_MISSION_OPERATION_CANCELLED, mtype)
-                continue
-            self._request_next(up)
 
     # -- state for the control interface ------------------------------------------------
 
@@ -1079,8 +689,3 @@ def reset_streams(link: LinkLike, t: float) -> None:
         # One burst a second, as Rover sends its 1 Hz group (and one wake-up here).
         link.next_due[mid] = t
 
-
-def _param_name(raw: Any) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return str(raw).split("\x00", 1)[0]
