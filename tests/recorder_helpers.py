@@ -38,6 +38,18 @@ class FakeClock:
         self.mono_ns = mono_ns
 
 
+def tick_until(rec: Any, clock: FakeClock, next_tick_ns: int, mono_ns: int,
+               period_ns: int = 50_000_000) -> int:
+    """Run ``rec.tick()`` every ``period_ns`` up to ``mono_ns`` (as ``Recorder.run`` does),
+    leave the clock at ``mono_ns``; returns the next tick's time."""
+    while next_tick_ns <= mono_ns:
+        clock.advance_to(next_tick_ns)
+        rec.tick()
+        next_tick_ns += period_ns
+    clock.advance_to(mono_ns)
+    return next_tick_ns
+
+
 def read_log(path: Path) -> dict[str, list[tuple[int, dict[str, Any]]]]:
     """topic -> [(log_time, message)] in file order, read with the mcap reader."""
     out: dict[str, list[tuple[int, dict[str, Any]]]] = {}

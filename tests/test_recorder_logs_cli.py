@@ -45,6 +45,14 @@ def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, s
     return code, out.out, out.err
 
 
+def fake_ssh(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, body: str) -> None:
+    """``$RIVERINE_SSH`` pointing at a shell script with ``body``."""
+    fake = tmp_path / "fake-ssh"
+    fake.write_text(f"#!/bin/sh\n{body}\n")
+    fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
+    monkeypatch.setenv("RIVERINE_SSH", str(fake))
+
+
 def test_list_json_shows_runs_parts_and_state(logs: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = run_cli(capsys, "logs", "list", "--json", "--logs-dir", str(logs))
     assert code == 0
@@ -108,10 +116,7 @@ def test_pull_over_ssh_copies_new_and_changed_files(
     logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # A stand-in for ssh that runs the command here, the way sshd runs it on the boat.
-    fake = tmp_path / "fake-ssh"
-    fake.write_text('#!/bin/sh\nshift\nexec sh -c "$*"\n')
-    fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
-    monkeypatch.setenv("RIVERINE_SSH", str(fake))
+    fake_ssh(tmp_path, monkeypatch, 'shift\nexec sh -c "$*"')
     monkeypatch.setenv("PATH", f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
     dest = tmp_path / "laptop"
     code, out, err = run_cli(capsys, "logs", "pull", f"pi@boat:{logs}", str(dest), "--json")
@@ -156,10 +161,7 @@ def test_pull_failures_are_messages_not_tracebacks(
     logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # An "ssh" whose remote side prints something that is not the JSON list.
-    fake = tmp_path / "fake-ssh"
-    fake.write_text('#!/bin/sh\necho "Welcome to the boat"\n')
-    fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
-    monkeypatch.setenv("RIVERINE_SSH", str(fake))
+    fake_ssh(tmp_path, monkeypatch, 'echo "Welcome to the boat"')
     code, _, err = run_cli(capsys, "logs", "pull", "pi@boat", str(tmp_path / "laptop"))
     assert code == 1 and "did not print a JSON list" in err
     a_file = tmp_path / "a-file"

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading, read_log
+from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading, read_log, tick_until
 
 from missions.geo import LocalProjection
 from onboard.recorder import (
@@ -89,11 +89,7 @@ def simulate(tmp_path: Path, speed_mps: float, seed: int, duration_s: float = 90
     latest_fix_xy: dict[int, tuple[float, float]] = {}
     next_tick = T0_MONO_NS
     for mono, kind, payload in events:
-        while next_tick <= mono:
-            clock.advance_to(next_tick)
-            rec.tick()
-            next_tick += 50_000_000
-        clock.advance_to(mono)
+        next_tick = tick_until(rec, clock, next_tick, mono)
         utc = clock.time_ns()
         if kind == "fix":
             lat, lon, boot_ms = payload  # type: ignore[misc]
@@ -270,16 +266,8 @@ def test_soundings_from_the_simulator_land_on_its_truth(tmp_path: Path) -> None:
         sim.ap.params.set("WP_SPEED", 2.0)
         send = gcs.send_to_vehicle
         send(mav.MAVLink_command_long_message(1, 1, 511, 0, 33, 200_000, 0, 0, 0, 0, 0))  # 5 Hz
-        items = [(0.0, 0.0), *river_survey(sim.sim.river, 6, per_line=3, spacing_m=15.0)]
-        send(mav.MAVLink_mission_count_message(1, 1, len(items), 0))
-        for _ in items:
-            m = gcs.wait_for("MISSION_REQUEST", 1.0)
-            lat, lon = items[m.seq]
-            send(mav.MAVLink_mission_item_int_message(1, 1, m.seq, 6, 16, 0, 1, 0, 0, 0, 0,
-                                                      int(lat * 1e7), int(lon * 1e7), 0, 0))
-        send(mav.MAVLink_command_long_message(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0))  # HOLD
-        send(mav.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))  # arm
-        send(mav.MAVLink_command_long_message(1, 1, 176, 0, 1, 10, 0, 0, 0, 0, 0))  # AUTO
+        gcs.upload_mission(river_survey(sim.sim.river, 6, per_line=3, spacing_m=15.0))
+        gcs.start_mission()
         sim.run_until(sim.clock.t + 45.0)
         fixes = [m for m in gcs.received("GLOBAL_POSITION_INT") if m.lat != 0]
         speed = max(m.groundspeed for m in gcs.received("VFR_HUD"))
@@ -322,11 +310,7 @@ def test_soundings_from_the_simulator_land_on_its_truth(tmp_path: Path) -> None:
     rec.start_run("sim")
     next_tick = events[0][0]
     for mono, kind, payload in events:
-        while next_tick <= mono:
-            clock.advance_to(next_tick)
-            rec.tick()
-            next_tick += 50_000_000
-        clock.advance_to(mono)
+        next_tick = tick_until(rec, clock, next_tick, mono)
         if kind == "fix":
             m = payload
             rec.record_fix(PositionFix(mono, clock.time_ns(), m.lat / 1e7, m.lon / 1e7,  # type: ignore[attr-defined]

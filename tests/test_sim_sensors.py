@@ -252,17 +252,8 @@ def test_truth_lets_a_test_score_georeferencing(tmp_path: Path) -> None:
         ap.params.set("WP_SPEED", 4.0)
         send = gcs.send_to_vehicle
         send(mav.MAVLink_command_long_message(1, 1, 511, 0, 33, 100_000, 0, 0, 0, 0, 0))
-        wps = river_survey(sim.sim.river, 8, per_line=4, spacing_m=20.0)
-        items = [(0.0, 0.0)] + wps
-        send(mav.MAVLink_mission_count_message(1, 1, len(items), 0))
-        for _ in items:
-            m = gcs.wait_for("MISSION_REQUEST", 1.0)
-            lat, lon = items[m.seq]
-            send(mav.MAVLink_mission_item_int_message(1, 1, m.seq, 6, 16, 0, 1, 0, 0, 0, 0,
-                                                      int(lat * 1e7), int(lon * 1e7), 0, 0))
-        send(mav.MAVLink_command_long_message(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0))
-        send(mav.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
-        send(mav.MAVLink_command_long_message(1, 1, 176, 0, 1, 10, 0, 0, 0, 0, 0))
+        gcs.upload_mission(river_survey(sim.sim.river, 8, per_line=4, spacing_m=20.0))
+        gcs.start_mission()
         r = Reader(str(tmp_path / "depth"))
         run_reading(sim, r, 40.0)
         r.close()

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import shapely
 import survey_flight as sf
-from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading
+from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading, tick_until
 
 from missions.survey.coverage import assess_coverage
 from missions.survey.depthmap import build_depth_map
@@ -53,11 +53,7 @@ def test_recorder_log_gives_the_map_the_gap_and_the_fill(tmp_path: Path) -> None
     events.sort(key=lambda e: e[0])
     next_tick = T0_MONO_NS
     for mono, kind, payload in events:
-        while next_tick <= mono:
-            clock.advance_to(next_tick)
-            rec.tick()
-            next_tick += 50_000_000
-        clock.advance_to(mono)
+        next_tick = tick_until(rec, clock, next_tick, mono)
         utc = clock.time_ns()
         if kind == 0:
             lat, lon, boot_ms = payload  # type: ignore[misc]

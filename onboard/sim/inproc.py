@@ -79,6 +79,26 @@ class FakeGcs:
                 raise AssertionError(f"no {type_} within {within_s} simulated s")
             self.sim.run_until(min(deadline, self.sim.clock.t + step_s))
 
+    def upload_mission(self, waypoints: list[tuple[float, float]]) -> None:
+        """Upload NAV_WAYPOINTs ``(lat, lon)`` after a placeholder home item, as a GCS does."""
+        items = [(0.0, 0.0), *waypoints]
+        self.send_to_vehicle(mavlink.MAVLink_mission_count_message(1, 1, len(items), 0))
+        for _ in items:
+            m = self.wait_for("MISSION_REQUEST", 1.0)
+            lat, lon = items[m.seq]
+            self.send_to_vehicle(mavlink.MAVLink_mission_item_int_message(
+                1, 1, m.seq, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT,
+                0, 1, 0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 0, 0))
+        ack = self.wait_for("MISSION_ACK", 1.0)
+        if ack.type != mavlink.MAV_MISSION_ACCEPTED:
+            raise AssertionError(f"mission upload refused: MISSION_ACK type {ack.type}")
+
+    def start_mission(self) -> None:
+        """HOLD, arm, AUTO: what a GCS sends to start an uploaded mission."""
+        for p1, p2, cmd in ((1, 4, mavlink.MAV_CMD_DO_SET_MODE), (1, 0, mavlink.MAV_CMD_COMPONENT_ARM_DISARM),
+                            (1, 10, mavlink.MAV_CMD_DO_SET_MODE)):
+            self.send_to_vehicle(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, p1, p2, 0, 0, 0, 0, 0))
+
     def mark(self) -> None:
         """Forget what was received so far (for :meth:`wait_for`)."""
         self._read = len(self.inbox)
