@@ -91,8 +91,9 @@ def test_export_csv_xyz_geojson(logs: Path, capsys: pytest.CaptureFixture[str], 
 def test_bad_runs_and_files_are_bad_input(logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     code, _, err = run_cli(capsys, "logs", "export", "nope", "--logs-dir", str(logs))
     assert code == 2 and "run 'nope': not found" in err
-    code, _, err = run_cli(capsys, "logs", "export", "r8", "--logs-dir", str(logs))
+    code, out, err = run_cli(capsys, "logs", "export", "r8", "--logs-dir", str(logs))
     assert code == 2 and "unfinished" in err and "logs recover" in err
+    assert out == "", "nothing (not even the CSV header) before the error"
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not an mcap")
     code, _, err = run_cli(capsys, "logs", "recover", str(junk))

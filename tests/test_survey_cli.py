@@ -65,6 +65,12 @@ def test_bad_inputs_exit_2_naming_the_file(tmp_path: Path, capsys: pytest.Captur
     junk.write_bytes(b"not an mcap file at all")
     assert main(["survey", "map", str(junk), "-o", str(tmp_path / "x.tif")]) == 2
     assert "junk.mcap" in capsys.readouterr().err
+    real = tmp_path / "real.mcap"
+    reach = sf.meander_reach(length_m=200.0)
+    plan = sf.lines_plan(reach)
+    sf.write_mcap(real, reach, plan, sf.fly(reach, plan))
+    assert main(["survey", "coverage", str(real), str(tmp_path / "." / "real.mcap")]) == 2
+    assert "given more than once" in capsys.readouterr().err
 
 
 def test_start_off_the_water_is_bad_input(run: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:

@@ -75,6 +75,13 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
 
     if not paths:
         raise SurveyInputError("no MCAP log given")
+    seen: set[Path] = set()
+    for path in paths:
+        real = Path(path).resolve()
+        if real in seen:
+            # Read twice, every sounding would count twice (coverage, the variogram).
+            raise SurveyInputError(f"{path}: given more than once")
+        seen.add(real)
     s_t: list[int] = []
     s_lat: list[float] = []
     s_lon: list[float] = []

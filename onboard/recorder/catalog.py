@@ -135,6 +135,9 @@ def export_depth(paths: list[Path], fmt: str, out: IO[str], valid_only: bool | N
     CSV holds all, with the ``valid`` and ``flags`` columns. Returns the count written.
     """
     keep_valid = (fmt != "csv") if valid_only is None else valid_only
+    for path in paths:  # before the first byte is written: no half export on stdout
+        if not is_complete(path):
+            raise LogFileError(f"{path}: unfinished file (no summary); run `riverine logs recover {path}`")
     n = 0
     if fmt == "csv":
         w = csv.writer(out, lineterminator="\n")
