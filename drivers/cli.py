@@ -80,6 +80,7 @@ async def _watch(args: argparse.Namespace) -> int:
         DepthSession(
             PortConfig(args.depth, baudrate=args.baud, require_checksum=checksum),
             DepthConfig(transducer_draft_m=args.draft, sensor_latency_s=args.latency),
+            queues=False,  # everything goes through the listener below
         )
     ]
     if args.sidescan:
@@ -87,9 +88,10 @@ async def _watch(args: argparse.Namespace) -> int:
             SidescanSession(
                 PortConfig(
                     args.sidescan,
-                    baudrate=args.sidescan_baud or args.baud,
+                    baudrate=args.baud if args.sidescan_baud is None else args.sidescan_baud,
                     require_checksum=checksum,
-                )
+                ),
+                queues=False,
             )
         )
     valid = 0

@@ -45,6 +45,14 @@ def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, s
     return code, out.out, out.err
 
 
+def fake_ssh(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, body: str) -> None:
+    """``$RIVERINE_SSH`` pointing at a shell script with ``body``."""
+    fake = tmp_path / "fake-ssh"
+    fake.write_text(f"#!/bin/sh\n{body}\n")
+    fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
+    monkeypatch.setenv("RIVERINE_SSH", str(fake))
+
+
 def test_list_json_shows_runs_parts_and_state(logs: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = run_cli(capsys, "logs", "list", "--json", "--logs-dir", str(logs))
     assert code == 0
@@ -83,8 +91,9 @@ def test_export_csv_xyz_geojson(logs: Path, capsys: pytest.CaptureFixture[str], 
 def test_bad_runs_and_files_are_bad_input(logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     code, _, err = run_cli(capsys, "logs", "export", "nope", "--logs-dir", str(logs))
     assert code == 2 and "run 'nope': not found" in err
-    code, _, err = run_cli(capsys, "logs", "export", "r8", "--logs-dir", str(logs))
+    code, out, err = run_cli(capsys, "logs", "export", "r8", "--logs-dir", str(logs))
     assert code == 2 and "unfinished" in err and "logs recover" in err
+    assert out == "", "nothing (not even the CSV header) before the error"
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not an mcap")
     code, _, err = run_cli(capsys, "logs", "recover", str(junk))
@@ -108,10 +117,7 @@ def test_pull_over_ssh_copies_new_and_changed_files(
     logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # A stand-in for ssh that runs the command here, the way sshd runs it on the boat.
-    fake = tmp_path / "fake-ssh"
-    fake.write_text('#!/bin/sh\nshift\nexec sh -c "$*"\n')
-    fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
-    monkeypatch.setenv("RIVERINE_SSH", str(fake))
+    fake_ssh(tmp_path, monkeypatch, 'shift\nexec sh -c "$*"')
     monkeypatch.setenv("PATH", f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
     dest = tmp_path / "laptop"
     code, out, err = run_cli(capsys, "logs", "pull", f"pi@boat:{logs}", str(dest), "--json")
@@ -127,3 +133,39 @@ def test_pull_over_ssh_copies_new_and_changed_files(
     assert sorted(actions.values()) == ["skipped", "skipped", "updated"]
     code, _, err = run_cli(capsys, "logs", "pull", "no/such/dir", str(dest))
     assert code == 1 and "not a directory" in err
+
+
+def test_outputs_in_a_missing_directory_are_bad_input_naming_it(
+    logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    missing = tmp_path / "no-such-dir"
+    for argv in (
+        ("logs", "export", "r7", "--format", "xyz", "-o", str(missing / "r7.xyz"), "--logs-dir", str(logs)),
+        ("logs", "recover", str(logs / "20261214T020000Z_r8.mcap"), "-o", str(missing / "r8.mcap")),
+    ):
+        code, _, err = run_cli(capsys, *argv)
+        assert code == 2 and f"directory {missing} does not exist" in err, argv
+    assert not missing.exists()
+
+
+def test_a_failed_export_leaves_no_half_file(
+    logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    out = tmp_path / "r8.xyz"
+    code, _, err = run_cli(capsys, "logs", "export", "r8", "--format", "xyz", "-o", str(out),
+                           "--logs-dir", str(logs))
+    assert code == 2 and "unfinished" in err
+    assert list(tmp_path.glob("r8.xyz*")) == []
+
+
+def test_pull_failures_are_messages_not_tracebacks(
+    logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # An "ssh" whose remote side prints something that is not the JSON list.
+    fake_ssh(tmp_path, monkeypatch, 'echo "Welcome to the boat"')
+    code, _, err = run_cli(capsys, "logs", "pull", "pi@boat", str(tmp_path / "laptop"))
+    assert code == 1 and "did not print a JSON list" in err
+    a_file = tmp_path / "a-file"
+    a_file.write_text("")
+    code, _, err = run_cli(capsys, "logs", "pull", str(logs), str(a_file / "sub"))
+    assert code == 1 and f"pull destination {a_file / 'sub'}: cannot create" in err
