@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import os
 import re
-import tempfile
 from collections import deque
 from collections.abc import Awaitable, Callable
 from pathlib import Path
@@ -25,6 +23,7 @@ from typing import Any
 from onboard.config import Config, executor_settings
 from onboard.errors import OnboardError
 from onboard.executor import EventBus, ExecutorConfig, MissionEvent, MissionExecutor
+from onboard.executor.state import atomic_write
 from onboard.vehicle.link import LinkConfig, VehicleLink
 
 log = logging.getLogger(__name__)
@@ -103,18 +102,8 @@ class MissionService:
             raise CommandError(f"{name}: the plan is not a JSON object")
         import json
         safe = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(name).name)[:100] or "plan.plan"
-        self.plans_dir.mkdir(parents=True, exist_ok=True)
         path = self.plans_dir / safe
-        fd, tmp = tempfile.mkstemp(dir=self.plans_dir, prefix=".upload-")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                json.dump(plan, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_write(path, json.dumps(plan).encode("utf-8"))
         return path
 
     async def load(self, plan: Any, name: str) -> dict[str, Any]:
