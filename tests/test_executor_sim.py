@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import math
 import sys
@@ -129,11 +130,30 @@ async def test_pause_in_a_current_loiter_holds_hold_drifts_and_resume_continues(
                 drifts[mode + "_max"] = max(track)
                 drifts[mode + "_steady_spread"] = max(track[20:]) - min(track[20:])
                 assert ex.state == ExecState.PAUSED  # our own mode change is not an override
-                assert await ex.resume() is None
-                assert ex.state == ExecState.RUNNING
-                mc = await link.mission_current.next(lambda m: True, 5, "MISSION_CURRENT")
-                assert mc.seq == (idx or 0) + 1, "resume continues at the same item"
-                await v.sleep_sim(15)
+                # The item the autopilot holds as current while paused (the boat may
+                # have reached the one it was heading to while the pause went out).
+                assert link.mission_current.latest is not None
+                paused_seq = link.mission_current.latest.seq
+                assert paused_seq in ((idx or 0) + 1, (idx or 0) + 2), "pause kept the mission where it was"
+                reached: list[int] = []
+
+                async def collect(out: list[int]) -> None:
+                    async for r in link.item_reached.stream():
+                        out.append(r.seq)
+
+                collector = asyncio.create_task(collect(reached), name="collect-items-reached")
+                await asyncio.sleep(0)  # subscribed before the resume goes out
+                try:
+                    assert await ex.resume() is None
+                    assert ex.state == ExecState.RUNNING
+                    # At 20x the boat may reach that item before we look at
+                    # MISSION_CURRENT again, so judge by what it reaches next: the same
+                    # item, not a later one and not a restart.
+                    await wait_for(functools.partial(bool, reached), v.wall(120) + 10, "an item reached after resume")
+                    assert reached[0] == paused_seq, f"resume continues at the same item: {reached}"
+                    await v.sleep_sim(15)
+                finally:
+                    collector.cancel()
             # LOITER brakes (overshoot of a few metres at 4 m/s), comes back and stays put;
             # HOLD stops the motor and the boat goes downstream with the current.
             assert drifts["loiter"] < 3.0 and drifts["loiter_max"] < 10.0, drifts
