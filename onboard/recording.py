@@ -82,6 +82,11 @@ def fix_input(p: tm.Position) -> rec.PositionFix:
         velocity_east_mps=p.ve_mps, heading_deg=p.heading_deg)
 
 
+def gps_time_input(st: tm.SystemTime) -> rec.GpsTime:
+    return rec.GpsTime(t_mono_ns=st.t_mono_ns, t_utc_ns=_utc_of(st.t_mono_ns),
+                       time_unix_usec=st.time_unix_usec, time_boot_ms=st.time_boot_ms)
+
+
 def state_input(link: VehicleLink, hb: tm.Heartbeat) -> rec.VehicleState:
     bat, gps = link.battery.latest, link.gps.latest
     return rec.VehicleState(
@@ -154,9 +159,15 @@ class Recording:
             async for hb in link.heartbeat.stream():
                 self.recorder.record_vehicle_state(state_input(link, hb))
 
+        async def gps_times() -> None:
+            # The autopilot's GPS time: the log's clock when the Pi's is not synchronised.
+            async for st in link.system_time.stream():
+                self.recorder.record_gps_time(gps_time_input(st))
+
         loop = asyncio.get_running_loop()
         tasks = [loop.create_task(positions(), name="telemetry:positions"),
-                 loop.create_task(states(), name="telemetry:states")]
+                 loop.create_task(states(), name="telemetry:states"),
+                 loop.create_task(gps_times(), name="telemetry:gps-time")]
         try:
             done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_EXCEPTION)
             for t in done:

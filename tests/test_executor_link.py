@@ -37,6 +37,8 @@ def test_decode_messages_as_mavlink_direct_delivers_them() -> None:
     mc = tm.decode_mission_current({"seq": 4, "total": 14, "mission_state": 3}, 0)
     assert (mc.seq, mc.total, mc.mission_state) == (4, 14, 3)
     assert tm.decode_statustext({"severity": 6, "text": "Mission: 1 WP\x00\x00"}, 0).text == "Mission: 1 WP"
+    st = tm.decode_system_time({"time_unix_usec": 1765674000000000, "time_boot_ms": 90210}, 3)
+    assert (st.time_unix_usec, st.time_boot_ms, st.t_mono_ns) == (1765674000000000, 90210, 3)
 
 
 def test_modes() -> None:

@@ -462,3 +462,15 @@ async def test_link_regained_pause_policy_and_gcs_heartbeats(tmp_path: Path) -> 
             assert k.index("link_lost") < k.index("link_regained") < k.index("paused")
             assert link.heartbeat.latest is not None and link.heartbeat.latest.mode == "LOITER"
             await ex.abort()
+
+
+@pytest.mark.timeout(60)
+async def test_link_publishes_the_autopilots_gps_time_for_the_recorders_clock(tmp_path: Path) -> None:
+    # An unsynchronised Pi logs by the autopilot's GPS time (SYSTEM_TIME): the link
+    # must deliver it, with the boot time that ties it to the position fixes.
+    async with vehicle(tmp_path) as v, v.link() as link:
+        st = await link.system_time.next(lambda s: s.time_unix_usec > 0, v.wall(20) + 10, "SYSTEM_TIME with GPS time")
+        assert st.time_unix_usec > 1_577_836_800_000_000  # after 2020-01-01: a real UTC, not a boot count
+        assert st.time_boot_ms > 0
+        later = await link.system_time.next(lambda s: s.time_boot_ms > st.time_boot_ms, v.wall(20) + 10, "a later SYSTEM_TIME")
+        assert later.time_unix_usec > st.time_unix_usec

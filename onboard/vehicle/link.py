@@ -64,6 +64,7 @@ MESSAGE_IDS = {
     "ATTITUDE": 30,
     "GLOBAL_POSITION_INT": 33,
     "MISSION_CURRENT": 42,
+    "SYSTEM_TIME": 2,
     "HOME_POSITION": 242,
 }
 
@@ -144,6 +145,7 @@ class LinkConfig:
             "GPS_RAW_INT": 2.0,
             "SYS_STATUS": 1.0,
             "MISSION_CURRENT": 2.0,
+            "SYSTEM_TIME": 1.0,
         }
     )
 
@@ -195,6 +197,7 @@ class VehicleLink:
         "MISSION_ITEM_REACHED",
         "HOME_POSITION",
         "STATUSTEXT",
+        "SYSTEM_TIME",
     )
 
     def __init__(self, config: LinkConfig) -> None:
@@ -207,6 +210,8 @@ class VehicleLink:
         self.mission_current: Broadcast[tm.MissionCurrent] = Broadcast("mission_current")
         self.item_reached: Broadcast[tm.ItemReached] = Broadcast("item_reached")
         self.home: Broadcast[tm.Home] = Broadcast("home")
+        # GPS time for the recorder's clock when the Pi's clock is not synchronised.
+        self.system_time: Broadcast[tm.SystemTime] = Broadcast("system_time")
         self.statustext: Broadcast[tm.StatusText] = Broadcast("statustext")
         self.link_state: Broadcast[LinkState] = Broadcast("link_state")
         self.reboots = 0
@@ -313,6 +318,7 @@ class VehicleLink:
             "MISSION_CURRENT": tm.decode_mission_current,
             "MISSION_ITEM_REACHED": tm.decode_item_reached,
             "HOME_POSITION": tm.decode_home,
+            "SYSTEM_TIME": tm.decode_system_time,
             "STATUSTEXT": tm.decode_statustext,
         }
         target: dict[str, Broadcast[Any]] = {
@@ -324,6 +330,7 @@ class VehicleLink:
             "MISSION_CURRENT": self.mission_current,
             "MISSION_ITEM_REACHED": self.item_reached,
             "HOME_POSITION": self.home,
+            "SYSTEM_TIME": self.system_time,
             "STATUSTEXT": self.statustext,
         }
         fn, out = decode[name], target[name]

@@ -97,6 +97,15 @@ class ItemReached:
 
 
 @dataclass(frozen=True, slots=True)
+class SystemTime:
+    """SYSTEM_TIME: the autopilot's UTC (from GPS; 0 until it has one) at its boot time."""
+
+    t_mono_ns: int
+    time_unix_usec: int
+    time_boot_ms: int
+
+
+@dataclass(frozen=True, slots=True)
 class Home:
     t_mono_ns: int
     lat_deg: float
@@ -191,6 +200,10 @@ def decode_mission_current(d: dict[str, Any], t_mono_ns: int) -> MissionCurrent:
 
 def decode_item_reached(d: dict[str, Any], t_mono_ns: int) -> ItemReached:
     return ItemReached(t_mono_ns, _i(d, "seq"))
+
+
+def decode_system_time(d: dict[str, Any], t_mono_ns: int) -> SystemTime:
+    return SystemTime(t_mono_ns, _i(d, "time_unix_usec"), _i(d, "time_boot_ms"))
 
 
 def decode_home(d: dict[str, Any], t_mono_ns: int) -> Home:
