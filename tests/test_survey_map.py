@@ -13,7 +13,7 @@ from missions.survey import raster
 from missions.survey.coverage import assess_coverage
 from missions.survey.depthmap import DepthMap, build_depth_map
 from missions.survey.errors import NoSoundingsError
-from missions.survey.gridding import Variogram, bin_soundings, krige
+from missions.survey.gridding import GridSpec, Variogram, bin_soundings, grid_depth, krige
 from missions.survey.logs import read_logs
 from missions.survey.plans import parse_plan
 
@@ -125,3 +125,19 @@ def test_a_log_without_valid_soundings_is_bad_input(tmp_path: Path) -> None:
     with pytest.raises(NoSoundingsError, match="dead.mcap") as info:
         build_depth_map(read_logs([path]), None)
     assert info.value.exit_code == 2
+
+
+def test_gridded_depths_never_rise_above_the_surface() -> None:
+    # A bank that shoals to almost nothing, sounded with noise (a draft set a little
+    # wrong gives depths below the surface of a few centimetres either way): the
+    # kriged bed must still stay below the surface.
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0.0, 100.0, 4000)
+    y = rng.uniform(0.0, 40.0, 4000)
+    z = np.clip(0.15 * (20.0 - y), 0.02, None) + rng.normal(0.0, 0.08, x.size)
+    assert (z < 0).any()
+    spec = GridSpec.covering(0.0, -10.0, 100.0, 50.0, 2.0)
+    mask = np.ones((spec.ny, spec.nx), bool)
+    grid = grid_depth(x, y, z, spec, mask, max_distance_m=25.0)
+    assert np.isfinite(grid.depth_m).sum() > 1000
+    assert np.nanmin(grid.depth_m) >= 0.0

@@ -430,8 +430,8 @@ def grid_depth(
     """Grid soundings (local metres, acquisition order) onto ``spec`` where ``mask`` is set.
 
     Nodes farther than ``max_distance_m`` from any sounding are left NaN: beyond
-    the data the map would only show the prior. With ``calibrate`` the sigma is
-    scaled by :func:`calibrate_sigma`.
+    the data the map would only show the prior. Depths are clamped at 0 (the
+    surface). With ``calibrate`` the sigma is scaled by :func:`calibrate_sigma`.
     """
     x, y, z = (np.asarray(v, float) for v in (x, y, z))
     if len(z) < 10:
@@ -454,6 +454,10 @@ def grid_depth(
             scale = calibrate_sigma(bins, vario, k=k, seed=seed)
         d[far] = np.nan
         s[far] = np.nan
+        # Every node is water, so the bed is below the surface: kriging's
+        # extrapolation past the outermost line towards a shoaling bank can dip
+        # below zero (seen: -0.59 m), which no chart should show.
+        np.maximum(d, 0.0, out=d, where=~np.isnan(d))
         depth[sel] = d
         sigma[sel] = s * scale
     return DepthGrid(
