@@ -27,10 +27,9 @@ from onboard.control import ControlClient
 from onboard.demo import (
     DEMO_MAP,
     RIVERINE,
-    _wait_fix,
     _wait_ready,
-    _wait_state,
     drain,
+    load_and_start,
     write_config,
 )
 
@@ -121,10 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         _wait_ready(notify, daemon, 60.0)
         drain(notify)
         with ControlClient(sock, timeout_s=60) as client:
-            client.request("mission.load", plan=plan, name=plan_path.name)
-            _wait_state(client, ("ready",), 30.0)
-            _wait_fix(client, 180.0)
-            client.request("mission.start")
+            load_and_start(client, plan, plan_path.name, fix_timeout_s=180.0)
             t0 = time.monotonic()
             cpu0, _, _ = proc_sample(daemon.pid)
             while time.monotonic() - t0 < args.duration:

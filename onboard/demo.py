@@ -251,10 +251,7 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
         _wait_ready(notify, daemon, 40.0)
         drain(notify)
         with ControlClient(sock_path, timeout_s=60.0) as client:
-            client.request("mission.load", plan=plan, name=plan_path.name)
-            _wait_state(client, ("ready",), 30.0)
-            _wait_fix(client, 60.0)
-            client.request("mission.start")
+            load_and_start(client, plan, plan_path.name, fix_timeout_s=60.0)
             t_sim_start = float(sim.state().get("t_sim_s", 0.0))
             _say(quiet, "flying the mission ...")
             deadline = t_start + timeout_s
@@ -314,6 +311,14 @@ def _wait_fix(client: Any, timeout_s: float) -> None:
         if time.monotonic() > deadline:
             raise DemoError(f"no 3D GPS fix from the autopilot after {timeout_s:.0f} s")
         time.sleep(0.2)
+
+
+def load_and_start(client: Any, plan: dict[str, Any], name: str, fix_timeout_s: float) -> None:
+    """Load a plan over the control socket, wait for a 3D fix, start the mission."""
+    client.request("mission.load", plan=plan, name=name)
+    _wait_state(client, ("ready",), 30.0)
+    _wait_fix(client, fix_timeout_s)
+    client.request("mission.start")
 
 
 def summarise(out: Path, map_path: Path, plan_path: Path, plan: dict[str, Any],
