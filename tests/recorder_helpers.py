@@ -92,3 +92,22 @@ def sidescan_status(mono: int, utc: int, recording: bool, ping_hz: float, range_
         error_mask=mask, errors=tuple(n for b, n in names.items() if mask & b),
         sentence=sentence, t_mono_ns=mono, t_utc_ns=utc,
     )
+
+
+def mcap_doctor(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Run pymcap-cli's ``doctor`` (the MCAP spec's checks) on a file, out of order an error.
+
+    Returns its summary and its findings (every severity, info included).
+    """
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-c", "from pymcap_cli.cli import main; main()", "doctor",
+         "--strict-message-order", "--format", "jsonl", str(path)],
+        capture_output=True, text=True, timeout=120, check=False,
+    )
+    lines = [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]
+    summaries = [r for r in lines if r.get("type") == "summary"]
+    assert summaries, f"pymcap-cli doctor printed no summary: {out.stdout[-500:]} {out.stderr[-2000:]}"
+    return summaries[0], [r for r in lines if r.get("type") == "finding"]

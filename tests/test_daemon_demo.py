@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 from executor_plans import make_plan_doc
+from recorder_helpers import mcap_doctor
 from shapely.geometry import Point, shape
 
 from onboard.cli import build_parser
@@ -55,5 +56,8 @@ def test_demo_flies_records_and_summarises(tmp_path: Path) -> None:
     assert s["depth_min_m"] is not None and 0 < s["depth_min_m"] < s["depth_max_m"] < 30
     assert "OpenStreetMap" in s["attribution"]
     assert s["mcap"] and all(describe(Path(f)).complete for f in s["mcap"])
+    for f in s["mcap"]:  # the format's own doctor: in log_time order, indexes sorted, ...
+        summary, findings = mcap_doctor(Path(f))
+        assert summary["messages"] > 0 and findings == [], f"{f}: {findings[:5]}"
     png = Path(s["picture"]).read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000

@@ -60,10 +60,21 @@ def test_truncated_anywhere_recovers_a_readable_prefix(log_file: Path, tmp_path:
     assert last_count == 200
 
 
+def _chunk_after(data: bytearray, pos: int) -> int:
+    """Offset of the first Chunk record (opcode 0x06) that starts at or after ``pos``."""
+    off = 8  # magic
+    while off + 9 <= len(data):
+        length = int.from_bytes(data[off + 1:off + 9], "little")
+        if data[off] == 0x06 and off >= pos:
+            return off
+        off += 9 + length
+    raise AssertionError("no chunk after the middle")
+
+
 def test_a_corrupt_chunk_ends_the_readable_part(log_file: Path, tmp_path: Path) -> None:
     data = bytearray(log_file.read_bytes())
     data = data[: len(data) * 2 // 3]  # truncated, and ...
-    data[len(data) // 2] ^= 0xFF  # ... a flipped byte in the middle
+    data[_chunk_after(data, len(data) // 2) + 60] ^= 0xFF  # ... a flipped byte in a chunk's data
     p = tmp_path / "flip.mcap"
     p.write_bytes(bytes(data))
     rep = recover(p)

@@ -127,6 +127,11 @@ class Placer:
     def pending(self) -> int:
         return len(self._pending)
 
+    @property
+    def oldest_pending_mono_ns(self) -> int | None:
+        """Receipt time of the oldest sounding still waiting for its fix."""
+        return self._pending[0].t_mono_ns if self._pending else None
+
     def set_link_lost(self, lost: bool, t_mono_ns: int) -> None:
         """The vehicle link was lost (or regained) at ``t_mono_ns``."""
         open_ = bool(self._link_lost) and self._link_lost[-1][1] is None

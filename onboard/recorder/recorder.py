@@ -309,6 +309,11 @@ class Recorder:
         sink = self._sink
         if sink is None:
             return None
+        try:
+            sink.release(now, self.placer.oldest_pending_mono_ns)
+        except OSError as err:
+            self._fail(err)
+            return None
         if (
             sink.bytes_written >= self.settings.split_bytes
             or now - self._opened_mono_ns >= int(self.settings.split_s * 1e9)
@@ -383,7 +388,9 @@ class Recorder:
     def _write_state(self, vs: VehicleState, now: int | None = None) -> None:
         self._last_state_written_ns = vs.t_mono_ns if now is None else now
         self._state_unwritten = False
-        self._write("/vehicle/state", vs.t_mono_ns, {
+        # A repeat (``now`` given) is logged when it is made: a state received up to
+        # ``state_interval_s`` ago would otherwise land behind newer messages.
+        self._write("/vehicle/state", self._last_state_written_ns, {
             "timestamp": schemas.time_field(self.timebase.utc_ns(vs.t_mono_ns)),
             "t_mono_ns": vs.t_mono_ns,
             "mode": vs.mode,

@@ -7,11 +7,23 @@ old (checked on every write and every tick): whatever has been written is on
 disk within the interval, and a SIGKILL or a power cut leaves a file that ends
 at a chunk boundary, which ``recover`` rebuilds. Chunks are small (about half
 an interval of data, ~5 kB at survey rates); zstd still compresses them ~4x.
+
+Messages are written in ``log_time`` order, as the MCAP spec prefers and its
+doctor checks: a sounding reaches the sink only when its later fix has arrived
+(up to ``placement.max_wait_s`` after it was received), so every message first
+waits in a short reorder window and is written by ``release()`` once nothing
+earlier can still come: at least ``REORDER_HOLD_S``, and while a sounding
+received earlier still waits for its fix. The window is bounded by that wait
+(<= ``flush_interval_s / 2``) and the flush deadline counts from each message's
+receipt, so the window costs nothing of the loss promise. A message that comes
+later still (a clock quirk) is written with the newest ``log_time`` already
+written, its own time kept in ``publish_time``, and counted in ``late``.
 """
 
 from __future__ import annotations
 
 import fcntl
+import heapq
 import json
 import os
 from pathlib import Path
@@ -20,6 +32,12 @@ from typing import IO, Any
 from mcap.writer import CompressionType, Writer
 
 from onboard.recorder import schemas
+
+#: Every message waits at least this long for earlier ones (events and state
+#: arrive a few milliseconds out of order across the daemon's tasks).
+REORDER_HOLD_S = 0.1
+#: Bound of the reorder window: beyond this many messages the oldest are written.
+MAX_HELD = 20_000
 
 
 class Sink:
@@ -56,6 +74,12 @@ class Sink:
             )
             self._seq[topic] = 0
         self._oldest_unsynced_ns: int | None = None
+        # The reorder window: (log_time, arrival number, receipt, topic, data), a heap.
+        self._held: list[tuple[int, int, int, str, bytes]] = []
+        self._arrivals = 0
+        self._hold_ns = int(REORDER_HOLD_S * 1e9)
+        self._last_written_log_time: int | None = None
+        self.late = 0  # messages written with a later log_time than their own
         self.messages = 0
         self.first_log_time: int | None = None
         self.last_log_time: int | None = None
@@ -72,20 +96,62 @@ class Sink:
         )
 
     def write(self, topic: str, log_time: int, message: dict[str, Any], receipt_mono_ns: int) -> int:
-        """Add one message; returns its encoded size."""
+        """Add one message to the reorder window; returns its encoded size.
+
+        ``receipt_mono_ns`` is the monotonic time the message stands for (a sounding's
+        receipt, not when it was placed): the flush deadline counts from it.
+        """
         data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+        if topic not in self._channels:
+            raise ValueError(f"unknown topic {topic!r}")
+        self._arrivals += 1
+        heapq.heappush(self._held, (log_time, self._arrivals, receipt_mono_ns, topic, data))
+        self.messages += 1
+        if len(self._held) > MAX_HELD:
+            self._write_held(1)
+        return len(data)
+
+    def release(self, now_mono_ns: int, waiting_since_mono_ns: int | None = None) -> None:
+        """Write what no earlier message can still precede.
+
+        Messages received up to ``now - REORDER_HOLD_S`` are written, in ``log_time``
+        order, but none received after ``waiting_since_mono_ns`` (the oldest sounding
+        still waiting for its fix) while it waits.
+        """
+        until = now_mono_ns - self._hold_ns
+        if waiting_since_mono_ns is not None:
+            until = min(until, waiting_since_mono_ns - 1)
+        held = self._held
+        while held and held[0][2] <= until:
+            self._write_one(heapq.heappop(held))
+
+    def _write_held(self, count: int | None = None) -> None:
+        held = self._held
+        for _ in range(len(held) if count is None else min(count, len(held))):
+            self._write_one(heapq.heappop(held))
+
+    def _write_one(self, item: tuple[int, int, int, str, bytes]) -> None:
+        log_time, _, receipt_mono_ns, topic, data = item
+        written = log_time
+        if self._last_written_log_time is not None and log_time < self._last_written_log_time:
+            written = self._last_written_log_time
+            self.late += 1
         self._seq[topic] += 1
         self._writer.add_message(
-            channel_id=self._channels[topic], log_time=log_time, data=data,
+            channel_id=self._channels[topic], log_time=written, data=data,
             publish_time=log_time, sequence=self._seq[topic],
         )
-        self.messages += 1
+        self._last_written_log_time = written
         if self.first_log_time is None:
-            self.first_log_time = log_time
-        self.last_log_time = log_time if self.last_log_time is None else max(self.last_log_time, log_time)
+            self.first_log_time = written
+        self.last_log_time = written
         if self._oldest_unsynced_ns is None or receipt_mono_ns < self._oldest_unsynced_ns:
             self._oldest_unsynced_ns = receipt_mono_ns
-        return len(data)
+
+    @property
+    def held(self) -> int:
+        """Messages in the reorder window (not yet written)."""
+        return len(self._held)
 
     def sync_due(self, now_mono_ns: int) -> bool:
         return (
@@ -120,6 +186,7 @@ class Sink:
         """Write the summary and footer, fsync, close. Raises ``OSError`` if the disk refuses."""
         if self._file is None:
             return
+        self._write_held()
         f, self._file = self._file, None
         try:
             self._writer.finish()  # type: ignore[no-untyped-call]

@@ -1,0 +1,93 @@
+"""Every MCAP file is written in ``log_time`` order and passes the MCAP doctor.
+
+Soundings reach the file only when their later fix has arrived (up to
+``placement.max_wait_s`` after them), the vehicle state is repeated from the last
+one received, the daemon's tasks deliver events a few milliseconds apart: without
+the sink's reorder window each of these lands behind newer messages.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading, mcap_doctor, tick_until
+
+from onboard.recorder import (
+    MissionEvent,
+    PositionFix,
+    Recorder,
+    RecorderSettings,
+    VehicleState,
+)
+
+MS = 1_000_000
+
+
+def _survey(logs: Path, seconds: int = 20) -> tuple[Recorder, Path]:
+    clock = FakeClock()
+    rec = Recorder(RecorderSettings(logs_dir=logs, min_free_bytes=0, flush_interval_s=1.0),
+                   clock=clock)
+    rec.start()
+    rec.start_run("order", b'{"fileType": "Plan"}')
+    nxt = T0_MONO_NS
+    for k in range(seconds * 20):  # a 50 ms step
+        t = T0_MONO_NS + k * 50 * MS
+        nxt = tick_until(rec, clock, nxt, t)
+        stalled = k % 100 in range(60, 70)  # a 0.5 s stall of the position stream
+        if k % 4 == 0 and not stalled:
+            # 5 Hz fixes, timed by the autopilot 15 ms before they arrive
+            rec.record_fix(PositionFix(t, clock.time_ns(), 33.8 + k * 1e-6, -80.85, 0.0,
+                                       time_boot_ms=(t - 15 * MS) // MS))
+        if k % 2 == 0:  # 10 Hz soundings, 120 ms sounder latency
+            rec.record_depth(depth_reading(t, clock.time_ns(), 3.0, 0.2, "DPT", "SD",
+                                          f"$SDDPT,3.0,0.2 k={k}", latency_s=0.12))
+        if k % 7 == 0:  # the same state again and again: repeated by the tick once a second
+            rec.record_vehicle_state(VehicleState(t, clock.time_ns(), "AUTO", True, 12.0, 80.0,
+                                                  3, 12, 0.8))
+        if k % 30 == 0:  # an event made 5 ms ago by another task
+            rec.record_event(MissionEvent(t - 5 * MS, clock.time_ns() - 5 * MS, "item_reached",
+                                          "reached", k // 30))
+    rec.end_run()
+    return rec, rec.files[0]
+
+
+@pytest.mark.timeout(120)
+def test_a_survey_recording_is_in_log_time_order_and_passes_the_doctor(tmp_path: Path) -> None:
+    rec, path = _survey(tmp_path)
+    with open(path, "rb") as f:
+        rows = [(ch.topic, m.log_time, m.publish_time)
+                for _s, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+    topics = {t for t, _, _ in rows}
+    assert {"/gps/fix", "/depth", "/vehicle/state", "/mission/events"} <= topics
+    late = [(i, t) for i, (t, lt, _) in enumerate(rows) if i and lt < rows[i - 1][1]]
+    assert not late, f"{len(late)} of {len(rows)} messages written out of log_time order"
+    # Nothing was bent to get there: each message keeps its own time.
+    bent = [(t, (lt - pt) / 1e9) for t, lt, pt in rows if lt != pt]
+    assert not bent, f"log_time moved for {len(bent)} messages, e.g. {bent[:3]}"
+    summary, findings = mcap_doctor(path)
+    assert summary["complete"] and summary["messages"] == len(rows)
+    # At real survey rates half a second of data is ~4 kB: below the doctor's advisory
+    # 64 kB median chunk. That is the price of closing a chunk at every flush (the loss
+    # promise), so it is the one finding allowed here; the demo's faster log has none.
+    findings = [f for f in findings if f["code"] != "SMALL_CHUNKS"]
+    assert findings == [], f"{len(findings)} doctor findings, e.g. {findings[:3]}"
+
+
+@pytest.mark.timeout(60)
+def test_the_doctor_does_find_out_of_order_messages(tmp_path: Path) -> None:
+    """The check above can fail: a file written out of order has findings."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "unordered.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("x", "jsonschema", b"{}")
+        cid = w.register_channel("/x", "json", sid)
+        for t in (3, 1, 2):
+            w.add_message(cid, log_time=t * 10**9, data=b"{}", publish_time=t * 10**9)
+        w.finish()  # type: ignore[no-untyped-call]
+    _summary, findings = mcap_doctor(path)
+    assert {f["code"] for f in findings} >= {"NON_MONOTONIC_LOG_TIME"}
