@@ -6,7 +6,12 @@ starts an L-Cover plan over the control socket, and samples the daemon's
 /proc/<pid> every second for ``--duration`` seconds (the issue asks for 10
 minutes). Prints a table, or ``--json``. Targets: <= 80 MB RSS, <= 5 % of one core.
 
+With ``--live`` the daemon also serves its live view (``[live] enabled``) and one
+Foxglove WebSocket client, in this process, subscribes to every channel for the
+whole run (targets with it on: <= 100 MB RSS, <= 5 % of one core).
+
     .venv/bin/python benchmarks/daemon.py --duration 600
+    .venv/bin/python benchmarks/daemon.py --duration 600 --live
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -49,6 +55,29 @@ def proc_sample(pid: int) -> tuple[float, int, int]:
     return cpu, rss, hwm
 
 
+def live_client(url: str, stop: threading.Event, counts: dict[str, int]) -> None:
+    """One Foxglove WebSocket client subscribed to every channel, counting messages."""
+    from websockets.sync.client import connect
+
+    with connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],  # type: ignore[list-item]
+                 open_timeout=20) as ws:
+        topics: dict[int, str] = {}
+        while not stop.is_set():
+            try:
+                frame = ws.recv(timeout=0.5)
+            except TimeoutError:
+                continue
+            if isinstance(frame, str):
+                op = json.loads(frame)
+                if op.get("op") == "advertise":
+                    subs = [{"id": ch["id"], "channelId": ch["id"]} for ch in op["channels"]]
+                    topics.update({ch["id"]: ch["topic"] for ch in op["channels"]})
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            elif frame[:1] == b"\x01":
+                topic = topics.get(int.from_bytes(frame[1:5], "little"), "?")
+                counts[topic] = counts.get(topic, 0) + 1
+
+
 def synthetic_plan(map_path: Path) -> dict[str, Any]:
     """Lawn-mower passes in the middle of the reach, shrunk until every item is in the water."""
     from shapely.geometry import Point, shape
@@ -77,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--spacing", type=float, default=25.0)
     ap.add_argument("--map", type=Path, default=DEMO_MAP)
     ap.add_argument("--plan", type=Path, help="a plan file (default: riverine plan lcover)")
+    ap.add_argument("--live", action="store_true",
+                    help="live view on, one Foxglove WebSocket client connected")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
@@ -109,6 +140,12 @@ def main(argv: list[str] | None = None) -> int:
     sock = work / "control.sock"
     write_config(cfg, vehicle_url=sim.mavsdk_url, depth=sim.depth_path,
                  sidescan=sim.sidescan_path, data_dir=work / "data", socket_path=sock)
+    if args.live:
+        with cfg.open("a") as f:
+            f.write("\n[live]\nenabled = true\nport = 0\n")
+    stop_client = threading.Event()
+    live_counts: dict[str, int] = {}
+    client_thread: threading.Thread | None = None
     log = open(work / "daemon.log", "wb")
     daemon = subprocess.Popen([*RIVERINE, "daemon", "--config", str(cfg)], stdout=log,
                               stderr=subprocess.STDOUT,
@@ -121,6 +158,11 @@ def main(argv: list[str] | None = None) -> int:
         drain(notify)
         with ControlClient(sock, timeout_s=60) as client:
             load_and_start(client, plan, plan_path.name, fix_timeout_s=180.0)
+            if args.live:
+                url = client.request("status")["live"]["url"]
+                client_thread = threading.Thread(target=live_client, name="live-client",
+                                                 args=(url, stop_client, live_counts))
+                client_thread.start()
             t0 = time.monotonic()
             cpu0, _, _ = proc_sample(daemon.pid)
             while time.monotonic() - t0 < args.duration:
@@ -134,6 +176,9 @@ def main(argv: list[str] | None = None) -> int:
             _, _, hwm = proc_sample(daemon.pid)
             mcap_bytes = client.request("status").get("recorder", {}).get("bytes", 0)
     finally:
+        stop_client.set()
+        if client_thread is not None:
+            client_thread.join(10)
         daemon.send_signal(signal.SIGTERM)
         exit_code = daemon.wait(30)
         log.close()
@@ -148,7 +193,9 @@ def main(argv: list[str] | None = None) -> int:
         "rss_mean_mb": round(sum(rss_vals) / len(rss_vals) / 1e6, 1),
         "rss_max_mb": round(max(rss_vals) / 1e6, 1), "rss_peak_hwm_mb": round(hwm / 1e6, 1),
         "mcap_bytes": mcap_bytes, "daemon_exit_on_sigterm": exit_code,
-        "targets": {"rss_mb": 80, "cpu_pct": 5},
+        "live_view": args.live, "live_messages_received": sum(live_counts.values()),
+        "live_messages_by_topic": live_counts,
+        "targets": {"rss_mb": 100 if args.live else 80, "cpu_pct": 5},
     }
     if args.json:
         print(json.dumps(result, indent=2))
@@ -158,8 +205,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'metric':28} {'measured':>10} {'target':>8}")
         print(f"{'CPU, % of one core':28} {result['cpu_pct_one_core']:>10.2f} {'<= 5':>8}")
         print(f"{'RSS mean, MB':28} {result['rss_mean_mb']:>10.1f} {'':>8}")
-        print(f"{'RSS max, MB':28} {result['rss_max_mb']:>10.1f} {'<= 80':>8}")
-        print(f"{'RSS peak (VmHWM), MB':28} {result['rss_peak_hwm_mb']:>10.1f} {'<= 80':>8}")
+        rss_target = f"<= {result['targets']['rss_mb']}"
+        print(f"{'RSS max, MB':28} {result['rss_max_mb']:>10.1f} {rss_target:>8}")
+        print(f"{'RSS peak (VmHWM), MB':28} {result['rss_peak_hwm_mb']:>10.1f} {rss_target:>8}")
+        if args.live:
+            print(f"{'live messages received':28} {result['live_messages_received']:>10d}")
         print(f"{'MCAP written, bytes':28} {mcap_bytes:>10d}")
         print(f"{'exit code on SIGTERM':28} {exit_code:>10d} {'0':>8}")
     return 0

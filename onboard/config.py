@@ -169,6 +169,17 @@ class RecorderConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class LiveConfig:
+    enabled: bool = field(default=False, metadata=_meta(
+        "serve the recorder's channels live to Foxglove (Foxglove WebSocket protocol)"))
+    bind: str = field(default="127.0.0.1", metadata=_meta(
+        "address of the live view; keep it local and reach it with ssh -L"))
+    port: int = field(default=8765, metadata=_meta(
+        "TCP port of the live view (Foxglove's default 8765; 0 = any free port)",
+        _range(0, 65535)))
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     version: int = field(default=CONFIG_VERSION, metadata=_meta("config format version"))
     boat_id: str = field(default="riverine", metadata=_meta("name of this boat", _boat_id))
@@ -181,6 +192,7 @@ class Config:
     mission: MissionConfig = field(default_factory=MissionConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
     recorder: RecorderConfig = field(default_factory=RecorderConfig)
+    live: LiveConfig = field(default_factory=LiveConfig)
     # Further settings of the mission executor, passed to
     # onboard.executor.ExecutorConfig and validated by it at load time.
     executor: dict[str, Any] = field(default_factory=dict)
@@ -199,6 +211,7 @@ class Config:
 _SECTIONS: dict[str, type[Any]] = {
     "vehicle": VehicleConfig, "data": DataConfig, "control": ControlConfig,
     "mission": MissionConfig, "link": LinkConfig, "recorder": RecorderConfig,
+    "live": LiveConfig,
 }
 
 

@@ -30,6 +30,7 @@ from onboard.config import Config
 from onboard.control import ControlServer, Peer
 from onboard.errors import OnboardError
 from onboard.executor import MissionEvent
+from onboard.live import LiveView, LiveViewError
 from onboard.mission_service import MissionService
 from onboard.recording import Recording
 from onboard.sensors import SensorHub
@@ -68,6 +69,8 @@ class Daemon:
                                       telemetry=self.recording.follow_link)
         self.mission.events.add_callback(self._on_exec_event)
         self.missing_at_start: list[str] = []
+        self.live = LiveView(cfg.live, cfg.boat_id) if cfg.live.enabled else None
+        self.live_error = ""
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -87,6 +90,7 @@ class Daemon:
             self._prepare_dirs()
             await self.control.start()
             await self.recording.start()
+            self._start_live()
             self.supervisor.start("recorder", self.recording.run, critical=True)
             assert self.supervisor.fatal is not None
             fatal: asyncio.Future[Any] = self.supervisor.fatal
@@ -126,6 +130,19 @@ class Daemon:
         log.info("stopped (exit %d)", exit_code)
         return exit_code
 
+    def _start_live(self) -> None:
+        """The optional live view; a failure to serve it does not stop the survey."""
+        if self.live is None:
+            return
+        try:
+            self.live.start()
+        except LiveViewError as err:
+            self.live_error = str(err)
+            log.error("%s; going on without the live view", err)
+            self.live = None
+            return
+        self.recording.recorder.tap = self.live.publish
+
     def _prepare_dirs(self) -> None:
         Path(self.cfg.data.dir).mkdir(parents=True, exist_ok=True)
         self.cfg.logs_dir.mkdir(parents=True, exist_ok=True)
@@ -163,6 +180,9 @@ class Daemon:
             self.recording.close()
         except OSError as err:
             log.error("finishing the log file failed: %s: %s", type(err).__name__, err)
+        if self.live is not None:
+            self.recording.recorder.tap = None
+            self.live.stop()
         await self.control.close()
 
     def _on_exec_event(self, ev: MissionEvent) -> None:
@@ -265,7 +285,14 @@ class Daemon:
             "sonar": self.sensors.sonar_status(),
             "sensors": self.sensors.as_dict(),
             "recorder": self.recording.status(),
+            "live": self.live_status(),
         }
+
+    def live_status(self) -> dict[str, Any]:
+        if self.live is None:
+            return {"enabled": self.cfg.live.enabled, "error": self.live_error or None}
+        return {"enabled": True, "url": f"ws://{self.cfg.live.bind}:{self.live.port}",
+                "port": self.live.port, "sent": self.live.sent}
 
     def logs(self) -> dict[str, Any]:
         files = []

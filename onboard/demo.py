@@ -51,6 +51,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="give up after this many seconds (default 150)")
     p.add_argument("--plan", type=Path,
                    help="fly this plan file instead of planning one (it must lie on --map)")
+    p.add_argument("--live", type=int, metavar="PORT",
+                   help="also serve the live view on ws://127.0.0.1:PORT for Foxglove "
+                   "(docs/foxglove-layout.json); e.g. 8765")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_demo)
 
@@ -92,7 +95,8 @@ class DemoError(Exception):
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     summary = run_demo(args.map, args.out, spacing_m=args.spacing, speedup=args.speedup,
-                       timeout_s=args.timeout, quiet=args.json, plan_file=args.plan)
+                       timeout_s=args.timeout, quiet=args.json, plan_file=args.plan,
+                       live_port=args.live)
     if args.json:
         print(json.dumps(summary.to_dict(), indent=2))
     else:
@@ -196,7 +200,7 @@ flush_interval_s = 1.0
 
 def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: float = 40.0,
              timeout_s: float = 150.0, quiet: bool = False,
-             plan_file: Path | None = None) -> DemoSummary:
+             plan_file: Path | None = None, live_port: int | None = None) -> DemoSummary:
     from onboard.control import ControlClient
     from onboard.sim.harness import SimProcess
 
@@ -243,6 +247,10 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
         sock_path = out / "control.sock"
         write_config(cfg_path, vehicle_url=sim.mavsdk_url, depth=sim.depth_path,
                      sidescan=sim.sidescan_path, data_dir=out / "data", socket_path=sock_path)
+        if live_port is not None:
+            with cfg_path.open("a") as f:
+                f.write(f"\n[live]\nenabled = true\nport = {int(live_port)}\n")
+            _say(quiet, f"live view for Foxglove on ws://127.0.0.1:{live_port}")
         _say(quiet, "starting the daemon ...")
         env = dict(os.environ, NOTIFY_SOCKET=str(notify_path))
         with open(daemon_log, "wb") as logf:

@@ -43,8 +43,13 @@ EXPECTED = {
     "/mission/events": "riverine.MissionEvent",
     "/log": "foxglove.Log",
     "/track": "foxglove.GeoJSON",
+    "/mission/plan": "foxglove.GeoJSON",
 }
-PLAN = json.dumps({"fileType": "Plan", "version": 1, "riverine": {"format_version": 1}}).encode()
+_WP = {"type": "SimpleItem", "command": 16, "frame": 3}
+PLAN = json.dumps({"fileType": "Plan", "version": 1, "riverine": {"format_version": 1},
+                   "mission": {"items": [{**_WP, "params": [0, 0, 0, 0, 33.8, -80.85, 0]},
+                                         {**_WP, "params": [0, 0, 0, 0, 33.801, -80.85, 0]}]},
+                   }).encode()
 
 
 def write_everything(tmp_path: Path) -> Path:
@@ -161,3 +166,5 @@ def test_depth_samples_carry_the_contract_fields(tmp_path: Path) -> None:
     line = json.loads(track[-1]["geojson"])
     assert line["geometry"]["type"] == "LineString"
     assert line["geometry"]["coordinates"][0] == [-80.85, 33.8], "GeoJSON is [lon, lat]"
+    (plan,) = [json.loads(m["geojson"]) for _lt, m in read_log(path)["/mission/plan"]]
+    assert plan["geometry"]["coordinates"] == [[-80.85, 33.8], [-80.85, 33.801]], "the plan's path"

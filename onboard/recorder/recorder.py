@@ -137,6 +137,8 @@ class Recorder:
         self._last_state_written_ns: int | None = None
         self._state_unwritten = False
         self.dropped = 0  # messages received while not writing
+        # Gets every message as it is made, recording or not (the live view).
+        self.tap: Callable[[str, int, dict[str, Any]], None] | None = None
         self.files: list[Path] = []  # every file this recorder opened
 
     # ------------------------------------------------------------ life cycle
@@ -209,7 +211,7 @@ class Recorder:
             if mapped is not None:
                 t_fix = mapped
         placed = self.placer.add_fix(t_fix, fix.latitude_deg, fix.longitude_deg, fix.t_mono_ns)
-        if self._sink is not None:
+        if self._sink is not None or self.tap is not None:
             msg: dict[str, Any] = {
                 "timestamp": schemas.time_field(self.timebase.utc_ns(t_fix)),
                 "frame_id": "wgs84",
@@ -375,6 +377,11 @@ class Recorder:
 
     def _write(self, topic: str, mono_ns: int, msg: dict[str, Any]) -> None:
         sink = self._sink
+        if self.tap is not None:
+            try:
+                self.tap(topic, self.timebase.utc_ns(mono_ns), msg)
+            except Exception:  # a broken tap must not stop the recording
+                log.exception("recorder tap failed for %s", topic)
         if sink is None:
             self.dropped += 1
             return
@@ -511,6 +518,9 @@ class Recorder:
         self.files.append(path)
         self.state = "recording"
         self._event("recorder", f"open {path.name}")
+        plan_geo = schemas.plan_geojson(self._plan) if self._plan is not None else None
+        if plan_geo is not None:
+            self._write("/mission/plan", now, {"geojson": plan_geo, "t_mono_ns": now})
         if self._last_state is not None:
             self._write_state(self._last_state, now)
 

@@ -211,6 +211,7 @@ TOPICS: dict[str, dict[str, Any]] = {
     "/mission/events": MISSION_EVENT,
     "/log": LOG,
     "/track": GEOJSON,
+    "/mission/plan": GEOJSON,
 }
 
 
@@ -220,6 +221,34 @@ def schema_name(topic: str) -> str:
 
 def schema_bytes(topic: str) -> bytes:
     return json.dumps(TOPICS[topic], separators=(",", ":")).encode()
+
+
+def plan_geojson(plan: bytes) -> str | None:
+    """The plan's path as a GeoJSON LineString (for Foxglove's Map), or None.
+
+    Read from the mission items of the QGroundControl ``.plan`` (``params[4:6]``
+    are latitude and longitude of each navigation item), so it works for plans
+    made or re-saved by another planner too.
+    """
+    try:
+        doc = json.loads(plan)
+        items = doc["mission"]["items"]
+        coords = [
+            [float(it["params"][5]), float(it["params"][4])]
+            for it in items
+            if isinstance(it, dict) and it.get("type") == "SimpleItem"
+            and isinstance(it.get("params"), list) and len(it["params"]) >= 6
+            and isinstance(it["params"][4], int | float) and isinstance(it["params"][5], int | float)
+            and (it["params"][4], it["params"][5]) != (0, 0)
+        ]
+    except (ValueError, KeyError, TypeError):
+        return None
+    if len(coords) < 2:
+        return None
+    return json.dumps({
+        "type": "Feature", "properties": {"name": "plan"},
+        "geometry": {"type": "LineString", "coordinates": coords},
+    }, separators=(",", ":"))
 
 
 def time_field(utc_ns: int) -> dict[str, int]:

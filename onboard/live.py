@@ -1,0 +1,187 @@
+"""A live view of the survey in Foxglove: the recorder's channels over the
+Foxglove WebSocket protocol (``foxglove.websocket.v1``).
+
+The official ``foxglove-sdk`` serves them: its server runs in native threads, so
+the daemon's event loop only hands each message over (a JSON encoding and a copy,
+skipped while nobody subscribes). The topics, schemas and ``log_time`` are the
+MCAP log's (``onboard/recorder/schemas.py``), so one Foxglove layout
+(``docs/foxglove-layout.json``) opens both live and on a log. Messages go out as
+the recorder makes them, before the file's reorder window: a sounding can arrive
+up to a fix interval after a newer fix, which Foxglove's panels take in their
+stride.
+
+Off by default (``[live] enabled``); bound to 127.0.0.1 so the crew reaches it
+through ``ssh -L 8765:localhost:8765 pi@boat``. A client that subscribes gets the
+latest message of the latched topics (the plan, the track, the vehicle state) at
+once, not only at their next change. Never raises into the recorder: a failed
+send is logged once per topic.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from typing import TYPE_CHECKING, Any
+
+from onboard.config import LiveConfig
+from onboard.errors import OnboardError
+from onboard.recorder import schemas
+
+if TYPE_CHECKING:
+    import foxglove
+    from foxglove.websocket import ChannelView, Client, ServerListener
+
+log = logging.getLogger(__name__)
+
+#: Topics whose latest message a new subscriber gets at once.
+LATCHED = ("/mission/plan", "/track", "/vehicle/state")
+
+
+class LiveViewError(OnboardError):
+    """The live view could not start (port in use, SDK missing)."""
+
+
+class LiveView:
+    """The Foxglove WebSocket server and one channel per recorder topic."""
+
+    def __init__(self, cfg: LiveConfig, name: str = "riverine") -> None:
+        self.cfg = cfg
+        self.name = name
+        self._server: Any = None
+        self._context: Any = None
+        self._channels: dict[str, foxglove.Channel] = {}
+        self._latest: dict[str, tuple[bytes, int]] = {}
+        self._lock = threading.Lock()  # _latest is read from the SDK's thread
+        self._failed: set[str] = set()
+        self.sent = 0
+
+    @property
+    def port(self) -> int:
+        return int(self._server.port) if self._server is not None else 0
+
+    def start(self) -> None:
+        """Start serving; raises :class:`LiveViewError` if it cannot."""
+        try:
+            import foxglove  # imported here: off by default, and the SDK costs ~13 MB
+            from foxglove import Channel, Context, Schema
+        except ImportError as err:
+            raise LiveViewError(f"live.enabled: the foxglove-sdk package is missing ({err})") from err
+        ctx = self._context = Context()  # kept: the channels live as long as their context
+        for topic in schemas.TOPICS:
+            self._channels[topic] = Channel(
+                topic, message_encoding=schemas.MESSAGE_ENCODING, context=ctx,
+                schema=Schema(name=schemas.schema_name(topic), encoding=schemas.SCHEMA_ENCODING,
+                              data=schemas.schema_bytes(topic)))
+        try:
+            self._server = foxglove.start_server(
+                name=self.name, host=self.cfg.bind, port=self.cfg.port, context=ctx,
+                server_listener=_listener(self))
+        except Exception as err:  # the SDK raises its own error types for a busy port
+            raise LiveViewError(
+                f"live: cannot serve on {self.cfg.bind}:{self.cfg.port}: {type(err).__name__}: {err}"
+            ) from err
+        log.info("live view on ws://%s:%d (Foxglove WebSocket)", self.cfg.bind, self.port)
+
+    def publish(self, topic: str, log_time: int, message: dict[str, Any]) -> None:
+        """Send one message to every subscriber of ``topic`` (the recorder's tap)."""
+        ch = self._channels.get(topic)
+        if ch is None:
+            return
+        latched = topic in LATCHED
+        if not latched and not ch.has_sinks():
+            return  # nobody looks: not even the encoding is paid
+        try:
+            data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+            if latched:
+                with self._lock:
+                    self._latest[topic] = (data, log_time)
+            if ch.has_sinks():
+                ch.log(data, log_time=log_time)
+                self.sent += 1
+        except Exception as err:  # supervision point: the live view must not stop the log
+            if topic not in self._failed:
+                self._failed.add(topic)
+                log.warning("live view: cannot send %s: %s: %s", topic, type(err).__name__, err)
+
+    def _resend_latest(self, topic: str) -> None:
+        with self._lock:
+            latest = self._latest.get(topic)
+        ch = self._channels.get(topic)
+        if latest is not None and ch is not None:
+            ch.log(latest[0], log_time=latest[1])
+
+    def stop(self) -> None:
+        server, self._server = self._server, None
+        if server is not None:
+            server.stop()
+
+
+def _listener(view: LiveView) -> ServerListener:
+    """The SDK's callbacks (called from its own thread)."""
+    from foxglove.websocket import ServerListener
+
+    class Listener(ServerListener):
+        def on_subscribe(self, client: Client, channel: ChannelView) -> None:
+            if channel.topic in LATCHED:
+                try:
+                    view._resend_latest(channel.topic)
+                except Exception as err:  # never let an error escape into the SDK's thread
+                    log.warning("live view: resending %s failed: %s: %s", channel.topic,
+                                type(err).__name__, err)
+
+    return Listener()
+
+
+def foxglove_layout() -> str:
+    """The Foxglove layout shipped as ``docs/foxglove-layout.json`` (live and on a log).
+
+    Built with the SDK's own layout model, so Foxglove's format is the SDK's business.
+    Regenerate the file with ``python -m onboard.live > docs/foxglove-layout.json``;
+    a test checks that it is current.
+    """
+    import foxglove.layouts as fl
+
+    ts: Any = "receiveTime"  # log_time: the same clock live and on a log
+
+    def events(path: str, label: str) -> Any:
+        return fl.StateTransitionsSeries(value=path, label=label, timestamp_method=ts)
+
+    map_panel = fl.MapPanel(title="Boat, track and plan", config=fl.MapConfig(
+        follow_topic="/gps/fix", layer="map", zoom_level=18,
+        topic_colors={"/gps/fix": "#e6194b", "/track": "#4363d8", "/mission/plan": "#f58231"},
+        topic_config={"/gps/fix": fl.MapTopicSettings(history_mode="none",
+                                                      point_display_mode="pin")}))
+    depth = fl.PlotPanel(title="Depth (m below the surface)", config=fl.PlotConfig(
+        paths=[fl.PlotSeries(value="/depth.depth_m", timestamp_method=ts)],
+        min_y_value=0, show_legend=False, is_synced=True, x_axis_val="timestamp",
+        y_axis_label="depth m", following_view_width=300))
+    mission = fl.StateTransitionsPanel(title="Mission events and mode", config=fl.StateTransitionsConfig(
+        paths=[events("/mission/events.kind", "event"), events("/vehicle/state.mode", "mode"),
+               events("/vehicle/state.link_ok", "vehicle link")],
+        is_synced=True, show_points=True))
+    link = fl.IndicatorPanel(title="Link", config=fl.IndicatorConfig(
+        path="/vehicle/state.link_ok", style="background", fallback_color="#a0a0a0",
+        fallback_label="no state yet", rules=[
+            fl.IndicatorRule(raw_value="true", operator="=", color="#3cb44b", label="link ok"),
+            fl.IndicatorRule(raw_value="false", operator="=", color="#e6194b", label="LINK LOST"),
+        ]))
+    state = fl.RawMessagesPanel(title="Vehicle state", config=fl.RawMessagesConfig(
+        topic_path="/vehicle/state", expansion="all"))
+    last_event = fl.RawMessagesPanel(title="Last mission event", config=fl.RawMessagesConfig(
+        topic_path="/mission/events", expansion="all"))
+    logs = fl.LogPanel(title="Daemon log", config=fl.LogConfig(topic_to_render="/log"))
+
+    def split(direction: Any, *items: tuple[float, Any]) -> Any:
+        return fl.SplitContainer(direction=direction, items=[
+            fl.SplitItem(proportion=p, content=c) for p, c in items])
+
+    status = split("row", (1, split("column", (1, link), (3, state))), (1, last_event))
+    right = split("column", (3, depth), (2, mission), (3, status), (2, logs))
+    return fl.Layout(content=split("row", (3, map_panel), (2, right))).to_json()
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.stdout.write(json.dumps(json.loads(foxglove_layout()), indent=1) + "\n")
