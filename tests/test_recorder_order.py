@@ -8,6 +8,7 @@ the sink's reorder window each of these lands behind newer messages.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -91,3 +92,43 @@ def test_the_doctor_does_find_out_of_order_messages(tmp_path: Path) -> None:
         w.finish()  # type: ignore[no-untyped-call]
     _summary, findings = mcap_doctor(path)
     assert {f["code"] for f in findings} >= {"NON_MONOTONIC_LOG_TIME"}
+
+
+@pytest.mark.timeout(120)
+def test_the_reorder_window_keeps_the_loss_promise_through_a_fix_stall(tmp_path: Path) -> None:
+    """While soundings wait for a fix that does not come, everything waits with them, but
+    only up to ``max_wait_s``: a power cut at any tick loses at most the flush interval."""
+    from onboard.recorder.recover import recover
+
+    clock = FakeClock()
+    rec = Recorder(RecorderSettings(logs_dir=tmp_path / "logs", min_free_bytes=0,
+                                    flush_interval_s=1.0), clock=clock)
+    rec.start()
+    rec.start_run("stall")
+    made: list[int] = []  # receipt times of every sounding
+    worst_s = 0.0
+    for k in range(200):  # 10 s at 50 ms; fixes stop for good after 3 s
+        t = T0_MONO_NS + k * 50 * MS
+        clock.advance_to(t)
+        if k % 4 == 0 and k < 60:
+            rec.record_fix(PositionFix(t, clock.time_ns(), 33.8 + k * 1e-6, -80.85, 0.0,
+                                       time_boot_ms=t // MS))
+        if k % 2 == 0:
+            rec.record_depth(depth_reading(t, clock.time_ns(), 3.0, 0.2, "DPT", "SD",
+                                          f"$SDDPT,3.0,0.2 k={k}", latency_s=0.12))
+            made.append(t)
+        rec.tick()
+        if k % 5 == 4:  # a power cut now: what would be on disk?
+            cut = tmp_path / f"cut{k}.mcap"
+            assert rec.path is not None
+            cut.write_bytes(rec.path.read_bytes())
+            recover(cut)
+            with open(cut, "rb") as f:
+                kept = {json.loads(m.data)["t_mono_ns"] for _s, _c, m in
+                        make_reader(f).iter_messages(topics=["/depth"], log_time_order=False)}
+            lost = [m for m in made if m not in kept]
+            if lost:
+                worst_s = max(worst_s, (t - min(lost)) / 1e9)
+    rec.end_run()
+    print(f"worst loss at a power cut: {worst_s:.2f} s")
+    assert worst_s <= 1.0, f"a power cut would lose soundings {worst_s:.2f} s old"
