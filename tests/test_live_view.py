@@ -18,6 +18,7 @@ from typing import Any
 
 import jsonschema
 import pytest
+from recorder_helpers import mcap_doctor
 from test_daemon_mission_e2e import Daemon, sim_and_config  # noqa: F401  (a fixture)
 
 from onboard.recorder import schemas
@@ -101,3 +102,10 @@ def test_a_foxglove_client_sees_the_survey_live(
     # log_time is UTC ns (the MCAP's), close to the fix's own timestamp.
     t, fix = got["/gps/fix"][-1]
     assert abs(t - (fix["timestamp"]["sec"] * 10**9 + fix["timestamp"]["nsec"])) < 5 * 10**9
+    # The file recorded meanwhile is as clean as without the live view.
+    files = sorted((tmp_path / "data" / "logs").glob("*.mcap"))
+    assert files
+    for f in files:
+        _summary, findings = mcap_doctor(f)
+        # SMALL_CHUNKS: a chunk per flush (the loss promise); see test_recorder_order.py
+        assert [x for x in findings if x["code"] != "SMALL_CHUNKS"] == [], (f, findings[:3])
