@@ -72,13 +72,26 @@ class MissionService:
             if await executor.attach():
                 log.info("re-attached to the mission in progress: %s", executor.state.value)
             self.ready.set()
+            # Lives until the telemetry feed or one of the executor's follower tasks dies:
+            # then the supervisor restarts the vehicle task (a health failure, not a log line).
+            loop = asyncio.get_running_loop()
+            watch: list[asyncio.Future[Any]] = [
+                loop.create_task(executor.failed.wait(), name="vehicle:executor-health")]
             if self._telemetry is not None:
-                await self._telemetry(link)  # returns only by failing: then we restart
-            else:
-                await asyncio.Event().wait()
+                watch.append(asyncio.ensure_future(self._telemetry(link)))
+            try:
+                done, _ = await asyncio.wait(watch, return_when=asyncio.FIRST_COMPLETED)
+                for t in done:
+                    t.result()  # the telemetry feed's exception
+                raise OnboardError(executor.failure or "the telemetry feed ended")
+            finally:
+                for t in watch:
+                    t.cancel()
+                await asyncio.wait(watch)
         finally:
             self.ready.clear()
             self.executor = None
+            self.link = None  # `status` must not report a closed link as connected
             if executor is not None:
                 await asyncio.shield(executor.close())
             await asyncio.shield(link.close())

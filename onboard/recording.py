@@ -1,7 +1,8 @@
 """Wiring the recorder into the daemon: adapters from what the drivers, the link
 and the executor publish to what :mod:`onboard.recorder` accepts, and the run
-life cycle (a mission start opens the run's MCAP file, completion or abort closes
-it; SIGTERM finishes it).
+life cycle (the executor's events mark a run's boundaries: ``open`` on a start or a
+re-attach to a run in progress, ``close`` on completion or abort; SIGTERM finishes
+the file). Events carry the executor's own kinds (:mod:`onboard.event_kinds`).
 
 The adapters are plain functions, so the mapping is tested without a vehicle.
 """
@@ -30,15 +31,6 @@ log = logging.getLogger(__name__)
 
 MiB = 1024 * 1024
 
-# Executor event kinds -> the MCAP contract's mission event kinds.
-_KINDS: dict[str, rec.inputs.MissionEventKind] = {
-    EventKind.LOADED: "load", EventKind.STARTED: "start", EventKind.ITEM_REACHED: "item_reached",
-    EventKind.PAUSED: "pause", EventKind.RESUMED: "resume", EventKind.ABORTED: "abort",
-    EventKind.COMPLETED: "complete", EventKind.OVERRIDE: "override",
-    EventKind.LINK_LOST: "link_lost", EventKind.LINK_REGAINED: "link_regained",
-}
-
-
 def settings(cfg: Config) -> rec.RecorderSettings:
     return rec.RecorderSettings(
         logs_dir=cfg.logs_dir, boat_id=cfg.boat_id,
@@ -55,23 +47,21 @@ def _utc_of(t_mono_ns: int) -> int:
 
 def sensor_event_input(name: str, ev: SessionEvent) -> rec.MissionEvent | None:
     if ev.kind == "state":
-        kind: rec.inputs.MissionEventKind = (
-            "sensor_regained" if ev.state == LinkState.CONNECTED else "sensor_lost")
+        kind = EventKind.SENSOR_REGAINED if ev.state == LinkState.CONNECTED else EventKind.SENSOR_LOST
     elif ev.kind in ("not_recording", "no_status", "errors"):
-        kind = "sensor_lost"
+        kind = EventKind.SENSOR_LOST
     elif ev.kind in ("resumed", "recording", "status_resumed"):
-        kind = "sensor_regained"
+        kind = EventKind.SENSOR_REGAINED
     else:
-        kind = "other"
+        kind = EventKind.OTHER
     return rec.MissionEvent(ev.t_mono_ns, ev.t_utc_ns, kind, f"{name}: {ev.kind}: {ev.message}")
 
 
 def exec_event_input(ev: ExecEvent) -> rec.MissionEvent:
-    kind = _KINDS.get(ev.kind, "other")
-    detail = ev.message if kind != "other" else f"{ev.kind.value}: {ev.message}"
+    """An executor event as the recorder logs it: same kind (one vocabulary), same run."""
     item = ev.data.get("index")
-    return rec.MissionEvent(ev.t_mono_ns, ev.t_utc_ns, kind, detail,
-                            item if isinstance(item, int) else None)
+    return rec.MissionEvent(ev.t_mono_ns, ev.t_utc_ns, ev.kind, ev.message,
+                            item if isinstance(item, int) else None, ev.run_id)
 
 
 def fix_input(p: tm.Position) -> rec.PositionFix:
@@ -138,15 +128,14 @@ class Recording:
             pass  # carried on the next DepthReading (temperature_c)
 
     def on_exec_event(self, ev: ExecEvent, plan_text: str | None) -> None:
+        """Follow the run's explicit boundaries; every event is recorded (or waits for a file)."""
         r = self.recorder
-        if ev.kind == EventKind.STARTED or (
-                ev.kind == EventKind.REATTACHED and ev.data.get("state") in
-                ("running", "paused", "overridden", "interrupted")):
-            run_id = str(ev.data.get("run_id") or "run")
+        if ev.boundary == "open":
+            run_id = ev.run_id or "run"
             path = r.start_run(run_id, plan_text.encode() if plan_text else None)
             log.info("recording run %s to %s", run_id, path)
         r.record_event(exec_event_input(ev))
-        if ev.kind in (EventKind.COMPLETED, EventKind.ABORTED):
+        if ev.boundary == "close":
             r.end_run()
 
     async def follow_link(self, link: VehicleLink) -> None:

@@ -98,3 +98,21 @@ def make_plan_doc(
 def write_plan(path: Path, doc: dict[str, Any] | None = None, **kw: Any) -> Path:
     path.write_text(json.dumps(doc if doc is not None else make_plan_doc(**kw), indent=1))
     return path
+
+
+def demo_reach_plan() -> dict[str, Any]:
+    """A short survey (about 0.6 km) in the water of the demo's Neckar reach."""
+    from shapely.geometry import Point, shape
+
+    from onboard.demo import DEMO_MAP
+
+    feature = json.loads(DEMO_MAP.read_text())["features"][0]
+    (lon_a, lat_a), (lon_b, lat_b) = feature["properties"]["start_lonlat"], feature["properties"]["end_lonlat"]
+    doc = make_plan_doc(length_m=160, width_m=36, spacing_m=16, margin_m=10,
+                        vertex_step_m=40, lon0=(lon_a + lon_b) / 2, lat0=(lat_a + lat_b) / 2,
+                        origin_xy=(-80, -18))
+    water = shape(feature["geometry"])
+    for it in doc["mission"]["items"]:
+        lat, lon = it["params"][4], it["params"][5]
+        assert water.contains(Point(lon, lat)), "test plan must be in the river"
+    return doc

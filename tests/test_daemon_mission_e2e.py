@@ -21,8 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from executor_plans import make_plan_doc
-from shapely.geometry import Point, shape
+from executor_plans import demo_reach_plan
 
 from onboard.demo import DEMO_MAP, write_config
 from onboard.recorder.catalog import describe, iter_topic
@@ -31,19 +30,6 @@ harness = pytest.importorskip("onboard.sim.harness")
 
 RIVERINE = [sys.executable, "-m", "onboard.cli"]
 SPEEDUP = 20.0
-
-
-def _plan() -> dict[str, Any]:
-    props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
-    (lon_a, lat_a), (lon_b, lat_b) = props["start_lonlat"], props["end_lonlat"]
-    doc = make_plan_doc(length_m=160, width_m=36, spacing_m=16, margin_m=10,
-                        vertex_step_m=40, lon0=(lon_a + lon_b) / 2, lat0=(lat_a + lat_b) / 2,
-                        origin_xy=(-80, -18))
-    water = shape(json.loads(DEMO_MAP.read_text())["features"][0]["geometry"])
-    for it in doc["mission"]["items"]:
-        lat, lon = it["params"][4], it["params"][5]
-        assert water.contains(Point(lon, lat)), "test plan must be in the river"
-    return doc
 
 
 class Daemon:
@@ -92,7 +78,7 @@ class Daemon:
 @pytest.fixture
 def sim_and_config(tmp_path: Path) -> Iterator[tuple[Any, Path, Path]]:
     plan_path = tmp_path / "reach.plan"
-    plan_path.write_text(json.dumps(_plan()))
+    plan_path.write_text(json.dumps(demo_reach_plan()))
     props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
     sim = harness.SimProcess.start(DEMO_MAP, speedup=SPEEDUP, workdir=tmp_path / "sim",
                            home=tuple(props["start_lonlat"]))

@@ -160,7 +160,7 @@ async def test_pause_in_a_current_loiter_holds_hold_drifts_and_resume_continues(
             assert drifts["loiter_steady_spread"] < 1.0, drifts
             if v.is_sim:  # SITL's rover has no current to drift in
                 assert drifts["hold"] > 15.0 and drifts["hold"] > 5 * drifts["loiter"], drifts
-            assert "paused" in kinds(ex) and "resumed" in kinds(ex)
+            assert "pause" in kinds(ex) and "resume" in kinds(ex)
             await ex.abort()
 
 
@@ -312,7 +312,7 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
                     )
                     ev = json.loads(line)
                     seen.append(ev)
-                    if ev["kind"] == "loaded":
+                    if ev["kind"] == "load":
                         v.set_param("WP_SPEED", v.wp_speed_mps)
                     if done is not None and done(ev):
                         return seen
@@ -326,7 +326,7 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
             await first.wait()
         assert [e["kind"] for e in ev1].count("uploaded") == 1
         assert v.proxy.sent["MISSION_COUNT"] == 1
-        run_id = next(e["data"]["run_id"] for e in ev1 if e["kind"] == "started")
+        run_id = next(e["run_id"] for e in ev1 if e["kind"] == "start")
         commands_before = v.proxy.sent["COMMAND_LONG:176"], v.proxy.sent["COMMAND_LONG:224"]
 
         second = await spawn()  # no plan: it must find the run it left
@@ -337,12 +337,12 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
             if second.returncode is None:
                 second.kill()
                 await second.wait()
-        assert "completed" in [e["kind"] for e in ev2]
+        assert "complete" in [e["kind"] for e in ev2]
         reattached = next(e for e in ev2 if e["kind"] == "reattached")
-        assert reattached["data"]["state"] == "running" and reattached["data"]["run_id"] == run_id
+        assert reattached["data"]["state"] == "running" and reattached["run_id"] == run_id
         assert reattached["data"]["index"] >= 3, "continues where the boat is, not from the start"
         assert reattached["data"]["index"] < len(json.loads(plan_path.read_text())["mission"]["items"]) - 1
-        assert "uploaded" not in [e["kind"] for e in ev2] and "started" not in [e["kind"] for e in ev2]
+        assert "uploaded" not in [e["kind"] for e in ev2] and "start" not in [e["kind"] for e in ev2]
         # Nothing re-uploaded, no mode or current-item command: the mission just went on.
         assert v.proxy.sent["MISSION_COUNT"] == 1
         assert (v.proxy.sent["COMMAND_LONG:176"], v.proxy.sent["COMMAND_LONG:224"]) == commands_before
@@ -366,7 +366,7 @@ async def test_ten_second_link_drop_mission_completes(tmp_path: Path) -> None:
             await wait_for(lambda: link.connected, v.wall(10) + 15, "the link to come back")
             await wait_state(ex, (ExecState.COMPLETE,), v.wall(plan.total_length_m / 2.0) + 30)
             k = kinds(ex)
-            assert k.index("link_lost") < k.index("link_regained") < k.index("completed")
+            assert k.index("link_lost") < k.index("link_regained") < k.index("complete")
             assert "override" not in k and "interrupted" not in k
             assert ex.status().distance_left_m == 0.0
             # The link dropped its connection and made a new one (reconnect_after_s = 1 s).
@@ -459,7 +459,7 @@ async def test_link_regained_pause_policy_and_gcs_heartbeats(tmp_path: Path) -> 
             await wait_for(lambda: not link.connected, 5, "link loss")
             await wait_for(lambda: ex.state == ExecState.PAUSED, 15, "paused after the link came back")
             k = kinds(ex)
-            assert k.index("link_lost") < k.index("link_regained") < k.index("paused")
+            assert k.index("link_lost") < k.index("link_regained") < k.index("pause")
             assert link.heartbeat.latest is not None and link.heartbeat.latest.mode == "LOITER"
             await ex.abort()
 

@@ -137,3 +137,28 @@ def test_timex_matches_the_kernel_abi() -> None:
         pytest.skip("struct timex layout checked for 64-bit Linux")
     assert ctypes.sizeof(_Timex) == 208  # sizeof(struct timex) on x86-64 and aarch64
     assert kernel_clock_synchronised() in (True, False, None)
+
+
+def test_a_sped_up_gps_clock_is_noted_with_a_count_not_step_by_step(tmp_path: Path) -> None:
+    # A simulator at 20x: SYSTEM_TIME's UTC runs 20 times faster than the Pi's clock,
+    # so every message is a step. 60 of them must not be 60 notes.
+    clock = FakeClock(synced=False)
+    rec = Recorder(RecorderSettings(logs_dir=tmp_path, min_free_bytes=0), clock=clock)
+    rec.start()
+    rec.start_run("fast")
+    gps0 = UTC0_NS
+    for k in range(600):
+        mono = T0_MONO_NS + k * 100_000_000
+        clock.advance_to(mono)
+        if k % 10 == 0:
+            sim_s = k // 10 * 20  # 20 simulated seconds per Pi second
+            rec.record_gps_time(GpsTime(mono, clock.time_ns(), (gps0 + sim_s * 10**9) // 1000,
+                                        60_000 + k * 100))
+        rec.tick()
+    rec.end_run()
+    notes = [m["detail"] for f in rec.files for _lt, m in read_log(f)["/mission/events"]
+             if m["kind"] == "clock"]
+    steps = [d for d in notes if "step +" in d and "+0.000" not in d]
+    assert 1 <= len(steps) <= 12, notes
+    assert any("(x" in d for d in notes), "the repeats are counted"
+    assert rec.events_dropped == 0

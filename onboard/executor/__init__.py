@@ -16,7 +16,8 @@ from onboard.executor.errors import (
     UploadFailed,
 )
 from onboard.executor.events import EventBus, EventKind, MissionEvent
-from onboard.executor.executor import ExecState, ExecutorStatus, MissionExecutor
+from onboard.executor.executor import ExecutorStatus, MissionExecutor
+from onboard.executor.machine import ExecState
 from onboard.executor.plan import Plan, load_plan, parse_plan
 from onboard.executor.progress import Progress, ResumePoint
 

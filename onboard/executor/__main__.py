@@ -21,7 +21,8 @@ from pathlib import Path
 from onboard.executor.config import ExecutorConfig
 from onboard.executor.errors import ExecutorError
 from onboard.executor.events import MissionEvent
-from onboard.executor.executor import ExecState, MissionExecutor
+from onboard.executor.executor import MissionExecutor
+from onboard.executor.machine import ExecState
 from onboard.vehicle.errors import VehicleError
 from onboard.vehicle.link import LinkConfig, VehicleLink
 

@@ -13,37 +13,18 @@ import logging
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from enum import StrEnum
-from typing import Any
+from typing import Any, Literal
+
+from onboard.event_kinds import EventKind
+
+__all__ = ["Boundary", "EventBus", "EventKind", "MissionEvent", "make_event"]
 
 log = logging.getLogger(__name__)
 
-
-class EventKind(StrEnum):
-    LOADED = "loaded"
-    REJECTED = "rejected"
-    UPLOADED = "uploaded"
-    GEOFENCE_UPLOADED = "geofence_uploaded"
-    VERIFIED = "verified"
-    PREFLIGHT_FAILED = "preflight_failed"
-    ARMED = "armed"
-    STARTED = "started"
-    ITEM_REACHED = "item_reached"
-    CURRENT_ITEM = "current_item"
-    LINE_STARTED = "line_started"
-    LINE_FINISHED = "line_finished"
-    PAUSED = "paused"
-    RESUMED = "resumed"
-    ABORTED = "aborted"
-    COMPLETED = "completed"
-    OVERRIDE = "override"
-    INTERRUPTED = "interrupted"
-    RESEATED = "reseated"
-    REATTACHED = "reattached"
-    LINK_LOST = "link_lost"
-    LINK_REGAINED = "link_regained"
-    COMMAND_REFUSED = "command_refused"
-    STATUSTEXT = "statustext"
+#: A run's explicit boundaries: ``open`` (a start, or a re-attach to a run in
+#: progress) opens the run's log, ``close`` (completion, abort) ends it. The
+#: recorder follows these; it never guesses from kinds or states.
+Boundary = Literal["open", "close"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,10 +36,15 @@ class MissionEvent:
     t_mono_ns: int
     t_utc_ns: int
     data: Mapping[str, Any] = field(default_factory=dict)
+    run_id: str | None = None
+    """The run (a loaded plan's life, from ``load`` on) this event belongs to."""
+    boundary: Boundary | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "kind": self.kind.value,
+            "run_id": self.run_id,
+            "boundary": self.boundary,
             "message": self.message,
             "t_mono_ns": self.t_mono_ns,
             "t_utc_ns": self.t_utc_ns,
@@ -66,8 +52,9 @@ class MissionEvent:
         }
 
 
-def make_event(kind: EventKind, message: str, **data: Any) -> MissionEvent:
-    return MissionEvent(kind, message, time.monotonic_ns(), time.time_ns(), data)
+def make_event(kind: EventKind, message: str, *, run_id: str | None = None,
+               boundary: Boundary | None = None, **data: Any) -> MissionEvent:
+    return MissionEvent(kind, message, time.monotonic_ns(), time.time_ns(), data, run_id, boundary)
 
 
 class EventBus:

@@ -19,6 +19,7 @@ The state machine and the API are documented in docs/executor.md.
 from __future__ import annotations
 
 import asyncio
+import functools
 import inspect
 import logging
 import secrets
@@ -26,9 +27,8 @@ import shutil
 import time
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import asdict, dataclass
-from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from onboard.executor.config import ExecutorConfig
 from onboard.executor.errors import (
@@ -38,7 +38,18 @@ from onboard.executor.errors import (
     PreflightFailed,
     UploadFailed,
 )
-from onboard.executor.events import EventBus, EventKind, make_event
+from onboard.executor.events import Boundary, EventBus, EventKind, make_event
+from onboard.executor.link import ExecutorLink
+from onboard.executor.machine import (
+    ACTIVE,
+    FOLLOWING,
+    Decision,
+    ExecState,
+    VehicleView,
+    on_heartbeat,
+    on_mission_current,
+    reconcile,
+)
 from onboard.executor.plan import Plan, load_plan, parse_plan
 from onboard.executor.progress import (
     Progress,
@@ -49,36 +60,26 @@ from onboard.executor.progress import (
 )
 from onboard.executor.state import MissionRecord, StateStore
 from onboard.executor.upload import compare_missions, fence_items, mission_items
+from onboard.repeats import RepeatLimiter, counted
 from onboard.vehicle import telemetry as tm
-from onboard.vehicle.errors import VehicleError
-from onboard.vehicle.link import Broadcast, VehicleLink
+from onboard.vehicle.errors import LinkTimeout, MissionTransferError, VehicleError
+from onboard.vehicle.link import Broadcast
 from onboard.vehicle.modes import RoverMode, mode_name
 
 log = logging.getLogger(__name__)
 
+STATUSTEXT_WINDOW_S = 10.0
+# Mission transfers: a deadline from the size (an item is a request and an answer; a
+# 57,600-baud radio needs ~10 ms, MAVSDK retransmits a lost one after ~0.5 s), and
+# retries, so one slow transfer on a loaded computer is not a failed `mission load`.
+TRANSFER_BASE_S = 15.0
+TRANSFER_PER_ITEM_S = 0.25
+TRANSFER_ATTEMPTS = 3
+TRANSFER_RETRY_PAUSE_S = 1.0
+T = TypeVar("T")
+
 # What a sensors check returns: the problems found (empty when all required sensors are alive).
 SensorsCheck = Callable[[], Sequence[str] | Awaitable[Sequence[str]]]
-
-MISSION_STATE_COMPLETE = 5
-
-
-class ExecState(StrEnum):
-    IDLE = "idle"
-    LOADED = "loaded"
-    """Validated, not (or no longer) on the vehicle."""
-    READY = "ready"
-    """Uploaded and verified; ``start`` may be called."""
-    STARTING = "starting"
-    RUNNING = "running"
-    PAUSED = "paused"
-    OVERRIDDEN = "overridden"
-    INTERRUPTED = "interrupted"
-    ABORTED = "aborted"
-    COMPLETE = "complete"
-
-
-ACTIVE = (ExecState.RUNNING, ExecState.PAUSED, ExecState.OVERRIDDEN, ExecState.INTERRUPTED)
-
 
 @dataclass(frozen=True, slots=True)
 class ExecutorStatus:
@@ -113,16 +114,21 @@ class MissionExecutor:
 
     def __init__(
         self,
-        link: VehicleLink,
+        link: ExecutorLink,
         config: ExecutorConfig,
         *,
         sensors_check: SensorsCheck | None = None,
         events: EventBus | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.link = link
         self.config = config
         self.events = events or EventBus()
         self.sensors_check = sensors_check
+        self._now = clock  # monotonic seconds; a test rig passes its simulated clock
+        self.failure: str | None = None
+        """Why a follower task died (a health failure: the daemon restarts the vehicle task)."""
+        self.failed = asyncio.Event()
         self.store = StateStore(config.data_dir)
         self.state = ExecState.IDLE
         self.plan: Plan | None = None
@@ -166,6 +172,8 @@ class MissionExecutor:
         if not task.cancelled() and task.exception() is not None:
             err = task.exception()
             log.error("executor task %s died: %s: %s", task.get_name(), type(err).__name__, err)
+            self.failure = f"executor task {task.get_name()} died: {type(err).__name__}: {err}"
+            self.failed.set()
 
     async def close(self) -> None:
         tasks = list(self._tasks)
@@ -181,8 +189,10 @@ class MissionExecutor:
 
     # -- helpers ---------------------------------------------------------------------
 
-    def _emit(self, kind: EventKind, message: str, **data: Any) -> None:
-        self.events.publish(make_event(kind, message, **data))
+    def _emit(self, kind: EventKind, message: str, *, boundary: Boundary | None = None,
+              **data: Any) -> None:
+        run_id = self.record.run_id if self.record is not None else None
+        self.events.publish(make_event(kind, message, run_id=run_id, boundary=boundary, **data))
 
     def _set_state(self, state: ExecState) -> None:
         self.state = state
@@ -198,7 +208,7 @@ class MissionExecutor:
         rec = self.record
         if rec is None:
             return
-        now = time.monotonic()
+        now = self._now()
         if not force and now - self._last_persist < self.config.persist_interval_s:
             return
         self._last_persist = now
@@ -208,9 +218,9 @@ class MissionExecutor:
     async def _command_mode(self, mode: RoverMode) -> None:
         """Set a mode, marking it as the daemon's own so it is not taken for an override."""
         self._expected_mode = mode
-        self._settle_until = time.monotonic() + self.config.mode_settle_s
+        self._settle_until = self._now() + self.config.mode_settle_s
         await self.link.set_mode(mode, confirm_timeout_s=self.config.mode_command_timeout_s)
-        self._settle_until = time.monotonic() + self.config.mode_settle_s
+        self._settle_until = self._now() + self.config.mode_settle_s
 
     def _hb(self) -> tm.Heartbeat | None:
         return self.link.heartbeat.latest
@@ -265,7 +275,7 @@ class MissionExecutor:
         items = mission_items(plan)
         t0 = time.monotonic()
         try:
-            await self.link.upload_mission(items)
+            await self._transfer("mission upload", len(items), lambda: self.link.upload_mission(items))
             self.uploads += 1
             self._emit(
                 EventKind.UPLOADED,
@@ -277,7 +287,8 @@ class MissionExecutor:
                 await self._verify(items)
             if self.config.upload_geofence:
                 fence = fence_items(plan)
-                await self.link.upload_geofence(fence)
+                await self._transfer("geofence upload", len(fence),
+                                     lambda: self.link.upload_geofence(fence))
                 self._emit(EventKind.GEOFENCE_UPLOADED, f"uploaded geofence, {len(fence)} vertices")
         except VehicleError as err:
             self._set_state(ExecState.LOADED)
@@ -289,8 +300,29 @@ class MissionExecutor:
         self._set_state(ExecState.READY)
         await self._persist(force=True)
 
+    async def _transfer(self, what: str, n_items: int, op: Callable[[], Awaitable[T]]) -> T:
+        """A mission transfer with a deadline from its size, retried: a busy autopilot, a
+        lossy radio or a loaded computer time out one transfer, rarely three."""
+        timeout_s = TRANSFER_BASE_S + TRANSFER_PER_ITEM_S * n_items
+        err: VehicleError | None = None
+        for attempt in range(1, TRANSFER_ATTEMPTS + 1):
+            try:
+                async with asyncio.timeout(timeout_s):
+                    return await op()
+            except TimeoutError as e:
+                err = MissionTransferError(f"{what} of {n_items} items: no answer within {timeout_s:.0f} s")
+                err.__cause__ = e
+            except (MissionTransferError, LinkTimeout) as e:
+                err = e
+            if attempt < TRANSFER_ATTEMPTS:
+                log.warning("%s failed (attempt %d of %d), retrying: %s", what, attempt,
+                            TRANSFER_ATTEMPTS, err)
+                await asyncio.sleep(TRANSFER_RETRY_PAUSE_S * attempt)
+        assert err is not None
+        raise err
+
     async def _verify(self, items: Sequence[Any]) -> None:
-        got = await self.link.download_mission()
+        got = await self._transfer("mission download", len(items), self.link.download_mission)
         problems = compare_missions(items, got)
         if problems:
             raise UploadFailed("read-back differs from the upload: " + "; ".join(problems))
@@ -383,7 +415,7 @@ class MissionExecutor:
             assert rec is not None
             rec.current_index, rec.reached_index, rec.along_m = 0, -1, 0.0
             self._set_state(ExecState.RUNNING)
-            self._emit(EventKind.STARTED, f"mission started, run {rec.run_id}", run_id=rec.run_id)
+            self._emit(EventKind.STARTED, f"mission started, run {rec.run_id}", boundary="open")
             await self._persist(force=True)
 
     async def _arm_and_go(self, seq: int) -> None:
@@ -468,7 +500,7 @@ class MissionExecutor:
             await self._command_mode(mode)
             self._set_state(ExecState.ABORTED)
             self._expected_mode = None
-            self._emit(EventKind.ABORTED, f"aborted: {mode.name}", mode=mode.name)
+            self._emit(EventKind.ABORTED, f"aborted: {mode.name}", boundary="close", mode=mode.name)
             await self._persist(force=True)
 
     async def _vehicle_has_plan(self) -> bool:
@@ -481,7 +513,8 @@ class MissionExecutor:
         if not self.config.verify_on_attach:
             return mc is not None
         try:
-            got = await self.link.download_mission()
+            got = await self._transfer("mission download", len(plan.items) + 1,
+                                       self.link.download_mission)
         except VehicleError as err:
             log.warning("mission download for comparison failed: %s", err)
             return False
@@ -519,50 +552,62 @@ class MissionExecutor:
             except VehicleError:
                 pass
             on_vehicle = await self._vehicle_has_plan()
-            if rec.state in ("loaded", "ready") or not on_vehicle:
+            if rec.state in ("loaded", "ready"):
                 self._set_state(ExecState.READY if on_vehicle else ExecState.LOADED)
                 await self._persist(force=True)
-                self._emit(EventKind.REATTACHED, f"re-attached: plan {'on' if on_vehicle else 'not on'} the vehicle",
+                self._emit(EventKind.REATTACHED,
+                           f"re-attached: plan {'on' if on_vehicle else 'not on'} the vehicle",
                            state=self.state.value)
                 return True
+            # A run in progress: announce the re-attach first (it re-opens the run's log),
+            # then whatever happened while no daemon ran (complete, interrupted, ...).
             was = ExecState(rec.state)
-            # Killed half-way through start: the vehicle tells whether it got going.
-            self._reconcile(ExecState.RUNNING if was == ExecState.STARTING else was)
-            await self._persist(force=True)
+            mc = self.link.mission_current.latest
+            # Where the boat is now (it may have flown on while no daemon ran).
+            at = mc.seq - 1 if on_vehicle and mc is not None and mc.seq >= 1 else rec.current_index
             self._emit(
                 EventKind.REATTACHED,
-                f"re-attached to run {rec.run_id} at item {rec.current_index}: {self.state.value}",
-                state=self.state.value,
-                run_id=rec.run_id,
-                index=rec.current_index,
+                f"re-attached to run {rec.run_id} at item {at} (was {was.value})",
+                boundary="open",
+                state=was.value,
+                index=at,
             )
+            if on_vehicle:
+                self._reconcile(was)
+            else:
+                self._interrupt("the mission is no longer on the vehicle")
+            await self._persist(force=True)
             return True
 
-    def _reconcile(self, was: ExecState) -> None:
+    def _view(self, *, rebooted: bool = False) -> VehicleView:
+        hb, mc = self._hb(), self.link.mission_current.latest
+        return VehicleView(
+            armed=bool(hb and hb.armed),
+            mode=hb.custom_mode if hb else None,
+            mission_state=mc.mission_state if mc else None,
+            mission_seq=mc.seq if mc else None,
+            rebooted=rebooted,
+        )
+
+    def _reconcile(self, was: ExecState, *, rebooted: bool = False) -> None:
         """Decide our state from what the vehicle is doing now (after a restart or link loss)."""
-        hb, mc, plan, rec = self._hb(), self.link.mission_current.latest, self.plan, self.record
-        assert plan is not None and rec is not None
-        armed = bool(hb and hb.armed)
-        mode = hb.custom_mode if hb else None
-        if mc is not None and mc.mission_state == MISSION_STATE_COMPLETE and mode == RoverMode.AUTO:
+        self._apply(reconcile(was, self._view(rebooted=rebooted)))
+
+    def _apply(self, d: Decision) -> None:
+        """Carry out a decision of the state machine (onboard/executor/machine.py)."""
+        rec = self.record
+        if d.event == EventKind.COMPLETED:
             self._complete()
-            return
-        if was in (ExecState.OVERRIDDEN, ExecState.INTERRUPTED):
-            self._set_state(was)
-            return
-        if not armed:
-            self._interrupt("vehicle disarmed")
-            return
-        if was == ExecState.RUNNING and mode == RoverMode.AUTO:
-            self._expected_mode = RoverMode.AUTO
-            if mc is not None and mc.seq >= 1:
-                rec.current_index = mc.seq - 1
-            self._set_state(ExecState.RUNNING)
-        elif was == ExecState.PAUSED and mode in (RoverMode.LOITER, RoverMode.HOLD):
-            self._expected_mode = RoverMode(mode)
-            self._set_state(ExecState.PAUSED)
+        elif d.event == EventKind.INTERRUPTED:
+            self._interrupt(d.why)
+        elif d.event == EventKind.OVERRIDE:
+            self._override(d.why)
         else:
-            self._override(f"vehicle in {mode_name(mode)} while the record says {was.value}")
+            self._set_state(d.state)
+            if d.expected_mode is not None:
+                self._expected_mode = RoverMode(d.expected_mode)
+            if d.current_index is not None and rec is not None:
+                rec.current_index = d.current_index
 
     # -- supervision -----------------------------------------------------------------
 
@@ -601,57 +646,47 @@ class MissionExecutor:
             # its way (MISSION_CURRENT can say "complete" first) and is reported then.
             rec.current_index = None
             rec.along_m = self.plan.total_length_m
-        self._emit(EventKind.COMPLETED, "mission complete")
+        self._emit(EventKind.COMPLETED, "mission complete", boundary="close")
 
     async def _follow_heartbeat(self) -> None:
         async for hb in self.link.heartbeat.stream():
             was_armed, self._last_armed = self._last_armed, hb.armed
-            if self._lock.locked() or self.state not in (ExecState.RUNNING, ExecState.PAUSED):
+            if self._lock.locked() or self.state not in FOLLOWING:
                 continue
-            if self.link.reboots != self._reboots_seen:
-                self._reboots_seen = self.link.reboots
-                self._interrupt("autopilot rebooted")
-                await self._persist(force=True)
-                continue
-            if not hb.armed:
-                if hb.custom_mode == RoverMode.INITIALISING:
-                    why = "autopilot rebooted"  # seen before time_boot_ms tells the link
-                else:
-                    why = "vehicle disarmed" if was_armed else "vehicle not armed"
-                self._interrupt(why)
-                await self._persist(force=True)
-                continue
-            expected = self._expected_mode
-            if expected is not None and hb.custom_mode != int(expected):
-                if time.monotonic() < self._settle_until:
-                    continue
-                self._override(f"mode changed to {hb.mode}, the daemon set {expected.name}")
+            rebooted = self.link.reboots != self._reboots_seen
+            d = on_heartbeat(
+                self.state,
+                VehicleView(armed=hb.armed, mode=hb.custom_mode, rebooted=rebooted),
+                was_armed=was_armed,
+                expected_mode=None if self._expected_mode is None else int(self._expected_mode),
+                settling=self._now() < self._settle_until,
+            )
+            if d is not None:
+                self._apply(d)
                 await self._persist(force=True)
 
     async def _follow_mission_current(self) -> None:
         async for mc in self.link.mission_current.stream():
             rec, plan = self.record, self.plan
-            if rec is None or plan is None or self.state != ExecState.RUNNING or self._lock.locked():
+            if rec is None or plan is None or self._lock.locked():
                 continue
-            if mc.mission_state == MISSION_STATE_COMPLETE:
-                self._complete()
-                await self._persist(force=True)
+            prev = rec.current_index
+            d = on_mission_current(self.state, mission_state=mc.mission_state, seq=mc.seq,
+                                   n_items=len(plan.items), current_index=prev)
+            if d is None:
                 continue
-            idx = mc.seq - 1
-            if 0 <= idx < len(plan.items) and idx != rec.current_index:
-                prev = rec.current_index
-                rec.current_index = idx
+            if d.event == EventKind.CURRENT_ITEM and d.current_index is not None:
+                idx = rec.current_index = d.current_index
                 it = plan.items[idx]
                 self._emit(
                     EventKind.CURRENT_ITEM,
                     f"heading to item {idx} ({it.role}{'' if it.line is None else f' line {it.line}'})",
                     index=idx, seq=mc.seq, role=it.role, line=it.line,
                 )
-                if prev is not None and idx < prev and mc.seq <= 1:
-                    # ArduPilot reset its mission under us (a reboot we missed).
-                    rec.current_index = prev
-                    self._interrupt("autopilot reset its mission to the start")
-                await self._persist(force=True)
+            else:
+                # A reset under us (a reboot we missed) keeps the progress we had.
+                self._apply(d)
+            await self._persist(force=True)
 
     async def _follow_item_reached(self) -> None:
         async for r in self.link.item_reached.stream():
@@ -688,21 +723,28 @@ class MissionExecutor:
 
     async def _follow_link(self) -> None:
         async for ls in self.link.link_state.stream():
+            since_ns = ls.t_mono_ns
             if not ls.connected:
                 self._emit(EventKind.LINK_LOST, f"link lost: {ls.reason}; the autopilot carries on")
                 continue
             self._emit(EventKind.LINK_REGAINED, "link regained")
-            if self.state not in (ExecState.RUNNING, ExecState.PAUSED) or self._lock.locked():
+            if self.state not in FOLLOWING or self._lock.locked():
                 continue
-            # Let fresh telemetry arrive before judging what the vehicle did meanwhile.
-            await asyncio.sleep(1.5)
-            if self.state not in (ExecState.RUNNING, ExecState.PAUSED):
+            # Judge what the vehicle did meanwhile from fresh telemetry: the next
+            # heartbeat and MISSION_CURRENT after the link came back (not a fixed sleep).
+            try:
+                await self.link.heartbeat.next(functools.partial(_newer, since_ns),
+                                               self.config.mode_command_timeout_s,
+                                               "a heartbeat after the link returned")
+                await self.link.mission_current.next(functools.partial(_newer, since_ns),
+                                                     self.config.mode_command_timeout_s,
+                                                     "MISSION_CURRENT after the link returned")
+            except VehicleError as err:
+                log.warning("judging the vehicle after the link returned: %s", err)
+            if self.state not in FOLLOWING:
                 continue
-            if self.link.reboots != self._reboots_seen:
-                self._reboots_seen = self.link.reboots
-                self._interrupt("autopilot rebooted during the link loss")
-            else:
-                self._reconcile(self.state)
+            rebooted = self.link.reboots != self._reboots_seen
+            self._reconcile(self.state, rebooted=rebooted)
             await self._persist(force=True)
             if self.state == ExecState.RUNNING and self.config.on_link_regained == "pause":
                 try:
@@ -713,9 +755,17 @@ class MissionExecutor:
                     log.warning("pause after link loss failed: %s", err)
 
     async def _follow_statustext(self) -> None:
+        # Autopilots repeat some texts many times a second: one event, then a count.
+        texts: RepeatLimiter[tuple[int, str]] = RepeatLimiter(STATUSTEXT_WINDOW_S)
         async for st in self.link.statustext.stream():
+            now = self._now()
+            for _key, n, (severity, text) in texts.due(now):
+                self._emit(EventKind.STATUSTEXT, counted(text, n), severity=severity, repeats=n)
             if self.state in (ExecState.STARTING, *ACTIVE):
-                self._emit(EventKind.STATUSTEXT, st.text, severity=st.severity)
+                n_seen = texts.offer((st.severity, st.text), now, (st.severity, st.text))
+                if n_seen is not None:
+                    self._emit(EventKind.STATUSTEXT, counted(st.text, n_seen), severity=st.severity,
+                               repeats=n_seen)
 
     # -- status ----------------------------------------------------------------------
 
@@ -758,3 +808,7 @@ class MissionExecutor:
             resume_index=rec.resume_index if rec else None,
             last_event=hist[-1].message if hist else None,
         )
+
+
+def _newer(t_mono_ns: int, sample: tm.Heartbeat | tm.MissionCurrent) -> bool:
+    return sample.t_mono_ns > t_mono_ns

@@ -14,10 +14,10 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
-from typing import Literal
 
 from drivers.depth import DepthReading
 from drivers.sidescan import SidescanStatus
+from onboard.event_kinds import MISSION_EVENT_KINDS, EventKind
 
 __all__ = [
     "DepthReading", "GpsTime", "LogLine", "MissionEvent", "MISSION_EVENT_KINDS", "PositionFix",
@@ -81,12 +81,8 @@ class VehicleState:
         )
 
 
-MissionEventKind = Literal[
-    "load", "start", "item_reached", "pause", "resume", "abort", "complete",
-    "override", "link_lost", "link_regained", "sensor_lost", "sensor_regained",
-    "disk_full", "clock", "recorder", "other",
-]
-MISSION_EVENT_KINDS: tuple[str, ...] = MissionEventKind.__args__  # type: ignore[attr-defined]
+# One vocabulary with the executor's events (no mapping, no copy): see onboard/event_kinds.py.
+MissionEventKind = EventKind
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,9 +91,15 @@ class MissionEvent:
 
     t_mono_ns: int
     t_utc_ns: int
-    kind: MissionEventKind
+    kind: EventKind
     detail: str = ""
     item: int | None = None  # the mission item (index into the plan's items), if any
+    run_id: str | None = None  # the mission run it belongs to, if any
+
+    def __post_init__(self) -> None:
+        # Accept the kind's text (``"item_reached"``); refuse what is not in the vocabulary.
+        if not isinstance(self.kind, EventKind):
+            object.__setattr__(self, "kind", EventKind(self.kind))
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,12 +17,14 @@ import math
 import os
 import re
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from onboard import __version__
+from onboard.event_kinds import EventKind
 from onboard.recorder import schemas
 from onboard.recorder.clock import BootClock, Clock, ClockPolicy, SystemClock, TimeBase
 from onboard.recorder.errors import RecorderSettingsError
@@ -39,10 +41,16 @@ from onboard.recorder.inputs import (
 from onboard.recorder.placement import Placement, PlacementSettings, Placer
 from onboard.recorder.recover import RecoveryReport, recover_unfinished
 from onboard.recorder.sink import Sink
+from onboard.repeats import RepeatLimiter, counted
 
 log = logging.getLogger(__name__)
 
 RecorderState = Literal["idle", "recording", "stopped"]
+#: Events that arrive while no file is open (a plan's ``load`` before its run
+#: starts, a sensor lost between runs) wait here for the next file. Overflow drops
+#: the oldest, counted in ``events_dropped``; a test holds that at 0.
+EVENT_BACKLOG = 1000
+CLOCK_NOTE_WINDOW_S = 10.0
 _RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9-]{0,63}")
 MiB = 1024 * 1024
 
@@ -136,7 +144,11 @@ class Recorder:
         self._last_state: VehicleState | None = None
         self._last_state_written_ns: int | None = None
         self._state_unwritten = False
-        self.dropped = 0  # messages received while not writing
+        self.dropped = 0  # data messages received while not writing (between runs: by design)
+        self._backlog: deque[MissionEvent] = deque()
+        self.events_dropped = 0  # events lost for good (backlog overflow): must stay 0
+        # A sped-up simulator steps the GPS clock at every SYSTEM_TIME: count, don't list.
+        self._clock_notes: RepeatLimiter[str] = RepeatLimiter(CLOCK_NOTE_WINDOW_S)
         self.files: list[Path] = []  # every file this recorder opened
 
     # ------------------------------------------------------------ life cycle
@@ -176,6 +188,11 @@ class Recorder:
         self._close_current(drain=True)
         if self.state != "stopped":
             self.state = "idle"
+        # No file will take them now: they go to the daemon's own log instead.
+        while self._backlog:
+            ev = self._backlog.popleft()
+            log.info("event not in any MCAP file: %s (run %s, item %s): %s",
+                     ev.kind.value, ev.run_id, ev.item, ev.detail)
 
     @property
     def path(self) -> Path | None:
@@ -196,6 +213,8 @@ class Recorder:
             "clock_source": self.timebase.source,
             "pending_soundings": self.placer.pending,
             "dropped": self.dropped,
+            "events_pending": len(self._backlog),
+            "events_dropped": self.events_dropped,
         }
 
     # --------------------------------------------------------------- inputs
@@ -266,16 +285,35 @@ class Recorder:
             self._write_state(vs)
 
     def record_event(self, ev: MissionEvent) -> None:
+        """Log an event; with no file open it waits for the next one (never dropped)."""
         self._observe(ev.t_utc_ns, ev.t_mono_ns)
         if ev.kind in ("link_lost", "link_regained"):
             self.placer.set_link_lost(ev.kind == "link_lost", ev.t_mono_ns)
+        self._log_event(ev)
+
+    def _log_event(self, ev: MissionEvent) -> None:
+        if self._sink is None:
+            self._backlog.append(ev)
+            if len(self._backlog) > EVENT_BACKLOG:
+                lost = self._backlog.popleft()
+                self.events_dropped += 1
+                log.warning("event backlog full, lost %s: %s", lost.kind.value, lost.detail)
+            return
+        self._write_event(ev)
+
+    def _write_event(self, ev: MissionEvent) -> None:
         self._write("/mission/events", ev.t_mono_ns, {
             "timestamp": schemas.time_field(self.timebase.utc_ns(ev.t_mono_ns)),
             "t_mono_ns": ev.t_mono_ns,
-            "kind": ev.kind,
+            "kind": ev.kind.value,
             "item": ev.item,
             "detail": ev.detail,
+            "run_id": ev.run_id,
         })
+
+    def _write_backlog(self) -> None:
+        while self._backlog and self._sink is not None:
+            self._write_event(self._backlog.popleft())
 
     def record_log(self, line: LogLine) -> None:
         self._observe(line.t_utc_ns, line.t_mono_ns)
@@ -349,19 +387,26 @@ class Recorder:
     def _observe(self, utc_ns: int, mono_ns: int) -> None:
         self.timebase.observe_system(utc_ns, mono_ns, self.clock.synchronised())
         for c in self.timebase.take_changes():
-            what = "step back: new file part" if c.split else f"source {c.source}"
-            self._event("clock", f"{what}, step {c.step_ns / 1e9:+.3f} s", c.t_mono_ns)
+            if c.split:  # a new file part: always its own note
+                self._event(EventKind.CLOCK, f"step back: new file part, step {c.step_ns / 1e9:+.3f} s",
+                            c.t_mono_ns)
+                continue
+            detail = f"source {c.source}, step {c.step_ns / 1e9:+.3f} s"
+            # Repeats: the same source, a step of the same order of magnitude.
+            size = 0 if c.step_ns == 0 else len(str(abs(c.step_ns) // 1_000_000))
+            n = self._clock_notes.offer((c.source, size), c.t_mono_ns / 1e9, detail)
+            if n is not None:
+                self._event(EventKind.CLOCK, counted(detail, n), c.t_mono_ns)
+        for _src, n, detail in self._clock_notes.due(mono_ns / 1e9):
+            self._event(EventKind.CLOCK, f"{detail} (latest of x{n})", mono_ns)
         if self.timebase.needs_split and self._sink is not None:
             self._split("clock")
 
     def _event(self, kind: MissionEventKind, detail: str, mono_ns: int | None = None) -> None:
         mono = self.clock.monotonic_ns() if mono_ns is None else mono_ns
-        ev = MissionEvent(t_mono_ns=mono, t_utc_ns=self.clock.time_ns(), kind=kind, detail=detail)
-        if self._sink is not None:
-            self._write("/mission/events", mono, {
-                "timestamp": schemas.time_field(self.timebase.utc_ns(mono)),
-                "t_mono_ns": mono, "kind": kind, "item": None, "detail": detail,
-            })
+        ev = MissionEvent(t_mono_ns=mono, t_utc_ns=self.clock.time_ns(), kind=kind, detail=detail,
+                          run_id=self._run_id if self._sink is not None else None)
+        self._log_event(ev)
         if self.on_event is not None:
             try:
                 self.on_event(ev)
@@ -503,12 +548,13 @@ class Recorder:
         self._last_state_written_ns = None
         self.files.append(path)
         self.state = "recording"
-        self._event("recorder", f"open {path.name}")
+        self._write_backlog()  # what happened before the file existed, in order, first
+        self._event(EventKind.RECORDER, f"open {path.name}")
         if self._last_state is not None:
             self._write_state(self._last_state, now)
 
     def _split(self, reason: str) -> None:
-        self._event("recorder", f"split ({reason})")
+        self._event(EventKind.RECORDER, f"split ({reason})")
         self._close_current(drain=False)
         if self.state == "stopped":
             return
@@ -523,7 +569,7 @@ class Recorder:
             return
         self._track.last_emit_ns = None
         self._track_emit(self.clock.monotonic_ns())
-        self._event("recorder", f"close {sink.path.name}")
+        self._event(EventKind.RECORDER, f"close {sink.path.name}")
         self._sink = None
         try:
             sink.add_metadata("riverine.clock", {
@@ -553,7 +599,7 @@ class Recorder:
         """Stop writing cleanly: event into the file, summary written, file closed."""
         self.stop_reason = reason
         log.error("recorder stopped: %s", reason)
-        self._event("disk_full", reason)
+        self._event(EventKind.DISK_FULL, reason)
         sink, self._sink = self._sink, None
         self.state = "stopped"
         if sink is not None:
@@ -571,7 +617,7 @@ class Recorder:
         full = err.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
         self.stop_reason = f"{'disk full' if full else 'write error'}: {err}"
         log.error("recorder stopped: %s", self.stop_reason)
-        self._event("disk_full" if full else "recorder", self.stop_reason)
+        self._event(EventKind.DISK_FULL if full else EventKind.RECORDER, self.stop_reason)
 
 
 class RecorderLogHandler(logging.Handler):

@@ -195,8 +195,9 @@ def _mission_event(kinds: tuple[str, ...]) -> dict[str, Any]:
             "kind": {"enum": list(kinds)},
             "item": {**_INT_OR_NULL, "description": "mission item index, if any"},
             "detail": {"type": "string"},
+            "run_id": {"type": ["string", "null"], "description": "the mission run, if any"},
         },
-        "required": ["timestamp", "t_mono_ns", "kind", "item", "detail"],
+        "required": ["timestamp", "t_mono_ns", "kind", "item", "detail", "run_id"],
     }
 
 

@@ -1,0 +1,162 @@
+"""No event lost across a daemon restart: the run's MCAP tells the whole story.
+
+The daemon (executor + recorder, wired as the daemon wires them) flies a plan on
+the in-process simulator (tests/inproc_link.py: real MAVLink messages, simulated
+clock, no sockets — a fake of the link layer only), is stopped mid-mission as
+SIGTERM stops it (nothing sent to the boat, the MCAP file finished), and while no
+daemon runs the boat finishes / is disarmed / reboots. A new daemon re-attaches;
+the run's files (read back with the mcap reader) must hold ``start`` and what
+happened meanwhile, and no event may have been dropped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from executor_plans import demo_reach_plan
+from inproc_link import InProcLink, make_sim
+
+from onboard.config import load_config
+from onboard.demo import DEMO_MAP, write_config
+from onboard.executor import ExecState, ExecutorConfig, MissionExecutor
+from onboard.recorder.catalog import describe, iter_topic
+from onboard.recording import Recording
+
+pytestmark = pytest.mark.timeout(120)
+
+
+class Daemon:
+    """The daemon's mission half in-process: executor + recording on one link."""
+
+    def __init__(self, rig: InProcLink, work: Path) -> None:
+        cfg_path = work / "riverine.toml"
+        if not cfg_path.exists():
+            write_config(cfg_path, vehicle_url="tcpout://127.0.0.1:5760", depth="/dev/null",
+                         sidescan="/dev/zero", data_dir=work / "data", socket_path=work / "c.sock")
+        self.cfg = load_config(cfg_path)
+        self.recording = Recording(self.cfg)
+        self.ex = MissionExecutor(
+            rig, ExecutorConfig(data_dir=work / "data" / "executor", min_free_disk_mb=1),
+            clock=rig.now)
+        self.ex.events.add_callback(
+            lambda ev: self.recording.on_exec_event(ev, self.ex.plan.text if self.ex.plan else None))
+        self.rig = rig
+        self._telemetry: asyncio.Task[None] | None = None
+
+    async def start(self) -> None:
+        await self.recording.start()
+        self._telemetry = asyncio.get_running_loop().create_task(
+            self.recording.follow_link(self.rig), name="telemetry")  # type: ignore[arg-type]
+        self.ex.start_supervision()
+
+    async def stop(self) -> None:
+        """What SIGTERM does: nothing to the boat, progress persisted, the file finished."""
+        assert self._telemetry is not None
+        self._telemetry.cancel()
+        await asyncio.wait([self._telemetry])
+        await self.ex.close()
+        self.recording.close()
+
+
+def run_events(logs: Path, run_id: str) -> list[dict[str, Any]]:
+    files = sorted(logs.glob("*.mcap"))
+    assert files and all(describe(f).complete for f in files), files
+    return [m for f in files for _t, m in iter_topic(f, "/mission/events") if m.get("run_id") == run_id]
+
+
+async def _scenario(tmp_path: Path, meanwhile: Callable[[InProcLink], Awaitable[None]],
+                    settled: Callable[[MissionExecutor], bool]) -> tuple[list[str], Daemon, str]:
+    props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
+    rig = InProcLink(make_sim(DEMO_MAP, tuple(props["start_lonlat"])))
+    plan = tmp_path / "reach.plan"
+    plan.write_text(json.dumps(demo_reach_plan()))
+    async with rig.running():
+        await rig.until(lambda: rig.gps.latest is not None and rig.gps.latest.has_3d_fix
+                        and rig.home.latest is not None, 120, "a 3D fix and home")
+        d1 = Daemon(rig, tmp_path)
+        await d1.start()
+        await d1.ex.load(plan)
+        await d1.ex.start()
+        run_id = d1.ex.record.run_id if d1.ex.record else ""
+        await rig.until(lambda: d1.ex.record is not None and d1.ex.record.reached_index >= 1, 600,
+                        "item 1 reached")
+        await d1.stop()
+
+        await meanwhile(rig)  # no daemon runs
+
+        d2 = Daemon(rig, tmp_path)
+        await d2.start()
+        assert await d2.ex.attach()
+        await rig.until(lambda: settled(d2.ex), 120, "the executor to settle")
+        await d2.stop()
+    kinds = [m["kind"] for m in run_events(d2.cfg.logs_dir, run_id)]
+    return kinds, d2, run_id
+
+
+async def test_mission_completed_while_no_daemon_ran_is_logged_complete(tmp_path: Path) -> None:
+    async def finish(rig: InProcLink) -> None:
+        await rig.until(lambda: rig.sim.ap.mission_state == "complete", 1800, "the mission to end")
+
+    kinds, d2, _ = await _scenario(tmp_path, finish, lambda ex: ex.state == ExecState.COMPLETE)
+    assert kinds[0] == "load" and "start" in kinds, kinds
+    assert kinds.index("reattached") < kinds.index("complete"), kinds
+    assert d2.recording.recorder.events_dropped == 0
+    assert d2.recording.status()["events_pending"] == 0, "every event is in a file"
+
+
+async def test_disarm_while_no_daemon_ran_is_logged_interrupted(tmp_path: Path) -> None:
+    async def disarm(rig: InProcLink) -> None:
+        rig.disarm_by_operator()
+        await rig.until(lambda: rig.heartbeat.latest is not None and not rig.heartbeat.latest.armed,
+                        10, "a disarmed heartbeat")
+
+    kinds, d2, _ = await _scenario(tmp_path, disarm, lambda ex: ex.state == ExecState.INTERRUPTED)
+    assert "start" in kinds and "interrupted" in kinds, kinds
+    assert kinds.index("reattached") < kinds.index("interrupted")
+    assert d2.ex.status().resume_index is not None, "resume knows where to re-seat"
+    assert d2.recording.recorder.events_dropped == 0
+
+
+async def test_reboot_while_no_daemon_ran_is_logged_interrupted(tmp_path: Path) -> None:
+    async def reboot(rig: InProcLink) -> None:
+        t0 = rig.now()
+        rig.inject("reboot")
+        await rig.until(lambda: rig.heartbeat.latest is not None
+                        and rig.heartbeat.latest.t_mono_ns > (t0 + 4) * 1e9, 30, "the reboot")
+
+    kinds, d2, _ = await _scenario(tmp_path, reboot, lambda ex: ex.state == ExecState.INTERRUPTED)
+    assert "start" in kinds and "interrupted" in kinds, kinds
+    assert d2.recording.recorder.events_dropped == 0
+
+
+async def test_repeated_status_texts_are_one_event_and_a_count(tmp_path: Path) -> None:
+    props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
+    rig = InProcLink(make_sim(DEMO_MAP, tuple(props["start_lonlat"])))
+    plan = tmp_path / "reach.plan"
+    plan.write_text(json.dumps(demo_reach_plan()))
+    text = "Field Elevation Set: 0m"
+    async with rig.running():
+        await rig.until(lambda: rig.home.latest is not None, 120, "home")
+        d = Daemon(rig, tmp_path)
+        await d.start()
+        await d.ex.load(plan)
+        await d.ex.start()
+        for _ in range(37):  # as ArduPilot after boot: many a second
+            rig.sim.ap.statustext(6, text)
+            await rig.until(lambda: True, 0, "")
+            rig.step(0.02)
+        t0 = rig.now()
+        await rig.until(lambda: rig.now() > t0 + 11, 30, "the window to pass")
+        rig.sim.ap.statustext(6, "PreArm: something else")
+        await rig.until(lambda: any("something else" in e.message for e in d.ex.events.history),
+                        10, "the next text")
+        await d.stop()
+    logged = [m["detail"] for f in d.cfg.logs_dir.glob("*.mcap")
+              for _t, m in iter_topic(f, "/mission/events") if m["kind"] == "statustext"]
+    mine = [t for t in logged if t.startswith(text)]
+    assert mine == [text, f"{text} (x36)"], logged
