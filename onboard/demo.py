@@ -33,6 +33,13 @@ from typing import Any
 
 DEMO_MAP = Path(__file__).resolve().parent / "data" / "demo" / "neckar_heidelberg_demo.geojson"
 RIVERINE = [sys.executable, "-m", "onboard.cli"]
+# Timeouts, from what each waits for, with room for a busy two-core machine (the
+# demo's wall time is ~1 min idle; a loaded machine stretches everything 2-3x).
+DEMO_TIMEOUT_S = 600.0  # the whole run: a cap, not the expected time
+STALL_S = 60.0  # no progress for this long while flying: something is wrong
+SIM_QUERY_TIMEOUT_S = 30.0
+READY_TIMEOUT_S = 90.0  # the daemon's READY: link connect + sensors (its own STARTUP_WAIT_S is 20)
+FIX_TIMEOUT_S = 120.0  # the simulator's 3D fix and home, in wall time at its speed-up
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -47,8 +54,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="simulated seconds per second (default 40)")
     p.add_argument("--out", type=Path, default=Path("riverine-demo"),
                    help="directory for the plan, config, logs and picture (default ./riverine-demo)")
-    p.add_argument("--timeout", type=float, default=150.0,
-                   help="give up after this many seconds (default 150)")
+    p.add_argument("--timeout", type=float, default=DEMO_TIMEOUT_S,
+                   help=f"give up after this many seconds (default {DEMO_TIMEOUT_S:g}; the demo "
+                   f"also gives up when the boat makes no progress for {STALL_S:g} s)")
     p.add_argument("--plan", type=Path,
                    help="fly this plan file instead of planning one (it must lie on --map)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -195,7 +203,7 @@ flush_interval_s = 1.0
 
 
 def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: float = 40.0,
-             timeout_s: float = 150.0, quiet: bool = False,
+             timeout_s: float = DEMO_TIMEOUT_S, quiet: bool = False,
              plan_file: Path | None = None) -> DemoSummary:
     from onboard.control import ControlClient
     from onboard.sim.harness import SimProcess
@@ -248,25 +256,34 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
         with open(daemon_log, "wb") as logf:
             daemon = subprocess.Popen([*RIVERINE, "daemon", "--config", str(cfg_path)],
                                       stdout=logf, stderr=subprocess.STDOUT, env=env)
-        _wait_ready(notify, daemon, 40.0)
+        _wait_ready(notify, daemon, READY_TIMEOUT_S)
         drain(notify)
-        with ControlClient(sock_path, timeout_s=60.0) as client:
-            load_and_start(client, plan, plan_path.name, fix_timeout_s=60.0)
-            t_sim_start = float(sim.state().get("t_sim_s", 0.0))
+        n_items = len(plan.get("mission", {}).get("items", []))
+        # `mission.load` answers after the upload and its read-back, each with retries.
+        with ControlClient(sock_path, timeout_s=load_timeout_s(n_items)) as client:
+            load_and_start(client, plan, plan_path.name, fix_timeout_s=FIX_TIMEOUT_S)
+            t_sim_start = _sim_time(sim)
             _say(quiet, "flying the mission ...")
             deadline = t_start + timeout_s
             last = ""
+            best, best_t = -1.0, time.monotonic()
             while True:
                 st = client.request("status")
                 m = st.get("mission", {})
                 if m.get("state") == "complete":
-                    simulated_s = float(sim.state().get("t_sim_s", 0.0)) - t_sim_start
+                    simulated_s = _sim_time(sim) - t_sim_start
                     break
                 if m.get("state") in ("aborted", "overridden", "interrupted", "idle"):
                     raise DemoError(f"the mission ended {m.get('state')}: {m.get('last_event')}")
+                progress = float(m.get("progress") or 0.0)
+                if progress > best:
+                    best, best_t = progress, time.monotonic()
                 if time.monotonic() > deadline:
                     raise DemoError(f"the mission did not complete within {timeout_s:.0f} s "
-                                    f"(at {m.get('progress', 0) * 100:.0f} %)")
+                                    f"(at {progress * 100:.0f} %)")
+                if time.monotonic() - best_t > STALL_S:
+                    raise DemoError(f"no progress for {STALL_S:.0f} s (at {progress * 100:.0f} %, "
+                                    f"state {m.get('state')}: {m.get('last_event')})")
                 line = f"  {m.get('progress', 0) * 100:3.0f} %  item {m.get('current_item')}/" \
                        f"{m.get('items')}  depth {st.get('depth', {}).get('depth_m')}"
                 if line != last:
@@ -287,6 +304,12 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
     wall_s = time.monotonic() - t_start
     return summarise(out, map_path, plan_path, plan, metrics, attribution, simulated_s, wall_s,
                      spacing_m, daemon_log, daemon_exit, cfg_path)
+
+
+def _sim_time(sim: Any) -> float:
+    """The simulator's clock. A simulator at 40x on a busy two-core machine answers its
+    control socket late (seen: > 5 s at a load average of 3); it is a query, not a race."""
+    return float(sim.request({"cmd": "state"}, timeout_s=SIM_QUERY_TIMEOUT_S).get("t_sim_s", 0.0))
 
 
 def _wait_state(client: Any, states: tuple[str, ...], timeout_s: float) -> None:
@@ -311,6 +334,14 @@ def _wait_fix(client: Any, timeout_s: float) -> None:
         if time.monotonic() > deadline:
             raise DemoError(f"no 3D GPS fix from the autopilot after {timeout_s:.0f} s")
         time.sleep(0.2)
+
+
+def load_timeout_s(n_items: int) -> float:
+    """How long ``mission.load`` may take: upload and read-back, each at its deadline,
+    with every retry (onboard/executor/executor.py), and the plan's checks."""
+    from onboard.executor.executor import mission_transfer_budget_s
+
+    return 2 * mission_transfer_budget_s(n_items + 1) + 30.0
 
 
 def load_and_start(client: Any, plan: dict[str, Any], name: str, fix_timeout_s: float) -> None:

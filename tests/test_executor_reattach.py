@@ -160,3 +160,55 @@ async def test_repeated_status_texts_are_one_event_and_a_count(tmp_path: Path) -
               for _t, m in iter_topic(f, "/mission/events") if m["kind"] == "statustext"]
     mine = [t for t in logged if t.startswith(text)]
     assert mine == [text, f"{text} (x36)"], logged
+
+
+async def test_killed_mid_upload_a_new_daemon_uploads_again_and_the_load_reaches_a_log(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
+    rig = InProcLink(make_sim(DEMO_MAP, tuple(props["start_lonlat"])))
+    plan = tmp_path / "reach.plan"
+    plan.write_text(json.dumps(demo_reach_plan()))
+    caplog.set_level("INFO")
+    async with rig.running():
+        await rig.until(lambda: rig.home.latest is not None, 120, "home")
+        d1 = Daemon(rig, tmp_path)
+        await d1.start()
+        loading = asyncio.get_running_loop().create_task(d1.ex.load(plan))
+        await rig.until(lambda: len(rig.gcs.received("MISSION_REQUEST")) >= 3, 30, "the upload under way")
+        loading.cancel()
+        await asyncio.wait([loading])
+        await d1.stop()
+        assert any("event not in any MCAP file: load" in r.getMessage() for r in caplog.records), \
+            "a load that never became a run still reaches the daemon's log"
+
+        d2 = Daemon(rig, tmp_path)
+        await d2.start()
+        assert await d2.ex.attach()
+        assert d2.ex.state == ExecState.LOADED, "half an upload is not a mission on the vehicle"
+        await d2.ex.upload()
+        await d2.ex.start()
+        run_id = d2.ex.record.run_id if d2.ex.record else ""
+        await rig.until(lambda: d2.ex.state == ExecState.COMPLETE, 1800, "completion")
+        await d2.stop()
+    kinds = [m["kind"] for m in run_events(d2.cfg.logs_dir, run_id)]
+    assert kinds.index("start") < kinds.index("complete"), kinds
+    assert {"reattached", "uploaded", "verified", "start", "complete"} <= set(kinds), kinds
+    assert d2.recording.recorder.events_dropped == 0
+
+
+async def test_a_dead_follower_task_is_a_health_failure_not_a_log_line(tmp_path: Path) -> None:
+    props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
+    rig = InProcLink(make_sim(DEMO_MAP, tuple(props["start_lonlat"])))
+    plan = tmp_path / "reach.plan"
+    plan.write_text(json.dumps(demo_reach_plan()))
+    async with rig.running():
+        await rig.until(lambda: rig.home.latest is not None, 120, "home")
+        d = Daemon(rig, tmp_path)
+        await d.start()
+        await d.ex.load(plan)
+        await d.ex.start()
+        assert not d.ex.failed.is_set()
+        rig.position.publish(None)  # type: ignore[arg-type]  # garbage the follower chokes on
+        await asyncio.wait_for(d.ex.failed.wait(), 10)
+        assert d.ex.failure is not None and "exec-position" in d.ex.failure
+        await d.stop()

@@ -66,7 +66,14 @@ async def _run(args: argparse.Namespace) -> int:
                 except TimeoutError:
                     pass
             # The last MISSION_ITEM_REACHED may trail "mission complete": let it in.
-            await asyncio.sleep(1.0)
+            rec, plan = executor.record, executor.plan
+            if executor.state == ExecState.COMPLETE and rec is not None and plan is not None \
+                    and rec.reached_index < len(plan.items) - 1:
+                try:
+                    await link.item_reached.next(lambda r: r.seq >= len(plan.items), 2.0,
+                                                 "the last MISSION_ITEM_REACHED")
+                except VehicleError:
+                    pass
     return 0
 
 

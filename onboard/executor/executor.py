@@ -78,6 +78,13 @@ TRANSFER_ATTEMPTS = 3
 TRANSFER_RETRY_PAUSE_S = 1.0
 T = TypeVar("T")
 
+
+def mission_transfer_budget_s(n_items: int) -> float:
+    """The longest one mission transfer may take, every retry included."""
+    per_try = TRANSFER_BASE_S + TRANSFER_PER_ITEM_S * n_items
+    pauses = TRANSFER_RETRY_PAUSE_S * sum(range(1, TRANSFER_ATTEMPTS))
+    return TRANSFER_ATTEMPTS * per_try + pauses
+
 # What a sensors check returns: the problems found (empty when all required sensors are alive).
 SensorsCheck = Callable[[], Sequence[str] | Awaitable[Sequence[str]]]
 
