@@ -138,9 +138,8 @@ def test_mission_over_the_cli_survives_sigterm_and_completes(
     try:
         st = d2.wait(lambda s: s["mission"]["state"] in ("running", "complete"), 30,
                      "re-attach")
-        d2.wait(lambda s: s["mission"]["state"] == "complete", 90, "completion")
-        logs = d2.cli("status", "--json")
-        assert logs.returncode == 0
+        st = d2.wait(lambda s: s["mission"]["state"] == "complete", 90, "completion")
+        assert st["recorder"]["events_dropped"] == 0
     finally:
         assert d2.stop() == 0
     files = sorted((tmp_path / "data" / "logs").glob("*.mcap"))
@@ -149,5 +148,7 @@ def test_mission_over_the_cli_survives_sigterm_and_completes(
               if m.get("valid") and m.get("latitude") is not None]
     fixes = [m for f in files for _t, m in iter_topic(f, "/gps/fix")]
     assert len(placed) > 50 and len(fixes) > 50
-    kinds = {m["kind"] for f in files for _t, m in iter_topic(f, "/mission/events")}
-    assert {"start", "pause", "resume", "complete"} <= kinds, kinds
+    run_id = st["mission"]["run_id"]
+    kinds = {m["kind"] for f in files for _t, m in iter_topic(f, "/mission/events")
+             if m["run_id"] == run_id}
+    assert {"load", "start", "pause", "resume", "reattached", "complete"} <= kinds, kinds
