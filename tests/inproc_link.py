@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import time
 from collections.abc import AsyncIterator, Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -71,7 +72,9 @@ class InProcLink:
         return self.sim.clock.t
 
     def _ns(self) -> int:
-        return int(self.sim.clock.t * 1e9)
+        # Receipt times are the computer's monotonic clock, as on the boat (the recorder
+        # orders and synchronises by it); only the executor's decisions run on sim time.
+        return time.monotonic_ns()
 
     def step(self, dt: float = STEP_S) -> None:
         self.sim.run_until(self.sim.clock.t + dt)

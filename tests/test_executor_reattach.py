@@ -66,7 +66,10 @@ class Daemon:
 def run_events(logs: Path, run_id: str) -> list[dict[str, Any]]:
     files = sorted(logs.glob("*.mcap"))
     assert files and all(describe(f).complete for f in files), files
-    return [m for f in files for _t, m in iter_topic(f, "/mission/events") if m.get("run_id") == run_id]
+    # In the order they happened (receipt time on the one monotonic clock), whatever the
+    # files' names: a restarted daemon may stamp its file by another clock source.
+    evs = [m for f in files for _t, m in iter_topic(f, "/mission/events") if m.get("run_id") == run_id]
+    return sorted(evs, key=lambda m: m["t_mono_ns"])
 
 
 async def _scenario(tmp_path: Path, meanwhile: Callable[[InProcLink], Awaitable[None]],
@@ -124,10 +127,9 @@ async def test_disarm_while_no_daemon_ran_is_logged_interrupted(tmp_path: Path) 
 
 async def test_reboot_while_no_daemon_ran_is_logged_interrupted(tmp_path: Path) -> None:
     async def reboot(rig: InProcLink) -> None:
-        t0 = rig.now()
         rig.inject("reboot")
-        await rig.until(lambda: rig.heartbeat.latest is not None
-                        and rig.heartbeat.latest.t_mono_ns > (t0 + 4) * 1e9, 30, "the reboot")
+        await rig.until(lambda: rig.reboots == 1 and rig.heartbeat.latest is not None
+                        and rig.heartbeat.latest.mode == "MANUAL", 30, "the reboot")
 
     kinds, d2, _ = await _scenario(tmp_path, reboot, lambda ex: ex.state == ExecState.INTERRUPTED)
     assert "start" in kinds and "interrupted" in kinds, kinds

@@ -1,7 +1,7 @@
 """The mission executor: load, upload, start, pause, resume, abort, and pick up again.
 
-One :class:`MissionExecutor` per daemon, on one :class:`~onboard.vehicle.link.VehicleLink`.
-Commands (``load``, ``start``, ``pause``, ``resume``, ``abort``) are serialised by a
+One :class:`MissionExecutor` per daemon, on one link (:class:`~onboard.executor.link.ExecutorLink`:
+the MAVSDK :class:`~onboard.vehicle.link.VehicleLink`, or a test rig's). Commands (``load``, ``start``, ``pause``, ``resume``, ``abort``) are serialised by a
 lock; a supervisor task follows the vehicle's telemetry to track progress, persist
 it, and notice what the daemon did not do itself:
 
@@ -13,7 +13,10 @@ it, and notice what the daemon did not do itself:
 - a link loss: the autopilot carries on; the executor records it and, when the
   link returns, reconciles its state with the vehicle's.
 
-The state machine and the API are documented in docs/executor.md.
+The decisions are the pure state machine of :mod:`onboard.executor.machine` (its
+table is there and in docs/executor.md); this class does the I/O and applies them.
+Every event carries the run's id; ``start`` and a re-attach to a run in progress
+open the run (``boundary="open"``), ``complete`` and ``abort`` close it.
 """
 
 from __future__ import annotations
@@ -87,6 +90,7 @@ def mission_transfer_budget_s(n_items: int) -> float:
 
 # What a sensors check returns: the problems found (empty when all required sensors are alive).
 SensorsCheck = Callable[[], Sequence[str] | Awaitable[Sequence[str]]]
+
 
 @dataclass(frozen=True, slots=True)
 class ExecutorStatus:
