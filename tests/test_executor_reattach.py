@@ -214,3 +214,29 @@ async def test_a_dead_follower_task_is_a_health_failure_not_a_log_line(tmp_path:
         await asyncio.wait_for(d.ex.failed.wait(), 10)
         assert d.ex.failure is not None and "exec-position" in d.ex.failure
         await d.stop()
+
+
+async def test_disarmed_during_a_link_loss_is_interrupted_when_the_link_returns(tmp_path: Path) -> None:
+    props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
+    rig = InProcLink(make_sim(DEMO_MAP, tuple(props["start_lonlat"])))
+    plan = tmp_path / "reach.plan"
+    plan.write_text(json.dumps(demo_reach_plan()))
+    async with rig.running():
+        await rig.until(lambda: rig.home.latest is not None, 120, "home")
+        d = Daemon(rig, tmp_path)
+        await d.start()
+        await d.ex.load(plan)
+        await d.ex.start()
+        await rig.until(lambda: d.ex.record is not None and d.ex.record.reached_index >= 1, 600,
+                        "item 1 reached")
+        rig.inject("link_drop", 10.0)
+        await rig.until(lambda: not rig.connected, 10, "the link to drop")
+        assert d.ex.state == ExecState.RUNNING, "a link loss alone changes nothing"
+        rig.disarm_by_operator()  # unseen: the link is down
+        await rig.until(lambda: rig.connected, 30, "the link to return")
+        await rig.until(lambda: d.ex.state != ExecState.RUNNING, 30, "the executor to judge")
+        assert d.ex.state == ExecState.INTERRUPTED
+        run_id = d.ex.record.run_id if d.ex.record else ""
+        await d.stop()
+    kinds = [m["kind"] for m in run_events(d.cfg.logs_dir, run_id)]
+    assert kinds.index("link_lost") < kinds.index("link_regained") < kinds.index("interrupted"), kinds
