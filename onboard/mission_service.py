@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import re
+import time
 from collections import deque
 from collections.abc import Awaitable, Callable
 from pathlib import Path
@@ -180,11 +181,16 @@ class MissionService:
                              link.position.latest)
         fix_names = {0: "none", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float",
                      6: "RTK fixed"}
+        # A lost link's last heartbeat is history, not the vehicle's state: say so.
+        live = link.connected and hb is not None
         return {
             "connected": link.connected,
             "url": self.cfg.vehicle.url,
-            "mode": hb.mode if hb else None,
-            "armed": hb.armed if hb else None,
+            "mode": hb.mode if live and hb else None,
+            "armed": hb.armed if live and hb else None,
+            "last_seen": {"mode": hb.mode, "armed": hb.armed,
+                          "age_s": round((time.monotonic_ns() - hb.t_mono_ns) / 1e9, 1)}
+            if hb else None,
             "fix": {"type": fix_names.get(gps.fix_type, str(gps.fix_type)),
                     "satellites": gps.satellites, "hdop": gps.hdop} if gps else {},
             "battery": {"voltage_v": bat.voltage_v, "remaining_pct": bat.remaining_pct}

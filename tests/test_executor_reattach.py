@@ -24,6 +24,7 @@ from inproc_link import InProcLink, make_sim
 from onboard.config import load_config
 from onboard.demo import DEMO_MAP, write_config
 from onboard.executor import ExecState, ExecutorConfig, MissionExecutor
+from onboard.mission_service import MissionService
 from onboard.recorder.catalog import describe, iter_topic
 from onboard.recording import Recording
 
@@ -232,6 +233,12 @@ async def test_disarmed_during_a_link_loss_is_interrupted_when_the_link_returns(
         rig.inject("link_drop", 10.0)
         await rig.until(lambda: not rig.connected, 10, "the link to drop")
         assert d.ex.state == ExecState.RUNNING, "a link loss alone changes nothing"
+        service = MissionService(d.cfg)
+        service.link = rig  # type: ignore[assignment]
+        v = service.vehicle_status()
+        assert v["connected"] is False and v["mode"] is None and v["armed"] is None, \
+            "a dead link's last heartbeat is not reported as the vehicle's state"
+        assert v["last_seen"]["mode"] == "AUTO"
         rig.disarm_by_operator()  # unseen: the link is down
         await rig.until(lambda: rig.connected, 30, "the link to return")
         await rig.until(lambda: d.ex.state != ExecState.RUNNING, 30, "the executor to judge")
