@@ -768,15 +768,19 @@ class MissionExecutor:
     async def _follow_statustext(self) -> None:
         # Autopilots repeat some texts many times a second: one event, then a count.
         texts: RepeatLimiter[tuple[int, str]] = RepeatLimiter(STATUSTEXT_WINDOW_S)
-        async for st in self.link.statustext.stream():
-            now = self._now()
-            for _key, n, (severity, text) in texts.due(now):
+        try:
+            async for st in self.link.statustext.stream():
+                now = self._now()
+                for _key, n, (severity, text) in texts.due(now):
+                    self._emit(EventKind.STATUSTEXT, counted(text, n), severity=severity, repeats=n)
+                if self.state in (ExecState.STARTING, *ACTIVE):
+                    n_seen = texts.offer((st.severity, st.text), now, (st.severity, st.text))
+                    if n_seen is not None:
+                        self._emit(EventKind.STATUSTEXT, counted(st.text, n_seen),
+                                   severity=st.severity, repeats=n_seen)
+        finally:  # stopping (or cancelled): the repeats counted so far still get reported
+            for _key, n, (severity, text) in texts.flush():
                 self._emit(EventKind.STATUSTEXT, counted(text, n), severity=severity, repeats=n)
-            if self.state in (ExecState.STARTING, *ACTIVE):
-                n_seen = texts.offer((st.severity, st.text), now, (st.severity, st.text))
-                if n_seen is not None:
-                    self._emit(EventKind.STATUSTEXT, counted(st.text, n_seen), severity=st.severity,
-                               repeats=n_seen)
 
     # -- status ----------------------------------------------------------------------
 

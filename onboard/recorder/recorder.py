@@ -569,6 +569,8 @@ class Recorder:
             return
         self._track.last_emit_ns = None
         self._track_emit(self.clock.monotonic_ns())
+        for _src, n, detail in self._clock_notes.flush():  # counted repeats, before the end
+            self._event(EventKind.CLOCK, f"{detail} (latest of x{n})")
         self._event(EventKind.RECORDER, f"close {sink.path.name}")
         self._sink = None
         try:
