@@ -35,7 +35,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("-o", "--output", required=True, metavar="FILE.plan", help="plan file to write")
     p.add_argument("--preview", metavar="FILE.png", help="also write a picture of the plan")
     p.add_argument("--export", action="append", default=[], metavar="FILE",
-                   help="also export: .waypoints (QGC WPL 110), .geojson or .kml (repeatable)")
+                   help="also export: .waypoints (QGC WPL 110), .geojson (lines; the start and end "
+                        "markers in FILE.markers.geojson) or .kml (folders 'lines' and 'markers'); repeatable")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.add_argument("--footprint", type=float, metavar="M", help="swath width for coverage (default: spacing)")
     p.add_argument("--margin", type=float, default=3.0, metavar="M", help="distance kept from banks and islands (default 3)")

@@ -10,7 +10,7 @@ from shapely.geometry import Polygon
 
 from missions import metrics as metrics_mod
 from missions.assemble import to_plan
-from missions.exports import export_bytes
+from missions.exports import export_files
 from missions.fileio import write_all
 from missions.geo import LocalProjection
 from missions.maps import LonLat, load_map
@@ -45,10 +45,10 @@ def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list
                                              title=title, caption=caption_text(pattern, params.spacing_m, plan.metrics),
                                              cluster_polys=regions, detail_centre=centre, detail_size_m=size)))
         else:
-            blobs.append((target, export_bytes(plan, target)))
+            blobs.extend(export_files(plan, target))
     write_all(blobs)
     return {"pattern": pattern, "map": river.provenance.to_json(), "metrics": m.to_json(),
-            "warnings": list(path.warnings), "outputs": [str(p) for p, _ in outputs],
+            "warnings": list(path.warnings), "outputs": [str(p) for p, _ in blobs],
             "elapsed_s": round(time.monotonic() - t0, 3)}
 
 

@@ -46,7 +46,11 @@ def test_plan_writes_plan_preview_and_exports(reach: Path, tmp_path: Path, capsy
     assert wpl[0] == "QGC WPL 110" and len(wpl) == len(plan.items) + 2
     assert wpl[2].split("\t")[8] == f"{plan.items[0].lat:.8f}"
     gj = json.loads((tmp_path / "r.geojson").read_text())
-    assert {f["properties"]["role"] for f in gj["features"]} >= {"survey", "start", "end"}
+    assert {f["properties"]["role"] for f in gj["features"]} >= {"survey", "turn"}
+    assert {f["geometry"]["type"] for f in gj["features"]} == {"LineString"}
+    marks = json.loads((tmp_path / "r.markers.geojson").read_text())
+    assert [f["properties"]["role"] for f in marks["features"]] == ["start", "end"]
+    assert str(tmp_path / "r.markers.geojson") in summary["outputs"]
     kml = ET.parse(tmp_path / "r.kml").getroot()
     assert kml.tag.endswith("kml")
     img = Image.open(tmp_path / "r.png")

@@ -24,7 +24,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return log, d / "reach.plan"
 
 
-def test_map_writes_geotiff_png_and_csv(run: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:
+def test_map_writes_geotiff_png_xyz_and_csv(run: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:
     log, _ = run
     out = log.parent / "depth.tif"
     assert main(["survey", "map", str(log), "-o", str(out), "--resolution", "3", "--json"]) == 0
@@ -33,7 +33,10 @@ def test_map_writes_geotiff_png_and_csv(run: tuple[Path, Path], capsys: pytest.C
     data, meta = read_geotiff(out)
     assert data.shape[0] == 2 and np.isfinite(data[0]).sum() == res["nodes_estimated"]
     assert (log.parent / "depth.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert (log.parent / "depth.csv").read_text().count("\n") == res["nodes_estimated"] + 2
+    assert (log.parent / "depth.csv").read_text().count("\n") == res["nodes_estimated"] + 1
+    assert (log.parent / "depth.xyz").read_text().count("\n") == res["nodes_estimated"]
+    assert "UTM" in (log.parent / "depth.prj").read_text()
+    assert "<SRS>" in (log.parent / "depth.xyz.aux.xml").read_text()
 
 
 def test_coverage_json_names_the_silent_line(run: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:

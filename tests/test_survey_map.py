@@ -92,11 +92,20 @@ def test_geotiff_has_both_bands_georeference_and_no_data_off_the_water(
     assert off_water.any() and np.isnan(data[0][off_water]).all() and np.isnan(data[1][off_water]).all()
 
 
-def test_xyz_csv_lists_every_estimated_node(depth_map: tuple[DepthMap, np.ndarray, np.ndarray]) -> None:
+def test_xyz_and_csv_list_every_estimated_node(depth_map: tuple[DepthMap, np.ndarray, np.ndarray]) -> None:
     dm, _, _ = depth_map
-    text = raster.xyz_csv_bytes(dm).decode()
-    rows = np.loadtxt(text.splitlines()[2:], delimiter=",")
-    assert len(rows) == int(np.isfinite(dm.grid.depth_m).sum())
+    n = int(np.isfinite(dm.grid.depth_m).sum())
+    xyz = np.loadtxt(raster.xyz_bytes(dm).decode().splitlines())
+    assert xyz.shape == (n, 3)
+    # GDAL's XYZ order: rows of one northing together, north to south, east-going within.
+    assert (np.diff(xyz[:, 1]) <= 0).all()
+    same_row = np.diff(xyz[:, 1]) == 0
+    assert (np.diff(xyz[:, 0])[same_row] > 0).all()
+    lines = raster.csv_bytes(dm).decode().splitlines()
+    assert lines[0] == ",".join(raster.CSV_COLUMNS)
+    rows = np.loadtxt(lines[1:], delimiter=",")
+    assert len(rows) == n
+    np.testing.assert_allclose(rows[:, [0, 1, 4]], xyz, atol=1e-9)
     lon, lat = dm.frame.to_lonlat(rows[:, 0], rows[:, 1])
     np.testing.assert_allclose(lon, rows[:, 2], atol=1e-7)
     np.testing.assert_allclose(lat, rows[:, 3], atol=1e-7)

@@ -38,11 +38,20 @@ def register(subparsers: Any) -> None:
         )
         p.add_argument("--json", action="store_true", help="print the results as JSON")
 
-    m = sub.add_parser("map", help="bathymetric grid with uncertainty: GeoTIFF, PNG, XYZ/CSV")
+    m = sub.add_parser("map", help="bathymetric grid with uncertainty: GeoTIFF, PNG, XYZ, CSV")
     logs_and_plan(m)
     m.add_argument("-o", "--output", required=True, metavar="depth.tif", help="GeoTIFF (bands: depth_m, sigma_m)")
     m.add_argument("--png", metavar="depth.png", help="picture (default: beside the GeoTIFF)")
-    m.add_argument("--xyz", metavar="depth.csv", help="XYZ/CSV grid (default: beside the GeoTIFF)")
+    m.add_argument(
+        "--xyz", metavar="depth.xyz",
+        help="gridded XYZ (easting northing depth, GDAL's XYZ raster) with its CRS in "
+        "FILE.aux.xml (default: beside the GeoTIFF)",
+    )
+    m.add_argument(
+        "--csv", metavar="depth.csv",
+        help="CSV of the nodes, header first, with the easting/northing CRS in a .prj "
+        "beside it (default: beside the GeoTIFF)",
+    )
     m.add_argument("--resolution", type=float, default=2.0, metavar="M", help="grid cell size in metres (2)")
     m.add_argument("--neighbours", type=int, default=32, metavar="K", help="soundings bins per kriged node (32)")
     m.add_argument(
@@ -128,7 +137,10 @@ def _map(args: argparse.Namespace) -> int:
 
     out = Path(args.output)
     png = Path(args.png) if args.png else out.with_suffix(".png")
-    xyz = Path(args.xyz) if args.xyz else out.with_suffix(".csv")
+    xyz = Path(args.xyz) if args.xyz else out.with_suffix(".xyz")
+    csv = Path(args.csv) if args.csv else out.with_suffix(".csv")
+    if len({out.resolve(), png.resolve(), xyz.resolve(), csv.resolve()}) < 4:
+        raise SurveyInputError(f"-o {out}, --png {png}, --xyz {xyz}, --csv {csv}: two outputs are one file")
     if not 4 <= args.neighbours <= MAX_NEIGHBOURS:
         raise SurveyInputError(f"--neighbours: expected 4..{MAX_NEIGHBOURS}, got {args.neighbours}")
     _positive(args, "resolution", "max_distance")
@@ -141,13 +153,16 @@ def _map(args: argparse.Namespace) -> int:
     t_grid = time.perf_counter() - t0 - t_read
     _write_all([
         (out, raster.geotiff_bytes(dm)),
-        (xyz, raster.xyz_csv_bytes(dm)),
+        (xyz, raster.xyz_bytes(dm)),
+        (xyz.with_name(xyz.name + ".aux.xml"), raster.xyz_aux_xml_bytes(dm)),
+        (csv, raster.csv_bytes(dm)),
+        (csv.with_suffix(".prj"), raster.prj_bytes(dm)),
         (png, render.depth_png(dm, Path(args.logs[0]).stem)),
     ])
     g = dm.grid
     est = np.isfinite(g.depth_m)
     result = {
-        "geotiff": str(out), "png": str(png), "xyz": str(xyz),
+        "geotiff": str(out), "png": str(png), "xyz": str(xyz), "csv": str(csv),
         "crs": f"EPSG:{dm.frame.epsg}", "resolution_m": g.spec.resolution_m,
         "width": g.spec.nx, "height": g.spec.ny, "nodes_estimated": int(est.sum()),
         "soundings": len(log.sounding_ok), "valid_soundings": g.n_soundings, "bins": g.n_bins,
@@ -166,7 +181,7 @@ def _map(args: argparse.Namespace) -> int:
         f"range {v.range_m:.1f} m (Matern 5/2)",
         f"depth {result['depth_min_m']:.2f}..{result['depth_max_m']:.2f} m, median sigma "
         f"{result['sigma_median_m']:.3f} m" if est.any() else "no node estimated",
-        f"wrote {out}, {xyz}, {png} (read {t_read:.1f} s, grid {t_grid:.1f} s)",
+        f"wrote {out}, {xyz}, {csv}, {png} (read {t_read:.1f} s, grid {t_grid:.1f} s)",
     ])
     return 0
 

@@ -1,4 +1,4 @@
-"""Grid outputs: a two-band GeoTIFF (depth, sigma) and an XYZ/CSV table.
+"""Grid outputs: a two-band GeoTIFF (depth, sigma), an XYZ grid and a CSV table.
 
 The GeoTIFF is written with tifffile and the GeoTIFF 1.1 tags by hand: model
 type projected, the UTM EPSG code, pixel scale and tie point, and GDAL's
@@ -12,10 +12,15 @@ import io
 import os
 from pathlib import Path
 from typing import Any
+from xml.sax.saxutils import escape
 
 import numpy as np
+import numpy.typing as npt
 
 from missions.survey.depthmap import DepthMap
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
 
 # GeoTIFF tag and key numbers (OGC GeoTIFF 1.1).
 TAG_MODEL_PIXEL_SCALE = 33550
@@ -76,17 +81,59 @@ def geotiff_bytes(dm: DepthMap) -> bytes:
     return buf.getvalue()
 
 
-def xyz_csv_bytes(dm: DepthMap) -> bytes:
-    """One row per estimated node: UTM easting/northing, WGS84, depth and sigma."""
+CSV_COLUMNS = ("easting_m", "northing_m", "longitude", "latitude", "depth_m", "sigma_m")
+
+
+def _estimated_nodes(dm: DepthMap) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """Node centres and the estimated mask, in row order: north to south, west to east.
+
+    That is the order GDAL's XYZ driver reads a grid in (rows of one Y together,
+    X increasing within a row); nodes left empty are simply absent, which GDAL
+    reads as no-data.
+    """
     gx, gy = dm.grid.spec.centres()
-    ok = np.isfinite(dm.grid.depth_m)
-    lon, lat = dm.frame.to_lonlat(gx[ok], gy[ok])
-    table = np.column_stack([gx[ok], gy[ok], lon, lat, dm.grid.depth_m[ok], dm.grid.sigma_m[ok]])
+    return gx.ravel(), gy.ravel(), np.isfinite(dm.grid.depth_m).ravel()
+
+
+def xyz_bytes(dm: DepthMap) -> bytes:
+    """A gridded XYZ file: ``easting northing depth_m`` per estimated node, space-separated.
+
+    No header and no comment line, so GDAL's XYZ driver, GMT's ``xyz2grd`` and
+    QGIS open it as a raster. The CRS (UTM) is in the sidecars of
+    :func:`xyz_aux_xml_bytes` and :func:`prj_bytes`; depth is positive down.
+    """
+    gx, gy, ok = _estimated_nodes(dm)
+    table = np.column_stack([gx[ok], gy[ok], dm.grid.depth_m.ravel()[ok]])
     out = io.StringIO()
-    out.write(f"# riverine survey depth grid, EPSG:{dm.frame.epsg}, resolution {dm.grid.spec.resolution_m} m\n")
-    out.write("easting_m,northing_m,longitude,latitude,depth_m,sigma_m\n")
-    np.savetxt(out, table, delimiter=",", fmt=["%.2f", "%.2f", "%.8f", "%.8f", "%.3f", "%.3f"])
+    np.savetxt(out, table, delimiter=" ", fmt=["%.3f", "%.3f", "%.3f"])
     return out.getvalue().encode()
+
+
+def csv_bytes(dm: DepthMap) -> bytes:
+    """A plain CSV, header first: UTM easting/northing, WGS84 lon/lat, depth and sigma.
+
+    The easting/northing CRS is in the ``.prj`` beside it (:func:`prj_bytes`),
+    which GDAL's CSV driver and QGIS read; longitude/latitude are WGS84.
+    """
+    gx, gy, ok = _estimated_nodes(dm)
+    x, y = gx[ok], gy[ok]
+    lon, lat = dm.frame.to_lonlat(x, y)
+    table = np.column_stack([x, y, lon, lat, dm.grid.depth_m.ravel()[ok], dm.grid.sigma_m.ravel()[ok]])
+    out = io.StringIO()
+    out.write(",".join(CSV_COLUMNS) + "\n")
+    np.savetxt(out, table, delimiter=",", fmt=["%.3f", "%.3f", "%.8f", "%.8f", "%.3f", "%.3f"])
+    return out.getvalue().encode()
+
+
+def prj_bytes(dm: DepthMap) -> bytes:
+    """The grid's CRS as an ESRI ``.prj`` (the sidecar shapefile and CSV readers look for)."""
+    return str(dm.frame.crs.to_wkt("WKT1_ESRI")).encode()
+
+
+def xyz_aux_xml_bytes(dm: DepthMap) -> bytes:
+    """GDAL's ``FILE.xyz.aux.xml`` sidecar: the CRS, which an XYZ file cannot hold."""
+    wkt = escape(str(dm.frame.crs.to_wkt()))
+    return f"<PAMDataset>\n  <SRS>{wkt}</SRS>\n</PAMDataset>\n".encode()
 
 
 def read_geotiff(path: str | os.PathLike[str]) -> tuple[np.ndarray, dict[str, Any]]:
