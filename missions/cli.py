@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -60,6 +61,9 @@ def register(subparsers: Any) -> None:
     m.add_argument("plan", metavar="FILE.plan")
     m.add_argument("--map", metavar="MAP", help="measure against this map (default: the plan's geofence)")
     m.add_argument("--crs", metavar="EPSG:N", help="CRS of a grid map without .prj")
+    m.add_argument("--footprint", type=float, metavar="M",
+                   help="swath width for coverage (default: the plan's footprint_m; needed for a plan "
+                   "without its riverine block)")
     m.add_argument("--json", action="store_true", help="print JSON")
     m.set_defaults(func=cmd_metrics)
 
@@ -106,7 +110,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
 def cmd_metrics(args: argparse.Namespace) -> int:
     from missions.service import plan_metrics
 
-    result = plan_metrics(Path(args.plan), Path(args.map) if args.map else None, crs=args.crs)
+    if args.footprint is not None and not (math.isfinite(args.footprint) and args.footprint > 0):
+        from missions.errors import BadInputError
+
+        raise BadInputError("command line", "--footprint", f"{args.footprint}: must be a positive number")
+    result = plan_metrics(Path(args.plan), Path(args.map) if args.map else None, crs=args.crs,
+                          footprint_m=args.footprint)
     _print(result, args.json)
     return 0
 

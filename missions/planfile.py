@@ -20,6 +20,8 @@ from missions.fileio import atomic_write
 FORMAT_VERSION = 1
 ROLES = ("survey", "turn", "transit")
 PATTERNS = ("lcover", "zcover", "zcover-fixed", "tcover")
+#: The pattern of a plan read without a ``riverine`` block (see :func:`bare_riverine_block`).
+PATTERN_UNKNOWN = "unknown"
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 FIRMWARE_ARDUPILOT = 3
@@ -62,6 +64,8 @@ class Plan:
     software: str = "riverine 0.1.0"
     created_utc: str = field(default_factory=lambda: datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"))
     lines: tuple[SurveyLine, ...] = ()
+    warnings: tuple[str, ...] = ()
+    """What the reader assumed (a plan without its ``riverine`` block); never written."""
 
     @property
     def start_lonlat(self) -> tuple[float, float]:
@@ -86,6 +90,56 @@ def survey_lines(items: tuple[PlanItem, ...], lengths_m: list[float]) -> tuple[S
         out.append(SurveyLine(lid, first, j, round(sum(lengths_m[k : j + 1]), 2)))
         k = j + 1
     return tuple(out)
+
+
+def bare_riverine_block(raw_items: Any, src: str) -> tuple[dict[str, Any], str]:
+    """A stand-in ``riverine`` block for a plan without one, and the warning that says so.
+
+    QGroundControl drops keys it does not know when it saves a plan, and other
+    planners never wrote one. Such a plan is still a mission: item 0 is reached in
+    transit and every leg after it is taken as a survey line of its own. Nothing
+    else is known (pattern, footprint, spacing, map provenance); the items keep
+    being checked by the reader as usual. Used by every plan reader (this module's,
+    ``onboard.executor.plan``'s) so they agree on what a bare plan means.
+    """
+    items = raw_items if isinstance(raw_items, list) else []
+    coords: list[tuple[float, float] | None] = []
+    for it in items:
+        try:
+            lat, lon = float(it["params"][4]), float(it["params"][5])
+            coords.append((lat, lon) if math.isfinite(lat) and math.isfinite(lon) else None)
+        except (KeyError, IndexError, TypeError, ValueError):
+            coords.append(None)
+    n = len(items)
+    roles: list[dict[str, Any]] = [
+        {"role": "transit", "line": None} if k == 0 else {"role": "survey", "line": k - 1} for k in range(n)
+    ]
+    lines = [
+        {"id": k - 1, "first_item": k - 1, "last_item": k, "length_m": _leg_m(coords[k - 1], coords[k])}
+        for k in range(1, n)
+    ]
+    parameters: dict[str, Any] = {}
+    if coords and coords[0] is not None:
+        parameters["start_lonlat"] = [coords[0][1], coords[0][0]]
+    block = {
+        "format_version": FORMAT_VERSION, "software": "", "created_utc": "",
+        "pattern": PATTERN_UNKNOWN, "parameters": parameters, "map": {},
+        "items": roles, "lines": lines, "metrics": {},
+    }
+    warning = (
+        f"{src}: no 'riverine' block (a plan re-saved by QGroundControl or made by another "
+        f"planner): each of its {max(n - 1, 0)} legs is taken as a survey line; pattern, "
+        "footprint and map provenance are unknown"
+    )
+    return block, warning
+
+
+def _leg_m(a: tuple[float, float] | None, b: tuple[float, float] | None) -> float:
+    if a is None or b is None:
+        return 0.0
+    from pyproj import Geod
+
+    return round(float(Geod(ellps="WGS84").inv(a[1], a[0], b[1], b[0])[2]), 2)
 
 
 def to_json(plan: Plan) -> dict[str, Any]:
@@ -163,12 +217,17 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
         raise PlanFileError(src, "fileType", f"expected 'Plan', got {doc['fileType']!r}")
     mission = need(doc, "mission", "", dict)
     raw_items = need(mission, "items", "mission.", list)
-    rv = need(doc, "riverine", "", dict)
+    warnings: tuple[str, ...] = ()
+    if "riverine" not in doc:
+        rv, warning = bare_riverine_block(raw_items, src)
+        warnings = (warning,)
+    else:
+        rv = need(doc, "riverine", "", dict)
     ver = need(rv, "format_version", "riverine.", int)
     if ver != FORMAT_VERSION:
         raise PlanFileError(src, "riverine.format_version", f"expected {FORMAT_VERSION}, got {ver}")
     pattern = need(rv, "pattern", "riverine.", str)
-    if pattern not in PATTERNS:
+    if pattern not in (*PATTERNS, PATTERN_UNKNOWN):
         raise PlanFileError(src, "riverine.pattern", f"expected one of {PATTERNS}, got {pattern!r}")
     roles = need(rv, "items", "riverine.", list)
     if len(roles) != len(raw_items):
@@ -215,5 +274,5 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
         home=(float(home[0]), float(home[1])),
         cruise_speed_mps=float(mission.get("cruiseSpeed", 2.0)),
         software=str(rv.get("software", "")), created_utc=str(rv.get("created_utc", "")),
-        lines=lines,
+        lines=lines, warnings=warnings,
     )

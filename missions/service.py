@@ -52,8 +52,16 @@ def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list
             "elapsed_s": round(time.monotonic() - t0, 3)}
 
 
-def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None) -> dict[str, Any]:
+def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None,
+                 footprint_m: float | None = None) -> dict[str, Any]:
     plan = read_plan(plan_path_)
+    p = plan.parameters
+    footprint = footprint_m if footprint_m is not None else p.get("footprint_m", p.get("spacing_m"))
+    if footprint is None:
+        from missions.errors import PlanFileError
+
+        raise PlanFileError(str(plan_path_), "riverine.parameters.footprint_m",
+                            "unknown (the plan has no riverine block); give --footprint M")
     if map_path is not None:
         river = load_map(map_path, crs=crs, start=plan.start_lonlat)
         water, proj = river.water_local, river.projection
@@ -72,9 +80,8 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
     x, y = proj.to_local(np.asarray([it.lon for it in plan.items]), np.asarray([it.lat for it in plan.items]))
     pts = np.column_stack([x, y])
     sx, sy = proj.to_local(*plan.start_lonlat)
-    p = plan.parameters
     m = metrics_mod.compute(pts, [it.role for it in plan.items], water,
-                            footprint_m=float(p.get("footprint_m", p.get("spacing_m", 1.0))),
+                            footprint_m=float(footprint),
                             margin_m=float(p.get("margin_m", 0.0)), start=(float(sx), float(sy)))
     return {"pattern": plan.pattern, "plan": str(plan_path_), "metrics": m.to_json(),
-            "warnings": list(plan.metrics.get("warnings", []))}
+            "warnings": [*plan.warnings, *plan.metrics.get("warnings", [])]}

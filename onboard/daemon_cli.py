@@ -191,6 +191,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     # start may wait for the operator to arm (executor.operator_arm_timeout_s, 120 s).
     with ControlClient(_socket_path(args), timeout_s=300.0) as client:
         result = client.request(f"mission.{args.action}", **extra)
+    for warning in result.get("warnings") or []:
+        print(f"warning: {warning}", file=sys.stderr)
     if args.json:
         print(json.dumps(result, indent=2))
     else:

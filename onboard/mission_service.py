@@ -113,7 +113,8 @@ class MissionService:
         return {"message": f"loaded {name}: {len(loaded.items)} items, "
                            f"{len(loaded.lines)} lines, {loaded.total_length_m:.0f} m; "
                            f"state {executor.state.value}",
-                "state": executor.state.value}
+                "state": executor.state.value,
+                "warnings": [w.replace(str(path), name) for w in loaded.warnings]}
 
     async def action(self, action: str) -> dict[str, Any]:
         executor = self._require(f"mission {action}")

@@ -103,7 +103,7 @@ BAD: list[tuple[str, Callable[[Doc], None], str]] = [
     ("mission version", _set("mission.version", 1), "mission.version"),
     ("firmware", _set("mission.firmwareType", 12), "mission.firmwareType"),
     ("vehicle type", _set("mission.vehicleType", 2), "mission.vehicleType"),
-    ("no riverine block", _set("riverine", _DELETE), "riverine"),
+    ("riverine block not an object", _set("riverine", 5), "riverine"),  # none at all: tests/test_bare_plans.py
     ("format version", _set("riverine.format_version", 99), "riverine.format_version"),
     ("empty mission", _set("mission.items", []), "mission.items"),
     ("command", _set("mission.items.2.command", 21), "mission.items[2].command"),

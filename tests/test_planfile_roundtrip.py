@@ -50,7 +50,7 @@ def test_round_trip(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("mutate", "field"),
     [
-        (lambda d: d.pop("riverine"), "riverine"),
+        (lambda d: d.update(riverine=5), "riverine"),  # none at all is read: tests/test_bare_plans.py
         (lambda d: d["riverine"].update(pattern="spiral"), "riverine.pattern"),
         (lambda d: d["riverine"]["items"].pop(), "riverine.items"),
         (lambda d: d["riverine"]["items"][1].update(role="fly"), "riverine.items[1].role"),

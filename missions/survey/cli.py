@@ -115,11 +115,14 @@ def _load(args: argparse.Namespace) -> tuple[SurveyLog, SurveyPlan | None]:
     from missions.survey.plans import parse_plan, read_plan
 
     log = read_logs(args.logs)
+    plan = None
     if args.plan:
-        return log, read_plan(args.plan)
-    if log.plans:
-        return log, parse_plan(log.plans[0], f"{args.logs[0]}:plan.plan")
-    return log, None
+        plan = read_plan(args.plan)
+    elif log.plans:
+        plan = parse_plan(log.plans[0], f"{args.logs[0]}:plan.plan")
+    for warning in plan.plan.warnings if plan is not None else ():
+        print(f"warning: {warning}", file=sys.stderr)
+    return log, plan
 
 
 def _emit(args: argparse.Namespace, result: dict[str, Any], lines: list[str]) -> None:

@@ -6,7 +6,8 @@ message names the file, the field and the offending value.
 
 Checks, in order: JSON and the QGroundControl envelope (fileType, versions,
 firmware and vehicle type), the ``riverine`` block (format version, one role per
-item, lines consistent with the items), each item (command 16, frame 3, finite
+item, lines consistent with the items; a plan without one has each leg taken as
+a survey line, ``missions.planfile.bare_riverine_block``, and a warning), each item (command 16, frame 3, finite
 coordinates), the item count against the autopilot's limit, every item inside the
 geofence (inclusion ring minus islands), and every leg between consecutive items
 inside the water.
@@ -27,6 +28,7 @@ import numpy.typing as npt
 from shapely.geometry import LineString, Point, Polygon
 
 from missions.geo import LocalProjection
+from missions.planfile import bare_riverine_block
 from onboard.executor.errors import PlanRejected
 
 SUPPORTED_FORMAT_VERSIONS = (1,)
@@ -83,6 +85,8 @@ class Plan:
     """Item positions in local metres, shape (n, 2)."""
     cum_m: FloatArray
     """Path length from item 0 to item k, shape (n,)."""
+    warnings: tuple[str, ...] = ()
+    """What was assumed to read it (a plan without its ``riverine`` block)."""
 
     @property
     def total_length_m(self) -> float:
@@ -147,7 +151,12 @@ def parse_plan(
     v.expect_equal(mission, "version", 2, "mission.")
     v.expect_equal(mission, "firmwareType", MAV_AUTOPILOT_ARDUPILOTMEGA, "mission.")
     v.expect_equal(mission, "vehicleType", MAV_TYPE_SURFACE_BOAT, "mission.")
-    riverine = v.get_obj(doc, "riverine")
+    warnings: tuple[str, ...] = ()
+    if "riverine" in doc:
+        riverine = v.get_obj(doc, "riverine")
+    else:  # re-saved by QGroundControl, or from another planner: each leg a line
+        riverine, warning = bare_riverine_block(mission.get("items"), source)
+        warnings = (warning,)
     fmt = riverine.get("format_version")
     if fmt not in SUPPORTED_FORMAT_VERSIONS:
         v.fail(
@@ -235,6 +244,7 @@ def parse_plan(
         projection=proj,
         xy=xy,
         cum_m=cum,
+        warnings=warnings,
     )
 
 
