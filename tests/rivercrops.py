@@ -36,3 +36,12 @@ def crop(name: str) -> RiverMap:
     piece = max(parts, key=lambda p: p.area)
     prov = MapProvenance(f"{name}.geojson (crop)", "0" * 64, "polygon", "EPSG:4326", None)
     return from_polygon(piece, prov)
+
+
+def write_crop(name: str, path: Path) -> Path:
+    """:func:`crop` as a GeoJSON map file (with its end points) for ``riverine plan``."""
+    m = crop(name)
+    path.write_text(json.dumps({"type": "Feature", "properties": {
+        "start_lonlat": list(m.start_lonlat), "end_lonlat": list(m.end_lonlat)},
+        "geometry": shapely.geometry.mapping(m.water_wgs84)}))
+    return path

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import shapely
 import survey_flight as sf
-from rivercrops import crop
+from rivercrops import write_crop
 from test_daemon_mission_e2e import Daemon, sim_and_config  # noqa: F401 (a fixture)
 
 from missions.planfile import read_plan
@@ -35,11 +35,7 @@ def bare(doc: dict[str, Any]) -> dict[str, Any]:
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
     d = tmp_path_factory.mktemp("bare")
-    m = crop("rhine_ketsch_mannheim_de")
-    reach = d / "rhine_crop.geojson"
-    reach.write_text(json.dumps({"type": "Feature", "properties": {
-        "start_lonlat": list(m.start_lonlat), "end_lonlat": list(m.end_lonlat)},
-        "geometry": shapely.geometry.mapping(m.water_wgs84)}))
+    reach = write_crop("rhine_ketsch_mannheim_de", d / "rhine_crop.geojson")
     full = d / "r.plan"
     assert main(["plan", str(reach), "--pattern", "lcover", "--spacing", "20", "-o", str(full)]) == 0
     qgc = d / "r-qgc.plan"

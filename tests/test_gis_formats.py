@@ -9,7 +9,6 @@ through the target driver, which refuses a layer of mixed geometry types.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +16,7 @@ import numpy as np
 import pytest
 import shapely
 import survey_flight as sf
-from rivercrops import crop
+from rivercrops import write_crop
 
 from missions.planfile import read_plan
 from missions.survey.raster import read_geotiff
@@ -125,11 +124,7 @@ def test_survey_map_csv_opens_in_ogr_with_its_crs_and_points(grid: tuple[Path, d
 @pytest.fixture(scope="module")
 def exports(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("exports")
-    m = crop("rhine_ketsch_mannheim_de")
-    reach = d / "rhine_crop.geojson"
-    reach.write_text(json.dumps({"type": "Feature", "properties": {
-        "start_lonlat": list(m.start_lonlat), "end_lonlat": list(m.end_lonlat)},
-        "geometry": shapely.geometry.mapping(m.water_wgs84)}))
+    reach = write_crop("rhine_ketsch_mannheim_de", d / "rhine_crop.geojson")
     assert main(["plan", str(reach), "--pattern", "lcover", "--spacing", "20", "-o", str(d / "r.plan"),
                  "--export", str(d / "r.geojson"), "--export", str(d / "r.kml")]) == 0
     return d
