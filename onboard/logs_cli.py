@@ -130,6 +130,7 @@ def _cmd_pull(args: argparse.Namespace) -> int:
         return 0
     for g in got:
         note = "" if g.complete else "  (unfinished: still recording, or recover it)"
+        note += "  (resumed after a dropped connection)" if g.resumed else ""
         print(f"{g.action:8} {g.name} ({g.bytes} bytes){note}")
     print(f"{sum(g.action != 'skipped' for g in got)} copied, "
           f"{sum(g.action == 'skipped' for g in got)} already here, into {args.dest}")
