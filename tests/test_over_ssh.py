@@ -132,7 +132,7 @@ def test_logs_pull_over_ssh_survives_a_cut_mid_file(
     finished = next(logs.glob("*_r1.mcap"))
     live = next(logs.glob("*_r2.mcap"))
     assert finished.stat().st_size > 200_000
-    monkeypatch.setattr(pull_mod, "RETRY_DELAY_S", 0.05)
+    monkeypatch.setattr(pull_mod, "RETRY_DELAY_S", 0.05, raising=False)
     with ssh_boat.BoatSSH.running(home, boat_env(HOME=str(home))) as boat:
         monkeypatch.setenv("RIVERINE_SSH", shlex.join(boat.ssh_command()))
         source = f"{HOST}:{logs}"
@@ -152,7 +152,7 @@ def test_logs_pull_over_ssh_survives_a_cut_mid_file(
         _record(rec, clock, 4500, 1500)
         rec.end_run()
         rec.close()
-        boat.drop_after(rf"^tail .*{live.name}", live.stat().st_size // 2)
+        boat.drop_after(rf"^(cat|tail) .*{live.name}", live.stat().st_size // 2)
         boat.commands.clear()
         code, got, err = _pull(capsys, source, laptop)
         assert code == 0, err
@@ -167,7 +167,7 @@ def test_logs_pull_over_ssh_survives_a_cut_mid_file(
 
         # A link that keeps dropping: reported, no file under the real name, the part kept.
         fresh = tmp_path / "fresh"
-        boat.drop_after(rf"^tail .*{finished.name}", 60_000, times=pull_mod.ATTEMPTS)
+        boat.drop_after(rf"^(cat|tail) .*{finished.name}", 60_000, times=pull_mod.ATTEMPTS)
         code, _, err = _pull(capsys, source, fresh)
         assert code == 1 and f"copying {finished.name}: the connection dropped" in err
         assert "resumes" in err and "Traceback" not in err
