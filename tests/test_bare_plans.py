@@ -111,6 +111,7 @@ def test_survey_coverage_and_fill_of_a_bare_plan(tmp_path: Path, capsys: pytest.
     # The gap plan runs along the silent line and is a full plan again.
     gap_plan = read_plan(gaps)
     assert not gap_plan.warnings and gap_plan.pattern == "unknown"
+    assert gap_plan.parameters["footprint_m"] == 10.0  # what the fill assumed, kept
     xy = plan.path_local[line1["first_item"]:line1["last_item"] + 1]
     silent = shapely.LineString(xy)
     gx, gy = reach.proj.to_local(np.array([it.lon for it in gap_plan.items]),

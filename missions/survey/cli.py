@@ -266,7 +266,8 @@ def _fill(args: argparse.Namespace) -> int:
         _emit(args, {"plan": None, "source_plan": plan.source, "lines": [], "message": str(done)}, [str(done)])
         return 0
     metrics = route_metrics(route, rep.water_xy, rep.footprint_m)
-    gap_plan = fill_plan(plan, route, rep.frame, metrics, source_logs=[str(p) for p in args.logs])
+    gap_plan = fill_plan(plan, route, rep.frame, metrics, source_logs=[str(p) for p in args.logs],
+                         footprint_m=rep.footprint_m)
     outputs = [(Path(args.output), planfile.dumps(gap_plan))]
     if args.png:
         outputs.append((Path(args.png), render.coverage_png(rep, Path(args.logs[0]).stem, route=route)))

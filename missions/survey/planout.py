@@ -33,6 +33,7 @@ def fill_plan(
     metrics: dict[str, Any],
     *,
     source_logs: list[str],
+    footprint_m: float | None = None,
 ) -> planfile.Plan:
     lon, lat = frame.to_lonlat(route.xy[:, 0], route.xy[:, 1])
     slon, slat = frame.to_lonlat(*route.start_xy)
@@ -45,6 +46,9 @@ def fill_plan(
     legs = np.hypot(*np.diff(path, axis=0).T).tolist()
     params = dict(source.plan.parameters)
     params["start_lonlat"] = start
+    if footprint_m is not None and "footprint_m" not in params:
+        # The source plan had none (no riverine block): keep the one the fill used.
+        params["footprint_m"] = footprint_m
     params["end_behaviour"] = "return" if route.returns else "far_end"
     params["end_lonlat"] = start if route.returns else None
     params["fill"] = {
