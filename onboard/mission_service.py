@@ -110,11 +110,14 @@ class MissionService:
         executor = self._require("mission load")
         path = await asyncio.to_thread(self._store_plan, plan, name)
         loaded = await executor.load(path)
+        warnings = [w.replace(str(path), name) for w in loaded.warnings]
+        for warning in warnings:
+            log.warning("mission load: %s", warning)
         return {"message": f"loaded {name}: {len(loaded.items)} items, "
                            f"{len(loaded.lines)} lines, {loaded.total_length_m:.0f} m; "
                            f"state {executor.state.value}",
                 "state": executor.state.value,
-                "warnings": [w.replace(str(path), name) for w in loaded.warnings]}
+                "warnings": warnings}
 
     async def action(self, action: str) -> dict[str, Any]:
         executor = self._require(f"mission {action}")
