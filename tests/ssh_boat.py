@@ -42,7 +42,7 @@ class _Drop:
     times: int  # how many matching commands to cut (then it disarms)
 
 
-class _SFTPServer(asyncssh.SFTPServer):  # type: ignore[misc]
+class _SFTPServer(asyncssh.SFTPServer):
     """asyncssh's SFTP server, ending its channel with exit status 0 as OpenSSH's does.
 
     OpenSSH 9's ``scp`` speaks SFTP and fails a transfer whose channel closes
