@@ -239,6 +239,7 @@ async def test_disarmed_during_a_link_loss_is_interrupted_when_the_link_returns(
         assert v["connected"] is False and v["mode"] is None and v["armed"] is None, \
             "a dead link's last heartbeat is not reported as the vehicle's state"
         assert v["last_seen"]["mode"] == "AUTO"
+        assert (d.ex.status().mode, d.ex.status().armed) == ("UNKNOWN", None)
         rig.disarm_by_operator()  # unseen: the link is down
         await rig.until(lambda: rig.connected, 30, "the link to return")
         await rig.until(lambda: d.ex.state != ExecState.RUNNING, 30, "the executor to judge")

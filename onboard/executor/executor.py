@@ -817,8 +817,9 @@ class MissionExecutor:
             distance_left_m=p.distance_left_m if p else 0.0,
             eta_s=p.eta_s if p else None,
             sog_mps=p.sog_mps if p else None,
-            mode=mode_name(hb.custom_mode if hb else None),
-            armed=hb.armed if hb else None,
+            # A lost link's last heartbeat is not the vehicle's state now.
+            mode=mode_name(hb.custom_mode if hb and self.link.connected else None),
+            armed=hb.armed if hb and self.link.connected else None,
             link_connected=self.link.connected,
             resume_index=rec.resume_index if rec else None,
             last_event=hist[-1].message if hist else None,
