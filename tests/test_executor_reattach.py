@@ -74,7 +74,9 @@ def run_events(logs: Path, run_id: str) -> list[dict[str, Any]]:
 
 
 async def _scenario(tmp_path: Path, meanwhile: Callable[[InProcLink], Awaitable[None]],
-                    settled: Callable[[MissionExecutor], bool]) -> tuple[list[str], Daemon, str]:
+                    settled: Callable[[MissionExecutor], bool],
+                    then: Callable[[Daemon], Awaitable[None]] | None = None,
+                    ) -> tuple[list[str], Daemon, str]:
     props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
     rig = InProcLink(make_sim(DEMO_MAP, tuple(props["start_lonlat"])))
     plan = tmp_path / "reach.plan"
@@ -97,6 +99,8 @@ async def _scenario(tmp_path: Path, meanwhile: Callable[[InProcLink], Awaitable[
         await d2.start()
         assert await d2.ex.attach()
         await rig.until(lambda: settled(d2.ex), 120, "the executor to settle")
+        if then is not None:
+            await then(d2)
         await d2.stop()
     kinds = [m["kind"] for m in run_events(d2.cfg.logs_dir, run_id)]
     return kinds, d2, run_id
@@ -248,3 +252,27 @@ async def test_disarmed_during_a_link_loss_is_interrupted_when_the_link_returns(
         await d.stop()
     kinds = [m["kind"] for m in run_events(d.cfg.logs_dir, run_id)]
     assert kinds.index("link_lost") < kinds.index("link_regained") < kinds.index("interrupted"), kinds
+
+
+async def test_after_a_reboot_while_no_daemon_ran_resume_reseats_and_completes_in_the_same_run(
+        tmp_path: Path) -> None:
+    async def reboot(rig: InProcLink) -> None:
+        rig.inject("reboot")
+        await rig.until(lambda: rig.reboots == 1 and rig.heartbeat.latest is not None
+                        and rig.heartbeat.latest.mode == "MANUAL"
+                        and rig.gps.latest is not None and rig.gps.latest.has_3d_fix, 60,
+                        "the autopilot back with a fix")
+
+    async def resume(d: Daemon) -> None:
+        before = d.ex.status().resume_index
+        rp = await d.ex.resume()
+        assert rp is not None and rp.index == before, "re-seated where the record said"
+        await d.rig.until(lambda: d.ex.state == ExecState.COMPLETE, 1800, "completion")
+
+    kinds, d2, _ = await _scenario(tmp_path, reboot, lambda ex: ex.state == ExecState.INTERRUPTED,
+                                   resume)
+    order = [k for k in kinds if k in ("start", "reattached", "interrupted", "reseated", "resume",
+                                        "complete")]
+    assert order == ["start", "reattached", "interrupted", "reseated", "resume", "complete"], kinds
+    assert d2.rig.uploads == 1, "the mission survived the reboot: no re-upload"
+    assert d2.recording.recorder.events_dropped == 0
