@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("-o", "--output", required=True, metavar="FILE.plan", help="plan file to write")
     p.add_argument("--preview", metavar="FILE.png", help="also write a picture of the plan")
     p.add_argument("--export", action="append", default=[], metavar="FILE",
-                   help="also export: .waypoints (QGC WPL 110), .geojson or .kml (repeatable)")
+                   help="also export: .waypoints (QGC WPL 110), .geojson (lines; the start and end "
+                        "markers in FILE.markers.geojson) or .kml (folders 'lines' and 'markers'); repeatable")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.add_argument("--footprint", type=float, metavar="M", help="swath width for coverage (default: spacing)")
     p.add_argument("--margin", type=float, default=3.0, metavar="M", help="distance kept from banks and islands (default 3)")
@@ -59,6 +61,9 @@ def register(subparsers: Any) -> None:
     m.add_argument("plan", metavar="FILE.plan")
     m.add_argument("--map", metavar="MAP", help="measure against this map (default: the plan's geofence)")
     m.add_argument("--crs", metavar="EPSG:N", help="CRS of a grid map without .prj")
+    m.add_argument("--footprint", type=float, metavar="M",
+                   help="swath width for coverage (default: the plan's footprint_m; needed for a plan "
+                   "without its riverine block)")
     m.add_argument("--json", action="store_true", help="print JSON")
     m.set_defaults(func=cmd_metrics)
 
@@ -105,7 +110,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
 def cmd_metrics(args: argparse.Namespace) -> int:
     from missions.service import plan_metrics
 
-    result = plan_metrics(Path(args.plan), Path(args.map) if args.map else None, crs=args.crs)
+    if args.footprint is not None and not (math.isfinite(args.footprint) and args.footprint > 0):
+        from missions.errors import BadInputError
+
+        raise BadInputError("command line", "--footprint", f"{args.footprint}: must be a positive number")
+    result = plan_metrics(Path(args.plan), Path(args.map) if args.map else None, crs=args.crs,
+                          footprint_m=args.footprint)
     _print(result, args.json)
     return 0
 

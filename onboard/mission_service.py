@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import re
+import time
 from collections import deque
 from collections.abc import Awaitable, Callable
 from pathlib import Path
@@ -72,13 +73,26 @@ class MissionService:
             if await executor.attach():
                 log.info("re-attached to the mission in progress: %s", executor.state.value)
             self.ready.set()
+            # Lives until the telemetry feed or one of the executor's follower tasks dies:
+            # then the supervisor restarts the vehicle task (a health failure, not a log line).
+            loop = asyncio.get_running_loop()
+            watch: list[asyncio.Future[Any]] = [
+                loop.create_task(executor.failed.wait(), name="vehicle:executor-health")]
             if self._telemetry is not None:
-                await self._telemetry(link)  # returns only by failing: then we restart
-            else:
-                await asyncio.Event().wait()
+                watch.append(asyncio.ensure_future(self._telemetry(link)))
+            try:
+                done, _ = await asyncio.wait(watch, return_when=asyncio.FIRST_COMPLETED)
+                for t in done:
+                    t.result()  # the telemetry feed's exception
+                raise OnboardError(executor.failure or "the telemetry feed ended")
+            finally:
+                for t in watch:
+                    t.cancel()
+                await asyncio.wait(watch)
         finally:
             self.ready.clear()
             self.executor = None
+            self.link = None  # `status` must not report a closed link as connected
             if executor is not None:
                 await asyncio.shield(executor.close())
             await asyncio.shield(link.close())
@@ -110,10 +124,14 @@ class MissionService:
         executor = self._require("mission load")
         path = await asyncio.to_thread(self._store_plan, plan, name)
         loaded = await executor.load(path)
+        warnings = [w.replace(str(path), name) for w in loaded.warnings]
+        for warning in warnings:
+            log.warning("mission load: %s", warning)
         return {"message": f"loaded {name}: {len(loaded.items)} items, "
                            f"{len(loaded.lines)} lines, {loaded.total_length_m:.0f} m; "
                            f"state {executor.state.value}",
-                "state": executor.state.value}
+                "state": executor.state.value,
+                "warnings": warnings}
 
     async def action(self, action: str) -> dict[str, Any]:
         executor = self._require(f"mission {action}")
@@ -167,11 +185,16 @@ class MissionService:
                              link.position.latest)
         fix_names = {0: "none", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float",
                      6: "RTK fixed"}
+        # A lost link's last heartbeat is history, not the vehicle's state: say so.
+        live = link.connected and hb is not None
         return {
             "connected": link.connected,
             "url": self.cfg.vehicle.url,
-            "mode": hb.mode if hb else None,
-            "armed": hb.armed if hb else None,
+            "mode": hb.mode if live and hb else None,
+            "armed": hb.armed if live and hb else None,
+            "last_seen": {"mode": hb.mode, "armed": hb.armed,
+                          "age_s": round((time.monotonic_ns() - hb.t_mono_ns) / 1e9, 1)}
+            if hb else None,
             "fix": {"type": fix_names.get(gps.fix_type, str(gps.fix_type)),
                     "satellites": gps.satellites, "hdop": gps.hdop} if gps else {},
             "battery": {"voltage_v": bat.voltage_v, "remaining_pct": bat.remaining_pct}
