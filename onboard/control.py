@@ -22,15 +22,18 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import grp
 import json
 import logging
+import math
 import os
 import pwd
 import socket
 import struct
+import time
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +44,16 @@ log = logging.getLogger(__name__)
 
 # A plan of a long reach is a few hundred kB of JSON; 16 MiB bounds a client's line.
 MAX_LINE_BYTES = 16 * 1024 * 1024
-MAX_CLIENTS = 16
+# Connections from others kept at once (the daemon's own health check is not counted).
+# Each may buffer up to a line: 32 x 16 MiB bounds the worst case well under a Pi's 4 GB.
+MAX_CLIENTS = 32
+# A client must start a request within this of connecting or of its last reply ...
+IDLE_TIMEOUT_S = 5.0
+# ... and have sent the whole line within this after its first byte (16 MiB over a
+# Unix socket takes well under a second, even on a Pi).
+REQUEST_TIMEOUT_S = 30.0
+# A client that does not read its reply within this is closed.
+SEND_TIMEOUT_S = 10.0
 READ_ONLY_COMMANDS = frozenset({"status", "logs", "ping"})
 COMMANDS = frozenset({"status", "logs", "ping", "mission.load", "mission.start",
                       "mission.pause", "mission.resume", "mission.abort"})
@@ -120,8 +132,36 @@ class AccessPolicy:
         return False, "not root, not the daemon's user, not in allowed_uids nor the group"
 
 
+@dataclass(slots=True, eq=False)
+class _Connection:
+    """One accepted connection, as the admission policy sees it."""
+
+    writer: asyncio.StreamWriter
+    task: asyncio.Task[None] | None = None
+    own: bool = False
+    """The daemon's own process (its health check): never counted, never evicted."""
+    checked: bool = False
+    """Its peer is known (``own`` is meaningful)."""
+    closing: bool = False
+    idle_since: float | None = field(default_factory=time.monotonic)
+    """Monotonic time since which it has been waiting for (or still receiving) a request;
+    None while its request is being handled. Only such connections are evicted: a
+    request being handled is never cut off, a slow sender may be."""
+
+
 class ControlServer:
-    """Serves the control protocol; owns the listening sockets."""
+    """Serves the control protocol; owns the listening sockets.
+
+    Nobody can starve it (a crew must always be able to reach the boat): a client
+    must send a request within ``IDLE_TIMEOUT_S`` of connecting (or of its last
+    reply) and finish the line within ``REQUEST_TIMEOUT_S``, or it is closed; at
+    most ``MAX_CLIENTS`` connections from others are kept — a newcomer beyond
+    that takes the place of the connection that has waited longest without a
+    complete request, and is refused with an error line only if every one of
+    them has a request being handled. The daemon's own
+    health check (SO_PEERCRED pid = ours) is outside the count, so its ping can
+    never be locked out. Every line gets one JSON reply, errors included.
+    """
 
     def __init__(self, cfg: ControlConfig, handler: Handler) -> None:
         self.cfg = cfg
@@ -131,8 +171,12 @@ class ControlServer:
         self.policy = AccessPolicy(self.group_gid, cfg.allowed_uids)
         self._servers: list[asyncio.AbstractServer] = []
         self._clients: set[asyncio.Task[None]] = set()
+        self._conns: set[_Connection] = set()
         self.tcp_port: int | None = None
         self.refused = 0
+        self.evicted = 0
+        self.own_pid = os.getpid()  # connections from this process: the health check
+        self.timed_out = 0
 
     async def start(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -194,10 +238,17 @@ class ControlServer:
             self.path.unlink()
 
     def _on_client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        conn = _Connection(writer)
         task = asyncio.get_running_loop().create_task(
-            self._serve(reader, writer), name=f"control-client-{id(writer):x}")
+            self._serve(reader, conn), name=f"control-client-{id(writer):x}")
+        conn.task = task
         self._clients.add(task)
-        task.add_done_callback(self._clients.discard)
+        self._conns.add(conn)
+        task.add_done_callback(functools.partial(self._forget, conn))
+
+    def _forget(self, conn: _Connection, task: asyncio.Task[None]) -> None:
+        self._clients.discard(task)
+        self._conns.discard(conn)
 
     def _peer(self, writer: asyncio.StreamWriter) -> Peer:
         sock: socket.socket = writer.get_extra_info("socket")
@@ -207,11 +258,38 @@ class ControlServer:
         addr = writer.get_extra_info("peername")
         return Peer(None, None, None, "tcp", f"{addr[0]}:{addr[1]}" if addr else "?")
 
-    async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+    def _admit(self, conn: _Connection) -> bool:
+        """Make room for ``conn``: evict the longest-idle other connection if needed."""
+        # Connections not yet checked are decided when their turn comes, like this one.
+        others = [c for c in self._conns
+                  if c.checked and not c.own and not c.closing and c is not conn]
+        if len(others) < MAX_CLIENTS:
+            return True
+        idle = [c for c in others if c.idle_since is not None]
+        if not idle:
+            return False
+        victim = min(idle, key=lambda c: c.idle_since or 0.0)
+        victim.closing = True
+        self.evicted += 1
+        level = logging.WARNING if self.evicted == 1 else logging.DEBUG
+        log.log(level, "control: %d connections: closing the one idle longest to let a new "
+                "client in (%d so far)", len(others), self.evicted)
+        victim.idle_since = None
+        if victim.task is not None:
+            victim.task.cancel()
+        return True
+
+    async def _serve(self, reader: asyncio.StreamReader, conn: _Connection) -> None:
+        writer = conn.writer
         try:
             peer = self._peer(writer)
-            if len(self._clients) > MAX_CLIENTS:
-                await _send(writer, {"ok": False, "error": "too many control clients", "code": 1})
+            conn.own = peer.pid == self.own_pid
+            conn.checked = True
+            if not conn.own and not self._admit(conn):
+                conn.closing = True
+                self.refused += 1
+                await _refuse(reader, writer, f"too many control clients ({MAX_CLIENTS} busy); "
+                              "try again")
                 return
             if peer.transport == "unix":
                 assert peer.uid is not None and peer.gid is not None
@@ -219,53 +297,69 @@ class ControlServer:
                 if not allowed:
                     self.refused += 1
                     log.warning("control: refused %s: %s", peer.describe(), why)
-                    await _send(writer, {"ok": False, "code": 1, "error":
-                                         f"permission denied for uid {peer.uid}: {why}"})
-                    # Closing with the client's request unread would reset the
-                    # connection before it reads why; take its line first.
-                    with contextlib.suppress(Exception):
-                        await asyncio.wait_for(reader.readline(), 1.0)
+                    await _refuse(reader, writer,
+                                  f"permission denied for uid {peer.uid}: {why}")
                     return
                 # The health check's own round trip every second is not news.
-                level = logging.DEBUG if peer.pid == os.getpid() else logging.INFO
+                level = logging.DEBUG if conn.own else logging.INFO
                 log.log(level, "control: connection from %s (%s)", peer.describe(), why)
             else:
                 log.info("control: connection from %s", peer.describe())
-            await self._requests(reader, writer, peer)
+            await self._requests(reader, conn, peer)
         except (ConnectionError, asyncio.IncompleteReadError):
             pass
+        except TimeoutError:
+            self.timed_out += 1
+            log.debug("control: a client did not read its reply within %g s", SEND_TIMEOUT_S)
+        except Exception as err:  # supervision point: one client must never take the server down
+            log.error("control: connection failed: %s: %s", type(err).__name__, err,
+                      exc_info=err)
         finally:
             writer.close()
             with contextlib.suppress(Exception):
                 await writer.wait_closed()
 
-    async def _requests(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+    async def _requests(self, reader: asyncio.StreamReader, conn: _Connection,
                         peer: Peer) -> None:
+        lines = _LineReader(reader)
         while True:
+            conn.idle_since = time.monotonic()
             try:
-                line = await reader.readline()
-            except ValueError:  # longer than MAX_LINE_BYTES: cannot resynchronise
-                await _send(writer, {"ok": False, "code": 2,
-                                     "error": f"request longer than {MAX_LINE_BYTES} bytes"})
+                line = await lines.next_line(IDLE_TIMEOUT_S, REQUEST_TIMEOUT_S)
+            except _LineTimeout as err:
+                self.timed_out += 1
+                log.log(logging.DEBUG if err.idle else logging.INFO, "control: %s: closing", err)
                 return
-            if not line:
+            finally:
+                conn.idle_since = None
+            if line is None:
                 return
+            if line is _TOO_LONG:
+                await _send(conn.writer, {"id": None, "ok": False, "code": 2,
+                                          "error": f"request longer than {MAX_LINE_BYTES} bytes"})
+                continue
             if not line.strip():
                 continue
-            await _send(writer, await self._dispatch(line, peer))
+            await _send(conn.writer, await self._dispatch(line, peer))
 
     async def _dispatch(self, line: bytes, peer: Peer) -> dict[str, Any]:
         try:
-            req = json.loads(line)
-        except (UnicodeDecodeError, json.JSONDecodeError) as err:
-            return {"ok": False, "code": 2, "error": f"request is not JSON: {err}"}
+            req = json.loads(line, parse_constant=_reject_constant)
+        except (UnicodeDecodeError, ValueError) as err:  # JSONDecodeError is a ValueError
+            return {"id": None, "ok": False, "code": 2, "error": f"request is not JSON: {err}"}
+        except RecursionError:
+            return {"id": None, "ok": False, "code": 2,
+                    "error": "request is not JSON this daemon accepts: nested too deeply"}
         if not isinstance(req, dict):
-            return {"ok": False, "code": 2, "error": "request is not a JSON object"}
+            return {"id": None, "ok": False, "code": 2, "error": "request is not a JSON object"}
         rid = req.get("id")
+        if rid is not None and (isinstance(rid, bool) or not isinstance(rid, int | str)):
+            return {"id": None, "ok": False, "code": 2,
+                    "error": f"request id must be a number or a string, got {_short(rid)}"}
         cmd = req.get("cmd")
-        if cmd not in COMMANDS:
+        if not isinstance(cmd, str) or cmd not in COMMANDS:
             return {"id": rid, "ok": False, "code": 2,
-                    "error": f"unknown command {cmd!r}; known: {', '.join(sorted(COMMANDS))}"}
+                    "error": f"unknown command {_short(cmd)}; known: {', '.join(sorted(COMMANDS))}"}
         if peer.transport == "tcp" and cmd not in READ_ONLY_COMMANDS and \
                 not self.cfg.tcp_allow_commands:
             return {"id": rid, "ok": False, "code": 1,
@@ -273,7 +367,7 @@ class ControlServer:
         if cmd not in READ_ONLY_COMMANDS:
             log.info("control: %s from %s", cmd, peer.describe())
         try:
-            result = await self.handler(str(cmd), req, peer)
+            result = await self.handler(cmd, req, peer)
         except Exception as err:  # a supervision point: one bad request must not kill us
             code = getattr(err, "exit_code", None)
             if isinstance(code, int):
@@ -285,9 +379,104 @@ class ControlServer:
         return {"id": rid, "ok": True, "result": result}
 
 
-async def _send(writer: asyncio.StreamWriter, obj: dict[str, Any]) -> None:
-    writer.write(json.dumps(obj, separators=(",", ":"), default=str).encode() + b"\n")
-    await asyncio.wait_for(writer.drain(), 10.0)
+class _LineTimeout(Exception):
+    def __init__(self, idle: bool, seconds: float) -> None:
+        self.idle = idle
+        what = "no request" if idle else "the request was not complete"
+        super().__init__(f"{what} within {seconds:g} s")
+
+
+_TOO_LONG = b"<too long>"
+
+
+class _LineReader:
+    """Request lines from a stream, bounded in size and time.
+
+    Its own buffer (not ``StreamReader.readline``) so that an over-long line can be
+    skipped up to its newline, whatever the chunking: its sender then reads the
+    reason, and the next request on the connection is served as usual.
+    """
+
+    def __init__(self, reader: asyncio.StreamReader) -> None:
+        self.reader = reader
+        self.buf = bytearray()
+
+    async def next_line(self, idle_s: float, request_s: float) -> bytes | None:
+        """The next line; ``_TOO_LONG`` for one over the limit, None at end of stream."""
+        loop = asyncio.get_running_loop()
+        deadline: float | None = None
+        too_long = False
+        scanned = 0  # the buffer before this has no newline: never scan it twice
+        while True:
+            nl = self.buf.find(b"\n", scanned)
+            if nl >= 0:
+                line = bytes(self.buf[:nl + 1])
+                del self.buf[:nl + 1]
+                return _TOO_LONG if too_long or nl > MAX_LINE_BYTES else line
+            if len(self.buf) > MAX_LINE_BYTES:
+                too_long = True
+                self.buf.clear()  # keep discarding up to the newline
+            scanned = len(self.buf)
+            if self.buf or too_long:
+                if deadline is None:
+                    deadline = loop.time() + request_s
+                wait = deadline - loop.time()
+            else:
+                wait = idle_s
+            try:
+                chunk = await asyncio.wait_for(self.reader.read(1 << 16), max(0.0, wait))
+            except TimeoutError as err:
+                idle = deadline is None
+                raise _LineTimeout(idle, idle_s if idle else request_s) from err
+            if not chunk:
+                return None
+            self.buf += chunk
+
+
+def _reject_constant(name: str) -> Any:
+    # NaN and Infinity are not JSON: echoing them back would make the reply invalid too.
+    raise ValueError(f"{name} is not a JSON value")
+
+
+def _short(x: object, limit: int = 60) -> str:
+    text = repr(x)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _finite(obj: Any) -> Any:
+    """``obj`` with NaN and infinities replaced by None (JSON has no such numbers)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def encode_reply(obj: dict[str, Any]) -> bytes:
+    """One reply line: always valid JSON (non-finite numbers become null)."""
+    try:
+        text = json.dumps(obj, separators=(",", ":"), default=str, allow_nan=False)
+    except ValueError:
+        text = json.dumps(_finite(obj), separators=(",", ":"), default=str, allow_nan=False)
+    return text.encode() + b"\n"
+
+
+async def _refuse(reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+                  why: str) -> None:
+    """One error line, then close; cheap and bounded (a second at most)."""
+    await _send(writer, {"id": None, "ok": False, "code": 1, "error": why}, timeout_s=1.0)
+    # Closing with the client's request unread would break its pipe before it reads
+    # why: take (a bounded piece of) its line first.
+    with contextlib.suppress(Exception):
+        await asyncio.wait_for(reader.read(1 << 16), 1.0)
+
+
+async def _send(writer: asyncio.StreamWriter, obj: dict[str, Any],
+                timeout_s: float | None = None) -> None:
+    writer.write(encode_reply(obj))
+    await asyncio.wait_for(writer.drain(), SEND_TIMEOUT_S if timeout_s is None else timeout_s)
 
 
 # --------------------------------------------------------------------------- client
@@ -302,6 +491,7 @@ class ControlClient:
         self._sock: socket.socket | None = None
         self._buf = b""
         self._next_id = 1
+        self._last_used = 0.0
 
     def __enter__(self) -> ControlClient:
         return self
@@ -317,7 +507,10 @@ class ControlClient:
 
     def _connect(self) -> socket.socket:
         if self._sock is not None:
-            return self._sock
+            # The daemon closes a connection idle for IDLE_TIMEOUT_S: do not race it.
+            if time.monotonic() - self._last_used < IDLE_TIMEOUT_S / 2:
+                return self._sock
+            self.close()
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         sock.settimeout(self.timeout_s)
         try:
@@ -347,14 +540,32 @@ class ControlClient:
         self._next_id += 1
         payload = json.dumps({"id": rid, "cmd": cmd, **args}).encode() + b"\n"
         try:
-            sock.sendall(payload)
+            broken = False
+            try:
+                sock.sendall(payload)
+            except (BrokenPipeError, ConnectionResetError):
+                # The daemon stopped reading (and said why, if it could): read its reason.
+                broken = True
             reply = self._read_line(sock)
+            if broken:
+                self.close()
         except TimeoutError as err:
+            self.close()
             raise ControlError(f"no reply to {cmd} from {self.path} after "
                                f"{self.timeout_s:g} s") from err
         except OSError as err:
+            self.close()
             raise ControlError(f"control socket {self.path}: {cmd}: {err}") from err
-        obj = json.loads(reply)
+        finally:
+            self._last_used = time.monotonic()
+        try:
+            obj = json.loads(reply)
+        except ValueError as err:
+            self.close()
+            raise ControlError(f"control socket {self.path}: {cmd}: the reply is not JSON: "
+                               f"{err}") from err
+        if not isinstance(obj, dict):
+            raise ControlError(f"control socket {self.path}: {cmd}: the reply is not an object")
         if not obj.get("ok"):
             msg = str(obj.get("error", "unknown error"))
             if obj.get("code") == 2:
@@ -367,6 +578,7 @@ class ControlClient:
         while b"\n" not in self._buf:
             chunk = sock.recv(65536)
             if not chunk:
+                self.close()
                 raise ControlError(f"control socket {self.path}: the daemon closed the "
                                    "connection")
             self._buf += chunk

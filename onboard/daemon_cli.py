@@ -180,9 +180,14 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     extra: dict[str, Any] = {}
     if args.action == "load":
         try:
-            text = args.plan.read_text(encoding="utf-8")
+            raw = args.plan.read_bytes()
         except OSError as err:
             raise CommandError(f"{args.plan}: cannot read: {err.strerror or err}") from err
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as err:
+            raise CommandError(f"{args.plan}: not a plan file: not UTF-8 text (byte "
+                               f"0x{raw[err.start]:02x} at offset {err.start})") from err
         try:
             extra["plan"] = json.loads(text)
         except json.JSONDecodeError as err:
