@@ -45,6 +45,7 @@ HEALTH_PERIOD_S = 1.0
 STARTUP_WAIT_S = 20.0
 # A loop that wakes this late is not keeping up with 10 Hz soundings.
 MAX_LOOP_LAG_S = 2.0
+DISK_FULL = "disk full \N{EM DASH} not recording"
 
 
 class Daemon:
@@ -243,10 +244,30 @@ class Daemon:
             parts.append("sensors: " + ", ".join(down))
         elif self.sensors.states:
             parts.append(f"{len(self.sensors.states)} sensor(s) connected")
+        problem = self.disk_problem()
+        if problem:
+            parts.append(problem)
         ok, why = self.last_health
         if not ok and why != "starting":
             parts.append(f"unhealthy: {why}")
         return "; ".join(parts) + "."
+
+    def disk_problem(self) -> str | None:
+        """What a full disk (or a failing one) is costing, if anything.
+
+        Not a health-check failure: the watchdog keeps being petted, since a restart
+        frees no space and the mission goes on; the recorder resumes in a new part
+        and the mission record is saved again as soon as there is room.
+        """
+        rec = self.recording.recorder
+        ex = self.mission.executor
+        store = ex.store if ex is not None else None
+        if (rec.state == "stopped" and rec.stop_reason.startswith("disk")) or \
+                (store is not None and store.disk_full):
+            return DISK_FULL
+        if store is not None and store.problem:
+            return f"mission record not saved: {store.problem}"
+        return None
 
     def status(self) -> dict[str, Any]:
         return {
@@ -255,9 +276,7 @@ class Daemon:
             "pid": os.getpid(),
             "uptime_s": round(time.monotonic() - self.started_mono, 1),
             "sentence": self.sentence(),
-            "health": {"ok": self.last_health[0], "detail": self.last_health[1],
-                       "loop_lag_s": round(self.loop_lag_s, 3),
-                       "watchdog_pings": self.watchdog_pings},
+            "health": self._health_status(),
             "mission": self.mission.mission_status(),
             "vehicle": self.mission.vehicle_status(),
             "tasks": {n: t.as_dict() for n, t in self.supervisor.tasks.items()},
@@ -266,6 +285,13 @@ class Daemon:
             "sensors": self.sensors.as_dict(),
             "recorder": self.recording.status(),
         }
+
+    def _health_status(self) -> dict[str, Any]:
+        ok, detail = self.last_health
+        problem = self.disk_problem()
+        return {"ok": ok and problem is None, "detail": problem if ok and problem else detail,
+                "alive": ok,  # what the watchdog goes by
+                "loop_lag_s": round(self.loop_lag_s, 3), "watchdog_pings": self.watchdog_pings}
 
     def logs(self) -> dict[str, Any]:
         files = []

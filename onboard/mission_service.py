@@ -13,6 +13,7 @@ link is closed, so a boat in AUTO keeps surveying.
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import re
 from collections import deque
@@ -21,8 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from onboard.config import Config, executor_settings
-from onboard.errors import OnboardError
+from onboard.errors import CommandError, OnboardError
 from onboard.executor import EventBus, ExecutorConfig, MissionEvent, MissionExecutor
+from onboard.executor.plan import parse_plan, plan_sha256
 from onboard.executor.state import atomic_write
 from onboard.vehicle.link import LinkConfig, VehicleLink
 
@@ -95,21 +97,50 @@ class MissionService:
             raise OnboardError(f"{what}: no link to the autopilot on {self.cfg.vehicle.url} yet")
         return self.executor
 
-    def _store_plan(self, plan: Any, name: str) -> Path:
-        """Keep the operator's plan on the boat (atomically) for the executor to load."""
+    def _store_plan(self, plan: Any, name: str) -> tuple[Path, bytes | None]:
+        """Validate the operator's plan, then keep it on the boat (atomically).
+
+        Nothing is stored for a plan that fails validation (rejected uploads must not
+        pile up, nor fill the disk). Returns the path and what it held before (None if
+        it did not exist), so a load the executor then refuses can be undone.
+        """
         if not isinstance(plan, dict):
-            from onboard.errors import CommandError
             raise CommandError(f"{name}: the plan is not a JSON object")
-        import json
+        text = json.dumps(plan)
+        parse_plan(text, source=name, max_items=self.exec_config.max_mission_items,
+                   water_tolerance_m=self.exec_config.water_tolerance_m)
         safe = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(name).name)[:100] or "plan.plan"
         path = self.plans_dir / safe
-        atomic_write(path, json.dumps(plan).encode("utf-8"))
-        return path
+        try:
+            previous = path.read_bytes() if path.is_file() else None
+            atomic_write(path, text.encode("utf-8"))
+        except OSError as err:
+            raise OnboardError(f"cannot store the plan as {path}: "
+                               f"{err.strerror or err}") from err
+        return path, previous
+
+    def _unstore_plan(self, path: Path, previous: bytes | None) -> None:
+        try:
+            if previous is None:
+                path.unlink(missing_ok=True)
+            else:
+                atomic_write(path, previous)
+        except OSError as err:
+            log.warning("could not undo storing %s: %s", path, err)
 
     async def load(self, plan: Any, name: str) -> dict[str, Any]:
         executor = self._require("mission load")
-        path = await asyncio.to_thread(self._store_plan, plan, name)
-        loaded = await executor.load(path)
+        path, previous = await asyncio.to_thread(self._store_plan, plan, name)
+        try:
+            loaded = await executor.load(path)
+        except BaseException:
+            # Refused (a mission in progress, ...): the file the executor flies from stays
+            # as it was. A plan that did load (and then failed to upload) is kept.
+            current = executor.plan
+            if current is None or current.source != str(path) or \
+                    current.sha256 != plan_sha256(json.dumps(plan)):
+                await asyncio.shield(asyncio.to_thread(self._unstore_plan, path, previous))
+            raise
         return {"message": f"loaded {name}: {len(loaded.items)} items, "
                            f"{len(loaded.lines)} lines, {loaded.total_length_m:.0f} m; "
                            f"state {executor.state.value}",
@@ -129,7 +160,6 @@ class MissionService:
         elif action == "abort":
             await executor.abort()
         else:
-            from onboard.errors import CommandError
             raise CommandError(f"unknown mission action {action!r}")
         return {"message": f"mission {action}: {executor.state.value}",
                 "state": executor.state.value}

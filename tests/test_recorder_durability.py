@@ -154,9 +154,10 @@ def test_file_size_limit_hit_mid_write_stops_with_an_event_and_recovers(tmp_path
     )
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
-    assert res["state"] == "stopped" and "disk full" in res["reason"]
     assert "disk_full" in res["events"]
-    (path,) = map(Path, res["files"])
+    # Every new part has room under a file-size limit: recording resumed by itself.
+    path, *later = map(Path, res["files"])
+    assert later and "_part02" in later[0].name, res
     rep = recover(path)
     assert rep.total_messages > 500 and rep.messages["/depth"] > 300
     assert is_complete(path)

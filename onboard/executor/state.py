@@ -9,12 +9,16 @@ after a power cut the record is either the old one or the new one, never half.
 
 from __future__ import annotations
 
+import errno
 import json
+import logging
 import os
 import tempfile
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
+
+log = logging.getLogger(__name__)
 
 RECORD_VERSION = 1
 
@@ -68,16 +72,50 @@ def atomic_write(path: Path, data: bytes) -> None:
         os.close(dfd)
 
 
+def is_disk_full(err: OSError) -> bool:
+    """The error says there is no room (a full disk, a quota, a file-size limit)."""
+    return err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
 class StateStore:
-    """Reads and writes the mission record and the plan copy under ``<data_dir>/executor``."""
+    """Reads and writes the mission record and the plan copy under ``<data_dir>/executor``.
+
+    Saving the record never raises: a full disk (or any write error) must not stop
+    the executor following the autopilot. The newest record stays in memory
+    (``pending``), the next ``save`` — the executor saves every few seconds while
+    the boat moves — tries again, and ``problem`` says what is wrong until a write
+    succeeds.
+    """
 
     def __init__(self, data_dir: Path) -> None:
         self.dir = Path(data_dir) / "executor"
         self.record_path = self.dir / "mission.json"
         self.plan_path = self.dir / "current.plan"
+        self.problem: str | None = None
+        self.disk_full = False
+        self.pending: MissionRecord | None = None
+        self.failed_writes = 0
 
-    def save(self, record: MissionRecord) -> None:
-        atomic_write(self.record_path, record.to_json().encode("utf-8"))
+    def save(self, record: MissionRecord) -> bool:
+        """Write the record; False (record kept in ``pending``) if the disk refused."""
+        try:
+            atomic_write(self.record_path, record.to_json().encode("utf-8"))
+        except OSError as err:
+            self.pending = record
+            self.failed_writes += 1
+            self.disk_full = is_disk_full(err)
+            first = self.problem is None
+            self.problem = f"cannot write {self.record_path}: {err.strerror or err}"
+            log.log(logging.WARNING if first else logging.DEBUG,
+                    "mission record not saved (kept in memory, retried): %s", self.problem)
+            return False
+        if self.problem is not None:
+            log.info("mission record saved again after %d failed write(s)", self.failed_writes)
+        self.problem = None
+        self.disk_full = False
+        self.pending = None
+        self.failed_writes = 0
+        return True
 
     def save_plan(self, text: str) -> None:
         atomic_write(self.plan_path, text.encode("utf-8"))

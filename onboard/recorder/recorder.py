@@ -10,6 +10,7 @@ raises a ``disk_full`` event through ``on_event`` and leaves the mission alone.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import errno
 import json
 import logging
@@ -100,6 +101,19 @@ class RecorderSettings:
             raise RecorderSettingsError("recorder settings: " + "; ".join(problems))
 
 
+# After a full disk: look for room again this often, and resume once this much more
+# than ``min_free_bytes`` is free.
+RESUME_CHECK_S = 1.0
+RESUME_MARGIN_BYTES = 512 * 1024
+
+
+@dataclass(slots=True)
+class _Resume:
+    wanted: bool = False  # the run's file was stopped by a full disk
+    next_check_ns: int = 0
+    failures: int = 0
+
+
 @dataclass(slots=True)
 class _Track:
     points: list[tuple[float, float]] = field(default_factory=list)
@@ -138,6 +152,7 @@ class Recorder:
         self._state_unwritten = False
         self.dropped = 0  # messages received while not writing
         self.files: list[Path] = []  # every file this recorder opened
+        self._resume = _Resume()
 
     # ------------------------------------------------------------ life cycle
 
@@ -158,6 +173,7 @@ class Recorder:
             raise ValueError(f"run id {run_id!r}: expected letters, digits and '-' (<= 64)")
         self._observe_now()
         self._close_current(drain=True)
+        self._resume.wanted = False
         if self.state == "stopped":
             self.state = "idle"  # try again: the disk may have been cleared
         self._open(run_id, plan)
@@ -167,6 +183,7 @@ class Recorder:
         """Close the run's file; reopen the idle file if configured."""
         self._observe_now()
         self._close_current(drain=True)
+        self._resume.wanted = False
         if self.state != "stopped":
             self.state = "idle"
             if self.settings.record_idle:
@@ -174,6 +191,7 @@ class Recorder:
 
     def close(self) -> None:
         self._close_current(drain=True)
+        self._resume.wanted = False
         if self.state != "stopped":
             self.state = "idle"
 
@@ -296,6 +314,8 @@ class Recorder:
         now = self.clock.monotonic_ns() if now_mono_ns is None else now_mono_ns
         self._observe_now(now)
         self._write_placements(self.placer.poll(now))
+        if self._resume.wanted:
+            self._resume_if_room(now)
         if self._sink is None:
             return None
         if (
@@ -472,6 +492,7 @@ class Recorder:
         while path.exists():  # same second, same run id: never overwrite
             self._part += 1
             path = self.settings.logs_dir / self._file_name()
+        sink: Sink | None = None
         try:
             sink = Sink(
                 path,
@@ -495,6 +516,11 @@ class Recorder:
                 sink.add_attachment("plan.plan", "application/json", self._plan, self.timebase.utc_ns(now))
             sink.flush(fsync=True)
         except OSError as err:
+            # Not one message in it yet: a file that could not even start is no log.
+            if sink is not None:
+                sink.abandon()
+            with contextlib.suppress(OSError):
+                path.unlink()
             self._fail(err)
             return
         self._sink = sink
@@ -535,6 +561,35 @@ class Recorder:
             sink.abandon()
             self._fail(err)
 
+    def _resume_if_room(self, now: int) -> None:
+        """After a full disk stopped the run's file: a new part once there is room again."""
+        if now < self._resume.next_check_ns:
+            return
+        # A quota or a file-size limit does not show in the free space: back off
+        # after attempts that failed anyway (1, 2, 4, 8 s).
+        wait_s = RESUME_CHECK_S * 2 ** min(self._resume.failures, 3)
+        self._resume.next_check_ns = now + int(wait_s * 1e9)
+        try:
+            free = self._free_bytes(self.settings.logs_dir)
+        except OSError:
+            return
+        # Some room above the minimum, so that one flush does not fill it at once again.
+        if free < self.settings.min_free_bytes + RESUME_MARGIN_BYTES:
+            return
+        self._resume.wanted = False
+        self.state = "idle"
+        self._part += 1
+        self._open_part()
+        if self._sink is None:
+            self._part -= 1  # the part that could not start was removed: reuse its number
+            self._resume.failures += 1
+        else:
+            self._resume.failures = 0
+            log.warning("recorder: room on the disk again (%d kB free): recording resumed in "
+                        "%s", free // 1024, self._sink.path.name)
+            self._event("recorder", f"resumed after a full disk: {self._sink.path.name}")
+            self.stop_reason = ""
+
     def _space_ok(self) -> bool:
         try:
             free = self._free_bytes(self.settings.logs_dir)
@@ -544,6 +599,7 @@ class Recorder:
             return True
         self._stop(f"disk nearly full: {free // MiB} MiB free, "
                    f"minimum {self.settings.min_free_bytes // MiB} MiB")
+        self._resume.wanted = True
         return False
 
     def _disk_guard(self) -> None:
@@ -572,6 +628,7 @@ class Recorder:
         self.stop_reason = f"{'disk full' if full else 'write error'}: {err}"
         log.error("recorder stopped: %s", self.stop_reason)
         self._event("disk_full" if full else "recorder", self.stop_reason)
+        self._resume.wanted = full
 
 
 class RecorderLogHandler(logging.Handler):
