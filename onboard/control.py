@@ -45,8 +45,9 @@ log = logging.getLogger(__name__)
 # A plan of a long reach is a few hundred kB of JSON; 16 MiB bounds a client's line.
 MAX_LINE_BYTES = 16 * 1024 * 1024
 # Connections from others kept at once (the daemon's own health check is not counted).
-# Each may buffer up to a line: 32 x 16 MiB bounds the worst case well under a Pi's 4 GB.
-MAX_CLIENTS = 32
+# Each may buffer up to a line: 64 x 16 MiB bounds the worst case within a Pi's 4 GB
+# (and only the service's group can connect at all).
+MAX_CLIENTS = 64
 # A client must start a request within this of connecting or of its last reply ...
 IDLE_TIMEOUT_S = 5.0
 # ... and have sent the whole line within this after its first byte (16 MiB over a
@@ -54,6 +55,9 @@ IDLE_TIMEOUT_S = 5.0
 REQUEST_TIMEOUT_S = 30.0
 # A client that does not read its reply within this is closed.
 SEND_TIMEOUT_S = 10.0
+# Pending connections the kernel queues for us: a connect to a Unix socket whose
+# queue is full fails at once (EAGAIN), so a burst of clients must not fill it.
+BACKLOG = 1024
 READ_ONLY_COMMANDS = frozenset({"status", "logs", "ping"})
 COMMANDS = frozenset({"status", "logs", "ping", "mission.load", "mission.start",
                       "mission.pause", "mission.resume", "mission.abort"})
@@ -184,7 +188,7 @@ class ControlServer:
         old_umask = os.umask(0o117)  # created 0660: no window where others may connect
         try:
             server = await asyncio.start_unix_server(self._on_client, path=str(self.path),
-                                                     limit=MAX_LINE_BYTES)
+                                                     limit=MAX_LINE_BYTES, backlog=BACKLOG)
         finally:
             os.umask(old_umask)
         self._servers.append(server)
@@ -300,9 +304,9 @@ class ControlServer:
                     await _refuse(reader, writer,
                                   f"permission denied for uid {peer.uid}: {why}")
                     return
-                # The health check's own round trip every second is not news.
-                level = logging.DEBUG if conn.own else logging.INFO
-                log.log(level, "control: connection from %s (%s)", peer.describe(), why)
+                # Connections are not news (the health check makes one a second, a crowd
+                # of idle clients many more); commands are logged with their peer.
+                log.debug("control: connection from %s (%s)", peer.describe(), why)
             else:
                 log.info("control: connection from %s", peer.describe())
             await self._requests(reader, conn, peer)
@@ -514,7 +518,7 @@ class ControlClient:
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         sock.settimeout(self.timeout_s)
         try:
-            sock.connect(self.path)
+            _connect_retrying(sock, self.path, self.timeout_s)
         except FileNotFoundError as err:
             sock.close()
             raise ControlError(f"control socket {self.path} does not exist: is the daemon "
@@ -586,3 +590,16 @@ class ControlClient:
                 raise ControlError(f"control socket {self.path}: reply too long")
         line, _, self._buf = self._buf.partition(b"\n")
         return line
+
+
+def _connect_retrying(sock: socket.socket, path: str, timeout_s: float) -> None:
+    """Connect; a full listen queue (EAGAIN on a Unix socket) is waited out, not an error."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            sock.connect(path)
+            return
+        except BlockingIOError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.02)

@@ -17,7 +17,6 @@ room again. Two ways to fill the disk, the same test:
 from __future__ import annotations
 
 import errno
-import json
 import os
 import resource
 import shutil
@@ -28,12 +27,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from test_daemon_mission_e2e import Daemon, _plan
+from test_daemon_mission_e2e import Daemon, start_sim_and_config
 
-from onboard.demo import DEMO_MAP, write_config
 from onboard.recorder.catalog import describe, iter_topic
-
-harness = pytest.importorskip("onboard.sim.harness")
 
 SPEEDUP = 8.0
 DISK_FULL = "disk full \N{EM DASH} not recording"
@@ -104,15 +100,8 @@ def fault(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Tmpfs | Rl
 
 @pytest.fixture
 def rig(tmp_path: Path, fault: Tmpfs | Rlimit) -> Iterator[tuple[Any, Path, Path]]:
-    plan_path = tmp_path / "reach.plan"
-    plan_path.write_text(json.dumps(_plan()))
-    props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
-    sim = harness.SimProcess.start(DEMO_MAP, speedup=SPEEDUP, workdir=tmp_path / "sim",
-                                   home=tuple(props["start_lonlat"]))
-    cfg = tmp_path / "riverine.toml"
-    write_config(cfg, vehicle_url=sim.mavsdk_url, depth=sim.depth_path,
-                 sidescan=sim.sidescan_path, data_dir=fault.data,
-                 socket_path=tmp_path / "control.sock")
+    sim, cfg, plan_path = start_sim_and_config(tmp_path, SPEEDUP)
+    assert fault.data == tmp_path / "data"
     # A 2 MB disk: no reserve (the recorder writes until the kernel says no).
     cfg.write_text(cfg.read_text().replace("min_free_mb = 50", "min_free_mb = 0"))
     try:

@@ -89,17 +89,23 @@ class Daemon:
         return code
 
 
-@pytest.fixture
-def sim_and_config(tmp_path: Path) -> Iterator[tuple[Any, Path, Path]]:
+def start_sim_and_config(tmp_path: Path, speedup: float = SPEEDUP) -> tuple[Any, Path, Path]:
+    """The simulator on the demo river, a daemon config for it (data in tmp_path/data), a plan."""
     plan_path = tmp_path / "reach.plan"
     plan_path.write_text(json.dumps(_plan()))
     props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
-    sim = harness.SimProcess.start(DEMO_MAP, speedup=SPEEDUP, workdir=tmp_path / "sim",
+    sim = harness.SimProcess.start(DEMO_MAP, speedup=speedup, workdir=tmp_path / "sim",
                            home=tuple(props["start_lonlat"]))
     cfg = tmp_path / "riverine.toml"
     write_config(cfg, vehicle_url=sim.mavsdk_url, depth=sim.depth_path,
                  sidescan=sim.sidescan_path, data_dir=tmp_path / "data",
                  socket_path=tmp_path / "control.sock")
+    return sim, cfg, plan_path
+
+
+@pytest.fixture
+def sim_and_config(tmp_path: Path) -> Iterator[tuple[Any, Path, Path]]:
+    sim, cfg, plan_path = start_sim_and_config(tmp_path)
     try:
         yield sim, cfg, plan_path
     finally:
