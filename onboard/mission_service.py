@@ -132,15 +132,18 @@ class MissionService:
         executor = self._require("mission load")
         path, previous = await asyncio.to_thread(self._store_plan, plan, name)
         try:
-            loaded = await executor.load(path)
-        except BaseException:
-            # Refused (a mission in progress, ...): the file the executor flies from stays
-            # as it was. A plan that did load (and then failed to upload) is kept.
-            current = executor.plan
-            if current is None or current.source != str(path) or \
-                    current.sha256 != plan_sha256(json.dumps(plan)):
-                await asyncio.shield(asyncio.to_thread(self._unstore_plan, path, previous))
-            raise
+            try:
+                loaded = await executor.load(path)
+            except BaseException:
+                # Refused (a mission in progress, ...): the file the executor flies from
+                # stays as it was. A plan that did load (then failed to upload) is kept.
+                current = executor.plan
+                if current is None or current.source != str(path) or \
+                        current.sha256 != plan_sha256(json.dumps(plan)):
+                    await asyncio.shield(asyncio.to_thread(self._unstore_plan, path, previous))
+                raise
+        except OSError as err:  # the executor's own copy of the plan (a full disk)
+            raise OnboardError(f"{name}: cannot load: {err.strerror or err}") from err
         return {"message": f"loaded {name}: {len(loaded.items)} items, "
                            f"{len(loaded.lines)} lines, {loaded.total_length_m:.0f} m; "
                            f"state {executor.state.value}",
