@@ -123,6 +123,34 @@ def test_disk_guard_stops_cleanly_raises_an_event_and_never_raises(tmp_path: Pat
     assert rec.dropped > 0 and rec.status()["state"] == "stopped"
 
 
+def test_recording_resumes_in_a_new_part_when_space_returns(tmp_path: Path) -> None:
+    clock = FakeClock()
+    room = {"quota": 60_000}
+    used = lambda: sum(p.stat().st_size for p in tmp_path.glob("*.mcap"))  # noqa: E731
+    events: list[MissionEvent] = []
+    rec = Recorder(
+        RecorderSettings(logs_dir=tmp_path, min_free_bytes=20_000),
+        clock=clock, on_event=events.append, free_bytes=lambda _p: room["quota"] - used(),
+    )
+    rec.start()
+    rec.start_run("full")
+    _feed(rec, clock, 30)
+    assert rec.state == "stopped"
+    room["quota"] = 10_000_000  # the crew deleted old logs
+    for k in range(20):  # 2 s more of the mission: the recorder looks every second
+        mono = clock.monotonic_ns() + 100_000_000
+        clock.advance_to(mono)
+        rec.record_depth(depth_reading(mono, clock.time_ns(), 3.0, 0.2, "DPT", sentence=str(k)))
+        rec.tick()
+    assert rec.state == "recording" and rec.stop_reason == ""
+    first, second = rec.files
+    assert second.name == first.name.replace(".mcap", "_part02.mcap")
+    rec.end_run()
+    assert is_complete(second) and len(read_log(second)["/depth"]) > 5
+    kinds = [m["detail"] for _lt, m in read_log(second)["/mission/events"]]
+    assert any("resumed after a full disk" in d for d in kinds), kinds
+
+
 _FSIZE_CHILD = r"""
 import json, resource, signal, sys
 from pathlib import Path
