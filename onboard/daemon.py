@@ -262,9 +262,11 @@ class Daemon:
         rec = self.recording.recorder
         ex = self.mission.executor
         store = ex.store if ex is not None else None
-        if (rec.state == "stopped" and rec.stop_reason.startswith("disk")) or \
-                (store is not None and store.disk_full):
+        if rec.state == "stopped" and rec.stop_reason.startswith("disk"):
             return DISK_FULL
+        if store is not None and store.disk_full:
+            # The recorder may already have room again: the record's retry comes next.
+            return "disk full \N{EM DASH} mission record not saved"
         if store is not None and store.problem:
             return f"mission record not saved: {store.problem}"
         return None

@@ -152,7 +152,9 @@ def test_disk_full_mid_mission_is_reported_followed_and_recording_resumes(
                          "recording to resume")
         figures["resume_s"] = time.monotonic() - t_free
         assert "_part02" in resumed["recorder"]["file"], resumed["recorder"]
-        assert not _disk_full(resumed) and resumed["health"]["ok"], resumed["health"]
+        # ... and the mission record is written again at its next save (every 2 s).
+        d.wait(lambda s: s["health"]["ok"] and "disk full" not in s["sentence"], 30,
+               "the disk-full state to clear")
         done = d.wait(lambda s: s["mission"]["state"] == "complete", 120, "completion")
         assert done["mission"]["progress"] == pytest.approx(1.0)
     finally:
