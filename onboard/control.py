@@ -288,17 +288,11 @@ class ControlServer:
         try:
             peer = self._peer(writer)
             conn.own = peer.pid == self.own_pid
-            conn.checked = True
-            if not conn.own and not self._admit(conn):
-                conn.closing = True
-                self.refused += 1
-                await _refuse(reader, writer, f"too many control clients ({MAX_CLIENTS} busy); "
-                              "try again")
-                return
             if peer.transport == "unix":
                 assert peer.uid is not None and peer.gid is not None
                 allowed, why = self.policy.allows(peer.uid, peer.gid)
-                if not allowed:
+                if not allowed:  # before admission: an outsider never displaces anyone
+                    conn.closing = True
                     self.refused += 1
                     log.warning("control: refused %s: %s", peer.describe(), why)
                     await _refuse(reader, writer,
@@ -309,6 +303,13 @@ class ControlServer:
                 log.debug("control: connection from %s (%s)", peer.describe(), why)
             else:
                 log.info("control: connection from %s", peer.describe())
+            conn.checked = True
+            if not conn.own and not self._admit(conn):
+                conn.closing = True
+                self.refused += 1
+                await _refuse(reader, writer, f"too many control clients ({MAX_CLIENTS} busy); "
+                              "try again")
+                return
             await self._requests(reader, conn, peer)
         except (ConnectionError, asyncio.IncompleteReadError):
             pass
