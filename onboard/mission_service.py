@@ -144,10 +144,14 @@ class MissionService:
                 raise
         except OSError as err:  # the executor's own copy of the plan (a full disk)
             raise OnboardError(f"{name}: cannot load: {err.strerror or err}") from err
+        warnings = [w.replace(str(path), name) for w in loaded.warnings]
+        for warning in warnings:
+            log.warning("mission load: %s", warning)
         return {"message": f"loaded {name}: {len(loaded.items)} items, "
                            f"{len(loaded.lines)} lines, {loaded.total_length_m:.0f} m; "
                            f"state {executor.state.value}",
-                "state": executor.state.value}
+                "state": executor.state.value,
+                "warnings": warnings}
 
     async def action(self, action: str) -> dict[str, Any]:
         executor = self._require(f"mission {action}")
