@@ -16,6 +16,7 @@ import asyncio
 import json
 import logging
 import re
+import time
 from collections import deque
 from collections.abc import Awaitable, Callable
 from pathlib import Path
@@ -74,13 +75,26 @@ class MissionService:
             if await executor.attach():
                 log.info("re-attached to the mission in progress: %s", executor.state.value)
             self.ready.set()
+            # Lives until the telemetry feed or one of the executor's follower tasks dies:
+            # then the supervisor restarts the vehicle task (a health failure, not a log line).
+            loop = asyncio.get_running_loop()
+            watch: list[asyncio.Future[Any]] = [
+                loop.create_task(executor.failed.wait(), name="vehicle:executor-health")]
             if self._telemetry is not None:
-                await self._telemetry(link)  # returns only by failing: then we restart
-            else:
-                await asyncio.Event().wait()
+                watch.append(asyncio.ensure_future(self._telemetry(link)))
+            try:
+                done, _ = await asyncio.wait(watch, return_when=asyncio.FIRST_COMPLETED)
+                for t in done:
+                    t.result()  # the telemetry feed's exception
+                raise OnboardError(executor.failure or "the telemetry feed ended")
+            finally:
+                for t in watch:
+                    t.cancel()
+                await asyncio.wait(watch)
         finally:
             self.ready.clear()
             self.executor = None
+            self.link = None  # `status` must not report a closed link as connected
             if executor is not None:
                 await asyncio.shield(executor.close())
             await asyncio.shield(link.close())
@@ -204,11 +218,16 @@ class MissionService:
                              link.position.latest)
         fix_names = {0: "none", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float",
                      6: "RTK fixed"}
+        # A lost link's last heartbeat is history, not the vehicle's state: say so.
+        live = link.connected and hb is not None
         return {
             "connected": link.connected,
             "url": self.cfg.vehicle.url,
-            "mode": hb.mode if hb else None,
-            "armed": hb.armed if hb else None,
+            "mode": hb.mode if live and hb else None,
+            "armed": hb.armed if live and hb else None,
+            "last_seen": {"mode": hb.mode, "armed": hb.armed,
+                          "age_s": round((time.monotonic_ns() - hb.t_mono_ns) / 1e9, 1)}
+            if hb else None,
             "fix": {"type": fix_names.get(gps.fix_type, str(gps.fix_type)),
                     "satellites": gps.satellites, "hdop": gps.hdop} if gps else {},
             "battery": {"voltage_v": bat.voltage_v, "remaining_pct": bat.remaining_pct}
