@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from test_daemon_mission_e2e import Daemon, _plan, start_sim_and_config
+from executor_plans import demo_reach_plan
+from test_daemon_mission_e2e import Daemon, start_sim_and_config
 
 
 @pytest.fixture
@@ -30,7 +31,7 @@ def daemon(tmp_path: Path) -> Iterator[Daemon]:
 
 
 def _bad_plans() -> list[tuple[str, dict[str, Any], str]]:
-    good = _plan()
+    good = demo_reach_plan()
     ashore = copy.deepcopy(good)
     ashore["mission"]["items"][3]["params"][4] += 0.01  # ~1.1 km north: on land
     version = copy.deepcopy(good)
@@ -55,8 +56,8 @@ def test_rejected_plans_leave_nothing_stored_and_a_good_one_is_stored_once(
         stored = sorted(p.name for p in plans_dir.glob("*")) if plans_dir.exists() else []
         assert stored == [], f"{name} was rejected but left {stored}"
     good = tmp_path / "reach.plan"
-    good.write_text(json.dumps(_plan()))
+    good.write_text(json.dumps(demo_reach_plan()))
     out = daemon.cli("mission", "load", str(good))
     assert out.returncode == 0, out.stderr
     assert sorted(p.name for p in plans_dir.iterdir()) == ["reach.plan"]
-    assert json.loads((plans_dir / "reach.plan").read_text()) == _plan()
+    assert json.loads((plans_dir / "reach.plan").read_text()) == demo_reach_plan()
