@@ -170,3 +170,21 @@ def test_disk_full_mid_mission_is_reported_followed_and_recording_resumes(
     kinds = [m["kind"] for _t, m in iter_topic(part2[0], "/mission/events")]
     assert len(fixes) > 20, len(fixes)
     assert "complete" in kinds, kinds
+
+
+def test_the_mission_record_is_kept_in_memory_and_retried_when_the_disk_refuses(
+        tmp_path: Path) -> None:
+    from onboard.executor.state import MissionRecord, StateStore
+
+    store = StateStore(tmp_path / "data")
+    (tmp_path / "data").write_bytes(b"")  # a file where the directory must go: ENOTDIR
+    rec = MissionRecord("ab" * 32, "reach.plan", 10, "r1", current_index=3)
+    assert store.save(rec) is False, "a refused write is reported, never raised"
+    assert store.pending == rec and store.problem and "mission.json" in store.problem
+    assert store.disk_full is False, "not every write error is a full disk"
+    (tmp_path / "data").unlink()
+    rec.current_index = 4
+    assert store.save(rec) is True
+    assert store.problem is None and store.pending is None
+    loaded = store.load()
+    assert loaded is not None and loaded.current_index == 4
