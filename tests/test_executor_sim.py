@@ -360,8 +360,11 @@ async def test_ten_second_link_drop_mission_completes(tmp_path: Path) -> None:
             rec = ex.record
             assert rec is not None
             await wait_for(lambda: rec.reached_index >= 1, v.wall(60) + 10, "item 1 reached")
-            v.cut_link(10.0)
-            await wait_for(lambda: not link.connected, v.wall(10), "the link loss to be noticed")
+            # Ten seconds of boat time, but never shorter in wall time than the link needs
+            # to notice (1 s without heartbeats) and to reconnect (1 s more), with room for
+            # a busy machine: at 5x a 2 s cut raced the reconnect and sometimes won.
+            v.proxy.cut(max(v.wall(10.0), 6.0))
+            await wait_for(lambda: not link.connected, 10.0, "the link loss to be noticed")
             assert ex.state == ExecState.RUNNING  # the autopilot carries on; so does the executor
             await wait_for(lambda: link.connected, v.wall(10) + 15, "the link to come back")
             await wait_state(ex, (ExecState.COMPLETE,), v.wall(plan.total_length_m / 2.0) + 30)
