@@ -109,3 +109,28 @@ def test_a_foxglove_client_sees_the_survey_live(
         _summary, findings = mcap_doctor(f)
         # SMALL_CHUNKS: a chunk per flush (the loss promise); see test_recorder_order.py
         assert [x for x in findings if x["code"] != "SMALL_CHUNKS"] == [], (f, findings[:3])
+
+
+def test_the_recorder_tap_streams_between_missions_too(tmp_path: Path) -> None:
+    """With no file open (before a mission), fixes and soundings still reach the live view."""
+    from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading
+
+    from onboard.recorder import PositionFix, Recorder, RecorderSettings
+
+    clock = FakeClock()
+    rec = Recorder(RecorderSettings(logs_dir=tmp_path, min_free_bytes=0), clock=clock)
+    seen: list[tuple[str, int, dict[str, Any]]] = []
+    rec.tap = lambda topic, log_time, msg: seen.append((topic, log_time, msg))
+    rec.start()
+    for k in range(20):
+        t = T0_MONO_NS + k * 100_000_000
+        clock.advance_to(t)
+        if k % 2 == 0:
+            rec.record_fix(PositionFix(t, clock.time_ns(), 33.8 + k * 1e-6, -80.85, 0.0))
+        rec.record_depth(depth_reading(t, clock.time_ns(), 3.0, 0.2, "DPT", sentence=str(k)))
+        rec.tick()
+    assert rec.path is None and rec.files == [], "nothing recorded: no mission"
+    topics = [t for t, _lt, _m in seen]
+    assert topics.count("/gps/fix") == 10 and topics.count("/depth") >= 18
+    for topic, _lt, msg in seen:
+        jsonschema.Draft202012Validator(schemas.TOPICS[topic]).validate(msg)
