@@ -4,6 +4,12 @@ Each (map, pattern) runs in its own process, so peak RSS is that plan's own
 (map loading included, end to end as ``riverine plan`` does it).
 
     python benchmarks/plan.py [--rivers DIR] [--spacing 10] [--json] [--only NAME]
+                              [--save FILE.json] [--before FILE.json]
+
+``--before`` prints the issue-14 measures (path / ideal, waypoints and turning per
+km, overlap, plan time) of a saved earlier run beside this one, per river and
+pattern; benchmarks/plan_before.json holds the figures of the planner before
+smoothing and width-following passes.
 """
 
 from __future__ import annotations
@@ -61,6 +67,7 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any) -> None:
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     queue.put({"map": Path(map_path).name, "pattern": pattern, "load_s": round(t1 - t0, 2),
                "plan_s": round(t2 - t1, 2), "metrics_s": round(t3 - t2, 2), "total_s": round(t3 - t0, 2),
+               "plan_end_to_end_s": round(t2 - t0, 2),
                "peak_rss_mb": round(rss_mb, 1), "outside_m": round(outside, 3),
                "island_crossings": crossings, **m.to_json()})
 
@@ -79,7 +86,7 @@ def run(map_path: Path, pattern: str, spacing: float) -> dict[str, Any]:
 
 HEADER = (f"{'map':34} {'pattern':12} {'load s':>6} {'plan s':>6} {'total s':>7} {'RSS MB':>7} "
           f"{'cov %':>6} {'reach %':>7} {'ret %':>6} {'km':>7} {'transit':>7} {'turns':>6} {'seg SD':>7} "
-          f"{'out m':>6} {'isl':>4}")
+          f"{'out m':>6} {'isl':>4} {'/ideal':>6} {'wp/km':>6} {'deg/km':>7} {'ovl %':>6} {'wps':>6}")
 
 
 def _row(r: dict[str, Any]) -> str:
@@ -89,7 +96,41 @@ def _row(r: dict[str, Any]) -> str:
             f"{r['peak_rss_mb']:7.0f} {r['covered_area_pct']:6.1f} {r['covered_reachable_pct']:7.1f} "
             f"{r['return_path_pct']:6.1f} {r['path_length_m'] / 1000:7.1f} {r['transit_length_m'] / 1000:7.1f} "
             f"{r['turns_over_30deg']:6d} {r['segment_length_sd_m']:7.1f} {r['outside_m']:6.2f} "
-            f"{r['island_crossings']:4d}")
+            f"{r['island_crossings']:4d} {r.get('path_to_ideal', 0):6.2f} {r.get('waypoints_per_km', 0):6.1f} "
+            f"{r.get('turning_deg_per_km', 0):7.0f} {r.get('overlap_pct', 0):6.1f} {r['waypoints']:6d}")
+
+
+#: The issue's targets: (key, bound, patterns it applies to, "max"/"min").
+TARGETS = (
+    ("covered_area_pct", 99.0, ("lcover", "tcover"), "min"),
+    ("path_to_ideal", 1.15, ("lcover", "tcover"), "max"),
+    ("waypoints_per_km", 15.0, ("lcover",), "max"),
+    ("turning_deg_per_km", 300.0, ("lcover",), "max"),
+    ("waypoints_per_km", 20.0, ("tcover",), "max"),
+    ("outside_m", 0.0, PATTERNS, "max"),
+    ("plan_end_to_end_s", 10.0, PATTERNS, "max"),
+)
+COMPARE = ("covered_area_pct", "path_to_ideal", "waypoints_per_km", "turning_deg_per_km", "overlap_pct",
+           "waypoints", "plan_end_to_end_s")
+
+
+def _compare(before: list[dict[str, Any]], after: list[dict[str, Any]]) -> str:
+    """Markdown table: before → after per (map, pattern), targets missed marked with !."""
+    old = {(r["map"], r["pattern"]): r for r in before}
+    head = "| map | pattern | " + " | ".join(COMPARE) + " |"
+    out = [head, "|" + "---|" * (len(COMPARE) + 2)]
+    for r in after:
+        if "error" in r:
+            continue
+        b = old.get((r["map"], r["pattern"]), {})
+        cells = []
+        for key in COMPARE:
+            miss = any(k == key and r["pattern"] in pats and (r[key] < bound if how == "min" else r[key] > bound)
+                       for k, bound, pats, how in TARGETS)
+            was = f"{b[key]:.4g} → " if key in b else ""
+            cells.append(f"{was}{r[key]:.4g}{' !' if miss else ''}")
+        out.append(f"| {r['map'].split('.')[0]} | {r['pattern']} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
 
 
 def main() -> int:
@@ -99,9 +140,13 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--only", help="substring of the map file names to run")
     ap.add_argument("--patterns", default=",".join(PATTERNS))
+    ap.add_argument("--save", type=Path, help="write the rows as JSON here")
+    ap.add_argument("--before", type=Path, help="a saved run to print beside this one")
+    ap.add_argument("--no-raster", action="store_true", help="the polygons only")
     args = ap.parse_args()
     maps = sorted(p for p in args.rivers.glob("*.geojson") if "centerline" not in p.name)
-    maps += sorted((args.rivers / "raster").glob("*.png"))
+    if not args.no_raster:
+        maps += sorted((args.rivers / "raster").glob("*.png"))
     if args.only:
         maps = [m for m in maps if args.only in m.name]
     rows = []
@@ -116,6 +161,11 @@ def main() -> int:
     if args.json:
         json.dump(rows, sys.stdout, indent=1)
         print()
+    if args.save:
+        args.save.write_text(json.dumps(rows, indent=1) + "\n")
+    if args.before and not args.json:
+        print()
+        print(_compare(json.loads(args.before.read_text()), rows))
     return 0
 
 

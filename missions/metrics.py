@@ -10,6 +10,12 @@
   ends at v_s.
 - turns_over_30deg, total_turning_deg: heading changes at waypoints.
 - segment_length_*: legs between consecutive waypoints.
+- waypoints_per_km, turning_deg_per_km: mission items and heading change per km of path
+  (how hard the autopilot steers: every waypoint is a heading change for ArduPilot).
+- ideal_length_m: water area / footprint, the length a boat sweeping the footprint
+  without overlap or turns would need; path_to_ideal = path_length_m / ideal_length_m.
+- overlap_pct: swept more than once, (path length × footprint − swept area) over the
+  swept area (swept area = the footprint along the path, unclipped), × 100.
 """
 
 from __future__ import annotations
@@ -40,6 +46,11 @@ class Metrics:
     segment_length_sd_m: float
     segment_length_max_m: float
     waypoints: int
+    waypoints_per_km: float = 0.0
+    turning_deg_per_km: float = 0.0
+    ideal_length_m: float = 0.0
+    path_to_ideal: float = 0.0
+    overlap_pct: float = 0.0
 
     def to_json(self) -> dict[str, float | int]:
         return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
@@ -68,6 +79,9 @@ def compute(pts: FloatArray, roles: list[str], water: Polygon, *, footprint_m: f
     head = np.arctan2(d[:, 1], d[:, 0])
     turn_deg = np.degrees(np.abs((np.diff(head) + np.pi) % (2 * np.pi) - np.pi)) if len(head) > 1 else np.zeros(0)
     s = seg[nz]
+    km = max(path_len / 1000.0, 1e-9)
+    ideal = water_area / footprint_m
+    swept_area = max(swept.area, 1e-9)
     return Metrics(
         covered_area_pct=100.0 * covered / water_area,
         covered_reachable_pct=100.0 * cov_reach / max(reachable.area, 1e-9),
@@ -83,4 +97,9 @@ def compute(pts: FloatArray, roles: list[str], water: Polygon, *, footprint_m: f
         segment_length_sd_m=float(s.std()) if len(s) else 0.0,
         segment_length_max_m=float(s.max()) if len(s) else 0.0,
         waypoints=len(pts),
+        waypoints_per_km=len(pts) / km,
+        turning_deg_per_km=float(turn_deg.sum()) / km,
+        ideal_length_m=ideal,
+        path_to_ideal=path_len / max(ideal, 1e-9),
+        overlap_pct=100.0 * max(0.0, path_len * footprint_m - swept_area) / swept_area,
     )
