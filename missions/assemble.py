@@ -11,7 +11,7 @@ from shapely.geometry import Polygon
 
 from missions.maps import RiverMap
 from missions.metrics import Metrics
-from missions.planfile import Plan, PlanItem, survey_lines
+from missions.planfile import Plan, PlanItem, split_legs, survey_lines
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import PlannedPath
 
@@ -38,6 +38,8 @@ def to_plan(river: RiverMap, pattern: str, params: PlanParams, path: PlannedPath
     p = asdict(params)
     p.pop("footprint_m")
     p.pop("delta_w_m")
+    p["simplify_m"] = params.tolerance_m
+    capacity = p.pop("capacity")
     parameters: dict[str, Any] = {
         "spacing_m": params.spacing_m, "footprint_m": params.footprint, "margin_m": params.margin_m,
         "start_lonlat": [round(river.start_lonlat[0], 8), round(river.start_lonlat[1], 8)],
@@ -51,8 +53,10 @@ def to_plan(river: RiverMap, pattern: str, params: PlanParams, path: PlannedPath
                                   for c in path.clusters]
     mj: dict[str, Any] = metrics.to_json()
     mj["warnings"] = list(path.warnings)
+    lines = survey_lines(items, legs)
     return Plan(
         items=items, pattern=pattern, parameters=parameters, map=river.provenance.to_json(),
         metrics=mj, fence_inclusion=inc, fence_exclusion=exc,
-        home=(items[0].lat, items[0].lon), software=SOFTWARE, lines=survey_lines(items, legs),
+        home=(items[0].lat, items[0].lon), software=SOFTWARE, lines=lines,
+        legs=split_legs(items, lines, capacity), capacity=capacity,
     )

@@ -51,6 +51,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--alpha", type=float, default=5.0, metavar="DEG", help="Z-Cover: angle between rays α (default 5)")
     p.add_argument("--theta0", type=float, default=45.0, metavar="DEG", help="Z-Cover: first ray angle θ0 (default 45)")
     p.add_argument("--delta-eps", type=float, default=0.10, metavar="F", help="Z-Cover: allowed relative area change Δε (default 0.10)")
+    p.add_argument("--tolerance", type=float, metavar="M",
+                   help="cross-track tolerance for placing waypoints (default min(1, footprint/10))")
+    p.add_argument("--turn-radius", type=float, default=5.0, metavar="M",
+                   help="the boat's turning radius; survey lines are smoothed over half of it (default 5)")
+    p.add_argument("--capacity", type=int, default=724, metavar="N",
+                   help="the autopilot's mission capacity, home included: longer plans are split into "
+                        "legs ending at line ends (default 724)")
     p.add_argument("--fixed-angle", type=float, default=45.0, metavar="DEG", help="fixed-angle baseline's angle (default 45)")
     p.set_defaults(func=cmd_plan)
 
@@ -79,6 +86,7 @@ def _params(args: argparse.Namespace) -> Any:
         end_behaviour=args.end_behaviour, delta_w_m=args.delta_w, min_cluster_m=args.min_cluster,
         z_rays=args.rays, z_alpha_deg=args.alpha, z_theta0_deg=args.theta0,
         z_delta_eps=args.delta_eps, z_fixed_deg=args.fixed_angle,
+        simplify_m=args.tolerance, turn_radius_m=args.turn_radius, capacity=args.capacity,
     )
 
 

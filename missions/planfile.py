@@ -18,6 +18,8 @@ from missions.errors import PlanFileError
 from missions.fileio import atomic_write
 
 FORMAT_VERSION = 1
+#: ArduPilot's mission capacity on a PixHawk with FRAM, home (seq 0) included.
+DEFAULT_CAPACITY = 724
 ROLES = ("survey", "turn", "transit")
 PATTERNS = ("lcover", "zcover", "zcover-fixed", "tcover")
 MAV_CMD_NAV_WAYPOINT = 16
@@ -46,6 +48,46 @@ class SurveyLine:
     length_m: float
 
 
+@dataclass(frozen=True, slots=True)
+class Leg:
+    """Items ``first_item``..``last_item`` (inclusive), uploaded and flown as one mission.
+
+    ``ends_at`` is ``"line_end"`` when the last item ends a survey line (always, unless
+    one line is longer than the capacity: then ``"mid_line"``), ``"plan_end"`` for the
+    last leg.
+    """
+
+    first_item: int
+    last_item: int
+    ends_at: str
+
+
+def split_legs(items: tuple[PlanItem, ...], lines: tuple[SurveyLine, ...], capacity: int) -> tuple[Leg, ...]:
+    """Cut the mission into legs of at most ``capacity − 1`` items (home takes seq 0), each ending at a line end.
+
+    Greedy: each leg runs to the last line end that fits; a single line longer than
+    a leg is cut at the last item that fits.
+    """
+    per = capacity - 1
+    if per < 1:
+        raise ValueError(f"capacity {capacity}: expected >= 2 (home and one item)")
+    n = len(items)
+    ends = sorted({ln.last_item for ln in lines})
+    legs: list[Leg] = []
+    a = 0
+    while n - a > per:
+        limit = a + per - 1
+        fits = [e for e in ends if a <= e <= limit and e < n - 1]
+        if fits:
+            legs.append(Leg(a, fits[-1], "line_end"))
+        else:
+            legs.append(Leg(a, limit, "mid_line"))
+        a = legs[-1].last_item + 1
+    if n:
+        legs.append(Leg(a, n - 1, "plan_end"))
+    return tuple(legs)
+
+
 @dataclass(frozen=True)
 class Plan:
     """Everything in a plan file. Rings are ``[(lat, lon), ...]``, not closed."""
@@ -62,6 +104,13 @@ class Plan:
     software: str = "riverine 0.1.0"
     created_utc: str = field(default_factory=lambda: datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"))
     lines: tuple[SurveyLine, ...] = ()
+    #: How the mission is split for an autopilot of ``capacity`` items; one leg when it fits.
+    legs: tuple[Leg, ...] = ()
+    capacity: int = DEFAULT_CAPACITY
+
+    def __post_init__(self) -> None:
+        if not self.legs:  # a plan built (or read) without legs: split it for its capacity
+            object.__setattr__(self, "legs", split_legs(self.items, self.lines, self.capacity))
 
     @property
     def start_lonlat(self) -> tuple[float, float]:
@@ -121,6 +170,9 @@ def to_json(plan: Plan) -> dict[str, Any]:
             "items": [{"role": it.role, "line": it.line} for it in plan.items],
             "lines": [{"id": ln.id, "first_item": ln.first_item, "last_item": ln.last_item,
                        "length_m": ln.length_m} for ln in plan.lines],
+            "capacity": plan.capacity,
+            "legs": [{"first_item": lg.first_item, "last_item": lg.last_item, "ends_at": lg.ends_at}
+                     for lg in plan.legs],
             "metrics": plan.metrics,
         },
     }
@@ -208,6 +260,10 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
         SurveyLine(int(ln["id"]), int(ln["first_item"]), int(ln["last_item"]), float(ln["length_m"]))
         for ln in rv.get("lines", []) or []
     )
+    capacity = rv.get("capacity", DEFAULT_CAPACITY)
+    if not isinstance(capacity, int) or isinstance(capacity, bool) or capacity < 2:
+        raise PlanFileError(src, "riverine.capacity", f"expected an integer >= 2, got {capacity!r:.60}")
+    legs = _legs(rv.get("legs"), tuple(items), lines, capacity, src)
     return Plan(
         items=tuple(items), pattern=pattern, parameters=params_rv,
         map=dict(rv.get("map") or {}), metrics=dict(rv.get("metrics") or {}),
@@ -215,5 +271,34 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
         home=(float(home[0]), float(home[1])),
         cruise_speed_mps=float(mission.get("cruiseSpeed", 2.0)),
         software=str(rv.get("software", "")), created_utc=str(rv.get("created_utc", "")),
-        lines=lines,
+        lines=lines, legs=legs, capacity=capacity,
     )
+
+
+def _legs(raw: Any, items: tuple[PlanItem, ...], lines: tuple[SurveyLine, ...], capacity: int,
+          src: str) -> tuple[Leg, ...]:
+    """The plan's legs; a plan written before legs existed gets them split here."""
+    if raw is None:
+        return ()  # Plan splits it
+    if not isinstance(raw, list) or not raw:
+        raise PlanFileError(src, "riverine.legs", f"expected a non-empty list, got {raw!r:.60}")
+    out: list[Leg] = []
+    nxt = 0
+    for i, lg in enumerate(raw):
+        where = f"riverine.legs[{i}]"
+        if not isinstance(lg, dict):
+            raise PlanFileError(src, where, f"expected an object, got {lg!r:.60}")
+        a, b, ends_at = lg.get("first_item"), lg.get("last_item"), lg.get("ends_at", "line_end")
+        if not isinstance(a, int) or a != nxt:
+            raise PlanFileError(src, f"{where}.first_item", f"expected {nxt} (legs follow each other), got {a!r}")
+        if not isinstance(b, int) or not a <= b < len(items):
+            raise PlanFileError(src, f"{where}.last_item", f"expected {a}..{len(items) - 1}, got {b!r}")
+        if b - a + 1 > capacity - 1:
+            raise PlanFileError(src, f"{where}", f"{b - a + 1} items do not fit capacity {capacity} (home included)")
+        if ends_at not in ("line_end", "mid_line", "plan_end"):
+            raise PlanFileError(src, f"{where}.ends_at", f"expected line_end, mid_line or plan_end, got {ends_at!r}")
+        out.append(Leg(a, b, str(ends_at)))
+        nxt = b + 1
+    if nxt != len(items):
+        raise PlanFileError(src, "riverine.legs", f"the legs end at item {nxt - 1}, the plan at {len(items) - 1}")
+    return tuple(out)

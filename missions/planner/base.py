@@ -33,7 +33,12 @@ class PlanParams:
         θ0 + iα (defaults 7, 5°, 45°: 45°…75° from the downriver direction) and the
         allowed relative change Δε of the triangle area (default 0.10).
     z_fixed_deg : the fixed-angle baseline's angle (default 45°).
-    simplify_m : waypoints are thinned within this tolerance (legs stay legal).
+    simplify_m : the cross-track tolerance (default min(1 m, footprint / 10)): waypoints are placed so that the straight legs
+        between them stay within this distance (m) of the smooth planned line (legs stay legal).
+    capacity : the autopilot's mission capacity, home included (724 on a PixHawk with FRAM);
+        longer plans are split into legs that each end at a line end (docs/contracts.md).
+    turn_radius_m : the boat's turning radius; survey lines are smoothed over at least
+        twice this (and over the map's resolution), so their curvature is one it can follow.
     """
 
     spacing_m: float
@@ -47,11 +52,18 @@ class PlanParams:
     z_theta0_deg: float = 45.0
     z_delta_eps: float = 0.10
     z_fixed_deg: float = 45.0
-    simplify_m: float = 0.5
+    simplify_m: float | None = None
+    turn_radius_m: float = 5.0
+    capacity: int = 724
 
     @property
     def footprint(self) -> float:
         return self.footprint_m if self.footprint_m is not None else self.spacing_m
+
+    @property
+    def tolerance_m(self) -> float:
+        """Cross-track tolerance: ``simplify_m``, default a tenth of the footprint, at most 1 m."""
+        return self.simplify_m if self.simplify_m is not None else min(1.0, self.footprint / 10.0)
 
     @property
     def delta_w(self) -> float:
@@ -61,14 +73,18 @@ class PlanParams:
         def bad(name: str, value: object, why: str) -> BadInputError:
             return BadInputError(source, name, f"{value!r}: {why}")
 
-        for name in ("spacing_m", "footprint_m", "delta_w_m", "min_cluster_m", "z_alpha_deg"):
+        for name in ("spacing_m", "footprint_m", "delta_w_m", "min_cluster_m", "z_alpha_deg", "turn_radius_m"):
             v = getattr(self, name)
             if v is not None and (not math.isfinite(v) or v <= 0):
                 raise bad(name, v, "must be a positive number")
+        if self.simplify_m is not None and (not math.isfinite(self.simplify_m) or self.simplify_m < 0):
+            raise bad("simplify_m", self.simplify_m, "must be zero or positive")
         if not math.isfinite(self.margin_m) or self.margin_m < 0:
             raise bad("margin_m", self.margin_m, "must be zero or positive")
         if self.end_behaviour not in END_BEHAVIOURS:
             raise bad("end_behaviour", self.end_behaviour, f"expected one of {END_BEHAVIOURS}")
+        if self.capacity < 2:
+            raise bad("capacity", self.capacity, "the autopilot must hold home and one item")
         if self.z_rays < 1:
             raise bad("z_rays", self.z_rays, "need at least one ray")
         for name in ("z_theta0_deg", "z_fixed_deg"):
@@ -142,6 +158,70 @@ class RunBuilder:
             self.runs.append(Run(arr, role, line))
         elif cur is None:
             self.runs.append(Run(arr, "transit", None))
+
+
+def smooth_line(pts: FloatArray, sigma_m: float) -> FloatArray:
+    """Gaussian smoothing along a polyline of roughly even vertex spacing; ends stay put.
+
+    A line copied from cross-sections inherits every step of the bank (a pixel
+    staircase on grid maps, chord noise on bends); ArduPilot steers to each
+    waypoint, so those steps become weaving. Smoothing over ``sigma_m`` keeps the
+    river's bends (much longer) and removes the steps (much shorter).
+    """
+    n = len(pts)
+    if n < 3 or sigma_m <= 0:
+        return pts
+    step = float(np.hypot(*np.diff(pts, axis=0).T).mean())
+    k = sigma_m / max(step, 1e-9)
+    half = int(math.ceil(3 * k))
+    if half < 1:
+        return pts
+    x = np.arange(-half, half + 1)
+    w = np.exp(-0.5 * (x / k) ** 2)
+    w /= w.sum()
+    # Odd reflection about the end points keeps the ends fixed and the end tangent straight.
+    h = min(half, n - 1)
+    pad0 = 2 * pts[0] - pts[1 : h + 1][::-1]
+    pad1 = 2 * pts[-1] - pts[-h - 1 : -1][::-1]
+    ext = np.vstack([np.repeat(pad0[:1], half - h, axis=0), pad0, pts, pad1, np.repeat(pad1[-1:], half - h, axis=0)])
+    out = np.column_stack([np.convolve(ext[:, 0], w, mode="valid"), np.convolve(ext[:, 1], w, mode="valid")])
+    out[0], out[-1] = pts[0], pts[-1]
+    return out
+
+
+def smooth_across(stations: list[Station], pts: FloatArray, sigma_m: float) -> FloatArray:
+    """Smooth a line through one point per station in its lateral coordinate t only.
+
+    The centreline is already smooth, so smoothing t along it removes the steps
+    the bank put into the line (pixel staircase, chord noise) without cutting the
+    river's bends. Each t stays inside the free interval of its station that held
+    the original point, so the line stays in the free water.
+    """
+    if len(pts) < 3 or sigma_m <= 0:
+        return pts
+    c = np.asarray([st.centre for st in stations], float)
+    nrm = np.asarray([st.normal for st in stations], float)
+    t = np.einsum("ij,ij->i", pts - c, nrm)
+    u = np.asarray([st.u_m for st in stations], float)
+    ts = smooth_line(np.column_stack([u, t]), sigma_m)[:, 1]
+    for k, st in enumerate(stations):
+        for a, b in st.intervals:
+            if a - 1e-6 <= t[k] <= b + 1e-6:
+                ts[k] = min(max(ts[k], a), b)
+                break
+        else:
+            ts[k] = t[k]
+    return np.asarray(c + ts[:, None] * nrm, float)
+
+
+def line_sigma_m(frame: ReachFrame, params: PlanParams) -> float:
+    """How far survey lines are smoothed: half the turning radius, or 3 map pixels on a grid.
+
+    More smoothing pulls the outer passes off the bank's bulges (measured on the
+    Roanoke polygon: σ = 10 m costs 0.7 % of coverage, 5 m 0.2 %); less leaves a
+    grid's staircase in.
+    """
+    return max(0.5 * params.turn_radius_m, 3.0 * (frame.resolution_m or 0.0))
 
 
 def middle_points(stations: list[Station]) -> FloatArray:

@@ -65,10 +65,11 @@ class ReachFrame:
     width_m: float  # typical width, 2·area/perimeter
     skipped: list[tuple[str, XY]]  # (what, where in local metres)
     graph: MedialGraph | None = None  # medial axis of the water (reused for return distances)
+    resolution_m: float | None = None  # a grid map's pixel size: the scale of its staircase
 
     @classmethod
     def build(cls, water: Polygon, start: XY, end: XY, *, margin_m: float, step_m: float,
-              source: str = "map") -> ReachFrame:
+              source: str = "map", resolution_m: float | None = None) -> ReachFrame:
         width = typical_width_m(water)
         free_check = _largest_polygon(water.buffer(-margin_m)) if margin_m > 0 else water
         build = water.buffer(-(margin_m + INSET_M))
@@ -100,7 +101,8 @@ class ReachFrame:
             raise BadInputError(source, "geometry", "no cross-section of the reach has free water")
         shapely.prepare(free_check)
         shapely.prepare(free)
-        return cls(water, free_check, free, line, stations, start_in, end_in, margin_m, width, skipped, graph)
+        return cls(water, free_check, free, line, stations, start_in, end_in, margin_m, width, skipped, graph,
+                   resolution_m)
 
     @property
     def max_water_width_m(self) -> float:

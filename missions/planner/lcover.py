@@ -16,10 +16,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from missions.geo import FloatArray
-from missions.planner.base import Cluster, PlanParams, Proposal, RunBuilder, middle_points
+from missions.planner.base import (
+    Cluster,
+    PlanParams,
+    Proposal,
+    RunBuilder,
+    line_sigma_m,
+    middle_points,
+    smooth_across,
+)
 from missions.planner.frame import INSET_M, ReachFrame, Station
 
 SLACK_PASSES = 0.02
+#: Inner passes are smoothed over this many spacings (see LCover.propose).
+INNER_SIGMA_PER_S = 4.0
 
 
 @dataclass(frozen=True)
@@ -81,12 +91,154 @@ class WidthClustering:
         return [(r[0], r[1], r[2]) for r in runs]
 
 
-def pass_point(st: Station, k: int, n: int, spacing_m: float, margin_m: float) -> tuple[float, float]:
-    """Pass k of n across a station, counted from the right bank."""
+#: Turning per km of path (degrees) a plan should stay under: the river's own bends
+#: plus the U-turns at section ends (issue 14: ≤ 300°/km).
+TURNING_BUDGET_DEG_PER_KM = 300.0
+#: ... but fewer U-turns may lengthen the path by at most this fraction: U-turns are
+#: at line ends, not on the lines, and time on the water costs more.
+MAX_LENGTH_FOR_TURNS = 0.05
+
+
+def uturn_budget_deg_per_km(frame: ReachFrame) -> float:
+    """What the U-turns may add per km: the budget less the centreline's own turning.
+
+    At least 60°/km; :func:`choose_sections` also caps what the budget may cost in length.
+    """
+    c = np.asarray(frame.centreline.coords)
+    d = np.diff(c, axis=0)
+    h = np.arctan2(d[:, 1], d[:, 0])
+    own = float(np.degrees(np.abs((np.diff(h) + np.pi) % (2 * np.pi) - np.pi)).sum()) / max(
+        frame.centreline.length / 1000.0, 1e-9)
+    return max(60.0, TURNING_BUDGET_DEG_PER_KM - own)
+
+
+def choose_sections(u: FloatArray, counts: list[int], params: PlanParams,
+                    budget_deg_per_km: float) -> list[tuple[int, int, int]]:
+    """:class:`ShortestSections` with a U-turn price that keeps the U-turns in budget.
+
+    The price of a U-turn is a Lagrange multiplier on the number of turns: it is
+    doubled until 180° per traversal over the path stays under
+    ``budget_deg_per_km``, but never so far that the path grows by more than
+    MAX_LENGTH_FOR_TURNS over the cheapest price's (on a narrow meandering reach
+    long sections would each take the largest count in them).
+    """
+    price = 2.0 * params.spacing_m
+    chosen: list[tuple[int, int, int]] = []
+    base = math.inf
+    for _ in range(12):
+        sections = ShortestSections(params.delta_w, price).clusters(u, counts)
+        trav = np.asarray([n + (n % 2 == 0) for _, _, n in sections], float)
+        length = np.asarray([max(u[i1] - u[i0], params.delta_w) for i0, i1, _ in sections])
+        total = float((trav * length).sum())
+        base = min(base, total)
+        if chosen and total > (1.0 + MAX_LENGTH_FOR_TURNS) * base:
+            break
+        chosen = sections
+        if 180.0 * trav.sum() / max(total / 1000.0, 1e-9) <= budget_deg_per_km:
+            break
+        price *= 2.0
+    return chosen
+
+
+@dataclass(frozen=True)
+class ShortestSections:
+    """Objective: sections of the reach with a pass count each, for the shortest path.
+
+    Every cross-section needs ``counts[i]`` passes; a section with n passes costs
+    n traversals if n is odd and n + 1 if even (n passes back to its start, then a
+    transit down the middle: every cross-section is crossed an odd number of times
+    on the way from v_s to the far end), times its length, plus ``uturn_m`` per
+    turn at its ends. Exact dynamic programming over section boundaries every
+    ~50 m: where the river widens or narrows for long enough, passes start or end
+    there; a short wide spot is covered by its neighbours' count instead of costing
+    two more turns. This replaces whole-cluster rounding (WidthClustering), which
+    gave every short cluster the larger neighbour's count.
+    """
+
+    delta_w_m: float
+    uturn_m: float
+    block_m: float = 50.0
+    lookback_m: float = 8000.0
+
+    def clusters(self, u: FloatArray, counts: list[int]) -> list[tuple[int, int, int]]:
+        n_st = len(counts)
+        per = max(1, int(round(self.block_m / self.delta_w_m)))
+        starts = np.arange(0, n_st, per)
+        need = np.maximum.reduceat(np.asarray(counts, int), starts)
+        ends = np.append(starts[1:], n_st) - 1
+        # Section length: from the first station's u to the next block's first station.
+        edge = np.append(u[starts], u[-1] + (u[-1] - u[ends[-1] - 1] if n_st > 1 else self.delta_w_m))
+        nb = len(starts)
+        back = max(1, int(self.lookback_m / self.block_m))
+        best = np.full(nb + 1, np.inf)
+        best[0] = 0.0
+        arg = np.zeros(nb + 1, int)
+        for j in range(1, nb + 1):
+            i0 = max(0, j - back)
+            n = np.maximum.accumulate(need[i0:j][::-1])[::-1]  # max need of blocks i..j-1
+            trav = n + (n % 2 == 0)
+            cost = best[i0:j] + trav * (edge[j] - edge[i0:j]) + self.uturn_m * trav
+            k = int(np.argmin(cost))
+            best[j], arg[j] = cost[k], i0 + k
+        out: list[tuple[int, int, int]] = []
+        j = nb
+        while j > 0:
+            i = int(arg[j])
+            out.append((int(starts[i]), int(ends[j - 1]), int(need[i:j].max())))
+            j = i
+        return out[::-1]
+
+
+def pass_point(st: Station, k: int, n: int, spacing_m: float, margin_m: float,
+               slack_m: float = 0.0) -> tuple[float, float]:
+    """Pass k of n across a station, counted from the right bank.
+
+    The outer passes run where the footprint's edge meets the bank, less
+    ``slack_m`` (the cross-track tolerance: a leg may cut that far inside the line).
+    """
     f = st.free_length_m
-    e0 = min(max(0.0, spacing_m / 2.0 - margin_m - INSET_M), f / 2.0)
+    e0 = min(max(0.0, spacing_m / 2.0 - margin_m - INSET_M - slack_m), f / 2.0)
     pos = f / 2.0 if n == 1 else e0 + k * (f - 2 * e0) / (n - 1)
     return st.at_free_coordinate(pos)
+
+
+def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, slack_m: float = 0.0) -> FloatArray:
+    """Points of n passes across every station of ``seg``: array (stations, n, 2).
+
+    Passes are spread evenly over the free chord (:func:`pass_point`). Where
+    islands split the chord, a pass stays in the channel it is in as long as that
+    channel goes on (instead of hopping across the island whenever the channels'
+    widths shift, which the legaliser then routed round the island's tip), and the
+    passes in each channel are spread evenly across it.
+    """
+    out = np.empty((len(seg), n, 2))
+    prev_t: FloatArray | None = None
+    for i, st in enumerate(seg):
+        pts = np.asarray([pass_point(st, k, n, spacing_m, margin_m, slack_m) for k in range(n)], float)
+        c, nrm = np.asarray(st.centre), np.asarray(st.normal)
+        if len(st.intervals) > 1 and prev_t is not None:
+            t = (pts - c) @ nrm
+            iv = np.asarray(st.intervals)
+            which = np.searchsorted(iv[:, 0], t + 1e-9) - 1
+            stay = np.searchsorted(iv[:, 0], prev_t + 1e-9) - 1
+            inside = (stay >= 0) & (prev_t <= iv[np.clip(stay, 0, None), 1])
+            which = np.where(inside, stay, np.clip(which, 0, len(iv) - 1))
+            which = np.maximum.accumulate(which)  # passes keep their right-to-left order
+            if np.any(which != (np.searchsorted(iv[:, 0], t + 1e-9) - 1)):
+                e0 = min(max(0.0, spacing_m / 2.0 - margin_m - INSET_M - slack_m), spacing_m / 2.0)
+                for j in np.unique(which):
+                    ks = np.nonzero(which == j)[0]
+                    a, b = iv[j]
+                    e = min(e0, (b - a) / 2.0)
+                    tt = np.asarray([(a + b) / 2.0]) if len(ks) == 1 else np.linspace(a + e, b - e, len(ks))
+                    pts[ks] = c + tt[:, None] * nrm
+        out[i] = pts
+        prev_t = (pts - c) @ nrm
+        if i + 1 < len(seg):
+            # The same points in the next station's chord coordinate.
+            nxt = seg[i + 1]
+            prev_t = (pts - np.asarray(nxt.centre)) @ np.asarray(nxt.normal)
+    return out
 
 
 class LCover:
@@ -100,10 +252,13 @@ class LCover:
         sts = frame.stations
         objective = FewestPasses(s, m)
         counts = [objective.passes(st) for st in sts]
-        min_len = params.min_cluster_m or max(10 * params.delta_w, 2 * frame.width_m)
         u = np.asarray([st.u_m for st in sts])
-        groups = WidthClustering(min_len).clusters(u, counts)
+        if params.min_cluster_m is not None:
+            groups = WidthClustering(params.min_cluster_m).clusters(u, counts)
+        else:
+            groups = choose_sections(u, counts, params, uturn_budget_deg_per_km(frame))
         b = RunBuilder()
+        sigma = line_sigma_m(frame, params)
         clusters: list[Cluster] = []
         for c, (i0, i1, n) in enumerate(groups):
             i1x = min(i1 + 1, len(sts) - 1) if c + 1 < len(groups) else i1
@@ -112,15 +267,19 @@ class LCover:
             clusters.append(Cluster(st0.u_m, seg[-1].u_m, n,
                                     (st0.point(st0.intervals[0][0]), st0.point(st0.intervals[-1][1]))))
             lanes = list(range(n))
+            grid = lane_points(seg, n, s, m, params.tolerance_m)
             cur = b.cur
             if cur is not None:
-                first = np.asarray(pass_point(st0, 0, n, s, m))
-                last = np.asarray(pass_point(st0, n - 1, n, s, m))
-                if np.hypot(*(last - cur)) < np.hypot(*(first - cur)):
+                if np.hypot(*(grid[0, n - 1] - cur)) < np.hypot(*(grid[0, 0] - cur)):
                     lanes.reverse()
             for j, k in enumerate(lanes):
                 order = seg if j % 2 == 0 else seg[::-1]
-                b.add([pass_point(st, k, n, s, m) for st in order], "survey")
+                lane = grid[:, k] if j % 2 == 0 else grid[::-1, k]
+                # The outer passes keep to the banks (their bulges are water to cover);
+                # the inner ones are smoothed over several spacings, so a jetty or a
+                # pier that narrows the chord bends the passes next to it, not all n.
+                edge = k in (0, n - 1) or n < 5  # narrow: every pass is near a bank
+                b.add(smooth_across(order, lane, sigma if edge else max(sigma, INNER_SIGMA_PER_S * s)), "survey")
             last_cluster = c + 1 == len(groups)
             if n % 2 == 0 and not (last_cluster and params.end_behaviour == "return"):
                 b.add(middle_points(seg), "transit")

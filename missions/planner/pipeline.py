@@ -55,7 +55,8 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     strategy = strategy_for(pattern, params)
     if frame is None:
         frame = ReachFrame.build(river.water_local, river.start_local, river.end_local,
-                                 margin_m=params.margin_m, step_m=strategy.station_step_m(params), source=src)
+                                 margin_m=params.margin_m, step_m=strategy.station_step_m(params), source=src,
+                                 resolution_m=river.provenance.resolution_m)
     widest = frame.max_water_width_m
     if params.spacing_m > widest:
         raise BadInputError(src, "spacing_m", f"{params.spacing_m:g} m is wider than the river "
@@ -68,7 +69,7 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     oks = router.legal_runs([run.pts for run in proposal.runs])
     for r, run in enumerate(proposal.runs):
         legal, _ = router.legalise(run.pts, oks[r])
-        thin = router.simplify(legal, params.simplify_m) if run.role != "turn" else legal
+        thin = router.simplify(legal, params.tolerance_m) if run.role != "turn" else legal
         body = thin if r == 0 else thin[1:]
         if r == 0:
             roles.append("transit")

@@ -91,38 +91,7 @@ class Router:
             seg = LineString([a, b])
             dist = shapely.distance(seg, shapely.points(pts[2:]))
             pts = np.vstack([pts[:2], pts[2:][np.argsort(dist)[: max_nodes - 2]]])
-        n = len(pts)
-        ii, jj = np.triu_indices(n, 1)
-        segs = shapely.linestrings(np.stack([pts[ii], pts[jj]], axis=1))
-        shapely.prepare(check)
-        ok = np.asarray(shapely.covers(check, segs), bool)
-        ii, jj = ii[ok], jj[ok]
-        w = np.hypot(*(pts[ii] - pts[jj]).T)
-        adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
-        for i, j, ww in zip(ii.tolist(), jj.tolist(), w.tolist(), strict=True):
-            adj[i].append((j, ww))
-            adj[j].append((i, ww))
-        dist = [float("inf")] * n
-        prev_i = [-1] * n
-        dist[0] = 0.0
-        heap = [(0.0, 0)]
-        while heap:
-            dd, u = heapq.heappop(heap)
-            if u == 1:
-                break
-            if dd > dist[u]:
-                continue
-            for v, ww in adj[u]:
-                if dd + ww < dist[v]:
-                    dist[v] = dd + ww
-                    prev_i[v] = u
-                    heapq.heappush(heap, (dd + ww, v))
-        if not np.isfinite(dist[1]):
-            return None
-        seq = [1]
-        while seq[-1] != 0:
-            seq.append(prev_i[seq[-1]])
-        return np.asarray(pts[np.asarray(seq[::-1])], float)
+        return _lazy_shortest_path(pts, check)
 
     def legal_runs(self, runs: list[FloatArray]) -> list[np.ndarray]:
         """:meth:`legal_legs` for many polylines in one vectorised check."""
@@ -178,6 +147,51 @@ class Router:
                 idx.extend(range(int(keep[k]) + 1, int(keep[k + 1])))
             idx.append(int(keep[k + 1]))
         return np.asarray(pts[np.asarray(idx)], float)
+
+
+def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry) -> FloatArray | None:
+    """A* from node 0 to node 1 over the visibility graph of ``pts`` inside ``check``.
+
+    Edges are tested only out of the nodes A* expands (one vectorised ``covers``
+    per expansion), not for all n² pairs: on the Vistula that cut routing from
+    ~50 s to a few.
+    """
+    n = len(pts)
+    shapely.prepare(check)
+    goal = pts[1]
+    h = np.hypot(*(pts - goal).T)
+    dist = np.full(n, np.inf)
+    prev_i = np.full(n, -1)
+    done = np.zeros(n, bool)
+    dist[0] = 0.0
+    heap = [(float(h[0]), 0)]
+    while heap:
+        _, u = heapq.heappop(heap)
+        if done[u]:
+            continue
+        done[u] = True
+        if u == 1:
+            break
+        cand = np.nonzero(~done)[0]
+        w = np.hypot(*(pts[cand] - pts[u]).T)
+        better = dist[u] + w < dist[cand]
+        cand, w = cand[better], w[better]
+        if len(cand) == 0:
+            continue
+        segs = shapely.linestrings(np.stack([np.broadcast_to(pts[u], (len(cand), 2)), pts[cand]], axis=1))
+        ok = np.asarray(shapely.covers(check, segs), bool)
+        for v, ww in zip(cand[ok].tolist(), w[ok].tolist(), strict=True):
+            nd = dist[u] + ww
+            if nd < dist[v]:
+                dist[v] = nd
+                prev_i[v] = u
+                heapq.heappush(heap, (nd + float(h[v]), v))
+    if not np.isfinite(dist[1]):
+        return None
+    seq = [1]
+    while seq[-1] != 0:
+        seq.append(int(prev_i[seq[-1]]))
+    return np.asarray(pts[np.asarray(seq[::-1])], float)
 
 
 def _dp_indices(pts: FloatArray, tol: float) -> np.ndarray:

@@ -17,20 +17,26 @@ from missions.planner.frame import ReachFrame, Station
 
 @dataclass(frozen=True)
 class MaxGap:
-    """Objective: advance as far as possible with every bank gap at most ``spacing_m``."""
+    """Objective: advance as far as possible with every bank gap at most ``spacing_m``.
+
+    A gap is measured across the previous line (along the river at that point),
+    not point to point: where the bank wobbles, the chord's end slides along the
+    line, which opens no gap, and counting it put lines closer than s.
+    """
 
     spacing_m: float
 
     def select(self, sts: list[Station]) -> list[int]:
         ends = np.asarray([[*st.point(st.intervals[0][0]), *st.point(st.intervals[-1][1]), *st.centre]
                            for st in sts])
+        tan = np.asarray([(st.normal[1], -st.normal[0]) for st in sts])
         chosen = [0]
         i = 0
         while i < len(sts) - 1:
             j = i + 1
             while j + 1 < len(sts):
                 d = ends[j + 1] - ends[i]
-                gaps = np.hypot(d[0::2], d[1::2])
+                gaps = np.abs(d[0::2] * tan[i, 0] + d[1::2] * tan[i, 1])
                 if gaps.max() > self.spacing_m:
                     break
                 j += 1
