@@ -30,6 +30,9 @@ from missions.planner.frame import INSET_M, ReachFrame, Station
 SLACK_PASSES = 0.02
 #: Inner passes are smoothed over this many spacings (see LCover.propose).
 INNER_SIGMA_PER_S = 4.0
+#: Smoothed neighbouring passes may drift this much wider than s apart before they
+#: are pulled together (a sliver of up to 0.15 s unswept, against a kink in both).
+GAP_SLACK = 1.15
 
 
 @dataclass(frozen=True)
@@ -109,7 +112,7 @@ def uturn_budget_deg_per_km(frame: ReachFrame) -> float:
     h = np.arctan2(d[:, 1], d[:, 0])
     own = float(np.degrees(np.abs((np.diff(h) + np.pi) % (2 * np.pi) - np.pi)).sum()) / max(
         frame.centreline.length / 1000.0, 1e-9)
-    return max(60.0, TURNING_BUDGET_DEG_PER_KM - own)
+    return float(max(60.0, TURNING_BUDGET_DEG_PER_KM - own))
 
 
 def choose_sections(u: FloatArray, counts: list[int], params: PlanParams,
@@ -241,6 +244,34 @@ def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, s
     return out
 
 
+def smooth_lanes(seg: list[Station], grid: FloatArray, sigma_m: float, spacing_m: float) -> FloatArray:
+    """Smooth the passes of a section (grid: stations × n × 2), keeping neighbours within s.
+
+    The outer passes keep to the banks (their bulges are water to cover) and are
+    smoothed over ``sigma_m`` only; the inner ones over INNER_SIGMA_PER_S spacings,
+    so a jetty or a pier that narrows the chord bends the passes next to it, not
+    all n. Then, across every single-channel station, no two neighbouring passes
+    are more than GAP_SLACK · s apart, so smoothing opens no more than a sliver.
+    """
+    n = grid.shape[1]
+    out = grid.copy()
+    for k in range(n):
+        edge = k in (0, n - 1) or n < 5  # narrow: every pass is near a bank
+        out[:, k] = smooth_across(seg, grid[:, k], sigma_m if edge else max(sigma_m, INNER_SIGMA_PER_S * spacing_m))
+    if n < 3:
+        return out
+    c = np.asarray([st.centre for st in seg], float)
+    nrm = np.asarray([st.normal for st in seg], float)
+    t = np.einsum("ikj,ij->ik", out - c[:, None, :], nrm)
+    single = np.asarray([len(st.intervals) == 1 for st in seg])
+    g = GAP_SLACK * spacing_m
+    for k in range(1, n):  # from the right bank leftwards, then back
+        t[:, k] = np.where(single, np.minimum(t[:, k], t[:, k - 1] + g), t[:, k])
+    for k in range(n - 2, -1, -1):
+        t[:, k] = np.where(single, np.maximum(t[:, k], t[:, k + 1] - g), t[:, k])
+    return np.asarray(c[:, None, :] + t[:, :, None] * nrm[:, None, :], float)
+
+
 class LCover:
     name = "lcover"
 
@@ -267,19 +298,13 @@ class LCover:
             clusters.append(Cluster(st0.u_m, seg[-1].u_m, n,
                                     (st0.point(st0.intervals[0][0]), st0.point(st0.intervals[-1][1]))))
             lanes = list(range(n))
-            grid = lane_points(seg, n, s, m, params.tolerance_m)
+            grid = smooth_lanes(seg, lane_points(seg, n, s, m, params.tolerance_m), sigma, s)
             cur = b.cur
             if cur is not None:
                 if np.hypot(*(grid[0, n - 1] - cur)) < np.hypot(*(grid[0, 0] - cur)):
                     lanes.reverse()
             for j, k in enumerate(lanes):
-                order = seg if j % 2 == 0 else seg[::-1]
-                lane = grid[:, k] if j % 2 == 0 else grid[::-1, k]
-                # The outer passes keep to the banks (their bulges are water to cover);
-                # the inner ones are smoothed over several spacings, so a jetty or a
-                # pier that narrows the chord bends the passes next to it, not all n.
-                edge = k in (0, n - 1) or n < 5  # narrow: every pass is near a bank
-                b.add(smooth_across(order, lane, sigma if edge else max(sigma, INNER_SIGMA_PER_S * s)), "survey")
+                b.add(grid[:, k] if j % 2 == 0 else grid[::-1, k], "survey")
             last_cluster = c + 1 == len(groups)
             if n % 2 == 0 and not (last_cluster and params.end_behaviour == "return"):
                 b.add(middle_points(seg), "transit")

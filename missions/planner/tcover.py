@@ -10,9 +10,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
+from missions.geo import FloatArray
 from missions.planner.base import PlanParams, Proposal, RunBuilder, middle_points
-from missions.planner.frame import ReachFrame, Station
+from missions.planner.frame import INSET_M, ReachFrame, Station
+
+#: Lines are placed where the largest gap reaches this fraction of s: the gap is
+#: linear between stations only approximately, and a bend's gap opens on the far
+#: side of the line too (measured on the Roanoke: 1.0 left 98.7 % covered).
+GAP_FRACTION = 0.95
 
 
 @dataclass(frozen=True)
@@ -27,33 +34,74 @@ class MaxGap:
     spacing_m: float
 
     def select(self, sts: list[Station]) -> list[int]:
+        """Station indices of the lines (no interpolation)."""
+        return [i for i, _ in self.select_fractional(sts)]
+
+    def select_fractional(self, sts: list[Station]) -> list[tuple[int, float]]:
+        """Lines as (i, φ): the chord a fraction φ of the way from station i to i + 1.
+
+        Between two single-channel stations the line goes where the largest gap
+        reaches s (linear in φ), not at the last whole station: on a station grid
+        of s/4 that gave away an eighth of the spacing on every line.
+        """
         ends = np.asarray([[*st.point(st.intervals[0][0]), *st.point(st.intervals[-1][1]), *st.centre]
                            for st in sts])
         tan = np.asarray([(st.normal[1], -st.normal[0]) for st in sts])
-        chosen = [0]
-        i = 0
-        while i < len(sts) - 1:
+        single = np.asarray([len(st.intervals) == 1 for st in sts])
+        s = self.spacing_m * GAP_FRACTION
+
+        def gap(e: FloatArray, t: FloatArray, k: int) -> float:
+            d = ends[k] - e
+            return float(np.abs(d[0::2] * t[0] + d[1::2] * t[1]).max())
+
+        chosen = [(0, 0.0)]
+        cur_e, cur_t = ends[0], tan[0]
+        i, n = 0, len(sts)
+        while i < n - 1:
             j = i + 1
-            while j + 1 < len(sts):
-                d = ends[j + 1] - ends[i]
-                gaps = np.abs(d[0::2] * tan[i, 0] + d[1::2] * tan[i, 1])
-                if gaps.max() > self.spacing_m:
-                    break
+            while j + 1 < n and gap(cur_e, cur_t, j + 1) <= s:
                 j += 1
-            chosen.append(j)
+            phi = 0.0
+            if j + 1 < n and single[j] and single[j + 1]:
+                gj, gk = gap(cur_e, cur_t, j), gap(cur_e, cur_t, j + 1)
+                if gk > gj:
+                    phi = min(max((s - gj) / (gk - gj), 0.0), 0.999)
+            chosen.append((j, phi))
+            cur_e = ends[j] + phi * (ends[j + 1] - ends[j]) if phi else ends[j]
+            t = tan[j] + phi * (tan[j + 1] - tan[j]) if phi else tan[j]
+            cur_t = t / max(float(np.hypot(*t)), 1e-12)
             i = j
         return chosen
 
 
-def _sections(sts: list[Station], picks: list[int]) -> list[list[int]]:
+def _sections(sts: list[Station], picks: list[tuple[int, float]]) -> list[list[tuple[int, float]]]:
     """Consecutive picked cross-sections with the same number of free intervals (channels)."""
-    out: list[list[int]] = []
-    for i in picks:
-        if out and len(sts[out[-1][-1]].intervals) == len(sts[i].intervals):
-            out[-1].append(i)
+    out: list[list[tuple[int, float]]] = []
+    for i, phi in picks:
+        if out and len(sts[out[-1][-1][0]].intervals) == len(sts[i].intervals):
+            out[-1].append((i, phi))
         else:
-            out.append([i])
+            out.append([(i, phi)])
     return out
+
+
+def _chord(frame: ReachFrame, i: int, phi: float) -> list[tuple[float, float]]:
+    """The free chord's two ends at station i + φ (single-channel stations).
+
+    Interpolated ends more than a hair outside the free water (a bank corner
+    between the stations) fall back to station i's chord.
+    """
+    sts = frame.stations
+    st = sts[i]
+    a = np.asarray([st.point(st.intervals[0][0]), st.point(st.intervals[0][1])])
+    if phi:
+        nx = sts[i + 1]
+        b = np.asarray([nx.point(nx.intervals[0][0]), nx.point(nx.intervals[0][1])])
+        c = a + phi * (b - a)
+        # The ends lie on the free water's edge; a hair outside is legal (INSET_M).
+        if float(np.max(shapely.distance(frame.free, shapely.points(c)))) <= 0.25 * INSET_M:
+            a = c
+    return [(float(a[0, 0]), float(a[0, 1])), (float(a[1, 0]), float(a[1, 1]))]
 
 
 class TCover:
@@ -64,16 +112,14 @@ class TCover:
 
     def propose(self, frame: ReachFrame, params: PlanParams) -> Proposal:
         sts = frame.stations
-        picks = MaxGap(params.spacing_m).select(sts)
+        picks = MaxGap(params.spacing_m).select_fractional(sts)
         b = RunBuilder()
         j = 0
         for section in _sections(sts, picks):
-            channels = len(sts[section[0]].intervals)
+            channels = len(sts[section[0][0]].intervals)
             if channels == 1:
-                for i in section:
-                    st = sts[i]
-                    a, e = st.intervals[0]
-                    ends = [st.point(a), st.point(e)]
+                for i, phi in section:
+                    ends = _chord(frame, i, phi)
                     b.add(ends if j % 2 == 0 else ends[::-1], "survey")
                     j += 1
                 continue
@@ -82,12 +128,12 @@ class TCover:
             # the island on every line; the channels rejoin below the island.
             for k in range(channels):
                 order = section if k % 2 == 0 else section[::-1]
-                for i in order:
+                for i, _ in order:
                     st = sts[i]
                     a, e = st.intervals[k]
                     ends = [st.point(a), st.point(e)]
                     b.add(ends if j % 2 == 0 else ends[::-1], "survey",
-                          connect="turn" if i != order[0] else "transit")
+                          connect="turn" if i != order[0][0] else "transit")
                     j += 1
         if params.end_behaviour == "return":
             b.add(middle_points(sts[::-1]), "transit")
