@@ -8,7 +8,16 @@ from pathlib import Path
 import pytest
 
 from missions.errors import PlanFileError
-from missions.planfile import Plan, PlanItem, dumps, from_json, read_plan, split_legs, survey_lines, write_plan
+from missions.planfile import (
+    Plan,
+    PlanItem,
+    dumps,
+    from_json,
+    read_plan,
+    split_legs,
+    survey_lines,
+    write_plan,
+)
 
 
 def _long_plan(lines: int = 40, per_line: int = 9, capacity: int = 50) -> Plan:

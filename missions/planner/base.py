@@ -214,14 +214,18 @@ def smooth_across(stations: list[Station], pts: FloatArray, sigma_m: float) -> F
     return np.asarray(c + ts[:, None] * nrm, float)
 
 
+#: On a grid map, survey lines are smoothed over this many pixels (see line_sigma_m).
+GRID_SIGMA_PX = 3.0
+
+
 def line_sigma_m(frame: ReachFrame, params: PlanParams) -> float:
-    """How far survey lines are smoothed: half the turning radius, or 3 map pixels on a grid.
+    """How far survey lines are smoothed: half the turning radius, or GRID_SIGMA_PX pixels on a grid.
 
     More smoothing pulls the outer passes off the bank's bulges (measured on the
     Roanoke polygon: σ = 10 m costs 0.7 % of coverage, 5 m 0.2 %); less leaves a
     grid's staircase in.
     """
-    return max(0.5 * params.turn_radius_m, 3.0 * (frame.resolution_m or 0.0))
+    return max(0.5 * params.turn_radius_m, GRID_SIGMA_PX * (frame.resolution_m or 0.0))
 
 
 def middle_points(stations: list[Station]) -> FloatArray:

@@ -69,7 +69,7 @@ class ReachFrame:
 
     @classmethod
     def build(cls, water: Polygon, start: XY, end: XY, *, margin_m: float, step_m: float,
-              source: str = "map", resolution_m: float | None = None) -> ReachFrame:
+              source: str = "map", resolution_m: float | None = None, extend_ends: bool = False) -> ReachFrame:
         width = typical_width_m(water)
         free_check = _largest_polygon(water.buffer(-margin_m)) if margin_m > 0 else water
         build = water.buffer(-(margin_m + INSET_M))
@@ -95,6 +95,8 @@ class ReachFrame:
         mid = graph.path(start_in, end_in)
         pts = np.vstack([np.asarray([start_in]), mid, np.asarray([end_in])])
         centre = _smooth(pts, width)
+        if extend_ends:  # the passes of L-Cover and T-Cover run on to the reach's ends
+            centre = _extend_ends(centre, water, width)
         line = LineString(centre)
         stations = _stations(line, water, free, step_m, width)
         if not stations:
@@ -143,6 +145,46 @@ def _smooth(pts: FloatArray, width: float) -> FloatArray:
         xs = np.convolve(np.pad(xs, k, mode="edge"), kernel, mode="valid")
         ys = np.convolve(np.pad(ys, k, mode="edge"), kernel, mode="valid")
     return np.column_stack([xs, ys])
+
+
+def _extend_ends(pts: FloatArray, water: Polygon, width: float) -> FloatArray:
+    """Replace the last half width at both ends by a straight run on to the water's edge.
+
+    The medial axis ends about half a width short of a reach's cut end, bending
+    into a corner (the corners' bisectors), so cross-sections stopped short and
+    the passes fanned in to the axis's end, leaving the end of the reach unswept.
+    The new ends go straight on in the river's direction over the width before.
+    """
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    u = np.concatenate([[0.0], np.cumsum(seg)])
+    total = float(u[-1])
+    trim = min(width / 2.0, total / 4.0)
+    if len(pts) < 3 or trim <= 0:
+        return pts
+
+    def at(x: float) -> FloatArray:
+        return np.asarray([np.interp(x, u, pts[:, 0]), np.interp(x, u, pts[:, 1])])
+
+    step = max(0.5, min(width / 10.0, 5.0))
+    ts = np.arange(step, 2.0 * width + step / 2, step)
+    keep = (u > trim) & (u < total - trim)
+    body = np.vstack([at(trim)[None], pts[keep], at(total - trim)[None]])
+    out = [body]
+    for a, b, first in ((trim, min(trim + width, total / 2.0), True),
+                        (total - trim, max(total - trim - width, total / 2.0), False)):
+        p0, d = at(a), at(a) - at(b)
+        n = float(np.hypot(*d))
+        if n < 1e-9:
+            continue
+        ext = p0 + ts[:, None] * (d / n)
+        inside = shapely.contains_xy(water, ext[:, 0], ext[:, 1])
+        m = len(ext) if inside.all() else int(np.argmin(inside))
+        if m:
+            if first:
+                out.insert(0, ext[:m][::-1])
+            else:
+                out.append(ext[:m])
+    return np.vstack(out)
 
 
 def _boundary_segments(poly: shapely.Geometry) -> tuple[FloatArray, FloatArray]:

@@ -56,7 +56,8 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     if frame is None:
         frame = ReachFrame.build(river.water_local, river.start_local, river.end_local,
                                  margin_m=params.margin_m, step_m=strategy.station_step_m(params), source=src,
-                                 resolution_m=river.provenance.resolution_m)
+                                 resolution_m=river.provenance.resolution_m,
+                                 extend_ends=pattern in ("lcover", "tcover"))
     widest = frame.max_water_width_m
     if params.spacing_m > widest:
         raise BadInputError(src, "spacing_m", f"{params.spacing_m:g} m is wider than the river "
