@@ -264,11 +264,19 @@ def smooth_lanes(seg: list[Station], grid: FloatArray, sigma_m: float, spacing_m
     nrm = np.asarray([st.normal for st in seg], float)
     t = np.einsum("ikj,ij->ik", out - c[:, None, :], nrm)
     single = np.asarray([len(st.intervals) == 1 for st in seg])
+    # Neighbours in the same channel: beside islands the passes are spread per
+    # channel (lane_points), and the clamp below must not pull a pass across an island.
+    chan = np.zeros((len(seg), n), int)
+    for i in np.nonzero(~single)[0]:
+        lo = np.asarray([a for a, _ in seg[i].intervals])
+        chan[i] = np.searchsorted(lo, t[i] + 1e-6) - 1
     g = GAP_SLACK * spacing_m
     for k in range(1, n):  # from the right bank leftwards, then back
-        t[:, k] = np.where(single, np.minimum(t[:, k], t[:, k - 1] + g), t[:, k])
+        same = chan[:, k] == chan[:, k - 1]
+        t[:, k] = np.where(same, np.minimum(t[:, k], t[:, k - 1] + g), t[:, k])
     for k in range(n - 2, -1, -1):
-        t[:, k] = np.where(single, np.maximum(t[:, k], t[:, k + 1] - g), t[:, k])
+        same = chan[:, k] == chan[:, k + 1]
+        t[:, k] = np.where(same, np.maximum(t[:, k], t[:, k + 1] - g), t[:, k])
     return np.asarray(c[:, None, :] + t[:, :, None] * nrm[:, None, :], float)
 
 
