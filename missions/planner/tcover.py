@@ -14,7 +14,7 @@ import shapely
 
 from missions.geo import FloatArray
 from missions.planner.base import PlanParams, Proposal, RunBuilder, middle_points
-from missions.planner.frame import INSET_M, ReachFrame, Station
+from missions.planner.frame import ReachFrame, Station
 
 #: Lines are placed where the largest gap reaches this fraction of s: the gap is
 #: linear between stations only approximately, and a bend's gap opens on the far
@@ -98,8 +98,9 @@ def _chord(frame: ReachFrame, i: int, phi: float) -> list[tuple[float, float]]:
         nx = sts[i + 1]
         b = np.asarray([nx.point(nx.intervals[0][0]), nx.point(nx.intervals[0][1])])
         c = a + phi * (b - a)
-        # The ends lie on the free water's edge; a hair outside is legal (INSET_M).
-        if float(np.max(shapely.distance(frame.free, shapely.points(c)))) <= 0.25 * INSET_M:
+        # The ends lie on the free water's edge; a hair outside is legal: inside
+        # the (prepared) legal region, which is the free water grown by INSET_M.
+        if bool(np.all(shapely.contains_xy(frame.free_check, c[:, 0], c[:, 1]))):
             a = c
     return [(float(a[0, 0]), float(a[0, 1])), (float(a[1, 0]), float(a[1, 1]))]
 
