@@ -127,8 +127,17 @@ class TCover:
             # Islands split the river into channels: cover each channel with its own
             # transverse lines (down one, back up the next) instead of detouring round
             # the island on every line; the channels rejoin below the island.
-            for k in range(channels):
-                order = section if k % 2 == 0 else section[::-1]
+            # Start with the channel on the side the boat is on (right or left), so
+            # the first line is not across the island from it.
+            ks = list(range(channels))
+            cur = b.cur
+            if cur is not None:
+                st0 = sts[section[0][0]]
+                right, left = np.asarray(st0.point(st0.intervals[0][0])), np.asarray(st0.point(st0.intervals[-1][1]))
+                if np.hypot(*(left - cur)) < np.hypot(*(right - cur)):
+                    ks.reverse()
+            for n_k, k in enumerate(ks):
+                order = section if n_k % 2 == 0 else section[::-1]
                 for i, _ in order:
                     st = sts[i]
                     a, e = st.intervals[k]
