@@ -18,6 +18,7 @@ connection; missions through ``mission_raw``.
 from __future__ import annotations
 
 import asyncio
+import ctypes
 import json
 import logging
 import time
@@ -123,6 +124,21 @@ class Broadcast(Generic[T]):
         raise AssertionError("unreachable")
 
 
+def _set_message_timeout(mavsdk: Any, timeout_s: float) -> None:
+    """``Mavsdk::set_timeout_s``: the C library has it, the Python package does not wrap it
+    (mavsdk 4.1), so call it through the package's own handle; a package without it keeps
+    MAVSDK's default and says so."""
+    try:
+        inner = mavsdk._mavsdk
+        fn = inner._lib.mavsdk_set_timeout_s
+    except AttributeError:
+        log.warning("this mavsdk package cannot set its message timeout; keeping its default")
+        return
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_double]
+    fn.restype = None
+    fn(inner._handle, float(timeout_s))
+
+
 @dataclass(frozen=True, slots=True)
 class LinkConfig:
     url: str
@@ -131,6 +147,11 @@ class LinkConfig:
     reconnect_after_s: float = 3.0
     reconnect_backoff_max_s: float = 30.0
     command_timeout_s: float = 5.0
+    message_timeout_s: float = 1.5
+    """How long MAVSDK waits for the answer to one MAVLink message of a transfer (a
+    mission item, a command) before it sends it again. MAVSDK's own default, 0.5 s, is for
+    a computer beside the autopilot; a telemetry radio, or a loaded two-core computer
+    running the simulator, answers later, and a whole upload then fails with TIMEOUT."""
     gcs_heartbeats: bool = False
     """Send 1 Hz GCS heartbeats (MAV_TYPE_GCS) so ArduPilot's GCS failsafe means something;
     set the autopilot's MAV_GCS_SYSID / SYSID_MYGCS to ``system_id``."""
@@ -250,6 +271,7 @@ class VehicleLink:
         cfg.system_id = c.system_id
         cfg.component_id = c.component_id
         self._mavsdk = Mavsdk(cfg)
+        _set_message_timeout(self._mavsdk, c.message_timeout_s)
         await self._add_connection()
         system = await self._mavsdk.first_autopilot(timeout_s=c.connect_timeout_s)
         if system is None:
