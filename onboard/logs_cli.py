@@ -47,10 +47,17 @@ def register(subparsers: Any) -> None:
                    help="include invalid soundings in xyz/geojson (csv always has all)")
     p.set_defaults(func=_cmd_export)
 
-    p = sub.add_parser("recover", help="rebuild a truncated log's index and summary")
+    p = sub.add_parser(
+        "recover",
+        help="rebuild a cut-short or damaged log from every chunk that verifies",
+        description="Rebuild a log cut short (power cut) or damaged (bad SD card): every chunk "
+        "whose CRC verifies is kept, what was lost is reported by time and topic. In place, "
+        "the original is kept beside it as FILE.orig.",
+    )
     p.add_argument("file", help="the .mcap file")
-    p.add_argument("-o", "--output", help="write the rebuilt file here instead of in place")
-    p.add_argument("--force", action="store_true", help="rebuild even a complete file")
+    p.add_argument("-o", "--output", help="write the rebuilt file here (the original is not touched)")
+    p.add_argument("--force", action="store_true",
+                   help="rebuild even a complete, intact file (the original is still kept as .orig)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=_cmd_recover)
 

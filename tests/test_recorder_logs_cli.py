@@ -169,3 +169,48 @@ def test_pull_failures_are_messages_not_tracebacks(
     a_file.write_text("")
     code, _, err = run_cli(capsys, "logs", "pull", str(logs), str(a_file / "sub"))
     assert code == 1 and f"pull destination {a_file / 'sub'}: cannot create" in err
+
+
+def _damage_a_chunk(path: Path) -> None:
+    """Flip bits inside one chunk's compressed data, the way a bad SD card does."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.chunk_indexes
+    ci = summary.chunk_indexes[len(summary.chunk_indexes) // 2]
+    data = bytearray(path.read_bytes())
+    mid = ci.chunk_start_offset + ci.chunk_length // 2
+    for k in range(8):
+        data[mid + k] ^= 0xA5
+    path.write_bytes(bytes(data))
+
+
+def test_a_damaged_log_is_named_damaged_by_export_and_survey(
+    logs: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    path = sorted(logs.glob("*_r7.mcap"))[0]
+    _damage_a_chunk(path)
+    damaged = path.read_bytes()
+    code, out, err = run_cli(capsys, "logs", "export", str(path), "--format", "xyz")
+    assert code == 2 and "damaged" in err and f"riverine logs recover {path}" in err, err
+    assert out == "", "nothing exported from a damaged file"
+    code, _, err = run_cli(capsys, "survey", "map", str(path), "-o", str(tmp_path / "d.tif"))
+    assert code == 2 and "damaged" in err and "riverine logs recover" in err, err
+    assert "Traceback" not in err and not (tmp_path / "d.tif").exists()
+    code, out, err = run_cli(capsys, "logs", "recover", str(path), "--json")
+    assert code == 0, err
+    rep = json.loads(out)
+    assert not rep["was_complete"] and rep["chunks_lost"] == 1 and rep["lost"]
+    assert Path(rep["backup"]).read_bytes() == damaged, "the damaged original is kept"
+    code, out, err = run_cli(capsys, "logs", "export", str(path), "--format", "xyz")
+    assert code == 0 and len(out.splitlines()) > 10, err
+
+
+def test_recover_refuses_empty_and_magic_only_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for name, data in (("empty.mcap", b""), ("magic.mcap", b"\x89MCAP0\r\n")):
+        p = tmp_path / name
+        p.write_bytes(data)
+        code, out, err = run_cli(capsys, "logs", "recover", str(p))
+        assert code == 2 and name in err and "nothing to recover" in err, err
+        assert p.read_bytes() == data and not list(tmp_path.glob("*.orig*"))

@@ -12,7 +12,7 @@ from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading
 
 from onboard.recorder import PlacementSettings, PositionFix, Recorder, RecorderSettings
 from onboard.recorder.errors import FileBusyError, LogFileError
-from onboard.recorder.recover import is_complete, recover
+from onboard.recorder.recover import is_complete, recover, verify
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +40,12 @@ def _depth_sentences(path: Path) -> list[str]:
                 for _s, _c, m in make_reader(f).iter_messages(topics=["/depth"], log_time_order=False)]
 
 
+def _messages(path: Path) -> list[tuple[str, int, bytes]]:
+    with open(path, "rb") as f:
+        return [(c.topic, m.log_time, bytes(m.data))
+                for _s, c, m in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False)]
+
+
 def test_truncated_anywhere_recovers_a_readable_prefix(log_file: Path, tmp_path: Path) -> None:
     data = log_file.read_bytes()
     full = _depth_sentences(log_file)
@@ -48,9 +54,17 @@ def test_truncated_anywhere_recovers_a_readable_prefix(log_file: Path, tmp_path:
     cuts = list(range(0, len(data), max(1, len(data) // 150))) + [len(data) - 1]
     for cut in cuts:
         p = tmp_path / "cut.mcap"
+        p.unlink(missing_ok=True)
+        for old in tmp_path.glob("cut.mcap.orig*"):
+            old.unlink()
         p.write_bytes(data[:cut])
+        if cut <= 8:  # nothing but (part of) the magic: nothing to recover is an error
+            with pytest.raises(LogFileError, match="nothing to recover"):
+                recover(p)
+            continue
         rep = recover(p)
         assert is_complete(p)
+        assert (tmp_path / "cut.mcap.orig").read_bytes() == data[:cut], "the original is kept"
         got = _depth_sentences(p)
         assert got == full[: len(got)], f"cut at {cut}: not a prefix"
         assert len(got) >= last_count, "a longer file never recovers less"
@@ -60,16 +74,92 @@ def test_truncated_anywhere_recovers_a_readable_prefix(log_file: Path, tmp_path:
     assert last_count == 200
 
 
-def test_a_corrupt_chunk_ends_the_readable_part(log_file: Path, tmp_path: Path) -> None:
+def _verifiable_chunks(original: Path, damaged: bytes) -> tuple[int, set[tuple[int, bytes]]]:
+    """Count, with the ``mcap`` library alone, the chunks of ``damaged`` whose CRC still verifies.
+
+    The chunk offsets come from the undamaged original's summary; each chunk is parsed
+    from the damaged bytes with mcap's own record reader and CRC check.
+    """
+    from io import BytesIO
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import breakup_chunk
+
+    with open(original, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    good = 0
+    messages: set[tuple[int, bytes]] = set()
+    for ci in summary.chunk_indexes:
+        body = damaged[ci.chunk_start_offset + 9 : ci.chunk_start_offset + ci.chunk_length]
+        try:
+            records = breakup_chunk(Chunk.read(ReadDataStream(BytesIO(body))), validate_crc=True)
+        except Exception:  # whatever a damaged chunk makes the library raise: not verifiable
+            continue
+        good += 1
+        messages |= {(r.log_time, bytes(r.data)) for r in records if isinstance(r, Message)}
+    return good, messages
+
+
+def test_flipped_bits_cost_only_the_chunks_they_hit(log_file: Path, tmp_path: Path) -> None:
+    import random
+
+    data = log_file.read_bytes()
+    everything = {(t, d): topic for topic, t, d in _messages(log_file)}
+    with open(log_file, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) >= 80, "a log of many chunks"
+    kept_total = verifiable_total = 0
+    for copy in range(20):
+        rng = random.Random(copy)
+        damaged = bytearray(data)
+        for _ in range(8):
+            damaged[rng.randrange(len(damaged))] ^= 1 << rng.randrange(8)
+        p = tmp_path / f"flip{copy}.mcap"
+        p.write_bytes(bytes(damaged))
+        n_ok, verifiable = _verifiable_chunks(log_file, bytes(damaged))
+        rep = recover(p)
+        assert rep.backup is not None and rep.backup.read_bytes() == bytes(damaged), "the original is kept"
+        got = _messages(p)
+        kept = {(t, d) for _topic, t, d in got}
+        assert verifiable <= kept, f"copy {copy}: lost messages of chunks whose CRC verifies"
+        assert kept <= set(everything), f"copy {copy}: kept something that was never recorded"
+        assert all(everything[(t, d)] == topic for topic, t, d in got if not topic.startswith("/recovered/"))
+        assert rep.chunks >= n_ok
+        if n_ok < len(summary.chunk_indexes):
+            assert not rep.was_complete and rep.lost, f"copy {copy}: damage reported"
+        kept_total += len(kept)
+        verifiable_total += len(verifiable)
+    print(f"kept {kept_total} messages; {verifiable_total} were in chunks whose CRC verifies")
+
+
+def test_a_damaged_finished_file_is_not_complete(log_file: Path, tmp_path: Path) -> None:
     data = bytearray(log_file.read_bytes())
-    data = data[: len(data) * 2 // 3]  # truncated, and ...
-    data[len(data) // 2] ^= 0xFF  # ... a flipped byte in the middle
-    p = tmp_path / "flip.mcap"
+    with open(log_file, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    ci = summary.chunk_indexes[len(summary.chunk_indexes) // 2]
+    data[ci.chunk_start_offset + ci.chunk_length - 3] ^= 0x10  # inside one chunk's data
+    p = tmp_path / "bad-crc.mcap"
     p.write_bytes(bytes(data))
+    assert is_complete(p), "it was finished ..."
+    assert "CRC" in verify(p), "... but it is damaged"
     rep = recover(p)
-    got = _depth_sentences(p)
-    assert 0 < len(got) < 120 and got == [str(k) for k in range(len(got))]
-    assert rep.error
+    assert not rep.was_complete and rep.chunks_lost == 1 and rep.chunks == len(summary.chunk_indexes) - 1
+    (span,) = rep.lost
+    assert span.exact_times and span.first_ns == ci.message_start_time and span.last_ns == ci.message_end_time
+    assert sum(span.topics.values()) > 0 and "/depth" in span.topics, "what was lost, by topic"
+    assert "/depth" in rep.summary() and "kept as" in rep.summary()
+    assert verify(p) == "" and recover(p).was_complete
+
+
+def test_force_on_a_complete_file_keeps_the_original(log_file: Path, tmp_path: Path) -> None:
+    p = tmp_path / "ok.mcap"
+    shutil.copy(log_file, p)
+    rep = recover(p, force=True)
+    assert rep.backup is not None and rep.backup.read_bytes() == log_file.read_bytes()
+    assert _messages(p) == _messages(log_file)
 
 
 def test_complete_file_is_left_alone_and_garbage_is_refused(log_file: Path, tmp_path: Path) -> None:
@@ -77,14 +167,20 @@ def test_complete_file_is_left_alone_and_garbage_is_refused(log_file: Path, tmp_
     shutil.copy(log_file, p)
     rep = recover(p)
     assert rep.was_complete and rep.written is None and p.read_bytes() == log_file.read_bytes()
+    assert not list(tmp_path.glob("*.orig*"))
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"this is not an mcap file at all")
     with pytest.raises(LogFileError, match="bad.mcap: not an MCAP file"):
         recover(bad)
     empty = tmp_path / "empty.mcap"
     empty.write_bytes(b"")
-    rep = recover(empty)
-    assert rep.total_messages == 0 and is_complete(empty)
+    with pytest.raises(LogFileError, match="empty.mcap: empty file"):
+        recover(empty)
+    magic = tmp_path / "magic.mcap"
+    magic.write_bytes(log_file.read_bytes()[:8])
+    with pytest.raises(LogFileError, match="magic.mcap: only the MCAP magic"):
+        recover(magic)
+    assert empty.read_bytes() == b"" and magic.stat().st_size == 8, "left as they were"
 
 
 def test_recorder_start_recovers_unfinished_files(log_file: Path, tmp_path: Path) -> None:

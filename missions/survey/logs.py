@@ -70,7 +70,6 @@ def _num(v: Any) -> float:
 
 def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
     """Read ``/depth`` and ``/gps/fix`` (and the attached plan) from MCAP files."""
-    from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
     if not paths:
@@ -97,7 +96,8 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
         p = Path(path)
         try:
             with p.open("rb") as fh:
-                reader = make_reader(fh)
+                # CRCs checked: a damaged chunk is an error here, never soundings made of noise.
+                reader = make_reader(fh, validate_crcs=True)
                 for _schema, channel, msg in reader.iter_messages(topics=[DEPTH_TOPIC, FIX_TOPIC]):
                     try:
                         body = json.loads(msg.data)
@@ -132,10 +132,12 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
                 plans.extend(_plan_attachments(make_reader(fh).iter_attachments()))
         except FileNotFoundError as err:
             raise SurveyInputError(f"{p}: no such log file") from err
-        except McapError as err:
+        except SurveyInputError:
+            raise
+        except _damage_errors() as err:
             raise SurveyInputError(
-                f"{p}: not a readable MCAP log ({type(err).__name__}: {err}); "
-                "a log cut short by a power loss can be rebuilt with `riverine logs recover`"
+                f"{p}: damaged or unfinished MCAP log ({type(err).__name__}: {err}); "
+                f"run `riverine logs recover {p}` (it keeps every chunk that verifies)"
             ) from err
     # Time order within each file; files in the order given.
     st = np.asarray(s_t, np.int64)
@@ -158,6 +160,22 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
         plans=tuple(plans),
         files=tuple(str(p) for p in paths),
     )
+
+
+def _damage_errors() -> tuple[type[BaseException], ...]:
+    """What the ``mcap`` reader raises on a cut or damaged file.
+
+    A bad CRC is a ``ValueError``; a damaged chunk a ``ZstdError`` (lz4: ``RuntimeError``);
+    a damaged summary a ``KeyError`` (a message on a channel the summary lacks) or
+    ``struct.error``.
+    """
+    import struct
+
+    import zstandard
+    from mcap.exceptions import McapError
+
+    return (McapError, ValueError, KeyError, struct.error, zstandard.ZstdError, RuntimeError,
+            EOFError, IndexError, UnicodeDecodeError)
 
 
 def _stamp_ns(stamp: Any, default: int) -> int:

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from onboard.recorder.errors import LogFileError, RunNotFoundError
-from onboard.recorder.recover import is_complete
+from onboard.recorder.recover import DECODE_ERRORS, is_complete, verify
 
 _NAME = re.compile(r"(?P<stamp>\d{8}T\d{6}Z)_(?P<run>[A-Za-z0-9-]+?)(?:_part(?P<part>\d+))?\.mcap")
 
@@ -106,12 +106,31 @@ def iter_topic(path: Path, topic: str) -> Iterator[tuple[int, dict[str, Any]]]:
     """(log_time, decoded JSON) of every message on ``topic``, in log-time order."""
     from mcap.reader import make_reader
 
-    if not is_complete(path):
-        raise LogFileError(f"{path}: unfinished file (no summary); run `riverine logs recover {path}`")
+    _check_readable(path)
     with open(path, "rb") as f:
-        reader = make_reader(f)
-        for _schema, _channel, msg in reader.iter_messages(topics=[topic], log_time_order=True):
-            yield msg.log_time, json.loads(msg.data)
+        reader = make_reader(f, validate_crcs=True)
+        try:
+            for _schema, _channel, msg in reader.iter_messages(topics=[topic], log_time_order=True):
+                yield msg.log_time, json.loads(msg.data)
+        except DECODE_ERRORS + (KeyError,) as err:
+            raise LogFileError(f"{path}: damaged ({type(err).__name__}: {err}); {_RECOVER_HINT} {path}`") from err
+
+
+_RECOVER_HINT = "run `riverine logs recover"
+
+
+def _check_readable(path: Path) -> None:
+    if not is_complete(path):
+        raise LogFileError(f"{path}: unfinished file (no summary); {_RECOVER_HINT} {path}`")
+
+
+def check_intact(path: Path) -> None:
+    """Raise ``LogFileError`` unless ``path`` is finished and every CRC in it verifies."""
+    _check_readable(path)
+    problem = verify(path)
+    if problem:
+        raise LogFileError(f"{path}: damaged ({problem}); {_RECOVER_HINT} {path}` "
+                           "(it keeps every chunk that verifies)")
 
 
 DEPTH_COLUMNS = [
@@ -136,8 +155,7 @@ def export_depth(paths: list[Path], fmt: str, out: IO[str], valid_only: bool | N
     """
     keep_valid = (fmt != "csv") if valid_only is None else valid_only
     for path in paths:  # before the first byte is written: no half export on stdout
-        if not is_complete(path):
-            raise LogFileError(f"{path}: unfinished file (no summary); run `riverine logs recover {path}`")
+        check_intact(path)
     n = 0
     if fmt == "csv":
         w = csv.writer(out, lineterminator="\n")

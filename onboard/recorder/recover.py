@@ -1,22 +1,29 @@
-"""Rebuild an MCAP file that was cut short (power cut, SIGKILL, full disk).
+"""Rebuild an MCAP file that was cut short or damaged (power cut, SIGKILL, full disk, a bad SD card).
 
-A truncated file has no summary and no footer, and its last record may be cut in
-the middle. ``recover`` reads records from the start for as long as they are
-whole and their CRCs match, then writes a new file with everything that was
-readable (schemas, channels, messages, metadata, attachments) plus a fresh index
-and summary, and replaces the original atomically (temporary file, fsync,
-rename). Nothing that was readable is lost; the cut tail is reported.
+An MCAP file is a sequence of length-prefixed records; the messages live in
+chunks whose uncompressed content carries a CRC (the MCAP specification,
+mcap.dev/spec). ``recover`` walks the records from the start. A chunk is kept
+when its CRC verifies (the ``mcap`` library decompresses and checks it); a chunk
+that does not verify is reported as lost, and the walk goes on after it. When a
+length field itself is damaged, the walk resynchronises on the next record that
+verifies (a chunk whose CRC matches, an attachment whose CRC matches), so one
+flipped bit costs one chunk, never the rest of the file. Message indexes and
+the summary are optional: they are rebuilt. The summary is used only when its
+own CRC verifies, to name the channels of chunks that were lost and to put
+times on what was lost.
+
+The rebuilt file is written beside the target (temporary file, fsync, rename).
+Rebuilding in place never drops the original: it is kept as ``<name>.orig``
+(``.orig.2``, ... if that exists), whatever the flags. A finished file is
+"complete" only when every chunk and the summary verify.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
-import itertools
 import mmap
 import os
-import struct
-import zlib
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -24,10 +31,22 @@ from pathlib import Path
 from typing import Any
 
 from onboard.recorder.errors import FileBusyError, LogFileError, RecorderError, RecoveryWriteError
+from onboard.recorder.mcapscan import (
+    DECODE_ERRORS,
+    FOOTER_LEN,
+    MAGIC,
+    ChunkItem,
+    LostSpan,
+    Scan,
+    footer_ok,
+    scan_file,
+)
 
-MAGIC = b"\x89MCAP0\r\n"
-_OP_FOOTER = 0x02
+__all__ = ["DECODE_ERRORS", "MAGIC", "LostSpan", "RecoveryReport", "is_complete", "recover",
+           "recover_unfinished", "verify"]
+
 _TMP_SUFFIX = ".recovering"
+_BACKUP_SUFFIX = ".orig"
 
 
 @dataclass(slots=True)
@@ -35,17 +54,21 @@ class RecoveryReport:
     """What ``recover`` found and kept."""
 
     path: Path
-    was_complete: bool
+    was_complete: bool  # finished and every CRC verified: nothing to recover
     size_before: int
-    bytes_kept: int = 0  # length of the readable prefix of the original
+    bytes_kept: int = 0  # bytes of the original that verified (or were whole records)
     messages: Counter[str] = field(default_factory=Counter)
     metadata: int = 0
     attachments: int = 0
-    chunks: int = 0
+    chunks: int = 0  # chunks kept
+    chunks_lost: int = 0
     first_log_time: int | None = None
     last_log_time: int | None = None
-    error: str = ""  # why reading stopped
+    error: str = ""  # what was wrong with the file
+    lost: list[LostSpan] = field(default_factory=list)
     written: Path | None = None
+    backup: Path | None = None  # where the original went when rebuilt in place
+    summary_damaged: bool = False
 
     @property
     def bytes_discarded(self) -> int:
@@ -57,17 +80,23 @@ class RecoveryReport:
 
     def summary(self) -> str:
         if self.was_complete and self.written is None:
-            return "complete, nothing to do"
+            return "complete, nothing to do (every chunk's CRC verified)"
         span = ""
         if self.first_log_time is not None and self.last_log_time is not None:
             span = f" over {(self.last_log_time - self.first_log_time) / 1e9:.1f} s"
         topics = ", ".join(f"{t} {n}" for t, n in sorted(self.messages.items()))
-        return (
+        text = (
             f"recovered {self.total_messages} messages{span} ({topics or 'none'}), "
             f"{self.metadata} metadata, {self.attachments} attachments from {self.chunks} chunks; "
             f"discarded {self.bytes_discarded} of {self.size_before} bytes"
-            + (f" ({self.error})" if self.error else "")
         )
+        if self.lost:
+            text += "; lost: " + "; ".join(s.describe() for s in self.lost)
+        if self.summary_damaged:
+            text += "; the summary was damaged (rebuilt)"
+        if self.backup is not None:
+            text += f"; the original is kept as {self.backup}"
+        return text
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -76,200 +105,225 @@ class RecoveryReport:
             "bytes_discarded": self.bytes_discarded, "messages": dict(self.messages),
             "total_messages": self.total_messages, "metadata": self.metadata,
             "attachments": self.attachments, "chunks": self.chunks,
+            "chunks_lost": self.chunks_lost,
             "first_log_time": self.first_log_time, "last_log_time": self.last_log_time,
-            "error": self.error, "written": str(self.written) if self.written else None,
+            "error": self.error, "lost": [s.to_json() for s in self.lost],
+            "summary_damaged": self.summary_damaged,
+            "written": str(self.written) if self.written else None,
+            "backup": str(self.backup) if self.backup else None,
         }
 
 
 def is_complete(path: Path) -> bool:
-    """True if the file ends with a footer and the closing magic (i.e. it was finished)."""
+    """True if the file ends with a footer and the closing magic (i.e. it was finished).
+
+    Cheap and structural: a finished file can still be damaged (see ``verify``).
+    """
     try:
         size = path.stat().st_size
-        if size < len(MAGIC) * 2 + 29:
+        if size < len(MAGIC) * 2 + FOOTER_LEN:
             return False
         with open(path, "rb") as f:
-            f.seek(size - 8 - 29)
+            f.seek(size - 8 - FOOTER_LEN)
             tail = f.read()
     except OSError:
         return False
-    if tail[-8:] != MAGIC or tail[0] != _OP_FOOTER:
-        return False
-    (length,) = struct.unpack_from("<Q", tail, 1)
-    return bool(length == 20)
+    return footer_ok(tail, 0)
 
 
-def recover(path: Path, output: Path | None = None, force: bool = False) -> RecoveryReport:
-    """Rebuild ``path`` (in place unless ``output`` is given) and say what was kept."""
-    path = Path(path)
+
+# ---------------------------------------------------------------------- public API
+
+
+def _open_mapped(path: Path) -> tuple[Any, bytes | mmap.mmap]:
     try:
-        with open(path, "rb") as f:
-            try:
-                fcntl.flock(f.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
-            except BlockingIOError:
-                raise FileBusyError(
-                    f"{path}: being recorded right now (a running recorder holds it); "
-                    "it is finished when the run ends"
-                ) from None
-            size = os.fstat(f.fileno()).st_size
-            # Mapped, not read: a 512 MiB part must not need 512 MiB of RAM on a Pi.
-            data: bytes | mmap.mmap = (
-                mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if size else b""
-            )
+        f = open(path, "rb")
     except OSError as err:
         raise LogFileError(f"{path}: cannot read: {err.strerror}") from err
     try:
-        return _rebuild(path, data, output, force)
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise FileBusyError(
+                f"{path}: being recorded right now (a running recorder holds it); "
+                "it is finished when the run ends"
+            ) from None
+        size = os.fstat(f.fileno()).st_size
+        # Mapped, not read: a 512 MiB part must not need 512 MiB of RAM on a Pi.
+        data: bytes | mmap.mmap = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if size else b""
+    except BaseException:
+        f.close()
+        raise
+    return f, data
+
+
+@contextlib.contextmanager
+def _mapped(path: Path) -> Iterator[bytes | mmap.mmap]:
+    f, data = _open_mapped(path)
+    try:
+        yield data
     finally:
         if isinstance(data, mmap.mmap):
             data.close()
+        f.close()
+
+
+def verify(path: Path) -> str:
+    """"" if ``path`` is a finished MCAP file whose every chunk and summary CRC verify, else what is wrong."""
+    path = Path(path)
+    with _mapped(path) as data:
+        if len(data) <= len(MAGIC):
+            return "empty file" if not data else "nothing after the MCAP magic"
+        scan = scan_file(data)
+        return _problem(scan)
+
+
+def _problem(scan: Scan) -> str:
+    if scan.bad_magic:
+        return f"bad magic {bytes(scan.data[:8])!r}"
+    if scan.lost:
+        n = sum(s.chunks for s in scan.lost)
+        return (f"{len(scan.lost)} damaged stretch{'es' if len(scan.lost) != 1 else ''}"
+                + (f" ({n} chunk{'s' if n != 1 else ''} failing their CRC)" if n else "")
+                + f", first at byte {scan.lost[0].start}: {scan.lost[0].reason}")
+    if not scan.footer_or_end():
+        return "unfinished (no footer)"
+    if scan.summary_ok is False:
+        return "summary CRC mismatch"
+    return ""
+
+
+def recover(path: Path, output: Path | None = None, force: bool = False) -> RecoveryReport:
+    """Rebuild ``path`` (in place, keeping the original as ``.orig``, unless ``output`` is given)."""
+    path = Path(path)
+    with _mapped(path) as data:
+        return _rebuild(path, data, output, force)
 
 
 def _rebuild(path: Path, data: bytes | mmap.mmap, output: Path | None, force: bool) -> RecoveryReport:
-    complete = is_complete(path)
-    report = RecoveryReport(path=path, was_complete=complete, size_before=len(data))
-    if complete and not force and output is None:
-        report.bytes_kept = len(data)
+    if not data:
+        raise LogFileError(f"{path}: empty file (0 bytes): nothing to recover")
+    if len(data) <= len(MAGIC) and bytes(data) == MAGIC[: len(data)]:
+        raise LogFileError(f"{path}: only the MCAP magic ({len(data)} bytes), no records: nothing to recover")
+    scan = scan_file(data)
+    if scan.records_read == 0 and not scan.items:
+        if scan.bad_magic:
+            raise LogFileError(f"{path}: not an MCAP file (bad magic {bytes(data[:8])!r})")
+        raise LogFileError(f"{path}: no readable MCAP record after the magic: nothing to recover")
+    intact = scan.intact()
+    report = RecoveryReport(path=path, was_complete=intact, size_before=len(data))
+    report.bytes_kept = len(data) - sum(s.end - s.start for s in scan.lost)
+    report.lost = scan.lost
+    report.chunks_lost = sum(s.chunks for s in scan.lost)
+    report.summary_damaged = scan.summary_ok is False
+    report.error = _problem(scan)
+    in_place = output is None or _same_file(output, path)
+    if intact and not force and output is None:
+        report.chunks = sum(isinstance(i, ChunkItem) for i in scan.items)
         return report
-    if len(data) >= len(MAGIC) and data[: len(MAGIC)] != MAGIC:
-        raise LogFileError(f"{path}: not an MCAP file (bad magic {bytes(data[:8])!r})")
 
-    target = output or path
+    target = path if in_place else Path(output)  # type: ignore[arg-type]
     tmp = target.with_name(target.name + _TMP_SUFFIX)
     try:
-        _write(tmp, _scan(data, report), report)
+        _write(tmp, scan, report)
+        if in_place:
+            report.backup = _keep_original(path)
         os.replace(tmp, target)
     except OSError as err:
         tmp.unlink(missing_ok=True)  # e.g. no room for the copy: the original is intact
         raise RecoveryWriteError(
             f"{target}: cannot write the rebuilt file ({err.strerror or err}); {path} is unchanged"
         ) from err
-    with contextlib.suppress(OSError):
-        fd = os.open(target.parent, os.O_RDONLY | os.O_DIRECTORY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+    _fsync_dir(target.parent)
     report.written = target
     return report
 
 
-def _write(tmp: Path, records: Iterator[tuple[Any, ...]], report: RecoveryReport) -> None:
-    """Stream the readable records into a new file (memory: one chunk at a time)."""
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _keep_original(path: Path) -> Path:
+    """Give the original a second name (``.orig``) before the rebuilt file replaces it."""
+    backup = path.with_name(path.name + _BACKUP_SUFFIX)
+    n = 1
+    while backup.exists():
+        n += 1
+        backup = path.with_name(f"{path.name}{_BACKUP_SUFFIX}.{n}")
+    try:
+        os.link(path, backup)  # no copy, no window without the original
+    except OSError:
+        os.rename(path, backup)  # a filesystem without hard links (FAT on an SD card)
+    return backup
+
+
+def _fsync_dir(directory: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _write(tmp: Path, scan: Scan, report: RecoveryReport) -> None:
+    """Write what verified into a new file (memory: one chunk at a time)."""
+    from mcap.records import Message
     from mcap.writer import CompressionType, Writer
 
     with open(tmp, "wb") as f:
         w = Writer(f, compression=CompressionType.ZSTD)
-        first = next(records, None)
-        if first is not None and first[0] == "header":
-            w.start(profile=first[1], library=first[2])
-        else:
-            w.start(profile="", library="riverine recover")
-            records = itertools.chain([first] if first is not None else [], records)
-        schema_ids: dict[int, int] = {}
+        w.start(profile=scan.profile, library=scan.library)
+        schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data)
+                      for sid, s in sorted(scan.schemas.items())}
         channel_ids: dict[int, int] = {}
-        pending_channels: dict[int, Any] = {}
-        for rec in records:
-            kind = rec[0]
-            if kind == "schema":
-                s = rec[1]
-                if s.id not in schema_ids:
-                    schema_ids[s.id] = w.register_schema(s.name, s.encoding, s.data)
-            elif kind == "channel":
-                c = rec[1]
-                if c.id not in channel_ids:
-                    sid = schema_ids.get(c.schema_id, 0)
-                    channel_ids[c.id] = w.register_channel(c.topic, c.message_encoding, sid, c.metadata)
-                    pending_channels[c.id] = c
-            elif kind == "message":
-                m, chunk_no = rec[1], rec[2]
-                cid = channel_ids.get(m.channel_id)
-                if cid is None:
-                    continue  # a message without its channel cannot be read by anyone
-                w.add_message(cid, m.log_time, m.data, m.publish_time, m.sequence)
-                report.messages[pending_channels[m.channel_id].topic] += 1
-                report.first_log_time = m.log_time if report.first_log_time is None else min(report.first_log_time, m.log_time)
-                report.last_log_time = m.log_time if report.last_log_time is None else max(report.last_log_time, m.log_time)
-                report.chunks = max(report.chunks, chunk_no)
-            elif kind == "metadata":
-                w.add_metadata(rec[1].name, rec[1].metadata)
+        topics: dict[int, str] = {}
+        encodings = Counter(c.message_encoding for c in scan.channels.values())
+        for cid, c in sorted(scan.channels.items()):
+            channel_ids[cid] = w.register_channel(c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0),
+                                                  c.metadata)
+            topics[cid] = c.topic
+
+        def channel(cid: int) -> int:
+            if cid not in channel_ids:
+                # Its channel record was in a lost chunk and the summary is gone too: keep
+                # the messages under a name that says so rather than drop them.
+                topics[cid] = f"/recovered/channel-{cid}"
+                enc = encodings.most_common(1)[0][0] if encodings else "unknown"
+                channel_ids[cid] = w.register_channel(topics[cid], enc, 0, {"recovered": "channel record lost"})
+            return channel_ids[cid]
+
+        def add(m: Any) -> None:
+            w.add_message(channel(m.channel_id), m.log_time, m.data, m.publish_time, m.sequence)
+            report.messages[topics[m.channel_id]] += 1
+            t = m.log_time
+            report.first_log_time = t if report.first_log_time is None else min(report.first_log_time, t)
+            report.last_log_time = t if report.last_log_time is None else max(report.last_log_time, t)
+
+        for item in scan.items:
+            if isinstance(item, ChunkItem):
+                records = scan.chunk_records(item)
+                if records is None:
+                    raise OSError(f"chunk at byte {item.pos} changed while recovering")
+                report.chunks += 1
+                for rec in records:
+                    if isinstance(rec, Message):
+                        add(rec)
+            elif item.kind == "message":
+                add(item.record)
+            elif item.kind == "metadata":
+                w.add_metadata(item.record.name, item.record.metadata)
                 report.metadata += 1
-            elif kind == "attachment":
-                a = rec[1]
+            elif item.kind == "attachment":
+                a = item.record
                 w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
                 report.attachments += 1
         w.finish()  # type: ignore[no-untyped-call]
         f.flush()
         os.fsync(f.fileno())
-
-
-def _scan(data: bytes | mmap.mmap, report: RecoveryReport) -> Iterator[tuple[Any, ...]]:
-    """Whole, CRC-checked records from the start; sets the readable length and why it stopped."""
-    from io import BytesIO
-
-    from mcap.data_stream import ReadDataStream
-    from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema
-    from mcap.stream_reader import breakup_chunk
-
-    if len(data) < len(MAGIC):
-        report.bytes_kept, report.error = 0, "shorter than the MCAP magic"
-        return
-    pos = len(MAGIC)
-    good = pos
-    chunks = 0
-    readers: dict[int, tuple[str, Any]] = {
-        0x01: ("header", Header), 0x03: ("schema", Schema), 0x04: ("channel", Channel),
-        0x05: ("message", Message), 0x06: ("chunk", Chunk), 0x09: ("attachment", Attachment),
-        0x0C: ("metadata", Metadata),
-    }
-    while True:
-        if pos + 9 > len(data):
-            cut = "" if pos == len(data) else "cut inside a record header"
-            report.bytes_kept, report.error = good, cut
-            return
-        op = data[pos]
-        (length,) = struct.unpack_from("<Q", data, pos + 1)
-        end = pos + 9 + length
-        if end > len(data):
-            report.bytes_kept = good
-            report.error = f"cut inside a record (opcode 0x{op:02x}, {length} bytes)"
-            return
-        body = data[pos + 9 : end]
-        if op in (0x0F, _OP_FOOTER):  # data end / footer: the summary is rebuilt anyway
-            report.bytes_kept, report.error = end, ""
-            return
-        try:
-            if op in readers:
-                kind, cls = readers[op]
-                stream = ReadDataStream(BytesIO(body))
-                rec = cls.read(stream, length) if cls is Message else cls.read(stream)
-                if kind == "header":
-                    yield ("header", rec.profile, rec.library)
-                elif kind == "chunk":
-                    inner_records = breakup_chunk(rec, validate_crc=True)  # raises on a bad CRC
-                    chunks += 1
-                    for inner in inner_records:
-                        if isinstance(inner, Message):
-                            yield ("message", inner, chunks)
-                        elif isinstance(inner, Schema):
-                            yield ("schema", inner)
-                        elif isinstance(inner, Channel):
-                            yield ("channel", inner)
-                elif kind == "message":
-                    yield ("message", rec, chunks)
-                elif kind == "attachment":
-                    (crc,) = struct.unpack_from("<I", body, len(body) - 4)
-                    if crc and zlib.crc32(body[: len(body) - 4]) != crc:
-                        report.bytes_kept, report.error = good, "attachment CRC mismatch"
-                        return
-                    yield ("attachment", rec)
-                else:
-                    yield (kind, rec)
-        except Exception as err:  # any decoding failure ends the readable prefix
-            report.bytes_kept = good
-            report.error = f"unreadable record at byte {pos}: {type(err).__name__}: {err}"
-            return
-        pos = end
-        good = end
 
 
 def recover_unfinished(logs_dir: Path) -> list[RecoveryReport]:
