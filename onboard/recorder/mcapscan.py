@@ -115,6 +115,7 @@ class ChunkItem:
     crc: int
     first_ns: int | None
     last_ns: int | None
+    repaired: bool = False  # its opcode or a length field was damaged (its content verified)
 
 
 @dataclass(slots=True)
@@ -165,12 +166,14 @@ class Scan:
             op = data[pos]
             (length,) = struct.unpack_from("<Q", data, pos + 1)
             end = pos + 9 + length
+            # Whatever the opcode says: the opcode is not covered by the chunk's CRC, and
+            # a chunk whose 0x06 became 0x07 or 0x0e must not be skipped as an index.
+            hit = self._try_chunk(pos) if pos > len(MAGIC) else None
+            if hit is not None:
+                self._keep_chunk(hit)
+                pos = hit.end
+                continue
             if op == _OP_CHUNK or op not in _KNOWN_OPS or end > size:
-                hit = self._try_chunk(pos)
-                if hit is not None:
-                    self._keep_chunk(hit)
-                    pos = hit.end
-                    continue
                 if op == _OP_CHUNK and end <= size and self._chunk_shape_ok(pos, length):
                     self.chunk_seen = True
                     span = self._lose(pos, end, "chunk CRC mismatch or undecodable data", chunks=1)
@@ -181,7 +184,7 @@ class Scan:
                        else f"damaged record header (opcode 0x{op:02x}, length {length})")
                 pos = self._resync(pos, why)
                 continue
-            if op in (_OP_DATA_END, _OP_FOOTER):
+            if (op == _OP_DATA_END and length == 4) or (op == _OP_FOOTER and footer_ok(data, pos)):
                 self.data_end_seen = op == _OP_DATA_END
                 self.footer_seen = op == _OP_FOOTER
                 self.records_read += 1
@@ -289,20 +292,51 @@ class Scan:
         (rlen,) = struct.unpack_from("<Q", data, b + 32 + clen)
         (outer,) = struct.unpack_from("<Q", data, pos + 1)
         at = b + 40 + clen
-        lengths = [rlen]
-        if outer >= 40 + clen and outer - 40 - clen != rlen:
-            lengths.append(outer - 40 - clen)
-        for n in lengths:
+        lengths = {rlen}
+        if outer >= 40 + clen:
+            lengths.add(outer - 40 - clen)
+        if data[pos] != _OP_CHUNK or outer != 40 + clen + rlen:
+            framed = self._frame_length(comp, at)  # both lengths may be damaged: ask the codec
+            if framed is not None:
+                lengths.add(framed)
+        # Shortest first: zstd ignores bytes after its frame, so a records length made
+        # too long by a flipped bit would verify too, and swallow the chunks after it.
+        for n in sorted(lengths):
             if at + n > size or n > _MAX_CHUNK_BYTES:
                 continue
-            item = ChunkItem(pos, at + n, at, n, comp.decode(), start_ns, end_ns, usize, crc, None, None)
-            if crc == 0 and (data[pos] != _OP_CHUNK or outer != 40 + clen + n):
+            whole = data[pos] == _OP_CHUNK and outer == 40 + clen + n == 40 + clen + rlen
+            item = ChunkItem(pos, at + n, at, n, comp.decode(), start_ns, end_ns, usize, crc, None, None,
+                             repaired=not whole)
+            if crc == 0 and not whole:
                 continue  # no CRC to verify against: only a chunk that is whole in every field
-            records = self.chunk_records(item)
-            if records is None:
+            if self.chunk_records(item) is None:
                 continue
             return item
         return None
+
+    def _frame_length(self, comp: bytes, at: int) -> int | None:
+        """Length of the compressed frame starting at ``at`` (the codec knows where it ends)."""
+        if comp == b"zstd":
+            dec: Any = zstandard.ZstdDecompressor().decompressobj()
+        elif comp == b"lz4":
+            import lz4.frame  # type: ignore[import-untyped]
+
+            dec = lz4.frame.LZ4FrameDecompressor()
+        else:
+            return None
+        step = 64 * 1024
+        out = 0
+        p = at
+        try:
+            while p < self.size and out <= _MAX_CHUNK_BYTES and not dec.eof:
+                piece = self.data[p : min(p + step, self.size)]
+                out += len(dec.decompress(piece))
+                p += len(piece)
+        except DECODE_ERRORS:
+            return None
+        if not dec.eof:
+            return None
+        return p - len(dec.unused_data) - at
 
     def chunk_records(self, item: ChunkItem) -> list[Any] | None:
         """The chunk's records via ``mcap`` (decompressed, CRC checked), None if it does not verify."""
@@ -476,6 +510,7 @@ class Scan:
 
     def intact(self) -> bool:
         return (not self.bad_magic and not self.lost and self.footer_or_end()
+                and not any(isinstance(i, ChunkItem) and i.repaired for i in self.items)
                 and self.summary_ok is not False)
 
     def footer_or_end(self) -> bool:

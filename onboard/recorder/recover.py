@@ -190,6 +190,10 @@ def _problem(scan: Scan) -> str:
         return "unfinished (no footer)"
     if scan.summary_ok is False:
         return "summary CRC mismatch"
+    repaired = [i.pos for i in scan.items if isinstance(i, ChunkItem) and i.repaired]
+    if repaired:
+        return (f"{len(repaired)} chunk header{'s' if len(repaired) != 1 else ''} damaged (first at byte "
+                f"{repaired[0]}; the content verifies and is kept)")
     return ""
 
 
