@@ -84,6 +84,7 @@ def _params(args: argparse.Namespace) -> Any:
 
 def cmd_plan(args: argparse.Namespace) -> int:
     from missions.errors import BadInputError
+    from missions.fileio import check_target
     from missions.service import plan_outputs
 
     params = _params(args)
@@ -96,6 +97,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         if not path.parent.exists() and str(path.parent):
             raise BadInputError(str(path), f"--{'output' if what == 'plan' else what}",
                                 f"directory {str(path.parent)!r} does not exist")
+        check_target(path)  # before planning, not after: a directory, an unwritable place
     result = plan_outputs(Path(args.map), args.pattern, params, outputs, crs=args.crs,
                           polarity=args.polarity, start=args.start, end=args.end)
     _print(result, args.json)

@@ -1,12 +1,37 @@
-"""Atomic file output: a command either writes all its files or none of them."""
+"""Atomic file output: a command either writes all its files or none of them.
+
+Every OS error becomes a message naming the path: a path the user can change
+(a directory, a missing or unwritable directory, a read-only filesystem) is bad
+input (exit code 2); the disk refusing the data (full, quota, I/O error) is a
+failure at run time (exit code 1). Either way no target is touched and no temp
+file is left behind.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
+
+from missions.errors import MissionsError
+
+# The disk, not the path, refused: the same command can work once there is room.
+_RUNTIME_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EFBIG})
+
+
+class OutputError(MissionsError):
+    """An output file cannot be written; the message names it, nothing was written."""
+
+    exit_code = 1
+
+
+class OutputPathError(OutputError):
+    """The output path cannot be used (a directory, no such directory, no permission, read-only)."""
+
+    exit_code = 2
 
 
 def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
@@ -14,19 +39,41 @@ def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
     write_all([(Path(path), data)])
 
 
+def check_target(target: Path) -> None:
+    """Raise ``OutputPathError`` if ``target`` can obviously not be written as a file."""
+    parent = target.parent
+    if target.is_dir():
+        raise OutputPathError(f"{target}: is a directory; give a file name")
+    if not parent.is_dir():
+        what = "is not a directory" if parent.exists() else "does not exist"
+        raise OutputPathError(f"{target}: directory {parent} {what}")
+    if not os.access(parent, os.W_OK):
+        raise OutputPathError(f"{target}: directory {parent} is not writable")
+
+
+def _error(target: Path, err: OSError) -> OutputError:
+    reason = err.strerror or str(err)
+    if err.errno in _RUNTIME_ERRNOS:
+        return OutputError(f"{target}: cannot write: {reason}; nothing was written")
+    return OutputPathError(f"{target}: cannot write in {target.parent}: {reason}; nothing was written")
+
+
 def write_all(outputs: Iterable[tuple[Path, bytes]]) -> None:
     """Write several files so that a failure leaves none of them half-written.
 
     Every file goes to a temp file beside its target first; only when all are
     written and fsynced are they renamed into place. A failure before the renames
-    removes the temp files and leaves the targets untouched.
+    removes the temp files and leaves the targets untouched. Raises ``OutputError``.
     """
+    items = [(Path(target), data) for target, data in outputs]
+    for target, _ in items:  # before anything is written
+        check_target(target)
     staged: list[tuple[str, Path]] = []
     umask = os.umask(0)
     os.umask(umask)
+    target = items[0][0] if items else Path()
     try:
-        for target, data in outputs:
-            target = Path(target)
+        for target, data in items:
             fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent or ".")
             staged.append((tmp, target))
             os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; outputs get normal modes
@@ -37,6 +84,8 @@ def write_all(outputs: Iterable[tuple[Path, bytes]]) -> None:
         for tmp, target in staged:
             os.replace(tmp, target)
         staged = []
+    except OSError as err:
+        raise _error(target, err) from err
     finally:
         for tmp, _ in staged:
             with contextlib.suppress(FileNotFoundError):

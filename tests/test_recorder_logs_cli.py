@@ -214,3 +214,18 @@ def test_recover_refuses_empty_and_magic_only_files(tmp_path: Path, capsys: pyte
         code, out, err = run_cli(capsys, "logs", "recover", str(p))
         assert code == 2 and name in err and "nothing to recover" in err, err
         assert p.read_bytes() == data and not list(tmp_path.glob("*.orig*"))
+
+
+def test_export_and_recover_outputs_the_os_refuses_name_the_path(
+    logs: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = sorted(logs.glob("*_r7.mcap"))[0]
+    before = path.read_bytes()
+    code, out, err = run_cli(capsys, "logs", "export", str(path), "-o", "/proc/riverine-x.csv")
+    assert code in (1, 2) and "/proc/riverine-x.csv" in err and "Traceback" not in err, err
+    code, out, err = run_cli(capsys, "logs", "export", str(path), "-o", str(logs))
+    assert code == 2 and "is a directory" in err, err
+    for target in ("/proc/riverine-x.mcap", str(logs)):
+        code, out, err = run_cli(capsys, "logs", "recover", str(path), "--force", "-o", target)
+        assert code in (1, 2) and target in err and "Traceback" not in err, err
+    assert path.read_bytes() == before and not list(logs.glob("*.orig*")), "the original untouched"
