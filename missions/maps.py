@@ -43,6 +43,18 @@ SNAP_TOLERANCE_M = 30.0
 
 RASTER_SUFFIXES = {".png", ".tif", ".tiff"}
 
+#: A polygon map has no resolution of its own: banks are kept to this (m), well under
+#: a survey boat's GNSS error and the accuracy of hydrography sources (OSM, NHD: metres).
+#: (Grids are simplified at one cell by ``missions.raster``.) Applied on loading, before
+#: anything costly: a boundary densified to 1e6 collinear points becomes its own shape.
+POLYGON_RESOLUTION_M = 0.5
+#: More vertices than this after simplification: refused (the medial axis and every
+#: later step grow with the vertex count; the shared rivers have <= 4,200).
+MAX_VERTICES = 100_000
+#: A map file larger than this is refused before it is parsed (JSON needs ~10x in RAM).
+MAX_MAP_BYTES = 256 * 2**20
+_M_PER_DEG_LAT = 111_320.0
+
 
 @dataclass(frozen=True)
 class MapProvenance:
@@ -139,6 +151,10 @@ def load_map(
         grid = load_grid(p, crs=crs, polarity=polarity, near_lonlat=hint)
         water = grid.water_wgs84
         notes.extend(grid.notes)
+        n = int(shapely.get_num_coordinates(water))
+        if n > MAX_VERTICES:  # already simplified at one cell by load_grid
+            raise MapError(src, "pixels", f"the water's outline has {n:,} vertices at one cell's "
+                           f"detail; at most {MAX_VERTICES:,}: crop the grid or coarsen it")
         provenance = MapProvenance(p.name, sha256_file(p), "grid", grid.crs, None, grid.resolution_m)
     elif suffix in {".geojson", ".json"}:
         water, props, gnotes = _read_geojson(p, start)
@@ -256,8 +272,31 @@ def _attribution(props: dict[str, Any]) -> str | None:
     return None
 
 
+def _bounded(src: str, geoms: list[BaseGeometry], notes: list[str]) -> list[BaseGeometry]:
+    """``geoms`` simplified at ``POLYGON_RESOLUTION_M``; a map still too detailed is refused."""
+    total = sum(int(shapely.get_num_coordinates(g)) for g in geoms)
+    # In degrees of latitude: along a parallel a degree is shorter, so the tolerance is
+    # at most POLYGON_RESOLUTION_M everywhere.
+    out = [shapely.simplify(g, POLYGON_RESOLUTION_M / _M_PER_DEG_LAT, preserve_topology=True) for g in geoms]
+    kept = sum(int(shapely.get_num_coordinates(g)) for g in out)
+    if kept > MAX_VERTICES:
+        raise MapError(src, "geometry", f"{total:,} vertices ({kept:,} after simplifying at "
+                       f"{POLYGON_RESOLUTION_M:g} m); at most {MAX_VERTICES:,}: cut the reach shorter "
+                       "or simplify the map")
+    if kept < total * 0.9:
+        notes.append(f"simplified at {POLYGON_RESOLUTION_M:g} m: {total:,} -> {kept:,} vertices")
+    return out
+
+
 def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any], list[str]]:
     src = str(p)
+    try:
+        size = p.stat().st_size
+    except OSError as err:
+        raise MapError(src, "file", f"cannot be read ({err.strerror})") from err
+    if size > MAX_MAP_BYTES:
+        raise MapError(src, "file", f"{size / 2**20:.0f} MiB; at most {MAX_MAP_BYTES / 2**20:.0f} MiB "
+                       "for a GeoJSON map: cut the reach shorter or simplify the map")
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as err:
@@ -284,7 +323,7 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
         geoms.append(_geometry(src, "geometry", doc))
     notes: list[str] = []
     parts: list[Polygon] = []
-    for g in geoms:
+    for g in _bounded(src, geoms, notes):
         if not g.is_valid:
             reason = shapely.is_valid_reason(g)
             before = g.area
