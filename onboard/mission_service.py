@@ -101,9 +101,23 @@ class MissionService:
             from onboard.errors import CommandError
             raise CommandError(f"{name}: the plan is not a JSON object")
         import json
+
+        from onboard.executor.errors import PlanRejected
+        from onboard.executor.events import EventKind, make_event
+        from onboard.executor.plan import parse_plan
+
+        text = json.dumps(plan)
+        # Validated before anything is stored: a rejected plan leaves nothing on the
+        # boat's disk (25 rejected uploads must not fill data/plans/).
+        try:
+            parse_plan(text, source=name, max_items=self.exec_config.max_mission_items,
+                       water_tolerance_m=self.exec_config.water_tolerance_m)
+        except PlanRejected as err:
+            self.events.publish(make_event(EventKind.REJECTED, str(err), path=name))
+            raise
         safe = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(name).name)[:100] or "plan.plan"
         path = self.plans_dir / safe
-        atomic_write(path, json.dumps(plan).encode("utf-8"))
+        atomic_write(path, text.encode("utf-8"))
         return path
 
     async def load(self, plan: Any, name: str) -> dict[str, Any]:
