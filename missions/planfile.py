@@ -150,6 +150,22 @@ def read_plan(path: str | Path) -> Plan:
     return from_json(doc, src)
 
 
+#: The QGroundControl plan-file format versions this reader knows (absent: accepted).
+_QGC_VERSIONS = (("version", 1), ("mission.version", 2), ("geoFence.version", 2))
+
+
+def _check_versions(doc: dict[str, Any], src: str) -> None:
+    """Refuse a file of a format version we do not know, rather than misread it."""
+    for dotted, known in _QGC_VERSIONS:
+        obj: Any = doc
+        *parents, key = dotted.split(".")
+        for name in parents:
+            obj = obj.get(name) if isinstance(obj, dict) else None
+        if isinstance(obj, dict) and key in obj and (obj[key] != known or isinstance(obj[key], bool)):
+            raise PlanFileError(src, dotted, f"format version {obj[key]!r} is not known to this "
+                                f"Riverine (expected {known})")
+
+
 def from_json(doc: Any, src: str = "<plan>") -> Plan:
     def need(obj: Any, key: str, where: str, kind: type | tuple[type, ...]) -> Any:
         if not isinstance(obj, dict) or key not in obj:
@@ -161,6 +177,7 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
 
     if need(doc, "fileType", "", str) != "Plan":
         raise PlanFileError(src, "fileType", f"expected 'Plan', got {doc['fileType']!r}")
+    _check_versions(doc, src)
     mission = need(doc, "mission", "", dict)
     raw_items = need(mission, "items", "mission.", list)
     rv = need(doc, "riverine", "", dict)

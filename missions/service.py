@@ -6,8 +6,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from shapely.geometry import Polygon
-
 from missions import metrics as metrics_mod
 from missions.assemble import to_plan
 from missions.exports import export_bytes
@@ -53,20 +51,20 @@ def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list
 
 
 def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None) -> dict[str, Any]:
+    from missions.plancheck import fence_polygon, outside_warnings
+
     plan = read_plan(plan_path_)
+    fence = fence_polygon(plan.fence_inclusion, plan.fence_exclusion)
     if map_path is not None:
         river = load_map(map_path, crs=crs, start=plan.start_lonlat)
         water, proj = river.water_local, river.projection
     else:
-        if not plan.fence_inclusion:
+        if fence is None:
             from missions.errors import PlanFileError
 
             raise PlanFileError(str(plan_path_), "geoFence.polygons", "no inclusion polygon; give --map")
-        outer = [(lon, lat) for lat, lon in plan.fence_inclusion[0]]
-        holes = [[(lon, lat) for lat, lon in r] for r in plan.fence_exclusion]
-        wgs = Polygon(outer, holes)
-        proj = LocalProjection.around(wgs)
-        water = proj.geometry_to_local(wgs)
+        proj = LocalProjection.around(fence)
+        water = proj.geometry_to_local(fence)
     import numpy as np
 
     x, y = proj.to_local(np.asarray([it.lon for it in plan.items]), np.asarray([it.lat for it in plan.items]))
@@ -76,5 +74,11 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
     m = metrics_mod.compute(pts, [it.role for it in plan.items], water,
                             footprint_m=float(p.get("footprint_m", p.get("spacing_m", 1.0))),
                             margin_m=float(p.get("margin_m", 0.0)), start=(float(sx), float(sy)))
+    # Where the items lie: a plan edited by hand or a script still gives normal figures.
+    checks: list[str] = []
+    if fence is not None:
+        checks += outside_warnings(pts, proj.geometry_to_local(fence), "the plan's geofence")
+    if map_path is not None:
+        checks += outside_warnings(pts, water, f"the water of {map_path.name} (ashore)")
     return {"pattern": plan.pattern, "plan": str(plan_path_), "metrics": m.to_json(),
-            "warnings": list(plan.metrics.get("warnings", []))}
+            "warnings": checks + list(plan.metrics.get("warnings", []))}
