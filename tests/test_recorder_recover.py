@@ -192,6 +192,18 @@ def test_recorder_start_recovers_unfinished_files(log_file: Path, tmp_path: Path
     assert reports[0].messages["/depth"] > 50
     assert is_complete(tmp_path / log_file.name)
     assert not (tmp_path / "x.mcap.recovering").exists()
+    # Cut short by a power cut: no backup (nothing verifiable was in the cut tail) ...
+    assert not list(tmp_path.glob("*.orig*"))
+
+
+def test_recorder_start_keeps_the_original_of_a_damaged_file(log_file: Path, tmp_path: Path) -> None:
+    data = bytearray(log_file.read_bytes())
+    data = data[: len(data) // 2]
+    data[len(data) // 2] ^= 0x40  # ... but damage before the cut keeps the original
+    (tmp_path / log_file.name).write_bytes(bytes(data))
+    (rep,) = Recorder(RecorderSettings(logs_dir=tmp_path, min_free_bytes=0)).start()
+    assert rep.backup is not None and rep.backup.read_bytes() == bytes(data)
+    assert rep.backup.name == log_file.name + ".orig"
 
 
 def test_the_file_being_recorded_is_not_recovered_under_the_recorder(tmp_path: Path) -> None:

@@ -208,15 +208,19 @@ class Scan:
 
     def _lands_well(self, end: int) -> bool:
         """A record ending at ``end`` is followed by the end of the file or a record that fits."""
-        if end >= self.size:
-            return end == self.size
+        size = self.size
+        if end >= size:
+            return end == size
+        if end + 9 > size:
+            return True  # the file is cut inside the next record's header
         op = self.data[end]
+        (length,) = struct.unpack_from("<Q", self.data, end + 1)
+        if op in _KNOWN_OPS and end + 9 + length > size:
+            return True  # the next record is cut short by the end of the file
         if op in (_OP_MESSAGE_INDEX, _OP_FOOTER) or self._verifies_at(end):
             return True
-        if op == _OP_CHUNK and end + 9 <= self.size:  # a chunk, whole but for its content
-            (length,) = struct.unpack_from("<Q", self.data, end + 1)
-            return end + 9 + length <= self.size and self._chunk_shape_ok(end, length)
-        return False
+        # A chunk whole but for its content (its CRC fails: it is reported, not skipped over).
+        return op == _OP_CHUNK and self._chunk_shape_ok(end, length)
 
     def _resync(self, pos: int, reason: str) -> int:
         nxt = self._find_next(pos + 1)

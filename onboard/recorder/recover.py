@@ -197,14 +197,29 @@ def _problem(scan: Scan) -> str:
     return ""
 
 
-def recover(path: Path, output: Path | None = None, force: bool = False) -> RecoveryReport:
-    """Rebuild ``path`` (in place, keeping the original as ``.orig``, unless ``output`` is given)."""
+def recover(path: Path, output: Path | None = None, force: bool = False, *,
+            backup_cut_files: bool = True) -> RecoveryReport:
+    """Rebuild ``path`` (in place, keeping the original as ``.orig``, unless ``output`` is given).
+
+    ``backup_cut_files=False`` (the recorder's own recovery on start) skips the backup
+    when the only loss is a record cut short at the end of the file (a power cut):
+    there is nothing verifiable in it, and a 512 MiB copy per power cut would fill
+    the SD card. Anything damaged before the end always keeps the original.
+    """
     path = Path(path)
     with _mapped(path) as data:
-        return _rebuild(path, data, output, force)
+        return _rebuild(path, data, output, force, backup_cut_files)
 
 
-def _rebuild(path: Path, data: bytes | mmap.mmap, output: Path | None, force: bool) -> RecoveryReport:
+def _only_cut_short(scan: Scan) -> bool:
+    return (len(scan.lost) == 1 and scan.lost[0].end == scan.size and scan.lost[0].chunks == 0
+            and scan.lost[0].reason.startswith("cut ") and not scan.bad_magic
+            and not any(isinstance(i, ChunkItem) and i.repaired for i in scan.items)) or (
+            not scan.lost and not scan.bad_magic and not scan.footer_or_end())
+
+
+def _rebuild(path: Path, data: bytes | mmap.mmap, output: Path | None, force: bool,
+             backup_cut_files: bool) -> RecoveryReport:
     if not data:
         raise LogFileError(f"{path}: empty file (0 bytes): nothing to recover")
     if len(data) <= len(MAGIC) and bytes(data) == MAGIC[: len(data)]:
@@ -230,7 +245,7 @@ def _rebuild(path: Path, data: bytes | mmap.mmap, output: Path | None, force: bo
     tmp = target.with_name(target.name + _TMP_SUFFIX)
     try:
         _write(tmp, scan, report)
-        if in_place:
+        if in_place and (backup_cut_files or not _only_cut_short(scan)):
             report.backup = _keep_original(path)
         os.replace(tmp, target)
     except OSError as err:
@@ -340,7 +355,7 @@ def recover_unfinished(logs_dir: Path) -> list[RecoveryReport]:
         if is_complete(path):
             continue
         try:
-            reports.append(recover(path))
+            reports.append(recover(path, backup_cut_files=False))
         except FileBusyError:
             continue  # another recorder is writing it (a second daemon would be a bug)
         except (RecorderError, OSError) as err:
