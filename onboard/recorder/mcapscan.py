@@ -141,7 +141,8 @@ class Scan:
         self.library = "riverine recover"
         self.header_seen = False
         self.chunk_seen = False
-        self._tried: dict[int, ChunkItem | None] = {}  # offset -> chunk found there (verified once)
+        self._tried: dict[int, ChunkItem | None] = {}
+        self._defs: dict[int, list[Any]] = {}  # offset -> schemas/channels of a verified chunk  # offset -> chunk found there (verified once)
         self.data_end_seen = False
         self.footer_seen = False
         self.summary_ok: bool | None = None  # None: the file has no summary
@@ -313,8 +314,10 @@ class Scan:
                              repaired=not whole)
             if crc == 0 and not whole:
                 continue  # no CRC to verify against: only a chunk that is whole in every field
-            if self.chunk_records(item) is None:
+            defs = self._verify(item)
+            if defs is None:
                 continue
+            self._defs[pos] = defs
             return item
         return None
 
@@ -342,10 +345,9 @@ class Scan:
             return None
         return p - len(dec.unused_data) - at
 
-    def chunk_records(self, item: ChunkItem) -> list[Any] | None:
-        """The chunk's records via ``mcap`` (decompressed, CRC checked), None if it does not verify."""
-        from mcap.records import Chunk, Message
-        from mcap.stream_reader import breakup_chunk
+    def _chunk(self, item: ChunkItem) -> Any:
+        """The ``mcap`` Chunk record at ``item``, or None if a size field claims too much."""
+        from mcap.records import Chunk
 
         raw = bytes(self.data[item.records_at : item.records_at + item.records_len])
         if item.compression == "zstd":
@@ -355,22 +357,66 @@ class Scan:
                 return None
             if declared > _MAX_CHUNK_BYTES or (declared == -1 and item.usize > _MAX_CHUNK_BYTES):
                 return None  # a damaged size field: do not allocate what it claims
-        chunk = Chunk(compression=item.compression, data=raw, message_end_time=item.end_ns,
-                      message_start_time=item.start_ns, uncompressed_crc=item.crc,
-                      uncompressed_size=item.usize)
+        return Chunk(compression=item.compression, data=raw, message_end_time=item.end_ns,
+                     message_start_time=item.start_ns, uncompressed_crc=item.crc,
+                     uncompressed_size=item.usize)
+
+    def _verify(self, item: ChunkItem) -> list[Any] | None:
+        """The chunk's schemas and channels if it verifies (decompressed and CRC-checked by ``mcap``).
+
+        Messages are not decoded here (that is the rebuild's job, once): only their
+        log times are read, for the report.
+        """
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import Channel, Schema
+        from mcap.stream_reader import get_chunk_data_stream
+
+        chunk = self._chunk(item)
+        if chunk is None:
+            return None
         try:
-            records = breakup_chunk(chunk, validate_crc=True)
+            stream, n = get_chunk_data_stream(chunk, validate_crc=True)
+            body = stream.read(n)
         except self._errors:
             return None
-        times = [r.log_time for r in records if isinstance(r, Message)]
-        if times:
-            item.first_ns, item.last_ns = min(times), max(times)
-        return records
+        defs: list[Any] = []
+        first = last = None
+        pos = 0
+        try:
+            while pos + 9 <= n:
+                op = body[pos]
+                (length,) = struct.unpack_from("<Q", body, pos + 1)
+                if op == _OP_MESSAGE and length >= 14:
+                    (t,) = struct.unpack_from("<Q", body, pos + 9 + 6)
+                    first = t if first is None or t < first else first
+                    last = t if last is None or t > last else last
+                elif op in (_OP_SCHEMA, _OP_CHANNEL):
+                    rs = ReadDataStream(BytesIO(body[pos + 9 : pos + 9 + length]))
+                    defs.append(Schema.read(rs) if op == _OP_SCHEMA else Channel.read(rs))
+                pos += 9 + length
+        except self._errors:
+            return None
+        if pos != n:
+            return None
+        item.first_ns, item.last_ns = first, last
+        return defs
+
+    def chunk_records(self, item: ChunkItem) -> list[Any] | None:
+        """The chunk's records via ``mcap`` (decompressed, CRC checked), None if it does not verify."""
+        from mcap.stream_reader import breakup_chunk
+
+        chunk = self._chunk(item)
+        if chunk is None:
+            return None
+        try:
+            return breakup_chunk(chunk, validate_crc=True)
+        except self._errors:
+            return None
 
     def _keep_chunk(self, item: ChunkItem) -> None:
         from mcap.records import Channel, Schema
 
-        for rec in self.chunk_records(item) or []:
+        for rec in self._defs.pop(item.pos, []):
             if isinstance(rec, Schema):
                 self.schemas.setdefault(rec.id, rec)
             elif isinstance(rec, Channel):
