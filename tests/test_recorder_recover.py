@@ -217,3 +217,49 @@ def test_the_file_being_recorded_is_not_recovered_under_the_recorder(tmp_path: P
     assert Recorder(RecorderSettings(logs_dir=tmp_path, min_free_bytes=0)).start() == []
     rec.end_run()
     assert is_complete(path)
+
+
+def test_a_damaged_summary_makes_a_file_unfinished(log_file: Path, tmp_path: Path) -> None:
+    data = bytearray(log_file.read_bytes())
+    data[-8 - 29 - 40] ^= 0x01  # inside the summary (chunk indexes)
+    p = tmp_path / log_file.name
+    p.write_bytes(bytes(data))
+    assert not is_complete(p) and "summary" in verify(p)
+    (rep,) = Recorder(RecorderSettings(logs_dir=tmp_path, min_free_bytes=0)).start()
+    assert rep.summary_damaged and not rep.lost and rep.chunks >= 80
+    assert rep.backup is not None and rep.backup.read_bytes() == bytes(data)
+    assert is_complete(p) and _messages(p) == _messages(log_file), "every message kept"
+
+
+@pytest.mark.timeout(170)
+def test_any_damage_keeps_every_verifiable_chunk_and_nothing_else(log_file: Path) -> None:
+    """Property: flipped bits anywhere and a cut anywhere; kept >= verifiable, kept <= recorded."""
+    import tempfile
+
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    data = log_file.read_bytes()
+    recorded = {(t, d) for _topic, t, d in _messages(log_file)}
+
+    @settings(max_examples=60, deadline=None, derandomize=True)
+    @given(flips=st.lists(st.tuples(st.integers(0, len(data) - 1), st.integers(0, 7)), max_size=40),
+           cut=st.one_of(st.none(), st.integers(9, len(data))))
+    def check(flips: list[tuple[int, int]], cut: int | None) -> None:
+        damaged = bytearray(data)
+        for i, b in flips:
+            damaged[i] ^= 1 << b
+        damaged = damaged[:cut] if cut is not None else damaged
+        _n, verifiable = _verifiable_chunks(log_file, bytes(damaged))
+        with tempfile.TemporaryDirectory() as d:
+            p = Path(d) / "x.mcap"
+            p.write_bytes(bytes(damaged))
+            try:
+                recover(p)
+            except LogFileError:
+                assert not verifiable, "refused a file with verifiable chunks"
+                return
+            kept = {(t, dd) for _topic, t, dd in _messages(p)}
+        assert verifiable <= kept and kept <= recorded
+
+    check()

@@ -115,21 +115,42 @@ class RecoveryReport:
 
 
 def is_complete(path: Path) -> bool:
-    """True if the file ends with a footer and the closing magic (i.e. it was finished).
+    """True if the file was finished: a footer, the closing magic, and a summary whose CRC verifies.
 
-    Cheap and structural: a finished file can still be damaged (see ``verify``).
+    Cheap (the summary is a small part of a log): the chunks' own CRCs are not
+    checked here, ``verify`` does that.
     """
+    import struct
+    import zlib
+
     try:
         size = path.stat().st_size
         if size < len(MAGIC) * 2 + FOOTER_LEN:
             return False
         with open(path, "rb") as f:
-            f.seek(size - 8 - FOOTER_LEN)
+            at = size - 8 - FOOTER_LEN
+            f.seek(at)
             tail = f.read()
+            if not footer_ok(tail, 0):
+                return False
+            summary_start, _offsets, crc = struct.unpack_from("<QQI", tail, 9)
+            start = summary_start or at
+            if not len(MAGIC) <= start <= at:
+                return False
+            if crc == 0:
+                return True  # written without a summary CRC: nothing to check
+            f.seek(start)
+            h = 0
+            left = at + 25 - start  # the summary and the footer up to its CRC
+            while left > 0:
+                block = f.read(min(left, 1 << 20))
+                if not block:
+                    return False
+                h = zlib.crc32(block, h)
+                left -= len(block)
     except OSError:
         return False
-    return footer_ok(tail, 0)
-
+    return bool(h == crc)
 
 
 # ---------------------------------------------------------------------- public API
