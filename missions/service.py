@@ -8,7 +8,7 @@ from typing import Any
 
 from missions import metrics as metrics_mod
 from missions.assemble import to_plan
-from missions.exports import export_bytes
+from missions.exports import export_files
 from missions.fileio import write_all
 from missions.geo import LocalProjection
 from missions.maps import LonLat, load_map
@@ -43,18 +43,26 @@ def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list
                                              title=title, caption=caption_text(pattern, params.spacing_m, plan.metrics),
                                              cluster_polys=regions, detail_centre=centre, detail_size_m=size)))
         else:
-            blobs.append((target, export_bytes(plan, target)))
+            blobs.extend(export_files(plan, target))
     write_all(blobs)
     return {"pattern": pattern, "map": river.provenance.to_json(), "metrics": m.to_json(),
-            "warnings": list(path.warnings), "outputs": [str(p) for p, _ in outputs],
+            "warnings": list(path.warnings), "outputs": [str(p) for p, _ in blobs],
             "elapsed_s": round(time.monotonic() - t0, 3)}
 
 
-def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None) -> dict[str, Any]:
+def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None,
+                 footprint_m: float | None = None) -> dict[str, Any]:
     from missions.plancheck import fence_polygon, outside_warnings
 
     plan = read_plan(plan_path_)
     fence = fence_polygon(plan.fence_inclusion, plan.fence_exclusion)
+    p = plan.parameters
+    footprint = footprint_m if footprint_m is not None else p.get("footprint_m", p.get("spacing_m"))
+    if footprint is None:
+        from missions.errors import PlanFileError
+
+        raise PlanFileError(str(plan_path_), "riverine.parameters.footprint_m",
+                            "unknown (the plan has no riverine block); give --footprint M")
     if map_path is not None:
         river = load_map(map_path, crs=crs, start=plan.start_lonlat)
         water, proj = river.water_local, river.projection
@@ -70,9 +78,8 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
     x, y = proj.to_local(np.asarray([it.lon for it in plan.items]), np.asarray([it.lat for it in plan.items]))
     pts = np.column_stack([x, y])
     sx, sy = proj.to_local(*plan.start_lonlat)
-    p = plan.parameters
     m = metrics_mod.compute(pts, [it.role for it in plan.items], water,
-                            footprint_m=float(p.get("footprint_m", p.get("spacing_m", 1.0))),
+                            footprint_m=float(footprint),
                             margin_m=float(p.get("margin_m", 0.0)), start=(float(sx), float(sy)))
     # Where the items lie: a plan edited by hand or a script still gives normal figures.
     checks: list[str] = []
@@ -81,4 +88,4 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
     if map_path is not None:
         checks += outside_warnings(pts, water, f"the water of {map_path.name} (ashore)")
     return {"pattern": plan.pattern, "plan": str(plan_path_), "metrics": m.to_json(),
-            "warnings": checks + list(plan.metrics.get("warnings", []))}
+            "warnings": [*checks, *plan.warnings, *plan.metrics.get("warnings", [])]}
