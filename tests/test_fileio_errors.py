@@ -10,7 +10,6 @@ in a child process whose RLIMIT_FSIZE is a few kB, so the kernel fails the write
 
 from __future__ import annotations
 
-import json
 import os
 import resource
 import signal
@@ -19,8 +18,7 @@ import sys
 from pathlib import Path
 
 import pytest
-import shapely
-from rivercrops import crop
+from rivercrops import write_crop
 
 from onboard.cli import main
 
@@ -29,12 +27,7 @@ pytestmark = pytest.mark.timeout(120)
 
 @pytest.fixture(scope="module")
 def reach(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    m = crop("rhine_ketsch_mannheim_de")
-    p = tmp_path_factory.mktemp("map") / "rhine_crop.geojson"
-    p.write_text(json.dumps({"type": "Feature", "properties": {
-        "start_lonlat": list(m.start_lonlat), "end_lonlat": list(m.end_lonlat)},
-        "geometry": shapely.geometry.mapping(m.water_wgs84)}))
-    return p
+    return write_crop("rhine_ketsch_mannheim_de", tmp_path_factory.mktemp("map") / "rhine_crop.geojson")
 
 
 def _plan(reach: Path, *out: str) -> list[str]:

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 import shapely
-from rivercrops import crop
+from rivercrops import write_crop
 from shapely.geometry import Point
 
 from missions.geo import LocalProjection
@@ -25,12 +25,8 @@ pytestmark = pytest.mark.timeout(120)
 
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    m = crop("rhine_ketsch_mannheim_de")
     d = tmp_path_factory.mktemp("metrics")
-    mp = d / "rhine_crop.geojson"
-    mp.write_text(json.dumps({"type": "Feature", "properties": {
-        "start_lonlat": list(m.start_lonlat), "end_lonlat": list(m.end_lonlat)},
-        "geometry": shapely.geometry.mapping(m.water_wgs84)}))
+    mp = write_crop("rhine_ketsch_mannheim_de", d / "rhine_crop.geojson")
     plan = d / "r.plan"
     assert main(["plan", str(mp), "--pattern", "lcover", "--spacing", "20", "-o", str(plan)]) == 0
     return plan, mp
