@@ -179,5 +179,5 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     if args.json:
         _dump_json(rep.to_json())
     else:
-        print(f"{args.file}: {rep.summary()}")
+        print(f"{args.file}: {rep.summary(sep=chr(10) + '  ')}")
     return 0

@@ -78,25 +78,25 @@ class RecoveryReport:
     def total_messages(self) -> int:
         return sum(self.messages.values())
 
-    def summary(self) -> str:
+    def summary(self, sep: str = "; ") -> str:
+        """One line (``sep="; "``), or one line per lost stretch (``sep="\n  "``)."""
         if self.was_complete and self.written is None:
             return "complete, nothing to do (every chunk's CRC verified)"
         span = ""
         if self.first_log_time is not None and self.last_log_time is not None:
             span = f" over {(self.last_log_time - self.first_log_time) / 1e9:.1f} s"
         topics = ", ".join(f"{t} {n}" for t, n in sorted(self.messages.items()))
-        text = (
+        parts = [
             f"recovered {self.total_messages} messages{span} ({topics or 'none'}), "
             f"{self.metadata} metadata, {self.attachments} attachments from {self.chunks} chunks; "
             f"discarded {self.bytes_discarded} of {self.size_before} bytes"
-        )
-        if self.lost:
-            text += "; lost: " + "; ".join(s.describe() for s in self.lost)
+        ]
+        parts += [f"lost: {s.describe()}" for s in self.lost]
         if self.summary_damaged:
-            text += "; the summary was damaged (rebuilt)"
+            parts.append("the summary was damaged (rebuilt)")
         if self.backup is not None:
-            text += f"; the original is kept as {self.backup}"
-        return text
+            parts.append(f"the original is kept as {self.backup}")
+        return sep.join(parts)
 
     def to_json(self) -> dict[str, Any]:
         return {
