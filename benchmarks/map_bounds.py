@@ -61,6 +61,8 @@ def run(river: Path, vertices: int, pattern: str, spacing: float) -> dict[str, A
             "river": river.stem, "vertices": n, "geojson_mb": round(src.stat().st_size / 1e6, 1),
             "pattern": pattern, "spacing_m": spacing, "exit_code": code,
             "elapsed_s": round(elapsed, 2), "peak_rss_mb": round(usage.ru_maxrss / 1024, 1),
+            # CPU time is what a busy machine does not inflate (wall time is, by the other jobs).
+            "cpu_s": round(usage.ru_utime + usage.ru_stime, 2),
         }
         if code == 0:
             summary = json.loads(out)
@@ -85,7 +87,7 @@ def main() -> int:
         print(json.dumps(r, indent=1))
     else:
         print(f"{r['river']}: {r['vertices']} vertices ({r['geojson_mb']} MB GeoJSON), {r['pattern']} "
-              f"s={r['spacing_m']:g} m: exit {r['exit_code']} in {r['elapsed_s']} s, "
+              f"s={r['spacing_m']:g} m: exit {r['exit_code']} in {r['elapsed_s']} s ({r['cpu_s']} s CPU), "
               f"peak RSS {r['peak_rss_mb']} MB (target <= 30 s, <= 1500 MB)")
         if "message" in r:
             print(f"  {r['message']}")

@@ -272,12 +272,16 @@ def _attribution(props: dict[str, Any]) -> str | None:
     return None
 
 
-def _bounded(src: str, geoms: list[BaseGeometry], notes: list[str]) -> list[BaseGeometry]:
+def _bounded(src: str, geoms: list[Polygon], notes: list[str]) -> list[BaseGeometry]:
     """``geoms`` simplified at ``POLYGON_RESOLUTION_M``; a map still too detailed is refused."""
     total = sum(int(shapely.get_num_coordinates(g)) for g in geoms)
     # In degrees of latitude: along a parallel a degree is shorter, so the tolerance is
     # at most POLYGON_RESOLUTION_M everywhere.
-    out = [shapely.simplify(g, POLYGON_RESOLUTION_M / _M_PER_DEG_LAT, preserve_topology=True) for g in geoms]
+    # Douglas-Peucker at 1 cm first drops collinear points in C at ~4 M points/s (the
+    # topology-preserving simplifier alone takes ~9 s for 1e6); it can only move a bank
+    # by 1 cm, and anything it makes invalid is repaired (and noted) just after.
+    fine = [shapely.simplify(g, 0.01 / _M_PER_DEG_LAT, preserve_topology=False) for g in geoms]
+    out = [shapely.simplify(g, POLYGON_RESOLUTION_M / _M_PER_DEG_LAT, preserve_topology=True) for g in fine]
     kept = sum(int(shapely.get_num_coordinates(g)) for g in out)
     if kept > MAX_VERTICES:
         raise MapError(src, "geometry", f"{total:,} vertices ({kept:,} after simplifying at "
@@ -323,7 +327,7 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
         geoms.append(_geometry(src, "geometry", doc))
     notes: list[str] = []
     parts: list[Polygon] = []
-    for g in _bounded(src, geoms, notes):
+    for g in geoms:
         if not g.is_valid:
             reason = shapely.is_valid_reason(g)
             before = g.area
@@ -336,6 +340,11 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
         parts.extend(q for q in shapely.get_parts(g) if isinstance(q, Polygon) and not q.is_empty)
     if not parts:
         raise MapError(src, "geometry", "empty: no polygon area")
+    # Simplified once valid (simplifying a bow tie would change what it means), before
+    # the union, the projection and the medial axis.
+    parts = [q for g in _bounded(src, parts, notes)
+             for q in shapely.get_parts(g if g.is_valid else shapely.make_valid(g))
+             if isinstance(q, Polygon) and not q.is_empty]
     merged = shapely.union_all(parts)
     pieces = [q for q in shapely.get_parts(merged) if isinstance(q, Polygon)]
     if len(pieces) == 1:
@@ -360,6 +369,23 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
     )
 
 
+def _fast_shape(g: dict[str, Any]) -> BaseGeometry:
+    """A GeoJSON Polygon through numpy arrays: ``shape`` converts a 1e6-vertex ring point by
+    point in Python (5 s); the arrays go to GEOS in one call."""
+    rings = g.get("coordinates")
+    if not isinstance(rings, list):
+        return shape(g)  # let shapely word the error
+    arrays = []
+    for ring in rings:
+        a = np.asarray(ring, dtype=float)
+        if a.ndim != 2 or a.shape[1] < 2:
+            return shape(g)
+        arrays.append(a[:, :2])
+    if not arrays:
+        return Polygon()
+    return Polygon(arrays[0], arrays[1:])
+
+
 def _geometry(src: str, field_name: str, g: Any) -> BaseGeometry:
     if not isinstance(g, dict):
         raise MapError(src, field_name, f"expected a GeoJSON geometry, got {g!r:.60}")
@@ -367,7 +393,7 @@ def _geometry(src: str, field_name: str, g: Any) -> BaseGeometry:
     if t not in ("Polygon", "MultiPolygon"):
         raise MapError(src, f"{field_name}.type", f"expected Polygon or MultiPolygon, got {t!r}")
     try:
-        geom = shape(g)
+        geom = _fast_shape(g) if t == "Polygon" else shape(g)
     except (ValueError, TypeError, AttributeError, IndexError) as err:
         raise MapError(src, f"{field_name}.coordinates", f"malformed: {err}") from err
     if geom.is_empty or (geom.is_valid and geom.area == 0):
