@@ -370,20 +370,24 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
 
 
 def _fast_shape(g: dict[str, Any]) -> BaseGeometry:
-    """A GeoJSON Polygon through numpy arrays: ``shape`` converts a 1e6-vertex ring point by
-    point in Python (5 s); the arrays go to GEOS in one call."""
-    rings = g.get("coordinates")
-    if not isinstance(rings, list):
-        return shape(g)  # let shapely word the error
-    arrays = []
-    for ring in rings:
-        a = np.asarray(ring, dtype=float)
-        if a.ndim != 2 or a.shape[1] < 2:
+    """A GeoJSON (Multi)Polygon through numpy arrays: ``shape`` converts a 1e6-vertex ring point
+    by point in Python (5 s); arrays go to GEOS in one call. Odd input: ``shape`` words the error."""
+    coords = g.get("coordinates")
+    polys = [coords] if g.get("type") == "Polygon" else coords
+    if not isinstance(polys, list):
+        return shape(g)
+    out: list[Polygon] = []
+    for rings in polys:
+        if not isinstance(rings, list) or not rings:
             return shape(g)
-        arrays.append(a[:, :2])
-    if not arrays:
-        return Polygon()
-    return Polygon(arrays[0], arrays[1:])
+        arrays = []
+        for ring in rings:
+            a = np.asarray(ring, dtype=float)
+            if a.ndim != 2 or a.shape[1] < 2:
+                return shape(g)
+            arrays.append(a[:, :2])
+        out.append(Polygon(arrays[0], arrays[1:]))
+    return out[0] if g.get("type") == "Polygon" else MultiPolygon(out)
 
 
 def _geometry(src: str, field_name: str, g: Any) -> BaseGeometry:
@@ -393,7 +397,7 @@ def _geometry(src: str, field_name: str, g: Any) -> BaseGeometry:
     if t not in ("Polygon", "MultiPolygon"):
         raise MapError(src, f"{field_name}.type", f"expected Polygon or MultiPolygon, got {t!r}")
     try:
-        geom = _fast_shape(g) if t == "Polygon" else shape(g)
+        geom = _fast_shape(g)
     except (ValueError, TypeError, AttributeError, IndexError) as err:
         raise MapError(src, f"{field_name}.coordinates", f"malformed: {err}") from err
     if geom.is_empty or (geom.is_valid and geom.area == 0):
