@@ -23,7 +23,7 @@ import json
 import logging
 import time
 from collections import deque
-from collections.abc import AsyncIterator, Callable, Sequence
+from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
@@ -47,6 +47,10 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 FORCE_ARM_MAGIC = 21196
+# The longest close() waits for MAVSDK calls still in flight: MAVSDK ends each by its own
+# retries (a few message timeouts); a mission transfer can take longer, and then MAVSDK is
+# left alive rather than destroyed under it.
+CLOSE_CALLS_TIMEOUT_S = 15.0
 MAV_RESULT = {
     0: "ACCEPTED",
     1: "TEMPORARILY_REJECTED",
@@ -242,6 +246,11 @@ class VehicleLink:
         self._mission: Any = None
         self._conn_handle: Any = None
         self._tasks: set[asyncio.Task[None]] = set()
+        # MAVSDK's Python calls block a thread each until MAVSDK answers; a caller that gives
+        # up (a deadline) leaves the thread waiting. Destroying MAVSDK under such a thread
+        # leaves it waiting for ever, and the event loop's shutdown with it (the daemon would
+        # hang on SIGTERM), so every call is tracked and close() lets them finish first.
+        self._calls: set[asyncio.Future[Any]] = set()
         self._connected = False
         self._last_hb_mono = 0.0
         # Per message stream: each stream arrives in order, but two streams' pump tasks
@@ -297,6 +306,14 @@ class VehicleLink:
                 await t
             except asyncio.CancelledError:
                 pass
+        if self._calls:
+            _, pending = await asyncio.wait(set(self._calls), timeout=CLOSE_CALLS_TIMEOUT_S)
+            if pending:
+                # Leave MAVSDK alive rather than strand the threads: its own timeouts end them.
+                log.warning("%d MAVSDK call(s) still unanswered after %g s; not destroying MAVSDK",
+                            len(pending), CLOSE_CALLS_TIMEOUT_S)
+                self._direct = self._mission = self._mavsdk = None
+                return
         for plugin in (self._direct, self._mission):
             if plugin is not None:
                 plugin.destroy()
@@ -304,6 +321,19 @@ class VehicleLink:
         if self._mavsdk is not None:
             self._mavsdk.destroy()
             self._mavsdk = None
+
+    async def _call(self, coro: Awaitable[T]) -> T:
+        """Await one MAVSDK call; if the caller gives up, the call still runs to its end
+        (it holds a thread) and close() waits for it."""
+        fut = asyncio.ensure_future(coro)
+        self._calls.add(fut)
+        fut.add_done_callback(self._call_done)
+        return await asyncio.shield(fut)
+
+    def _call_done(self, fut: asyncio.Future[Any]) -> None:
+        self._calls.discard(fut)
+        if not fut.cancelled():
+            fut.exception()  # retrieved: a caller that gave up has already been told
 
     def _spawn(self, coro: Any, name: str) -> None:
         task = asyncio.create_task(coro, name=name)
@@ -467,7 +497,7 @@ class VehicleLink:
         label = what or f"command {command}"
         try:
             async with asyncio.timeout(c.command_timeout_s):
-                ack = await self._direct.send_command(msg)
+                ack = await self._call(self._direct.send_command(msg))
         except TimeoutError as err:
             raise LinkTimeout(f"timeout waiting for COMMAND_ACK to {label} after {c.command_timeout_s:g} s") from err
         except MavlinkDirectError as err:
@@ -526,10 +556,10 @@ class VehicleLink:
         mitems = [MissionItem(**_item_kwargs(it)) for it in items]
         try:
             if timeout_s is None:
-                await self._mission.upload_mission(mitems)
+                await self._call(self._mission.upload_mission(mitems))
             else:
                 async with asyncio.timeout(timeout_s):
-                    await self._mission.upload_mission(mitems)
+                    await self._call(self._mission.upload_mission(mitems))
         except TimeoutError as err:
             raise MissionTransferError(f"mission upload of {len(items)} items timed out after {timeout_s:g} s") from err
         except MissionRawError as err:
@@ -540,7 +570,7 @@ class VehicleLink:
 
         self._require()
         try:
-            await self._mission.upload_geofence([MissionItem(**_item_kwargs(it)) for it in items])
+            await self._call(self._mission.upload_geofence([MissionItem(**_item_kwargs(it)) for it in items]))
         except MissionRawError as err:
             raise MissionTransferError(f"geofence upload of {len(items)} items failed: {err.result.name}") from err
 
@@ -549,7 +579,7 @@ class VehicleLink:
 
         self._require()
         try:
-            got = await self._mission.download_mission()
+            got = await self._call(self._mission.download_mission())
         except MissionRawError as err:
             raise MissionTransferError(f"mission download failed: {err.result.name}") from err
         return [
