@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable, Sized
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from missions.errors import PlanFileError
 from missions.fileio import atomic_write
@@ -64,7 +65,12 @@ class Leg:
     ends_at: str
 
 
-def split_legs(items: tuple[PlanItem, ...], lines: tuple[SurveyLine, ...], capacity: int) -> tuple[Leg, ...]:
+class _LineEnd(Protocol):
+    @property
+    def last_item(self) -> int: ...
+
+
+def split_legs(items: Sized, lines: Iterable[_LineEnd], capacity: int) -> tuple[Leg, ...]:
     """Cut the mission into legs of at most ``capacity − 1`` items (home takes seq 0), each ending at a line end.
 
     Greedy: each leg runs to the last line end that fits; a single line longer than

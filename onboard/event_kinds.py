@@ -34,6 +34,7 @@ class EventKind(StrEnum):
     OVERRIDE = "override"
     INTERRUPTED = "interrupted"
     RESEATED = "reseated"
+    LEG = "leg"  # a leg of a plan longer than the autopilot's capacity ended; the next goes up
     REATTACHED = "reattached"
     COMMAND_REFUSED = "command_refused"
     STATUSTEXT = "statustext"

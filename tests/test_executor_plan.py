@@ -119,7 +119,6 @@ BAD: list[tuple[str, Callable[[Doc], None], str]] = [
     ("waypoint on land", lambda d: _move_item(d, 4, 150.0, 120.0), "mission.items[4]"),
     ("waypoint on the island", lambda d: _move_item(d, 4, 150.0, 40.0), "mission.items[4]"),
     ("leg across the island", _leg_across_island, "mission.items[1]"),
-    ("too many items", _too_many, "exceeds the autopilot's limit of 724"),
 ]
 
 
@@ -147,13 +146,30 @@ def test_not_json_and_missing_file(tmp_path: Path) -> None:
         load_plan(tmp_path / "nope.plan")
 
 
-def test_item_limit_is_configurable(tmp_path: Path) -> None:
+def test_a_plan_longer_than_the_autopilot_holds_is_split_into_legs_at_line_ends() -> None:
     doc = make_plan_doc()
+    _too_many(doc)  # 730 items: more than a 724-item autopilot holds
     n = len(doc["mission"]["items"])
-    text = json.dumps(doc)
-    parse_plan(text, max_items=n + 1)
-    with pytest.raises(PlanRejected, match=f"{n + 1} exceeds the autopilot's limit of {n}"):
-        parse_plan(text, max_items=n)
+    plan = parse_plan(json.dumps(doc), max_items=724)
+    assert plan.legs[0].first_item == 0 and plan.legs[-1].last_item == n - 1
+    assert all(lg.last_item - lg.first_item + 1 <= 723 for lg in plan.legs) and len(plan.legs) == 2
+    assert all(b.first_item == a.last_item + 1 for a, b in zip(plan.legs, plan.legs[1:], strict=False))
+    ends = {ln.last_item for ln in plan.lines}
+    assert all(lg.last_item in ends for lg in plan.legs[:-1]) or plan.legs[0].ends_at == "mid_line"
+    # A plan that fits is one leg; the plan file's own legs are used when they fit.
+    small = make_plan_doc()
+    k = len(small["mission"]["items"])
+    assert [(lg.first_item, lg.last_item) for lg in parse_plan(json.dumps(small)).legs] == [(0, k - 1)]
+    first_end = small["riverine"]["lines"][0]["last_item"]
+    small["riverine"]["legs"] = [{"first_item": 0, "last_item": first_end, "ends_at": "line_end"},
+                                 {"first_item": first_end + 1, "last_item": k - 1, "ends_at": "plan_end"}]
+    legs = parse_plan(json.dumps(small), max_items=k + 1).legs
+    assert [(lg.first_item, lg.last_item) for lg in legs] == [(0, first_end), (first_end + 1, k - 1)]
+    # ... and re-split for an autopilot smaller than the one the file was made for.
+    legs = parse_plan(json.dumps(small), max_items=3).legs
+    assert all(lg.last_item - lg.first_item + 1 <= 2 for lg in legs)
+    with pytest.raises(PlanRejected, match="no room beside home"):
+        parse_plan(json.dumps(small), max_items=1)
 
 
 def test_plans_written_by_the_planner_module_load(tmp_path: Path) -> None:

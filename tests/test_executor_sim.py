@@ -378,7 +378,6 @@ BAD_PLANS: list[tuple[str, Any]] = [
     ("wrong file type", lambda d: {**d, "fileType": "Mission"}),
     ("unknown format version", lambda d: {**d, "riverine": {**d["riverine"], "format_version": 2}}),
     ("waypoint outside the geofence", lambda d: _moved(d, 2, 0.02, 0.0)),
-    ("too many items", None),
     ("roles do not match items", lambda d: {**d, "riverine": {**d["riverine"], "items": d["riverine"]["items"][:-1]}}),
 ]
 
@@ -396,7 +395,7 @@ async def test_every_kind_of_bad_plan_is_rejected_with_nothing_sent(tmp_path: Pa
         async with MissionExecutor(link, exec_config(tmp_path)) as ex:
             good = v.plan_doc()
             for name, mutate in BAD_PLANS:
-                doc = v.plan_doc(vertex_step_m=0.5) if mutate is None else mutate(good)
+                doc = mutate(good)
                 p = tmp_path / f"{name.replace(' ', '_')}.plan"
                 p.write_text(doc if isinstance(doc, str) else json.dumps(doc))
                 with pytest.raises(PlanRejected) as info:

@@ -115,6 +115,9 @@ class ExecutorStatus:
     link_connected: bool
     resume_index: int | None
     last_event: str | None
+    leg: int | None = None
+    """The plan's leg on the autopilot (0-based), for a plan flown leg after leg."""
+    legs: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -152,6 +155,9 @@ class MissionExecutor:
         self._last_persist = 0.0
         self._last_armed: bool | None = None
         self._reboots_seen = link.reboots
+        self._leg_switch: asyncio.Task[None] | None = None
+        self._leg_since_ns = 0
+        """Telemetry older than this (``t_mono_ns``) is about the previous leg's mission."""
 
     # -- lifecycle -------------------------------------------------------------------
 
@@ -236,6 +242,20 @@ class MissionExecutor:
     def _hb(self) -> tm.Heartbeat | None:
         return self.link.heartbeat.latest
 
+    def _leg_bounds(self) -> tuple[int, int, bool]:
+        """The first and last plan item of the leg on the vehicle, and whether it is the last leg."""
+        plan, rec = self.plan, self.record
+        assert plan is not None and rec is not None
+        if not plan.legs:
+            return 0, len(plan.items) - 1, True
+        lg = plan.legs[rec.leg]
+        return lg.first_item, lg.last_item, rec.leg == len(plan.legs) - 1
+
+    def _leg_of(self, index: int) -> int:
+        plan = self.plan
+        assert plan is not None
+        return next((k for k, lg in enumerate(plan.legs) if lg.first_item <= index <= lg.last_item), 0)
+
     # -- load and upload -------------------------------------------------------------
 
     async def load(self, path: str | Path, *, upload: bool = True) -> Plan:
@@ -280,27 +300,37 @@ class MissionExecutor:
                 raise self._refuse("upload", "a mission is in progress; abort it first")
             await self._upload()
 
+    async def _upload_leg(self, leg: int, *, fence: bool) -> None:
+        """Upload (and verify) leg ``leg`` of the plan; the record names it as on the vehicle."""
+        plan, rec = self.plan, self.record
+        assert plan is not None and rec is not None
+        rec.leg = leg
+        items = mission_items(plan, leg)
+        of = (f" (leg {leg + 1} of {len(plan.legs)}: items {plan.legs[leg].first_item}.."
+              f"{plan.legs[leg].last_item})" if len(plan.legs) > 1 else "")
+        t0 = time.monotonic()
+        await self._transfer("mission upload", len(items), lambda: self.link.upload_mission(items))
+        self.uploads += 1
+        self._emit(
+            EventKind.UPLOADED,
+            f"uploaded {len(items)} items (home + {len(items) - 1}){of} in {time.monotonic() - t0:.1f} s",
+            items=len(items),
+            seconds=time.monotonic() - t0,
+            leg=leg,
+        )
+        if self.config.verify_upload:
+            await self._verify(items)
+        if fence and self.config.upload_geofence:
+            fitems = fence_items(plan)
+            await self._transfer("geofence upload", len(fitems),
+                                 lambda: self.link.upload_geofence(fitems))
+            self._emit(EventKind.GEOFENCE_UPLOADED, f"uploaded geofence, {len(fitems)} vertices")
+
     async def _upload(self) -> None:
         plan, rec = self.plan, self.record
         assert plan is not None and rec is not None
-        items = mission_items(plan)
-        t0 = time.monotonic()
         try:
-            await self._transfer("mission upload", len(items), lambda: self.link.upload_mission(items))
-            self.uploads += 1
-            self._emit(
-                EventKind.UPLOADED,
-                f"uploaded {len(items)} items (home + {len(plan.items)}) in {time.monotonic() - t0:.1f} s",
-                items=len(items),
-                seconds=time.monotonic() - t0,
-            )
-            if self.config.verify_upload:
-                await self._verify(items)
-            if self.config.upload_geofence:
-                fence = fence_items(plan)
-                await self._transfer("geofence upload", len(fence),
-                                     lambda: self.link.upload_geofence(fence))
-                self._emit(EventKind.GEOFENCE_UPLOADED, f"uploaded geofence, {len(fence)} vertices")
+            await self._upload_leg(0, fence=True)
         except VehicleError as err:
             self._set_state(ExecState.LOADED)
             rec.uploaded = False
@@ -387,8 +417,9 @@ class MissionExecutor:
             if inspect.isawaitable(res):
                 res = await res
             problems.extend(f"sensors: {p}" for p in res)
-        if self.plan is not None:
-            n = len(self.plan.items)
+        if self.plan is not None and self.record is not None:
+            first, last, _ = self._leg_bounds()
+            n = last - first + 1
             try:
                 # MISSION_CURRENT arrives at ~2 Hz; the one before the upload may still be the latest.
                 await self.link.mission_current.next(
@@ -480,10 +511,18 @@ class MissionExecutor:
                 await self._persist(force=True)
                 return None
             rp = resume_point(plan, rec.current_index or 0, rec.along_m, self.config.resume_rewind_m)
-            if not await self._vehicle_has_plan():
-                await self._upload()
+            leg = self._leg_of(rp.index)
+            if leg != rec.leg or not await self._vehicle_has_plan():
+                if len(plan.legs) > 1:
+                    try:
+                        await self._upload_leg(leg, fence=False)
+                    except VehicleError as err:
+                        raise UploadFailed(f"upload of leg {leg + 1} of {plan.source} failed: {err}") from err
+                    self._mark_leg_start()
+                else:
+                    await self._upload()
             rec.resume_index = rp.index
-            await self._arm_and_go(seq=rp.seq)
+            await self._arm_and_go(seq=rp.index - self._leg_bounds()[0] + 1)
             # Progress rewinds with the boat: the items from the resume point are flown again.
             rec.current_index = rp.index
             rec.reached_index = min(rec.reached_index, rp.index - 1)
@@ -500,6 +539,67 @@ class MissionExecutor:
             self._emit(EventKind.RESUMED, f"resumed in AUTO from item {rp.index}", index=rp.index)
             await self._persist(force=True)
             return rp
+
+    # -- a plan longer than the autopilot holds: leg after leg -------------------------
+
+    def _switching_legs(self) -> bool:
+        return self._leg_switch is not None and not self._leg_switch.done()
+
+    def _mark_leg_start(self) -> None:
+        """Telemetry received before now (a mission just uploaded) is about the mission before."""
+        self._leg_since_ns = time.monotonic_ns()  # the clock of the samples' receipt times
+
+    def _begin_next_leg(self) -> None:
+        """The vehicle finished a leg that is not the plan's last: put up the next one."""
+        if self._switching_legs():
+            return
+        t = asyncio.create_task(self._next_leg(), name="exec-next-leg")
+        self._leg_switch = t
+        self._tasks.add(t)
+        t.add_done_callback(self._task_done)
+
+    async def _next_leg(self) -> None:
+        """Hold station (the pause mode), upload and verify the next leg, start it at seq 1.
+
+        The run goes on (same run id, state ``running``); progress stays in plan items.
+        A failure interrupts the run at the next leg's first item: ``resume`` uploads it again.
+        """
+        async with self._lock:
+            plan, rec = self.plan, self.record
+            if plan is None or rec is None or self.state != ExecState.RUNNING or rec.leg + 1 >= len(plan.legs):
+                return
+            done, nxt, n_legs = plan.legs[rec.leg], rec.leg + 1, len(plan.legs)
+            lg = plan.legs[nxt]
+            mode = RoverMode.LOITER if self.config.pause_mode == "loiter" else RoverMode.HOLD
+            try:
+                await self._command_mode(mode)
+            except VehicleError as err:  # ArduPilot holds in AUTO at the end of a mission anyway
+                log.warning("holding station between legs: %s", err)
+            rec.current_index = lg.first_item
+            rec.reached_index = max(rec.reached_index, done.last_item)
+            self._emit(
+                EventKind.LEG,
+                f"leg {nxt} of {n_legs} done at item {done.last_item}; holding station in {mode.name} "
+                f"while leg {nxt + 1} (items {lg.first_item}..{lg.last_item}) goes up",
+                index=lg.first_item, leg=nxt, legs=n_legs, last_item=lg.last_item, phase="upload",
+            )
+            t0 = self._now()
+            try:
+                await self._upload_leg(nxt, fence=False)
+                self._mark_leg_start()
+                await self._persist(force=True)
+                await self._arm_and_go(seq=1)
+            except (VehicleError, ExecutorError) as err:
+                self._interrupt(f"leg {nxt + 1} of {n_legs} could not be started: {err}")
+                await self._persist(force=True)
+                return
+            self._emit(
+                EventKind.LEG,
+                f"leg {nxt + 1} of {n_legs} started at item {lg.first_item} after {self._now() - t0:.1f} s",
+                index=lg.first_item, leg=nxt, legs=n_legs, last_item=lg.last_item, phase="start",
+                seconds=self._now() - t0,
+            )
+            await self._persist(force=True)
 
     async def abort(self) -> None:
         async with self._lock:
@@ -518,18 +618,19 @@ class MissionExecutor:
         """Whether the autopilot still holds our mission (download and compare)."""
         plan = self.plan
         assert plan is not None
+        first, last, _ = self._leg_bounds()
         mc = self.link.mission_current.latest
-        if mc is not None and mc.total is not None and mc.total != len(plan.items):
+        if mc is not None and mc.total is not None and mc.total != last - first + 1:
             return False
         if not self.config.verify_on_attach:
             return mc is not None
+        items = mission_items(plan, self.record.leg if self.record else 0)
         try:
-            got = await self._transfer("mission download", len(plan.items) + 1,
-                                       self.link.download_mission)
+            got = await self._transfer("mission download", len(items), self.link.download_mission)
         except VehicleError as err:
             log.warning("mission download for comparison failed: %s", err)
             return False
-        return not compare_missions(mission_items(plan), got)
+        return not compare_missions(items, got)
 
     # -- re-attach after a daemon restart --------------------------------------------
 
@@ -575,13 +676,15 @@ class MissionExecutor:
             was = ExecState(rec.state)
             mc = self.link.mission_current.latest
             # Where the boat is now (it may have flown on while no daemon ran).
-            at = mc.seq - 1 if on_vehicle and mc is not None and mc.seq >= 1 else rec.current_index
+            at = (mc.seq - 1 + self._leg_bounds()[0] if on_vehicle and mc is not None and mc.seq >= 1
+                  else rec.current_index)
             self._emit(
                 EventKind.REATTACHED,
                 f"re-attached to run {rec.run_id} at item {at} (was {was.value})",
                 boundary="open",
                 state=was.value,
                 index=at,
+                leg=rec.leg,
             )
             if on_vehicle:
                 self._reconcile(was)
@@ -592,12 +695,15 @@ class MissionExecutor:
 
     def _view(self, *, rebooted: bool = False) -> VehicleView:
         hb, mc = self._hb(), self.link.mission_current.latest
+        first, _, last_leg = self._leg_bounds()
         return VehicleView(
             armed=bool(hb and hb.armed),
             mode=hb.custom_mode if hb else None,
             mission_state=mc.mission_state if mc else None,
             mission_seq=mc.seq if mc else None,
             rebooted=rebooted,
+            first_index=first,
+            last_leg=last_leg,
         )
 
     def _reconcile(self, was: ExecState, *, rebooted: bool = False) -> None:
@@ -613,6 +719,9 @@ class MissionExecutor:
             self._interrupt(d.why)
         elif d.event == EventKind.OVERRIDE:
             self._override(d.why)
+        elif d.event == EventKind.LEG:
+            self._set_state(d.state)
+            self._begin_next_leg()
         else:
             self._set_state(d.state)
             if d.expected_mode is not None:
@@ -679,11 +788,15 @@ class MissionExecutor:
     async def _follow_mission_current(self) -> None:
         async for mc in self.link.mission_current.stream():
             rec, plan = self.record, self.plan
-            if rec is None or plan is None or self._lock.locked():
+            if rec is None or plan is None or self._lock.locked() or self._switching_legs():
                 continue
+            if mc.t_mono_ns <= self._leg_since_ns:
+                continue  # about the previous leg's mission
             prev = rec.current_index
+            first, _, last_leg = self._leg_bounds()
             d = on_mission_current(self.state, mission_state=mc.mission_state, seq=mc.seq,
-                                   n_items=len(plan.items), current_index=prev)
+                                   n_items=len(plan.items), current_index=prev,
+                                   first_index=first, last_leg=last_leg)
             if d is None:
                 continue
             if d.event == EventKind.CURRENT_ITEM and d.current_index is not None:
@@ -692,7 +805,7 @@ class MissionExecutor:
                 self._emit(
                     EventKind.CURRENT_ITEM,
                     f"heading to item {idx} ({it.role}{'' if it.line is None else f' line {it.line}'})",
-                    index=idx, seq=mc.seq, role=it.role, line=it.line,
+                    index=idx, seq=idx + 1, role=it.role, line=it.line,
                 )
             else:
                 # A reset under us (a reboot we missed) keeps the progress we had.
@@ -704,12 +817,15 @@ class MissionExecutor:
             rec, plan = self.record, self.plan
             if rec is None or plan is None or self.state not in (ExecState.RUNNING, ExecState.COMPLETE):
                 continue
-            idx = r.seq - 1
-            if not 0 <= idx < len(plan.items) or idx <= rec.reached_index and idx != 0:
+            if r.t_mono_ns <= self._leg_since_ns:
+                continue  # about the previous leg's mission (the next may be reached as it starts)
+            first, last, last_leg = self._leg_bounds()
+            idx = r.seq - 1 + first
+            if not first <= idx <= last or idx <= rec.reached_index and idx != 0:
                 continue
             rec.reached_index = max(rec.reached_index, idx)
             rec.along_m = max(rec.along_m, float(plan.cum_m[idx]))
-            self._emit(EventKind.ITEM_REACHED, f"reached item {idx}", index=idx, seq=r.seq)
+            self._emit(EventKind.ITEM_REACHED, f"reached item {idx}", index=idx, seq=idx + 1)
             for line in plan.lines:
                 if line.first_item == idx:
                     self._emit(EventKind.LINE_STARTED, f"survey line {line.id} started", line=line.id)
@@ -717,6 +833,8 @@ class MissionExecutor:
                     self._emit(EventKind.LINE_FINISHED, f"survey line {line.id} finished", line=line.id)
             if idx == len(plan.items) - 1 and self.state == ExecState.RUNNING:
                 self._complete()
+            elif idx == last and not last_leg and self.state == ExecState.RUNNING:
+                self._begin_next_leg()
             await self._persist(force=True)
 
     async def _follow_position(self) -> None:
@@ -823,6 +941,8 @@ class MissionExecutor:
             link_connected=self.link.connected,
             resume_index=rec.resume_index if rec else None,
             last_event=hist[-1].message if hist else None,
+            leg=rec.leg if rec and plan else None,
+            legs=len(plan.legs) if plan else 0,
         )
 
 

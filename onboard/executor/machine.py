@@ -10,14 +10,16 @@ tests/test_executor_machine.py checks, row by row).
 ============================  ============================================  =====================  ============
 state                         observation                                   next state             event
 ============================  ============================================  =====================  ============
-running, paused, starting*    mission_state complete                        complete               complete
+running, paused, starting*    mission_state complete, the last leg          complete               complete
+running, paused               mission_state complete, not the last leg      running (next leg)     leg
 overridden, interrupted       (anything but complete)                       unchanged              —
 running, paused               autopilot rebooted                            interrupted            interrupted
 running, paused               disarmed                                      interrupted            interrupted
 running                       armed, AUTO                                   running                —
 paused                        armed, LOITER or HOLD                         paused                 —
 running, paused               armed, another mode (after the settle time)   overridden             override
-running                       MISSION_CURRENT complete                      complete               complete
+running                       MISSION_CURRENT complete, the last leg        complete               complete
+running                       MISSION_CURRENT complete, not the last leg    running (next leg)     leg
 running                       MISSION_CURRENT back to seq <= 1 from later   interrupted            interrupted
 ============================  ============================================  =====================  ============
 
@@ -71,6 +73,10 @@ class VehicleView:
     mission_seq: int | None = None
     rebooted: bool = False
     """The autopilot rebooted since the executor last commanded it."""
+    first_index: int = 0
+    """The plan item at seq 1 of the mission on the vehicle (the first item of its leg)."""
+    last_leg: bool = True
+    """The mission on the vehicle is the plan's last leg (a plan that fits has one leg)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,7 +94,9 @@ def reconcile(was: ExecState, v: VehicleView) -> Decision:
     """Our state from a snapshot of the vehicle (after a restart or a link loss)."""
     if was == ExecState.STARTING:
         was = ExecState.RUNNING
-    if v.mission_state == MISSION_STATE_COMPLETE:
+    if v.mission_state == MISSION_STATE_COMPLETE and was in FOLLOWING and not v.last_leg:
+        return Decision(ExecState.RUNNING, EventKind.LEG, "leg complete")
+    if v.mission_state == MISSION_STATE_COMPLETE and v.last_leg:
         return Decision(ExecState.COMPLETE, EventKind.COMPLETED, "mission complete")
     if was in (ExecState.OVERRIDDEN, ExecState.INTERRUPTED):
         return Decision(was)
@@ -97,7 +105,7 @@ def reconcile(was: ExecState, v: VehicleView) -> Decision:
     if not v.armed:
         return Decision(ExecState.INTERRUPTED, EventKind.INTERRUPTED, "vehicle disarmed")
     if was == ExecState.RUNNING and v.mode == RoverMode.AUTO:
-        idx = v.mission_seq - 1 if v.mission_seq is not None and v.mission_seq >= 1 else None
+        idx = v.mission_seq - 1 + v.first_index if v.mission_seq is not None and v.mission_seq >= 1 else None
         return Decision(ExecState.RUNNING, expected_mode=int(RoverMode.AUTO), current_index=idx)
     if was == ExecState.PAUSED and v.mode in PAUSE_MODES:
         return Decision(ExecState.PAUSED, expected_mode=v.mode)
@@ -126,13 +134,17 @@ def on_heartbeat(state: ExecState, v: VehicleView, *, was_armed: bool | None,
 
 
 def on_mission_current(state: ExecState, *, mission_state: int | None, seq: int, n_items: int,
-                       current_index: int | None) -> Decision | None:
-    """A MISSION_CURRENT while running: completion, a new item, or a reset under us."""
+                       current_index: int | None, first_index: int = 0,
+                       last_leg: bool = True) -> Decision | None:
+    """A MISSION_CURRENT while running: completion (of a leg or of the plan), a new item,
+    or a reset under us. ``seq`` is the vehicle's, ``first_index`` the plan item at seq 1."""
     if state != ExecState.RUNNING:
         return None
     if mission_state == MISSION_STATE_COMPLETE:
+        if not last_leg:
+            return Decision(ExecState.RUNNING, EventKind.LEG, "leg complete")
         return Decision(ExecState.COMPLETE, EventKind.COMPLETED, "mission complete")
-    idx = seq - 1
+    idx = seq - 1 + first_index
     if not 0 <= idx < n_items or idx == current_index:
         return None
     if current_index is not None and idx < current_index and seq <= 1:

@@ -28,7 +28,7 @@ import numpy.typing as npt
 from shapely.geometry import LineString, Point, Polygon
 
 from missions.geo import LocalProjection
-from missions.planfile import bare_riverine_block
+from missions.planfile import Leg, bare_riverine_block, split_legs
 from onboard.executor.errors import PlanRejected
 
 SUPPORTED_FORMAT_VERSIONS = (1,)
@@ -87,6 +87,8 @@ class Plan:
     """Path length from item 0 to item k, shape (n,)."""
     warnings: tuple[str, ...] = ()
     """What was assumed to read it (a plan without its ``riverine`` block)."""
+    legs: tuple[Leg, ...] = ()
+    """The missions flown one after the other (one when the plan fits the autopilot)."""
 
     @property
     def total_length_m(self) -> float:
@@ -168,13 +170,9 @@ def parse_plan(
     if not isinstance(raw_items, list) or not raw_items:
         v.fail("mission.items", f"expected a non-empty list, got {_short(raw_items)}")
     n = len(raw_items)
-    # +1: home occupies seq 0 on ArduPilot.
-    if n + 1 > max_items:
-        v.fail(
-            "mission.items",
-            f"{n} items + home = {n + 1} exceeds the autopilot's limit of {max_items} "
-            "(config executor.max_mission_items)",
-        )
+    if max_items < 2:  # home occupies seq 0 on ArduPilot: nothing to fly in a leg
+        v.fail("mission.items", f"the autopilot's limit of {max_items} items (config "
+               "executor.max_mission_items) leaves no room beside home")
     roles = riverine.get("items")
     if not isinstance(roles, list) or len(roles) != n:
         got = len(roles) if isinstance(roles, list) else _short(roles)
@@ -245,7 +243,31 @@ def parse_plan(
         xy=xy,
         cum_m=cum,
         warnings=warnings,
+        legs=_legs(riverine.get("legs"), n, lines, max_items),
     )
+
+
+def _legs(raw: Any, n: int, lines: Sequence[SurveyLine], capacity: int) -> tuple[Leg, ...]:
+    """The plan file's legs when they fit this autopilot, else the plan split for it.
+
+    A plan made for a bigger autopilot (or written before legs existed) is split
+    here the same way the planner splits (:func:`missions.planfile.split_legs`).
+    """
+    if isinstance(raw, list) and raw:
+        legs: list[Leg] = []
+        nxt = 0
+        for lg in raw:
+            a = lg.get("first_item") if isinstance(lg, dict) else None
+            b = lg.get("last_item") if isinstance(lg, dict) else None
+            if not isinstance(a, int) or not isinstance(b, int) or a != nxt or not a <= b < n \
+                    or b - a + 1 > capacity - 1:
+                break
+            legs.append(Leg(a, b, str(lg.get("ends_at", "line_end"))))
+            nxt = b + 1
+        else:
+            if nxt == n:
+                return tuple(legs)
+    return split_legs(range(n), lines, capacity)
 
 
 def _water_polygon(

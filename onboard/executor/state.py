@@ -36,6 +36,8 @@ class MissionRecord:
     last_lon: float | None = None
     uploaded: bool = False
     resume_index: int | None = None
+    leg: int = 0
+    """The plan's leg on the autopilot (its seq 1 is the leg's first item); 0 for a plan that fits."""
     updated_utc_ns: int = 0
     version: int = RECORD_VERSION
 

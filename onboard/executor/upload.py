@@ -23,14 +23,16 @@ def _e7(deg: float) -> int:
     return int(round(deg * 1e7))
 
 
-def mission_items(plan: Plan) -> list[RawItem]:
-    """Home at seq 0, then one NAV_WAYPOINT per plan item."""
+def mission_items(plan: Plan, leg: int = 0) -> list[RawItem]:
+    """Home at seq 0, then one NAV_WAYPOINT per plan item of leg ``leg`` (seq 1 = its first item)."""
     hlat, hlon = plan.home_latlon
     out = [RawItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 1, 1, 0, 0, 0, 0, _e7(hlat), _e7(hlon), 0.0)]
-    for it in plan.items:
+    lg = plan.legs[leg] if plan.legs else None
+    first, last = (lg.first_item, lg.last_item) if lg else (0, len(plan.items) - 1)
+    for it in plan.items[first:last + 1]:
         out.append(
             RawItem(
-                it.seq, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_WAYPOINT, 0, 1,
+                it.index - first + 1, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_WAYPOINT, 0, 1,
                 0.0, 0.0, 0.0, 0.0, _e7(it.lat), _e7(it.lon), 0.0,
             )
         )
