@@ -118,3 +118,23 @@ def test_mission_current_tracks_items_completion_and_resets() -> None:
     # The first item after a start is not a reset.
     d = on_mission_current(S.RUNNING, mission_state=3, seq=1, n_items=10, current_index=None)
     assert d is not None and d.state == S.RUNNING
+
+
+# -- a plan flown leg after leg -----------------------------------------------------------
+
+def test_the_end_of_a_leg_that_is_not_the_last_is_the_next_leg_not_completion() -> None:
+    leg2 = {"n_items": 30, "current_index": 14, "first_index": 10}
+    d = on_mission_current(S.RUNNING, mission_state=MISSION_STATE_COMPLETE, seq=10, last_leg=False, **leg2)
+    assert d is not None and (d.state, d.event) == (S.RUNNING, EventKind.LEG)
+    d = on_mission_current(S.RUNNING, mission_state=MISSION_STATE_COMPLETE, seq=10, last_leg=True, **leg2)
+    assert d is not None and (d.state, d.event) == (S.COMPLETE, EventKind.COMPLETED)
+    # The vehicle's seq counts from the leg's first item.
+    d = on_mission_current(S.RUNNING, mission_state=3, seq=6, **leg2)
+    assert d is not None and d.current_index == 15
+    for was in (S.RUNNING, S.PAUSED, S.STARTING):
+        d = reconcile(was, VehicleView(True, LOITER, MISSION_STATE_COMPLETE, 10, first_index=10, last_leg=False))
+        assert (d.state, d.event) == (S.RUNNING, EventKind.LEG), was
+    d = reconcile(S.RUNNING, VehicleView(True, AUTO, 3, 7, first_index=10, last_leg=False))
+    assert (d.state, d.current_index) == (S.RUNNING, 16)
+    d = reconcile(S.INTERRUPTED, VehicleView(False, MANUAL, MISSION_STATE_COMPLETE, 10, last_leg=False))
+    assert (d.state, d.event) == (S.INTERRUPTED, None), "waits for the operator"

@@ -156,8 +156,8 @@ class MissionExecutor:
         self._last_armed: bool | None = None
         self._reboots_seen = link.reboots
         self._leg_switch: asyncio.Task[None] | None = None
-        self._leg_since_ns = 0
-        """Telemetry older than this (``t_mono_ns``) is about the previous leg's mission."""
+        self._leg_epochs: list[tuple[int, int]] = [(0, 0)]
+        """``(t_mono_ns, leg)``: from that receipt time on, telemetry is about that leg's mission."""
 
     # -- lifecycle -------------------------------------------------------------------
 
@@ -242,14 +242,29 @@ class MissionExecutor:
     def _hb(self) -> tm.Heartbeat | None:
         return self.link.heartbeat.latest
 
-    def _leg_bounds(self) -> tuple[int, int, bool]:
-        """The first and last plan item of the leg on the vehicle, and whether it is the last leg."""
+    def _leg_bounds(self, leg: int | None = None) -> tuple[int, int, bool]:
+        """The first and last plan item of ``leg`` (default: the one on the vehicle), and
+        whether it is the plan's last leg."""
         plan, rec = self.plan, self.record
         assert plan is not None and rec is not None
+        leg = rec.leg if leg is None else leg
         if not plan.legs:
             return 0, len(plan.items) - 1, True
-        lg = plan.legs[rec.leg]
-        return lg.first_item, lg.last_item, rec.leg == len(plan.legs) - 1
+        lg = plan.legs[leg]
+        return lg.first_item, lg.last_item, leg == len(plan.legs) - 1
+
+    def _set_leg(self, leg: int) -> None:
+        """Leg ``leg`` goes on the vehicle: telemetry received from now on is about it."""
+        assert self.record is not None
+        self.record.leg = leg
+        self._leg_epochs = [*self._leg_epochs[-3:], (time.monotonic_ns(), leg)]
+
+    def _leg_at(self, t_mono_ns: int) -> int:
+        """The leg on the vehicle when a sample was received (a follower may lag behind)."""
+        for t, leg in reversed(self._leg_epochs):
+            if t_mono_ns > t:
+                return leg
+        return self._leg_epochs[0][1]
 
     def _leg_of(self, index: int) -> int:
         plan = self.plan
@@ -275,6 +290,7 @@ class MissionExecutor:
                 raise
             self.plan = plan
             self.record = MissionRecord(plan.sha256, plan.source, len(plan.items), secrets.token_hex(4))
+            self._leg_epochs = [(0, 0)]
             self._set_state(ExecState.LOADED)
             await asyncio.to_thread(self.store.save_plan, plan.text)
             await self._persist(force=True)
@@ -304,7 +320,7 @@ class MissionExecutor:
         """Upload (and verify) leg ``leg`` of the plan; the record names it as on the vehicle."""
         plan, rec = self.plan, self.record
         assert plan is not None and rec is not None
-        rec.leg = leg
+        self._set_leg(leg)
         items = mission_items(plan, leg)
         of = (f" (leg {leg + 1} of {len(plan.legs)}: items {plan.legs[leg].first_item}.."
               f"{plan.legs[leg].last_item})" if len(plan.legs) > 1 else "")
@@ -518,7 +534,6 @@ class MissionExecutor:
                         await self._upload_leg(leg, fence=False)
                     except VehicleError as err:
                         raise UploadFailed(f"upload of leg {leg + 1} of {plan.source} failed: {err}") from err
-                    self._mark_leg_start()
                 else:
                     await self._upload()
             rec.resume_index = rp.index
@@ -544,10 +559,6 @@ class MissionExecutor:
 
     def _switching_legs(self) -> bool:
         return self._leg_switch is not None and not self._leg_switch.done()
-
-    def _mark_leg_start(self) -> None:
-        """Telemetry received before now (a mission just uploaded) is about the mission before."""
-        self._leg_since_ns = time.monotonic_ns()  # the clock of the samples' receipt times
 
     def _begin_next_leg(self) -> None:
         """The vehicle finished a leg that is not the plan's last: put up the next one."""
@@ -575,8 +586,7 @@ class MissionExecutor:
                 await self._command_mode(mode)
             except VehicleError as err:  # ArduPilot holds in AUTO at the end of a mission anyway
                 log.warning("holding station between legs: %s", err)
-            rec.current_index = lg.first_item
-            rec.reached_index = max(rec.reached_index, done.last_item)
+            rec.current_index = lg.first_item  # items reached are the vehicle's to report
             self._emit(
                 EventKind.LEG,
                 f"leg {nxt} of {n_legs} done at item {done.last_item}; holding station in {mode.name} "
@@ -586,7 +596,6 @@ class MissionExecutor:
             t0 = self._now()
             try:
                 await self._upload_leg(nxt, fence=False)
-                self._mark_leg_start()
                 await self._persist(force=True)
                 await self._arm_and_go(seq=1)
             except (VehicleError, ExecutorError) as err:
@@ -659,6 +668,7 @@ class MissionExecutor:
                 log.warning("cannot re-attach: persisted plan does not match the record")
                 return False
             self.plan, self.record = plan, rec
+            self._leg_epochs = [(0, rec.leg)]
             try:
                 await self.link.mission_current.next(lambda _: True, 5.0, "MISSION_CURRENT")
             except VehicleError:
@@ -790,7 +800,7 @@ class MissionExecutor:
             rec, plan = self.record, self.plan
             if rec is None or plan is None or self._lock.locked() or self._switching_legs():
                 continue
-            if mc.t_mono_ns <= self._leg_since_ns:
+            if self._leg_at(mc.t_mono_ns) != rec.leg:
                 continue  # about the previous leg's mission
             prev = rec.current_index
             first, _, last_leg = self._leg_bounds()
@@ -817,9 +827,8 @@ class MissionExecutor:
             rec, plan = self.record, self.plan
             if rec is None or plan is None or self.state not in (ExecState.RUNNING, ExecState.COMPLETE):
                 continue
-            if r.t_mono_ns <= self._leg_since_ns:
-                continue  # about the previous leg's mission (the next may be reached as it starts)
-            first, last, last_leg = self._leg_bounds()
+            leg = self._leg_at(r.t_mono_ns)  # a lagging follower may read the last leg's items
+            first, last, last_leg = self._leg_bounds(leg)
             idx = r.seq - 1 + first
             if not first <= idx <= last or idx <= rec.reached_index and idx != 0:
                 continue
@@ -833,7 +842,7 @@ class MissionExecutor:
                     self._emit(EventKind.LINE_FINISHED, f"survey line {line.id} finished", line=line.id)
             if idx == len(plan.items) - 1 and self.state == ExecState.RUNNING:
                 self._complete()
-            elif idx == last and not last_leg and self.state == ExecState.RUNNING:
+            elif idx == last and not last_leg and leg == rec.leg and self.state == ExecState.RUNNING:
                 self._begin_next_leg()
             await self._persist(force=True)
 
