@@ -163,6 +163,8 @@ class Recorder:
         self.events_dropped = 0  # events lost for good (backlog overflow): must stay 0
         # A sped-up simulator steps the GPS clock at every SYSTEM_TIME: count, don't list.
         self._clock_notes: RepeatLimiter[str] = RepeatLimiter(CLOCK_NOTE_WINDOW_S)
+        # Gets every message as it is made, recording or not (the live view).
+        self.tap: Callable[[str, int, dict[str, Any]], None] | None = None
         self.files: list[Path] = []  # every file this recorder opened
         self._resume = _Resume()
 
@@ -246,7 +248,7 @@ class Recorder:
             if mapped is not None:
                 t_fix = mapped
         placed = self.placer.add_fix(t_fix, fix.latitude_deg, fix.longitude_deg, fix.t_mono_ns)
-        if self._sink is not None:
+        if self._sink is not None or self.tap is not None:
             msg: dict[str, Any] = {
                 "timestamp": schemas.time_field(self.timebase.utc_ns(t_fix)),
                 "frame_id": "wgs84",
@@ -367,6 +369,11 @@ class Recorder:
         sink = self._sink
         if sink is None:
             return None
+        try:
+            sink.release(now, self.placer.oldest_pending_mono_ns)
+        except OSError as err:
+            self._fail(err)
+            return None
         if (
             sink.bytes_written >= self.settings.split_bytes
             or now - self._opened_mono_ns >= int(self.settings.split_s * 1e9)
@@ -435,6 +442,11 @@ class Recorder:
 
     def _write(self, topic: str, mono_ns: int, msg: dict[str, Any]) -> None:
         sink = self._sink
+        if self.tap is not None:
+            try:
+                self.tap(topic, self.timebase.utc_ns(mono_ns), msg)
+            except Exception:  # a broken tap must not stop the recording
+                log.exception("recorder tap failed for %s", topic)
         if sink is None:
             self.dropped += 1
             return
@@ -448,7 +460,9 @@ class Recorder:
     def _write_state(self, vs: VehicleState, now: int | None = None) -> None:
         self._last_state_written_ns = vs.t_mono_ns if now is None else now
         self._state_unwritten = False
-        self._write("/vehicle/state", vs.t_mono_ns, {
+        # A repeat (``now`` given) is logged when it is made: a state received up to
+        # ``state_interval_s`` ago would otherwise land behind newer messages.
+        self._write("/vehicle/state", self._last_state_written_ns, {
             "timestamp": schemas.time_field(self.timebase.utc_ns(vs.t_mono_ns)),
             "t_mono_ns": vs.t_mono_ns,
             "mode": vs.mode,
@@ -576,6 +590,9 @@ class Recorder:
         self.state = "recording"
         self._write_backlog()  # what happened before the file existed, in order, first
         self._event(EventKind.RECORDER, f"open {path.name}")
+        plan_geo = schemas.plan_geojson(self._plan) if self._plan is not None else None
+        if plan_geo is not None:
+            self._write("/mission/plan", now, {"geojson": plan_geo, "t_mono_ns": now})
         if self._last_state is not None:
             self._write_state(self._last_state, now)
 
