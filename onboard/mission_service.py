@@ -178,4 +178,6 @@ class MissionService:
             if bat else {},
             "position": {"lat": pos.lat_deg, "lon": pos.lon_deg,
                          "sog_mps": round(pos.sog_mps, 2)} if pos else None,
+            # "ready to start", or the autopilot's own reason it is not (EKF, PreArm text).
+            "readiness": link.readiness().to_dict(),
         }

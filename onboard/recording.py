@@ -74,8 +74,9 @@ def exec_event_input(ev: ExecEvent) -> rec.MissionEvent:
                             item if isinstance(item, int) else None)
 
 
-def fix_input(p: tm.Position) -> rec.PositionFix:
+def fix_input(p: tm.Position, ekf_position_ok: bool | None = None) -> rec.PositionFix:
     return rec.PositionFix(
+        ekf_position_ok=ekf_position_ok,
         t_mono_ns=p.t_mono_ns, t_utc_ns=_utc_of(p.t_mono_ns), latitude_deg=p.lat_deg,
         longitude_deg=p.lon_deg, altitude_m=p.alt_m, time_boot_ms=p.time_boot_ms,
         relative_altitude_m=p.relative_alt_m, velocity_north_mps=p.vn_mps,
@@ -153,7 +154,7 @@ class Recording:
         """Positions and vehicle state from the link into the recorder (the ``telemetry`` task)."""
         async def positions() -> None:
             async for p in link.position.stream():
-                self.recorder.record_fix(fix_input(p))
+                self.recorder.record_fix(fix_input(p, link.position_vouched()))
 
         async def states() -> None:
             async for hb in link.heartbeat.stream():

@@ -94,6 +94,9 @@ def render(status: dict[str, Any], width: int = WIDTH) -> list[str]:
                      f"{_num(s.get('range_m'), '.0f', ' m')} {errs}")
     else:
         lines.append("sonar --")
+    ready = v.get("readiness") or {}
+    if ready and not v.get("armed"):
+        lines.append("ready to start" if ready.get("ready") else f"! not ready: {ready.get('reason')}")
     b = v.get("battery") or {}
     lines.append(f"batt  {_num(b.get('voltage_v'), '.1f', ' V')}  "
                  f"{_num(b.get('remaining_pct'), '.0f', ' %')}")

@@ -1,8 +1,11 @@
 """The vehicle the executor's acceptance tests fly against (not a test module).
 
-By default the simulator (``python -m onboard.sim``, a subprocess on a real river
-map, sped up); with ``RIVERINE_SITL_URL=tcpout://host:port`` a real ArduPilot
-SITL, started by the user. Either way the executor talks to it through a
+Two backends (``conftest.py`` runs every ``sitl``-marked test on both): the
+simulator (``python -m onboard.sim``, a subprocess on a real river map, sped up)
+and a real ArduPilot Rover SITL — a fresh one per test, started here from
+``../shared/sitl/ardurover`` (or ``$RIVERINE_SITL_BINARY``) at the simulator's
+home on the same river, or, with ``RIVERINE_SITL_URL=tcpout://host:port``, one
+the user started. Either way the executor talks to it through a
 :class:`~onboard.vehicle.proxy.LinkProxy`, which is where the faults are injected,
 so the same test runs on both: the link drop is the proxy cutting the link, the
 operator is another GCS whose MAVLink messages the proxy mixes in (RC to MANUAL
@@ -30,6 +33,8 @@ from shapely.geometry import LineString, Polygon, shape
 from shapely.geometry.base import BaseGeometry
 
 from missions.geo import LocalProjection
+from onboard.sim.river import River
+from onboard.sim.sitl import SitlProcess, find_binary
 from onboard.vehicle.link import LinkConfig, VehicleLink
 from onboard.vehicle.proxy import LinkProxy
 
@@ -37,6 +42,22 @@ SITL_URL = os.environ.get("RIVERINE_SITL_URL")
 SITL_SPEEDUP = float(os.environ.get("RIVERINE_SITL_SPEEDUP", "1"))
 RIVER_MAP = Path(__file__).resolve().parent / "data" / "rhine_ketsch_mannheim_de.geojson"
 REPO = Path(__file__).resolve().parents[1]
+
+#: Which backend the current test runs on ("sim" or "sitl"); set by conftest's fixture.
+BACKEND_KIND = "sim"
+#: How long a vehicle waits for the autopilot to say it is ready (wall seconds).
+READY_TIMEOUT_S = 90.0
+
+
+def sitl_skip_reason() -> str | None:
+    """Why the SITL backend cannot run here (None: it can)."""
+    if SITL_URL or find_binary() is not None:
+        return None
+    return ("no ArduPilot SITL: put ArduPilot's Rover SITL build at ../shared/sitl/ardurover "
+            "(beside the checkout, with rover.parm and motorboat.parm), or set "
+            "RIVERINE_SITL_BINARY=/path/to/ardurover, or RIVERINE_SITL_URL=tcpout://127.0.0.1:5760 "
+            "for one already running")
+
 
 #: The operator's GCS, as ArduPilot expects it by default (SYSID_MYGCS 255).
 OPERATOR_SYSID, OPERATOR_COMPID = 255, 190
@@ -54,6 +75,7 @@ class Vehicle:
     control_path: str | None = None
     is_sim: bool = True
     wp_speed_mps: float = 4.0
+    sitl: SitlProcess | None = None
     _op: Any = field(default=None, repr=False)
 
     @property
@@ -83,6 +105,9 @@ class Vehicle:
             self.set_param("WP_SPEED", self.wp_speed_mps)
             await link.gps.next(lambda g: g.has_3d_fix, 60.0, "a 3D fix")
             await link.home.next(lambda _: True, 60.0, "home")
+            # The autopilot's own readiness (a cold SITL: EKF not yet using GPS).
+            r = await link.wait_ready(READY_TIMEOUT_S)
+            assert r.ready, f"autopilot not ready after {READY_TIMEOUT_S:g} s: {r.reason}"
             yield link
 
     # -- time ------------------------------------------------------------------------
@@ -114,8 +139,8 @@ class Vehicle:
         self.proxy.inject(msg.pack(self._operator()))
 
     def reboot(self) -> None:
-        """Power-cycle the autopilot (forced, so it works while armed)."""
-        self.operator_command(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1, 0, 0, 20190226)
+        """Power-cycle the autopilot (forced with param6, as Rover 4.7 wants, so it works while armed)."""
+        self.operator_command(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1, 0, 0, 0, 0, 20190226)
 
     def cut_link(self, sim_seconds: float) -> None:
         self.proxy.cut(self.wall(sim_seconds))
@@ -226,8 +251,22 @@ def plan_in_water(
 @asynccontextmanager
 async def vehicle(tmp_path: Path, *, speedup: float = 20.0, current_mps: float = 0.5,
                   wp_speed_mps: float = 4.0) -> AsyncIterator[Vehicle]:
-    """Start the simulator (or use SITL) behind a sniffing proxy; yields a :class:`Vehicle`."""
-    if SITL_URL:
+    """Start the simulator (or a SITL) behind a sniffing proxy; yields a :class:`Vehicle`."""
+    if BACKEND_KIND == "sitl" and not SITL_URL:
+        binary = find_binary()
+        assert binary is not None, sitl_skip_reason()
+        home = sim_home()
+        sitl = await asyncio.to_thread(SitlProcess.start, binary, home=home, speedup=speedup)
+        try:
+            async with LinkProxy("127.0.0.1", sitl.port, sniff=True) as proxy:
+                # Budgets follow what the SITL achieves on this machine, not what was asked.
+                v = Vehicle("127.0.0.1", sitl.port, min(speedup, sitl.measured_speedup), home,
+                            _river_water(), proxy, is_sim=False, wp_speed_mps=wp_speed_mps, sitl=sitl)
+                yield v
+        finally:
+            await asyncio.to_thread(sitl.stop)
+        return
+    if BACKEND_KIND == "sitl":
         host, port = SITL_URL.split("://", 1)[1].rsplit(":", 1)
         async with LinkProxy(host, int(port), sniff=True) as proxy:
             v = Vehicle(host, int(port), SITL_SPEEDUP, (0.0, 0.0), Polygon(), proxy, is_sim=False)
@@ -261,6 +300,14 @@ async def vehicle(tmp_path: Path, *, speedup: float = 20.0, current_mps: float =
             except TimeoutError:
                 proc.kill()
                 await proc.wait()
+
+
+@functools.cache
+def sim_home() -> tuple[float, float]:
+    """(lon, lat) where the simulator puts its boat on the test river: the SITL starts there too."""
+    river = River.load(RIVER_MAP)
+    lon, lat = river.proj.to_wgs84(*river.nearest_water_start())
+    return float(lon), float(lat)
 
 
 @functools.cache

@@ -52,3 +52,15 @@ def test_an_empty_status_still_renders() -> None:
     assert all(len(ln) <= WIDTH for ln in lines)
     assert any(ln.startswith("depth --") for ln in lines)
     assert any(ln.startswith("log   not recording") for ln in lines)
+
+
+def test_a_disarmed_boat_says_whether_the_autopilot_is_ready_in_its_own_words() -> None:
+    v = {"connected": True, "mode": "HOLD", "armed": False}
+    ready = render({"vehicle": {**v, "readiness": {"ready": True, "reason": "ready to start"}}})
+    assert "ready to start" in ready
+    text = "\n".join(render({"vehicle": {**v, "readiness": {
+        "ready": False, "reason": "PreArm: EKF3 waiting for GPS config data"}}}))
+    assert "! not ready: PreArm: EKF3 waiting for GPS config data" in text
+    # Once armed (under way) the line is noise: not shown.
+    assert not any("ready" in ln for ln in render({"vehicle": {**v, "armed": True, "readiness": {
+        "ready": True, "reason": "ready to start"}}}))

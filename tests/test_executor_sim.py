@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 from executor_backend import vehicle
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from onboard.executor import (
     EventKind,
@@ -21,8 +22,9 @@ from onboard.executor import (
     PlanRejected,
     PreflightFailed,
 )
+from onboard.vehicle.errors import CommandRejected, VehicleError
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.sitl]
 
 
 def write(tmp_path: Path, doc: dict[str, Any], name: str = "reach.plan") -> Path:
@@ -474,3 +476,51 @@ async def test_link_publishes_the_autopilots_gps_time_for_the_recorders_clock(tm
         assert st.time_boot_ms > 0
         later = await link.system_time.next(lambda s: s.time_boot_ms > st.time_boot_ms, v.wall(20) + 10, "a later SYSTEM_TIME")
         assert later.time_unix_usec > st.time_unix_usec
+
+
+@pytest.mark.timeout(120)
+async def test_a_refused_start_never_leaves_the_boat_armed(tmp_path: Path) -> None:
+    # On the real autopilot (issue 11) a start whose AUTO was refused left the boat armed
+    # in HOLD. Both orders of failure, each made to happen at its exact step by the
+    # operator's GCS acting as the daemon's command goes out.
+    async with vehicle(tmp_path) as v, v.link() as link:
+        async with MissionExecutor(link, exec_config(tmp_path)) as ex:
+            await ex.load(write(tmp_path, v.plan_doc()))
+
+            def on_hold(msg: Any) -> None:  # arming refused: BATT_ARM_VOLT raised just before
+                if msg.get_type() == "COMMAND_LONG" and msg.command == 176 and int(msg.param2) == 4:
+                    v.set_param("BATT_ARM_VOLT", 99.0)
+                    v.proxy.on_sent = None
+
+            v.proxy.on_sent = on_hold
+            with pytest.raises(CommandRejected, match="refused arm"):
+                await ex.start()
+            await v.sleep_sim(3)
+            assert link.heartbeat.latest is not None and not link.heartbeat.latest.armed
+            assert ex.state == ExecState.READY
+            # Asked again, the pre-start check says why, in the autopilot's words; nothing is armed.
+            arms = v.proxy.sent["COMMAND_LONG:400"]
+            with pytest.raises(PreflightFailed, match="autopilot not ready: .*Battery 1 below minimum arming voltage"):
+                await ex.start()
+            assert v.proxy.sent["COMMAND_LONG:400"] == arms
+            assert "Battery 1 below minimum arming voltage" in link.readiness().reason
+
+            v.set_param("BATT_ARM_VOLT", 0.0)
+            r = await link.wait_ready(v.wall(30) + 10)
+            assert r.ready, r.reason
+
+            def on_current(msg: Any) -> None:  # armed, then the mission is gone: AUTO refused
+                if msg.get_type() == "COMMAND_LONG" and msg.command == 224:
+                    op = v._operator()
+                    v.proxy.inject(mavlink.MAVLink_mission_clear_all_message(1, 1, 0).pack(op))
+                    v.proxy.on_sent = None
+
+            v.proxy.on_sent = on_current
+            with pytest.raises(VehicleError, match="refused set current item"):
+                await ex.start()
+            # The daemon armed the boat, so it disarmed it again before reporting the refusal.
+            await link.heartbeat.next(lambda h: not h.armed, 5, "disarmed after the refused start")
+            await v.sleep_sim(5)
+            assert not link.heartbeat.latest.armed and ex.state == ExecState.READY
+            assert v.proxy.sent["COMMAND_LONG:400"] == arms + 2  # armed once, disarmed once
+            assert any("disarmed again" in e.message for e in ex.events.history)

@@ -54,7 +54,7 @@ def upload(gcs: FakeGcs, wps: list[tuple[float, float]], frame: int = 6) -> int:
 
 def ready(sim: InProcessSim) -> FakeGcs:
     gcs = sim.gcs()
-    sim.run_until(6.0)  # INITIALISING 2 s, GPS fix at 4 s
+    sim.run_until(11.0)  # INITIALISING 2 s, GPS fix at 4 s, EKF using GPS at 10 s
     return gcs
 
 
@@ -72,6 +72,36 @@ def test_boots_in_manual_and_refuses_auto_without_a_mission(sim: InProcessSim) -
     assert set_mode(gcs, 10) == M.MAV_RESULT_FAILED
     assert "Flight mode change failed" in [t.text for t in gcs.received("STATUSTEXT")]
     assert sim.ap.mode == 0
+
+
+def test_boot_phase_is_the_real_autopilots_refuse_upload_then_arm_then_auto(sim: InProcessSim) -> None:
+    # As ArduPilot Rover SITL 4.7 boots (tests/data/sitl_boot.tlog): uploads refused at
+    # first, then arming refused with a PreArm text, then arming accepted but AUTO
+    # refused until the EKF uses GPS; EKF_STATUS_REPORT 0x400 -> 0xa7 -> 0x33f.
+    gcs = sim.gcs()
+    sim.run_until(0.5)
+    gcs.mark()
+    gcs.send_to_vehicle(M.MAVLink_mission_count_message(1, 1, 3, 0))
+    assert gcs.wait_for("MISSION_ACK", 1.0).type == M.MAV_MISSION_NO_SPACE
+    assert "Only 0 items are supported" in [t.text for t in gcs.received("STATUSTEXT")]
+    sim.run_until(5.0)  # a fix, but the pre-arm checks do not pass yet
+    assert cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
+    assert any(t.text.startswith("PreArm: ") for t in gcs.received("STATUSTEXT"))
+    assert not gcs.received("SYS_STATUS")[-1].onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    assert gcs.received("EKF_STATUS_REPORT")[-1].flags == 0xA7
+    wps = river_survey(sim.sim.river, 3, per_line=3, spacing_m=15.0)
+    assert upload(gcs, wps) == M.MAV_MISSION_ACCEPTED
+    sim.run_until(7.0)
+    assert gcs.received("SYS_STATUS")[-1].onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    assert set_mode(gcs, 4) == 0 and cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+    assert set_mode(gcs, 10) == M.MAV_RESULT_FAILED  # no position estimate yet
+    assert set_mode(gcs, 5) == M.MAV_RESULT_FAILED  # LOITER neither
+    sim.run_until(11.0)
+    assert gcs.received("EKF_STATUS_REPORT")[-1].flags == 0x33F
+    assert set_mode(gcs, 10) == M.MAV_RESULT_ACCEPTED
+    # A reboot is refused while armed unless forced with param6 (param4 is not it).
+    assert cmd(gcs, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1, 0, 0, 20190226) == M.MAV_RESULT_FAILED
+    assert cmd(gcs, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1, 0, 0, 0, 0, 20190226) == M.MAV_RESULT_ACCEPTED
 
 
 def test_arming_needs_a_position_estimate_unless_forced(sim: InProcessSim) -> None:
@@ -154,7 +184,7 @@ def test_disarm_and_reboot_reset_the_mission_to_its_first_item(sim: InProcessSim
     assert sim.ap.cur == 5
     # A reboot: silent, then INITIALISING, MANUAL, disarmed, item 0, the mission kept.
     assert cmd(gcs, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1) == M.MAV_RESULT_FAILED  # armed
-    assert cmd(gcs, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1, 0, 0, 20190226) == M.MAV_RESULT_ACCEPTED
+    assert cmd(gcs, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1, 0, 0, 0, 0, 20190226) == M.MAV_RESULT_ACCEPTED
     n_before = len(gcs.inbox)
     sim.run_until(sim.clock.t + 2.5)
     assert len(gcs.inbox) == n_before  # silent while rebooting

@@ -33,6 +33,9 @@ class ExecutorConfig:
     min_battery_pct: float = 30.0
     preflight_wait_s: float = 5.0
     """How long ``start`` waits for telemetry it has not seen yet (fix, home, battery)."""
+    ready_wait_s: float = 30.0
+    """How long ``start`` waits for the autopilot to say it is ready (EKF position,
+    pre-arm checks) before refusing with the autopilot's reason."""
     min_free_disk_mb: float = 200.0
     max_mission_items: int = 724
     """ArduPilot's mission capacity including home; 724 fits 16 KiB of storage."""
@@ -62,6 +65,7 @@ class ExecutorConfig:
         for name in (
             "operator_arm_timeout_s",
             "preflight_wait_s",
+            "ready_wait_s",
             "min_free_disk_mb",
             "water_tolerance_m",
             "resume_rewind_m",

@@ -50,7 +50,7 @@ from onboard.executor.progress import (
 from onboard.executor.state import MissionRecord, StateStore
 from onboard.executor.upload import compare_missions, fence_items, mission_items
 from onboard.vehicle import telemetry as tm
-from onboard.vehicle.errors import VehicleError
+from onboard.vehicle.errors import CommandRejected, VehicleError
 from onboard.vehicle.link import Broadcast, VehicleLink
 from onboard.vehicle.modes import RoverMode, mode_name
 
@@ -318,6 +318,11 @@ class MissionExecutor:
         gps, home, bat = self.link.gps.latest, self.link.home.latest, self.link.battery.latest
         if not self.link.connected:
             problems.append("no heartbeat from the autopilot")
+        else:
+            # The autopilot's own word (EKF position, pre-arm checks): a 3D fix is not enough.
+            ready = await self.link.wait_ready(self.config.ready_wait_s)
+            if not ready.ready:
+                problems.append(f"autopilot not ready: {ready.reason}")
         if gps is None or not gps.has_3d_fix:
             problems.append(f"GPS: need a 3D fix, have fix type {gps.fix_type if gps else 'none'}")
         if home is None:
@@ -387,21 +392,55 @@ class MissionExecutor:
             await self._persist(force=True)
 
     async def _arm_and_go(self, seq: int) -> None:
+        """The start sequence: HOLD, arm, current item, AUTO — and never armed after a refusal.
+
+        Order (decided on Rover SITL 4.7): HOLD before arming so nothing moves; the
+        pre-start readiness check keeps AUTO from being refused for want of a position
+        estimate; if any step after the daemon sent "arm" still fails, the daemon
+        disarms what it armed before reporting the refusal.
+        """
         self._reboots_seen = self.link.reboots
         hb = self._hb()
+        armed_here = False
         if hb is None or not hb.armed:
-            # Rover boots into MANUAL: be in HOLD before arming so nothing moves.
-            await self._command_mode(RoverMode.HOLD)
-            if self.config.arm == "daemon":
-                await self.link.arm(confirm_timeout_s=self.config.mode_command_timeout_s)
-                self._emit(EventKind.ARMED, "armed by the daemon")
-            else:
-                self._emit(EventKind.ARMED, "waiting for the operator to arm")
-                await self.link.heartbeat.next(
-                    lambda h: h.armed, self.config.operator_arm_timeout_s, "the operator to arm"
-                )
-        await self.link.set_current_item(seq)
-        await self._command_mode(RoverMode.AUTO)
+            # After a reboot too: arm only once the autopilot says it can navigate.
+            ready = await self.link.wait_ready(self.config.ready_wait_s)
+            if not ready.ready:
+                raise PreflightFailed(f"autopilot not ready: {ready.reason}")
+        try:
+            if hb is None or not hb.armed:
+                # Rover boots into MANUAL: be in HOLD before arming so nothing moves.
+                await self._command_mode(RoverMode.HOLD)
+                if self.config.arm == "daemon":
+                    armed_here = True
+                    try:
+                        await self.link.arm(confirm_timeout_s=self.config.mode_command_timeout_s)
+                    except CommandRejected:
+                        armed_here = False  # refused: nothing armed
+                        raise
+                    self._emit(EventKind.ARMED, "armed by the daemon")
+                else:
+                    self._emit(EventKind.ARMED, "waiting for the operator to arm")
+                    await self.link.heartbeat.next(
+                        lambda h: h.armed, self.config.operator_arm_timeout_s, "the operator to arm"
+                    )
+            await self.link.set_current_item(seq)
+            await self._command_mode(RoverMode.AUTO)
+        except (VehicleError, ExecutorError) as err:
+            if armed_here:
+                await self._disarm_after_refusal(err)
+            raise
+
+    async def _disarm_after_refusal(self, err: Exception) -> None:
+        self._expected_mode = None
+        try:
+            await self.link.disarm(confirm_timeout_s=self.config.mode_command_timeout_s)
+        except VehicleError as derr:
+            log.error("start refused (%s) and the disarm after it failed: %s", err, derr)
+            self._emit(EventKind.COMMAND_REFUSED, f"start refused ({err}); disarm FAILED: {derr}", command="start")
+            return
+        log.warning("start refused (%s): disarmed what the daemon had armed", err)
+        self._emit(EventKind.COMMAND_REFUSED, f"start refused ({err}); disarmed again", command="start")
 
     # -- pause, resume, abort --------------------------------------------------------
 

@@ -41,6 +41,9 @@ class PositionFix:
     velocity_north_mps: float | None = None
     velocity_east_mps: float | None = None
     heading_deg: float | None = None
+    #: Whether the autopilot's EKF vouched for a position when this fix arrived
+    #: (EKF_STATUS_REPORT); None when it does not say.
+    ekf_position_ok: bool | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -13,11 +13,19 @@ A sounding whose later fix has not arrived yet waits for it, at most
 fixes (flag ``extrapolated``, if the gap is at most ``max_extrapolation_s``) or
 left without a position (``no_position``). A bracket wider than
 ``wide_bracket_s`` is used but flagged ``wide_bracket``.
+
+Only positions the autopilot vouches for place soundings (:class:`FixVetter`):
+after a reboot ArduPilot sends GLOBAL_POSITION_INT at latitude 0, longitude 0 until
+its EKF has an origin again (seen on Rover SITL: soundings "placed" in the
+Atlantic), and before its EKF uses GPS the position is not one it navigates by.
+Such fixes, and a jump no boat can make, are not used; soundings timed while the
+position was not vouched for are flagged ``position_not_vouched`` (not valid).
 """
 
 from __future__ import annotations
 
 import bisect
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -32,6 +40,11 @@ class PlacementSettings:
     stale_link_s: float = 2.0
     max_pending: int = 256
     fix_history: int = 512
+    max_boat_speed_mps: float = 15.0
+    """Faster than this between two fixes (and more than ``min_jump_m``) is a jump, not the boat."""
+    min_jump_m: float = 30.0
+    jump_confirm_fixes: int = 10
+    """After a jump, this many fixes agreeing with each other become the new track."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,8 +66,46 @@ class Placement:
             self.reading.valid
             and self.reading.depth_m is not None
             and self.latitude is not None
-            and not {"no_position", "stale_link"} & set(self.flags)
+            and not {"no_position", "stale_link", "position_not_vouched"} & set(self.flags)
         )
+
+
+class FixVetter:
+    """Decides whether a fix is one the autopilot vouches for; returns the reason if not."""
+
+    def __init__(self, settings: PlacementSettings) -> None:
+        self.s = settings
+        self._last: tuple[int, float, float] | None = None  # the last accepted fix
+        self._candidates: list[tuple[int, float, float]] = []  # fixes after a jump
+
+    def check(self, t_ns: int, lat: float, lon: float, ekf_ok: bool | None) -> str | None:
+        if abs(lat) < 1e-6 and abs(lon) < 1e-6:
+            return "at latitude 0, longitude 0 (the autopilot has no origin)"
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            return f"out of range ({lat}, {lon})"
+        if ekf_ok is False:
+            return "the autopilot's EKF has no position estimate"
+        if self._last is not None and not self._plausible(self._last, (t_ns, lat, lon)):
+            if self._candidates and not self._plausible(self._candidates[-1], (t_ns, lat, lon)):
+                self._candidates.clear()
+            self._candidates.append((t_ns, lat, lon))
+            if len(self._candidates) < self.s.jump_confirm_fixes:
+                t0, la0, lo0 = self._last
+                return f"a jump of {_dist_m(la0, lo0, lat, lon):.0f} m no boat can make"
+        self._candidates.clear()
+        self._last = (t_ns, lat, lon)
+        return None
+
+    def _plausible(self, a: tuple[int, float, float], b: tuple[int, float, float]) -> bool:
+        d = _dist_m(a[1], a[2], b[1], b[2])
+        dt = abs(b[0] - a[0]) / 1e9
+        return d <= self.s.min_jump_m or d <= self.s.max_boat_speed_mps * dt
+
+
+def _dist_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
+    dy = (lat2 - lat1) * 111_320.0
+    dx = _dlon(lon1, lon2) * 111_320.0 * math.cos(math.radians((lat1 + lat2) / 2))
+    return math.hypot(dx, dy)
 
 
 class Placer:
@@ -69,6 +120,8 @@ class Placer:
         self._pending: deque[DepthReading] = deque()
         # Periods the daemon reported the vehicle link lost: (from, to or None), monotonic ns.
         self._link_lost: deque[tuple[int, int | None]] = deque(maxlen=16)
+        # Periods the autopilot did not vouch for its position (see FixVetter).
+        self._unvouched: deque[tuple[int, int | None]] = deque(maxlen=16)
         self.pending_overflow = 0
 
     # ------------------------------------------------------------------ fixes
@@ -140,7 +193,15 @@ class Placer:
         return bool(self._link_lost) and self._link_lost[-1][1] is None
 
     def _link_lost_at(self, t_mono_ns: int) -> bool:
-        return any(a <= t_mono_ns and (b is None or t_mono_ns < b) for a, b in self._link_lost)
+        return _within(self._link_lost, t_mono_ns)
+
+    def set_unvouched(self, unvouched: bool, t_mono_ns: int) -> None:
+        """From ``t_mono_ns`` (fix time) the autopilot does (not) vouch for its position."""
+        _set_period(self._unvouched, unvouched, t_mono_ns)
+
+    @property
+    def unvouched(self) -> bool:
+        return bool(self._unvouched) and self._unvouched[-1][1] is None
 
     # ---------------------------------------------------------------- placing
 
@@ -185,6 +246,8 @@ class Placer:
             last is not None and r.t_mono_ns - last > int(self.s.stale_link_s * 1e9)
         ):
             flags.append("stale_link")
+        if _within(self._unvouched, ts):
+            flags.append("position_not_vouched")
         return Placement(
             reading=r, t_sounding_mono_ns=ts, latitude=lat, longitude=lon,
             position_age_s=age, bracket_s=bracket,
@@ -195,6 +258,18 @@ class Placer:
         """The newest fix timed at or before ``t_mono_ns`` ("latest fix" tagging)."""
         i = bisect.bisect_right(self._t, t_mono_ns)
         return None if i == 0 else (self._lat[i - 1], self._lon[i - 1])
+
+
+def _set_period(periods: deque[tuple[int, int | None]], on: bool, t_mono_ns: int) -> None:
+    open_ = bool(periods) and periods[-1][1] is None
+    if on and not open_:
+        periods.append((t_mono_ns, None))
+    elif not on and open_:
+        periods[-1] = (periods[-1][0], t_mono_ns)
+
+
+def _within(periods: deque[tuple[int, int | None]], t_mono_ns: int) -> bool:
+    return any(a <= t_mono_ns and (b is None or t_mono_ns < b) for a, b in periods)
 
 
 def _dlon(a: float, b: float) -> float:

@@ -36,7 +36,7 @@ from onboard.recorder.inputs import (
     SidescanStatus,
     VehicleState,
 )
-from onboard.recorder.placement import Placement, PlacementSettings, Placer
+from onboard.recorder.placement import FixVetter, Placement, PlacementSettings, Placer
 from onboard.recorder.recover import RecoveryReport, recover_unfinished
 from onboard.recorder.sink import Sink
 
@@ -124,6 +124,8 @@ class Recorder:
         self.timebase = TimeBase(settings.clock_policy, settings.clock_split_threshold_s)
         self.boot_clock = BootClock()
         self.placer = Placer(settings.placement)
+        self.vetter = FixVetter(settings.placement)
+        self.unvouched_fixes = 0
         self.state: RecorderState = "idle"
         self.stop_reason = ""
         self._sink: Sink | None = None
@@ -195,6 +197,7 @@ class Recorder:
             "messages": sink.messages if sink else 0,
             "clock_source": self.timebase.source,
             "pending_soundings": self.placer.pending,
+            "unvouched_fixes": self.unvouched_fixes,
             "dropped": self.dropped,
         }
 
@@ -208,6 +211,18 @@ class Recorder:
             mapped = self.boot_clock.to_mono_ns(fix.time_boot_ms)
             if mapped is not None:
                 t_fix = mapped
+        why = self.vetter.check(t_fix, fix.latitude_deg, fix.longitude_deg, fix.ekf_position_ok)
+        if why is not None:
+            # Not a position: neither logged as one nor used to place soundings.
+            self.unvouched_fixes += 1
+            if not self.placer.unvouched:
+                self._event("recorder", f"position not vouched for by the autopilot: {why}; "
+                            "soundings are not placed until it is", fix.t_mono_ns)
+            self.placer.set_unvouched(True, t_fix)
+            return
+        if self.placer.unvouched:
+            self.placer.set_unvouched(False, t_fix)
+            self._event("recorder", "position vouched for again", fix.t_mono_ns)
         placed = self.placer.add_fix(t_fix, fix.latitude_deg, fix.longitude_deg, fix.t_mono_ns)
         if self._sink is not None:
             msg: dict[str, Any] = {

@@ -118,6 +118,13 @@ class Autopilot(CommandProtocol, MissionProtocol):
         self.boot_t = self.alive_t
         self.ready_t = self.alive_t + 2.0
         self.fix_t = self.alive_t + 4.0  # first GPS fix
+        # Calibrated on Rover SITL 4.7 (1x): uploads refused for the first moments
+        # ("Only 0 items are supported"); a fix, then the pre-arm bit, then the EKF
+        # using GPS (~40 s there; shortened here, same order) — until then arming
+        # works but navigation modes are refused.
+        self.storage_t = self.alive_t + 1.0
+        self.prearm_t = self.fix_t + 2.0
+        self.ekf_t = self.fix_t + 6.0
         self.mode = INITIALISING
         self.armed = False
         self.home: tuple[float, float] | None = None  # lon, lat
@@ -167,6 +174,25 @@ class Autopilot(CommandProtocol, MissionProtocol):
     def booted(self) -> bool:
         """MAVLink is up (possibly still INITIALISING)."""
         return self.clock.now() >= self.alive_t
+
+    def _now(self) -> float:
+        return self.clock.now()
+
+    @property
+    def below_arm_voltage(self) -> bool:
+        """BATT_ARM_VOLT above the pack's voltage (Rover SITL: "PreArm: Battery 1 below
+        minimum arming voltage", arming FAILED, the pre-arm bit unhealthy)."""
+        need = float(self.params.get("BATT_ARM_VOLT"))
+        return need > 0 and self.voltage() < need
+
+    @property
+    def prearm_ok(self) -> bool:
+        return self.clock.now() >= self.prearm_t and not self.ekf_failsafe and not self.below_arm_voltage
+
+    @property
+    def ekf_position_ok(self) -> bool:
+        """The EKF has an absolute position (is using GPS) and has not failed."""
+        return self.clock.now() >= self.ekf_t and not self.ekf_failsafe
 
     @property
     def link_up(self) -> bool:
@@ -248,7 +274,7 @@ class Autopilot(CommandProtocol, MissionProtocol):
         if mode == AUTO and len(self.missions[0]) <= 1:
             self.statustext(mavlink.MAV_SEVERITY_WARNING, "Flight mode change failed")
             return False
-        if mode in _NAV_MODES and (self.ekf_failsafe or self.clock.now() < self.fix_t):
+        if mode in _NAV_MODES and (self.ekf_failsafe or self.clock.now() < self.ekf_t):
             # Navigation modes need a position estimate (none before the first fix,
             # none once the EKF failsafe has tripped).
             self.statustext(mavlink.MAV_SEVERITY_WARNING, "Flight mode change failed")
@@ -280,10 +306,12 @@ class Autopilot(CommandProtocol, MissionProtocol):
         if self.armed:
             return True, ""
         if not force:
-            if not self.has_fix or self.ekf_failsafe:
+            if not self.has_fix or self.ekf_failsafe or self.clock.now() < self.prearm_t:
                 return False, "PreArm: Need Position Estimate"
             if self.batt_failsafe:
                 return False, "PreArm: Battery 1 low voltage failsafe"
+            if self.below_arm_voltage:
+                return False, "Arm: Battery 1 below minimum arming voltage"
         self.armed = True
         self._set_home_here()  # ArduPilot sets home where it is armed
         self.boat.moored = False
@@ -521,6 +549,10 @@ class Autopilot(CommandProtocol, MissionProtocol):
                        min(w, self.boat.limits.max_speed_mps), heading)
 
     def _update_failsafes(self, t: float) -> None:
+        if not self.armed and self.below_arm_voltage and t >= getattr(self, "_prearm_said_t", -1e9) + 30.0:
+            # ArduPilot reports a failing pre-arm check while disarmed, every 30 s.
+            self._prearm_said_t = t
+            self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "PreArm: Battery 1 below minimum arming voltage")
         lost = t < self.faults.gps_lost_until
         if lost and not self.ekf_failsafe:
             # The EKF dead-reckons for a while; its failsafe trips after ~5 s.

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from onboard.sim.params import ParamTable
 
 FORCE_MAGIC = 21196  # param2 of MAV_CMD_COMPONENT_ARM_DISARM: force
-REBOOT_FORCE_MAGIC = 20190226  # param4 of PREFLIGHT_REBOOT_SHUTDOWN: reboot even when armed
+REBOOT_FORCE_MAGIC = 20190226  # param6 of PREFLIGHT_REBOOT_SHUTDOWN: reboot even when armed (param4 is refused on Rover SITL 4.7)
 
 
 class CommandProtocol:
@@ -153,7 +153,7 @@ class CommandProtocol:
         elif cmd == A.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             if int(p[0]) not in (1, 3):
                 result = A.MAV_RESULT_UNSUPPORTED
-            elif self.armed and int(p[3]) != REBOOT_FORCE_MAGIC:
+            elif self.armed and int(p[5]) != REBOOT_FORCE_MAGIC:
                 result = A.MAV_RESULT_FAILED
             else:
                 after = self.reboot

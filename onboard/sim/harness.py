@@ -197,13 +197,7 @@ class SimProcess:
     # -- lifetime -----------------------------------------------------------------------
 
     def stop(self, timeout_s: float = 5.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        terminate(self.proc, timeout_s)
         if self.proc.stdout is not None:
             self.proc.stdout.close()
         if self._own_workdir:
@@ -218,6 +212,18 @@ class SimProcess:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.stop()
+
+
+def terminate(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int:
+    """SIGTERM, and SIGKILL if it is still there after ``timeout_s``; returns the exit status."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return int(proc.returncode)
 
 
 class _AsyncStart:
@@ -253,12 +259,16 @@ def mavsdk_to_pymavlink(url: str) -> str:
 
 
 class Backend:
-    """The vehicle under test: the simulator (default) or a real SITL (``RIVERINE_SITL_URL``)."""
+    """The vehicle under test: the simulator, a SITL started here, or one at ``RIVERINE_SITL_URL``."""
 
-    def __init__(self, mavsdk_url: str, sim: SimProcess | None) -> None:
+    def __init__(self, mavsdk_url: str, sim: SimProcess | None, *, sitl: Any = None,
+                 speedup: float = 1.0) -> None:
         self.mavsdk_url = mavsdk_url
         self.pymavlink_url = mavsdk_to_pymavlink(mavsdk_url)
         self.sim = sim
+        self.sitl = sitl
+        self.speedup = sim.speedup if sim is not None else speedup
+        """Simulated seconds per wall second: what a SITL achieved here, not what was asked."""
 
     @property
     def is_sim(self) -> bool:
@@ -267,19 +277,33 @@ class Backend:
     @classmethod
     def from_env(cls) -> Backend | None:
         url = os.environ.get(SITL_ENV)
-        return cls(url, None) if url else None
+        return cls(url, None, speedup=float(os.environ.get("RIVERINE_SITL_SPEEDUP", "1"))) if url else None
 
 
 class _BackendContext:
-    def __init__(self, map_path: str | os.PathLike[str], kw: dict[str, Any]) -> None:
+    def __init__(self, map_path: str | os.PathLike[str], kw: dict[str, Any], kind: str) -> None:
         self.map_path = map_path
         self.kw = kw
+        self.kind = kind
         self.backend: Backend | None = None
 
     def __enter__(self) -> Backend:
-        env = Backend.from_env()
+        env = Backend.from_env() if self.kind == "sitl" else None
         if env is not None:
             self.backend = env
+        elif self.kind == "sitl":
+            from onboard.sim.river import River
+            from onboard.sim.sitl import SitlProcess, find_binary
+
+            binary = find_binary()
+            if binary is None:
+                raise SimRuntimeError("no ArduPilot SITL (../shared/sitl/ardurover or $RIVERINE_SITL_BINARY)")
+            river = River.load(Path(self.map_path))
+            lon, lat = river.proj.to_wgs84(*river.nearest_water_start())
+            home = (float(lon), float(lat))
+            sitl = SitlProcess.start(binary, home=home, speedup=float(self.kw.get("speedup", 10.0)))
+            self.backend = Backend(sitl.mavsdk_url, None, sitl=sitl,
+                                   speedup=min(float(self.kw.get("speedup", 10.0)), sitl.measured_speedup))
         else:
             sim = SimProcess.start(self.map_path, **self.kw)
             self.backend = Backend(sim.mavsdk_url, sim)
@@ -288,6 +312,8 @@ class _BackendContext:
     def __exit__(self, *exc: Any) -> None:
         if self.backend is not None and self.backend.sim is not None:
             self.backend.sim.stop()
+        if self.backend is not None and self.backend.sitl is not None:
+            self.backend.sitl.stop()
 
     async def __aenter__(self) -> Backend:
         return await asyncio.to_thread(self.__enter__)
@@ -296,7 +322,8 @@ class _BackendContext:
         await asyncio.to_thread(self.__exit__)
 
 
-def backend(map_path: str | os.PathLike[str], **kw: Any) -> _BackendContext:
-    """``with backend(MAP, speedup=50) as b``: a SITL when ``RIVERINE_SITL_URL`` is set
-    (the simulator is then not started), else ``riverine sim`` on free ports."""
-    return _BackendContext(map_path, kw)
+def backend(map_path: str | os.PathLike[str], *, kind: str = "sim", **kw: Any) -> _BackendContext:
+    """``with backend(MAP, kind="sitl", speedup=20) as b``: ``kind="sim"`` starts
+    ``riverine sim`` on free ports; ``kind="sitl"`` a fresh ArduPilot SITL at the
+    map's home (or uses ``RIVERINE_SITL_URL`` when set)."""
+    return _BackendContext(map_path, kw, kind)

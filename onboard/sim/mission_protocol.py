@@ -93,6 +93,9 @@ class MissionProtocol:
         uploads: dict[int, Upload]
         jump_counts: dict[int, int]
         max_mission_items: int
+        storage_t: float
+
+        def _now(self) -> float: ...
 
         def _send(self, msg: Any, link: LinkLike | None = None) -> None: ...
         def statustext(self, severity: int, text: str) -> None: ...
@@ -111,6 +114,11 @@ class MissionProtocol:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         if mtype not in self.missions:
             self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        if self._now() < self.storage_t:
+            # Rover SITL in its first moments: mission storage not up yet.
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, "Only 0 items are supported")
+            self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_NO_SPACE, mtype)
             return
         if msg.count > self.max_mission_items:
             self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_NO_SPACE, mtype)

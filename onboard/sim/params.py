@@ -52,6 +52,7 @@ _DEFAULTS: tuple[tuple[str, float, int], ...] = (
     ("BATT_MONITOR", 4, INT8),
     ("BATT_CAPACITY", 10000, INT32),
     ("BATT_LOW_VOLT", 10.5, REAL32),
+    ("BATT_ARM_VOLT", 0.0, REAL32),  # minimum voltage to arm (0: no check), as ArduPilot
     ("BATT_CRT_VOLT", 10.0, REAL32),
     ("BATT_FS_LOW_ACT", 1, INT8),  # RTL; ArduPilot ships 0 (nothing): a survey boat sets it
     ("BATT_FS_CRT_ACT", 2, INT8),  # Hold

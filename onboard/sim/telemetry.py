@@ -118,6 +118,8 @@ def build(self: Autopilot, msgid: int, t: float) -> Any | None:
         return mission_current_msg(self)
     if msgid == SYS_STATUS:
         health = _SENSORS_HEALTH if self.has_fix else _SENSORS_HEALTH & ~_GPS_BIT
+        if not self.prearm_ok:
+            health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
         return mavlink.MAVLink_sys_status_message(
             _SENSORS_PRESENT, _SENSORS_ENABLED, health, 0, int(self.voltage() * 1000),
             int(getattr(self, "current_a", 0.8) * 100), self.battery_remaining(),
@@ -175,7 +177,14 @@ def build(self: Autopilot, msgid: int, t: float) -> Any | None:
     if msgid == HOME_POSITION:
         return home_msg(self)
     if msgid == EKF_STATUS_REPORT:
-        flags = 0 if t < self.fix_t else (0x3FF if not self.ekf_failsafe else 0x0A7)
+        # As Rover SITL: uninitialised, then constant-position mode (0xa7) until the EKF
+        # uses GPS (0x33f); back to 0xa7 when it loses it.
+        if t < self.alive_t + 1.0:
+            flags = 0x400
+        elif t < self.ekf_t or self.ekf_failsafe:
+            flags = 0x0A7
+        else:
+            flags = 0x33F
         var = 0.1 if not self.ekf_failsafe else 1.2
         return mavlink.MAVLink_ekf_status_report_message(flags, var, var, var, 0.05, 0.0, 0.0)
     if msgid == RC_CHANNELS:

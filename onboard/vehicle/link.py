@@ -35,6 +35,7 @@ from onboard.vehicle.errors import (
     NotConnected,
 )
 from onboard.vehicle.modes import RoverMode, mode_name
+from onboard.vehicle.readiness import Readiness, assess
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +67,10 @@ MESSAGE_IDS = {
     "MISSION_CURRENT": 42,
     "SYSTEM_TIME": 2,
     "HOME_POSITION": 242,
+    "EKF_STATUS_REPORT": 193,
 }
+#: What ArduPilot says while its mission storage is not up yet (first moments after boot).
+STORAGE_NOT_READY_TEXT = "Only 0 items are supported"
 
 
 class Broadcast(Generic[T]):
@@ -146,8 +150,12 @@ class LinkConfig:
             "SYS_STATUS": 1.0,
             "MISSION_CURRENT": 2.0,
             "SYSTEM_TIME": 1.0,
+            "EKF_STATUS_REPORT": 1.0,
         }
     )
+    boot_upload_wait_s: float = 30.0
+    """An upload the autopilot refuses while it is still starting ("Only 0 items are
+    supported", MAV_MISSION_NO_SPACE) is retried for this long."""
 
     def __post_init__(self) -> None:
         if not self.url.startswith(URL_SCHEMES):
@@ -198,6 +206,7 @@ class VehicleLink:
         "HOME_POSITION",
         "STATUSTEXT",
         "SYSTEM_TIME",
+        "EKF_STATUS_REPORT",
     )
 
     def __init__(self, config: LinkConfig) -> None:
@@ -213,6 +222,11 @@ class VehicleLink:
         # GPS time for the recorder's clock when the Pi's clock is not synchronised.
         self.system_time: Broadcast[tm.SystemTime] = Broadcast("system_time")
         self.statustext: Broadcast[tm.StatusText] = Broadcast("statustext")
+        # The autopilot's own readiness: its EKF, its pre-arm bit, its last "PreArm:" text.
+        self.ekf: Broadcast[tm.EkfStatus] = Broadcast("ekf")
+        self.health: Broadcast[tm.Health] = Broadcast("health")
+        self.prearm_text: tm.StatusText | None = None
+        self.storage_not_ready_mono_ns: int | None = None
         self.link_state: Broadcast[LinkState] = Broadcast("link_state")
         self.reboots = 0
         self._mavsdk: Any = None
@@ -320,6 +334,7 @@ class VehicleLink:
             "HOME_POSITION": tm.decode_home,
             "SYSTEM_TIME": tm.decode_system_time,
             "STATUSTEXT": tm.decode_statustext,
+            "EKF_STATUS_REPORT": tm.decode_ekf_status,
         }
         target: dict[str, Broadcast[Any]] = {
             "HEARTBEAT": self.heartbeat,
@@ -332,6 +347,7 @@ class VehicleLink:
             "HOME_POSITION": self.home,
             "SYSTEM_TIME": self.system_time,
             "STATUSTEXT": self.statustext,
+            "EKF_STATUS_REPORT": self.ekf,
         }
         fn, out = decode[name], target[name]
         async for msg in self._direct.subscribe_message(name):
@@ -349,7 +365,47 @@ class VehicleLink:
                 self._on_heartbeat()
             elif name in ("GLOBAL_POSITION_INT", "ATTITUDE"):
                 self._check_reboot(int(fields.get("time_boot_ms", 0)), name)
-            out.publish(fn(fields, t))
+            elif name == "SYS_STATUS":
+                self.health.publish(tm.decode_health(fields, t))
+            sample = fn(fields, t)
+            if name == "STATUSTEXT":
+                self._note_text(sample)
+            out.publish(sample)
+
+    def _note_text(self, st: tm.StatusText) -> None:
+        if st.text.startswith("PreArm:") or st.text.startswith("Arm:"):
+            self.prearm_text = st
+        elif st.text.startswith(STORAGE_NOT_READY_TEXT):
+            self.storage_not_ready_mono_ns = st.t_mono_ns
+        elif "is using GPS" in st.text:
+            self.prearm_text = None  # what it said before the EKF had a position is moot
+
+    def readiness(self) -> Readiness:
+        """The autopilot's own verdict: "ready to start", or its reason it is not."""
+        return assess(
+            connected=self._connected,
+            ekf=self.ekf.latest,
+            health=self.health.latest,
+            prearm_text=self.prearm_text,
+            now_mono_ns=time.monotonic_ns(),
+        )
+
+    def position_vouched(self) -> bool | None:
+        """Does the autopilot's EKF vouch for the position it sends? None: it has not said
+        (no EKF_STATUS_REPORT on this link yet); False after a reboot until it says again."""
+        if self.ekf.count == 0:
+            return None
+        latest = self.ekf.latest
+        return latest is not None and latest.position_ok
+
+    async def wait_ready(self, timeout_s: float) -> Readiness:
+        """Wait (at most ``timeout_s``) for the autopilot to say it is ready; returns the last verdict."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            r = self.readiness()
+            if r.ready or time.monotonic() >= deadline:
+                return r
+            await asyncio.sleep(min(0.1, max(0.0, deadline - time.monotonic())))
 
     def _on_heartbeat(self) -> None:
         self._last_hb_mono = time.monotonic()
@@ -365,6 +421,10 @@ class VehicleLink:
             # One reboot, counted once: the other streams start afresh from here.
             self._last_boot_ms = {stream: boot_ms}
             self.reboots += 1
+            # What it said about itself before the reboot no longer holds.
+            self.ekf.latest = None
+            self.health.latest = None
+            self.prearm_text = None
             log.warning("autopilot rebooted (time_boot_ms %d -> %d)", last, boot_ms)
 
     async def _watchdog(self) -> None:
@@ -484,7 +544,9 @@ class VehicleLink:
         )
 
     async def request_rates(self) -> None:
-        for name, hz in self.config.rates_hz.items():
+        # The autopilot's readiness (and the recorder's trust in positions) needs its EKF status.
+        rates = {"EKF_STATUS_REPORT": 1.0, **self.config.rates_hz}
+        for name, hz in rates.items():
             mid = MESSAGE_IDS.get(name)
             if mid is None or hz <= 0:
                 continue
@@ -502,16 +564,35 @@ class VehicleLink:
 
         self._require()
         mitems = [MissionItem(**_item_kwargs(it)) for it in items]
-        try:
-            if timeout_s is None:
-                await self._mission.upload_mission(mitems)
-            else:
-                async with asyncio.timeout(timeout_s):
+        boot_deadline = time.monotonic() + self.config.boot_upload_wait_s
+        while True:
+            try:
+                if timeout_s is None:
                     await self._mission.upload_mission(mitems)
-        except TimeoutError as err:
-            raise MissionTransferError(f"mission upload of {len(items)} items timed out after {timeout_s:g} s") from err
-        except MissionRawError as err:
-            raise MissionTransferError(f"mission upload of {len(items)} items failed: {err.result.name}") from err
+                else:
+                    async with asyncio.timeout(timeout_s):
+                        await self._mission.upload_mission(mitems)
+                return
+            except TimeoutError as err:
+                raise MissionTransferError(f"mission upload of {len(items)} items timed out after {timeout_s:g} s") from err
+            except MissionRawError as err:
+                if not await self._storage_starting(err.result.name):
+                    raise MissionTransferError(f"mission upload of {len(items)} items failed: {err.result.name}") from err
+                if time.monotonic() >= boot_deadline:
+                    raise MissionTransferError(
+                        f"mission upload of {len(items)} items refused: the autopilot is still starting "
+                        f"(it says {STORAGE_NOT_READY_TEXT!r}) after {self.config.boot_upload_wait_s:g} s; "
+                        "try again when it has booted") from err
+                log.info("autopilot still starting (%s); retrying the upload", STORAGE_NOT_READY_TEXT)
+                await asyncio.sleep(1.0)
+
+    async def _storage_starting(self, result: str) -> bool:
+        """Was an upload refused because the autopilot's mission storage is not up yet?"""
+        if result not in ("TOO_MANY_MISSION_ITEMS", "NO_SPACE"):
+            return False
+        await asyncio.sleep(0.3)  # the STATUSTEXT may come just after the MISSION_ACK
+        seen = self.storage_not_ready_mono_ns
+        return seen is not None and time.monotonic_ns() - seen < 5e9
 
     async def upload_geofence(self, items: Sequence[RawItem]) -> None:
         from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawError

@@ -22,6 +22,7 @@ import contextlib
 import logging
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -54,6 +55,10 @@ class LinkProxy:
         self._upstream_writers: list[asyncio.StreamWriter] = []
         self._sniff = sniff
         self._parser: Any = None
+        self.on_sent: Callable[[Any], None] | None = None
+        """Called (sniffing only) with each message the daemon sends, before it is
+        forwarded: what it injects reaches the vehicle first (a test's operator acting
+        at an exact step of a sequence)."""
 
     @property
     def url(self) -> str:
@@ -124,6 +129,8 @@ class LinkProxy:
             self.sent[kind] += 1
             if kind in ("COMMAND_LONG", "COMMAND_INT"):
                 self.sent[f"{kind}:{msg.command}"] += 1
+            if self.on_sent is not None:
+                self.on_sent(msg)
 
     async def _pump(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, upstream: bool) -> None:
         backlog: deque[bytes] = deque()

@@ -105,6 +105,38 @@ class SystemTime:
     time_boot_ms: int
 
 
+#: EKF_STATUS_REPORT flags (ardupilotmega EKF_STATUS_FLAGS).
+EKF_POS_HORIZ_ABS = 0x10
+EKF_CONST_POS_MODE = 0x80
+EKF_UNINITIALIZED = 0x400
+EKF_GPS_GLITCHING = 0x8000
+#: SYS_STATUS sensor bit: ArduPilot's pre-arm checks (health set = they pass).
+MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
+
+
+@dataclass(frozen=True, slots=True)
+class EkfStatus:
+    """EKF_STATUS_REPORT: what the autopilot's estimator vouches for."""
+
+    t_mono_ns: int
+    flags: int
+
+    @property
+    def position_ok(self) -> bool:
+        """An absolute horizontal position the autopilot navigates by (seen on Rover SITL:
+        0xa7, constant-position mode, until "EKF3 IMU0 is using GPS", then 0x33f)."""
+        f = self.flags
+        return bool(f & EKF_POS_HORIZ_ABS) and not f & (EKF_CONST_POS_MODE | EKF_UNINITIALIZED)
+
+
+@dataclass(frozen=True, slots=True)
+class Health:
+    """SYS_STATUS's pre-arm bit: None when the autopilot does not report it."""
+
+    t_mono_ns: int
+    prearm_ok: bool | None
+
+
 @dataclass(frozen=True, slots=True)
 class Home:
     t_mono_ns: int
@@ -176,6 +208,17 @@ def decode_battery(d: dict[str, Any], t_mono_ns: int) -> Battery:
         None if ca == -1 else ca / 100.0,
         None if rem < 0 else float(rem),
     )
+
+
+def decode_ekf_status(d: dict[str, Any], t_mono_ns: int) -> EkfStatus:
+    return EkfStatus(t_mono_ns, _i(d, "flags"))
+
+
+def decode_health(d: dict[str, Any], t_mono_ns: int) -> Health:
+    bit = MAV_SYS_STATUS_PREARM_CHECK
+    if not _i(d, "onboard_control_sensors_present") & bit:
+        return Health(t_mono_ns, None)
+    return Health(t_mono_ns, bool(_i(d, "onboard_control_sensors_health") & bit))
 
 
 def decode_heartbeat(d: dict[str, Any], t_mono_ns: int) -> Heartbeat:
