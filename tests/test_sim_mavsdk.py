@@ -1,7 +1,8 @@
 """Acceptance: mavsdk.asyncio flies a 200-waypoint mission on the simulated boat.
 
-One suite, two backends: set RIVERINE_SITL_URL (e.g. tcpout://127.0.0.1:5760) to run
-the same test against a real ArduPilot Rover SITL; the simulator is then not started.
+One suite, two backends (conftest.py): the simulator, and a real ArduPilot Rover SITL
+(a fresh one from ../shared/sitl, or the one at RIVERINE_SITL_URL). The wall-time
+budget follows the backend's real speed.
 """
 
 from __future__ import annotations
@@ -32,7 +33,9 @@ from onboard.sim.river import River  # noqa: E402
 MAP = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"
 N_WAYPOINTS = 200
 SPEEDUP = 50
-WALL_BUDGET_S = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "60"))
+#: Simulated seconds the mission may take (Rover slows in its corners; 10 m legs at 4 m/s).
+MISSION_BUDGET_SIM_S = 1500.0
+pytestmark = pytest.mark.sitl
 
 
 async def _until(agen, pred, timeout_s: float, what: str):  # type: ignore[no-untyped-def]
@@ -48,16 +51,18 @@ async def _until(agen, pred, timeout_s: float, what: str):  # type: ignore[no-un
         raise AssertionError(f"timed out after {timeout_s} s waiting for {what}") from err
 
 
-def _waypoints(is_sim: bool, home_lat: float, home_lon: float) -> list[tuple[float, float]]:
-    if is_sim:
+def _waypoints(at_sim_home: bool, home_lat: float, home_lon: float) -> list[tuple[float, float]]:
+    if at_sim_home:  # the simulator, or a SITL started here at the simulator's home
         return river_survey(River.load(MAP), N_WAYPOINTS)
     return open_water_survey(home_lat, home_lon, N_WAYPOINTS)
 
 
-@pytest.mark.timeout(max(120, int(WALL_BUDGET_S) + 60))
-async def test_mavsdk_flies_200_item_mission_to_completion() -> None:
+@pytest.mark.timeout(240)
+async def test_mavsdk_flies_200_item_mission_to_completion(riverine_backend: str) -> None:
     t_start = time.monotonic()
-    async with backend(MAP, speedup=SPEEDUP) as be:
+    async with backend(MAP, kind=riverine_backend, speedup=SPEEDUP) as be:
+        wall_budget_s = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "0")) or \
+            (time.monotonic() - t_start) + MISSION_BUDGET_SIM_S / be.speedup + 30
         cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         async with Mavsdk(cfg) as mav:
             await mav.add_any_connection(be.mavsdk_url)
@@ -82,7 +87,7 @@ async def test_mavsdk_flies_200_item_mission_to_completion() -> None:
             await param.set_param_float("WP_SPEED", 4.0)
             assert await param.get_param_float("WP_SPEED") == pytest.approx(4.0)
 
-            wps = _waypoints(be.is_sim, home.latitude_deg, home.longitude_deg)
+            wps = _waypoints(be.is_sim or be.sitl is not None, home.latitude_deg, home.longitude_deg)
             items = [MissionItem(0, 0, 16, 1, 1, 0.0, 0.0, 0.0, 0.0,
                                  int(home.latitude_deg * 1e7), int(home.longitude_deg * 1e7), 0.0, 0)]
             for k, (lat, lon) in enumerate(wps, start=1):
@@ -110,7 +115,7 @@ async def test_mavsdk_flies_200_item_mission_to_completion() -> None:
                     seen.append(p.current)
                     return p.total > 0 and p.current == p.total
 
-                left = WALL_BUDGET_S - (time.monotonic() - t_start)
+                left = wall_budget_s - (time.monotonic() - t_start)
                 await _until(mission.subscribe_mission_progress(), done, left, "mission completion")
                 # MAVSDK counts item 0: total = items + 1.
                 assert max(seen) == N_WAYPOINTS + 1
@@ -130,4 +135,4 @@ async def test_mavsdk_flies_200_item_mission_to_completion() -> None:
             assert "Mission Complete" in texts
             assert "Throttle armed" in texts
     elapsed = time.monotonic() - t_start
-    assert elapsed <= WALL_BUDGET_S + 10, f"took {elapsed:.1f} s"
+    assert elapsed <= wall_budget_s + 10, f"took {elapsed:.1f} s"

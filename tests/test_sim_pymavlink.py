@@ -3,7 +3,8 @@
 Speaks the protocols by hand, the way a ground station without MAVSDK does: mission
 upload answering MISSION_REQUEST / MISSION_REQUEST_INT, DO_SET_MODE, arming,
 MISSION_START, MISSION_ITEM_REACHED for every item, MISSION_CURRENT to completion.
-Runs against a real ArduPilot Rover SITL when RIVERINE_SITL_URL is set.
+Runs on both backends (conftest.py): the simulator and a real ArduPilot Rover SITL;
+the wall-time budget follows the backend's real speed.
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ from onboard.sim.river import River
 MAP = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"
 N_WAYPOINTS = 200
 SPEEDUP = 50
-WALL_BUDGET_S = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "60"))
+#: Simulated seconds the mission may take (Rover slows in its corners; 10 m legs at 4 m/s).
+MISSION_BUDGET_SIM_S = 1500.0
 M = mavutil.mavlink
+pytestmark = pytest.mark.sitl
 
 
 def _recv(conn: Any, types: str | list[str], timeout_s: float, pred: Any = None) -> Any:
@@ -50,10 +53,12 @@ def _set_mode(conn: Any, mode: int) -> None:
     _recv(conn, "HEARTBEAT", 5.0, lambda m: m.custom_mode == mode)
 
 
-@pytest.mark.timeout(max(120, int(WALL_BUDGET_S) + 60))
-def test_pymavlink_flies_200_item_mission_to_completion() -> None:
+@pytest.mark.timeout(240)
+def test_pymavlink_flies_200_item_mission_to_completion(riverine_backend: str) -> None:
     t_start = time.monotonic()
-    with backend(MAP, speedup=SPEEDUP) as be:
+    with backend(MAP, kind=riverine_backend, speedup=SPEEDUP) as be:
+        wall_budget_s = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "0")) or \
+            (time.monotonic() - t_start) + MISSION_BUDGET_SIM_S / be.speedup + 30
         conn = mavutil.mavlink_connection(be.pymavlink_url, source_system=250, source_component=190,
                                           dialect="ardupilotmega", autoreconnect=False)
         try:
@@ -72,7 +77,7 @@ def test_pymavlink_flies_200_item_mission_to_completion() -> None:
                             200_000) == M.MAV_RESULT_ACCEPTED
 
             lat0, lon0 = home.latitude / 1e7, home.longitude / 1e7
-            wps = river_survey(River.load(MAP), N_WAYPOINTS) if be.is_sim else \
+            wps = river_survey(River.load(MAP), N_WAYPOINTS) if be.is_sim or be.sitl is not None else \
                 open_water_survey(lat0, lon0, N_WAYPOINTS)
             items = [(0, M.MAV_FRAME_GLOBAL, home.latitude, home.longitude)] + [
                 (k, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, int(round(lat * 1e7)), int(round(lon * 1e7)))
@@ -94,7 +99,7 @@ def test_pymavlink_flies_200_item_mission_to_completion() -> None:
 
             reached: list[int] = []
             positions = 0
-            deadline = t_start + WALL_BUDGET_S
+            deadline = t_start + wall_budget_s
             state = None
             while time.monotonic() < deadline:
                 m = conn.recv_match(type=["MISSION_ITEM_REACHED", "MISSION_CURRENT", "GLOBAL_POSITION_INT"],
@@ -108,7 +113,7 @@ def test_pymavlink_flies_200_item_mission_to_completion() -> None:
                 elif m.mission_state == M.MISSION_STATE_COMPLETE:
                     state = m
                     break
-            assert state is not None, f"mission not complete within {WALL_BUDGET_S} s; reached {len(reached)}"
+            assert state is not None, f"mission not complete within {wall_budget_s} s; reached {len(reached)}"
             assert reached == list(range(1, N_WAYPOINTS + 1))
             assert state.seq == N_WAYPOINTS and state.total == N_WAYPOINTS  # total = last seq
             assert state.mission_mode == 1  # still in AUTO, holding position

@@ -290,6 +290,9 @@ class _BackendContext:
     def __enter__(self) -> Backend:
         env = Backend.from_env() if self.kind == "sitl" else None
         if env is not None:
+            from onboard.sim.sitl import READY_TIMEOUT_S, wait_url_ready
+
+            wait_url_ready(env.pymavlink_url, READY_TIMEOUT_S)  # it may be booting still
             self.backend = env
         elif self.kind == "sitl":
             from onboard.sim.river import River

@@ -85,6 +85,44 @@ def _claim_instance() -> tuple[int, IO[bytes]]:
     raise SimRuntimeError(f"no free SITL instance number in {INSTANCES.start}..{INSTANCES.stop - 1}")
 
 
+def wait_until_ready(conn: Any, deadline: float, what: str,
+                     proc: subprocess.Popen[bytes] | None = None, output: Any = None) -> None:
+    """Until the autopilot on pymavlink ``conn`` says it is ready: EKF absolute position
+    (not constant-position mode) and the pre-arm bit healthy."""
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink
+    ekf_ok = prearm_ok = False
+    last_req = 0.0
+    while not (ekf_ok and prearm_ok):
+        if time.monotonic() > deadline or (proc is not None and proc.poll() is not None):
+            raise SimRuntimeError(f"{what} not ready (EKF position {ekf_ok}, pre-arm {prearm_ok})"
+                                  f"{': ' + output() if output else ''}")
+        if time.monotonic() - last_req > 1.0:
+            conn.mav.request_data_stream_send(1, 1, m.MAV_DATA_STREAM_EXTENDED_STATUS, 4, 1)
+            last_req = time.monotonic()
+        msg = conn.recv_match(type=["EKF_STATUS_REPORT", "SYS_STATUS"], blocking=True, timeout=0.5)
+        if msg is None:
+            continue
+        if msg.get_type() == "EKF_STATUS_REPORT":
+            f = msg.flags
+            ekf_ok = bool(f & EKF_POS_HORIZ_ABS) and not f & (EKF_CONST_POS_MODE | EKF_UNINITIALIZED)
+        else:
+            prearm_ok = bool(msg.onboard_control_sensors_health & PREARM_BIT)
+
+
+def wait_url_ready(pymavlink_url: str, timeout_s: float) -> None:
+    """Connect to a SITL someone else started and wait until it says it is ready."""
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(pymavlink_url, source_system=254, source_component=190,
+                                      autoreconnect=False, dialect="ardupilotmega")
+    try:
+        wait_until_ready(conn, time.monotonic() + timeout_s, pymavlink_url)
+    finally:
+        conn.close()
+
+
 class SitlProcess:
     """A running ArduPilot SITL; stop it with :meth:`stop` or a ``with`` block."""
 
@@ -165,30 +203,10 @@ class SitlProcess:
                 time.sleep(0.1)
 
     def _wait_ready(self, timeout_s: float, params: dict[str, float]) -> None:
-        from pymavlink import mavutil
-
-        m = mavutil.mavlink
         deadline = time.monotonic() + timeout_s
         conn = self._connect(deadline)
         try:
-            ekf_ok = prearm_ok = False
-            last_req = 0.0
-            while not (ekf_ok and prearm_ok):
-                if time.monotonic() > deadline or self.proc.poll() is not None:
-                    raise SimRuntimeError(
-                        f"SITL I{self.instance} not ready after {timeout_s:g} s "
-                        f"(EKF position {ekf_ok}, pre-arm {prearm_ok}): {self.output()}")
-                if time.monotonic() - last_req > 1.0:
-                    conn.mav.request_data_stream_send(1, 1, m.MAV_DATA_STREAM_EXTENDED_STATUS, 4, 1)
-                    last_req = time.monotonic()
-                msg = conn.recv_match(type=["EKF_STATUS_REPORT", "SYS_STATUS"], blocking=True, timeout=0.5)
-                if msg is None:
-                    continue
-                if msg.get_type() == "EKF_STATUS_REPORT":
-                    f = msg.flags
-                    ekf_ok = bool(f & EKF_POS_HORIZ_ABS) and not f & (EKF_CONST_POS_MODE | EKF_UNINITIALIZED)
-                else:
-                    prearm_ok = bool(msg.onboard_control_sensors_health & PREARM_BIT)
+            wait_until_ready(conn, deadline, f"SITL I{self.instance}", self.proc, self.output)
             for name, value in params.items():
                 self._set_param(conn, name, value, deadline)
             self.measured_speedup = self._measure_speed(conn)
