@@ -102,3 +102,75 @@ def test_a_track_that_really_moved_is_taken_after_enough_agreeing_fixes() -> Non
 def test_fixes_the_autopilot_does_not_vouch_for(lat: float, lon: float, ok: bool | None, why: str) -> None:
     reason = FixVetter(PlacementSettings()).check(0, lat, lon, ok)
     assert reason is not None and why in reason
+
+
+@pytest.mark.sitl
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+async def test_through_an_autopilot_reboot_every_valid_sounding_is_on_the_river(tmp_path: Path) -> None:
+    # The daemon's path from the vehicle link to the recorder (fix_input with the
+    # link's EKF verdict), on both backends, through a forced reboot mid-mission. The
+    # sounder is a stand-in here (readings fed at 10 Hz): the SITL has none; where
+    # each sounding is placed is the recorder's doing, which is what is tested.
+    import asyncio
+    import time
+
+    from executor_backend import vehicle
+    from shapely.geometry import Point
+
+    from missions.geo import LocalProjection
+    from onboard.executor import ExecutorConfig, MissionExecutor
+    from onboard.recording import fix_input
+
+    async with vehicle(tmp_path) as v, v.link() as link:
+        rec = Recorder(RecorderSettings(logs_dir=tmp_path / "logs", min_free_bytes=0))
+        rec.start()
+        rec.start_run("reboot")
+
+        async def positions() -> None:
+            async for p in link.position.stream():
+                rec.record_fix(fix_input(p, link.position_vouched()))
+
+        async def soundings() -> None:
+            while True:
+                rec.record_depth(depth_reading(time.monotonic_ns(), time.time_ns(), 3.0, 0.2))
+                rec.tick()
+                await asyncio.sleep(0.1)
+
+        tasks = [asyncio.create_task(positions(), name="positions"),
+                 asyncio.create_task(soundings(), name="soundings")]
+        try:
+            (tmp_path / "data").mkdir()
+            plan = tmp_path / "reach.plan"
+            import json
+            plan.write_text(json.dumps(v.plan_doc()))
+            cfg = ExecutorConfig(data_dir=tmp_path / "data", min_free_disk_mb=1, min_battery_pct=20)
+            async with MissionExecutor(link, cfg) as ex:
+                await ex.load(plan)
+                await ex.start()
+                await link.item_reached.next(lambda r: r.seq >= 2, v.wall(120) + 10, "item 2 reached")
+                reboots = link.reboots
+                v.reboot()
+                await link.position.next(lambda _: link.reboots > reboots, v.wall(60) + 20, "the reboot seen")
+                await link.ekf.next(lambda e: e.position_ok, v.wall(120) + 30, "the EKF using GPS again")
+                await v.sleep_sim(10)
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+        rec.end_run()
+    log = read_log(rec.files[0])
+    proj = LocalProjection(*v.home_lonlat)
+    river = proj.geometry_to_local(v.water).buffer(5.0)  # the river plus a few metres
+
+    def on_river(lat: float, lon: float) -> bool:
+        x, y = proj.to_local(lon, lat)
+        return bool(river.contains(Point(float(x), float(y))))
+
+    fixes = [m for _lt, m in log["/gps/fix"]]
+    assert fixes and all(on_river(f["latitude"], f["longitude"]) for f in fixes)
+    valid = [m for _lt, m in log["/depth"] if m["valid"]]
+    assert len(valid) >= 10
+    assert all(on_river(m["latitude"], m["longitude"]) for m in valid)
+    # The reboot did send positions the autopilot did not vouch for; none was used.
+    assert rec.status()["unvouched_fixes"] > 0
