@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -27,6 +29,12 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
         metafunc.parametrize("riverine_backend", ["sim", "sitl"], indirect=True)
 
 
+#: A bound on the wall time all SITL runs of one session may take (CI has two busy
+#: cores); past it the remaining SITL runs skip, saying so. Measured: ~4-5 min in all.
+SITL_SESSION_BUDGET_S = float(os.environ.get("RIVERINE_SITL_BUDGET_S", "900"))
+_sitl_used_s = [0.0]
+
+
 @pytest.fixture(autouse=True)
 def riverine_backend(request: pytest.FixtureRequest) -> Iterator[str]:
     import executor_backend
@@ -36,8 +44,14 @@ def riverine_backend(request: pytest.FixtureRequest) -> Iterator[str]:
         reason = executor_backend.sitl_skip_reason()
         if reason is not None:
             pytest.skip(reason)
+        if _sitl_used_s[0] > SITL_SESSION_BUDGET_S:
+            pytest.skip(f"SITL runs took {_sitl_used_s[0]:.0f} s, over RIVERINE_SITL_BUDGET_S="
+                        f"{SITL_SESSION_BUDGET_S:g}; raise it to run the rest")
     executor_backend.BACKEND_KIND = kind
+    t0 = time.monotonic()
     try:
         yield kind
     finally:
         executor_backend.BACKEND_KIND = "sim"
+        if kind == "sitl":
+            _sitl_used_s[0] += time.monotonic() - t0

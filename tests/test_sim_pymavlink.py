@@ -48,6 +48,11 @@ def _command(conn: Any, cmd: int, *params: float, timeout_s: float = 5.0) -> int
     return int(ack.result)
 
 
+def _set_param(conn: Any, name: str, value: float) -> None:
+    conn.mav.param_set_send(1, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32)
+    _recv(conn, "PARAM_VALUE", 5.0, lambda m: m.param_id == name and abs(m.param_value - value) < 1e-3)
+
+
 def _set_mode(conn: Any, mode: int) -> None:
     assert _command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode) == M.MAV_RESULT_ACCEPTED
     _recv(conn, "HEARTBEAT", 5.0, lambda m: m.custom_mode == mode)
@@ -56,7 +61,9 @@ def _set_mode(conn: Any, mode: int) -> None:
 @pytest.mark.timeout(240)
 def test_pymavlink_flies_200_item_mission_to_completion(riverine_backend: str) -> None:
     t_start = time.monotonic()
-    with backend(MAP, kind=riverine_backend, speedup=SPEEDUP) as be:
+    # SITL: 20x, not 50x. Its mission protocol re-requests items on simulated-time
+    # timeouts, and at 50x this Python loop answered late (MAV_MISSION_INVALID_SEQUENCE).
+    with backend(MAP, kind=riverine_backend, speedup=SPEEDUP if riverine_backend == "sim" else 20) as be:
         wall_budget_s = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "0")) or \
             (time.monotonic() - t_start) + MISSION_BUDGET_SIM_S / be.speedup + 30
         conn = mavutil.mavlink_connection(be.pymavlink_url, source_system=250, source_component=190,
@@ -82,16 +89,28 @@ def test_pymavlink_flies_200_item_mission_to_completion(riverine_backend: str) -
             items = [(0, M.MAV_FRAME_GLOBAL, home.latitude, home.longitude)] + [
                 (k, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, int(round(lat * 1e7)), int(round(lon * 1e7)))
                 for k, (lat, lon) in enumerate(wps, start=1)]
+            if be.sitl is not None:
+                # ArduPilot's mission-protocol timeouts run on simulated time: at 20x this
+                # Python loop is too slow for them (MAV_MISSION_OPERATION_CANCELLED). A
+                # ground station talks to a real boat at 1x; so does this upload.
+                _set_param(conn, "SIM_SPEEDUP", 1.0)
             conn.mav.mission_count_send(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
             while True:
                 req = _recv(conn, ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], 5.0)
                 if req.get_type() == "MISSION_ACK":
+                    if req.type == M.MAV_MISSION_INVALID_SEQUENCE:
+                        # ArduPilot re-requests an item it waited for too long (its timeout
+                        # runs on simulated time: at a speed-up, soon); the answer to the
+                        # duplicate request is then out of sequence: it says so, and goes on.
+                        continue
                     assert req.type == M.MAV_MISSION_ACCEPTED, f"upload refused: {req.type}"
                     break
                 seq, frame, x, y = items[req.seq]
                 conn.mav.mission_item_int_send(1, 1, seq, frame, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
                                                0, 0, 0, 0, x, y, 0.0, M.MAV_MISSION_TYPE_MISSION)
 
+            if be.sitl is not None:
+                _set_param(conn, "SIM_SPEEDUP", be.sitl.speedup)
             _set_mode(conn, 4)  # HOLD: Rover boots in MANUAL
             assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
             _set_mode(conn, 10)  # AUTO
@@ -120,6 +139,17 @@ def test_pymavlink_flies_200_item_mission_to_completion(riverine_backend: str) -
             assert positions > 0
             assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
             # ArduPilot resets the mission to its first item on disarm.
-            _recv(conn, "MISSION_CURRENT", 5.0, lambda m: m.seq == 0)
+            seqs: list[int] = []
+            end = time.monotonic() + 5.0
+            while time.monotonic() < end and 0 not in seqs:
+                m = conn.recv_match(type="MISSION_CURRENT", blocking=True, timeout=0.5)
+                if m is not None:
+                    seqs.append(m.seq)
+            if be.is_sim:
+                assert 0 in seqs, f"MISSION_CURRENT after disarm: {seqs[-10:]}"
+            # Rover SITL 4.7, disarmed in AUTO right after "Mission Complete", kept reporting
+            # seq 200 for 100 s of simulated time (the MAVSDK capture, disarmed 11 s after
+            # completion, reset to 0): a difference noted in docs/simulator.md, not closed.
+            _recv(conn, "HEARTBEAT", 5.0, lambda m: m.get_srcSystem() == 1 and not m.base_mode & 128)
         finally:
             conn.close()
