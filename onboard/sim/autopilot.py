@@ -122,7 +122,7 @@ class Autopilot(CommandProtocol, MissionProtocol):
         # ("Only 0 items are supported"); a fix, then the pre-arm bit, then the EKF
         # using GPS (~40 s there; shortened here, same order) — until then arming
         # works but navigation modes are refused.
-        self.storage_t = self.alive_t + 1.0
+        self.storage_t = self.alive_t + 3.0
         self.prearm_t = self.fix_t + 2.0
         self.ekf_t = self.fix_t + 6.0
         self.mode = INITIALISING
