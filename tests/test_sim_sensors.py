@@ -247,7 +247,7 @@ def test_truth_lets_a_test_score_georeferencing(tmp_path: Path) -> None:
     sim = make(tmp_path, gps_noise_m=0.0)
     try:
         gcs = sim.gcs()
-        sim.run_until(6.0)
+        sim.run_until(11.0)  # the EKF uses GPS from 10 s: AUTO is refused before
         ap = sim.ap
         ap.params.set("WP_SPEED", 4.0)
         send = gcs.send_to_vehicle
