@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("-o", "--output", required=True, metavar="FILE.plan", help="plan file to write")
     p.add_argument("--preview", metavar="FILE.png", help="also write a picture of the plan")
     p.add_argument("--export", action="append", default=[], metavar="FILE",
-                   help="also export: .waypoints (QGC WPL 110), .geojson or .kml (repeatable)")
+                   help="also export: .waypoints (QGC WPL 110), .geojson (lines; the start and end "
+                        "markers in FILE.markers.geojson) or .kml (folders 'lines' and 'markers'); repeatable")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.add_argument("--footprint", type=float, metavar="M", help="swath width for coverage (default: spacing)")
     p.add_argument("--margin", type=float, default=3.0, metavar="M", help="distance kept from banks and islands (default 3)")
@@ -51,6 +53,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--alpha", type=float, default=5.0, metavar="DEG", help="Z-Cover: angle between rays α (default 5)")
     p.add_argument("--theta0", type=float, default=45.0, metavar="DEG", help="Z-Cover: first ray angle θ0 (default 45)")
     p.add_argument("--delta-eps", type=float, default=0.10, metavar="F", help="Z-Cover: allowed relative area change Δε (default 0.10)")
+    p.add_argument("--tolerance", type=float, metavar="M",
+                   help="cross-track tolerance for placing waypoints (default min(1, footprint/10))")
+    p.add_argument("--turn-radius", type=float, default=5.0, metavar="M",
+                   help="the boat's turning radius; survey lines are smoothed over half of it (default 5)")
+    p.add_argument("--capacity", type=int, default=724, metavar="N",
+                   help="the autopilot's mission capacity, home included: longer plans are split into "
+                        "legs ending at line ends (default 724)")
     p.add_argument("--fixed-angle", type=float, default=45.0, metavar="DEG", help="fixed-angle baseline's angle (default 45)")
     p.set_defaults(func=cmd_plan)
 
@@ -59,6 +68,9 @@ def register(subparsers: Any) -> None:
     m.add_argument("plan", metavar="FILE.plan")
     m.add_argument("--map", metavar="MAP", help="measure against this map (default: the plan's geofence)")
     m.add_argument("--crs", metavar="EPSG:N", help="CRS of a grid map without .prj")
+    m.add_argument("--footprint", type=float, metavar="M",
+                   help="swath width for coverage (default: the plan's footprint_m; needed for a plan "
+                   "without its riverine block)")
     m.add_argument("--json", action="store_true", help="print JSON")
     m.set_defaults(func=cmd_metrics)
 
@@ -79,6 +91,7 @@ def _params(args: argparse.Namespace) -> Any:
         end_behaviour=args.end_behaviour, delta_w_m=args.delta_w, min_cluster_m=args.min_cluster,
         z_rays=args.rays, z_alpha_deg=args.alpha, z_theta0_deg=args.theta0,
         z_delta_eps=args.delta_eps, z_fixed_deg=args.fixed_angle,
+        simplify_m=args.tolerance, turn_radius_m=args.turn_radius, capacity=args.capacity,
     )
 
 
@@ -105,7 +118,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
 def cmd_metrics(args: argparse.Namespace) -> int:
     from missions.service import plan_metrics
 
-    result = plan_metrics(Path(args.plan), Path(args.map) if args.map else None, crs=args.crs)
+    if args.footprint is not None and not (math.isfinite(args.footprint) and args.footprint > 0):
+        from missions.errors import BadInputError
+
+        raise BadInputError("command line", "--footprint", f"{args.footprint}: must be a positive number")
+    result = plan_metrics(Path(args.plan), Path(args.map) if args.map else None, crs=args.crs,
+                          footprint_m=args.footprint)
     _print(result, args.json)
     return 0
 

@@ -18,8 +18,12 @@ from missions.errors import PlanFileError
 from missions.fileio import atomic_write
 
 FORMAT_VERSION = 1
+#: ArduPilot's mission capacity on a PixHawk with FRAM, home (seq 0) included.
+DEFAULT_CAPACITY = 724
 ROLES = ("survey", "turn", "transit")
 PATTERNS = ("lcover", "zcover", "zcover-fixed", "tcover")
+#: The pattern of a plan read without a ``riverine`` block (see :func:`bare_riverine_block`).
+PATTERN_UNKNOWN = "unknown"
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 FIRMWARE_ARDUPILOT = 3
@@ -46,6 +50,46 @@ class SurveyLine:
     length_m: float
 
 
+@dataclass(frozen=True, slots=True)
+class Leg:
+    """Items ``first_item``..``last_item`` (inclusive), uploaded and flown as one mission.
+
+    ``ends_at`` is ``"line_end"`` when the last item ends a survey line (always, unless
+    one line is longer than the capacity: then ``"mid_line"``), ``"plan_end"`` for the
+    last leg.
+    """
+
+    first_item: int
+    last_item: int
+    ends_at: str
+
+
+def split_legs(items: tuple[PlanItem, ...], lines: tuple[SurveyLine, ...], capacity: int) -> tuple[Leg, ...]:
+    """Cut the mission into legs of at most ``capacity − 1`` items (home takes seq 0), each ending at a line end.
+
+    Greedy: each leg runs to the last line end that fits; a single line longer than
+    a leg is cut at the last item that fits.
+    """
+    per = capacity - 1
+    if per < 1:
+        raise ValueError(f"capacity {capacity}: expected >= 2 (home and one item)")
+    n = len(items)
+    ends = sorted({ln.last_item for ln in lines})
+    legs: list[Leg] = []
+    a = 0
+    while n - a > per:
+        limit = a + per - 1
+        fits = [e for e in ends if a <= e <= limit and e < n - 1]
+        if fits:
+            legs.append(Leg(a, fits[-1], "line_end"))
+        else:
+            legs.append(Leg(a, limit, "mid_line"))
+        a = legs[-1].last_item + 1
+    if n:
+        legs.append(Leg(a, n - 1, "plan_end"))
+    return tuple(legs)
+
+
 @dataclass(frozen=True)
 class Plan:
     """Everything in a plan file. Rings are ``[(lat, lon), ...]``, not closed."""
@@ -62,6 +106,15 @@ class Plan:
     software: str = "riverine 0.1.0"
     created_utc: str = field(default_factory=lambda: datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"))
     lines: tuple[SurveyLine, ...] = ()
+    warnings: tuple[str, ...] = ()
+    """What the reader assumed (a plan without its ``riverine`` block); never written."""
+    #: How the mission is split for an autopilot of ``capacity`` items; one leg when it fits.
+    legs: tuple[Leg, ...] = ()
+    capacity: int = DEFAULT_CAPACITY
+
+    def __post_init__(self) -> None:
+        if not self.legs:  # a plan built (or read) without legs: split it for its capacity
+            object.__setattr__(self, "legs", split_legs(self.items, self.lines, self.capacity))
 
     @property
     def start_lonlat(self) -> tuple[float, float]:
@@ -86,6 +139,56 @@ def survey_lines(items: tuple[PlanItem, ...], lengths_m: list[float]) -> tuple[S
         out.append(SurveyLine(lid, first, j, round(sum(lengths_m[k : j + 1]), 2)))
         k = j + 1
     return tuple(out)
+
+
+def bare_riverine_block(raw_items: Any, src: str) -> tuple[dict[str, Any], str]:
+    """A stand-in ``riverine`` block for a plan without one, and the warning that says so.
+
+    QGroundControl drops keys it does not know when it saves a plan, and other
+    planners never wrote one. Such a plan is still a mission: item 0 is reached in
+    transit and every leg after it is taken as a survey line of its own. Nothing
+    else is known (pattern, footprint, spacing, map provenance); the items keep
+    being checked by the reader as usual. Used by every plan reader (this module's,
+    ``onboard.executor.plan``'s) so they agree on what a bare plan means.
+    """
+    items = raw_items if isinstance(raw_items, list) else []
+    coords: list[tuple[float, float] | None] = []
+    for it in items:
+        try:
+            lat, lon = float(it["params"][4]), float(it["params"][5])
+            coords.append((lat, lon) if math.isfinite(lat) and math.isfinite(lon) else None)
+        except (KeyError, IndexError, TypeError, ValueError):
+            coords.append(None)
+    n = len(items)
+    roles: list[dict[str, Any]] = [
+        {"role": "transit", "line": None} if k == 0 else {"role": "survey", "line": k - 1} for k in range(n)
+    ]
+    lines = [
+        {"id": k - 1, "first_item": k - 1, "last_item": k, "length_m": _leg_m(coords[k - 1], coords[k])}
+        for k in range(1, n)
+    ]
+    parameters: dict[str, Any] = {}
+    if coords and coords[0] is not None:
+        parameters["start_lonlat"] = [coords[0][1], coords[0][0]]
+    block = {
+        "format_version": FORMAT_VERSION, "software": "", "created_utc": "",
+        "pattern": PATTERN_UNKNOWN, "parameters": parameters, "map": {},
+        "items": roles, "lines": lines, "metrics": {},
+    }
+    warning = (
+        f"{src}: no 'riverine' block (a plan re-saved by QGroundControl or made by another "
+        f"planner): each of its {max(n - 1, 0)} legs is taken as a survey line; pattern, "
+        "footprint and map provenance are unknown"
+    )
+    return block, warning
+
+
+def _leg_m(a: tuple[float, float] | None, b: tuple[float, float] | None) -> float:
+    if a is None or b is None:
+        return 0.0
+    from pyproj import Geod
+
+    return round(float(Geod(ellps="WGS84").inv(a[1], a[0], b[1], b[0])[2]), 2)
 
 
 def to_json(plan: Plan) -> dict[str, Any]:
@@ -121,6 +224,9 @@ def to_json(plan: Plan) -> dict[str, Any]:
             "items": [{"role": it.role, "line": it.line} for it in plan.items],
             "lines": [{"id": ln.id, "first_item": ln.first_item, "last_item": ln.last_item,
                        "length_m": ln.length_m} for ln in plan.lines],
+            "capacity": plan.capacity,
+            "legs": [{"first_item": lg.first_item, "last_item": lg.last_item, "ends_at": lg.ends_at}
+                     for lg in plan.legs],
             "metrics": plan.metrics,
         },
     }
@@ -163,12 +269,17 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
         raise PlanFileError(src, "fileType", f"expected 'Plan', got {doc['fileType']!r}")
     mission = need(doc, "mission", "", dict)
     raw_items = need(mission, "items", "mission.", list)
-    rv = need(doc, "riverine", "", dict)
+    warnings: tuple[str, ...] = ()
+    if "riverine" not in doc:
+        rv, warning = bare_riverine_block(raw_items, src)
+        warnings = (warning,)
+    else:
+        rv = need(doc, "riverine", "", dict)
     ver = need(rv, "format_version", "riverine.", int)
     if ver != FORMAT_VERSION:
         raise PlanFileError(src, "riverine.format_version", f"expected {FORMAT_VERSION}, got {ver}")
     pattern = need(rv, "pattern", "riverine.", str)
-    if pattern not in PATTERNS:
+    if pattern not in (*PATTERNS, PATTERN_UNKNOWN):
         raise PlanFileError(src, "riverine.pattern", f"expected one of {PATTERNS}, got {pattern!r}")
     roles = need(rv, "items", "riverine.", list)
     if len(roles) != len(raw_items):
@@ -208,6 +319,10 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
         SurveyLine(int(ln["id"]), int(ln["first_item"]), int(ln["last_item"]), float(ln["length_m"]))
         for ln in rv.get("lines", []) or []
     )
+    capacity = rv.get("capacity", DEFAULT_CAPACITY)
+    if not isinstance(capacity, int) or isinstance(capacity, bool) or capacity < 2:
+        raise PlanFileError(src, "riverine.capacity", f"expected an integer >= 2, got {capacity!r:.60}")
+    legs = _legs(rv.get("legs"), tuple(items), lines, capacity, src)
     return Plan(
         items=tuple(items), pattern=pattern, parameters=params_rv,
         map=dict(rv.get("map") or {}), metrics=dict(rv.get("metrics") or {}),
@@ -215,5 +330,34 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
         home=(float(home[0]), float(home[1])),
         cruise_speed_mps=float(mission.get("cruiseSpeed", 2.0)),
         software=str(rv.get("software", "")), created_utc=str(rv.get("created_utc", "")),
-        lines=lines,
+        lines=lines, warnings=warnings, legs=legs, capacity=capacity,
     )
+
+
+def _legs(raw: Any, items: tuple[PlanItem, ...], lines: tuple[SurveyLine, ...], capacity: int,
+          src: str) -> tuple[Leg, ...]:
+    """The plan's legs; a plan written before legs existed gets them split here."""
+    if raw is None:
+        return ()  # Plan splits it
+    if not isinstance(raw, list) or not raw:
+        raise PlanFileError(src, "riverine.legs", f"expected a non-empty list, got {raw!r:.60}")
+    out: list[Leg] = []
+    nxt = 0
+    for i, lg in enumerate(raw):
+        where = f"riverine.legs[{i}]"
+        if not isinstance(lg, dict):
+            raise PlanFileError(src, where, f"expected an object, got {lg!r:.60}")
+        a, b, ends_at = lg.get("first_item"), lg.get("last_item"), lg.get("ends_at", "line_end")
+        if not isinstance(a, int) or a != nxt:
+            raise PlanFileError(src, f"{where}.first_item", f"expected {nxt} (legs follow each other), got {a!r}")
+        if not isinstance(b, int) or not a <= b < len(items):
+            raise PlanFileError(src, f"{where}.last_item", f"expected {a}..{len(items) - 1}, got {b!r}")
+        if b - a + 1 > capacity - 1:
+            raise PlanFileError(src, f"{where}", f"{b - a + 1} items do not fit capacity {capacity} (home included)")
+        if ends_at not in ("line_end", "mid_line", "plan_end"):
+            raise PlanFileError(src, f"{where}.ends_at", f"expected line_end, mid_line or plan_end, got {ends_at!r}")
+        out.append(Leg(a, b, str(ends_at)))
+        nxt = b + 1
+    if nxt != len(items):
+        raise PlanFileError(src, "riverine.legs", f"the legs end at item {nxt - 1}, the plan at {len(items) - 1}")
+    return tuple(out)

@@ -180,9 +180,14 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     extra: dict[str, Any] = {}
     if args.action == "load":
         try:
-            text = args.plan.read_text(encoding="utf-8")
+            raw = args.plan.read_bytes()
         except OSError as err:
             raise CommandError(f"{args.plan}: cannot read: {err.strerror or err}") from err
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as err:
+            raise CommandError(f"{args.plan}: not a plan file: not UTF-8 text (byte "
+                               f"0x{raw[err.start]:02x} at offset {err.start})") from err
         try:
             extra["plan"] = json.loads(text)
         except json.JSONDecodeError as err:
@@ -191,6 +196,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     # start may wait for the operator to arm (executor.operator_arm_timeout_s, 120 s).
     with ControlClient(_socket_path(args), timeout_s=300.0) as client:
         result = client.request(f"mission.{args.action}", **extra)
+    for warning in result.get("warnings") or []:
+        print(f"warning: {warning}", file=sys.stderr)
     if args.json:
         print(json.dumps(result, indent=2))
     else:

@@ -13,16 +13,19 @@ link is closed, so a boat in AUTO keeps surveying.
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import re
+import time
 from collections import deque
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
 from onboard.config import Config, executor_settings
-from onboard.errors import OnboardError
+from onboard.errors import CommandError, OnboardError
 from onboard.executor import EventBus, ExecutorConfig, MissionEvent, MissionExecutor
+from onboard.executor.plan import parse_plan, plan_sha256
 from onboard.executor.state import atomic_write
 from onboard.vehicle.link import LinkConfig, VehicleLink
 
@@ -72,13 +75,26 @@ class MissionService:
             if await executor.attach():
                 log.info("re-attached to the mission in progress: %s", executor.state.value)
             self.ready.set()
+            # Lives until the telemetry feed or one of the executor's follower tasks dies:
+            # then the supervisor restarts the vehicle task (a health failure, not a log line).
+            loop = asyncio.get_running_loop()
+            watch: list[asyncio.Future[Any]] = [
+                loop.create_task(executor.failed.wait(), name="vehicle:executor-health")]
             if self._telemetry is not None:
-                await self._telemetry(link)  # returns only by failing: then we restart
-            else:
-                await asyncio.Event().wait()
+                watch.append(asyncio.ensure_future(self._telemetry(link)))
+            try:
+                done, _ = await asyncio.wait(watch, return_when=asyncio.FIRST_COMPLETED)
+                for t in done:
+                    t.result()  # the telemetry feed's exception
+                raise OnboardError(executor.failure or "the telemetry feed ended")
+            finally:
+                for t in watch:
+                    t.cancel()
+                await asyncio.wait(watch)
         finally:
             self.ready.clear()
             self.executor = None
+            self.link = None  # `status` must not report a closed link as connected
             if executor is not None:
                 await asyncio.shield(executor.close())
             await asyncio.shield(link.close())
@@ -95,25 +111,61 @@ class MissionService:
             raise OnboardError(f"{what}: no link to the autopilot on {self.cfg.vehicle.url} yet")
         return self.executor
 
-    def _store_plan(self, plan: Any, name: str) -> Path:
-        """Keep the operator's plan on the boat (atomically) for the executor to load."""
+    def _store_plan(self, plan: Any, name: str) -> tuple[Path, bytes | None]:
+        """Validate the operator's plan, then keep it on the boat (atomically).
+
+        Nothing is stored for a plan that fails validation (rejected uploads must not
+        pile up, nor fill the disk). Returns the path and what it held before (None if
+        it did not exist), so a load the executor then refuses can be undone.
+        """
         if not isinstance(plan, dict):
-            from onboard.errors import CommandError
             raise CommandError(f"{name}: the plan is not a JSON object")
-        import json
+        text = json.dumps(plan)
+        parse_plan(text, source=name, max_items=self.exec_config.max_mission_items,
+                   water_tolerance_m=self.exec_config.water_tolerance_m)
         safe = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(name).name)[:100] or "plan.plan"
         path = self.plans_dir / safe
-        atomic_write(path, json.dumps(plan).encode("utf-8"))
-        return path
+        try:
+            previous = path.read_bytes() if path.is_file() else None
+            atomic_write(path, text.encode("utf-8"))
+        except OSError as err:
+            raise OnboardError(f"cannot store the plan as {path}: "
+                               f"{err.strerror or err}") from err
+        return path, previous
+
+    def _unstore_plan(self, path: Path, previous: bytes | None) -> None:
+        try:
+            if previous is None:
+                path.unlink(missing_ok=True)
+            else:
+                atomic_write(path, previous)
+        except OSError as err:
+            log.warning("could not undo storing %s: %s", path, err)
 
     async def load(self, plan: Any, name: str) -> dict[str, Any]:
         executor = self._require("mission load")
-        path = await asyncio.to_thread(self._store_plan, plan, name)
-        loaded = await executor.load(path)
+        path, previous = await asyncio.to_thread(self._store_plan, plan, name)
+        try:
+            try:
+                loaded = await executor.load(path)
+            except BaseException:
+                # Refused (a mission in progress, ...): the file the executor flies from
+                # stays as it was. A plan that did load (then failed to upload) is kept.
+                current = executor.plan
+                if current is None or current.source != str(path) or \
+                        current.sha256 != plan_sha256(json.dumps(plan)):
+                    await asyncio.shield(asyncio.to_thread(self._unstore_plan, path, previous))
+                raise
+        except OSError as err:  # the executor's own copy of the plan (a full disk)
+            raise OnboardError(f"{name}: cannot load: {err.strerror or err}") from err
+        warnings = [w.replace(str(path), name) for w in loaded.warnings]
+        for warning in warnings:
+            log.warning("mission load: %s", warning)
         return {"message": f"loaded {name}: {len(loaded.items)} items, "
                            f"{len(loaded.lines)} lines, {loaded.total_length_m:.0f} m; "
                            f"state {executor.state.value}",
-                "state": executor.state.value}
+                "state": executor.state.value,
+                "warnings": warnings}
 
     async def action(self, action: str) -> dict[str, Any]:
         executor = self._require(f"mission {action}")
@@ -129,7 +181,6 @@ class MissionService:
         elif action == "abort":
             await executor.abort()
         else:
-            from onboard.errors import CommandError
             raise CommandError(f"unknown mission action {action!r}")
         return {"message": f"mission {action}: {executor.state.value}",
                 "state": executor.state.value}
@@ -167,11 +218,16 @@ class MissionService:
                              link.position.latest)
         fix_names = {0: "none", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float",
                      6: "RTK fixed"}
+        # A lost link's last heartbeat is history, not the vehicle's state: say so.
+        live = link.connected and hb is not None
         return {
             "connected": link.connected,
             "url": self.cfg.vehicle.url,
-            "mode": hb.mode if hb else None,
-            "armed": hb.armed if hb else None,
+            "mode": hb.mode if live and hb else None,
+            "armed": hb.armed if live and hb else None,
+            "last_seen": {"mode": hb.mode, "armed": hb.armed,
+                          "age_s": round((time.monotonic_ns() - hb.t_mono_ns) / 1e9, 1)}
+            if hb else None,
             "fix": {"type": fix_names.get(gps.fix_type, str(gps.fix_type)),
                     "satellites": gps.satellites, "hdop": gps.hdop} if gps else {},
             "battery": {"voltage_v": bat.voltage_v, "remaining_pct": bat.remaining_pct}

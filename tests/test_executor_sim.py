@@ -167,7 +167,7 @@ async def test_pause_in_a_current_loiter_holds_hold_drifts_and_resume_continues(
             assert drifts["hold"] > 10.0 and drifts["hold"] > 1.5 * drifts["loiter"], drifts
             if v.is_sim:
                 assert drifts["hold"] > 15.0 and drifts["hold"] > 5 * drifts["loiter"], drifts
-            assert "paused" in kinds(ex) and "resumed" in kinds(ex)
+            assert "pause" in kinds(ex) and "resume" in kinds(ex)
             await ex.abort()
 
 
@@ -323,7 +323,7 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
                     )
                     ev = json.loads(line)
                     seen.append(ev)
-                    if ev["kind"] == "loaded":
+                    if ev["kind"] == "load":
                         v.set_param("WP_SPEED", v.wp_speed_mps)
                     if done is not None and done(ev):
                         return seen
@@ -337,7 +337,7 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
             await first.wait()
         assert [e["kind"] for e in ev1].count("uploaded") == 1
         assert v.proxy.sent["MISSION_COUNT"] == 1
-        run_id = next(e["data"]["run_id"] for e in ev1 if e["kind"] == "started")
+        run_id = next(e["run_id"] for e in ev1 if e["kind"] == "start")
         commands_before = v.proxy.sent["COMMAND_LONG:176"], v.proxy.sent["COMMAND_LONG:224"]
 
         second = await spawn()  # no plan: it must find the run it left
@@ -348,12 +348,12 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
             if second.returncode is None:
                 second.kill()
                 await second.wait()
-        assert "completed" in [e["kind"] for e in ev2]
+        assert "complete" in [e["kind"] for e in ev2]
         reattached = next(e for e in ev2 if e["kind"] == "reattached")
-        assert reattached["data"]["state"] == "running" and reattached["data"]["run_id"] == run_id
+        assert reattached["data"]["state"] == "running" and reattached["run_id"] == run_id
         assert reattached["data"]["index"] >= 3, "continues where the boat is, not from the start"
         assert reattached["data"]["index"] < len(json.loads(plan_path.read_text())["mission"]["items"]) - 1
-        assert "uploaded" not in [e["kind"] for e in ev2] and "started" not in [e["kind"] for e in ev2]
+        assert "uploaded" not in [e["kind"] for e in ev2] and "start" not in [e["kind"] for e in ev2]
         # Nothing re-uploaded, no mode or current-item command: the mission just went on.
         assert v.proxy.sent["MISSION_COUNT"] == 1
         assert (v.proxy.sent["COMMAND_LONG:176"], v.proxy.sent["COMMAND_LONG:224"]) == commands_before
@@ -371,13 +371,16 @@ async def test_ten_second_link_drop_mission_completes(tmp_path: Path) -> None:
             rec = ex.record
             assert rec is not None
             await wait_for(lambda: rec.reached_index >= 1, v.wall(60) + 10, "item 1 reached")
-            v.cut_link(10.0)
-            await wait_for(lambda: not link.connected, v.wall(10), "the link loss to be noticed")
+            # Ten seconds of boat time, but never shorter in wall time than the link needs
+            # to notice (1 s without heartbeats) and to reconnect (1 s more), with room for
+            # a busy machine: at 5x a 2 s cut raced the reconnect and sometimes won.
+            v.proxy.cut(max(v.wall(10.0), 6.0))
+            await wait_for(lambda: not link.connected, 10.0, "the link loss to be noticed")
             assert ex.state == ExecState.RUNNING  # the autopilot carries on; so does the executor
             await wait_for(lambda: link.connected, v.wall(10) + 15, "the link to come back")
             await wait_state(ex, (ExecState.COMPLETE,), v.wall(plan.total_length_m / 2.0) + 30)
             k = kinds(ex)
-            assert k.index("link_lost") < k.index("link_regained") < k.index("completed")
+            assert k.index("link_lost") < k.index("link_regained") < k.index("complete")
             assert "override" not in k and "interrupted" not in k
             assert ex.status().distance_left_m == 0.0
             # The link dropped its connection and made a new one (reconnect_after_s = 1 s).
@@ -470,7 +473,7 @@ async def test_link_regained_pause_policy_and_gcs_heartbeats(tmp_path: Path) -> 
             await wait_for(lambda: not link.connected, 5, "link loss")
             await wait_for(lambda: ex.state == ExecState.PAUSED, 15, "paused after the link came back")
             k = kinds(ex)
-            assert k.index("link_lost") < k.index("link_regained") < k.index("paused")
+            assert k.index("link_lost") < k.index("link_regained") < k.index("pause")
             assert link.heartbeat.latest is not None and link.heartbeat.latest.mode == "LOITER"
             await ex.abort()
 

@@ -10,6 +10,7 @@ raises a ``disk_full`` event through ``on_event`` and leaves the mission alone.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import errno
 import json
 import logging
@@ -17,12 +18,14 @@ import math
 import os
 import re
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from onboard import __version__
+from onboard.event_kinds import EventKind
 from onboard.recorder import schemas
 from onboard.recorder.clock import BootClock, Clock, ClockPolicy, SystemClock, TimeBase
 from onboard.recorder.errors import RecorderSettingsError
@@ -39,10 +42,16 @@ from onboard.recorder.inputs import (
 from onboard.recorder.placement import FixVetter, Placement, PlacementSettings, Placer
 from onboard.recorder.recover import RecoveryReport, recover_unfinished
 from onboard.recorder.sink import Sink
+from onboard.repeats import RepeatLimiter, counted
 
 log = logging.getLogger(__name__)
 
 RecorderState = Literal["idle", "recording", "stopped"]
+#: Events that arrive while no file is open (a plan's ``load`` before its run
+#: starts, a sensor lost between runs) wait here for the next file. Overflow drops
+#: the oldest, counted in ``events_dropped``; a test holds that at 0.
+EVENT_BACKLOG = 1000
+CLOCK_NOTE_WINDOW_S = 10.0
 _RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9-]{0,63}")
 MiB = 1024 * 1024
 
@@ -100,6 +109,19 @@ class RecorderSettings:
             raise RecorderSettingsError("recorder settings: " + "; ".join(problems))
 
 
+# After a full disk: look for room again this often, and resume once this much more
+# than ``min_free_bytes`` is free.
+RESUME_CHECK_S = 1.0
+RESUME_MARGIN_BYTES = 512 * 1024
+
+
+@dataclass(slots=True)
+class _Resume:
+    wanted: bool = False  # the run's file was stopped by a full disk
+    next_check_ns: int = 0
+    failures: int = 0
+
+
 @dataclass(slots=True)
 class _Track:
     points: list[tuple[float, float]] = field(default_factory=list)
@@ -138,8 +160,13 @@ class Recorder:
         self._last_state: VehicleState | None = None
         self._last_state_written_ns: int | None = None
         self._state_unwritten = False
-        self.dropped = 0  # messages received while not writing
+        self.dropped = 0  # data messages received while not writing (between runs: by design)
+        self._backlog: deque[MissionEvent] = deque()
+        self.events_dropped = 0  # events lost for good (backlog overflow): must stay 0
+        # A sped-up simulator steps the GPS clock at every SYSTEM_TIME: count, don't list.
+        self._clock_notes: RepeatLimiter[str] = RepeatLimiter(CLOCK_NOTE_WINDOW_S)
         self.files: list[Path] = []  # every file this recorder opened
+        self._resume = _Resume()
 
     # ------------------------------------------------------------ life cycle
 
@@ -160,6 +187,7 @@ class Recorder:
             raise ValueError(f"run id {run_id!r}: expected letters, digits and '-' (<= 64)")
         self._observe_now()
         self._close_current(drain=True)
+        self._resume.wanted = False
         if self.state == "stopped":
             self.state = "idle"  # try again: the disk may have been cleared
         self._open(run_id, plan)
@@ -169,6 +197,7 @@ class Recorder:
         """Close the run's file; reopen the idle file if configured."""
         self._observe_now()
         self._close_current(drain=True)
+        self._resume.wanted = False
         if self.state != "stopped":
             self.state = "idle"
             if self.settings.record_idle:
@@ -176,8 +205,14 @@ class Recorder:
 
     def close(self) -> None:
         self._close_current(drain=True)
+        self._resume.wanted = False
         if self.state != "stopped":
             self.state = "idle"
+        # No file will take them now: they go to the daemon's own log instead.
+        while self._backlog:
+            ev = self._backlog.popleft()
+            log.info("event not in any MCAP file: %s (run %s, item %s): %s",
+                     ev.kind.value, ev.run_id, ev.item, ev.detail)
 
     @property
     def path(self) -> Path | None:
@@ -199,6 +234,8 @@ class Recorder:
             "pending_soundings": self.placer.pending,
             "unvouched_fixes": self.unvouched_fixes,
             "dropped": self.dropped,
+            "events_pending": len(self._backlog),
+            "events_dropped": self.events_dropped,
         }
 
     # --------------------------------------------------------------- inputs
@@ -216,13 +253,13 @@ class Recorder:
             # Not a position: neither logged as one nor used to place soundings.
             self.unvouched_fixes += 1
             if not self.placer.unvouched:
-                self._event("recorder", f"position not vouched for by the autopilot: {why}; "
+                self._event(EventKind.RECORDER, f"position not vouched for by the autopilot: {why}; "
                             "soundings are not placed until it is", fix.t_mono_ns)
             self.placer.set_unvouched(True, t_fix)
             return
         if self.placer.unvouched:
             self.placer.set_unvouched(False, t_fix)
-            self._event("recorder", "position vouched for again", fix.t_mono_ns)
+            self._event(EventKind.RECORDER, "position vouched for again", fix.t_mono_ns)
         placed = self.placer.add_fix(t_fix, fix.latitude_deg, fix.longitude_deg, fix.t_mono_ns)
         if self._sink is not None:
             msg: dict[str, Any] = {
@@ -281,16 +318,35 @@ class Recorder:
             self._write_state(vs)
 
     def record_event(self, ev: MissionEvent) -> None:
+        """Log an event; with no file open it waits for the next one (never dropped)."""
         self._observe(ev.t_utc_ns, ev.t_mono_ns)
         if ev.kind in ("link_lost", "link_regained"):
             self.placer.set_link_lost(ev.kind == "link_lost", ev.t_mono_ns)
+        self._log_event(ev)
+
+    def _log_event(self, ev: MissionEvent) -> None:
+        if self._sink is None:
+            self._backlog.append(ev)
+            if len(self._backlog) > EVENT_BACKLOG:
+                lost = self._backlog.popleft()
+                self.events_dropped += 1
+                log.warning("event backlog full, lost %s: %s", lost.kind.value, lost.detail)
+            return
+        self._write_event(ev)
+
+    def _write_event(self, ev: MissionEvent) -> None:
         self._write("/mission/events", ev.t_mono_ns, {
             "timestamp": schemas.time_field(self.timebase.utc_ns(ev.t_mono_ns)),
             "t_mono_ns": ev.t_mono_ns,
-            "kind": ev.kind,
+            "kind": ev.kind.value,
             "item": ev.item,
             "detail": ev.detail,
+            "run_id": ev.run_id,
         })
+
+    def _write_backlog(self) -> None:
+        while self._backlog and self._sink is not None:
+            self._write_event(self._backlog.popleft())
 
     def record_log(self, line: LogLine) -> None:
         self._observe(line.t_utc_ns, line.t_mono_ns)
@@ -311,6 +367,8 @@ class Recorder:
         now = self.clock.monotonic_ns() if now_mono_ns is None else now_mono_ns
         self._observe_now(now)
         self._write_placements(self.placer.poll(now))
+        if self._resume.wanted:
+            self._resume_if_room(now)
         if self._sink is None:
             return None
         if (
@@ -364,19 +422,26 @@ class Recorder:
     def _observe(self, utc_ns: int, mono_ns: int) -> None:
         self.timebase.observe_system(utc_ns, mono_ns, self.clock.synchronised())
         for c in self.timebase.take_changes():
-            what = "step back: new file part" if c.split else f"source {c.source}"
-            self._event("clock", f"{what}, step {c.step_ns / 1e9:+.3f} s", c.t_mono_ns)
+            if c.split:  # a new file part: always its own note
+                self._event(EventKind.CLOCK, f"step back: new file part, step {c.step_ns / 1e9:+.3f} s",
+                            c.t_mono_ns)
+                continue
+            detail = f"source {c.source}, step {c.step_ns / 1e9:+.3f} s"
+            # Repeats: the same source, a step of the same order of magnitude.
+            size = 0 if c.step_ns == 0 else len(str(abs(c.step_ns) // 1_000_000))
+            n = self._clock_notes.offer((c.source, size), c.t_mono_ns / 1e9, detail)
+            if n is not None:
+                self._event(EventKind.CLOCK, counted(detail, n), c.t_mono_ns)
+        for _src, n, detail in self._clock_notes.due(mono_ns / 1e9):
+            self._event(EventKind.CLOCK, f"{detail} (latest of x{n})", mono_ns)
         if self.timebase.needs_split and self._sink is not None:
             self._split("clock")
 
     def _event(self, kind: MissionEventKind, detail: str, mono_ns: int | None = None) -> None:
         mono = self.clock.monotonic_ns() if mono_ns is None else mono_ns
-        ev = MissionEvent(t_mono_ns=mono, t_utc_ns=self.clock.time_ns(), kind=kind, detail=detail)
-        if self._sink is not None:
-            self._write("/mission/events", mono, {
-                "timestamp": schemas.time_field(self.timebase.utc_ns(mono)),
-                "t_mono_ns": mono, "kind": kind, "item": None, "detail": detail,
-            })
+        ev = MissionEvent(t_mono_ns=mono, t_utc_ns=self.clock.time_ns(), kind=kind, detail=detail,
+                          run_id=self._run_id if self._sink is not None else None)
+        self._log_event(ev)
         if self.on_event is not None:
             try:
                 self.on_event(ev)
@@ -487,6 +552,7 @@ class Recorder:
         while path.exists():  # same second, same run id: never overwrite
             self._part += 1
             path = self.settings.logs_dir / self._file_name()
+        sink: Sink | None = None
         try:
             sink = Sink(
                 path,
@@ -510,6 +576,11 @@ class Recorder:
                 sink.add_attachment("plan.plan", "application/json", self._plan, self.timebase.utc_ns(now))
             sink.flush(fsync=True)
         except OSError as err:
+            # Not one message in it yet: a file that could not even start is no log.
+            if sink is not None:
+                sink.abandon()
+            with contextlib.suppress(OSError):
+                path.unlink()
             self._fail(err)
             return
         self._sink = sink
@@ -518,12 +589,13 @@ class Recorder:
         self._last_state_written_ns = None
         self.files.append(path)
         self.state = "recording"
-        self._event("recorder", f"open {path.name}")
+        self._write_backlog()  # what happened before the file existed, in order, first
+        self._event(EventKind.RECORDER, f"open {path.name}")
         if self._last_state is not None:
             self._write_state(self._last_state, now)
 
     def _split(self, reason: str) -> None:
-        self._event("recorder", f"split ({reason})")
+        self._event(EventKind.RECORDER, f"split ({reason})")
         self._close_current(drain=False)
         if self.state == "stopped":
             return
@@ -538,7 +610,9 @@ class Recorder:
             return
         self._track.last_emit_ns = None
         self._track_emit(self.clock.monotonic_ns())
-        self._event("recorder", f"close {sink.path.name}")
+        for _src, n, detail in self._clock_notes.flush():  # counted repeats, before the end
+            self._event(EventKind.CLOCK, f"{detail} (latest of x{n})")
+        self._event(EventKind.RECORDER, f"close {sink.path.name}")
         self._sink = None
         try:
             sink.add_metadata("riverine.clock", {
@@ -550,6 +624,35 @@ class Recorder:
             sink.abandon()
             self._fail(err)
 
+    def _resume_if_room(self, now: int) -> None:
+        """After a full disk stopped the run's file: a new part once there is room again."""
+        if now < self._resume.next_check_ns:
+            return
+        # A quota or a file-size limit does not show in the free space: back off
+        # after attempts that failed anyway (1, 2, 4, 8 s).
+        wait_s = RESUME_CHECK_S * 2 ** min(self._resume.failures, 3)
+        self._resume.next_check_ns = now + int(wait_s * 1e9)
+        try:
+            free = self._free_bytes(self.settings.logs_dir)
+        except OSError:
+            return
+        # Some room above the minimum, so that one flush does not fill it at once again.
+        if free < self.settings.min_free_bytes + RESUME_MARGIN_BYTES:
+            return
+        self._resume.wanted = False
+        self.state = "idle"
+        self._part += 1
+        self._open_part()
+        if self._sink is None:
+            self._part -= 1  # the part that could not start was removed: reuse its number
+            self._resume.failures += 1
+        else:
+            self._resume.failures = 0
+            log.warning("recorder: room on the disk again (%d kB free): recording resumed in "
+                        "%s", free // 1024, self._sink.path.name)
+            self._event(EventKind.RECORDER, f"resumed after a full disk: {self._sink.path.name}")
+            self.stop_reason = ""
+
     def _space_ok(self) -> bool:
         try:
             free = self._free_bytes(self.settings.logs_dir)
@@ -559,6 +662,7 @@ class Recorder:
             return True
         self._stop(f"disk nearly full: {free // MiB} MiB free, "
                    f"minimum {self.settings.min_free_bytes // MiB} MiB")
+        self._resume.wanted = True
         return False
 
     def _disk_guard(self) -> None:
@@ -568,7 +672,7 @@ class Recorder:
         """Stop writing cleanly: event into the file, summary written, file closed."""
         self.stop_reason = reason
         log.error("recorder stopped: %s", reason)
-        self._event("disk_full", reason)
+        self._event(EventKind.DISK_FULL, reason)
         sink, self._sink = self._sink, None
         self.state = "stopped"
         if sink is not None:
@@ -586,7 +690,8 @@ class Recorder:
         full = err.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
         self.stop_reason = f"{'disk full' if full else 'write error'}: {err}"
         log.error("recorder stopped: %s", self.stop_reason)
-        self._event("disk_full" if full else "recorder", self.stop_reason)
+        self._event(EventKind.DISK_FULL if full else EventKind.RECORDER, self.stop_reason)
+        self._resume.wanted = full
 
 
 class RecorderLogHandler(logging.Handler):
