@@ -35,7 +35,9 @@ def write(tmp_path: Path, doc: dict[str, Any], name: str = "reach.plan") -> Path
 
 def exec_config(tmp_path: Path, **kw: Any) -> ExecutorConfig:
     base: dict[str, Any] = {"data_dir": tmp_path / "data", "min_free_disk_mb": 1, "min_battery_pct": 20,
-                            "mode_settle_s": 1.0, "persist_interval_s": 0.2}
+                            "mode_settle_s": 1.0, "persist_interval_s": 0.2,
+                            # A busy two-core machine stalls a SITL for seconds at times.
+                            "mode_command_timeout_s": 10.0}
     base.update(kw)
     (tmp_path / "data").mkdir(exist_ok=True)
     return ExecutorConfig(**base)
@@ -496,7 +498,8 @@ async def test_a_refused_start_never_leaves_the_boat_armed(tmp_path: Path) -> No
     # in HOLD. Both orders of failure, each made to happen at its exact step by the
     # operator's GCS acting as the daemon's command goes out.
     async with vehicle(tmp_path) as v, v.link() as link:
-        async with MissionExecutor(link, exec_config(tmp_path)) as ex:
+        # A short readiness wait: the second start is refused for want of readiness.
+        async with MissionExecutor(link, exec_config(tmp_path, ready_wait_s=3.0)) as ex:
             await ex.load(write(tmp_path, v.plan_doc()))
 
             def on_hold(msg: Any) -> None:  # arming refused: BATT_ARM_VOLT raised just before
