@@ -43,6 +43,18 @@ SNAP_TOLERANCE_M = 30.0
 
 RASTER_SUFFIXES = {".png", ".tif", ".tiff"}
 
+#: A polygon map has no resolution of its own: banks are kept to this (m), well under
+#: a survey boat's GNSS error and the accuracy of hydrography sources (OSM, NHD: metres).
+#: (Grids are simplified at one cell by ``missions.raster``.) Applied on loading, before
+#: anything costly: a boundary densified to 1e6 collinear points becomes its own shape.
+POLYGON_RESOLUTION_M = 0.5
+#: More vertices than this after simplification: refused (the medial axis and every
+#: later step grow with the vertex count; the shared rivers have <= 4,200).
+MAX_VERTICES = 100_000
+#: A map file larger than this is refused before it is parsed (JSON needs ~10x in RAM).
+MAX_MAP_BYTES = 256 * 2**20
+_M_PER_DEG_LAT = 111_320.0
+
 
 @dataclass(frozen=True)
 class MapProvenance:
@@ -139,6 +151,10 @@ def load_map(
         grid = load_grid(p, crs=crs, polarity=polarity, near_lonlat=hint)
         water = grid.water_wgs84
         notes.extend(grid.notes)
+        n = int(shapely.get_num_coordinates(water))
+        if n > MAX_VERTICES:  # already simplified at one cell by load_grid
+            raise MapError(src, "pixels", f"the water's outline has {n:,} vertices at one cell's "
+                           f"detail; at most {MAX_VERTICES:,}: crop the grid or coarsen it")
         provenance = MapProvenance(p.name, sha256_file(p), "grid", grid.crs, None, grid.resolution_m)
     elif suffix in {".geojson", ".json"}:
         water, props, gnotes = _read_geojson(p, start)
@@ -256,8 +272,35 @@ def _attribution(props: dict[str, Any]) -> str | None:
     return None
 
 
+def _bounded(src: str, geoms: list[Polygon], notes: list[str]) -> list[BaseGeometry]:
+    """``geoms`` simplified at ``POLYGON_RESOLUTION_M``; a map still too detailed is refused."""
+    total = sum(int(shapely.get_num_coordinates(g)) for g in geoms)
+    # In degrees of latitude: along a parallel a degree is shorter, so the tolerance is
+    # at most POLYGON_RESOLUTION_M everywhere.
+    # Douglas-Peucker at 1 cm first drops collinear points in C at ~4 M points/s (the
+    # topology-preserving simplifier alone takes ~9 s for 1e6); it can only move a bank
+    # by 1 cm, and anything it makes invalid is repaired (and noted) just after.
+    fine = [shapely.simplify(g, 0.01 / _M_PER_DEG_LAT, preserve_topology=False) for g in geoms]
+    out = [shapely.simplify(g, POLYGON_RESOLUTION_M / _M_PER_DEG_LAT, preserve_topology=True) for g in fine]
+    kept = sum(int(shapely.get_num_coordinates(g)) for g in out)
+    if kept > MAX_VERTICES:
+        raise MapError(src, "geometry", f"{total:,} vertices ({kept:,} after simplifying at "
+                       f"{POLYGON_RESOLUTION_M:g} m); at most {MAX_VERTICES:,}: cut the reach shorter "
+                       "or simplify the map")
+    if kept < total * 0.9:
+        notes.append(f"simplified at {POLYGON_RESOLUTION_M:g} m: {total:,} -> {kept:,} vertices")
+    return out
+
+
 def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any], list[str]]:
     src = str(p)
+    try:
+        size = p.stat().st_size
+    except OSError as err:
+        raise MapError(src, "file", f"cannot be read ({err.strerror})") from err
+    if size > MAX_MAP_BYTES:
+        raise MapError(src, "file", f"{size / 2**20:.0f} MiB; at most {MAX_MAP_BYTES / 2**20:.0f} MiB "
+                       "for a GeoJSON map: cut the reach shorter or simplify the map")
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as err:
@@ -297,6 +340,11 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
         parts.extend(q for q in shapely.get_parts(g) if isinstance(q, Polygon) and not q.is_empty)
     if not parts:
         raise MapError(src, "geometry", "empty: no polygon area")
+    # Simplified once valid (simplifying a bow tie would change what it means), before
+    # the union, the projection and the medial axis.
+    parts = [q for g in _bounded(src, parts, notes)
+             for q in shapely.get_parts(g if g.is_valid else shapely.make_valid(g))
+             if isinstance(q, Polygon) and not q.is_empty]
     merged = shapely.union_all(parts)
     pieces = [q for q in shapely.get_parts(merged) if isinstance(q, Polygon)]
     if len(pieces) == 1:
@@ -321,6 +369,27 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
     )
 
 
+def _fast_shape(g: dict[str, Any]) -> BaseGeometry:
+    """A GeoJSON (Multi)Polygon through numpy arrays: ``shape`` converts a 1e6-vertex ring point
+    by point in Python (5 s); arrays go to GEOS in one call. Odd input: ``shape`` words the error."""
+    coords = g.get("coordinates")
+    polys = [coords] if g.get("type") == "Polygon" else coords
+    if not isinstance(polys, list):
+        return shape(g)
+    out: list[Polygon] = []
+    for rings in polys:
+        if not isinstance(rings, list) or not rings:
+            return shape(g)
+        arrays = []
+        for ring in rings:
+            a = np.asarray(ring, dtype=float)
+            if a.ndim != 2 or a.shape[1] < 2:
+                return shape(g)
+            arrays.append(a[:, :2])
+        out.append(Polygon(arrays[0], arrays[1:]))
+    return out[0] if g.get("type") == "Polygon" else MultiPolygon(out)
+
+
 def _geometry(src: str, field_name: str, g: Any) -> BaseGeometry:
     if not isinstance(g, dict):
         raise MapError(src, field_name, f"expected a GeoJSON geometry, got {g!r:.60}")
@@ -328,7 +397,7 @@ def _geometry(src: str, field_name: str, g: Any) -> BaseGeometry:
     if t not in ("Polygon", "MultiPolygon"):
         raise MapError(src, f"{field_name}.type", f"expected Polygon or MultiPolygon, got {t!r}")
     try:
-        geom = shape(g)
+        geom = _fast_shape(g)
     except (ValueError, TypeError, AttributeError, IndexError) as err:
         raise MapError(src, f"{field_name}.coordinates", f"malformed: {err}") from err
     if geom.is_empty or (geom.is_valid and geom.area == 0):

@@ -18,11 +18,12 @@ connection; missions through ``mission_raw``.
 from __future__ import annotations
 
 import asyncio
+import ctypes
 import json
 import logging
 import time
 from collections import deque
-from collections.abc import AsyncIterator, Callable, Sequence
+from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
@@ -47,6 +48,10 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 FORCE_ARM_MAGIC = 21196
+# The longest close() waits for MAVSDK calls still in flight: MAVSDK ends each by its own
+# retries (a few message timeouts); a mission transfer can take longer, and then MAVSDK is
+# left alive rather than destroyed under it.
+CLOSE_CALLS_TIMEOUT_S = 15.0
 MAV_RESULT = {
     0: "ACCEPTED",
     1: "TEMPORARILY_REJECTED",
@@ -127,6 +132,21 @@ class Broadcast(Generic[T]):
         raise AssertionError("unreachable")
 
 
+def _set_message_timeout(mavsdk: Any, timeout_s: float) -> None:
+    """``Mavsdk::set_timeout_s``: the C library has it, the Python package does not wrap it
+    (mavsdk 4.1), so call it through the package's own handle; a package without it keeps
+    MAVSDK's default and says so."""
+    try:
+        inner = mavsdk._mavsdk
+        fn = inner._lib.mavsdk_set_timeout_s
+    except AttributeError:
+        log.warning("this mavsdk package cannot set its message timeout; keeping its default")
+        return
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_double]
+    fn.restype = None
+    fn(inner._handle, float(timeout_s))
+
+
 @dataclass(frozen=True, slots=True)
 class LinkConfig:
     url: str
@@ -135,6 +155,11 @@ class LinkConfig:
     reconnect_after_s: float = 3.0
     reconnect_backoff_max_s: float = 30.0
     command_timeout_s: float = 5.0
+    message_timeout_s: float = 1.5
+    """How long MAVSDK waits for the answer to one MAVLink message of a transfer (a
+    mission item, a command) before it sends it again. MAVSDK's own default, 0.5 s, is for
+    a computer beside the autopilot; a telemetry radio, or a loaded two-core computer
+    running the simulator, answers later, and a whole upload then fails with TIMEOUT."""
     gcs_heartbeats: bool = False
     """Send 1 Hz GCS heartbeats (MAV_TYPE_GCS) so ArduPilot's GCS failsafe means something;
     set the autopilot's MAV_GCS_SYSID / SYSID_MYGCS to ``system_id``."""
@@ -235,6 +260,11 @@ class VehicleLink:
         self._mission: Any = None
         self._conn_handle: Any = None
         self._tasks: set[asyncio.Task[None]] = set()
+        # MAVSDK's Python calls block a thread each until MAVSDK answers; a caller that gives
+        # up (a deadline) leaves the thread waiting. Destroying MAVSDK under such a thread
+        # leaves it waiting for ever, and the event loop's shutdown with it (the daemon would
+        # hang on SIGTERM), so every call is tracked and close() lets them finish first.
+        self._calls: set[asyncio.Future[Any]] = set()
         self._connected = False
         self._last_hb_mono = 0.0
         # Per message stream: each stream arrives in order, but two streams' pump tasks
@@ -264,6 +294,7 @@ class VehicleLink:
         cfg.system_id = c.system_id
         cfg.component_id = c.component_id
         self._mavsdk = Mavsdk(cfg)
+        _set_message_timeout(self._mavsdk, c.message_timeout_s)
         await self._add_connection()
         system = await self._mavsdk.first_autopilot(timeout_s=c.connect_timeout_s)
         if system is None:
@@ -289,6 +320,14 @@ class VehicleLink:
                 await t
             except asyncio.CancelledError:
                 pass
+        if self._calls:
+            _, pending = await asyncio.wait(set(self._calls), timeout=CLOSE_CALLS_TIMEOUT_S)
+            if pending:
+                # Leave MAVSDK alive rather than strand the threads: its own timeouts end them.
+                log.warning("%d MAVSDK call(s) still unanswered after %g s; not destroying MAVSDK",
+                            len(pending), CLOSE_CALLS_TIMEOUT_S)
+                self._direct = self._mission = self._mavsdk = None
+                return
         for plugin in (self._direct, self._mission):
             if plugin is not None:
                 plugin.destroy()
@@ -296,6 +335,19 @@ class VehicleLink:
         if self._mavsdk is not None:
             self._mavsdk.destroy()
             self._mavsdk = None
+
+    async def _call(self, coro: Awaitable[T]) -> T:
+        """Await one MAVSDK call; if the caller gives up, the call still runs to its end
+        (it holds a thread) and close() waits for it."""
+        fut = asyncio.ensure_future(coro)
+        self._calls.add(fut)
+        fut.add_done_callback(self._call_done)
+        return await asyncio.shield(fut)
+
+    def _call_done(self, fut: asyncio.Future[Any]) -> None:
+        self._calls.discard(fut)
+        if not fut.cancelled():
+            fut.exception()  # retrieved: a caller that gave up has already been told
 
     def _spawn(self, coro: Any, name: str) -> None:
         task = asyncio.create_task(coro, name=name)
@@ -505,7 +557,7 @@ class VehicleLink:
         label = what or f"command {command}"
         try:
             async with asyncio.timeout(c.command_timeout_s):
-                ack = await self._direct.send_command(msg)
+                ack = await self._call(self._direct.send_command(msg))
         except TimeoutError as err:
             raise LinkTimeout(f"timeout waiting for COMMAND_ACK to {label} after {c.command_timeout_s:g} s") from err
         except MavlinkDirectError as err:
@@ -568,10 +620,10 @@ class VehicleLink:
         while True:
             try:
                 if timeout_s is None:
-                    await self._mission.upload_mission(mitems)
+                    await self._call(self._mission.upload_mission(mitems))
                 else:
                     async with asyncio.timeout(timeout_s):
-                        await self._mission.upload_mission(mitems)
+                        await self._call(self._mission.upload_mission(mitems))
                 return
             except TimeoutError as err:
                 raise MissionTransferError(f"mission upload of {len(items)} items timed out after {timeout_s:g} s") from err
@@ -599,7 +651,7 @@ class VehicleLink:
 
         self._require()
         try:
-            await self._mission.upload_geofence([MissionItem(**_item_kwargs(it)) for it in items])
+            await self._call(self._mission.upload_geofence([MissionItem(**_item_kwargs(it)) for it in items]))
         except MissionRawError as err:
             raise MissionTransferError(f"geofence upload of {len(items)} items failed: {err.result.name}") from err
 
@@ -608,7 +660,7 @@ class VehicleLink:
 
         self._require()
         try:
-            got = await self._mission.download_mission()
+            got = await self._call(self._mission.download_mission())
         except MissionRawError as err:
             raise MissionTransferError(f"mission download failed: {err.result.name}") from err
         return [
