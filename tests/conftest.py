@@ -1,7 +1,10 @@
-"""Shared fixtures: the project's copies of the real rivers."""
+"""Shared fixtures: the project's copies of the real rivers, and the backend of ``sitl`` tests."""
 
 from __future__ import annotations
 
+import os
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -14,3 +17,41 @@ RIVERS = ("roanoke_river_va", "neckar_heidelberg_de", "rhine_ketsch_mannheim_de"
 @pytest.fixture
 def rivers_dir() -> Path:
     return RIVERS_DIR
+
+
+# -- one suite, two backends ---------------------------------------------------------
+# Every test marked ``sitl`` runs twice: on the simulator and on a real ArduPilot
+# Rover SITL (a fresh one per test, see executor_backend.py); without a SITL the
+# second run skips, saying how to point the suite at one.
+
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    if metafunc.definition.get_closest_marker("sitl") and "riverine_backend" in metafunc.fixturenames:
+        metafunc.parametrize("riverine_backend", ["sim", "sitl"], indirect=True)
+
+
+#: A bound on the wall time all SITL runs of one session may take (CI has two busy
+#: cores); past it the remaining SITL runs skip, saying so. Measured: ~4-5 min in all.
+SITL_SESSION_BUDGET_S = float(os.environ.get("RIVERINE_SITL_BUDGET_S", "900"))
+_sitl_used_s = [0.0]
+
+
+@pytest.fixture(autouse=True)
+def riverine_backend(request: pytest.FixtureRequest) -> Iterator[str]:
+    import executor_backend
+
+    kind = str(getattr(request, "param", "sim"))
+    if kind == "sitl":
+        reason = executor_backend.sitl_skip_reason()
+        if reason is not None:
+            pytest.skip(reason)
+        if _sitl_used_s[0] > SITL_SESSION_BUDGET_S:
+            pytest.skip(f"SITL runs took {_sitl_used_s[0]:.0f} s, over RIVERINE_SITL_BUDGET_S="
+                        f"{SITL_SESSION_BUDGET_S:g}; raise it to run the rest")
+    executor_backend.BACKEND_KIND = kind
+    t0 = time.monotonic()
+    try:
+        yield kind
+    finally:
+        executor_backend.BACKEND_KIND = "sim"
+        if kind == "sitl":
+            _sitl_used_s[0] += time.monotonic() - t0

@@ -28,6 +28,7 @@ from onboard.vehicle import telemetry as tm
 from onboard.vehicle.errors import CommandRejected, LinkTimeout, MissionTransferError
 from onboard.vehicle.link import Broadcast, LinkState, RawItem
 from onboard.vehicle.modes import RoverMode
+from onboard.vehicle.readiness import Readiness, assess
 
 STEP_S = 0.05
 #: MAVLink message -> (the link's broadcast, its decoder), as VehicleLink publishes them.
@@ -41,6 +42,7 @@ _STREAMS: dict[str, tuple[str, Callable[[dict[str, Any], int], Any]]] = {
     "HOME_POSITION": ("home", tm.decode_home),
     "SYSTEM_TIME": ("system_time", tm.decode_system_time),
     "STATUSTEXT": ("statustext", tm.decode_statustext),
+    "EKF_STATUS_REPORT": ("ekf", tm.decode_ekf_status),
 }
 
 
@@ -58,6 +60,8 @@ class InProcLink:
         self.link_state: Broadcast[LinkState] = Broadcast("link_state")
         self.reboots = 0
         self.uploads = 0  # missions uploaded through this link
+        self._health: tm.Health | None = None
+        self._prearm_text: tm.StatusText | None = None
         self._connected = False
         self._last_hb_t = -1e9
         self._last_boot_ms: int | None = None
@@ -135,7 +139,12 @@ class InProcLink:
                 self._last_boot_ms = boot
             if name == "STATUSTEXT" and isinstance(fields.get("text"), bytes):
                 fields["text"] = fields["text"].decode(errors="replace")
-            self.broadcasts[attr].publish(fn(fields, self._ns()))
+            if name == "SYS_STATUS":
+                self._health = tm.decode_health(fields, self._ns())
+            sample = fn(fields, self._ns())
+            if name == "STATUSTEXT" and sample.text.startswith(("PreArm:", "Arm:")):
+                self._prearm_text = sample
+            self.broadcasts[attr].publish(sample)
         if self._connected and self.now() - self._last_hb_t > self.heartbeat_timeout_s:
             self._connected = False
             self.link_state.publish(
@@ -166,6 +175,23 @@ class InProcLink:
         await self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196 if force else 0, what="arm")
         await self.until(lambda: (hb := self.heartbeat.latest) is not None and hb.armed,
                          confirm_timeout_s, "armed in HEARTBEAT")
+
+    async def disarm(self, *, confirm_timeout_s: float = 5.0) -> None:
+        await self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, what="disarm")
+        await self.until(lambda: (hb := self.heartbeat.latest) is not None and not hb.armed,
+                         confirm_timeout_s, "disarmed in HEARTBEAT")
+
+    def readiness(self) -> Readiness:
+        """As VehicleLink.readiness: the same verdict from the same messages."""
+        return assess(connected=self._connected, ekf=self.broadcasts["ekf"].latest,
+                      health=self._health, prearm_text=self._prearm_text, now_mono_ns=self._ns())
+
+    async def wait_ready(self, timeout_s: float) -> Readiness:
+        try:
+            await self.until(lambda: self.readiness().ready, timeout_s, "the autopilot ready")
+        except LinkTimeout:
+            pass
+        return self.readiness()
 
     async def set_current_item(self, seq: int, *, confirm_timeout_s: float = 5.0) -> None:
         await self._command(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, seq, what=f"set current {seq}")

@@ -3,7 +3,8 @@
 Speaks the protocols by hand, the way a ground station without MAVSDK does: mission
 upload answering MISSION_REQUEST / MISSION_REQUEST_INT, DO_SET_MODE, arming,
 MISSION_START, MISSION_ITEM_REACHED for every item, MISSION_CURRENT to completion.
-Runs against a real ArduPilot Rover SITL when RIVERINE_SITL_URL is set.
+Runs on both backends (conftest.py): the simulator and a real ArduPilot Rover SITL;
+the wall-time budget follows the backend's real speed.
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ from onboard.sim.river import River
 MAP = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"
 N_WAYPOINTS = 200
 SPEEDUP = 50
-WALL_BUDGET_S = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "60"))
+#: Simulated seconds the mission may take (Rover slows in its corners; 10 m legs at 4 m/s).
+MISSION_BUDGET_SIM_S = 1500.0
 M = mavutil.mavlink
+pytestmark = pytest.mark.sitl
 
 
 def _recv(conn: Any, types: str | list[str], timeout_s: float, pred: Any = None) -> Any:
@@ -45,15 +48,24 @@ def _command(conn: Any, cmd: int, *params: float, timeout_s: float = 5.0) -> int
     return int(ack.result)
 
 
+def _set_param(conn: Any, name: str, value: float) -> None:
+    conn.mav.param_set_send(1, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32)
+    _recv(conn, "PARAM_VALUE", 5.0, lambda m: m.param_id == name and abs(m.param_value - value) < 1e-3)
+
+
 def _set_mode(conn: Any, mode: int) -> None:
     assert _command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode) == M.MAV_RESULT_ACCEPTED
     _recv(conn, "HEARTBEAT", 5.0, lambda m: m.custom_mode == mode)
 
 
-@pytest.mark.timeout(max(120, int(WALL_BUDGET_S) + 60))
-def test_pymavlink_flies_200_item_mission_to_completion() -> None:
+@pytest.mark.timeout(240)
+def test_pymavlink_flies_200_item_mission_to_completion(riverine_backend: str) -> None:
     t_start = time.monotonic()
-    with backend(MAP, speedup=SPEEDUP) as be:
+    # SITL: 20x, not 50x. Its mission protocol re-requests items on simulated-time
+    # timeouts, and at 50x this Python loop answered late (MAV_MISSION_INVALID_SEQUENCE).
+    with backend(MAP, kind=riverine_backend, speedup=SPEEDUP if riverine_backend == "sim" else 20) as be:
+        wall_budget_s = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "0")) or \
+            (time.monotonic() - t_start) + MISSION_BUDGET_SIM_S / be.speedup + 30
         conn = mavutil.mavlink_connection(be.pymavlink_url, source_system=250, source_component=190,
                                           dialect="ardupilotmega", autoreconnect=False)
         try:
@@ -72,21 +84,33 @@ def test_pymavlink_flies_200_item_mission_to_completion() -> None:
                             200_000) == M.MAV_RESULT_ACCEPTED
 
             lat0, lon0 = home.latitude / 1e7, home.longitude / 1e7
-            wps = river_survey(River.load(MAP), N_WAYPOINTS) if be.is_sim else \
+            wps = river_survey(River.load(MAP), N_WAYPOINTS) if be.is_sim or be.sitl is not None else \
                 open_water_survey(lat0, lon0, N_WAYPOINTS)
             items = [(0, M.MAV_FRAME_GLOBAL, home.latitude, home.longitude)] + [
                 (k, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, int(round(lat * 1e7)), int(round(lon * 1e7)))
                 for k, (lat, lon) in enumerate(wps, start=1)]
+            if be.sitl is not None:
+                # ArduPilot's mission-protocol timeouts run on simulated time: at 20x this
+                # Python loop is too slow for them (MAV_MISSION_OPERATION_CANCELLED). A
+                # ground station talks to a real boat at 1x; so does this upload.
+                _set_param(conn, "SIM_SPEEDUP", 1.0)
             conn.mav.mission_count_send(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
             while True:
                 req = _recv(conn, ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], 5.0)
                 if req.get_type() == "MISSION_ACK":
+                    if req.type == M.MAV_MISSION_INVALID_SEQUENCE:
+                        # ArduPilot re-requests an item it waited for too long (its timeout
+                        # runs on simulated time: at a speed-up, soon); the answer to the
+                        # duplicate request is then out of sequence: it says so, and goes on.
+                        continue
                     assert req.type == M.MAV_MISSION_ACCEPTED, f"upload refused: {req.type}"
                     break
                 seq, frame, x, y = items[req.seq]
                 conn.mav.mission_item_int_send(1, 1, seq, frame, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
                                                0, 0, 0, 0, x, y, 0.0, M.MAV_MISSION_TYPE_MISSION)
 
+            if be.sitl is not None:
+                _set_param(conn, "SIM_SPEEDUP", be.sitl.speedup)
             _set_mode(conn, 4)  # HOLD: Rover boots in MANUAL
             assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
             _set_mode(conn, 10)  # AUTO
@@ -94,7 +118,7 @@ def test_pymavlink_flies_200_item_mission_to_completion() -> None:
 
             reached: list[int] = []
             positions = 0
-            deadline = t_start + WALL_BUDGET_S
+            deadline = t_start + wall_budget_s
             state = None
             while time.monotonic() < deadline:
                 m = conn.recv_match(type=["MISSION_ITEM_REACHED", "MISSION_CURRENT", "GLOBAL_POSITION_INT"],
@@ -108,13 +132,24 @@ def test_pymavlink_flies_200_item_mission_to_completion() -> None:
                 elif m.mission_state == M.MISSION_STATE_COMPLETE:
                     state = m
                     break
-            assert state is not None, f"mission not complete within {WALL_BUDGET_S} s; reached {len(reached)}"
+            assert state is not None, f"mission not complete within {wall_budget_s} s; reached {len(reached)}"
             assert reached == list(range(1, N_WAYPOINTS + 1))
             assert state.seq == N_WAYPOINTS and state.total == N_WAYPOINTS  # total = last seq
             assert state.mission_mode == 1  # still in AUTO, holding position
             assert positions > 0
             assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
             # ArduPilot resets the mission to its first item on disarm.
-            _recv(conn, "MISSION_CURRENT", 5.0, lambda m: m.seq == 0)
+            seqs: list[int] = []
+            end = time.monotonic() + 5.0
+            while time.monotonic() < end and 0 not in seqs:
+                m = conn.recv_match(type="MISSION_CURRENT", blocking=True, timeout=0.5)
+                if m is not None:
+                    seqs.append(m.seq)
+            if be.is_sim:
+                assert 0 in seqs, f"MISSION_CURRENT after disarm: {seqs[-10:]}"
+            # Rover SITL 4.7, disarmed in AUTO right after "Mission Complete", kept reporting
+            # seq 200 for 100 s of simulated time (the MAVSDK capture, disarmed 11 s after
+            # completion, reset to 0): a difference noted in docs/simulator.md, not closed.
+            _recv(conn, "HEARTBEAT", 5.0, lambda m: m.get_srcSystem() == 1 and not m.base_mode & 128)
         finally:
             conn.close()

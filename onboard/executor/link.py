@@ -14,6 +14,7 @@ from typing import Protocol
 from onboard.vehicle import telemetry as tm
 from onboard.vehicle.link import Broadcast, LinkState, RawItem
 from onboard.vehicle.modes import RoverMode
+from onboard.vehicle.readiness import Readiness
 
 
 class ExecutorLink(Protocol):
@@ -35,6 +36,12 @@ class ExecutorLink(Protocol):
     async def set_mode(self, mode: RoverMode, *, confirm_timeout_s: float = 5.0) -> None: ...
 
     async def arm(self, *, force: bool = False, confirm_timeout_s: float = 5.0) -> None: ...
+
+    async def disarm(self, *, confirm_timeout_s: float = 5.0) -> None: ...
+
+    async def wait_ready(self, timeout_s: float) -> Readiness:
+        """The autopilot's own readiness (EKF position, pre-arm checks), waited for."""
+        ...
 
     async def set_current_item(self, seq: int, *, confirm_timeout_s: float = 5.0) -> None: ...
 
