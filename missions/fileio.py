@@ -23,9 +23,14 @@ _RUNTIME_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EFBIG}
 
 
 class OutputError(MissionsError):
-    """An output file cannot be written; the message names it, nothing was written."""
+    """An output file cannot be written; the message names it, nothing was written.
+
+    ``errno`` is the operating system's error number (``None`` for a path refused
+    before anything was tried), so a caller can tell a full disk from a bad path.
+    """
 
     exit_code = 1
+    errno: int | None = None
 
 
 class OutputPathError(OutputError):
@@ -34,9 +39,25 @@ class OutputPathError(OutputError):
     exit_code = 2
 
 
-def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temp file, fsync and rename."""
-    write_all([(Path(path), data)])
+def atomic_write(path: str | os.PathLike[str], data: bytes, *, make_dirs: bool = False) -> None:
+    """Write ``data`` to ``path`` through a temp file, fsync, rename and fsync the directory.
+
+    Readers see the old file or the new one, never half, even after a power cut.
+    With ``make_dirs`` the missing parent directories are made first. Raises
+    ``OutputError`` (its ``errno`` set when the operating system refused).
+    """
+    target = Path(path)
+    if make_dirs:
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise _error(target, err) from err
+    write_all([(target, data)])
+
+
+def is_disk_full(err: OSError | OutputError) -> bool:
+    """The error says there is no room (a full disk, a quota, a file-size limit)."""
+    return err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 
 
 def check_target(target: Path) -> None:
@@ -53,17 +74,31 @@ def check_target(target: Path) -> None:
 
 def _error(target: Path, err: OSError) -> OutputError:
     reason = err.strerror or str(err)
+    out: OutputError
     if err.errno in _RUNTIME_ERRNOS:
-        return OutputError(f"{target}: cannot write: {reason}; nothing was written")
-    return OutputPathError(f"{target}: cannot write in {target.parent}: {reason}; nothing was written")
+        out = OutputError(f"{target}: cannot write: {reason}; nothing was written")
+    else:
+        out = OutputPathError(f"{target}: cannot write in {target.parent}: {reason}; nothing was written")
+    out.errno = err.errno
+    return out
+
+
+def fsync_dir(directory: Path) -> None:
+    """Make a rename in ``directory`` durable (a power cut after it keeps the new file)."""
+    fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def write_all(outputs: Iterable[tuple[Path, bytes]]) -> None:
     """Write several files so that a failure leaves none of them half-written.
 
     Every file goes to a temp file beside its target first; only when all are
-    written and fsynced are they renamed into place. A failure before the renames
-    removes the temp files and leaves the targets untouched. Raises ``OutputError``.
+    written and fsynced are they renamed into place, and then their directories are
+    fsynced. A failure before the renames removes the temp files and leaves the
+    targets untouched. Raises ``OutputError``.
     """
     items = [(Path(target), data) for target, data in outputs]
     for target, _ in items:  # before anything is written
@@ -84,6 +119,8 @@ def write_all(outputs: Iterable[tuple[Path, bytes]]) -> None:
         for tmp, target in staged:
             os.replace(tmp, target)
         staged = []
+        for directory in dict.fromkeys(t.parent for t, _ in items):
+            fsync_dir(directory)
     except OSError as err:
         raise _error(target, err) from err
     finally:

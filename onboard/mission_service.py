@@ -22,11 +22,11 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
+from missions.fileio import OutputError, atomic_write
 from onboard.config import Config, executor_settings
 from onboard.errors import CommandError, OnboardError
 from onboard.executor import EventBus, ExecutorConfig, MissionEvent, MissionExecutor
 from onboard.executor.plan import parse_plan, plan_sha256
-from onboard.executor.state import atomic_write
 from onboard.vehicle.link import LinkConfig, VehicleLink
 
 log = logging.getLogger(__name__)
@@ -127,8 +127,10 @@ class MissionService:
         path = self.plans_dir / safe
         try:
             previous = path.read_bytes() if path.is_file() else None
-            atomic_write(path, text.encode("utf-8"))
-        except OSError as err:
+            atomic_write(path, text.encode("utf-8"), make_dirs=True)
+        except OutputError as err:
+            raise OnboardError(f"cannot store the plan: {err}") from err
+        except OSError as err:  # reading the previous plan
             raise OnboardError(f"cannot store the plan as {path}: "
                                f"{err.strerror or err}") from err
         return path, previous
@@ -139,7 +141,7 @@ class MissionService:
                 path.unlink(missing_ok=True)
             else:
                 atomic_write(path, previous)
-        except OSError as err:
+        except (OSError, OutputError) as err:
             log.warning("could not undo storing %s: %s", path, err)
 
     async def load(self, plan: Any, name: str) -> dict[str, Any]:

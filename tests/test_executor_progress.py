@@ -11,11 +11,12 @@ from executor_plans import write_plan
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from missions.fileio import OutputError, atomic_write
 from onboard.executor import ExecutorConfig, load_plan
 from onboard.executor.config import ConfigError
 from onboard.executor.plan import Plan
 from onboard.executor.progress import along_path_m, compute_progress, resume_point
-from onboard.executor.state import MissionRecord, StateStore, atomic_write
+from onboard.executor.state import MissionRecord, StateStore
 
 
 @pytest.fixture(scope="module")
@@ -92,13 +93,13 @@ def test_resume_point_never_leaves_a_gap(plan: Plan, k: int, frac: float, rewind
 
 def test_atomic_write_keeps_old_file_when_interrupted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     target = tmp_path / "executor" / "mission.json"
-    atomic_write(target, b"old")
+    atomic_write(target, b"old", make_dirs=True)
 
     def boom(fd: int) -> None:
         raise OSError(5, "I/O error")
 
     monkeypatch.setattr(os, "fsync", boom)
-    with pytest.raises(OSError):
+    with pytest.raises(OutputError, match="mission.json"):
         atomic_write(target, b"new and longer")
     assert target.read_bytes() == b"old"
     assert [p.name for p in target.parent.iterdir()] == ["mission.json"]  # no temp left behind

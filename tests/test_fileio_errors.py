@@ -106,3 +106,28 @@ def test_survey_map_output_naming_a_directory(tmp_path: Path, capsys: pytest.Cap
     assert f"{d}: is a directory" in err, err
     _no_traceback(err)
     assert list(d.iterdir()) == []
+
+
+def test_one_atomic_write_fsyncs_the_file_and_then_its_directory(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Plan files (``missions``) and the executor's mission record (``onboard``) share one
+    ``atomic_write``: after the rename the directory is fsynced, or a power cut can lose the
+    rename and bring the old record back. The fsyncs are observed, not mocked away."""
+    import stat
+
+    from missions import fileio
+    from onboard.executor.state import MissionRecord, StateStore
+
+    real_fsync = os.fsync
+    synced: list[str] = []
+
+    def watching(fd: int) -> None:
+        synced.append("dir" if stat.S_ISDIR(os.fstat(fd).st_mode) else "file")
+        real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", watching)
+    fileio.atomic_write(tmp_path / "a.plan", b"{}")
+    assert synced == ["file", "dir"]
+    synced.clear()
+    assert StateStore(tmp_path / "data").save(MissionRecord("ab" * 32, "a.plan", 3, "r1"))
+    assert synced == ["file", "dir"], "the mission record goes through the same atomic_write"

@@ -2,21 +2,20 @@
 
 One JSON file, ``<data_dir>/executor/mission.json``, plus a copy of the plan it
 refers to (``current.plan``), so a restarted daemon can re-attach even if the
-original plan file has moved. Writes go to a temporary file in the same
-directory, are fsynced, renamed over the old file, and the directory is fsynced:
-after a power cut the record is either the old one or the new one, never half.
+original plan file has moved. Writes go through ``missions.fileio.atomic_write`` (temporary file in the same
+directory, fsync, rename, fsync of the directory): after a power cut the record
+is either the old one or the new one, never half.
 """
 
 from __future__ import annotations
 
-import errno
 import json
 import logging
-import os
-import tempfile
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
+
+from missions.fileio import OutputError, atomic_write, is_disk_full
 
 log = logging.getLogger(__name__)
 
@@ -54,31 +53,6 @@ class MissionRecord:
         return cls(**{k: v for k, v in d.items() if k in names})
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that readers see the old or the new file, never half."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    dfd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
-
-
-def is_disk_full(err: OSError) -> bool:
-    """The error says there is no room (a full disk, a quota, a file-size limit)."""
-    return err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
-
-
 class StateStore:
     """Reads and writes the mission record and the plan copy under ``<data_dir>/executor``.
 
@@ -101,13 +75,13 @@ class StateStore:
     def save(self, record: MissionRecord) -> bool:
         """Write the record; False (record kept in ``pending``) if the disk refused."""
         try:
-            atomic_write(self.record_path, record.to_json().encode("utf-8"))
-        except OSError as err:
+            atomic_write(self.record_path, record.to_json().encode("utf-8"), make_dirs=True)
+        except OutputError as err:
             self.pending = record
             self.failed_writes += 1
             self.disk_full = is_disk_full(err)
             first = self.problem is None
-            self.problem = f"cannot write {self.record_path}: {err.strerror or err}"
+            self.problem = str(err)
             log.log(logging.WARNING if first else logging.DEBUG,
                     "mission record not saved (kept in memory, retried): %s", self.problem)
             return False
@@ -120,7 +94,7 @@ class StateStore:
         return True
 
     def save_plan(self, text: str) -> None:
-        atomic_write(self.plan_path, text.encode("utf-8"))
+        atomic_write(self.plan_path, text.encode("utf-8"), make_dirs=True)
 
     def load(self) -> MissionRecord | None:
         """The last record, or ``None`` if there is none or it is unreadable (a bug or disk fault)."""

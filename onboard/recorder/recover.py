@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from missions.fileio import fsync_dir
 from onboard.recorder.errors import FileBusyError, LogFileError, RecorderError, RecoveryWriteError
 from onboard.recorder.mcapscan import (
     DECODE_ERRORS,
@@ -301,12 +302,9 @@ def _keep_original(path: Path) -> Path:
 
 
 def _fsync_dir(directory: Path) -> None:
+    """Best effort: the data are already fsynced; a directory that refuses is not an error here."""
     with contextlib.suppress(OSError):
-        fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        fsync_dir(directory)
 
 
 def _write(tmp: Path, scan: Scan, report: RecoveryReport) -> None:

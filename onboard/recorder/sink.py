@@ -22,6 +22,7 @@ written, its own time kept in ``publish_time``, and counted in ``late``.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import heapq
 import json
@@ -31,6 +32,7 @@ from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
+from missions.fileio import fsync_dir
 from onboard.recorder import schemas
 
 #: Every message waits at least this long for earlier ones (events and state
@@ -210,14 +212,7 @@ class Sink:
             pass
 
 
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
+def _fsync_dir(directory: Path) -> None:
+    """Best effort: the data are already fsynced; a directory that refuses is not an error here."""
+    with contextlib.suppress(OSError):
+        fsync_dir(directory)
