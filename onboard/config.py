@@ -29,17 +29,18 @@ import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from onboard.errors import ConfigError
+from onboard.vehicle.urls import url_problem
+
+if TYPE_CHECKING:
+    from onboard.vehicle.link import LinkConfig
 
 CONFIG_VERSION = 1
 DEFAULT_CONFIG_PATH = Path("/etc/riverine/riverine.toml")
 ENV_PREFIX = "RIVERINE_"
 
-# MAVSDK's connection URL schemes (mavsdk 4): serial, UDP and TCP, in and out.
-_VEHICLE_SCHEMES = ("serial://", "serialin://", "udp://", "udpin://", "udpout://",
-                    "tcp://", "tcpin://", "tcpout://")
 # pyserial's serial_for_url handlers plus plain device paths.
 _SERIAL_SCHEMES = ("socket://", "loop://", "rfc2217://", "spy://", "alt://", "hwgrep://")
 _BAUDS = (300, 600, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400,
@@ -56,12 +57,6 @@ def _range(lo: float, hi: float) -> Check:
     def check(v: Any) -> str | None:
         return None if lo <= v <= hi else f"expected a number from {lo:g} to {hi:g}"
     return check
-
-
-def _vehicle_url(v: str) -> str | None:
-    if v.startswith(_VEHICLE_SCHEMES) and len(v.split("://", 1)[1]) > 0:
-        return None
-    return f"expected a MAVSDK connection URL starting with one of {', '.join(_VEHICLE_SCHEMES)}"
 
 
 def _serial_url(v: str) -> str | None:
@@ -86,7 +81,7 @@ def _boat_id(v: str) -> str | None:
 @dataclass(frozen=True, slots=True)
 class VehicleConfig:
     url: str = field(default="serial:///dev/ttyAMA0:921600",
-                     metadata=_meta("MAVSDK connection URL of the autopilot", _vehicle_url))
+                     metadata=_meta("MAVSDK connection URL of the autopilot", url_problem))
     connect_timeout_s: float = field(default=30.0, metadata=_meta(
         "how long to wait for the autopilot's first heartbeat", _range(1, 600)))
     position_rate_hz: float = field(default=10.0, metadata=_meta(
@@ -146,7 +141,9 @@ class MissionConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class LinkConfig:
+class LinkSection:
+    """The ``[link]`` table; :func:`vehicle_link_config` turns it into the link's ``LinkConfig``."""
+
     gcs_heartbeats: bool = field(default=True, metadata=_meta(
         "send 1 Hz GCS heartbeats so ArduPilot's GCS failsafe (FS_GCS_ENABLE) fires if "
         "the daemon or the link dies; false = none, and the GCS failsafe never fires"))
@@ -190,7 +187,7 @@ class Config:
     data: DataConfig = field(default_factory=DataConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
-    link: LinkConfig = field(default_factory=LinkConfig)
+    link: LinkSection = field(default_factory=LinkSection)
     recorder: RecorderConfig = field(default_factory=RecorderConfig)
     live: LiveConfig = field(default_factory=LiveConfig)
     # Further settings of the mission executor, passed to
@@ -210,7 +207,7 @@ class Config:
 
 _SECTIONS: dict[str, type[Any]] = {
     "vehicle": VehicleConfig, "data": DataConfig, "control": ControlConfig,
-    "mission": MissionConfig, "link": LinkConfig, "recorder": RecorderConfig,
+    "mission": MissionConfig, "link": LinkSection, "recorder": RecorderConfig,
     "live": LiveConfig,
 }
 
@@ -373,6 +370,19 @@ def _validate(layered: _Layered) -> tuple[Config | None, list[str]]:
     cfg = dataclasses.replace(cfg_top, sensors=tuple(sensors), **sections)
     problems.extend(_check_executor(cfg, layered))
     return (None, problems) if problems else (cfg, [])
+
+
+def vehicle_link_config(cfg: Config) -> LinkConfig:
+    """The vehicle link's settings (``onboard.vehicle.link.LinkConfig``) from ``[vehicle]`` and ``[link]``."""
+    # Imported here: `riverine config check` and `status` never open the link.
+    from onboard.vehicle.link import LinkConfig
+
+    rates = dict(LinkConfig(url=cfg.vehicle.url).rates_hz)
+    rates["GLOBAL_POSITION_INT"] = cfg.vehicle.position_rate_hz
+    return LinkConfig(url=cfg.vehicle.url, connect_timeout_s=cfg.vehicle.connect_timeout_s,
+                      heartbeat_timeout_s=cfg.link.lost_after_s,
+                      gcs_heartbeats=cfg.link.gcs_heartbeats, system_id=cfg.link.system_id,
+                      rates_hz=rates)
 
 
 # Keys of the executor's own model that this config sets from its own sections.

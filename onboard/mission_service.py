@@ -23,24 +23,15 @@ from pathlib import Path
 from typing import Any
 
 from missions.fileio import OutputError, atomic_write
-from onboard.config import Config, executor_settings
+from onboard.config import Config, executor_settings, vehicle_link_config
 from onboard.errors import CommandError, OnboardError
 from onboard.executor import EventBus, ExecutorConfig, MissionEvent, MissionExecutor
 from onboard.executor.plan import parse_plan, plan_sha256
-from onboard.vehicle.link import LinkConfig, VehicleLink
+from onboard.vehicle.link import VehicleLink
 
 log = logging.getLogger(__name__)
 
 EVENT_HISTORY = 20
-
-
-def link_config(cfg: Config) -> LinkConfig:
-    rates = dict(LinkConfig(url=cfg.vehicle.url).rates_hz)
-    rates["GLOBAL_POSITION_INT"] = cfg.vehicle.position_rate_hz
-    return LinkConfig(url=cfg.vehicle.url, connect_timeout_s=cfg.vehicle.connect_timeout_s,
-                      heartbeat_timeout_s=cfg.link.lost_after_s,
-                      gcs_heartbeats=cfg.link.gcs_heartbeats, system_id=cfg.link.system_id,
-                      rates_hz=rates)
 
 
 class MissionService:
@@ -62,7 +53,7 @@ class MissionService:
 
     async def run(self) -> None:
         """The ``vehicle`` task."""
-        link = VehicleLink(link_config(self.cfg))
+        link = VehicleLink(vehicle_link_config(self.cfg))
         self.link = link
         executor: MissionExecutor | None = None
         try:

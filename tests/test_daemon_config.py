@@ -137,3 +137,24 @@ def test_unreadable_and_invalid_toml_are_bad_input(tmp_path: Path,
 def test_bad_set_option_is_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["config", "check", str(EXAMPLE), "--set", "novalue"]) == 2
     assert "'novalue'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("url", ["serialin:///dev/ttyAMA0:921600", "udpin://0.0.0.0:14550",
+                                 "tcpout://127.0.0.1:5760", "serial:///dev/ttyAMA0:921600",
+                                 "http://boat", "udpin://"])
+def test_config_check_accepts_exactly_the_urls_the_link_opens(url: str) -> None:
+    """A URL that passes ``riverine config check`` must not then be refused by the link
+    (the vehicle task would restart for ever); one that the link refuses fails the check."""
+    from onboard.config import vehicle_link_config
+    from onboard.vehicle.errors import LinkConfigError
+
+    try:
+        cfg = load_config(None, environ={}, overrides={"vehicle.url": url}, use_default_path=False)
+    except ConfigError as err:
+        assert "vehicle.url" in str(err)
+        with pytest.raises(LinkConfigError):
+            from onboard.vehicle.link import LinkConfig
+            LinkConfig(url=url)
+        return
+    link = vehicle_link_config(cfg)  # the link's own settings, built from the daemon's config
+    assert link.url == url and link.heartbeat_timeout_s == cfg.link.lost_after_s

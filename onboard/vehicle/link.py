@@ -37,6 +37,7 @@ from onboard.vehicle.errors import (
 )
 from onboard.vehicle.modes import RoverMode, mode_name
 from onboard.vehicle.readiness import Readiness, assess
+from onboard.vehicle.urls import url_problem
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +62,6 @@ MAV_RESULT = {
     5: "IN_PROGRESS",
     6: "CANCELLED",
 }
-URL_SCHEMES = ("serial://", "udpin://", "udpout://", "tcpin://", "tcpout://", "udp://", "tcp://")
 
 # Message ids for SET_MESSAGE_INTERVAL.
 MESSAGE_IDS = {
@@ -183,11 +183,9 @@ class LinkConfig:
     supported", MAV_MISSION_NO_SPACE) is retried for this long."""
 
     def __post_init__(self) -> None:
-        if not self.url.startswith(URL_SCHEMES):
-            raise LinkConfigError(
-                f"vehicle.url: expected a MAVSDK connection URL ({', '.join(URL_SCHEMES)}), "
-                f"got {self.url!r}"
-            )
+        problem = url_problem(self.url)
+        if problem is not None:
+            raise LinkConfigError(f"vehicle.url: {problem}, got {self.url!r}")
 
 
 @dataclass(frozen=True, slots=True)
