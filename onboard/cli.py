@@ -6,10 +6,10 @@ handler ``(argparse.Namespace) -> int``. Registering modules must import only th
 standard library at module level: heavy imports (numpy, shapely, matplotlib,
 mavsdk) go inside the handlers so that ``riverine status`` over SSH starts fast.
 
-Exit codes: 0 success, 2 bad input, 1 failure at run time. Any exception carrying
-an integer ``exit_code`` attribute is reported as one line on stderr and exits
-with that code (each package's error root defines it); anything else is a bug and
-keeps its traceback.
+Exit codes: 0 success, 2 bad input, 1 failure at run time. An error below one of
+the packages' roots (``onboard.errors.ERROR_ROOTS``) is reported as one line on
+stderr and exits with its ``exit_code``; anything else is a bug and keeps its
+traceback.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import sys
 from collections.abc import Sequence
 
 from onboard import __version__
+from onboard.errors import ERROR_ROOTS
 
 # Order is the order of ``riverine --help``.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -56,12 +57,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(func(args))
     except KeyboardInterrupt:
         return 130
-    except Exception as err:
-        code = getattr(err, "exit_code", None)
-        if isinstance(code, int):
-            print(f"riverine: {err}", file=sys.stderr)
-            return code
-        raise
+    except ERROR_ROOTS as err:
+        print(f"riverine: {err}", file=sys.stderr)
+        return err.exit_code
 
 
 if __name__ == "__main__":

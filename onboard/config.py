@@ -408,13 +408,13 @@ def _check_executor(cfg: Config, layered: _Layered) -> list[str]:
         return problems
     # Imported here: the executor package is not needed by `riverine status`.
     from onboard.executor.config import ExecutorConfig
-    from onboard.executor.errors import ConfigError as ExecutorConfigError
     try:
         ExecutorConfig.from_mapping(cfg.executor, **executor_settings(cfg))
-    except ExecutorConfigError as err:
-        key = str(err).split(":", 1)[0]
-        value = cfg.executor.get(key.removeprefix("executor."), "?")
-        problems.append(f"{key} = {value!r} ({layered.origin.get(key, '?')}): {err}")
+    except ConfigError as err:
+        for problem in err.problems:
+            key = problem.split(":", 1)[0]
+            value = cfg.executor.get(key.removeprefix("executor."), "?")
+            problems.append(f"{key} = {value!r} ({layered.origin.get(key, '?')}): {problem}")
     return problems
 
 

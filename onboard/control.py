@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from onboard.config import ControlConfig
-from onboard.errors import CommandError, ControlError
+from onboard.errors import ERROR_ROOTS, CommandError, ControlError
 
 log = logging.getLogger(__name__)
 
@@ -373,12 +373,10 @@ class ControlServer:
             log.info("control: %s from %s", cmd, peer.describe())
         try:
             result = await self.handler(cmd, req, peer)
+        except ERROR_ROOTS as err:  # every package's root carries exit_code: input (2), run time (1)
+            log.info("control: %s failed: %s", cmd, err)
+            return {"id": rid, "ok": False, "code": err.exit_code, "error": str(err)}
         except Exception as err:  # a supervision point: one bad request must not kill us
-            code = getattr(err, "exit_code", None)
-            if isinstance(code, int):
-                # Every package's error root carries exit_code: input (2) or run time (1).
-                log.info("control: %s failed: %s", cmd, err)
-                return {"id": rid, "ok": False, "code": code, "error": str(err)}
             log.exception("control: %s failed", cmd)
             return {"id": rid, "ok": False, "code": 1, "error": f"{type(err).__name__}: {err}"}
         return {"id": rid, "ok": True, "result": result}

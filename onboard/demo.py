@@ -31,6 +31,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from onboard.errors import OnboardError
+
 DEMO_MAP = Path(__file__).resolve().parent / "data" / "demo" / "neckar_heidelberg_demo.geojson"
 RIVERINE = [sys.executable, "-m", "onboard.cli"]
 # Timeouts, from what each waits for, with room for a busy two-core machine (the
@@ -95,7 +97,7 @@ class DemoSummary:
         return asdict(self)
 
 
-class DemoError(Exception):
+class DemoError(OnboardError):
     """The demo could not run (a part failed); the message says which and where."""
 
     exit_code = 1

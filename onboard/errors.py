@@ -4,9 +4,18 @@ Grouped by what the caller can do about it: ``exit_code`` 2 means the input was
 wrong (fix the file or the command line), 1 means something failed at run time
 (a device, the link, the disk). The ``riverine`` dispatcher prints the message and
 exits with the code.
+
+Every package has one root carrying ``exit_code`` (``OnboardError`` here, with the
+executor's, the vehicle link's, the recorder's and the simulator's errors below it;
+``missions.errors.MissionsError``; ``drivers.errors.DriverError``): ``ERROR_ROOTS``
+names them for the two places that turn an error into an exit code or an answer,
+the CLI and the control server.
 """
 
 from __future__ import annotations
+
+from drivers.errors import DriverError
+from missions.errors import MissionsError
 
 
 class OnboardError(Exception):
@@ -37,3 +46,8 @@ class CommandError(OnboardError):
     """The daemon refused a command because of its arguments (bad input)."""
 
     exit_code = 2
+
+
+#: The root of each package's deliberate errors; each defines ``exit_code`` (2 input, 1 run time).
+ERROR_ROOTS: tuple[type[DriverError | MissionsError | OnboardError], ...] = (
+    OnboardError, MissionsError, DriverError)

@@ -13,12 +13,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from onboard.executor.errors import ConfigError
+from onboard.errors import ConfigError
 
 PAUSE_MODES = ("loiter", "hold")
 ABORT_MODES = ("rtl", "hold", "smart_rtl")
 ARM_POLICIES = ("daemon", "operator")
 LINK_REGAINED_POLICIES = ("continue", "pause")
+
+
+def _bad(problem: str) -> ConfigError:
+    """The daemon's one ``ConfigError``, for one ``executor.<key>: ...`` problem."""
+    return ConfigError([problem], "executor")
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,7 +61,7 @@ class ExecutorConfig:
         def choice(name: str, allowed: tuple[str, ...]) -> None:
             v = getattr(self, name)
             if v not in allowed:
-                raise ConfigError(f"executor.{name}: expected one of {list(allowed)}, got {v!r}")
+                raise _bad(f"executor.{name}: expected one of {list(allowed)}, got {v!r}")
 
         choice("pause_mode", PAUSE_MODES)
         choice("abort_mode", ABORT_MODES)
@@ -75,11 +80,11 @@ class ExecutorConfig:
         ):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or v < 0:
-                raise ConfigError(f"executor.{name}: expected a number >= 0, got {v!r}")
+                raise _bad(f"executor.{name}: expected a number >= 0, got {v!r}")
         if not 0 <= self.min_battery_pct <= 100:
-            raise ConfigError(f"executor.min_battery_pct: expected 0..100, got {self.min_battery_pct!r}")
+            raise _bad(f"executor.min_battery_pct: expected 0..100, got {self.min_battery_pct!r}")
         if not isinstance(self.max_mission_items, int) or self.max_mission_items < 2:
-            raise ConfigError(
+            raise _bad(
                 f"executor.max_mission_items: expected an integer >= 2, got {self.max_mission_items!r}"
             )
 
@@ -89,9 +94,9 @@ class ExecutorConfig:
         values: dict[str, Any] = {}
         for key, value in {**table, **overrides}.items():
             if key not in known:
-                raise ConfigError(f"executor.{key}: unknown setting (value {value!r})")
+                raise _bad(f"executor.{key}: unknown setting (value {value!r})")
             values[key] = Path(value) if key == "data_dir" else value
         try:
             return cls(**values)
         except TypeError as err:
-            raise ConfigError(f"executor: {err}") from err
+            raise _bad(f"executor: {err}") from err

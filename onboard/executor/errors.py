@@ -6,21 +6,20 @@ the vehicle / try again (``exit_code = 1``).
 
 from __future__ import annotations
 
+from onboard.errors import ConfigError, OnboardError
 
-class ExecutorError(Exception):
-    """Root of everything the mission executor raises."""
+__all__ = ["CommandRefused", "ConfigError", "ExecutorError", "PlanRejected", "PreflightFailed",
+           "UploadFailed"]
+
+
+class ExecutorError(OnboardError):
+    """Root of everything the mission executor raises (below ``onboard``'s one root)."""
 
     exit_code = 1
 
 
 class PlanRejected(ExecutorError):
     """The plan file is not one the executor will fly; nothing was sent to the vehicle."""
-
-    exit_code = 2
-
-
-class ConfigError(ExecutorError):
-    """The executor's configuration is invalid."""
 
     exit_code = 2
 

@@ -2,15 +2,16 @@
 
 ``exit_code`` 2 means bad input (a file that is not an MCAP log, an unknown run),
 1 a failure at run time (the disk). The ``riverine`` dispatcher prints the
-message and exits with the code. (Kept local to the recorder so that it has no
-dependency on the daemon; re-parent under ``onboard.errors.OnboardError`` when
-both are on main.)
+message and exits with the code. The root is below ``onboard.errors.OnboardError``
+(a stdlib-only module: the recorder still needs nothing of the daemon).
 """
 
 from __future__ import annotations
 
+from onboard.errors import OnboardError
 
-class RecorderError(Exception):
+
+class RecorderError(OnboardError):
     """Root of every error the recorder raises on purpose."""
 
     exit_code = 1

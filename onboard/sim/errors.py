@@ -6,8 +6,10 @@ Bad input (a map that is not a water polygon, a malformed URL or fault) carries
 
 from __future__ import annotations
 
+from onboard.errors import OnboardError
 
-class SimError(Exception):
+
+class SimError(OnboardError):
     """Root of every error the simulator raises on purpose."""
 
     exit_code = 1

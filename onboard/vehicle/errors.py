@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from onboard.errors import OnboardError
 
-class VehicleError(Exception):
+
+class VehicleError(OnboardError):
     """Root of everything the vehicle link raises."""
 
     exit_code = 1
