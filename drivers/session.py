@@ -30,6 +30,7 @@ from collections.abc import AsyncIterator, Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Generic, Self, TypeVar
 
+from drivers.backoff import Backoff
 from drivers.errors import DriverConfigError, DriverRuntimeError
 from drivers.nmea import MAX_LINE_BYTES, NmeaDecoder
 from drivers.transport import PortLost, PortReader, Received, open_port_async
@@ -477,7 +478,7 @@ class SerialSession(Generic[T]):
 
     async def _supervise(self) -> None:
         loop = asyncio.get_running_loop()
-        backoff = self.port.backoff_initial_s
+        backoff = Backoff(self.port.backoff_initial_s, self.port.backoff_max_s)
         ever_opened = False
         failures = 0
         while not self._closing:
@@ -489,15 +490,14 @@ class SerialSession(Generic[T]):
                 self.counters.open_failures += 1
                 failures += 1
                 level = logging.WARNING if failures == 1 else logging.DEBUG
-                log.log(level, "%s: %s; retrying in %.1f s", self.device, err, backoff)
+                log.log(level, "%s: %s; retrying in %.1f s", self.device, err, backoff.delay_s)
                 self.emit(
                     self.monitor.open_failed(
                         time.monotonic_ns(), time.time_ns(), f"{err}; retrying", failures == 1
                     )
                 )
                 self.on_tick(time.monotonic_ns(), time.time_ns())
-                await asyncio.sleep(backoff)
-                backoff = min(backoff * 2, self.port.backoff_max_s)
+                await asyncio.sleep(backoff.take())
                 continue
             if failures:
                 log.info("%s: port %s open again after %d failures", self.device, self.port.url, failures)
@@ -523,10 +523,9 @@ class SerialSession(Generic[T]):
             # up) must not be re-opened in a tight loop: keep backing off until a
             # connection has lasted HEALTHY_S.
             if loop.time() - opened_at < HEALTHY_S:
-                await asyncio.sleep(backoff)
-                backoff = min(backoff * 2, self.port.backoff_max_s)
+                await asyncio.sleep(backoff.take())
             else:
-                backoff = self.port.backoff_initial_s
+                backoff.reset()
 
     async def _pump(self, reader: PortReader) -> None:
         monitor = self.monitor

@@ -18,6 +18,8 @@ import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
+from drivers.backoff import Backoff
+
 log = logging.getLogger(__name__)
 
 TaskFactory = Callable[[], Awaitable[None]]
@@ -70,7 +72,7 @@ class Supervisor:
         self._runners.pop(name, None)
 
     async def _run(self, info: TaskInfo, factory: TaskFactory) -> None:
-        delay = self.backoff_initial_s
+        backoff = Backoff(self.backoff_initial_s, self.backoff_max_s)
         failures = 0
         loop = asyncio.get_running_loop()
         while True:
@@ -105,11 +107,12 @@ class Supervisor:
                         self.fatal.set_result(f"{info.name}: {info.last_error}")
                     return
                 if time.monotonic() - info.started_mono >= self.stable_after_s:
-                    failures, delay = 0, self.backoff_initial_s
+                    failures = 0
+                    backoff.reset()
                 failures += 1
                 level = logging.WARNING if failures == 1 else logging.DEBUG
                 log.log(level, "task %s failed (%s); restart %d in %.1f s", info.name,
-                        info.last_error, info.restarts + 1, delay)
+                        info.last_error, info.restarts + 1, backoff.delay_s)
             else:
                 info.state = "stopped"
                 if info.critical and self.fatal is not None and not self.fatal.done():
@@ -118,9 +121,9 @@ class Supervisor:
             finally:
                 info.task = None
             info.state = "backoff"
+            delay = backoff.take()
             info.next_start_mono = time.monotonic() + delay
             await asyncio.sleep(delay)
-            delay = min(delay * 2, self.backoff_max_s)
             info.restarts += 1
 
     def healthy(self) -> tuple[bool, str]:

@@ -58,3 +58,13 @@ def test_the_cli_starts_with_the_standard_library_only() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60, check=True)
     assert out.stdout.split() == [], out.stdout
+
+
+def test_one_backoff_doubles_to_its_cap_and_starts_again_after_a_success() -> None:
+    """The supervisor, the serial session and the vehicle link's reconnect share it."""
+    from drivers.backoff import Backoff
+
+    b = Backoff(0.5, 3.0)
+    assert [b.take() for _ in range(5)] == [0.5, 1.0, 2.0, 3.0, 3.0]
+    b.reset()
+    assert b.take() == 0.5

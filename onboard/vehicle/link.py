@@ -27,6 +27,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
+from drivers.backoff import Backoff
 from onboard.vehicle import telemetry as tm
 from onboard.vehicle.errors import (
     CommandRejected,
@@ -480,14 +481,15 @@ class VehicleLink:
     async def _watchdog(self) -> None:
         """Heartbeat supervision and the reconnect state machine."""
         c = self.config
-        backoff = 1.0
+        backoff = Backoff(1.0, c.reconnect_backoff_max_s)
         lost_since: float | None = None
         warned = False
         while True:
             await asyncio.sleep(0.25)
             now = time.monotonic()
             if now - self._last_hb_mono <= c.heartbeat_timeout_s:
-                lost_since, backoff, warned = None, 1.0, False
+                lost_since, warned = None, False
+                backoff.reset()
                 continue
             if self._connected:
                 self._connected = False
@@ -502,10 +504,9 @@ class VehicleLink:
                     log.warning("link lost on %s; reconnecting", c.url)
                     warned = True
                 else:
-                    log.debug("still no heartbeat on %s; reconnecting (backoff %.0f s)", c.url, backoff)
+                    log.debug("still no heartbeat on %s; reconnecting (backoff %.0f s)", c.url, backoff.delay_s)
                 await self._reconnect()
-                lost_since = time.monotonic() + backoff - c.reconnect_after_s
-                backoff = min(backoff * 2.0, c.reconnect_backoff_max_s)
+                lost_since = time.monotonic() + backoff.take() - c.reconnect_after_s
 
     async def _reconnect(self) -> None:
         if self._conn_handle is not None:
