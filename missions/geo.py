@@ -17,6 +17,12 @@ from shapely import transform
 from shapely.geometry.base import BaseGeometry
 
 FloatArray = npt.NDArray[np.float64]
+LonLat = tuple[float, float]
+XY = tuple[float, float]
+
+#: Water parts and holes smaller than this (m²) are specks: a map (polygon or grid) drops
+#: them with a note.
+MIN_PART_M2 = 200.0
 WGS84 = CRS.from_epsg(4326)
 
 

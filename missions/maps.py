@@ -28,16 +28,11 @@ from shapely.geometry import MultiPolygon, Point, Polygon, shape
 from shapely.geometry.base import BaseGeometry
 
 from missions.errors import MapError
-from missions.geo import LocalProjection
+from missions.geo import MIN_PART_M2, XY, LocalProjection, LonLat
 from missions.medial import MedialGraph
 
 log = logging.getLogger(__name__)
 
-LonLat = tuple[float, float]
-XY = tuple[float, float]
-
-#: Water parts and holes smaller than this (m²) are specks: dropped with a note.
-MIN_PART_M2 = 200.0
 #: How far (m) a given start or end point may lie from the water and be snapped in.
 SNAP_TOLERANCE_M = 30.0
 

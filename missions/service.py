@@ -10,8 +10,8 @@ from missions import metrics as metrics_mod
 from missions.assemble import to_plan
 from missions.exports import export_files
 from missions.fileio import write_all
-from missions.geo import LocalProjection
-from missions.maps import LonLat, load_map
+from missions.geo import LocalProjection, LonLat
+from missions.maps import load_map
 from missions.planfile import dumps, read_plan
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import plan_path

@@ -68,3 +68,70 @@ def test_one_backoff_doubles_to_its_cap_and_starts_again_after_a_success() -> No
     assert [b.take() for _ in range(5)] == [0.5, 1.0, 2.0, 3.0, 3.0]
     b.reset()
     assert b.take() == 0.5
+
+
+# The simulator's autopilot and its telemetry/commands halves still read each other (free
+# functions typed ``self: Autopilot``): left for the split into a vehicle model and a MAVLink
+# endpoint (issue 13). Any other circle fails here.
+KNOWN_CIRCLES = [["onboard.sim.autopilot", "onboard.sim.commands", "onboard.sim.telemetry"]]
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Every import of every module (lazy and TYPE_CHECKING ones too), between our modules."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    files = {}
+    for pkg in PACKAGES:
+        for p in (root / pkg).rglob("*.py"):
+            name = ".".join(p.relative_to(root).with_suffix("").parts).removesuffix(".__init__")
+            files[name] = p
+    graph: dict[str, set[str]] = {m: set() for m in files}
+    for m, p in files.items():
+        for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+            targets: list[str] = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                subs = [f"{node.module}.{a.name}" for a in node.names]
+                targets = [t for t in subs if t in files] or [node.module]
+            # importing one's own package (a parent) runs nothing new: not a circle
+            graph[m].update(t for t in targets if t in files and t != m and not m.startswith(t + "."))
+    return graph
+
+
+def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(out)
+
+
+def test_no_module_imports_itself_through_others() -> None:
+    assert _circles(_import_graph()) == KNOWN_CIRCLES

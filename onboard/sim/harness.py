@@ -26,7 +26,6 @@ import asyncio
 import json
 import os
 import select
-import signal
 import socket
 import subprocess
 import sys
@@ -37,6 +36,7 @@ from types import TracebackType
 from typing import Any
 
 from onboard.sim.errors import SimRuntimeError
+from onboard.sim.procs import terminate
 
 START_TIMEOUT_S = 30.0
 
@@ -212,18 +212,6 @@ class SimProcess:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.stop()
-
-
-def terminate(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int:
-    """SIGTERM, and SIGKILL if it is still there after ``timeout_s``; returns the exit status."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return int(proc.returncode)
 
 
 class _AsyncStart:

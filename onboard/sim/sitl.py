@@ -34,6 +34,7 @@ from types import TracebackType
 from typing import IO, Any
 
 from onboard.sim.errors import SimRuntimeError
+from onboard.sim.procs import terminate
 
 BINARY_ENV = "RIVERINE_SITL_BINARY"
 #: Where a checkout finds the project's SITL: ``<repo>/../shared/sitl/ardurover``.
@@ -249,8 +250,6 @@ class SitlProcess:
         return ""
 
     def stop(self, timeout_s: float = 5.0) -> int:
-        from onboard.sim.harness import terminate
-
         terminate(self.proc, timeout_s)
         shutil.rmtree(self.workdir, ignore_errors=True)
         if not self._lock.closed:
