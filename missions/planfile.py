@@ -197,6 +197,15 @@ def _leg_m(a: tuple[float, float] | None, b: tuple[float, float] | None) -> floa
     return round(float(Geod(ellps="WGS84").inv(a[1], a[0], b[1], b[0])[2]), 2)
 
 
+def is_inclusion(polygon: dict[str, Any]) -> bool:
+    """Whether a ``geoFence`` polygon is water (inclusion) rather than an island (exclusion).
+
+    QGroundControl's reading, the one every reader of plan files uses: a polygon
+    without ``inclusion`` is an inclusion polygon.
+    """
+    return bool(polygon.get("inclusion", True))
+
+
 def to_json(plan: Plan) -> dict[str, Any]:
     items = []
     for k, it in enumerate(plan.items):
@@ -336,7 +345,7 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
     exc: list[tuple[LatLon, ...]] = []
     for i, poly in enumerate(fence.get("polygons", []) or []):
         ring = tuple((float(a), float(b)) for a, b in need(poly, "polygon", f"geoFence.polygons[{i}].", list))
-        (inc if poly.get("inclusion", True) else exc).append(ring)
+        (inc if is_inclusion(poly) else exc).append(ring)
     home = mission.get("plannedHomePosition") or ([items[0].lat, items[0].lon, 0] if items else [0, 0, 0])
     lines = tuple(
         SurveyLine(int(ln["id"]), int(ln["first_item"]), int(ln["last_item"]), float(ln["length_m"]))

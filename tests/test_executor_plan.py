@@ -216,3 +216,16 @@ def test_a_plan_from_riverine_plan_passes_validation(tmp_path: Path) -> None:
     assert plan.lines and all(plan.items[k].role == "survey" for ln in plan.lines
                               for k in range(ln.first_item + 1, ln.last_item + 1))
     assert mission_items(plan)[1].seq == 1
+
+
+def test_a_fence_polygon_without_inclusion_is_water_for_the_executor_as_for_the_plan_reader(
+        tmp_path: Path) -> None:
+    """QGroundControl reads a polygon without ``inclusion`` as an inclusion polygon, and so
+    does ``missions.planfile``; the executor read it as an island, so a plan the planner's
+    tools accept had its whole river turned into an island on the boat."""
+    doc = make_plan_doc()
+    for poly in doc["geoFence"]["polygons"]:
+        if poly["inclusion"] is True:
+            del poly["inclusion"]
+    plan = load_plan(write_plan(tmp_path / "unmarked.plan", doc))
+    assert len(plan.fence_inclusions) == 1 and plan.fence_exclusions == ()

@@ -28,7 +28,7 @@ import numpy.typing as npt
 from shapely.geometry import LineString, Point, Polygon
 
 from missions.geo import LocalProjection
-from missions.planfile import Leg, bare_riverine_block, split_legs
+from missions.planfile import Leg, bare_riverine_block, is_inclusion, split_legs
 from onboard.executor.errors import PlanRejected
 
 SUPPORTED_FORMAT_VERSIONS = (1,)
@@ -431,7 +431,7 @@ class _Validator:
                     self.fail(f"{f}.polygon[{j}]", f"expected [lat, lon], got {_short(pt)}")
                 self.latlon(f"{f}.polygon[{j}]", float(pt[0]), float(pt[1]))
                 pts.append((float(pt[0]), float(pt[1])))
-            if poly.get("inclusion") is True:
+            if is_inclusion(poly):
                 inclusions.append(pts)
             else:
                 exclusions.append(pts)
