@@ -158,3 +158,86 @@ def test_mission_over_the_cli_survives_sigterm_and_completes(
     kinds = {m["kind"] for f in files for _t, m in iter_topic(f, "/mission/events")
              if m["run_id"] == run_id}
     assert {"load", "start", "pause", "resume", "reattached", "complete"} <= kinds, kinds
+
+
+class ThreadedProxy:
+    """A :class:`LinkProxy` on its own event loop in a thread (these tests are synchronous):
+    a 19200-baud radio between the daemon and the simulator, so that a large upload lasts
+    seconds, and the proxy counts what the daemon sends."""
+
+    def __init__(self, host: str, port: int, baud: int) -> None:
+        import asyncio
+        import threading
+
+        from onboard.vehicle.proxy import LinkProxy
+
+        self.proxy = LinkProxy(host, port, baud=baud, sniff=True)
+        self.loop = asyncio.new_event_loop()
+        self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
+        self.thread.start()
+        asyncio.run_coroutine_threadsafe(self.proxy.start(), self.loop).result(10)
+
+    def close(self) -> None:
+        import asyncio
+
+        asyncio.run_coroutine_threadsafe(self.proxy.close(), self.loop).result(10)
+        self.loop.call_soon_threadsafe(self.loop.stop)
+        self.thread.join(10)
+        self.loop.close()
+
+
+@pytest.mark.timeout(150)
+def test_sigterm_during_a_large_mission_upload_exits_cleanly(tmp_path: Path) -> None:
+    # The daemon is told to stop while MAVSDK is in the middle of a mission upload (its
+    # call holds a thread): it must still exit 0, promptly, with its recording finished.
+    # Once this hung for ever (MAVSDK destroyed under the blocked upload thread).
+    from executor_plans import make_plan_doc
+
+    feature = json.loads(DEMO_MAP.read_text())["features"][0]
+    (lon_a, lat_a), (lon_b, lat_b) = feature["properties"]["start_lonlat"], feature["properties"]["end_lonlat"]
+    doc = make_plan_doc(length_m=160, width_m=36, spacing_m=16, margin_m=10,
+                        vertex_step_m=1.0, lon0=(lon_a + lon_b) / 2, lat0=(lat_a + lat_b) / 2,
+                        origin_xy=(-80, -18))
+    n_items = len(doc["mission"]["items"])
+    assert n_items > 250
+    plan_path = tmp_path / "large.plan"
+    plan_path.write_text(json.dumps(doc))
+    sim = harness.SimProcess.start(DEMO_MAP, speedup=2.0, workdir=tmp_path / "sim",
+                                   home=tuple(feature["properties"]["start_lonlat"]))
+    radio: ThreadedProxy | None = None
+    try:
+        host, port = sim.mavsdk_url.split("://", 1)[1].rsplit(":", 1)
+        radio = ThreadedProxy(host, int(port), baud=19200)
+        cfg = tmp_path / "riverine.toml"
+        write_config(cfg, vehicle_url=radio.proxy.url, depth=sim.depth_path,
+                     sidescan=sim.sidescan_path, data_dir=tmp_path / "data",
+                     socket_path=tmp_path / "control.sock")
+        d = Daemon(tmp_path, cfg)
+        try:
+            load = subprocess.Popen([*RIVERINE, "mission", "load", str(plan_path), "--socket", str(d.sock)],
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            deadline = time.monotonic() + 60
+            sent = radio.proxy.sent
+            while sent["MISSION_COUNT"] == 0 or sent["MISSION_ITEM_INT"] < 20:
+                assert time.monotonic() < deadline, f"no upload under way: {dict(sent)}"
+                assert load.poll() is None, load.communicate()
+                time.sleep(0.05)
+            assert sent["MISSION_ITEM_INT"] < n_items - 50, "SIGTERM must land mid-upload"
+            d.proc.send_signal(signal.SIGTERM)
+            try:
+                code = d.proc.wait(60)
+            except subprocess.TimeoutExpired:
+                d.proc.kill()
+                raise AssertionError("the daemon hung on SIGTERM during a mission upload") from None
+            assert code == 0, (tmp_path / "daemon.log").read_text()[-2000:]
+            load.communicate(timeout=30)
+        finally:
+            if d.proc.poll() is None:
+                d.proc.kill()
+            d.stop()
+        files = sorted((tmp_path / "data").rglob("*.mcap"))
+        assert all(describe(f).complete for f in files), files
+    finally:
+        if radio is not None:
+            radio.close()
+        sim.stop()
