@@ -261,6 +261,7 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(
             k, along = rec.current_index, rec.along_m
             assert k is not None and line.first_item + 3 <= k <= line.last_item, "still on line 1"
             assert plan.cum_m[k - 1] < along <= plan.cum_m[k]
+            rate_requests = v.proxy.sent["COMMAND_LONG:511"]
             v.reboot()
             await wait_for(lambda: ex.state == ExecState.INTERRUPTED, 10, "the interruption")
             assert "interrupted" in kinds(ex)
@@ -271,6 +272,8 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(
             await link.mission_current.next(lambda m: m.seq == 0, 10, "mission reset to 0")
             await link.gps.next(lambda g: g.has_3d_fix, v.wall(30) + 10, "a fix after reboot")
             await link.heartbeat.next(lambda h: h.mode != "INITIALISING", 10, "booted")
+            # It forgot the message rates the link asked for: asked again.
+            await wait_for(lambda: v.proxy.sent["COMMAND_LONG:511"] > rate_requests, 10, "rates asked again")
             rp = await ex.resume()
             assert rp is not None
             assert rp.line == line.id, "resumes on the line it was surveying"

@@ -478,6 +478,10 @@ class VehicleLink:
             self.health.latest = None
             self.prearm_text = None
             log.warning("autopilot rebooted (time_boot_ms %d -> %d)", last, boot_ms)
+            # It forgot the rates we asked for (MAVSDK may have reconnected its TCP link
+            # before our heartbeat watchdog noticed anything, so that path is not taken).
+            if not self._closing:
+                self._spawn(self._rates_when_back(), "link-rates-after-reboot")
 
     async def _watchdog(self) -> None:
         """Heartbeat supervision and the reconnect state machine."""
