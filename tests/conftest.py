@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -48,10 +51,26 @@ def riverine_backend(request: pytest.FixtureRequest) -> Iterator[str]:
             pytest.skip(f"SITL runs took {_sitl_used_s[0]:.0f} s, over RIVERINE_SITL_BUDGET_S="
                         f"{SITL_SESSION_BUDGET_S:g}; raise it to run the rest")
     executor_backend.BACKEND_KIND = kind
-    t0 = time.monotonic()
-    try:
-        yield kind
-    finally:
-        executor_backend.BACKEND_KIND = "sim"
-        if kind == "sitl":
-            _sitl_used_s[0] += time.monotonic() - t0
+    with contextlib.ExitStack() as stack:
+        if kind == "sitl" and executor_backend.SITL_URL:
+            # One SITL the user started serves every test in turn (pytest-xdist's
+            # workers included): a test holds it alone, as a boat has one crew.
+            stack.enter_context(_exclusive(executor_backend.SITL_URL))
+        t0 = time.monotonic()
+        try:
+            yield kind
+        finally:
+            executor_backend.BACKEND_KIND = "sim"
+            if kind == "sitl":
+                _sitl_used_s[0] += time.monotonic() - t0
+
+
+@contextlib.contextmanager
+def _exclusive(url: str) -> Iterator[None]:
+    name = "".join(c if c.isalnum() else "_" for c in url)
+    with open(Path(tempfile.gettempdir()) / f"riverine-sitl-{name}.lock", "wb") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)

@@ -22,6 +22,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
@@ -36,6 +37,7 @@ from missions.geo import LocalProjection
 from onboard.sim.river import River
 from onboard.sim.sitl import SitlProcess, find_binary
 from onboard.vehicle.link import LinkConfig, VehicleLink
+from onboard.vehicle.modes import RoverMode
 from onboard.vehicle.proxy import LinkProxy
 
 SITL_URL = os.environ.get("RIVERINE_SITL_URL")
@@ -323,6 +325,18 @@ def _box_around(home: tuple[float, float], half_m: float) -> BaseGeometry:
 
 
 async def _sitl_home(proxy: LinkProxy) -> tuple[float, float]:
+    """Where this test's plans go on a SITL the user started and earlier tests flew: home
+    is made where the boat now is (it may have moved far and hold an old mission)."""
     async with VehicleLink(LinkConfig(url=proxy.url, connect_timeout_s=30)) as link:
-        home = await link.home.next(lambda _: True, 60.0, "HOME_POSITION from SITL")
+        r = await link.wait_ready(READY_TIMEOUT_S)  # a cold SITL: home needs a position
+        assert r.ready, f"autopilot not ready after {READY_TIMEOUT_S:g} s: {r.reason}"
+        hb = await link.heartbeat.next(lambda _: True, 10.0, "HEARTBEAT")
+        if hb.armed:  # what an earlier test left running (an RTL, a mission)
+            await link.set_mode(RoverMode.HOLD)
+            await link.disarm()
+        await link.command_long(mavlink.MAV_CMD_DO_SET_HOME, 1, what="set home here")
+        asked = time.monotonic_ns()
+        await link.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+                                what="request HOME_POSITION")
+        home = await link.home.next(lambda h: h.t_mono_ns > asked, 10.0, "the new HOME_POSITION from SITL")
     return home.lon_deg, home.lat_deg

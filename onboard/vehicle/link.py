@@ -45,6 +45,7 @@ T = TypeVar("T")
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 FORCE_ARM_MAGIC = 21196
@@ -612,6 +613,13 @@ class VehicleLink:
                 )
             except (CommandRejected, LinkTimeout) as err:
                 log.warning("%s", err)
+        # ArduPilot sends HOME_POSITION when home is set and when asked: a link opened to an
+        # autopilot that set its home long ago (a daemon restarted, a warm SITL) must ask.
+        try:
+            await self.command_long(MAV_CMD_REQUEST_MESSAGE, MESSAGE_IDS["HOME_POSITION"],
+                                    what="request HOME_POSITION")
+        except (CommandRejected, LinkTimeout) as err:
+            log.debug("%s", err)  # no home yet (a booting autopilot): it sends it once set
 
     # -- missions --------------------------------------------------------------------
 
