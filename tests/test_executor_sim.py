@@ -236,16 +236,7 @@ async def test_operator_override_stands_down_until_explicit_resume(tmp_path: Pat
 
 
 @pytest.mark.timeout(120)
-async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(
-    tmp_path: Path, riverine_backend: str, request: pytest.FixtureRequest,
-) -> None:
-    if riverine_backend == "sitl":
-        # OPEN (see the issue 11 notes): on Rover SITL, in about half the runs, the re-arm
-        # after the forced reboot is ACCEPTED but HEARTBEAT never shows armed within 10 s;
-        # the executor then disarms and refuses the resume, as it must. Not understood yet:
-        # it runs, and may fail, without failing the suite.
-        request.applymarker(pytest.mark.xfail(
-            strict=False, reason="re-arm after a SITL reboot: ACK accepted, armed never seen (intermittent)"))
+async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path: Path) -> None:
     async with vehicle(tmp_path) as v, v.link() as link:
         plan_path = write(tmp_path, v.plan_doc(n_lines=3, length_m=200.0, vertex_step_m=40.0))
         cfg = exec_config(tmp_path, resume_rewind_m=15.0)
