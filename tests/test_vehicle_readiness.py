@@ -58,7 +58,9 @@ async def test_an_upload_during_the_autopilots_boot_waits_for_it_then_goes_throu
 @pytest.mark.slow
 @pytest.mark.timeout(90)
 async def test_an_upload_refused_past_the_boot_deadline_says_the_autopilot_is_still_starting() -> None:
-    async with SimProcess.astart(MAP, speedup=1.0) as sim:
+    # Storage stays down for 120 s: the refusal must be seen however long a loaded machine
+    # takes to start the simulator and connect (with the default 3 s it sometimes was not).
+    async with SimProcess.astart(MAP, speedup=1.0, extra_args=["--storage-delay", "120"]) as sim:
         cfg = LinkConfig(url=sim.mavsdk_url, heartbeat_timeout_s=60.0, boot_upload_wait_s=0.5, rates_hz={})
         async with VehicleLink(cfg) as link:
             with pytest.raises(MissionTransferError, match="the autopilot is still starting") as info:

@@ -110,6 +110,15 @@ class Autopilot(CommandProtocol, MissionProtocol):
 
     # -- lifecycle ----------------------------------------------------------------------
 
+    #: Simulated seconds after boot before mission storage is up (uploads refused until
+    #: then, as on Rover SITL); ``--storage-delay`` sets it (tests that must see the
+    #: refusal whatever the machine's load make it long).
+    storage_delay_s = 3.0
+
+    def set_storage_delay(self, seconds: float) -> None:
+        self.storage_delay_s = seconds
+        self.storage_t = self.alive_t + seconds
+
     def _boot(self, first: bool = False) -> None:
         t = self.clock.now()
         # A reboot is silent for a few seconds (bootloader, drivers); then MAVLink is
@@ -122,7 +131,7 @@ class Autopilot(CommandProtocol, MissionProtocol):
         # ("Only 0 items are supported"); a fix, then the pre-arm bit, then the EKF
         # using GPS (~40 s there; shortened here, same order) — until then arming
         # works but navigation modes are refused.
-        self.storage_t = self.alive_t + 3.0
+        self.storage_t = self.alive_t + self.storage_delay_s
         self.prearm_t = self.fix_t + 2.0
         self.ekf_t = self.fix_t + 6.0
         self.mode = INITIALISING

@@ -43,6 +43,8 @@ def register(subparsers: Any) -> None:
                    help="inject a fault at simulated time T (e.g. link_drop@60:5); see docs/simulator.md")
     p.add_argument("--mission-capacity", type=int, metavar="N",
                    help="mission items the autopilot stores, home included (default 700)")
+    p.add_argument("--storage-delay", type=float, default=3.0, metavar="S",
+                   help="simulated seconds after boot before mission uploads are accepted (default 3)")
     p.add_argument("--parent-pid", type=int, metavar="PID",
                    help="exit when process PID is no longer the parent (test harnesses)")
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
@@ -87,6 +89,8 @@ def _check_numbers(args: argparse.Namespace) -> None:
             raise SimConfigError(f"{flag} {value}: expected a number in {bracket}{low:g}, {high:g}]")
     if not 50 <= args.depth_baud <= 4_000_000:
         raise SimConfigError(f"--depth-baud {args.depth_baud}: expected 50..4000000")
+    if not (math.isfinite(args.storage_delay) and 0.0 <= args.storage_delay <= 3600.0):
+        raise SimConfigError(f"--storage-delay {args.storage_delay}: expected a number in [0, 3600]")
     if args.mission_capacity is not None and args.mission_capacity < 2:
         raise SimConfigError(f"--mission-capacity {args.mission_capacity}: expected >= 2 (home and one item)")
 
@@ -145,5 +149,6 @@ def _run(args: argparse.Namespace) -> int:
         faults=list(args.fault),
         parent_pid=args.parent_pid,
         mission_capacity=args.mission_capacity,
+        storage_delay_s=args.storage_delay,
     )
     return asyncio.run(run(cfg))

@@ -72,6 +72,7 @@ class SimConfig:
     faults: list[str] = field(default_factory=list)  # NAME@T[:ARG]
     parent_pid: int | None = None  # exit when this process is no longer our parent
     mission_capacity: int | None = None  # None: autopilot.MAX_MISSION_ITEMS (700)
+    storage_delay_s: float = 3.0  # mission uploads refused this long after boot
 
 
 @dataclass(order=True)
@@ -140,6 +141,7 @@ class Simulator:
                             seed=cfg.seed, speed_of=self.boat.current_estimate)
         if cfg.mission_capacity is not None:
             self.ap.max_mission_items = cfg.mission_capacity
+        self.ap.set_storage_delay(cfg.storage_delay_s)
         self.transports = Transports(self._on_message, self.ap.add_link, self.ap.remove_link)
         self.tmpdir = Path(tempfile.mkdtemp(prefix="riverine-sim-"))
         self.truth_file: IO[str] | None = open(cfg.truth, "a", encoding="utf-8") if cfg.truth else None
