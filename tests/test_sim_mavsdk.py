@@ -107,6 +107,8 @@ async def test_mavsdk_flies_200_item_mission_to_completion(riverine_backend: str
             collector = asyncio.create_task(collect(), name="statustext-collector")
             try:
                 await act.hold()
+                if await tel.armed():  # a SITL the user started, left armed by an earlier test
+                    await act.disarm()
                 await act.arm()
                 await mission.start_mission()
                 seen: list[int] = []
