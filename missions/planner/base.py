@@ -66,6 +66,17 @@ class PlanParams:
         return self.simplify_m if self.simplify_m is not None else min(1.0, self.footprint / 10.0)
 
     @property
+    def inner_tolerance_m(self) -> float:
+        """Tolerance for L-Cover's inner passes: ``simplify_m``, default min(2.5 m, footprint / 4).
+
+        An outer pass runs at the footprint's edge on the bank, so a cut corner
+        leaves a strip of the bank unswept (and the margin keeps its points); an
+        inner pass's neighbours sweep what a cut corner leaves, and passes are
+        on average closer than s (pass counts round up).
+        """
+        return self.simplify_m if self.simplify_m is not None else min(2.0, self.footprint / 5.0)
+
+    @property
     def delta_w(self) -> float:
         return self.delta_w_m if self.delta_w_m is not None else min(self.spacing_m, 10.0)
 
@@ -104,6 +115,8 @@ class Run:
     pts: FloatArray
     role: str
     line: int | None = None
+    #: Cross-track tolerance for this run's waypoints; None: the plan's (PlanParams.tolerance_m).
+    tolerance_m: float | None = None
 
 
 @dataclass
@@ -143,7 +156,8 @@ class RunBuilder:
     def cur(self) -> FloatArray | None:
         return self.runs[-1].pts[-1] if self.runs else None
 
-    def add(self, pts: FloatArray | list[tuple[float, float]], role: str, connect: str = "turn") -> None:
+    def add(self, pts: FloatArray | list[tuple[float, float]], role: str, connect: str = "turn",
+            tolerance_m: float | None = None) -> None:
         arr = np.asarray(pts, float).reshape(-1, 2)
         if len(arr) == 0:
             return
@@ -155,7 +169,7 @@ class RunBuilder:
             if role == "survey":
                 line = self.next_line
                 self.next_line += 1
-            self.runs.append(Run(arr, role, line))
+            self.runs.append(Run(arr, role, line, tolerance_m))
         elif cur is None:
             self.runs.append(Run(arr, "transit", None))
 

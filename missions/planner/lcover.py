@@ -280,6 +280,33 @@ def smooth_lanes(seg: list[Station], grid: FloatArray, sigma_m: float, spacing_m
     return np.asarray(c[:, None, :] + t[:, :, None] * nrm[:, None, :], float)
 
 
+def pass_tolerances(seg: list[Station], grid: FloatArray, params: PlanParams) -> list[float | None]:
+    """Cross-track tolerance per pass of a section (grid: stations × n × 2); None: the plan's.
+
+    A pass with a neighbour on either side along every chord (at least 1.5 of the
+    chord's pass spacings from the free water's edge: bank, pier, island) may be cut by up to ``params.inner_tolerance_m``, but only as far as
+    its neighbours are closer than the footprint (pass counts round up, so they
+    mostly are): the strip between them stays swept. Passes by the edge keep the
+    plan's tolerance (their outer side is the bank's strip).
+    """
+    n = grid.shape[1]
+    c = np.asarray([st.centre for st in seg], float)
+    nrm = np.asarray([st.normal for st in seg], float)
+    t = np.einsum("ikj,ij->ik", grid - c[:, None, :], nrm)
+    clear = np.full(n, np.inf)
+    for i, st in enumerate(seg):
+        ends = np.asarray(st.intervals, float).ravel()
+        local = max(st.free_length_m / n, 1e-6)  # this chord's spacing between passes
+        clear = np.minimum(clear, np.abs(t[i][:, None] - ends[None, :]).min(axis=1) / local)
+    gap = np.abs(np.diff(t, axis=1)).mean(axis=0) if n > 1 else np.zeros(0)
+    out: list[float | None] = []
+    for k in range(n):
+        widest = max(gap[k - 1] if k > 0 else 0.0, gap[k] if k < n - 1 else 0.0)
+        tol = min(params.inner_tolerance_m, 0.5 * params.tolerance_m + params.footprint - widest)
+        out.append(float(tol) if clear[k] >= 1.5 and tol > params.tolerance_m else None)
+    return out
+
+
 class LCover:
     name = "lcover"
 
@@ -311,8 +338,9 @@ class LCover:
             if cur is not None:
                 if np.hypot(*(grid[0, n - 1] - cur)) < np.hypot(*(grid[0, 0] - cur)):
                     lanes.reverse()
+            tols = pass_tolerances(seg, grid, params)
             for j, k in enumerate(lanes):
-                b.add(grid[:, k] if j % 2 == 0 else grid[::-1, k], "survey")
+                b.add(grid[:, k] if j % 2 == 0 else grid[::-1, k], "survey", tolerance_m=tols[k])
             last_cluster = c + 1 == len(groups)
             if n % 2 == 0 and not (last_cluster and params.end_behaviour == "return"):
                 b.add(middle_points(seg), "transit")

@@ -70,7 +70,8 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     oks = router.legal_runs([run.pts for run in proposal.runs])
     for r, run in enumerate(proposal.runs):
         legal, _ = router.legalise(run.pts, oks[r])
-        thin = router.simplify(legal, params.tolerance_m) if run.role != "turn" else legal
+        tol = run.tolerance_m if run.tolerance_m is not None else params.tolerance_m
+        thin = router.simplify(legal, tol) if run.role != "turn" else legal
         body = thin if r == 0 else thin[1:]
         if r == 0:
             roles.append("transit")

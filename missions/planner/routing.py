@@ -133,20 +133,44 @@ class Router:
         return np.asarray(out), np.asarray(inserted, bool)
 
     def simplify(self, pts: FloatArray, tol_m: float) -> FloatArray:
-        """Douglas–Peucker within ``tol_m``, keeping original points where a shortcut is illegal."""
+        """Douglas–Peucker within ``tol_m``; a shortcut that is illegal is split again.
+
+        An illegal leg between kept points is split at its point farthest from it
+        (Douglas–Peucker's own rule, ignoring the tolerance) until every leg is
+        legal or joins neighbouring points: a pass along the bank keeps the few
+        points the bank needs, not every station's (the legs of ``pts`` are legal).
+        """
         if len(pts) <= 2 or tol_m <= 0:
             return pts
-        keep = _dp_indices(pts, tol_m)
-        kept = pts[keep]
-        ok = self.legal_legs(kept)
-        if ok.all():
-            return np.asarray(kept, float)
-        idx: list[int] = [int(keep[0])]
-        for k in range(len(keep) - 1):
-            if not ok[k]:
-                idx.extend(range(int(keep[k]) + 1, int(keep[k + 1])))
-            idx.append(int(keep[k + 1]))
-        return np.asarray(pts[np.asarray(idx)], float)
+        keep = np.zeros(len(pts), bool)
+        keep[_dp_indices(pts, tol_m)] = True
+        while True:
+            idx = np.nonzero(keep)[0]
+            ok = self.legal_legs(pts[idx])
+            bad = np.nonzero(~ok & (np.diff(idx) > 1))[0]
+            if len(bad) == 0:
+                return np.asarray(pts[idx], float)
+            for k in bad:
+                keep[_farthest(pts, int(idx[k]), int(idx[k + 1]))] = True
+
+
+def _chord_distance(pts: FloatArray, i: int, j: int, m: int) -> float:
+    a, seg = pts[i], pts[j] - pts[i]
+    L = float(np.hypot(*seg))
+    d = pts[m] - a
+    return float(np.hypot(*d)) if L < 1e-12 else abs(float(seg[0] * d[1] - seg[1] * d[0])) / L
+
+
+def _farthest(pts: FloatArray, i: int, j: int) -> int:
+    """Index of the point strictly between i and j farthest from the chord pts[i]–pts[j]."""
+    a, seg = pts[i], pts[j] - pts[i]
+    mid = pts[i + 1 : j]
+    L = float(np.hypot(*seg))
+    if L < 1e-12:
+        dist = np.hypot(*(mid - a).T)
+    else:
+        dist = np.abs(seg[0] * (mid[:, 1] - a[1]) - seg[1] * (mid[:, 0] - a[0])) / L
+    return i + 1 + int(np.argmax(dist))
 
 
 def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry) -> FloatArray | None:
@@ -204,17 +228,8 @@ def _dp_indices(pts: FloatArray, tol: float) -> np.ndarray:
         i, j = stack.pop()
         if j <= i + 1:
             continue
-        a, b = pts[i], pts[j]
-        seg = b - a
-        L = float(np.hypot(*seg))
-        mid = pts[i + 1 : j]
-        if L < 1e-12:
-            dist = np.hypot(*(mid - a).T)
-        else:
-            dist = np.abs(seg[0] * (mid[:, 1] - a[1]) - seg[1] * (mid[:, 0] - a[0])) / L
-        k = int(np.argmax(dist))
-        if dist[k] > tol:
-            m = i + 1 + k
+        m = _farthest(pts, i, j)
+        if _chord_distance(pts, i, j, m) > tol:
             keep[m] = True
             stack.append((i, m))
             stack.append((m, j))
