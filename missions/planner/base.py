@@ -35,6 +35,7 @@ class PlanParams:
     z_fixed_deg : the fixed-angle baseline's angle (default 45°).
     simplify_m : the cross-track tolerance (default min(1 m, footprint / 10)): waypoints are placed so that the straight legs
         between them stay within this distance (m) of the smooth planned line (legs stay legal).
+        Unset, L-Cover's inner passes may take more where their neighbours leave room (inner_tolerance_m).
     capacity : the autopilot's mission capacity, home included (724 on a PixHawk with FRAM);
         longer plans are split into legs that each end at a line end (docs/contracts.md).
     turn_radius_m : the boat's turning radius; survey lines are smoothed over at least
@@ -67,12 +68,12 @@ class PlanParams:
 
     @property
     def inner_tolerance_m(self) -> float:
-        """Tolerance for L-Cover's inner passes: ``simplify_m``, default min(2.5 m, footprint / 4).
+        """Most an L-Cover inner pass may take: ``simplify_m``, default min(2 m, footprint / 5).
 
         An outer pass runs at the footprint's edge on the bank, so a cut corner
         leaves a strip of the bank unswept (and the margin keeps its points); an
-        inner pass's neighbours sweep what a cut corner leaves, and passes are
-        on average closer than s (pass counts round up).
+        inner pass's neighbours sweep what a cut corner leaves where they are
+        closer than the footprint (pass counts round up): see lcover.pass_tolerances.
         """
         return self.simplify_m if self.simplify_m is not None else min(2.0, self.footprint / 5.0)
 
