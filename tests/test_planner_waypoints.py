@@ -31,11 +31,11 @@ def _sector(r0: float, r1: float, deg: float, n: int = 400) -> Polygon:
 def test_a_pass_along_the_bank_keeps_a_few_points_not_every_station() -> None:
     free = _sector(100.0, 150.0, 90.0)
     router = Router(free, free)
-    # A line 0.5 m inside the inner bank, a point every degree: Douglas-Peucker at
+    # A line 0.3 m inside the inner bank, a point every degree: Douglas-Peucker at
     # 1 m cuts across the bank, so the shortcut is illegal and was once replaced
     # by every point it skipped (all 89).
     a = np.radians(np.arange(1.0, 89.5, 1.0))
-    line = np.column_stack([100.6 * np.cos(a), 100.6 * np.sin(a)])
+    line = np.column_stack([100.3 * np.cos(a), 100.3 * np.sin(a)])
     thin = router.simplify(line, 1.0)
     assert router.legal_legs(thin).all()
     assert len(thin) <= 30, f"{len(thin)} of {len(line)} points kept"
