@@ -236,16 +236,7 @@ async def test_operator_override_stands_down_until_explicit_resume(tmp_path: Pat
 
 
 @pytest.mark.timeout(120)
-async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(
-    tmp_path: Path, riverine_backend: str, request: pytest.FixtureRequest,
-) -> None:
-    if riverine_backend == "sitl":
-        # OPEN (see the issue 11 notes): on Rover SITL, in about half the runs, the re-arm
-        # after the forced reboot is ACCEPTED but HEARTBEAT never shows armed within 10 s;
-        # the executor then disarms and refuses the resume, as it must. Not understood yet:
-        # it runs, and may fail, without failing the suite.
-        request.applymarker(pytest.mark.xfail(
-            strict=False, reason="re-arm after a SITL reboot: ACK accepted, armed never seen (intermittent)"))
+async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path: Path) -> None:
     async with vehicle(tmp_path) as v, v.link() as link:
         plan_path = write(tmp_path, v.plan_doc(n_lines=3, length_m=200.0, vertex_step_m=40.0))
         cfg = exec_config(tmp_path, resume_rewind_m=15.0)
@@ -261,6 +252,7 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(
             k, along = rec.current_index, rec.along_m
             assert k is not None and line.first_item + 3 <= k <= line.last_item, "still on line 1"
             assert plan.cum_m[k - 1] < along <= plan.cum_m[k]
+            rate_requests = v.proxy.sent["COMMAND_LONG:511"]
             v.reboot()
             await wait_for(lambda: ex.state == ExecState.INTERRUPTED, 10, "the interruption")
             assert "interrupted" in kinds(ex)
@@ -271,6 +263,8 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(
             await link.mission_current.next(lambda m: m.seq == 0, 10, "mission reset to 0")
             await link.gps.next(lambda g: g.has_3d_fix, v.wall(30) + 10, "a fix after reboot")
             await link.heartbeat.next(lambda h: h.mode != "INITIALISING", 10, "booted")
+            # It forgot the message rates the link asked for: asked again.
+            await wait_for(lambda: v.proxy.sent["COMMAND_LONG:511"] > rate_requests, 10, "rates asked again")
             rp = await ex.resume()
             assert rp is not None
             assert rp.line == line.id, "resumes on the line it was surveying"

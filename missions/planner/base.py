@@ -35,6 +35,7 @@ class PlanParams:
     z_fixed_deg : the fixed-angle baseline's angle (default 45°).
     simplify_m : the cross-track tolerance (default min(1 m, footprint / 10)): waypoints are placed so that the straight legs
         between them stay within this distance (m) of the smooth planned line (legs stay legal).
+        Unset, L-Cover's inner passes may take more where their neighbours leave room (inner_tolerance_m).
     capacity : the autopilot's mission capacity, home included (724 on a PixHawk with FRAM);
         longer plans are split into legs that each end at a line end (docs/contracts.md).
     turn_radius_m : the boat's turning radius; survey lines are smoothed over at least
@@ -64,6 +65,17 @@ class PlanParams:
     def tolerance_m(self) -> float:
         """Cross-track tolerance: ``simplify_m``, default a tenth of the footprint, at most 1 m."""
         return self.simplify_m if self.simplify_m is not None else min(1.0, self.footprint / 10.0)
+
+    @property
+    def inner_tolerance_m(self) -> float:
+        """Most an L-Cover inner pass may take: ``simplify_m``, default min(2 m, footprint / 5).
+
+        An outer pass runs at the footprint's edge on the bank, so a cut corner
+        leaves a strip of the bank unswept (and the margin keeps its points); an
+        inner pass's neighbours sweep what a cut corner leaves where they are
+        closer than the footprint (pass counts round up): see lcover.pass_tolerances.
+        """
+        return self.simplify_m if self.simplify_m is not None else min(2.0, self.footprint / 5.0)
 
     @property
     def delta_w(self) -> float:
@@ -104,6 +116,8 @@ class Run:
     pts: FloatArray
     role: str
     line: int | None = None
+    #: Cross-track tolerance for this run's waypoints; None: the plan's (PlanParams.tolerance_m).
+    tolerance_m: float | None = None
 
 
 @dataclass
@@ -143,7 +157,8 @@ class RunBuilder:
     def cur(self) -> FloatArray | None:
         return self.runs[-1].pts[-1] if self.runs else None
 
-    def add(self, pts: FloatArray | list[tuple[float, float]], role: str, connect: str = "turn") -> None:
+    def add(self, pts: FloatArray | list[tuple[float, float]], role: str, connect: str = "turn",
+            tolerance_m: float | None = None) -> None:
         arr = np.asarray(pts, float).reshape(-1, 2)
         if len(arr) == 0:
             return
@@ -155,7 +170,7 @@ class RunBuilder:
             if role == "survey":
                 line = self.next_line
                 self.next_line += 1
-            self.runs.append(Run(arr, role, line))
+            self.runs.append(Run(arr, role, line, tolerance_m))
         elif cur is None:
             self.runs.append(Run(arr, "transit", None))
 

@@ -47,6 +47,7 @@ T = TypeVar("T")
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 FORCE_ARM_MAGIC = 21196
@@ -477,6 +478,10 @@ class VehicleLink:
             self.health.latest = None
             self.prearm_text = None
             log.warning("autopilot rebooted (time_boot_ms %d -> %d)", last, boot_ms)
+            # It forgot the rates we asked for (MAVSDK may have reconnected its TCP link
+            # before our heartbeat watchdog noticed anything, so that path is not taken).
+            if not self._closing:
+                self._spawn(self._rates_when_back(), "link-rates-after-reboot")
 
     async def _watchdog(self) -> None:
         """Heartbeat supervision and the reconnect state machine."""
@@ -607,6 +612,13 @@ class VehicleLink:
                 )
             except (CommandRejected, LinkTimeout) as err:
                 log.warning("%s", err)
+        # ArduPilot sends HOME_POSITION when home is set and when asked: a link opened to an
+        # autopilot that set its home long ago (a daemon restarted, a warm SITL) must ask.
+        try:
+            await self.command_long(MAV_CMD_REQUEST_MESSAGE, MESSAGE_IDS["HOME_POSITION"],
+                                    what="request HOME_POSITION")
+        except (CommandRejected, LinkTimeout) as err:
+            log.debug("%s", err)  # no home yet (a booting autopilot): it sends it once set
 
     # -- missions --------------------------------------------------------------------
 
