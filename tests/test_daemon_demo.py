@@ -59,10 +59,8 @@ def test_demo_flies_records_and_summarises(tmp_path: Path) -> None:
     assert s["mcap"] and all(describe(Path(f)).complete for f in s["mcap"])
     for f in s["mcap"]:  # the format's own doctor: in log_time order, indexes sorted, ...
         summary, findings = mcap_doctor(Path(f))
-        # ... except the advisory SMALL_CHUNKS: a chunk closes at every flush (the loss
-        # promise), ~80-120 kB of the demo's data against the doctor's 64 kB advice, and
-        # less when a busy machine slows the simulator (see test_recorder_order.py).
-        findings = [x for x in findings if x["code"] != "SMALL_CHUNKS"]
+        # Not even the advisory SMALL_CHUNKS: the finished file is rewritten in large
+        # chunks (compact.py), though a chunk closed at every flush while recording.
         assert summary["messages"] > 0 and findings == [], f"{f}: {findings[:5]}"
     png = Path(s["picture"]).read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000

@@ -107,8 +107,7 @@ def test_a_foxglove_client_sees_the_survey_live(
     assert files
     for f in files:
         _summary, findings = mcap_doctor(f)
-        # SMALL_CHUNKS: a chunk per flush (the loss promise); see test_recorder_order.py
-        assert [x for x in findings if x["code"] != "SMALL_CHUNKS"] == [], (f, findings[:3])
+        assert findings == [], (f, findings[:3])  # compacted when finished (compact.py)
 
 
 def test_the_recorder_tap_streams_between_missions_too(tmp_path: Path) -> None:

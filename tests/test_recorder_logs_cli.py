@@ -21,7 +21,9 @@ from onboard.recorder import PositionFix, Recorder, RecorderSettings
 def logs(tmp_path: Path) -> Path:
     d = tmp_path / "logs"
     clock = FakeClock()
-    rec = Recorder(RecorderSettings(logs_dir=d, min_free_bytes=0, split_s=5.0), clock=clock)
+    # Not compacted: a test damages a part (a compaction in progress would race it).
+    rec = Recorder(RecorderSettings(logs_dir=d, min_free_bytes=0, split_s=5.0, compact_finished=False),
+                   clock=clock)
     rec.start()
     rec.start_run("r7", b'{"fileType": "Plan"}')
     for k in range(80):  # 8 s: two parts

@@ -51,6 +51,8 @@ def _survey(logs: Path, seconds: int = 20) -> tuple[Recorder, Path]:
             rec.record_event(MissionEvent(t - 5 * MS, clock.time_ns() - 5 * MS, "item_reached",
                                           "reached", k // 30))
     rec.end_run()
+    # The finished file is rewritten in large chunks (compact.py) by a worker thread.
+    assert rec.compactor is not None and rec.compactor.wait_idle(60)
     return rec, rec.files[0]
 
 
@@ -69,10 +71,8 @@ def test_a_survey_recording_is_in_log_time_order_and_passes_the_doctor(tmp_path:
     assert not bent, f"log_time moved for {len(bent)} messages, e.g. {bent[:3]}"
     summary, findings = mcap_doctor(path)
     assert summary["complete"] and summary["messages"] == len(rows)
-    # At real survey rates half a second of data is ~4 kB: below the doctor's advisory
-    # 64 kB median chunk. That is the price of closing a chunk at every flush (the loss
-    # promise), so it is the one finding allowed here; the demo's faster log has none.
-    findings = [f for f in findings if f["code"] != "SMALL_CHUNKS"]
+    # Not even the advisory SMALL_CHUNKS: a chunk closes at every flush while the file
+    # is recorded (the loss promise), but the finished file is compacted.
     assert findings == [], f"{len(findings)} doctor findings, e.g. {findings[:3]}"
 
 

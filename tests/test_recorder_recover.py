@@ -19,8 +19,10 @@ from onboard.recorder.recover import is_complete, recover, verify
 def log_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("rec")
     clock = FakeClock()
+    # Not compacted: these tests damage the file's many small chunks (as a crash leaves them).
     rec = Recorder(RecorderSettings(logs_dir=d, min_free_bytes=0, flush_interval_s=0.4,
-                                    placement=PlacementSettings(max_wait_s=0.2)), clock=clock)
+                                    placement=PlacementSettings(max_wait_s=0.2), compact_finished=False),
+                   clock=clock)
     rec.start()
     rec.start_run("trunc", b'{"fileType": "Plan"}')
     for k in range(200):  # 20 s: ~100 small chunks

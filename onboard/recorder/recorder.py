@@ -28,6 +28,7 @@ from onboard import __version__
 from onboard.event_kinds import EventKind
 from onboard.recorder import schemas
 from onboard.recorder.clock import BootClock, Clock, ClockPolicy, SystemClock, TimeBase
+from onboard.recorder.compact import SHUTDOWN_WAIT_S, Compactor, remove_stale, statvfs_free
 from onboard.recorder.errors import RecorderSettingsError
 from onboard.recorder.inputs import (
     DepthReading,
@@ -71,6 +72,9 @@ class RecorderSettings:
     split_s: float = 3600.0
     min_free_bytes: int = 200 * MiB  # stop writing below this much free space
     record_idle: bool = False  # also record between missions, into "<stamp>_idle.mcap"
+    # Rewrite each finished file in ~1 MiB chunks (a worker thread; see compact.py).
+    compact_finished: bool = True
+    compact_shutdown_wait_s: float = SHUTDOWN_WAIT_S  # close() lets it finish this long
     clock_policy: ClockPolicy = "auto"
     clock_split_threshold_s: float = 2.0
     state_interval_s: float = 1.0
@@ -142,7 +146,7 @@ class Recorder:
         self.settings = settings
         self.clock: Clock = clock or SystemClock()
         self.on_event = on_event
-        self._free_bytes = free_bytes or _statvfs_free
+        self._free_bytes = free_bytes or statvfs_free
         self.timebase = TimeBase(settings.clock_policy, settings.clock_split_threshold_s)
         self.boot_clock = BootClock()
         self.placer = Placer(settings.placement)
@@ -169,6 +173,8 @@ class Recorder:
         self.tap: Callable[[str, int, dict[str, Any]], None] | None = None
         self.files: list[Path] = []  # every file this recorder opened
         self._resume = _Resume()
+        self.compactor: Compactor | None = (
+            Compactor(settings.min_free_bytes, self._free_bytes) if settings.compact_finished else None)
 
     # ------------------------------------------------------------ life cycle
 
@@ -178,6 +184,12 @@ class Recorder:
         reports = recover_unfinished(self.settings.logs_dir)
         for rep in reports:
             log.warning("recovered unfinished log %s: %s", rep.path.name, rep.summary())
+        remove_stale(self.settings.logs_dir)
+        if self.compactor is not None:
+            # Files a shutdown did not leave time to compact (a recovered one is
+            # already in large chunks: the compactor skips it after reading its summary).
+            for path in sorted(self.settings.logs_dir.glob("*.mcap")):
+                self.compactor.submit(path)
         self._observe_now()
         if self.settings.record_idle:
             self._open("idle", None)
@@ -210,6 +222,9 @@ class Recorder:
         self._resume.wanted = False
         if self.state != "stopped":
             self.state = "idle"
+        if self.compactor is not None:
+            # Bounded: what is not compacted by then stays as it is, for the next start.
+            self.compactor.close(self.settings.compact_shutdown_wait_s)
         # No file will take them now: they go to the daemon's own log instead.
         while self._backlog:
             ev = self._backlog.popleft()
@@ -640,6 +655,12 @@ class Recorder:
         except OSError as err:
             sink.abandon()
             self._fail(err)
+            return
+        self._compact(sink.path)
+
+    def _compact(self, path: Path) -> None:
+        if self.compactor is not None:
+            self.compactor.submit(path)
 
     def _resume_if_room(self, now: int) -> None:
         """After a full disk stopped the run's file: a new part once there is room again."""
@@ -697,6 +718,8 @@ class Recorder:
                 sink.close()
             except OSError:
                 sink.abandon()
+            else:
+                self._compact(sink.path)  # skipped, unless the disk has room for the copy
 
     def _fail(self, err: OSError) -> None:
         """A write failed: keep what is on disk (``recover`` rebuilds it), raise the event."""
@@ -730,11 +753,6 @@ class RecorderLogHandler(logging.Handler):
 
 def _finite(x: float | None) -> float | None:
     return x if x is not None and math.isfinite(x) else None
-
-
-def _statvfs_free(path: Path) -> int:
-    st = os.statvfs(path)
-    return st.f_bavail * st.f_frsize
 
 
 def _fsync_close(fd: int) -> None:

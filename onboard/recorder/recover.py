@@ -25,7 +25,7 @@ import fcntl
 import mmap
 import os
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -309,13 +309,22 @@ def _fsync_dir(directory: Path) -> None:
             os.close(fd)
 
 
-def _write(tmp: Path, scan: Scan, report: RecoveryReport) -> None:
-    """Write what verified into a new file (memory: one chunk at a time)."""
+class Interrupted(Exception):
+    """``_write`` was asked to stop (the daemon is shutting down); the target is unchanged."""
+
+
+def _write(tmp: Path, scan: Scan, report: RecoveryReport, *, chunk_size: int = 1 << 20,
+           stop: Callable[[], bool] | None = None) -> None:
+    """Write what verified into a new file (memory: one chunk at a time).
+
+    ``stop`` is asked before each chunk of the original; when it says so, ``Interrupted``
+    is raised (the caller removes ``tmp``).
+    """
     from mcap.records import Message
     from mcap.writer import CompressionType, Writer
 
     with open(tmp, "wb") as f:
-        w = Writer(f, compression=CompressionType.ZSTD)
+        w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         w.start(profile=scan.profile, library=scan.library)
         schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data)
                       for sid, s in sorted(scan.schemas.items())}
@@ -344,6 +353,8 @@ def _write(tmp: Path, scan: Scan, report: RecoveryReport) -> None:
             report.last_log_time = t if report.last_log_time is None else max(report.last_log_time, t)
 
         for item in scan.items:
+            if stop is not None and stop():
+                raise Interrupted(f"{tmp}: stopped before it was finished")
             if isinstance(item, ChunkItem):
                 records = scan.chunk_records(item)
                 if records is None:
