@@ -10,6 +10,10 @@ without a flush + fsync).
 
 Target: <= 2 % of one core here (a Pi 4 is ~4x slower per core: <= 8 % there).
 
+Then the finished file is compacted into ~1 MiB chunks (``compact.py``, what the
+daemon's worker thread does after each file): its wall and CPU time, chunks
+before and after, and the Pi estimate (4x the CPU time).
+
 Usage: ``python benchmarks/recorder.py [--minutes 60] [--json]``
 """
 
@@ -37,6 +41,7 @@ from onboard.recorder import (  # noqa: E402
     SidescanStatus,
     VehicleState,
 )
+from onboard.recorder.compact import compact  # noqa: E402
 
 
 class SimClock:
@@ -62,7 +67,9 @@ def pct(xs: list[float], q: float) -> float:
 def run(minutes: float) -> dict[str, float]:
     clock = SimClock()
     with tempfile.TemporaryDirectory(prefix="riverine-bench-") as d:
-        rec = Recorder(RecorderSettings(logs_dir=Path(d), min_free_bytes=0), clock=clock)
+        # Compacted below, measured on its own (the daemon does it in a worker thread).
+        rec = Recorder(RecorderSettings(logs_dir=Path(d), min_free_bytes=0, compact_finished=False),
+                       clock=clock)
         rec.start()
         rec.start_run("bench", b'{"fileType": "Plan"}' * 100)
         record_lat: list[float] = []
@@ -112,6 +119,9 @@ def run(minutes: float) -> dict[str, float]:
         rec.end_run()
         cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
         size = sum(p.stat().st_size for p in rec.files)
+        reports = [compact(p, min_free_bytes=0) for p in rec.files]
+        assert all(r.action in ("compacted", "skipped") for r in reports), [r.describe() for r in reports]
+        reports = [r for r in reports if r.action == "compacted"]  # not a part already in one chunk
     hours = minutes / 60
     return {
         "simulated_minutes": minutes,
@@ -126,6 +136,13 @@ def run(minutes: float) -> dict[str, float]:
         "flush_fsync_p50_ms": statistics.median(flush_lat) * 1e3,
         "flush_fsync_p99_ms": pct(flush_lat, 99) * 1e3,
         "flushes_per_hour": len(flush_lat) / hours,
+        "compact_wall_s": sum(r.wall_s for r in reports),
+        "compact_cpu_s": sum(r.cpu_s for r in reports),
+        "compact_cpu_s_pi_estimate": 4 * sum(r.cpu_s for r in reports),
+        "chunks_before": sum(r.chunks_before for r in reports),
+        "chunks_after": sum(r.chunks_after for r in reports),
+        "mib_after_compaction": sum(r.bytes_after for r in reports) / 2**20,
+        "messages": sum(r.messages for r in reports),
     }
 
 
@@ -144,6 +161,10 @@ def main() -> None:
         ("record_* call", f"p50 {res['record_call_p50_us']:.0f} us", f"p99 {res['record_call_p99_us']:.0f} us"),
         ("tick (no flush)", f"p99 {res['tick_p99_us']:.0f} us", ""),
         ("tick with flush+fsync", f"p50 {res['flush_fsync_p50_ms']:.2f} ms", f"p99 {res['flush_fsync_p99_ms']:.2f} ms, {res['flushes_per_hour']:.0f}/h"),
+        ("compact finished file", f"{res['compact_wall_s']:.2f} s wall",
+         f"{res['compact_cpu_s']:.2f} s CPU (Pi ~{res['compact_cpu_s_pi_estimate']:.1f} s), "
+         f"{res['chunks_before']} -> {res['chunks_after']} chunks, {res['messages']} messages, "
+         f"{res['mib_after_compaction']:.1f} MiB after"),
     ]
     print(f"recorder: {args.minutes:g} simulated minutes in {res['wall_s']:.1f} s")
     for name, a, b in rows:

@@ -22,17 +22,21 @@ next start, which compacts what is still in small chunks.
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import math
 import os
 import queue
+import signal
+import subprocess
+import sys
 import threading
 import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 from onboard.recorder.errors import FileBusyError, LogFileError
 from onboard.recorder.mcapscan import DECODE_ERRORS, scan_file
@@ -238,10 +242,7 @@ class Compactor:
         self._stop.set()
         thread.join(2.0)  # an interrupted copy stops at its next chunk
 
-    def _run(self) -> Any:
-        with contextlib.suppress(OSError, AttributeError):
-            # Linux: a thread's own nice value (the daemon's loop keeps its priority).
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+    def _run(self) -> None:
         while True:
             path = self._queue.get()
             if path is None:
@@ -250,8 +251,7 @@ class Compactor:
                 if self._stop.is_set():
                     continue
                 try:
-                    rep = compact(path, min_free_bytes=self.min_free_bytes, free_bytes=self._free_bytes,
-                                  stop=self._stop.is_set, chunk_bytes=self.chunk_bytes)
+                    rep = self._compact(path)
                 except Exception as err:  # a bug must not take the daemon down: log it
                     log.exception("compacting %s failed", path)
                     rep = CompactReport(path, "failed", f"{type(err).__name__}: {err}")
@@ -263,7 +263,58 @@ class Compactor:
                     self._pending -= 1
                     self._idle.notify_all()
 
+    def _compact(self, path: Path) -> CompactReport:
+        """In a child process at nice 19: its own GIL, so the daemon's loop never waits on it.
+
+        (A low-priority thread would hold the daemon's GIL while the kernel lets it
+        wait behind busier processes: the loop would stall for as long.)
+        """
+        try:
+            free = (self._free_bytes or statvfs_free)(path.parent)
+            size = path.stat().st_size
+        except OSError as err:
+            return CompactReport(path, "skipped", f"cannot read it: {err}")
+        if free < size + self.min_free_bytes:
+            return CompactReport(path, "skipped", f"not enough room for the copy: {free} bytes free, "
+                                 f"{size + self.min_free_bytes} needed (the file's size plus min_free_bytes)")
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "onboard.recorder.compact", str(path), str(self.min_free_bytes),
+             str(self.chunk_bytes)],
+            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        while True:
+            try:
+                out, errtext = proc.communicate(timeout=0.2)
+                break
+            except subprocess.TimeoutExpired:
+                if self._stop.is_set():
+                    proc.terminate()  # it stops at its next chunk and removes its copy
+        lines = [line for line in out.splitlines() if line.startswith("{")]
+        if proc.returncode != 0 or not lines:
+            action: Action = "interrupted" if self._stop.is_set() else "failed"
+            return CompactReport(path, action, f"compacting process exited {proc.returncode}: "
+                                               f"{errtext.strip()[-300:]}; the original is kept")
+        d = json.loads(lines[-1])
+        d["path"] = Path(d["path"])
+        return CompactReport(**d)
+
+
+def main(argv: list[str]) -> int:
+    """``python -m onboard.recorder.compact FILE MIN_FREE_BYTES CHUNK_BYTES``: one JSON line."""
+    with contextlib.suppress(OSError):
+        os.nice(19)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda _sig, _frame: stop.set())
+    rep = compact(Path(argv[0]), min_free_bytes=int(argv[1]), stop=stop.is_set, chunk_bytes=int(argv[2]))
+    d = {k: getattr(rep, k) for k in rep.__slots__}
+    d["path"] = str(rep.path)
+    print(json.dumps(d), flush=True)
+    return 0
+
 
 def statvfs_free(path: Path) -> int:
     st = os.statvfs(path)
     return st.f_bavail * st.f_frsize
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
