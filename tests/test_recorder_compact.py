@@ -95,8 +95,8 @@ def test_compaction_keeps_every_message_and_passes_the_doctor(tmp_path: Path) ->
 @pytest.mark.timeout(120)
 def test_the_recorder_compacts_each_finished_file(tmp_path: Path) -> None:
     rec, path = _record(tmp_path / "logs", 60, compact_finished=True)
-    rec.close()  # lets the worker finish (bounded)
     assert rec.compactor is not None and rec.compactor.wait_idle(60)
+    rec.close()
     assert [r.action for r in rec.compactor.reports] == ["compacted"], rec.compactor.reports
     summary, findings = mcap_doctor(path)
     assert summary["complete"] and findings == [], findings[:3]
@@ -172,5 +172,22 @@ def test_a_disk_that_fills_during_the_copy_keeps_the_original(tmp_path: Path) ->
 
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.startswith("failed") and "the original is kept" in out.stdout, out.stdout
+    assert path.read_bytes() == original
+    assert not list(path.parent.glob("*" + COMPACT_SUFFIX))
+
+
+@pytest.mark.timeout(120)
+def test_shutdown_does_not_wait_for_a_compaction(tmp_path: Path) -> None:
+    """The daemon's SIGTERM: ``close`` with no time to spare stops the compaction at once."""
+    from onboard.recorder.compact import Compactor
+
+    _rec, path = _record(tmp_path / "logs", 60, compact_finished=False)
+    original = path.read_bytes()
+    c = Compactor(min_free_bytes=0)
+    c.submit(path)
+    c.close(wait_s=0)
+
+    assert c.wait_idle(30)
+    assert [r.action for r in c.reports] == ["interrupted"], c.reports
     assert path.read_bytes() == original
     assert not list(path.parent.glob("*" + COMPACT_SUFFIX))

@@ -54,7 +54,7 @@ log = logging.getLogger(__name__)
 COMPACT_SUFFIX = ".compacting"
 CHUNK_BYTES = 1 << 20  # the mcap writer's default; zstd makes ~250 kB of it on disk
 #: How long ``Compactor.close`` lets a compaction finish before interrupting it.
-SHUTDOWN_WAIT_S = 5.0
+SHUTDOWN_WAIT_S = 10.0  # systemd's TimeoutStopSec is 20 s
 
 Action = Literal["compacted", "skipped", "failed", "interrupted"]
 
@@ -249,6 +249,7 @@ class Compactor:
                 return
             try:
                 if self._stop.is_set():
+                    self.reports.append(CompactReport(path, "interrupted", "shutting down; not compacted"))
                     continue
                 try:
                     rep = self._compact(path)
