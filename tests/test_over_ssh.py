@@ -122,7 +122,9 @@ def test_logs_pull_over_ssh_survives_a_cut_mid_file(
     home = tmp_path / "pi"
     logs = home / "logs"
     clock = FakeClock()
-    rec = Recorder(RecorderSettings(logs_dir=logs, min_free_bytes=0), clock=clock)
+    # Not compacted (compact.py): a rewrite landing between the cut and the resume is
+    # caught by the hash check but would make this test's outcome depend on timing.
+    rec = Recorder(RecorderSettings(logs_dir=logs, min_free_bytes=0, compact_finished=False), clock=clock)
     rec.start()
     rec.start_run("r1", b'{"fileType": "Plan"}')
     _record(rec, clock, 0, 3000)
