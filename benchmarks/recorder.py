@@ -22,17 +22,11 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-# Run as a script, this folder comes first on sys.path, and benchmarks/drivers.py
-# would shadow the drivers package the recorder imports.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
-
-from onboard.recorder import (  # noqa: E402
+from onboard.recorder import (
     DepthReading,
     LogLine,
     PositionFix,
@@ -41,7 +35,7 @@ from onboard.recorder import (  # noqa: E402
     SidescanStatus,
     VehicleState,
 )
-from onboard.recorder.compact import compact  # noqa: E402
+from onboard.recorder.compact import compact
 
 
 class SimClock:

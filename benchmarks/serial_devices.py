@@ -9,7 +9,7 @@
    the write of the last chunk. Reported: to the arrival stamp taken in the
    reader thread (``t_mono_ns``) and to the sample being queued in the event loop.
 
-Usage: ``python benchmarks/drivers.py [--seconds 20] [--sentences 50000] [--json]``
+Usage: ``python benchmarks/serial_devices.py [--seconds 20] [--sentences 50000] [--json]``
 """
 
 from __future__ import annotations
