@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import socket
+import struct
 import time
 
 import pytest
@@ -144,5 +147,37 @@ async def test_proxy_throttles_to_the_baud_rate_and_cuts_the_link() -> None:
         assert proxy.dropped_bytes >= len(b"lost in the cut")
         w.close()
     await asyncio.sleep(0.05)  # let the echo handler see EOF before the server goes
+    srv.close()
+    await srv.wait_closed()
+
+
+async def test_proxy_a_killed_client_frees_the_autopilot_for_the_next() -> None:
+    # Like ArduPilot SITL's SERIAL0: one client at a time; the next is served only
+    # once the previous connection is closed.
+    served: list[int] = []
+    free = asyncio.Lock()
+
+    async def one_at_a_time(r: asyncio.StreamReader, w: asyncio.StreamWriter) -> None:
+        async with free:
+            served.append(len(served) + 1)
+            w.write(b"t" * 65536)  # telemetry the client never reads
+            with contextlib.suppress(ConnectionError):
+                await w.drain()
+                while await r.read(4096):
+                    pass
+            w.close()
+
+    srv = await asyncio.start_server(one_at_a_time, "127.0.0.1", 0)
+    async with LinkProxy("127.0.0.1", srv.sockets[0].getsockname()[1]) as proxy:
+        first = socket.create_connection(("127.0.0.1", proxy.port))
+        first.sendall(b"hello")
+        await asyncio.sleep(0.3)  # telemetry arrives, unread
+        # A SIGKILLed process with unread data: the kernel resets the connection (RST).
+        first.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        first.close()
+        r, w = await asyncio.open_connection("127.0.0.1", proxy.port)
+        assert (await asyncio.wait_for(r.readexactly(4), 10)) == b"tttt", "the next client is served"
+        assert served == [1, 2]
+        w.close()
     srv.close()
     await srv.wait_closed()

@@ -295,15 +295,8 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path
 
 @pytest.mark.timeout(120)
 async def test_executor_sigkill_and_restart_continues_the_same_mission_without_reupload(
-    tmp_path: Path, riverine_backend: str, request: pytest.FixtureRequest,
+    tmp_path: Path, riverine_backend: str,
 ) -> None:
-    if riverine_backend == "sitl":
-        # OPEN (issue 11 note): in the full suite (two xdist workers) on Rover SITL, the
-        # restarted executor's MAVSDK sees no autopilot through the proxy for 30 s after the
-        # first was SIGKILLed (3 of 3 full runs since the second SITL pass; passes alone, 4 of
-        # 4). Not understood yet; it still runs, and a pass shows as XPASS.
-        request.applymarker(pytest.mark.xfail(
-            strict=False, reason="SITL: the restarted executor sees no autopilot (full suite only)"))
     # 10x, so that the mission outlasts a restart of the executor on a loaded machine.
     async with vehicle(tmp_path, speedup=10.0) as v:
         plan_path = write(tmp_path, v.plan_doc(n_lines=3, length_m=200.0))
@@ -355,7 +348,8 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
         second = await spawn()  # no plan: it must find the run it left
         try:
             ev2 = await events_until(second, None, v.wall(400) + 30)  # until it exits
-            assert await asyncio.wait_for(second.wait(), 10) == 0
+            rc = await asyncio.wait_for(second.wait(), 10)
+            assert rc == 0, f"the restarted executor exited {rc}: {stderr_log.read_text()[-2000:]}"
         finally:
             if second.returncode is None:
                 second.kill()

@@ -113,10 +113,25 @@ class LinkProxy:
             return
         self._writers += [writer, uwriter]
         self._upstream_writers.append(uwriter)
+        pair = (writer, uwriter)
+
+        def done(t: asyncio.Task[None]) -> None:
+            self._tasks.discard(t)
+            # One side gone (a daemon killed, an autopilot rebooting) ends the pair: the
+            # other side sees its connection close. Left open, the upstream connection of
+            # a dead client holds an autopilot that serves one client per port (SITL's
+            # SERIAL0) and the next client is never answered.
+            for w in pair:
+                w.close()
+            for lst in (self._writers, self._upstream_writers):
+                for w in pair:
+                    if w in lst:
+                        lst.remove(w)
+
         for r, w, name in ((reader, uwriter, "up"), (ureader, writer, "down")):
             t = asyncio.create_task(self._pump(r, w, name == "up"), name=f"proxy-{name}")
             self._tasks.add(t)
-            t.add_done_callback(self._tasks.discard)
+            t.add_done_callback(done)
 
     def _count(self, chunk: bytes) -> None:
         if self._parser is None:
@@ -141,7 +156,12 @@ class LinkProxy:
         async def read() -> None:
             nonlocal size, eof
             while True:
-                chunk = await reader.read(4096)
+                try:
+                    chunk = await reader.read(4096)
+                except (ConnectionError, OSError):
+                    # A reset (a process killed with unread data sends RST, not FIN)
+                    # ends this direction as an orderly close does.
+                    chunk = b""
                 if not chunk:
                     eof = True
                     data_ready.set()
