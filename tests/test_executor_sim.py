@@ -367,20 +367,25 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
         assert reached and reached[-1] == len(json.loads(plan_path.read_text())["mission"]["items"]) - 1
 
 
-@pytest.mark.timeout(90)
+@pytest.mark.timeout(120)
 async def test_ten_second_link_drop_mission_completes(tmp_path: Path) -> None:
     async with vehicle(tmp_path, speedup=5.0) as v, v.link(reconnect_after_s=1.0) as link:
-        plan_path = write(tmp_path, v.plan_doc(n_lines=2, length_m=80.0, vertex_step_m=40.0))
+        # Ten seconds of boat time, but never shorter in wall time than the link needs
+        # to notice (1 s without heartbeats) and to reconnect (1 s more), with room for
+        # a busy machine: at 5x a 2 s cut raced the reconnect and sometimes won.
+        cut_wall_s = max(v.wall(10.0), 6.0)
+        # The boat must still be on the mission when the link is back: lines long enough
+        # for the cut and 10 s (wall) more at the backend's speed (a SITL the user runs
+        # at 10x covers 240 m during a 6 s cut).
+        line_m = max(80.0, (cut_wall_s + 10.0) * v.speedup * v.wp_speed_mps / 2)
+        plan_path = write(tmp_path, v.plan_doc(n_lines=2, length_m=line_m, vertex_step_m=40.0))
         async with MissionExecutor(link, exec_config(tmp_path)) as ex:
             plan = await ex.load(plan_path)
             await ex.start()
             rec = ex.record
             assert rec is not None
             await wait_for(lambda: rec.reached_index >= 1, v.wall(60) + 10, "item 1 reached")
-            # Ten seconds of boat time, but never shorter in wall time than the link needs
-            # to notice (1 s without heartbeats) and to reconnect (1 s more), with room for
-            # a busy machine: at 5x a 2 s cut raced the reconnect and sometimes won.
-            v.proxy.cut(max(v.wall(10.0), 6.0))
+            v.proxy.cut(cut_wall_s)
             await wait_for(lambda: not link.connected, 10.0, "the link loss to be noticed")
             assert ex.state == ExecState.RUNNING  # the autopilot carries on; so does the executor
             await wait_for(lambda: link.connected, v.wall(10) + 15, "the link to come back")

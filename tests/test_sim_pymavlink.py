@@ -96,7 +96,9 @@ def test_pymavlink_flies_200_item_mission_to_completion(riverine_backend: str) -
                 _set_param(conn, "SIM_SPEEDUP", 1.0)
             conn.mav.mission_count_send(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
             while True:
-                req = _recv(conn, ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], 5.0)
+                # Generous: the autopilot re-requests (or cancels) on its own timers; a busy
+                # machine stalled the simulator > 5 s once in a cold-SITL run beside it.
+                req = _recv(conn, ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], 20.0)
                 if req.get_type() == "MISSION_ACK":
                     if req.type == M.MAV_MISSION_INVALID_SEQUENCE:
                         # ArduPilot re-requests an item it waited for too long (its timeout
