@@ -60,12 +60,13 @@ def _set_mode(conn: Any, mode: int) -> None:
 
 @pytest.mark.timeout(240)
 def test_pymavlink_flies_200_item_mission_to_completion(riverine_backend: str) -> None:
-    t_start = time.monotonic()
     # SITL: 20x, not 50x. Its mission protocol re-requests items on simulated-time
     # timeouts, and at 50x this Python loop answered late (MAV_MISSION_INVALID_SEQUENCE).
     with backend(MAP, kind=riverine_backend, speedup=SPEEDUP if riverine_backend == "sim" else 20) as be:
+        # For the flight itself, from MISSION_START (an upload on a busy machine is slow
+        # but not the claim; the test's own timeout bounds it).
         wall_budget_s = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "0")) or \
-            (time.monotonic() - t_start) + MISSION_BUDGET_SIM_S / be.speedup + 30
+            MISSION_BUDGET_SIM_S / be.speedup + 30
         conn = mavutil.mavlink_connection(be.pymavlink_url, source_system=250, source_component=190,
                                           dialect="ardupilotmega", autoreconnect=False)
         try:
@@ -120,7 +121,7 @@ def test_pymavlink_flies_200_item_mission_to_completion(riverine_backend: str) -
 
             reached: list[int] = []
             positions = 0
-            deadline = t_start + wall_budget_s
+            deadline = time.monotonic() + wall_budget_s
             state = None
             while time.monotonic() < deadline:
                 m = conn.recv_match(type=["MISSION_ITEM_REACHED", "MISSION_CURRENT", "GLOBAL_POSITION_INT"],
