@@ -171,6 +171,42 @@ async def test_through_an_autopilot_reboot_every_valid_sounding_is_on_the_river(
     assert fixes and all(on_river(f["latitude"], f["longitude"]) for f in fixes)
     valid = [m for _lt, m in log["/depth"] if m["valid"]]
     assert len(valid) >= 10
-    assert all(on_river(m["latitude"], m["longitude"]) for m in valid)
+    off = [m for m in valid if not on_river(m["latitude"], m["longitude"])]
+    assert not off, (len(off), off[:3])
     # The reboot did send positions the autopilot did not vouch for; none was used.
     assert rec.status()["unvouched_fixes"] > 0
+
+
+@pytest.mark.parametrize("speed_mps,gap_s,valid_after", [
+    (2.0, 0.9, True),    # a survey boat, a short drop-out: extrapolated 1.8 m
+    (80.0, 0.3, False),  # a 20x simulator (4 m/s): 24 m of guessing is not a position
+])
+def test_extrapolation_is_bounded_by_the_distance_the_boat_went(
+        speed_mps: float, gap_s: float, valid_after: bool) -> None:
+    from onboard.recorder.placement import Placer
+
+    p = Placer(PlacementSettings())
+    for k in range(5):  # fixes at 5 Hz going north
+        t_k = T0_MONO_NS + k * 200_000_000
+        p.add_fix(t_k, LAT0 + speed_mps * k * 0.2 / M_PER_DEG, LON0, t_k)
+    t = T0_MONO_NS + 4 * 200_000_000 + int(gap_s * 1e9)
+    placed = p.place(depth_reading(t, 0, 3.0, 0.2))
+    assert placed.valid is valid_after, placed.flags
+    if valid_after:
+        assert "extrapolated" in placed.flags
+        assert abs(placed.latitude - (LAT0 + speed_mps * (0.8 + gap_s) / M_PER_DEG)) * M_PER_DEG < 0.01
+
+
+def test_a_bracket_across_a_long_gap_is_not_a_valid_position() -> None:
+    # Two fixes 40 m apart (a 20x simulator's boat under a loaded machine, or a long
+    # GPS drop-out at survey speed): a straight line across it may cut a bend's bank.
+    from onboard.recorder.placement import Placer
+
+    p = Placer(PlacementSettings())
+    p.add_fix(T0_MONO_NS, LAT0, LON0, T0_MONO_NS)
+    p.add_fix(T0_MONO_NS + 500_000_000, LAT0 + 40 / M_PER_DEG, LON0, T0_MONO_NS + 500_000_000)
+    p.add_fix(T0_MONO_NS + 600_000_000, LAT0 + 40.4 / M_PER_DEG, LON0, T0_MONO_NS + 600_000_000)
+    long_ = p.place(depth_reading(T0_MONO_NS + 250_000_000, 0, 3.0, 0.2))
+    short = p.place(depth_reading(T0_MONO_NS + 550_000_000, 0, 3.0, 0.2))
+    assert not long_.valid and "long_gap" in long_.flags
+    assert short.valid and "long_gap" not in short.flags

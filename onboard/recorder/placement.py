@@ -14,6 +14,14 @@ fixes (flag ``extrapolated``, if the gap is at most ``max_extrapolation_s``) or
 left without a position (``no_position``). A bracket wider than
 ``wide_bracket_s`` is used but flagged ``wide_bracket``.
 
+Time alone does not bound the error: what matters is how far the boat went. An
+extrapolation is refused (``no_position``) once the boat, at the speed of its last
+two fixes, would have gone more than ``max_extrapolation_m``; a bracket whose fixes
+are more than ``max_bracket_m`` apart is a straight line drawn across a stretch
+the boat may have turned in (flag ``long_gap``, not valid). At survey speeds (2–5
+m/s) these bind only on real drop-outs; on a sped-up simulator, where the boat
+covers tens of metres of wall-clock second, they keep the same promise.
+
 Only positions the autopilot vouches for place soundings (:class:`FixVetter`):
 after a reboot ArduPilot sends GLOBAL_POSITION_INT at latitude 0, longitude 0 until
 its EKF has an origin again (seen on Rover SITL: soundings "placed" in the
@@ -37,6 +45,10 @@ class PlacementSettings:
     wide_bracket_s: float = 0.5
     max_wait_s: float = 0.5
     max_extrapolation_s: float = 1.0
+    max_extrapolation_m: float = 3.0
+    """An extrapolation further than this (at the last two fixes' speed) is ``no_position``."""
+    max_bracket_m: float = 10.0
+    """Bracketing fixes further apart than this: flagged ``long_gap``, not valid."""
     stale_link_s: float = 2.0
     max_pending: int = 256
     fix_history: int = 512
@@ -66,7 +78,7 @@ class Placement:
             self.reading.valid
             and self.reading.depth_m is not None
             and self.latitude is not None
-            and not {"no_position", "stale_link", "position_not_vouched"} & set(self.flags)
+            and not {"no_position", "stale_link", "position_not_vouched", "long_gap"} & set(self.flags)
         )
 
 
@@ -226,6 +238,8 @@ class Placer:
             bracket: float | None = (t[b] - t[a]) / 1e9
             if bracket is not None and bracket > self.s.wide_bracket_s:
                 flags.append("wide_bracket")
+            if self._span_m(a, b) > self.s.max_bracket_m:
+                flags.append("long_gap")
             ref = a
         else:
             max_x = int(self.s.max_extrapolation_s * 1e9)
@@ -237,11 +251,17 @@ class Placer:
             ref = b if i == n else a
             if abs(ts - t[ref]) > max_x:
                 return None, None, None, None, ["no_position"]
+            speed = self._span_m(a, b) / ((t[b] - t[a]) / 1e9)
+            if speed * abs(ts - t[ref]) / 1e9 > self.s.max_extrapolation_m:
+                return None, None, None, None, ["no_position"]
             bracket, flags = None, ["extrapolated"]
         frac = (ts - t[a]) / (t[b] - t[a])
         lat = self._lat[a] + frac * (self._lat[b] - self._lat[a])
         lon = self._lon[a] + frac * _dlon(self._lon[a], self._lon[b])
         return lat, _wrap(lon), (ts - t[ref]) / 1e9, bracket, flags
+
+    def _span_m(self, a: int, b: int) -> float:
+        return _dist_m(self._lat[a], self._lon[a], self._lat[b], self._lon[b])
 
     def place(self, r: DepthReading) -> Placement:
         ts = r.t_sounding_mono_ns
