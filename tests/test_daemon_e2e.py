@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -24,11 +26,27 @@ class Running:
     sock: Path
     data: Path
     notify: socket.socket
+    received: queue.Queue[list[str]] = field(default_factory=queue.Queue)
+
+    def read_notify(self, stop: threading.Event) -> None:
+        # Read as systemd does, all the time: a unix datagram socket queues only
+        # net.unix.max_dgram_qlen (10) messages, and the daemon's sends don't block, so
+        # WATCHDOG=1s left unread while the test runs the CLI would crowd out STOPPING=1.
+        self.notify.settimeout(0.1)
+        while not stop.is_set():
+            try:
+                self.received.put(self.notify.recv(4096).decode().split("\n"))
+            except TimeoutError:
+                continue
+            except OSError:
+                return
 
     def messages(self, timeout_s: float = 10.0) -> Iterator[list[str]]:
-        self.notify.settimeout(timeout_s)
         while True:
-            yield self.notify.recv(4096).decode().split("\n")
+            try:
+                yield self.received.get(timeout=timeout_s)
+            except queue.Empty:
+                raise TimeoutError(f"no notify message in {timeout_s} s") from None
 
     def wait_for(self, line: str, timeout_s: float = 15.0) -> list[list[str]]:
         seen = []
@@ -65,6 +83,9 @@ def daemon(tmp_path: Path) -> Iterator[Running]:
          "--vehicle-url", f"udpin://127.0.0.1:{free_udp_port()}"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True)
     running = Running(proc, sock, tmp_path / "data", notify)
+    stop = threading.Event()
+    reader = threading.Thread(target=running.read_notify, args=(stop,), daemon=True)
+    reader.start()
     try:
         running.wait_for("READY=1")
         yield running
@@ -72,6 +93,8 @@ def daemon(tmp_path: Path) -> Iterator[Running]:
         if proc.poll() is None:
             proc.kill()
         proc.wait(10)
+        stop.set()
+        reader.join(5)
         notify.close()
 
 
