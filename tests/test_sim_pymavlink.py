@@ -141,18 +141,16 @@ def test_pymavlink_flies_200_item_mission_to_completion(riverine_backend: str) -
             assert state.mission_mode == 1  # still in AUTO, holding position
             assert positions > 0
             assert _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
-            # ArduPilot resets the mission to its first item on disarm.
+            # Disarmed in AUTO, Rover keeps its mission where it is (AP_Arming_Rover::disarm
+            # resets it only outside AUTO): MISSION_CURRENT stays at the last item, as
+            # measured on Rover SITL 4.7, on both backends.
             seqs: list[int] = []
-            end = time.monotonic() + 5.0
-            while time.monotonic() < end and 0 not in seqs:
+            end = time.monotonic() + 3.0
+            while time.monotonic() < end:
                 m = conn.recv_match(type="MISSION_CURRENT", blocking=True, timeout=0.5)
                 if m is not None:
                     seqs.append(m.seq)
-            if be.is_sim:
-                assert 0 in seqs, f"MISSION_CURRENT after disarm: {seqs[-10:]}"
-            # Rover SITL 4.7, disarmed in AUTO right after "Mission Complete", kept reporting
-            # seq 200 for 100 s of simulated time (the MAVSDK capture, disarmed 11 s after
-            # completion, reset to 0): a difference noted in docs/simulator.md, not closed.
+            assert seqs and set(seqs) == {N_WAYPOINTS}, f"MISSION_CURRENT after disarm: {seqs[-10:]}"
             _recv(conn, "HEARTBEAT", 5.0, lambda m: m.get_srcSystem() == 1 and not m.base_mode & 128)
         finally:
             conn.close()

@@ -176,10 +176,19 @@ def test_disarm_and_reboot_reset_the_mission_to_its_first_item(sim: InProcessSim
     cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     set_mode(gcs, 10)
     gcs.wait_for("MISSION_ITEM_REACHED", 200.0, lambda m: m.seq == 3)
+    # Disarmed in AUTO, Rover keeps its place (AP_Arming_Rover::disarm resets the mission
+    # only outside AUTO); re-armed, it goes on to item 4, not back to 1.
+    assert cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == 0
+    assert gcs.wait_for("MISSION_CURRENT", 2.0).seq == 4
+    cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert gcs.wait_for("MISSION_ITEM_REACHED", 200.0).seq == 4
+    # Disarmed in HOLD: back to the first item; re-armed in AUTO it starts again from 1.
+    set_mode(gcs, 4)
     assert cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == 0
     assert gcs.wait_for("MISSION_CURRENT", 2.0).seq == 0
-    # Re-arm in AUTO: ArduPilot starts again from item 1.
     cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    set_mode(gcs, 10)
+    assert gcs.wait_for("MISSION_ITEM_REACHED", 200.0).seq == 1
     gcs.wait_for("MISSION_ITEM_REACHED", 200.0, lambda m: m.seq == 4)
     assert sim.ap.cur == 5
     # A reboot: silent, then INITIALISING, MANUAL, disarmed, item 0, the mission kept.

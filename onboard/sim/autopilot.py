@@ -331,10 +331,13 @@ class Autopilot(CommandProtocol, MissionProtocol):
         if not self.armed:
             return
         self.armed = False
-        # ArduPilot resets the mission to its first item on disarm.
-        self.cur = 0
+        # Rover resets the mission to its first item on disarm, except in AUTO, where it is
+        # kept (AP_Arming_Rover::disarm; measured on Rover SITL 4.7: disarmed in AUTO after
+        # "Mission Complete", MISSION_CURRENT stays at the last item).
+        if self.mode != AUTO:
+            self.cur = 0
+            self.jump_counts.clear()
         self.hold_until = None
-        self.jump_counts.clear()
         self.statustext(mavlink.MAV_SEVERITY_INFO, "Throttle disarmed")
 
     # -- mission execution --------------------------------------------------------------

@@ -10,6 +10,10 @@ With ``sniff=True`` it also decodes what the daemon sends (pymavlink) and counts
 it by message name in ``sent`` (commands also as ``"COMMAND_LONG:176"``) — how the tests prove that a rejected plan sent
 nothing and that a re-attach did not re-upload, on any backend.
 
+A connection closed or reset on one side is closed on the other: ArduPilot SITL
+serves one client per TCP port, and a dead client's upstream connection left open
+would keep the next one waiting.
+
 Buffers are bounded: when the throttled direction is more than
 ``max_backlog_bytes`` behind, the oldest bytes are dropped and counted — a radio
 loses packets, it does not queue minutes of telemetry.
