@@ -521,6 +521,10 @@ async def test_a_refused_start_never_leaves_the_boat_armed(tmp_path: Path) -> No
             await v.sleep_sim(3)
             assert link.heartbeat.latest is not None and not link.heartbeat.latest.armed
             assert ex.state == ExecState.READY
+            # Once the autopilot's own pre-arm state says so (its checks run at 1 Hz of its
+            # time, SYS_STATUS comes every 2 s of it: on a busy machine a SITL's 3 s can be
+            # less than that in wall time, and a start then still saw the last healthy bit).
+            await wait_for(lambda: not link.readiness().ready, v.wall(30) + 10, "the pre-arm bit unhealthy")
             # Asked again, the pre-start check says why, in the autopilot's words; nothing is armed.
             arms = v.proxy.sent["COMMAND_LONG:400"]
             with pytest.raises(PreflightFailed, match="autopilot not ready: .*Battery 1 below minimum arming voltage"):
