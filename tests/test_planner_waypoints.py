@@ -74,3 +74,21 @@ def test_inner_passes_of_a_bend_take_fewer_waypoints_and_the_bend_stays_swept() 
     assert out_fixed == 0.0 and out_auto == 0.0
     assert auto.waypoints_per_km <= 0.9 * fixed.waypoints_per_km
     assert auto.covered_reachable_pct >= fixed.covered_reachable_pct - 0.3
+
+
+@pytest.mark.timeout(60)
+def test_waypoints_straddle_a_bend_so_legs_are_longer_within_the_same_tolerance() -> None:
+    free = _sector(200.0, 330.0, 120.0)
+    router = Router(free, free)
+    # A pass along a 265 m bend, a point every 10 m (as L-Cover's stations).
+    a = np.arange(0.02, np.radians(118.0), 10.0 / 265.0)
+    line = np.column_stack([265.0 * np.cos(a), 265.0 * np.sin(a)])
+    on_line = router.simplify_on_line(line, 1.0)  # Douglas-Peucker: every leg cuts inwards
+    thin = router.simplify(line, 1.0)
+    print(f"{len(line)} points: Douglas-Peucker keeps {len(on_line)}, straddling {len(thin)}")
+    assert router.legal_legs(thin).all()
+    assert np.allclose(thin[0], line[0]) and np.allclose(thin[-1], line[-1])
+    # The tolerance still holds: every point of the planned line within 1 m of the legs.
+    far = shapely.distance(shapely.LineString(thin), shapely.points(line)).max()
+    assert far <= 1.0 + 1e-6
+    assert len(thin) <= 0.75 * len(on_line)

@@ -118,6 +118,10 @@ class Run:
     line: int | None = None
     #: Cross-track tolerance for this run's waypoints; None: the plan's (PlanParams.tolerance_m).
     tolerance_m: float | None = None
+    #: How far its waypoints' legs may leave the line (Router.simplify), as fractions of
+    #: the tolerance along the line's left normal: (right, left), e.g. (−1, 1) either side.
+    #: None: the waypoints stay on the line (Douglas–Peucker).
+    straddle: tuple[float, float] | None = (-1.0, 1.0)
 
 
 @dataclass
@@ -158,7 +162,8 @@ class RunBuilder:
         return self.runs[-1].pts[-1] if self.runs else None
 
     def add(self, pts: FloatArray | list[tuple[float, float]], role: str, connect: str = "turn",
-            tolerance_m: float | None = None) -> None:
+            tolerance_m: float | None = None,
+            straddle: tuple[float, float] | None = (-1.0, 1.0)) -> None:
         arr = np.asarray(pts, float).reshape(-1, 2)
         if len(arr) == 0:
             return
@@ -170,7 +175,7 @@ class RunBuilder:
             if role == "survey":
                 line = self.next_line
                 self.next_line += 1
-            self.runs.append(Run(arr, role, line, tolerance_m))
+            self.runs.append(Run(arr, role, line, tolerance_m, straddle))
         elif cur is None:
             self.runs.append(Run(arr, "transit", None))
 

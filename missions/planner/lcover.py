@@ -307,6 +307,33 @@ def pass_tolerances(seg: list[Station], grid: FloatArray, params: PlanParams) ->
     return out
 
 
+def pass_bands(seg: list[Station], grid: FloatArray, params: PlanParams,
+               forward: list[bool]) -> list[tuple[float, float] | None]:
+    """How far pass k's legs may leave its line, per pass (Run.straddle); None: on the line.
+
+    An outer pass runs where the footprint's edge reaches past the bank by the
+    tolerance (:func:`pass_point`), so its legs may cut towards the river by the whole
+    tolerance; towards the bank only as far as the gap to its neighbour stays within
+    the footprint (pass counts round up, so it is mostly narrower). The inner passes
+    and a single pass stay on the line: their neighbours are on both sides.
+    ``forward[k]``: pass k runs downriver (its left is the left bank).
+    """
+    n = grid.shape[1]
+    out: list[tuple[float, float] | None] = [None] * n
+    if n < 2:
+        return out
+    c = np.asarray([st.centre for st in seg], float)
+    nrm = np.asarray([st.normal for st in seg], float)
+    t = np.einsum("ikj,ij->ik", grid - c[:, None, :], nrm)
+    tol = params.tolerance_m
+    for k, nb in ((0, 1), (n - 1, n - 2)):
+        gap = float(np.abs(t[:, k] - t[:, nb]).mean())
+        room = min(1.0, max(0.0, (params.footprint - gap) / max(tol, 1e-9)))
+        band = (-room, 1.0) if k == 0 else (-1.0, room)  # right bank: bankward is −
+        out[k] = band if forward[k] else (-band[1], -band[0])
+    return out
+
+
 class LCover:
     name = "lcover"
 
@@ -339,8 +366,13 @@ class LCover:
                 if np.hypot(*(grid[0, n - 1] - cur)) < np.hypot(*(grid[0, 0] - cur)):
                     lanes.reverse()
             tols = pass_tolerances(seg, grid, params)
+            fwd = [True] * n
             for j, k in enumerate(lanes):
-                b.add(grid[:, k] if j % 2 == 0 else grid[::-1, k], "survey", tolerance_m=tols[k])
+                fwd[k] = j % 2 == 0
+            bands = pass_bands(seg, grid, params, fwd)
+            for k in lanes:
+                b.add(grid[:, k] if fwd[k] else grid[::-1, k], "survey", tolerance_m=tols[k],
+                      straddle=bands[k] if tols[k] is None else None)
             last_cluster = c + 1 == len(groups)
             if n % 2 == 0 and not (last_cluster and params.end_behaviour == "return"):
                 b.add(middle_points(seg), "transit")

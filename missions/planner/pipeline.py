@@ -71,7 +71,12 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     for r, run in enumerate(proposal.runs):
         legal, _ = router.legalise(run.pts, oks[r])
         tol = run.tolerance_m if run.tolerance_m is not None else params.tolerance_m
-        thin = router.simplify(legal, tol) if run.role != "turn" else legal
+        if run.role == "turn":
+            thin = legal
+        elif run.straddle is None:
+            thin = router.simplify_on_line(legal, tol)
+        else:
+            thin = router.simplify(legal, tol, run.straddle)
         body = thin if r == 0 else thin[1:]
         if r == 0:
             roles.append("transit")

@@ -10,6 +10,7 @@ replaced by the shortest path in a visibility graph of the reflex corners of
 from __future__ import annotations
 
 import heapq
+from collections.abc import Callable
 
 import numpy as np
 import shapely
@@ -132,7 +133,26 @@ class Router:
             inserted.append(False)
         return np.asarray(out), np.asarray(inserted, bool)
 
-    def simplify(self, pts: FloatArray, tol_m: float) -> FloatArray:
+    def simplify(self, pts: FloatArray, tol_m: float, band: tuple[float, float] = (-1.0, 1.0)) -> FloatArray:
+        """Fewest waypoints whose straight legs stay within ``tol_m`` of the line ``pts``, legs legal.
+
+        :func:`straddle_fit` first: waypoints may sit off the line, so on a bend the legs
+        stray either side of it, not only inwards (Douglas–Peucker keeps its points on the
+        line, so every leg cuts one way by up to the tolerance). ``band``: how far right
+        and left of the line (along its left normal, fractions of ``tol_m``) legs may stray.
+        If any of its legs is illegal, the run falls back to :meth:`simplify_on_line`.
+        """
+        if len(pts) <= 2 or tol_m <= 0:
+            return pts
+        if band[1] - band[0] < 1.0:  # no more room than Douglas–Peucker's one-sided cut
+            return self.simplify_on_line(pts, tol_m)
+        band = (band[0] * tol_m, band[1] * tol_m)
+        q = straddle_fit(pts, band, self.legal_legs_array)
+        if self.legal_legs(q).all():
+            return q
+        return self.simplify_on_line(pts, tol_m)
+
+    def simplify_on_line(self, pts: FloatArray, tol_m: float) -> FloatArray:
         """Douglas–Peucker within ``tol_m``; a shortcut that is illegal is split again.
 
         An illegal leg between kept points is split at its point farthest from it
@@ -152,6 +172,89 @@ class Router:
                 return np.asarray(pts[idx], float)
             for k in bad:
                 keep[_farthest(pts, int(idx[k]), int(idx[k + 1]))] = True
+
+
+#: Offsets across the line tried for each waypoint (straddle_fit), from −tol to +tol.
+STRADDLE_OFFSETS = 7
+#: Points looked ahead at first; doubled while the farthest reachable one is the last looked at.
+STRADDLE_WINDOW = 16
+
+
+def straddle_fit(pts: FloatArray, band: tuple[float, float],
+                 legal: Callable[[FloatArray], np.ndarray]) -> FloatArray:
+    """Greedy fewest-leg fit: each leg reaches as far along the line as it can within ``band``.
+
+    ``band`` = (lo, hi): how far the legs may be from the line, along its left normal
+    (lo ≤ 0 ≤ hi). From the current waypoint, the next one is the farthest point of
+    the line — moved across it by one of STRADDLE_OFFSETS offsets in [lo, hi] — such
+    that every point of the line in between is within the band of the leg (and lies
+    along it); among the offsets that reach as far, the one on the outside of the
+    coming turn (the next leg then has the most room). A leg that ``legal`` (legs (k, 2, 2) → bool per leg) refuses
+    is replaced by the farthest legal one; none legal: the next point of the line.
+    The ends stay where they are.
+    """
+    n = len(pts)
+    d = np.gradient(pts, axis=0)
+    d /= np.maximum(np.hypot(*d.T), 1e-12)[:, None]
+    nrm = np.column_stack([-d[:, 1], d[:, 0]])
+    lo, hi = band
+    tol_m = max(-lo, hi)
+    offs = np.linspace(lo, hi, STRADDLE_OFFSETS)
+    out = [pts[0]]
+    i, cur = 0, np.asarray(pts[0], float)
+    while i < n - 1:
+        win = STRADDLE_WINDOW
+        while True:
+            j1 = min(i + win, n - 1)
+            js = np.arange(i + 1, j1 + 1)
+            cand = pts[js][:, None, :] + offs[None, :, None] * nrm[js][:, None, :]
+            if j1 == n - 1:
+                cand[-1] = pts[-1]  # the end stays put
+            mid = pts[i + 1 : j1]  # points that may lie between
+            seg = cand - cur
+            L = np.maximum(np.hypot(seg[..., 0], seg[..., 1]), 1e-12)
+            rel = mid - cur
+            cross = (seg[..., 0, None] * rel[None, None, :, 1] - seg[..., 1, None] * rel[None, None, :, 0]) / L[..., None]
+            along = (seg[..., 0, None] * rel[None, None, :, 0] + seg[..., 1, None] * rel[None, None, :, 1]) / L[..., None]
+            between = np.arange(i + 1, j1)[None, None, :] < js[:, None, None]
+            # The line's points lie left of a leg by `cross`: the leg is `-cross` to their left.
+            bad = between & ((cross > -lo) | (cross < -hi) | (along < -tol_m) | (along > L[..., None] + tol_m))
+            ok = ~bad.any(axis=2)
+            if j1 == n - 1:
+                ok[-1, :] = ok[-1, int(np.argmin(np.abs(offs)))]
+            rows = np.nonzero(ok.any(axis=1))[0]
+            if len(rows) and rows[-1] == len(js) - 1 and j1 < n - 1 and win < n:
+                win *= 2
+                continue
+            break
+        pick: FloatArray | None = None
+        jn = i + 1
+        if len(rows):
+            # Farthest first; at each reach, the outside of the coming turn first.
+            order = [(int(r), k) for r in rows[::-1] for k in _outside_first(pts, int(js[r]), nrm, offs, ok[r])]
+            first = cand[order[0][0], order[0][1]]
+            if legal(np.stack([cur, first])[None]).all():
+                pick, jn = first, int(js[order[0][0]])
+            else:
+                legs = np.stack([np.broadcast_to(cur, (len(order), 2)), cand[tuple(np.asarray(order).T)]], axis=1)
+                fine = np.nonzero(legal(legs))[0]
+                if len(fine):
+                    r, k = order[int(fine[0])]
+                    pick, jn = cand[r, k], int(js[r])
+        if pick is None:
+            pick = np.asarray(pts[i + 1], float)
+        out.append(pick)
+        i, cur = jn, pick
+    return np.asarray(out, float)
+
+
+def _outside_first(pts: FloatArray, j: int, nrm: FloatArray, offs: FloatArray, ok: np.ndarray) -> list[int]:
+    """Offsets allowed at point j, the one farthest outside the line's coming turn first."""
+    k2 = min(j + 5, len(pts) - 1)
+    a, b = pts[j] - pts[max(j - 1, 0)], pts[k2] - pts[j]
+    turn = a[0] * b[1] - a[1] * b[0]  # > 0: turning left, the outside is right (negative offset)
+    ks = np.nonzero(ok)[0]
+    return [int(k) for k in (ks if turn > 0 else ks[::-1])]
 
 
 def _chord_distance(pts: FloatArray, i: int, j: int, m: int) -> float:
