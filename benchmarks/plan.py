@@ -86,7 +86,7 @@ def run(map_path: Path, pattern: str, spacing: float) -> dict[str, Any]:
 
 HEADER = (f"{'map':34} {'pattern':12} {'load s':>6} {'plan s':>6} {'total s':>7} {'RSS MB':>7} "
           f"{'cov %':>6} {'reach %':>7} {'ret %':>6} {'km':>7} {'transit':>7} {'turns':>6} {'seg SD':>7} "
-          f"{'out m':>6} {'isl':>4} {'/ideal':>6} {'wp/km':>6} {'deg/km':>7} {'ovl %':>6} {'wps':>6}")
+          f"{'out m':>6} {'isl':>4} {'/ideal':>6} {'wp/km':>6} {'deg/km':>7} {'line°':>6} {'ovl %':>6} {'wps':>6}")
 
 
 def _row(r: dict[str, Any]) -> str:
@@ -97,7 +97,8 @@ def _row(r: dict[str, Any]) -> str:
             f"{r['return_path_pct']:6.1f} {r['path_length_m'] / 1000:7.1f} {r['transit_length_m'] / 1000:7.1f} "
             f"{r['turns_over_30deg']:6d} {r['segment_length_sd_m']:7.1f} {r['outside_m']:6.2f} "
             f"{r['island_crossings']:4d} {r.get('path_to_ideal', 0):6.2f} {r.get('waypoints_per_km', 0):6.1f} "
-            f"{r.get('turning_deg_per_km', 0):7.0f} {r.get('overlap_pct', 0):6.1f} {r['waypoints']:6d}")
+            f"{r.get('turning_deg_per_km', 0):7.0f} {r.get('line_turning_deg_per_km', 0):6.0f} "
+            f"{r.get('overlap_pct', 0):6.1f} {r['waypoints']:6d}")
 
 
 #: The issue's targets: (key, bound, patterns it applies to, "max"/"min").
@@ -110,8 +111,8 @@ TARGETS = (
     ("outside_m", 0.0, PATTERNS, "max"),
     ("plan_end_to_end_s", 10.0, PATTERNS, "max"),
 )
-COMPARE = ("covered_area_pct", "path_to_ideal", "waypoints_per_km", "turning_deg_per_km", "overlap_pct",
-           "waypoints", "plan_end_to_end_s")
+COMPARE = ("covered_area_pct", "path_to_ideal", "waypoints_per_km", "turning_deg_per_km",
+           "line_turning_deg_per_km", "overlap_pct", "waypoints", "plan_end_to_end_s")
 
 
 def _compare(before: list[dict[str, Any]], after: list[dict[str, Any]]) -> str:
@@ -125,6 +126,9 @@ def _compare(before: list[dict[str, Any]], after: list[dict[str, Any]]) -> str:
         b = old.get((r["map"], r["pattern"]), {})
         cells = []
         for key in COMPARE:
+            if key not in r:
+                cells.append("")
+                continue
             miss = any(k == key and r["pattern"] in pats and (r[key] < bound if how == "min" else r[key] > bound)
                        for k, bound, pats, how in TARGETS)
             was = f"{b[key]:.4g} → " if key in b else ""

@@ -12,6 +12,10 @@
 - segment_length_*: legs between consecutive waypoints.
 - waypoints_per_km, turning_deg_per_km: mission items and heading change per km of path
   (how hard the autopilot steers: every waypoint is a heading change for ArduPilot).
+- line_turning_deg_per_km: heading change at waypoints between two survey legs (on the
+  lines, not at their ends), per km of survey: the weaving the autopilot does while the
+  sensor records. turning_deg_per_km also counts the turns between lines (an L-Cover
+  U-turn is 180° however it is flown) and round land.
 - ideal_length_m: water area / footprint, the length a boat sweeping the footprint
   without overlap or turns would need; path_to_ideal = path_length_m / ideal_length_m.
 - overlap_pct: swept more than once, (path length × footprint − swept area) over the
@@ -51,6 +55,7 @@ class Metrics:
     ideal_length_m: float = 0.0
     path_to_ideal: float = 0.0
     overlap_pct: float = 0.0
+    line_turning_deg_per_km: float = 0.0
 
     def to_json(self) -> dict[str, float | int]:
         return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
@@ -80,6 +85,8 @@ def compute(pts: FloatArray, roles: list[str], water: Polygon, *, footprint_m: f
     turn_deg = np.degrees(np.abs((np.diff(head) + np.pi) % (2 * np.pi) - np.pi)) if len(head) > 1 else np.zeros(0)
     s = seg[nz]
     km = max(path_len / 1000.0, 1e-9)
+    leg_role = role_arr[nz]
+    on_line = (leg_role[:-1] == "survey") & (leg_role[1:] == "survey") if len(turn_deg) else np.zeros(0, bool)
     ideal = water_area / footprint_m
     swept_area = max(swept.area, 1e-9)
     return Metrics(
@@ -102,4 +109,5 @@ def compute(pts: FloatArray, roles: list[str], water: Polygon, *, footprint_m: f
         ideal_length_m=ideal,
         path_to_ideal=path_len / max(ideal, 1e-9),
         overlap_pct=100.0 * max(0.0, path_len * footprint_m - swept_area) / swept_area,
+        line_turning_deg_per_km=float(turn_deg[on_line].sum()) / max(survey / 1000.0, 1e-9),
     )

@@ -311,11 +311,12 @@ def pass_bands(seg: list[Station], grid: FloatArray, params: PlanParams,
                forward: list[bool]) -> list[tuple[float, float] | None]:
     """How far pass k's legs may leave its line, per pass (Run.straddle); None: on the line.
 
-    An outer pass runs where the footprint's edge reaches past the bank by the
-    tolerance (:func:`pass_point`), so its legs may cut towards the river by the whole
-    tolerance; towards the bank only as far as the gap to its neighbour stays within
-    the footprint (pass counts round up, so it is mostly narrower). The inner passes
-    and a single pass stay on the line: their neighbours are on both sides.
+    Fractions of the tolerance, (right, left) of the pass's direction. Moving away
+    from a neighbour opens the gap between them: each of the two may take half of
+    what the mean gap leaves of the footprint (pass counts round up, so the gap is
+    mostly narrower). An outer pass runs where the footprint's edge reaches past the
+    bank by the tolerance (:func:`pass_point`), so towards its neighbour it may take
+    the whole tolerance. A single pass stays on the line (Douglas–Peucker).
     ``forward[k]``: pass k runs downriver (its left is the left bank).
     """
     n = grid.shape[1]
@@ -325,11 +326,13 @@ def pass_bands(seg: list[Station], grid: FloatArray, params: PlanParams,
     c = np.asarray([st.centre for st in seg], float)
     nrm = np.asarray([st.normal for st in seg], float)
     t = np.einsum("ikj,ij->ik", grid - c[:, None, :], nrm)
-    tol = params.tolerance_m
-    for k, nb in ((0, 1), (n - 1, n - 2)):
-        gap = float(np.abs(t[:, k] - t[:, nb]).mean())
-        room = min(1.0, max(0.0, (params.footprint - gap) / max(tol, 1e-9)))
-        band = (-room, 1.0) if k == 0 else (-1.0, room)  # right bank: bankward is −
+    tol = max(params.tolerance_m, 1e-9)
+    gap = np.abs(np.diff(t, axis=1)).mean(axis=0)  # gap[k]: between passes k and k + 1
+    room = np.clip(0.5 * (params.footprint - gap) / tol, 0.0, 1.0)
+    for k in range(n):
+        right = room[k] if k < n - 1 else 1.0  # moving right opens the gap to pass k + 1 on the left
+        left = room[k - 1] if k > 0 else 1.0
+        band = (-float(right), float(left))
         out[k] = band if forward[k] else (-band[1], -band[0])
     return out
 
