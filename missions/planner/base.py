@@ -120,8 +120,10 @@ class Run:
     tolerance_m: float | None = None
     #: How far its waypoints' legs may leave the line (Router.simplify), as fractions of
     #: the tolerance along the line's left normal: (right, left), e.g. (−1, 1) either side.
-    #: None: the waypoints stay on the line (Douglas–Peucker).
-    straddle: tuple[float, float] | None = (-1.0, 1.0)
+    #: None: the waypoints stay on the line (Douglas–Peucker; Z-Cover's legs, T-Cover's lines).
+    #: With its own ``tolerance_m`` too: the fewer waypoints of Douglas–Peucker at
+    #: ``tolerance_m`` and of straddling within this band of the plan's tolerance.
+    straddle: tuple[float, float] | None = None
 
 
 @dataclass
@@ -162,8 +164,7 @@ class RunBuilder:
         return self.runs[-1].pts[-1] if self.runs else None
 
     def add(self, pts: FloatArray | list[tuple[float, float]], role: str, connect: str = "turn",
-            tolerance_m: float | None = None,
-            straddle: tuple[float, float] | None = (-1.0, 1.0)) -> None:
+            tolerance_m: float | None = None, straddle: tuple[float, float] | None = None) -> None:
         arr = np.asarray(pts, float).reshape(-1, 2)
         if len(arr) == 0:
             return

@@ -33,6 +33,8 @@ INNER_SIGMA_PER_S = 4.0
 #: Smoothed neighbouring passes may drift this much wider than s apart before they
 #: are pulled together (a sliver of up to 0.15 s unswept, against a kink in both).
 GAP_SLACK = 1.15
+#: Transits down the middle: their waypoints may leave the line by the tolerance either way.
+EITHER_SIDE = (-1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -375,10 +377,10 @@ class LCover:
             bands = pass_bands(seg, grid, params, fwd)
             for k in lanes:
                 b.add(grid[:, k] if fwd[k] else grid[::-1, k], "survey", tolerance_m=tols[k],
-                      straddle=bands[k] if tols[k] is None else None)
+                      straddle=bands[k])
             last_cluster = c + 1 == len(groups)
             if n % 2 == 0 and not (last_cluster and params.end_behaviour == "return"):
-                b.add(middle_points(seg), "transit")
+                b.add(middle_points(seg), "transit", straddle=EITHER_SIDE)
         if params.end_behaviour == "return":
-            b.add(middle_points(sts[::-1]), "transit")
+            b.add(middle_points(sts[::-1]), "transit", straddle=EITHER_SIDE)
         return Proposal(b.runs, clusters)

@@ -75,8 +75,11 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
             thin = legal
         elif run.straddle is None:
             thin = router.simplify_on_line(legal, tol)
-        else:
+        elif run.tolerance_m is None:
             thin = router.simplify(legal, tol, run.straddle)
+        else:  # a larger tolerance on the line, or the plan's straddling it: the fewer points
+            thin = min(router.simplify_on_line(legal, tol), router.simplify(legal, params.tolerance_m, run.straddle),
+                       key=len)
         body = thin if r == 0 else thin[1:]
         if r == 0:
             roles.append("transit")

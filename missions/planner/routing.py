@@ -188,8 +188,9 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
     (lo ≤ 0 ≤ hi). From the current waypoint, the next one is the farthest point of
     the line — moved across it by one of STRADDLE_OFFSETS offsets in [lo, hi] — such
     that every point of the line in between is within the band of the leg (and lies
-    along it); among the offsets that reach as far, the one on the outside of the
-    coming turn (the next leg then has the most room). A leg that ``legal`` (legs (k, 2, 2) → bool per leg) refuses
+    along it); among the offsets that reach as far, the one nearest the line (taking
+    the outside of each bend instead zigzags on a straight, wobbly line: 482 against
+    325°/km on a ragged grid strip, for 5 % fewer waypoints). A leg that ``legal`` (legs (k, 2, 2) → bool per leg) refuses
     is replaced by the farthest legal one; none legal: the next point of the line.
     The ends stay where they are.
     """
@@ -199,7 +200,7 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
     nrm = np.column_stack([-d[:, 1], d[:, 0]])
     lo, hi = band
     tol_m = max(-lo, hi)
-    offs = np.linspace(lo, hi, STRADDLE_OFFSETS)
+    offs = np.unique(np.append(np.linspace(lo, hi, STRADDLE_OFFSETS), 0.0))  # the line itself too
     out = [pts[0]]
     i, cur = 0, np.asarray(pts[0], float)
     while i < n - 1:
@@ -230,8 +231,9 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
         pick: FloatArray | None = None
         jn = i + 1
         if len(rows):
-            # Farthest first; at each reach, the outside of the coming turn first.
-            order = [(int(r), k) for r in rows[::-1] for k in _outside_first(pts, int(js[r]), nrm, offs, ok[r])]
+            # Farthest first; at each reach, the waypoint nearest the line first (the
+            # least zigzag: on a straight, wobbly line the legs stay straight).
+            order = [(int(r), k) for r in rows[::-1] for k in _nearest_first(offs, ok[r])]
             first = cand[order[0][0], order[0][1]]
             if legal(np.stack([cur, first])[None]).all():
                 pick, jn = first, int(js[order[0][0]])
@@ -248,13 +250,10 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
     return np.asarray(out, float)
 
 
-def _outside_first(pts: FloatArray, j: int, nrm: FloatArray, offs: FloatArray, ok: np.ndarray) -> list[int]:
-    """Offsets allowed at point j, the one farthest outside the line's coming turn first."""
-    k2 = min(j + 5, len(pts) - 1)
-    a, b = pts[j] - pts[max(j - 1, 0)], pts[k2] - pts[j]
-    turn = a[0] * b[1] - a[1] * b[0]  # > 0: turning left, the outside is right (negative offset)
+def _nearest_first(offs: FloatArray, ok: np.ndarray) -> list[int]:
+    """Indices of the allowed offsets, the one nearest the line first."""
     ks = np.nonzero(ok)[0]
-    return [int(k) for k in (ks if turn > 0 else ks[::-1])]
+    return [int(k) for k in ks[np.argsort(np.abs(offs[ks]), kind="stable")]]
 
 
 def _chord_distance(pts: FloatArray, i: int, j: int, m: int) -> float:

@@ -40,14 +40,14 @@ class MaxGap:
     def select_fractional(self, sts: list[Station]) -> list[tuple[int, float]]:
         """Lines as (i, φ): the chord a fraction φ of the way from station i to i + 1.
 
-        Between two single-channel stations the line goes where the largest gap
-        reaches s (linear in φ), not at the last whole station: on a station grid
+        Between two stations with as many channels the line goes where the largest
+        gap reaches s (linear in φ), not at the last whole station: on a station grid
         of s/4 that gave away an eighth of the spacing on every line.
         """
         ends = np.asarray([[*st.point(st.intervals[0][0]), *st.point(st.intervals[-1][1]), *st.centre]
                            for st in sts])
         tan = np.asarray([(st.normal[1], -st.normal[0]) for st in sts])
-        single = np.asarray([len(st.intervals) == 1 for st in sts])
+        channels = np.asarray([len(st.intervals) for st in sts])
         s = self.spacing_m * GAP_FRACTION
 
         def gap(e: FloatArray, t: FloatArray, k: int) -> float:
@@ -62,7 +62,7 @@ class MaxGap:
             while j + 1 < n and gap(cur_e, cur_t, j + 1) <= s:
                 j += 1
             phi = 0.0
-            if j + 1 < n and single[j] and single[j + 1]:
+            if j + 1 < n and channels[j] == channels[j + 1]:
                 gj, gk = gap(cur_e, cur_t, j), gap(cur_e, cur_t, j + 1)
                 if gk > gj:
                     phi = min(max((s - gj) / (gk - gj), 0.0), 0.999)
@@ -85,18 +85,18 @@ def _sections(sts: list[Station], picks: list[tuple[int, float]]) -> list[list[t
     return out
 
 
-def _chord(frame: ReachFrame, i: int, phi: float) -> list[tuple[float, float]]:
-    """The free chord's two ends at station i + φ (single-channel stations).
+def _chord(frame: ReachFrame, i: int, phi: float, k: int = 0) -> list[tuple[float, float]]:
+    """The ends of free interval k (channel k, from the right bank) at station i + φ.
 
     Interpolated ends more than a hair outside the free water (a bank corner
     between the stations) fall back to station i's chord.
     """
     sts = frame.stations
     st = sts[i]
-    a = np.asarray([st.point(st.intervals[0][0]), st.point(st.intervals[0][1])])
+    a = np.asarray([st.point(st.intervals[k][0]), st.point(st.intervals[k][1])])
     if phi:
         nx = sts[i + 1]
-        b = np.asarray([nx.point(nx.intervals[0][0]), nx.point(nx.intervals[0][1])])
+        b = np.asarray([nx.point(nx.intervals[k][0]), nx.point(nx.intervals[k][1])])
         c = a + phi * (b - a)
         # The ends lie on the free water's edge; a hair outside is legal: inside
         # the (prepared) legal region, which is the free water grown by INSET_M.
@@ -138,10 +138,8 @@ class TCover:
                     ks.reverse()
             for n_k, k in enumerate(ks):
                 order = section if n_k % 2 == 0 else section[::-1]
-                for i, _ in order:
-                    st = sts[i]
-                    a, e = st.intervals[k]
-                    ends = [st.point(a), st.point(e)]
+                for i, phi in order:
+                    ends = _chord(frame, i, phi, k)
                     b.add(ends if j % 2 == 0 else ends[::-1], "survey",
                           connect="turn" if i != order[0][0] else "transit")
                     j += 1
