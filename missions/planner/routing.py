@@ -147,6 +147,9 @@ class Router:
         if band[1] - band[0] < 1.0:  # no more room than Douglas–Peucker's one-sided cut
             return self.simplify_on_line(pts, tol_m)
         band = (band[0] * tol_m, band[1] * tol_m)
+        q = straddle_fit(pts, band, None)  # legs checked once, then leg by leg only if needed
+        if self.legal_legs(q).all():
+            return q
         q = straddle_fit(pts, band, self.legal_legs_array)
         if self.legal_legs(q).all():
             return q
@@ -181,7 +184,7 @@ STRADDLE_WINDOW = 16
 
 
 def straddle_fit(pts: FloatArray, band: tuple[float, float],
-                 legal: Callable[[FloatArray], np.ndarray]) -> FloatArray:
+                 legal: Callable[[FloatArray], np.ndarray] | None) -> FloatArray:
     """Greedy fewest-leg fit: each leg reaches as far along the line as it can within ``band``.
 
     ``band`` = (lo, hi): how far the legs may be from the line, along its left normal
@@ -191,7 +194,8 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
     along it); among the offsets that reach as far, the one nearest the line (taking
     the outside of each bend instead zigzags on a straight, wobbly line: 482 against
     325°/km on a ragged grid strip, for 5 % fewer waypoints). A leg that ``legal`` (legs (k, 2, 2) → bool per leg) refuses
-    is replaced by the farthest legal one; none legal: the next point of the line.
+    is replaced by the farthest legal one; none legal: the next point of the line
+    (``legal`` None: every leg is taken as legal).
     The ends stay where they are.
     """
     n = len(pts)
@@ -233,27 +237,23 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
         if len(rows):
             # Farthest first; at each reach, the waypoint nearest the line first (the
             # least zigzag: on a straight, wobbly line the legs stay straight).
-            order = [(int(r), k) for r in rows[::-1] for k in _nearest_first(offs, ok[r])]
-            first = cand[order[0][0], order[0][1]]
-            if legal(np.stack([cur, first])[None]).all():
-                pick, jn = first, int(js[order[0][0]])
+            r0 = int(rows[-1])
+            first = cand[r0, int(np.argmin(np.where(ok[r0], np.abs(offs), np.inf)))]
+            if legal is None or legal(np.stack([cur, first])[None]).all():
+                pick, jn = first, int(js[r0])
             else:
-                legs = np.stack([np.broadcast_to(cur, (len(order), 2)), cand[tuple(np.asarray(order).T)]], axis=1)
+                rr, kk = np.nonzero(ok)
+                order = np.lexsort((np.abs(offs[kk]), -rr))
+                rr, kk = rr[order], kk[order]
+                legs = np.stack([np.broadcast_to(cur, (len(rr), 2)), cand[rr, kk]], axis=1)
                 fine = np.nonzero(legal(legs))[0]
                 if len(fine):
-                    r, k = order[int(fine[0])]
-                    pick, jn = cand[r, k], int(js[r])
+                    pick, jn = cand[rr[fine[0]], kk[fine[0]]], int(js[rr[fine[0]]])
         if pick is None:
             pick = np.asarray(pts[i + 1], float)
         out.append(pick)
         i, cur = jn, pick
     return np.asarray(out, float)
-
-
-def _nearest_first(offs: FloatArray, ok: np.ndarray) -> list[int]:
-    """Indices of the allowed offsets, the one nearest the line first."""
-    ks = np.nonzero(ok)[0]
-    return [int(k) for k in ks[np.argsort(np.abs(offs[ks]), kind="stable")]]
 
 
 def _chord_distance(pts: FloatArray, i: int, j: int, m: int) -> float:
