@@ -100,3 +100,31 @@ def test_sections_cover_every_cross_section_and_beat_whole_cluster_rounding(coun
         return sum((n + (n % 2 == 0)) * (i1 - i0 + 1) for i0, i1, n in groups)
 
     assert traversals(dp) <= traversals(WidthClustering(200.0).clusters(u, counts))
+
+
+def _corner_map(width_m: float) -> RiverMap:
+    """A river turning a right-angled corner, ``width_m`` wide, two 600 m arms, near 49° N."""
+    import shapely
+    from shapely.geometry import Polygon, box
+
+    from missions.maps import MapProvenance, from_polygon
+
+    water = shapely.union(box(0, 0, 600, width_m), box(600 - width_m, 0, 600, 600))
+    lat0, lon0 = 49.4, 8.7
+    m_lat, m_lon = 111_320.0, 111_320.0 * math.cos(math.radians(lat0))
+    xy = shapely.get_coordinates(water.exterior)
+    ll = Polygon(np.column_stack([lon0 + xy[:, 0] / m_lon, lat0 + xy[:, 1] / m_lat]))
+    return from_polygon(ll, MapProvenance("corner (synthetic)", "0" * 64, "polygon", "EPSG:4326", None),
+                        start=(lon0 + 5.0 / m_lon, lat0 + width_m / 2 / m_lat),
+                        end=(lon0 + (600 - width_m / 2) / m_lon, lat0 + 595.0 / m_lat))
+
+
+@pytest.mark.timeout(120)
+def test_tcover_lines_round_a_sharp_corner_do_not_fan() -> None:
+    # The centreline turns tighter than the river is wide: lines normal to it fanned
+    # into the inner corner (1.27 x ideal); normal to its direction over two widths
+    # they run parallel through the corner (1.22).
+    river = _corner_map(160.0)
+    met = _measure(river, "tcover")
+    assert met.covered_area_pct >= 99.0
+    assert met.path_to_ideal <= 1.24, f"{met.path_to_ideal:.3f} x ideal"

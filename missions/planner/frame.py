@@ -69,7 +69,10 @@ class ReachFrame:
 
     @classmethod
     def build(cls, water: Polygon, start: XY, end: XY, *, margin_m: float, step_m: float,
-              source: str = "map", resolution_m: float | None = None, extend_ends: bool = False) -> ReachFrame:
+              source: str = "map", resolution_m: float | None = None, extend_ends: bool = False,
+              tangent_widths: float | None = None) -> ReachFrame:
+        """The frame of a reach. ``tangent_widths``: the chords are normal to the centreline's
+        direction over ± that many typical widths (default: a few metres, the local normal)."""
         width = typical_width_m(water)
         free_check = _largest_polygon(water.buffer(-margin_m)) if margin_m > 0 else water
         build = water.buffer(-(margin_m + INSET_M))
@@ -98,7 +101,7 @@ class ReachFrame:
         if extend_ends:  # the passes of L-Cover and T-Cover run on to the reach's ends
             centre = _extend_ends(centre, water, width)
         line = LineString(centre)
-        stations = _stations(line, water, free, step_m, width)
+        stations = _stations(line, water, free, step_m, width, tangent_widths)
         if not stations:
             raise BadInputError(source, "geometry", "no cross-section of the reach has free water")
         shapely.prepare(free_check)
@@ -228,12 +231,13 @@ def _clip(ivals: list[tuple[float, float]], lo: float, hi: float) -> list[tuple[
     return [(max(a, lo), min(b, hi)) for a, b in ivals if min(b, hi) > max(a, lo)]
 
 
-def _stations(line: LineString, water: Polygon, free: Polygon, step_m: float, width: float) -> list[Station]:
+def _stations(line: LineString, water: Polygon, free: Polygon, step_m: float, width: float,
+              tangent_widths: float | None = None) -> list[Station]:
     total = line.length
     a = min(step_m / 2.0, total / 2.0)
     count = max(1, int(math.ceil((total - 2 * a) / step_m)) + 1)
     us = np.linspace(a, total - a, count) if count > 1 else np.asarray([total / 2.0])
-    d = min(step_m / 2.0, width / 4.0, 5.0)
+    d = min(step_m / 2.0, width / 4.0, 5.0) if tangent_widths is None else tangent_widths * width
     xy = shapely.get_coordinates(line)
     cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
 

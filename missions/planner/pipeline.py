@@ -19,7 +19,7 @@ from missions.planner.frame import ReachFrame
 from missions.planner.gapfill import GapFill
 from missions.planner.lcover import LCover
 from missions.planner.routing import Router
-from missions.planner.tcover import TCover
+from missions.planner.tcover import TANGENT_WIDTHS, TCover
 from missions.planner.zcover import zcover_equal_triangles, zcover_fixed
 
 log = logging.getLogger(__name__)
@@ -57,7 +57,8 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
         frame = ReachFrame.build(river.water_local, river.start_local, river.end_local,
                                  margin_m=params.margin_m, step_m=strategy.station_step_m(params), source=src,
                                  resolution_m=river.provenance.resolution_m,
-                                 extend_ends=pattern in ("lcover", "tcover"))
+                                 extend_ends=pattern in ("lcover", "tcover"),
+                                 tangent_widths=TANGENT_WIDTHS if pattern == "tcover" else None)
     widest = frame.max_water_width_m
     if params.spacing_m > widest:
         raise BadInputError(src, "spacing_m", f"{params.spacing_m:g} m is wider than the river "

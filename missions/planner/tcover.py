@@ -20,6 +20,13 @@ from missions.planner.frame import ReachFrame, Station
 #: linear between stations only approximately, and a bend's gap opens on the far
 #: side of the line too (measured on the Roanoke: 1.0 left 98.7 % covered).
 GAP_FRACTION = 0.95
+#: The lines are normal to the centreline's direction over ± this many typical widths,
+#: not the local normal: where the centreline bends tighter than the river is wide (a
+#: confluence beside an island, a sharp bend) the local normals fan the lines into a
+#: point on the inner bank, crossing each other. Over ±2 widths the lines stay within
+#: 15° of the local normal at 99 % of the stations (Vistula; 24° at most) and run parallel:
+#: Vistula 1.32 → 1.24 × ideal, Thames 1.19 → 1.18, Roanoke 1.19 → 1.18.
+TANGENT_WIDTHS = 2.0
 
 
 @dataclass(frozen=True)
