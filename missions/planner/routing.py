@@ -179,7 +179,8 @@ class Router:
 
 #: Offsets across the line tried for each waypoint (straddle_fit), from −tol to +tol.
 STRADDLE_OFFSETS = 7
-#: Points looked ahead at first; doubled while the farthest reachable one is the last looked at.
+#: Points looked ahead at least (and 1.5 × the last leg's); doubled while the farthest
+#: reachable one is the last looked at.
 STRADDLE_WINDOW = 16
 
 
@@ -207,8 +208,9 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
     offs = np.unique(np.append(np.linspace(lo, hi, STRADDLE_OFFSETS), 0.0))  # the line itself too
     out = [pts[0]]
     i, cur = 0, np.asarray(pts[0], float)
+    reach = 0
     while i < n - 1:
-        win = STRADDLE_WINDOW
+        win = max(STRADDLE_WINDOW, reach + reach // 2 + 2)  # the last leg's reach and some
         while True:
             j1 = min(i + win, n - 1)
             js = np.arange(i + 1, j1 + 1)
@@ -252,6 +254,7 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
         if pick is None:
             pick = np.asarray(pts[i + 1], float)
         out.append(pick)
+        reach = jn - i
         i, cur = jn, pick
     return np.asarray(out, float)
 
