@@ -29,8 +29,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from onboard.control import ControlClient
-from onboard.demo import (
+from onboard.cli.demo import (
     DEMO_MAP,
     RIVERINE,
     _wait_ready,
@@ -38,6 +37,7 @@ from onboard.demo import (
     load_and_start,
     write_config,
 )
+from onboard.daemon.control import ControlClient
 
 TICK = os.sysconf("SC_CLK_TCK")
 

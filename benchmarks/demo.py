@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from onboard.demo import RIVERINE
+from onboard.cli.demo import RIVERINE
 
 
 def main() -> int:

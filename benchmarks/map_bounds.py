@@ -48,7 +48,7 @@ def run(river: Path, vertices: int, pattern: str, spacing: float) -> dict[str, A
         src = Path(tmp) / f"{river.stem}_dense.geojson"
         n = densified_map(river, vertices, src)
         plan = Path(tmp) / "dense.plan"
-        cmd = [sys.executable, "-c", "import sys; from onboard.cli import main; sys.exit(main(sys.argv[1:]))",
+        cmd = [sys.executable, "-c", "import sys; from onboard.cli.main import main; sys.exit(main(sys.argv[1:]))",
                "plan", str(src), "--pattern", pattern, "--spacing", str(spacing), "-o", str(plan), "--json"]
         t0 = time.monotonic()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)

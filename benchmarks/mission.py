@@ -110,7 +110,7 @@ MAP = Path(__file__).resolve().parents[1] / "tests" / "data" / "rhine_ketsch_man
 # the benchmark lifts the cap in its own simulator process.
 _SIM_BOOT = (
     "import sys, onboard.sim.autopilot as a; a.MAX_MISSION_ITEMS = 10000; "
-    "from onboard.cli import main; sys.exit(main(['sim', *sys.argv[1:]]))"
+    "from onboard.cli.main import main; sys.exit(main(['sim', *sys.argv[1:]]))"
 )
 
 

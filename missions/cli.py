@@ -74,7 +74,7 @@ def register(subparsers: Any) -> None:
     m.add_argument("--json", action="store_true", help="print JSON")
     m.set_defaults(func=cmd_metrics)
 
-    # `riverine demo` is the whole simulated survey (onboard/demo.py, issue 7); planning
+    # `riverine demo` is the whole simulated survey (onboard/cli/demo.py, issue 7); planning
     # alone of the bundled river is `riverine plan-demo`.
     d = subparsers.add_parser("plan-demo", help="plan the bundled example river (Roanoke, VA)",
                               description="Plan the bundled Roanoke River reach with L-Cover and write the plan and its picture.")

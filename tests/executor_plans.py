@@ -104,7 +104,7 @@ def demo_reach_plan() -> dict[str, Any]:
     """A short survey (about 0.6 km) in the water of the demo's Neckar reach."""
     from shapely.geometry import Point, shape
 
-    from onboard.demo import DEMO_MAP
+    from onboard.cli.demo import DEMO_MAP
 
     feature = json.loads(DEMO_MAP.read_text())["features"][0]
     (lon_a, lat_a), (lon_b, lat_b) = feature["properties"]["start_lonlat"], feature["properties"]["end_lonlat"]

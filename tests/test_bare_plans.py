@@ -21,7 +21,7 @@ from rivercrops import write_crop
 from test_daemon_mission_e2e import Daemon, sim_and_config  # noqa: F401 (a fixture)
 
 from missions.planfile import read_plan
-from onboard.cli import main
+from onboard.cli.main import main
 from onboard.executor.plan import parse_plan as executor_parse_plan
 
 BARE_WARNING = "no 'riverine' block"

@@ -3,7 +3,7 @@
 import subprocess
 import sys
 
-from onboard.cli import main
+from onboard.cli.main import main
 
 
 def test_version_and_help_exit_cleanly() -> None:

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from onboard.cli import main
-from onboard.config import Config, describe_keys, load_config
-from onboard.errors import ConfigError
+from onboard.cli.main import main
+from onboard.common.config import Config, describe_keys, load_config
+from onboard.common.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "systemd" / "riverine.toml.example"
@@ -145,7 +145,7 @@ def test_bad_set_option_is_bad_input(capsys: pytest.CaptureFixture[str]) -> None
 def test_config_check_accepts_exactly_the_urls_the_link_opens(url: str) -> None:
     """A URL that passes ``riverine config check`` must not then be refused by the link
     (the vehicle task would restart for ever); one that the link refuses fails the check."""
-    from onboard.config import vehicle_link_config
+    from onboard.common.config import vehicle_link_config
     from onboard.vehicle.errors import LinkConfigError
 
     try:

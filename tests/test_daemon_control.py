@@ -16,9 +16,9 @@ from typing import Any
 
 import pytest
 
-from onboard.config import ControlConfig
-from onboard.control import AccessPolicy, ControlClient, ControlServer, Peer
-from onboard.errors import CommandError, ControlError
+from onboard.common.config import ControlConfig
+from onboard.common.errors import CommandError, ControlError
+from onboard.daemon.control import AccessPolicy, ControlClient, ControlServer, Peer
 
 NOBODY = 65534
 
@@ -125,7 +125,7 @@ async def test_other_user_is_refused_by_peer_credentials_and_logged(
         server: ControlServer, caplog: pytest.LogCaptureFixture) -> None:
     # Even if someone loosens the file mode, SO_PEERCRED keeps the user out.
     server.path.chmod(0o666)
-    caplog.set_level(logging.INFO, logger="onboard.control")
+    caplog.set_level(logging.INFO, logger="onboard.daemon.control")
     out = await _other_user(server.path)
     reply = json.loads(out)
     assert reply["ok"] is False and f"permission denied for uid {NOBODY}" in reply["error"]

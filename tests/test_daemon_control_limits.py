@@ -19,10 +19,10 @@ from typing import Any
 
 import pytest
 
-from onboard import control
-from onboard.config import ControlConfig
-from onboard.control import ControlClient, ControlServer, Peer
-from onboard.errors import ControlError
+from onboard.common.config import ControlConfig
+from onboard.common.errors import ControlError
+from onboard.daemon import control
+from onboard.daemon.control import ControlClient, ControlServer, Peer
 
 
 @pytest.fixture
@@ -280,7 +280,7 @@ async def test_the_cli_client_gets_the_daemons_reason_for_a_20_mb_plan(
 
 
 def test_replies_are_always_strict_json() -> None:
-    from onboard.control import encode_reply
+    from onboard.daemon.control import encode_reply
     line = encode_reply({"id": 1, "ok": True, "result": {"x": float("inf"), "y": [float("nan")]}})
     assert json.loads(line, parse_constant=lambda c: pytest.fail(c)) == \
         {"id": 1, "ok": True, "result": {"x": None, "y": [None]}}

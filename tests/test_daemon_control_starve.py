@@ -22,8 +22,8 @@ from pathlib import Path
 import pytest
 from test_daemon_e2e import RIVERINE, Running, cli, free_udp_port
 
-from onboard import control
-from onboard.control import ControlClient
+from onboard.daemon import control
+from onboard.daemon.control import ControlClient
 
 IDLE_CONNECTIONS = 200
 

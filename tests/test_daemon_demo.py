@@ -12,8 +12,8 @@ from executor_plans import make_plan_doc
 from recorder_helpers import mcap_doctor
 from shapely.geometry import Point, shape
 
-from onboard.cli import build_parser
-from onboard.demo import DEMO_MAP
+from onboard.cli.demo import DEMO_MAP
+from onboard.cli.main import build_parser
 from onboard.recorder.catalog import describe
 
 pytest.importorskip("onboard.sim.harness")

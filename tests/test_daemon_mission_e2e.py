@@ -23,7 +23,7 @@ from typing import Any
 import pytest
 from executor_plans import demo_reach_plan
 
-from onboard.demo import DEMO_MAP, write_config
+from onboard.cli.demo import DEMO_MAP, write_config
 from onboard.recorder.catalog import describe, iter_topic
 
 harness = pytest.importorskip("onboard.sim.harness")

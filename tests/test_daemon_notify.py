@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from onboard.systemd_notify import SystemdNotifier
+from onboard.daemon.systemd_notify import SystemdNotifier
 
 
 @pytest.fixture

@@ -13,9 +13,9 @@ from typing import Any
 
 import pytest
 
-from onboard.config import Config, ControlConfig, DataConfig, SensorConfig, VehicleConfig
-from onboard.daemon import Daemon
-from onboard.supervisor import Supervisor
+from onboard.common.config import Config, ControlConfig, DataConfig, SensorConfig, VehicleConfig
+from onboard.daemon.app import Daemon
+from onboard.daemon.supervisor import Supervisor
 
 
 def free_udp_port() -> int:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from onboard.status_view import WIDTH, progress_bar, render
+from onboard.cli.status_view import WIDTH, progress_bar, render
 
 FULL: dict[str, Any] = {
     "boat_id": "riverine-with-a-rather-long-boat-name-01",

@@ -7,7 +7,7 @@ import logging
 
 import pytest
 
-from onboard.supervisor import Supervisor
+from onboard.daemon.supervisor import Supervisor
 
 
 async def test_failing_sensor_task_is_restarted_with_backoff_and_others_live(
@@ -29,7 +29,7 @@ async def test_failing_sensor_task_is_restarted_with_backoff_and_others_live(
             healthy_ticks += 1
             await asyncio.sleep(0.005)
 
-    caplog.set_level(logging.DEBUG, logger="onboard.supervisor")
+    caplog.set_level(logging.DEBUG, logger="onboard.daemon.supervisor")
     sup.start("sensor:depth", flaky)
     sup.start("control", steady, critical=True)
     for _ in range(200):

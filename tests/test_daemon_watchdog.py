@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from onboard.config import Config, ControlConfig, DataConfig, VehicleConfig
-from onboard.daemon import Daemon
-from onboard.systemd_notify import SystemdNotifier
+from onboard.common.config import Config, ControlConfig, DataConfig, VehicleConfig
+from onboard.daemon.app import Daemon
+from onboard.daemon.systemd_notify import SystemdNotifier
 
 
 def free_udp_port() -> int:

@@ -26,7 +26,7 @@ from drivers.nmea import Sentence
 from drivers.session import LinkState, PortConfig, SerialSession, SessionEvent
 from drivers.sidescan import SidescanSession
 from drivers.sounder import Dbt, Dpt, Mtw
-from onboard.cli import main
+from onboard.cli.main import main
 
 pytestmark = pytest.mark.timeout(30)
 

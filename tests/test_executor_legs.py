@@ -20,7 +20,7 @@ from executor_plans import make_plan_doc
 from inproc_link import InProcLink, make_sim
 from test_executor_reattach import Daemon, run_events
 
-from onboard.demo import DEMO_MAP
+from onboard.cli.demo import DEMO_MAP
 from onboard.executor import ExecState, ExecutorConfig
 
 pytestmark = pytest.mark.timeout(150)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from onboard.event_kinds import EventKind
+from onboard.common.event_kinds import EventKind
 from onboard.executor.machine import (
     MISSION_STATE_COMPLETE,
     ExecState,

@@ -206,7 +206,7 @@ def test_waypoints_in_a_second_inclusion_polygon_are_inside(tmp_path: Path) -> N
 def test_a_plan_from_riverine_plan_passes_validation(tmp_path: Path) -> None:
     # The planner's own output on a real river: every item in the fence, every leg in
     # the water, within the default item limit.
-    from onboard.cli import main
+    from onboard.cli.main import main
 
     river = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"
     out = tmp_path / "rhine.plan"

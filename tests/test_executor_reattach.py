@@ -21,12 +21,12 @@ import pytest
 from executor_plans import demo_reach_plan
 from inproc_link import InProcLink, make_sim
 
-from onboard.config import load_config
-from onboard.demo import DEMO_MAP, write_config
+from onboard.cli.demo import DEMO_MAP, write_config
+from onboard.common.config import load_config
+from onboard.daemon.mission_service import MissionService
+from onboard.daemon.recording import Recording
 from onboard.executor import ExecState, ExecutorConfig, MissionExecutor
-from onboard.mission_service import MissionService
 from onboard.recorder.catalog import describe, iter_topic
-from onboard.recording import Recording
 
 pytestmark = pytest.mark.timeout(120)
 

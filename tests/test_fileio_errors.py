@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 from rivercrops import write_crop
 
-from onboard.cli import main
+from onboard.cli.main import main
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -79,7 +79,7 @@ def _small_fsize() -> None:
 
 
 def _run_limited(*argv: str) -> subprocess.CompletedProcess[str]:
-    code = "import sys; from onboard.cli import main; sys.exit(main(sys.argv[1:]))"
+    code = "import sys; from onboard.cli.main import main; sys.exit(main(sys.argv[1:]))"
     return subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
                           timeout=110, preexec_fn=_small_fsize, check=False)
 

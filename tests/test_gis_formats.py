@@ -20,7 +20,7 @@ from rivercrops import write_crop
 
 from missions.planfile import read_plan
 from missions.survey.raster import read_geotiff
-from onboard.cli import main
+from onboard.cli.main import main
 
 # KML carries description/timestamp fields that a Shapefile renames: not our concern here.
 pytestmark = pytest.mark.filterwarnings("ignore:(Normalized|Field .* created as):RuntimeWarning")

@@ -23,7 +23,7 @@ import pytest
 from executor_plans import make_plan_doc
 from test_daemon_mission_e2e import Daemon
 
-from onboard.demo import DEMO_MAP, write_config
+from onboard.cli.demo import DEMO_MAP, write_config
 from onboard.recorder.catalog import describe, iter_topic
 
 harness = pytest.importorskip("onboard.sim.harness")

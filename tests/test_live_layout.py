@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from onboard.live import foxglove_layout
+from onboard.daemon.live import foxglove_layout
 from onboard.recorder import schemas
 
 pytest.importorskip("foxglove")
@@ -27,7 +27,7 @@ def _strings(node: Any) -> list[str]:
 
 def test_the_shipped_layout_is_the_generated_one() -> None:
     assert json.loads(LAYOUT.read_text()) == json.loads(foxglove_layout()), (
-        "docs/foxglove-layout.json is stale: python -m onboard.live > docs/foxglove-layout.json")
+        "docs/foxglove-layout.json is stale: python -m onboard.daemon.live > docs/foxglove-layout.json")
 
 
 def test_every_topic_and_field_in_the_layout_exists() -> None:

@@ -17,7 +17,7 @@ from shapely.geometry import Polygon, mapping, shape
 
 from missions.errors import MapError
 from missions.maps import MAX_VERTICES, load_map
-from onboard.cli import main
+from onboard.cli.main import main
 
 DATA = Path(__file__).parent / "data" / "rivers"
 pytestmark = pytest.mark.timeout(120)

@@ -18,7 +18,7 @@ from rivercrops import write_crop
 from shapely.geometry import Point
 
 from missions.geo import LocalProjection
-from onboard.cli import main
+from onboard.cli.main import main
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -22,7 +22,7 @@ import pytest
 from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading
 from test_daemon_mission_e2e import Daemon, sim_and_config  # noqa: F401 (a fixture)
 
-from onboard.cli import main
+from onboard.cli.main import main
 from onboard.recorder import PositionFix, Recorder, RecorderSettings
 from onboard.recorder import pull as pull_mod
 from onboard.recorder.catalog import list_logs

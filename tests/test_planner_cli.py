@@ -13,7 +13,7 @@ from PIL import Image
 from rivercrops import crop
 
 from missions.planfile import read_plan
-from onboard.cli import main
+from onboard.cli.main import main
 
 
 @pytest.fixture(scope="module")

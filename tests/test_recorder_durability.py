@@ -15,7 +15,7 @@ import pytest
 from mcap.reader import make_reader
 from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading, read_log
 
-from onboard.cli import main as cli_main
+from onboard.cli.main import main as cli_main
 from onboard.recorder import MissionEvent, PositionFix, Recorder, RecorderSettings
 from onboard.recorder.recover import is_complete, recover
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading
 
-from onboard.cli import main
+from onboard.cli.main import main
 from onboard.recorder import PositionFix, Recorder, RecorderSettings
 
 

@@ -119,8 +119,8 @@ async def test_through_an_autopilot_reboot_every_valid_sounding_is_on_the_river(
     from shapely.geometry import Point
 
     from missions.geo import LocalProjection
+    from onboard.daemon.recording import fix_input
     from onboard.executor import ExecutorConfig, MissionExecutor
-    from onboard.recording import fix_input
 
     async with vehicle(tmp_path) as v, v.link() as link:
         rec = Recorder(RecorderSettings(logs_dir=tmp_path / "logs", min_free_bytes=0))

@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
-from onboard.cli import main
+from onboard.cli.main import main
 from onboard.sim.errors import SimRuntimeError
 from onboard.sim.harness import SimProcess
 

@@ -32,7 +32,7 @@ def _modules() -> list[str]:
 def test_every_error_with_an_exit_code_is_below_a_package_root() -> None:
     """The CLI and the control server turn exactly ``ERROR_ROOTS`` into exit codes; an
     error class with its own ``exit_code`` outside them would become a traceback."""
-    from onboard.errors import ERROR_ROOTS
+    from onboard.common.errors import ERROR_ROOTS
 
     strays = []
     for name in _modules():
@@ -50,7 +50,7 @@ def test_the_cli_starts_with_the_standard_library_only() -> None:
     building the whole parser (every package registers its commands) imports none."""
     code = (
         "import sys\n"
-        "from onboard.cli import build_parser\n"
+        "from onboard.cli.main import build_parser\n"
         "build_parser()\n"
         "heavy = ('numpy', 'shapely', 'mavsdk', 'pyproj', 'matplotlib', 'mcap', 'serial', 'grpc')\n"
         "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in heavy)))\n"

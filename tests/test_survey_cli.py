@@ -11,7 +11,7 @@ import survey_flight as sf
 
 from missions.survey.plans import read_plan
 from missions.survey.raster import read_geotiff
-from onboard.cli import main
+from onboard.cli.main import main
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ import shapely
 import survey_flight as sf
 
 from missions import planfile
-from onboard.cli import main
+from onboard.cli.main import main
 
 SILENT = 3
 

@@ -1,6 +1,6 @@
 """``riverine survey map|coverage|fill``: the crew's questions at the end of the day.
 
-Registered by ``onboard/cli.py``; standard-library imports only at module level
+Registered by ``onboard/cli/main.py``; standard-library imports only at module level
 (numpy, scipy, shapely and matplotlib load inside the handlers).
 """
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from onboard.errors import ConfigError
+from onboard.common.errors import ConfigError
 
 PAUSE_MODES = ("loiter", "hold")
 ABORT_MODES = ("rtl", "hold", "smart_rtl")

@@ -6,7 +6,7 @@ the vehicle / try again (``exit_code = 1``).
 
 from __future__ import annotations
 
-from onboard.errors import ConfigError, OnboardError
+from onboard.common.errors import ConfigError, OnboardError
 
 __all__ = ["CommandRefused", "ConfigError", "ExecutorError", "PlanRejected", "PreflightFailed",
            "UploadFailed"]

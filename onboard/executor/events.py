@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from onboard.event_kinds import EventKind
+from onboard.common.event_kinds import EventKind
 
 __all__ = ["Boundary", "EventBus", "EventKind", "MissionEvent", "make_event"]
 

@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
+from onboard.common.repeats import RepeatLimiter, counted
 from onboard.executor.config import ExecutorConfig
 from onboard.executor.errors import (
     CommandRefused,
@@ -63,7 +64,6 @@ from onboard.executor.progress import (
 )
 from onboard.executor.state import MissionRecord, StateStore
 from onboard.executor.upload import compare_missions, fence_items, mission_items
-from onboard.repeats import RepeatLimiter, counted
 from onboard.vehicle import telemetry as tm
 from onboard.vehicle.errors import CommandRejected, LinkTimeout, MissionTransferError, VehicleError
 from onboard.vehicle.link import Broadcast

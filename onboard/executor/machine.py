@@ -35,7 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
-from onboard.event_kinds import EventKind
+from onboard.common.event_kinds import EventKind
 from onboard.vehicle.modes import RoverMode, mode_name
 
 MISSION_STATE_COMPLETE = 5

@@ -2,13 +2,13 @@
 
 ``exit_code`` 2 means bad input (a file that is not an MCAP log, an unknown run),
 1 a failure at run time (the disk). The ``riverine`` dispatcher prints the
-message and exits with the code. The root is below ``onboard.errors.OnboardError``
+message and exits with the code. The root is below ``onboard.common.errors.OnboardError``
 (a stdlib-only module: the recorder still needs nothing of the daemon).
 """
 
 from __future__ import annotations
 
-from onboard.errors import OnboardError
+from onboard.common.errors import OnboardError
 
 
 class RecorderError(OnboardError):

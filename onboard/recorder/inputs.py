@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from drivers.depth import DepthReading
 from drivers.sidescan import SidescanStatus
-from onboard.event_kinds import MISSION_EVENT_KINDS, EventKind
+from onboard.common.event_kinds import MISSION_EVENT_KINDS, EventKind
 
 __all__ = [
     "DepthReading", "GpsTime", "LogLine", "MissionEvent", "MISSION_EVENT_KINDS", "PositionFix",
@@ -84,7 +84,7 @@ class VehicleState:
         )
 
 
-# One vocabulary with the executor's events (no mapping, no copy): see onboard/event_kinds.py.
+# One vocabulary with the executor's events (no mapping, no copy): see onboard/common/event_kinds.py.
 MissionEventKind = EventKind
 
 

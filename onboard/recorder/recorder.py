@@ -25,7 +25,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 from onboard import __version__
-from onboard.event_kinds import EventKind
+from onboard.common.event_kinds import EventKind
+from onboard.common.repeats import RepeatLimiter, counted
 from onboard.recorder import schemas
 from onboard.recorder.clock import BootClock, Clock, ClockPolicy, SystemClock, TimeBase
 from onboard.recorder.compact import SHUTDOWN_WAIT_S, Compactor, remove_stale, statvfs_free
@@ -43,7 +44,6 @@ from onboard.recorder.inputs import (
 from onboard.recorder.placement import FixVetter, Placement, PlacementSettings, Placer
 from onboard.recorder.recover import RecoveryReport, recover_unfinished
 from onboard.recorder.sink import Sink
-from onboard.repeats import RepeatLimiter, counted
 
 log = logging.getLogger(__name__)
 

@@ -2,6 +2,6 @@
 
 import sys
 
-from onboard.cli import main
+from onboard.cli.main import main
 
 sys.exit(main(["sim", *sys.argv[1:]]))

@@ -6,7 +6,7 @@ Bad input (a map that is not a water polygon, a malformed URL or fault) carries
 
 from __future__ import annotations
 
-from onboard.errors import OnboardError
+from onboard.common.errors import OnboardError
 
 
 class SimError(OnboardError):

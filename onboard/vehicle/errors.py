@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from onboard.errors import OnboardError
+from onboard.common.errors import OnboardError
 
 
 class VehicleError(OnboardError):

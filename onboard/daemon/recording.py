@@ -2,7 +2,7 @@
 and the executor publish to what :mod:`onboard.recorder` accepts, and the run
 life cycle (the executor's events mark a run's boundaries: ``open`` on a start or a
 re-attach to a run in progress, ``close`` on completion or abort; SIGTERM finishes
-the file). Events carry the executor's own kinds (:mod:`onboard.event_kinds`).
+the file). Events carry the executor's own kinds (:mod:`onboard.common.event_kinds`).
 
 The adapters are plain functions, so the mapping is tested without a vehicle.
 """
@@ -21,7 +21,7 @@ from drivers.depth import TemperatureReading
 from drivers.session import LinkState, SessionEvent
 from drivers.sidescan import SidescanStatus as DriverSidescan
 from onboard import recorder as rec
-from onboard.config import Config
+from onboard.common.config import Config
 from onboard.executor import EventKind
 from onboard.executor import MissionEvent as ExecEvent
 from onboard.vehicle import telemetry as tm

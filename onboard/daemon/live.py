@@ -24,8 +24,8 @@ import logging
 import threading
 from typing import TYPE_CHECKING, Any
 
-from onboard.config import LiveConfig
-from onboard.errors import OnboardError
+from onboard.common.config import LiveConfig
+from onboard.common.errors import OnboardError
 from onboard.recorder import schemas
 
 if TYPE_CHECKING:
@@ -137,7 +137,7 @@ def foxglove_layout() -> str:
     """The Foxglove layout shipped as ``docs/foxglove-layout.json`` (live and on a log).
 
     Built with the SDK's own layout model, so Foxglove's format is the SDK's business.
-    Regenerate the file with ``python -m onboard.live > docs/foxglove-layout.json``;
+    Regenerate the file with ``python -m onboard.daemon.live > docs/foxglove-layout.json``;
     a test checks that it is current.
     """
     import foxglove.layouts as fl

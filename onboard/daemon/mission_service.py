@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from missions.fileio import OutputError, atomic_write
-from onboard.config import Config, executor_settings, vehicle_link_config
-from onboard.errors import CommandError, OnboardError
+from onboard.common.config import Config, executor_settings, vehicle_link_config
+from onboard.common.errors import CommandError, OnboardError
 from onboard.executor import EventBus, ExecutorConfig, MissionEvent, MissionExecutor
 from onboard.executor.plan import parse_plan, plan_sha256
 from onboard.vehicle.link import VehicleLink

@@ -7,7 +7,7 @@ standard library at module level: heavy imports (numpy, shapely, matplotlib,
 mavsdk) go inside the handlers so that ``riverine status`` over SSH starts fast.
 
 Exit codes: 0 success, 2 bad input, 1 failure at run time. An error below one of
-the packages' roots (``onboard.errors.ERROR_ROOTS``) is reported as one line on
+the packages' roots (``onboard.common.errors.ERROR_ROOTS``) is reported as one line on
 stderr and exits with its ``exit_code``; anything else is a bug and keeps its
 traceback.
 """
@@ -20,17 +20,17 @@ import sys
 from collections.abc import Sequence
 
 from onboard import __version__
-from onboard.errors import ERROR_ROOTS
+from onboard.common.errors import ERROR_ROOTS
 
 # Order is the order of ``riverine --help``.
 COMMAND_MODULES: tuple[str, ...] = (
     "missions.cli",
     "onboard.sim.cli",
     "drivers.cli",
-    "onboard.logs_cli",
+    "onboard.cli.logs",
     "missions.survey.cli",
-    "onboard.daemon_cli",
-    "onboard.demo",
+    "onboard.cli.daemon",
+    "onboard.cli.demo",
 )
 
 

@@ -2,7 +2,7 @@
 
 One asyncio loop owns the control socket, the vehicle link, the sensors, the
 recorder and the mission executor, each as a named task under a
-:class:`~onboard.supervisor.Supervisor`. Sensor tasks are restartable (a
+:class:`~onboard.daemon.supervisor.Supervisor`. Sensor tasks are restartable (a
 sounder unplugged and plugged back is a WARNING, not a restart of the daemon);
 the control socket and the health task are critical.
 
@@ -26,16 +26,16 @@ from pathlib import Path
 from typing import Any
 
 from onboard import __version__
-from onboard.config import Config
-from onboard.control import ControlServer, Peer
-from onboard.errors import OnboardError
+from onboard.common.config import Config
+from onboard.common.errors import OnboardError
+from onboard.daemon.control import ControlServer, Peer
+from onboard.daemon.live import LiveView, LiveViewError
+from onboard.daemon.mission_service import MissionService
+from onboard.daemon.recording import Recording
+from onboard.daemon.sensor_hub import SensorHub
+from onboard.daemon.supervisor import Supervisor
+from onboard.daemon.systemd_notify import SystemdNotifier
 from onboard.executor import MissionEvent
-from onboard.live import LiveView, LiveViewError
-from onboard.mission_service import MissionService
-from onboard.recording import Recording
-from onboard.sensors import SensorHub
-from onboard.supervisor import Supervisor
-from onboard.systemd_notify import SystemdNotifier
 
 log = logging.getLogger(__name__)
 

@@ -19,7 +19,7 @@ from typing import Any
 from drivers.depth import DepthConfig, DepthReading, DepthSession, TemperatureReading
 from drivers.session import LinkState, PortConfig, SerialSession, SessionEvent
 from drivers.sidescan import SidescanSession, SidescanStatus
-from onboard.config import SensorConfig
+from onboard.common.config import SensorConfig
 
 log = logging.getLogger(__name__)
 

@@ -31,9 +31,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from onboard.errors import OnboardError
+from onboard.common.errors import OnboardError
 
-DEMO_MAP = Path(__file__).resolve().parent / "data" / "demo" / "neckar_heidelberg_demo.geojson"
+DEMO_MAP = Path(__file__).resolve().parents[1] / "data" / "demo" / "neckar_heidelberg_demo.geojson"
 RIVERINE = [sys.executable, "-m", "onboard.cli"]
 # Timeouts, from what each waits for, with room for a busy two-core machine (the
 # demo's wall time is ~1 min idle; a loaded machine stretches everything 2-3x).
@@ -211,7 +211,7 @@ flush_interval_s = 1.0
 def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: float = 40.0,
              timeout_s: float = DEMO_TIMEOUT_S, quiet: bool = False,
              plan_file: Path | None = None, live_port: int | None = None) -> DemoSummary:
-    from onboard.control import ControlClient
+    from onboard.daemon.control import ControlClient
     from onboard.sim.harness import SimProcess
 
     t_start = time.monotonic()

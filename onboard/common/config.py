@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from onboard.errors import ConfigError
+from onboard.common.errors import ConfigError
 from onboard.vehicle.urls import url_problem
 
 if TYPE_CHECKING:

@@ -22,7 +22,7 @@ def _socket_path(args: argparse.Namespace) -> str:
         return str(args.socket)
     if os.environ.get(SOCKET_ENV):
         return os.environ[SOCKET_ENV]
-    from onboard.config import ControlConfig  # stdlib-only module
+    from onboard.common.config import ControlConfig  # stdlib-only module
     return ControlConfig().socket
 
 
@@ -79,7 +79,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, str]:
-    from onboard.config import parse_set_options
+    from onboard.common.config import parse_set_options
     out = parse_set_options(getattr(args, "set_", None))
     for attr, key in (("vehicle_url", "vehicle.url"), ("data_dir", "data.dir"),
                       ("socket", "control.socket")):
@@ -90,7 +90,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, str]:
 
 
 def _cmd_config(args: argparse.Namespace) -> int:
-    from onboard import config as cfgmod
+    from onboard.common import config as cfgmod
     if args.action == "keys":
         rows = cfgmod.describe_keys()
         if args.json:
@@ -120,8 +120,8 @@ def _cmd_daemon(args: argparse.Namespace) -> int:
     import asyncio
     import logging
 
-    from onboard.config import load_config
-    from onboard.daemon import run_daemon
+    from onboard.common.config import load_config
+    from onboard.daemon.app import run_daemon
 
     cfg = load_config(args.config, overrides=_overrides(args))
     # Under systemd, journald adds the time; elsewhere a timestamp helps.
@@ -132,9 +132,9 @@ def _cmd_daemon(args: argparse.Namespace) -> int:
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
-    from onboard.control import ControlClient
-    from onboard.errors import ControlError
-    from onboard.status_view import render
+    from onboard.cli.status_view import render
+    from onboard.common.errors import ControlError
+    from onboard.daemon.control import ControlClient
 
     with ControlClient(_socket_path(args)) as client:
         if not args.watch:
@@ -174,8 +174,8 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
 
 def _cmd_mission(args: argparse.Namespace) -> int:
-    from onboard.control import ControlClient
-    from onboard.errors import CommandError
+    from onboard.common.errors import CommandError
+    from onboard.daemon.control import ControlClient
 
     extra: dict[str, Any] = {}
     if args.action == "load":

@@ -37,8 +37,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from onboard.config import ControlConfig
-from onboard.errors import ERROR_ROOTS, CommandError, ControlError
+from onboard.common.config import ControlConfig
+from onboard.common.errors import ERROR_ROOTS, CommandError, ControlError
 
 log = logging.getLogger(__name__)
 
