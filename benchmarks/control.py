@@ -31,8 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 from test_daemon_control_starve import IdleCrowd
 
+from onboard.cli.control_client import ControlClient
 from onboard.cli.demo import RIVERINE
-from onboard.daemon.control import ControlClient
 
 
 def _free_udp_port() -> int:

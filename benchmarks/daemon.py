@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from onboard.cli.control_client import ControlClient
 from onboard.cli.demo import (
     DEMO_MAP,
     RIVERINE,
@@ -37,7 +38,6 @@ from onboard.cli.demo import (
     load_and_start,
     write_config,
 )
-from onboard.daemon.control import ControlClient
 
 TICK = os.sysconf("SC_CLK_TCK")
 

@@ -16,9 +16,10 @@ from typing import Any
 
 import pytest
 
+from onboard.cli.control_client import ControlClient
 from onboard.common.config import ControlConfig
 from onboard.common.errors import CommandError, ControlError
-from onboard.daemon.control import AccessPolicy, ControlClient, ControlServer, Peer
+from onboard.daemon.control import AccessPolicy, ControlServer, Peer
 
 NOBODY = 65534
 

@@ -19,10 +19,12 @@ from typing import Any
 
 import pytest
 
+from onboard.cli.control_client import ControlClient
+from onboard.common import control_protocol
 from onboard.common.config import ControlConfig
 from onboard.common.errors import ControlError
 from onboard.daemon import control
-from onboard.daemon.control import ControlClient, ControlServer, Peer
+from onboard.daemon.control import ControlServer, Peer
 
 
 @pytest.fixture
@@ -126,8 +128,8 @@ async def _wait(pred: Any, timeout_s: float, what: str, debug: Any = str) -> Non
 async def test_idle_and_slow_clients_are_closed(served: tuple[ControlServer, Handler],
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     srv, _ = served
-    monkeypatch.setattr(control, "IDLE_TIMEOUT_S", 0.3)
-    monkeypatch.setattr(control, "REQUEST_TIMEOUT_S", 0.6)
+    monkeypatch.setattr(control_protocol, "IDLE_TIMEOUT_S", 0.3)
+    monkeypatch.setattr(control_protocol, "REQUEST_TIMEOUT_S", 0.6)
     idle_r, _idle_w = await _open(srv)  # connects and never sends
     slow_r, slow_w = await _open(srv)
     slow_w.write(b'{"id":1,"cmd":"st')  # starts a request and never finishes it
@@ -148,7 +150,7 @@ async def test_client_reconnects_rather_than_race_the_idle_timeout(
         served: tuple[ControlServer, Handler], monkeypatch: pytest.MonkeyPatch) -> None:
     # `status --watch --interval 10` keeps one client: it must not die of the idle timeout.
     srv, _ = served
-    monkeypatch.setattr(control, "IDLE_TIMEOUT_S", 0.3)
+    monkeypatch.setattr(control_protocol, "IDLE_TIMEOUT_S", 0.3)
 
     def watch() -> list[str]:
         import time
@@ -165,7 +167,7 @@ async def test_client_reconnects_rather_than_race_the_idle_timeout(
 async def test_idle_connections_beyond_the_limit_never_lock_out_a_client(
         served: tuple[ControlServer, Handler], monkeypatch: pytest.MonkeyPatch) -> None:
     srv, _ = served
-    monkeypatch.setattr(control, "IDLE_TIMEOUT_S", 60.0)  # the limit is under test here
+    monkeypatch.setattr(control_protocol, "IDLE_TIMEOUT_S", 60.0)  # the limit is under test here
     n = control.MAX_CLIENTS * 3
     others = Others(srv.path, n)  # idle: connected, nothing sent
     try:
@@ -250,11 +252,11 @@ async def test_an_over_long_request_is_told_why_and_the_connection_goes_on(
         served: tuple[ControlServer, Handler]) -> None:
     srv, _ = served
     r, w = await _open(srv)
-    big = b'{"id":1,"cmd":"mission.load","plan":"' + b"x" * (control.MAX_LINE_BYTES + 5) + b'"}'
+    big = b'{"id":1,"cmd":"mission.load","plan":"' + b"x" * (control_protocol.MAX_LINE_BYTES + 5) + b'"}'
     w.write(big + b"\n" + b'{"id":2,"cmd":"ping"}\n')
     too_long = await _reply(r, 30)
     assert too_long["ok"] is False and \
-        f"request longer than {control.MAX_LINE_BYTES} bytes" in too_long["error"]
+        f"request longer than {control_protocol.MAX_LINE_BYTES} bytes" in too_long["error"]
     assert (await _reply(r, 30))["id"] == 2
     w.close()
 
@@ -275,12 +277,12 @@ async def test_the_cli_client_gets_the_daemons_reason_for_a_20_mb_plan(
             return f"{type(err).__name__}: {err}"
         return "accepted"
     out = await asyncio.get_running_loop().run_in_executor(None, load)
-    assert f"request longer than {control.MAX_LINE_BYTES} bytes" in out, out
+    assert f"request longer than {control_protocol.MAX_LINE_BYTES} bytes" in out, out
     assert "Broken pipe" not in out
 
 
 def test_replies_are_always_strict_json() -> None:
-    from onboard.daemon.control import encode_reply
+    from onboard.common.control_protocol import encode_reply
     line = encode_reply({"id": 1, "ok": True, "result": {"x": float("inf"), "y": [float("nan")]}})
     assert json.loads(line, parse_constant=lambda c: pytest.fail(c)) == \
         {"id": 1, "ok": True, "result": {"x": None, "y": [None]}}

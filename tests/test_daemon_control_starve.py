@@ -22,8 +22,8 @@ from pathlib import Path
 import pytest
 from test_daemon_e2e import RIVERINE, Running, cli, free_udp_port
 
-from onboard.daemon import control
-from onboard.daemon.control import ControlClient
+from onboard.cli.control_client import ControlClient
+from onboard.common import control_protocol
 
 IDLE_CONNECTIONS = 200
 
@@ -113,7 +113,7 @@ def test_200_idle_connections_never_lock_out_status_nor_the_health_check(
             pings, statuses = 0, []
             # Longer than the idle timeout, so the daemon's closing and the crowd's
             # reopening are part of what the status calls compete with.
-            end = time.monotonic() + control.IDLE_TIMEOUT_S * 2 + 2
+            end = time.monotonic() + control_protocol.IDLE_TIMEOUT_S * 2 + 2
             while time.monotonic() < end:
                 t0 = time.monotonic()
                 out = cli("status", "--json", sock=sock)  # 30 s: the generous deadline
@@ -133,7 +133,7 @@ def test_200_idle_connections_never_lock_out_status_nor_the_health_check(
         assert all(s["health"]["ok"] for s in statuses), \
             [s["health"] for s in statuses if not s["health"]["ok"]]
         assert all("unhealthy" not in s["sentence"] for s in statuses)
-        seconds = control.IDLE_TIMEOUT_S * 2 + 2
+        seconds = control_protocol.IDLE_TIMEOUT_S * 2 + 2
         assert pings >= seconds / 2, f"{pings} watchdog pings in {seconds:.0f} s"
         assert statuses[-1]["health"]["watchdog_pings"] > statuses[0]["health"]["watchdog_pings"]
     finally:

@@ -211,7 +211,7 @@ flush_interval_s = 1.0
 def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: float = 40.0,
              timeout_s: float = DEMO_TIMEOUT_S, quiet: bool = False,
              plan_file: Path | None = None, live_port: int | None = None) -> DemoSummary:
-    from onboard.daemon.control import ControlClient
+    from onboard.cli.control_client import ControlClient
     from onboard.sim.harness import SimProcess
 
     t_start = time.monotonic()

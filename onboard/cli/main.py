@@ -30,6 +30,9 @@ COMMAND_MODULES: tuple[str, ...] = (
     "onboard.cli.logs",
     "missions.survey.cli",
     "onboard.cli.daemon",
+    "onboard.cli.status",
+    "onboard.cli.mission",
+    "onboard.cli.config",
     "onboard.cli.demo",
 )
 

@@ -1,10 +1,6 @@
-"""The control socket: JSON lines over a Unix socket (and, if configured, TCP).
-
-One request per line, one reply per line::
-
-    -> {"id": 1, "cmd": "status"}
-    <- {"id": 1, "ok": true, "result": {...}}
-    <- {"id": 2, "ok": false, "error": "no mission loaded", "code": 2}
+"""The control socket's server, in the daemon: JSON lines over a Unix socket (and, if
+configured, TCP); the line format, limits and commands are in
+:mod:`onboard.common.control_protocol`, the client in :mod:`onboard.cli.control_client`.
 
 Commands: ``status``, ``logs``, ``mission.load`` (``plan``: the plan file's JSON,
 ``name``: its file name — the client reads the file, so the daemon, which runs
@@ -26,7 +22,6 @@ import functools
 import grp
 import json
 import logging
-import math
 import os
 import pwd
 import socket
@@ -37,30 +32,28 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from onboard.common import control_protocol as protocol
 from onboard.common.config import ControlConfig
-from onboard.common.errors import ERROR_ROOTS, CommandError, ControlError
+from onboard.common.control_protocol import (
+    BAD_INPUT,
+    COMMANDS,
+    FAILED,
+    READ_ONLY_COMMANDS,
+    encode_reply,
+)
+from onboard.common.errors import ERROR_ROOTS, ControlError
 
 log = logging.getLogger(__name__)
 
-# A plan of a long reach is a few hundred kB of JSON; 16 MiB bounds a client's line.
-MAX_LINE_BYTES = 16 * 1024 * 1024
 # Connections from others kept at once (the daemon's own health check is not counted).
 # Each may buffer up to a line: 64 x 16 MiB bounds the worst case within a Pi's 4 GB
 # (and only the service's group can connect at all).
 MAX_CLIENTS = 64
-# A client must start a request within this of connecting or of its last reply ...
-IDLE_TIMEOUT_S = 5.0
-# ... and have sent the whole line within this after its first byte (16 MiB over a
-# Unix socket takes well under a second, even on a Pi).
-REQUEST_TIMEOUT_S = 30.0
 # A client that does not read its reply within this is closed.
 SEND_TIMEOUT_S = 10.0
 # Pending connections the kernel queues for us: a connect to a Unix socket whose
 # queue is full fails at once (EAGAIN), so a burst of clients must not fill it.
 BACKLOG = 1024
-READ_ONLY_COMMANDS = frozenset({"status", "logs", "ping"})
-COMMANDS = frozenset({"status", "logs", "ping", "mission.load", "mission.start",
-                      "mission.pause", "mission.resume", "mission.abort"})
 
 
 @dataclass(frozen=True, slots=True)
@@ -157,8 +150,8 @@ class ControlServer:
     """Serves the control protocol; owns the listening sockets.
 
     Nobody can starve it (a crew must always be able to reach the boat): a client
-    must send a request within ``IDLE_TIMEOUT_S`` of connecting (or of its last
-    reply) and finish the line within ``REQUEST_TIMEOUT_S``, or it is closed; at
+    must send a request within ``protocol.IDLE_TIMEOUT_S`` of connecting (or of its last
+    reply) and finish the line within ``protocol.REQUEST_TIMEOUT_S``, or it is closed; at
     most ``MAX_CLIENTS`` connections from others are kept — a newcomer beyond
     that takes the place of the connection that has waited longest without a
     complete request, and is refused with an error line only if every one of
@@ -188,7 +181,7 @@ class ControlServer:
         old_umask = os.umask(0o117)  # created 0660: no window where others may connect
         try:
             server = await asyncio.start_unix_server(self._on_client, path=str(self.path),
-                                                     limit=MAX_LINE_BYTES, backlog=BACKLOG)
+                                                     limit=protocol.MAX_LINE_BYTES, backlog=BACKLOG)
         finally:
             os.umask(old_umask)
         self._servers.append(server)
@@ -205,7 +198,7 @@ class ControlServer:
                  os.getegid())
         if self.cfg.tcp_port:
             tcp = await asyncio.start_server(self._on_client, host=self.cfg.tcp_bind,
-                                             port=self.cfg.tcp_port, limit=MAX_LINE_BYTES)
+                                             port=self.cfg.tcp_port, limit=protocol.MAX_LINE_BYTES)
             self._servers.append(tcp)
             self.tcp_port = tcp.sockets[0].getsockname()[1]
             log.warning("TCP control port %s:%d open (%s)", self.cfg.tcp_bind, self.tcp_port,
@@ -330,7 +323,7 @@ class ControlServer:
         while True:
             conn.idle_since = time.monotonic()
             try:
-                line = await lines.next_line(IDLE_TIMEOUT_S, REQUEST_TIMEOUT_S)
+                line = await lines.next_line(protocol.IDLE_TIMEOUT_S, protocol.REQUEST_TIMEOUT_S)
             except _LineTimeout as err:
                 self.timed_out += 1
                 log.log(logging.DEBUG if err.idle else logging.INFO, "control: %s: closing", err)
@@ -340,8 +333,8 @@ class ControlServer:
             if line is None:
                 return
             if line is _TOO_LONG:
-                await _send(conn.writer, {"id": None, "ok": False, "code": 2,
-                                          "error": f"request longer than {MAX_LINE_BYTES} bytes"})
+                await _send(conn.writer, {"id": None, "ok": False, "code": BAD_INPUT,
+                                          "error": f"request longer than {protocol.MAX_LINE_BYTES} bytes"})
                 continue
             if not line.strip():
                 continue
@@ -351,23 +344,23 @@ class ControlServer:
         try:
             req = json.loads(line, parse_constant=_reject_constant)
         except (UnicodeDecodeError, ValueError) as err:  # JSONDecodeError is a ValueError
-            return {"id": None, "ok": False, "code": 2, "error": f"request is not JSON: {err}"}
+            return {"id": None, "ok": False, "code": BAD_INPUT, "error": f"request is not JSON: {err}"}
         except RecursionError:
-            return {"id": None, "ok": False, "code": 2,
+            return {"id": None, "ok": False, "code": BAD_INPUT,
                     "error": "request is not JSON this daemon accepts: nested too deeply"}
         if not isinstance(req, dict):
-            return {"id": None, "ok": False, "code": 2, "error": "request is not a JSON object"}
+            return {"id": None, "ok": False, "code": BAD_INPUT, "error": "request is not a JSON object"}
         rid = req.get("id")
         if rid is not None and (isinstance(rid, bool) or not isinstance(rid, int | str)):
-            return {"id": None, "ok": False, "code": 2,
+            return {"id": None, "ok": False, "code": BAD_INPUT,
                     "error": f"request id must be a number or a string, got {_short(rid)}"}
         cmd = req.get("cmd")
         if not isinstance(cmd, str) or cmd not in COMMANDS:
-            return {"id": rid, "ok": False, "code": 2,
+            return {"id": rid, "ok": False, "code": BAD_INPUT,
                     "error": f"unknown command {_short(cmd)}; known: {', '.join(sorted(COMMANDS))}"}
         if peer.transport == "tcp" and cmd not in READ_ONLY_COMMANDS and \
                 not self.cfg.tcp_allow_commands:
-            return {"id": rid, "ok": False, "code": 1,
+            return {"id": rid, "ok": False, "code": FAILED,
                     "error": f"{cmd} is not allowed over TCP (control.tcp_allow_commands)"}
         if cmd not in READ_ONLY_COMMANDS:
             log.info("control: %s from %s", cmd, peer.describe())
@@ -378,7 +371,7 @@ class ControlServer:
             return {"id": rid, "ok": False, "code": err.exit_code, "error": str(err)}
         except Exception as err:  # a supervision point: one bad request must not kill us
             log.exception("control: %s failed", cmd)
-            return {"id": rid, "ok": False, "code": 1, "error": f"{type(err).__name__}: {err}"}
+            return {"id": rid, "ok": False, "code": FAILED, "error": f"{type(err).__name__}: {err}"}
         return {"id": rid, "ok": True, "result": result}
 
 
@@ -415,8 +408,8 @@ class _LineReader:
             if nl >= 0:
                 line = bytes(self.buf[:nl + 1])
                 del self.buf[:nl + 1]
-                return _TOO_LONG if too_long or nl > MAX_LINE_BYTES else line
-            if len(self.buf) > MAX_LINE_BYTES:
+                return _TOO_LONG if too_long or nl > protocol.MAX_LINE_BYTES else line
+            if len(self.buf) > protocol.MAX_LINE_BYTES:
                 too_long = True
                 self.buf.clear()  # keep discarding up to the newline
             scanned = len(self.buf)
@@ -446,30 +439,10 @@ def _short(x: object, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-def _finite(obj: Any) -> Any:
-    """``obj`` with NaN and infinities replaced by None (JSON has no such numbers)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    return obj
-
-
-def encode_reply(obj: dict[str, Any]) -> bytes:
-    """One reply line: always valid JSON (non-finite numbers become null)."""
-    try:
-        text = json.dumps(obj, separators=(",", ":"), default=str, allow_nan=False)
-    except ValueError:
-        text = json.dumps(_finite(obj), separators=(",", ":"), default=str, allow_nan=False)
-    return text.encode() + b"\n"
-
-
 async def _refuse(reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
                   why: str) -> None:
     """One error line, then close; cheap and bounded (a second at most)."""
-    await _send(writer, {"id": None, "ok": False, "code": 1, "error": why}, timeout_s=1.0)
+    await _send(writer, {"id": None, "ok": False, "code": FAILED, "error": why}, timeout_s=1.0)
     # Closing with the client's request unread would break its pipe before it reads
     # why: take (a bounded piece of) its line first.
     with contextlib.suppress(Exception):
@@ -480,125 +453,3 @@ async def _send(writer: asyncio.StreamWriter, obj: dict[str, Any],
                 timeout_s: float | None = None) -> None:
     writer.write(encode_reply(obj))
     await asyncio.wait_for(writer.drain(), SEND_TIMEOUT_S if timeout_s is None else timeout_s)
-
-
-# --------------------------------------------------------------------------- client
-
-
-class ControlClient:
-    """Blocking client for the CLI (fast to start over SSH: stdlib only)."""
-
-    def __init__(self, path: str | Path, timeout_s: float = 10.0) -> None:
-        self.path = str(path)
-        self.timeout_s = timeout_s
-        self._sock: socket.socket | None = None
-        self._buf = b""
-        self._next_id = 1
-        self._last_used = 0.0
-
-    def __enter__(self) -> ControlClient:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def close(self) -> None:
-        if self._sock is not None:
-            self._sock.close()
-            self._sock = None
-        self._buf = b""
-
-    def _connect(self) -> socket.socket:
-        if self._sock is not None:
-            # The daemon closes a connection idle for IDLE_TIMEOUT_S: do not race it.
-            if time.monotonic() - self._last_used < IDLE_TIMEOUT_S / 2:
-                return self._sock
-            self.close()
-        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        sock.settimeout(self.timeout_s)
-        try:
-            _connect_retrying(sock, self.path, self.timeout_s)
-        except FileNotFoundError as err:
-            sock.close()
-            raise ControlError(f"control socket {self.path} does not exist: is the daemon "
-                               "running? (systemctl status riverine)") from err
-        except PermissionError as err:
-            sock.close()
-            raise ControlError(f"control socket {self.path}: permission denied; the user "
-                               "must be in the daemon's group (see docs/daemon.md)") from err
-        except ConnectionRefusedError as err:
-            sock.close()
-            raise ControlError(f"control socket {self.path}: connection refused: the daemon "
-                               "is not running") from err
-        except OSError as err:
-            sock.close()
-            raise ControlError(f"control socket {self.path}: {err}") from err
-        self._sock = sock
-        return sock
-
-    def request(self, cmd: str, **args: Any) -> dict[str, Any]:
-        """Send one command; the result, or raise ControlError/CommandError."""
-        sock = self._connect()
-        rid = self._next_id
-        self._next_id += 1
-        payload = json.dumps({"id": rid, "cmd": cmd, **args}).encode() + b"\n"
-        try:
-            broken = False
-            try:
-                sock.sendall(payload)
-            except (BrokenPipeError, ConnectionResetError):
-                # The daemon stopped reading (and said why, if it could): read its reason.
-                broken = True
-            reply = self._read_line(sock)
-            if broken:
-                self.close()
-        except TimeoutError as err:
-            self.close()
-            raise ControlError(f"no reply to {cmd} from {self.path} after "
-                               f"{self.timeout_s:g} s") from err
-        except OSError as err:
-            self.close()
-            raise ControlError(f"control socket {self.path}: {cmd}: {err}") from err
-        finally:
-            self._last_used = time.monotonic()
-        try:
-            obj = json.loads(reply)
-        except ValueError as err:
-            self.close()
-            raise ControlError(f"control socket {self.path}: {cmd}: the reply is not JSON: "
-                               f"{err}") from err
-        if not isinstance(obj, dict):
-            raise ControlError(f"control socket {self.path}: {cmd}: the reply is not an object")
-        if not obj.get("ok"):
-            msg = str(obj.get("error", "unknown error"))
-            if obj.get("code") == 2:
-                raise CommandError(msg)
-            raise ControlError(msg)
-        result = obj.get("result", {})
-        return result if isinstance(result, dict) else {"value": result}
-
-    def _read_line(self, sock: socket.socket) -> bytes:
-        while b"\n" not in self._buf:
-            chunk = sock.recv(65536)
-            if not chunk:
-                self.close()
-                raise ControlError(f"control socket {self.path}: the daemon closed the "
-                                   "connection")
-            self._buf += chunk
-            if len(self._buf) > MAX_LINE_BYTES:
-                raise ControlError(f"control socket {self.path}: reply too long")
-        line, _, self._buf = self._buf.partition(b"\n")
-        return line
-
-
-def _connect_retrying(sock: socket.socket, path: str, timeout_s: float) -> None:
-    """Connect; a full listen queue (EAGAIN on a Unix socket) is waited out, not an error."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            sock.connect(path)
-            return
-        except BlockingIOError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.02)
