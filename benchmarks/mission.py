@@ -109,7 +109,7 @@ MAP = Path(__file__).resolve().parents[1] / "tests" / "data" / "rhine_ketsch_man
 # yet). ArduPilot with missions on the SD card (BRD_SD_MISSION) takes thousands, so
 # the benchmark lifts the cap in its own simulator process.
 _SIM_BOOT = (
-    "import sys, onboard.sim.autopilot as a; a.MAX_MISSION_ITEMS = 10000; "
+    "import sys, onboard.sim.vehicle as a; a.MAX_MISSION_ITEMS = 10000; "
     "from onboard.cli.main import main; sys.exit(main(['sim', *sys.argv[1:]]))"
 )
 

@@ -256,7 +256,7 @@ class InProcLink:
         self.sim.sim.inject(fault, arg)
 
     def disarm_by_operator(self) -> None:
-        self.sim.ap.disarm()
+        self.sim.vehicle.disarm()
 
 
 def make_sim(map_path: Path, home_lonlat: tuple[float, float], **kw: Any) -> InProcessSim:

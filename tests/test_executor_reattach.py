@@ -108,7 +108,7 @@ async def _scenario(tmp_path: Path, meanwhile: Callable[[InProcLink], Awaitable[
 
 async def test_mission_completed_while_no_daemon_ran_is_logged_complete(tmp_path: Path) -> None:
     async def finish(rig: InProcLink) -> None:
-        await rig.until(lambda: rig.sim.ap.mission_state == "complete", 1800, "the mission to end")
+        await rig.until(lambda: rig.sim.vehicle.mission_state == "complete", 1800, "the mission to end")
 
     kinds, d2, _ = await _scenario(tmp_path, finish, lambda ex: ex.state == ExecState.COMPLETE)
     assert kinds[0] == "load" and "start" in kinds, kinds
@@ -154,12 +154,12 @@ async def test_repeated_status_texts_are_one_event_and_a_count(tmp_path: Path) -
         await d.ex.load(plan)
         await d.ex.start()
         for _ in range(37):  # as ArduPilot after boot: many a second
-            rig.sim.ap.statustext(6, text)
+            rig.sim.vehicle.statustext(6, text)
             await rig.until(lambda: True, 0, "")
             rig.step(0.02)
         t0 = rig.now()
         await rig.until(lambda: rig.now() > t0 + 11, 30, "the window to pass")
-        rig.sim.ap.statustext(6, "PreArm: something else")
+        rig.sim.vehicle.statustext(6, "PreArm: something else")
         await rig.until(lambda: any("something else" in e.message for e in d.ex.events.history),
                         10, "the next text")
         await d.stop()

@@ -263,7 +263,7 @@ def test_soundings_from_the_simulator_land_on_its_truth(tmp_path: Path) -> None:
     try:
         gcs = sim.gcs()
         sim.run_until(11.0)  # the EKF uses GPS from 10 s: AUTO is refused before
-        sim.ap.params.set("WP_SPEED", 2.0)
+        sim.vehicle.params.set("WP_SPEED", 2.0)
         send = gcs.send_to_vehicle
         send(mav.MAVLink_command_long_message(1, 1, 511, 0, 33, 200_000, 0, 0, 0, 0, 0))  # 5 Hz
         gcs.upload_mission(river_survey(sim.sim.river, 6, per_line=3, spacing_m=15.0))

@@ -79,7 +79,7 @@ def replay(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
                     depth_link=str(tmp / "depth"), sidescan_link=str(tmp / "sidescan"))
     sim = InProcessSim(cfg)
     # The capture's boat cruised at ~4.7 m/s: SITL's motorboat runs with WP_SPEED 5.
-    sim.ap.params.set("WP_SPEED", 5.0)
+    sim.vehicle.params.set("WP_SPEED", 5.0)
     gcs = sim.gcs()
     # Vehicle anchors: each GCS message waits until the simulator has produced the
     # anchors the real autopilot had produced before that message was sent.

@@ -248,7 +248,7 @@ def test_truth_lets_a_test_score_georeferencing(tmp_path: Path) -> None:
     try:
         gcs = sim.gcs()
         sim.run_until(11.0)  # the EKF uses GPS from 10 s: AUTO is refused before
-        ap = sim.ap
+        ap = sim.vehicle
         ap.params.set("WP_SPEED", 4.0)
         send = gcs.send_to_vehicle
         send(mav.MAVLink_command_long_message(1, 1, 511, 0, 33, 100_000, 0, 0, 0, 0, 0))

@@ -71,7 +71,7 @@ def replay(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
                                  home=sim_home(), depth_link=str(tmp / "depth"),
                                  sidescan_link=str(tmp / "sidescan")))
     try:
-        ap = sim.ap
+        ap = sim.vehicle
         # Where each boot phase starts and ends on the simulator's clock.
         bounds = [(0.0, ap.storage_t), (ap.storage_t, ap.prearm_t), (ap.prearm_t, ap.ekf_t), (ap.ekf_t, 1e9)]
         gcs = sim.gcs(sysid=255)

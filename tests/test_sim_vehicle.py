@@ -71,7 +71,7 @@ def test_boots_in_manual_and_refuses_auto_without_a_mission(sim: InProcessSim) -
     assert gcs.received("HEARTBEAT")[-1].custom_mode == 0  # MANUAL
     assert set_mode(gcs, 10) == M.MAV_RESULT_FAILED
     assert "Flight mode change failed" in [t.text for t in gcs.received("STATUSTEXT")]
-    assert sim.ap.mode == 0
+    assert sim.vehicle.mode == 0
 
 
 def test_boot_phase_is_the_real_autopilots_refuse_upload_then_arm_then_auto(sim: InProcessSim) -> None:
@@ -109,7 +109,7 @@ def test_arming_needs_a_position_estimate_unless_forced(sim: InProcessSim) -> No
     sim.run_until(2.5)  # booted, no GPS fix yet
     assert cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
     assert cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196) == M.MAV_RESULT_ACCEPTED
-    assert sim.ap.armed
+    assert sim.vehicle.armed
 
 
 def test_hold_drifts_downstream_and_loiter_holds_position(sim: InProcessSim) -> None:
@@ -149,7 +149,7 @@ def test_mission_runs_reports_items_and_holds_in_auto_at_the_end(sim: InProcessS
     assert [t for t in texts if t.startswith("Reached waypoint")] == [f"Reached waypoint #{i}" for i in range(1, 7)]
     mc = gcs.wait_for("MISSION_CURRENT", 2.0)
     assert (mc.seq, mc.total, mc.mission_state, mc.mission_mode) == (6, 6, 5, 1)
-    assert sim.ap.mode == 10  # stays in AUTO, holding position
+    assert sim.vehicle.mode == 10  # stays in AUTO, holding position
     lat, lon = wps[-1]
     tx, ty = sim.sim.river.proj.to_local(lon, lat)
     sim.run_until(sim.clock.t + 60.0)
@@ -158,14 +158,14 @@ def test_mission_runs_reports_items_and_holds_in_auto_at_the_end(sim: InProcessS
 
 def test_mis_done_behave_1_switches_to_loiter(sim: InProcessSim) -> None:
     gcs = ready(sim)
-    sim.ap.params.set("MIS_DONE_BEHAVE", 1)
+    sim.vehicle.params.set("MIS_DONE_BEHAVE", 1)
     assert upload(gcs, river_survey(sim.sim.river, 2, per_line=2)) == 0
     set_mode(gcs, 4)
     cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     set_mode(gcs, 10)
     gcs.wait_for("STATUSTEXT", 200.0, lambda m: m.text == "Mission Complete")
     sim.run_until(sim.clock.t + 0.5)
-    assert sim.ap.mode == 5
+    assert sim.vehicle.mode == 5
 
 
 def test_disarm_and_reboot_reset_the_mission_to_its_first_item(sim: InProcessSim) -> None:
@@ -181,7 +181,7 @@ def test_disarm_and_reboot_reset_the_mission_to_its_first_item(sim: InProcessSim
     # Re-arm in AUTO: ArduPilot starts again from item 1.
     cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     gcs.wait_for("MISSION_ITEM_REACHED", 200.0, lambda m: m.seq == 4)
-    assert sim.ap.cur == 5
+    assert sim.vehicle.cur == 5
     # A reboot: silent, then INITIALISING, MANUAL, disarmed, item 0, the mission kept.
     assert cmd(gcs, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1) == M.MAV_RESULT_FAILED  # armed
     assert cmd(gcs, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1, 0, 0, 0, 0, 20190226) == M.MAV_RESULT_ACCEPTED
@@ -190,7 +190,7 @@ def test_disarm_and_reboot_reset_the_mission_to_its_first_item(sim: InProcessSim
     assert len(gcs.inbox) == n_before  # silent while rebooting
     sim.run_until(sim.clock.t + 5.0)
     assert len(gcs.inbox) > n_before
-    assert not sim.ap.armed and sim.ap.mode == 0
+    assert not sim.vehicle.armed and sim.vehicle.mode == 0
     mc = gcs.wait_for("MISSION_CURRENT", 2.0)
     assert mc.seq == 0 and mc.total == 10
 
@@ -223,19 +223,19 @@ def test_mission_upload_errors(sim: InProcessSim) -> None:
     assert gcs.wait_for("MISSION_ACK", 1.0).type == M.MAV_MISSION_NO_SPACE
     assert upload(gcs, river_survey(sim.sim.river, 2), frame=M.MAV_FRAME_LOCAL_NED) == \
         M.MAV_MISSION_UNSUPPORTED_FRAME
-    assert len(sim.ap.missions[0]) == 1  # nothing stored
+    assert len(sim.vehicle.missions[0]) == 1  # nothing stored
     # A second ground station is refused while an upload is in progress.
     other = sim.gcs(sysid=246)
     gcs.send_to_vehicle(M.MAVLink_mission_count_message(1, 1, 3, 0))
     other.send_to_vehicle(M.MAVLink_mission_count_message(1, 1, 3, 0))
     assert other.wait_for("MISSION_ACK", 1.0).type == M.MAV_MISSION_DENIED
     gcs.send_to_vehicle(M.MAVLink_mission_count_message(1, 1, 0, 0))  # count 0 clears, ends it
-    assert sim.ap.uploads == {}
+    assert sim.mavlink.uploads == {}
     # Seq 0 is replaced by home whatever was sent there.
     assert upload(gcs, river_survey(sim.sim.river, 2)) == 0
     gcs.send_to_vehicle(M.MAVLink_mission_request_int_message(1, 1, 0, 0))
     home_item = gcs.wait_for("MISSION_ITEM_INT", 1.0)
-    lon, lat = sim.ap.home
+    lon, lat = sim.vehicle.home
     assert (home_item.x, home_item.y) == (int(round(lat * 1e7)), int(round(lon * 1e7)))
     # A silent uploader: re-requests every second, then gives up.
     gcs.mark()
@@ -243,8 +243,8 @@ def test_mission_upload_errors(sim: InProcessSim) -> None:
     for _ in range(100):
         if gcs.received("MISSION_ACK")[-1:] and gcs.received("MISSION_ACK")[-1].type == 15:
             break
-        sim.ap.uploads[0].last_request_wall -= 1.0 if 0 in sim.ap.uploads else 0
-        sim.ap.protocol_timers()
+        sim.mavlink.uploads[0].last_request_wall -= 1.0 if 0 in sim.mavlink.uploads else 0
+        sim.mavlink.protocol_timers()
     assert gcs.received("MISSION_ACK")[-1].type == M.MAV_MISSION_OPERATION_CANCELLED
 
 
@@ -256,7 +256,7 @@ def test_parameters_list_read_set(sim: InProcessSim) -> None:
     values = gcs.received("PARAM_VALUE")
     names = {v.param_id for v in values}
     assert {"WP_SPEED", "WP_RADIUS", "MIS_DONE_BEHAVE", "FS_ACTION", "BATT_FS_LOW_ACT"} <= names
-    assert all(v.param_count == len(sim.ap.params) for v in values)
+    assert all(v.param_count == len(sim.vehicle.params) for v in values)
     gcs.mark()
     gcs.send_to_vehicle(M.MAVLink_param_set_message(1, 1, b"WP_RADIUS", 3.0, 9))
     assert gcs.wait_for("PARAM_VALUE", 1.0, lambda m: m.param_id == "WP_RADIUS").param_value == 3.0
@@ -270,7 +270,7 @@ def test_rtl_goes_home_and_holds_there(sim: InProcessSim) -> None:
     gcs = ready(sim)
     set_mode(gcs, 4)
     cmd(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    hx, hy = sim.sim.river.proj.to_local(*sim.ap.home)
+    hx, hy = sim.sim.river.proj.to_local(*sim.vehicle.home)
     sim.run_until(sim.clock.t + 60.0)  # drift away in HOLD
     assert dist(sim, float(hx), float(hy)) > 15.0
     assert set_mode(gcs, 11) == 0
@@ -329,7 +329,7 @@ def test_guided_reposition_goes_there_and_holds(sim: InProcessSim) -> None:
     gcs.send_to_vehicle(M.MAVLink_command_int_message(1, 1, 0, M.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 0,
                                                       math.nan, int(lat * 1e7), int(lon * 1e7), 0))
     assert gcs.wait_for("COMMAND_ACK", 1.0).result == M.MAV_RESULT_ACCEPTED
-    assert sim.ap.mode == 15
+    assert sim.vehicle.mode == 15
     gcs.wait_for("STATUSTEXT", 120.0, lambda m: m.text == "Reached destination")
     tx, ty = sim.sim.river.proj.to_local(lon, lat)
     sim.run_until(sim.clock.t + 30.0)

@@ -70,12 +70,6 @@ def test_one_backoff_doubles_to_its_cap_and_starts_again_after_a_success() -> No
     assert b.take() == 0.5
 
 
-# The simulator's autopilot and its telemetry/commands halves still read each other (free
-# functions typed ``self: Autopilot``): left for the split into a vehicle model and a MAVLink
-# endpoint (issue 13). Any other circle fails here.
-KNOWN_CIRCLES = [["onboard.sim.autopilot", "onboard.sim.commands", "onboard.sim.telemetry"]]
-
-
 def _import_graph() -> dict[str, set[str]]:
     """Every import of every module (lazy and TYPE_CHECKING ones too), between our modules."""
     import ast
@@ -134,4 +128,4 @@ def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def test_no_module_imports_itself_through_others() -> None:
-    assert _circles(_import_graph()) == KNOWN_CIRCLES
+    assert _circles(_import_graph()) == []

@@ -1,7 +1,7 @@
 """Commands, message intervals, TIMESYNC and parameters of the simulated autopilot.
 
-A mixin of :class:`onboard.sim.autopilot.Autopilot`, split out so that each file
-holds one protocol: COMMAND_LONG / COMMAND_INT with their COMMAND_ACK (arm,
+A mixin of :class:`onboard.sim.endpoint.MavlinkEndpoint`, split out so that each
+file holds one protocol: COMMAND_LONG / COMMAND_INT with their COMMAND_ACK (arm,
 modes, mission start, home, speed, REQUEST_MESSAGE, SET_MESSAGE_INTERVAL,
 reboot), REQUEST_DATA_STREAM, SET_POSITION_TARGET_GLOBAL_INT and the PARAM_*
 protocol, as ArduPilot Rover answers them.
@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from onboard.sim.mission_protocol import LinkLike, MissionItem
+from onboard.sim.mission_protocol import LinkLike
 from onboard.sim.modes import AUTO, GUIDED, LOITER, RTL
 from onboard.sim.telemetry import (
     AUTOPILOT_VERSION,
@@ -27,38 +27,24 @@ from onboard.sim.telemetry import (
 
 if TYPE_CHECKING:
     from onboard.sim.clock import SimClock
-    from onboard.sim.params import ParamTable
+    from onboard.sim.vehicle import Vehicle
 
 FORCE_MAGIC = 21196  # param2 of MAV_CMD_COMPONENT_ARM_DISARM: force
 REBOOT_FORCE_MAGIC = 20190226  # param6 of PREFLIGHT_REBOOT_SHUTDOWN: reboot even when armed (param4 is refused on Rover SITL 4.7)
 
 
 class CommandProtocol:
-    """COMMAND_*, intervals, TIMESYNC, PARAM_*. Uses the autopilot's state declared below."""
+    """COMMAND_*, intervals, TIMESYNC, PARAM_*. Uses the endpoint's names declared below;
+    what a command does to the boat is the vehicle's."""
 
     if TYPE_CHECKING:
+        vehicle: Vehicle
         clock: SimClock
-        params: ParamTable
-        mode: int
-        armed: bool
-        boot_t: float
-        mission_state: str
-        missions: dict[int, list[MissionItem]]
-        speed_override: float | None
-        home: tuple[float, float] | None
 
         def _send(self, msg: Any, link: LinkLike | None = None) -> None: ...
         def _ack(self, link: LinkLike, msg: Any, command: int, result: int) -> None: ...
         def statustext(self, severity: int, text: str) -> None: ...
-        def arm(self, force: bool) -> tuple[bool, str]: ...
-        def disarm(self) -> None: ...
-        def set_mode(self, mode: int, reason: str = "gcs") -> bool: ...
-        def reboot(self) -> None: ...
-        def _start_or_resume(self) -> None: ...
-        def _set_home_here(self) -> None: ...
-        def _set_home(self, lon: float, lat: float) -> None: ...
         def _set_current(self, seq: int) -> None: ...
-        def _guided_to(self, lon: float, lat: float) -> None: ...
         def home_msg(self) -> Any | None: ...
         def heartbeat_msg(self) -> Any: ...
         def build(self, msgid: int, t: float) -> Any | None: ...
@@ -68,7 +54,7 @@ class CommandProtocol:
 
     def _on_timesync(self, link: LinkLike, msg: Any) -> None:
         if msg.tc1 == 0:
-            now_ns = int((self.clock.now() - self.boot_t) * 1e9)
+            now_ns = int((self.clock.now() - self.vehicle.boot_t) * 1e9)
             self._send(mavlink.MAVLink_timesync_message(now_ns, msg.ts1), link)
 
     # commands
@@ -87,54 +73,54 @@ class CommandProtocol:
         if cmd == A.MAV_CMD_COMPONENT_ARM_DISARM:
             force = int(round(p[1])) == FORCE_MAGIC
             if p[0] >= 0.5:
-                ok, why = self.arm(force)
+                ok, why = self.vehicle.arm(force)
                 if not ok:
                     result = A.MAV_RESULT_FAILED
                     self.statustext(A.MAV_SEVERITY_CRITICAL, why)
             else:
-                self.disarm()
+                self.vehicle.disarm()
         elif cmd == A.MAV_CMD_DO_SET_MODE:
             if not int(p[0]) & A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 result = A.MAV_RESULT_UNSUPPORTED
-            elif not self.set_mode(int(p[1])):
+            elif not self.vehicle.set_mode(int(p[1])):
                 result = A.MAV_RESULT_FAILED
         elif cmd == A.MAV_CMD_MISSION_START:
-            if len(self.missions[0]) <= 1:
+            if len(self.vehicle.missions[0]) <= 1:
                 result = A.MAV_RESULT_FAILED
-            elif self.mode != AUTO and not self.set_mode(AUTO):
+            elif self.vehicle.mode != AUTO and not self.vehicle.set_mode(AUTO):
                 result = A.MAV_RESULT_FAILED
-            elif self.mode == AUTO and self.mission_state != "running":
-                self._start_or_resume()
+            elif self.vehicle.mode == AUTO and self.vehicle.mission_state != "running":
+                self.vehicle.start_or_resume()
         elif cmd == A.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            if not self.set_mode(RTL):
+            if not self.vehicle.set_mode(RTL):
                 result = A.MAV_RESULT_FAILED
         elif cmd == A.MAV_CMD_DO_SET_HOME:
             if p[0] >= 1:
-                self._set_home_here()
+                self.vehicle.set_home_here()
             else:
-                self._set_home(p[5], p[4])
+                self.vehicle.set_home(p[5], p[4])
         elif cmd == A.MAV_CMD_DO_CHANGE_SPEED:
             if p[1] > 0:
-                self.speed_override = float(p[1])
+                self.vehicle.speed_override = float(p[1])
             else:
                 result = A.MAV_RESULT_DENIED
         elif cmd == A.MAV_CMD_DO_SET_MISSION_CURRENT:
             seq = int(p[0])
-            if not 0 <= seq < len(self.missions[0]):
+            if not 0 <= seq < len(self.vehicle.missions[0]):
                 result = A.MAV_RESULT_DENIED
             else:
                 self._set_current(seq)
         elif cmd == A.MAV_CMD_DO_REPOSITION:
             if frame is None:
                 result = A.MAV_RESULT_UNSUPPORTED  # COMMAND_INT only, as in ArduPilot
-            elif self.mode != GUIDED and not (int(p[1]) & 1 and self.set_mode(GUIDED)):
+            elif self.vehicle.mode != GUIDED and not (int(p[1]) & 1 and self.vehicle.set_mode(GUIDED)):
                 result = A.MAV_RESULT_DENIED
             else:
-                self._guided_to(p[5], p[4])
+                self.vehicle.guided_to(p[5], p[4])
         elif cmd == A.MAV_CMD_REQUEST_MESSAGE:
             mid = int(p[0])
             if mid == HOME_POSITION:
-                after = (lambda: self._send(self.home_msg(), link)) if self.home is not None else None
+                after = (lambda: self._send(self.home_msg(), link)) if self.vehicle.home is not None else None
             elif mid in (AUTOPILOT_VERSION, *DEFAULT_STREAMS, GPS_GLOBAL_ORIGIN):
                 built = self.build(mid, self.clock.now())
                 after = (lambda: self._send(built, link)) if built is not None else None
@@ -153,12 +139,12 @@ class CommandProtocol:
         elif cmd == A.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             if int(p[0]) not in (1, 3):
                 result = A.MAV_RESULT_UNSUPPORTED
-            elif self.armed and int(p[5]) != REBOOT_FORCE_MAGIC:
+            elif self.vehicle.armed and int(p[5]) != REBOOT_FORCE_MAGIC:
                 result = A.MAV_RESULT_FAILED
             else:
-                after = self.reboot
+                after = self.vehicle.reboot
         elif cmd == A.MAV_CMD_NAV_LOITER_UNLIM:
-            if not self.set_mode(LOITER):
+            if not self.vehicle.set_mode(LOITER):
                 result = A.MAV_RESULT_FAILED
         else:
             result = A.MAV_RESULT_UNSUPPORTED
@@ -198,37 +184,37 @@ class CommandProtocol:
                 link.next_due[mid] = self.clock.now()
 
     def _on_set_position_target_global_int(self, link: LinkLike, msg: Any) -> None:
-        if self.mode == GUIDED and not (msg.type_mask & 0b111):
-            self._guided_to(msg.lon_int / 1e7, msg.lat_int / 1e7)
+        if self.vehicle.mode == GUIDED and not (msg.type_mask & 0b111):
+            self.vehicle.guided_to(msg.lon_int / 1e7, msg.lat_int / 1e7)
 
     # parameters
     def _param_msg(self, index: int, name: str, value: float, ptype: int) -> Any:
-        return mavlink.MAVLink_param_value_message(name.encode(), value, ptype, len(self.params), index)
+        return mavlink.MAVLink_param_value_message(name.encode(), value, ptype, len(self.vehicle.params), index)
 
     def _on_param_request_list(self, link: LinkLike, msg: Any) -> None:
-        for i, p in enumerate(self.params):
+        for i, p in enumerate(self.vehicle.params):
             self._send(self._param_msg(i, p.name, p.value, p.ptype), link)
 
     def _on_param_request_read(self, link: LinkLike, msg: Any) -> None:
         if msg.param_index >= 0:
-            p = self.params.by_index(msg.param_index)
+            p = self.vehicle.params.by_index(msg.param_index)
             if p is not None:
                 self._send(self._param_msg(msg.param_index, p.name, p.value, p.ptype), link)
             return
         name = _param_name(msg.param_id)
-        found = self.params.by_name(name)
+        found = self.vehicle.params.by_name(name)
         if found is not None:
             i, p = found
             self._send(self._param_msg(i, p.name, p.value, p.ptype), link)
 
     def _on_param_set(self, link: LinkLike, msg: Any) -> None:
         name = _param_name(msg.param_id)
-        p = self.params.set(name, float(msg.param_value))
+        p = self.vehicle.params.set(name, float(msg.param_value))
         if p is None:
             self.statustext(mavlink.MAV_SEVERITY_WARNING, f"Param write denied ({name})"[:50])
             return
         if name == "WP_SPEED":
-            self.speed_override = None
+            self.vehicle.speed_override = None
         self._send(self._param_msg(65535, p.name, p.value, p.ptype))
 
 

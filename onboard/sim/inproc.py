@@ -20,7 +20,9 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from onboard.sim.clock import SimClock
+from onboard.sim.endpoint import MavlinkEndpoint
 from onboard.sim.runner import SimConfig, Simulator
+from onboard.sim.vehicle import Vehicle
 
 
 class ManualClock(SimClock):
@@ -47,7 +49,7 @@ class FakeGcs:
         self._decoder = mavlink.MAVLink(None)
         self.inbox: list[tuple[float, Any]] = []  # (t_sim, message) from the vehicle
         self._read = 0
-        sim.sim.ap.add_link(self)
+        sim.sim.mavlink.add_link(self)
 
     # LinkLike: the vehicle's side
     def send(self, msg: Any) -> None:
@@ -60,7 +62,7 @@ class FakeGcs:
     def send_to_vehicle(self, msg: Any) -> None:
         data = msg.pack(self.mav)
         for m in self._decoder.parse_buffer(data) or []:
-            self.sim.sim.ap.handle(self, m)
+            self.sim.sim.mavlink.handle(self, m)
 
     def received(self, type_: str | None = None) -> list[Any]:
         return [m for _, m in self.inbox if type_ is None or m.get_type() == type_]
@@ -125,5 +127,9 @@ class InProcessSim:
         asyncio.run(self.sim.close())
 
     @property
-    def ap(self) -> Any:
-        return self.sim.ap
+    def vehicle(self) -> Vehicle:
+        return self.sim.vehicle
+
+    @property
+    def mavlink(self) -> MavlinkEndpoint:
+        return self.sim.mavlink

@@ -1,7 +1,8 @@
 """The mission protocol of the simulated autopilot: upload, download, clear, set-current.
 
-A mixin of :class:`onboard.sim.autopilot.Autopilot`, split out so that each file
-holds one protocol. ArduPilot pulls an upload item by item (MISSION_REQUEST),
+A mixin of :class:`onboard.sim.endpoint.MavlinkEndpoint`, split out so that each
+file holds one protocol; what is stored, and what storing it does to a running
+mission, is the vehicle's (:meth:`~onboard.sim.vehicle.Vehicle.store_mission`). ArduPilot pulls an upload item by item (MISSION_REQUEST),
 answers every error with a MISSION_ACK, keeps item 0 as home and runs one
 transfer at a time; the retry timers run on wall time (``time.monotonic``)
 because they talk to a client that lives in real time.
@@ -15,10 +16,11 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from onboard.sim.modes import AUTO, GUIDED
+from onboard.sim.modes import GUIDED
+from onboard.sim.vehicle import MissionItem, Vehicle
 
 if TYPE_CHECKING:
-    from onboard.sim.params import ParamTable
+    from onboard.sim.clock import SimClock
 
 _SUPPORTED_ITEM_CMDS = {16, 17, 19, 20, 21, 22, 31, 93, 112, 113, 114, 177, 178, 179, 181, 183, 184,
                         189, 200, 201, 203, 205, 206, 211, 214, 215, 216, 217, 218, 3000, 3001}
@@ -42,31 +44,6 @@ class LinkLike(Protocol):
 
 
 @dataclass
-class MissionItem:
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    p1: float
-    p2: float
-    p3: float
-    p4: float
-    x: int  # latitude * 1e7 for global frames
-    y: int
-    z: float
-    mission_type: int = 0
-
-    @property
-    def lat(self) -> float:
-        return self.x / 1e7
-
-    @property
-    def lon(self) -> float:
-        return self.y / 1e7
-
-
-@dataclass
 class Upload:
     """An upload in progress on one link (ArduPilot pulls items one by one)."""
 
@@ -82,26 +59,15 @@ class Upload:
 
 
 class MissionProtocol:
-    """MISSION_* messages. Uses the autopilot's state through the names declared below."""
+    """MISSION_* messages. Uses the endpoint's names declared below."""
 
     if TYPE_CHECKING:
-        params: ParamTable
-        mode: int
-        cur: int
-        mission_state: str
-        missions: dict[int, list[MissionItem]]
+        vehicle: Vehicle
+        clock: SimClock
         uploads: dict[int, Upload]
-        jump_counts: dict[int, int]
-        max_mission_items: int
-        storage_t: float
-
-        def _now(self) -> float: ...
 
         def _send(self, msg: Any, link: LinkLike | None = None) -> None: ...
         def statustext(self, severity: int, text: str) -> None: ...
-        def _home_item(self) -> MissionItem: ...
-        def _start_item(self, seq: int) -> None: ...
-        def _guided_to(self, lon: float, lat: float) -> None: ...
         def _set_current(self, seq: int) -> None: ...
         def _param_msg(self, index: int, name: str, value: float, ptype: int) -> Any: ...
 
@@ -112,21 +78,21 @@ class MissionProtocol:
     def _on_mission_count(self, link: LinkLike, msg: Any) -> None:
         mtype = getattr(msg, "mission_type", 0)
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-        if mtype not in self.missions:
+        if mtype not in self.vehicle.missions:
             self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
             return
-        if self._now() < self.storage_t:
+        if self.clock.now() < self.vehicle.storage_t:
             # Rover SITL in its first moments: mission storage not up yet.
             self.statustext(mavlink.MAV_SEVERITY_WARNING, "Only 0 items are supported")
             self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_NO_SPACE, mtype)
             return
-        if msg.count > self.max_mission_items:
+        if msg.count > self.vehicle.max_mission_items:
             self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_NO_SPACE, mtype)
             return
         if msg.count == 0:
             if mtype in self.uploads and self.uploads[mtype].link is link:
                 del self.uploads[mtype]
-            self._clear(mtype)
+            self.vehicle.clear_mission(mtype)
             self._mission_ack(link, sysid, compid, mavlink.MAV_MISSION_ACCEPTED, mtype)
             return
         busy = self.uploads.get(mtype)
@@ -154,8 +120,8 @@ class MissionProtocol:
         mtype = getattr(msg, "mission_type", 0)
         up = self.uploads.get(mtype)
         if up is None or up.link is not link:
-            if msg.current == 2 and self.mode == GUIDED:  # guided-mode waypoint (legacy GCS)
-                self._guided_to(y / 1e7, x / 1e7)
+            if msg.current == 2 and self.vehicle.mode == GUIDED:  # guided-mode waypoint (legacy GCS)
+                self.vehicle.guided_to(y / 1e7, x / 1e7)
                 self._mission_ack(link, msg.get_srcSystem(), msg.get_srcComponent(),
                                   mavlink.MAV_MISSION_ACCEPTED, mtype)
             return
@@ -185,54 +151,29 @@ class MissionProtocol:
             self._request_next(up)
             return
         del self.uploads[mtype]
-        self._commit(mtype, up.items)
+        self.vehicle.store_mission(mtype, up.items)
         self._mission_ack(link, up.sysid, up.compid, mavlink.MAV_MISSION_ACCEPTED, mtype)
         if mtype == 0:
             self.statustext(mavlink.MAV_SEVERITY_INFO, "Flight plan received")
             self._send(self._param_msg(65535, "MIS_TOTAL", float(len(up.items)), 4))
 
-    def _commit(self, mtype: int, items: list[MissionItem]) -> None:
-        if mtype == 0:
-            items[0] = self._home_item()  # whatever came at seq 0 is replaced by home
-            self.params.set("MIS_TOTAL", len(items))
-            running = self.mode == AUTO and self.mission_state == "running"
-            self.missions[0] = items
-            self.jump_counts.clear()
-            if running:
-                self._start_item(min(max(1, self.cur), len(items) - 1) if len(items) > 1 else 1)
-            else:
-                self.mission_state = "stopped"
-                if self.cur >= len(items):
-                    self.cur = 0
-        else:
-            self.missions[mtype] = items
-
-    def _clear(self, mtype: int) -> None:
-        if mtype == 0:
-            self.missions[0] = [self._home_item()]
-            self.params.set("MIS_TOTAL", 1)
-            self.cur = 0
-            self.mission_state = "stopped"
-        else:
-            self.missions[mtype] = []
-
     def _on_mission_clear_all(self, link: LinkLike, msg: Any) -> None:
         mtype = getattr(msg, "mission_type", 0)
-        types = list(self.missions) if mtype == mavlink.MAV_MISSION_TYPE_ALL else [mtype]
+        types = list(self.vehicle.missions) if mtype == mavlink.MAV_MISSION_TYPE_ALL else [mtype]
         for mt in types:
-            if mt in self.missions:
-                self._clear(mt)
+            if mt in self.vehicle.missions:
+                self.vehicle.clear_mission(mt)
         self._mission_ack(link, msg.get_srcSystem(), msg.get_srcComponent(), mavlink.MAV_MISSION_ACCEPTED,
                           mtype)
 
     def _on_mission_request_list(self, link: LinkLike, msg: Any) -> None:
         mtype = getattr(msg, "mission_type", 0)
-        if mtype not in self.missions:
+        if mtype not in self.vehicle.missions:
             self._mission_ack(link, msg.get_srcSystem(), msg.get_srcComponent(),
                               mavlink.MAV_MISSION_UNSUPPORTED, mtype)
             return
         self._send(mavlink.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                         len(self.missions[mtype]), mtype), link)
+                                                         len(self.vehicle.missions[mtype]), mtype), link)
 
     def _on_mission_request_int(self, link: LinkLike, msg: Any) -> None:
         self._send_item(link, msg, as_int=True)
@@ -242,13 +183,13 @@ class MissionProtocol:
 
     def _send_item(self, link: LinkLike, msg: Any, as_int: bool) -> None:
         mtype = getattr(msg, "mission_type", 0)
-        items = self.missions.get(mtype)
+        items = self.vehicle.missions.get(mtype)
         if items is None or not 0 <= msg.seq < len(items):
             self._mission_ack(link, msg.get_srcSystem(), msg.get_srcComponent(),
                               mavlink.MAV_MISSION_INVALID_SEQUENCE, mtype)
             return
         it = items[msg.seq]
-        current = 1 if (mtype == 0 and msg.seq == self.cur and self.cur > 0) else 0
+        current = 1 if (mtype == 0 and msg.seq == self.vehicle.cur and self.vehicle.cur > 0) else 0
         if as_int:
             out = mavlink.MAVLink_mission_item_int_message(
                 msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame, it.command, current,
@@ -260,7 +201,7 @@ class MissionProtocol:
         self._send(out, link)
 
     def _on_mission_set_current(self, link: LinkLike, msg: Any) -> None:
-        if 0 <= msg.seq < len(self.missions[0]):
+        if 0 <= msg.seq < len(self.vehicle.missions[0]):
             self._set_current(msg.seq)
 
     def _on_mission_ack(self, link: LinkLike, msg: Any) -> None:

@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from onboard.sim.autopilot import Autopilot
 from onboard.sim.bathymetry import Bathymetry
 from onboard.sim.clock import SimClock
+from onboard.sim.endpoint import MavlinkEndpoint
 from onboard.sim.errors import SimConfigError
 from onboard.sim.mavlink_io import Channel, Transports
 from onboard.sim.modes import MANUAL
@@ -34,6 +34,7 @@ from onboard.sim.physics import Boat, BoatLimits, BoatState
 from onboard.sim.river import River
 from onboard.sim.sensors import Sidescan, Sounder
 from onboard.sim.serialport import open_device
+from onboard.sim.vehicle import Vehicle
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +72,7 @@ class SimConfig:
     max_speed_mps: float = 5.0
     faults: list[str] = field(default_factory=list)  # NAME@T[:ARG]
     parent_pid: int | None = None  # exit when this process is no longer our parent
-    mission_capacity: int | None = None  # None: autopilot.MAX_MISSION_ITEMS (700)
+    mission_capacity: int | None = None  # None: vehicle.MAX_MISSION_ITEMS (700)
     storage_delay_s: float = 3.0  # mission uploads refused this long after boot
 
 
@@ -137,12 +138,13 @@ class Simulator:
             return float(x), float(y)
 
         self.to_lonlat = to_lonlat
-        self.ap = Autopilot(self.clock, self.boat, to_lonlat, to_xy, gps_noise_m=cfg.gps_noise_m,
-                            seed=cfg.seed, speed_of=self.boat.current_estimate)
+        self.vehicle = Vehicle(self.clock, self.boat, to_lonlat, to_xy, gps_noise_m=cfg.gps_noise_m,
+                               seed=cfg.seed, speed_of=self.boat.current_estimate)
         if cfg.mission_capacity is not None:
-            self.ap.max_mission_items = cfg.mission_capacity
-        self.ap.set_storage_delay(cfg.storage_delay_s)
-        self.transports = Transports(self._on_message, self.ap.add_link, self.ap.remove_link)
+            self.vehicle.max_mission_items = cfg.mission_capacity
+        self.vehicle.set_storage_delay(cfg.storage_delay_s)
+        self.mavlink = MavlinkEndpoint(self.vehicle)
+        self.transports = Transports(self._on_message, self.mavlink.add_link, self.mavlink.remove_link)
         self.tmpdir = Path(tempfile.mkdtemp(prefix="riverine-sim-"))
         self.truth_file: IO[str] | None = open(cfg.truth, "a", encoding="utf-8") if cfg.truth else None
         self.depth_dev = open_device(cfg.depth_link or str(self.tmpdir / "depth"), cfg.depth_baud)
@@ -150,7 +152,7 @@ class Simulator:
         self.sounder = Sounder(self.depth_dev, self.clock, baud=cfg.depth_baud, rate_hz=cfg.depth_rate_hz,
                                latency_s=cfg.depth_latency_s, draft_m=cfg.draft_m,
                                noise_m=cfg.depth_noise_m, truth=self.truth_file, seed=cfg.seed,
-                               boot_ms_of=self.ap.time_boot_ms)
+                               boot_ms_of=self.vehicle.time_boot_ms)
         self.sidescan = Sidescan(self.sidescan_dev, self.clock)
         self.control_path = cfg.control or str(self.tmpdir / "control.sock")
         self.faults: list[Scheduled] = sorted(parse_fault(f) for f in cfg.faults)
@@ -164,17 +166,17 @@ class Simulator:
     # -- wiring -------------------------------------------------------------------------
 
     def _on_message(self, ch: Channel, msg: Any) -> None:
-        self.ap.handle(ch, msg)
+        self.mavlink.handle(ch, msg)
 
     def advance(self, t: float) -> None:
         while self.t_phys < t - 1e-9:
             dt = min(PHYSICS_STEP_S, t - self.t_phys)
-            cmd = self.ap.update(self.t_phys + dt, dt)
+            cmd = self.vehicle.update(self.t_phys + dt, dt)
             self.boat.step(dt, cmd)
             self.t_phys += dt
 
     def next_event(self) -> float:
-        t = min(self.next_gps, self.sounder.next_time(), self.sidescan.next_time(), self.ap.next_stream_time())
+        t = min(self.next_gps, self.sounder.next_time(), self.sidescan.next_time(), self.mavlink.next_stream_time())
         if self.faults:
             t = min(t, self.faults[0].t)
         return t
@@ -187,7 +189,7 @@ class Simulator:
                 break
             self.advance(te)
             if self.next_gps <= te:
-                self.ap.gps_tick(te, GPS_PERIOD_S)
+                self.vehicle.gps_tick(te, GPS_PERIOD_S)
                 self.next_gps = te + GPS_PERIOD_S
             if self.sounder.next_sounding <= te:
                 s = self.boat.state
@@ -202,7 +204,7 @@ class Simulator:
             while self.faults and self.faults[0].t <= te:
                 f = self.faults.pop(0)
                 self.inject(f.name, f.arg)
-            self.ap.periodic(te)
+            self.mavlink.periodic(te)
         self.advance(t)
 
     # -- faults -------------------------------------------------------------------------
@@ -213,17 +215,17 @@ class Simulator:
         dur = math.inf if arg is None else float(arg)
         log.info("fault %s (%s) at t=%.2f", name, arg, t)
         if name == "link_drop":
-            self.ap.faults.link_down_until = t + (dur if arg is not None else 10.0)
+            self.vehicle.faults.link_down_until = t + (dur if arg is not None else 10.0)
         elif name == "gps_loss":
-            self.ap.faults.gps_lost_until = t + dur
+            self.vehicle.faults.gps_lost_until = t + dur
         elif name == "gps_restore":
-            self.ap.faults.gps_lost_until = -1.0
+            self.vehicle.faults.gps_lost_until = -1.0
         elif name == "mode_manual":
-            self.ap.set_mode(MANUAL, "operator")
+            self.vehicle.set_mode(MANUAL, "operator")
         elif name == "battery_failsafe":
-            self.ap.faults.battery_low = True
+            self.vehicle.faults.battery_low = True
         elif name == "reboot":
-            self.ap.reboot()
+            self.vehicle.reboot()
         elif name == "sounder_silent":
             self.sounder.silent_until = t + dur
         elif name == "sounder_garbage":
@@ -302,7 +304,7 @@ class Simulator:
         return self.inject(cmd, seconds)
 
     def state(self) -> dict[str, Any]:
-        s = self.ap.snapshot()
+        s = self.mavlink.snapshot()
         s.update({
             "depth_m": _finite(float(self.bathy.depth(self.boat.state.x, self.boat.state.y))),
             "sounder": {"present": self.depth_dev.present, "mode": self.sounder.mode(self.clock.now()),
@@ -351,7 +353,7 @@ class Simulator:
                 break
             now = self.clock.now()
             self.run_due(now)
-            self.ap.protocol_timers()
+            self.mavlink.protocol_timers()
             self.wakeups += 1
             nxt = self.next_event()
             delay = self.clock.wall_of(nxt) - time.monotonic() if math.isfinite(nxt) else MAX_SLEEP_S

@@ -1,8 +1,8 @@
 """What the simulated Rover reports: stream tables and message builders.
 
-Functions of the :class:`~onboard.sim.autopilot.Autopilot`'s state (passed as
-``self`` so they read like the methods they were), kept apart from the protocol
-and behaviour code. Field values follow the capture of a real Rover 4.7.
+Functions of the :class:`~onboard.sim.vehicle.Vehicle`'s state, which the MAVLink
+endpoint (:mod:`onboard.sim.endpoint`) sends on its links. Field values follow the
+capture of a real Rover 4.7.
 """
 
 from __future__ import annotations
@@ -16,13 +16,12 @@ from onboard.sim.modes import _MANUAL_INPUT_MODES, _NAV_MODES, AUTO, HOLD, INITI
 from onboard.sim.physics import bearing_rad
 
 if TYPE_CHECKING:
-    from onboard.sim.autopilot import Autopilot
+    from onboard.sim.vehicle import Vehicle
 
 #: ArduPilot's AUTOPILOT_VERSION in the capture, without FTP (bit 5): the simulator
 #: has no MAVLink FTP server and MAVSDK would try it for parameters.
 CAPABILITIES = 61935 & ~mavlink.MAV_PROTOCOL_CAPABILITY_FTP
 FLIGHT_SW_VERSION = 67567616  # 4.7.0-dev, as in the capture
-MAX_MISSION_ITEMS = 700  # ArduPilot's limit depends on storage; 700 is a SITL-like figure
 MIN_INTERVAL_S = 0.025  # Rover sends at most at 80 % of its 50 Hz loop
 
 # Sensors as SYS_STATUS reports them (bits of the capture).
@@ -75,92 +74,92 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
 _NAV_ONLY = {NAV_CONTROLLER_OUTPUT, POSITION_TARGET_GLOBAL_INT}
 
 
-def mission_current_msg(self: Autopilot) -> Any:
-    items = self.missions[0]
+def mission_current_msg(v: Vehicle) -> Any:
+    items = v.missions[0]
     total = len(items) - 1
     if total <= 0:
         state = mavlink.MISSION_STATE_NO_MISSION
-    elif self.mission_state == "running":
+    elif v.mission_state == "running":
         state = mavlink.MISSION_STATE_ACTIVE
-    elif self.mission_state == "complete":
+    elif v.mission_state == "complete":
         state = mavlink.MISSION_STATE_COMPLETE
     else:
         state = mavlink.MISSION_STATE_NOT_STARTED
-    return mavlink.MAVLink_mission_current_message(self.cur, total, state, 1 if self.mode == AUTO else 0)
+    return mavlink.MAVLink_mission_current_message(v.cur, total, state, 1 if v.mode == AUTO else 0)
 
-def heartbeat_msg(self: Autopilot) -> Any:
+def heartbeat_msg(v: Vehicle) -> Any:
     base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    if self.mode in _MANUAL_INPUT_MODES or self.mode == INITIALISING:
+    if v.mode in _MANUAL_INPUT_MODES or v.mode == INITIALISING:
         base |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-    if self.mode in _NAV_MODES:
+    if v.mode in _NAV_MODES:
         base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-    if self.armed:
+    if v.armed:
         base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-    if self.mode == INITIALISING:
+    if v.mode == INITIALISING:
         status = mavlink.MAV_STATE_CALIBRATING
-    elif self.batt_failsafe or self.ekf_failsafe:
+    elif v.batt_failsafe or v.ekf_failsafe:
         status = mavlink.MAV_STATE_CRITICAL
-    elif self.mode == HOLD:
+    elif v.mode == HOLD:
         status = mavlink.MAV_STATE_STANDBY
     else:
         status = mavlink.MAV_STATE_ACTIVE
     return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_SURFACE_BOAT,
                                              mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                             base, self.mode, status, 3)
+                                             base, v.mode, status, 3)
 
-def build(self: Autopilot, msgid: int, t: float) -> Any | None:
+def build(v: Vehicle, msgid: int, t: float) -> Any | None:
     """The message ``msgid`` as it stands at simulated time ``t`` (None: not now)."""
-    s = self.boat.state
-    tb = self.time_boot_ms(t)
+    s = v.boat.state
+    tb = v.time_boot_ms(t)
     if msgid == HEARTBEAT:
-        return heartbeat_msg(self)
+        return heartbeat_msg(v)
     if msgid == MISSION_CURRENT:
-        return mission_current_msg(self)
+        return mission_current_msg(v)
     if msgid == SYS_STATUS:
-        health = _SENSORS_HEALTH if self.has_fix else _SENSORS_HEALTH & ~_GPS_BIT
-        if not self.prearm_ok:
+        health = _SENSORS_HEALTH if v.has_fix else _SENSORS_HEALTH & ~_GPS_BIT
+        if not v.prearm_ok:
             health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
         return mavlink.MAVLink_sys_status_message(
-            _SENSORS_PRESENT, _SENSORS_ENABLED, health, 0, int(self.voltage() * 1000),
-            int(getattr(self, "current_a", 0.8) * 100), self.battery_remaining(),
+            _SENSORS_PRESENT, _SENSORS_ENABLED, health, 0, int(v.voltage() * 1000),
+            int(getattr(v, "current_a", 0.8) * 100), v.battery_remaining(),
             0, 0, 0, 0, 0, 0, 0, 0, 0)
     if msgid == BATTERY_STATUS:
-        v = int(self.voltage() * 1000)
+        mv = int(v.voltage() * 1000)
         return mavlink.MAVLink_battery_status_message(
-            0, 0, 0, 32767, [v] + [65535] * 9, int(getattr(self, "current_a", 0.8) * 100),
-            int(self.consumed_mah), int(self.consumed_mah * 0.012 * 36), self.battery_remaining(),
-            0, 3 if self.batt_failsafe else 1, [0, 0, 0, 0], 0, 0)
+            0, 0, 0, 32767, [mv] + [65535] * 9, int(getattr(v, "current_a", 0.8) * 100),
+            int(v.consumed_mah), int(v.consumed_mah * 0.012 * 36), v.battery_remaining(),
+            0, 3 if v.batt_failsafe else 1, [0, 0, 0, 0], 0, 0)
     if msgid == POWER_STATUS:
         return mavlink.MAVLink_power_status_message(5000, 0, 0)
     if msgid == MEMINFO:
         return mavlink.MAVLink_meminfo_message(0, 65535, 131072)
     if msgid == GPS_RAW_INT:
-        if not self.has_fix or self.gps_sample is None or self.gps_sample[0] < self.fix_t - 0.2:
+        if not v.has_fix or v.gps_sample is None or v.gps_sample[0] < v.fix_t - 0.2:
             return mavlink.MAVLink_gps_raw_int_message(
-                0, 1 if t >= self.fix_t else 0, 0, 0, 0, 65535, 65535, 0, 0, 0 if t < self.fix_t else 3,
+                0, 1 if t >= v.fix_t else 0, 0, 0, 0, 65535, 65535, 0, 0, 0 if t < v.fix_t else 3,
                 0, 0, 0, 0, 0, 0)
-        gt, gx, gy, gvx, gvy = self.gps_sample
-        lon, lat = self.to_lonlat(gx, gy)
+        gt, gx, gy, gvx, gvy = v.gps_sample
+        lon, lat = v.to_lonlat(gx, gy)
         vel = math.hypot(gvx, gvy)
         cog = (math.degrees(math.atan2(gvx, gvy)) + 360.0) % 360.0
         return mavlink.MAVLink_gps_raw_int_message(
-            max(0, int((gt - self.boot_t) * 1e6)), mavlink.GPS_FIX_TYPE_3D_FIX,
+            max(0, int((gt - v.boot_t) * 1e6)), mavlink.GPS_FIX_TYPE_3D_FIX,
             int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 121, 200, int(vel * 100),
-            int(cog * 100) if vel > 0.2 else 0, 10, 0, int(1000 * max(0.3, self.gps_noise_m)), 300, 0, 0, 0)
+            int(cog * 100) if vel > 0.2 else 0, 10, 0, int(1000 * max(0.3, v.gps_noise_m)), 300, 0, 0, 0)
     if msgid == GLOBAL_POSITION_INT:
-        if t < self.fix_t:
+        if t < v.fix_t:
             return mavlink.MAVLink_global_position_int_message(tb, 0, 0, 0, 0, 0, 0, 0, 0)
-        x, y = self.ekf_xy()
-        lon, lat = self.to_lonlat(x, y)
+        x, y = v.ekf_xy()
+        lon, lat = v.to_lonlat(x, y)
         hdg = int((math.degrees(s.heading_rad) % 360.0) * 100)
         return mavlink.MAVLink_global_position_int_message(
             tb, int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 0,
             int(round(s.vy * 100)), int(round(s.vx * 100)), 0, hdg)
     if msgid == LOCAL_POSITION_NED:
-        if self.home is None:
+        if v.home is None:
             return None
-        hx, hy = self.to_xy(*self.home)
-        x, y = self.ekf_xy()
+        hx, hy = v.to_xy(*v.home)
+        x, y = v.ekf_xy()
         return mavlink.MAVLink_local_position_ned_message(tb, y - hy, x - hx, 0.0, s.vy, s.vx, 0.0)
     if msgid == ATTITUDE:
         yaw = (s.heading_rad + math.pi) % (2 * math.pi) - math.pi
@@ -168,41 +167,41 @@ def build(self: Autopilot, msgid: int, t: float) -> Any | None:
     if msgid == VFR_HUD:
         gs = math.hypot(s.vx, s.vy)
         hdg = int(round(math.degrees(s.heading_rad) % 360.0)) % 360
-        return mavlink.MAVLink_vfr_hud_message(abs(s.speed_mps), gs, hdg, int(self.throttle_pct), 0.0, 0.0)
+        return mavlink.MAVLink_vfr_hud_message(abs(s.speed_mps), gs, hdg, int(v.throttle_pct), 0.0, 0.0)
     if msgid == SYSTEM_TIME:
-        utc_us = int(self.clock.utc_of(t) * 1e6) if self.has_fix else 0
+        utc_us = int(v.clock.utc_of(t) * 1e6) if v.has_fix else 0
         return mavlink.MAVLink_system_time_message(utc_us, tb)
     if msgid == EXTENDED_SYS_STATE:
         return mavlink.MAVLink_extended_sys_state_message(0, 0)
     if msgid == HOME_POSITION:
-        return home_msg(self)
+        return home_msg(v)
     if msgid == EKF_STATUS_REPORT:
         # As Rover SITL: uninitialised, then constant-position mode (0xa7) until the EKF
         # uses GPS (0x33f); back to 0xa7 when it loses it.
-        if t < self.alive_t + 1.0:
+        if t < v.alive_t + 1.0:
             flags = 0x400
-        elif t < self.ekf_t or self.ekf_failsafe:
+        elif t < v.ekf_t or v.ekf_failsafe:
             flags = 0x0A7
         else:
             flags = 0x33F
-        var = 0.1 if not self.ekf_failsafe else 1.2
+        var = 0.1 if not v.ekf_failsafe else 1.2
         return mavlink.MAVLink_ekf_status_report_message(flags, var, var, var, 0.05, 0.0, 0.0)
     if msgid == RC_CHANNELS:
         return mavlink.MAVLink_rc_channels_message(tb, 16, *([1500] * 18), 0)
     if msgid == SERVO_OUTPUT_RAW:
-        thr = int(1500 + 5 * self.throttle_pct) if self.armed else 1500
+        thr = int(1500 + 5 * v.throttle_pct) if v.armed else 1500
         return mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, 1500, 0, thr,
                                                         *([0] * 13))
     if msgid in _NAV_ONLY:
-        if self.mode not in _NAV_MODES or not self.armed:
+        if v.mode not in _NAV_MODES or not v.armed:
             return None
-        x, y = self.ekf_xy()
-        target = self.nav_target or self.loiter_point or (x, y)
+        x, y = v.ekf_xy()
+        target = v.nav_target or v.loiter_point or (x, y)
         brg = int(round(math.degrees(bearing_rad(x, y, *target)))) % 360
         if msgid == NAV_CONTROLLER_OUTPUT:
             dist = int(min(65535, math.hypot(target[0] - x, target[1] - y)))
             return mavlink.MAVLink_nav_controller_output_message(0.0, 0.0, brg, brg, dist, 0.0, 0.0, 0.0)
-        lon, lat = self.to_lonlat(*target)
+        lon, lat = v.to_lonlat(*target)
         return mavlink.MAVLink_position_target_global_int_message(
             tb, 0, 65016, int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, 0, 0, 0, 0, 0, 0, 0, 0)
     if msgid == AUTOPILOT_VERSION:
@@ -210,18 +209,18 @@ def build(self: Autopilot, msgid: int, t: float) -> Any | None:
             CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, list(b"riverine"), [0] * 8, [0] * 8, 0, 0, 0,
             list(b"riverine-sim-0001\x00"))
     if msgid == GPS_GLOBAL_ORIGIN:
-        if self.home is None:
+        if v.home is None:
             return None
-        lon, lat = self.home
+        lon, lat = v.home
         return mavlink.MAVLink_gps_global_origin_message(int(round(lat * 1e7)), int(round(lon * 1e7)), 0,
                                                          int(t * 1e6))
     return None
 
-def home_msg(self: Autopilot) -> Any | None:
-    if self.home is None:
+def home_msg(v: Vehicle) -> Any | None:
+    if v.home is None:
         return None
-    lon, lat = self.home
+    lon, lat = v.home
     return mavlink.MAVLink_home_position_message(
         int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 0.0, 0.0, 0.0,
-        [math.nan] * 4, 0.0, 0.0, 0.0, int(self.clock.now() * 1e6))
+        [math.nan] * 4, 0.0, 0.0, 0.0, int(v.clock.now() * 1e6))
 

@@ -1,8 +1,10 @@
-"""An ArduPilot-Rover-like autopilot (boat frame) speaking MAVLink 2.
+"""The simulated vehicle: an ArduPilot-Rover-like autopilot's behaviour (boat frame).
 
-Transport-free: :meth:`Autopilot.handle` takes a decoded message and the link it
-came on; replies and streams go out through :class:`LinkLike` objects. The
-behaviour copies what ArduPilot Rover 4.7 does, as recorded in
+Modes, arming, failsafes, battery, the GPS and EKF estimate, home, mission storage
+and execution, navigation. It knows nothing of links or messages: what it says
+(STATUSTEXT, a waypoint reached) goes to its listeners, and the MAVLink endpoint
+(:mod:`onboard.sim.endpoint`) reports its state and turns commands into calls of
+its methods. The behaviour copies what ArduPilot Rover 4.7 does, as recorded in
 ``/work/shared/captures`` and described in ``docs/simulator.md``; where this file
 and ArduPilot differ, this file is wrong.
 """
@@ -18,17 +20,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from onboard.sim import telemetry
 from onboard.sim.clock import SimClock
-
-# Re-exported: these names were defined here before the protocols were split out.
-from onboard.sim.commands import FORCE_MAGIC as FORCE_MAGIC
-from onboard.sim.commands import REBOOT_FORCE_MAGIC as REBOOT_FORCE_MAGIC
-from onboard.sim.commands import CommandProtocol
-from onboard.sim.mission_protocol import LinkLike as LinkLike
-from onboard.sim.mission_protocol import MissionItem as MissionItem
-from onboard.sim.mission_protocol import MissionProtocol
-from onboard.sim.mission_protocol import Upload as Upload
 from onboard.sim.modes import (
     _MANUAL_INPUT_MODES,
     _NAV_MODES,
@@ -50,16 +42,38 @@ from onboard.sim.modes import (
 )
 from onboard.sim.params import ParamTable
 from onboard.sim.physics import Boat, Command
-from onboard.sim.telemetry import (
-    DEFAULT_STREAMS,
-    GPS_GLOBAL_ORIGIN,
-    MAX_MISSION_ITEMS,
-)
 
 log = logging.getLogger(__name__)
 
 _CMD_NAMES = {16: "WP", 17: "LoitUnlim", 19: "LoitTime", 20: "RTL", 177: "Jump", 178: "ChangeSpeed",
               179: "SetHome"}
+
+
+@dataclass
+class MissionItem:
+    """One stored mission item, as MISSION_ITEM_INT carries it."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    p1: float
+    p2: float
+    p3: float
+    p4: float
+    x: int  # latitude * 1e7 for global frames
+    y: int
+    z: float
+    mission_type: int = 0
+
+    @property
+    def lat(self) -> float:
+        return self.x / 1e7
+
+    @property
+    def lon(self) -> float:
+        return self.y / 1e7
 
 
 @dataclass
@@ -71,13 +85,15 @@ class Faults:
 
 Geo = Callable[[float, float], tuple[float, float]]
 
+MAX_MISSION_ITEMS = 700  # ArduPilot's limit depends on storage; 700 is a SITL-like figure
 
-class Autopilot(CommandProtocol, MissionProtocol):
-    """The vehicle's brain: modes, mission, parameters, MAVLink protocols.
 
-    The message handlers live in the mixins: commands, intervals and parameters
-    in :mod:`onboard.sim.commands`, the mission protocol in
-    :mod:`onboard.sim.mission_protocol`; :meth:`handle` dispatches to them.
+class Vehicle:
+    """The vehicle's brain: modes, arming, failsafes, battery, mission, navigation.
+
+    It speaks through listeners: ``on_statustext(severity, text)``,
+    ``on_item_reached(seq)`` and ``on_boot()`` (state reset at every boot, before the
+    ``on_reboot`` callbacks of a reboot).
     """
 
     def __init__(
@@ -97,7 +113,9 @@ class Autopilot(CommandProtocol, MissionProtocol):
         self.to_xy = to_xy
         self.current_at = speed_of
         self.params = ParamTable()
-        self.links: list[LinkLike] = []
+        self.on_statustext: list[Callable[[int, str], None]] = []
+        self.on_item_reached: list[Callable[[int], None]] = []
+        self.on_boot: list[Callable[[], None]] = []
         self.rng = random.Random(seed)
         self.gps_noise_m = gps_noise_m
         self.faults = Faults()
@@ -106,7 +124,7 @@ class Autopilot(CommandProtocol, MissionProtocol):
         self.on_reboot: list[Callable[[], None]] = []
         self._boot(first=True)
         # Missions survive a reboot (they are in storage): kept outside _boot.
-        self.missions: dict[int, list[MissionItem]] = {0: [self._home_item()], 1: [], 2: []}
+        self.missions: dict[int, list[MissionItem]] = {0: [self.home_item()], 1: [], 2: []}
 
     # -- lifecycle ----------------------------------------------------------------------
 
@@ -137,7 +155,6 @@ class Autopilot(CommandProtocol, MissionProtocol):
         self.mode = INITIALISING
         self.armed = False
         self.home: tuple[float, float] | None = None  # lon, lat
-        self._home_sent: tuple[float, float] | None = None
         self.home_last_update = -1e9
         self.cur = 0
         self.mission_state = "stopped"  # stopped | running | complete
@@ -148,7 +165,6 @@ class Autopilot(CommandProtocol, MissionProtocol):
         self.speed_override: float | None = None
         self.jump_counts: dict[int, int] = {}
         self.reached_destination = False
-        self.uploads: dict[int, Upload] = {}
         self.gps_bias = [0.0, 0.0]
         self.dr_error = [0.0, 0.0]
         self.gps_sample: tuple[float, float, float, float, float] | None = None  # t, x, y, vx, vy
@@ -158,9 +174,8 @@ class Autopilot(CommandProtocol, MissionProtocol):
         self.batt_failsafe = False
         self.consumed_mah = 0.0 if first else getattr(self, "consumed_mah", 0.0)
         self.throttle_pct = 0.0
-        self.last_timesync_t = t
-        for link in self.links:
-            reset_streams(link, t)
+        for cb in self.on_boot:
+            cb()
         if not first:
             for cb in self.on_reboot:
                 cb()
@@ -170,22 +185,10 @@ class Autopilot(CommandProtocol, MissionProtocol):
         log.info("autopilot reboot")
         self._boot()
 
-    def add_link(self, link: LinkLike) -> None:
-        reset_streams(link, self.clock.now())
-        self.links.append(link)
-
-    def remove_link(self, link: LinkLike) -> None:
-        if link in self.links:
-            self.links.remove(link)
-        self.uploads = {k: u for k, u in self.uploads.items() if u.link is not link}
-
     @property
     def booted(self) -> bool:
         """MAVLink is up (possibly still INITIALISING)."""
         return self.clock.now() >= self.alive_t
-
-    def _now(self) -> float:
-        return self.clock.now()
 
     @property
     def below_arm_voltage(self) -> bool:
@@ -203,27 +206,14 @@ class Autopilot(CommandProtocol, MissionProtocol):
         """The EKF has an absolute position (is using GPS) and has not failed."""
         return self.clock.now() >= self.ekf_t and not self.ekf_failsafe
 
-    @property
-    def link_up(self) -> bool:
-        return self.clock.now() >= self.faults.link_down_until
-
     def time_boot_ms(self, t: float | None = None) -> int:
         return int(((self.clock.now() if t is None else t) - self.boot_t) * 1000)
 
-    # -- sending ------------------------------------------------------------------------
-
-    def _send(self, msg: Any, link: LinkLike | None = None) -> None:
-        if not self.link_up or not self.booted:
-            return
-        for lk in (self.links if link is None else [link]):
-            lk.send(msg)
+    # -- speaking ----------------------------------------------------------------------
 
     def statustext(self, severity: int, text: str) -> None:
-        self._send(mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0))
-
-    def _ack(self, link: LinkLike, msg: Any, command: int, result: int) -> None:
-        self._send(mavlink.MAVLink_command_ack_message(
-            command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()), link)
+        for cb in self.on_statustext:
+            cb(severity, text)
 
     # -- position -----------------------------------------------------------------------
 
@@ -260,20 +250,20 @@ class Autopilot(CommandProtocol, MissionProtocol):
                                s.vx, s.vy)
         self.last_gps_t = t
 
-    def _home_item(self) -> MissionItem:
+    def home_item(self) -> MissionItem:
         lon, lat = self.home if self.home is not None else (0.0, 0.0)
         return MissionItem(0, mavlink.MAV_FRAME_GLOBAL, 16, 0, 1, 0, 0, 0, 0,
                            int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0)
 
-    def _set_home_here(self) -> None:
+    def set_home_here(self) -> None:
         x, y = self.ekf_xy()
         lon, lat = self.to_lonlat(x, y)
-        self._set_home(lon, lat)
+        self.set_home(lon, lat)
 
-    def _set_home(self, lon: float, lat: float) -> None:
+    def set_home(self, lon: float, lat: float) -> None:
         self.home = (lon, lat)
         self.home_last_update = self.clock.now()
-        self.missions[0][0] = self._home_item()
+        self.missions[0][0] = self.home_item()
 
     # -- modes --------------------------------------------------------------------------
 
@@ -307,7 +297,7 @@ class Autopilot(CommandProtocol, MissionProtocol):
         elif mode == GUIDED:
             self.loiter_point = (x, y)
         elif mode == AUTO:
-            self._start_or_resume()
+            self.start_or_resume()
         log.info("mode %s -> %s (%s)", MODE_NAMES.get(prev), MODE_NAMES.get(mode), reason)
         return True
 
@@ -322,7 +312,7 @@ class Autopilot(CommandProtocol, MissionProtocol):
             if self.below_arm_voltage:
                 return False, "Arm: Battery 1 below minimum arming voltage"
         self.armed = True
-        self._set_home_here()  # ArduPilot sets home where it is armed
+        self.set_home_here()  # ArduPilot sets home where it is armed
         self.boat.moored = False
         self.statustext(mavlink.MAV_SEVERITY_INFO, "Throttle armed")
         return True, ""
@@ -339,15 +329,15 @@ class Autopilot(CommandProtocol, MissionProtocol):
 
     # -- mission execution --------------------------------------------------------------
 
-    def _start_or_resume(self) -> None:
+    def start_or_resume(self) -> None:
         items = self.missions[0]
         if self.mission_state == "complete" or self.cur == 0 or self.cur >= len(items):
-            self._start_item(1)
+            self.start_item(1)
         else:
-            self._start_item(self.cur)
+            self.start_item(self.cur)
         self.mission_state = "running"
 
-    def _start_item(self, seq: int) -> None:
+    def start_item(self, seq: int) -> None:
         items = self.missions[0]
         hops = 0
         while True:
@@ -376,9 +366,9 @@ class Autopilot(CommandProtocol, MissionProtocol):
                 continue
             if it.command == 179:  # DO_SET_HOME
                 if it.p1 >= 1:
-                    self._set_home_here()
+                    self.set_home_here()
                 else:
-                    self._set_home(it.lon, it.lat)
+                    self.set_home(it.lon, it.lat)
                 seq += 1
                 continue
             if it.command in (16, 17, 19, 21, 31):
@@ -418,9 +408,38 @@ class Autopilot(CommandProtocol, MissionProtocol):
             self.loiter_point = last if last is not None else (x, y)
 
     def _reached(self, it: MissionItem) -> None:
-        self._send(mavlink.MAVLink_mission_item_reached_message(it.seq))
+        for cb in self.on_item_reached:
+            cb(it.seq)
         self.statustext(mavlink.MAV_SEVERITY_INFO, f"Reached waypoint #{it.seq}")
-        self._start_item(it.seq + 1)
+        self.start_item(it.seq + 1)
+
+    # -- mission storage ----------------------------------------------------------------
+
+    def store_mission(self, mtype: int, items: list[MissionItem]) -> None:
+        """A complete upload of ``mtype`` (0 mission, 1 fence, 2 rally) replaces what is stored."""
+        if mtype == 0:
+            items[0] = self.home_item()  # whatever came at seq 0 is replaced by home
+            self.params.set("MIS_TOTAL", len(items))
+            running = self.mode == AUTO and self.mission_state == "running"
+            self.missions[0] = items
+            self.jump_counts.clear()
+            if running:
+                self.start_item(min(max(1, self.cur), len(items) - 1) if len(items) > 1 else 1)
+            else:
+                self.mission_state = "stopped"
+                if self.cur >= len(items):
+                    self.cur = 0
+        else:
+            self.missions[mtype] = items
+
+    def clear_mission(self, mtype: int) -> None:
+        if mtype == 0:
+            self.missions[0] = [self.home_item()]
+            self.params.set("MIS_TOTAL", 1)
+            self.cur = 0
+            self.mission_state = "stopped"
+        else:
+            self.missions[mtype] = []
 
     # -- control loop -------------------------------------------------------------------
 
@@ -431,7 +450,7 @@ class Autopilot(CommandProtocol, MissionProtocol):
         self._update_failsafes(t)
         if self.has_fix and not self.armed and t - self.home_last_update >= 5.0:
             # ArduPilot keeps moving home to the vehicle while disarmed.
-            self._set_home_here()
+            self.set_home_here()
         self._update_battery(dt)
         if not self.armed:
             self.throttle_pct = 0.0
@@ -603,96 +622,27 @@ class Autopilot(CommandProtocol, MissionProtocol):
         cap = max(1.0, self.params.get("BATT_CAPACITY"))
         return max(0, min(100, int(round(100 * (1.0 - self.consumed_mah / cap)))))
 
-    # -- periodic messages --------------------------------------------------------------
+    # -- commands (from the endpoint) ---------------------------------------------------
 
-    def mission_current_msg(self) -> Any:
-        return telemetry.mission_current_msg(self)
-
-    def heartbeat_msg(self) -> Any:
-        return telemetry.heartbeat_msg(self)
-
-    def build(self, msgid: int, t: float) -> Any | None:
-        """The message ``msgid`` as it stands at simulated time ``t`` (None: not now)."""
-        return telemetry.build(self, msgid, t)
-
-    def home_msg(self) -> Any | None:
-        return telemetry.home_msg(self)
-
-    def periodic(self, t: float) -> None:
-        """Send whatever is due on every link."""
-        if not self.link_up or not self.booted:
-            for link in self.links:
-                for mid, due in link.next_due.items():
-                    if due <= t:
-                        link.next_due[mid] = t + link.streams.get(mid, 1.0)
-            return
-        if self.home is not None and self.home != self._home_sent:
-            self._home_sent = self.home
-            msg = self.home_msg()
-            origin = self.build(GPS_GLOBAL_ORIGIN, t)
-            if origin is not None:
-                self._send(origin)
-            self._send(msg)
-        if t - self.last_timesync_t >= 10.0:
-            self.last_timesync_t = t
-            self._send(mavlink.MAVLink_timesync_message(0, int((t - self.boot_t) * 1e9)))
-        cache: dict[int, Any] = {}
-        for link in self.links:
-            for mid, interval in link.streams.items():
-                if interval <= 0:
-                    continue
-                due = link.next_due.get(mid, t)
-                if due > t:
-                    continue
-                nxt = due + interval
-                link.next_due[mid] = nxt if nxt > t else t + interval
-                if mid not in cache:
-                    cache[mid] = self.build(mid, t)
-                m = cache[mid]
-                if m is not None:
-                    link.send(m)
-
-    def next_stream_time(self) -> float:
-        """Earliest simulated time at which some stream is due."""
-        best = math.inf
-        for link in self.links:
-            for mid, interval in link.streams.items():
-                if interval > 0:
-                    best = min(best, link.next_due.get(mid, 0.0))
-        return best
-
-    # -- incoming -----------------------------------------------------------------------
-
-    def handle(self, link: LinkLike, msg: Any) -> None:
-        """Process one message received on ``link``."""
-        if not self.link_up or not self.booted:
-            return  # not listening: link down or still booting
-        name = msg.get_type()
-        tgt_sys = getattr(msg, "target_system", None)
-        if tgt_sys not in (None, 0, 1):
-            return
-        handler = getattr(self, f"_on_{name.lower()}", None)
-        if handler is not None:
-            handler(link, msg)
-
-    def _guided_to(self, lon: float, lat: float) -> None:
+    def guided_to(self, lon: float, lat: float) -> None:
         x, y = self.ekf_xy()
         self.nav_origin = (x, y)
         self.nav_target = self.to_xy(lon, lat)
         self.reached_destination = False
 
-    def _set_current(self, seq: int) -> None:
+    def set_current(self, seq: int) -> None:
         if self.mode == AUTO and self.mission_state == "running":
-            self._start_item(max(1, seq))
+            self.start_item(max(1, seq))
         else:
             self.cur = seq
             if self.mission_state == "complete":
                 self.mission_state = "stopped"
-        self._send(self.mission_current_msg())
 
     # -- state for the control interface ------------------------------------------------
 
-    def snapshot(self) -> dict[str, Any]:
+    def snapshot(self, link_up: bool, links: int) -> dict[str, Any]:
+        """The vehicle's state for the simulator's control socket (``link_up`` and
+        ``links``: the endpoint's, kept in their place in the listing)."""
         s = self.boat.state
         lon, lat = self.to_lonlat(s.x, s.y)
         return {
@@ -714,19 +664,8 @@ class Autopilot(CommandProtocol, MissionProtocol):
             "gps_fix": self.has_fix,
             "ekf_failsafe": self.ekf_failsafe,
             "battery_failsafe": self.batt_failsafe,
-            "link_up": self.link_up,
+            "link_up": link_up,
             "booted": self.booted,
             "aground": s.aground,
-            "links": len(self.links),
+            "links": links,
         }
-
-
-def reset_streams(link: LinkLike, t: float) -> None:
-    """Back to the rates a fresh link gets (after connect or reboot)."""
-    link.streams.clear()
-    link.streams.update(DEFAULT_STREAMS)
-    link.next_due.clear()
-    for mid in link.streams:
-        # One burst a second, as Rover sends its 1 Hz group (and one wake-up here).
-        link.next_due[mid] = t
-
