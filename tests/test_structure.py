@@ -129,3 +129,26 @@ def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_no_module_imports_itself_through_others() -> None:
     assert _circles(_import_graph()) == []
+
+
+def test_onboard_folders_say_where_the_code_runs() -> None:
+    """``onboard/`` holds folders (daemon/, cli/, common/, the parts, sim/) and no loose
+    modules; the daemon and the parts it runs never import a crew's command, and what
+    both share (common/) imports neither."""
+    from pathlib import Path
+
+    top = Path(__file__).resolve().parents[1] / "onboard"
+    loose = sorted(p.name for p in top.glob("*.py") if p.name not in ("__init__.py", "__main__.py"))
+    assert loose == []
+    graph = _import_graph()
+    rules = {  # importer prefix -> prefixes it must not import
+        "onboard.common": ("onboard.daemon", "onboard.cli"),
+        "onboard.daemon": ("onboard.cli",),
+        "onboard.executor": ("onboard.daemon", "onboard.cli"),
+        "onboard.recorder": ("onboard.daemon", "onboard.cli"),
+        "onboard.vehicle": ("onboard.daemon", "onboard.cli"),
+    }
+    bad = sorted(f"{m} -> {t}" for m, targets in graph.items() for t in targets
+                 for src, banned in rules.items()
+                 if (m == src or m.startswith(src + ".")) and any(t == b or t.startswith(b + ".") for b in banned))
+    assert bad == []
