@@ -109,8 +109,7 @@ def test_200_idle_connections_never_lock_out_status_nor_the_health_check(
             while crowd.open_count() < IDLE_CONNECTIONS and time.monotonic() < t_end:
                 time.sleep(0.1)
             assert crowd.open_count() == IDLE_CONNECTIONS
-            notify.settimeout(0.05)
-            pings, statuses = 0, []
+            pings_before, statuses = daemon.counts["WATCHDOG=1"], []
             # Longer than the idle timeout, so the daemon's closing and the crowd's
             # reopening are part of what the status calls compete with.
             end = time.monotonic() + control_protocol.IDLE_TIMEOUT_S * 2 + 2
@@ -124,11 +123,7 @@ def test_200_idle_connections_never_lock_out_status_nor_the_health_check(
                 with ControlClient(sock, timeout_s=30) as client:
                     assert client.request("status")["health"]["ok"]
                 round_trips.append(time.monotonic() - t0)
-                try:
-                    while True:
-                        pings += notify.recv(4096).decode().split("\n").count("WATCHDOG=1")
-                except TimeoutError:
-                    pass
+            pings = daemon.counts["WATCHDOG=1"] - pings_before
             assert crowd.reopened > 0, "the daemon closed idle connections"
         assert all(s["health"]["ok"] for s in statuses), \
             [s["health"] for s in statuses if not s["health"]["ok"]]
@@ -148,4 +143,4 @@ def test_200_idle_connections_never_lock_out_status_nor_the_health_check(
             proc.terminate()
         proc.wait(15)
         log.close()
-        notify.close()
+        daemon.close()

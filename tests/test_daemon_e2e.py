@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,19 +28,32 @@ class Running:
     data: Path
     notify: socket.socket
     received: queue.Queue[list[str]] = field(default_factory=queue.Queue)
+    counts: Counter[str] = field(default_factory=Counter)
+    _stop: threading.Event = field(default_factory=threading.Event)
 
-    def read_notify(self, stop: threading.Event) -> None:
+    def __post_init__(self) -> None:
         # Read as systemd does, all the time: a unix datagram socket queues only
         # net.unix.max_dgram_qlen (10) messages, and the daemon's sends don't block, so
         # WATCHDOG=1s left unread while the test runs the CLI would crowd out STOPPING=1.
+        self._reader = threading.Thread(target=self._read_notify, daemon=True)
+        self._reader.start()
+
+    def _read_notify(self) -> None:
         self.notify.settimeout(0.1)
-        while not stop.is_set():
+        while not self._stop.is_set():
             try:
-                self.received.put(self.notify.recv(4096).decode().split("\n"))
+                msg = self.notify.recv(4096).decode().split("\n")
             except TimeoutError:
                 continue
             except OSError:
                 return
+            self.counts.update(msg)
+            self.received.put(msg)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._reader.join(5)
+        self.notify.close()
 
     def messages(self, timeout_s: float = 10.0) -> Iterator[list[str]]:
         while True:
@@ -83,9 +97,6 @@ def daemon(tmp_path: Path) -> Iterator[Running]:
          "--vehicle-url", f"udpin://127.0.0.1:{free_udp_port()}"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True)
     running = Running(proc, sock, tmp_path / "data", notify)
-    stop = threading.Event()
-    reader = threading.Thread(target=running.read_notify, args=(stop,), daemon=True)
-    reader.start()
     try:
         running.wait_for("READY=1")
         yield running
@@ -93,9 +104,7 @@ def daemon(tmp_path: Path) -> Iterator[Running]:
         if proc.poll() is None:
             proc.kill()
         proc.wait(10)
-        stop.set()
-        reader.join(5)
-        notify.close()
+        running.close()
 
 
 @pytest.mark.timeout(60)
