@@ -522,6 +522,11 @@ async def test_a_refused_start_never_leaves_the_boat_armed(tmp_path: Path) -> No
             await v.sleep_sim(3)
             assert link.heartbeat.latest is not None and not link.heartbeat.latest.armed
             assert ex.state == ExecState.READY
+            # The autopilot's next SYS_STATUS carries its failing pre-arm check (at 20x on a
+            # loaded machine that can take longer than 3 s of its time to arrive).
+            if link.readiness().ready:
+                await link.health.next(lambda h: h.prearm_ok is False, v.wall(30) + 10,
+                                       "SYS_STATUS with the failing pre-arm check")
             # Asked again, the pre-start check says why, in the autopilot's words; nothing is armed.
             arms = v.proxy.sent["COMMAND_LONG:400"]
             with pytest.raises(PreflightFailed, match="autopilot not ready: .*Battery 1 below minimum arming voltage"):
