@@ -6,6 +6,7 @@ import json
 import os
 import random
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -17,6 +18,7 @@ from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading, read_log
 
 from onboard.cli import main as cli_main
 from onboard.recorder import MissionEvent, PositionFix, Recorder, RecorderSettings
+from onboard.recorder.errors import LogFileError
 from onboard.recorder.recover import is_complete, recover
 
 HERE = Path(__file__).parent
@@ -29,9 +31,23 @@ PARALLEL = 8
 def _spawn(logs: Path) -> subprocess.Popen[str]:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.Popen(
-        [sys.executable, str(HERE / "recorder_kill_child.py"), str(logs), str(FLUSH_S)],
+        [sys.executable, str(HERE / "recorder_kill_child.py"), str(logs), str(FLUSH_S), str(_fed(logs))],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )
+
+
+def _fed(logs: Path) -> Path:
+    return logs.with_name(logs.name + ".fed")
+
+
+def _last_fed(logs: Path) -> tuple[int, int] | None:
+    """(number, receipt time) of the last sounding the killed child handed to its recorder."""
+    raw = _fed(logs).read_bytes()
+    return None if len(raw) < 32 else struct.unpack("<qq", raw[:16])
+
+
+def _first_fed_mono(logs: Path) -> int:
+    return int(struct.unpack("<qq", _fed(logs).read_bytes()[16:32])[1])
 
 
 @pytest.mark.timeout(120)
@@ -58,36 +74,53 @@ def test_sigkill_at_random_moments_loses_at_most_the_flush_interval(tmp_path: Pa
             p.wait()
             results.append((logs, ready, killed_ns))
     worst_loss_s = 0.0
-    for n, (logs, ready_ns, killed_ns) in enumerate(results):
+    for n, (logs, _ready_ns, _killed_ns) in enumerate(results):
         files = sorted(logs.glob("*.mcap"))
         assert files, f"{logs}: no file at all"
         # Half the time the operator recovers by hand, half the daemon does it on start.
         if n % 2:
             for f in files:
-                if not is_complete(f):
-                    assert cli_main(["logs", "recover", str(f)]) == 0
+                if not is_complete(f):  # 2: a part killed as it was created (see below)
+                    assert cli_main(["logs", "recover", str(f)]) in (0, 2)
         else:
             Recorder(RecorderSettings(logs_dir=logs, min_free_bytes=0)).start()
-        receipts: list[int] = []
+        kept: list[tuple[int, int]] = []  # (number, receipt time) of each sounding on disk
         for f in files:
-            assert is_complete(f), f"{f} still unfinished"
+            if not is_complete(f):
+                # Killed as the part was created: not a record in it, nothing to recover
+                # (the numbering below finds any sounding that should have been there).
+                with pytest.raises(LogFileError, match="nothing to recover"):
+                    recover(f)
+                continue
             with open(f, "rb") as fh:  # readable with the stock reader, summary and all
                 reader = make_reader(fh)
                 assert reader.get_summary() is not None
-                receipts += [json.loads(m.data)["t_mono_ns"]
-                             for _s, _c, m in reader.iter_messages(topics=["/depth"])]
-        receipts.sort()
-        if not receipts:  # killed before the first flush: only allowed that early
-            assert killed_ns - ready_ns <= FLUSH_S * 1e9, f"{logs}: nothing recorded"
+                for _s, _c, m in reader.iter_messages(topics=["/depth"]):
+                    d = json.loads(m.data)
+                    kept.append((int(d["sentence"].rsplit("k=", 1)[1]), d["t_mono_ns"]))
+        kept.sort()
+        # The child stamps its soundings, so a busy machine that starves it shifts their
+        # times but not their numbers: what was lost is what it handed over and is not here.
+        fed = _last_fed(logs)
+        assert fed is not None or not kept
+        if fed is None:
+            continue  # killed before the first sounding
+        fed_k, fed_mono = fed
+        if not kept:  # killed before the first flush: only allowed that early
+            first_mono = _first_fed_mono(logs)
+            assert fed_mono - first_mono <= FLUSH_S * 1e9, f"{logs}: nothing recorded"
             continue
-        assert len(receipts) == len(set(receipts)), "no duplicates"
-        # Soundings come every 100 ms: no hole inside what was kept ...
-        gaps = [b - a for a, b in zip(receipts, receipts[1:], strict=False)]
-        assert max(gaps, default=0) < 250_000_000, f"{logs}: hole of {max(gaps) / 1e9:.2f} s"
-        # ... and what is lost at the end is at most the flush interval.
-        loss_s = (killed_ns - receipts[-1]) / 1e9
+        numbers = [k for k, _t in kept]
+        assert len(numbers) == len(set(numbers)), "no duplicates"
+        # No hole inside what was kept: every sounding from the first to the last kept one ...
+        assert numbers == list(range(numbers[0], numbers[-1] + 1)), \
+            f"{logs}: soundings missing inside the log: {sorted(set(range(numbers[0], numbers[-1] + 1)) - set(numbers))[:10]}"
+        assert numbers[0] == 0, f"{logs}: the first {numbers[0]} soundings are missing"
+        assert numbers[-1] <= fed_k
+        # ... and what is lost at the end is at most the flush interval of data.
+        loss_s = (fed_mono - kept[-1][1]) / 1e9
         worst_loss_s = max(worst_loss_s, loss_s)
-        assert loss_s <= FLUSH_S, f"{logs}: lost the last {loss_s:.2f} s"
+        assert loss_s <= FLUSH_S, f"{logs}: lost the last {loss_s:.2f} s ({fed_k - numbers[-1]} soundings)"
     print(f"{len(results)} kills, worst loss {worst_loss_s:.3f} s (flush interval {FLUSH_S} s)")
 
 

@@ -125,10 +125,11 @@ def is_complete(path: Path) -> bool:
     import zlib
 
     try:
-        size = path.stat().st_size
-        if size < len(MAGIC) * 2 + FOOTER_LEN:
-            return False
         with open(path, "rb") as f:
+            # The size of the file opened, not of the path: compaction may replace it meanwhile.
+            size = os.fstat(f.fileno()).st_size
+            if size < len(MAGIC) * 2 + FOOTER_LEN:
+                return False
             at = size - 8 - FOOTER_LEN
             f.seek(at)
             tail = f.read()
