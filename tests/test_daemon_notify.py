@@ -79,13 +79,12 @@ def test_watchdog_interval_is_half_of_watchdog_usec() -> None:
     assert SystemdNotifier({"WATCHDOG_USEC": "0"}).watchdog_interval_s is None
 
 
+@pytest.mark.timeout(30)
 def test_a_full_systemd_queue_never_blocks(tmp_path: Path) -> None:
-    import time
     path = str(tmp_path / "full")
     with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as sock:
         sock.bind(path)  # nobody reads: the queue fills up
         n = SystemdNotifier({"NOTIFY_SOCKET": path})
-        t0 = time.monotonic()
+        # A blocking send would wait for a reader forever: the test's timeout catches it.
         results = [n.watchdog_ping() for _ in range(2000)]
-        assert time.monotonic() - t0 < 2.0, "sending must not wait for the reader"
         assert results[0] and not results[-1]

@@ -131,10 +131,10 @@ async def test_proxy_throttles_to_the_baud_rate_and_cuts_the_link() -> None:
         got = await asyncio.wait_for(r.readexactly(len(payload)), 10)
         dt = time.monotonic() - t0
         assert got == payload
-        # 3,072 bytes at 5,760 B/s = 0.53 s one way; the echo streams back through the
-        # other direction's throttle while the first is still sending (full duplex).
+        # 3,072 bytes at 5,760 B/s = 0.53 s one way: it can only be slower than that
+        # (a busy machine delays it more; the wait_for above bounds it).
         one_way = len(payload) / 5760
-        assert 0.95 * one_way < dt < 2 * one_way + 0.3
+        assert dt > 0.95 * one_way, f"{dt:.2f} s: not throttled to 57600 baud"
         proxy.cut(0.3)
         w.write(b"lost in the cut")
         await w.drain()

@@ -23,7 +23,9 @@ SPEEDUP = 10.0
 
 
 def recv(conn: Any, type_: str, timeout_s: float, pred: Any = None) -> Any:
-    deadline = time.monotonic() + timeout_s
+    """The next ``type_`` message matching ``pred``; ``timeout_s`` is a few simulated
+    seconds' worth, raised to 10 s of wall time: a busy machine starves this reader."""
+    deadline = time.monotonic() + max(timeout_s, 10.0)
     while time.monotonic() < deadline:
         m = conn.recv_match(type=type_, blocking=True, timeout=0.2)
         if m is not None and (pred is None or pred(m)):
@@ -36,18 +38,29 @@ def command(conn: Any, cmd: int, *p: float) -> int:
     return int(recv(conn, "COMMAND_ACK", 5.0, lambda m: m.command == cmd).result)
 
 
-def silent_for(conn: Any, seconds: float) -> float:
-    """Longest gap between any two messages over ``seconds`` of wall time."""
-    last = time.monotonic()
-    gap = 0.0
-    end = last + seconds
-    while time.monotonic() < end:
-        m = conn.recv_match(blocking=True, timeout=0.05)
-        now = time.monotonic()
-        if m is not None:
-            gap = max(gap, now - last)
-            last = now
-    return max(gap, time.monotonic() - last)
+def boot_clock_gap(conn: Any, timeout_s: float = 30.0) -> float:
+    """The longest silence of a link drop, in the autopilot's own clock (simulated seconds).
+
+    Measured by the messages' ``time_boot_ms``, not by when this process reads them:
+    a busy machine delays the reading, not the stamps. Reads until 2 simulated
+    seconds of traffic follow a silence of over 2 s."""
+    deadline = time.monotonic() + timeout_s
+    last_ms: int | None = None
+    gap_ms, since_gap_ms = 0, 0
+    while gap_ms <= 2000 or since_gap_ms < 2000:
+        assert time.monotonic() < deadline, f"no silence then traffic within {timeout_s} s"
+        m = conn.recv_match(type=["ATTITUDE", "GLOBAL_POSITION_INT", "SYSTEM_TIME"], blocking=True,
+                            timeout=0.2)
+        if m is None:
+            continue
+        if last_ms is not None and m.time_boot_ms > last_ms:
+            step = m.time_boot_ms - last_ms
+            if step > gap_ms:
+                gap_ms, since_gap_ms = step, 0
+            else:
+                since_gap_ms += step
+        last_ms = m.time_boot_ms if last_ms is None else max(last_ms, m.time_boot_ms)
+    return gap_ms / 1000
 
 
 @pytest.fixture(scope="module")
@@ -78,8 +91,8 @@ def test_start_up_line_names_everything(sim: SimProcess) -> None:
 
 def test_link_drop(sim: SimProcess, conn: Any) -> None:
     sim.control("link_drop", wall_seconds=1.5)
-    gap = silent_for(conn, 2.5)
-    assert 1.2 < gap < 2.2
+    gap_s = boot_clock_gap(conn)
+    assert 14.0 < gap_s < 16.5, f"silent for {gap_s:.1f} simulated s, not 15 (1.5 s at {SPEEDUP:g}x)"
     recv(conn, "HEARTBEAT", 2.0)
 
 
@@ -110,7 +123,10 @@ def test_reboot_is_silent_then_initialising(sim: SimProcess, conn: Any) -> None:
     sim.control("reboot")
     t0 = time.monotonic()
     seen: list[tuple[float, int, int]] = []
-    while time.monotonic() - t0 < 1.2:
+    # Until MANUAL follows INITIALISING (a busy machine may deliver them late, never early).
+    deadline = t0 + 30.0
+    while not any(s[1] == 16 for s in seen) or seen[-1][1] != 0:
+        assert time.monotonic() < deadline, f"no INITIALISING then MANUAL after the reboot: {seen}"
         m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.05)
         if m is not None:
             seen.append((time.monotonic() - t0, m.custom_mode, m.base_mode))
