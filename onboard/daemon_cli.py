@@ -193,8 +193,14 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         except json.JSONDecodeError as err:
             raise CommandError(f"{args.plan}: not JSON (line {err.lineno}): {err.msg}") from err
         extra["name"] = args.plan.name
-    # start may wait for the operator to arm (executor.operator_arm_timeout_s, 120 s).
-    with ControlClient(_socket_path(args), timeout_s=300.0) as client:
+    budget_s = 300.0  # start may wait for the operator to arm (executor.operator_arm_timeout_s, 120 s)
+    if args.action in ("load", "resume"):  # a mission transfer: as long as the daemon may take
+        from onboard.executor.executor import mission_reply_budget_s
+
+        plan = extra.get("plan")
+        items = (plan.get("mission") or {}).get("items") if isinstance(plan, dict) else None
+        budget_s = mission_reply_budget_s(args.action, len(items) if isinstance(items, list) else 0)
+    with ControlClient(_socket_path(args), timeout_s=budget_s) as client:
         result = client.request(f"mission.{args.action}", **extra)
     for warning in result.get("warnings") or []:
         print(f"warning: {warning}", file=sys.stderr)

@@ -349,9 +349,9 @@ def _wait_fix(client: Any, timeout_s: float) -> None:
 def load_timeout_s(n_items: int) -> float:
     """How long ``mission.load`` may take: upload and read-back, each at its deadline,
     with every retry (onboard/executor/executor.py), and the plan's checks."""
-    from onboard.executor.executor import mission_transfer_budget_s
+    from onboard.executor.executor import mission_load_budget_s
 
-    return 2 * mission_transfer_budget_s(n_items + 1) + 30.0
+    return mission_load_budget_s(n_items)
 
 
 def load_and_start(client: Any, plan: dict[str, Any], name: str, fix_timeout_s: float) -> None:

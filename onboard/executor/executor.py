@@ -88,6 +88,25 @@ def mission_transfer_budget_s(n_items: int) -> float:
     pauses = TRANSFER_RETRY_PAUSE_S * sum(range(1, TRANSFER_ATTEMPTS))
     return TRANSFER_ATTEMPTS * per_try + pauses
 
+
+def mission_load_budget_s(n_items: int) -> float:
+    """The longest ``mission.load`` (or a resume that re-uploads) may take for ``n_items``
+    plan items: upload and read-back of them and home, each at its deadline with every
+    retry, and the plan's checks. A client waiting on the daemon waits this long."""
+    return 2 * mission_transfer_budget_s(n_items + 1) + 30.0
+
+
+def mission_reply_budget_s(command: str, n_items: int = 0) -> float:
+    """How long a client waits for the daemon's answer to ``mission.COMMAND``: never
+    less than the daemon may take. ``load`` uploads and reads back at most the plan's
+    ``n_items`` (a long plan: its first leg); ``resume`` may re-upload a leg of up to the
+    default capacity; ``start`` may wait for the operator to arm (120 s by default)."""
+    if command == "load":
+        return max(300.0, mission_load_budget_s(n_items))
+    if command == "resume":
+        return max(300.0, mission_load_budget_s(ExecutorConfig().max_mission_items))
+    return 300.0
+
 # What a sensors check returns: the problems found (empty when all required sensors are alive).
 SensorsCheck = Callable[[], Sequence[str] | Awaitable[Sequence[str]]]
 
