@@ -4,11 +4,17 @@ The simulator (a real process, ``--mission-capacity 724``: it refuses a bigger
 upload with MAV_MISSION_NO_SPACE, as ArduPilot does) and the daemon (a real
 process, driven by the CLI over its socket). The plan is ten survey lines of 300
 items each in the bundled Neckar reach — vertices 0.47 m apart, so the 3,000
-items make a short flight (~1.4 km; at 5x about three minutes of wall time, ~20
+items make a short flight (~1.4 km; at 6x about two minutes of wall time, ~24
 items reached a second). It is flown in five legs of two lines each; in the middle of leg 2
-the daemon is restarted (SIGTERM, a new process re-attaches) and then the
-autopilot reboots (the operator resumes). The run's MCAP must hold one run with
-every item reached and every line finished, and each leg uploaded exactly once.
+the operator pauses, the daemon is restarted (SIGTERM, a new process re-attaches)
+and then the autopilot reboots (the operator resumes). The run's MCAP must hold one
+run with every item reached and every line finished, and each leg uploaded exactly once.
+
+The boat holds station while no daemon runs: flying on, it would finish a line
+unheard (no ``line_finished``) or all of leg 2 if the restart is slow, and on a busy
+machine it is (20 s seen). Re-attaching while the boat flies on is the rig's test
+(test_executor_legs.py, simulated time: it cannot race) and the daemon's SIGTERM test
+(test_daemon_mission_e2e.py).
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from onboard.recorder.catalog import describe, iter_topic
 
 harness = pytest.importorskip("onboard.sim.harness")
 
-SPEEDUP = 5.0  # a leg is ~140 s simulated: at 5x, time to restart the daemon in the middle of one
+SPEEDUP = 6.0  # ~24 items a second; at ~40 the executor's followers were seen lagging
 N_LINES, PER_LINE = 10, 300
 
 
@@ -79,20 +85,23 @@ def test_3000_items_on_a_724_item_autopilot_with_a_restart_and_a_reboot_in_leg_2
         start = d.cli("mission", "start")
         assert start.returncode == 0, start.stderr
         mid_leg_2 = 2 * PER_LINE + PER_LINE // 2
-        st = d.wait(lambda s: _mission(s)["leg"] == 1 and (_mission(s)["current_index"] or 0) >= mid_leg_2,
-                    240, "the middle of leg 2")
+        d.wait(lambda s: _mission(s)["leg"] == 1 and (_mission(s)["current_index"] or 0) >= mid_leg_2,
+               240, "the middle of leg 2")
+        pause = d.cli("mission", "pause")
+        assert pause.returncode == 0, pause.stderr
+        st = d.wait(lambda s: _mission(s)["state"] == "paused", 60, "the pause")
         run_id = _mission(st)["run_id"]
         stopped_at = _mission(st)["current_index"]
+        assert 2 * PER_LINE <= stopped_at < 4 * PER_LINE
     finally:
         code = d.stop()
     assert code == 0
 
     d2 = Daemon(tmp_path, cfg)
     try:
-        st = d2.wait(lambda s: _mission(s)["state"] == "running", 60, "re-attach")
+        st = d2.wait(lambda s: _mission(s)["state"] == "paused", 60, "re-attach")
         assert _mission(st)["run_id"] == run_id and _mission(st)["leg"] == 1
-        reattached_at = _mission(st)["current_index"]
-        assert 2 * PER_LINE <= reattached_at < 4 * PER_LINE
+        assert _mission(st)["current_index"] == stopped_at
 
         assert sim.control("reboot")["ok"]
         st = d2.wait(lambda s: _mission(s)["state"] == "interrupted", 60, "the reboot to interrupt")
@@ -119,11 +128,9 @@ def test_3000_items_on_a_724_item_autopilot_with_a_restart_and_a_reboot_in_leg_2
                  key=lambda m: m["t_mono_ns"])
     kinds = [m["kind"] for m in evs]
     assert kinds.count("start") == 1 and kinds.count("complete") == 1
-    assert {"reattached", "interrupted", "reseated", "leg"} <= set(kinds), kinds
+    assert {"pause", "reattached", "interrupted", "reseated", "resume", "leg"} <= set(kinds), kinds
     reached = {m["item"] for m in evs if m["kind"] == "item_reached"}
-    # Every item, but those the boat passed while no daemon ran (re-flown only from the resume point).
-    unheard = set(range(stopped_at, min(reattached_at, resume_at)))
-    missing = set(range(N_LINES * PER_LINE)) - reached - unheard
+    missing = set(range(N_LINES * PER_LINE)) - reached
     assert not missing, f"{len(missing)} items never reached: {sorted(missing)[:10]}..."
     finished = {m["detail"] for m in evs if m["kind"] == "line_finished"}
     assert finished == {f"survey line {k} finished" for k in range(N_LINES)}
