@@ -72,6 +72,11 @@ from onboard.vehicle.modes import RoverMode, mode_name
 log = logging.getLogger(__name__)
 
 STATUSTEXT_WINDOW_S = 10.0
+#: MISSION_CURRENT may say "complete" while the item follower still has the last
+#: MISSION_ITEM_REACHEDs queued (a busy machine: a dozen seen at 24 items a second).
+#: The run waits up to this long for the last item, so that they and the last line's
+#: ``line_finished`` land in the run's log, before ``complete`` closes it.
+COMPLETE_GRACE_S = 10.0
 # Mission transfers: a deadline from the size (an item is a request and an answer; a
 # 57,600-baud radio needs ~10 ms, MAVSDK retransmits a lost one after ~0.5 s), and
 # retries, so one slow transfer on a loaded computer is not a failed `mission load`.
@@ -172,6 +177,7 @@ class MissionExecutor:
         self._expected_mode: RoverMode | None = None
         self._settle_until = 0.0
         self._last_persist = 0.0
+        self._complete_seen: float | None = None  # when MISSION_CURRENT first said complete
         self._last_armed: bool | None = None
         self._reboots_seen = link.reboots
         self._leg_switch: asyncio.Task[None] | None = None
@@ -232,6 +238,8 @@ class MissionExecutor:
 
     def _set_state(self, state: ExecState) -> None:
         self.state = state
+        if state != ExecState.RUNNING:
+            self._complete_seen = None
         if self.record is not None:
             self.record.state = state.value
 
@@ -867,6 +875,13 @@ class MissionExecutor:
                                    first_index=first, last_leg=last_leg)
             if d is None:
                 continue
+            if d.state == ExecState.COMPLETE and rec.reached_index < len(plan.items) - 1:
+                # The item follower completes the run on the last item; complete here
+                # only if that item is not reported within the grace.
+                now = self._now()
+                self._complete_seen = now if self._complete_seen is None else self._complete_seen
+                if now - self._complete_seen < COMPLETE_GRACE_S:
+                    continue
             if d.event == EventKind.CURRENT_ITEM and d.current_index is not None:
                 idx = rec.current_index = d.current_index
                 it = plan.items[idx]
