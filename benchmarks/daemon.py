@@ -29,8 +29,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from onboard.control import ControlClient
-from onboard.demo import (
+from onboard.cli.control_client import ControlClient
+from onboard.cli.demo import (
     DEMO_MAP,
     RIVERINE,
     _wait_ready,

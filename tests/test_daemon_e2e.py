@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
+from collections import Counter
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -24,11 +27,40 @@ class Running:
     sock: Path
     data: Path
     notify: socket.socket
+    received: queue.Queue[list[str]] = field(default_factory=queue.Queue)
+    counts: Counter[str] = field(default_factory=Counter)
+    _stop: threading.Event = field(default_factory=threading.Event)
+
+    def __post_init__(self) -> None:
+        # Read as systemd does, all the time: a unix datagram socket queues only
+        # net.unix.max_dgram_qlen (10) messages, and the daemon's sends don't block, so
+        # WATCHDOG=1s left unread while the test runs the CLI would crowd out STOPPING=1.
+        self._reader = threading.Thread(target=self._read_notify, daemon=True)
+        self._reader.start()
+
+    def _read_notify(self) -> None:
+        self.notify.settimeout(0.1)
+        while not self._stop.is_set():
+            try:
+                msg = self.notify.recv(4096).decode().split("\n")
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            self.counts.update(msg)
+            self.received.put(msg)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._reader.join(5)
+        self.notify.close()
 
     def messages(self, timeout_s: float = 10.0) -> Iterator[list[str]]:
-        self.notify.settimeout(timeout_s)
         while True:
-            yield self.notify.recv(4096).decode().split("\n")
+            try:
+                yield self.received.get(timeout=timeout_s)
+            except queue.Empty:
+                raise TimeoutError(f"no notify message in {timeout_s} s") from None
 
     def wait_for(self, line: str, timeout_s: float = 15.0) -> list[list[str]]:
         seen = []
@@ -72,7 +104,7 @@ def daemon(tmp_path: Path) -> Iterator[Running]:
         if proc.poll() is None:
             proc.kill()
         proc.wait(10)
-        notify.close()
+        running.close()
 
 
 @pytest.mark.timeout(60)

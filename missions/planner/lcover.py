@@ -33,6 +33,8 @@ INNER_SIGMA_PER_S = 4.0
 #: Smoothed neighbouring passes may drift this much wider than s apart before they
 #: are pulled together (a sliver of up to 0.15 s unswept, against a kink in both).
 GAP_SLACK = 1.15
+#: Transits down the middle: their waypoints may leave the line by the tolerance either way.
+EITHER_SIDE = (-1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -307,6 +309,36 @@ def pass_tolerances(seg: list[Station], grid: FloatArray, params: PlanParams) ->
     return out
 
 
+def pass_bands(seg: list[Station], grid: FloatArray, params: PlanParams,
+               forward: list[bool]) -> list[tuple[float, float] | None]:
+    """How far pass k's legs may leave its line, per pass (Run.straddle); None: on the line.
+
+    Fractions of the tolerance, (right, left) of the pass's direction. Moving away
+    from a neighbour opens the gap between them: each of the two may take half of
+    what the mean gap leaves of the footprint (pass counts round up, so the gap is
+    mostly narrower). An outer pass runs where the footprint's edge reaches past the
+    bank by the tolerance (:func:`pass_point`), so towards its neighbour it may take
+    the whole tolerance. A single pass stays on the line (Douglas–Peucker).
+    ``forward[k]``: pass k runs downriver (its left is the left bank).
+    """
+    n = grid.shape[1]
+    out: list[tuple[float, float] | None] = [None] * n
+    if n < 2:
+        return out
+    c = np.asarray([st.centre for st in seg], float)
+    nrm = np.asarray([st.normal for st in seg], float)
+    t = np.einsum("ikj,ij->ik", grid - c[:, None, :], nrm)
+    tol = max(params.tolerance_m, 1e-9)
+    gap = np.abs(np.diff(t, axis=1)).mean(axis=0)  # gap[k]: between passes k and k + 1
+    room = np.clip(0.5 * (params.footprint - gap) / tol, 0.0, 1.0)
+    for k in range(n):
+        right = room[k] if k < n - 1 else 1.0  # moving right opens the gap to pass k + 1 on the left
+        left = room[k - 1] if k > 0 else 1.0
+        band = (-float(right), float(left))
+        out[k] = band if forward[k] else (-band[1], -band[0])
+    return out
+
+
 class LCover:
     name = "lcover"
 
@@ -339,11 +371,16 @@ class LCover:
                 if np.hypot(*(grid[0, n - 1] - cur)) < np.hypot(*(grid[0, 0] - cur)):
                     lanes.reverse()
             tols = pass_tolerances(seg, grid, params)
+            fwd = [True] * n
             for j, k in enumerate(lanes):
-                b.add(grid[:, k] if j % 2 == 0 else grid[::-1, k], "survey", tolerance_m=tols[k])
+                fwd[k] = j % 2 == 0
+            bands = pass_bands(seg, grid, params, fwd)
+            for k in lanes:
+                b.add(grid[:, k] if fwd[k] else grid[::-1, k], "survey", tolerance_m=tols[k],
+                      straddle=bands[k])
             last_cluster = c + 1 == len(groups)
             if n % 2 == 0 and not (last_cluster and params.end_behaviour == "return"):
-                b.add(middle_points(seg), "transit")
+                b.add(middle_points(seg), "transit", straddle=EITHER_SIDE)
         if params.end_behaviour == "return":
-            b.add(middle_points(sts[::-1]), "transit")
+            b.add(middle_points(sts[::-1]), "transit", straddle=EITHER_SIDE)
         return Proposal(b.runs, clusters)
