@@ -69,9 +69,15 @@ class Daemon:
     def stop(self) -> int:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
-        code = self.proc.wait(30)
-        self.log.close()
-        self.notify.close()
+        try:
+            code = self.proc.wait(30)
+        except subprocess.TimeoutExpired:  # the test fails; the daemon must not outlive it
+            self.proc.kill()
+            self.proc.wait()
+            raise
+        finally:
+            self.log.close()
+            self.notify.close()
         return code
 
 
