@@ -27,15 +27,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def _cmd_daemon(args: argparse.Namespace) -> int:
-    import asyncio
     import logging
 
     from onboard.common.config import load_config
-    from onboard.daemon.app import run_daemon
+    from onboard.daemon.app import run_daemon, run_to_exit
 
     cfg = load_config(args.config, overrides=overrides(args))
     # Under systemd, journald adds the time; elsewhere a timestamp helps.
     fmt = "%(levelname)s %(name)s: %(message)s" if os.environ.get("INVOCATION_ID") \
         else "%(asctime)s %(levelname)s %(name)s: %(message)s"
     logging.basicConfig(level=cfg.log_level.upper(), format=fmt, stream=sys.stderr)
-    return asyncio.run(run_daemon(cfg))
+    return run_to_exit(run_daemon(cfg))
