@@ -461,7 +461,18 @@ async def test_preflight_refuses_then_operator_arms(tmp_path: Path) -> None:
             assert not starting.done() and v.proxy.sent["COMMAND_LONG:400"] == 0
             assert link.heartbeat.latest is not None and not link.heartbeat.latest.armed
             v.operator_command(400, 1)  # the operator arms
-            await asyncio.wait_for(starting, 10)
+            if v.is_sim:
+                await asyncio.wait_for(starting, 10)
+            else:
+                try:
+                    await asyncio.wait_for(asyncio.shield(starting), v.wall(30) + 10)
+                except TimeoutError:
+                    # Rover SITL was seen (1 CI run) to disarm by itself at once: "Throttle
+                    # armed", "Throttle disarmed" in one second, no other text; cause not
+                    # found. The daemon must simply go on waiting; the operator arms again.
+                    assert not starting.done() and v.proxy.sent["COMMAND_LONG:400"] == 0
+                    v.operator_command(400, 1)
+                    await asyncio.wait_for(starting, v.wall(30) + 10)
             assert ex.state == ExecState.RUNNING and link.heartbeat.latest.mode == "AUTO"
             status = ex.status().to_dict()
             json.dumps(status)
