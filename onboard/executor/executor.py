@@ -72,6 +72,11 @@ from onboard.vehicle.modes import RoverMode, mode_name
 log = logging.getLogger(__name__)
 
 STATUSTEXT_WINDOW_S = 10.0
+#: MISSION_CURRENT may say "complete" while the item follower still has the last
+#: MISSION_ITEM_REACHEDs queued (a busy machine: a dozen seen at 24 items a second).
+#: The run waits up to this long for the last item, so that they and the last line's
+#: ``line_finished`` land in the run's log, before ``complete`` closes it.
+COMPLETE_GRACE_S = 10.0
 # Mission transfers: a deadline from the size (an item is a request and an answer; a
 # 57,600-baud radio needs ~10 ms, MAVSDK retransmits a lost one after ~0.5 s), and
 # retries, so one slow transfer on a loaded computer is not a failed `mission load`.
@@ -87,6 +92,25 @@ def mission_transfer_budget_s(n_items: int) -> float:
     per_try = TRANSFER_BASE_S + TRANSFER_PER_ITEM_S * n_items
     pauses = TRANSFER_RETRY_PAUSE_S * sum(range(1, TRANSFER_ATTEMPTS))
     return TRANSFER_ATTEMPTS * per_try + pauses
+
+
+def mission_load_budget_s(n_items: int) -> float:
+    """The longest ``mission.load`` (or a resume that re-uploads) may take for ``n_items``
+    plan items: upload and read-back of them and home, each at its deadline with every
+    retry, and the plan's checks. A client waiting on the daemon waits this long."""
+    return 2 * mission_transfer_budget_s(n_items + 1) + 30.0
+
+
+def mission_reply_budget_s(command: str, n_items: int = 0) -> float:
+    """How long a client waits for the daemon's answer to ``mission.COMMAND``: never
+    less than the daemon may take. ``load`` uploads and reads back at most the plan's
+    ``n_items`` (a long plan: its first leg); ``resume`` may re-upload a leg of up to the
+    default capacity; ``start`` may wait for the operator to arm (120 s by default)."""
+    if command == "load":
+        return max(300.0, mission_load_budget_s(n_items))
+    if command == "resume":
+        return max(300.0, mission_load_budget_s(ExecutorConfig().max_mission_items))
+    return 300.0
 
 # What a sensors check returns: the problems found (empty when all required sensors are alive).
 SensorsCheck = Callable[[], Sequence[str] | Awaitable[Sequence[str]]]
@@ -153,6 +177,7 @@ class MissionExecutor:
         self._expected_mode: RoverMode | None = None
         self._settle_until = 0.0
         self._last_persist = 0.0
+        self._complete_seen: float | None = None  # when MISSION_CURRENT first said complete
         self._last_armed: bool | None = None
         self._reboots_seen = link.reboots
         self._leg_switch: asyncio.Task[None] | None = None
@@ -213,6 +238,8 @@ class MissionExecutor:
 
     def _set_state(self, state: ExecState) -> None:
         self.state = state
+        if state != ExecState.RUNNING:
+            self._complete_seen = None
         if self.record is not None:
             self.record.state = state.value
 
@@ -848,6 +875,13 @@ class MissionExecutor:
                                    first_index=first, last_leg=last_leg)
             if d is None:
                 continue
+            if d.state == ExecState.COMPLETE and rec.reached_index < len(plan.items) - 1:
+                # The item follower completes the run on the last item; complete here
+                # only if that item is not reported within the grace.
+                now = self._now()
+                self._complete_seen = now if self._complete_seen is None else self._complete_seen
+                if now - self._complete_seen < COMPLETE_GRACE_S:
+                    continue
             if d.event == EventKind.CURRENT_ITEM and d.current_index is not None:
                 idx = rec.current_index = d.current_index
                 it = plan.items[idx]
