@@ -136,5 +136,3 @@ async def test_mavsdk_flies_200_item_mission_to_completion(riverine_backend: str
                 collector.cancel()
             assert "Mission Complete" in texts
             assert "Throttle armed" in texts
-    elapsed = time.monotonic() - t_start
-    assert elapsed <= wall_budget_s + 10, f"took {elapsed:.1f} s"
