@@ -1,22 +1,49 @@
 """The plan file (``*.plan``): a QGroundControl plan with a ``"riverine"`` block.
 
-docs/contracts.md is the contract; this module is its only writer and the
-reader that ``onboard`` (executor) and ``missions`` (survey) use. Writing is
-atomic (temp file, fsync, rename).
+docs/contracts.md is the contract. This module holds the one model of a plan
+(:class:`Plan`), its one reader (:func:`read_plan`, :func:`parse_plan`,
+:func:`from_json`) and its one writer (:func:`write_plan`, atomic: temp file,
+fsync, rename). Every user reads plans here: the planner's tools, ``metrics``,
+the survey products, the daemon's mission service and the executor.
+
+Reading checks everything the contract says about the file itself: JSON and the
+QGroundControl envelope (fileType, versions, firmware and vehicle type), the
+``riverine`` block (format version, pattern, one role per item, lines consistent
+with the items; a plan without one has each leg taken as a survey line,
+:func:`bare_riverine_block`, and a warning), each item (command 16, frame 3,
+finite coordinates), home, cruise speed, the fence's rings, capacity and legs.
+Whether a plan may be flown by *this* boat is a separate question over the same
+:class:`Plan`: :func:`flyable_here` (the autopilot's item limit, every item
+inside the geofence, every leg inside the water). Every error names the file,
+the field and the value (:class:`~missions.errors.PlanFileError`, exit code 2).
+
+The module imports the standard library only (``riverine`` builds its parser
+without numpy or shapely); the geometry imports them when first asked for.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Iterable, Sized
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
+from functools import cached_property
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeGuard
 
 from missions.errors import PlanFileError
 from missions.fileio import atomic_write
+
+if TYPE_CHECKING:
+    import numpy as np
+    import numpy.typing as npt
+    from shapely.geometry.base import BaseGeometry
+
+    from missions.geo import LocalProjection
+
+    FloatArray = npt.NDArray[np.float64]
 
 FORMAT_VERSION = 1
 #: ArduPilot's mission capacity on a PixHawk with FRAM, home (seq 0) included.
@@ -122,10 +149,70 @@ class Plan:
         if not self.legs:  # a plan built (or read) without legs: split it for its capacity
             object.__setattr__(self, "legs", split_legs(self.items, self.lines, self.capacity))
 
+    source: str = field(default="<plan>", compare=False)
+    """Where it was read from (a path or a name): errors and mission events name it."""
+    text: str = field(default="", compare=False, repr=False)
+    """The text it was read from (``""`` for a plan built in memory): what the boat stores and hashes."""
+
     @property
     def start_lonlat(self) -> tuple[float, float]:
         s = self.parameters["start_lonlat"]
         return float(s[0]), float(s[1])
+
+    @property
+    def sha256(self) -> str:
+        """The hash of the text read (of :func:`dumps` for a plan built in memory)."""
+        return plan_sha256(self.text or dumps(self).decode("utf-8"))
+
+    def line_of_item(self, index: int) -> SurveyLine | None:
+        """The survey line whose leg ends at item ``index`` (``None`` for turns/transits)."""
+        line_id = self.items[index].line
+        if line_id is None:
+            return None
+        # By range, not only by id: a line id may label more than one run of legs.
+        for line in self.lines:
+            if line.id == line_id and line.first_item < index <= line.last_item:
+                return line
+        for line in self.lines:
+            if line.id == line_id:
+                return line
+        return None
+
+    # The geometry (numpy and pyproj, imported when first asked for).
+
+    @cached_property
+    def projection(self) -> LocalProjection:
+        """A local metric frame centred on the fence's inclusion rings (on the items without a fence)."""
+        from missions.geo import LocalProjection
+
+        pts = [p for r in self.fence_inclusion for p in r] or [(it.lat, it.lon) for it in self.items]
+        pts = pts or [self.home]
+        lats, lons = [a for a, _ in pts], [b for _, b in pts]
+        return LocalProjection((min(lons) + max(lons)) / 2.0, (min(lats) + max(lats)) / 2.0)
+
+    @cached_property
+    def xy(self) -> FloatArray:
+        """Item positions in :attr:`projection`'s metres, shape (n, 2)."""
+        import numpy as np
+
+        x, y = self.projection.to_local([it.lon for it in self.items], [it.lat for it in self.items])
+        return np.column_stack([np.asarray(x, float), np.asarray(y, float)])
+
+    @cached_property
+    def cum_m(self) -> FloatArray:
+        """Path length from item 0 to item k, shape (n,)."""
+        import numpy as np
+
+        xy = self.xy
+        return np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(xy[:, 0]), np.diff(xy[:, 1])))])
+
+    @property
+    def total_length_m(self) -> float:
+        return float(self.cum_m[-1]) if self.items else 0.0
+
+
+def plan_sha256(text: str) -> str:
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def survey_lines(items: tuple[PlanItem, ...], lengths_m: list[float]) -> tuple[SurveyLine, ...]:
@@ -262,13 +349,21 @@ def read_plan(path: str | Path) -> Plan:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError as err:
         raise PlanFileError(src, "file", "does not exist") from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise PlanFileError(src, "file", f"cannot be read ({err})") from err
+    except UnicodeDecodeError as err:
+        raise PlanFileError(src, "file", f"cannot be read (not UTF-8 text at byte {err.start})") from err
+    except OSError as err:
+        raise PlanFileError(src, "file", f"cannot be read ({err.strerror or err})") from err
+    return parse_plan(text, src)
+
+
+def parse_plan(text: str, source: str = "<plan>") -> Plan:
+    """Check plan text (see :func:`read_plan`); the plan keeps the text, for its hash."""
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as err:
-        raise PlanFileError(src, f"line {err.lineno}", f"not JSON: {err.msg}") from err
-    return from_json(doc, src)
+        raise PlanFileError(source, f"line {err.lineno}",
+                            f"not JSON: {err.msg} (column {err.colno})") from err
+    return replace(from_json(doc, source), text=text)
 
 
 #: The QGroundControl plan-file format versions this reader knows (absent: accepted).
@@ -287,109 +382,289 @@ def _check_versions(doc: dict[str, Any], src: str) -> None:
                                 f"Riverine (expected {known})")
 
 
-def from_json(doc: Any, src: str = "<plan>") -> Plan:
-    def need(obj: Any, key: str, where: str, kind: type | tuple[type, ...]) -> Any:
-        if not isinstance(obj, dict) or key not in obj:
-            raise PlanFileError(src, f"{where}{key}", "missing")
-        val = obj[key]
-        if not isinstance(val, kind) or isinstance(val, bool) and kind is not bool:
-            raise PlanFileError(src, f"{where}{key}", f"expected {getattr(kind, '__name__', kind)}, got {val!r:.60}")
-        return val
+def _is_number(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
-    if need(doc, "fileType", "", str) != "Plan":
-        raise PlanFileError(src, "fileType", f"expected 'Plan', got {doc['fileType']!r}")
+
+def _is_int(x: object) -> TypeGuard[int]:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _short(x: object) -> str:
+    s = repr(x)
+    return s if len(s) <= 60 else s[:57] + "..."
+
+
+class _Reader:
+    """The checks, each failing with the file, the field and the value."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, field: str, message: str) -> NoReturn:
+        raise PlanFileError(self.source, field, message)
+
+    def obj(self, x: object, field: str) -> dict[str, Any]:
+        if not isinstance(x, dict):
+            self.fail(field, f"expected a JSON object, got {_short(x)}")
+        return x
+
+    def equal(self, obj: dict[str, Any], key: str, want: object, prefix: str = "") -> None:
+        got = obj.get(key)
+        if got != want or isinstance(got, bool):
+            self.fail(prefix + key, f"expected {want!r}, got {_short(got)}")
+
+    def latlon(self, field: str, lat: float, lon: float) -> None:
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or (lat == 0.0 and lon == 0.0):
+            self.fail(field, f"expected a WGS84 (lat, lon), got ({lat!r}, {lon!r})")
+
+    def item(self, k: int, raw: object, meta: object) -> PlanItem:
+        f = f"mission.items[{k}]"
+        raw = self.obj(raw, f)
+        if raw.get("type", "SimpleItem") != "SimpleItem":
+            self.fail(f + ".type", f"expected 'SimpleItem', got {_short(raw.get('type'))}")
+        if raw.get("command") != MAV_CMD_NAV_WAYPOINT or isinstance(raw.get("command"), bool):
+            self.fail(f + ".command",
+                      f"expected {MAV_CMD_NAV_WAYPOINT} (NAV_WAYPOINT), got {_short(raw.get('command'))}")
+        if raw.get("frame") != MAV_FRAME_GLOBAL_RELATIVE_ALT or isinstance(raw.get("frame"), bool):
+            self.fail(f + ".frame", f"expected {MAV_FRAME_GLOBAL_RELATIVE_ALT}, got {_short(raw.get('frame'))}")
+        params = raw.get("params")
+        if not isinstance(params, list) or len(params) != 7:
+            self.fail(f + ".params", f"expected 7 parameters, got {_short(params)}")
+        lat, lon = params[4], params[5]
+        if not _is_number(lat) or not _is_number(lon):
+            self.fail(f + ".params", f"latitude/longitude must be numbers, got {lat!r}, {lon!r}")
+        self.latlon(f + ".params[4:6]", float(lat), float(lon))
+        mf = f"riverine.items[{k}]"
+        meta = self.obj(meta, mf)
+        role = meta.get("role")
+        if role not in ROLES:
+            self.fail(mf + ".role", f"expected one of {list(ROLES)}, got {_short(role)}")
+        line = meta.get("line")
+        if role == "survey":
+            if not _is_int(line) or line < 0:
+                self.fail(mf + ".line", f"a survey leg needs a line id >= 0, got {_short(line)}")
+        elif line is not None:
+            self.fail(mf + ".line", f"a {role} leg has no line, expected null, got {_short(line)}")
+        return PlanItem(float(lat), float(lon), str(role), line)
+
+    def lines(self, raw: object, items: list[PlanItem]) -> tuple[SurveyLine, ...]:
+        if not isinstance(raw, list):
+            self.fail("riverine.lines", f"expected a list, got {_short(raw)}")
+        n = len(items)
+        out: list[SurveyLine] = []
+        for i, entry in enumerate(raw):
+            f = f"riverine.lines[{i}]"
+            entry = self.obj(entry, f)
+            lid, a, b = entry.get("id"), entry.get("first_item"), entry.get("last_item")
+            if not (_is_int(lid) and _is_int(a) and _is_int(b)):
+                self.fail(f, f"id, first_item and last_item must be integers, got {_short(entry)}")
+            assert isinstance(lid, int) and isinstance(a, int) and isinstance(b, int)
+            if not 0 <= a < b < n:
+                self.fail(f, f"expected 0 <= first_item < last_item < {n}, got {a}..{b}")
+            bad = [k for k in range(a + 1, b + 1) if items[k].line != lid]
+            if bad:
+                self.fail(f, f"legs ending at items {a + 1}..{b} must belong to line {lid}; "
+                             f"item {bad[0]} has line {items[bad[0]].line!r}")
+            length = entry.get("length_m", 0.0)
+            out.append(SurveyLine(lid, a, b, float(length) if _is_number(length) else 0.0))
+        known = {ln.id for ln in out}
+        for k, it in enumerate(items):
+            if it.line is not None and it.line not in known:
+                self.fail(f"riverine.items[{k}].line", f"line {it.line} is not in riverine.lines")
+        return tuple(out)
+
+    def fence(self, raw: object) -> tuple[tuple[tuple[LatLon, ...], ...], tuple[tuple[LatLon, ...], ...]]:
+        """The inclusion and exclusion rings; a plan without a ``geoFence`` has none (see :func:`flyable_here`)."""
+        if raw is None:
+            return (), ()
+        polys = self.obj(raw, "geoFence").get("polygons")
+        if polys is None:
+            return (), ()
+        if not isinstance(polys, list):
+            self.fail("geoFence.polygons", f"expected a list, got {_short(polys)}")
+        inc: list[tuple[LatLon, ...]] = []
+        exc: list[tuple[LatLon, ...]] = []
+        for i, poly in enumerate(polys):
+            f = f"geoFence.polygons[{i}]"
+            poly = self.obj(poly, f)
+            ring = poly.get("polygon")
+            if not isinstance(ring, list) or len(ring) < 3:
+                self.fail(f + ".polygon", f"expected at least 3 [lat, lon] vertices, got {_short(ring)}")
+            pts: list[LatLon] = []
+            for j, pt in enumerate(ring):
+                if not isinstance(pt, list) or len(pt) != 2 or not all(_is_number(c) for c in pt):
+                    self.fail(f"{f}.polygon[{j}]", f"expected [lat, lon], got {_short(pt)}")
+                self.latlon(f"{f}.polygon[{j}]", float(pt[0]), float(pt[1]))
+                pts.append((float(pt[0]), float(pt[1])))
+            (inc if is_inclusion(poly) else exc).append(tuple(pts))
+        return tuple(inc), tuple(exc)
+
+    def legs(self, raw: Any, n: int, capacity: int) -> tuple[Leg, ...]:
+        """The plan's legs; a plan written before legs existed gets them split by :class:`Plan`."""
+        if raw is None:
+            return ()
+        if not isinstance(raw, list) or not raw:
+            self.fail("riverine.legs", f"expected a non-empty list, got {_short(raw)}")
+        out: list[Leg] = []
+        nxt = 0
+        for i, lg in enumerate(raw):
+            where = f"riverine.legs[{i}]"
+            lg = self.obj(lg, where)
+            a, b, ends_at = lg.get("first_item"), lg.get("last_item"), lg.get("ends_at", "line_end")
+            if not _is_int(a) or a != nxt:
+                self.fail(f"{where}.first_item", f"expected {nxt} (legs follow each other), got {a!r}")
+            if not _is_int(b) or not a <= b < n:
+                self.fail(f"{where}.last_item", f"expected {a}..{n - 1}, got {b!r}")
+            if b - a + 1 > capacity - 1:
+                self.fail(where, f"{b - a + 1} items do not fit capacity {capacity} (home included)")
+            if ends_at not in ("line_end", "mid_line", "plan_end"):
+                self.fail(f"{where}.ends_at", f"expected line_end, mid_line or plan_end, got {ends_at!r}")
+            out.append(Leg(a, b, str(ends_at)))
+            nxt = b + 1
+        if nxt != n:
+            self.fail("riverine.legs", f"the legs end at item {nxt - 1}, the plan at {n - 1}")
+        return tuple(out)
+
+
+def from_json(doc: Any, src: str = "<plan>") -> Plan:
+    """Check a parsed plan file (see the module's docstring for the checks, in order)."""
+    r = _Reader(src)
+    doc = r.obj(doc, "(top level)")
+    r.equal(doc, "fileType", "Plan")
     _check_versions(doc, src)
-    mission = need(doc, "mission", "", dict)
-    raw_items = need(mission, "items", "mission.", list)
+    mission = r.obj(doc.get("mission"), "mission")
+    r.equal(mission, "version", 2, "mission.")
+    r.equal(mission, "firmwareType", FIRMWARE_ARDUPILOT, "mission.")
+    r.equal(mission, "vehicleType", VEHICLE_SURFACE_BOAT, "mission.")
+    raw_items = mission.get("items")
+    if not isinstance(raw_items, list) or not raw_items:
+        r.fail("mission.items", f"expected a non-empty list, got {_short(raw_items)}")
+    n = len(raw_items)
     warnings: tuple[str, ...] = ()
-    if "riverine" not in doc:
+    if "riverine" in doc:
+        rv = r.obj(doc["riverine"], "riverine")
+    else:  # re-saved by QGroundControl, or from another planner: each leg a line
         rv, warning = bare_riverine_block(raw_items, src)
         warnings = (warning,)
-    else:
-        rv = need(doc, "riverine", "", dict)
-    ver = need(rv, "format_version", "riverine.", int)
-    if ver != FORMAT_VERSION:
-        raise PlanFileError(src, "riverine.format_version", f"expected {FORMAT_VERSION}, got {ver}")
-    pattern = need(rv, "pattern", "riverine.", str)
+    ver = rv.get("format_version")
+    if ver != FORMAT_VERSION or isinstance(ver, bool):
+        r.fail("riverine.format_version", f"expected {FORMAT_VERSION}, got {_short(ver)}")
+    pattern = rv.get("pattern")
     if pattern not in (*PATTERNS, PATTERN_UNKNOWN):
-        raise PlanFileError(src, "riverine.pattern", f"expected one of {PATTERNS}, got {pattern!r}")
-    roles = need(rv, "items", "riverine.", list)
-    if len(roles) != len(raw_items):
-        raise PlanFileError(src, "riverine.items", f"{len(roles)} entries for {len(raw_items)} mission items")
-    items: list[PlanItem] = []
-    for k, (it, rl) in enumerate(zip(raw_items, roles, strict=True)):
-        where = f"mission.items[{k}]."
-        cmd = need(it, "command", where, int)
-        if cmd != MAV_CMD_NAV_WAYPOINT:
-            raise PlanFileError(src, f"{where}command", f"expected {MAV_CMD_NAV_WAYPOINT}, got {cmd}")
-        params = need(it, "params", where, list)
-        try:
-            lat, lon = float(params[4]), float(params[5])
-        except (IndexError, TypeError, ValueError) as err:
-            raise PlanFileError(src, f"{where}params", f"no lat, lon in {params!r:.60}") from err
-        if not (math.isfinite(lat) and math.isfinite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180):
-            raise PlanFileError(src, f"{where}params", f"({lat}, {lon}) is not a lat, lon")
-        role = need(rl, "role", f"riverine.items[{k}].", str)
-        if role not in ROLES:
-            raise PlanFileError(src, f"riverine.items[{k}].role", f"expected one of {ROLES}, got {role!r}")
-        line = rl.get("line") if isinstance(rl, dict) else None
-        if line is not None and not isinstance(line, int):
-            raise PlanFileError(src, f"riverine.items[{k}].line", f"expected int or null, got {line!r}")
-        items.append(PlanItem(lat, lon, role, line))
-    params_rv = need(rv, "parameters", "riverine.", dict)
-    start = need(params_rv, "start_lonlat", "riverine.parameters.", list)
-    if len(start) != 2:
-        raise PlanFileError(src, "riverine.parameters.start_lonlat", f"expected [lon, lat], got {start!r}")
-    fence = doc.get("geoFence", {}) or {}
-    inc: list[tuple[LatLon, ...]] = []
-    exc: list[tuple[LatLon, ...]] = []
-    for i, poly in enumerate(fence.get("polygons", []) or []):
-        ring = tuple((float(a), float(b)) for a, b in need(poly, "polygon", f"geoFence.polygons[{i}].", list))
-        (inc if is_inclusion(poly) else exc).append(ring)
-    home = mission.get("plannedHomePosition") or ([items[0].lat, items[0].lon, 0] if items else [0, 0, 0])
-    lines = tuple(
-        SurveyLine(int(ln["id"]), int(ln["first_item"]), int(ln["last_item"]), float(ln["length_m"]))
-        for ln in rv.get("lines", []) or []
-    )
+        r.fail("riverine.pattern", f"expected one of {list(PATTERNS)}, got {_short(pattern)}")
+    roles = rv.get("items")
+    if not isinstance(roles, list) or len(roles) != n:
+        got = len(roles) if isinstance(roles, list) else _short(roles)
+        r.fail("riverine.items", f"expected {n} entries (one per mission item), got {got}")
+    items = [r.item(k, it, rl) for k, (it, rl) in enumerate(zip(raw_items, roles, strict=True))]
+    lines = r.lines(rv.get("lines"), items)
+    cruise = mission.get("cruiseSpeed", 2.0)
+    if not _is_number(cruise) or not 0.0 < float(cruise) < 20.0:
+        r.fail("mission.cruiseSpeed", f"expected a speed in (0, 20) m/s, got {cruise!r}")
+    home_raw = mission.get("plannedHomePosition")
+    if home_raw is None:
+        home = (items[0].lat, items[0].lon)
+    else:
+        if not isinstance(home_raw, list) or len(home_raw) < 2 or not all(_is_number(c) for c in home_raw[:2]):
+            r.fail("mission.plannedHomePosition", f"expected [lat, lon, alt], got {_short(home_raw)}")
+        home = (float(home_raw[0]), float(home_raw[1]))
+        r.latlon("mission.plannedHomePosition", home[0], home[1])
+    params_rv = r.obj(rv.get("parameters"), "riverine.parameters")
+    start = params_rv.get("start_lonlat")
+    if not isinstance(start, list) or len(start) != 2 or not all(_is_number(c) for c in start):
+        r.fail("riverine.parameters.start_lonlat", f"expected [lon, lat], got {_short(start)}")
+    inc, exc = r.fence(doc.get("geoFence"))
     capacity = rv.get("capacity", DEFAULT_CAPACITY)
-    if not isinstance(capacity, int) or isinstance(capacity, bool) or capacity < 2:
-        raise PlanFileError(src, "riverine.capacity", f"expected an integer >= 2, got {capacity!r:.60}")
-    legs = _legs(rv.get("legs"), tuple(items), lines, capacity, src)
+    if not _is_int(capacity) or capacity < 2:
+        r.fail("riverine.capacity", f"expected an integer >= 2, got {_short(capacity)}")
+    legs = r.legs(rv.get("legs"), n, capacity)
     return Plan(
-        items=tuple(items), pattern=pattern, parameters=params_rv,
+        items=tuple(items), pattern=str(pattern), parameters=params_rv,
         map=dict(rv.get("map") or {}), metrics=dict(rv.get("metrics") or {}),
-        fence_inclusion=tuple(inc), fence_exclusion=tuple(exc),
-        home=(float(home[0]), float(home[1])),
-        cruise_speed_mps=float(mission.get("cruiseSpeed", 2.0)),
+        fence_inclusion=inc, fence_exclusion=exc, home=home, cruise_speed_mps=float(cruise),
         software=str(rv.get("software", "")), created_utc=str(rv.get("created_utc", "")),
-        lines=lines, warnings=warnings, legs=legs, capacity=capacity,
+        lines=lines, warnings=warnings, legs=legs, capacity=capacity, source=src,
     )
 
 
-def _legs(raw: Any, items: tuple[PlanItem, ...], lines: tuple[SurveyLine, ...], capacity: int,
-          src: str) -> tuple[Leg, ...]:
-    """The plan's legs; a plan written before legs existed gets them split here."""
-    if raw is None:
-        return ()  # Plan splits it
-    if not isinstance(raw, list) or not raw:
-        raise PlanFileError(src, "riverine.legs", f"expected a non-empty list, got {raw!r:.60}")
-    out: list[Leg] = []
-    nxt = 0
-    for i, lg in enumerate(raw):
-        where = f"riverine.legs[{i}]"
-        if not isinstance(lg, dict):
-            raise PlanFileError(src, where, f"expected an object, got {lg!r:.60}")
-        a, b, ends_at = lg.get("first_item"), lg.get("last_item"), lg.get("ends_at", "line_end")
-        if not isinstance(a, int) or a != nxt:
-            raise PlanFileError(src, f"{where}.first_item", f"expected {nxt} (legs follow each other), got {a!r}")
-        if not isinstance(b, int) or not a <= b < len(items):
-            raise PlanFileError(src, f"{where}.last_item", f"expected {a}..{len(items) - 1}, got {b!r}")
-        if b - a + 1 > capacity - 1:
-            raise PlanFileError(src, f"{where}", f"{b - a + 1} items do not fit capacity {capacity} (home included)")
-        if ends_at not in ("line_end", "mid_line", "plan_end"):
-            raise PlanFileError(src, f"{where}.ends_at", f"expected line_end, mid_line or plan_end, got {ends_at!r}")
-        out.append(Leg(a, b, str(ends_at)))
-        nxt = b + 1
-    if nxt != len(items):
-        raise PlanFileError(src, "riverine.legs", f"the legs end at item {nxt - 1}, the plan at {len(items) - 1}")
-    return tuple(out)
+# Flyable here: the same Plan, against this boat's autopilot and the fence's water.
+
+
+def fence_water(plan: Plan, *, local: bool = True, repair: bool = False) -> BaseGeometry:
+    """The water the fence describes: inside any inclusion ring, outside every exclusion.
+
+    QGroundControl's meaning. In :attr:`Plan.projection`'s metres (``local``) or in
+    lon/lat. A ring that is not a simple ring fails, naming it; ``repair`` mends it
+    instead (``buffer(0)``), for reading logs of a plan already flown.
+    """
+    from shapely.geometry import Polygon
+
+    def ring(r: tuple[LatLon, ...]) -> list[tuple[float, float]]:
+        if not local:
+            return [(lon, lat) for lat, lon in r]
+        x, y = plan.projection.to_local([lon for _, lon in r], [lat for lat, _ in r])
+        return list(zip(x.tolist(), y.tolist(), strict=True))
+
+    def polygon(r: tuple[LatLon, ...], what: str) -> BaseGeometry:
+        shape = Polygon(ring(r))
+        if shape.is_valid:
+            return shape
+        if repair:
+            return shape.buffer(0)
+        raise PlanFileError(plan.source, f"geoFence.polygons ({what})", f"{what.split()[0]} polygon is not "
+                            "a valid (simple) ring")
+
+    if not plan.fence_inclusion:
+        raise PlanFileError(plan.source, "geoFence.polygons", "no inclusion polygon (the water's outer ring)")
+    out: BaseGeometry | None = None
+    for k, r in enumerate(plan.fence_inclusion):
+        shape = polygon(r, f"inclusion {k}")
+        out = shape if out is None else out.union(shape)
+    assert out is not None
+    for k, r in enumerate(plan.fence_exclusion):
+        out = out.difference(polygon(r, f"exclusion {k}"))
+    return out
+
+
+def legs_for(plan: Plan, capacity: int) -> tuple[Leg, ...]:
+    """The plan's legs when each fits an autopilot of ``capacity`` items, else the plan split for it."""
+    if plan.legs and all(lg.last_item - lg.first_item + 1 <= capacity - 1 for lg in plan.legs):
+        return plan.legs
+    return split_legs(plan.items, plan.lines, capacity)
+
+
+def flyable_here(plan: Plan, *, max_items: int = DEFAULT_CAPACITY, water_tolerance_m: float = 0.5) -> Plan:
+    """Check that this boat may fly ``plan``; the plan, with its legs for this autopilot.
+
+    Parameters
+    ----------
+    max_items
+        The most mission items the autopilot stores, home (seq 0) included. A plan
+        made for a bigger autopilot is split into more legs (:func:`legs_for`).
+    water_tolerance_m
+        How far a leg may stray outside the water polygon (rounding of coordinates
+        to 1e-7 degrees moves points by ~1 cm).
+    """
+    from shapely.geometry import LineString, Point
+
+    if max_items < 2:  # home occupies seq 0 on ArduPilot: nothing to fly in a leg
+        raise PlanFileError(plan.source, "mission.items", f"the autopilot's limit of {max_items} items "
+                            "(config executor.max_mission_items) leaves no room beside home")
+    legs = legs_for(plan, max_items)
+    if legs != plan.legs:
+        plan = replace(plan, legs=legs, capacity=max_items)
+    inside_water = fence_water(plan)
+    inside = inside_water.buffer(water_tolerance_m)
+    xy = plan.xy
+    for k, (it, (x, y)) in enumerate(zip(plan.items, xy, strict=True)):
+        if not inside.covers(Point(x, y)):
+            edge = inside_water.boundary.distance(Point(x, y))
+            raise PlanFileError(plan.source, f"mission.items[{k}]", f"waypoint ({it.lat:.7f}, {it.lon:.7f}) "
+                                f"is outside the geofence ({edge:.1f} m from the water's edge)")
+    for k in range(1, len(plan.items)):
+        leg = LineString([xy[k - 1], xy[k]])
+        if not inside.covers(leg):
+            raise PlanFileError(plan.source, f"mission.items[{k}]", f"leg from item {k - 1} to item {k} "
+                                f"leaves the water for {leg.difference(inside).length:.1f} m")
+    return plan

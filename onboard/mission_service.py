@@ -23,10 +23,11 @@ from pathlib import Path
 from typing import Any
 
 from missions.fileio import OutputError, atomic_write
+from missions.planfile import plan_sha256
 from onboard.config import Config, executor_settings, vehicle_link_config
 from onboard.errors import CommandError, OnboardError
 from onboard.executor import EventBus, ExecutorConfig, MissionEvent, MissionExecutor
-from onboard.executor.plan import parse_plan, plan_sha256
+from onboard.executor.plan import parse_plan
 from onboard.vehicle.link import VehicleLink
 
 log = logging.getLogger(__name__)

@@ -23,7 +23,7 @@ def test_good_plan_loads_with_geometry(tmp_path: Path) -> None:
     p = write_plan(tmp_path / "ok.plan", island=False)
     plan = load_plan(p)
     assert len(plan.items) == len(json.loads(p.read_text())["mission"]["items"])
-    assert plan.items[0].seq == 1
+    assert mission_items(plan)[1].seq == 1  # item 0 goes at seq 1 (home is seq 0)
     assert plan.lines[0].first_item == 0
     # Lines are 280 m long at 20 m spacing: path = lines + turns between them.
     n_lines = len(plan.lines)
@@ -140,9 +140,9 @@ def test_bad_plans_are_rejected_naming_the_field(
 def test_not_json_and_missing_file(tmp_path: Path) -> None:
     p = tmp_path / "broken.plan"
     p.write_text('{"fileType": "Plan", ')
-    with pytest.raises(PlanRejected, match="not valid JSON"):
+    with pytest.raises(PlanRejected, match="broken.plan: line 1: not JSON"):
         load_plan(p)
-    with pytest.raises(PlanRejected, match="cannot read"):
+    with pytest.raises(PlanRejected, match="nope.plan: file: does not exist"):
         load_plan(tmp_path / "nope.plan")
 
 
@@ -184,7 +184,7 @@ def test_plans_written_by_the_planner_module_load(tmp_path: Path) -> None:
     assert [(ln.id, ln.first_item, ln.last_item) for ln in plan.lines] == [
         (ln.id, ln.first_item, ln.last_item) for ln in planner_plan.lines
     ]
-    assert len(plan.fence_exclusions) == 1
+    assert len(plan.fence_exclusion) == 1
 
 
 def test_waypoints_in_a_second_inclusion_polygon_are_inside(tmp_path: Path) -> None:
@@ -198,7 +198,7 @@ def test_waypoints_in_a_second_inclusion_polygon_are_inside(tmp_path: Path) -> N
     doc["geoFence"]["polygons"].append({"version": 1, "inclusion": True, "polygon": ring})
     _move_item(doc, len(doc["mission"]["items"]) - 1, 450.0, 40.0)  # only in the second ring
     plan = load_plan(write_plan(tmp_path / "two.plan", doc))
-    assert len(plan.fence_inclusions) == 2
+    assert len(plan.fence_inclusion) == 2
     assert len(fence_items(plan)) == 8
 
 
@@ -228,4 +228,4 @@ def test_a_fence_polygon_without_inclusion_is_water_for_the_executor_as_for_the_
         if poly["inclusion"] is True:
             del poly["inclusion"]
     plan = load_plan(write_plan(tmp_path / "unmarked.plan", doc))
-    assert len(plan.fence_inclusions) == 1 and plan.fence_exclusions == ()
+    assert len(plan.fence_inclusion) == 1 and plan.fence_exclusion == ()

@@ -12,9 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from missions.fileio import OutputError, atomic_write
+from missions.planfile import Plan
 from onboard.executor import ExecutorConfig, load_plan
 from onboard.executor.config import ConfigError
-from onboard.executor.plan import Plan
 from onboard.executor.progress import along_path_m, compute_progress, resume_point
 from onboard.executor.state import MissionRecord, StateStore
 

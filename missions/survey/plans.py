@@ -1,22 +1,23 @@
 """What the post-survey products need from a plan file (docs/contracts.md).
 
-Plans are read with ``missions.planfile`` (the contract's one reader and
-writer); this module adds the geometry: the water polygon (geofence), the
-waypoints as arrays and each survey line as a polyline.
+Plans are read with ``missions.planfile`` (the one plan model, reader and
+writer); :class:`SurveyPlan` is a view of that ``Plan`` with what the products
+ask for: the water (``planfile.fence_water``, in lon/lat), the waypoints as
+arrays and each survey line as a polyline.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-from shapely.geometry import LineString, Polygon
+from shapely.geometry import LineString
+from shapely.geometry.base import BaseGeometry
 
 from missions import planfile
-from missions.errors import PlanFileError
 from missions.survey.errors import SurveyInputError
 
 FloatArray = npt.NDArray[np.float64]
@@ -26,7 +27,7 @@ FloatArray = npt.NDArray[np.float64]
 class SurveyPlan:
     source: str
     plan: planfile.Plan
-    water_wgs84: Polygon
+    water_wgs84: BaseGeometry
     lon: FloatArray
     lat: FloatArray
 
@@ -68,22 +69,8 @@ def _opt_float(v: object) -> float | None:
 
 
 def from_plan(plan: planfile.Plan, source: str) -> SurveyPlan:
-    if not plan.fence_inclusion or len(plan.fence_inclusion[0]) < 3:
-        raise PlanFileError(source, "geoFence.polygons", "no inclusion polygon (the water)")
-    outer = [(lon, lat) for lat, lon in plan.fence_inclusion[0]]
-    holes = [[(lon, lat) for lat, lon in ring] for ring in plan.fence_exclusion if len(ring) >= 3]
-    water = Polygon(outer, holes)
-    if not water.is_valid:
-        water = water.buffer(0)
-    if not plan.items:
-        raise PlanFileError(source, "mission.items", "no waypoint")
-    n = len(plan.items)
-    for i, ln in enumerate(plan.lines):
-        if not 0 <= ln.first_item <= ln.last_item < n:
-            raise PlanFileError(
-                source, f"riverine.lines[{i}]",
-                f"items {ln.first_item}..{ln.last_item} outside mission.items (0..{n - 1})",
-            )
+    """The survey's view of a plan read by :mod:`missions.planfile` (which checked it)."""
+    water = planfile.fence_water(replace(plan, source=source), local=False, repair=True)
     return SurveyPlan(
         source=source,
         plan=plan,

@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
+from missions.planfile import Plan
 from onboard.executor.config import ExecutorConfig
 from onboard.executor.errors import (
     CommandRefused,
@@ -53,7 +54,7 @@ from onboard.executor.machine import (
     on_mission_current,
     reconcile,
 )
-from onboard.executor.plan import Plan, load_plan, parse_plan
+from onboard.executor.plan import load_plan, parse_plan
 from onboard.executor.progress import (
     Progress,
     ResumePoint,

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from onboard.executor.plan import Plan
+from missions.planfile import Plan
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from onboard.executor.plan import MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT, Plan
+from missions.planfile import MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT, Plan
 from onboard.vehicle.link import RawItem
 
 MAV_FRAME_GLOBAL = 0
@@ -25,14 +25,14 @@ def _e7(deg: float) -> int:
 
 def mission_items(plan: Plan, leg: int = 0) -> list[RawItem]:
     """Home at seq 0, then one NAV_WAYPOINT per plan item of leg ``leg`` (seq 1 = its first item)."""
-    hlat, hlon = plan.home_latlon
+    hlat, hlon = plan.home
     out = [RawItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 1, 1, 0, 0, 0, 0, _e7(hlat), _e7(hlon), 0.0)]
     lg = plan.legs[leg] if plan.legs else None
     first, last = (lg.first_item, lg.last_item) if lg else (0, len(plan.items) - 1)
-    for it in plan.items[first:last + 1]:
+    for seq, it in enumerate(plan.items[first:last + 1], start=1):
         out.append(
             RawItem(
-                it.index - first + 1, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_WAYPOINT, 0, 1,
+                seq, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_WAYPOINT, 0, 1,
                 0.0, 0.0, 0.0, 0.0, _e7(it.lat), _e7(it.lon), 0.0,
             )
         )
@@ -42,8 +42,8 @@ def mission_items(plan: Plan, leg: int = 0) -> list[RawItem]:
 def fence_items(plan: Plan) -> list[RawItem]:
     """The water as fence polygons: the inclusion ring, then one exclusion ring per island."""
     out: list[RawItem] = []
-    rings = [(MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, r) for r in plan.fence_inclusions] + [
-        (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, r) for r in plan.fence_exclusions
+    rings = [(MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, r) for r in plan.fence_inclusion] + [
+        (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, r) for r in plan.fence_exclusion
     ]
     for cmd, ring in rings:
         for lat, lon in ring:
