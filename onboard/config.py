@@ -59,6 +59,12 @@ def _range(lo: float, hi: float) -> Check:
     return check
 
 
+def _at_least(lo: float) -> Check:
+    def check(v: Any) -> str | None:
+        return None if v >= lo else f"expected a number >= {lo:g}"
+    return check
+
+
 def _serial_url(v: str) -> str | None:
     if v.startswith("/") or v.startswith(_SERIAL_SCHEMES):
         return None
@@ -177,6 +183,50 @@ class LiveConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class ExecutorSection:
+    """The ``[executor]`` table: the mission executor's own settings (docs/executor.md).
+
+    The executor takes the rest from the other sections: its record and stored plan
+    live under ``data.dir``, it refuses to start below ``data.min_free_mb`` free,
+    pauses with ``mission.pause``, aborts with ``mission.abort`` and arms as
+    ``mission.arming`` says.
+    """
+
+    operator_arm_timeout_s: float = field(default=120.0, metadata=_meta(
+        "with mission.arming = operator: how long start waits for the operator to arm", _at_least(0)))
+    min_battery_pct: float = field(default=30.0, metadata=_meta(
+        "start refuses below this battery charge", _range(0, 100)))
+    preflight_wait_s: float = field(default=5.0, metadata=_meta(
+        "how long start waits for telemetry it has not seen yet (fix, home, battery)", _at_least(0)))
+    ready_wait_s: float = field(default=30.0, metadata=_meta(
+        "how long start waits for the autopilot to say it is ready (EKF position, pre-arm "
+        "checks) before refusing with the autopilot's reason", _at_least(0)))
+    max_mission_items: int = field(default=724, metadata=_meta(
+        "the autopilot's mission capacity, home included (724 fits 16 KiB); a longer plan "
+        "is flown in legs", _at_least(2)))
+    water_tolerance_m: float = field(default=0.5, metadata=_meta(
+        "how far a leg may stray outside the plan's water polygon", _at_least(0)))
+    resume_rewind_m: float = field(default=15.0, metadata=_meta(
+        "resume re-flies this much of the survey line before the interruption", _at_least(0)))
+    upload_geofence: bool = field(default=False, metadata=_meta(
+        "also upload the plan's water as the autopilot's fence"))
+    verify_upload: bool = field(default=True, metadata=_meta(
+        "read the mission back after upload and compare it item by item"))
+    verify_on_attach: bool = field(default=True, metadata=_meta(
+        "on re-attach, read the autopilot's mission back and compare it with the stored plan"))
+    persist_interval_s: float = field(default=2.0, metadata=_meta(
+        "write the mission record at most this often while running", _at_least(0)))
+    mode_settle_s: float = field(default=3.0, metadata=_meta(
+        "after the daemon commands a mode, how long a different reported mode is not an "
+        "override", _at_least(0)))
+    mode_command_timeout_s: float = field(default=5.0, metadata=_meta(
+        "how long a mode change may take to be reported", _at_least(0)))
+    on_link_regained: Literal["continue", "pause"] = field(default="continue", metadata=_meta(
+        "after a link loss the autopilot carries on; on reconnect continue re-attaches, "
+        "pause re-attaches and pauses until the operator resumes"))
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     version: int = field(default=CONFIG_VERSION, metadata=_meta("config format version"))
     boat_id: str = field(default="riverine", metadata=_meta("name of this boat", _boat_id))
@@ -190,9 +240,7 @@ class Config:
     link: LinkSection = field(default_factory=LinkSection)
     recorder: RecorderConfig = field(default_factory=RecorderConfig)
     live: LiveConfig = field(default_factory=LiveConfig)
-    # Further settings of the mission executor, passed to
-    # onboard.executor.ExecutorConfig and validated by it at load time.
-    executor: dict[str, Any] = field(default_factory=dict)
+    executor: ExecutorSection = field(default_factory=ExecutorSection)
 
     @property
     def logs_dir(self) -> Path:
@@ -208,8 +256,13 @@ class Config:
 _SECTIONS: dict[str, type[Any]] = {
     "vehicle": VehicleConfig, "data": DataConfig, "control": ControlConfig,
     "mission": MissionConfig, "link": LinkSection, "recorder": RecorderConfig,
-    "live": LiveConfig,
+    "live": LiveConfig, "executor": ExecutorSection,
 }
+
+#: Keys the executor had in its own table before ``[executor]`` was a section: where they are now.
+_MOVED_FROM_EXECUTOR = {"data_dir": "data.dir", "pause_mode": "mission.pause",
+                        "abort_mode": "mission.abort", "arm": "mission.arming",
+                        "min_free_disk_mb": "data.min_free_mb"}
 
 
 # --------------------------------------------------------------------------- loading
@@ -332,12 +385,9 @@ def _validate(layered: _Layered) -> tuple[Config | None, list[str]]:
             if not isinstance(value, dict):
                 problems.append(f"{key} = {value!r}: expected a table [{key}]")
                 continue
+            if key == "executor":
+                value = _moved_keys(value, layered, problems)
             sections[key] = _build(_SECTIONS[key], value, f"{key}.", layered, problems)
-        elif key == "executor":
-            if not isinstance(value, dict):
-                problems.append(f"executor = {value!r}: expected a table [executor]")
-                continue
-            sections["executor"] = dict(value)
         elif key == "sensors":
             if not isinstance(value, dict):
                 problems.append(f"sensors = {value!r}: expected tables [sensors.<name>]")
@@ -368,8 +418,15 @@ def _validate(layered: _Layered) -> tuple[Config | None, list[str]]:
     if problems:
         return None, problems
     cfg = dataclasses.replace(cfg_top, sensors=tuple(sensors), **sections)
-    problems.extend(_check_executor(cfg, layered))
-    return (None, problems) if problems else (cfg, [])
+    return cfg, []
+
+
+def _moved_keys(table: dict[str, Any], layered: _Layered, problems: list[str]) -> dict[str, Any]:
+    """``[executor]`` without the keys that live in ``[data]`` and ``[mission]`` (each one a problem)."""
+    for key in sorted(table.keys() & _MOVED_FROM_EXECUTOR.keys()):
+        problems.append(f"executor.{key} = {table[key]!r} ({layered.origin.get('executor.' + key, '?')})"
+                        f": set {_MOVED_FROM_EXECUTOR[key]} instead")
+    return {k: v for k, v in table.items() if k not in _MOVED_FROM_EXECUTOR}
 
 
 def vehicle_link_config(cfg: Config) -> LinkConfig:
@@ -385,56 +442,17 @@ def vehicle_link_config(cfg: Config) -> LinkConfig:
                       rates_hz=rates)
 
 
-# Keys of the executor's own model that this config sets from its own sections.
-_EXECUTOR_FROM = {"data_dir": "data.dir", "pause_mode": "mission.pause",
-                  "abort_mode": "mission.abort", "arm": "mission.arming",
-                  "min_free_disk_mb": "data.min_free_mb"}
-
-
-def executor_settings(cfg: Config) -> dict[str, Any]:
-    """The keyword arguments of ``ExecutorConfig.from_mapping`` for ``cfg``."""
-    return {"data_dir": cfg.data.dir, "pause_mode": cfg.mission.pause,
-            "abort_mode": cfg.mission.abort, "arm": cfg.mission.arming,
-            "min_free_disk_mb": float(cfg.data.min_free_mb)}
-
-
-def _check_executor(cfg: Config, layered: _Layered) -> list[str]:
-    problems = []
-    for key, value in cfg.executor.items():
-        if key in _EXECUTOR_FROM:
-            problems.append(f"executor.{key} = {value!r} ({layered.origin.get('executor.' + key, '?')})"
-                            f": set {_EXECUTOR_FROM[key]} instead")
-    if problems:
-        return problems
-    # Imported here: the executor package is not needed by `riverine status`.
-    from onboard.executor.config import ExecutorConfig
-    try:
-        ExecutorConfig.from_mapping(cfg.executor, **executor_settings(cfg))
-    except ConfigError as err:
-        for problem in err.problems:
-            key = problem.split(":", 1)[0]
-            value = cfg.executor.get(key.removeprefix("executor."), "?")
-            problems.append(f"{key} = {value!r} ({layered.origin.get(key, '?')}): {problem}")
-    return problems
-
-
 def _env_keys(layered: _Layered) -> dict[str, tuple[str, Any]]:
     """Environment variable name -> (dotted key, field type), for every settable key."""
     out: dict[str, tuple[str, Any]] = {}
     top_hints = _hints(Config)
     for f in dataclasses.fields(Config):
-        if f.name not in _SECTIONS and f.name not in ("sensors", "executor"):
+        if f.name not in _SECTIONS and f.name != "sensors":
             out[f"{ENV_PREFIX}{f.name.upper()}"] = (f.name, top_hints[f.name])
     for sec, cls in _SECTIONS.items():
         hints = _hints(cls)
         for f in dataclasses.fields(cls):
             out[f"{ENV_PREFIX}{sec.upper()}_{f.name.upper()}"] = (f"{sec}.{f.name}", hints[f.name])
-    from onboard.executor.config import ExecutorConfig
-    exec_hints = typing.get_type_hints(ExecutorConfig)
-    for f in dataclasses.fields(ExecutorConfig):
-        if f.name not in _EXECUTOR_FROM:
-            out[f"{ENV_PREFIX}EXECUTOR_{f.name.upper()}"] = (f"executor.{f.name}",
-                                                              exec_hints[f.name])
     sensors = layered.tree.get("sensors")
     if isinstance(sensors, dict):
         hints = _hints(SensorConfig)
@@ -455,9 +473,6 @@ def _field_type(dotted: str) -> Any:
             return _hints(_SECTIONS[parts[0]])[parts[1]]
         if parts[0] == "sensors" and len(parts) == 3:
             return _hints(SensorConfig)[parts[2]]
-        if parts[0] == "executor" and len(parts) == 2:
-            from onboard.executor.config import ExecutorConfig
-            return typing.get_type_hints(ExecutorConfig)[parts[1]]
     except KeyError:
         pass
     return str
@@ -473,8 +488,11 @@ def default_path(environ: Mapping[str, str]) -> Path | None:
 
 def load_config(path: Path | str | None = None, *, environ: Mapping[str, str] | None = None,
                 overrides: Mapping[str, str] | None = None,
-                use_default_path: bool = True) -> Config:
-    """Defaults < file < environment < ``overrides`` (dotted key -> text).
+                use_default_path: bool = True, values: Mapping[str, Any] | None = None) -> Config:
+    """Defaults < file < environment < ``values`` < ``overrides`` (dotted key -> text).
+
+    ``values`` are typed values a program gives (dotted key -> value, checked like
+    the file's): ``python -m onboard.executor`` passes its settings so.
 
     Raises
     ------
@@ -501,7 +519,7 @@ def load_config(path: Path | str | None = None, *, environ: Mapping[str, str] | 
     env_map = _env_keys(layered)
     env_problems: list[str] = []
     section_prefixes = tuple(f"{ENV_PREFIX}{s.upper()}_"
-                             for s in (*_SECTIONS, "sensors", "executor"))
+                             for s in (*_SECTIONS, "sensors"))
     for name, text in sorted(environ.items()):
         if name in env_map:
             dotted, tp = env_map[name]
@@ -510,6 +528,8 @@ def load_config(path: Path | str | None = None, *, environ: Mapping[str, str] | 
             # Aimed at a section but matching no key: a typo must not pass silently.
             env_problems.append(f"environment {name} = {text!r}: no such configuration key "
                                 "(sensor keys exist only for sensors named in the file)")
+    for dotted, value in (values or {}).items():
+        layered.put(dotted, value, "the program")
     for dotted, text in (overrides or {}).items():
         layered.put(dotted, _from_string(_field_type(dotted), text), "command line")
     cfg, problems = _validate(layered)
@@ -543,15 +563,9 @@ def describe_keys() -> list[tuple[str, str, str, str]]:
             rows.append((f"{prefix}{f.name}", _type_name(hints[f.name]), repr(default),
                          f.metadata.get("doc", "")))
 
-    add("", Config, skip=tuple(_SECTIONS) + ("sensors", "executor"))
+    add("", Config, skip=(*_SECTIONS, "sensors"))
     for sec, cls in _SECTIONS.items():
         add(f"{sec}.", cls)
     add("sensors.<name>.", SensorConfig)
-    from onboard.executor.config import ExecutorConfig
-    hints = typing.get_type_hints(ExecutorConfig)
-    for f in dataclasses.fields(ExecutorConfig):
-        if f.name not in _EXECUTOR_FROM:
-            rows.append((f"executor.{f.name}", _type_name(hints[f.name]), repr(f.default),
-                         "mission executor setting (docs/executor.md)"))
     return rows
 

@@ -24,9 +24,9 @@ from typing import Any
 
 from missions.fileio import OutputError, atomic_write
 from missions.planfile import plan_sha256
-from onboard.config import Config, executor_settings, vehicle_link_config
+from onboard.config import Config, vehicle_link_config
 from onboard.errors import CommandError, OnboardError
-from onboard.executor import EventBus, ExecutorConfig, MissionEvent, MissionExecutor
+from onboard.executor import EventBus, MissionEvent, MissionExecutor
 from onboard.executor.plan import parse_plan
 from onboard.vehicle.link import VehicleLink
 
@@ -41,7 +41,6 @@ class MissionService:
     def __init__(self, cfg: Config, sensors_check: Callable[[], list[str]] | None = None,
                  telemetry: Callable[[VehicleLink], Awaitable[None]] | None = None) -> None:
         self.cfg = cfg
-        self.exec_config = ExecutorConfig.from_mapping(cfg.executor, **executor_settings(cfg))
         self.events = EventBus()
         self.recent: deque[MissionEvent] = deque(maxlen=EVENT_HISTORY)
         self.events.add_callback(self.recent.append)
@@ -60,7 +59,7 @@ class MissionService:
         try:
             await link.connect()
             log.info("vehicle link up on %s", self.cfg.vehicle.url)
-            executor = MissionExecutor(link, self.exec_config, events=self.events,
+            executor = MissionExecutor(link, self.cfg, events=self.events,
                                        sensors_check=self._sensors_check)
             self.executor = executor
             executor.start_supervision()
@@ -113,8 +112,8 @@ class MissionService:
         if not isinstance(plan, dict):
             raise CommandError(f"{name}: the plan is not a JSON object")
         text = json.dumps(plan)
-        parse_plan(text, source=name, max_items=self.exec_config.max_mission_items,
-                   water_tolerance_m=self.exec_config.water_tolerance_m)
+        parse_plan(text, source=name, max_items=self.cfg.executor.max_mission_items,
+                   water_tolerance_m=self.cfg.executor.water_tolerance_m)
         safe = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(name).name)[:100] or "plan.plan"
         path = self.plans_dir / safe
         try:

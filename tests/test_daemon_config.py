@@ -28,8 +28,6 @@ def test_example_passes_check_and_means_what_it_says(capsys: pytest.CaptureFixtu
 def test_every_key_of_the_model_is_in_the_example() -> None:
     text = EXAMPLE.read_text()
     for key, *_ in describe_keys():
-        if key.startswith("executor."):
-            continue  # the executor's own model documents its keys (docs/executor.md)
         leaf = key.rsplit(".", 1)[-1]
         assert f"{leaf} =" in text, f"{key} is not documented in the example"
 
@@ -56,7 +54,7 @@ def test_precedence_defaults_file_environment_command_line(tmp_path: Path) -> No
     assert cfg.vehicle.position_rate_hz == 10.0            # default
     assert cfg.sensors[0].baud == 9600 and cfg.sensors[0].url == "/dev/ttyUSB3"
     assert cfg.link.gcs_heartbeats is False
-    assert cfg.executor == {"min_battery_pct": 45}
+    assert cfg.executor.min_battery_pct == 45
 
 
 def test_config_file_from_environment(tmp_path: Path) -> None:

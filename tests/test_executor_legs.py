@@ -16,12 +16,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from executor_config import executor_config
 from executor_plans import make_plan_doc
 from inproc_link import InProcLink, make_sim
 from test_executor_reattach import Daemon, run_events
 
 from onboard.demo import DEMO_MAP
-from onboard.executor import ExecState, ExecutorConfig
+from onboard.executor import ExecState
 
 pytestmark = pytest.mark.timeout(150)
 CAPACITY = 7  # home + 6 items: one 5-item line per leg
@@ -36,8 +37,7 @@ def four_line_plan() -> dict[str, Any]:
 
 def legs_daemon(rig: InProcLink, work: Path) -> Daemon:
     d = Daemon(rig, work)
-    d.ex.config = ExecutorConfig(data_dir=work / "data" / "executor", min_free_disk_mb=1,
-                                 max_mission_items=CAPACITY)
+    d.ex.config = executor_config(work / "data" / "executor", base=d.cfg, max_mission_items=CAPACITY)
     return d
 
 

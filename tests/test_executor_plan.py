@@ -229,3 +229,28 @@ def test_a_fence_polygon_without_inclusion_is_water_for_the_executor_as_for_the_
             del poly["inclusion"]
     plan = load_plan(write_plan(tmp_path / "unmarked.plan", doc))
     assert len(plan.fence_inclusion) == 1 and plan.fence_exclusion == ()
+
+
+#: The checks that are about the boat, not the file: only the executor (flyable_here) makes them.
+FLYABLE_ONLY = {"no geofence", "no inclusion", "waypoint on land", "waypoint on the island",
+                "leg across the island"}
+
+
+@pytest.mark.parametrize(("name", "mutate", "field"), BAD, ids=[b[0] for b in BAD])
+def test_the_laptop_and_the_boat_refuse_a_bad_file_with_the_same_words(
+        name: str, mutate: Callable[[Doc], None], field: str) -> None:
+    """One reader: what ``riverine metrics`` (missions.planfile) says of a broken file is
+    what ``riverine mission load`` (the executor) says; the boat adds only its own checks."""
+    from missions.errors import PlanFileError
+    from missions.planfile import from_json
+
+    doc = make_plan_doc(island=True)
+    mutate(doc)
+    with pytest.raises(PlanRejected) as boat:
+        parse_plan(json.dumps(doc), source="bad.plan")
+    if name in FLYABLE_ONLY:
+        from_json(doc, "bad.plan")  # a readable file, for the laptop's tools
+        return
+    with pytest.raises(PlanFileError) as laptop:
+        from_json(doc, "bad.plan")
+    assert str(laptop.value) == str(boat.value) and field in str(boat.value)

@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 
 from missions.fileio import OutputError, atomic_write
 from missions.planfile import Plan
-from onboard.executor import ExecutorConfig, load_plan
-from onboard.executor.config import ConfigError
+from onboard.config import load_config
+from onboard.errors import ConfigError
+from onboard.executor import load_plan
 from onboard.executor.progress import along_path_m, compute_progress, resume_point
 from onboard.executor.state import MissionRecord, StateStore
 
@@ -118,10 +119,15 @@ def test_record_round_trip_and_garbage(tmp_path: Path) -> None:
 
 
 def test_config_rejects_bad_values() -> None:
-    assert ExecutorConfig.from_mapping({"pause_mode": "hold"}).pause_mode == "hold"
-    with pytest.raises(ConfigError, match="pause_mode.*'drift'"):
-        ExecutorConfig.from_mapping({"pause_mode": "drift"})
-    with pytest.raises(ConfigError, match="executor.speed: unknown setting"):
-        ExecutorConfig.from_mapping({"speed": 3})
-    with pytest.raises(ConfigError, match="resume_rewind_m"):
-        ExecutorConfig(resume_rewind_m=-1)
+    def load(values: dict[str, object]) -> object:
+        return load_config(None, environ={}, use_default_path=False, values=values)
+
+    assert load({"executor.resume_rewind_m": 5}).executor.resume_rewind_m == 5.0  # type: ignore[attr-defined]
+    with pytest.raises(ConfigError, match="mission.pause = 'drift'"):
+        load({"mission.pause": "drift"})
+    with pytest.raises(ConfigError, match="executor.speed = 3 .*unknown key"):
+        load({"executor.speed": 3})
+    with pytest.raises(ConfigError, match="executor.resume_rewind_m = -1 .*expected a number >= 0"):
+        load({"executor.resume_rewind_m": -1})
+    with pytest.raises(ConfigError, match="executor.pause_mode = 'hold' .*set mission.pause instead"):
+        load({"executor.pause_mode": "hold"})

@@ -18,12 +18,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from executor_config import executor_config
 from executor_plans import demo_reach_plan
 from inproc_link import InProcLink, make_sim
 
 from onboard.config import load_config
 from onboard.demo import DEMO_MAP, write_config
-from onboard.executor import ExecState, ExecutorConfig, MissionExecutor
+from onboard.executor import ExecState, MissionExecutor
 from onboard.mission_service import MissionService
 from onboard.recorder.catalog import describe, iter_topic
 from onboard.recording import Recording
@@ -42,7 +43,7 @@ class Daemon:
         self.cfg = load_config(cfg_path)
         self.recording = Recording(self.cfg)
         self.ex = MissionExecutor(
-            rig, ExecutorConfig(data_dir=work / "data" / "executor", min_free_disk_mb=1),
+            rig, executor_config(work / "data" / "executor", base=self.cfg),
             clock=rig.now)
         self.ex.events.add_callback(
             lambda ev: self.recording.on_exec_event(ev, self.ex.plan.text if self.ex.plan else None))

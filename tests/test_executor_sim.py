@@ -7,17 +7,19 @@ import functools
 import json
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import pytest
 from executor_backend import vehicle
+from executor_config import executor_config
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from onboard.config import Config
 from onboard.executor import (
     EventKind,
     ExecState,
-    ExecutorConfig,
     MissionExecutor,
     PlanRejected,
     PreflightFailed,
@@ -33,14 +35,13 @@ def write(tmp_path: Path, doc: dict[str, Any], name: str = "reach.plan") -> Path
     return p
 
 
-def exec_config(tmp_path: Path, **kw: Any) -> ExecutorConfig:
-    base: dict[str, Any] = {"data_dir": tmp_path / "data", "min_free_disk_mb": 1, "min_battery_pct": 20,
-                            "mode_settle_s": 1.0, "persist_interval_s": 0.2,
+def exec_config(tmp_path: Path, **kw: Any) -> Config:
+    base: dict[str, Any] = {"min_battery_pct": 20, "mode_settle_s": 1.0, "persist_interval_s": 0.2,
                             # A busy two-core machine stalls a SITL for seconds at times.
                             "mode_command_timeout_s": 10.0}
     base.update(kw)
     (tmp_path / "data").mkdir(exist_ok=True)
-    return ExecutorConfig(**base)
+    return executor_config(tmp_path / "data", **base)
 
 
 async def wait_state(ex: MissionExecutor, states: tuple[ExecState, ...], timeout_s: float) -> None:
@@ -110,7 +111,7 @@ def _pos(link: Any) -> tuple[float, float]:
 async def test_pause_in_a_current_loiter_holds_hold_drifts_and_resume_continues(tmp_path: Path) -> None:
     async with vehicle(tmp_path, current_mps=0.5) as v, v.link() as link:
         plan_path = write(tmp_path, v.plan_doc(n_lines=2, length_m=200.0))
-        async with MissionExecutor(link, exec_config(tmp_path, pause_mode="loiter")) as ex:
+        async with MissionExecutor(link, exec_config(tmp_path, pause="loiter")) as ex:
             await ex.load(plan_path)
             with pytest.raises(Exception, match="pause refused: the mission is not running"):
                 await ex.pause()
@@ -120,7 +121,7 @@ async def test_pause_in_a_current_loiter_holds_hold_drifts_and_resume_continues(
             await wait_for(lambda: (rec.current_index or 0) >= 2, v.wall(120) + 10, "item 2")
             drifts: dict[str, float] = {}
             for mode in ("loiter", "hold"):
-                ex.config = ExecutorConfig(**{**_cfg_dict(ex.config), "pause_mode": mode})
+                ex.config = replace(ex.config, mission=replace(ex.config.mission, pause=mode))
                 idx = rec.current_index
                 await ex.pause()
                 assert ex.state == ExecState.PAUSED
@@ -177,15 +178,11 @@ async def test_pause_in_a_current_loiter_holds_hold_drifts_and_resume_continues(
 LOITER_RADIUS_M = 10.0
 
 
-def _cfg_dict(cfg: ExecutorConfig) -> dict[str, Any]:
-    return {f: getattr(cfg, f) for f in cfg.__slots__}
-
-
 @pytest.mark.timeout(90)
 async def test_abort_returns_home_and_refuses_what_no_longer_applies(tmp_path: Path) -> None:
     async with vehicle(tmp_path) as v, v.link() as link:
         plan_path = write(tmp_path, v.plan_doc())
-        async with MissionExecutor(link, exec_config(tmp_path, abort_mode="rtl")) as ex:
+        async with MissionExecutor(link, exec_config(tmp_path, abort="rtl")) as ex:
             with pytest.raises(Exception, match="start refused: no plan loaded"):
                 await ex.start()
             await ex.load(plan_path)
@@ -311,13 +308,12 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
         stderr_log = tmp_path / "executor.stderr"
         link_json = json.dumps({k: getattr(v.link_config(), k) for k in (
             "connect_timeout_s", "heartbeat_timeout_s", "command_timeout_s", "rates_hz")})
-        exec_json = json.dumps({"min_free_disk_mb": 1, "min_battery_pct": 20, "persist_interval_s": 0.2,
-                                "mode_settle_s": 1.0})
+        exec_json = json.dumps({"min_battery_pct": 20, "persist_interval_s": 0.2, "mode_settle_s": 1.0})
 
         async def spawn(*extra: str) -> asyncio.subprocess.Process:
             return await asyncio.create_subprocess_exec(
                 sys.executable, "-m", "onboard.executor", "--url", v.url, "--data-dir", str(data),
-                "--link", link_json, "--executor", exec_json, *extra,
+                "--link", link_json, "--executor", exec_json, "--set", "data.min_free_mb=1", *extra,
                 stdout=asyncio.subprocess.PIPE, stderr=stderr_log.open("ab"),
             )
 
@@ -444,7 +440,7 @@ async def test_every_kind_of_bad_plan_is_rejected_with_nothing_sent(tmp_path: Pa
 async def test_preflight_refuses_then_operator_arms(tmp_path: Path) -> None:
     problems = ["sounder: no sentence for 12 s"]
     async with vehicle(tmp_path) as v, v.link() as link:
-        cfg = exec_config(tmp_path, arm="operator", min_free_disk_mb=1e12)
+        cfg = exec_config(tmp_path, arming="operator", min_free_mb=10**12)
         async with MissionExecutor(link, cfg, sensors_check=lambda: list(problems)) as ex:
             await ex.load(write(tmp_path, v.plan_doc()))
             with pytest.raises(PreflightFailed) as info:
@@ -454,7 +450,7 @@ async def test_preflight_refuses_then_operator_arms(tmp_path: Path) -> None:
             assert "disk: " in msg and "< required 1000000000000 MB" in msg, msg
             assert v.proxy.sent["COMMAND_LONG:400"] == 0 and ex.state == ExecState.READY
             problems.clear()
-            ex.config = ExecutorConfig(**{**_cfg_dict(ex.config), "min_free_disk_mb": 1.0})
+            ex.config = replace(ex.config, data=replace(ex.config.data, min_free_mb=1))
             starting = asyncio.create_task(ex.start())
             await v.sleep_sim(10)
             # The daemon does not arm: it waits for the operator.

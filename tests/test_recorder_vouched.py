@@ -116,10 +116,11 @@ async def test_through_an_autopilot_reboot_every_valid_sounding_is_on_the_river(
     import time
 
     from executor_backend import vehicle
+    from executor_config import executor_config
     from shapely.geometry import Point
 
     from missions.geo import LocalProjection
-    from onboard.executor import ExecutorConfig, MissionExecutor
+    from onboard.executor import MissionExecutor
     from onboard.recording import fix_input
 
     async with vehicle(tmp_path) as v, v.link() as link:
@@ -144,7 +145,7 @@ async def test_through_an_autopilot_reboot_every_valid_sounding_is_on_the_river(
             plan = tmp_path / "reach.plan"
             import json
             plan.write_text(json.dumps(v.plan_doc()))
-            cfg = ExecutorConfig(data_dir=tmp_path / "data", min_free_disk_mb=1, min_battery_pct=20)
+            cfg = executor_config(tmp_path / "data", min_battery_pct=20)
             async with MissionExecutor(link, cfg) as ex:
                 await ex.load(plan)
                 await ex.start()

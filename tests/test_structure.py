@@ -135,3 +135,50 @@ def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_no_module_imports_itself_through_others() -> None:
     assert _circles(_import_graph()) == KNOWN_CIRCLES
+
+
+#: Concepts with one definition in the code (issue 13): the name, and the one module that
+#: defines it. A second class or function of the same name anywhere in the packages (a
+#: second plan model, a second reader's ``SurveyLine``, ...) fails here, naming both.
+ONE_DEFINITION = {
+    "Plan": "missions.planfile",
+    "PlanItem": "missions.planfile",
+    "SurveyLine": "missions.planfile",
+    "Leg": "missions.planfile",
+    "split_legs": "missions.planfile",
+    "plan_sha256": "missions.planfile",
+    "fence_water": "missions.planfile",
+    "flyable_here": "missions.planfile",
+    "bare_riverine_block": "missions.planfile",
+    "LinkConfig": "onboard.vehicle.link",
+    "ConfigError": "onboard.errors",
+    "atomic_write": "missions.fileio",
+    "Backoff": "drivers.backoff",
+}
+
+
+def _definitions() -> dict[str, list[str]]:
+    """Every class and function defined at a module's top level or in a class body, by name."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out: dict[str, list[str]] = {}
+    for pkg in PACKAGES:
+        for p in sorted((root / pkg).rglob("*.py")):
+            mod = ".".join(p.relative_to(root).with_suffix("").parts).removesuffix(".__init__")
+            tree = ast.parse(p.read_text(encoding="utf-8"))
+            nodes = list(tree.body)
+            for node in tree.body:
+                if isinstance(node, ast.ClassDef):
+                    nodes.extend(n for n in node.body if isinstance(n, ast.ClassDef))
+            for node in nodes:
+                if isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+                    out.setdefault(node.name, []).append(mod)
+    return out
+
+
+def test_each_concept_has_one_definition() -> None:
+    defs = _definitions()
+    assert {name: defs.get(name, []) for name in ONE_DEFINITION} == {
+        name: [mod] for name, mod in ONE_DEFINITION.items()}

@@ -2,11 +2,11 @@
 
 Public API (see docs/executor.md)::
 
-    from onboard.executor import ExecutorConfig, MissionExecutor
+    from onboard.config import Config  # [executor], [data] and [mission]
+    from onboard.executor import MissionExecutor
     from onboard.vehicle.link import LinkConfig, VehicleLink
 """
 
-from onboard.executor.config import ExecutorConfig
 from onboard.executor.errors import (
     CommandRefused,
     ConfigError,
@@ -27,7 +27,6 @@ __all__ = [
     "EventBus",
     "EventKind",
     "ExecState",
-    "ExecutorConfig",
     "ExecutorError",
     "ExecutorStatus",
     "MissionEvent",

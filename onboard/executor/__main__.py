@@ -18,8 +18,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from onboard.executor.config import ExecutorConfig
-from onboard.executor.errors import ExecutorError
+from onboard.config import load_config, parse_set_options
+from onboard.errors import ERROR_ROOTS, ConfigError
 from onboard.executor.events import MissionEvent
 from onboard.executor.executor import MissionExecutor
 from onboard.executor.machine import ExecState
@@ -32,7 +32,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--url", required=True, help="MAVSDK connection URL, e.g. tcpout://127.0.0.1:5760")
     p.add_argument("--data-dir", required=True, type=Path, help="where the mission record lives")
     p.add_argument("--plan", type=Path, help="plan file to load, upload and start (if nothing to re-attach)")
-    p.add_argument("--executor", default="{}", help="executor settings as a JSON object")
+    p.add_argument("--executor", default="{}", help="[executor] settings as a JSON object")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="any other setting of the daemon's config (mission.pause=hold, "
+                        "data.min_free_mb=1, ...); mission.arming is daemon unless set")
     p.add_argument("--link", default="{}", help="link settings as a JSON object")
     p.add_argument("-v", "--verbose", action="store_true")
     return p
@@ -44,13 +47,19 @@ def _print_event(ev: MissionEvent) -> None:
 
 
 async def _run(args: argparse.Namespace) -> int:
-    exec_cfg = ExecutorConfig.from_mapping(json.loads(args.executor), data_dir=args.data_dir)
+    table = json.loads(args.executor)
+    if not isinstance(table, dict):
+        raise ConfigError([f"--executor {args.executor!r}: expected a JSON object"], "command line")
+    cfg = load_config(None, environ={}, use_default_path=False,
+                      values={"data.dir": str(args.data_dir.resolve()), "mission.arming": "daemon",
+                              **{f"executor.{k}": v for k, v in table.items()}},
+                      overrides=parse_set_options(args.set))
     link_cfg = LinkConfig(url=args.url, **json.loads(args.link))
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     loop.add_signal_handler(signal.SIGTERM, stop.set)
     async with VehicleLink(link_cfg) as link:
-        executor = MissionExecutor(link, exec_cfg)
+        executor = MissionExecutor(link, cfg)
         executor.events.add_callback(_print_event)
         async with executor:
             if not await executor.attach():
@@ -86,9 +95,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     try:
         return asyncio.run(_run(args))
-    except (ExecutorError, VehicleError) as err:
+    except ERROR_ROOTS as err:
         print(f"error: {err}", file=sys.stderr)
-        return err.exit_code
+        return int(getattr(err, "exit_code", 1))
     except KeyboardInterrupt:
         return 130
 

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from missions.planfile import Plan
-from onboard.executor.config import ExecutorConfig
+from onboard.config import Config
 from onboard.executor.errors import (
     CommandRefused,
     ExecutorError,
@@ -130,7 +130,7 @@ class MissionExecutor:
     def __init__(
         self,
         link: ExecutorLink,
-        config: ExecutorConfig,
+        config: Config,
         *,
         sensors_check: SensorsCheck | None = None,
         events: EventBus | None = None,
@@ -138,13 +138,14 @@ class MissionExecutor:
     ) -> None:
         self.link = link
         self.config = config
+        """The daemon's configuration: ``[executor]``, and ``[data]`` and ``[mission]`` (modes, arming)."""
         self.events = events or EventBus()
         self.sensors_check = sensors_check
         self._now = clock  # monotonic seconds; a test rig passes its simulated clock
         self.failure: str | None = None
         """Why a follower task died (a health failure: the daemon restarts the vehicle task)."""
         self.failed = asyncio.Event()
-        self.store = StateStore(config.data_dir)
+        self.store = StateStore(Path(config.data.dir))
         self.state = ExecState.IDLE
         self.plan: Plan | None = None
         self.record: MissionRecord | None = None
@@ -227,7 +228,7 @@ class MissionExecutor:
         if rec is None:
             return
         now = self._now()
-        if not force and now - self._last_persist < self.config.persist_interval_s:
+        if not force and now - self._last_persist < self.config.executor.persist_interval_s:
             return
         self._last_persist = now
         rec.updated_utc_ns = time.time_ns()
@@ -236,9 +237,9 @@ class MissionExecutor:
     async def _command_mode(self, mode: RoverMode) -> None:
         """Set a mode, marking it as the daemon's own so it is not taken for an override."""
         self._expected_mode = mode
-        self._settle_until = self._now() + self.config.mode_settle_s
-        await self.link.set_mode(mode, confirm_timeout_s=self.config.mode_command_timeout_s)
-        self._settle_until = self._now() + self.config.mode_settle_s
+        self._settle_until = self._now() + self.config.executor.mode_settle_s
+        await self.link.set_mode(mode, confirm_timeout_s=self.config.executor.mode_command_timeout_s)
+        self._settle_until = self._now() + self.config.executor.mode_settle_s
 
     def _hb(self) -> tm.Heartbeat | None:
         return self.link.heartbeat.latest
@@ -272,6 +273,11 @@ class MissionExecutor:
         assert plan is not None
         return next((k for k, lg in enumerate(plan.legs) if lg.first_item <= index <= lg.last_item), 0)
 
+    @property
+    def data_dir(self) -> Path:
+        """Where the mission record and its plan live (``data.dir``)."""
+        return Path(self.config.data.dir)
+
     # -- load and upload -------------------------------------------------------------
 
     async def load(self, path: str | Path, *, upload: bool = True) -> Plan:
@@ -283,8 +289,8 @@ class MissionExecutor:
                 plan = await asyncio.to_thread(
                     load_plan,
                     path,
-                    max_items=self.config.max_mission_items,
-                    water_tolerance_m=self.config.water_tolerance_m,
+                    max_items=self.config.executor.max_mission_items,
+                    water_tolerance_m=self.config.executor.water_tolerance_m,
                 )
             except PlanRejected as err:
                 self._emit(EventKind.REJECTED, str(err), path=str(path))
@@ -335,9 +341,9 @@ class MissionExecutor:
             seconds=time.monotonic() - t0,
             leg=leg,
         )
-        if self.config.verify_upload:
+        if self.config.executor.verify_upload:
             await self._verify(items)
-        if fence and self.config.upload_geofence:
+        if fence and self.config.executor.upload_geofence:
             fitems = fence_items(plan)
             await self._transfer("geofence upload", len(fitems),
                                  lambda: self.link.upload_geofence(fitems))
@@ -393,7 +399,7 @@ class MissionExecutor:
         problems: list[str] = []
         # Right after connecting some telemetry may not have arrived yet: wait a little
         # for it (and for a 3D fix) rather than refuse a start that would succeed.
-        wait = self.config.preflight_wait_s
+        wait = self.config.executor.preflight_wait_s
         waits: list[tuple[Broadcast[Any], Callable[[Any], bool], str]] = [
             (self.link.gps, lambda g: g.has_3d_fix, "a 3D fix"),
             (self.link.home, lambda _: True, "home"),
@@ -410,29 +416,29 @@ class MissionExecutor:
             problems.append("no heartbeat from the autopilot")
         else:
             # The autopilot's own word (EKF position, pre-arm checks): a 3D fix is not enough.
-            ready = await self.link.wait_ready(self.config.ready_wait_s)
+            ready = await self.link.wait_ready(self.config.executor.ready_wait_s)
             if not ready.ready:
                 problems.append(f"autopilot not ready: {ready.reason}")
         if gps is None or not gps.has_3d_fix:
             problems.append(f"GPS: need a 3D fix, have fix type {gps.fix_type if gps else 'none'}")
         if home is None:
             problems.append("home position not set")
-        if self.config.min_battery_pct > 0:
+        if self.config.executor.min_battery_pct > 0:
             if bat is None or bat.remaining_pct is None:
                 problems.append("battery: remaining charge unknown")
-            elif bat.remaining_pct < self.config.min_battery_pct:
+            elif bat.remaining_pct < self.config.executor.min_battery_pct:
                 problems.append(
-                    f"battery: {bat.remaining_pct:.0f} % < required {self.config.min_battery_pct:.0f} %"
+                    f"battery: {bat.remaining_pct:.0f} % < required {self.config.executor.min_battery_pct:.0f} %"
                 )
         try:
-            free_mb = shutil.disk_usage(self.config.data_dir).free / 1e6
+            free_mb = shutil.disk_usage(self.data_dir).free / 1e6
         except OSError as err:
-            problems.append(f"disk: cannot check {self.config.data_dir}: {err.strerror}")
+            problems.append(f"disk: cannot check {self.data_dir}: {err.strerror}")
         else:
-            if free_mb < self.config.min_free_disk_mb:
+            if free_mb < self.config.data.min_free_mb:
                 problems.append(
-                    f"disk: {free_mb:.0f} MB free in {self.config.data_dir} < required "
-                    f"{self.config.min_free_disk_mb:.0f} MB"
+                    f"disk: {free_mb:.0f} MB free in {self.data_dir} < required "
+                    f"{self.config.data.min_free_mb:.0f} MB"
                 )
         if self.sensors_check is not None:
             res = self.sensors_check()
@@ -495,17 +501,17 @@ class MissionExecutor:
         armed_here = False
         if hb is None or not hb.armed:
             # After a reboot too: arm only once the autopilot says it can navigate.
-            ready = await self.link.wait_ready(self.config.ready_wait_s)
+            ready = await self.link.wait_ready(self.config.executor.ready_wait_s)
             if not ready.ready:
                 raise PreflightFailed(f"autopilot not ready: {ready.reason}")
         try:
             if hb is None or not hb.armed:
                 # Rover boots into MANUAL: be in HOLD before arming so nothing moves.
                 await self._command_mode(RoverMode.HOLD)
-                if self.config.arm == "daemon":
+                if self.config.mission.arming == "daemon":
                     armed_here = True
                     try:
-                        await self.link.arm(confirm_timeout_s=self.config.mode_command_timeout_s)
+                        await self.link.arm(confirm_timeout_s=self.config.executor.mode_command_timeout_s)
                     except CommandRejected:
                         armed_here = False  # refused: nothing armed
                         raise
@@ -513,7 +519,7 @@ class MissionExecutor:
                 else:
                     self._emit(EventKind.ARMED, "waiting for the operator to arm")
                     await self.link.heartbeat.next(
-                        lambda h: h.armed, self.config.operator_arm_timeout_s, "the operator to arm"
+                        lambda h: h.armed, self.config.executor.operator_arm_timeout_s, "the operator to arm"
                     )
             await self.link.set_current_item(seq)
             await self._command_mode(RoverMode.AUTO)
@@ -525,7 +531,7 @@ class MissionExecutor:
     async def _disarm_after_refusal(self, err: Exception) -> None:
         self._expected_mode = None
         try:
-            await self.link.disarm(confirm_timeout_s=self.config.mode_command_timeout_s)
+            await self.link.disarm(confirm_timeout_s=self.config.executor.mode_command_timeout_s)
         except VehicleError as derr:
             log.error("start refused (%s) and the disarm after it failed: %s", err, derr)
             self._emit(EventKind.COMMAND_REFUSED, f"start refused ({err}); disarm FAILED: {derr}", command="start")
@@ -539,7 +545,7 @@ class MissionExecutor:
         async with self._lock:
             if self.state != ExecState.RUNNING:
                 raise self._refuse("pause", "the mission is not running")
-            mode = RoverMode.LOITER if self.config.pause_mode == "loiter" else RoverMode.HOLD
+            mode = RoverMode.LOITER if self.config.mission.pause == "loiter" else RoverMode.HOLD
             await self._command_mode(mode)
             self._set_state(ExecState.PAUSED)
             pos = self.link.position.latest
@@ -566,7 +572,7 @@ class MissionExecutor:
                 self._emit(EventKind.RESUMED, "resumed in AUTO at the same item", index=rec.current_index)
                 await self._persist(force=True)
                 return None
-            rp = resume_point(plan, rec.current_index or 0, rec.along_m, self.config.resume_rewind_m)
+            rp = resume_point(plan, rec.current_index or 0, rec.along_m, self.config.executor.resume_rewind_m)
             leg = self._leg_of(rp.index)
             if leg != rec.leg or not await self._vehicle_has_plan():
                 if len(plan.legs) > 1:
@@ -621,7 +627,7 @@ class MissionExecutor:
                 return
             done, nxt, n_legs = plan.legs[rec.leg], rec.leg + 1, len(plan.legs)
             lg = plan.legs[nxt]
-            mode = RoverMode.LOITER if self.config.pause_mode == "loiter" else RoverMode.HOLD
+            mode = RoverMode.LOITER if self.config.mission.pause == "loiter" else RoverMode.HOLD
             try:
                 await self._command_mode(mode)
             except VehicleError as err:  # ArduPilot holds in AUTO at the end of a mission anyway
@@ -655,7 +661,7 @@ class MissionExecutor:
             if self.state not in (ExecState.STARTING, *ACTIVE):
                 raise self._refuse("abort", "no mission in progress")
             mode = {"rtl": RoverMode.RTL, "hold": RoverMode.HOLD, "smart_rtl": RoverMode.SMART_RTL}[
-                self.config.abort_mode
+                self.config.mission.abort
             ]
             await self._command_mode(mode)
             self._set_state(ExecState.ABORTED)
@@ -671,7 +677,7 @@ class MissionExecutor:
         mc = self.link.mission_current.latest
         if mc is not None and mc.total is not None and mc.total != last - first + 1:
             return False
-        if not self.config.verify_on_attach:
+        if not self.config.executor.verify_on_attach:
             return mc is not None
         items = mission_items(plan, self.record.leg if self.record else 0)
         try:
@@ -698,8 +704,8 @@ class MissionExecutor:
                 plan = parse_plan(
                     text,
                     source=rec.plan_source,
-                    max_items=self.config.max_mission_items,
-                    water_tolerance_m=self.config.water_tolerance_m,
+                    max_items=self.config.executor.max_mission_items,
+                    water_tolerance_m=self.config.executor.water_tolerance_m,
                 )
             except (OSError, PlanRejected) as err:
                 log.warning("cannot re-attach: persisted plan unusable: %s", err)
@@ -797,7 +803,7 @@ class MissionExecutor:
         self._set_state(ExecState.INTERRUPTED)
         self._expected_mode = None
         self._reboots_seen = self.link.reboots
-        rp = resume_point(plan, rec.current_index or 0, rec.along_m, self.config.resume_rewind_m)
+        rp = resume_point(plan, rec.current_index or 0, rec.along_m, self.config.executor.resume_rewind_m)
         rec.resume_index = rp.index
         self._emit(
             EventKind.INTERRUPTED,
@@ -912,10 +918,10 @@ class MissionExecutor:
             # heartbeat and MISSION_CURRENT after the link came back (not a fixed sleep).
             try:
                 await self.link.heartbeat.next(functools.partial(_newer, since_ns),
-                                               self.config.mode_command_timeout_s,
+                                               self.config.executor.mode_command_timeout_s,
                                                "a heartbeat after the link returned")
                 await self.link.mission_current.next(functools.partial(_newer, since_ns),
-                                                     self.config.mode_command_timeout_s,
+                                                     self.config.executor.mode_command_timeout_s,
                                                      "MISSION_CURRENT after the link returned")
             except VehicleError as err:
                 log.warning("judging the vehicle after the link returned: %s", err)
@@ -924,7 +930,7 @@ class MissionExecutor:
             rebooted = self.link.reboots != self._reboots_seen
             self._reconcile(self.state, rebooted=rebooted)
             await self._persist(force=True)
-            if self.state == ExecState.RUNNING and self.config.on_link_regained == "pause":
+            if self.state == ExecState.RUNNING and self.config.executor.on_link_regained == "pause":
                 try:
                     await self.pause()
                 except ExecutorError as err:
