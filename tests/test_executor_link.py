@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import time
+from pathlib import Path
 
 import pytest
 
@@ -146,3 +148,35 @@ async def test_proxy_throttles_to_the_baud_rate_and_cuts_the_link() -> None:
     await asyncio.sleep(0.05)  # let the echo handler see EOF before the server goes
     srv.close()
     await srv.wait_closed()
+
+
+@pytest.mark.timeout(120)
+async def test_a_link_timeout_during_a_transfer_is_retried_and_reported_as_itself(tmp_path: Path) -> None:
+    """``LinkTimeout`` is a ``TimeoutError``: the executor's transfer, which turns its own
+    deadline into "no answer within", must still report the link's own words. The in-process
+    rig's upload is replaced by one that times out (a fault injection: the real links wrap
+    their timeouts before they get here)."""
+    from executor_config import executor_config
+    from executor_plans import demo_reach_plan
+    from inproc_link import InProcLink, make_sim
+
+    from onboard.demo import DEMO_MAP
+    from onboard.executor import MissionExecutor, UploadFailed
+
+    props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
+    rig = InProcLink(make_sim(DEMO_MAP, tuple(props["start_lonlat"])))
+    calls = 0
+
+    async def times_out(*_: object, **__: object) -> None:
+        nonlocal calls
+        calls += 1
+        raise LinkTimeout("timeout waiting for MISSION_ACK after 5 s")
+
+    rig.upload_mission = times_out  # type: ignore[method-assign]
+    plan = tmp_path / "reach.plan"
+    plan.write_text(json.dumps(demo_reach_plan()))
+    async with rig.running():
+        ex = MissionExecutor(rig, executor_config(tmp_path / "data"), clock=rig.now)
+        with pytest.raises(UploadFailed, match="timeout waiting for MISSION_ACK after 5 s"):
+            await ex.load(plan)
+    assert calls == 3 and issubclass(LinkTimeout, TimeoutError)

@@ -182,3 +182,15 @@ def test_each_concept_has_one_definition() -> None:
     defs = _definitions()
     assert {name: defs.get(name, []) for name in ONE_DEFINITION} == {
         name: [mod] for name, mod in ONE_DEFINITION.items()}
+
+
+def test_every_timeout_error_is_a_timeout_error() -> None:
+    """An error that means "no answer in time" can be caught as the standard library's
+    ``TimeoutError`` (as ``asyncio.timeout`` raises it), whichever package raised it."""
+    timeouts = []
+    for name in _modules():
+        for obj in vars(importlib.import_module(name)).values():
+            if (isinstance(obj, type) and issubclass(obj, Exception) and obj.__module__ == name
+                    and "Timeout" in obj.__name__ and not obj.__name__.startswith("_")):
+                timeouts.append(obj)
+    assert timeouts and [t.__qualname__ for t in timeouts if not issubclass(t, TimeoutError)] == []

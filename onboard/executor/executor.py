@@ -373,11 +373,11 @@ class MissionExecutor:
             try:
                 async with asyncio.timeout(timeout_s):
                     return await op()
+            except (MissionTransferError, LinkTimeout) as e:  # before TimeoutError: LinkTimeout is one
+                err = e
             except TimeoutError as e:
                 err = MissionTransferError(f"{what} of {n_items} items: no answer within {timeout_s:.0f} s")
                 err.__cause__ = e
-            except (MissionTransferError, LinkTimeout) as e:
-                err = e
             if attempt < TRANSFER_ATTEMPTS:
                 log.warning("%s failed (attempt %d of %d), retrying: %s", what, attempt,
                             TRANSFER_ATTEMPTS, err)

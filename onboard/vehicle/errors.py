@@ -17,8 +17,8 @@ class LinkConfigError(VehicleError):
     exit_code = 2
 
 
-class LinkTimeout(VehicleError):
-    """The autopilot did not answer within the deadline."""
+class LinkTimeout(VehicleError, TimeoutError):
+    """The autopilot did not answer within the deadline (a ``TimeoutError`` too)."""
 
 
 class NotConnected(VehicleError):
