@@ -33,7 +33,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 
 from drivers.depth import DepthReading, DepthSession  # noqa: E402
 from drivers.nmea import NmeaDecoder  # noqa: E402
-from drivers.session import LinkState, PortConfig  # noqa: E402
+from drivers.session import PortConfig, SessionState  # noqa: E402
 from drivers.sounder import Dbt, Dpt, Mtw, decode_sounder  # noqa: E402
 
 BAUD = 38400
@@ -124,7 +124,7 @@ async def pty_latency(seconds: float) -> dict[str, float]:
 
     async with session:
         deadline = time.monotonic() + 3
-        while session.status.state is not LinkState.CONNECTED:
+        while session.status.state is not SessionState.CONNECTED:
             if time.monotonic() > deadline:
                 raise RuntimeError("pty did not open within 3 s")
             await asyncio.sleep(0.01)

@@ -6,7 +6,7 @@ starts a :class:`~drivers.transport.PortReader`, reconnects with capped
 exponential backoff when the port is lost (WARNING on the first failure of an
 outage, DEBUG after), and publishes readings and events on bounded queues.
 
-States (:class:`LinkState`):
+States (:class:`SessionState`):
 
 - ``disconnected`` — the port is not open (never opened, unplugged, failing to open);
 - ``connected`` — the port is open and a valid sentence arrived within ``silent_after_s``
@@ -46,7 +46,9 @@ TICK_S = 0.1
 HEALTHY_S = 2.0
 
 
-class LinkState(enum.StrEnum):
+class SessionState(enum.StrEnum):
+    """The state of one serial device's session (the vehicle link's is ``onboard.vehicle.link.LinkState``)."""
+
     DISCONNECTED = "disconnected"
     CONNECTED = "connected"
     SILENT = "silent"
@@ -138,7 +140,7 @@ class SessionEvent:
 
     device: str
     kind: str
-    state: LinkState
+    state: SessionState
     message: str
     t_mono_ns: int
     t_utc_ns: int
@@ -154,7 +156,7 @@ class SessionStatus:
 
     device: str
     url: str
-    state: LinkState
+    state: SessionState
     message: str
     since_mono_ns: int
     last_sentence_mono_ns: int | None
@@ -169,7 +171,7 @@ class Statistics:
 
     device: str
     url: str
-    state: LinkState
+    state: SessionState
     parsed: int  # sentences that framed and passed the checksum
     readings: int  # readings published (depth: after de-duplication)
     checksum_errors: int
@@ -219,7 +221,7 @@ class LinkMonitor:
 
     device: str
     silent_after_s: float
-    state: LinkState = LinkState.DISCONNECTED
+    state: SessionState = SessionState.DISCONNECTED
     message: str = "not opened yet"
     since_ns: int = 0
     opened_ns: int | None = None
@@ -227,7 +229,7 @@ class LinkMonitor:
     outage: bool = False  # an outage started after valid data and has not ended
     counters: Counters = field(default_factory=Counters)
 
-    def _set(self, state: LinkState, message: str, now_ns: int, utc_ns: int) -> list[SessionEvent]:
+    def _set(self, state: SessionState, message: str, now_ns: int, utc_ns: int) -> list[SessionEvent]:
         self.message = message
         if state is self.state:
             return []
@@ -237,20 +239,20 @@ class LinkMonitor:
 
     def opened(self, now_ns: int, utc_ns: int, url: str) -> list[SessionEvent]:
         self.opened_ns = now_ns
-        return self._set(LinkState.CONNECTED, f"port {url} open", now_ns, utc_ns)
+        return self._set(SessionState.CONNECTED, f"port {url} open", now_ns, utc_ns)
 
     def lost(self, now_ns: int, utc_ns: int, reason: str) -> list[SessionEvent]:
         self.opened_ns = None
         if self.last_valid_ns is not None:
             self.outage = True
-        return self._set(LinkState.DISCONNECTED, reason, now_ns, utc_ns)
+        return self._set(SessionState.DISCONNECTED, reason, now_ns, utc_ns)
 
     def open_failed(self, now_ns: int, utc_ns: int, reason: str, first: bool) -> list[SessionEvent]:
         """The port could not be opened; ``first`` of this outage gives an event."""
-        events = self._set(LinkState.DISCONNECTED, reason, now_ns, utc_ns)
+        events = self._set(SessionState.DISCONNECTED, reason, now_ns, utc_ns)
         if first and not events:
             events.append(
-                SessionEvent(self.device, "open_failed", LinkState.DISCONNECTED, reason, now_ns, utc_ns)
+                SessionEvent(self.device, "open_failed", SessionState.DISCONNECTED, reason, now_ns, utc_ns)
             )
         return events
 
@@ -265,7 +267,7 @@ class LinkMonitor:
                 SessionEvent(
                     self.device,
                     "resumed",
-                    LinkState.CONNECTED,
+                    SessionState.CONNECTED,
                     f"valid sentences again after a gap of {gap_s:.2f} s",
                     now_ns,
                     utc_ns,
@@ -274,12 +276,12 @@ class LinkMonitor:
             )
             self.outage = False
         self.last_valid_ns = now_ns
-        events[:0] = self._set(LinkState.CONNECTED, "receiving", now_ns, utc_ns)
+        events[:0] = self._set(SessionState.CONNECTED, "receiving", now_ns, utc_ns)
         return events
 
     def tick(self, now_ns: int, utc_ns: int, bytes_seen_ns: int, garbage_bytes: int) -> list[SessionEvent]:
         """Check for silence; ``bytes_seen_ns`` is when any byte last arrived."""
-        if self.state is not LinkState.CONNECTED or self.opened_ns is None:
+        if self.state is not SessionState.CONNECTED or self.opened_ns is None:
             return []
         reference = max(self.opened_ns, self.last_valid_ns or 0)
         if now_ns - reference < self.silent_after_s * 1e9:
@@ -294,7 +296,7 @@ class LinkMonitor:
             why = f"no data for {quiet_s:.1f} s: sounder off or cable broken?"
         if self.last_valid_ns is not None:
             self.outage = True
-        return self._set(LinkState.SILENT, why, now_ns, utc_ns)
+        return self._set(SessionState.SILENT, why, now_ns, utc_ns)
 
 
 class SerialSession(Generic[T]):
@@ -445,7 +447,7 @@ class SerialSession(Generic[T]):
 
     def emit(self, events: list[SessionEvent]) -> None:
         for ev in events:
-            bad = ev.state is not LinkState.CONNECTED or ev.kind not in ("state", "resumed")
+            bad = ev.state is not SessionState.CONNECTED or ev.kind not in ("state", "resumed")
             level = logging.WARNING if bad else logging.INFO
             log.log(level, "%s %s: %s", self.device, ev.kind, ev.message)
             if self._queues:

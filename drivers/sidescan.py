@@ -38,7 +38,7 @@ from typing import Any
 
 from drivers.errors import DriverConfigError, SentenceFormatError
 from drivers.nmea import Sentence
-from drivers.session import LinkState, PortConfig, SerialSession, SessionEvent
+from drivers.session import PortConfig, SerialSession, SessionEvent, SessionState
 from drivers.sounder import parse_number
 from drivers.transport import Received
 
@@ -277,7 +277,7 @@ class SidescanWatch:
         self.no_status = False
 
     def _event(self, kind: str, msg: str, now: int, utc: int, gap_s: float | None = None,
-               state: LinkState = LinkState.CONNECTED) -> SessionEvent:
+               state: SessionState = SessionState.CONNECTED) -> SessionEvent:
         return SessionEvent("sidescan", kind, state, msg, now, utc, gap_s)
 
     def status(self, st: SidescanStatus) -> list[SessionEvent]:
@@ -300,7 +300,7 @@ class SidescanWatch:
         self.last_status_ns = now
         return events
 
-    def tick(self, now: int, utc: int, state: LinkState) -> list[SessionEvent]:
+    def tick(self, now: int, utc: int, state: SessionState) -> list[SessionEvent]:
         if self.no_status:
             return []
         reference = self.last_status_ns if self.last_status_ns is not None else self.start_ns

@@ -18,7 +18,7 @@ from typing import Any
 
 from drivers.depth import DepthReading as DriverDepth
 from drivers.depth import TemperatureReading
-from drivers.session import LinkState, SessionEvent
+from drivers.session import SessionEvent, SessionState
 from drivers.sidescan import SidescanStatus as DriverSidescan
 from onboard import recorder as rec
 from onboard.config import Config
@@ -47,7 +47,7 @@ def _utc_of(t_mono_ns: int) -> int:
 
 def sensor_event_input(name: str, ev: SessionEvent) -> rec.MissionEvent | None:
     if ev.kind == "state":
-        kind = EventKind.SENSOR_REGAINED if ev.state == LinkState.CONNECTED else EventKind.SENSOR_LOST
+        kind = EventKind.SENSOR_REGAINED if ev.state == SessionState.CONNECTED else EventKind.SENSOR_LOST
     elif ev.kind in ("not_recording", "no_status", "errors"):
         kind = EventKind.SENSOR_LOST
     elif ev.kind in ("resumed", "recording", "status_resumed"):

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from drivers.depth import DepthConfig, DepthReading, DepthSession, TemperatureReading
-from drivers.session import LinkState, PortConfig, SerialSession, SessionEvent
+from drivers.session import PortConfig, SerialSession, SessionEvent, SessionState
 from drivers.sidescan import SidescanSession, SidescanStatus
 from onboard.config import SensorConfig
 
@@ -116,10 +116,10 @@ class SensorHub:
 
     async def _events(self, name: str, session: SerialSession[Any]) -> None:
         st = self.states[name]
-        if session.status.state == LinkState.CONNECTED:
+        if session.status.state == SessionState.CONNECTED:
             st.opened.set()
         async for ev in session.events():
-            if ev.kind == "state" and ev.state == LinkState.CONNECTED:
+            if ev.kind == "state" and ev.state == SessionState.CONNECTED:
                 st.opened.set()
             self._fan_out(name, ev)
 

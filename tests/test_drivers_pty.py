@@ -23,7 +23,7 @@ import pytest
 
 from drivers.depth import DepthConfig, DepthReading, DepthSession
 from drivers.nmea import Sentence
-from drivers.session import LinkState, PortConfig, SerialSession, SessionEvent
+from drivers.session import PortConfig, SerialSession, SessionEvent, SessionState
 from drivers.sidescan import SidescanSession
 from drivers.sounder import Dbt, Dpt, Mtw
 from onboard.cli import main
@@ -101,7 +101,7 @@ class Collector:
     def readings(self, kind: type) -> list:  # type: ignore[type-arg]
         return [i for i in self.items if isinstance(i, kind)]
 
-    def event(self, kind: str, state: LinkState | None = None) -> Callable[[], bool]:
+    def event(self, kind: str, state: SessionState | None = None) -> Callable[[], bool]:
         return lambda: any(
             e.kind == kind and (state is None or e.state is state) for e in self.events
         )
@@ -119,7 +119,7 @@ async def test_readings_are_stamped_and_pings_counted_once(device: FakeDevice) -
     session = DepthSession(port(device), DepthConfig(sensor_latency_s=0.04))
     got = Collector(session)  # type: ignore[arg-type]
     async with session:
-        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        await until(lambda: session.status.state is SessionState.CONNECTED, 3, "port open")
         stamps = []
         for i in range(5):
             before_mono, before_utc = time.monotonic_ns(), time.time_ns()
@@ -144,16 +144,16 @@ async def test_unplug_and_replug_reconnects_and_reports_the_gap(device: FakeDevi
     session = DepthSession(port(device, silent_after_s=5.0))
     got = Collector(session)  # type: ignore[arg-type]
     async with session:
-        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        await until(lambda: session.status.state is SessionState.CONNECTED, 3, "port open")
         device.write(ping(3.0))
         await until(lambda: len(got.readings(DepthReading)) == 1, 5, "first reading")
         device.unplug()
-        await until(got.event("state", LinkState.DISCONNECTED), 5, "disconnected state")
+        await until(got.event("state", SessionState.DISCONNECTED), 5, "disconnected state")
         await asyncio.sleep(1.2)  # stay unplugged a while: the backoff reaches its cap
-        assert session.status.state is LinkState.DISCONNECTED
+        assert session.status.state is SessionState.DISCONNECTED
         device.plug()
         plugged = time.monotonic()
-        await until(lambda: session.status.state is LinkState.CONNECTED, 2.0, "re-open within 2 s")
+        await until(lambda: session.status.state is SessionState.CONNECTED, 2.0, "re-open within 2 s")
         reopen_s = time.monotonic() - plugged
         device.write(ping(3.2))
         await until(got.event("resumed"), 5, "resumed event")
@@ -172,7 +172,7 @@ async def test_a_10kb_line_and_nul_bytes_give_statistics_not_exceptions(
     session = DepthSession(port(device))
     got = Collector(session)  # type: ignore[arg-type]
     async with session:
-        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        await until(lambda: session.status.state is SessionState.CONNECTED, 3, "port open")
         device.write(b"$SDDPT," + b"7" * 10_000 + b"\r\n")
         device.write(b"\x00" * 5000)
         device.write(b"$SDDPT,4\x00.0,0.5*00\r\n")
@@ -184,7 +184,7 @@ async def test_a_10kb_line_and_nul_bytes_give_statistics_not_exceptions(
     assert stats.overlong_lines == 1
     assert stats.garbage_bytes >= 10_000 + 5000
     assert stats.checksum_errors + stats.format_errors == 1
-    assert status.state is LinkState.CONNECTED
+    assert status.state is SessionState.CONNECTED
 
 
 def uart_resample(data: bytes, tx_baud: int, rx_baud: int) -> bytes:
@@ -223,12 +223,12 @@ async def test_wrong_baud_rate_gives_silent_status_and_garbage_counts(
     wire = uart_resample(b"".join(ping(3.0 + i / 10) for i in range(4)), 4800, 38400)
     assert b"$SDDPT" not in wire
     async with session:
-        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        await until(lambda: session.status.state is SessionState.CONNECTED, 3, "port open")
         for _ in range(8):
             device.write(wire[:200])
             wire = wire[200:] + wire[:200]
             await asyncio.sleep(0.1)
-        await until(lambda: session.status.state is LinkState.SILENT, 5, "silent state")
+        await until(lambda: session.status.state is SessionState.SILENT, 5, "silent state")
         stats = session.statistics()
         status = session.status
     assert got.readings(DepthReading) == []
@@ -270,7 +270,7 @@ async def test_sidescan_status_and_events(device: FakeDevice) -> None:
     session = SidescanSession(port(device, silent_after_s=5.0), SidescanConfig(status_timeout_s=0.5))
     got = Collector(session)  # type: ignore[arg-type]
     async with session:
-        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        await until(lambda: session.status.state is SessionState.CONNECTED, 3, "port open")
         device.write(Sentence("PRVNS", ("1", "15.0", "30", "SS_1.xtf", "00")).to_bytes())
         device.write(Dpt("SD", 1.0).to_bytes())  # not a status sentence: unknown
         device.write(Sentence("PRVNS", ("0", "15.0", "30", "", "02")).to_bytes())
@@ -296,7 +296,7 @@ async def test_readings_iterator_and_missing_device(tmp_path: Path) -> None:
     got = Collector(session)  # type: ignore[arg-type]
     async with session:
         await until(lambda: session.statistics().open_failures >= 3, 3, "retries")
-        assert session.status.state is LinkState.DISCONNECTED
+        assert session.status.state is SessionState.DISCONNECTED
         assert "nothing" in session.status.message
     # one event for the outage, not one per retry
     assert [e.kind for e in got.events] == ["open_failed"]
@@ -334,8 +334,8 @@ async def test_loop_url_opens_and_goes_silent() -> None:
     session = DepthSession(PortConfig("loop://", silent_after_s=0.3))
     got = Collector(session)  # type: ignore[arg-type]
     async with session:
-        await until(lambda: session.status.state is LinkState.SILENT, 5, "silent")
-    assert [e.state for e in got.events] == [LinkState.CONNECTED, LinkState.SILENT]
+        await until(lambda: session.status.state is SessionState.SILENT, 5, "silent")
+    assert [e.state for e in got.events] == [SessionState.CONNECTED, SessionState.SILENT]
     assert "no data" in got.events[-1].message
 
 
@@ -348,7 +348,7 @@ async def test_a_failing_listener_does_not_stop_the_driver(device: FakeDevice) -
     session.add_listener(broken)
     got = Collector(session)  # type: ignore[arg-type]
     async with session:
-        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        await until(lambda: session.status.state is SessionState.CONNECTED, 3, "port open")
         device.write(ping(3.0) + ping(3.1))
         await until(lambda: len(got.readings(DepthReading)) == 2, 5, "readings despite listener")
         assert session.statistics().readings == 4  # two depth, two temperature
@@ -361,9 +361,9 @@ async def test_a_bug_in_a_handler_is_reported_in_the_status(device: FakeDevice) 
 
     session = Buggy(port(device))
     async with session:
-        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        await until(lambda: session.status.state is SessionState.CONNECTED, 3, "port open")
         device.write(ping(3.0))
-        await until(lambda: session.status.state is LinkState.DISCONNECTED, 5, "failure status")
+        await until(lambda: session.status.state is SessionState.DISCONNECTED, 5, "failure status")
         assert "driver failed: ZeroDivisionError: bug" in session.status.message
     assert [r async for r in session.readings()] == []
 
@@ -428,10 +428,10 @@ async def test_second_reader_of_a_port_is_refused_not_fed_half_the_bytes(
     first = DepthSession(port(device, silent_after_s=10))
     second = DepthSession(port(device, backoff_max_s=0.2))
     async with first:
-        await until(lambda: first.status.state is LinkState.CONNECTED, 3, "first open")
+        await until(lambda: first.status.state is SessionState.CONNECTED, 3, "first open")
         await second.start()
         await until(lambda: second.statistics().open_failures >= 2, 3, "second refused")
-        assert second.status.state is LinkState.DISCONNECTED
+        assert second.status.state is SessionState.DISCONNECTED
         assert "lock" in second.status.message
         await second.close()
 
@@ -480,7 +480,7 @@ async def test_real_sounder_gives_valid_readings() -> None:
     async with session:
         await until(lambda: any(r.valid for r in got.readings(DepthReading)), 10, "a valid reading")
         stats = session.statistics()
-    assert stats.parsed > 0 and session.status.state is not LinkState.DISCONNECTED
+    assert stats.parsed > 0 and session.status.state is not SessionState.DISCONNECTED
 
 
 @pytest.mark.parametrize("seed", [1, 2])
@@ -501,7 +501,7 @@ async def test_lossy_line_split_dropped_and_paused(device: FakeDevice, seed: int
             expected.append(sentence[:-2].decode())
         wire += bytes(b for b, k in zip(sentence, keep, strict=True) if k)
     async with session:
-        await until(lambda: session.status.state is LinkState.CONNECTED, 3, "port open")
+        await until(lambda: session.status.state is SessionState.CONNECTED, 3, "port open")
         pos = 0
         while pos < len(wire):
             n = rng.randint(1, 64)

@@ -9,7 +9,7 @@ import pytest
 from drivers.depth import DepthConfig, DepthReading, DepthRules
 from drivers.errors import DriverConfigError, SentenceFormatError
 from drivers.nmea import Sentence, parse_sentence
-from drivers.session import LinkMonitor, LinkState, PortConfig
+from drivers.session import LinkMonitor, PortConfig, SessionState
 from drivers.sidescan import SidescanMapping, SidescanStatus, SidescanWatch
 from drivers.sounder import Dbs, Dbt, Dpt, Mtw
 from drivers.transport import Received
@@ -98,17 +98,17 @@ def test_latency_and_temperature_are_attached() -> None:
 
 def test_link_monitor_states_and_gap() -> None:
     m = LinkMonitor("depth", silent_after_s=3.0)
-    assert m.state is LinkState.DISCONNECTED
+    assert m.state is SessionState.DISCONNECTED
     kinds = [e.state for e in m.opened(0, 0, "/dev/x")]
-    assert kinds == [LinkState.CONNECTED]
+    assert kinds == [SessionState.CONNECTED]
     m.sentence(1 * S, 0)
     assert m.tick(3 * S, 0, 0, 0) == []
     ev = m.tick(int(4.5 * S), 0, 4 * S, 1234)
-    assert ev[0].state is LinkState.SILENT and "wrong baud rate" in ev[0].message
+    assert ev[0].state is SessionState.SILENT and "wrong baud rate" in ev[0].message
     ev = m.sentence(6 * S, 0)
     assert [(e.kind, e.gap_s) for e in ev] == [("state", None), ("resumed", 5.0)]
     m.lost(7 * S, 0, "unplugged")
-    assert m.state is LinkState.DISCONNECTED
+    assert m.state is SessionState.DISCONNECTED
     m.opened(9 * S, 0, "/dev/x")
     ev = m.sentence(10 * S, 0)
     assert ev[-1].kind == "resumed" and ev[-1].gap_s == 4.0
@@ -182,16 +182,16 @@ def test_sidescan_events_not_recording_and_no_status() -> None:
     rec = Sentence("PRVNS", ("1", "15", "30", "a.xtf", "00")).to_bytes()
     stop = Sentence("PRVNS", ("0", "15", "30", "", "02")).to_bytes()
     assert w.status(_status(rec, t_s=1)) == []
-    assert w.tick(3 * S, 0, LinkState.CONNECTED) == []
+    assert w.tick(3 * S, 0, SessionState.CONNECTED) == []
     kinds = [e.kind for e in w.status(_status(stop, t_s=3.5))]
     assert kinds == ["not_recording", "errors"]
-    ev = w.tick(int(6.6 * S), 0, LinkState.CONNECTED)
+    ev = w.tick(int(6.6 * S), 0, SessionState.CONNECTED)
     assert [e.kind for e in ev] == ["no_status"]
-    assert w.tick(8 * S, 0, LinkState.CONNECTED) == []  # reported once
+    assert w.tick(8 * S, 0, SessionState.CONNECTED) == []  # reported once
     ev = w.status(_status(rec, t_s=9))
     assert [(e.kind, e.gap_s) for e in ev][:2] == [("status_resumed", 5.5), ("recording", None)]
     fresh = SidescanWatch(status_timeout_s=2.0, start_ns=0)
-    assert [e.kind for e in fresh.tick(2 * S, 0, LinkState.DISCONNECTED)] == ["no_status"]
+    assert [e.kind for e in fresh.tick(2 * S, 0, SessionState.DISCONNECTED)] == ["no_status"]
 
 
 def test_configs_from_toml_tables() -> None:

@@ -151,6 +151,8 @@ ONE_DEFINITION = {
     "flyable_here": "missions.planfile",
     "bare_riverine_block": "missions.planfile",
     "LinkConfig": "onboard.vehicle.link",
+    "LinkState": "onboard.vehicle.link",
+    "SessionState": "drivers.session",
     "ConfigError": "onboard.errors",
     "atomic_write": "missions.fileio",
     "Backoff": "drivers.backoff",
