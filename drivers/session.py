@@ -33,6 +33,7 @@ from typing import Any, Generic, Self, TypeVar
 from drivers.backoff import Backoff
 from drivers.errors import DriverConfigError, DriverRuntimeError
 from drivers.nmea import MAX_LINE_BYTES, NmeaDecoder
+from drivers.settings import wrong_types
 from drivers.transport import PortLost, PortReader, Received, open_port_async
 
 log = logging.getLogger(__name__)
@@ -56,23 +57,8 @@ class SessionState(enum.StrEnum):
 
 def check_field_types(obj: Any, where: str) -> None:
     """Reject values of the wrong type (a TOML string where a number belongs)."""
-    for f in fields(obj):
-        value = getattr(obj, f.name)
-        hint = str(f.type)
-        if value is None and "None" in hint:
-            continue
-        if "bool" in hint:
-            ok = isinstance(value, bool)
-        elif "int" in hint:
-            ok = isinstance(value, int) and not isinstance(value, bool)
-        elif "float" in hint:
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-        elif "str" in hint:
-            ok = isinstance(value, str)
-        else:
-            continue
-        if not ok:
-            raise DriverConfigError(f"{where} {f.name}: expected {hint}, got {value!r}")
+    for name, hint, value in wrong_types(obj):
+        raise DriverConfigError(f"{where} {name}: expected {hint}, got {value!r}")
 
 
 def config_from_dict(cls: type[C], data: Mapping[str, Any], where: str) -> C:

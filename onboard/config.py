@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
+from drivers.settings import coerce, type_name
 from onboard.errors import ConfigError
 from onboard.vehicle.urls import url_problem
 
@@ -299,44 +300,6 @@ def _hints(cls: type[Any]) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
-def _type_name(tp: Any) -> str:
-    origin = typing.get_origin(tp)
-    if origin is Literal:
-        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
-    if origin is tuple:
-        return f"a list of {_type_name(typing.get_args(tp)[0])}"
-    return {str: "a string", int: "an integer", float: "a number", bool: "true or false"}.get(
-        tp, str(tp))
-
-
-def _coerce(tp: Any, value: Any) -> tuple[bool, Any]:
-    """Check ``value`` against ``tp``; ints are accepted for floats."""
-    origin = typing.get_origin(tp)
-    if origin is Literal:
-        return value in typing.get_args(tp), value
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            return False, value
-        inner = typing.get_args(tp)[0]
-        out = []
-        for item in value:
-            ok, item = _coerce(inner, item)
-            if not ok:
-                return False, value
-            out.append(item)
-        return True, tuple(out)
-    if tp is bool:
-        return isinstance(value, bool), value
-    if tp is int:
-        return isinstance(value, int) and not isinstance(value, bool), value
-    if tp is float:
-        ok = isinstance(value, int | float) and not isinstance(value, bool)
-        return ok, float(value) if ok else value
-    if tp is str:
-        return isinstance(value, str), value
-    return False, value
-
-
 def _from_string(tp: Any, text: str) -> Any:
     """A value given as text (environment, command line), typed by the field."""
     if tp is str or (typing.get_origin(tp) is Literal and all(
@@ -360,10 +323,10 @@ def _build(cls: type[Any], raw: Mapping[str, Any], prefix: str, layered: _Layere
                             f"unknown key; known keys: {', '.join(sorted(names))}")
             continue
         tp = hints[key]
-        ok, typed = _coerce(tp, value)
+        ok, typed = coerce(tp, value)
         where = layered.origin.get(dotted, "?")
         if not ok:
-            problems.append(f"{dotted} = {value!r} ({where}): expected {_type_name(tp)}")
+            problems.append(f"{dotted} = {value!r} ({where}): expected {type_name(tp)}")
             continue
         check = names[key].metadata.get("check")
         msg = check(typed) if check else None
@@ -560,7 +523,7 @@ def describe_keys() -> list[tuple[str, str, str, str]]:
             if f.name in skip or f.name == "name":
                 continue
             default: Any = f.default if f.default is not dataclasses.MISSING else ""
-            rows.append((f"{prefix}{f.name}", _type_name(hints[f.name]), repr(default),
+            rows.append((f"{prefix}{f.name}", type_name(hints[f.name]), repr(default),
                          f.metadata.get("doc", "")))
 
     add("", Config, skip=(*_SECTIONS, "sensors"))

@@ -156,6 +156,8 @@ ONE_DEFINITION = {
     "ConfigError": "onboard.errors",
     "atomic_write": "missions.fileio",
     "Backoff": "drivers.backoff",
+    "coerce": "drivers.settings",
+    "type_name": "drivers.settings",
 }
 
 
@@ -196,3 +198,24 @@ def test_every_timeout_error_is_a_timeout_error() -> None:
                     and "Timeout" in obj.__name__ and not obj.__name__.startswith("_")):
                 timeouts.append(obj)
     assert timeouts and [t.__qualname__ for t in timeouts if not issubclass(t, TimeoutError)] == []
+
+
+def test_one_type_check_for_the_daemons_config_and_the_drivers_settings() -> None:
+    """A TOML ``true`` is no baud rate and ``"4800"`` no number, for the daemon's config and
+    for a driver's own settings alike (both call ``drivers.settings``)."""
+    from typing import Literal
+
+    from drivers.errors import DriverConfigError
+    from drivers.session import PortConfig
+    from drivers.settings import coerce
+    from onboard.config import load_config
+    from onboard.errors import ConfigError
+
+    assert coerce(int, True) == (False, True) and coerce(float, 3) == (True, 3.0)
+    assert coerce(float | None, None) == (True, None) and coerce(tuple[int, ...], [1, 2]) == (True, (1, 2))
+    assert coerce(Literal["rtl", "hold"], "sink")[0] is False
+    for bad in (True, "4800"):
+        with pytest.raises(DriverConfigError, match="port baudrate: expected int"):
+            PortConfig(url="/dev/x", baudrate=bad)  # type: ignore[arg-type]
+        with pytest.raises(ConfigError, match="sensors.depth.baud = .*expected an integer"):
+            load_config(None, environ={}, use_default_path=False, values={"sensors.depth.baud": bad})
