@@ -421,7 +421,7 @@ class _Reader:
     def item(self, k: int, raw: object, meta: object) -> PlanItem:
         f = f"mission.items[{k}]"
         raw = self.obj(raw, f)
-        if raw.get("type", "SimpleItem") != "SimpleItem":
+        if raw.get("type") != "SimpleItem":
             self.fail(f + ".type", f"expected 'SimpleItem', got {_short(raw.get('type'))}")
         if raw.get("command") != MAV_CMD_NAV_WAYPOINT or isinstance(raw.get("command"), bool):
             self.fail(f + ".command",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -156,3 +157,21 @@ def test_config_check_accepts_exactly_the_urls_the_link_opens(url: str) -> None:
         return
     link = vehicle_link_config(cfg)  # the link's own settings, built from the daemon's config
     assert link.url == url and link.heartbeat_timeout_s == cfg.link.lost_after_s
+
+
+def test_the_executor_settings_are_one_section_the_check_shows_in_full(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``[executor]`` is a section like the others: ``config check --json`` shows every
+    setting the executor will use (defaults too), and the keys it takes from ``[data]`` and
+    ``[mission]`` exist there only."""
+    f = tmp_path / "r.toml"
+    f.write_text('[mission]\npause = "hold"\n[executor]\nmin_battery_pct = 45\n')
+    assert main(["config", "check", "--json", str(f)]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["executor"]["min_battery_pct"] == 45 and shown["executor"]["resume_rewind_m"] == 15.0
+    assert shown["mission"]["pause"] == "hold"
+    keys = [k for k, *_ in describe_keys()]
+    assert len(keys) == len(set(keys))
+    leaves = [k.rsplit(".", 1)[-1] for k in keys if not k.startswith("sensors.")]
+    for old in ("data_dir", "pause_mode", "abort_mode", "arm", "min_free_disk_mb"):
+        assert old not in leaves, old
