@@ -153,6 +153,8 @@ class Plan:
     """Where it was read from (a path or a name): errors and mission events name it."""
     text: str = field(default="", compare=False, repr=False)
     """The text it was read from (``""`` for a plan built in memory): what the boat stores and hashes."""
+    legs_in_file: bool = field(default=False, compare=False, repr=False)
+    """Whether the file said how to split it (else :attr:`legs` were split here, for :attr:`capacity`)."""
 
     @property
     def start_lonlat(self) -> tuple[float, float]:
@@ -584,7 +586,7 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
         map=dict(rv.get("map") or {}), metrics=dict(rv.get("metrics") or {}),
         fence_inclusion=inc, fence_exclusion=exc, home=home, cruise_speed_mps=float(cruise),
         software=str(rv.get("software", "")), created_utc=str(rv.get("created_utc", "")),
-        lines=lines, warnings=warnings, legs=legs, capacity=capacity, source=src,
+        lines=lines, warnings=warnings, legs=legs, capacity=capacity, source=src, legs_in_file=bool(legs),
     )
 
 
@@ -628,8 +630,9 @@ def fence_water(plan: Plan, *, local: bool = True, repair: bool = False) -> Base
 
 
 def legs_for(plan: Plan, capacity: int) -> tuple[Leg, ...]:
-    """The plan's legs when each fits an autopilot of ``capacity`` items, else the plan split for it."""
-    if plan.legs and all(lg.last_item - lg.first_item + 1 <= capacity - 1 for lg in plan.legs):
+    """The legs to fly on an autopilot of ``capacity`` items: the file's own when each fits,
+    else (a file without legs, or made for a bigger autopilot) the plan split for this one."""
+    if plan.legs_in_file and all(lg.last_item - lg.first_item + 1 <= capacity - 1 for lg in plan.legs):
         return plan.legs
     return split_legs(plan.items, plan.lines, capacity)
 

@@ -156,6 +156,9 @@ def test_a_plan_longer_than_the_autopilot_holds_is_split_into_legs_at_line_ends(
     assert all(b.first_item == a.last_item + 1 for a, b in zip(plan.legs, plan.legs[1:], strict=False))
     ends = {ln.last_item for ln in plan.lines}
     assert all(lg.last_item in ends for lg in plan.legs[:-1]) or plan.legs[0].ends_at == "mid_line"
+    # A file without legs is split for the autopilot it is flown on, not for the default 724.
+    assert [(lg.first_item, lg.last_item) for lg in parse_plan(json.dumps(doc), max_items=1000).legs] == [
+        (0, n - 1)]
     # A plan that fits is one leg; the plan file's own legs are used when they fit.
     small = make_plan_doc()
     k = len(small["mission"]["items"])
