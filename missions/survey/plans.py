@@ -8,7 +8,6 @@ arrays and each survey line as a polyline.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -18,7 +17,6 @@ from shapely.geometry import LineString
 from shapely.geometry.base import BaseGeometry
 
 from missions import planfile
-from missions.survey.errors import SurveyInputError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -81,11 +79,8 @@ def from_plan(plan: planfile.Plan, source: str) -> SurveyPlan:
 
 
 def parse_plan(text: str, source: str) -> SurveyPlan:
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise SurveyInputError(f"{source}: line {err.lineno}: not JSON: {err.msg}") from err
-    return from_plan(planfile.from_json(doc, source), source)
+    """A plan's text (the one attached to an MCAP log): :func:`missions.planfile.parse_plan`."""
+    return from_plan(planfile.parse_plan(text, source), source)
 
 
 def read_plan(path: str | Path) -> SurveyPlan:
