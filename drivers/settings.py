@@ -1,6 +1,6 @@
 """Typed settings: whether a value (from TOML, JSON or the environment) fits a field's type.
 
-The one check behind the daemon's configuration (``onboard.config``) and the
+The one check behind the daemon's configuration (``onboard.common.config``) and the
 drivers' own settings (``drivers.session.PortConfig``, ``drivers.depth.DepthConfig``).
 Standard library only, and here because ``drivers`` may import nothing from
 ``onboard``. Ranges and choices stay with each setting (they are its meaning);

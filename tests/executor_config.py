@@ -2,7 +2,7 @@
 
 The executor reads ``[executor]``, ``[data]`` (where its record lives, the free
 space it needs) and ``[mission]`` (pause and abort modes, who arms) of the one
-``onboard.config.Config``. The tests' default: the executor arms by itself (as
+``onboard.common.config.Config``. The tests' default: the executor arms by itself (as
 ``python -m onboard.executor`` does) and 1 MB free is enough.
 """
 
@@ -12,7 +12,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, Literal
 
-from onboard.config import Config, DataConfig, ExecutorSection, MissionConfig
+from onboard.common.config import Config, DataConfig, ExecutorSection, MissionConfig
 
 
 def executor_config(data_dir: Path, *, pause: Literal["loiter", "hold"] = "loiter",

@@ -160,7 +160,7 @@ async def test_a_link_timeout_during_a_transfer_is_retried_and_reported_as_itsel
     from executor_plans import demo_reach_plan
     from inproc_link import InProcLink, make_sim
 
-    from onboard.demo import DEMO_MAP
+    from onboard.cli.demo import DEMO_MAP
     from onboard.executor import MissionExecutor, UploadFailed
 
     props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]

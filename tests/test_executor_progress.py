@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 
 from missions.fileio import OutputError, atomic_write
 from missions.planfile import Plan
-from onboard.config import load_config
-from onboard.errors import ConfigError
+from onboard.common.config import load_config
+from onboard.common.errors import ConfigError
 from onboard.executor import load_plan
 from onboard.executor.progress import along_path_m, compute_progress, resume_point
 from onboard.executor.state import MissionRecord, StateStore

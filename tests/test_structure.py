@@ -32,7 +32,7 @@ def _modules() -> list[str]:
 def test_every_error_with_an_exit_code_is_below_a_package_root() -> None:
     """The CLI and the control server turn exactly ``ERROR_ROOTS`` into exit codes; an
     error class with its own ``exit_code`` outside them would become a traceback."""
-    from onboard.errors import ERROR_ROOTS
+    from onboard.common.errors import ERROR_ROOTS
 
     strays = []
     for name in _modules():
@@ -50,7 +50,7 @@ def test_the_cli_starts_with_the_standard_library_only() -> None:
     building the whole parser (every package registers its commands) imports none."""
     code = (
         "import sys\n"
-        "from onboard.cli import build_parser\n"
+        "from onboard.cli.main import build_parser\n"
         "build_parser()\n"
         "heavy = ('numpy', 'shapely', 'mavsdk', 'pyproj', 'matplotlib', 'mcap', 'serial', 'grpc')\n"
         "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in heavy)))\n"
@@ -68,12 +68,6 @@ def test_one_backoff_doubles_to_its_cap_and_starts_again_after_a_success() -> No
     assert [b.take() for _ in range(5)] == [0.5, 1.0, 2.0, 3.0, 3.0]
     b.reset()
     assert b.take() == 0.5
-
-
-# The simulator's autopilot and its telemetry/commands halves still read each other (free
-# functions typed ``self: Autopilot``): left for the split into a vehicle model and a MAVLink
-# endpoint (issue 13). Any other circle fails here.
-KNOWN_CIRCLES = [["onboard.sim.autopilot", "onboard.sim.commands", "onboard.sim.telemetry"]]
 
 
 def _import_graph() -> dict[str, set[str]]:
@@ -134,7 +128,30 @@ def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def test_no_module_imports_itself_through_others() -> None:
-    assert _circles(_import_graph()) == KNOWN_CIRCLES
+    assert _circles(_import_graph()) == []
+
+
+def test_onboard_folders_say_where_the_code_runs() -> None:
+    """``onboard/`` holds folders (daemon/, cli/, common/, the parts, sim/) and no loose
+    modules; the daemon and the parts it runs never import a crew's command, and what
+    both share (common/) imports neither."""
+    from pathlib import Path
+
+    top = Path(__file__).resolve().parents[1] / "onboard"
+    loose = sorted(p.name for p in top.glob("*.py") if p.name not in ("__init__.py", "__main__.py"))
+    assert loose == []
+    graph = _import_graph()
+    rules = {  # importer prefix -> prefixes it must not import
+        "onboard.common": ("onboard.daemon", "onboard.cli"),
+        "onboard.daemon": ("onboard.cli",),
+        "onboard.executor": ("onboard.daemon", "onboard.cli"),
+        "onboard.recorder": ("onboard.daemon", "onboard.cli"),
+        "onboard.vehicle": ("onboard.daemon", "onboard.cli"),
+    }
+    bad = sorted(f"{m} -> {t}" for m, targets in graph.items() for t in targets
+                 for src, banned in rules.items()
+                 if (m == src or m.startswith(src + ".")) and any(t == b or t.startswith(b + ".") for b in banned))
+    assert bad == []
 
 
 #: Concepts with one definition in the code (issue 13): the name, and the one module that
@@ -153,7 +170,7 @@ ONE_DEFINITION = {
     "LinkConfig": "onboard.vehicle.link",
     "LinkState": "onboard.vehicle.link",
     "SessionState": "drivers.session",
-    "ConfigError": "onboard.errors",
+    "ConfigError": "onboard.common.errors",
     "atomic_write": "missions.fileio",
     "Backoff": "drivers.backoff",
     "coerce": "drivers.settings",
@@ -208,8 +225,8 @@ def test_one_type_check_for_the_daemons_config_and_the_drivers_settings() -> Non
     from drivers.errors import DriverConfigError
     from drivers.session import PortConfig
     from drivers.settings import coerce
-    from onboard.config import load_config
-    from onboard.errors import ConfigError
+    from onboard.common.config import load_config
+    from onboard.common.errors import ConfigError
 
     assert coerce(int, True) == (False, True) and coerce(float, 3) == (True, 3.0)
     assert coerce(float | None, None) == (True, None) and coerce(tuple[int, ...], [1, 2]) == (True, (1, 2))

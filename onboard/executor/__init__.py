@@ -2,7 +2,7 @@
 
 Public API (see docs/executor.md)::
 
-    from onboard.config import Config  # [executor], [data] and [mission]
+    from onboard.common.config import Config  # [executor], [data] and [mission]
     from onboard.executor import MissionExecutor
     from onboard.vehicle.link import LinkConfig, VehicleLink
 """

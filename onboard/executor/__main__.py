@@ -18,8 +18,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from onboard.config import load_config, parse_set_options
-from onboard.errors import ERROR_ROOTS, ConfigError
+from onboard.common.config import load_config, parse_set_options
+from onboard.common.errors import ERROR_ROOTS, ConfigError
 from onboard.executor.events import MissionEvent
 from onboard.executor.executor import MissionExecutor
 from onboard.executor.machine import ExecState

@@ -34,7 +34,8 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from missions.planfile import Plan
-from onboard.config import Config
+from onboard.common.config import Config
+from onboard.common.repeats import RepeatLimiter, counted
 from onboard.executor.errors import (
     CommandRefused,
     ExecutorError,
@@ -64,7 +65,6 @@ from onboard.executor.progress import (
 )
 from onboard.executor.state import MissionRecord, StateStore
 from onboard.executor.upload import compare_missions, fence_items, mission_items
-from onboard.repeats import RepeatLimiter, counted
 from onboard.vehicle import telemetry as tm
 from onboard.vehicle.errors import CommandRejected, LinkTimeout, MissionTransferError, VehicleError
 from onboard.vehicle.link import Broadcast

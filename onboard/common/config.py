@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from drivers.settings import coerce, type_name
-from onboard.errors import ConfigError
+from onboard.common.errors import ConfigError
 from onboard.vehicle.urls import url_problem
 
 if TYPE_CHECKING:

@@ -24,8 +24,8 @@ from typing import Any
 
 from missions.fileio import OutputError, atomic_write
 from missions.planfile import plan_sha256
-from onboard.config import Config, vehicle_link_config
-from onboard.errors import CommandError, OnboardError
+from onboard.common.config import Config, vehicle_link_config
+from onboard.common.errors import CommandError, OnboardError
 from onboard.executor import EventBus, MissionEvent, MissionExecutor
 from onboard.executor.plan import parse_plan
 from onboard.vehicle.link import VehicleLink
