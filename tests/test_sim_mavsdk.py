@@ -57,12 +57,18 @@ def _waypoints(at_sim_home: bool, home_lat: float, home_lon: float) -> list[tupl
     return open_water_survey(home_lat, home_lon, N_WAYPOINTS)
 
 
-@pytest.mark.timeout(240)
+TEST_CAP_S = 240
+
+
+@pytest.mark.timeout(TEST_CAP_S)
 async def test_mavsdk_flies_200_item_mission_to_completion(riverine_backend: str) -> None:
     t_start = time.monotonic()
     async with backend(MAP, kind=riverine_backend, speedup=SPEEDUP) as be:
+        # The flight takes ~MISSION_BUDGET_SIM_S / speed-up, but a SITL on a loaded machine
+        # runs slower than the speed-up it measured at boot (59 s were not enough once in
+        # CI): completion may take what is left of the test's cap.
         wall_budget_s = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "0")) or \
-            (time.monotonic() - t_start) + MISSION_BUDGET_SIM_S / be.speedup + 30
+            max((time.monotonic() - t_start) + MISSION_BUDGET_SIM_S / be.speedup + 30, TEST_CAP_S - 20)
         cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         async with Mavsdk(cfg) as mav:
             await mav.add_any_connection(be.mavsdk_url)

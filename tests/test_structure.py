@@ -152,3 +152,87 @@ def test_onboard_folders_say_where_the_code_runs() -> None:
                  for src, banned in rules.items()
                  if (m == src or m.startswith(src + ".")) and any(t == b or t.startswith(b + ".") for b in banned))
     assert bad == []
+
+
+#: Concepts with one definition in the code (issue 13): the name, and the one module that
+#: defines it. A second class or function of the same name anywhere in the packages (a
+#: second plan model, a second reader's ``SurveyLine``, ...) fails here, naming both.
+ONE_DEFINITION = {
+    "Plan": "missions.planfile",
+    "PlanItem": "missions.planfile",
+    "SurveyLine": "missions.planfile",
+    "Leg": "missions.planfile",
+    "split_legs": "missions.planfile",
+    "plan_sha256": "missions.planfile",
+    "fence_water": "missions.planfile",
+    "flyable_here": "missions.planfile",
+    "bare_riverine_block": "missions.planfile",
+    "LinkConfig": "onboard.vehicle.link",
+    "LinkState": "onboard.vehicle.link",
+    "SessionState": "drivers.session",
+    "ConfigError": "onboard.common.errors",
+    "atomic_write": "missions.fileio",
+    "Backoff": "drivers.backoff",
+    "coerce": "drivers.settings",
+    "type_name": "drivers.settings",
+}
+
+
+def _definitions() -> dict[str, list[str]]:
+    """Every class and function defined at a module's top level or in a class body, by name."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out: dict[str, list[str]] = {}
+    for pkg in PACKAGES:
+        for p in sorted((root / pkg).rglob("*.py")):
+            mod = ".".join(p.relative_to(root).with_suffix("").parts).removesuffix(".__init__")
+            tree = ast.parse(p.read_text(encoding="utf-8"))
+            nodes = list(tree.body)
+            for node in tree.body:
+                if isinstance(node, ast.ClassDef):
+                    nodes.extend(n for n in node.body if isinstance(n, ast.ClassDef))
+            for node in nodes:
+                if isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+                    out.setdefault(node.name, []).append(mod)
+    return out
+
+
+def test_each_concept_has_one_definition() -> None:
+    defs = _definitions()
+    assert {name: defs.get(name, []) for name in ONE_DEFINITION} == {
+        name: [mod] for name, mod in ONE_DEFINITION.items()}
+
+
+def test_every_timeout_error_is_a_timeout_error() -> None:
+    """An error that means "no answer in time" can be caught as the standard library's
+    ``TimeoutError`` (as ``asyncio.timeout`` raises it), whichever package raised it."""
+    timeouts = []
+    for name in _modules():
+        for obj in vars(importlib.import_module(name)).values():
+            if (isinstance(obj, type) and issubclass(obj, Exception) and obj.__module__ == name
+                    and "Timeout" in obj.__name__ and not obj.__name__.startswith("_")):
+                timeouts.append(obj)
+    assert timeouts and [t.__qualname__ for t in timeouts if not issubclass(t, TimeoutError)] == []
+
+
+def test_one_type_check_for_the_daemons_config_and_the_drivers_settings() -> None:
+    """A TOML ``true`` is no baud rate and ``"4800"`` no number, for the daemon's config and
+    for a driver's own settings alike (both call ``drivers.settings``)."""
+    from typing import Literal
+
+    from drivers.errors import DriverConfigError
+    from drivers.session import PortConfig
+    from drivers.settings import coerce
+    from onboard.common.config import load_config
+    from onboard.common.errors import ConfigError
+
+    assert coerce(int, True) == (False, True) and coerce(float, 3) == (True, 3.0)
+    assert coerce(float | None, None) == (True, None) and coerce(tuple[int, ...], [1, 2]) == (True, (1, 2))
+    assert coerce(Literal["rtl", "hold"], "sink")[0] is False
+    for bad in (True, "4800"):
+        with pytest.raises(DriverConfigError, match="port baudrate: expected int"):
+            PortConfig(url="/dev/x", baudrate=bad)  # type: ignore[arg-type]
+        with pytest.raises(ConfigError, match="sensors.depth.baud = .*expected an integer"):
+            load_config(None, environ={}, use_default_path=False, values={"sensors.depth.baud": bad})

@@ -2,11 +2,11 @@
 
 Public API (see docs/executor.md)::
 
-    from onboard.executor import ExecutorConfig, MissionExecutor
+    from onboard.common.config import Config  # [executor], [data] and [mission]
+    from onboard.executor import MissionExecutor
     from onboard.vehicle.link import LinkConfig, VehicleLink
 """
 
-from onboard.executor.config import ExecutorConfig
 from onboard.executor.errors import (
     CommandRefused,
     ConfigError,
@@ -18,7 +18,7 @@ from onboard.executor.errors import (
 from onboard.executor.events import EventBus, EventKind, MissionEvent
 from onboard.executor.executor import ExecutorStatus, MissionExecutor
 from onboard.executor.machine import ExecState
-from onboard.executor.plan import Plan, load_plan, parse_plan
+from onboard.executor.plan import Plan, load_plan, parse_plan  # Plan: missions.planfile's
 from onboard.executor.progress import Progress, ResumePoint
 
 __all__ = [
@@ -27,7 +27,6 @@ __all__ = [
     "EventBus",
     "EventKind",
     "ExecState",
-    "ExecutorConfig",
     "ExecutorError",
     "ExecutorStatus",
     "MissionEvent",
