@@ -33,8 +33,6 @@ from onboard.sim.river import River  # noqa: E402
 MAP = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"
 N_WAYPOINTS = 200
 SPEEDUP = 50
-#: Simulated seconds the mission may take (Rover slows in its corners; 10 m legs at 4 m/s).
-MISSION_BUDGET_SIM_S = 1500.0
 pytestmark = pytest.mark.sitl
 
 
@@ -64,11 +62,10 @@ TEST_CAP_S = 240
 async def test_mavsdk_flies_200_item_mission_to_completion(riverine_backend: str) -> None:
     t_start = time.monotonic()
     async with backend(MAP, kind=riverine_backend, speedup=SPEEDUP) as be:
-        # The flight takes ~MISSION_BUDGET_SIM_S / speed-up, but a SITL on a loaded machine
+        # The flight takes up to ~1,500 s of the backend's time (30 s at 50x), but a SITL on a loaded machine
         # runs slower than the speed-up it measured at boot (59 s were not enough once in
         # CI): completion may take what is left of the test's cap.
-        wall_budget_s = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "0")) or \
-            max((time.monotonic() - t_start) + MISSION_BUDGET_SIM_S / be.speedup + 30, TEST_CAP_S - 20)
+        wall_budget_s = float(os.environ.get("RIVERINE_SITL_TIMEOUT", "0")) or TEST_CAP_S - 20
         cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         async with Mavsdk(cfg) as mav:
             await mav.add_any_connection(be.mavsdk_url)
