@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
 from missions.geo import FloatArray
 from missions.planner.base import (
@@ -96,6 +97,14 @@ class WidthClustering:
         return [(r[0], r[1], r[2]) for r in runs]
 
 
+#: Where two sections meet and the channel is single (no island), their passes are
+#: joined instead of turned: the lanes ramp from the wider section's layout to the
+#: narrower one's over this many stations on the narrower side (see join_sections).
+JOIN_RAMP_STATIONS = 5
+#: At most this many pairs of lanes end or start where two sections are joined.
+MAX_JOIN_PAIRS = 3
+
+
 #: Turning per km of path (degrees) a plan should stay under: the river's own bends
 #: plus the U-turns at section ends (issue 14: ≤ 300°/km).
 TURNING_BUDGET_DEG_PER_KM = 300.0
@@ -104,28 +113,54 @@ TURNING_BUDGET_DEG_PER_KM = 300.0
 MAX_LENGTH_FOR_TURNS = 0.05
 
 
-def uturn_budget_deg_per_km(frame: ReachFrame) -> float:
-    """What the U-turns may add per km: the budget less the centreline's own turning.
-
-    At least 60°/km; :func:`choose_sections` also caps what the budget may cost in length.
-    """
-    c = np.asarray(frame.centreline.coords)
-    d = np.diff(c, axis=0)
-    h = np.arctan2(d[:, 1], d[:, 0])
-    own = float(np.degrees(np.abs((np.diff(h) + np.pi) % (2 * np.pi) - np.pi)).sum()) / max(
-        frame.centreline.length / 1000.0, 1e-9)
-    return float(max(60.0, TURNING_BUDGET_DEG_PER_KM - own))
+#: The survey lines turn more once their waypoints are placed (straddled, routed round
+#: piers) than the lines thinned on the line (Douglas–Peucker) that line_turning estimates
+#: from: measured 79 → 94°/km on the Neckar, 136 → 160 on the Thames, 234 → 255 on the Vistula.
+LINE_TURNING_SCALE = 1.15
 
 
-def choose_sections(u: FloatArray, counts: list[int], params: PlanParams,
-                    budget_deg_per_km: float) -> list[tuple[int, int, int]]:
-    """:class:`ShortestSections` with a U-turn price that keeps the U-turns in budget.
+def line_turning(layouts: list[Layout], tolerance_m: float) -> float:
+    """Estimated turning of the survey lines per km (degrees): the sections' lanes thinned at the tolerance."""
+    lanes = [lay.grid[:, k] for lay in layouts for k, r in enumerate(lay.roles) if r == "survey" and len(lay.grid) > 1]
+    if not lanes:
+        return 0.0
+    turn = length = 0.0
+    for g in shapely.simplify([shapely.linestrings(x) for x in lanes], tolerance_m):
+        d = np.diff(shapely.get_coordinates(g), axis=0)
+        h = np.arctan2(d[:, 1], d[:, 0])
+        turn += float(np.degrees(np.abs((np.diff(h) + np.pi) % (2 * np.pi) - np.pi)).sum())
+        length += float(np.hypot(d[:, 0], d[:, 1]).sum())
+    return LINE_TURNING_SCALE * turn / max(length / 1000.0, 1e-9)
+
+
+def snake_uturns(sections: list[tuple[int, int, int]], single: np.ndarray) -> float:
+    """U-turns of the sections joined where :func:`joinable` will join them (|Δ| / 2 there),
+    turned at both ends elsewhere ((n − 1) / 2 at each), and at the reach's ends."""
+    trav = [n + (n % 2 == 0) for _, _, n in sections]
+    w = JOIN_RAMP_STATIONS
+    out = (trav[0] - 1) / 2.0 + (trav[-1] - 1) / 2.0
+    for k in range(1, len(sections)):
+        ta, tb = trav[k - 1], trav[k]
+        i0 = sections[k][0]
+        rows = min(sections[k - 1][1] - sections[k - 1][0] + 2, sections[k][1] - i0 + 2)
+        if abs(ta - tb) <= 2 * MAX_JOIN_PAIRS and min(ta, tb) >= 3 and rows >= 3 * w \
+                and bool(single[max(0, i0 - w) : i0 + w + 1].all()):
+            out += abs(ta - tb) / 2.0
+        else:
+            out += (ta - 1) / 2.0 + (tb - 1) / 2.0
+    return out
+
+
+def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_deg_per_km: float,
+                    single: np.ndarray) -> list[tuple[int, int, int]]:
+    """:class:`ShortestSections` with a U-turn price that keeps the turning in budget.
 
     The price of a U-turn is a Lagrange multiplier on the number of turns: it is
-    doubled until 180° per traversal over the path stays under
-    ``budget_deg_per_km``, but never so far that the path grows by more than
-    MAX_LENGTH_FOR_TURNS over the cheapest price's (on a narrow meandering reach
-    long sections would each take the largest count in them).
+    doubled until the lines' own turning (``line_deg_per_km``, :func:`line_turning`)
+    plus 180° per U-turn of the joined sections (:func:`snake_uturns`) over the path
+    stays under TURNING_BUDGET_DEG_PER_KM, but never so far that the path grows by
+    more than MAX_LENGTH_FOR_TURNS over the cheapest price's (on a narrow meandering
+    reach long sections would each take the largest count in them).
     """
     price = 2.0 * params.spacing_m
     chosen: list[tuple[int, int, int]] = []
@@ -139,7 +174,8 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams,
         if chosen and total > (1.0 + MAX_LENGTH_FOR_TURNS) * base:
             break
         chosen = sections
-        if 180.0 * trav.sum() / max(total / 1000.0, 1e-9) <= budget_deg_per_km:
+        km = max(total / 1000.0, 1e-9)
+        if line_deg_per_km + 180.0 * snake_uturns(sections, single) / km <= TURNING_BUDGET_DEG_PER_KM:
             break
         price *= 2.0
     return chosen
@@ -339,6 +375,216 @@ def pass_bands(seg: list[Station], grid: FloatArray, params: PlanParams,
     return out
 
 
+
+
+@dataclass
+class Layout:
+    """A section's lanes: grid (stations × lanes × 2) in column order from the right bank.
+
+    An even pass count n has n + 1 lanes, the middle one a transit: every
+    cross-section is crossed an odd number of times. Lane k runs downriver when k is
+    even (a snake from either bank starts and ends on an even column, since the
+    count is odd), so ``bands`` are computed for that direction.
+    """
+
+    seg: list[Station]
+    n: int
+    grid: FloatArray
+    roles: list[str]
+    tols: list[float | None]
+    bands: list[tuple[float, float] | None]
+
+    @property
+    def need(self) -> list[int]:
+        """Passes each station needs (FewestPasses), for where a ramp may start early."""
+        return [FewestPasses(self.spacing_m, self.margin_m).passes(st) for st in self.seg]
+
+    spacing_m: float = 10.0
+    margin_m: float = 3.0
+
+
+def section_layout(seg: list[Station], n: int, params: PlanParams, sigma: float) -> Layout:
+    s, m = params.spacing_m, params.margin_m
+    grid = smooth_lanes(seg, lane_points(seg, n, s, m, params.tolerance_m), sigma, s)
+    tols = pass_tolerances(seg, grid, params)
+    if n % 2:
+        bands = pass_bands(seg, grid, params, [k % 2 == 0 for k in range(n)])
+        return Layout(seg, n, grid, ["survey"] * n, tols, bands, s, m)
+    j = n // 2
+    col = [k if k < j else k + 1 for k in range(n)]
+    bands = pass_bands(seg, grid, params, [c % 2 == 0 for c in col])
+    full = np.concatenate([grid[:, :j], middle_points(seg)[:, None, :], grid[:, j:]], axis=1)
+    roles = ["survey"] * j + ["transit"] + ["survey"] * (n - j)
+    return Layout(seg, n, full, roles, tols[:j] + [None] + tols[j:], bands[:j] + [EITHER_SIDE] + bands[j:], s, m)
+
+
+@dataclass
+class _Lane:
+    chunks: list[tuple[FloatArray, str, float | None, tuple[float, float] | None]]
+    top: int | None = None  # the lane joined at this lane's upriver end (None: the start or unjoined)
+    bottom: int | None = None
+
+
+class _Snake:
+    """Lanes of joined sections, in one continuous path from the first lane's top to the last's bottom."""
+
+    def __init__(self, first: Layout, flip: bool, upto: int) -> None:
+        self.lanes: list[_Lane] = []
+        self.flip = flip
+        c = first.grid.shape[1]
+        self.present = [self._new() for _ in range(c)]
+        self.parent = list(range(c))
+        self.start = self.present[c - 1 if flip else 0]
+        for k in range(0 if flip else 1, c - 1, 2):  # top joins in the snake's order
+            self._join(self.present[k], self.present[k + 1], "top")
+        self.add_rows(first, 0, upto, list(range(c)))
+
+    def _new(self) -> int:
+        self.lanes.append(_Lane([]))
+        return len(self.lanes) - 1
+
+    def _find(self, i: int) -> int:
+        while self.parent[i] != i:
+            self.parent[i] = self.parent[self.parent[i]]
+            i = self.parent[i]
+        return i
+
+    def _join(self, a: int, b: int, end: str) -> bool:
+        ra, rb = self._find(a), self._find(b)
+        if ra == rb:
+            return False
+        self.parent[ra] = rb
+        if end == "top":
+            self.lanes[a].top, self.lanes[b].top = b, a
+        else:
+            self.lanes[a].bottom, self.lanes[b].bottom = b, a
+        return True
+
+    def add_rows(self, lay: Layout, r0: int, r1: int, cols: list[int], pts: FloatArray | None = None) -> None:
+        """Rows r0..r1-1 of ``lay`` (or ``pts``: rows × lanes) to the present lanes, lane i from column cols[i]."""
+        g = lay.grid[r0:r1] if pts is None else pts
+        for i, lane in enumerate(self.present):
+            k = cols[i]
+            self.lanes[lane].chunks.append((g[:, i if pts is not None else k], lay.roles[k], lay.tols[k], lay.bands[k]))
+
+    def join(self, a: Layout, b: Layout, params: PlanParams, sigma: float) -> bool:
+        """Join section ``a``'s lanes (its rows but the last, b's first station, already added)
+        to ``b``'s: over JOIN_RAMP_STATIONS stations the lanes ramp from the wider layout to
+        the narrower one, while the pairs of lanes that end (or start) there close in (open
+        out) between their neighbours. The ramp lies where the stations need no more than
+        the narrower count: in the narrower section, and in the wider one as far as its
+        stations there are as narrow (the pairs then run no further than they must)."""
+        w = JOIN_RAMP_STATIONS
+        ca, cb = a.grid.shape[1], b.grid.shape[1]
+        ramp = np.asarray([3 * x * x - 2 * x ** 3 for x in np.linspace(0.0, 1.0, w)])[:, None, None]
+        r1 = len(a.seg) - 1  # a's rows before b's first station
+        drop = (ca, a.n) > (cb, b.n)
+        narrow_n = b.n if drop else a.n
+        if drop:  # the ramp may start this many rows before b
+            need = a.need[r1 - w : r1]
+            early = next((x for x in range(w) if all(v <= narrow_n for v in need[x:])), w)
+            ma = w - early
+        else:  # ... or end this many rows into b
+            need = b.need[:w]
+            ma = w - next((x for x in range(w) if need[x] > narrow_n), w)
+        mb = w - ma  # ramp rows in a, in b
+        pairs = self._pick(ca, abs(ca - cb) // 2, ending=drop)
+        if pairs is None:
+            return False
+        # Both layouts on the ramp's stations: rows × lanes of the wider and the narrower count.
+        parts_w, parts_n = [], []
+        if ma:
+            on_a = a.grid[r1 - ma : r1]
+            other = section_layout(a.seg[max(0, r1 - 4 * w) : r1], b.n, params, sigma).grid[-ma:]
+            parts_w.append(on_a if drop else other)
+            parts_n.append(other if drop else on_a)
+        if mb:
+            on_b = b.grid[:mb]
+            other = section_layout(b.seg[: min(len(b.seg), 4 * w)], a.n, params, sigma).grid[:mb]
+            parts_w.append(other if drop else on_b)
+            parts_n.append(on_b if drop else other)
+        wide = np.concatenate(parts_w)
+        nar = np.concatenate(parts_n)
+        if ma:
+            self._trim(ma)
+        c_wide = max(ca, cb)
+        gone = {k for p in pairs for k in (p, p + 1)} if drop else \
+            {cols for p in pairs for cols in (p + 1 + 2 * sum(1 for d in pairs if d < p),
+                                              p + 2 + 2 * sum(1 for d in pairs if d < p))}
+        keep = [k for k in range(c_wide) if k not in gone]
+        full = np.empty_like(wide)  # the narrower layout in the wider one's lanes
+        for x, k in enumerate(keep):
+            full[:, k] = nar[:, x]
+        for k in sorted(gone):
+            if k - 1 in gone:
+                continue
+            x = keep.index(k - 1)  # the pair k, k + 1 between its neighbours' places
+            full[:, k] = nar[:, x] * (2 / 3) + nar[:, x + 1] * (1 / 3)
+            full[:, k + 1] = nar[:, x] * (1 / 3) + nar[:, x + 1] * (2 / 3)
+        if drop:
+            self.add_rows(a, 0, 0, list(range(ca)), (1 - ramp) * wide + ramp * full)
+            for p in pairs:
+                self._join(self.present[p], self.present[p + 1], "bottom")
+            self.present = [self.present[k] for k in keep]
+        else:
+            present: list[int] = []
+            for k in range(ca):
+                present.append(self.present[k])
+                if k in pairs:  # a new pair between a's lanes k and k + 1
+                    new = [self._new(), self._new()]
+                    self.parent.extend(new)
+                    self._join(new[0], new[1], "top")
+                    present.extend(new)
+            self.present = present
+            self.add_rows(b, 0, 0, list(range(cb)), (1 - ramp) * full + ramp * wide)
+        self.add_rows(b, mb, len(b.seg) - 1, list(range(cb)))
+        return True
+
+    def _trim(self, w: int) -> None:
+        """Drop the last w rows already added to the present lanes (the ramp replaces them)."""
+        for lane in self.present:
+            pts, role, tol, band = self.lanes[lane].chunks[-1]
+            self.lanes[lane].chunks[-1] = (pts[:-w], role, tol, band)
+
+    def _pick(self, c: int, j: int, ending: bool) -> list[int] | None:
+        """Where j pairs of neighbouring lanes end (pair k, k + 1) or start (after lane k), spread
+        across the c lanes; None if they don't fit.
+
+        Counted from the snake's first bank, a pair that ends starts on an even lane and a
+        pair that starts comes after one: the lanes then stay joined as in a plain snake
+        (1–2, 3–4, … at the top), so the last joins (0–1, 2–3, …) close one path, no loop.
+        An ending pair keeps a lane either side (it closes in between them).
+        """
+        if j == 0:
+            return []
+        parity = 1 if self.flip else 0  # column k is snake lane c − 1 − k: same parity, c odd
+        out: list[int] = []
+        for i in range(j):
+            centre = (i + 1) * c / (j + 1) - (1.0 if ending else 0.5)
+            lo = out[-1] + (4 if ending else 2) if out else (1 if ending else 0)
+            hi = c - 3 if ending else c - 2
+            cand = sorted((k for k in range(lo, hi + 1) if k % 2 == parity), key=lambda k: abs(k - centre))
+            if not cand:
+                return None
+            out.append(cand[0])
+        return out
+
+    def finish(self) -> list[tuple[int, bool]] | None:
+        """Join the last lanes' ends; the lanes in path order with their direction (True: downriver)."""
+        c = len(self.present)
+        for k in range(1 if self.flip else 0, c - 1, 2):
+            if not self._join(self.present[k], self.present[k + 1], "bottom"):
+                return None
+        order: list[tuple[int, bool]] = []
+        lane: int | None = self.start
+        down = True
+        while lane is not None:
+            order.append((lane, down))
+            nxt = self.lanes[lane].bottom if down else self.lanes[lane].top
+            lane, down = nxt, not down
+        return order if len(order) == len(self.lanes) else None
+
+
 class LCover:
     name = "lcover"
 
@@ -351,12 +597,11 @@ class LCover:
         objective = FewestPasses(s, m)
         counts = [objective.passes(st) for st in sts]
         u = np.asarray([st.u_m for st in sts])
-        if params.min_cluster_m is not None:
-            groups = WidthClustering(params.min_cluster_m).clusters(u, counts)
-        else:
-            groups = choose_sections(u, counts, params, uturn_budget_deg_per_km(frame))
-        b = RunBuilder()
         sigma = line_sigma_m(frame, params)
+        if params.min_cluster_m is None:
+            return self._snakes(frame, params, u, counts, sigma)
+        groups = WidthClustering(params.min_cluster_m).clusters(u, counts)
+        b = RunBuilder()
         clusters: list[Cluster] = []
         for c, (i0, i1, n) in enumerate(groups):
             i1x = min(i1 + 1, len(sts) - 1) if c + 1 < len(groups) else i1
@@ -384,3 +629,92 @@ class LCover:
         if params.end_behaviour == "return":
             b.add(middle_points(sts[::-1]), "transit", straddle=EITHER_SIDE)
         return Proposal(b.runs, clusters)
+
+    def _snakes(self, frame: ReachFrame, params: PlanParams, u: FloatArray, counts: list[int],
+                sigma: float) -> Proposal:
+        """Sections (choose_sections) whose lanes are joined into one snake where neighbouring
+        sections allow (:func:`joinable`, :meth:`_Snake.join`); elsewhere each turns at its ends."""
+        sts = frame.stations
+        cache: dict[tuple[int, int, int], Layout] = {}
+
+        def layouts_for(groups: list[tuple[int, int, int]]) -> list[Layout]:
+            out = []
+            for c, (i0, i1, n) in enumerate(groups):
+                i1x = min(i1 + 1, len(sts) - 1) if c + 1 < len(groups) else i1
+                if (i0, i1x, n) not in cache:
+                    cache[(i0, i1x, n)] = section_layout(sts[i0 : i1x + 1], n, params, sigma)
+                out.append(cache[(i0, i1x, n)])
+            return out
+
+        # The lines' own turning, measured on the cheapest sections' lanes, sets what the U-turns may add.
+        first = ShortestSections(params.delta_w, 2.0 * params.spacing_m).clusters(u, counts)
+        line = line_turning(layouts_for(first), params.tolerance_m)
+        single = np.asarray([len(st.intervals) == 1 for st in sts])
+        groups = choose_sections(u, counts, params, line, single)
+        layouts = layouts_for(groups)
+        clusters = [Cluster(lay.seg[0].u_m, lay.seg[-1].u_m, lay.n,
+                            (lay.seg[0].point(lay.seg[0].intervals[0][0]), lay.seg[0].point(lay.seg[0].intervals[-1][1])))
+                    for lay in layouts]
+        b = RunBuilder()
+        i = 0
+        while i < len(layouts):
+            snake = self._start(layouts[i], b.cur)
+            j = i
+            while j + 1 < len(layouts) and joinable(layouts[j], layouts[j + 1]) and \
+                    snake.join(layouts[j], layouts[j + 1], params, sigma):
+                j += 1
+            order = self._end(snake, layouts[j])
+            if order is None:  # the joins made a loop: every section on its own
+                for k in range(i, j + 1):
+                    one = self._start(layouts[k], b.cur)
+                    emit(b, one, self._end(one, layouts[k]) or [])
+            else:
+                emit(b, snake, order)
+            i = j + 1
+        if params.end_behaviour == "return":
+            b.add(middle_points(sts[::-1]), "transit", straddle=EITHER_SIDE)
+        return Proposal(b.runs, clusters)
+
+    @staticmethod
+    def _start(lay: Layout, cur: FloatArray | None) -> _Snake:
+        flip = cur is not None and float(np.hypot(*(lay.grid[0, -1] - cur))) < float(np.hypot(*(lay.grid[0, 0] - cur)))
+        return _Snake(lay, flip, len(lay.seg) - 1)
+
+    @staticmethod
+    def _end(snake: _Snake, last: Layout) -> list[tuple[int, bool]] | None:
+        c = last.grid.shape[1]
+        snake.add_rows(last, len(last.seg) - 1, len(last.seg), list(range(c)))
+        return snake.finish()
+
+
+def joinable(a: Layout, b: Layout) -> bool:
+    """Whether sections a and b (downriver) may share lanes: single channel where they meet,
+    counts within two lanes, both long enough for the ramp, and a pair to end or start."""
+    w = JOIN_RAMP_STATIONS
+    ca, cb = a.grid.shape[1], b.grid.shape[1]
+    if abs(ca - cb) % 2 or abs(ca - cb) > 2 * MAX_JOIN_PAIRS or min(len(a.seg), len(b.seg)) < 3 * w \
+            or min(ca, cb) < 3:
+        return False
+    near = a.seg[-w - 1 :] + b.seg[: w + 1]
+    return all(len(st.intervals) == 1 for st in near)
+
+
+def emit(b: RunBuilder, snake: _Snake, order: list[tuple[int, bool]]) -> None:
+    """The snake's lanes as runs, in path order: one run per piece of a lane with its own role/tolerance."""
+    for lane, down in order:
+        chunks = [ch for ch in snake.lanes[lane].chunks if len(ch[0])]
+        pieces: list[tuple[FloatArray, str, float | None, tuple[float, float] | None]] = []
+        for k, (pts, role, tol, band) in enumerate(chunks):
+            if k + 1 < len(chunks):
+                pts = np.vstack([pts, chunks[k + 1][0][:1]])
+            if pieces and pieces[-1][1:] == (role, tol, band):
+                pieces[-1] = (np.vstack([pieces[-1][0], pts[1:]]), role, tol, band)
+            else:
+                pieces.append((pts, role, tol, band))
+        if not down:
+            pieces = [(p[::-1], r, t, bd) for p, r, t, bd in pieces[::-1]]
+        for pts, role, tol, band in pieces:
+            if role == "survey":
+                b.add(pts, "survey", tolerance_m=tol, straddle=band)
+            else:
+                b.add(pts, role, straddle=band)
