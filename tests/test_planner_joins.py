@@ -1,0 +1,54 @@
+"""L-Cover sections joined into one snake (issue 14: ≤ 300°/km of turning).
+
+Where the river widens or narrows, the sections' pass counts differ. Turning every
+pass at each section's ends costs (n − 1) U-turns per section; joined, only the
+pairs of lanes that end or start where the width changes turn, the others go on.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import LineString, Polygon
+from test_planner_passcount import _map
+
+from missions import metrics
+from missions.planner.base import PlanParams
+from missions.planner.pipeline import plan_path
+
+SPACING, MARGIN = 10.0, 3.0
+
+
+def _stepped(widths: list[float], length: float) -> Polygon:
+    """A straight reach of pieces ``length`` long, each of its own width, centred on y = 0."""
+    top = [(i * length + dx, w / 2) for i, w in enumerate(widths) for dx in (0.0, length)]
+    bottom = [(x, -y) for x, y in top[::-1]]
+    return Polygon(top + bottom)
+
+
+@pytest.mark.timeout(120)
+def test_passes_go_on_where_the_river_widens_instead_of_turning() -> None:
+    widths, length = [44.0, 66.0, 44.0], 600.0
+    river = _map(_stepped(widths, length), (0.0, 0.0), (len(widths) * length, 0.0))
+    params = PlanParams(spacing_m=SPACING, margin_m=MARGIN)
+    path = plan_path(river, "lcover", params)
+    met = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=SPACING,
+                          margin_m=MARGIN, start=river.start_local)
+    # 5, 7 and 5 passes: turned at every section's ends that is 4 + 6 + 4 U-turns;
+    # joined, 2 at the start, 1 where a pair starts, 1 where it ends, 2 at the far end.
+    uturns = sum(1 for r in path.roles if r == "turn")
+    assert uturns <= 7
+    assert met.turning_deg_per_km < 250.0
+    assert met.covered_area_pct >= 99.0
+    legal = river.water_local.buffer(-MARGIN + 1e-3)
+    assert shapely.difference(LineString(path.pts), legal).length < 1e-6
+    # No two survey lines cross: the lanes close in between their neighbours, not over them.
+    roles = np.asarray(path.roles)
+    lines = np.asarray([-1 if ln is None else ln for ln in path.lines])
+    runs = [LineString(path.pts[np.r_[idx[0] - 1, idx]]) for ln in np.unique(lines[lines >= 0])
+            if len(idx := np.nonzero((lines == ln) & (roles == "survey"))[0])]
+    for i, a in enumerate(runs):
+        for b in runs[i + 1 :]:
+            x = a.intersection(b)
+            assert x.is_empty or x.geom_type == "Point" and x.touches(a), "survey lines cross"
