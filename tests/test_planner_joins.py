@@ -52,3 +52,20 @@ def test_passes_go_on_where_the_river_widens_instead_of_turning() -> None:
         for b in runs[i + 1 :]:
             x = a.intersection(b)
             assert x.is_empty or x.geom_type == "Point" and x.touches(a), "survey lines cross"
+
+
+def test_sections_lengthen_for_waypoints_only_when_the_budget_is_within_reach() -> None:
+    from missions.planner.lcover import choose_sections
+
+    u = np.arange(0.0, 6000.0, 10.0)
+    counts = [7 if k % 120 >= 100 else 9 for k in range(len(u))]  # 9 passes, narrowing to 7 for 200 m
+    single = np.ones(len(u), bool)
+    params = PlanParams(spacing_m=SPACING, margin_m=MARGIN)
+    plain = choose_sections(u, counts, params, 0.0, single)
+    few = len(plain) - 1
+
+    def near(sections: list[tuple[int, int, int]]) -> float:  # over budget until there are `few`
+        return 15.5 if len(sections) > few else 14.0
+
+    assert len(choose_sections(u, counts, params, 0.0, single, near)) <= few
+    assert choose_sections(u, counts, params, 0.0, single, lambda _: 17.0) == plain

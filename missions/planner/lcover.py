@@ -11,6 +11,7 @@ start and then transits down the middle to the next cluster.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,24 +114,40 @@ TURNING_BUDGET_DEG_PER_KM = 300.0
 MAX_LENGTH_FOR_TURNS = 0.05
 
 
+#: Waypoints per km a plan should stay under (issue 14: ≤ 15) ...
+WAYPOINT_BUDGET_PER_KM = 15.0
+#: ... which choose_sections buys with longer sections only when the estimate is within
+#: this much of it (beyond, more length buys too few: the Vistula, the Roanoke).
+WAYPOINT_REACH_PER_KM = 1.0
+#: What the plan has beyond the thinned lanes (lane_estimates): ramps, U-turn corners,
+#: legal splits, gap fill, less the straddled fit's savings: measured +0.3…1.0 per km
+#: (Neckar, Thames).
+WAYPOINT_EXTRA_PER_KM = 0.7
 #: The survey lines turn more once their waypoints are placed (straddled, routed round
 #: piers) than the lines thinned on the line (Douglas–Peucker) that line_turning estimates
 #: from: measured 79 → 94°/km on the Neckar, 136 → 160 on the Thames, 234 → 255 on the Vistula.
 LINE_TURNING_SCALE = 1.15
 
 
-def line_turning(layouts: list[Layout], tolerance_m: float) -> float:
-    """Estimated turning of the survey lines per km (degrees): the sections' lanes thinned at the tolerance."""
-    lanes = [lay.grid[:, k] for lay in layouts for k, r in enumerate(lay.roles) if r == "survey" and len(lay.grid) > 1]
+def lane_estimates(layouts: list[Layout], tolerance_m: float) -> tuple[float, float]:
+    """Turning (degrees) and waypoints of the sections' survey lanes per km, the lanes thinned
+    on the line at their tolerance: the first × LINE_TURNING_SCALE estimates the plan's line
+    turning, the second + WAYPOINT_EXTRA_PER_KM its waypoints per km."""
+    lanes = [(lay.grid[:, k], lay.tols[k] or tolerance_m) for lay in layouts
+             for k, r in enumerate(lay.roles) if r == "survey" and len(lay.grid) > 1]
     if not lanes:
-        return 0.0
+        return 0.0, 0.0
+    geoms = [shapely.linestrings(x) for x, _ in lanes]
     turn = length = 0.0
-    for g in shapely.simplify([shapely.linestrings(x) for x in lanes], tolerance_m):
+    for g in shapely.simplify(geoms, tolerance_m):  # turning: at the plan's tolerance
         d = np.diff(shapely.get_coordinates(g), axis=0)
         h = np.arctan2(d[:, 1], d[:, 0])
         turn += float(np.degrees(np.abs((np.diff(h) + np.pi) % (2 * np.pi) - np.pi)).sum())
         length += float(np.hypot(d[:, 0], d[:, 1]).sum())
-    return LINE_TURNING_SCALE * turn / max(length / 1000.0, 1e-9)
+    # Waypoints: at each lane's own tolerance (pass_tolerances).
+    points = int(shapely.get_num_points(shapely.simplify(geoms, [t for _, t in lanes])).sum()) - len(geoms)
+    km = max(length / 1000.0, 1e-9)
+    return LINE_TURNING_SCALE * turn / km, points / km
 
 
 def snake_uturns(sections: list[tuple[int, int, int]], single: np.ndarray) -> float:
@@ -152,20 +169,26 @@ def snake_uturns(sections: list[tuple[int, int, int]], single: np.ndarray) -> fl
 
 
 def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_deg_per_km: float,
-                    single: np.ndarray) -> list[tuple[int, int, int]]:
-    """:class:`ShortestSections` with a U-turn price that keeps the turning in budget.
+                    single: np.ndarray,
+                    waypoints_per_km: Callable[[list[tuple[int, int, int]]], float] | None = None,
+                    ) -> list[tuple[int, int, int]]:
+    """:class:`ShortestSections` with a U-turn price that keeps the turning and waypoints in budget.
 
     The price of a U-turn is a Lagrange multiplier on the number of turns: it is
-    doubled until the lines' own turning (``line_deg_per_km``, :func:`line_turning`)
+    doubled until the lines' own turning (``line_deg_per_km``, :func:`lane_estimates`)
     plus 180° per U-turn of the joined sections (:func:`snake_uturns`) over the path
-    stays under TURNING_BUDGET_DEG_PER_KM, but never so far that the path grows by
-    more than MAX_LENGTH_FOR_TURNS over the cheapest price's (on a narrow meandering
-    reach long sections would each take the largest count in them).
+    stays under TURNING_BUDGET_DEG_PER_KM. Then, if ``waypoints_per_km`` (the sections'
+    estimated waypoints per km) is over WAYPOINT_BUDGET_PER_KM by no more than
+    WAYPOINT_REACH_PER_KM, it rises by √2 at a time until they fit (fewer sections: fewer
+    ramps and U-turns). Never so far that the path grows by more than
+    MAX_LENGTH_FOR_TURNS over the cheapest price's (on a narrow meandering reach long
+    sections would each take the largest count in them).
     """
     price = 2.0 * params.spacing_m
     chosen: list[tuple[int, int, int]] = []
     base = math.inf
-    for _ in range(12):
+    turning_ok = False
+    for _ in range(16):
         sections = ShortestSections(params.delta_w, price).clusters(u, counts)
         trav = np.asarray([n + (n % 2 == 0) for _, _, n in sections], float)
         length = np.asarray([max(u[i1] - u[i0], params.delta_w) for i0, i1, _ in sections])
@@ -175,9 +198,17 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
             break
         chosen = sections
         km = max(total / 1000.0, 1e-9)
-        if line_deg_per_km + 180.0 * snake_uturns(sections, single) / km <= TURNING_BUDGET_DEG_PER_KM:
+        if not turning_ok:
+            turning_ok = line_deg_per_km + 180.0 * snake_uturns(sections, single) / km <= TURNING_BUDGET_DEG_PER_KM
+            if not turning_ok:
+                price *= 2.0
+                continue
+        if waypoints_per_km is None:
             break
-        price *= 2.0
+        wp = waypoints_per_km(sections)
+        if wp <= WAYPOINT_BUDGET_PER_KM or wp > WAYPOINT_BUDGET_PER_KM + WAYPOINT_REACH_PER_KM:
+            break
+        price *= math.sqrt(2.0)
     return chosen
 
 
@@ -648,9 +679,13 @@ class LCover:
 
         # The lines' own turning, measured on the cheapest sections' lanes, sets what the U-turns may add.
         first = ShortestSections(params.delta_w, 2.0 * params.spacing_m).clusters(u, counts)
-        line = line_turning(layouts_for(first), params.tolerance_m)
+        line, _ = lane_estimates(layouts_for(first[::2]), params.tolerance_m)  # every other: CPU
         single = np.asarray([len(st.intervals) == 1 for st in sts])
-        groups = choose_sections(u, counts, params, line, single)
+
+        def waypoints(groups: list[tuple[int, int, int]]) -> float:
+            return lane_estimates(layouts_for(groups), params.tolerance_m)[1] + WAYPOINT_EXTRA_PER_KM
+
+        groups = choose_sections(u, counts, params, line, single, waypoints)
         layouts = layouts_for(groups)
         clusters = [Cluster(lay.seg[0].u_m, lay.seg[-1].u_m, lay.n,
                             (lay.seg[0].point(lay.seg[0].intervals[0][0]), lay.seg[0].point(lay.seg[0].intervals[-1][1])))
