@@ -31,7 +31,7 @@ from test_daemon_mission_e2e import Daemon, start_sim_and_config
 
 from onboard.recorder.catalog import describe, iter_topic
 
-SPEEDUP = 8.0
+SPEEDUP = 12.0
 DISK_FULL = "disk full \N{EM DASH} not recording"
 
 
@@ -151,6 +151,7 @@ def test_disk_full_mid_mission_is_reported_followed_and_recording_resumes(
         resumed = d.wait(lambda s: s["recorder"]["state"] == "recording", 30,
                          "recording to resume")
         figures["resume_s"] = time.monotonic() - t_free
+        figures["progress_at_resume"] = resumed["mission"]["progress"]
         assert "_part02" in resumed["recorder"]["file"], resumed["recorder"]
         # ... and the mission record is written again at its next save (every 2 s).
         d.wait(lambda s: s["health"]["ok"] and "disk full" not in s["sentence"], 30,
@@ -161,7 +162,8 @@ def test_disk_full_mid_mission_is_reported_followed_and_recording_resumes(
         code = d.stop()
         print(f"\n[{fault.name}] disk-full state shown {figures.get('detect_s', -1):.2f} s "
               f"after the disk filled (target 2 s); recording resumed "
-              f"{figures.get('resume_s', -1):.2f} s after space returned")
+              f"{figures.get('resume_s', -1):.2f} s after space returned, at "
+              f"{figures.get('progress_at_resume', -1):.0%} of the mission")
     assert code == 0
     logs = sorted((fault.data / "logs").glob("*.mcap"))
     part2 = [p for p in logs if "_part02" in p.name]

@@ -4,8 +4,9 @@ The simulator (a real process, ``--mission-capacity 724``: it refuses a bigger
 upload with MAV_MISSION_NO_SPACE, as ArduPilot does) and the daemon (a real
 process, driven by the CLI over its socket). The plan is ten survey lines of 300
 items each in the bundled Neckar reach — vertices 0.47 m apart, so the 3,000
-items make a short flight (~1.4 km; at 6x about two minutes of wall time, ~24
-items reached a second). It is flown in five legs of two lines each; in the middle of leg 2
+items make a short flight (~1.4 km; at 10x about 75 s of wall time, ~40
+items reached a second: the executor's record writer keeps up, see
+test_executor_record_writes.py). It is flown in five legs of two lines each; in the middle of leg 2
 the operator pauses, the daemon is restarted (SIGTERM, a new process re-attaches)
 and then the autopilot reboots (the operator resumes). The run's MCAP must hold one
 run with every item reached and every line finished, and each leg uploaded exactly once.
@@ -34,7 +35,7 @@ from onboard.recorder.catalog import describe, iter_topic
 
 harness = pytest.importorskip("onboard.sim.harness")
 
-SPEEDUP = 6.0  # ~24 items a second; at ~40 the executor's followers were seen lagging
+SPEEDUP = 10.0  # ~40 items a second (at 6x, before the record writer coalesced saves)
 N_LINES, PER_LINE = 10, 300
 
 

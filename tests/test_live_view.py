@@ -30,9 +30,13 @@ pytest.importorskip("foxglove")
 # same protocol as "foxglove.websocket.v1" under a new name; a client offers both.
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 WANTED = ("/gps/fix", "/depth", "/mission/plan", "/vehicle/state")
+#: How many of each a client must see: the plan is latched (one), the vehicle state
+#: comes once a second of wall time (the recorder's state_interval_s), fixes and
+#: soundings at the simulator's rate.
+ENOUGH = {"/gps/fix": 20, "/depth": 20, "/mission/plan": 1, "/vehicle/state": 3}
 
 
-async def _listen(url: str, seconds: float, min_each: int) -> tuple[dict[str, Any], dict[str, list[tuple[int, Any]]]]:
+async def _listen(url: str, seconds: float) -> tuple[dict[str, Any], dict[str, list[tuple[int, Any]]]]:
     """Subscribe to WANTED; collect (log_time, message) per topic until each has enough."""
     got: dict[str, list[tuple[int, Any]]] = {t: [] for t in WANTED}
     async with websockets.connect(url, subprotocols=SUBPROTOCOLS, open_timeout=20) as ws:
@@ -60,7 +64,7 @@ async def _listen(url: str, seconds: float, min_each: int) -> tuple[dict[str, An
             assert frame[0] == 0x01, f"binary opcode {frame[0]}: expected message data"
             sub_id, log_time = struct.unpack_from("<IQ", frame, 1)
             got[by_sub[sub_id]].append((log_time, json.loads(frame[13:])))
-            if all(len(v) >= (1 if t == "/mission/plan" else min_each) for t, v in got.items()):
+            if all(len(v) >= ENOUGH[t] for t, v in got.items()):
                 break
     return channels, got
 
@@ -80,7 +84,7 @@ def test_a_foxglove_client_sees_the_survey_live(
         assert d.cli("mission", "start").returncode == 0
         d.wait(lambda s: s["mission"]["state"] == "running", 60, "start")
         # A client joining mid-mission: the plan is latched, fixes and soundings stream.
-        channels, got = asyncio.run(_listen(live["url"], 60, min_each=20))
+        channels, got = asyncio.run(_listen(live["url"], 60))
     finally:
         assert d.stop() == 0
 
@@ -91,7 +95,7 @@ def test_a_foxglove_client_sees_the_survey_live(
         assert ch["schemaName"] == schemas.schema_name(topic)
         assert json.loads(ch["schema"]) == schemas.TOPICS[topic]
     for topic in WANTED:
-        assert len(got[topic]) >= (1 if topic == "/mission/plan" else 20), (topic, len(got[topic]))
+        assert len(got[topic]) >= ENOUGH[topic], (topic, len(got[topic]))
         validator = jsonschema.Draft202012Validator(schemas.TOPICS[topic])
         for _log_time, msg in got[topic]:
             validator.validate(msg)

@@ -179,6 +179,8 @@ class MissionExecutor:
         self._expected_mode: RoverMode | None = None
         self._settle_until = 0.0
         self._last_persist = 0.0
+        self._writer: asyncio.Task[None] | None = None
+        self._saves_wanted = self._saves_done = 0
         self._complete_seen: float | None = None  # when MISSION_CURRENT first said complete
         self._last_armed: bool | None = None
         self._reboots_seen = link.reboots
@@ -250,16 +252,36 @@ class MissionExecutor:
         self._emit(EventKind.COMMAND_REFUSED, msg, command=command, state=self.state.value)
         return CommandRefused(msg)
 
-    async def _persist(self, *, force: bool = False) -> None:
-        rec = self.record
-        if rec is None:
+    async def _persist(self, *, force: bool = False, wait: bool = True) -> None:
+        """Save the mission record: now (``force``), else at most every ``persist_interval_s``.
+
+        One writer saves at a time, always the newest record, so saves never land out of
+        order (two in flight could rename an older record over a newer one). A burst of
+        changes while a save is under way costs one more save, not one each: a follower
+        (``wait=False``) never waits on the disk, so a slow SD card's fsync cannot make
+        it fall behind the autopilot. A command waits until a save has its change.
+        """
+        if self.record is None:
             return
         now = self._now()
         if not force and now - self._last_persist < self.config.executor.persist_interval_s:
             return
         self._last_persist = now
-        rec.updated_utc_ns = time.time_ns()
-        await asyncio.to_thread(self.store.save, MissionRecord.from_dict(asdict(rec)))
+        self._saves_wanted += 1
+        want = self._saves_wanted
+        if self._writer is None or self._writer.done():
+            self._writer = asyncio.create_task(self._write_records(), name="exec-record")
+            self._writer.add_done_callback(self._task_done)
+        while wait and self._saves_done < want:
+            await asyncio.shield(self._writer)  # it runs until it has caught up
+
+    async def _write_records(self) -> None:
+        while self._saves_done < self._saves_wanted:
+            want, rec = self._saves_wanted, self.record
+            if rec is not None:
+                rec.updated_utc_ns = time.time_ns()
+                await asyncio.to_thread(self.store.save, MissionRecord.from_dict(asdict(rec)))
+            self._saves_done = want
 
     async def _command_mode(self, mode: RoverMode) -> None:
         """Set a mode, marking it as the daemon's own so it is not taken for an override."""
@@ -866,7 +888,7 @@ class MissionExecutor:
             )
             if d is not None:
                 self._apply(d)
-                await self._persist(force=True)
+                await self._persist(force=True, wait=False)
 
     async def _follow_mission_current(self) -> None:
         async for mc in self.link.mission_current.stream():
@@ -900,7 +922,7 @@ class MissionExecutor:
             else:
                 # A reset under us (a reboot we missed) keeps the progress we had.
                 self._apply(d)
-            await self._persist(force=True)
+            await self._persist(force=True, wait=False)
 
     async def _follow_item_reached(self) -> None:
         async for r in self.link.item_reached.stream():
@@ -924,7 +946,7 @@ class MissionExecutor:
                 self._complete()
             elif idx == last and not last_leg and leg == rec.leg and self.state == ExecState.RUNNING:
                 self._begin_next_leg()
-            await self._persist(force=True)
+            await self._persist(force=True, wait=False)
 
     async def _follow_position(self) -> None:
         async for pos in self.link.position.stream():
@@ -937,7 +959,7 @@ class MissionExecutor:
             # Only forward: a boat pushed back by the current must not "un-survey" the line.
             rec.along_m = max(rec.along_m, along) if rec.current_index > 0 else along
             rec.last_lat, rec.last_lon = pos.lat_deg, pos.lon_deg
-            await self._persist()
+            await self._persist(wait=False)
 
     async def _follow_link(self) -> None:
         async for ls in self.link.link_state.stream():
