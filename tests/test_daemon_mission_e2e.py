@@ -164,6 +164,12 @@ def test_mission_over_the_cli_survives_sigterm_and_completes(
     kinds = {m["kind"] for f in files for _t, m in iter_topic(f, "/mission/events")
              if m["run_id"] == run_id}
     assert {"load", "start", "pause", "resume", "reattached", "complete"} <= kinds, kinds
+    # The first daemon left compacting its file to the next start (it stopped
+    # mid-mission and came back at once); the next one did it: in large chunks, clean.
+    from recorder_helpers import mcap_doctor
+    for f in files:
+        _summary, findings = mcap_doctor(f)
+        assert findings == [], (f.name, findings[:3])
 
 
 class ThreadedProxy:

@@ -84,6 +84,8 @@ def test_sigkill_at_random_moments_loses_at_most_the_flush_interval(tmp_path: Pa
                     assert cli_main(["logs", "recover", str(f)]) in (0, 2)
         else:
             Recorder(RecorderSettings(logs_dir=logs, min_free_bytes=0)).start()
+            files = sorted(logs.glob("*.mcap"))  # a part that held nothing is removed
+            assert all(is_complete(f) for f in files), [f.name for f in files]
         kept: list[tuple[int, int]] = []  # (number, receipt time) of each sounding on disk
         for f in files:
             if not is_complete(f):

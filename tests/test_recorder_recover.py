@@ -265,3 +265,31 @@ def test_any_damage_keeps_every_verifiable_chunk_and_nothing_else(log_file: Path
         assert verifiable <= kept and kept <= recorded
 
     check()
+
+
+def test_start_removes_parts_that_hold_nothing_and_keeps_everything_else(tmp_path: Path) -> None:
+    """A recorder killed as it created a part leaves 0 bytes or the magic alone: nothing
+    to recover, and left there it would be "unfinished" for ever. Start-up recovery
+    removes exactly those; a file that is not ours, or holds more, is kept."""
+    from onboard.recorder.mcapscan import MAGIC
+
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    empty = {name: logs / name for name in ("a_empty.mcap", "b_magic.mcap", "c_half_magic.mcap")}
+    empty["a_empty.mcap"].write_bytes(b"")
+    empty["b_magic.mcap"].write_bytes(MAGIC)
+    empty["c_half_magic.mcap"].write_bytes(MAGIC[:5])
+    foreign = logs / "d_not_mcap.mcap"
+    foreign.write_bytes(b"PK\x03\x04 someone's zip file")
+    torn = logs / "e_magic_and_a_byte.mcap"
+    torn.write_bytes(MAGIC + b"\x01")
+    reports = Recorder(RecorderSettings(logs_dir=logs, min_free_bytes=0)).start()
+
+    removed = {r.path.name for r in reports if r.removed}
+    assert removed == set(empty), removed
+    assert not any(p.exists() for p in empty.values())
+    assert foreign.read_bytes() == b"PK\x03\x04 someone's zip file"
+    assert torn.read_bytes() == MAGIC + b"\x01"
+    errors = {r.path.name: r.error for r in reports if not r.removed}
+    assert "bad magic" in errors["d_not_mcap.mcap"], errors
+    assert "nothing to recover" in errors["e_magic_and_a_byte.mcap"], errors

@@ -40,6 +40,7 @@ from onboard.daemon.sensor_hub import SensorHub
 from onboard.daemon.supervisor import Supervisor
 from onboard.daemon.systemd_notify import SystemdNotifier
 from onboard.executor import MissionEvent
+from onboard.executor.machine import ACTIVE
 
 log = logging.getLogger(__name__)
 
@@ -180,9 +181,13 @@ class Daemon:
     async def shutdown(self) -> None:
         # Sensors and the link first (nothing is sent to the vehicle), then the MCAP
         # file is finished with everything they delivered, then the socket goes.
+        # A mission under way flies on without us and nothing records it until a
+        # daemon is back (a restart): then compacting the file waits for the next start.
+        ex = self.mission.executor
+        mid_mission = ex is not None and ex.state in ACTIVE
         await self.supervisor.stop()
         try:
-            self.recording.close()
+            self.recording.close(compact_wait_s=0.0 if mid_mission else None)
         except OSError as err:
             log.error("finishing the log file failed: %s: %s", type(err).__name__, err)
         if self.live is not None:

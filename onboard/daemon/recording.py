@@ -107,10 +107,14 @@ class Recording:
         """The ``recorder`` task: ticks, flushes and fsyncs."""
         await self.recorder.run()
 
-    def close(self) -> None:
-        """Finish the current file (summary, footer); called on SIGTERM."""
+    def close(self, compact_wait_s: float | None = None) -> None:
+        """Finish the current file (summary, footer); called on SIGTERM.
+
+        ``compact_wait_s``: how long finished files may still be compacted (default the
+        recorder's setting); what is not compacted by then is at the next start.
+        """
         logging.getLogger().removeHandler(self._handler)
-        self.recorder.close()
+        self.recorder.close(compact_wait_s)
         log.info("recorder closed: %s", ", ".join(p.name for p in self.recorder.files) or
                  "no files")
 

@@ -217,14 +217,20 @@ class Recorder:
             if self.settings.record_idle:
                 self._open("idle", None)
 
-    def close(self) -> None:
+    def close(self, compact_wait_s: float | None = None) -> None:
+        """Finish the current file; let compaction go on for ``compact_wait_s`` at most
+        (default ``compact_shutdown_wait_s``)."""
         self._close_current(drain=True)
         self._resume.wanted = False
         if self.state != "stopped":
             self.state = "idle"
         if self.compactor is not None:
             # Bounded: what is not compacted by then stays as it is, for the next start.
-            self.compactor.close(self.settings.compact_shutdown_wait_s)
+            wait_s = self.settings.compact_shutdown_wait_s if compact_wait_s is None else compact_wait_s
+            self.compactor.close(wait_s)
+            left = [r.path.name for r in self.compactor.reports if r.action == "interrupted"]
+            if left:
+                log.info("not compacted (left for the next start): %s", ", ".join(left))
         # No file will take them now: they go to the daemon's own log instead.
         while self._backlog:
             ev = self._backlog.popleft()

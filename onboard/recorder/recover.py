@@ -70,6 +70,7 @@ class RecoveryReport:
     written: Path | None = None
     backup: Path | None = None  # where the original went when rebuilt in place
     summary_damaged: bool = False
+    removed: bool = False  # it held nothing (0 bytes or the magic alone) and was removed
 
     @property
     def bytes_discarded(self) -> int:
@@ -83,6 +84,8 @@ class RecoveryReport:
         """One line (``sep="; "``), or one line per lost stretch (``sep="\n  "``)."""
         if self.was_complete and self.written is None:
             return "complete, nothing to do (every chunk's CRC verified)"
+        if self.removed:
+            return "removed: it held no record (a recorder killed as it created the file)"
         span = ""
         if self.first_log_time is not None and self.last_log_time is not None:
             span = f" over {(self.last_log_time - self.first_log_time) / 1e9:.1f} s"
@@ -109,7 +112,7 @@ class RecoveryReport:
             "chunks_lost": self.chunks_lost,
             "first_log_time": self.first_log_time, "last_log_time": self.last_log_time,
             "error": self.error, "lost": [s.to_json() for s in self.lost],
-            "summary_damaged": self.summary_damaged,
+            "summary_damaged": self.summary_damaged, "removed": self.removed,
             "written": str(self.written) if self.written else None,
             "backup": str(self.backup) if self.backup else None,
         }
@@ -376,6 +379,23 @@ def _write(tmp: Path, scan: Scan, report: RecoveryReport, *, chunk_size: int = 1
         os.fsync(f.fileno())
 
 
+def _remove_if_empty(path: Path) -> bool:
+    """Remove a part that holds nothing: 0 bytes, or the MCAP magic (or a piece of it)
+    alone — a recorder killed as it created the file. Nothing is lost, and left there
+    it would stay "unfinished" for ever. Any other file is left to ``recover``."""
+    with open(path, "rb") as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise FileBusyError(f"{path}: being recorded right now") from None
+        head = f.read(len(MAGIC) + 1)
+        if len(head) > len(MAGIC) or head != MAGIC[: len(head)]:
+            return False
+        path.unlink()
+    fsync_dir(path.parent)
+    return True
+
+
 def recover_unfinished(logs_dir: Path) -> list[RecoveryReport]:
     """Recover every unfinished ``*.mcap`` in ``logs_dir`` (the recorder does this on start)."""
     reports: list[RecoveryReport] = []
@@ -386,6 +406,10 @@ def recover_unfinished(logs_dir: Path) -> list[RecoveryReport]:
         if is_complete(path):
             continue
         try:
+            if _remove_if_empty(path):
+                reports.append(RecoveryReport(path=path, was_complete=False, size_before=0,
+                                              removed=True))
+                continue
             reports.append(recover(path, backup_cut_files=False))
         except FileBusyError:
             continue  # another recorder is writing it (a second daemon would be a bug)
