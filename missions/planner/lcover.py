@@ -284,9 +284,22 @@ def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, s
     passes in each channel are spread evenly across it.
     """
     out = np.empty((len(seg), n, 2))
+    one = [i for i, st in enumerate(seg) if len(st.intervals) == 1]
+    if one:  # pass_point on every single-channel station at once
+        c1 = np.asarray([seg[i].centre for i in one], float)
+        n1 = np.asarray([seg[i].normal for i in one], float)
+        a1 = np.asarray([seg[i].intervals[0][0] for i in one], float)
+        f1 = np.asarray([seg[i].free_length_m for i in one], float)
+        e1 = np.minimum(max(0.0, spacing_m / 2.0 - margin_m - INSET_M - slack_m), f1 / 2.0)
+        pos = (f1 / 2.0)[:, None] if n == 1 else e1[:, None] + np.arange(n)[None, :] * ((f1 - 2 * e1) / (n - 1))[:, None]
+        t1 = a1[:, None] + np.clip(pos, 0.0, f1[:, None])
+        out[one] = c1[:, None, :] + t1[:, :, None] * n1[:, None, :]
     prev_t: FloatArray | None = None
     for i, st in enumerate(seg):
-        pts = np.asarray([pass_point(st, k, n, spacing_m, margin_m, slack_m) for k in range(n)], float)
+        if len(st.intervals) == 1:
+            pts = out[i].copy()
+        else:
+            pts = np.asarray([pass_point(st, k, n, spacing_m, margin_m, slack_m) for k in range(n)], float)
         c, nrm = np.asarray(st.centre), np.asarray(st.normal)
         if len(st.intervals) > 1 and prev_t is not None:
             t = (pts - c) @ nrm
@@ -679,7 +692,7 @@ class LCover:
 
         # The lines' own turning, measured on the cheapest sections' lanes, sets what the U-turns may add.
         first = ShortestSections(params.delta_w, 2.0 * params.spacing_m).clusters(u, counts)
-        line, _ = lane_estimates(layouts_for(first[::2]), params.tolerance_m)  # every other: CPU
+        line, _ = lane_estimates(layouts_for(first[::3]), params.tolerance_m)  # every third: CPU
         single = np.asarray([len(st.intervals) == 1 for st in sts])
 
         def waypoints(groups: list[tuple[int, int, int]]) -> float:
