@@ -18,8 +18,15 @@ from missions.planner.frame import ReachFrame, Station
 
 #: Lines are placed where the largest gap reaches this fraction of s: the gap is
 #: linear between stations only approximately, and a bend's gap opens on the far
-#: side of the line too (measured on the Roanoke: 1.0 left 98.7 % covered).
+#: side of the line too (measured on the Roanoke: 1.0 left 98.7 % covered) ...
 GAP_FRACTION = 0.95
+#: ... rising to this on long lines: what is left unswept there (at the bend's far side,
+#: at the corners where a line meets the leg along the bank) is about the same area per
+#: line, so a smaller part of a wide river's. Measured at 0.98 everywhere: Thames 1.181 →
+#: 1.145 × ideal at 99.68 % covered, but the Roanoke (31 m) 98.97 %.
+GAP_FRACTION_LONG = 0.98
+#: Lines shorter than this many spacings keep GAP_FRACTION, longer than twice it GAP_FRACTION_LONG.
+LONG_LINE_SPACINGS = 5.0
 #: The lines are normal to the centreline's direction over ± this many typical widths,
 #: not the local normal: where the centreline bends tighter than the river is wide (a
 #: confluence beside an island, a sharp bend) the local normals fan the lines into a
@@ -55,7 +62,8 @@ class MaxGap:
                            for st in sts])
         tan = np.asarray([(st.normal[1], -st.normal[0]) for st in sts])
         channels = np.asarray([len(st.intervals) for st in sts])
-        s = self.spacing_m * GAP_FRACTION
+        w = np.asarray([st.free_length_m for st in sts]) / (LONG_LINE_SPACINGS * self.spacing_m)
+        frac = GAP_FRACTION + (GAP_FRACTION_LONG - GAP_FRACTION) * np.clip(w - 1.0, 0.0, 1.0)
 
         def gap(e: FloatArray, t: FloatArray, k: int) -> float:
             d = ends[k] - e
@@ -65,6 +73,7 @@ class MaxGap:
         cur_e, cur_t = ends[0], tan[0]
         i, n = 0, len(sts)
         while i < n - 1:
+            s = self.spacing_m * float(frac[i])  # by the length of the line the gap is measured from
             j = i + 1
             while j + 1 < n and gap(cur_e, cur_t, j + 1) <= s:
                 j += 1
