@@ -385,7 +385,8 @@ def _remove_if_empty(path: Path) -> bool:
     it would stay "unfinished" for ever. Any other file is left to ``recover``."""
     with open(path, "rb") as f:
         try:
-            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            # Shared, as recover's: only a recorder writing it (it holds LOCK_EX) blocks.
+            fcntl.flock(f.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:
             raise FileBusyError(f"{path}: being recorded right now") from None
         head = f.read(len(MAGIC) + 1)
