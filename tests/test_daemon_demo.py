@@ -51,6 +51,8 @@ def test_demo_flies_records_and_summarises(tmp_path: Path) -> None:
     # benchmarks/ and the closing note; a busy machine must not fail the demo.
     assert s["soundings"] > 200 and s["valid_soundings"] > 0.9 * s["soundings"]
     assert s["fixes"] > 200
+    # "N s here" is this computer's time (receipt clock), not the GPS's sped-up time.
+    assert s["duration_s"] <= s["wall_s"] < s["simulated_duration_s"], s
     # The boat flew the plan: distance close to the plan's length (plus the transit).
     assert 0.8 * s["planned_length_m"] < s["distance_m"] < 1.6 * s["planned_length_m"] + 400
     assert s["coverage_pct"] > (70 if _have_planner() else 10)

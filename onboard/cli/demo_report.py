@@ -87,12 +87,14 @@ def summarise(out: Path, map_path: Path, plan_path: Path, plan: dict[str, Any],
     if not runs:
         raise DemoError(f"no MCAP file under {out / 'data' / 'logs'}")
     fixes: list[tuple[int, float, float]] = []
+    mono: list[int] = []  # receipt times: this computer's clock (log times are the GPS's)
     depths: list[tuple[float, float, float]] = []
     soundings = 0
     events = 0
     for f in runs:
         for t, msg in iter_topic(f, "/gps/fix"):
             fixes.append((t, float(msg["longitude"]), float(msg["latitude"])))
+            mono.append(int(msg["t_mono_ns"]))
         for _t, msg in iter_topic(f, "/depth"):
             soundings += 1
             if msg.get("valid") and msg.get("latitude") is not None:
@@ -110,7 +112,7 @@ def summarise(out: Path, map_path: Path, plan_path: Path, plan: dict[str, Any],
     distance = track.length
     swept = track.buffer(spacing_m / 2, cap_style="flat").intersection(w_local)
     coverage = 100.0 * swept.area / w_local.area
-    duration_s = (fixes[-1][0] - fixes[0][0]) / 1e9
+    duration_s = (max(mono) - min(mono)) / 1e9
     picture = out / "demo.png"
     _draw(picture, w_local, proj, plan, track, depths, attribution)
     dvals = [d for *_ll, d in depths]
