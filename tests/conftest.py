@@ -80,9 +80,11 @@ def _exclusive(url: str) -> Iterator[None]:
 # pytest-xdist keeps a file on one worker (--dist loadfile) and, with
 # --no-loadscope-reorder, hands files out in this order: started last, the longest
 # file would run alone on one worker at the end. Measured test times, longest first.
-LONGEST_FIRST = ("test_legs_e2e.py", "test_executor_sim.py", "test_daemon_disk_full.py",
-                 "test_daemon_demo.py", "test_daemon_mission_e2e.py", "test_live_view.py",
-                 "test_over_ssh.py", "test_recorder_durability.py")
+LONGEST_FIRST = ("test_executor_sim.py", "test_legs_e2e.py", "test_sim_pymavlink.py",
+                 "test_executor_reattach.py", "test_daemon_disk_full.py", "test_daemon_demo.py",
+                 "test_sim_mavsdk.py", "test_daemon_mission_e2e.py", "test_over_ssh.py",
+                 "test_recorder_durability.py", "test_recorder_compact.py",
+                 "test_daemon_control_starve.py", "test_sim_faults.py")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
