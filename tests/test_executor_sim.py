@@ -196,9 +196,11 @@ async def test_abort_returns_home_and_refuses_what_no_longer_applies(tmp_path: P
             home = link.home.latest
             assert home is not None
             d0 = _dist_m(*_pos(link), home.lat_deg, home.lon_deg)
-            await v.sleep_sim(20)
-            d1 = _dist_m(*_pos(link), home.lat_deg, home.lon_deg)
-            assert d1 < d0 - 20.0, (d0, d1)
+            # The boat turns round (it may have been heading away) and comes home: closer
+            # by 20 m within 60 s of boat time (a fixed 20 s window missed it, 14 m closer,
+            # when a busy machine delayed the positions).
+            await wait_for(lambda: _dist_m(*_pos(link), home.lat_deg, home.lon_deg) < d0 - 20.0,
+                           v.wall(60) + 10, f"RTL to bring the boat 20 m closer to home than {d0:.0f} m")
             for command in (ex.pause, ex.resume, ex.abort):
                 with pytest.raises(Exception, match="refused"):
                     await command()
