@@ -64,12 +64,17 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any) -> None:
     if islands:
         legs = shapely.linestrings(np.stack([path.pts[:-1], path.pts[1:]], axis=1))
         crossings = int(shapely.STRtree(islands).query(legs, predicate="intersects").shape[1])
+    # U-turn widths: a boat with turning radius R needs 2·R across to turn on its planned path.
+    widths = metrics.uturn_widths(path.pts, path.roles)
+    uturn_min = round(float(widths.min()), 2) if len(widths) else None
+    narrow = int((widths < 2.0 * params.turn_radius_m - 1e-6).sum())
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     queue.put({"map": Path(map_path).name, "pattern": pattern, "load_s": round(t1 - t0, 2),
                "plan_s": round(t2 - t1, 2), "metrics_s": round(t3 - t2, 2), "total_s": round(t3 - t0, 2),
                "plan_end_to_end_s": round(t2 - t0, 2),
                "peak_rss_mb": round(rss_mb, 1), "outside_m": round(outside, 3),
-               "island_crossings": crossings, **m.to_json()})
+               "island_crossings": crossings, "uturns": len(widths), "uturn_min_m": uturn_min,
+               "uturns_under_2r": narrow, **m.to_json()})
 
 
 def run(map_path: Path, pattern: str, spacing: float) -> dict[str, Any]:

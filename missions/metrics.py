@@ -20,6 +20,10 @@
   without overlap or turns would need; path_to_ideal = path_length_m / ideal_length_m.
 - overlap_pct: swept more than once, (path length × footprint − swept area) over the
   swept area (swept area = the footprint along the path, unclipped), × 100.
+
+:func:`uturn_widths` (not a Metrics field: plan files keep their metrics) gives the width
+of every U-turn: a boat with turning radius R needs 2·R across to turn without swinging
+wide over the neighbouring lines.
 """
 
 from __future__ import annotations
@@ -111,3 +115,32 @@ def compute(pts: FloatArray, roles: list[str], water: Polygon, *, footprint_m: f
         overlap_pct=100.0 * max(0.0, path_len * footprint_m - swept_area) / swept_area,
         line_turning_deg_per_km=float(turn_deg[on_line].sum()) / max(survey / 1000.0, 1e-9),
     )
+
+
+#: Survey legs either side of a turn whose headings differ by more than this make a U-turn.
+UTURN_MIN_DEG = 120.0
+
+
+def uturn_widths(pts: FloatArray, roles: list[str]) -> FloatArray:
+    """Widths (metres) of the path's U-turns: a run of ``turn`` legs between two survey legs
+    whose headings differ by over UTURN_MIN_DEG; the width is the distance across, from the
+    last survey waypoint before to the first after."""
+    out: list[float] = []
+    leg = np.asarray(roles[1:])
+    d = np.diff(pts, axis=0)
+    k = 0
+    n = len(leg)
+    while k < n:
+        if leg[k] != "turn":
+            k += 1
+            continue
+        j = k
+        while j < n and leg[j] == "turn":
+            j += 1
+        if k > 0 and j < n and leg[k - 1] == "survey" and leg[j] == "survey":
+            a, b = d[k - 1], d[j]
+            cos = float(a @ b) / max(float(np.hypot(*a) * np.hypot(*b)), 1e-12)
+            if cos < np.cos(np.radians(UTURN_MIN_DEG)):
+                out.append(float(np.hypot(*(pts[j] - pts[k]))))
+        k = j
+    return np.asarray(out, float)
