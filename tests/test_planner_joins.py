@@ -15,7 +15,7 @@ from test_planner_passcount import _map
 
 from missions import metrics
 from missions.planner.base import PlanParams
-from missions.planner.pipeline import plan_path
+from missions.planner.pipeline import PlannedPath, plan_path
 
 SPACING, MARGIN = 10.0, 3.0
 
@@ -44,14 +44,44 @@ def test_passes_go_on_where_the_river_widens_instead_of_turning() -> None:
     legal = river.water_local.buffer(-MARGIN + 1e-3)
     assert shapely.difference(LineString(path.pts), legal).length < 1e-6
     # No two survey lines cross: the lanes close in between their neighbours, not over them.
+    assert _crossings(path) == 0, "survey lines cross"
+
+
+def _crossings(path: PlannedPath) -> int:
+    """Pairs of survey lines that cross (not merely touch end to end)."""
     roles = np.asarray(path.roles)
     lines = np.asarray([-1 if ln is None else ln for ln in path.lines])
-    runs = [LineString(path.pts[np.r_[idx[0] - 1, idx]]) for ln in np.unique(lines[lines >= 0])
+    pts = path.pts
+    runs = [LineString(pts[np.r_[idx[0] - 1, idx]]) for ln in np.unique(lines[lines >= 0])
             if len(idx := np.nonzero((lines == ln) & (roles == "survey"))[0])]
+    bad = 0
     for i, a in enumerate(runs):
         for b in runs[i + 1 :]:
             x = a.intersection(b)
-            assert x.is_empty or x.geom_type == "Point" and x.touches(a), "survey lines cross"
+            bad += not (x.is_empty or x.geom_type == "Point" and x.touches(a))
+    return bad
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("radius", [5.0, 6.0])
+def test_pairs_that_end_or_start_turn_as_wide_as_the_boat_needs(radius: float) -> None:
+    # 5, 7 and 5 passes: one pair starts where the reach widens, one ends where it narrows.
+    widths, length = [44.0, 66.0, 44.0], 600.0
+    river = _map(_stepped(widths, length), (0.0, 0.0), (len(widths) * length, 0.0))
+    params = PlanParams(spacing_m=SPACING, margin_m=MARGIN, turn_radius_m=radius)
+    path = plan_path(river, "lcover", params)
+    met = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=SPACING,
+                          margin_m=MARGIN, start=river.start_local)
+    uturns = metrics.uturn_widths(path.pts, path.roles)
+    assert len(uturns) == 6
+    # The pairs' U-turns (squeezed to a third of a gap, ~3 m, before) have the boat's 2·R across;
+    # the ones at the reach's ends are between neighbouring passes (9 m: as the water allows).
+    assert np.sort(uturns)[-2:].min() >= 2.0 * radius - 0.05
+    assert uturns.min() >= 0.85 * SPACING
+    assert met.covered_area_pct >= 99.0
+    legal = river.water_local.buffer(-MARGIN + 1e-3)
+    assert shapely.difference(LineString(path.pts), legal).length < 1e-6
+    assert _crossings(path) == 0
 
 
 def test_sections_lengthen_for_waypoints_only_when_the_budget_is_within_reach() -> None:

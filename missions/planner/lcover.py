@@ -462,6 +462,53 @@ def section_layout(seg: list[Station], n: int, params: PlanParams, sigma: float)
     return Layout(seg, n, full, roles, tols[:j] + [None] + tols[j:], bands[:j] + [EITHER_SIDE] + bands[j:], s, m)
 
 
+#: A pair that ends (starts) where sections join U-turns at least 2·turn_radius_m across,
+#: this far inside its neighbours (a fraction of that width), where the chord has the room ...
+UTURN_CLEAR_FRACTION = 0.1
+#: ... taken from the other gaps, which keep at least this fraction of theirs; the narrower
+#: section's lanes ease back to their own places over this many stations past the ramp.
+UTURN_KEEP_GAPS = 0.5
+UTURN_EASE_STATIONS = 2
+
+
+def uturn_layout(nar: FloatArray, xs: list[int], width_m: float) -> tuple[FloatArray, list[tuple[FloatArray, FloatArray]]]:
+    """The narrower layout (rows × lanes × 2) with room for a U-turn ``width_m`` across between
+    lanes x and x + 1 for each x in ``xs``: those gaps widen to the width plus the clearance each
+    side, the other gaps narrow to make room (keeping UTURN_KEEP_GAPS of theirs, so on a narrow
+    chord the turn is as wide as the water allows); the lanes stay on the polyline through them.
+    Returns the moved lanes and, per x, the pair's two lanes (beside x, beside x + 1)."""
+    out = nar.copy()
+    pairs: list[tuple[FloatArray, FloatArray]] = [(np.empty((len(nar), 2)), np.empty((len(nar), 2))) for _ in xs]
+    clear = UTURN_CLEAR_FRACTION * width_m
+    for r in range(len(nar)):
+        pts = nar[r]
+        g = np.hypot(*np.diff(pts, axis=0).T)
+        t = np.concatenate([[0.0], np.cumsum(g)])
+        want = g.copy()
+        for x in xs:
+            want[x] = max(g[x], width_m + 2 * clear)
+        others = np.ones(len(g), bool)
+        others[xs] = False
+        rest = float(g[others].sum())
+        extra = float((want - g).sum())
+        room = (1.0 - UTURN_KEEP_GAPS) * rest
+        if extra > room:  # as wide as the other gaps can give
+            want[xs] = g[xs] + (want[xs] - g[xs]) * (room / extra)
+            extra = room
+        if rest > 0:
+            want[others] = g[others] * (1.0 - extra / rest)
+        t2 = np.concatenate([[0.0], np.cumsum(want)])
+
+        def at(v: FloatArray, t: FloatArray = t, pts: FloatArray = pts) -> FloatArray:
+            return np.stack([np.interp(v, t, pts[:, 0]), np.interp(v, t, pts[:, 1])], axis=-1)
+
+        out[r] = at(t2)
+        for i, x in enumerate(xs):
+            c = min(clear, want[x] / 3.0)
+            pairs[i][0][r], pairs[i][1][r] = at(np.asarray([t2[x] + c, t2[x + 1] - c]))
+    return out, pairs
+
+
 @dataclass
 class _Lane:
     chunks: list[tuple[FloatArray, str, float | None, tuple[float, float] | None]]
@@ -504,12 +551,16 @@ class _Snake:
             self.lanes[a].bottom, self.lanes[b].bottom = b, a
         return True
 
-    def add_rows(self, lay: Layout, r0: int, r1: int, cols: list[int], pts: FloatArray | None = None) -> None:
-        """Rows r0..r1-1 of ``lay`` (or ``pts``: rows × lanes) to the present lanes, lane i from column cols[i]."""
+    def add_rows(self, lay: Layout, r0: int, r1: int, cols: list[int], pts: FloatArray | None = None,
+                 on_line: frozenset[int] = frozenset()) -> None:
+        """Rows r0..r1-1 of ``lay`` (or ``pts``: rows × lanes) to the present lanes, lane i from column cols[i];
+        lanes in ``on_line`` (columns): waypoints on the line at the plan's tolerance (where the gaps are
+        not the layout's: its tolerances and bands would open a hole)."""
         g = lay.grid[r0:r1] if pts is None else pts
         for i, lane in enumerate(self.present):
             k = cols[i]
-            self.lanes[lane].chunks.append((g[:, i if pts is not None else k], lay.roles[k], lay.tols[k], lay.bands[k]))
+            tol, band = (None, None) if k in on_line and lay.roles[k] == "survey" else (lay.tols[k], lay.bands[k])
+            self.lanes[lane].chunks.append((g[:, i if pts is not None else k], lay.roles[k], tol, band))
 
     def join(self, a: Layout, b: Layout, params: PlanParams, sigma: float) -> bool:
         """Join section ``a``'s lanes (its rows but the last, b's first station, already added)
@@ -556,21 +607,36 @@ class _Snake:
             {cols for p in pairs for cols in (p + 1 + 2 * sum(1 for d in pairs if d < p),
                                               p + 2 + 2 * sum(1 for d in pairs if d < p))}
         keep = [k for k in range(c_wide) if k not in gone]
-        full = np.empty_like(wide)  # the narrower layout in the wider one's lanes
-        for x, k in enumerate(keep):
-            full[:, k] = nar[:, x]
-        for k in sorted(gone):
-            if k - 1 in gone:
-                continue
-            x = keep.index(k - 1)  # the pair k, k + 1 between its neighbours' places
-            full[:, k] = nar[:, x] * (2 / 3) + nar[:, x + 1] * (1 / 3)
-            full[:, k + 1] = nar[:, x] * (1 / 3) + nar[:, x + 1] * (2 / 3)
+        xs = [keep.index(k - 1) for k in sorted(gone) if k - 1 not in gone]  # the pairs' left neighbours
+        width = 2.0 * params.turn_radius_m
+        apart, pair_pts = uturn_layout(nar, xs, width)
+        full = np.empty_like(wide)  # the narrower layout in the wider one's lanes, the pairs between
+        full[:, keep] = apart
+        for k, (left, right) in zip([k for k in sorted(gone) if k - 1 not in gone], pair_pts, strict=True):
+            full[:, k], full[:, k + 1] = left, right
+        beside = frozenset(y for x in xs for y in (x, x + 1))  # the pairs' neighbours, narrower layout's columns
+        # Next to the U-turns the narrower layout's lanes ease back from the pairs' room to their own.
+        w2 = UTURN_EASE_STATIONS
+        ease = np.asarray([3 * x * x - 2 * x ** 3 for x in np.linspace(0.0, 1.0, w2 + 2)[1:-1]])[:, None, None]
         if drop:
             self.add_rows(a, 0, 0, list(range(ca)), (1 - ramp) * wide + ramp * full)
             for p in pairs:
                 self._join(self.present[p], self.present[p + 1], "bottom")
             self.present = [self.present[k] for k in keep]
+            rows = b.grid[mb : mb + w2]
+            self.add_rows(b, 0, 0, list(range(cb)), (1 - ease) * uturn_layout(rows, xs, width)[0] + ease * rows,
+                          on_line=beside)
+            self.add_rows(b, mb + w2, len(b.seg) - 1, list(range(cb)))
         else:
+            # From a row on a's own layout (the waypoints before it keep its tolerances), if a has the rows.
+            n_e = min(w2 + 1, min(len(self.lanes[lane].chunks[-1][0]) for lane in self.present) - 1)
+            if n_e > 1:
+                grow = np.asarray([3 * x * x - 2 * x ** 3 for x in np.linspace(0.0, 1.0, n_e + 1)[:-1]])[:, None, None]
+                r0 = r1 - ma - n_e
+                self._trim(n_e)
+                rows = a.grid[r0 : r0 + n_e]
+                self.add_rows(a, 0, 0, list(range(ca)), grow * uturn_layout(rows, xs, width)[0] + (1 - grow) * rows,
+                              on_line=beside)
             present: list[int] = []
             for k in range(ca):
                 present.append(self.present[k])
@@ -581,7 +647,7 @@ class _Snake:
                     present.extend(new)
             self.present = present
             self.add_rows(b, 0, 0, list(range(cb)), (1 - ramp) * full + ramp * wide)
-        self.add_rows(b, mb, len(b.seg) - 1, list(range(cb)))
+            self.add_rows(b, mb, len(b.seg) - 1, list(range(cb)))
         return True
 
     def _trim(self, w: int) -> None:
