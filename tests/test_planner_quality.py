@@ -71,18 +71,34 @@ def test_lines_on_a_pixel_staircase_are_straight(tmp_path: Path) -> None:
     assert met.turning_deg_per_km <= 450.0, f"{met.turning_deg_per_km:.0f}° per km"
 
 
+#: Per crop (~2 km of each river, so its ends weigh more than on the whole river):
+#: (L-Cover path/ideal, waypoints/km, °/km; T-Cover path/ideal, waypoints/km), the
+#: figures measured on the final issue-14 planner plus 4-8 %: a regression in any
+#: of issue 14's measures fails here; the whole rivers' table is benchmarks/plan.py's.
+CROP_BOUNDS = {
+    "roanoke_river_va": (1.50, 27.0, 870.0, 1.24, 72.0),  # 27-31 m wide: see below
+    "neckar_heidelberg_de": (1.27, 17.5, 510.0, 1.15, 19.5),
+    "rhine_ketsch_mannheim_de": (1.17, 14.2, 250.0, 1.12, 10.0),
+    "thames_london_uk": (1.21, 24.5, 840.0, 1.13, 10.5),
+    "vistula_warsaw_pl": (1.26, 20.0, 600.0, 1.13, 8.5),
+}
+
+
 @pytest.mark.timeout(150)
 @pytest.mark.parametrize("river", list(CROPS))
 def test_crops_near_ideal_length_and_few_waypoints(river: str) -> None:
     m = crop(river)
     lc, tc = _measure(m, "lcover"), _measure(m, "tcover")
-    # The Roanoke crop is 3-5 passes wide: every cross-section is crossed an odd
-    # number of times, so its bound is ~1.3 × ideal before any turn.
-    assert lc.path_to_ideal <= (1.5 if river == "roanoke_river_va" else 1.3)
-    assert tc.path_to_ideal <= 1.25
-    if river != "roanoke_river_va":  # 27 m wide: its bends alone need ~25 points a km at 1 m
-        assert lc.waypoints_per_km <= 25.0
-    assert lc.covered_reachable_pct >= 97.0 and tc.covered_reachable_pct >= 97.0
+    l_path, l_wp, l_turn, t_path, t_wp = CROP_BOUNDS[river]
+    # The Roanoke is 3-5 passes wide: every cross-section is crossed an odd number of
+    # times, so its bound is ~1.3 × ideal before any turn; its bends alone need ~25
+    # points a km at 1 m, and a transverse line every 10 m of a 30 m river has two.
+    assert lc.path_to_ideal <= l_path, f"L-Cover {lc.path_to_ideal:.3f} × ideal"
+    assert lc.waypoints_per_km <= l_wp, f"L-Cover {lc.waypoints_per_km:.1f} waypoints/km"
+    assert lc.turning_deg_per_km <= l_turn, f"L-Cover {lc.turning_deg_per_km:.0f}°/km"
+    assert tc.path_to_ideal <= t_path, f"T-Cover {tc.path_to_ideal:.3f} × ideal"
+    assert tc.waypoints_per_km <= t_wp, f"T-Cover {tc.waypoints_per_km:.1f} waypoints/km"
+    assert lc.covered_reachable_pct >= 97.5 and tc.covered_reachable_pct >= 98.0
 
 
 @settings(max_examples=30, deadline=None)
