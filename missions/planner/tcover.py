@@ -121,6 +121,20 @@ def _chord(frame: ReachFrame, i: int, phi: float, k: int = 0) -> list[tuple[floa
     return [(float(a[0, 0]), float(a[0, 1])), (float(a[1, 0]), float(a[1, 1]))]
 
 
+def _nearer_first(cur: FloatArray | None, ends: list[tuple[float, float]], j: int) -> int:
+    """The line parity (even: ``ends`` as they are) that starts a run of lines at the end nearer the boat.
+
+    The parity runs on across sections and channels, so a run's first line could start on
+    the far bank: the boat crossed the river (round an island, on a braided reach) to fly
+    it back.
+    """
+    if cur is None:
+        return j
+    d0 = float(np.hypot(*(np.asarray(ends[0]) - cur)))
+    d1 = float(np.hypot(*(np.asarray(ends[1]) - cur)))
+    return j if (d0 <= d1) == (j % 2 == 0) else j + 1
+
+
 class TCover:
     name = "tcover"
 
@@ -135,8 +149,10 @@ class TCover:
         for section in _sections(sts, picks):
             channels = len(sts[section[0][0]].intervals)
             if channels == 1:
-                for i, phi in section:
+                for n_i, (i, phi) in enumerate(section):
                     ends = _chord(frame, i, phi)
+                    if n_i == 0:
+                        j = _nearer_first(b.cur, ends, j)
                     b.add(ends if j % 2 == 0 else ends[::-1], "survey")
                     j += 1
                 continue
@@ -156,6 +172,8 @@ class TCover:
                 order = section if n_k % 2 == 0 else section[::-1]
                 for i, phi in order:
                     ends = _chord(frame, i, phi, k)
+                    if i == order[0][0]:
+                        j = _nearer_first(b.cur, ends, j)
                     b.add(ends if j % 2 == 0 else ends[::-1], "survey",
                           connect="turn" if i != order[0][0] else "transit")
                     j += 1
