@@ -16,6 +16,7 @@ command, and "nothing was uploaded" is the proxy's count of what the daemon sent
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import functools
 import json
 import math
@@ -295,13 +296,26 @@ async def vehicle(tmp_path: Path, *, speedup: float = 20.0, current_mps: float =
             v.wp_speed_mps = wp_speed_mps
             yield v
     finally:
-        if proc.returncode is None:
+        await reap(proc, terminate=True)
+
+
+async def reap(proc: asyncio.subprocess.Process, *, terminate: bool = False) -> None:
+    """End a child (SIGTERM then SIGKILL, or SIGKILL at once) and read its stdout to the end:
+    a pipe left unread keeps asyncio's transport open until it is collected after the loop
+    closed ("Event loop is closed" in ``__del__``)."""
+    if proc.returncode is None:
+        if terminate:
             proc.terminate()
             try:
                 await asyncio.wait_for(proc.wait(), 5)
             except TimeoutError:
                 proc.kill()
-                await proc.wait()
+        else:
+            proc.kill()
+        await proc.wait()
+    if proc.stdout is not None:
+        with contextlib.suppress(TimeoutError, OSError):
+            await asyncio.wait_for(proc.stdout.read(), 5)
 
 
 @functools.cache

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from executor_backend import vehicle
+from executor_backend import reap, vehicle
 from executor_config import executor_config
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -336,8 +336,7 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
             ev1 = await events_until(
                 first, lambda e: e["kind"] == "item_reached" and e["data"]["index"] >= 2, v.wall(200) + 20)
         finally:
-            first.kill()  # SIGKILL: no clean-up, no goodbye
-            await first.wait()
+            await reap(first)  # SIGKILL: no clean-up, no goodbye
         assert [e["kind"] for e in ev1].count("uploaded") == 1
         assert v.proxy.sent["MISSION_COUNT"] == 1
         run_id = next(e["run_id"] for e in ev1 if e["kind"] == "start")
@@ -349,9 +348,7 @@ async def test_executor_sigkill_and_restart_continues_the_same_mission_without_r
             rc = await asyncio.wait_for(second.wait(), 10)
             assert rc == 0, f"the restarted executor exited {rc}: {stderr_log.read_text()[-2000:]}"
         finally:
-            if second.returncode is None:
-                second.kill()
-                await second.wait()
+            await reap(second)
         assert "complete" in [e["kind"] for e in ev2]
         reattached = next(e for e in ev2 if e["kind"] == "reattached")
         assert reattached["data"]["state"] == "running" and reattached["run_id"] == run_id
