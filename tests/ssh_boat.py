@@ -15,6 +15,7 @@ sent that many bytes, to test a pull that loses its link mid-file.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import re
 import shutil
@@ -184,6 +185,12 @@ class BoatSSH:
                 # keep the pipes open (and asyncio waiting) after the shell is gone.
                 os.killpg(child.pid, signal.SIGKILL)
                 await child.wait()
+                # Read the pipes to their end, so asyncio's transport closes with them
+                # (left open, it is collected after the loop closed: a warning later on).
+                errors.cancel()
+                for pipe in (child.stdout, child.stderr):
+                    with contextlib.suppress(TimeoutError, OSError):
+                        await asyncio.wait_for(pipe.read(), 5)
                 return
             await errors
             process.exit(await child.wait())
