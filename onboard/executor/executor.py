@@ -169,7 +169,7 @@ class MissionExecutor:
         self.failure: str | None = None
         """Why a follower task died (a health failure: the daemon restarts the vehicle task)."""
         self.failed = asyncio.Event()
-        self.store = StateStore(Path(config.data.dir))
+        self.store = StateStore(self.data_dir)
         self.state = ExecState.IDLE
         self.plan: Plan | None = None
         self.record: MissionRecord | None = None

@@ -248,7 +248,7 @@ def _rebuild(path: Path, data: bytes | mmap.mmap, output: Path | None, force: bo
              backup_cut_files: bool) -> RecoveryReport:
     if not data:
         raise LogFileError(f"{path}: empty file (0 bytes): nothing to recover")
-    if len(data) <= len(MAGIC) and bytes(data) == MAGIC[: len(data)]:
+    if _holds_nothing(data):
         raise LogFileError(f"{path}: only the MCAP magic ({len(data)} bytes), no records: nothing to recover")
     scan = scan_file(data)
     if scan.records_read == 0 and not scan.items:
@@ -379,18 +379,18 @@ def _write(tmp: Path, scan: Scan, report: RecoveryReport, *, chunk_size: int = 1
         os.fsync(f.fileno())
 
 
+def _holds_nothing(data: bytes | mmap.mmap) -> bool:
+    """0 bytes, or the MCAP magic (or a piece of it) alone: a recorder killed as it
+    created the file."""
+    return len(data) <= len(MAGIC) and bytes(data) == MAGIC[: len(data)]
+
+
 def _remove_if_empty(path: Path) -> bool:
-    """Remove a part that holds nothing: 0 bytes, or the MCAP magic (or a piece of it)
-    alone — a recorder killed as it created the file. Nothing is lost, and left there
-    it would stay "unfinished" for ever. Any other file is left to ``recover``."""
-    with open(path, "rb") as f:
-        try:
-            # Shared, as recover's: only a recorder writing it (it holds LOCK_EX) blocks.
-            fcntl.flock(f.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise FileBusyError(f"{path}: being recorded right now") from None
-        head = f.read(len(MAGIC) + 1)
-        if len(head) > len(MAGIC) or head != MAGIC[: len(head)]:
+    """Remove a part that holds nothing (``_holds_nothing``): nothing is lost, and left
+    there it would stay "unfinished" for ever. Any other file is left to ``recover``;
+    a part a recorder is writing raises ``FileBusyError`` (the lock, as ``recover``'s)."""
+    with _mapped(path) as data:
+        if not _holds_nothing(data):
             return False
         path.unlink()
     fsync_dir(path.parent)
