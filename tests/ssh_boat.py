@@ -176,23 +176,26 @@ class BoatSSH:
             return False
 
         feeder = asyncio.create_task(feed(), name="ssh-boat-stdin")
+        errors = asyncio.create_task(pump(child.stderr, process.stderr, None), name="ssh-boat-stderr")
         try:
-            errors = asyncio.create_task(pump(child.stderr, process.stderr, None), name="ssh-boat-stderr")
             cut = await pump(child.stdout, process.stdout, drop)
             if cut:
                 process.channel.get_connection().abort()
-                # The whole group: ``sh -c`` may have forked the command, which would
-                # keep the pipes open (and asyncio waiting) after the shell is gone.
-                os.killpg(child.pid, signal.SIGKILL)
-                await child.wait()
-                # Read the pipes to their end, so asyncio's transport closes with them
-                # (left open, it is collected after the loop closed: a warning later on).
-                errors.cancel()
-                for pipe in (child.stdout, child.stderr):
-                    with contextlib.suppress(TimeoutError, OSError):
-                        await asyncio.wait_for(pipe.read(), 5)
                 return
             await errors
             process.exit(await child.wait())
         finally:
             feeder.cancel()
+            errors.cancel()
+            if child.returncode is None:
+                # The whole group: ``sh -c`` may have forked the command, which would
+                # keep the pipes open (and asyncio waiting) after the shell is gone.
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(child.pid, signal.SIGKILL)
+                await child.wait()
+            # Read the pipes to their end, so asyncio's transport closes with them (left
+            # open, e.g. when the client went away mid-copy, it is collected after the loop
+            # closed: an "Event loop is closed" warning in a later test).
+            for pipe in (child.stdout, child.stderr):
+                with contextlib.suppress(TimeoutError, OSError):
+                    await asyncio.wait_for(pipe.read(), 5)
