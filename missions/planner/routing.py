@@ -34,6 +34,7 @@ class Router:
         shapely.prepare(self.check)
         shapely.prepare(self.free)
         self.routed = 0
+        self._visible = _Visibility(self.check)
 
     def legal_legs(self, pts: FloatArray) -> np.ndarray:
         """Boolean per leg of the polyline ``pts`` (N points → N−1 legs)."""
@@ -68,7 +69,6 @@ class Router:
 
     def _route_in(self, a: XY, b: XY, win: Polygon, max_nodes: int) -> FloatArray | None:
         region = self.free.intersection(win)
-        check = self.check.intersection(win)
         pa, pb = Point(a), Point(b)
         comp = None
         for part in shapely.get_parts(region):
@@ -92,7 +92,10 @@ class Router:
             seg = LineString([a, b])
             dist = shapely.distance(seg, shapely.points(pts[2:]))
             pts = np.vstack([pts[:2], pts[2:][np.argsort(dist)[: max_nodes - 2]]])
-        return _lazy_shortest_path(pts, check)
+        # Edges are tested against the whole legal region, not its part in ``win``:
+        # every node lies in ``win`` (a convex box), so an edge between two lies in it
+        # too, and the answers repeat across windows and legs (the cache).
+        return _lazy_shortest_path(pts, self.check, self._visible)
 
     def legal_runs(self, runs: list[FloatArray]) -> list[np.ndarray]:
         """:meth:`legal_legs` for many polylines in one vectorised check."""
@@ -278,15 +281,65 @@ def _farthest(pts: FloatArray, i: int, j: int) -> int:
     return i + 1 + int(np.argmax(dist))
 
 
-def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry) -> FloatArray | None:
+class _Visibility:
+    """Whether ``check`` covers the segment between two points, remembered per pair.
+
+    Routing windows widen and neighbouring legs share their land's corners, so the
+    same segments come up again and again (Vistula L-Cover: 380,000 tests, 92,000 pairs).
+    Points are numbered by their exact coordinates; answers are kept per directed pair.
+    """
+
+    def __init__(self, check: shapely.Geometry) -> None:
+        self.check = check
+        shapely.prepare(check)
+        # A hair larger than ``check``: a point of a segment outside it is outside
+        # ``check`` by far more than float rounding, so the segment is not covered.
+        self._grown = check.buffer(GROWN_M, quad_segs=1, join_style="mitre")
+        shapely.prepare(self._grown)
+        self._ids: dict[tuple[float, float], int] = {}
+        self._known: dict[int, bool] = {}
+
+    def ids(self, pts: FloatArray) -> np.ndarray:
+        ids = self._ids
+        return np.asarray([ids.setdefault(xy, len(ids)) for xy in map(tuple, pts.tolist())], np.int64)
+
+    def covers(self, pts: FloatArray, ids: np.ndarray, u: int, cand: np.ndarray) -> np.ndarray:
+        """For each v in ``cand``: whether the segment pts[u] → pts[v] is covered."""
+        keys = (int(ids[u]) << 32) + ids[cand]
+        known = self._known
+        got = [known.get(k) for k in keys.tolist()]
+        todo = np.asarray([g is None for g in got], bool)
+        ok = np.asarray([bool(g) for g in got], bool)
+        if todo.any():
+            v = cand[todo]
+            q = pts[v][:, None, :] + SAMPLES[None, :, None] * (pts[u] - pts[v])[:, None, :]
+            new = shapely.intersects_xy(self._grown, q[..., 0].ravel(), q[..., 1].ravel()).reshape(len(v), -1).all(axis=1)
+            if new.any():  # no sample ashore: the exact test decides
+                segs = shapely.linestrings(np.stack([np.broadcast_to(pts[u], (int(new.sum()), 2)), pts[v[new]]], axis=1))
+                new[new] = np.asarray(shapely.covers(self.check, segs), bool)
+            ok[todo] = new
+            known.update(zip(keys[todo].tolist(), new.tolist(), strict=True))
+        return ok
+
+
+#: How much larger than the legal region the sample test's region is (m), and the
+#: points along a segment tested against it (fractions from its far end) before ``covers``.
+GROWN_M = 1e-4
+SAMPLES = (np.arange(8) + 0.5) / 8
+
+
+def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry,
+                        visible: _Visibility | None = None) -> FloatArray | None:
     """A* from node 0 to node 1 over the visibility graph of ``pts`` inside ``check``.
 
     Edges are tested only out of the nodes A* expands (one vectorised ``covers``
     per expansion), not for all n² pairs: on the Vistula that cut routing from
-    ~50 s to a few.
+    ~50 s to a few. ``visible``: the tests through its cache (its ``check`` is used).
     """
     n = len(pts)
-    shapely.prepare(check)
+    if visible is None:
+        visible = _Visibility(check)
+    ids = visible.ids(pts)
     goal = pts[1]
     h = np.hypot(*(pts - goal).T)
     dist = np.full(n, np.inf)
@@ -307,8 +360,7 @@ def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry) -> FloatArray 
         cand, w = cand[better], w[better]
         if len(cand) == 0:
             continue
-        segs = shapely.linestrings(np.stack([np.broadcast_to(pts[u], (len(cand), 2)), pts[cand]], axis=1))
-        ok = np.asarray(shapely.covers(check, segs), bool)
+        ok = visible.covers(pts, ids, u, cand)
         for v, ww in zip(cand[ok].tolist(), w[ok].tolist(), strict=True):
             nd = dist[u] + ww
             if nd < dist[v]:
