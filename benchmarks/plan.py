@@ -77,10 +77,11 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any) -> None:
                "uturns_under_2r": narrow, **m.to_json()})
 
 
-def run(map_path: Path, pattern: str, spacing: float) -> dict[str, Any]:
+def run(map_path: Path, pattern: str, spacing: float, target: Any = _one, extra: tuple[Any, ...] = ()) -> dict[str, Any]:
+    """``target(map, pattern, spacing, *extra, queue)`` in a fresh process: its row."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    p = ctx.Process(target=_one, args=(str(map_path), pattern, spacing, q))
+    p = ctx.Process(target=target, args=(str(map_path), pattern, spacing, *extra, q))
     p.start()
     result: dict[str, Any] = q.get() if p.is_alive() or not q.empty() else {}
     p.join()

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import multiprocessing as mp
 import resource
 import sys
 import time
@@ -22,7 +21,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from plan import DEFAULT_RIVERS, PATTERNS, RASTER_ENDS  # noqa: E402
+from plan import DEFAULT_RIVERS, PATTERNS, RASTER_ENDS, run  # noqa: E402
 
 
 def _one(map_path: str, pattern: str, spacing: float, out: str, queue: Any) -> None:
@@ -50,18 +49,6 @@ def _one(map_path: str, pattern: str, spacing: float, out: str, queue: Any) -> N
                "end_to_end_wall_s": round(w2 - w0, 3), "end_to_end_cpu_s": round(c2 - c0, 3),
                "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
                "waypoints": len(pts), "sha256": h.hexdigest()})
-
-
-def run(map_path: Path, pattern: str, spacing: float, out: Path) -> dict[str, Any]:
-    ctx = mp.get_context("spawn")
-    q = ctx.Queue()
-    p = ctx.Process(target=_one, args=(str(map_path), pattern, spacing, str(out), q))
-    p.start()
-    result: dict[str, Any] = q.get() if p.is_alive() or not q.empty() else {}
-    p.join()
-    if p.exitcode != 0 or not result:
-        return {"map": map_path.name, "pattern": pattern, "error": f"exit {p.exitcode}"}
-    return result
 
 
 def compare(old_dir: Path, new: Path) -> str:
@@ -105,7 +92,7 @@ def main() -> int:
     for map_path in maps:
         for pat in args.patterns.split(","):
             out = args.save / f"{map_path.stem}.{pat}.npz"
-            r = run(map_path, pat, args.spacing, out)
+            r = run(map_path, pat, args.spacing, _one, (str(out),))
             rows.append(r)
             if "error" in r:
                 print(f"{map_path.name:34} {pat:12} ERROR {r['error']}", flush=True)
