@@ -282,50 +282,42 @@ def _farthest(pts: FloatArray, i: int, j: int) -> int:
 
 
 class _Visibility:
-    """Whether ``check`` covers the segment between two points, remembered per pair.
+    """Whether ``check`` covers segments, screened by sample points before ``covers``.
 
-    Routing windows widen and neighbouring legs share their land's corners, so the
-    same segments come up again and again (Vistula L-Cover: 380,000 tests, 92,000 pairs).
-    Points are numbered by their exact coordinates; answers are kept per directed pair.
+    Most segments of a visibility graph cross land; a point of one outside a region
+    a hair larger than ``check`` proves it, for a fraction of the cost of ``covers``
+    (Vistula L-Cover: 380,000 tests, 1 in 100 left for ``covers``).
     """
 
     def __init__(self, check: shapely.Geometry) -> None:
         self.check = check
         shapely.prepare(check)
-        # A hair larger than ``check``: a point of a segment outside it is outside
-        # ``check`` by far more than float rounding, so the segment is not covered.
+        # A point outside it is outside ``check`` by far more than float rounding.
         self._grown = check.buffer(GROWN_M, quad_segs=1, join_style="mitre")
         shapely.prepare(self._grown)
-        self._ids: dict[tuple[float, float], int] = {}
-        self._known: dict[int, bool] = {}
 
-    def ids(self, pts: FloatArray) -> np.ndarray:
-        ids = self._ids
-        return np.asarray([ids.setdefault(xy, len(ids)) for xy in map(tuple, pts.tolist())], np.int64)
-
-    def covers(self, pts: FloatArray, ids: np.ndarray, u: int, cand: np.ndarray) -> np.ndarray:
-        """For each v in ``cand``: whether the segment pts[u] → pts[v] is covered."""
-        keys = (int(ids[u]) << 32) + ids[cand]
-        known = self._known
-        got = [known.get(k) for k in keys.tolist()]
-        todo = np.asarray([g is None for g in got], bool)
-        ok = np.asarray([bool(g) for g in got], bool)
-        if todo.any():
-            v = cand[todo]
-            q = pts[v][:, None, :] + SAMPLES[None, :, None] * (pts[u] - pts[v])[:, None, :]
-            new = shapely.intersects_xy(self._grown, q[..., 0].ravel(), q[..., 1].ravel()).reshape(len(v), -1).all(axis=1)
-            if new.any():  # no sample ashore: the exact test decides
-                segs = shapely.linestrings(np.stack([np.broadcast_to(pts[u], (int(new.sum()), 2)), pts[v[new]]], axis=1))
-                new[new] = np.asarray(shapely.covers(self.check, segs), bool)
-            ok[todo] = new
-            known.update(zip(keys[todo].tolist(), new.tolist(), strict=True))
+    def covers(self, p: FloatArray, q: FloatArray) -> np.ndarray:
+        """For each point of ``q`` (k, 2): whether ``check`` covers the segment from ``p`` to it."""
+        ok = np.ones(len(q), bool)
+        live = np.arange(len(q))
+        d = p - q
+        for fr in SAMPLES:  # the middle first: it finds most of the segments across land
+            s = q[live][:, None, :] + fr[None, :, None] * d[live][:, None, :]
+            inside = shapely.intersects_xy(self._grown, s[..., 0].ravel(), s[..., 1].ravel())
+            keep = inside.reshape(len(live), -1).all(axis=1)
+            ok[live[~keep]] = False
+            live = live[keep]
+            if len(live) == 0:
+                return ok
+        segs = shapely.linestrings(np.stack([np.broadcast_to(p, (len(live), 2)), q[live]], axis=1))
+        ok[live] = shapely.covers(self.check, segs)
         return ok
 
 
 #: How much larger than the legal region the sample test's region is (m), and the
 #: points along a segment tested against it (fractions from its far end) before ``covers``.
 GROWN_M = 1e-4
-SAMPLES = (np.arange(8) + 0.5) / 8
+SAMPLES = (np.asarray([0.5]), np.asarray([0.25, 0.75]), np.asarray([0.125, 0.375, 0.625, 0.875]))
 
 
 def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry,
@@ -339,7 +331,6 @@ def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry,
     n = len(pts)
     if visible is None:
         visible = _Visibility(check)
-    ids = visible.ids(pts)
     goal = pts[1]
     h = np.hypot(*(pts - goal).T)
     dist = np.full(n, np.inf)
@@ -360,7 +351,7 @@ def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry,
         cand, w = cand[better], w[better]
         if len(cand) == 0:
             continue
-        ok = visible.covers(pts, ids, u, cand)
+        ok = visible.covers(pts[u], pts[cand])
         for v, ww in zip(cand[ok].tolist(), w[ok].tolist(), strict=True):
             nd = dist[u] + ww
             if nd < dist[v]:
