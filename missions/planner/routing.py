@@ -209,6 +209,12 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
     lo, hi = band
     tol_m = max(-lo, hi)
     offs = np.unique(np.append(np.linspace(lo, hi, STRADDLE_OFFSETS), 0.0))  # the line itself too
+    far = np.abs(offs)
+    on_line = int(np.argmin(far))
+    # Every candidate waypoint at once: each point moved across the line by each offset.
+    cands = pts[:, None, :] + offs[None, :, None] * nrm[:, None, :]
+    cands[-1] = pts[-1]  # the end stays put
+    before = np.zeros((0, 0), bool)  # before[j, m]: point m of a window lies before its candidate j
     out = [pts[0]]
     i, cur = 0, np.asarray(pts[0], float)
     reach = 0
@@ -216,24 +222,25 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
         win = max(STRADDLE_WINDOW, reach + reach // 2 + 2)  # the last leg's reach and some
         while True:
             j1 = min(i + win, n - 1)
-            js = np.arange(i + 1, j1 + 1)
-            cand = pts[js][:, None, :] + offs[None, :, None] * nrm[js][:, None, :]
-            if j1 == n - 1:
-                cand[-1] = pts[-1]  # the end stays put
-            mid = pts[i + 1 : j1]  # points that may lie between
+            w = j1 - i  # candidates i + 1 … j1
+            if len(before) < w:
+                before = np.tri(max(w, 2 * len(before)), k=-1, dtype=bool)
+            cand = cands[i + 1 : j1 + 1]
             seg = cand - cur
-            L = np.maximum(np.hypot(seg[..., 0], seg[..., 1]), 1e-12)
-            rel = mid - cur
-            cross = (seg[..., 0, None] * rel[None, None, :, 1] - seg[..., 1, None] * rel[None, None, :, 0]) / L[..., None]
-            along = (seg[..., 0, None] * rel[None, None, :, 0] + seg[..., 1, None] * rel[None, None, :, 1]) / L[..., None]
-            between = np.arange(i + 1, j1)[None, None, :] < js[:, None, None]
+            s0, s1 = seg[..., 0, None], seg[..., 1, None]
+            L = np.maximum(np.hypot(seg[..., 0], seg[..., 1]), 1e-12)[..., None]
+            rel = pts[i + 1 : j1] - cur  # points that may lie between
+            r0, r1 = rel[:, 0], rel[:, 1]
+            cross = (s0 * r1 - s1 * r0) / L
+            along = (s0 * r0 + s1 * r1) / L
             # The line's points lie left of a leg by `cross`: the leg is `-cross` to their left.
-            bad = between & ((cross > -lo) | (cross < -hi) | (along < -tol_m) | (along > L[..., None] + tol_m))
+            bad = (cross > -lo) | (cross < -hi) | (along < -tol_m) | (along > L + tol_m)
+            bad &= before[:w, None, : w - 1]
             ok = ~bad.any(axis=2)
             if j1 == n - 1:
-                ok[-1, :] = ok[-1, int(np.argmin(np.abs(offs)))]
+                ok[-1, :] = ok[-1, on_line]
             rows = np.nonzero(ok.any(axis=1))[0]
-            if len(rows) and rows[-1] == len(js) - 1 and j1 < n - 1 and win < n:
+            if len(rows) and rows[-1] == w - 1 and j1 < n - 1 and win < n:
                 win *= 2
                 continue
             break
@@ -242,18 +249,18 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
         if len(rows):
             # Farthest first; at each reach, the waypoint nearest the line first (the
             # least zigzag: on a straight, wobbly line the legs stay straight).
-            r0 = int(rows[-1])
-            first = cand[r0, int(np.argmin(np.where(ok[r0], np.abs(offs), np.inf)))]
+            r = int(rows[-1])
+            first = cand[r, int(np.argmin(np.where(ok[r], far, np.inf)))]
             if legal is None or legal(np.stack([cur, first])[None]).all():
-                pick, jn = first, int(js[r0])
+                pick, jn = first, i + 1 + r
             else:
                 rr, kk = np.nonzero(ok)
-                order = np.lexsort((np.abs(offs[kk]), -rr))
+                order = np.lexsort((far[kk], -rr))
                 rr, kk = rr[order], kk[order]
                 legs = np.stack([np.broadcast_to(cur, (len(rr), 2)), cand[rr, kk]], axis=1)
                 fine = np.nonzero(legal(legs))[0]
                 if len(fine):
-                    pick, jn = cand[rr[fine[0]], kk[fine[0]]], int(js[rr[fine[0]]])
+                    pick, jn = cand[rr[fine[0]], kk[fine[0]]], i + 1 + int(rr[fine[0]])
         if pick is None:
             pick = np.asarray(pts[i + 1], float)
         out.append(pick)
@@ -262,15 +269,13 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
     return np.asarray(out, float)
 
 
-def _chord_distance(pts: FloatArray, i: int, j: int, m: int) -> float:
-    a, seg = pts[i], pts[j] - pts[i]
-    L = float(np.hypot(*seg))
-    d = pts[m] - a
-    return float(np.hypot(*d)) if L < 1e-12 else abs(float(seg[0] * d[1] - seg[1] * d[0])) / L
-
-
 def _farthest(pts: FloatArray, i: int, j: int) -> int:
     """Index of the point strictly between i and j farthest from the chord pts[i]–pts[j]."""
+    return _farthest_and_distance(pts, i, j)[0]
+
+
+def _farthest_and_distance(pts: FloatArray, i: int, j: int) -> tuple[int, float]:
+    """:func:`_farthest` and that point's distance from the chord."""
     a, seg = pts[i], pts[j] - pts[i]
     mid = pts[i + 1 : j]
     L = float(np.hypot(*seg))
@@ -278,7 +283,8 @@ def _farthest(pts: FloatArray, i: int, j: int) -> int:
         dist = np.hypot(*(mid - a).T)
     else:
         dist = np.abs(seg[0] * (mid[:, 1] - a[1]) - seg[1] * (mid[:, 0] - a[0])) / L
-    return i + 1 + int(np.argmax(dist))
+    k = int(np.argmax(dist))
+    return i + 1 + k, float(dist[k])
 
 
 class _Visibility:
@@ -376,8 +382,8 @@ def _dp_indices(pts: FloatArray, tol: float) -> np.ndarray:
         i, j = stack.pop()
         if j <= i + 1:
             continue
-        m = _farthest(pts, i, j)
-        if _chord_distance(pts, i, j, m) > tol:
+        m, dist = _farthest_and_distance(pts, i, j)
+        if dist > tol:
             keep[m] = True
             stack.append((i, m))
             stack.append((m, j))
