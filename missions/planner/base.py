@@ -220,15 +220,20 @@ def smooth_across(stations: list[Station], pts: FloatArray, sigma_m: float) -> F
     """
     if len(pts) < 3 or sigma_m <= 0:
         return pts
-    c = np.asarray([st.centre for st in stations], float)
-    nrm = np.asarray([st.normal for st in stations], float)
+    frame = np.asarray([(*st.centre, *st.normal, st.u_m) for st in stations], float)
+    c, nrm, u = (np.ascontiguousarray(frame[:, k]) for k in (slice(0, 2), slice(2, 4), 4))
     t = np.einsum("ij,ij->i", pts - c, nrm)
-    u = np.asarray([st.u_m for st in stations], float)
     ts = smooth_line(np.column_stack([u, t]), sigma_m)[:, 1]
-    for k, st in enumerate(stations):
-        for a, b in st.intervals:
-            if a - 1e-6 <= t[k] <= b + 1e-6:
-                ts[k] = min(max(ts[k], a), b)
+    single = np.asarray([len(st.intervals) == 1 for st in stations])
+    if single.any():  # one free interval: clamp to it, if it held the original point
+        iv = np.asarray([stations[k].intervals[0] for k in np.nonzero(single)[0]], float)
+        a, b, tk = iv[:, 0], iv[:, 1], t[single]
+        held = (a - 1e-6 <= tk) & (tk <= b + 1e-6)
+        ts[single] = np.where(held, np.minimum(np.maximum(ts[single], a), b), tk)
+    for k in np.nonzero(~single)[0]:
+        for a0, b0 in stations[k].intervals:
+            if a0 - 1e-6 <= t[k] <= b0 + 1e-6:
+                ts[k] = min(max(ts[k], a0), b0)
                 break
         else:
             ts[k] = t[k]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import shapely
@@ -36,7 +37,7 @@ class Station:
     intervals: tuple[tuple[float, float], ...]  # free-water t ranges, ascending (right → left)
     water_width_m: float  # bank-to-bank water along the chord (islands excluded)
 
-    @property
+    @cached_property  # read per pass and per station by the patterns
     def free_length_m(self) -> float:
         return sum(b - a for a, b in self.intervals)
 
