@@ -201,26 +201,37 @@ def _boundary_segments(poly: shapely.Geometry) -> tuple[FloatArray, FloatArray]:
     return np.vstack(starts), np.vstack(ends)
 
 
+#: Rays per STRtree query in _crossings: bounds the candidate pairs held at once (a long
+#: ray's box holds hundreds of edges: 3.8 million pairs, ~400 MB, for T-Cover on the Vistula).
+RAYS_PER_QUERY = 500
+
+
 def _crossings(poly: shapely.Geometry, p0: FloatArray, d: FloatArray, length: float) -> list[FloatArray]:
     """Sorted parameters t in [0, length] where rays p0 + t·d cross the rings of ``poly``."""
     a, b = _boundary_segments(poly)
     tree = shapely.STRtree(shapely.linestrings(np.stack([a, b], axis=1)))
     rays = shapely.linestrings(np.stack([p0, p0 + length * d], axis=1))
-    ri, si = tree.query(rays)
-    e = b[si] - a[si]
-    r = d[ri]
-    w = a[si] - p0[ri]
-    den = r[:, 0] * e[:, 1] - r[:, 1] * e[:, 0]
-    ok = np.abs(den) > 1e-12
-    den = np.where(ok, den, 1.0)
-    t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / den
-    v = (w[:, 0] * r[:, 1] - w[:, 1] * r[:, 0]) / den
-    hit = ok & (t >= 0) & (t <= length) & (v >= 0) & (v < 1)
-    ri, t = ri[hit], t[hit]
-    order = np.lexsort((t, ri))
-    ri, t = ri[order], t[order]
-    bounds = np.searchsorted(ri, np.arange(len(p0) + 1))
-    return [t[bounds[k] : bounds[k + 1]] for k in range(len(p0))]
+    e = b - a
+    out: list[FloatArray] = []
+    for k0 in range(0, len(p0), RAYS_PER_QUERY):
+        ri, si = tree.query(rays[k0 : k0 + RAYS_PER_QUERY])
+        ri = ri + k0
+        rx, ry, ex, ey = d[ri, 0], d[ri, 1], e[si, 0], e[si, 1]
+        w0, w1 = a[si, 0] - p0[ri, 0], a[si, 1] - p0[ri, 1]
+        den = rx * ey - ry * ex
+        ok = np.abs(den) > 1e-12
+        den = np.where(ok, den, 1.0)
+        # Where along the edge first, then (for the few within it) along the ray.
+        v = (w0 * ry - w1 * rx) / den
+        m = np.nonzero(ok & (v >= 0) & (v < 1))[0]
+        t = (w0[m] * ey[m] - w1[m] * ex[m]) / den[m]
+        hit = (t >= 0) & (t <= length)
+        rk, t = ri[m][hit], t[hit]
+        order = np.lexsort((t, rk))
+        rk, t = rk[order], t[order]
+        bounds = np.searchsorted(rk, np.arange(k0, min(k0 + RAYS_PER_QUERY, len(p0)) + 1))
+        out.extend(t[bounds[k] : bounds[k + 1]] for k in range(len(bounds) - 1))
+    return out
 
 
 def _inside_intervals(ts: FloatArray, inside_at_0: bool, length: float) -> list[tuple[float, float]]:
