@@ -235,8 +235,8 @@ def _crossings(poly: shapely.Geometry, p0: FloatArray, d: FloatArray, length: fl
 
 
 def _inside_intervals(ts: FloatArray, inside_at_0: bool, length: float) -> list[tuple[float, float]]:
-    edges = np.concatenate([[0.0] if inside_at_0 else [], ts, [length] if (len(ts) + inside_at_0) % 2 else []])
-    return [(float(edges[k]), float(edges[k + 1])) for k in range(0, len(edges) - 1, 2)]
+    edges = ([0.0] if inside_at_0 else []) + ts.tolist() + ([float(length)] if (len(ts) + inside_at_0) % 2 else [])
+    return list(zip(edges[0::2], edges[1::2], strict=True))  # an even count by construction
 
 
 def _clip(ivals: list[tuple[float, float]], lo: float, hi: float) -> list[tuple[float, float]]:
