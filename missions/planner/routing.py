@@ -92,9 +92,9 @@ class Router:
             seg = LineString([a, b])
             dist = shapely.distance(seg, shapely.points(pts[2:]))
             pts = np.vstack([pts[:2], pts[2:][np.argsort(dist)[: max_nodes - 2]]])
-        # Edges are tested against the whole legal region, not its part in ``win``:
-        # every node lies in ``win`` (a convex box), so an edge between two lies in it
-        # too, and the answers repeat across windows and legs (the cache).
+        # Edges are tested against the whole legal region (prepared once), not its part
+        # in ``win``: every node lies in ``win`` (a convex box), so an edge between two
+        # lies in it too, and the answer is the same.
         return _lazy_shortest_path(pts, self.check, self._visible)
 
     def legal_runs(self, runs: list[FloatArray]) -> list[np.ndarray]:
@@ -292,7 +292,7 @@ class _Visibility:
 
     Most segments of a visibility graph cross land; a point of one outside a region
     a hair larger than ``check`` proves it, for a fraction of the cost of ``covers``
-    (Vistula L-Cover: 380,000 tests, 1 in 100 left for ``covers``).
+    (Vistula L-Cover: of 380,000 segments, 27,000 are left for ``covers``).
     """
 
     def __init__(self, check: shapely.Geometry) -> None:
@@ -332,7 +332,8 @@ def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry,
 
     Edges are tested only out of the nodes A* expands (one vectorised ``covers``
     per expansion), not for all n² pairs: on the Vistula that cut routing from
-    ~50 s to a few. ``visible``: the tests through its cache (its ``check`` is used).
+    ~50 s to a few. ``visible``: the legality test (:class:`_Visibility`) of ``check``;
+    None: one is built.
     """
     n = len(pts)
     if visible is None:
