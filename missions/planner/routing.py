@@ -304,17 +304,17 @@ class _Visibility:
 
     def covers(self, p: FloatArray, q: FloatArray) -> np.ndarray:
         """For each point of ``q`` (k, 2): whether ``check`` covers the segment from ``p`` to it."""
-        ok = np.ones(len(q), bool)
-        live = np.arange(len(q))
+        ok = np.zeros(len(q), bool)
         d = p - q
-        for fr in SAMPLES:  # the middle first: it finds most of the segments across land
-            s = q[live][:, None, :] + fr[None, :, None] * d[live][:, None, :]
-            inside = shapely.intersects_xy(self._grown, s[..., 0].ravel(), s[..., 1].ravel())
-            keep = inside.reshape(len(live), -1).all(axis=1)
-            ok[live[~keep]] = False
-            live = live[keep]
+        mid = q + 0.5 * d  # the middle first: it finds most of the segments across land
+        live = np.nonzero(shapely.intersects_xy(self._grown, mid[:, 0], mid[:, 1]))[0]
+        for fr in SAMPLES:
             if len(live) == 0:
                 return ok
+            s = (q[live][:, None, :] + fr[None, :, None] * d[live][:, None, :]).reshape(-1, 2)
+            live = live[shapely.intersects_xy(self._grown, s[:, 0], s[:, 1]).reshape(len(live), -1).all(axis=1)]
+        if len(live) == 0:
+            return ok
         segs = shapely.linestrings(np.stack([np.broadcast_to(p, (len(live), 2)), q[live]], axis=1))
         ok[live] = shapely.covers(self.check, segs)
         return ok
@@ -323,7 +323,7 @@ class _Visibility:
 #: How much larger than the legal region the sample test's region is (m), and the
 #: points along a segment tested against it (fractions from its far end) before ``covers``.
 GROWN_M = 1e-4
-SAMPLES = (np.asarray([0.5]), np.asarray([0.25, 0.75]), np.asarray([0.125, 0.375, 0.625, 0.875]))
+SAMPLES = (np.asarray([0.25, 0.75]), np.asarray([0.125, 0.375, 0.625, 0.875]))  # after the middle
 
 
 def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry,
@@ -340,6 +340,7 @@ def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry,
         visible = _Visibility(check)
     goal = pts[1]
     h = np.hypot(*(pts - goal).T)
+    hl = h.tolist()
     dist = np.full(n, np.inf)
     prev_i = np.full(n, -1)
     done = np.zeros(n, bool)
@@ -352,19 +353,19 @@ def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry,
         done[u] = True
         if u == 1:
             break
-        cand = np.nonzero(~done)[0]
-        w = np.hypot(*(pts[cand] - pts[u]).T)
-        better = dist[u] + w < dist[cand]
-        cand, w = cand[better], w[better]
+        w = np.hypot(*(pts - pts[u]).T)
+        cand = np.nonzero((dist[u] + w < dist) & ~done)[0]
         if len(cand) == 0:
             continue
+        w = w[cand]
         ok = visible.covers(pts[u], pts[cand])
+        du = float(dist[u])
         for v, ww in zip(cand[ok].tolist(), w[ok].tolist(), strict=True):
-            nd = dist[u] + ww
+            nd = du + ww
             if nd < dist[v]:
                 dist[v] = nd
                 prev_i[v] = u
-                heapq.heappush(heap, (nd + float(h[v]), v))
+                heapq.heappush(heap, (nd + hl[v], v))
     if not np.isfinite(dist[1]):
         return None
     seq = [1]
