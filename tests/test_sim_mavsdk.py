@@ -19,7 +19,7 @@ mavsdk_asyncio = pytest.importorskip("mavsdk.asyncio")
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action.action import ActionAsync  # noqa: E402
-from mavsdk.asyncio.plugins.mission_raw.mission_raw import MissionRawAsync  # noqa: E402
+from mavsdk.asyncio.plugins.mission_raw.mission_raw import MissionRawAsync, MissionRawError  # noqa: E402
 from mavsdk.asyncio.plugins.param.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry.telemetry import TelemetryAsync  # noqa: E402
 from mavsdk.autopilot import Autopilot  # noqa: E402
@@ -56,6 +56,22 @@ def _waypoints(at_sim_home: bool, home_lat: float, home_lon: float) -> list[tupl
 
 
 TEST_CAP_S = 240
+#: Upload results worth another try, as the executor's own transfers do (executor._transfer,
+#: link.upload_mission): a transfer that timed out on a loaded machine, and a SITL whose
+#: mission storage is not up yet (it refuses with TOO_MANY_MISSION_ITEMS while it boots).
+RETRY_UPLOAD = ("TIMEOUT", "TOO_MANY_MISSION_ITEMS")
+UPLOAD_ATTEMPTS = 3
+
+
+async def _upload(mission: MissionRawAsync, items: list[MissionItem]) -> None:
+    for attempt in range(1, UPLOAD_ATTEMPTS + 1):
+        try:
+            await mission.upload_mission(items)
+            return
+        except MissionRawError as err:
+            if err.result.name not in RETRY_UPLOAD or attempt == UPLOAD_ATTEMPTS:
+                raise
+            await asyncio.sleep(1.0 * attempt)
 
 
 @pytest.mark.timeout(TEST_CAP_S)
@@ -96,7 +112,7 @@ async def test_mavsdk_flies_200_item_mission_to_completion(riverine_backend: str
             for k, (lat, lon) in enumerate(wps, start=1):
                 items.append(MissionItem(k, 6, 16, 0, 1, 0.0, 0.0, 0.0, 0.0,
                                          int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, 0))
-            await mission.upload_mission(items)
+            await _upload(mission, items)
             back = await mission.download_mission()
             assert len(back) == N_WAYPOINTS + 1
             assert [(it.x, it.y) for it in back[1:]] == [(it.x, it.y) for it in items[1:]]
