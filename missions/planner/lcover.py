@@ -102,8 +102,15 @@ class WidthClustering:
 #: joined instead of turned: the lanes ramp from the wider section's layout to the
 #: narrower one's over this many stations on the narrower side (see join_sections).
 JOIN_RAMP_STATIONS = 5
-#: At most this many pairs of lanes end or start where two sections are joined.
+#: At most this many pairs of lanes end or start where two sections are joined ...
 MAX_JOIN_PAIRS = 3
+#: ... or, on a wide river, one pair per this many lanes of the narrower section.
+LANES_PER_JOIN_PAIR = 5
+
+
+def max_join_pairs(lanes: int) -> int:
+    """Pairs of lanes that may end or start where sections with ``lanes`` (the narrower) and more join."""
+    return max(MAX_JOIN_PAIRS, lanes // LANES_PER_JOIN_PAIR)
 
 
 #: Turning per km of path (degrees) a plan should stay under: the river's own bends
@@ -116,9 +123,10 @@ MAX_LENGTH_FOR_TURNS = 0.05
 
 #: Waypoints per km a plan should stay under (issue 14: ≤ 15) ...
 WAYPOINT_BUDGET_PER_KM = 15.0
-#: ... which choose_sections buys with longer sections only when the estimate is within
-#: this much of it (beyond, more length buys too few: the Vistula, the Roanoke).
-WAYPOINT_REACH_PER_KM = 1.0
+#: ... which choose_sections buys with longer sections only when the estimate at the turning's
+#: price is within this much of it (beyond, more length buys too few: the Vistula, the Roanoke),
+#: and only if they then fit within MAX_LENGTH_FOR_TURNS (else the turning's price stays).
+WAYPOINT_REACH_PER_KM = 2.0
 #: What the plan has beyond the thinned lanes (lane_estimates): ramps, U-turn corners,
 #: legal splits, gap fill, less the straddled fit's savings: measured +0.3…1.0 per km
 #: (Neckar, Thames).
@@ -160,7 +168,7 @@ def snake_uturns(sections: list[tuple[int, int, int]], single: np.ndarray) -> fl
         ta, tb = trav[k - 1], trav[k]
         i0 = sections[k][0]
         rows = min(sections[k - 1][1] - sections[k - 1][0] + 2, sections[k][1] - i0 + 2)
-        if abs(ta - tb) <= 2 * MAX_JOIN_PAIRS and min(ta, tb) >= 3 and rows >= 3 * w \
+        if abs(ta - tb) <= 2 * max_join_pairs(min(ta, tb)) and min(ta, tb) >= 3 and rows >= 3 * w \
                 and bool(single[max(0, i0 - w) : i0 + w + 1].all()):
             out += abs(ta - tb) / 2.0
         else:
@@ -180,14 +188,15 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
     stays under TURNING_BUDGET_DEG_PER_KM. Then, if ``waypoints_per_km`` (the sections'
     estimated waypoints per km) is over WAYPOINT_BUDGET_PER_KM by no more than
     WAYPOINT_REACH_PER_KM, it rises by √2 at a time until they fit (fewer sections: fewer
-    ramps and U-turns). Never so far that the path grows by more than
+    ramps and U-turns); if they never fit before the path grows by more than
     MAX_LENGTH_FOR_TURNS over the cheapest price's (on a narrow meandering reach long
-    sections would each take the largest count in them).
+    sections would each take the largest count in them), the turning's price stays.
     """
     price = 2.0 * params.spacing_m
     chosen: list[tuple[int, int, int]] = []
     base = math.inf
     turning_ok = False
+    turning_pick: list[tuple[int, int, int]] | None = None  # where the waypoints' price started
     for _ in range(16):
         sections = ShortestSections(params.delta_w, price).clusters(u, counts)
         trav = np.asarray([n + (n % 2 == 0) for _, _, n in sections], float)
@@ -206,10 +215,14 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
         if waypoints_per_km is None:
             break
         wp = waypoints_per_km(sections)
-        if wp <= WAYPOINT_BUDGET_PER_KM or wp > WAYPOINT_BUDGET_PER_KM + WAYPOINT_REACH_PER_KM:
-            break
+        if wp <= WAYPOINT_BUDGET_PER_KM:
+            return sections
+        if turning_pick is None:
+            turning_pick = sections
+            if wp > WAYPOINT_BUDGET_PER_KM + WAYPOINT_REACH_PER_KM:
+                break
         price *= math.sqrt(2.0)
-    return chosen
+    return turning_pick if turning_pick is not None else chosen
 
 
 @dataclass(frozen=True)
@@ -304,12 +317,16 @@ def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, s
         if len(st.intervals) > 1 and prev_t is not None:
             t = (pts - c) @ nrm
             iv = np.asarray(st.intervals)
-            which = np.searchsorted(iv[:, 0], t + 1e-9) - 1
+            natural = np.searchsorted(iv[:, 0], t + 1e-9) - 1
             stay = np.searchsorted(iv[:, 0], prev_t + 1e-9) - 1
             inside = (stay >= 0) & (prev_t <= iv[np.clip(stay, 0, None), 1])
-            which = np.where(inside, stay, np.clip(which, 0, len(iv) - 1))
+            # Outside every channel (an island's tip, a channel narrowing past it): the nearest one,
+            # not the one the even spread would give (across the island, routed round its tip).
+            off = np.maximum(iv[None, :, 0] - prev_t[:, None], prev_t[:, None] - iv[None, :, 1])
+            which = np.where(inside, stay, np.argmin(off, axis=1))
             which = np.maximum.accumulate(which)  # passes keep their right-to-left order
-            if np.any(which != (np.searchsorted(iv[:, 0], t + 1e-9) - 1)):
+            which = channel_shares(np.bincount(which, minlength=len(iv)), iv, spacing_m, margin_m)
+            if np.any(which != natural):
                 e0 = min(max(0.0, spacing_m / 2.0 - margin_m - INSET_M - slack_m), spacing_m / 2.0)
                 for j in np.unique(which):
                     ks = np.nonzero(which == j)[0]
@@ -324,6 +341,28 @@ def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, s
             nxt = seg[i + 1]
             prev_t = (pts - np.asarray(nxt.centre)) @ np.asarray(nxt.normal)
     return out
+
+
+def channel_shares(counts: np.ndarray, iv: FloatArray, spacing_m: float, margin_m: float) -> np.ndarray:
+    """The channel of each pass (right to left) beside islands, from the passes each channel
+    holds (``counts``, the channels ``iv``): a channel with fewer than it needs
+    (:class:`FewestPasses` on its own) takes passes from a neighbouring channel that has more
+    than it needs, one at a time (each such pass crosses the island between them)."""
+    cnt = counts.astype(int).copy()
+    reach = (iv[:, 1] - iv[:, 0]) + 2.0 * (INSET_M + min(margin_m, spacing_m / 2.0))
+    need = np.maximum(1, np.ceil(reach / spacing_m - SLACK_PASSES)).astype(int)
+    for _ in range(int(cnt.sum())):
+        moved = False
+        for j in np.nonzero(cnt < need)[0]:
+            donors = [d for d in (j - 1, j + 1) if 0 <= d < len(cnt) and cnt[d] > need[d]]
+            if donors:
+                d = max(donors, key=lambda d: cnt[d] - need[d])
+                cnt[d] -= 1
+                cnt[j] += 1
+                moved = True
+        if not moved:
+            break
+    return np.repeat(np.arange(len(cnt)), cnt)
 
 
 def smooth_lanes(seg: list[Station], grid: FloatArray, sigma_m: float, spacing_m: float) -> FloatArray:
@@ -806,7 +845,7 @@ def joinable(a: Layout, b: Layout) -> bool:
     counts within two lanes, both long enough for the ramp, and a pair to end or start."""
     w = JOIN_RAMP_STATIONS
     ca, cb = a.grid.shape[1], b.grid.shape[1]
-    if abs(ca - cb) % 2 or abs(ca - cb) > 2 * MAX_JOIN_PAIRS or min(len(a.seg), len(b.seg)) < 3 * w \
+    if abs(ca - cb) % 2 or abs(ca - cb) > 2 * max_join_pairs(min(ca, cb)) or min(len(a.seg), len(b.seg)) < 3 * w \
             or min(ca, cb) < 3:
         return False
     near = a.seg[-w - 1 :] + b.seg[: w + 1]
