@@ -35,6 +35,10 @@ INNER_SIGMA_PER_S = 4.0
 #: Smoothed neighbouring passes may drift this much wider than s apart before they
 #: are pulled together (a sliver of up to 0.15 s unswept, against a kink in both).
 GAP_SLACK = 1.15
+#: Beside islands a channel takes a pass from a neighbouring channel (which then crosses the
+#: island between them) only when its own would be more than this much wider apart than s
+#: (1.0: Roanoke 1.458 → 1.460 × ideal; 1.03: 1.458 at 99.36 %, the Vistula 99.10 %).
+SHARE_SLACK = 1.03
 #: Transits down the middle: their waypoints may leave the line by the tolerance either way.
 EITHER_SIDE = (-1.0, 1.0)
 
@@ -346,14 +350,16 @@ def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, s
 def channel_shares(counts: np.ndarray, iv: FloatArray, spacing_m: float, margin_m: float) -> np.ndarray:
     """The channel of each pass (right to left) beside islands, from the passes each channel
     holds (``counts``, the channels ``iv``): a channel with fewer than it needs
-    (:class:`FewestPasses` on its own) takes passes from a neighbouring channel that has more
-    than it needs, one at a time (each such pass crosses the island between them)."""
+    (:class:`FewestPasses` on its own, at SHARE_SLACK · s) takes passes from a neighbouring
+    channel that has more than it needs at s, one at a time (each such pass crosses the
+    island between them)."""
     cnt = counts.astype(int).copy()
     reach = (iv[:, 1] - iv[:, 0]) + 2.0 * (INSET_M + min(margin_m, spacing_m / 2.0))
     need = np.maximum(1, np.ceil(reach / spacing_m - SLACK_PASSES)).astype(int)
+    short = np.maximum(1, np.ceil(reach / (SHARE_SLACK * spacing_m) - SLACK_PASSES)).astype(int)
     for _ in range(int(cnt.sum())):
         moved = False
-        for j in np.nonzero(cnt < need)[0]:
+        for j in np.nonzero(cnt < short)[0]:
             donors = [d for d in (j - 1, j + 1) if 0 <= d < len(cnt) and cnt[d] > need[d]]
             if donors:
                 d = max(donors, key=lambda d: cnt[d] - need[d])
