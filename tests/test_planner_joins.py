@@ -99,3 +99,32 @@ def test_sections_lengthen_for_waypoints_only_when_the_budget_is_within_reach() 
 
     assert len(choose_sections(u, counts, params, 0.0, single, near)) <= few
     assert choose_sections(u, counts, params, 0.0, single, lambda _: 17.0) == plain
+
+
+def _island_reach() -> Polygon:
+    """A 3 km reach with a 1.7 km island: the channel right of it widens from 58 to 88 m half-way
+    along (the other stays 48 m), so the pass count changes beside the island."""
+    outer = Polygon([(0, -56), (1500, -56), (1500, -86), (3000, -86), (3000, 60), (0, 60)])
+    island = Polygon([(700, 7), (800, 2), (2300, 2), (2400, 7), (2300, 12), (800, 12)])
+    return outer.difference(island)
+
+
+@pytest.mark.timeout(120)
+def test_passes_go_on_where_the_river_widens_beside_an_island() -> None:
+    river = _map(_island_reach(), (0.0, 0.0), (3000.0, 0.0))
+    params = PlanParams(spacing_m=SPACING, margin_m=MARGIN)
+    path = plan_path(river, "lcover", params)
+    met = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=SPACING,
+                          margin_m=MARGIN, start=river.start_local)
+    # Before, sections could not be joined beside an island: every pass turned there, so the
+    # sections took the widest count all along (17 lanes, 1.28 × ideal, 38 U-turns). Joined,
+    # a pair of lanes starts in the channel that widens and the others keep to their channels.
+    assert met.path_to_ideal <= 1.2
+    assert len(metrics.uturn_widths(path.pts, path.roles)) <= 32
+    assert met.covered_area_pct >= 98.5
+    legal = river.water_local.buffer(-MARGIN + 1e-3)
+    assert shapely.difference(LineString(path.pts), legal).length < 1e-6
+    island = Polygon(river.water_local.interiors[0])
+    legs = shapely.linestrings(np.stack([path.pts[:-1], path.pts[1:]], axis=1))
+    assert not shapely.intersects(legs, island).any()
+    assert _crossings(path) == 0, "survey lines cross"

@@ -162,9 +162,10 @@ def lane_estimates(layouts: list[Layout], tolerance_m: float) -> tuple[float, fl
     return LINE_TURNING_SCALE * turn / km, points / km
 
 
-def snake_uturns(sections: list[tuple[int, int, int]], single: np.ndarray) -> float:
+def snake_uturns(sections: list[tuple[int, int, int]], channels: np.ndarray) -> float:
     """U-turns of the sections joined where :func:`joinable` will join them (|Δ| / 2 there),
-    turned at both ends elsewhere ((n − 1) / 2 at each), and at the reach's ends."""
+    turned at both ends elsewhere ((n − 1) / 2 at each), and at the reach's ends.
+    ``channels``: the free intervals of each station (joins need as many all round the boundary)."""
     trav = [n + (n % 2 == 0) for _, _, n in sections]
     w = JOIN_RAMP_STATIONS
     out = (trav[0] - 1) / 2.0 + (trav[-1] - 1) / 2.0
@@ -173,7 +174,7 @@ def snake_uturns(sections: list[tuple[int, int, int]], single: np.ndarray) -> fl
         i0 = sections[k][0]
         rows = min(sections[k - 1][1] - sections[k - 1][0] + 2, sections[k][1] - i0 + 2)
         if abs(ta - tb) <= 2 * max_join_pairs(min(ta, tb)) and min(ta, tb) >= 3 and rows >= 3 * w \
-                and bool(single[max(0, i0 - w) : i0 + w + 1].all()):
+                and len(np.unique(channels[max(0, i0 - w) : i0 + w + 1])) == 1:
             out += abs(ta - tb) / 2.0
         else:
             out += (ta - 1) / 2.0 + (tb - 1) / 2.0
@@ -181,7 +182,7 @@ def snake_uturns(sections: list[tuple[int, int, int]], single: np.ndarray) -> fl
 
 
 def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_deg_per_km: float,
-                    single: np.ndarray,
+                    channels: np.ndarray,
                     waypoints_per_km: Callable[[list[tuple[int, int, int]]], float] | None = None,
                     ) -> list[tuple[int, int, int]]:
     """:class:`ShortestSections` with a U-turn price that keeps the turning and waypoints in budget.
@@ -212,7 +213,7 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
         chosen = sections
         km = max(total / 1000.0, 1e-9)
         if not turning_ok:
-            turning_ok = line_deg_per_km + 180.0 * snake_uturns(sections, single) / km <= TURNING_BUDGET_DEG_PER_KM
+            turning_ok = line_deg_per_km + 180.0 * snake_uturns(sections, channels) / km <= TURNING_BUDGET_DEG_PER_KM
             if not turning_ok:
                 price *= 2.0
                 continue
@@ -291,14 +292,16 @@ def pass_point(st: Station, k: int, n: int, spacing_m: float, margin_m: float,
     return st.at_free_coordinate(pos)
 
 
-def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, slack_m: float = 0.0) -> FloatArray:
+def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, slack_m: float = 0.0,
+                seed: np.ndarray | None = None) -> FloatArray:
     """Points of n passes across every station of ``seg``: array (stations, n, 2).
 
     Passes are spread evenly over the free chord (:func:`pass_point`). Where
     islands split the chord, a pass stays in the channel it is in as long as that
     channel goes on (instead of hopping across the island whenever the channels'
     widths shift, which the legaliser then routed round the island's tip), and the
-    passes in each channel are spread evenly across it.
+    passes in each channel are spread evenly across it. ``seed``: the passes each channel
+    holds at the first station if it is beside an island (else: the even spread's).
     """
     out = np.empty((len(seg), n, 2))
     one = [i for i, st in enumerate(seg) if len(st.intervals) == 1]
@@ -318,7 +321,10 @@ def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, s
         else:
             pts = np.asarray([pass_point(st, k, n, spacing_m, margin_m, slack_m) for k in range(n)], float)
         c, nrm = np.asarray(st.centre), np.asarray(st.normal)
-        if len(st.intervals) > 1 and prev_t is not None:
+        if i == 0 and seed is not None and len(seed) == len(st.intervals) > 1 and int(seed.sum()) == n:
+            _spread(pts, np.repeat(np.arange(len(seed)), seed), np.asarray(st.intervals), c, nrm, spacing_m,
+                    margin_m, slack_m)
+        elif len(st.intervals) > 1 and prev_t is not None:
             t = (pts - c) @ nrm
             iv = np.asarray(st.intervals)
             natural = np.searchsorted(iv[:, 0], t + 1e-9) - 1
@@ -331,13 +337,7 @@ def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, s
             which = np.maximum.accumulate(which)  # passes keep their right-to-left order
             which = channel_shares(np.bincount(which, minlength=len(iv)), iv, spacing_m, margin_m)
             if np.any(which != natural):
-                e0 = min(max(0.0, spacing_m / 2.0 - margin_m - INSET_M - slack_m), spacing_m / 2.0)
-                for j in np.unique(which):
-                    ks = np.nonzero(which == j)[0]
-                    a, b = iv[j]
-                    e = min(e0, (b - a) / 2.0)
-                    tt = np.asarray([(a + b) / 2.0]) if len(ks) == 1 else np.linspace(a + e, b - e, len(ks))
-                    pts[ks] = c + tt[:, None] * nrm
+                _spread(pts, which, iv, c, nrm, spacing_m, margin_m, slack_m)
         out[i] = pts
         prev_t = (pts - c) @ nrm
         if i + 1 < len(seg):
@@ -345,6 +345,18 @@ def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, s
             nxt = seg[i + 1]
             prev_t = (pts - np.asarray(nxt.centre)) @ np.asarray(nxt.normal)
     return out
+
+
+def _spread(pts: FloatArray, which: np.ndarray, iv: FloatArray, c: FloatArray, nrm: FloatArray, spacing_m: float,
+            margin_m: float, slack_m: float) -> None:
+    """Passes (``pts``, in place) spread evenly across their channels (``which``: the channel of each)."""
+    e0 = min(max(0.0, spacing_m / 2.0 - margin_m - INSET_M - slack_m), spacing_m / 2.0)
+    for j in np.unique(which):
+        ks = np.nonzero(which == j)[0]
+        a, b = iv[j]
+        e = min(e0, (b - a) / 2.0)
+        tt = np.asarray([(a + b) / 2.0]) if len(ks) == 1 else np.linspace(a + e, b - e, len(ks))
+        pts[ks] = c + tt[:, None] * nrm
 
 
 def channel_shares(counts: np.ndarray, iv: FloatArray, spacing_m: float, margin_m: float) -> np.ndarray:
@@ -492,9 +504,19 @@ class Layout:
     margin_m: float = 3.0
 
 
-def section_layout(seg: list[Station], n: int, params: PlanParams, sigma: float) -> Layout:
+def section_layout(seg: list[Station], n: int, params: PlanParams, sigma: float,
+                   seed: np.ndarray | None = None) -> Layout:
+    """The lanes of a section with n passes; ``seed``: the lanes (passes, and the middle transit
+    of an even n) each channel holds at its first station if that is beside an island."""
     s, m = params.spacing_m, params.margin_m
-    grid = smooth_lanes(seg, lane_points(seg, n, s, m, params.tolerance_m), sigma, s)
+    if seed is not None and n % 2 == 0:  # the transit is not a pass: down the free chord's middle
+        st = seg[0]
+        mid = st.free_length_m / 2.0
+        seed = seed.copy()
+        seed[int(np.searchsorted(np.cumsum([b - a for a, b in st.intervals]), mid))] -= 1
+        if seed.min() < 0:
+            seed = None
+    grid = smooth_lanes(seg, lane_points(seg, n, s, m, params.tolerance_m, seed), sigma, s)
     tols = pass_tolerances(seg, grid, params)
     if n % 2:
         bands = pass_bands(seg, grid, params, [k % 2 == 0 for k in range(n)])
@@ -507,6 +529,50 @@ def section_layout(seg: list[Station], n: int, params: PlanParams, sigma: float)
     return Layout(seg, n, full, roles, tols[:j] + [None] + tols[j:], bands[:j] + [EITHER_SIDE] + bands[j:], s, m)
 
 
+def channel_counts(sts: list[Station], rows: FloatArray, nint: int) -> np.ndarray | None:
+    """Lanes per channel on rows (rows × lanes × 2) beside islands with ``nint`` channels, if the
+    same on every row (rows with other channels left out) and in order; else None."""
+    ch = lane_channels(sts, rows)
+    out: np.ndarray | None = None
+    for st, r in zip(sts, ch, strict=True):
+        if len(st.intervals) != nint:
+            continue
+        if r.min() < 0 or np.any(np.diff(r) < 0):
+            return None
+        k = np.bincount(r, minlength=nint)
+        if out is not None and not np.array_equal(out, k):
+            return None
+        out = k
+    return out
+
+
+def fit_pairs(target: np.ndarray, cap: np.ndarray, j: int) -> np.ndarray | None:
+    """Pairs per channel, j in all, each ≤ ``cap`` and near half the ``target`` difference in lanes."""
+    p = np.clip(target // 2, 0, np.maximum(cap, 0))
+    while p.sum() > j:
+        k = int(np.argmax(np.where(p > 0, p - target / 2.0, -np.inf)))
+        p[k] -= 1
+    while p.sum() < j:
+        room = np.where(p < cap, target / 2.0 - p, -np.inf)
+        if not np.isfinite(room).any():
+            return None
+        p[int(np.argmax(room))] += 1
+    return np.asarray(p, int)
+
+
+def lane_channels(sts: list[Station], rows: FloatArray) -> np.ndarray:
+    """The free interval of each lane point (rows × lanes × 2, one row per station): rows × lanes,
+    −1 outside every interval."""
+    out = np.full(rows.shape[:2], -1, int)
+    for r, st in enumerate(sts):
+        t = (rows[r] - np.asarray(st.centre)) @ np.asarray(st.normal)
+        iv = np.asarray(st.intervals)
+        k = np.searchsorted(iv[:, 0], t + 1e-6) - 1
+        ok = (k >= 0) & (t <= iv[np.clip(k, 0, None), 1] + 1e-6)
+        out[r] = np.where(ok, k, -1)
+    return out
+
+
 #: A pair that ends (starts) where sections join U-turns at least 2·turn_radius_m across,
 #: this far inside its neighbours (a fraction of that width), where the chord has the room ...
 UTURN_CLEAR_FRACTION = 0.1
@@ -516,12 +582,25 @@ UTURN_KEEP_GAPS = 0.5
 UTURN_EASE_STATIONS = 2
 
 
-def uturn_layout(nar: FloatArray, xs: list[int], width_m: float) -> tuple[FloatArray, list[tuple[FloatArray, FloatArray]]]:
+def uturn_layout(nar: FloatArray, xs: list[int], width_m: float, groups: list[tuple[int, int]] | None = None,
+                 ) -> tuple[FloatArray, list[tuple[FloatArray, FloatArray]]]:
     """The narrower layout (rows × lanes × 2) with room for a U-turn ``width_m`` across between
     lanes x and x + 1 for each x in ``xs``: those gaps widen to the width plus the clearance each
     side, the other gaps narrow to make room (keeping UTURN_KEEP_GAPS of theirs, so on a narrow
     chord the turn is as wide as the water allows); the lanes stay on the polyline through them.
-    Returns the moved lanes and, per x, the pair's two lanes (beside x, beside x + 1)."""
+    Returns the moved lanes and, per x, the pair's two lanes (beside x, beside x + 1).
+    ``groups``: column ranges [g0, g1) of the channels beside islands, each laid out on its own
+    (no lane moves across an island)."""
+    if groups is not None:
+        out = nar.copy()
+        both: list[tuple[FloatArray, FloatArray]] = [(np.empty((len(nar), 2)), np.empty((len(nar), 2))) for _ in xs]
+        for g0, g1 in groups:
+            mine = [i for i, x in enumerate(xs) if g0 <= x < g1]
+            if mine:
+                out[:, g0:g1], got = uturn_layout(nar[:, g0:g1], [xs[i] - g0 for i in mine], width_m)
+                for i, q in zip(mine, got, strict=True):
+                    both[i] = q
+        return out, both
     out = nar.copy()
     pairs: list[tuple[FloatArray, FloatArray]] = [(np.empty((len(nar), 2)), np.empty((len(nar), 2))) for _ in xs]
     clear = UTURN_CLEAR_FRACTION * width_m
@@ -607,13 +686,18 @@ class _Snake:
             tol, band = (None, None) if k in on_line and lay.roles[k] == "survey" else (lay.tols[k], lay.bands[k])
             self.lanes[lane].chunks.append((g[:, i if pts is not None else k], lay.roles[k], tol, band))
 
-    def join(self, a: Layout, b: Layout, params: PlanParams, sigma: float) -> bool:
+    def join(self, a: Layout, b: Layout, params: PlanParams, sigma: float) -> Layout | None:
         """Join section ``a``'s lanes (its rows but the last, b's first station, already added)
         to ``b``'s: over JOIN_RAMP_STATIONS stations the lanes ramp from the wider layout to
         the narrower one, while the pairs of lanes that end (or start) there close in (open
         out) between their neighbours. The ramp lies where the stations need no more than
         the narrower count: in the narrower section, and in the wider one as far as its
-        stations there are as narrow (the pairs then run no further than they must)."""
+        stations there are as narrow (the pairs then run no further than they must).
+
+        Beside islands (the same channels all round the boundary) each pair ends (starts) in
+        one channel and every other lane keeps to its channel: b's lanes (and the other count's
+        on the ramp) are laid out from a's lanes per channel, less (plus) the pairs
+        (:func:`fit_pairs`). Returns b's layout as joined (None: not joined)."""
         w = JOIN_RAMP_STATIONS
         ca, cb = a.grid.shape[1], b.grid.shape[1]
         ramp = np.asarray([3 * x * x - 2 * x ** 3 for x in np.linspace(0.0, 1.0, w)])[:, None, None]
@@ -628,23 +712,67 @@ class _Snake:
             need = b.need[:w]
             ma = w - next((x for x in range(w) if need[x] > narrow_n), w)
         mb = w - ma  # ramp rows in a, in b
-        pairs = self._pick(ca, abs(ca - cb) // 2, ending=drop)
-        if pairs is None:
-            return False
+        w2 = UTURN_EASE_STATIONS
+        j = abs(ca - cb) // 2
+        ramp_sts = a.seg[r1 - ma : r1] + b.seg[:mb]
+        nint = len(b.seg[0].intervals)
+        seed_a: np.ndarray | None = None  # beside islands: the lanes per channel of a's and b's counts
+        seed_b: np.ndarray | None = None
+        ease_sts: list[Station] = []
+        ease_rows = b.grid[:0]
+        if nint > 1:
+            if drop:
+                ease_sts, ease_rows = b.seg[mb : mb + w2], b.grid[mb : mb + w2]
+            else:
+                r0 = max(0, r1 - ma - w2 - 1)
+                ease_sts, ease_rows = a.seg[r0 : r1 - ma], a.grid[r0 : r1 - ma]
+            own_a = channel_counts(a.seg[r1 - ma : r1 + 1] + ([] if drop else ease_sts),
+                                   np.concatenate([a.grid[r1 - ma : r1 + 1]] + ([] if drop else [ease_rows])), nint)
+            own_b = channel_counts(b.seg[: max(mb, 1)], b.grid[: max(mb, 1)], nint)
+            if own_a is None or own_b is None:
+                return None
+            if drop:
+                per = fit_pairs(own_a - own_b, (own_a - 1) // 4, j)
+                seed_b = None if per is None else own_a - 2 * per
+            else:
+                per = fit_pairs(own_b - own_a, own_a // 2, j)
+                seed_b = None if per is None else own_a + 2 * per
+            if seed_b is None:
+                return None
+            seed_a = own_a
+            if not np.array_equal(seed_b, own_b):
+                b = section_layout(b.seg, b.n, params, sigma, seed_b)
         # Both layouts on the ramp's stations: rows × lanes of the wider and the narrower count.
         parts_w, parts_n = [], []
         if ma:
             on_a = a.grid[r1 - ma : r1]
-            other = section_layout(a.seg[max(0, r1 - 4 * w) : r1], b.n, params, sigma).grid[-ma:]
+            r_s = max(0, r1 - 4 * w)
+            while nint > 1 and len(a.seg[r_s].intervals) != nint:
+                r_s += 1
+            other = section_layout(a.seg[r_s:r1], b.n, params, sigma, seed_b).grid[-ma:]
             parts_w.append(on_a if drop else other)
             parts_n.append(other if drop else on_a)
         if mb:
             on_b = b.grid[:mb]
-            other = section_layout(b.seg[: min(len(b.seg), 4 * w)], a.n, params, sigma).grid[:mb]
+            other = section_layout(b.seg[: min(len(b.seg), 4 * w)], a.n, params, sigma, seed_a).grid[:mb]
             parts_w.append(other if drop else on_b)
             parts_n.append(on_b if drop else other)
         wide = np.concatenate(parts_w)
         nar = np.concatenate(parts_n)
+        groups: list[tuple[int, int]] | None = None
+        if nint == 1:
+            pairs = self._pick(ca, j, ending=drop)
+        else:  # beside islands: each pair in one channel, every other lane in its own channel throughout
+            if drop:
+                ease_rows = b.grid[mb : mb + w2]
+            same = [k for k, st in enumerate(ease_sts) if len(st.intervals) == nint]
+            picked = self._pick_channels(lane_channels(ramp_sts, wide),
+                                         np.concatenate([lane_channels(ramp_sts, nar),
+                                                         lane_channels([ease_sts[k] for k in same], ease_rows[same])]),
+                                         j, ending=drop)
+            pairs, groups = picked if picked is not None else (None, None)
+        if pairs is None:
+            return None
         if ma:
             self._trim(ma)
         c_wide = max(ca, cb)
@@ -654,14 +782,13 @@ class _Snake:
         keep = [k for k in range(c_wide) if k not in gone]
         xs = [keep.index(k - 1) for k in sorted(gone) if k - 1 not in gone]  # the pairs' left neighbours
         width = 2.0 * params.turn_radius_m
-        apart, pair_pts = uturn_layout(nar, xs, width)
+        apart, pair_pts = uturn_layout(nar, xs, width, groups)
         full = np.empty_like(wide)  # the narrower layout in the wider one's lanes, the pairs between
         full[:, keep] = apart
         for k, (left, right) in zip([k for k in sorted(gone) if k - 1 not in gone], pair_pts, strict=True):
             full[:, k], full[:, k + 1] = left, right
         beside = frozenset(y for x in xs for y in (x, x + 1))  # the pairs' neighbours, narrower layout's columns
         # Next to the U-turns the narrower layout's lanes ease back from the pairs' room to their own.
-        w2 = UTURN_EASE_STATIONS
         ease = np.asarray([3 * x * x - 2 * x ** 3 for x in np.linspace(0.0, 1.0, w2 + 2)[1:-1]])[:, None, None]
         if drop:
             self.add_rows(a, 0, 0, list(range(ca)), (1 - ramp) * wide + ramp * full)
@@ -669,7 +796,7 @@ class _Snake:
                 self._join(self.present[p], self.present[p + 1], "bottom")
             self.present = [self.present[k] for k in keep]
             rows = b.grid[mb : mb + w2]
-            self.add_rows(b, 0, 0, list(range(cb)), (1 - ease) * uturn_layout(rows, xs, width)[0] + ease * rows,
+            self.add_rows(b, 0, 0, list(range(cb)), (1 - ease) * uturn_layout(rows, xs, width, groups)[0] + ease * rows,
                           on_line=beside)
             self.add_rows(b, mb + w2, len(b.seg) - 1, list(range(cb)))
         else:
@@ -680,7 +807,7 @@ class _Snake:
                 r0 = r1 - ma - n_e
                 self._trim(n_e)
                 rows = a.grid[r0 : r0 + n_e]
-                self.add_rows(a, 0, 0, list(range(ca)), grow * uturn_layout(rows, xs, width)[0] + (1 - grow) * rows,
+                self.add_rows(a, 0, 0, list(range(ca)), grow * uturn_layout(rows, xs, width, groups)[0] + (1 - grow) * rows,
                               on_line=beside)
             present: list[int] = []
             for k in range(ca):
@@ -693,7 +820,7 @@ class _Snake:
             self.present = present
             self.add_rows(b, 0, 0, list(range(cb)), (1 - ramp) * full + ramp * wide)
             self.add_rows(b, mb, len(b.seg) - 1, list(range(cb)))
-        return True
+        return b
 
     def _trim(self, w: int) -> None:
         """Drop the last w rows already added to the present lanes (the ramp replaces them)."""
@@ -723,6 +850,41 @@ class _Snake:
                 return None
             out.append(cand[0])
         return out
+
+    def _pick_channels(self, wide: np.ndarray, nar: np.ndarray, j: int, ending: bool,
+                       ) -> tuple[list[int], list[tuple[int, int]]] | None:
+        """:meth:`_pick` beside islands, from the channel of every lane on the join's rows
+        (``wide``, ``nar``: rows × lanes of the wider and the narrower layout, :func:`lane_channels`).
+        Each channel must hold the same lanes on every row, the wider layout 2·k more in a
+        channel where k pairs end (start) there, each pair with a neighbour either side in that
+        channel: no lane crosses an island on the ramp. Returns the pairs and the narrower
+        layout's column range of each channel (for :func:`uturn_layout`); None if they don't fit."""
+        nch = int(max(wide.max(), nar.max())) + 1
+        cw = {tuple(np.bincount(r, minlength=nch)) for r in wide}
+        cn = {tuple(np.bincount(r, minlength=nch)) for r in nar}
+        if len(cw) != 1 or len(cn) != 1 or (wide.min() < 0) or (nar.min() < 0):
+            return None
+        kw, kn = np.asarray(cw.pop(), int), np.asarray(cn.pop(), int)
+        d = kw - kn
+        if (d < 0).any() or (d % 2).any() or int(d.sum()) != 2 * j:
+            return None
+        parity = 1 if self.flip else 0
+        edge = np.concatenate([[0], np.cumsum(kw if ending else kn)])  # a's columns of each channel
+        out: list[int] = []
+        for ch in np.nonzero(d)[0]:
+            s0, e0 = int(edge[ch]), int(edge[ch + 1]) - 1
+            mine: list[int] = []
+            for i in range(int(d[ch]) // 2):
+                centre = s0 + (i + 1) * (e0 - s0 + 1) / (d[ch] // 2 + 1) - (1.0 if ending else 0.5)
+                lo = mine[-1] + (4 if ending else 2) if mine else s0 + (1 if ending else 0)
+                hi = e0 - 2 if ending else e0 - 1
+                cand = sorted((k for k in range(lo, hi + 1) if k % 2 == parity), key=lambda k: abs(k - centre))
+                if not cand:
+                    return None
+                mine.append(cand[0])
+            out.extend(mine)
+        ends = np.concatenate([[0], np.cumsum(kn)])
+        return out, [(int(ends[c]), int(ends[c + 1])) for c in range(nch) if ends[c + 1] > ends[c]]
 
     def finish(self) -> list[tuple[int, bool]] | None:
         """Join the last lanes' ends; the lanes in path order with their direction (True: downriver)."""
@@ -804,12 +966,12 @@ class LCover:
         # The lines' own turning, measured on the cheapest sections' lanes, sets what the U-turns may add.
         first = ShortestSections(params.delta_w, 2.0 * params.spacing_m).clusters(u, counts)
         line, _ = lane_estimates(layouts_for(first[::3]), params.tolerance_m)  # every third: CPU
-        single = np.asarray([len(st.intervals) == 1 for st in sts])
+        channels = np.asarray([len(st.intervals) for st in sts])
 
         def waypoints(groups: list[tuple[int, int, int]]) -> float:
             return lane_estimates(layouts_for(groups), params.tolerance_m)[1] + WAYPOINT_EXTRA_PER_KM
 
-        groups = choose_sections(u, counts, params, line, single, waypoints)
+        groups = choose_sections(u, counts, params, line, channels, waypoints)
         layouts = layouts_for(groups)
         clusters = [Cluster(lay.seg[0].u_m, lay.seg[-1].u_m, lay.n,
                             (lay.seg[0].point(lay.seg[0].intervals[0][0]), lay.seg[0].point(lay.seg[0].intervals[-1][1])))
@@ -819,8 +981,11 @@ class LCover:
         while i < len(layouts):
             snake = self._start(layouts[i], b.cur)
             j = i
-            while j + 1 < len(layouts) and joinable(layouts[j], layouts[j + 1]) and \
-                    snake.join(layouts[j], layouts[j + 1], params, sigma):
+            while j + 1 < len(layouts) and joinable(layouts[j], layouts[j + 1]):
+                joined = snake.join(layouts[j], layouts[j + 1], params, sigma)
+                if joined is None:
+                    break
+                layouts[j + 1] = joined
                 j += 1
             order = self._end(snake, layouts[j])
             if order is None:  # the joins made a loop: every section on its own
@@ -855,7 +1020,7 @@ def joinable(a: Layout, b: Layout) -> bool:
             or min(ca, cb) < 3:
         return False
     near = a.seg[-w - 1 :] + b.seg[: w + 1]
-    return all(len(st.intervals) == 1 for st in near)
+    return len({len(st.intervals) for st in near}) == 1  # beside islands: see _Snake.join
 
 
 def emit(b: RunBuilder, snake: _Snake, order: list[tuple[int, bool]]) -> None:
