@@ -203,7 +203,7 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
     turning_ok = False
     turning_pick: list[tuple[int, int, int]] | None = None  # where the waypoints' price started
     for _ in range(16):
-        sections = ShortestSections(params.delta_w, price).clusters(u, counts)
+        sections = off_tips(ShortestSections(params.delta_w, price).clusters(u, counts), counts, channels, u, price)
         trav = np.asarray([n + (n % 2 == 0) for _, _, n in sections], float)
         length = np.asarray([max(u[i1] - u[i0], params.delta_w) for i0, i1, _ in sections])
         total = float((trav * length).sum())
@@ -228,6 +228,48 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
                 break
         price *= math.sqrt(2.0)
     return turning_pick if turning_pick is not None else chosen
+
+
+#: A boundary between sections within the ramp's reach of an island's (a pier's) tip moves
+#: this many stations at most, into the narrower section, to where they can be joined.
+TIP_SHIFT_STATIONS = 15
+#: ... between sections of at least this many passes (narrower ones' joins save a few U-turns,
+#: and the lanes that go on further cost more: Roanoke, 3-7 passes, 1.458 → 1.462 × ideal).
+TIP_MIN_PASSES = 8
+
+
+def off_tips(sections: list[tuple[int, int, int]], counts: list[int], channels: np.ndarray, u: FloatArray,
+             uturn_m: float) -> list[tuple[int, int, int]]:
+    """Sections whose boundaries are moved off the islands' tips where they can be: up to
+    TIP_SHIFT_STATIONS into the narrower section (the wider one's lanes cover its stations), to
+    the first station with the same channels all round the ramp (:func:`joinable`), both
+    sections staying at least 3·JOIN_RAMP_STATIONS long and of TIP_MIN_PASSES passes, and only if
+    the lanes that go on further cost less than the U-turns a join saves (min(lanes) − 1, at
+    ``uturn_m`` each)."""
+    w = JOIN_RAMP_STATIONS
+    c = np.asarray(channels)
+    n_st = len(c)
+
+    def clean(i: int) -> bool:
+        win = c[max(0, i - w) : i + w + 1]
+        return bool(win.min() == win.max())
+
+    out = [list(x) for x in sections]
+    for k in range(1, len(out)):
+        i0 = out[k][0]
+        if clean(i0) or out[k - 1][2] == out[k][2] or min(out[k - 1][2], out[k][2]) < TIP_MIN_PASSES:
+            continue
+        step = 1 if out[k - 1][2] > out[k][2] else -1  # the wider section takes the stations
+        ta, tb = (n + (n % 2 == 0) for n in (out[k - 1][2], out[k][2]))
+        for d in range(1, TIP_SHIFT_STATIONS + 1):
+            j = i0 + step * d
+            if j - out[k - 1][0] < 3 * w or out[k][1] - j + 1 < 3 * w or not 0 < j < n_st or \
+                    abs(u[j] - u[i0]) * abs(ta - tb) > uturn_m * (min(ta, tb) - 1):
+                break
+            if clean(j):
+                out[k - 1][1], out[k][0] = j - 1, j
+                break
+    return [(a, b, n) for a, b, n in out]
 
 
 @dataclass(frozen=True)
