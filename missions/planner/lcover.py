@@ -203,7 +203,8 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
     turning_ok = False
     turning_pick: list[tuple[int, int, int]] | None = None  # where the waypoints' price started
     for _ in range(16):
-        sections = off_tips(ShortestSections(params.delta_w, price).clusters(u, counts), counts, channels, u, price)
+        dp = ShortestSections(params.delta_w, price, min_blocks=MIN_SECTION_BLOCKS, wide_passes=MIN_SECTION_PASSES)
+        sections = off_tips(dp.clusters(u, counts), counts, channels, u, price)
         trav = np.asarray([n + (n % 2 == 0) for _, _, n in sections], float)
         length = np.asarray([max(u[i1] - u[i0], params.delta_w) for i0, i1, _ in sections])
         total = float((trav * length).sum())
@@ -228,6 +229,14 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
                 break
         price *= math.sqrt(2.0)
     return turning_pick if turning_pick is not None else chosen
+
+
+#: Sections of at least MIN_SECTION_PASSES passes (but the reach's first and last) are at least
+#: this many 50 m blocks long: long enough to be joined (3·JOIN_RAMP_STATIONS stations) instead
+#: of turning every pass at both ends of a short wide spot (Vistula 360 → 338°/km, Rhine 117 → 81;
+#: narrower ones would lengthen the Roanoke's path: 1.458 → 1.460 from 8 passes).
+MIN_SECTION_BLOCKS = 3
+MIN_SECTION_PASSES = 12
 
 
 #: A boundary between sections within the ramp's reach of an island's (a pier's) tip moves
@@ -284,13 +293,17 @@ class ShortestSections:
     ~50 m: where the river widens or narrows for long enough, passes start or end
     there; a short wide spot is covered by its neighbours' count instead of costing
     two more turns. This replaces whole-cluster rounding (WidthClustering), which
-    gave every short cluster the larger neighbour's count.
+    gave every short cluster the larger neighbour's count. Sections of at least
+    ``wide_passes`` passes, but the first and the last, are at least ``min_blocks``
+    blocks long.
     """
 
     delta_w_m: float
     uturn_m: float
     block_m: float = 50.0
     lookback_m: float = 8000.0
+    min_blocks: int = 1
+    wide_passes: int = 12
 
     def clusters(self, u: FloatArray, counts: list[int]) -> list[tuple[int, int, int]]:
         n_st = len(counts)
@@ -310,6 +323,10 @@ class ShortestSections:
             n = np.maximum.accumulate(need[i0:j][::-1])[::-1]  # max need of blocks i..j-1
             trav = n + (n % 2 == 0)
             cost = best[i0:j] + trav * (edge[j] - edge[i0:j]) + self.uturn_m * trav
+            if self.min_blocks > 1 and j < nb:  # wide sections but the first and last: min_blocks long
+                short = np.arange(i0, j) > j - self.min_blocks
+                short &= (np.arange(i0, j) > 0) & (n >= self.wide_passes)
+                cost = np.where(short, np.inf, cost)
             k = int(np.argmin(cost))
             best[j], arg[j] = cost[k], i0 + k
         out: list[tuple[int, int, int]] = []
