@@ -109,7 +109,7 @@ JOIN_RAMP_STATIONS = 5
 #: At most this many pairs of lanes end or start where two sections are joined ...
 MAX_JOIN_PAIRS = 3
 #: ... or, on a wide river, one pair per this many lanes of the narrower section.
-LANES_PER_JOIN_PAIR = 5
+LANES_PER_JOIN_PAIR = 4
 
 
 def max_join_pairs(lanes: int) -> int:
