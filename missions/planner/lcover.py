@@ -202,19 +202,31 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
     base = math.inf
     turning_ok = False
     turning_pick: list[tuple[int, int, int]] | None = None  # where the waypoints' price started
-    for _ in range(16):
-        dp = ShortestSections(params.delta_w, price, min_blocks=MIN_SECTION_BLOCKS, wide_passes=MIN_SECTION_PASSES)
-        sections = off_tips(dp.clusters(u, counts), counts, channels, u, price)
+    def traversed(sections: list[tuple[int, int, int]]) -> float:
         trav = np.asarray([n + (n % 2 == 0) for _, _, n in sections], float)
         length = np.asarray([max(u[i1] - u[i0], params.delta_w) for i0, i1, _ in sections])
-        total = float((trav * length).sum())
+        return float((trav * length).sum())
+
+    def turns_ok(sections: list[tuple[int, int, int]], total: float) -> bool:
+        km = max(total / 1000.0, 1e-9)
+        return line_deg_per_km + 180.0 * snake_uturns(sections, channels) / km <= TURNING_BUDGET_DEG_PER_KM
+
+    blocks = 0  # the shortest wide section, in blocks: set at the cheapest price
+    for _ in range(16):
+        dp = ShortestSections(params.delta_w, price, min_blocks=max(blocks, 1), wide_passes=MIN_SECTION_PASSES)
+        sections = off_tips(dp.clusters(u, counts), counts, channels, u, price)
+        if not blocks:  # over the turning budget there: no short wide sections
+            blocks = 1 if turns_ok(sections, traversed(sections)) else MIN_SECTION_BLOCKS
+            if blocks > 1:
+                dp = ShortestSections(params.delta_w, price, min_blocks=blocks, wide_passes=MIN_SECTION_PASSES)
+                sections = off_tips(dp.clusters(u, counts), counts, channels, u, price)
+        total = traversed(sections)
         base = min(base, total)
         if chosen and total > (1.0 + MAX_LENGTH_FOR_TURNS) * base:
             break
         chosen = sections
-        km = max(total / 1000.0, 1e-9)
         if not turning_ok:
-            turning_ok = line_deg_per_km + 180.0 * snake_uturns(sections, channels) / km <= TURNING_BUDGET_DEG_PER_KM
+            turning_ok = turns_ok(sections, total)
             if not turning_ok:
                 price *= 2.0
                 continue
@@ -231,10 +243,11 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
     return turning_pick if turning_pick is not None else chosen
 
 
-#: Sections of at least MIN_SECTION_PASSES passes (but the reach's first and last) are at least
-#: this many 50 m blocks long: long enough to be joined (3·JOIN_RAMP_STATIONS stations) instead
-#: of turning every pass at both ends of a short wide spot (Vistula 360 → 338°/km, Rhine 117 → 81;
-#: narrower ones would lengthen the Roanoke's path: 1.458 → 1.460 from 8 passes).
+#: Where the turning is over budget at the cheapest price, sections of at least
+#: MIN_SECTION_PASSES passes (but the reach's first and last) are at least this many 50 m blocks
+#: long: long enough to be joined (3·JOIN_RAMP_STATIONS stations) instead of turning every pass
+#: at both ends of a short wide spot (Vistula 360 → 338°/km; from 8 passes the Roanoke's path
+#: grew, 1.458 → 1.460; applied whatever the turning, the Neckar 2 m grid's grew 1.149 → 1.151).
 MIN_SECTION_BLOCKS = 3
 MIN_SECTION_PASSES = 12
 
