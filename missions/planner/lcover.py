@@ -35,6 +35,10 @@ INNER_SIGMA_PER_S = 4.0
 #: Smoothed neighbouring passes may drift this much wider than s apart before they
 #: are pulled together (a sliver of up to 0.15 s unswept, against a kink in both).
 GAP_SLACK = 1.15
+#: Beside islands a channel takes a pass from a neighbouring channel (which then crosses the
+#: island between them) only when its own would be more than this much wider apart than s
+#: (1.0: Roanoke 1.458 → 1.460 × ideal; 1.03: 1.458 at 99.36 %, the Vistula 99.10 %).
+SHARE_SLACK = 1.03
 #: Transits down the middle: their waypoints may leave the line by the tolerance either way.
 EITHER_SIDE = (-1.0, 1.0)
 
@@ -102,8 +106,15 @@ class WidthClustering:
 #: joined instead of turned: the lanes ramp from the wider section's layout to the
 #: narrower one's over this many stations on the narrower side (see join_sections).
 JOIN_RAMP_STATIONS = 5
-#: At most this many pairs of lanes end or start where two sections are joined.
+#: At most this many pairs of lanes end or start where two sections are joined ...
 MAX_JOIN_PAIRS = 3
+#: ... or, on a wide river, one pair per this many lanes of the narrower section.
+LANES_PER_JOIN_PAIR = 4
+
+
+def max_join_pairs(lanes: int) -> int:
+    """Pairs of lanes that may end or start where sections with ``lanes`` (the narrower) and more join."""
+    return max(MAX_JOIN_PAIRS, lanes // LANES_PER_JOIN_PAIR)
 
 
 #: Turning per km of path (degrees) a plan should stay under: the river's own bends
@@ -116,9 +127,10 @@ MAX_LENGTH_FOR_TURNS = 0.05
 
 #: Waypoints per km a plan should stay under (issue 14: ≤ 15) ...
 WAYPOINT_BUDGET_PER_KM = 15.0
-#: ... which choose_sections buys with longer sections only when the estimate is within
-#: this much of it (beyond, more length buys too few: the Vistula, the Roanoke).
-WAYPOINT_REACH_PER_KM = 1.0
+#: ... which choose_sections buys with longer sections only when the estimate at the turning's
+#: price is within this much of it (beyond, more length buys too few: the Vistula, the Roanoke),
+#: and only if they then fit within MAX_LENGTH_FOR_TURNS (else the turning's price stays).
+WAYPOINT_REACH_PER_KM = 2.0
 #: What the plan has beyond the thinned lanes (lane_estimates): ramps, U-turn corners,
 #: legal splits, gap fill, less the straddled fit's savings: measured +0.3…1.0 per km
 #: (Neckar, Thames).
@@ -150,9 +162,10 @@ def lane_estimates(layouts: list[Layout], tolerance_m: float) -> tuple[float, fl
     return LINE_TURNING_SCALE * turn / km, points / km
 
 
-def snake_uturns(sections: list[tuple[int, int, int]], single: np.ndarray) -> float:
+def snake_uturns(sections: list[tuple[int, int, int]], channels: np.ndarray) -> float:
     """U-turns of the sections joined where :func:`joinable` will join them (|Δ| / 2 there),
-    turned at both ends elsewhere ((n − 1) / 2 at each), and at the reach's ends."""
+    turned at both ends elsewhere ((n − 1) / 2 at each), and at the reach's ends.
+    ``channels``: the free intervals of each station (joins need as many all round the boundary)."""
     trav = [n + (n % 2 == 0) for _, _, n in sections]
     w = JOIN_RAMP_STATIONS
     out = (trav[0] - 1) / 2.0 + (trav[-1] - 1) / 2.0
@@ -160,8 +173,8 @@ def snake_uturns(sections: list[tuple[int, int, int]], single: np.ndarray) -> fl
         ta, tb = trav[k - 1], trav[k]
         i0 = sections[k][0]
         rows = min(sections[k - 1][1] - sections[k - 1][0] + 2, sections[k][1] - i0 + 2)
-        if abs(ta - tb) <= 2 * MAX_JOIN_PAIRS and min(ta, tb) >= 3 and rows >= 3 * w \
-                and bool(single[max(0, i0 - w) : i0 + w + 1].all()):
+        if abs(ta - tb) <= 2 * max_join_pairs(min(ta, tb)) and min(ta, tb) >= 3 and rows >= 3 * w \
+                and len(np.unique(channels[max(0, i0 - w) : i0 + w + 1])) == 1:
             out += abs(ta - tb) / 2.0
         else:
             out += (ta - 1) / 2.0 + (tb - 1) / 2.0
@@ -169,7 +182,7 @@ def snake_uturns(sections: list[tuple[int, int, int]], single: np.ndarray) -> fl
 
 
 def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_deg_per_km: float,
-                    single: np.ndarray,
+                    channels: np.ndarray,
                     waypoints_per_km: Callable[[list[tuple[int, int, int]]], float] | None = None,
                     ) -> list[tuple[int, int, int]]:
     """:class:`ShortestSections` with a U-turn price that keeps the turning and waypoints in budget.
@@ -180,36 +193,105 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
     stays under TURNING_BUDGET_DEG_PER_KM. Then, if ``waypoints_per_km`` (the sections'
     estimated waypoints per km) is over WAYPOINT_BUDGET_PER_KM by no more than
     WAYPOINT_REACH_PER_KM, it rises by √2 at a time until they fit (fewer sections: fewer
-    ramps and U-turns). Never so far that the path grows by more than
+    ramps and U-turns); if they never fit before the path grows by more than
     MAX_LENGTH_FOR_TURNS over the cheapest price's (on a narrow meandering reach long
-    sections would each take the largest count in them).
+    sections would each take the largest count in them), the turning's price stays.
     """
     price = 2.0 * params.spacing_m
     chosen: list[tuple[int, int, int]] = []
     base = math.inf
     turning_ok = False
-    for _ in range(16):
-        sections = ShortestSections(params.delta_w, price).clusters(u, counts)
+    turning_pick: list[tuple[int, int, int]] | None = None  # where the waypoints' price started
+    def traversed(sections: list[tuple[int, int, int]]) -> float:
         trav = np.asarray([n + (n % 2 == 0) for _, _, n in sections], float)
         length = np.asarray([max(u[i1] - u[i0], params.delta_w) for i0, i1, _ in sections])
-        total = float((trav * length).sum())
+        return float((trav * length).sum())
+
+    def turns_ok(sections: list[tuple[int, int, int]], total: float) -> bool:
+        km = max(total / 1000.0, 1e-9)
+        return line_deg_per_km + 180.0 * snake_uturns(sections, channels) / km <= TURNING_BUDGET_DEG_PER_KM
+
+    blocks = 0  # the shortest wide section, in blocks: set at the cheapest price
+    for _ in range(16):
+        dp = ShortestSections(params.delta_w, price, min_blocks=max(blocks, 1), wide_passes=MIN_SECTION_PASSES)
+        sections = off_tips(dp.clusters(u, counts), counts, channels, u, price)
+        if not blocks:  # over the turning budget there: no short wide sections
+            blocks = 1 if turns_ok(sections, traversed(sections)) else MIN_SECTION_BLOCKS
+            if blocks > 1:
+                dp = ShortestSections(params.delta_w, price, min_blocks=blocks, wide_passes=MIN_SECTION_PASSES)
+                sections = off_tips(dp.clusters(u, counts), counts, channels, u, price)
+        total = traversed(sections)
         base = min(base, total)
         if chosen and total > (1.0 + MAX_LENGTH_FOR_TURNS) * base:
             break
         chosen = sections
-        km = max(total / 1000.0, 1e-9)
         if not turning_ok:
-            turning_ok = line_deg_per_km + 180.0 * snake_uturns(sections, single) / km <= TURNING_BUDGET_DEG_PER_KM
+            turning_ok = turns_ok(sections, total)
             if not turning_ok:
                 price *= 2.0
                 continue
         if waypoints_per_km is None:
             break
         wp = waypoints_per_km(sections)
-        if wp <= WAYPOINT_BUDGET_PER_KM or wp > WAYPOINT_BUDGET_PER_KM + WAYPOINT_REACH_PER_KM:
-            break
+        if wp <= WAYPOINT_BUDGET_PER_KM:
+            return sections
+        if turning_pick is None:
+            turning_pick = sections
+            if wp > WAYPOINT_BUDGET_PER_KM + WAYPOINT_REACH_PER_KM:
+                break
         price *= math.sqrt(2.0)
-    return chosen
+    return turning_pick if turning_pick is not None else chosen
+
+
+#: Where the turning is over budget at the cheapest price, sections of at least
+#: MIN_SECTION_PASSES passes (but the reach's first and last) are at least this many 50 m blocks
+#: long: long enough to be joined (3·JOIN_RAMP_STATIONS stations) instead of turning every pass
+#: at both ends of a short wide spot (Vistula 360 → 338°/km; from 8 passes the Roanoke's path
+#: grew, 1.458 → 1.460; applied whatever the turning, the Neckar 2 m grid's grew 1.149 → 1.151).
+MIN_SECTION_BLOCKS = 3
+MIN_SECTION_PASSES = 12
+
+
+#: A boundary between sections within the ramp's reach of an island's (a pier's) tip moves
+#: this many stations at most, into the narrower section, to where they can be joined.
+TIP_SHIFT_STATIONS = 15
+#: ... between sections of at least this many passes (narrower ones' joins save a few U-turns,
+#: and the lanes that go on further cost more: Roanoke, 3-7 passes, 1.458 → 1.462 × ideal).
+TIP_MIN_PASSES = 8
+
+
+def off_tips(sections: list[tuple[int, int, int]], counts: list[int], channels: np.ndarray, u: FloatArray,
+             uturn_m: float) -> list[tuple[int, int, int]]:
+    """Sections whose boundaries are moved off the islands' tips where they can be: up to
+    TIP_SHIFT_STATIONS into the narrower section (the wider one's lanes cover its stations), to
+    the first station with the same channels all round the ramp (:func:`joinable`), both
+    sections staying at least 3·JOIN_RAMP_STATIONS long and of TIP_MIN_PASSES passes, and only if
+    the lanes that go on further cost less than the U-turns a join saves (min(lanes) − 1, at
+    ``uturn_m`` each)."""
+    w = JOIN_RAMP_STATIONS
+    c = np.asarray(channels)
+    n_st = len(c)
+
+    def clean(i: int) -> bool:
+        win = c[max(0, i - w) : i + w + 1]
+        return bool(win.min() == win.max())
+
+    out = [list(x) for x in sections]
+    for k in range(1, len(out)):
+        i0 = out[k][0]
+        if clean(i0) or out[k - 1][2] == out[k][2] or min(out[k - 1][2], out[k][2]) < TIP_MIN_PASSES:
+            continue
+        step = 1 if out[k - 1][2] > out[k][2] else -1  # the wider section takes the stations
+        ta, tb = (n + (n % 2 == 0) for n in (out[k - 1][2], out[k][2]))
+        for d in range(1, TIP_SHIFT_STATIONS + 1):
+            j = i0 + step * d
+            if j - out[k - 1][0] < 3 * w or out[k][1] - j + 1 < 3 * w or not 0 < j < n_st or \
+                    abs(u[j] - u[i0]) * abs(ta - tb) > uturn_m * (min(ta, tb) - 1):
+                break
+            if clean(j):
+                out[k - 1][1], out[k][0] = j - 1, j
+                break
+    return [(a, b, n) for a, b, n in out]
 
 
 @dataclass(frozen=True)
@@ -224,13 +306,17 @@ class ShortestSections:
     ~50 m: where the river widens or narrows for long enough, passes start or end
     there; a short wide spot is covered by its neighbours' count instead of costing
     two more turns. This replaces whole-cluster rounding (WidthClustering), which
-    gave every short cluster the larger neighbour's count.
+    gave every short cluster the larger neighbour's count. Sections of at least
+    ``wide_passes`` passes, but the first and the last, are at least ``min_blocks``
+    blocks long.
     """
 
     delta_w_m: float
     uturn_m: float
     block_m: float = 50.0
     lookback_m: float = 8000.0
+    min_blocks: int = 1
+    wide_passes: int = 12
 
     def clusters(self, u: FloatArray, counts: list[int]) -> list[tuple[int, int, int]]:
         n_st = len(counts)
@@ -250,6 +336,10 @@ class ShortestSections:
             n = np.maximum.accumulate(need[i0:j][::-1])[::-1]  # max need of blocks i..j-1
             trav = n + (n % 2 == 0)
             cost = best[i0:j] + trav * (edge[j] - edge[i0:j]) + self.uturn_m * trav
+            if self.min_blocks > 1 and j < nb:  # wide sections but the first and last: min_blocks long
+                short = np.arange(i0, j) > j - self.min_blocks
+                short &= (np.arange(i0, j) > 0) & (n >= self.wide_passes)
+                cost = np.where(short, np.inf, cost)
             k = int(np.argmin(cost))
             best[j], arg[j] = cost[k], i0 + k
         out: list[tuple[int, int, int]] = []
@@ -274,14 +364,16 @@ def pass_point(st: Station, k: int, n: int, spacing_m: float, margin_m: float,
     return st.at_free_coordinate(pos)
 
 
-def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, slack_m: float = 0.0) -> FloatArray:
+def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, slack_m: float = 0.0,
+                seed: np.ndarray | None = None) -> FloatArray:
     """Points of n passes across every station of ``seg``: array (stations, n, 2).
 
     Passes are spread evenly over the free chord (:func:`pass_point`). Where
     islands split the chord, a pass stays in the channel it is in as long as that
     channel goes on (instead of hopping across the island whenever the channels'
     widths shift, which the legaliser then routed round the island's tip), and the
-    passes in each channel are spread evenly across it.
+    passes in each channel are spread evenly across it. ``seed``: the passes each channel
+    holds at the first station if it is beside an island (else: the even spread's).
     """
     out = np.empty((len(seg), n, 2))
     one = [i for i, st in enumerate(seg) if len(st.intervals) == 1]
@@ -301,22 +393,23 @@ def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, s
         else:
             pts = np.asarray([pass_point(st, k, n, spacing_m, margin_m, slack_m) for k in range(n)], float)
         c, nrm = np.asarray(st.centre), np.asarray(st.normal)
-        if len(st.intervals) > 1 and prev_t is not None:
+        if i == 0 and seed is not None and len(seed) == len(st.intervals) > 1 and int(seed.sum()) == n:
+            _spread(pts, np.repeat(np.arange(len(seed)), seed), np.asarray(st.intervals), c, nrm, spacing_m,
+                    margin_m, slack_m)
+        elif len(st.intervals) > 1 and prev_t is not None:
             t = (pts - c) @ nrm
             iv = np.asarray(st.intervals)
-            which = np.searchsorted(iv[:, 0], t + 1e-9) - 1
+            natural = np.searchsorted(iv[:, 0], t + 1e-9) - 1
             stay = np.searchsorted(iv[:, 0], prev_t + 1e-9) - 1
             inside = (stay >= 0) & (prev_t <= iv[np.clip(stay, 0, None), 1])
-            which = np.where(inside, stay, np.clip(which, 0, len(iv) - 1))
+            # Outside every channel (an island's tip, a channel narrowing past it): the nearest one,
+            # not the one the even spread would give (across the island, routed round its tip).
+            off = np.maximum(iv[None, :, 0] - prev_t[:, None], prev_t[:, None] - iv[None, :, 1])
+            which = np.where(inside, stay, np.argmin(off, axis=1))
             which = np.maximum.accumulate(which)  # passes keep their right-to-left order
-            if np.any(which != (np.searchsorted(iv[:, 0], t + 1e-9) - 1)):
-                e0 = min(max(0.0, spacing_m / 2.0 - margin_m - INSET_M - slack_m), spacing_m / 2.0)
-                for j in np.unique(which):
-                    ks = np.nonzero(which == j)[0]
-                    a, b = iv[j]
-                    e = min(e0, (b - a) / 2.0)
-                    tt = np.asarray([(a + b) / 2.0]) if len(ks) == 1 else np.linspace(a + e, b - e, len(ks))
-                    pts[ks] = c + tt[:, None] * nrm
+            which = channel_shares(np.bincount(which, minlength=len(iv)), iv, spacing_m, margin_m)
+            if np.any(which != natural):
+                _spread(pts, which, iv, c, nrm, spacing_m, margin_m, slack_m)
         out[i] = pts
         prev_t = (pts - c) @ nrm
         if i + 1 < len(seg):
@@ -324,6 +417,42 @@ def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, s
             nxt = seg[i + 1]
             prev_t = (pts - np.asarray(nxt.centre)) @ np.asarray(nxt.normal)
     return out
+
+
+def _spread(pts: FloatArray, which: np.ndarray, iv: FloatArray, c: FloatArray, nrm: FloatArray, spacing_m: float,
+            margin_m: float, slack_m: float) -> None:
+    """Passes (``pts``, in place) spread evenly across their channels (``which``: the channel of each)."""
+    e0 = min(max(0.0, spacing_m / 2.0 - margin_m - INSET_M - slack_m), spacing_m / 2.0)
+    for j in np.unique(which):
+        ks = np.nonzero(which == j)[0]
+        a, b = iv[j]
+        e = min(e0, (b - a) / 2.0)
+        tt = np.asarray([(a + b) / 2.0]) if len(ks) == 1 else np.linspace(a + e, b - e, len(ks))
+        pts[ks] = c + tt[:, None] * nrm
+
+
+def channel_shares(counts: np.ndarray, iv: FloatArray, spacing_m: float, margin_m: float) -> np.ndarray:
+    """The channel of each pass (right to left) beside islands, from the passes each channel
+    holds (``counts``, the channels ``iv``): a channel with fewer than it needs
+    (:class:`FewestPasses` on its own, at SHARE_SLACK · s) takes passes from a neighbouring
+    channel that has more than it needs at s, one at a time (each such pass crosses the
+    island between them)."""
+    cnt = counts.astype(int).copy()
+    reach = (iv[:, 1] - iv[:, 0]) + 2.0 * (INSET_M + min(margin_m, spacing_m / 2.0))
+    need = np.maximum(1, np.ceil(reach / spacing_m - SLACK_PASSES)).astype(int)
+    short = np.maximum(1, np.ceil(reach / (SHARE_SLACK * spacing_m) - SLACK_PASSES)).astype(int)
+    for _ in range(int(cnt.sum())):
+        moved = False
+        for j in np.nonzero(cnt < short)[0]:
+            donors = [d for d in (j - 1, j + 1) if 0 <= d < len(cnt) and cnt[d] > need[d]]
+            if donors:
+                d = max(donors, key=lambda d: cnt[d] - need[d])
+                cnt[d] -= 1
+                cnt[j] += 1
+                moved = True
+        if not moved:
+            break
+    return np.repeat(np.arange(len(cnt)), cnt)
 
 
 def smooth_lanes(seg: list[Station], grid: FloatArray, sigma_m: float, spacing_m: float) -> FloatArray:
@@ -447,9 +576,19 @@ class Layout:
     margin_m: float = 3.0
 
 
-def section_layout(seg: list[Station], n: int, params: PlanParams, sigma: float) -> Layout:
+def section_layout(seg: list[Station], n: int, params: PlanParams, sigma: float,
+                   seed: np.ndarray | None = None) -> Layout:
+    """The lanes of a section with n passes; ``seed``: the lanes (passes, and the middle transit
+    of an even n) each channel holds at its first station if that is beside an island."""
     s, m = params.spacing_m, params.margin_m
-    grid = smooth_lanes(seg, lane_points(seg, n, s, m, params.tolerance_m), sigma, s)
+    if seed is not None and n % 2 == 0:  # the transit is not a pass: down the free chord's middle
+        st = seg[0]
+        mid = st.free_length_m / 2.0
+        seed = seed.copy()
+        seed[int(np.searchsorted(np.cumsum([b - a for a, b in st.intervals]), mid))] -= 1
+        if seed.min() < 0:
+            seed = None
+    grid = smooth_lanes(seg, lane_points(seg, n, s, m, params.tolerance_m, seed), sigma, s)
     tols = pass_tolerances(seg, grid, params)
     if n % 2:
         bands = pass_bands(seg, grid, params, [k % 2 == 0 for k in range(n)])
@@ -462,6 +601,50 @@ def section_layout(seg: list[Station], n: int, params: PlanParams, sigma: float)
     return Layout(seg, n, full, roles, tols[:j] + [None] + tols[j:], bands[:j] + [EITHER_SIDE] + bands[j:], s, m)
 
 
+def channel_counts(sts: list[Station], rows: FloatArray, nint: int) -> np.ndarray | None:
+    """Lanes per channel on rows (rows × lanes × 2) beside islands with ``nint`` channels, if the
+    same on every row (rows with other channels left out) and in order; else None."""
+    ch = lane_channels(sts, rows)
+    out: np.ndarray | None = None
+    for st, r in zip(sts, ch, strict=True):
+        if len(st.intervals) != nint:
+            continue
+        if r.min() < 0 or np.any(np.diff(r) < 0):
+            return None
+        k = np.bincount(r, minlength=nint)
+        if out is not None and not np.array_equal(out, k):
+            return None
+        out = k
+    return out
+
+
+def fit_pairs(target: np.ndarray, cap: np.ndarray, j: int) -> np.ndarray | None:
+    """Pairs per channel, j in all, each ≤ ``cap`` and near half the ``target`` difference in lanes."""
+    p = np.clip(target // 2, 0, np.maximum(cap, 0))
+    while p.sum() > j:
+        k = int(np.argmax(np.where(p > 0, p - target / 2.0, -np.inf)))
+        p[k] -= 1
+    while p.sum() < j:
+        room = np.where(p < cap, target / 2.0 - p, -np.inf)
+        if not np.isfinite(room).any():
+            return None
+        p[int(np.argmax(room))] += 1
+    return np.asarray(p, int)
+
+
+def lane_channels(sts: list[Station], rows: FloatArray) -> np.ndarray:
+    """The free interval of each lane point (rows × lanes × 2, one row per station): rows × lanes,
+    −1 outside every interval."""
+    out = np.full(rows.shape[:2], -1, int)
+    for r, st in enumerate(sts):
+        t = (rows[r] - np.asarray(st.centre)) @ np.asarray(st.normal)
+        iv = np.asarray(st.intervals)
+        k = np.searchsorted(iv[:, 0], t + 1e-6) - 1
+        ok = (k >= 0) & (t <= iv[np.clip(k, 0, None), 1] + 1e-6)
+        out[r] = np.where(ok, k, -1)
+    return out
+
+
 #: A pair that ends (starts) where sections join U-turns at least 2·turn_radius_m across,
 #: this far inside its neighbours (a fraction of that width), where the chord has the room ...
 UTURN_CLEAR_FRACTION = 0.1
@@ -471,12 +654,25 @@ UTURN_KEEP_GAPS = 0.5
 UTURN_EASE_STATIONS = 2
 
 
-def uturn_layout(nar: FloatArray, xs: list[int], width_m: float) -> tuple[FloatArray, list[tuple[FloatArray, FloatArray]]]:
+def uturn_layout(nar: FloatArray, xs: list[int], width_m: float, groups: list[tuple[int, int]] | None = None,
+                 ) -> tuple[FloatArray, list[tuple[FloatArray, FloatArray]]]:
     """The narrower layout (rows × lanes × 2) with room for a U-turn ``width_m`` across between
     lanes x and x + 1 for each x in ``xs``: those gaps widen to the width plus the clearance each
     side, the other gaps narrow to make room (keeping UTURN_KEEP_GAPS of theirs, so on a narrow
     chord the turn is as wide as the water allows); the lanes stay on the polyline through them.
-    Returns the moved lanes and, per x, the pair's two lanes (beside x, beside x + 1)."""
+    Returns the moved lanes and, per x, the pair's two lanes (beside x, beside x + 1).
+    ``groups``: column ranges [g0, g1) of the channels beside islands, each laid out on its own
+    (no lane moves across an island)."""
+    if groups is not None:
+        out = nar.copy()
+        both: list[tuple[FloatArray, FloatArray]] = [(np.empty((len(nar), 2)), np.empty((len(nar), 2))) for _ in xs]
+        for g0, g1 in groups:
+            mine = [i for i, x in enumerate(xs) if g0 <= x < g1]
+            if mine:
+                out[:, g0:g1], got = uturn_layout(nar[:, g0:g1], [xs[i] - g0 for i in mine], width_m)
+                for i, q in zip(mine, got, strict=True):
+                    both[i] = q
+        return out, both
     out = nar.copy()
     pairs: list[tuple[FloatArray, FloatArray]] = [(np.empty((len(nar), 2)), np.empty((len(nar), 2))) for _ in xs]
     clear = UTURN_CLEAR_FRACTION * width_m
@@ -562,13 +758,18 @@ class _Snake:
             tol, band = (None, None) if k in on_line and lay.roles[k] == "survey" else (lay.tols[k], lay.bands[k])
             self.lanes[lane].chunks.append((g[:, i if pts is not None else k], lay.roles[k], tol, band))
 
-    def join(self, a: Layout, b: Layout, params: PlanParams, sigma: float) -> bool:
+    def join(self, a: Layout, b: Layout, params: PlanParams, sigma: float) -> Layout | None:
         """Join section ``a``'s lanes (its rows but the last, b's first station, already added)
         to ``b``'s: over JOIN_RAMP_STATIONS stations the lanes ramp from the wider layout to
         the narrower one, while the pairs of lanes that end (or start) there close in (open
         out) between their neighbours. The ramp lies where the stations need no more than
         the narrower count: in the narrower section, and in the wider one as far as its
-        stations there are as narrow (the pairs then run no further than they must)."""
+        stations there are as narrow (the pairs then run no further than they must).
+
+        Beside islands (the same channels all round the boundary) each pair ends (starts) in
+        one channel and every other lane keeps to its channel: b's lanes (and the other count's
+        on the ramp) are laid out from a's lanes per channel, less (plus) the pairs
+        (:func:`fit_pairs`). Returns b's layout as joined (None: not joined)."""
         w = JOIN_RAMP_STATIONS
         ca, cb = a.grid.shape[1], b.grid.shape[1]
         ramp = np.asarray([3 * x * x - 2 * x ** 3 for x in np.linspace(0.0, 1.0, w)])[:, None, None]
@@ -583,23 +784,67 @@ class _Snake:
             need = b.need[:w]
             ma = w - next((x for x in range(w) if need[x] > narrow_n), w)
         mb = w - ma  # ramp rows in a, in b
-        pairs = self._pick(ca, abs(ca - cb) // 2, ending=drop)
-        if pairs is None:
-            return False
+        w2 = UTURN_EASE_STATIONS
+        j = abs(ca - cb) // 2
+        ramp_sts = a.seg[r1 - ma : r1] + b.seg[:mb]
+        nint = len(b.seg[0].intervals)
+        seed_a: np.ndarray | None = None  # beside islands: the lanes per channel of a's and b's counts
+        seed_b: np.ndarray | None = None
+        ease_sts: list[Station] = []
+        ease_rows = b.grid[:0]
+        if nint > 1:
+            if drop:
+                ease_sts, ease_rows = b.seg[mb : mb + w2], b.grid[mb : mb + w2]
+            else:
+                r0 = max(0, r1 - ma - w2 - 1)
+                ease_sts, ease_rows = a.seg[r0 : r1 - ma], a.grid[r0 : r1 - ma]
+            own_a = channel_counts(a.seg[r1 - ma : r1 + 1] + ([] if drop else ease_sts),
+                                   np.concatenate([a.grid[r1 - ma : r1 + 1]] + ([] if drop else [ease_rows])), nint)
+            own_b = channel_counts(b.seg[: max(mb, 1)], b.grid[: max(mb, 1)], nint)
+            if own_a is None or own_b is None:
+                return None
+            if drop:
+                per = fit_pairs(own_a - own_b, (own_a - 1) // 4, j)
+                seed_b = None if per is None else own_a - 2 * per
+            else:
+                per = fit_pairs(own_b - own_a, own_a // 2, j)
+                seed_b = None if per is None else own_a + 2 * per
+            if seed_b is None:
+                return None
+            seed_a = own_a
+            if not np.array_equal(seed_b, own_b):
+                b = section_layout(b.seg, b.n, params, sigma, seed_b)
         # Both layouts on the ramp's stations: rows × lanes of the wider and the narrower count.
         parts_w, parts_n = [], []
         if ma:
             on_a = a.grid[r1 - ma : r1]
-            other = section_layout(a.seg[max(0, r1 - 4 * w) : r1], b.n, params, sigma).grid[-ma:]
+            r_s = max(0, r1 - 4 * w)
+            while nint > 1 and len(a.seg[r_s].intervals) != nint:
+                r_s += 1
+            other = section_layout(a.seg[r_s:r1], b.n, params, sigma, seed_b).grid[-ma:]
             parts_w.append(on_a if drop else other)
             parts_n.append(other if drop else on_a)
         if mb:
             on_b = b.grid[:mb]
-            other = section_layout(b.seg[: min(len(b.seg), 4 * w)], a.n, params, sigma).grid[:mb]
+            other = section_layout(b.seg[: min(len(b.seg), 4 * w)], a.n, params, sigma, seed_a).grid[:mb]
             parts_w.append(other if drop else on_b)
             parts_n.append(on_b if drop else other)
         wide = np.concatenate(parts_w)
         nar = np.concatenate(parts_n)
+        groups: list[tuple[int, int]] | None = None
+        if nint == 1:
+            pairs = self._pick(ca, j, ending=drop)
+        else:  # beside islands: each pair in one channel, every other lane in its own channel throughout
+            if drop:
+                ease_rows = b.grid[mb : mb + w2]
+            same = [k for k, st in enumerate(ease_sts) if len(st.intervals) == nint]
+            picked = self._pick_channels(lane_channels(ramp_sts, wide),
+                                         np.concatenate([lane_channels(ramp_sts, nar),
+                                                         lane_channels([ease_sts[k] for k in same], ease_rows[same])]),
+                                         j, ending=drop)
+            pairs, groups = picked if picked is not None else (None, None)
+        if pairs is None:
+            return None
         if ma:
             self._trim(ma)
         c_wide = max(ca, cb)
@@ -609,14 +854,13 @@ class _Snake:
         keep = [k for k in range(c_wide) if k not in gone]
         xs = [keep.index(k - 1) for k in sorted(gone) if k - 1 not in gone]  # the pairs' left neighbours
         width = 2.0 * params.turn_radius_m
-        apart, pair_pts = uturn_layout(nar, xs, width)
+        apart, pair_pts = uturn_layout(nar, xs, width, groups)
         full = np.empty_like(wide)  # the narrower layout in the wider one's lanes, the pairs between
         full[:, keep] = apart
         for k, (left, right) in zip([k for k in sorted(gone) if k - 1 not in gone], pair_pts, strict=True):
             full[:, k], full[:, k + 1] = left, right
         beside = frozenset(y for x in xs for y in (x, x + 1))  # the pairs' neighbours, narrower layout's columns
         # Next to the U-turns the narrower layout's lanes ease back from the pairs' room to their own.
-        w2 = UTURN_EASE_STATIONS
         ease = np.asarray([3 * x * x - 2 * x ** 3 for x in np.linspace(0.0, 1.0, w2 + 2)[1:-1]])[:, None, None]
         if drop:
             self.add_rows(a, 0, 0, list(range(ca)), (1 - ramp) * wide + ramp * full)
@@ -624,7 +868,7 @@ class _Snake:
                 self._join(self.present[p], self.present[p + 1], "bottom")
             self.present = [self.present[k] for k in keep]
             rows = b.grid[mb : mb + w2]
-            self.add_rows(b, 0, 0, list(range(cb)), (1 - ease) * uturn_layout(rows, xs, width)[0] + ease * rows,
+            self.add_rows(b, 0, 0, list(range(cb)), (1 - ease) * uturn_layout(rows, xs, width, groups)[0] + ease * rows,
                           on_line=beside)
             self.add_rows(b, mb + w2, len(b.seg) - 1, list(range(cb)))
         else:
@@ -635,7 +879,7 @@ class _Snake:
                 r0 = r1 - ma - n_e
                 self._trim(n_e)
                 rows = a.grid[r0 : r0 + n_e]
-                self.add_rows(a, 0, 0, list(range(ca)), grow * uturn_layout(rows, xs, width)[0] + (1 - grow) * rows,
+                self.add_rows(a, 0, 0, list(range(ca)), grow * uturn_layout(rows, xs, width, groups)[0] + (1 - grow) * rows,
                               on_line=beside)
             present: list[int] = []
             for k in range(ca):
@@ -648,7 +892,7 @@ class _Snake:
             self.present = present
             self.add_rows(b, 0, 0, list(range(cb)), (1 - ramp) * full + ramp * wide)
             self.add_rows(b, mb, len(b.seg) - 1, list(range(cb)))
-        return True
+        return b
 
     def _trim(self, w: int) -> None:
         """Drop the last w rows already added to the present lanes (the ramp replaces them)."""
@@ -678,6 +922,41 @@ class _Snake:
                 return None
             out.append(cand[0])
         return out
+
+    def _pick_channels(self, wide: np.ndarray, nar: np.ndarray, j: int, ending: bool,
+                       ) -> tuple[list[int], list[tuple[int, int]]] | None:
+        """:meth:`_pick` beside islands, from the channel of every lane on the join's rows
+        (``wide``, ``nar``: rows × lanes of the wider and the narrower layout, :func:`lane_channels`).
+        Each channel must hold the same lanes on every row, the wider layout 2·k more in a
+        channel where k pairs end (start) there, each pair with a neighbour either side in that
+        channel: no lane crosses an island on the ramp. Returns the pairs and the narrower
+        layout's column range of each channel (for :func:`uturn_layout`); None if they don't fit."""
+        nch = int(max(wide.max(), nar.max())) + 1
+        cw = {tuple(np.bincount(r, minlength=nch)) for r in wide}
+        cn = {tuple(np.bincount(r, minlength=nch)) for r in nar}
+        if len(cw) != 1 or len(cn) != 1 or (wide.min() < 0) or (nar.min() < 0):
+            return None
+        kw, kn = np.asarray(cw.pop(), int), np.asarray(cn.pop(), int)
+        d = kw - kn
+        if (d < 0).any() or (d % 2).any() or int(d.sum()) != 2 * j:
+            return None
+        parity = 1 if self.flip else 0
+        edge = np.concatenate([[0], np.cumsum(kw if ending else kn)])  # a's columns of each channel
+        out: list[int] = []
+        for ch in np.nonzero(d)[0]:
+            s0, e0 = int(edge[ch]), int(edge[ch + 1]) - 1
+            mine: list[int] = []
+            for i in range(int(d[ch]) // 2):
+                centre = s0 + (i + 1) * (e0 - s0 + 1) / (d[ch] // 2 + 1) - (1.0 if ending else 0.5)
+                lo = mine[-1] + (4 if ending else 2) if mine else s0 + (1 if ending else 0)
+                hi = e0 - 2 if ending else e0 - 1
+                cand = sorted((k for k in range(lo, hi + 1) if k % 2 == parity), key=lambda k: abs(k - centre))
+                if not cand:
+                    return None
+                mine.append(cand[0])
+            out.extend(mine)
+        ends = np.concatenate([[0], np.cumsum(kn)])
+        return out, [(int(ends[c]), int(ends[c + 1])) for c in range(nch) if ends[c + 1] > ends[c]]
 
     def finish(self) -> list[tuple[int, bool]] | None:
         """Join the last lanes' ends; the lanes in path order with their direction (True: downriver)."""
@@ -759,12 +1038,12 @@ class LCover:
         # The lines' own turning, measured on the cheapest sections' lanes, sets what the U-turns may add.
         first = ShortestSections(params.delta_w, 2.0 * params.spacing_m).clusters(u, counts)
         line, _ = lane_estimates(layouts_for(first[::3]), params.tolerance_m)  # every third: CPU
-        single = np.asarray([len(st.intervals) == 1 for st in sts])
+        channels = np.asarray([len(st.intervals) for st in sts])
 
         def waypoints(groups: list[tuple[int, int, int]]) -> float:
             return lane_estimates(layouts_for(groups), params.tolerance_m)[1] + WAYPOINT_EXTRA_PER_KM
 
-        groups = choose_sections(u, counts, params, line, single, waypoints)
+        groups = choose_sections(u, counts, params, line, channels, waypoints)
         layouts = layouts_for(groups)
         clusters = [Cluster(lay.seg[0].u_m, lay.seg[-1].u_m, lay.n,
                             (lay.seg[0].point(lay.seg[0].intervals[0][0]), lay.seg[0].point(lay.seg[0].intervals[-1][1])))
@@ -774,8 +1053,11 @@ class LCover:
         while i < len(layouts):
             snake = self._start(layouts[i], b.cur)
             j = i
-            while j + 1 < len(layouts) and joinable(layouts[j], layouts[j + 1]) and \
-                    snake.join(layouts[j], layouts[j + 1], params, sigma):
+            while j + 1 < len(layouts) and joinable(layouts[j], layouts[j + 1]):
+                joined = snake.join(layouts[j], layouts[j + 1], params, sigma)
+                if joined is None:
+                    break
+                layouts[j + 1] = joined
                 j += 1
             order = self._end(snake, layouts[j])
             if order is None:  # the joins made a loop: every section on its own
@@ -806,11 +1088,11 @@ def joinable(a: Layout, b: Layout) -> bool:
     counts within two lanes, both long enough for the ramp, and a pair to end or start."""
     w = JOIN_RAMP_STATIONS
     ca, cb = a.grid.shape[1], b.grid.shape[1]
-    if abs(ca - cb) % 2 or abs(ca - cb) > 2 * MAX_JOIN_PAIRS or min(len(a.seg), len(b.seg)) < 3 * w \
+    if abs(ca - cb) % 2 or abs(ca - cb) > 2 * max_join_pairs(min(ca, cb)) or min(len(a.seg), len(b.seg)) < 3 * w \
             or min(ca, cb) < 3:
         return False
     near = a.seg[-w - 1 :] + b.seg[: w + 1]
-    return all(len(st.intervals) == 1 for st in near)
+    return len({len(st.intervals) for st in near}) == 1  # beside islands: see _Snake.join
 
 
 def emit(b: RunBuilder, snake: _Snake, order: list[tuple[int, bool]]) -> None:
