@@ -128,3 +128,29 @@ def test_passes_go_on_where_the_river_widens_beside_an_island() -> None:
     legs = shapely.linestrings(np.stack([path.pts[:-1], path.pts[1:]], axis=1))
     assert not shapely.intersects(legs, island).any()
     assert _crossings(path) == 0, "survey lines cross"
+
+
+def _groyne_reach() -> Polygon:
+    """A 2 km reach 150 m wide with three groynes off its left bank, each slanted so that the
+    chords cut a narrow pocket off between it and the bank for a station or two."""
+    river = Polygon([(0, -75), (2000, -75), (2000, 75), (0, 75)])
+    groynes = [Polygon([(x, 30), (x + 4, 28), (x + 64, 76), (x + 58, 76)]) for x in (600, 1000, 1400)]
+    return river.difference(shapely.union_all(groynes))
+
+
+@pytest.mark.timeout(120)
+def test_passes_go_past_a_groyne_pocket_instead_of_into_it() -> None:
+    river = _map(_groyne_reach(), (0.0, 0.0), (2000.0, 0.0))
+    params = PlanParams(spacing_m=SPACING, margin_m=MARGIN)
+    path = plan_path(river, "lcover", params)
+    met = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=SPACING,
+                          margin_m=MARGIN, start=river.start_local)
+    # Before, the lanes by the left bank went into each pocket where the chord split and back out
+    # round the groyne's tip: 152°/km of line turning; past the pockets, 131.
+    assert met.line_turning_deg_per_km <= 140.0
+    assert met.covered_area_pct >= 97.0  # the pockets' corners behind the slanted groynes
+    assert met.path_to_ideal <= 1.16
+    legal = river.water_local.buffer(-MARGIN + 1e-3)
+    assert shapely.difference(LineString(path.pts), legal).length < 1e-6
+    # Where the lanes squeeze past the groynes' tips some still cross (10 pairs before, 6 now).
+    assert _crossings(path) <= 6, "more survey lines cross"

@@ -10,6 +10,7 @@ start and then transits down the middle to the next cluster.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -349,6 +350,55 @@ class ShortestSections:
             out.append((int(starts[i]), int(ends[j - 1]), int(need[i:j].max())))
             j = i
         return out[::-1]
+
+
+#: A groyne pocket (water between a groyne and the bank that the chord cuts off for a few stations):
+#: an edge interval at most POCKET_WIDTH_S spacings wide on every station of a split of at most
+#: POCKET_STATIONS stations, the land beside it the bank's. The passes go straight past the groyne's
+#: tip instead of into the pocket and back out round the tip (a V in every lane there); the outer
+#: pass's footprint (and gap fill, for patches over its minimum area) takes what is left.
+#: The pass counts stay the whole chord's (counted without the pockets, the Thames's sections
+#: changed: 14.9 → 17.2 waypoints/km); piers' and islands' side channels keep their passes.
+POCKET_WIDTH_S = 4.0
+POCKET_STATIONS = 8
+
+
+def without_pockets(sts: list[Station], spacing_m: float, water: shapely.Polygon) -> list[Station]:
+    """The stations with their pockets' intervals left out (see POCKET_WIDTH_S): the land beside
+    a pocket is the bank's (a groyne), not an island's or a pier's (a hole in ``water``)."""
+    holes = shapely.MultiPolygon([shapely.Polygon(r) for r in water.interiors])
+    split = np.asarray([len(st.intervals) > 1 for st in sts])
+    drop = np.zeros((len(sts), 2), bool)  # (right edge, left edge)
+    i = 0
+    while i < len(sts):
+        if not split[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < len(sts) and split[j + 1]:
+            j += 1
+        if j - i + 1 <= POCKET_STATIONS:
+            for side, k in ((0, 0), (1, -1)):
+                if max(sts[r].intervals[k][1] - sts[r].intervals[k][0] for r in range(i, j + 1)) \
+                        > POCKET_WIDTH_S * spacing_m:
+                    continue
+                # The land between the edge interval and the next: in a hole, it is an island's.
+                land = [sts[r].point((sts[r].intervals[0][1] + sts[r].intervals[1][0]) / 2.0) if side == 0 else
+                        sts[r].point((sts[r].intervals[-2][1] + sts[r].intervals[-1][0]) / 2.0)
+                        for r in range(i, j + 1)]
+                xy = np.asarray(land, float)
+                if holes.is_empty or not shapely.contains_xy(holes, xy[:, 0], xy[:, 1]).any():
+                    drop[i : j + 1, side] = True
+        i = j + 1
+    out = list(sts)
+    for r in np.nonzero(drop.any(axis=1))[0]:
+        iv = list(sts[r].intervals)
+        if drop[r, 0] and len(iv) > 1:
+            iv = iv[1:]
+        if drop[r, 1] and len(iv) > 1:
+            iv = iv[:-1]
+        out[r] = dataclasses.replace(sts[r], intervals=tuple(iv))
+    return out
 
 
 def pass_point(st: Station, k: int, n: int, spacing_m: float, margin_m: float,
@@ -988,7 +1038,7 @@ class LCover:
         u = np.asarray([st.u_m for st in sts])
         sigma = line_sigma_m(frame, params)
         if params.min_cluster_m is None:
-            return self._snakes(frame, params, u, counts, sigma)
+            return self._snakes(frame, without_pockets(sts, s, frame.water), params, u, counts, sigma)
         groups = WidthClustering(params.min_cluster_m).clusters(u, counts)
         b = RunBuilder()
         clusters: list[Cluster] = []
@@ -1019,11 +1069,11 @@ class LCover:
             b.add(middle_points(sts[::-1]), "transit", straddle=EITHER_SIDE)
         return Proposal(b.runs, clusters)
 
-    def _snakes(self, frame: ReachFrame, params: PlanParams, u: FloatArray, counts: list[int],
-                sigma: float) -> Proposal:
+    def _snakes(self, frame: ReachFrame, sts: list[Station], params: PlanParams, u: FloatArray,
+                counts: list[int], sigma: float) -> Proposal:
         """Sections (choose_sections) whose lanes are joined into one snake where neighbouring
-        sections allow (:func:`joinable`, :meth:`_Snake.join`); elsewhere each turns at its ends."""
-        sts = frame.stations
+        sections allow (:func:`joinable`, :meth:`_Snake.join`); elsewhere each turns at its ends.
+        ``sts``: the frame's stations without their pockets (:func:`without_pockets`)."""
         cache: dict[tuple[int, int, int], Layout] = {}
 
         def layouts_for(groups: list[tuple[int, int, int]]) -> list[Layout]:
