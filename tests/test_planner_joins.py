@@ -14,6 +14,7 @@ from shapely.geometry import LineString, Polygon
 from test_planner_passcount import _map
 
 from missions import metrics
+from missions.maps import RiverMap
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import PlannedPath, plan_path
 
@@ -101,6 +102,15 @@ def test_sections_lengthen_for_waypoints_only_when_the_budget_is_within_reach() 
     assert choose_sections(u, counts, params, 0.0, single, lambda _: 17.0) == plain
 
 
+def _planned(local: Polygon, end_x: float) -> tuple[RiverMap, PlannedPath, metrics.Metrics]:
+    """The L-Cover plan of a reach from (0, 0) to (end_x, 0) at SPACING and MARGIN, and its metrics."""
+    river = _map(local, (0.0, 0.0), (end_x, 0.0))
+    path = plan_path(river, "lcover", PlanParams(spacing_m=SPACING, margin_m=MARGIN))
+    met = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=SPACING,
+                          margin_m=MARGIN, start=river.start_local)
+    return river, path, met
+
+
 def _island_reach() -> Polygon:
     """A 3 km reach with a 1.7 km island: the channel right of it widens from 58 to 88 m half-way
     along (the other stays 48 m), so the pass count changes beside the island."""
@@ -111,11 +121,7 @@ def _island_reach() -> Polygon:
 
 @pytest.mark.timeout(120)
 def test_passes_go_on_where_the_river_widens_beside_an_island() -> None:
-    river = _map(_island_reach(), (0.0, 0.0), (3000.0, 0.0))
-    params = PlanParams(spacing_m=SPACING, margin_m=MARGIN)
-    path = plan_path(river, "lcover", params)
-    met = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=SPACING,
-                          margin_m=MARGIN, start=river.start_local)
+    river, path, met = _planned(_island_reach(), 3000.0)
     # Before, sections could not be joined beside an island: every pass turned there, so the
     # sections took the widest count all along (17 lanes, 1.28 × ideal, 38 U-turns). Joined,
     # a pair of lanes starts in the channel that widens and the others keep to their channels.
@@ -140,11 +146,7 @@ def _groyne_reach() -> Polygon:
 
 @pytest.mark.timeout(120)
 def test_passes_go_past_a_groyne_pocket_instead_of_into_it() -> None:
-    river = _map(_groyne_reach(), (0.0, 0.0), (2000.0, 0.0))
-    params = PlanParams(spacing_m=SPACING, margin_m=MARGIN)
-    path = plan_path(river, "lcover", params)
-    met = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=SPACING,
-                          margin_m=MARGIN, start=river.start_local)
+    river, path, met = _planned(_groyne_reach(), 2000.0)
     # Before, the lanes by the left bank went into each pocket where the chord split and back out
     # round the groyne's tip: 152°/km of line turning; past the pockets, 131.
     assert met.line_turning_deg_per_km <= 140.0
