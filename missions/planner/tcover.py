@@ -7,6 +7,7 @@ cross-section whose ends and centre are all within s of the previous line's
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,15 +91,137 @@ class MaxGap:
         return chosen
 
 
-def _sections(sts: list[Station], picks: list[tuple[int, float]]) -> list[list[tuple[int, float]]]:
-    """Consecutive picked cross-sections with the same number of free intervals (channels)."""
-    out: list[list[tuple[int, float]]] = []
-    for i, phi in picks:
-        if out and len(sts[out[-1][-1][0]].intervals) == len(sts[i].intervals):
-            out[-1].append((i, phi))
+@dataclass(frozen=True)
+class Track:
+    """A channel followed across consecutive picked cross-sections: (station, φ, interval) per line.
+
+    A channel keeps its track while it goes on (its interval overlaps most the next
+    cross-section's interval that overlaps it most, and back); a sliver between a bar and
+    the bank, or an islet splitting one channel, starts a track of its own without
+    ending the others'.
+    """
+
+    first: int  # index of its first line among the picks
+    lines: tuple[tuple[int, float, int], ...]
+
+    @property
+    def last(self) -> int:
+        return self.first + len(self.lines) - 1
+
+
+def _overlaps(a: Station, b: Station) -> FloatArray:
+    """How far (m) each free interval of ``a`` overlaps each of ``b``'s, across ``b``'s chord."""
+    ca, na = np.asarray(a.centre), np.asarray(a.normal)
+    cb, nb = np.asarray(b.centre), np.asarray(b.normal)
+    off, scale = float((ca - cb) @ nb), float(na @ nb)
+    ia = np.sort(off + scale * np.asarray(a.intervals), axis=1)
+    ib = np.asarray(b.intervals)
+    lo = np.maximum(ia[:, None, 0], ib[None, :, 0])
+    hi = np.minimum(ia[:, None, 1], ib[None, :, 1])
+    return np.asarray(hi - lo, float)
+
+
+def tracks(sts: list[Station], picks: list[tuple[int, float]]) -> list[Track]:
+    """The picked cross-sections' free intervals, linked into channels (:class:`Track`)."""
+    open_: dict[int, list[tuple[int, float, int]]] = {}  # interval index at the last pick → its track's lines
+    firsts: dict[int, int] = {}
+    done: list[Track] = []
+    for p, (i, phi) in enumerate(picks):
+        n = len(sts[i].intervals)
+        nxt: dict[int, list[tuple[int, float, int]]] = {}
+        nfirst: dict[int, int] = {}
+        if p:
+            prev = sts[picks[p - 1][0]]
+            ov = _overlaps(prev, sts[i])
+            best_next = ov.argmax(axis=1)
+            best_prev = ov.argmax(axis=0)
+            for a, lines in open_.items():
+                b = int(best_next[a])
+                if ov[a, b] > 0 and int(best_prev[b]) == a:
+                    nxt[b], nfirst[b] = lines, firsts[a]
+                else:
+                    done.append(Track(firsts[a], tuple(lines)))
+        for k in range(n):
+            if k not in nxt:
+                nxt[k], nfirst[k] = [], p
+            nxt[k].append((i, phi, k))
+        open_, firsts = nxt, nfirst
+    done.extend(Track(firsts[k], tuple(lines)) for k, lines in open_.items())
+    return sorted(done, key=lambda t: (t.first, t.last))
+
+
+def tour(tracks_: list[Track], chords: list[FloatArray], start: FloatArray,
+         fly: Callable[[int, int, int], FloatArray]) -> None:
+    """Fly every line of every track once: ``fly(t, a, b)`` flies lines a to b (inclusive,
+    backwards if b < a) of track t and returns where the boat is then.
+
+    ``chords[t]``: the ends of track t's lines (n × 2 × 2). The boat may fly a track that
+    starts no further down than every track not yet flown ends, from its first or its last
+    line not yet flown; downriver, it stops before the line where another track not yet
+    flown ends. Of those, it flies the one whose start is nearest, counting the way on to
+    the nearest start after it too. So nothing is left behind upriver, and a channel goes
+    on past the slivers and islets that come and go beside it: the channels beside a long
+    island are flown down one side and up the other, the boat switching channel at the
+    island's ends (by sections of as many channels, it switched at every change).
+    """
+    first = np.asarray([t.first for t in tracks_])
+    last = np.asarray([t.last for t in tracks_])
+    base = first.copy()
+    todo = np.ones(len(tracks_), bool)
+
+    def allowed() -> list[int]:
+        return np.nonzero(todo & (first <= last[todo].min()))[0].tolist() if todo.any() else []
+
+    def piece(t: int, back: bool) -> tuple[int, int]:
+        """The pick range flown, from its first line to its last."""
+        if back:
+            return int(last[t]), int(first[t])
+        todo[t] = False
+        stop = int(last[t])
+        if todo.any():  # up to the line before another one ends (where the boat may fly that first)
+            stop = min(stop, max(int(first[t]), int(last[todo].min()) - 1))
+        todo[t] = True
+        return int(first[t]), stop
+
+    def entry(t: int, p: int, at: FloatArray) -> tuple[float, int]:
+        d = np.hypot(*(chords[t][p - base[t]] - at).T)
+        e = int(np.argmin(d))
+        return float(d[e]), e
+
+    def leave(t: int, p0: int, p1: int, e: int) -> FloatArray:
+        """Where the boat is after lines p0 … p1 of track t, entered at end e of the first."""
+        n = abs(p1 - p0) + 1
+        return np.asarray(chords[t][p1 - base[t]][1 - e if n % 2 else e], float)
+
+    def take(t: int, p0: int, p1: int) -> tuple[int, int, bool]:
+        saved = (int(first[t]), int(last[t]), bool(todo[t]))
+        if p1 >= p0 and p1 < last[t]:
+            first[t] = p1 + 1
         else:
-            out.append([(i, phi)])
-    return out
+            todo[t] = False
+        return saved
+
+    def undo(t: int, saved: tuple[int, int, bool]) -> None:
+        first[t], last[t], todo[t] = saved
+
+    cur = start
+    while todo.any():
+        best: tuple[float, int, int, int] | None = None
+        for t in allowed():
+            for back in (False, True):
+                p0, p1 = piece(t, back)
+                d, e = entry(t, p0, cur)
+                out = leave(t, p0, p1, e)
+                saved = take(t, p0, p1)
+                nxt = [min(entry(u, int(first[u]), out)[0], entry(u, int(last[u]), out)[0]) for u in allowed()]
+                undo(t, saved)
+                cost = d + (min(nxt) if nxt else 0.0)
+                if best is None or cost < best[0] - 1e-9:
+                    best = (cost, t, p0, p1)
+        assert best is not None
+        _, t, p0, p1 = best
+        take(t, p0, p1)
+        cur = fly(t, p0 - int(base[t]), p1 - int(base[t]))
 
 
 def _chord(frame: ReachFrame, i: int, phi: float, k: int = 0) -> list[tuple[float, float]]:
@@ -144,39 +267,33 @@ class TCover:
     def propose(self, frame: ReachFrame, params: PlanParams) -> Proposal:
         sts = frame.stations
         picks = MaxGap(params.spacing_m).select_fractional(sts)
+        chans = tracks(sts, picks)
+        chords = [np.asarray([_chord(frame, *line) for line in tr.lines]) for tr in chans]
         b = RunBuilder()
         j = 0
-        for section in _sections(sts, picks):
-            channels = len(sts[section[0][0]].intervals)
-            if channels == 1:
-                for n_i, (i, phi) in enumerate(section):
-                    ends = _chord(frame, i, phi)
-                    if n_i == 0:
-                        j = _nearer_first(b.cur, ends, j)
-                    b.add(ends if j % 2 == 0 else ends[::-1], "survey")
-                    j += 1
-                continue
-            # Islands split the river into channels: cover each channel with its own
-            # transverse lines (down one, back up the next) instead of detouring round
-            # the island on every line; the channels rejoin below the island.
-            # Start with the channel on the side the boat is on (right or left), so
-            # the first line is not across the island from it.
-            ks = list(range(channels))
+        at, step = -2, 1  # the pick of the last line flown, and which way
+
+        def fly(t: int, l0: int, l1: int) -> FloatArray:
+            # Islands split the river into channels: each channel gets its own transverse
+            # lines (down one, back up the next) instead of detouring round the island on
+            # every line; the channels rejoin below the island.
+            nonlocal j, at, step
+            d = 1 if l1 >= l0 else -1
+            p0 = chans[t].first + l0
+            # Straight on from the last line to the next cross-section: a turn, else a transit.
+            connect = "turn" if b.cur is None or (p0 == at + step and d == step) else "transit"
+            for n_l, li in enumerate(range(l0, l1 + d, d)):
+                ends = [tuple(e) for e in chords[t][li].tolist()]
+                if n_l == 0:
+                    j = _nearer_first(b.cur, ends, j)
+                b.add(ends if j % 2 == 0 else ends[::-1], "survey", connect="turn" if n_l else connect)
+                j += 1
+            at, step = chans[t].first + l1, d
             cur = b.cur
-            if cur is not None:
-                st0 = sts[section[0][0]]
-                right, left = np.asarray(st0.point(st0.intervals[0][0])), np.asarray(st0.point(st0.intervals[-1][1]))
-                if np.hypot(*(left - cur)) < np.hypot(*(right - cur)):
-                    ks.reverse()
-            for n_k, k in enumerate(ks):
-                order = section if n_k % 2 == 0 else section[::-1]
-                for i, phi in order:
-                    ends = _chord(frame, i, phi, k)
-                    if i == order[0][0]:
-                        j = _nearer_first(b.cur, ends, j)
-                    b.add(ends if j % 2 == 0 else ends[::-1], "survey",
-                          connect="turn" if i != order[0][0] else "transit")
-                    j += 1
+            assert cur is not None
+            return cur
+
+        tour(chans, chords, np.asarray(frame.start, float), fly)
         if params.end_behaviour == "return":
             b.add(middle_points(sts[::-1]), "transit")
         return Proposal(b.runs)
