@@ -1,8 +1,10 @@
 """T-Cover: transverse lawn-mower lines, perpendicular to the banks, following the meanders.
 
-Cross-sections come from a fine station grid; the next line is the farthest
-cross-section whose ends and centre are all within s of the previous line's
-(:class:`MaxGap`), so no gap along either bank exceeds the spacing on bends.
+Cross-sections come from a fine station grid. Each channel (a free interval followed
+down the stations, :func:`channel_lines`) puts its next line at the farthest
+cross-section whose ends and middle are all within s of its previous line's, so no gap
+along either bank exceeds the spacing on bends. :func:`tour` orders the channels' lines:
+down one channel beside an island and back up the next, nothing left behind upriver.
 """
 
 from __future__ import annotations
@@ -36,77 +38,13 @@ LONG_LINE_SPACINGS = 5.0
 #: Vistula 1.32 → 1.24 × ideal, Thames 1.19 → 1.18, Roanoke 1.19 → 1.18.
 TANGENT_WIDTHS = 2.0
 
-
-@dataclass(frozen=True)
-class MaxGap:
-    """Objective: advance as far as possible with every bank gap at most ``spacing_m``.
-
-    A gap is measured across the previous line (along the river at that point),
-    not point to point: where the bank wobbles, the chord's end slides along the
-    line, which opens no gap, and counting it put lines closer than s.
-    """
-
-    spacing_m: float
-
-    def select(self, sts: list[Station]) -> list[int]:
-        """Station indices of the lines (no interpolation)."""
-        return [i for i, _ in self.select_fractional(sts)]
-
-    def select_fractional(self, sts: list[Station]) -> list[tuple[int, float]]:
-        """Lines as (i, φ): the chord a fraction φ of the way from station i to i + 1.
-
-        Between two stations with as many channels the line goes where the largest
-        gap reaches s (linear in φ), not at the last whole station: on a station grid
-        of s/4 that gave away an eighth of the spacing on every line.
-        """
-        ends = np.asarray([[*st.point(st.intervals[0][0]), *st.point(st.intervals[-1][1]), *st.centre]
-                           for st in sts])
-        tan = np.asarray([(st.normal[1], -st.normal[0]) for st in sts])
-        channels = np.asarray([len(st.intervals) for st in sts])
-        w = np.asarray([st.free_length_m for st in sts]) / (LONG_LINE_SPACINGS * self.spacing_m)
-        frac = GAP_FRACTION + (GAP_FRACTION_LONG - GAP_FRACTION) * np.clip(w - 1.0, 0.0, 1.0)
-
-        def gap(e: FloatArray, t: FloatArray, k: int) -> float:
-            d = ends[k] - e
-            return float(np.abs(d[0::2] * t[0] + d[1::2] * t[1]).max())
-
-        chosen = [(0, 0.0)]
-        cur_e, cur_t = ends[0], tan[0]
-        i, n = 0, len(sts)
-        while i < n - 1:
-            s = self.spacing_m * float(frac[i])  # by the length of the line the gap is measured from
-            j = i + 1
-            while j + 1 < n and gap(cur_e, cur_t, j + 1) <= s:
-                j += 1
-            phi = 0.0
-            if j + 1 < n and channels[j] == channels[j + 1]:
-                gj, gk = gap(cur_e, cur_t, j), gap(cur_e, cur_t, j + 1)
-                if gk > gj:
-                    phi = min(max((s - gj) / (gk - gj), 0.0), 0.999)
-            chosen.append((j, phi))
-            cur_e = ends[j] + phi * (ends[j + 1] - ends[j]) if phi else ends[j]
-            t = tan[j] + phi * (tan[j + 1] - tan[j]) if phi else tan[j]
-            cur_t = t / max(float(np.hypot(*t)), 1e-12)
-            i = j
-        return chosen
-
-
-@dataclass(frozen=True)
-class Track:
-    """A channel followed across consecutive picked cross-sections: (station, φ, interval) per line.
-
-    A channel keeps its track while it goes on (its interval overlaps most the next
-    cross-section's interval that overlaps it most, and back); a sliver between a bar and
-    the bank, or an islet splitting one channel, starts a track of its own without
-    ending the others'.
-    """
-
-    first: int  # index of its first line among the picks
-    lines: tuple[tuple[int, float, int], ...]
-
-    @property
-    def last(self) -> int:
-        return self.first + len(self.lines) - 1
+#: A channel that ends before the reach does (a sliver behind a bar, a channel beside an
+#: island) gets a last line there unless its last line's gap to the end is under this
+#: fraction of the gap allowed (that line's footprint reaches it). Measured 0.5 / 0.7 / 1.0:
+#: Vistula 1.116 / 1.118 / 1.112 × ideal at 99.65 / 99.64 / 99.59 % covered, Thames
+#: 1.137 / 1.136 / 1.136 at 99.69 / 99.68 / 99.66 %, Roanoke 1.173 / 1.172 / 1.172 at
+#: 99.17 %.
+END_GAP = 0.5
 
 
 def _overlaps(a: Station, b: Station) -> FloatArray:
@@ -121,127 +59,217 @@ def _overlaps(a: Station, b: Station) -> FloatArray:
     return np.asarray(hi - lo, float)
 
 
-def tracks(sts: list[Station], picks: list[tuple[int, float]]) -> list[Track]:
-    """The picked cross-sections' free intervals, linked into channels (:class:`Track`)."""
-    open_: dict[int, list[tuple[int, float, int]]] = {}  # interval index at the last pick → its track's lines
-    firsts: dict[int, int] = {}
-    done: list[Track] = []
-    for p, (i, phi) in enumerate(picks):
-        n = len(sts[i].intervals)
-        nxt: dict[int, list[tuple[int, float, int]]] = {}
-        nfirst: dict[int, int] = {}
-        if p:
-            prev = sts[picks[p - 1][0]]
-            ov = _overlaps(prev, sts[i])
-            best_next = ov.argmax(axis=1)
-            best_prev = ov.argmax(axis=0)
-            for a, lines in open_.items():
-                b = int(best_next[a])
-                if ov[a, b] > 0 and int(best_prev[b]) == a:
-                    nxt[b], nfirst[b] = lines, firsts[a]
-                else:
-                    done.append(Track(firsts[a], tuple(lines)))
-        for k in range(n):
-            if k not in nxt:
-                nxt[k], nfirst[k] = [], p
-            nxt[k].append((i, phi, k))
-        open_, firsts = nxt, nfirst
-    done.extend(Track(firsts[k], tuple(lines)) for k, lines in open_.items())
-    return sorted(done, key=lambda t: (t.first, t.last))
+@dataclass
+class _Channel:
+    """A channel being followed down the stations, and its lines so far."""
+
+    pos: list[float]  # station index (+ φ) of each line
+    chords: list[FloatArray]  # their ends (2 × 2)
+    ref: tuple[FloatArray, FloatArray, float]  # the last line: ends and middle (6), tangent, the gap it allows
+    at: tuple[int, FloatArray, FloatArray, FloatArray, float]  # the last station: i, ends (6), chord, tangent, gap
+    branched: int = -1  # the last station a channel branched off it at
 
 
-def tour(tracks_: list[Track], chords: list[FloatArray], start: FloatArray,
-         fly: Callable[[int, int, int], FloatArray]) -> None:
-    """Fly every line of every track once: ``fly(t, a, b)`` flies lines a to b (inclusive,
-    backwards if b < a) of track t and returns where the boat is then.
+def channel_lines(free_check: shapely.Geometry, sts: list[Station],
+                  spacing_m: float) -> tuple[list[FloatArray], list[FloatArray]]:
+    """Every channel's lines: where they are (station index + φ, ascending) and their ends (n × 2 × 2).
 
-    ``chords[t]``: the ends of track t's lines (n × 2 × 2). The boat may fly a track that
-    starts no further down than every track not yet flown ends, from its first or its last
-    line not yet flown; downriver, it stops before the line where another track not yet
-    flown ends. Of those, it flies the one whose start is nearest, counting the way on to
-    the nearest start after it too. So nothing is left behind upriver, and a channel goes
-    on past the slivers and islets that come and go beside it: the channels beside a long
-    island are flown down one side and up the other, the boat switching channel at the
-    island's ends (by sections of as many channels, it switched at every change).
+    A channel keeps its track down the stations while it goes on (its free interval
+    overlaps most the next station's interval that overlaps it most, and back); a sliver
+    between a bar and the bank, or an islet splitting a channel, starts a channel of its
+    own without ending the others'. Each channel puts its next line where the largest gap
+    to its previous one — at the channel's two ends and middle (the centreline's point on
+    a single-channel cross-section), measured across the previous line — reaches
+    GAP_FRACTION·s (… GAP_FRACTION_LONG·s on long lines), interpolated between stations.
+    So beside islands each channel spaces its lines by its own banks: with one set of
+    cross-sections for all channels, the largest gap of the river's outer banks and
+    centreline set them, and lines beside the Vistula's islands were 8.8 m apart on average
+    at s = 10 (9.4 m elsewhere). A channel that branches off takes on its parent's last
+    line (that line spans it); one that ends gets a last line unless a branch goes on from
+    it or its last line's footprint reaches the end (END_GAP); at the reach's ends, lines
+    at the first and last cross-sections.
     """
-    first = np.asarray([t.first for t in tracks_])
-    last = np.asarray([t.last for t in tracks_])
-    base = first.copy()
-    todo = np.ones(len(tracks_), bool)
+
+    def frac(length: float) -> float:
+        w = length / (LONG_LINE_SPACINGS * spacing_m)
+        return GAP_FRACTION + (GAP_FRACTION_LONG - GAP_FRACTION) * min(max(w - 1.0, 0.0), 1.0)
+
+    def gap(ref: tuple[FloatArray, FloatArray, float], e: FloatArray) -> float:
+        d = e - ref[0]
+        return float(np.abs(d[0::2] * ref[1][0] + d[1::2] * ref[1][1]).max())
+
+    def place(ch: _Channel, i: int, phi: float, e1: FloatArray, c1: FloatArray, t1: FloatArray) -> None:
+        """A line at station i + φ, between ``ch.at`` (station i) and (e1, c1, t1) at i + 1."""
+        _, e0, c0, t0, s0 = ch.at
+        chord, e, t = c0, e0, t0
+        if phi:
+            c = c0 + phi * (c1 - c0)
+            # The ends lie on the free water's edge; a hair outside is legal: inside
+            # the (prepared) legal region, which is the free water grown by INSET_M.
+            if bool(np.all(shapely.contains_xy(free_check, c[:, 0], c[:, 1]))):
+                chord = c
+            e = e0 + phi * (e1 - e0)
+            t = t0 + phi * (t1 - t0)
+            t = t / max(float(np.hypot(*t)), 1e-12)
+        ch.pos.append(i + phi)
+        ch.chords.append(np.asarray(chord, float))
+        ch.ref = (e, t, s0)
+
+    out_pos: list[FloatArray] = []
+    out_chords: list[FloatArray] = []
+
+    def close(ch: _Channel, station: int) -> None:
+        """The channel ends after its station ``ch.at`` (``station``: the one it is gone at)."""
+        i, e, _, _, _ = ch.at
+        # At the reach's end a last line, as the first one at its start.
+        need = station == len(sts) or gap(ch.ref, e) > END_GAP * ch.ref[2]
+        if ch.branched != station and (not ch.pos or ch.pos[-1] != i) and need:
+            place(ch, i, 0.0, e, ch.at[2], ch.at[3])
+        if ch.pos:
+            out_pos.append(np.asarray(ch.pos, float))
+            out_chords.append(np.asarray(ch.chords, float))
+
+    open_: list[_Channel] = []
+    prev: Station | None = None
+    for i, st in enumerate(sts):
+        tan = np.asarray((st.normal[1], -st.normal[0]), float)
+        here = []
+        for a, b in st.intervals:
+            mid = st.centre if len(st.intervals) == 1 else st.point((a + b) / 2.0)
+            c = np.asarray([st.point(a), st.point(b)], float)
+            here.append((np.asarray([*c[0], *c[1], *mid], float), c, spacing_m * frac(b - a)))
+        nxt: list[_Channel | None] = [None] * len(here)
+        parents: list[_Channel | None] = [None] * len(here)
+        if prev is not None:
+            ov = _overlaps(prev, st)
+            best_next, best_prev = ov.argmax(axis=1), ov.argmax(axis=0)
+            for k in range(len(here)):
+                if ov[int(best_prev[k]), k] > 0:
+                    parents[k] = open_[int(best_prev[k])]
+            for a_, was in enumerate(open_):
+                k = int(best_next[a_])
+                if ov[a_, k] > 0 and int(best_prev[k]) == a_:
+                    nxt[k] = was
+        for k, (e, c, s_k) in enumerate(here):
+            ch = nxt[k]
+            if ch is not None:  # goes on: a line where the gap from its last one reaches s
+                g = gap(ch.ref, e)
+                if g > ch.ref[2]:
+                    gj = gap(ch.ref, ch.at[1])
+                    phi = min(max((ch.ref[2] - gj) / (g - gj), 0.0), 0.999) if g > gj else 0.0
+                    place(ch, i - 1, phi, e, c, tan)
+                ch.at = (i, e, c, tan, s_k)
+                if gap(ch.ref, e) > ch.ref[2]:
+                    place(ch, i, 0.0, e, c, tan)
+                continue
+            parent = parents[k]
+            new = _Channel([], [], (e, tan, s_k), (i, e, c, tan, s_k))
+            if parent is None:
+                place(new, i, 0.0, e, c, tan)
+            else:  # branches off: the parent's last line goes on here
+                parent.branched = i
+                new.ref = parent.ref
+                if gap(new.ref, e) > new.ref[2]:
+                    place(new, i, 0.0, e, c, tan)
+            nxt[k] = new
+        for was in open_:
+            if all(was is not n for n in nxt):
+                close(was, i)
+        open_ = [n for n in nxt if n is not None]
+        prev = st
+    for was in open_:
+        close(was, len(sts))
+    order = sorted(range(len(out_pos)), key=lambda n: (float(out_pos[n][0]), float(out_pos[n][-1])))
+    return [out_pos[n] for n in order], [out_chords[n] for n in order]
+
+
+def tour(pos: list[FloatArray], chords: list[FloatArray], start: FloatArray,
+         fly: Callable[[int, int, int], FloatArray]) -> None:
+    """Fly every line of every channel once: ``fly(t, a, b)`` flies lines a to b (inclusive,
+    backwards if b < a) of channel t and returns where the boat is then.
+
+    ``pos[t]``: where channel t's lines are along the river (station index, ascending);
+    ``chords[t]``: their ends (n × 2 × 2). The boat may fly a channel that starts no
+    further down than every channel not yet flown ends (or whose next line is the one
+    after that end), from its first or its last line not yet flown; downriver, it stops
+    before the line where another channel not yet flown ends. Of those, it flies the one
+    whose first line is nearest, counting the way on to the nearest one after it too
+    (straight-line distances). So nothing is left behind upriver, and a channel goes on
+    past the slivers and islets that come and go beside it: the channels beside a long
+    island are flown down one side and up the other, the boat switching channel at the
+    island's ends. (By sections of as many channels at each cross-section it switched at
+    every change: on the Vistula the chords beside long islands flicker between 2 and 5
+    intervals with slivers between bars and the bank, and each short section sent the
+    boat round an island's tip, ~1 km.)
+    """
+    lo = np.zeros(len(pos), int)  # the first line not yet flown
+    hi = np.asarray([len(u) - 1 for u in pos])  # the last
+    todo = np.ones(len(pos), bool)
+
+    def u_first(t: int) -> float:
+        return float(pos[t][lo[t]])
+
+    def u_last(t: int) -> float:
+        return float(pos[t][hi[t]])
 
     def allowed() -> list[int]:
-        return np.nonzero(todo & (first <= last[todo].min()))[0].tolist() if todo.any() else []
+        ts = np.nonzero(todo)[0].tolist()
+        if not ts:
+            return []
+        m = min(u_last(t) for t in ts)
+        # A track under way may fly its next line past m: the line after its last one.
+        return [t for t in ts if u_first(t) <= m or (lo[t] and pos[t][lo[t] - 1] <= m)]
 
     def piece(t: int, back: bool) -> tuple[int, int]:
-        """The pick range flown, from its first line to its last."""
+        """The lines flown, from the first to the last."""
         if back:
-            return int(last[t]), int(first[t])
-        todo[t] = False
-        stop = int(last[t])
-        if todo.any():  # up to the line before another one ends (where the boat may fly that first)
-            stop = min(stop, max(int(first[t]), int(last[todo].min()) - 1))
-        todo[t] = True
-        return int(first[t]), stop
+            return int(hi[t]), int(lo[t])
+        others = [u_last(v) for v in np.nonzero(todo)[0].tolist() if v != t]
+        stop = int(hi[t])
+        if others:  # up to the line before another one ends (where the boat may fly that first)
+            stop = min(stop, max(int(lo[t]), int(np.searchsorted(pos[t], min(others))) - 1))
+        return int(lo[t]), stop
 
-    def entry(t: int, p: int, at: FloatArray) -> tuple[float, int]:
-        d = np.hypot(*(chords[t][p - base[t]] - at).T)
+    def entry(t: int, line: int, at: FloatArray) -> tuple[float, int]:
+        q = chords[t][line]
+        d = np.hypot(*(q - at).T)
         e = int(np.argmin(d))
         return float(d[e]), e
 
-    def leave(t: int, p0: int, p1: int, e: int) -> FloatArray:
-        """Where the boat is after lines p0 … p1 of track t, entered at end e of the first."""
-        n = abs(p1 - p0) + 1
-        return np.asarray(chords[t][p1 - base[t]][1 - e if n % 2 else e], float)
+    def leave(t: int, l0: int, l1: int, e: int) -> FloatArray:
+        """Where the boat is after lines l0 … l1 of track t, entered at end e of the first."""
+        n = abs(l1 - l0) + 1
+        return np.asarray(chords[t][l1][1 - e if n % 2 else e], float)
 
-    def take(t: int, p0: int, p1: int) -> tuple[int, int, bool]:
-        saved = (int(first[t]), int(last[t]), bool(todo[t]))
-        if p1 >= p0 and p1 < last[t]:
-            first[t] = p1 + 1
+    def take(t: int, l0: int, l1: int) -> tuple[int, int, bool]:
+        saved = (int(lo[t]), int(hi[t]), bool(todo[t]))
+        if l1 >= l0 and l1 < hi[t]:
+            lo[t] = l1 + 1
         else:
             todo[t] = False
         return saved
 
     def undo(t: int, saved: tuple[int, int, bool]) -> None:
-        first[t], last[t], todo[t] = saved
+        lo[t], hi[t], todo[t] = saved
 
     cur = start
     while todo.any():
         best: tuple[float, int, int, int] | None = None
         for t in allowed():
             for back in (False, True):
-                p0, p1 = piece(t, back)
-                d, e = entry(t, p0, cur)
-                out = leave(t, p0, p1, e)
-                saved = take(t, p0, p1)
-                nxt = [min(entry(u, int(first[u]), out)[0], entry(u, int(last[u]), out)[0]) for u in allowed()]
+                l0, l1 = piece(t, back)
+                d, e = entry(t, l0, cur)
+                out = leave(t, l0, l1, e)
+                saved = take(t, l0, l1)
+                nxt = [min(entry(v, int(lo[v]), out)[0], entry(v, int(hi[v]), out)[0]) for v in allowed()]
                 undo(t, saved)
                 cost = d + (min(nxt) if nxt else 0.0)
                 if best is None or cost < best[0] - 1e-9:
-                    best = (cost, t, p0, p1)
+                    best = (cost, t, l0, l1)
         assert best is not None
-        _, t, p0, p1 = best
-        take(t, p0, p1)
-        cur = fly(t, p0 - int(base[t]), p1 - int(base[t]))
-
-
-def _chord(frame: ReachFrame, i: int, phi: float, k: int = 0) -> list[tuple[float, float]]:
-    """The ends of free interval k (channel k, from the right bank) at station i + φ.
-
-    Interpolated ends more than a hair outside the free water (a bank corner
-    between the stations) fall back to station i's chord.
-    """
-    sts = frame.stations
-    st = sts[i]
-    a = np.asarray([st.point(st.intervals[k][0]), st.point(st.intervals[k][1])])
-    if phi:
-        nx = sts[i + 1]
-        b = np.asarray([nx.point(nx.intervals[k][0]), nx.point(nx.intervals[k][1])])
-        c = a + phi * (b - a)
-        # The ends lie on the free water's edge; a hair outside is legal: inside
-        # the (prepared) legal region, which is the free water grown by INSET_M.
-        if bool(np.all(shapely.contains_xy(frame.free_check, c[:, 0], c[:, 1]))):
-            a = c
-    return [(float(a[0, 0]), float(a[0, 1])), (float(a[1, 0]), float(a[1, 1]))]
+        _, t, l0, l1 = best
+        take(t, l0, l1)
+        cur = fly(t, l0, l1)
 
 
 def _nearer_first(cur: FloatArray | None, ends: list[tuple[float, float]], j: int) -> int:
@@ -266,34 +294,33 @@ class TCover:
 
     def propose(self, frame: ReachFrame, params: PlanParams) -> Proposal:
         sts = frame.stations
-        picks = MaxGap(params.spacing_m).select_fractional(sts)
-        chans = tracks(sts, picks)
-        chords = [np.asarray([_chord(frame, *line) for line in tr.lines]) for tr in chans]
+        pos, chords = channel_lines(frame.free_check, sts, params.spacing_m)
         b = RunBuilder()
         j = 0
-        at, step = -2, 1  # the pick of the last line flown, and which way
+        last: tuple[int, int, int] = (-1, -2, 1)  # track, line, direction of the last line flown
 
         def fly(t: int, l0: int, l1: int) -> FloatArray:
             # Islands split the river into channels: each channel gets its own transverse
             # lines (down one, back up the next) instead of detouring round the island on
             # every line; the channels rejoin below the island.
-            nonlocal j, at, step
+            nonlocal j, last
             d = 1 if l1 >= l0 else -1
-            p0 = chans[t].first + l0
-            # Straight on from the last line to the next cross-section: a turn, else a transit.
-            connect = "turn" if b.cur is None or (p0 == at + step and d == step) else "transit"
             for n_l, li in enumerate(range(l0, l1 + d, d)):
-                ends = [tuple(e) for e in chords[t][li].tolist()]
+                ends = [(float(x), float(y)) for x, y in chords[t][li]]
+                connect = "turn"
                 if n_l == 0:
                     j = _nearer_first(b.cur, ends, j)
-                b.add(ends if j % 2 == 0 else ends[::-1], "survey", connect="turn" if n_l else connect)
+                    # On along the same channel, or to a line as near as the next one: a turn.
+                    near = b.cur is None or float(np.hypot(*(np.asarray(ends[j % 2]) - b.cur))) <= 2.0 * params.spacing_m
+                    connect = "turn" if near or last == (t, l0 - d, d) else "transit"
+                b.add(ends if j % 2 == 0 else ends[::-1], "survey", connect=connect)
                 j += 1
-            at, step = chans[t].first + l1, d
+            last = (t, l1, d)
             cur = b.cur
             assert cur is not None
             return cur
 
-        tour(chans, chords, np.asarray(frame.start, float), fly)
+        tour(pos, chords, np.asarray(frame.start, float), fly)
         if params.end_behaviour == "return":
             b.add(middle_points(sts[::-1]), "transit")
         return Proposal(b.runs)
