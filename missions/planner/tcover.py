@@ -9,6 +9,7 @@ down one channel beside an island and back up the next, nothing left behind upri
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -59,15 +60,31 @@ def _overlaps(a: Station, b: Station) -> FloatArray:
     return np.asarray(hi - lo, float)
 
 
+Vec = tuple[float, ...]
+
+
 @dataclass
 class _Channel:
     """A channel being followed down the stations, and its lines so far."""
 
     pos: list[float]  # station index (+ φ) of each line
-    chords: list[FloatArray]  # their ends (2 × 2)
-    ref: tuple[FloatArray, FloatArray, float]  # the last line: ends and middle (6), tangent, the gap it allows
-    at: tuple[int, FloatArray, FloatArray, FloatArray, float]  # the last station: i, ends (6), chord, tangent, gap
+    chords: list[Vec]  # their ends (x0, y0, x1, y1)
+    ref: tuple[Vec, Vec, float]  # the last line: ends and middle (6), tangent, the gap it allows
+    at: tuple[int, Vec, Vec, float]  # the last station: i, ends and middle, tangent, gap allowed
     branched: int = -1  # the last station a channel branched off it at
+
+
+def _gap(ref: tuple[Vec, Vec, float], e: Vec) -> float:
+    """The largest gap (m) from line ``ref`` to the ends and middle ``e``, across the line."""
+    r, (tx, ty), _ = ref
+    return max(abs((e[0] - r[0]) * tx + (e[1] - r[1]) * ty), abs((e[2] - r[2]) * tx + (e[3] - r[3]) * ty),
+               abs((e[4] - r[4]) * tx + (e[5] - r[5]) * ty))
+
+
+def _overlap_pairs(a: Station, b: Station) -> FloatArray:
+    if len(a.intervals) == 1 and len(b.intervals) == 1:  # most stations: one channel to one
+        return np.ones((1, 1))
+    return _overlaps(a, b)
 
 
 def channel_lines(free_check: shapely.Geometry, sts: list[Station],
@@ -94,25 +111,21 @@ def channel_lines(free_check: shapely.Geometry, sts: list[Station],
         w = length / (LONG_LINE_SPACINGS * spacing_m)
         return GAP_FRACTION + (GAP_FRACTION_LONG - GAP_FRACTION) * min(max(w - 1.0, 0.0), 1.0)
 
-    def gap(ref: tuple[FloatArray, FloatArray, float], e: FloatArray) -> float:
-        d = e - ref[0]
-        return float(np.abs(d[0::2] * ref[1][0] + d[1::2] * ref[1][1]).max())
-
-    def place(ch: _Channel, i: int, phi: float, e1: FloatArray, c1: FloatArray, t1: FloatArray) -> None:
-        """A line at station i + φ, between ``ch.at`` (station i) and (e1, c1, t1) at i + 1."""
-        _, e0, c0, t0, s0 = ch.at
-        chord, e, t = c0, e0, t0
+    def place(ch: _Channel, i: int, phi: float, e1: Vec, t1: Vec) -> None:
+        """A line at station i + φ, between ``ch.at`` (station i) and (e1, t1) at i + 1."""
+        _, e0, t0, s0 = ch.at
+        chord, e, t = e0[:4], e0, t0
         if phi:
-            c = c0 + phi * (c1 - c0)
+            e = tuple(x + phi * (y - x) for x, y in zip(e0, e1, strict=True))
             # The ends lie on the free water's edge; a hair outside is legal: inside
             # the (prepared) legal region, which is the free water grown by INSET_M.
-            if bool(np.all(shapely.contains_xy(free_check, c[:, 0], c[:, 1]))):
-                chord = c
-            e = e0 + phi * (e1 - e0)
-            t = t0 + phi * (t1 - t0)
-            t = t / max(float(np.hypot(*t)), 1e-12)
+            if bool(np.all(shapely.contains_xy(free_check, [e[0], e[2]], [e[1], e[3]]))):
+                chord = e[:4]
+            tx, ty = t0[0] + phi * (t1[0] - t0[0]), t0[1] + phi * (t1[1] - t0[1])
+            n = max(math.hypot(tx, ty), 1e-12)
+            t = (tx / n, ty / n)
         ch.pos.append(i + phi)
-        ch.chords.append(np.asarray(chord, float))
+        ch.chords.append(chord)
         ch.ref = (e, t, s0)
 
     out_pos: list[FloatArray] = []
@@ -120,28 +133,29 @@ def channel_lines(free_check: shapely.Geometry, sts: list[Station],
 
     def close(ch: _Channel, station: int) -> None:
         """The channel ends after its station ``ch.at`` (``station``: the one it is gone at)."""
-        i, e, _, _, _ = ch.at
+        i, e, t, _ = ch.at
         # At the reach's end a last line, as the first one at its start.
-        need = station == len(sts) or gap(ch.ref, e) > END_GAP * ch.ref[2]
+        need = station == len(sts) or _gap(ch.ref, e) > END_GAP * ch.ref[2]
         if ch.branched != station and (not ch.pos or ch.pos[-1] != i) and need:
-            place(ch, i, 0.0, e, ch.at[2], ch.at[3])
+            place(ch, i, 0.0, e, t)
         if ch.pos:
             out_pos.append(np.asarray(ch.pos, float))
-            out_chords.append(np.asarray(ch.chords, float))
+            out_chords.append(np.asarray(ch.chords, float).reshape(-1, 2, 2))
 
     open_: list[_Channel] = []
     prev: Station | None = None
     for i, st in enumerate(sts):
-        tan = np.asarray((st.normal[1], -st.normal[0]), float)
-        here = []
+        (cx, cy), (nx, ny) = st.centre, st.normal
+        tan = (ny, -nx)
+        here: list[tuple[Vec, float]] = []
         for a, b in st.intervals:
-            mid = st.centre if len(st.intervals) == 1 else st.point((a + b) / 2.0)
-            c = np.asarray([st.point(a), st.point(b)], float)
-            here.append((np.asarray([*c[0], *c[1], *mid], float), c, spacing_m * frac(b - a)))
+            m = (0.0, 0.0) if len(st.intervals) == 1 else ((a + b) / 2.0,) * 2
+            here.append(((cx + a * nx, cy + a * ny, cx + b * nx, cy + b * ny, cx + m[0] * nx, cy + m[1] * ny),
+                         spacing_m * frac(b - a)))
         nxt: list[_Channel | None] = [None] * len(here)
         parents: list[_Channel | None] = [None] * len(here)
         if prev is not None:
-            ov = _overlaps(prev, st)
+            ov = _overlap_pairs(prev, st)
             best_next, best_prev = ov.argmax(axis=1), ov.argmax(axis=0)
             for k in range(len(here)):
                 if ov[int(best_prev[k]), k] > 0:
@@ -150,27 +164,27 @@ def channel_lines(free_check: shapely.Geometry, sts: list[Station],
                 k = int(best_next[a_])
                 if ov[a_, k] > 0 and int(best_prev[k]) == a_:
                     nxt[k] = was
-        for k, (e, c, s_k) in enumerate(here):
+        for k, (e, s_k) in enumerate(here):
             ch = nxt[k]
             if ch is not None:  # goes on: a line where the gap from its last one reaches s
-                g = gap(ch.ref, e)
+                g = _gap(ch.ref, e)
                 if g > ch.ref[2]:
-                    gj = gap(ch.ref, ch.at[1])
+                    gj = _gap(ch.ref, ch.at[1])
                     phi = min(max((ch.ref[2] - gj) / (g - gj), 0.0), 0.999) if g > gj else 0.0
-                    place(ch, i - 1, phi, e, c, tan)
-                ch.at = (i, e, c, tan, s_k)
-                if gap(ch.ref, e) > ch.ref[2]:
-                    place(ch, i, 0.0, e, c, tan)
+                    place(ch, i - 1, phi, e, tan)
+                ch.at = (i, e, tan, s_k)
+                if _gap(ch.ref, e) > ch.ref[2]:
+                    place(ch, i, 0.0, e, tan)
                 continue
             parent = parents[k]
-            new = _Channel([], [], (e, tan, s_k), (i, e, c, tan, s_k))
+            new = _Channel([], [], (e, tan, s_k), (i, e, tan, s_k))
             if parent is None:
-                place(new, i, 0.0, e, c, tan)
+                place(new, i, 0.0, e, tan)
             else:  # branches off: the parent's last line goes on here
                 parent.branched = i
                 new.ref = parent.ref
-                if gap(new.ref, e) > new.ref[2]:
-                    place(new, i, 0.0, e, c, tan)
+                if _gap(new.ref, e) > new.ref[2]:
+                    place(new, i, 0.0, e, tan)
             nxt[k] = new
         for was in open_:
             if all(was is not n for n in nxt):
