@@ -175,6 +175,8 @@ def channel_lines(free_check: shapely.Geometry, sts: list[Station],
                 ch.at = (i, e, tan, s_k)
                 if _gap(ch.ref, e) > ch.ref[2]:
                     place(ch, i, 0.0, e, tan)
+        for k, (e, s_k) in enumerate(here):  # then the new ones, from their parents' lines so far
+            if nxt[k] is not None:
                 continue
             parent = parents[k]
             new = _Channel([], [], (e, tan, s_k), (i, e, tan, s_k))
