@@ -34,6 +34,7 @@ class Router:
         shapely.prepare(self.check)
         shapely.prepare(self.free)
         self.routed = 0
+        self._visible = _Visibility(self.check)
 
     def legal_legs(self, pts: FloatArray) -> np.ndarray:
         """Boolean per leg of the polyline ``pts`` (N points → N−1 legs)."""
@@ -68,7 +69,6 @@ class Router:
 
     def _route_in(self, a: XY, b: XY, win: Polygon, max_nodes: int) -> FloatArray | None:
         region = self.free.intersection(win)
-        check = self.check.intersection(win)
         pa, pb = Point(a), Point(b)
         comp = None
         for part in shapely.get_parts(region):
@@ -92,7 +92,10 @@ class Router:
             seg = LineString([a, b])
             dist = shapely.distance(seg, shapely.points(pts[2:]))
             pts = np.vstack([pts[:2], pts[2:][np.argsort(dist)[: max_nodes - 2]]])
-        return _lazy_shortest_path(pts, check)
+        # Edges are tested against the whole legal region (prepared once), not its part
+        # in ``win``: every node lies in ``win`` (a convex box), so an edge between two
+        # lies in it too, and the answer is the same.
+        return _lazy_shortest_path(pts, self.check, self._visible)
 
     def legal_runs(self, runs: list[FloatArray]) -> list[np.ndarray]:
         """:meth:`legal_legs` for many polylines in one vectorised check."""
@@ -206,6 +209,12 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
     lo, hi = band
     tol_m = max(-lo, hi)
     offs = np.unique(np.append(np.linspace(lo, hi, STRADDLE_OFFSETS), 0.0))  # the line itself too
+    far = np.abs(offs)
+    on_line = int(np.argmin(far))
+    # Every candidate waypoint at once: each point moved across the line by each offset.
+    cands = pts[:, None, :] + offs[None, :, None] * nrm[:, None, :]
+    cands[-1] = pts[-1]  # the end stays put
+    before = np.zeros((0, 0), bool)  # before[j, m]: point m of a window lies before its candidate j
     out = [pts[0]]
     i, cur = 0, np.asarray(pts[0], float)
     reach = 0
@@ -213,24 +222,25 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
         win = max(STRADDLE_WINDOW, reach + reach // 2 + 2)  # the last leg's reach and some
         while True:
             j1 = min(i + win, n - 1)
-            js = np.arange(i + 1, j1 + 1)
-            cand = pts[js][:, None, :] + offs[None, :, None] * nrm[js][:, None, :]
-            if j1 == n - 1:
-                cand[-1] = pts[-1]  # the end stays put
-            mid = pts[i + 1 : j1]  # points that may lie between
+            w = j1 - i  # candidates i + 1 … j1
+            if len(before) < w:
+                before = np.tri(max(w, 2 * len(before)), k=-1, dtype=bool)
+            cand = cands[i + 1 : j1 + 1]
             seg = cand - cur
-            L = np.maximum(np.hypot(seg[..., 0], seg[..., 1]), 1e-12)
-            rel = mid - cur
-            cross = (seg[..., 0, None] * rel[None, None, :, 1] - seg[..., 1, None] * rel[None, None, :, 0]) / L[..., None]
-            along = (seg[..., 0, None] * rel[None, None, :, 0] + seg[..., 1, None] * rel[None, None, :, 1]) / L[..., None]
-            between = np.arange(i + 1, j1)[None, None, :] < js[:, None, None]
+            s0, s1 = seg[..., 0, None], seg[..., 1, None]
+            L = np.maximum(np.hypot(seg[..., 0], seg[..., 1]), 1e-12)[..., None]
+            rel = pts[i + 1 : j1] - cur  # points that may lie between
+            r0, r1 = rel[:, 0], rel[:, 1]
+            cross = (s0 * r1 - s1 * r0) / L
+            along = (s0 * r0 + s1 * r1) / L
             # The line's points lie left of a leg by `cross`: the leg is `-cross` to their left.
-            bad = between & ((cross > -lo) | (cross < -hi) | (along < -tol_m) | (along > L[..., None] + tol_m))
+            bad = (cross > -lo) | (cross < -hi) | (along < -tol_m) | (along > L + tol_m)
+            bad &= before[:w, None, : w - 1]
             ok = ~bad.any(axis=2)
             if j1 == n - 1:
-                ok[-1, :] = ok[-1, int(np.argmin(np.abs(offs)))]
+                ok[-1, :] = ok[-1, on_line]
             rows = np.nonzero(ok.any(axis=1))[0]
-            if len(rows) and rows[-1] == len(js) - 1 and j1 < n - 1 and win < n:
+            if len(rows) and rows[-1] == w - 1 and j1 < n - 1 and win < n:
                 win *= 2
                 continue
             break
@@ -239,18 +249,18 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
         if len(rows):
             # Farthest first; at each reach, the waypoint nearest the line first (the
             # least zigzag: on a straight, wobbly line the legs stay straight).
-            r0 = int(rows[-1])
-            first = cand[r0, int(np.argmin(np.where(ok[r0], np.abs(offs), np.inf)))]
+            r = int(rows[-1])
+            first = cand[r, int(np.argmin(np.where(ok[r], far, np.inf)))]
             if legal is None or legal(np.stack([cur, first])[None]).all():
-                pick, jn = first, int(js[r0])
+                pick, jn = first, i + 1 + r
             else:
                 rr, kk = np.nonzero(ok)
-                order = np.lexsort((np.abs(offs[kk]), -rr))
+                order = np.lexsort((far[kk], -rr))
                 rr, kk = rr[order], kk[order]
                 legs = np.stack([np.broadcast_to(cur, (len(rr), 2)), cand[rr, kk]], axis=1)
                 fine = np.nonzero(legal(legs))[0]
                 if len(fine):
-                    pick, jn = cand[rr[fine[0]], kk[fine[0]]], int(js[rr[fine[0]]])
+                    pick, jn = cand[rr[fine[0]], kk[fine[0]]], i + 1 + int(rr[fine[0]])
         if pick is None:
             pick = np.asarray(pts[i + 1], float)
         out.append(pick)
@@ -259,15 +269,13 @@ def straddle_fit(pts: FloatArray, band: tuple[float, float],
     return np.asarray(out, float)
 
 
-def _chord_distance(pts: FloatArray, i: int, j: int, m: int) -> float:
-    a, seg = pts[i], pts[j] - pts[i]
-    L = float(np.hypot(*seg))
-    d = pts[m] - a
-    return float(np.hypot(*d)) if L < 1e-12 else abs(float(seg[0] * d[1] - seg[1] * d[0])) / L
-
-
 def _farthest(pts: FloatArray, i: int, j: int) -> int:
     """Index of the point strictly between i and j farthest from the chord pts[i]–pts[j]."""
+    return _farthest_and_distance(pts, i, j)[0]
+
+
+def _farthest_and_distance(pts: FloatArray, i: int, j: int) -> tuple[int, float]:
+    """:func:`_farthest` and that point's distance from the chord."""
     a, seg = pts[i], pts[j] - pts[i]
     mid = pts[i + 1 : j]
     L = float(np.hypot(*seg))
@@ -275,20 +283,64 @@ def _farthest(pts: FloatArray, i: int, j: int) -> int:
         dist = np.hypot(*(mid - a).T)
     else:
         dist = np.abs(seg[0] * (mid[:, 1] - a[1]) - seg[1] * (mid[:, 0] - a[0])) / L
-    return i + 1 + int(np.argmax(dist))
+    k = int(np.argmax(dist))
+    return i + 1 + k, float(dist[k])
 
 
-def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry) -> FloatArray | None:
+class _Visibility:
+    """Whether ``check`` covers segments, screened by sample points before ``covers``.
+
+    Most segments of a visibility graph cross land; a point of one outside a region
+    a hair larger than ``check`` proves it, for a fraction of the cost of ``covers``
+    (Vistula L-Cover: of 380,000 segments, 27,000 are left for ``covers``).
+    """
+
+    def __init__(self, check: shapely.Geometry) -> None:
+        self.check = check
+        shapely.prepare(check)
+        # A point outside it is outside ``check`` by far more than float rounding.
+        self._grown = check.buffer(GROWN_M, quad_segs=1, join_style="mitre")
+        shapely.prepare(self._grown)
+
+    def covers(self, p: FloatArray, q: FloatArray) -> np.ndarray:
+        """For each point of ``q`` (k, 2): whether ``check`` covers the segment from ``p`` to it."""
+        ok = np.zeros(len(q), bool)
+        d = p - q
+        mid = q + 0.5 * d  # the middle first: it finds most of the segments across land
+        live = np.nonzero(shapely.intersects_xy(self._grown, mid[:, 0], mid[:, 1]))[0]
+        for fr in SAMPLES:
+            if len(live) == 0:
+                return ok
+            s = (q[live][:, None, :] + fr[None, :, None] * d[live][:, None, :]).reshape(-1, 2)
+            live = live[shapely.intersects_xy(self._grown, s[:, 0], s[:, 1]).reshape(len(live), -1).all(axis=1)]
+        if len(live) == 0:
+            return ok
+        segs = shapely.linestrings(np.stack([np.broadcast_to(p, (len(live), 2)), q[live]], axis=1))
+        ok[live] = shapely.covers(self.check, segs)
+        return ok
+
+
+#: How much larger than the legal region the sample test's region is (m), and the
+#: points along a segment tested against it (fractions from its far end) before ``covers``.
+GROWN_M = 1e-4
+SAMPLES = (np.asarray([0.25, 0.75]), np.asarray([0.125, 0.375, 0.625, 0.875]))  # after the middle
+
+
+def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry,
+                        visible: _Visibility | None = None) -> FloatArray | None:
     """A* from node 0 to node 1 over the visibility graph of ``pts`` inside ``check``.
 
     Edges are tested only out of the nodes A* expands (one vectorised ``covers``
     per expansion), not for all n² pairs: on the Vistula that cut routing from
-    ~50 s to a few.
+    ~50 s to a few. ``visible``: the legality test (:class:`_Visibility`) of ``check``;
+    None: one is built.
     """
     n = len(pts)
-    shapely.prepare(check)
+    if visible is None:
+        visible = _Visibility(check)
     goal = pts[1]
     h = np.hypot(*(pts - goal).T)
+    hl = h.tolist()
     dist = np.full(n, np.inf)
     prev_i = np.full(n, -1)
     done = np.zeros(n, bool)
@@ -301,20 +353,19 @@ def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry) -> FloatArray 
         done[u] = True
         if u == 1:
             break
-        cand = np.nonzero(~done)[0]
-        w = np.hypot(*(pts[cand] - pts[u]).T)
-        better = dist[u] + w < dist[cand]
-        cand, w = cand[better], w[better]
+        w = np.hypot(*(pts - pts[u]).T)
+        cand = np.nonzero((dist[u] + w < dist) & ~done)[0]
         if len(cand) == 0:
             continue
-        segs = shapely.linestrings(np.stack([np.broadcast_to(pts[u], (len(cand), 2)), pts[cand]], axis=1))
-        ok = np.asarray(shapely.covers(check, segs), bool)
+        w = w[cand]
+        ok = visible.covers(pts[u], pts[cand])
+        du = float(dist[u])
         for v, ww in zip(cand[ok].tolist(), w[ok].tolist(), strict=True):
-            nd = dist[u] + ww
+            nd = du + ww
             if nd < dist[v]:
                 dist[v] = nd
                 prev_i[v] = u
-                heapq.heappush(heap, (nd + float(h[v]), v))
+                heapq.heappush(heap, (nd + hl[v], v))
     if not np.isfinite(dist[1]):
         return None
     seq = [1]
@@ -333,8 +384,8 @@ def _dp_indices(pts: FloatArray, tol: float) -> np.ndarray:
         i, j = stack.pop()
         if j <= i + 1:
             continue
-        m = _farthest(pts, i, j)
-        if _chord_distance(pts, i, j, m) > tol:
+        m, dist = _farthest_and_distance(pts, i, j)
+        if dist > tol:
             keep[m] = True
             stack.append((i, m))
             stack.append((m, j))
