@@ -14,6 +14,7 @@ from shapely.geometry import LineString, Polygon
 from test_planner_passcount import _map
 
 from missions import metrics
+from missions.maps import RiverMap
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import PlannedPath, plan_path
 
@@ -101,6 +102,15 @@ def test_sections_lengthen_for_waypoints_only_when_the_budget_is_within_reach() 
     assert choose_sections(u, counts, params, 0.0, single, lambda _: 17.0) == plain
 
 
+def _planned(local: Polygon, end_x: float) -> tuple[RiverMap, PlannedPath, metrics.Metrics]:
+    """The L-Cover plan of a reach from (0, 0) to (end_x, 0) at SPACING and MARGIN, and its metrics."""
+    river = _map(local, (0.0, 0.0), (end_x, 0.0))
+    path = plan_path(river, "lcover", PlanParams(spacing_m=SPACING, margin_m=MARGIN))
+    met = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=SPACING,
+                          margin_m=MARGIN, start=river.start_local)
+    return river, path, met
+
+
 def _island_reach() -> Polygon:
     """A 3 km reach with a 1.7 km island: the channel right of it widens from 58 to 88 m half-way
     along (the other stays 48 m), so the pass count changes beside the island."""
@@ -111,11 +121,7 @@ def _island_reach() -> Polygon:
 
 @pytest.mark.timeout(120)
 def test_passes_go_on_where_the_river_widens_beside_an_island() -> None:
-    river = _map(_island_reach(), (0.0, 0.0), (3000.0, 0.0))
-    params = PlanParams(spacing_m=SPACING, margin_m=MARGIN)
-    path = plan_path(river, "lcover", params)
-    met = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=SPACING,
-                          margin_m=MARGIN, start=river.start_local)
+    river, path, met = _planned(_island_reach(), 3000.0)
     # Before, sections could not be joined beside an island: every pass turned there, so the
     # sections took the widest count all along (17 lanes, 1.28 × ideal, 38 U-turns). Joined,
     # a pair of lanes starts in the channel that widens and the others keep to their channels.
@@ -128,3 +134,25 @@ def test_passes_go_on_where_the_river_widens_beside_an_island() -> None:
     legs = shapely.linestrings(np.stack([path.pts[:-1], path.pts[1:]], axis=1))
     assert not shapely.intersects(legs, island).any()
     assert _crossings(path) == 0, "survey lines cross"
+
+
+def _groyne_reach() -> Polygon:
+    """A 2 km reach 150 m wide with three groynes off its left bank, each slanted so that the
+    chords cut a narrow pocket off between it and the bank for a station or two."""
+    river = Polygon([(0, -75), (2000, -75), (2000, 75), (0, 75)])
+    groynes = [Polygon([(x, 30), (x + 4, 28), (x + 64, 76), (x + 58, 76)]) for x in (600, 1000, 1400)]
+    return river.difference(shapely.union_all(groynes))
+
+
+@pytest.mark.timeout(120)
+def test_passes_go_past_a_groyne_pocket_instead_of_into_it() -> None:
+    river, path, met = _planned(_groyne_reach(), 2000.0)
+    # Before, the lanes by the left bank went into each pocket where the chord split and back out
+    # round the groyne's tip: 152°/km of line turning; past the pockets, 131.
+    assert met.line_turning_deg_per_km <= 140.0
+    assert met.covered_area_pct >= 97.0  # the pockets' corners behind the slanted groynes
+    assert met.path_to_ideal <= 1.16
+    legal = river.water_local.buffer(-MARGIN + 1e-3)
+    assert shapely.difference(LineString(path.pts), legal).length < 1e-6
+    # Where the lanes squeeze past the groynes' tips some still cross (10 pairs before, 6 now).
+    assert _crossings(path) <= 6, "more survey lines cross"
