@@ -156,3 +156,19 @@ def test_passes_go_past_a_groyne_pocket_instead_of_into_it() -> None:
     assert shapely.difference(LineString(path.pts), legal).length < 1e-6
     # Where the lanes squeeze past the groynes' tips some still cross (10 pairs before, 6 now).
     assert _crossings(path) <= 6, "more survey lines cross"
+
+
+@pytest.mark.timeout(120)
+def test_lanes_end_before_a_wedge_at_the_far_end_instead_of_fanning_into_its_point() -> None:
+    # A 1.4 km reach 300 m wide whose far end closes as a wedge 120 m long (both banks at ~51°).
+    # Before, all ~30 lanes fanned into the wedge's point and U-turned there about 2 m apart
+    # (267°/km, 1.087 × ideal); now they U-turn where the wedge starts and gap fill sweeps it.
+    reach = Polygon([(0, -150), (1400, -150), (1520, 0), (1400, 150), (0, 150)])
+    river, path, met = _planned(reach, 1520.0)
+    widths = metrics.uturn_widths(path.pts, path.roles)
+    assert min(widths) >= 0.5 * SPACING, "U-turns squeezed into the wedge's point"
+    assert met.turning_deg_per_km <= 240.0
+    assert met.path_to_ideal <= 1.08
+    assert met.covered_area_pct >= 99.0
+    legal = river.water_local.buffer(-MARGIN + 1e-3)
+    assert shapely.difference(LineString(path.pts), legal).length < 1e-6

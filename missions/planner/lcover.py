@@ -365,22 +365,25 @@ POCKET_STATIONS = 8
 
 #: The reach's far end as a wedge: where the chord shrinks by at least WEDGE_SLOPE metres per metre
 #: along the centreline (both banks closing at over 45°) for at least WEDGE_STATIONS stations to the
-#: last, the lanes end with their U-turns where the wedge starts instead of all fanning into its
-#: point (every lane kinked, the U-turns squeezed to a fraction of s apart: the Vistula's ~45
-#: lanes); gap fill sweeps the wedge. Shorter wedges stay (the Rhine's 1 station, the Thames's 4:
-#: their turning rose by 1-5°/km with the cut, their wedges' U-turns are not squeezed).
+#: last, and the last station's chord is under WEDGE_SQUEEZE·s per pass the wedge's first station
+#: needs, the lanes end with their U-turns where the wedge starts instead of all fanning into its
+#: point (every lane kinked, the U-turns squeezed to a fraction of s apart: the Vistula's 37 lanes
+#: into 59 m); gap fill sweeps the wedge. Other ends stay: cut, the Rhine's (1 station) and the
+#: Thames's (4) turned 1-5°/km more, the Rhine crop's (5 stations, 22 lanes into 70 m) 230 → 273.
 WEDGE_SLOPE = 2.0
 WEDGE_STATIONS = 5
+WEDGE_SQUEEZE = 0.25
 
 
-def wedge_start(sts: list[Station]) -> int:
+def wedge_start(sts: list[Station], objective: FewestPasses) -> int:
     """How many of ``sts`` the lanes run on: all, or up to the start of the far end's wedge
-    (WEDGE_SLOPE, WEDGE_STATIONS)."""
+    (WEDGE_SLOPE, WEDGE_STATIONS, WEDGE_SQUEEZE)."""
     k = len(sts)
     while k > 2 and sts[k - 2].free_length_m - sts[k - 1].free_length_m >= \
             WEDGE_SLOPE * (sts[k - 1].u_m - sts[k - 2].u_m):
         k -= 1
-    return k if len(sts) - k >= WEDGE_STATIONS else len(sts)
+    squeezed = sts[-1].free_length_m < WEDGE_SQUEEZE * objective.spacing_m * objective.passes(sts[k - 1])
+    return k if len(sts) - k >= WEDGE_STATIONS and squeezed else len(sts)
 
 
 def without_pockets(sts: list[Station], spacing_m: float, water: shapely.Polygon) -> list[Station]:
@@ -1058,7 +1061,7 @@ class LCover:
         u = np.asarray([st.u_m for st in sts])
         sigma = line_sigma_m(frame, params)
         if params.min_cluster_m is None:
-            k = wedge_start(sts)
+            k = wedge_start(sts, objective)
             return self._snakes(frame, without_pockets(sts[:k], s, frame.water), params, u[:k], counts[:k], sigma)
         groups = WidthClustering(params.min_cluster_m).clusters(u, counts)
         b = RunBuilder()
