@@ -58,9 +58,18 @@ async def test_a_burst_of_items_on_a_slow_disk_loses_none_and_saves_in_order(tmp
             plan = await ex.load(many_items_plan(tmp_path / "reach.plan"))
             n = len(plan.items)
             assert n > 500
+            # The clock runs as fast as the CPU allows: on a loaded machine the boat flew 146 items
+            # before the executor had seen its mission running (one CI run), which left too few
+            # for the burst. So the boat creeps (the simulator's WP_SPEED; the executor does not
+            # set it), and items it reaches before the burst are counted from the start.
+            rig.sim.sim.vehicle.params.set("WP_SPEED", 0.1)
+            reached: list[int] = []
+            ex.events.add_callback(lambda e: reached.append(e.data["index"]) if e.kind.value == "item_reached" else None)
             await ex.start()
             await rig.until(lambda: ex.state == ExecState.RUNNING, 60, "running")
         # The autopilot's clock stands still; from here the test is the autopilot.
+        burst = n - 1 - len(reached)
+        assert burst > 400, f"only {burst} items left for the burst: it must overflow the follower's queue (256)"
 
         saved: list[int] = []
         real_save = ex.store.save
@@ -71,8 +80,6 @@ async def test_a_burst_of_items_on_a_slow_disk_loses_none_and_saves_in_order(tmp
             return real_save(record)
 
         ex.store.save = slow_save  # type: ignore[method-assign]
-        reached: list[int] = []
-        ex.events.add_callback(lambda e: reached.append(e.data["index"]) if e.kind.value == "item_reached" else None)
         for seq in range(2, n + 1):  # plan item k is mission item k + 1 (0 is home)
             rig.item_reached.publish(tm.ItemReached(time.monotonic_ns(), seq))
             await asyncio.sleep(0.002)
