@@ -143,6 +143,14 @@ def _compare(before: list[dict[str, Any]], after: list[dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
+def select_maps(rivers: Path, *, raster: bool, only: str | None) -> list[Path]:
+    """The shared rivers' polygons (and their rasters), those whose names hold ``only``."""
+    maps = sorted(p for p in rivers.glob("*.geojson") if "centerline" not in p.name)
+    if raster:
+        maps += sorted((rivers / "raster").glob("*.png"))
+    return [m for m in maps if not only or only in m.name]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description="Plan every pattern on every shared river and raster.")
     ap.add_argument("--rivers", type=Path, default=DEFAULT_RIVERS)
@@ -154,11 +162,7 @@ def main() -> int:
     ap.add_argument("--before", type=Path, help="a saved run to print beside this one")
     ap.add_argument("--no-raster", action="store_true", help="the polygons only")
     args = ap.parse_args()
-    maps = sorted(p for p in args.rivers.glob("*.geojson") if "centerline" not in p.name)
-    if not args.no_raster:
-        maps += sorted((args.rivers / "raster").glob("*.png"))
-    if args.only:
-        maps = [m for m in maps if args.only in m.name]
+    maps = select_maps(args.rivers, raster=not args.no_raster, only=args.only)
     rows = []
     if not args.json:
         print(HEADER, flush=True)

@@ -21,7 +21,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from plan import DEFAULT_RIVERS, PATTERNS, RASTER_ENDS, run  # noqa: E402
+from plan import DEFAULT_RIVERS, PATTERNS, RASTER_ENDS, run, select_maps  # noqa: E402
 
 
 def _one(map_path: str, pattern: str, spacing: float, out: str, queue: Any) -> None:
@@ -78,11 +78,7 @@ def main() -> int:
     ap.add_argument("--save", type=Path, required=True, help="directory for the plans and times.json")
     ap.add_argument("--compare", type=Path, help="a directory saved by an earlier run")
     args = ap.parse_args()
-    maps = sorted(p for p in args.rivers.glob("*.geojson") if "centerline" not in p.name)
-    if not args.no_raster:
-        maps += sorted((args.rivers / "raster").glob("*.png"))
-    if args.only:
-        maps = [m for m in maps if args.only in m.name]
+    maps = select_maps(args.rivers, raster=not args.no_raster, only=args.only)
     args.save.mkdir(parents=True, exist_ok=True)
     old_rows: dict[tuple[str, str], dict[str, Any]] = {}
     if args.compare and (args.compare / "times.json").exists():
