@@ -264,7 +264,19 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path
             await link.heartbeat.next(lambda h: h.mode != "INITIALISING", 10, "booted")
             # It forgot the message rates the link asked for: asked again.
             await wait_for(lambda: v.proxy.sent["COMMAND_LONG:511"] > rate_requests, 10, "rates asked again")
-            rp = await ex.resume()
+            try:
+                rp = await ex.resume()
+            except VehicleError:
+                # Seen once in ~25 runs on the real SITL, never on our simulator: the first arm
+                # after the reboot was acknowledged ("Throttle armed") and undone by the autopilot
+                # at once ("Throttle disarmed", no reason given), so HEARTBEAT never showed it
+                # armed. The executor refused the resume and disarmed, as designed, and stays
+                # interrupted with its resume point; the crew starts it again. So does the test,
+                # once. Not understood yet: see the closing note of issue 14's last stop.
+                if v.is_sim:
+                    raise
+                assert ex.state == ExecState.INTERRUPTED
+                rp = await ex.resume()
             assert rp is not None
             assert rp.line == line.id, "resumes on the line it was surveying"
             assert line.first_item <= rp.index < k
