@@ -95,7 +95,7 @@ class Router:
         # Edges are tested against the whole legal region (prepared once), not its part
         # in ``win``: every node lies in ``win`` (a convex box), so an edge between two
         # lies in it too, and the answer is the same.
-        return _lazy_shortest_path(pts, self.check, self._visible)
+        return _lazy_shortest_path(pts, self._visible)
 
     def legal_runs(self, runs: list[FloatArray]) -> list[np.ndarray]:
         """:meth:`legal_legs` for many polylines in one vectorised check."""
@@ -326,18 +326,14 @@ GROWN_M = 1e-4
 SAMPLES = (np.asarray([0.25, 0.75]), np.asarray([0.125, 0.375, 0.625, 0.875]))  # after the middle
 
 
-def _lazy_shortest_path(pts: FloatArray, check: shapely.Geometry,
-                        visible: _Visibility | None = None) -> FloatArray | None:
-    """A* from node 0 to node 1 over the visibility graph of ``pts`` inside ``check``.
+def _lazy_shortest_path(pts: FloatArray, visible: _Visibility) -> FloatArray | None:
+    """A* from node 0 to node 1 over the visibility graph of ``pts`` inside the legal region.
 
     Edges are tested only out of the nodes A* expands (one vectorised ``covers``
     per expansion), not for all n² pairs: on the Vistula that cut routing from
-    ~50 s to a few. ``visible``: the legality test (:class:`_Visibility`) of ``check``;
-    None: one is built.
+    ~50 s to a few. ``visible``: the legality test (:class:`_Visibility`) of the legal region.
     """
     n = len(pts)
-    if visible is None:
-        visible = _Visibility(check)
     goal = pts[1]
     h = np.hypot(*(pts - goal).T)
     hl = h.tolist()
