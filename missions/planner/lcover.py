@@ -37,9 +37,13 @@ INNER_SIGMA_PER_S = 4.0
 #: are pulled together (a sliver of up to 0.15 s unswept, against a kink in both).
 GAP_SLACK = 1.15
 #: Beside islands a channel takes a pass from a neighbouring channel (which then crosses the
-#: island between them) only when its own would be more than this much wider apart than s
-#: (1.0: Roanoke 1.458 → 1.460 × ideal; 1.03: 1.458 at 99.36 %, the Vistula 99.10 %).
-SHARE_SLACK = 1.03
+#: island between them) only when its own would be more than this much wider apart than s.
+#: Such a pass is routed round the island's nearer tip (up to km on a long island), and where
+#: two channels' widths swap along an island passes hop back and forth: at 1.03 the Vistula's
+#: legaliser added 28.5 km of survey (3.3 % of ideal), 1.241 × ideal, 99.11 % covered. 1.05:
+#: 1.227 at 99.08 % (1.065: 1.223 at 99.05 %; 1.08: 1.222 at 99.02 %; never: 1.217 at 98.57 %);
+#: the Roanoke 1.458 at 99.36 % and the other rivers unchanged (1.0: Roanoke 1.460).
+SHARE_SLACK = 1.05
 #: Transits down the middle: their waypoints may leave the line by the tolerance either way.
 EITHER_SIDE = (-1.0, 1.0)
 
