@@ -32,6 +32,7 @@ from typing import Any
 from onboard import __version__
 from onboard.common.config import Config
 from onboard.common.errors import OnboardError
+from onboard.common.signals import on_signals
 from onboard.daemon.control import ControlServer, Peer
 from onboard.daemon.live import LiveView, LiveViewError
 from onboard.daemon.mission_service import MissionService
@@ -88,8 +89,7 @@ class Daemon:
 
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, self.request_stop, signal.Signals(sig).name)
+        undo_signals = on_signals(loop, (signal.SIGTERM, signal.SIGINT), self.request_stop)
         exit_code = 0
         stop: asyncio.Future[Any] = asyncio.ensure_future(self.stop_event.wait())
         try:
@@ -131,8 +131,7 @@ class Daemon:
             stop.cancel()
             self.notifier.stopping(f"Stopping: {self.stop_reason or 'shutdown'}.")
             await self.shutdown()
-            for sig in (signal.SIGTERM, signal.SIGINT):
-                loop.remove_signal_handler(sig)
+            undo_signals()
         log.info("stopped (exit %d)", exit_code)
         return exit_code
 
@@ -168,7 +167,8 @@ class Daemon:
 
     async def _wait_vehicle(self, timeout_s: float) -> bool:
         try:
-            await asyncio.wait_for(self.mission.ready.wait(), timeout_s)
+            async with asyncio.timeout(timeout_s):
+                await self.mission.ready.wait()
         except TimeoutError:
             return False
         return True
@@ -242,11 +242,12 @@ class Daemon:
         if not ok:
             return False, why
         try:
-            reader, writer = await asyncio.wait_for(
-                asyncio.open_unix_connection(str(self.control.path)), 2.0)
+            async with asyncio.timeout(2.0):
+                reader, writer = await asyncio.open_unix_connection(str(self.control.path))
             try:
                 writer.write(b'{"id":0,"cmd":"ping"}\n')
-                line = await asyncio.wait_for(reader.readline(), 2.0)
+                async with asyncio.timeout(2.0):
+                    line = await reader.readline()
             finally:
                 writer.close()
                 with contextlib.suppress(Exception):
@@ -387,9 +388,18 @@ def run_to_exit(main: Coroutine[Any, Any, int], grace_s: float = EXIT_THREADS_GR
     finally:
         try:
             tasks = [t for t in asyncio.all_tasks(loop) if not t.done()]
+            if tasks:
+                log.info("cancelling %d task(s) left at exit: %s", len(tasks),
+                         ", ".join(f"{t.get_name()} {t.get_coro()!r}" for t in tasks))
             for t in tasks:
                 t.cancel()
-            loop.run_until_complete(asyncio.gather(*tasks, return_exceptions=True))
+            if tasks:
+                _, stuck_tasks = loop.run_until_complete(asyncio.wait(tasks, timeout=grace_s))
+                for t in stuck_tasks:
+                    frames = "; ".join(f"{f.f_code.co_name} ({Path(f.f_code.co_filename).name}:{f.f_lineno})"
+                                       for f in t.get_stack())
+                    log.error("task %s still running %g s after it was cancelled at exit: %s",
+                              t.get_name(), grace_s, frames)
             loop.run_until_complete(loop.shutdown_asyncgens())
         finally:
             asyncio.set_event_loop(None)

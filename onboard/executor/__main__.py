@@ -20,6 +20,7 @@ from pathlib import Path
 
 from onboard.common.config import load_config, parse_set_options
 from onboard.common.errors import ERROR_ROOTS, ConfigError
+from onboard.common.signals import on_signals
 from onboard.executor.events import MissionEvent
 from onboard.executor.executor import MissionExecutor
 from onboard.executor.machine import ExecState
@@ -57,7 +58,7 @@ async def _run(args: argparse.Namespace) -> int:
     link_cfg = LinkConfig(url=args.url, **json.loads(args.link))
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
-    loop.add_signal_handler(signal.SIGTERM, stop.set)
+    on_signals(loop, (signal.SIGTERM,), lambda _name: stop.set())
     async with VehicleLink(link_cfg) as link:
         executor = MissionExecutor(link, cfg)
         executor.events.add_callback(_print_event)
@@ -71,7 +72,8 @@ async def _run(args: argparse.Namespace) -> int:
                 await executor.start()
             while executor.state not in (ExecState.COMPLETE, ExecState.ABORTED) and not stop.is_set():
                 try:
-                    await asyncio.wait_for(stop.wait(), 0.2)
+                    async with asyncio.timeout(0.2):
+                        await stop.wait()
                 except TimeoutError:
                     pass
             # The last MISSION_ITEM_REACHED may trail "mission complete": let it in.

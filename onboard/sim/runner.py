@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from onboard.common.signals import on_signals
 from onboard.sim.bathymetry import Bathymetry
 from onboard.sim.clock import SimClock
 from onboard.sim.endpoint import MavlinkEndpoint
@@ -377,8 +378,7 @@ class Simulator:
 async def run(cfg: SimConfig, out: IO[str] | None = None) -> int:
     sim = Simulator(cfg)
     loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, sim.stop_event.set)
+    on_signals(loop, (signal.SIGINT, signal.SIGTERM), lambda _name: sim.stop_event.set())
     try:
         info = await sim.start()
         stream = out or sys.stdout
