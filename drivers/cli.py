@@ -146,7 +146,8 @@ async def _watch(args: argparse.Namespace) -> int:
         await s.start()
     try:
         try:
-            await asyncio.wait_for(stop.wait(), args.duration)
+            async with asyncio.timeout(args.duration):
+                await stop.wait()
         except TimeoutError:
             pass  # --duration elapsed: the normal end
     finally:

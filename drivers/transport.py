@@ -84,7 +84,8 @@ async def open_port_async(url: str, baudrate: int, timeout_s: float) -> Any:
             f.result().close()
 
     try:
-        return await asyncio.wait_for(asyncio.shield(fut), timeout_s)
+        async with asyncio.timeout(timeout_s):
+            return await asyncio.shield(fut)
     except TimeoutError as err:
         fut.add_done_callback(_close_late)
         raise DeviceTimeoutError(f"timeout opening serial port {url!r} after {timeout_s}s") from err
@@ -148,7 +149,8 @@ class Inbox:
                 self._event.clear()
         if not self._items and not self._closed:
             try:
-                await asyncio.wait_for(self._event.wait(), timeout_s)
+                async with asyncio.timeout(timeout_s):
+                    await self._event.wait()
             except TimeoutError:
                 return []
         with self._lock:

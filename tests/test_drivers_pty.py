@@ -525,3 +525,44 @@ def test_cli_bad_baud_rates_exit_2_naming_the_value(capsys: pytest.CaptureFixtur
     for argv in (["--baud", "0"], ["--sidescan", "loop://", "--sidescan-baud", "0"]):
         assert main(["sensors", "--depth", "loop://", "--duration", "0.1", *argv]) == 2
         assert "baudrate: expected 50..4000000, got 0" in capsys.readouterr().err
+
+
+@pytest.mark.timeout(90)
+async def test_close_while_the_sounder_streams_never_hangs(device: FakeDevice) -> None:
+    """``systemctl stop`` while the sounder talks: every close of the session returns.
+
+    Python 3.11's ``asyncio.wait_for`` swallows a cancellation that arrives as the
+    awaited thing completes; the session's pump waited that way for the reader
+    thread's next batch, so a close during a stream of sentences could leave it
+    pumping for ever (a daemon that logged "stopped" and never exited, in 2 of 3
+    demo runs on a loaded machine). Here the sounder streams as fast as the pty
+    takes it and the session is opened and closed over and over."""
+    stop = threading.Event()
+
+    def stream() -> None:
+        burst = ping(3.0) * 4
+        while not stop.is_set():
+            try:
+                device.write(burst)
+            except OSError:
+                return
+            time.sleep(0.0003)
+
+    writer = threading.Thread(target=stream, daemon=True)
+    writer.start()
+    hung = 0
+    try:
+        for _ in range(40):
+            session = DepthSession(port(device, silent_after_s=5.0))
+            got = Collector(session)  # type: ignore[arg-type]
+            await session.start()
+            await until(lambda: len(got.readings(DepthReading)) > 2, 10, "readings")
+            closing = asyncio.ensure_future(session.close())
+            done, _ = await asyncio.wait({closing}, timeout=10.0)  # a hang detector, not a budget
+            if not done:
+                hung += 1
+                break
+    finally:
+        stop.set()
+        writer.join(5)
+    assert hung == 0, "a session kept pumping after close() (its cancellation was lost)"

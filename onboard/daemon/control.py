@@ -229,7 +229,8 @@ class ControlServer:
             task.cancel()
         for server in self._servers:
             with contextlib.suppress(Exception):
-                await asyncio.wait_for(server.wait_closed(), 2.0)
+                async with asyncio.timeout(2.0):
+                    await server.wait_closed()
         self._servers.clear()
         with contextlib.suppress(OSError):
             self.path.unlink()
@@ -420,7 +421,8 @@ class _LineReader:
             else:
                 wait = idle_s
             try:
-                chunk = await asyncio.wait_for(self.reader.read(1 << 16), max(0.0, wait))
+                async with asyncio.timeout(max(0.0, wait)):
+                    chunk = await self.reader.read(1 << 16)
             except TimeoutError as err:
                 idle = deadline is None
                 raise _LineTimeout(idle, idle_s if idle else request_s) from err
@@ -446,10 +448,12 @@ async def _refuse(reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
     # Closing with the client's request unread would break its pipe before it reads
     # why: take (a bounded piece of) its line first.
     with contextlib.suppress(Exception):
-        await asyncio.wait_for(reader.read(1 << 16), 1.0)
+        async with asyncio.timeout(1.0):
+            await reader.read(1 << 16)
 
 
 async def _send(writer: asyncio.StreamWriter, obj: dict[str, Any],
                 timeout_s: float | None = None) -> None:
     writer.write(encode_reply(obj))
-    await asyncio.wait_for(writer.drain(), SEND_TIMEOUT_S if timeout_s is None else timeout_s)
+    async with asyncio.timeout(SEND_TIMEOUT_S if timeout_s is None else timeout_s):
+        await writer.drain()

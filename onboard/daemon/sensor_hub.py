@@ -132,7 +132,8 @@ class SensorHub:
         waits = [st.opened.wait() for st in self.states.values() if st.cfg.required]
         if waits:
             try:
-                await asyncio.wait_for(asyncio.gather(*waits), timeout_s)
+                async with asyncio.timeout(timeout_s):
+                    await asyncio.gather(*waits)
             except TimeoutError:
                 pass
         return [n for n, st in self.states.items() if st.cfg.required and not st.opened.is_set()]
