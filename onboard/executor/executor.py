@@ -81,9 +81,11 @@ COMPLETE_GRACE_S = 10.0
 # Mission transfers: a deadline from the size (an item is a request and an answer; a
 # 57,600-baud radio needs ~10 ms, MAVSDK retransmits a lost one after ~0.5 s), and
 # retries, so one slow transfer on a loaded computer is not a failed `mission load`.
+# Three attempts were not enough once: a CI run (two cores, the real SITL in the next
+# worker) saw three MAVSDK upload TIMEOUTs of a 22-item mission in a row.
 TRANSFER_BASE_S = 15.0
 TRANSFER_PER_ITEM_S = 0.25
-TRANSFER_ATTEMPTS = 3
+TRANSFER_ATTEMPTS = 5
 TRANSFER_RETRY_PAUSE_S = 1.0
 T = TypeVar("T")
 
