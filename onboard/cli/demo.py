@@ -257,9 +257,26 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
         notify_path.unlink(missing_ok=True)
     if daemon_exit != 0:
         raise DemoError(f"the daemon exited {daemon_exit} on SIGTERM; see {daemon_log}")
+    finish_compaction(out / "data" / "logs")
     wall_s = time.monotonic() - t_start
     return summarise(out, map_path, plan_path, plan, metrics, attribution, simulated_s, wall_s,
                      spacing_m, daemon_log, daemon_exit, cfg_path)
+
+
+def finish_compaction(logs_dir: Path) -> None:
+    """Compact what the daemon's shutdown left for its next start (a busy machine: its
+    compacting child runs at nice 19 and gets ~10 s); the demo has no next start. The
+    recorder's own rules: a file already in large chunks is skipped, a failure keeps
+    the original."""
+    from onboard.recorder.compact import compact
+    from onboard.recorder.recorder import RecorderSettings
+
+    min_free = RecorderSettings(logs_dir=logs_dir).min_free_bytes
+    for path in sorted(logs_dir.glob("*.mcap")):
+        rep = compact(path, min_free_bytes=min_free)
+        if rep.action not in ("compacted", "skipped"):
+            print(f"riverine demo: {path.name}: not compacted ({rep.action}: {rep.reason})",
+                  file=sys.stderr)
 
 
 def _sim_time(sim: Any) -> float:
