@@ -556,7 +556,7 @@ async def test_close_while_the_sounder_streams_never_hangs(device: FakeDevice) -
             session = DepthSession(port(device, silent_after_s=5.0))
             got = Collector(session)  # type: ignore[arg-type]
             await session.start()
-            await until(lambda: len(got.readings(DepthReading)) > 2, 10, "readings")
+            await until(lambda got=got: len(got.readings(DepthReading)) > 2, 10, "readings")
             closing = asyncio.ensure_future(session.close())
             done, _ = await asyncio.wait({closing}, timeout=10.0)  # a hang detector, not a budget
             if not done:
