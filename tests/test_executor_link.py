@@ -197,6 +197,7 @@ async def test_a_link_timeout_during_a_transfer_is_retried_and_reported_as_itsel
 
     from onboard.cli.demo import DEMO_MAP
     from onboard.executor import MissionExecutor, UploadFailed
+    from onboard.executor.executor import TRANSFER_ATTEMPTS
 
     props = json.loads(DEMO_MAP.read_text())["features"][0]["properties"]
     rig = InProcLink(make_sim(DEMO_MAP, tuple(props["start_lonlat"])))
@@ -214,4 +215,4 @@ async def test_a_link_timeout_during_a_transfer_is_retried_and_reported_as_itsel
         ex = MissionExecutor(rig, executor_config(tmp_path / "data"), clock=rig.now)
         with pytest.raises(UploadFailed, match="timeout waiting for MISSION_ACK after 5 s"):
             await ex.load(plan)
-    assert calls == 3 and issubclass(LinkTimeout, TimeoutError)
+    assert calls == TRANSFER_ATTEMPTS and issubclass(LinkTimeout, TimeoutError)
