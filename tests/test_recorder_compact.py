@@ -191,3 +191,21 @@ def test_shutdown_does_not_wait_for_a_compaction(tmp_path: Path) -> None:
     assert [r.action for r in c.reports] == ["interrupted"], c.reports
     assert path.read_bytes() == original
     assert not list(path.parent.glob("*" + COMPACT_SUFFIX))
+
+
+@pytest.mark.timeout(120)
+def test_the_demo_compacts_what_the_shutdown_left(tmp_path: Path) -> None:
+    """`riverine demo` has no next start: what the daemon's shutdown could not compact
+    (its nice-19 child gets ~10 s; cut off in 2 of 4 runs on a loaded machine) it
+    compacts itself, every message kept, and a file already compacted is left alone."""
+    from onboard.cli.demo import finish_compaction
+
+    _rec, path = _record(tmp_path / "logs", 60, compact_finished=False)
+    before = _contents(path)
+    assert any(f["code"] == "SMALL_CHUNKS" for f in mcap_doctor(path)[1])
+    finish_compaction(tmp_path / "logs")
+    assert _contents(path) == before
+    assert mcap_doctor(path)[1] == []
+    compacted = path.read_bytes()
+    finish_compaction(tmp_path / "logs")  # again: nothing to do
+    assert path.read_bytes() == compacted
