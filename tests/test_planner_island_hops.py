@@ -5,7 +5,8 @@ island's nearer tip. Where the channels' widths swap along the island, passes mo
 every few percent of shortfall hopped back and forth, each hop a detour of up to twice the
 distance to the tip (the Vistula's braided reach: 28.5 km, 3.3 % of its ideal length). A
 channel now takes a pass from its neighbour only when its own passes would be more than
-SHARE_SLACK (5 %) wider apart than s.
+SHARE_SLACK (8 %) wider apart than s within SHARE_AHEAD_M down the reach, and a donor keeps
+what it will need there.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ def test_passes_do_not_hop_back_and_forth_across_a_long_island() -> None:
     assert met.path_to_ideal < 1.45, f"{met.path_to_ideal:.3f} x ideal"
     assert met.overlap_pct < 45.0
     # The reach's own ends leave ~3 % unswept (97.2 % with equal channels); the channels at their
-    # widest, up to 5 % wider than their passes sweep, give up under 1 % more (98.2 → 97.7 %).
+    # widest, up to 8 % wider than their passes sweep, give up under 1 % more (98.2 → 97.7 %).
     assert met.covered_area_pct >= 97.0
     legal = river.water_local.buffer(-MARGIN + 1e-3)
     assert shapely.difference(LineString(path.pts), legal).length < 1e-6

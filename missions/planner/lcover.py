@@ -37,13 +37,18 @@ INNER_SIGMA_PER_S = 4.0
 #: are pulled together (a sliver of up to 0.15 s unswept, against a kink in both).
 GAP_SLACK = 1.15
 #: Beside islands a channel takes a pass from a neighbouring channel (which then crosses the
-#: island between them) only when its own would be more than this much wider apart than s.
-#: Such a pass is routed round the island's nearer tip (up to km on a long island), and where
-#: two channels' widths swap along an island passes hop back and forth: at 1.03 the Vistula's
-#: legaliser added 28.5 km of survey (3.3 % of ideal), 1.241 × ideal, 99.11 % covered. 1.05:
-#: 1.227 at 99.08 % (1.065: 1.223 at 99.05 %; 1.08: 1.222 at 99.02 %; never: 1.217 at 98.57 %);
-#: the Roanoke 1.458 at 99.36 % and the other rivers unchanged (1.0: Roanoke 1.460).
-SHARE_SLACK = 1.05
+#: island between them) only when its own would be more than this much wider apart than s,
+#: within SHARE_AHEAD_M down the reach (:func:`shares_ahead`). Such a pass is routed round the
+#: island's nearer tip (up to km on a long island), and where two channels swap widths along an
+#: island passes hopped back and forth: at 1.03, station by station, the Vistula's legaliser added
+#: 28.5 km of survey (3.3 % of ideal): 1.241 × ideal, 99.11 % covered, 328°/km. Station by station
+#: 1.05: 1.227 at 99.08 % (1.08: 1.222 at 99.02 %; never: 1.217 at 98.57 %); with the look ahead
+#: 1.05: 1.223 at 99.12 % (but 332°/km), 1.08: 1.219 at 99.06 %, 314°/km, 1.12: 1.215 at 99.01 %.
+#: The Roanoke 1.458 → 1.456 at 99.34 %, the other rivers unchanged (1.0: Roanoke 1.460).
+SHARE_SLACK = 1.08
+#: A channel takes the pass it will need this far down (while the chord keeps its channels) before
+#: it needs it, nearer the island's tip, and a donor keeps what it will need there: fewer hops back.
+SHARE_AHEAD_M = 300.0
 #: Transits down the middle: their waypoints may leave the line by the tolerance either way.
 EITHER_SIDE = (-1.0, 1.0)
 
@@ -464,6 +469,7 @@ def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, s
         t1 = a1[:, None] + np.clip(pos, 0.0, f1[:, None])
         out[one] = c1[:, None, :] + t1[:, :, None] * n1[:, None, :]
     prev_t: FloatArray | None = None
+    ahead = shares_ahead(seg, spacing_m, margin_m)
     for i, st in enumerate(seg):
         if len(st.intervals) == 1:
             pts = out[i].copy()
@@ -484,7 +490,7 @@ def lane_points(seg: list[Station], n: int, spacing_m: float, margin_m: float, s
             off = np.maximum(iv[None, :, 0] - prev_t[:, None], prev_t[:, None] - iv[None, :, 1])
             which = np.where(inside, stay, np.argmin(off, axis=1))
             which = np.maximum.accumulate(which)  # passes keep their right-to-left order
-            which = channel_shares(np.bincount(which, minlength=len(iv)), iv, spacing_m, margin_m)
+            which = channel_shares(np.bincount(which, minlength=len(iv)), iv, spacing_m, margin_m, ahead[i])
             if np.any(which != natural):
                 _spread(pts, which, iv, c, nrm, spacing_m, margin_m, slack_m)
         out[i] = pts
@@ -508,16 +514,38 @@ def _spread(pts: FloatArray, which: np.ndarray, iv: FloatArray, c: FloatArray, n
         pts[ks] = c + tt[:, None] * nrm
 
 
-def channel_shares(counts: np.ndarray, iv: FloatArray, spacing_m: float, margin_m: float) -> np.ndarray:
+def shares_ahead(seg: list[Station], spacing_m: float, margin_m: float) -> list[tuple[np.ndarray, np.ndarray] | None]:
+    """Per station beside islands, the most passes each channel is short of at SHARE_SLACK · s and
+    needs at s (as :func:`channel_shares` counts them) from there to SHARE_AHEAD_M further down,
+    as long as the chord has the same number of channels (matched in order); None elsewhere."""
+    out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(seg)
+    edge = 2.0 * (INSET_M + min(margin_m, spacing_m / 2.0))
+    k = np.asarray([len(st.intervals) for st in seg])
+    u = np.asarray([st.u_m for st in seg])
+    for i in np.nonzero(k > 1)[0]:
+        j = i
+        while j + 1 < len(seg) and k[j + 1] == k[i] and u[j + 1] - u[i] <= SHARE_AHEAD_M:
+            j += 1
+        reach = np.asarray([[b - a for a, b in seg[r].intervals] for r in range(i, j + 1)]) + edge
+        out[i] = (np.ceil(reach / (SHARE_SLACK * spacing_m) - SLACK_PASSES).astype(int).max(axis=0),
+                  np.ceil(reach / spacing_m - SLACK_PASSES).astype(int).max(axis=0))
+    return out
+
+
+def channel_shares(counts: np.ndarray, iv: FloatArray, spacing_m: float, margin_m: float,
+                   ahead: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """The channel of each pass (right to left) beside islands, from the passes each channel
     holds (``counts``, the channels ``iv``): a channel with fewer than it needs
     (:class:`FewestPasses` on its own, at SHARE_SLACK · s) takes passes from a neighbouring
     channel that has more than it needs at s, one at a time (each such pass crosses the
-    island between them)."""
+    island between them). ``ahead``: the channels' (short, need) counts further down
+    (:func:`shares_ahead`), taken where they are larger."""
     cnt = counts.astype(int).copy()
     reach = (iv[:, 1] - iv[:, 0]) + 2.0 * (INSET_M + min(margin_m, spacing_m / 2.0))
     need = np.maximum(1, np.ceil(reach / spacing_m - SLACK_PASSES)).astype(int)
     short = np.maximum(1, np.ceil(reach / (SHARE_SLACK * spacing_m) - SLACK_PASSES)).astype(int)
+    if ahead is not None:  # the most each channel will be short of, and need, further down
+        short, need = np.maximum(short, ahead[0]), np.maximum(need, ahead[1])
     for _ in range(int(cnt.sum())):
         moved = False
         for j in np.nonzero(cnt < short)[0]:
