@@ -43,12 +43,13 @@ GAP_SLACK = 1.15
 #: island passes hopped back and forth: at 1.03, station by station, the Vistula's legaliser added
 #: 28.5 km of survey (3.3 % of ideal): 1.241 × ideal, 99.11 % covered, 328°/km. Station by station
 #: 1.05: 1.227 at 99.08 % (1.08: 1.222 at 99.02 %; never: 1.217 at 98.57 %); with the look ahead
-#: 1.05: 1.223 at 99.12 % (but 332°/km), 1.08: 1.219 at 99.06 %, 314°/km, 1.12: 1.215 at 99.01 %.
+#: 300 m 1.05: 1.223 at 99.12 % (but 332°/km), 1.08: 1.219 at 99.06 %, 1.12: 1.215 at 99.01 %;
+#: 200 m 1.08: 1.217 at 99.07 %, 315°/km (100 / 150 / 500 m: 1.219 / 1.219 / 1.223).
 #: The Roanoke 1.458 → 1.456 at 99.34 %, the other rivers unchanged (1.0: Roanoke 1.460).
 SHARE_SLACK = 1.08
 #: A channel takes the pass it will need this far down (while the chord keeps its channels) before
 #: it needs it, nearer the island's tip, and a donor keeps what it will need there: fewer hops back.
-SHARE_AHEAD_M = 300.0
+SHARE_AHEAD_M = 200.0
 #: Transits down the middle: their waypoints may leave the line by the tolerance either way.
 EITHER_SIDE = (-1.0, 1.0)
 
