@@ -134,7 +134,7 @@ class MavlinkEndpoint(CommandProtocol, MissionProtocol):
                     cache[mid] = self.build(mid, t)
                 m = cache[mid]
                 if m is not None:
-                    link.send(m)
+                    link.send_stream(m)
 
     def next_stream_time(self) -> float:
         """Earliest simulated time at which some stream is due."""

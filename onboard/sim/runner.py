@@ -316,7 +316,8 @@ class Simulator:
                         "bytes_dropped": self.depth_dev.bytes_dropped},
             "sidescan": {"present": self.sidescan_dev.present, "recording": self.sidescan.recording,
                          "file": self.sidescan.file, "errors": f"{self.sidescan.errors:02X}"},
-            "mavlink": [{"name": c.name, "sent": c.sent, "received": c.received, "dropped": c.dropped}
+            "mavlink": [{"name": c.name, "sent": c.sent, "received": c.received, "dropped": c.dropped,
+                         "skipped": c.skipped}
                         for ep in self.transports.endpoints for c in ep.channels],
             "wakeups": self.wakeups,
         })
