@@ -319,8 +319,9 @@ def test_cli_sensors_json(device: FakeDevice, capsys: pytest.CaptureFixture[str]
 
     writer = threading.Thread(target=feed, name="fake-sounder", daemon=True)
     writer.start()
-    # The pings take ~1 s to write; 4 s leaves a busy machine room to read them all.
-    code = main(["sensors", "--depth", str(device.link), "--duration", "4", "--json"])
+    # The pings take ~1 s to write. 4 s were not enough for a CI run at a load of 9
+    # (190 of the 300 readings read by then): 8 s leave a busy machine room to read them all.
+    code = main(["sensors", "--depth", str(device.link), "--duration", "8", "--json"])
     writer.join(5)
     assert code == 0
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
