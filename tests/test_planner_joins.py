@@ -172,3 +172,35 @@ def test_lanes_end_before_a_wedge_at_the_far_end_instead_of_fanning_into_its_poi
     assert met.covered_area_pct >= 99.0
     legal = river.water_local.buffer(-MARGIN + 1e-3)
     assert shapely.difference(LineString(path.pts), legal).length < 1e-6
+
+
+def _bend_near_the_end() -> tuple[Polygon, tuple[float, float]]:
+    """A reach 400 m wide, straight for 1.5 km, that turns 20° for its last 300 m: the centreline's
+    straight run on to the far end (frame._extend_ends) meets it at a corner."""
+    a = np.radians(20.0)
+    end = (1500.0 + 300.0 * float(np.cos(a)), 300.0 * float(np.sin(a)))
+    return LineString([(0.0, 0.0), (1500.0, 0.0), end]).buffer(200.0, cap_style="flat", join_style="mitre"), end
+
+
+@pytest.mark.timeout(120)
+def test_lanes_do_not_zigzag_where_the_chords_turn_fast() -> None:
+    local, end = _bend_near_the_end()
+    river = _map(local, (0.0, 0.0), end)
+    path = plan_path(river, "lcover", PlanParams(spacing_m=SPACING, margin_m=MARGIN))
+    met = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=SPACING,
+                          margin_m=MARGIN, start=river.start_local)
+    # Before, the chords 10 m apart turned by up to 3.5° at the corner, so they crossed ~160 m out
+    # from the centreline, inside the water: every lane out there went forwards, back and forwards
+    # again (132°/km of line turning, 235°/km in all). Now no two neighbouring chords cross in the
+    # water, and the lanes turn 93°/km (196 in all).
+    sts = path.frame.stations
+    th = np.unwrap([np.arctan2(st.normal[1], st.normal[0]) for st in sts])
+    half = np.asarray([max(-st.intervals[0][0], st.intervals[-1][1]) for st in sts])
+    du = np.diff([st.u_m for st in sts])
+    assert (np.maximum(half[:-1], half[1:]) * np.abs(np.diff(th)) < du).all(), "neighbouring chords cross"
+    assert met.line_turning_deg_per_km <= 110.0
+    assert met.turning_deg_per_km <= 215.0
+    assert met.covered_area_pct >= 99.0
+    assert met.path_to_ideal <= 1.11
+    legal = river.water_local.buffer(-MARGIN + 1e-3)
+    assert shapely.difference(LineString(path.pts), legal).length < 1e-6

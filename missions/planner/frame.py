@@ -102,7 +102,7 @@ class ReachFrame:
         if extend_ends:  # the passes of L-Cover and T-Cover run on to the reach's ends
             centre = _extend_ends(centre, water, width)
         line = LineString(centre)
-        stations = _stations(line, water, free, step_m, width, tangent_widths)
+        stations = _stations(line, water, free, step_m, width, tangent_widths, limit_turning=extend_ends)
         if not stations:
             raise BadInputError(source, "geometry", "no cross-section of the reach has free water")
         shapely.prepare(free_check)
@@ -243,8 +243,22 @@ def _clip(ivals: list[tuple[float, float]], lo: float, hi: float) -> list[tuple[
     return [(max(a, lo), min(b, hi)) for a, b in ivals if min(b, hi) > max(a, lo)]
 
 
+#: Neighbouring chords (L-Cover's, normal to the centreline's local direction) may turn (radians) by at most this
+#: fraction of the station step over their half-length: where the centreline bends faster (the
+#: straight run _extend_ends adds, a sharp bend of a wide reach), chords 10 m apart crossed inside
+#: the water and every lane out there zig-zagged back and forth (the Vistula: 61 such pairs of
+#: stations). There the normals are taken over ± CHORD_TANGENT_WIDTHS typical widths instead,
+#: blended in over CHORD_BLEND_STATIONS stations either side.
+CHORD_TURN_FRACTION = 0.5
+CHORD_TANGENT_WIDTHS = 0.25
+CHORD_BLEND_STATIONS = 10
+
+
 def _stations(line: LineString, water: Polygon, free: Polygon, step_m: float, width: float,
-              tangent_widths: float | None = None) -> list[Station]:
+              tangent_widths: float | None = None, limit_turning: bool = False) -> list[Station]:
+    """Stations every ``step_m`` along ``line``; ``limit_turning`` (the frames whose passes run on to
+    the reach's ends, with local normals: L-Cover's): neighbouring chords do not cross in the water
+    (CHORD_TURN_FRACTION)."""
     total = line.length
     a = min(step_m / 2.0, total / 2.0)
     count = max(1, int(math.ceil((total - 2 * a) / step_m)) + 1)
@@ -256,26 +270,54 @@ def _stations(line: LineString, water: Polygon, free: Polygon, step_m: float, wi
     def at(u: FloatArray) -> FloatArray:
         return np.column_stack([np.interp(u, cum, xy[:, 0]), np.interp(u, cum, xy[:, 1])])
 
+    def normals(d: float) -> FloatArray:
+        tan = at(np.clip(us + d, 0, total)) - at(np.clip(us - d, 0, total))
+        tan /= np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-12)[:, None]
+        return np.column_stack([-tan[:, 1], tan[:, 0]])
+
     p = at(us)
-    tan = at(np.clip(us + d, 0, total)) - at(np.clip(us - d, 0, total))
-    tan /= np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-12)[:, None]
-    nrm = np.column_stack([-tan[:, 1], tan[:, 0]])
+    nrm = normals(d)
+    hull = Polygon(water.exterior)
+    chords = _chords(p, nrm, us, water, hull, free, width)
+    if limit_turning and tangent_widths is None and count > 2:
+        # Where neighbouring chords would cross inside the water, smoother normals there.
+        half = np.asarray([0.0 if st is None else max(-st.intervals[0][0], st.intervals[-1][1]) for st in chords])
+        th = np.unwrap(np.arctan2(nrm[:, 1], nrm[:, 0]))
+        fast = np.maximum(half[:-1], half[1:]) * np.abs(np.diff(th)) > CHORD_TURN_FRACTION * np.diff(us)
+        if fast.any():
+            k = CHORD_BLEND_STATIONS
+            mask = np.zeros(count + 2 * k)
+            mask[k : k + count - 1] += fast
+            mask[k + 1 : k + count] += fast
+            kernel = np.ones(2 * k + 1) / (2 * k + 1)
+            w = np.clip(np.convolve(np.minimum(np.convolve(mask, np.ones(2 * k + 1), "same"), 1.0), kernel, "same"),
+                        0.0, 1.0)[k : k + count]
+            redo = np.nonzero(w > 1e-6)[0]
+            smooth = normals(max(d, CHORD_TANGENT_WIDTHS * width))
+            mixed = (1.0 - w[redo, None]) * nrm[redo] + w[redo, None] * smooth[redo]
+            mixed /= np.maximum(np.hypot(mixed[:, 0], mixed[:, 1]), 1e-12)[:, None]
+            for i, st in zip(redo, _chords(p[redo], mixed, us[redo], water, hull, free, width), strict=True):
+                chords[i] = st
+    return [st for st in chords if st is not None]
+
+
+def _chords(p: FloatArray, nrm: FloatArray, us: FloatArray, water: Polygon, hull: Polygon, free: Polygon,
+            width: float) -> list[Station | None]:
+    """The station at each centre ``p`` with its chord along ``nrm`` (None: no free water on it)."""
     half = max(4.0 * width, 100.0)
     p0 = p - half * nrm
     length = 2 * half
-    hull = Polygon(water.exterior)
-    starts = shapely.points(p0)
     cross_h = _crossings(hull, p0, nrm, length)
     cross_w = _crossings(water, p0, nrm, length)
     cross_f = _crossings(free, p0, nrm, length)
     in_h = shapely.contains_xy(hull, p0[:, 0], p0[:, 1])
     in_w = shapely.contains_xy(water, p0[:, 0], p0[:, 1])
     in_f = shapely.contains_xy(free, p0[:, 0], p0[:, 1])
-    del starts
-    out: list[Station] = []
+    out: list[Station | None] = []
     for i in range(len(us)):
         hull_iv = _inside_intervals(cross_h[i], bool(in_h[i]), length)
         if not hull_iv:
+            out.append(None)
             continue
         # The bank-to-bank chord is the hull interval at (or nearest to) the centre.
         lo, hi = min(hull_iv, key=lambda iv: 0.0 if iv[0] <= half <= iv[1] else min(abs(iv[0] - half), abs(iv[1] - half)))
@@ -283,6 +325,7 @@ def _stations(line: LineString, water: Polygon, free: Polygon, step_m: float, wi
         fiv = _clip(_inside_intervals(cross_f[i], bool(in_f[i]), length), lo, hi)
         fiv = [(x - half, y - half) for x, y in fiv if y - x > 1e-6]
         if not fiv:
+            out.append(None)
             continue
         out.append(Station(float(us[i]), (float(p[i, 0]), float(p[i, 1])),
                            (float(nrm[i, 0]), float(nrm[i, 1])), tuple(fiv),
