@@ -155,7 +155,10 @@ class Vehicle:
         r, w = await asyncio.open_unix_connection(self.control_path)
         w.write(b'{"cmd": "state"}\n')
         await w.drain()
-        line = await asyncio.wait_for(r.readline(), 5)
+        # A query, not a race: a sped-up simulator on a loaded machine answers late
+        # (a CI run at a load of 8 took more than 5 s).
+        async with asyncio.timeout(30):
+            line = await r.readline()
         w.close()
         return dict(json.loads(line))
 

@@ -52,12 +52,14 @@ def test_a_reply_waits_behind_little_telemetry_when_the_client_was_starved() -> 
             # What is ahead is the client's own receive buffer (64 kB, doubled by Linux),
             # the simulator's small socket buffer and its 8 kB stream limit; it was 1.8 MB.
             assert ahead < 400 * 1024, f"{ahead / 1024:.0f} kB of telemetry ahead of the reply"
-            # The streams go on once the client reads again.
-            positions = 0
+            # The streams go on once the client reads again, every one of them (those
+            # skipped go first next time: none starves behind the others).
+            seen: dict[str, int] = {}
             t_end = time.monotonic() + 2.0
             while time.monotonic() < t_end:
                 for m in dec.parse_buffer(s.recv(65536)) or []:
-                    positions += m.get_type() == "GLOBAL_POSITION_INT"
-            assert positions > 20, f"{positions} GLOBAL_POSITION_INT in 2 s after the reply"
+                    seen[m.get_type()] = seen.get(m.get_type(), 0) + 1
+            for kind in ("GLOBAL_POSITION_INT", "GPS_RAW_INT", "ATTITUDE", "VFR_HUD", "SYS_STATUS"):
+                assert seen.get(kind, 0) > 20, f"{kind}: {seen.get(kind, 0)} in 2 s after the reply ({seen})"
     finally:
         sim.stop()

@@ -67,11 +67,12 @@ class Channel:
             self.dropped += 1
             log.debug("%s: send failed: %s", self.name, err)
 
-    def send_stream(self, msg: Any) -> None:
+    def send_stream(self, msg: Any) -> bool:
         if self._backlog is not None and self._backlog() > STREAM_BACKLOG:
             self.skipped += 1
-            return
+            return False
         self.send(msg)
+        return True
 
     def feed(self, data: bytes) -> list[Any]:
         msgs = self.mav.parse_buffer(data) or []
