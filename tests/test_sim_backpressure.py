@@ -63,3 +63,29 @@ def test_a_reply_waits_behind_little_telemetry_when_the_client_was_starved() -> 
                 assert seen.get(kind, 0) > 20, f"{kind}: {seen.get(kind, 0)} in 2 s after the reply ({seen})"
     finally:
         sim.stop()
+
+
+@pytest.mark.timeout(90)
+def test_a_starved_simulator_slows_down_instead_of_catching_up_in_blocks() -> None:
+    """Stopped for 3 s (a busy machine, SIGSTOP here), a simulator at 60x does not then
+    run 180 simulated seconds in one go with its ports silent: its clock slips, as the
+    real SITL runs slower than its speed-up when the machine cannot keep up. Before,
+    a demo in CI saw its sounder and side-scan silent for 14 s and five uploads fail."""
+    import os
+    import signal
+
+    sim = SimProcess.start(DEMO_MAP, speedup=60)
+    try:
+        t0 = float(sim.request({"cmd": "state"}, timeout_s=30)["t_sim_s"])
+        os.kill(sim.proc.pid, signal.SIGSTOP)
+        try:
+            time.sleep(3.0)
+        finally:
+            os.kill(sim.proc.pid, signal.SIGCONT)
+        st = sim.request({"cmd": "state"}, timeout_s=30)
+        gained = float(st["t_sim_s"]) - t0
+        # 3 s at 60x would be 180 simulated seconds; at most 0.25 s of wall is caught up.
+        assert gained < 90.0, f"{gained:.0f} simulated s passed in one go after the stop"
+        assert st["slipped_s"] > 90.0, st["slipped_s"]
+    finally:
+        sim.stop()

@@ -44,6 +44,10 @@ GPS_PERIOD_S = 0.2  # 5 Hz
 # Physics catches up at the next event. A command arriving in between acts from the
 # previous physics step on, at most 200 ms simulated early: below a boat's reaction.
 MAX_SLEEP_S = 0.2
+#: The most wall time the simulator catches up in one go; beyond it the clock slips
+#: (SimClock.slip). At 60x on a busy two-core machine it fell minutes behind and spent
+#: seconds at a time catching up, its ptys and MAVLink silent (14 s seen in CI).
+MAX_CATCH_UP_WALL_S = 0.25
 MIN_SLEEP_S = 0.002
 
 FAULTS = ("link_drop", "gps_loss", "gps_restore", "mode_manual", "battery_failsafe", "reboot",
@@ -161,6 +165,7 @@ class Simulator:
         self.next_gps = 0.0
         self.stop_event = asyncio.Event()
         self.wakeups = 0
+        self.slipped_s = 0.0  # simulated seconds the clock let pass unsimulated (slow machine)
         self._server: asyncio.AbstractServer | None = None
         self._tasks: set[asyncio.Task[Any]] = set()
 
@@ -320,6 +325,7 @@ class Simulator:
                          "skipped": c.skipped}
                         for ep in self.transports.endpoints for c in ep.channels],
             "wakeups": self.wakeups,
+            "slipped_s": round(self.slipped_s, 3),
         })
         return s
 
@@ -354,6 +360,11 @@ class Simulator:
                 log.warning("parent %d is gone: stopping", self.cfg.parent_pid)
                 break
             now = self.clock.now()
+            behind = now - self.t_phys - MAX_CATCH_UP_WALL_S * self.clock.speedup
+            if behind > 0:
+                self.clock.slip(behind)
+                self.slipped_s += behind
+                now = self.clock.now()
             self.run_due(now)
             self.mavlink.protocol_timers()
             self.wakeups += 1
