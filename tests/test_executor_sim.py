@@ -267,13 +267,13 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path
             try:
                 rp = await ex.resume()
             except VehicleError:
-                # Seen once in ~25 runs on the real SITL, never on our simulator: the first arm
-                # after the reboot was acknowledged ("Throttle armed") and undone by the autopilot
-                # at once ("Throttle disarmed", no reason given), so HEARTBEAT never showed it
-                # armed. The executor refused the resume and disarmed, as designed, and stays
-                # interrupted with its resume point; the crew starts it again. So does the test,
-                # once. Not understood yet: see the closing note of issue 14's last stop.
-                if v.is_sim:
+                # A SITL the user started (RIVERINE_SITL_URL) with its DataFlash log on can undo
+                # the first arm after a reboot at once ("Throttle armed", "Throttle disarmed", no
+                # reason): its main loop waits for the log file to open and Rover's lockup check
+                # disarms (see onboard.sim.sitl.BOOT_PARAMS; the SITLs started here log nothing).
+                # The executor refused the resume and disarmed, as designed, and stays interrupted
+                # with its resume point; the crew starts it again. So does the test, once.
+                if v.is_sim or v.sitl is not None:
                     raise
                 assert ex.state == ExecState.INTERRUPTED
                 rp = await ex.resume()
@@ -473,9 +473,11 @@ async def test_preflight_refuses_then_operator_arms(tmp_path: Path) -> None:
                 try:
                     await asyncio.wait_for(asyncio.shield(starting), v.wall(30) + 10)
                 except TimeoutError:
-                    # Rover SITL was seen (1 CI run) to disarm by itself at once: "Throttle
-                    # armed", "Throttle disarmed" in one second, no other text; cause not
-                    # found. The daemon must simply go on waiting; the operator arms again.
+                    # A SITL the user started, with its DataFlash log on, can undo an arm at
+                    # once (see onboard.sim.sitl.BOOT_PARAMS; ours log nothing). The daemon
+                    # must simply go on waiting; the operator arms again.
+                    if v.sitl is not None:
+                        raise
                     assert not starting.done() and v.proxy.sent["COMMAND_LONG:400"] == 0
                     v.operator_command(400, 1)
                     await asyncio.wait_for(starting, v.wall(30) + 10)

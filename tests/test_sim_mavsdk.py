@@ -130,6 +130,12 @@ async def test_mavsdk_flies_200_item_mission_to_completion(riverine_backend: str
                     await act.disarm()
                 await act.arm()
                 await mission.start_mission()
+                # A Rover SITL that opens its DataFlash log at arming can undo the arm at once on a
+                # busy machine (see onboard.sim.sitl.BOOT_PARAMS): say so rather than time out below.
+                try:
+                    await _until(tel.subscribe_armed(), bool, 30.0, "the boat armed")
+                except AssertionError as err:
+                    raise AssertionError(f"{err}: the autopilot undid the accepted arm; texts {texts}") from None
                 seen: list[int] = []
 
                 def done(p) -> bool:  # type: ignore[no-untyped-def]

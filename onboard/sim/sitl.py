@@ -47,6 +47,18 @@ INSTANCES = range(20, 60)
 EKF_POS_HORIZ_ABS, EKF_CONST_POS_MODE, EKF_UNINITIALIZED = 0x10, 0x80, 0x400
 PREARM_BIT = 0x10000000
 
+#: Parameters in force from boot (a .parm file given after ArduPilot's own defaults).
+#: ``LOG_BACKEND_TYPE 0``: no DataFlash log. Rover opens its log when it arms, and its
+#: main loop waits (up to 1 s of simulated time) for the IO thread to open the file;
+#: that thread runs on the wall clock, so on a busy machine at a speed-up the wait is
+#: often over 0.2 s of simulated time, and Rover's main-loop-lockup check
+#: (``Rover::failsafe_check``: no main-loop tick for 0.2 s while armed) disarms at once,
+#: silently: STATUSTEXT "Throttle armed" then "Throttle disarmed", nothing else. Seen
+#: in 6 of 42 arms with 3 CPU burners (the PM record's MaxT over 200 ms in exactly
+#: those); none without the log (``benchmarks/sitl_arm_cycles.py``). The scratch
+#: directory, logs and all, is removed at :meth:`SitlProcess.stop` anyway.
+BOOT_PARAMS: dict[str, float] = {"LOG_BACKEND_TYPE": 0}
+
 
 def find_binary() -> Path | None:
     """``$RIVERINE_SITL_BINARY``, else ``../shared/sitl/ardurover`` beside the checkout, if present."""
@@ -160,17 +172,23 @@ class SitlProcess:
         boot_speedup: float = BOOT_SPEEDUP,
         ready_timeout_s: float = READY_TIMEOUT_S,
         params: dict[str, float] | None = None,
+        boot_params: dict[str, float] | None = None,
     ) -> SitlProcess:
-        """Start a fresh autopilot at ``home`` (lon, lat); return once it says it is ready."""
+        """Start a fresh autopilot at ``home`` (lon, lat); return once it says it is ready.
+
+        ``params`` are set once it is ready; ``boot_params`` (over :data:`BOOT_PARAMS`)
+        are in force from boot and after a reboot (``{"LOG_BACKEND_TYPE": 1}``: keep
+        the DataFlash log, in ``workdir/logs``, at the risk described there)."""
         binary = Path(binary).resolve()
-        defaults = ",".join(str(binary.parent / f) for f in ("rover.parm", "motorboat.parm")
-                            if (binary.parent / f).exists())
         n, lock = _claim_instance()
         wd = Path(tempfile.mkdtemp(prefix=f"riverine-sitl-I{n}-"))
+        ours = wd / "riverine.parm"
+        ours.write_text("".join(f"{k} {v:g}\n" for k, v in {**BOOT_PARAMS, **(boot_params or {})}.items()))
+        defaults = ",".join([str(binary.parent / f) for f in ("rover.parm", "motorboat.parm")
+                             if (binary.parent / f).exists()] + [str(ours)])
         args = [str(binary), "--model", "motorboat", "-I", str(n),
-                "--home", f"{home[1]},{home[0]},0,0", "--speedup", f"{boot_speedup:g}"]
-        if defaults:
-            args += ["--defaults", defaults]
+                "--home", f"{home[1]},{home[0]},0,0", "--speedup", f"{boot_speedup:g}",
+                "--defaults", defaults]
         out = open(wd / "sitl.out", "wb")
         # Held by this process: the SITL exits on its own when its parent is gone.
         proc = subprocess.Popen(args, cwd=wd, stdout=out, stderr=subprocess.STDOUT,
