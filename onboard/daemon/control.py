@@ -229,8 +229,7 @@ class ControlServer:
             task.cancel()
         for server in self._servers:
             with contextlib.suppress(Exception):
-                async with asyncio.timeout(2.0):
-                    await server.wait_closed()
+                await asyncio.wait_for(server.wait_closed(), 2.0)
         self._servers.clear()
         with contextlib.suppress(OSError):
             self.path.unlink()
@@ -421,8 +420,7 @@ class _LineReader:
             else:
                 wait = idle_s
             try:
-                async with asyncio.timeout(max(0.0, wait)):
-                    chunk = await self.reader.read(1 << 16)
+                chunk = await asyncio.wait_for(self.reader.read(1 << 16), max(0.0, wait))
             except TimeoutError as err:
                 idle = deadline is None
                 raise _LineTimeout(idle, idle_s if idle else request_s) from err
@@ -448,12 +446,10 @@ async def _refuse(reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
     # Closing with the client's request unread would break its pipe before it reads
     # why: take (a bounded piece of) its line first.
     with contextlib.suppress(Exception):
-        async with asyncio.timeout(1.0):
-            await reader.read(1 << 16)
+        await asyncio.wait_for(reader.read(1 << 16), 1.0)
 
 
 async def _send(writer: asyncio.StreamWriter, obj: dict[str, Any],
                 timeout_s: float | None = None) -> None:
     writer.write(encode_reply(obj))
-    async with asyncio.timeout(SEND_TIMEOUT_S if timeout_s is None else timeout_s):
-        await writer.drain()
+    await asyncio.wait_for(writer.drain(), SEND_TIMEOUT_S if timeout_s is None else timeout_s)
