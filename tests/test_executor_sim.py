@@ -260,7 +260,7 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path
             # ArduPilot forgot where it was: disarmed, mission back at the start.
             await link.heartbeat.next(lambda h: not h.armed, 5, "disarmed after reboot")
             await link.mission_current.next(lambda m: m.seq == 0, 10, "mission reset to 0")
-            await link.gps.next(lambda g: g.has_3d_fix, v.wall(30) + 10, "a fix after reboot")
+            await link.gps.next(lambda g: g.has_3d_fix, v.wall(30) + 30, "a fix after reboot")
             await link.heartbeat.next(lambda h: h.mode != "INITIALISING", 10, "booted")
             # It forgot the message rates the link asked for: asked again.
             await wait_for(lambda: v.proxy.sent["COMMAND_LONG:511"] > rate_requests, 10, "rates asked again")

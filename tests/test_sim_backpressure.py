@@ -84,7 +84,7 @@ def test_a_starved_simulator_slows_down_instead_of_catching_up_in_blocks() -> No
             os.kill(sim.proc.pid, signal.SIGCONT)
         st = sim.request({"cmd": "state"}, timeout_s=30)
         gained = float(st["t_sim_s"]) - t0
-        # 3 s at 60x would be 180 simulated seconds; at most 0.25 s of wall is caught up.
+        # 3 s at 60x would be 180 simulated seconds; at most 1 s of wall is caught up.
         assert gained < 90.0, f"{gained:.0f} simulated s passed in one go after the stop"
         assert st["slipped_s"] > 90.0, st["slipped_s"]
     finally:

@@ -46,8 +46,10 @@ GPS_PERIOD_S = 0.2  # 5 Hz
 MAX_SLEEP_S = 0.2
 #: The most wall time the simulator catches up in one go; beyond it the clock slips
 #: (SimClock.slip). At 60x on a busy two-core machine it fell minutes behind and spent
-#: seconds at a time catching up, its ptys and MAVLink silent (14 s seen in CI).
-MAX_CATCH_UP_WALL_S = 0.25
+#: seconds at a time catching up, its ptys and MAVLink silent (14 s seen in CI). Not
+#: less: tests budget their waits from the nominal speed-up (0.25 s made a wait for a
+#: fix after a reboot at 20x miss its 11.5 s in CI).
+MAX_CATCH_UP_WALL_S = 1.0
 MIN_SLEEP_S = 0.002
 
 FAULTS = ("link_drop", "gps_loss", "gps_restore", "mode_manual", "battery_failsafe", "reboot",
