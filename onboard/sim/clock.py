@@ -12,30 +12,17 @@ import time
 
 
 class SimClock:
-    def __init__(self, speedup: float = 1.0, max_step_wall_s: float | None = None) -> None:
+    def __init__(self, speedup: float = 1.0) -> None:
         if not speedup > 0:
             raise ValueError(f"speedup must be > 0, got {speedup}")
         self.speedup = float(speedup)
         self._wall0 = time.monotonic()
         #: UTC (Unix seconds) at simulated time 0: the wall clock at start.
         self.utc0 = time.time()
-        #: At most this much wall time passes between two readings; beyond it the clock
-        #: slips (see :meth:`slip`): a process the machine starved does not jump ahead.
-        self.max_step_wall_s = max_step_wall_s
-        self.slipped_s = 0.0  # simulated seconds let pass unsimulated
-        self._last = 0.0
 
     def now(self) -> float:
-        """Simulated seconds since the simulator started (never decreasing)."""
-        t = (time.monotonic() - self._wall0) * self.speedup
-        if self.max_step_wall_s is not None:
-            over = t - self._last - self.max_step_wall_s * self.speedup
-            if over > 0:
-                self.slip(over)
-                self.slipped_s += over
-                t -= over
-        self._last = max(self._last, t)
-        return self._last
+        """Simulated seconds since the simulator started."""
+        return (time.monotonic() - self._wall0) * self.speedup
 
     def wall_of(self, t_sim: float) -> float:
         """The ``time.monotonic()`` instant at which simulated time ``t_sim`` happens."""

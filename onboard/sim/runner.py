@@ -105,7 +105,7 @@ def parse_fault(spec: str) -> Scheduled:
 class Simulator:
     def __init__(self, cfg: SimConfig, clock: SimClock | None = None) -> None:
         self.cfg = cfg
-        self.clock = clock if clock is not None else SimClock(cfg.speedup, max_step_wall_s=MAX_CATCH_UP_WALL_S)
+        self.clock = clock if clock is not None else SimClock(cfg.speedup)
         self.river = _load_river(cfg.map_path, cfg.current_mps)
         self.bathy = Bathymetry(self.river, cfg.seed)
         proj = self.river.proj
@@ -167,6 +167,7 @@ class Simulator:
         self.next_gps = 0.0
         self.stop_event = asyncio.Event()
         self.wakeups = 0
+        self.slipped_s = 0.0  # simulated seconds the clock let pass unsimulated (slow machine)
         self._server: asyncio.AbstractServer | None = None
         self._tasks: set[asyncio.Task[Any]] = set()
 
@@ -326,7 +327,7 @@ class Simulator:
                          "skipped": c.skipped}
                         for ep in self.transports.endpoints for c in ep.channels],
             "wakeups": self.wakeups,
-            "slipped_s": round(self.clock.slipped_s, 3),
+            "slipped_s": round(self.slipped_s, 3),
         })
         return s
 
@@ -361,6 +362,11 @@ class Simulator:
                 log.warning("parent %d is gone: stopping", self.cfg.parent_pid)
                 break
             now = self.clock.now()
+            behind = now - self.t_phys - MAX_CATCH_UP_WALL_S * self.clock.speedup
+            if behind > 0:
+                self.clock.slip(behind)
+                self.slipped_s += behind
+                now = self.clock.now()
             self.run_due(now)
             self.mavlink.protocol_timers()
             self.wakeups += 1
