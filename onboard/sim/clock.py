@@ -32,16 +32,6 @@ class SimClock:
         """:meth:`wall_of` in integer nanoseconds (CLOCK_MONOTONIC, shared by processes)."""
         return int(round(self.wall_of(t_sim) * 1e9))
 
-    def slip(self, dt_sim: float) -> None:
-        """Let ``dt_sim`` simulated seconds not happen: the clock stands still that long.
-
-        A simulator the machine cannot run at full speed slows down instead of
-        catching up in blocks that leave its sockets and serial ports unserved (the
-        real SITL does the same on a loaded machine). Time already past keeps its
-        wall instants; what follows happens later."""
-        if dt_sim > 0:
-            self._wall0 += dt_sim / self.speedup
-
     def utc_of(self, t_sim: float) -> float:
         """Simulated UTC (Unix seconds) at ``t_sim``: starts at the wall clock, runs fast."""
         return self.utc0 + t_sim

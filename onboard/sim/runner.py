@@ -44,12 +44,6 @@ GPS_PERIOD_S = 0.2  # 5 Hz
 # Physics catches up at the next event. A command arriving in between acts from the
 # previous physics step on, at most 200 ms simulated early: below a boat's reaction.
 MAX_SLEEP_S = 0.2
-#: The most wall time the simulator catches up in one go; beyond it the clock slips
-#: (SimClock.slip). At 60x on a busy two-core machine it fell minutes behind and spent
-#: seconds at a time catching up, its ptys and MAVLink silent (14 s seen in CI). Not
-#: less: tests budget their waits from the nominal speed-up (0.25 s made a wait for a
-#: fix after a reboot at 20x miss its 11.5 s in CI).
-MAX_CATCH_UP_WALL_S = 1.0
 MIN_SLEEP_S = 0.002
 
 FAULTS = ("link_drop", "gps_loss", "gps_restore", "mode_manual", "battery_failsafe", "reboot",
@@ -167,7 +161,6 @@ class Simulator:
         self.next_gps = 0.0
         self.stop_event = asyncio.Event()
         self.wakeups = 0
-        self.slipped_s = 0.0  # simulated seconds the clock let pass unsimulated (slow machine)
         self._server: asyncio.AbstractServer | None = None
         self._tasks: set[asyncio.Task[Any]] = set()
 
@@ -323,11 +316,9 @@ class Simulator:
                         "bytes_dropped": self.depth_dev.bytes_dropped},
             "sidescan": {"present": self.sidescan_dev.present, "recording": self.sidescan.recording,
                          "file": self.sidescan.file, "errors": f"{self.sidescan.errors:02X}"},
-            "mavlink": [{"name": c.name, "sent": c.sent, "received": c.received, "dropped": c.dropped,
-                         "skipped": c.skipped}
+            "mavlink": [{"name": c.name, "sent": c.sent, "received": c.received, "dropped": c.dropped}
                         for ep in self.transports.endpoints for c in ep.channels],
             "wakeups": self.wakeups,
-            "slipped_s": round(self.slipped_s, 3),
         })
         return s
 
@@ -362,11 +353,6 @@ class Simulator:
                 log.warning("parent %d is gone: stopping", self.cfg.parent_pid)
                 break
             now = self.clock.now()
-            behind = now - self.t_phys - MAX_CATCH_UP_WALL_S * self.clock.speedup
-            if behind > 0:
-                self.clock.slip(behind)
-                self.slipped_s += behind
-                now = self.clock.now()
             self.run_due(now)
             self.mavlink.protocol_timers()
             self.wakeups += 1
