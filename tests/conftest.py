@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import fcntl
 import os
@@ -11,6 +12,13 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from onboard.common.threads import BoundedExecutorPolicy
+
+# Every event loop the suite makes (pytest-asyncio's and asyncio.run's) gets a default
+# executor whose shutdown waits 10 s at most: a MAVSDK call that never returns (a
+# send_command to a simulator already stopped) hung a worker's teardown, and CI, for ever.
+asyncio.set_event_loop_policy(BoundedExecutorPolicy(grace_s=10.0))
 
 RIVERS_DIR = Path(__file__).parent / "data" / "rivers"
 RIVERS = ("roanoke_river_va", "neckar_heidelberg_de", "rhine_ketsch_mannheim_de",

@@ -30,7 +30,8 @@ def _cmd_daemon(args: argparse.Namespace) -> int:
     import logging
 
     from onboard.common.config import load_config
-    from onboard.daemon.app import run_daemon, run_to_exit
+    from onboard.common.threads import run_to_exit
+    from onboard.daemon.app import run_daemon
 
     cfg = load_config(args.config, overrides=overrides(args))
     # Under systemd, journald adds the time; elsewhere a timestamp helps.

@@ -21,11 +21,7 @@ import json
 import logging
 import os
 import signal
-import sys
-import threading
 import time
-from collections.abc import Coroutine
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -361,63 +357,3 @@ async def run_daemon(cfg: Config, notifier: SystemdNotifier | None = None) -> in
     return await Daemon(cfg, notifier).run()
 
 
-#: After the daemon has stopped, how long threads still inside MAVSDK calls may take.
-EXIT_THREADS_GRACE_S = 5.0
-_THREAD_PREFIX = "riverine-io"
-
-
-def run_to_exit(main: Coroutine[Any, Any, int], grace_s: float = EXIT_THREADS_GRACE_S) -> int:
-    """``asyncio.run(main)``, except that a thread stuck in a call that never returns
-    cannot keep the process alive once ``main`` is done.
-
-    mavsdk.asyncio runs MAVSDK's blocking calls in the loop's default executor, and
-    ``asyncio.run`` joins that executor's threads without a deadline: a mission
-    transfer MAVSDK never answered kept a daemon that had logged "stopped" alive for
-    47 minutes after SIGTERM (systemd would SIGKILL it after TimeoutStopSec, the
-    crew's `riverine daemon` in a terminal would simply hang). Here ``main`` has
-    closed the recorder and the link before it returns, so what is left is a thread
-    holding nothing of ours: wait ``grace_s`` for it, then exit without it.
-    """
-    executor = ThreadPoolExecutor(thread_name_prefix=_THREAD_PREFIX)
-    loop = asyncio.new_event_loop()
-    loop.set_default_executor(executor)
-    code = 1
-    try:
-        asyncio.set_event_loop(loop)
-        code = loop.run_until_complete(main)
-    finally:
-        try:
-            tasks = [t for t in asyncio.all_tasks(loop) if not t.done()]
-            if tasks:
-                log.info("cancelling %d task(s) left at exit: %s", len(tasks),
-                         ", ".join(f"{t.get_name()} {t.get_coro()!r}" for t in tasks))
-            for t in tasks:
-                t.cancel()
-            if tasks:
-                _, stuck_tasks = loop.run_until_complete(asyncio.wait(tasks, timeout=grace_s))
-                for t in stuck_tasks:
-                    frames = "; ".join(f"{f.f_code.co_name} ({Path(f.f_code.co_filename).name}:{f.f_lineno})"
-                                       for f in t.get_stack())
-                    log.error("task %s still running %g s after it was cancelled at exit: %s",
-                              t.get_name(), grace_s, frames)
-            loop.run_until_complete(loop.shutdown_asyncgens())
-        finally:
-            asyncio.set_event_loop(None)
-            loop.close()  # shuts the executor down without waiting for its threads
-        deadline = time.monotonic() + grace_s
-        threads = [th for th in threading.enumerate() if th.name.startswith(_THREAD_PREFIX)]
-        for th in threads:
-            th.join(max(0.0, deadline - time.monotonic()))
-        stuck = [th for th in threads if th.is_alive()]
-        if stuck:
-            exc = sys.exc_info()[1]
-            if exc is not None:
-                log.error("daemon failed", exc_info=exc)
-                code = 1
-            log.error("%d thread(s) still inside a MAVSDK call %g s after the daemon stopped; "
-                      "exiting without them (exit %d)", len(stuck), grace_s, code)
-            logging.shutdown()
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(code)
-    return code

@@ -21,6 +21,7 @@ from pathlib import Path
 from onboard.common.config import load_config, parse_set_options
 from onboard.common.errors import ERROR_ROOTS, ConfigError
 from onboard.common.signals import on_signals
+from onboard.common.threads import run_to_exit
 from onboard.executor.events import MissionEvent
 from onboard.executor.executor import MissionExecutor
 from onboard.executor.machine import ExecState
@@ -96,7 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         stream=sys.stderr,
     )
     try:
-        return asyncio.run(_run(args))
+        return run_to_exit(_run(args))
     except ERROR_ROOTS as err:
         print(f"error: {err}", file=sys.stderr)
         return int(getattr(err, "exit_code", 1))
