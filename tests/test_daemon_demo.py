@@ -39,7 +39,7 @@ def _passes_in_the_reach(path: Path) -> Path:
 @pytest.mark.timeout(420)
 def test_demo_flies_records_and_summarises(tmp_path: Path) -> None:
     args = [sys.executable, "-m", "onboard.cli", "demo", "--json", "--out", str(tmp_path / "d"),
-            "--spacing", "40", "--speedup", "60"]  # wider passes, a faster boat: same code, half the time
+            "--spacing", "40"]  # wider passes: same code, a shorter survey; the README's speed-up (40x)
     if not _have_planner():
         # The planner's `riverine plan` is not in this build: fly a given plan instead.
         args += ["--plan", str(_passes_in_the_reach(tmp_path / "passes.plan"))]

@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from onboard.sim import telemetry
 from onboard.sim.commands import CommandProtocol
 from onboard.sim.mission_protocol import LinkLike, MissionProtocol, Upload
-from onboard.sim.telemetry import DEFAULT_STREAMS, GPS_GLOBAL_ORIGIN
+from onboard.sim.telemetry import DEFAULT_STREAMS, GPS_GLOBAL_ORIGIN, HEARTBEAT
 from onboard.sim.vehicle import Vehicle
 
 
@@ -40,6 +40,7 @@ class MavlinkEndpoint(CommandProtocol, MissionProtocol):
     def _reset(self) -> None:
         self.uploads: dict[int, Upload] = {}
         self._home_sent: tuple[float, float] | None = None
+        self._stream_sent: dict[int, dict[int, float]] = {}  # id(link) -> message id -> sim time
         self.last_timesync_t = self.clock.now()
 
     def _on_boot(self) -> None:
@@ -55,6 +56,7 @@ class MavlinkEndpoint(CommandProtocol, MissionProtocol):
     def remove_link(self, link: LinkLike) -> None:
         if link in self.links:
             self.links.remove(link)
+        self._stream_sent.pop(id(link), None)
         self.uploads = {k: u for k, u in self.uploads.items() if u.link is not link}
 
     @property
@@ -122,6 +124,7 @@ class MavlinkEndpoint(CommandProtocol, MissionProtocol):
             self._send(mavlink.MAVLink_timesync_message(0, int((t - v.boot_t) * 1e9)))
         cache: dict[int, Any] = {}
         for link in self.links:
+            due_now = []
             for mid, interval in link.streams.items():
                 if interval <= 0:
                     continue
@@ -130,11 +133,22 @@ class MavlinkEndpoint(CommandProtocol, MissionProtocol):
                     continue
                 nxt = due + interval
                 link.next_due[mid] = nxt if nxt > t else t + interval
+                due_now.append(mid)
+            # On a link without room some are skipped: the one sent longest ago goes
+            # first, so that no stream starves behind the others (ArduPilot takes its
+            # streams in turn too).
+            sent_at = self._stream_sent.setdefault(id(link), {})
+            for mid in sorted(due_now, key=lambda k: sent_at.get(k, -math.inf)):
                 if mid not in cache:
                     cache[mid] = self.build(mid, t)
                 m = cache[mid]
-                if m is not None:
+                if m is None:
+                    continue
+                if mid == HEARTBEAT:  # never skipped: a link without it is a link lost
                     link.send(m)
+                    sent_at[mid] = t
+                elif link.send_stream(m):
+                    sent_at[mid] = t
 
     def next_stream_time(self) -> float:
         """Earliest simulated time at which some stream is due."""

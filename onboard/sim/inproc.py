@@ -58,6 +58,10 @@ class FakeGcs:
         for m in self._decoder.parse_buffer(data) or []:
             self.inbox.append((self.sim.clock.t, m))
 
+    def send_stream(self, msg: Any) -> bool:
+        self.send(msg)  # no wire, no congestion
+        return True
+
     # the test's side
     def send_to_vehicle(self, msg: Any) -> None:
         data = msg.pack(self.mav)

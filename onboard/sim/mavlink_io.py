@@ -11,7 +11,9 @@ the real one. Frames are MAVLink 2 from sysid 1 / compid 1, one encoder per chan
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
+import socket
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -26,6 +28,15 @@ log = logging.getLogger(__name__)
 #: Bytes queued for a slow TCP client before frames are dropped (and counted):
 #: about 2 s of a busy link; a real telemetry radio drops too.
 MAX_TCP_BACKLOG = 256 * 1024
+#: Periodic telemetry is skipped (and counted) while more than this is queued, as
+#: ArduPilot sends a stream message only when the port has room for it: a reply
+#: (MISSION_REQUEST, COMMAND_ACK) then waits behind at most this much, not behind
+#: seconds of queued telemetry. At 60x the streams outrun a starved client: before
+#: this, a MAVSDK mission upload timed out five times running in CI.
+STREAM_BACKLOG = 8 * 1024
+#: The kernel's send buffer for a TCP client (Linux doubles it): bounds what waits
+#: there unseen by the backlog checks above (autotuned, it grows to megabytes).
+TCP_SNDBUF = 32 * 1024
 
 Handler = Callable[["Channel", Any], None]
 
@@ -33,15 +44,18 @@ Handler = Callable[["Channel", Any], None]
 class Channel:
     """One MAVLink conversation: an encoder/decoder pair and per-channel stream rates."""
 
-    def __init__(self, name: str, write: Callable[[bytes], None]) -> None:
+    def __init__(self, name: str, write: Callable[[bytes], None],
+                 backlog: Callable[[], int] | None = None) -> None:
         self.name = name
         self._write = write
+        self._backlog = backlog
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.mav.robust_parsing = True
         self.streams: dict[int, float] = {}
         self.next_due: dict[int, float] = {}
         self.sent = 0
         self.dropped = 0
+        self.skipped = 0  # stream messages not sent: the link had no room
         self.received = 0
         self.bad = 0
 
@@ -52,6 +66,13 @@ class Channel:
         except (OSError, RuntimeError) as err:
             self.dropped += 1
             log.debug("%s: send failed: %s", self.name, err)
+
+    def send_stream(self, msg: Any) -> bool:
+        if self._backlog is not None and self._backlog() > STREAM_BACKLOG:
+            self.skipped += 1
+            return False
+        self.send(msg)
+        return True
 
     def feed(self, data: bytes) -> list[Any]:
         msgs = self.mav.parse_buffer(data) or []
@@ -189,7 +210,11 @@ class Transports:
                 raise RuntimeError("backlog full")
             writer.write(data)
 
-        ch = Channel(name, write)
+        sock = writer.get_extra_info("socket")
+        if sock is not None:
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, TCP_SNDBUF)
+        ch = Channel(name, write, writer.transport.get_write_buffer_size)
         ep.channels.append(ch)
         self.on_channel(ch)
         try:

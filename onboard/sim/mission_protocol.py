@@ -42,6 +42,10 @@ class LinkLike(Protocol):
 
     def send(self, msg: Any) -> None: ...
 
+    def send_stream(self, msg: Any) -> bool:
+        """A periodic telemetry message: skipped while the link has no room (ArduPilot's
+        rule); whether it went."""
+
 
 @dataclass
 class Upload:

@@ -45,6 +45,11 @@ GPS_PERIOD_S = 0.2  # 5 Hz
 # previous physics step on, at most 200 ms simulated early: below a boat's reaction.
 MAX_SLEEP_S = 0.2
 MIN_SLEEP_S = 0.002
+#: The most wall time one pass spends catching up before it serves its sockets and
+#: ptys: it ran up to 10,000 events at once, and at 60x on a starved two-core machine
+#: that left MAVLink and the ptys silent for seconds (14 s in a CI demo, whose five
+#: mission uploads timed out).
+CATCH_UP_SLICE_S = 0.02
 
 FAULTS = ("link_drop", "gps_loss", "gps_restore", "mode_manual", "battery_failsafe", "reboot",
           "sounder_silent", "sounder_garbage", "sounder_hangup", "sounder_plug", "sidescan_stop",
@@ -161,6 +166,7 @@ class Simulator:
         self.next_gps = 0.0
         self.stop_event = asyncio.Event()
         self.wakeups = 0
+        self.behind_passes = 0  # passes cut short while catching up (a busy machine)
         self._server: asyncio.AbstractServer | None = None
         self._tasks: set[asyncio.Task[Any]] = set()
 
@@ -182,12 +188,17 @@ class Simulator:
             t = min(t, self.faults[0].t)
         return t
 
-    def run_due(self, t: float) -> None:
-        """Run every event due at or before ``t``, in time order, physics kept exact."""
-        for _ in range(10_000):
+    def run_due(self, t: float, until_wall: float = math.inf) -> bool:
+        """Run every event due at or before ``t``, in time order, physics kept exact.
+
+        Stops early, physics at the last event run, once ``time.monotonic()`` passes
+        ``until_wall``; returns whether it reached ``t``."""
+        while True:
             te = self.next_event()
             if te > t:
                 break
+            if time.monotonic() > until_wall:
+                return False
             self.advance(te)
             if self.next_gps <= te:
                 self.vehicle.gps_tick(te, GPS_PERIOD_S)
@@ -207,6 +218,7 @@ class Simulator:
                 self.inject(f.name, f.arg)
             self.mavlink.periodic(te)
         self.advance(t)
+        return True
 
     # -- faults -------------------------------------------------------------------------
 
@@ -316,9 +328,11 @@ class Simulator:
                         "bytes_dropped": self.depth_dev.bytes_dropped},
             "sidescan": {"present": self.sidescan_dev.present, "recording": self.sidescan.recording,
                          "file": self.sidescan.file, "errors": f"{self.sidescan.errors:02X}"},
-            "mavlink": [{"name": c.name, "sent": c.sent, "received": c.received, "dropped": c.dropped}
+            "mavlink": [{"name": c.name, "sent": c.sent, "received": c.received, "dropped": c.dropped,
+                         "skipped": c.skipped}
                         for ep in self.transports.endpoints for c in ep.channels],
             "wakeups": self.wakeups,
+            "behind_passes": self.behind_passes,
         })
         return s
 
@@ -353,9 +367,15 @@ class Simulator:
                 log.warning("parent %d is gone: stopping", self.cfg.parent_pid)
                 break
             now = self.clock.now()
-            self.run_due(now)
+            caught_up = self.run_due(now, time.monotonic() + CATCH_UP_SLICE_S)
             self.mavlink.protocol_timers()
             self.wakeups += 1
+            if not caught_up:
+                # Behind (a busy machine): serve the sockets and ptys between slices of
+                # catching up, as a real autopilot keeps serving its ports.
+                self.behind_passes += 1
+                await asyncio.sleep(0)
+                continue
             nxt = self.next_event()
             delay = self.clock.wall_of(nxt) - time.monotonic() if math.isfinite(nxt) else MAX_SLEEP_S
             delay = min(MAX_SLEEP_S, max(MIN_SLEEP_S, delay))
