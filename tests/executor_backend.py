@@ -283,11 +283,15 @@ async def vehicle(tmp_path: Path, *, speedup: float = 20.0, current_mps: float =
             yield v
         return
     control = str(tmp_path / "sim-control.sock")
+    # The simulator's stderr is kept: if it dies mid-test, its traceback is printed below.
+    err_path = tmp_path / "sim.err"
+    err_file = await asyncio.to_thread(err_path.open, "w")
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "onboard.sim", "--map", str(RIVER_MAP), "--listen", "tcpin://127.0.0.1:0",
         "--speedup", str(speedup), "--current", str(current_mps), "--control", control,
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=str(tmp_path),
+        stdout=subprocess.PIPE, stderr=err_file, cwd=str(tmp_path),
     )
+    err_file.close()  # the child has its own descriptor
     try:
         assert proc.stdout is not None
         line = await asyncio.wait_for(proc.stdout.readline(), 30)
@@ -299,7 +303,11 @@ async def vehicle(tmp_path: Path, *, speedup: float = 20.0, current_mps: float =
             v.wp_speed_mps = wp_speed_mps
             yield v
     finally:
+        died = proc.returncode
         await reap(proc, terminate=True)
+        if died is not None:
+            tail = (await asyncio.to_thread(err_path.read_text, errors="replace"))[-4000:]
+            print(f"the simulator died during the test (exit {died}):\n{tail}", file=sys.stderr)
 
 
 async def reap(proc: asyncio.subprocess.Process, *, terminate: bool = False) -> None:

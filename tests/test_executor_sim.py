@@ -60,12 +60,12 @@ def kinds(ex: MissionExecutor) -> list[str]:
 
 
 @pytest.mark.timeout(90)
-async def test_full_mission_to_completion(tmp_path: Path) -> None:
+async def test_full_mission_to_completion(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     async with vehicle(tmp_path) as v, v.link() as link:
         plan_path = write(tmp_path, v.plan_doc())
         async with MissionExecutor(link, exec_config(tmp_path)) as ex:
             plan = await ex.load(plan_path)
-            assert v.proxy.sent["MISSION_COUNT"] == 1
+            assert v.proxy.sent["MISSION_COUNT"] == 1 + transfer_retries(caplog)
             await ex.start()
             assert ex.state == ExecState.RUNNING
             await wait_state(ex, (ExecState.COMPLETE,), v.wall(plan.total_length_m / 2.0) + 30)
@@ -81,6 +81,12 @@ async def test_full_mission_to_completion(tmp_path: Path) -> None:
                 last = plan.items[-1]
                 d = _dist_m(truth["true_lat"], truth["true_lon"], last.lat, last.lon)
                 assert d < 5.0
+
+
+def transfer_retries(caplog: pytest.LogCaptureFixture) -> int:
+    """Uploads the executor retried (each sends MISSION_COUNT again): a loaded SITL can
+    answer an upload out of sequence (MAVSDK: INVALID_SEQUENCE) and the retry succeeds."""
+    return sum("upload failed (attempt" in r.getMessage() for r in caplog.records)
 
 
 def _dist_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
@@ -235,7 +241,8 @@ async def test_operator_override_stands_down_until_explicit_resume(tmp_path: Pat
 
 
 @pytest.mark.timeout(120)
-async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path: Path) -> None:
+async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     async with vehicle(tmp_path) as v, v.link() as link:
         plan_path = write(tmp_path, v.plan_doc(n_lines=3, length_m=200.0, vertex_step_m=40.0))
         cfg = exec_config(tmp_path, resume_rewind_m=15.0)
@@ -301,7 +308,7 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(tmp_path
             assert after == list(range(rp.index, len(plan.items)))
             assert rp.index <= before[-1]
             # The mission survived the reboot in the autopilot's storage: never re-uploaded.
-            assert v.proxy.sent["MISSION_COUNT"] == 1
+            assert v.proxy.sent["MISSION_COUNT"] == 1 + transfer_retries(caplog)
 
 
 @pytest.mark.timeout(120)
@@ -422,7 +429,8 @@ def _moved(doc: dict[str, Any], k: int, dlat: float, dlon: float) -> dict[str, A
 
 
 @pytest.mark.timeout(60)
-async def test_every_kind_of_bad_plan_is_rejected_with_nothing_sent(tmp_path: Path) -> None:
+async def test_every_kind_of_bad_plan_is_rejected_with_nothing_sent(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     async with vehicle(tmp_path) as v, v.link() as link:
         async with MissionExecutor(link, exec_config(tmp_path)) as ex:
             good = v.plan_doc()
@@ -443,7 +451,7 @@ async def test_every_kind_of_bad_plan_is_rejected_with_nothing_sent(tmp_path: Pa
                 assert truth["mission_count"] == 1  # home only
             # The sniffer does see an upload when there is one.
             await ex.load(write(tmp_path, good, "good.plan"))
-            assert v.proxy.sent["MISSION_COUNT"] == 1
+            assert v.proxy.sent["MISSION_COUNT"] == 1 + transfer_retries(caplog)
 
 
 @pytest.mark.timeout(60)

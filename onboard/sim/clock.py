@@ -19,10 +19,26 @@ class SimClock:
         self._wall0 = time.monotonic()
         #: UTC (Unix seconds) at simulated time 0: the wall clock at start.
         self.utc0 = time.time()
+        self._present = 0.0
+
+    def target(self) -> float:
+        """Simulated seconds since start by the wall clock: where the simulation should be."""
+        return (time.monotonic() - self._wall0) * self.speedup
 
     def now(self) -> float:
-        """Simulated seconds since the simulator started."""
-        return (time.monotonic() - self._wall0) * self.speedup
+        """The simulated present: the time of the event being run, else of the last one.
+
+        Not :meth:`target`: on a busy machine the simulator runs behind the wall clock,
+        catching up in slices, and everything it does (a reply, a reboot, a fault) must
+        happen at the time its physics and messages are at. A reboot timed by the wall
+        clock 40 s ahead of the physics gave the next position message a negative
+        ``time_boot_ms``, and the simulator died of it."""
+        return self._present
+
+    def advance_to(self, t_sim: float) -> None:
+        """The simulator's loop moves the present on (never back)."""
+        if t_sim > self._present:
+            self._present = t_sim
 
     def wall_of(self, t_sim: float) -> float:
         """The ``time.monotonic()`` instant at which simulated time ``t_sim`` happens."""

@@ -35,6 +35,12 @@ class ManualClock(SimClock):
     def now(self) -> float:
         return self.t
 
+    def target(self) -> float:
+        return self.t
+
+    def advance_to(self, t_sim: float) -> None:
+        pass  # the test moves this clock
+
 
 class FakeGcs:
     """A MAVLink channel wired straight into the autopilot (sysid 245, compid 190 like MAVSDK)."""

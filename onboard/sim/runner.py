@@ -199,6 +199,7 @@ class Simulator:
                 break
             if time.monotonic() > until_wall:
                 return False
+            self.clock.advance_to(te)
             self.advance(te)
             if self.next_gps <= te:
                 self.vehicle.gps_tick(te, GPS_PERIOD_S)
@@ -217,6 +218,7 @@ class Simulator:
                 f = self.faults.pop(0)
                 self.inject(f.name, f.arg)
             self.mavlink.periodic(te)
+        self.clock.advance_to(t)
         self.advance(t)
         return True
 
@@ -366,7 +368,7 @@ class Simulator:
             if self.cfg.parent_pid is not None and os.getppid() != self.cfg.parent_pid:
                 log.warning("parent %d is gone: stopping", self.cfg.parent_pid)
                 break
-            now = self.clock.now()
+            now = self.clock.target()
             caught_up = self.run_due(now, time.monotonic() + CATCH_UP_SLICE_S)
             self.mavlink.protocol_timers()
             self.wakeups += 1
