@@ -187,6 +187,9 @@ class BoatSSH:
         finally:
             feeder.cancel()
             errors.cancel()
+            # The feeder's own finally closes it, unless it was cancelled before it ever ran
+            # (a short command): its pipe transport was then left open too.
+            child.stdin.close()
             if child.returncode is None:
                 # The whole group: ``sh -c`` may have forked the command, which would
                 # keep the pipes open (and asyncio waiting) after the shell is gone.
