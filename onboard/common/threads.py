@@ -11,8 +11,8 @@ stayed up 47 minutes after SIGTERM; a test worker hung in teardown).
 :class:`BoundedExecutor` runs each call on a daemon thread and its
 ``shutdown(wait=True)`` waits at most ``grace_s``, then logs where the threads still
 running are stuck and returns. What is left is a thread inside a C call holding
-nothing of ours; :func:`stuck_threads` tells a caller that must exit hard
-(``os._exit``) whether to.
+nothing of ours; :meth:`BoundedExecutor.live_threads` tells a caller that must exit
+hard (``os._exit``) whether to.
 """
 
 from __future__ import annotations
@@ -142,11 +142,7 @@ class BoundedExecutorPolicy(asyncio.DefaultEventLoopPolicy):
         return loop
 
 
-#: After the daemon has stopped, how long threads still inside MAVSDK calls may take.
-EXIT_THREADS_GRACE_S = SHUTDOWN_GRACE_S
-
-
-def run_to_exit(main: Coroutine[Any, Any, int], grace_s: float = EXIT_THREADS_GRACE_S) -> int:
+def run_to_exit(main: Coroutine[Any, Any, int], grace_s: float = SHUTDOWN_GRACE_S) -> int:
     """``asyncio.run(main)``, except that a thread stuck in a call that never returns
     cannot keep the process alive once ``main`` is done.
 

@@ -40,7 +40,6 @@ class MavlinkEndpoint(CommandProtocol, MissionProtocol):
     def _reset(self) -> None:
         self.uploads: dict[int, Upload] = {}
         self._home_sent: tuple[float, float] | None = None
-        self._stream_sent: dict[int, dict[int, float]] = {}  # id(link) -> message id -> sim time
         self.last_timesync_t = self.clock.now()
 
     def _on_boot(self) -> None:
@@ -56,7 +55,6 @@ class MavlinkEndpoint(CommandProtocol, MissionProtocol):
     def remove_link(self, link: LinkLike) -> None:
         if link in self.links:
             self.links.remove(link)
-        self._stream_sent.pop(id(link), None)
         self.uploads = {k: u for k, u in self.uploads.items() if u.link is not link}
 
     @property
@@ -137,7 +135,7 @@ class MavlinkEndpoint(CommandProtocol, MissionProtocol):
             # On a link without room some are skipped: the one sent longest ago goes
             # first, so that no stream starves behind the others (ArduPilot takes its
             # streams in turn too).
-            sent_at = self._stream_sent.setdefault(id(link), {})
+            sent_at = link.last_sent
             for mid in sorted(due_now, key=lambda k: sent_at.get(k, -math.inf)):
                 if mid not in cache:
                     cache[mid] = self.build(mid, t)
@@ -179,6 +177,7 @@ def reset_streams(link: LinkLike, t: float) -> None:
     link.streams.clear()
     link.streams.update(DEFAULT_STREAMS)
     link.next_due.clear()
+    link.last_sent.clear()
     for mid in link.streams:
         # One burst a second, as Rover sends its 1 Hz group (and one wake-up here).
         link.next_due[mid] = t

@@ -50,6 +50,7 @@ class FakeGcs:
         self.name = f"fake-gcs-{sysid}"
         self.streams: dict[int, float] = {}
         self.next_due: dict[int, float] = {}
+        self.last_sent: dict[int, float] = {}
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._vehicle_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self._decoder = mavlink.MAVLink(None)

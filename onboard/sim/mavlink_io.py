@@ -53,6 +53,7 @@ class Channel:
         self.mav.robust_parsing = True
         self.streams: dict[int, float] = {}
         self.next_due: dict[int, float] = {}
+        self.last_sent: dict[int, float] = {}  # stream message id -> simulated time it went
         self.sent = 0
         self.dropped = 0
         self.skipped = 0  # stream messages not sent: the link had no room

@@ -39,6 +39,7 @@ class LinkLike(Protocol):
     name: str
     streams: dict[int, float]
     next_due: dict[int, float]
+    last_sent: dict[int, float]  # stream message id -> simulated time it last went out
 
     def send(self, msg: Any) -> None: ...
 
