@@ -171,6 +171,8 @@ async def _watch(args: argparse.Namespace) -> int:
 def _print_statistics(stats: list[Any], messages: list[str], as_json: bool) -> None:
     import json
 
+    from drivers.session import rejected_text
+
     if as_json:
         print(json.dumps({"type": "statistics", **{st.device: st.as_dict() for st in stats}}))
     else:
@@ -179,6 +181,8 @@ def _print_statistics(stats: list[Any], messages: list[str], as_json: bool) -> N
             print(f"{st.device} ({st.url}): {st.state}: {message}")
             for key, value in st.as_dict().items():
                 depth_only = key in ("duplicates", "out_of_range") and st.device != "depth"
+                if key == "rejected":
+                    value = rejected_text(value) or "none"
                 if key not in ("device", "url", "state") and not depth_only:
                     print(f"  {key:16} {value}")
     sys.stdout.flush()

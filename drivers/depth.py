@@ -36,6 +36,19 @@ Sanity range
     flag ``"out_of_range"`` and ``valid = False``; an empty depth field (no bottom
     lock) gives the flag ``"no_bottom"``.
 
+Rejected sentences
+    A DPT, DBT or DBS sentence that framed and passed its checksum but whose
+    fields cannot be used (``NaN``, ``inf``, an exponent such as ``1e308``, a
+    wrong unit, too few fields, or a depth that overflows once converted) is
+    never a depth: it is published as a reading with ``depth_m = raw_depth_m =
+    None``, ``valid = False`` and the flags ``("rejected", REASON)``, so it is
+    recorded (``/depth``, with its raw sentence) and shown as the current
+    reading — never the previous depth. It does not count as the sounder's
+    source for the duplicate rules, and it does not keep the link
+    ``connected``. A rejected MTW clears the water temperature (no stale value
+    is carried on the next depth). Both are counted in
+    ``Statistics.rejected`` under the reason.
+
 Time
     ``t_mono_ns``/``t_utc_ns`` are the arrival of the sentence's last byte batch;
     ``latency_ns`` is the configured ``sensor_latency_s`` (ping → sentence), so
@@ -44,6 +57,7 @@ Time
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -102,7 +116,7 @@ class DepthReading:
     raw_depth_m: float | None  # below the transducer
     offset_m: float | None  # transducer → surface used for depth_m
     temperature_c: float | None  # latest MTW, if younger than temperature_max_age_s
-    flags: tuple[str, ...]  # "out_of_range", "no_bottom", "unknown_draft"
+    flags: tuple[str, ...]  # "out_of_range", "no_bottom", "unknown_draft"; "rejected", REASON
     valid: bool
     sentence: str  # the raw NMEA text
     t_mono_ns: int  # arrival, time.monotonic_ns()
@@ -163,6 +177,21 @@ class DepthRules:
             self._seq, msg.talker, msg.temperature_c, rx.sentence.raw, rx.t_mono_ns, rx.t_utc_ns
         )
 
+    def rejected_temperature(self) -> None:
+        """An MTW was rejected: no temperature is carried on the next depths."""
+        self._temperature = None
+
+    def rejected(self, source: str, reason: str, rx: Received) -> DepthReading:
+        """The record of a depth sentence whose fields were rejected (never a depth)."""
+        self._previous_published = None
+        self._seq += 1
+        return DepthReading(
+            seq=self._seq, source=source, talker=rx.sentence.talker, depth_m=None,
+            raw_depth_m=None, offset_m=None, temperature_c=None, flags=("rejected", reason),
+            valid=False, sentence=rx.sentence.raw, t_mono_ns=rx.t_mono_ns,
+            t_utc_ns=rx.t_utc_ns, latency_ns=round(self.config.sensor_latency_s * 1e9),
+        )
+
     def depth(self, msg: Dpt | Dbt | Dbs, rx: Received) -> DepthReading | None:
         """The reading for ``msg``, or ``None`` if it duplicates a published ping."""
         cfg = self.config
@@ -194,6 +223,10 @@ class DepthRules:
             depth = msg.metres()
             offset = draft
             raw = None if depth is None or offset is None else depth - offset
+        if any(v is not None and not math.isfinite(v) for v in (raw, depth)):
+            # Finite fields whose sum or unit conversion overflows (fathoms near
+            # 1e308, only with a raised max_line_bytes): a rejection, not a depth.
+            return self.rejected(source, "non_finite", rx)
         if raw is None and depth is None:
             flags.append("no_bottom")
         elif depth is None:  # below the transducer only: the surface is unknown
@@ -262,17 +295,30 @@ class DepthSession(SerialSession[SounderReading]):
     def handle(self, rx: Received) -> None:
         try:
             msg = decode_sounder(rx.sentence)
-        except SentenceFormatError:
+        except SentenceFormatError as err:
             self.counters.format_errors += 1
+            self.reject(err.reason, rx)
+            kind = rx.sentence.kind
+            if kind in _RANK:  # recorded as an invalid reading: never a depth, never lost
+                self.publish(self.rules.rejected(kind, err.reason, rx), count=False)
+            elif kind == "MTW":
+                self.rules.rejected_temperature()
             return
         if msg is None:
             self.counters.unknown += 1
             return
         if isinstance(msg, Mtw):
+            self.usable(rx)
             self.publish(self.rules.temperature(msg, rx))
             return
         reading = self.rules.depth(msg, rx)
         self.counters.duplicates = self.rules.duplicates
         self.counters.out_of_range = self.rules.out_of_range
+        if reading is not None and "rejected" in reading.flags:
+            self.counters.format_errors += 1
+            self.reject(reading.flags[1], rx)
+            self.publish(reading, count=False)
+            return
+        self.usable(rx)
         if reading is not None:
             self.publish(reading)

@@ -25,15 +25,46 @@ class DriverConfigError(DriverError, ValueError):
 
 
 class ProtocolError(DriverError, ValueError):
-    """A sentence that cannot be decoded (framing, checksum, fields)."""
+    """A sentence that cannot be decoded (framing, checksum, fields).
+
+    ``reason`` names why, from :data:`REJECT_REASONS`: the sessions count every
+    rejected sentence under its reason (``Statistics.rejected``).
+    """
+
+    reason = "bad_field"
+
+    def __init__(self, message: str, reason: str | None = None) -> None:
+        super().__init__(message)
+        if reason is not None:
+            self.reason = reason
 
 
 class ChecksumError(ProtocolError):
     """The ``*hh`` checksum is wrong, malformed, or missing when it is required."""
 
+    reason = "bad_checksum"
+
 
 class SentenceFormatError(ProtocolError):
     """A sentence whose fields do not match its type."""
+
+
+#: Why a sentence was rejected: every frame a session receives is either used
+#: (a reading, a duplicate of one, or a valid sentence of a type the device does
+#: not use: ``unknown``) or counted under one of these (docs/drivers.md).
+REJECT_REASONS: dict[str, str] = {
+    "overlong": "longer than max_line_bytes",
+    "truncated": "cut short by the next '$'/'!' or by the port closing",
+    "bad_checksum": "the *hh checksum is wrong or malformed",
+    "missing_checksum": "no *hh checksum, and one is required",
+    "bad_characters": "a non-ASCII or control byte",
+    "bad_address": "the address field is not 3-16 letters or digits",
+    "missing_fields": "fewer fields than the sentence type has",
+    "non_finite": "a number that is NaN or infinite (or overflows once converted)",
+    "not_decimal": "a number that is not a plain decimal (an exponent, text)",
+    "bad_unit": "a unit letter that does not belong in that field",
+    "bad_field": "a field that cannot be read as its type",
+}
 
 
 class DriverRuntimeError(DriverError):

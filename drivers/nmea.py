@@ -89,15 +89,17 @@ def parse_sentence(frame: bytes, *, require_checksum: bool = True) -> Sentence:
     Raises :class:`ChecksumError` or :class:`SentenceFormatError`.
     """
     if not frame or frame[0] not in _START:
-        raise SentenceFormatError(f"expected a frame starting with '$' or '!', got {frame[:16]!r}")
+        raise SentenceFormatError(
+            f"expected a frame starting with '$' or '!', got {frame[:16]!r}", "bad_characters"
+        )
     try:
         text = frame.decode("ascii")
     except UnicodeDecodeError as err:
         raise SentenceFormatError(
-            f"non-ASCII byte at offset {err.start} in {frame[:40]!r}"
+            f"non-ASCII byte at offset {err.start} in {frame[:40]!r}", "bad_characters"
         ) from err
     if not text.isprintable():
-        raise SentenceFormatError(f"control character in {frame[:40]!r}")
+        raise SentenceFormatError(f"control character in {frame[:40]!r}", "bad_characters")
     star = text.rfind("*")
     if star >= 0:
         digits = text[star + 1 :]
@@ -110,13 +112,15 @@ def parse_sentence(frame: bytes, *, require_checksum: bool = True) -> Sentence:
             )
         body = text[1:star]
     elif require_checksum:
-        raise ChecksumError(f"missing checksum in {text[:40]!r}")
+        raise ChecksumError(f"missing checksum in {text[:40]!r}", "missing_checksum")
     else:
         body = text[1:]
     parts = body.split(",")
     address = parts[0]
     if not 3 <= len(address) <= 16 or not _ADDRESS_CHARS.issuperset(address):
-        raise SentenceFormatError(f"bad address field {address[:20]!r} in {text[:40]!r}")
+        raise SentenceFormatError(
+            f"bad address field {address[:20]!r} in {text[:40]!r}", "bad_address"
+        )
     return Sentence(address, tuple(parts[1:]), text[0], star >= 0, text)
 
 
@@ -211,10 +215,13 @@ class NmeaDecoder:
 
     Counts what it rejects: ``checksum_errors`` (wrong, malformed or, when
     required, missing ``*hh``) and ``format_errors`` (non-ASCII or control bytes,
-    bad address); the framer's counters are under ``framer``.
+    bad address), and each by its reason in ``rejected`` (with the last rejected
+    frame in ``last_rejected``, as text); the framer's counters are under ``framer``.
+    Written by one thread (the port's reader); a snapshot may be one chunk old.
     """
 
-    __slots__ = ("framer", "require_checksum", "sentences", "checksum_errors", "format_errors")
+    __slots__ = ("framer", "require_checksum", "sentences", "checksum_errors", "format_errors",
+                 "rejected", "last_rejected")
 
     def __init__(
         self, *, require_checksum: bool = True, max_line_bytes: int = MAX_LINE_BYTES
@@ -224,18 +231,27 @@ class NmeaDecoder:
         self.sentences = 0
         self.checksum_errors = 0
         self.format_errors = 0
+        self.rejected: dict[str, int] = {}
+        self.last_rejected = ""
 
     def feed(self, data: bytes) -> list[Sentence]:
         out: list[Sentence] = []
         for frame in self.framer.feed(data):
             try:
                 out.append(parse_sentence(frame, require_checksum=self.require_checksum))
-            except ChecksumError:
+            except ChecksumError as err:
                 self.checksum_errors += 1
-            except SentenceFormatError:
+                self._reject(err.reason, frame)
+            except SentenceFormatError as err:
                 self.format_errors += 1
+                self._reject(err.reason, frame)
         self.sentences += len(out)
         return out
+
+    def _reject(self, reason: str, frame: bytes) -> None:
+        # A new dict each time: the loop thread may be iterating a snapshot of it.
+        self.rejected = {**self.rejected, reason: self.rejected.get(reason, 0) + 1}
+        self.last_rejected = frame[:MAX_LINE_BYTES].decode("ascii", "backslashreplace")
 
     def reset(self) -> None:
         self.framer.reset()

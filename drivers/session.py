@@ -11,8 +11,16 @@ States (:class:`SessionState`):
 - ``disconnected`` — the port is not open (never opened, unplugged, failing to open);
 - ``connected`` — the port is open and a valid sentence arrived within ``silent_after_s``
   (also the state right after opening, until ``silent_after_s`` passes);
-- ``silent`` — the port is open but no valid sentence for ``silent_after_s``:
-  sounder off, wrong baud rate (bytes arrive, sentences do not), cable broken.
+- ``silent`` — the port is open but no usable sentence for ``silent_after_s``:
+  sounder off, wrong baud rate (bytes arrive, sentences do not), cable broken,
+  or sentences that arrive but are all rejected (a sounder sending ``NaN``) or
+  of types this device does not use (the message says which).
+
+A *usable* sentence is one the session turns into a reading (or recognises as a
+duplicate of one): only those keep the state ``connected``. Every frame is
+accounted for in :class:`Statistics`: used, ``unknown`` (a valid sentence of a
+type the device does not use) or ``rejected`` under a named reason
+(:data:`drivers.errors.REJECT_REASONS`).
 
 Detecting a device's return: while disconnected the session retries every
 ``backoff`` seconds, doubling from ``backoff_initial_s`` to ``backoff_max_s``
@@ -45,6 +53,10 @@ C = TypeVar("C")
 TICK_S = 0.1
 #: A connection that lasted this long resets the reconnect backoff.
 HEALTHY_S = 2.0
+#: Rejected sentences are reported as a ``"rejected"`` event at once, then at most
+#: this often (a sounder sending NaN at 10 Hz gives one event per period, not ten a
+#: second); every one is counted in ``Statistics.rejected`` by its reason.
+REJECT_REPORT_S = 10.0
 
 
 class SessionState(enum.StrEnum):
@@ -120,6 +132,9 @@ class SessionEvent:
     ``kind``: ``"state"`` (``state`` changed), ``"open_failed"`` (the first failed
     open of an outage, when the state was already ``disconnected``), ``"resumed"`` (valid sentences again
     after an outage; ``gap_s`` is the time since the last valid sentence before it),
+    ``"rejected"`` (sentences were rejected since the last such event: at once, then at
+    most every :data:`REJECT_REPORT_S`; the message gives the counts by reason and the
+    last rejected sentence),
     and the side-scan's ``"not_recording"``, ``"recording"``, ``"no_status"``,
     ``"status_resumed"``, ``"errors"``.
     """
@@ -173,9 +188,23 @@ class Statistics:
     dropped: int  # oldest items dropped because a queue was full
     duplicates: int = 0  # depth: a ping already reported by another sentence type
     out_of_range: int = 0  # depth: readings flagged out of the sanity range
+    #: frames rejected, by reason (drivers.errors.REJECT_REASONS); the checksum and
+    #: format errors above are among them, and overlong lines and truncated frames too
+    rejected: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
 
     def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        d = asdict(self)
+        d["rejected_total"] = self.rejected_total
+        return d
+
+
+def rejected_text(rejected: Mapping[str, int]) -> str:
+    """``"non_finite 3, bad_checksum 1"``: the most frequent first."""
+    return ", ".join(f"{k} {v}" for k, v in sorted(rejected.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 @dataclass(slots=True)
@@ -192,6 +221,12 @@ class Counters:
     dropped: int = 0
     duplicates: int = 0
     out_of_range: int = 0
+    rejected: dict[str, int] = field(default_factory=dict)  # by the session (fields)
+    last_rejected: str = ""
+
+    def reject(self, reason: str, sentence: str) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        self.last_rejected = sentence
 
 
 def _ns_to_s(ns: int) -> float:
@@ -265,15 +300,21 @@ class LinkMonitor:
         events[:0] = self._set(SessionState.CONNECTED, "receiving", now_ns, utc_ns)
         return events
 
-    def tick(self, now_ns: int, utc_ns: int, bytes_seen_ns: int, garbage_bytes: int) -> list[SessionEvent]:
-        """Check for silence; ``bytes_seen_ns`` is when any byte last arrived."""
+    def tick(self, now_ns: int, utc_ns: int, bytes_seen_ns: int, garbage_bytes: int,
+             unusable: str = "") -> list[SessionEvent]:
+        """Check for silence; ``bytes_seen_ns`` is when any byte last arrived;
+        ``unusable`` says what arrived instead of usable sentences (counts by reason)."""
         if self.state is not SessionState.CONNECTED or self.opened_ns is None:
             return []
         reference = max(self.opened_ns, self.last_valid_ns or 0)
         if now_ns - reference < self.silent_after_s * 1e9:
             return []
         quiet_s = _ns_to_s(now_ns - reference)
-        if bytes_seen_ns > reference:
+        if bytes_seen_ns > reference and unusable:
+            why = (
+                f"sentences arrive but none usable for {quiet_s:.1f} s ({unusable})"
+            )
+        elif bytes_seen_ns > reference:
             why = (
                 f"bytes arrive but no valid sentence for {quiet_s:.1f} s"
                 f" ({garbage_bytes} garbage bytes so far): wrong baud rate or line noise?"
@@ -316,6 +357,9 @@ class SerialSession(Generic[T]):
         self._reader: PortReader | None = None
         self._bytes_before = 0  # bytes received on earlier connections
         self._closing = False
+        self._reported: dict[str, int] = {}  # rejections as of the last "rejected" event
+        self._reported_ns: int | None = None
+        self._since_usable: dict[str, int] = {}  # rejections when the last usable sentence came
 
     # -- public API ---------------------------------------------------------
 
@@ -414,19 +458,47 @@ class SerialSession(Generic[T]):
             dropped=c.dropped + (reader.inbox.dropped if reader else 0),
             duplicates=c.duplicates,
             out_of_range=c.out_of_range,
+            rejected=self._rejected(),
         )
+
+    def _rejected(self) -> dict[str, int]:
+        f = self.decoder.framer
+        out = dict(self.decoder.rejected)
+        for reason, n in (("overlong", f.overlong), ("truncated", f.partial_dropped),
+                          *self.counters.rejected.items()):
+            if n:
+                out[reason] = out.get(reason, 0) + n
+        return out
+
+    def _last_rejected(self) -> str:
+        return self.counters.last_rejected or self.decoder.last_rejected
 
     # -- for subclasses -----------------------------------------------------
 
     def handle(self, rx: Received) -> None:
-        """Interpret one verified sentence; call :meth:`publish` / :meth:`emit`."""
+        """Interpret one verified sentence; call :meth:`usable` first if it is one
+        the device uses (it keeps the link ``connected``), :meth:`reject` if its
+        fields are bad, then :meth:`publish` / :meth:`emit`."""
         raise NotImplementedError
+
+    def usable(self, rx: Received) -> None:
+        """``rx`` is a sentence this device uses: the link is alive."""
+        self.emit(self.monitor.sentence(rx.t_mono_ns, rx.t_utc_ns))
+        self._since_usable = self._rejected()
+        self._since_usable["unknown"] = self.counters.unknown
+
+    def reject(self, reason: str, rx: Received) -> None:
+        """``rx`` framed and passed its checksum, but its fields are unusable."""
+        self.counters.reject(reason, rx.sentence.raw)
 
     def on_tick(self, now_ns: int, utc_ns: int) -> None:
         """Timers of the subclass (called at least every ``TICK_S``)."""
 
-    def publish(self, item: T) -> None:
-        self.counters.readings += 1
+    def publish(self, item: T, *, count: bool = True) -> None:
+        """Hand ``item`` to the consumers; ``count=False`` for a record of a
+        rejected sentence (counted in ``rejected``, not ``readings``)."""
+        if count:
+            self.counters.readings += 1
         if self._queues:
             self._put(self._readings, item)
         self._notify(item)
@@ -515,17 +587,46 @@ class SerialSession(Generic[T]):
             else:
                 backoff.reset()
 
+    def _unusable(self) -> str:
+        """What arrived since the last usable sentence, for the silent state's message."""
+        now = self._rejected()
+        before = self._since_usable
+        new = {k: n - before.get(k, 0) for k, n in now.items() if n > before.get(k, 0)}
+        unknown = self.counters.unknown - before.get("unknown", 0)
+        parts = []
+        if new:
+            parts.append(f"rejected: {rejected_text(new)}; last {self._last_rejected()[:60]!r}")
+        if unknown > 0:
+            parts.append(f"{unknown} of types a {self.device} device does not send")
+        return "; ".join(parts)
+
+    def _report_rejections(self, now_ns: int, utc_ns: int) -> None:
+        now = self._rejected()
+        if now == self._reported:
+            return
+        if self._reported_ns is not None and now_ns - self._reported_ns < REJECT_REPORT_S * 1e9:
+            return
+        new = {k: n - self._reported.get(k, 0) for k, n in now.items() if n > self._reported.get(k, 0)}
+        self._reported, self._reported_ns = now, now_ns
+        if not new:
+            return
+        count = sum(new.values())
+        message = (f"rejected {count} sentence{'s' if count != 1 else ''}: {rejected_text(new)};"
+                   f" last {self._last_rejected()[:80]!r}")
+        self.emit([SessionEvent(self.device, "rejected", self.monitor.state, message, now_ns, utc_ns)])
+
     async def _pump(self, reader: PortReader) -> None:
         monitor = self.monitor
         while True:
             batch = await reader.inbox.get(TICK_S)
             for rx in batch:
-                self.emit(monitor.sentence(rx.t_mono_ns, rx.t_utc_ns))
                 self.handle(rx)
             now_ns, utc_ns = time.monotonic_ns(), time.time_ns()
+            self._report_rejections(now_ns, utc_ns)
             self.emit(
                 monitor.tick(
-                    now_ns, utc_ns, reader.last_bytes_mono_ns, self.decoder.framer.garbage_bytes
+                    now_ns, utc_ns, reader.last_bytes_mono_ns, self.decoder.framer.garbage_bytes,
+                    self._unusable(),
                 )
             )
             self.on_tick(now_ns, utc_ns)

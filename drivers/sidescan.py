@@ -31,6 +31,8 @@ Events (:class:`~drivers.session.SessionEvent`, ``device="sidescan"``):
 
 from __future__ import annotations
 
+import math
+import re
 import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
@@ -45,6 +47,9 @@ from drivers.transport import Received
 MAPPING_VERSION = 1
 _TYPES = ("bool", "float", "int", "hex", "text")
 _TARGETS = ("recording", "ping_hz", "range_m", "file", "errors")
+# At most 64 digits: a mask or a count, never a 4,300-digit integer.
+_HEX_DIGITS = re.compile(r"[0-9A-Fa-f]{1,64}")
+_DEC_DIGITS = re.compile(r"[-+]?[0-9]{1,64}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,6 +66,8 @@ class FieldMap:
             raise DriverConfigError(f"field: expected an integer >= 1, got {self.field!r}")
         if self.type not in _TYPES:
             raise DriverConfigError(f"type: expected one of {', '.join(_TYPES)}, got {self.type!r}")
+        if not math.isfinite(self.scale) or self.scale == 0:
+            raise DriverConfigError(f"scale: expected a finite number other than 0, got {self.scale!r}")
 
     def read(self, s: Sentence, what: str) -> Any:
         if self.field > len(s.fields):
@@ -76,13 +83,20 @@ class FieldMap:
             return None
         if self.type == "float":
             value = parse_number(text, f"{self.field} ({what})", s)
-            return None if value is None else value * self.scale
-        try:
-            return int(text, 16 if self.type == "hex" else 10)
-        except ValueError as err:
+            if value is None:
+                return None
+            scaled = value * self.scale
+            if not math.isfinite(scaled):
+                raise SentenceFormatError(
+                    f"{s.address} field {self.field} ({what}): {text[:20]} times scale"
+                    f" {self.scale:g} overflows", "non_finite")
+            return scaled
+        digits = _HEX_DIGITS if self.type == "hex" else _DEC_DIGITS
+        if digits.fullmatch(text) is None:  # int() would take '1_0', ' 10', '0x10'
             raise SentenceFormatError(
                 f"{s.address} field {self.field} ({what}): expected {self.type}, got {text[:20]!r}"
-            ) from err
+            )
+        return int(text, 16 if self.type == "hex" else 10)
 
 
 def _default_bits() -> tuple[tuple[int, str], ...]:
@@ -332,9 +346,13 @@ class SidescanSession(SerialSession[SidescanStatus]):
             return
         try:
             st = mapping.decode(rx.sentence, rx.t_mono_ns, rx.t_utc_ns, self._seq + 1)
-        except SentenceFormatError:
+        except SentenceFormatError as err:
+            # Counted by reason and reported as a "rejected" event; the latest good
+            # status keeps its age (status shows it), and the link is not kept alive.
             self.counters.format_errors += 1
+            self.reject(err.reason, rx)
             return
+        self.usable(rx)
         self._seq += 1
         self.publish(st)
         self.emit(self.watch.status(st))

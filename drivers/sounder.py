@@ -3,7 +3,10 @@
 Talker-agnostic: ``SDDPT``, ``IIDPT``, ``GPDPT`` ... all decode; the talker is kept.
 Empty numeric fields decode to ``None`` (a sounder without bottom lock sends
 ``$SDDPT,,0.5*hh``). Numbers must be plain decimals (``12``, ``-0.5``, ``.7``):
-``nan``, ``inf`` and exponents are format errors, so a decoded value is finite.
+``nan`` and ``inf`` are :class:`SentenceFormatError` with reason ``non_finite``,
+exponents and other text ``not_decimal``, so a decoded value is finite (a plain
+decimal too long for a float, only possible with a raised ``max_line_bytes``, is
+``non_finite`` as well).
 
 Round trip: ``decode_sounder(parse_sentence(m.to_bytes()[:-2])) == m``.
 """
@@ -23,6 +26,7 @@ FEET_M = 0.3048
 FATHOM_M = 1.8288
 
 _NUMBER = re.compile(r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)")
+_NON_FINITE = re.compile(r"[-+]?(?:nan|inf|infinity)", re.IGNORECASE)
 
 
 def parse_number(text: str, what: str, sentence: Sentence) -> float | None:
@@ -30,10 +34,17 @@ def parse_number(text: str, what: str, sentence: Sentence) -> float | None:
     if not text:
         return None
     if _NUMBER.fullmatch(text) is None:
+        reason = "non_finite" if _NON_FINITE.fullmatch(text) else "not_decimal"
         raise SentenceFormatError(
-            f"{sentence.address} field {what}: expected a decimal number, got {text[:20]!r}"
+            f"{sentence.address} field {what}: expected a decimal number, got {text[:20]!r}",
+            reason,
         )
-    return float(text)
+    value = float(text)
+    if not math.isfinite(value):
+        raise SentenceFormatError(
+            f"{sentence.address} field {what}: {text[:20]}... overflows a float", "non_finite"
+        )
+    return value
 
 
 def format_number(value: float | None) -> str:
@@ -51,14 +62,16 @@ def format_number(value: float | None) -> str:
 def _unit(text: str, expected: str, what: str, sentence: Sentence) -> None:
     if text and text.upper() != expected:
         raise SentenceFormatError(
-            f"{sentence.address} field {what}: expected unit {expected!r}, got {text[:8]!r}"
+            f"{sentence.address} field {what}: expected unit {expected!r}, got {text[:8]!r}",
+            "bad_unit",
         )
 
 
 def _need(sentence: Sentence, n: int) -> tuple[str, ...]:
     if len(sentence.fields) < n:
         raise SentenceFormatError(
-            f"{sentence.address}: expected at least {n} fields, got {len(sentence.fields)}"
+            f"{sentence.address}: expected at least {n} fields, got {len(sentence.fields)}",
+            "missing_fields",
         )
     return sentence.fields
 

@@ -80,6 +80,11 @@ def render(status: dict[str, Any], width: int = WIDTH) -> list[str]:
     temp = _num(d.get("temperature_c"), ".1f", " C", "")
     if d and "depth_m" not in d:
         depth = str(d.get("state", "--"))
+    flags = d.get("flags") or []
+    if "rejected" in flags:  # the sounder's last sentence was unusable: no depth, and why
+        depth = "rejected " + (str(flags[1]) if len(flags) > 1 else "")
+    if d.get("state") not in (None, "connected") and "depth_m" in d:
+        age = f"{age} {d['state']}".strip()
     lines.append(f"depth {depth}  {age}  {temp}".rstrip())
     fix = v.get("fix") or {}
     lines.append(f"fix   {fix.get('type') or '--'}  sats {fix.get('satellites', '--')}  "
@@ -96,6 +101,8 @@ def render(status: dict[str, Any], width: int = WIDTH) -> list[str]:
         lines.append("sonar --")
     ready = v.get("readiness") or {}
     if ready and not v.get("armed"):
+        # The executor's own decision (MissionExecutor.readiness): never "ready" when
+        # `mission start` would refuse.
         lines.append("ready to start" if ready.get("ready") else f"! not ready: {ready.get('reason')}")
     b = v.get("battery") or {}
     lines.append(f"batt  {_num(b.get('voltage_v'), '.1f', ' V')}  "

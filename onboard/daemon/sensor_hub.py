@@ -58,6 +58,10 @@ class SensorState:
             d["message"] = self.session.status.message
             stats = self.session.statistics()
             d["checksum_errors"] = stats.checksum_errors
+            d["format_errors"] = stats.format_errors
+            d["unknown"] = stats.unknown
+            d["rejected"] = stats.rejected  # by reason: every sentence accounted for
+            d["rejected_total"] = stats.rejected_total
             d["reconnects"] = stats.reconnects
             d["dropped"] = stats.dropped
         return d
@@ -108,7 +112,11 @@ class SensorHub:
     async def _readings(self, name: str, session: SerialSession[Any]) -> None:
         st = self.states[name]
         async for item in session.readings():
-            st.readings += 1
+            # A rejected sentence's record (flags "rejected", REASON) is not a reading,
+            # but it is the latest thing the sensor said: status shows it, never the
+            # depth before it.
+            if not (isinstance(item, DepthReading) and "rejected" in item.flags):
+                st.readings += 1
             if not isinstance(item, TemperatureReading):
                 st.latest = item
                 st.latest_mono_ns = item.t_mono_ns

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from drivers.errors import REJECT_REASONS
 from onboard.recorder.inputs import MISSION_EVENT_KINDS
 
 MESSAGE_ENCODING = "json"
@@ -101,6 +102,8 @@ GEOJSON: dict[str, Any] = {
 DEPTH_FLAGS = [
     # the depth driver's (drivers/depth.py) ...
     "out_of_range", "no_bottom", "unknown_draft",
+    # ... a sentence it rejected ("rejected" and the reason: never a depth) ...
+    "rejected", *REJECT_REASONS,
     # ... and the placement's
     "wide_bracket", "extrapolated", "no_position", "stale_link",
 ]
