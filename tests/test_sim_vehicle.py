@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+from missions.planfile import DEFAULT_CAPACITY
 from onboard.sim.inproc import FakeGcs, InProcessSim
 from onboard.sim.missiongen import river_survey
 from onboard.sim.runner import SimConfig
@@ -228,7 +229,7 @@ def test_message_intervals_are_clamped_and_can_be_stopped(sim: InProcessSim) -> 
 
 def test_mission_upload_errors(sim: InProcessSim) -> None:
     gcs = ready(sim)
-    gcs.send_to_vehicle(M.MAVLink_mission_count_message(1, 1, 701, 0))
+    gcs.send_to_vehicle(M.MAVLink_mission_count_message(1, 1, DEFAULT_CAPACITY + 1, 0))
     assert gcs.wait_for("MISSION_ACK", 1.0).type == M.MAV_MISSION_NO_SPACE
     assert upload(gcs, river_survey(sim.sim.river, 2), frame=M.MAV_FRAME_LOCAL_NED) == \
         M.MAV_MISSION_UNSUPPORTED_FRAME

@@ -64,11 +64,18 @@ from onboard.executor.progress import (
     resume_point,
 )
 from onboard.executor.state import MissionRecord, StateStore
-from onboard.executor.upload import compare_missions, fence_items, mission_items
+from onboard.executor.upload import (
+    compare_missions,
+    fence_items,
+    mission_items,
+    refusal,
+    refusal_hint,
+)
 from onboard.vehicle import telemetry as tm
 from onboard.vehicle.errors import CommandRejected, LinkTimeout, MissionTransferError, VehicleError
 from onboard.vehicle.link import Broadcast
 from onboard.vehicle.modes import RoverMode, mode_name
+from onboard.vehicle.readiness import READY, Readiness
 
 log = logging.getLogger(__name__)
 
@@ -426,6 +433,11 @@ class MissionExecutor:
                     return await op()
             except (MissionTransferError, LinkTimeout) as e:  # before TimeoutError: LinkTimeout is one
                 err = e
+                refused = refusal(e, autopilot_starting=self._autopilot_starting())
+                if refused is not None:  # the same answer every time: not retried
+                    raise MissionTransferError(
+                        f"{what} of {n_items} items refused by the autopilot: {refused}"
+                        f" (not retried); {refusal_hint(refused, n_items)}") from e
             except TimeoutError as e:
                 err = MissionTransferError(f"{what} of {n_items} items: no answer within {timeout_s:.0f} s")
                 err.__cause__ = e
@@ -435,6 +447,11 @@ class MissionExecutor:
                 await asyncio.sleep(TRANSFER_RETRY_PAUSE_S * attempt)
         assert err is not None
         raise err
+
+    def _autopilot_starting(self) -> bool:
+        """Did the autopilot say its mission storage is not up yet, within the last minute?"""
+        seen = getattr(self.link, "storage_not_ready_mono_ns", None)
+        return isinstance(seen, int) and time.monotonic_ns() - seen < 60e9
 
     async def _verify(self, items: Sequence[Any]) -> None:
         got = await self._transfer("mission download", len(items), self.link.download_mission)
@@ -447,7 +464,6 @@ class MissionExecutor:
 
     async def preflight(self) -> list[str]:
         """The pre-start checks; returns the problems (empty = go)."""
-        problems: list[str] = []
         # Right after connecting some telemetry may not have arrived yet: wait a little
         # for it (and for a 3D fix) rather than refuse a start that would succeed.
         wait = self.config.executor.preflight_wait_s
@@ -462,12 +478,44 @@ class MissionExecutor:
                     await stream.next(pred, wait, what)
                 except VehicleError:
                     pass
+        ready: Readiness | None = None
+        if self.link.connected:
+            # The autopilot's own word (EKF position, pre-arm checks): a 3D fix is not enough.
+            ready = await self.link.wait_ready(self.config.executor.ready_wait_s)
+        sensors: list[str] = []
+        if self.sensors_check is not None:
+            res = self.sensors_check()
+            if inspect.isawaitable(res):
+                res = await res
+            sensors = list(res)
+        if self.plan is not None and self.record is not None:
+            first, last, _ = self._leg_bounds()
+            n = last - first + 1
+            try:
+                # MISSION_CURRENT arrives at ~2 Hz; the one before the upload may still be the latest.
+                await self.link.mission_current.next(
+                    lambda mc: mc.total is None or mc.total == n, 3.0, f"MISSION_CURRENT total {n}"
+                )
+            except VehicleError:
+                pass  # said by start_problems below
+        return self.start_problems(ready, sensors)
+
+    def start_problems(self, autopilot: Readiness | None = None,
+                       sensors: Sequence[str] | None = None) -> list[str]:
+        """Why ``start`` would refuse now (empty: it would go), from what is known now.
+
+        The one decision behind both ``mission start`` (through :meth:`preflight`,
+        which first waits a little for telemetry) and the "ready to start" of
+        ``riverine status``. ``autopilot``: the link's readiness (default: now);
+        ``sensors``: the sensors check's problems (default: asked now, when it
+        answers at once).
+        """
+        problems: list[str] = []
         gps, home, bat = self.link.gps.latest, self.link.home.latest, self.link.battery.latest
         if not self.link.connected:
             problems.append("no heartbeat from the autopilot")
         else:
-            # The autopilot's own word (EKF position, pre-arm checks): a 3D fix is not enough.
-            ready = await self.link.wait_ready(self.config.executor.ready_wait_s)
+            ready = autopilot if autopilot is not None else self.link.readiness()
             if not ready.ready:
                 problems.append(f"autopilot not ready: {ready.reason}")
         if gps is None or not gps.has_3d_fix:
@@ -491,34 +539,46 @@ class MissionExecutor:
                     f"disk: {free_mb:.0f} MB free in {self.data_dir} < required "
                     f"{self.config.data.min_free_mb:.0f} MB"
                 )
-        if self.sensors_check is not None:
+        if sensors is None and self.sensors_check is not None:
             res = self.sensors_check()
-            if inspect.isawaitable(res):
-                res = await res
-            problems.extend(f"sensors: {p}" for p in res)
+            if inspect.isawaitable(res):  # cannot wait here: preflight asks it
+                if inspect.iscoroutine(res):
+                    res.close()
+                res = []
+            sensors = list(res)
+        problems.extend(f"sensors: {p}" for p in sensors or ())
         if self.plan is not None and self.record is not None:
             first, last, _ = self._leg_bounds()
             n = last - first + 1
-            try:
-                # MISSION_CURRENT arrives at ~2 Hz; the one before the upload may still be the latest.
-                await self.link.mission_current.next(
-                    lambda mc: mc.total is None or mc.total == n, 3.0, f"MISSION_CURRENT total {n}"
-                )
-            except VehicleError:
-                mc = self.link.mission_current.latest
+            mc = self.link.mission_current.latest
+            if mc is None or not (mc.total is None or mc.total == n):
                 problems.append(
                     f"autopilot mission has last seq {mc.total if mc else 'unknown'}, the plan needs {n}"
                 )
         return problems
 
+    def readiness(self) -> Readiness:
+        """What ``riverine status`` shows: "ready to start" exactly when ``start`` would go
+        (the state allows it and :meth:`start_problems` finds nothing)."""
+        why = self._start_refusal()
+        if why is not None:
+            return Readiness(False, why)
+        problems = self.start_problems()
+        return Readiness(not problems, "; ".join(problems) or READY)
+
+    def _start_refusal(self) -> str | None:
+        if self.state == ExecState.READY:
+            return None
+        return {
+            ExecState.IDLE: "no plan loaded",
+            ExecState.LOADED: "the plan is not uploaded",
+        }.get(self.state, "a mission is already in progress")
+
     async def start(self) -> None:
         """Pre-start checks, arm (or wait for the operator to arm), then AUTO from item 1."""
         async with self._lock:
-            if self.state != ExecState.READY:
-                why = {
-                    ExecState.IDLE: "no plan loaded",
-                    ExecState.LOADED: "the plan is not uploaded",
-                }.get(self.state, "a mission is already in progress")
+            why = self._start_refusal()
+            if why is not None:
                 raise self._refuse("start", why)
             problems = await self.preflight()
             if problems:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 from missions.planfile import MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT, Plan
 from onboard.vehicle.link import RawItem
@@ -76,3 +77,46 @@ def compare_missions(expected: Sequence[RawItem], got: Sequence[RawItem]) -> lis
             if len(problems) >= 5:
                 break
     return problems
+
+
+#: MAVSDK ``MissionRawResult`` names an autopilot gives again, every time, for the same
+#: upload: too many items (MAV_MISSION_NO_SPACE), an item, frame or parameter it does
+#: not support, a mission it finds inconsistent. Retrying them only delays the answer
+#: (five tries took 12 s). Timeouts, out-of-sequence answers (INVALID_SEQUENCE), BUSY,
+#: DENIED (another ground station is uploading), cancelled transfers and protocol
+#: errors are transient: they are retried. The one NO_SPACE that is transient — a
+#: freshly booted ArduPilot's "Only 0 items are supported" — is told apart by its
+#: STATUSTEXT (see :func:`refusal`'s ``autopilot_starting``).
+REFUSED_RESULTS = frozenset({
+    "TOO_MANY_MISSION_ITEMS", "UNSUPPORTED", "INVALID_ARGUMENT",
+    "MISSION_TYPE_NOT_CONSISTENT", "CURRENT_INVALID", "INT_MESSAGES_NOT_SUPPORTED",
+})
+
+
+def refusal(err: BaseException, *, autopilot_starting: bool = False) -> str | None:
+    """The autopilot's deterministic refusal behind ``err`` (the MAVSDK result's name,
+    found along the ``__cause__`` chain), or ``None`` when a retry may succeed.
+
+    ``autopilot_starting``: the autopilot said its mission storage is not up yet
+    ("Only 0 items are supported", just after boot): then NO_SPACE is transient.
+    """
+    cause: BaseException | None = err
+    while cause is not None:
+        result: Any = getattr(cause, "result", None)
+        name = getattr(result, "name", None)
+        if isinstance(name, str):
+            if name not in REFUSED_RESULTS:
+                return None
+            if autopilot_starting and name == "TOO_MANY_MISSION_ITEMS":
+                return None
+            return name
+        cause = cause.__cause__
+    return None
+
+
+def refusal_hint(result: str, n_items: int) -> str:
+    """What the crew can do about a refusal."""
+    if result == "TOO_MANY_MISSION_ITEMS":
+        return (f"the autopilot holds fewer than {n_items} items (home included): set"
+                " executor.max_mission_items to its capacity and the plan is flown in legs")
+    return "the autopilot does not accept this mission as it is"

@@ -42,7 +42,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T[:ARG]",
                    help="inject a fault at simulated time T (e.g. link_drop@60:5); see docs/simulator.md")
     p.add_argument("--mission-capacity", type=int, metavar="N",
-                   help="mission items the autopilot stores, home included (default 700)")
+                   help="mission items the autopilot stores, home included (default 724, as the planner)")
     p.add_argument("--storage-delay", type=float, default=3.0, metavar="S",
                    help="simulated seconds after boot before mission uploads are accepted (default 3)")
     p.add_argument("--parent-pid", type=int, metavar="PID",

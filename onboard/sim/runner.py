@@ -78,7 +78,7 @@ class SimConfig:
     max_speed_mps: float = 5.0
     faults: list[str] = field(default_factory=list)  # NAME@T[:ARG]
     parent_pid: int | None = None  # exit when this process is no longer our parent
-    mission_capacity: int | None = None  # None: vehicle.MAX_MISSION_ITEMS (700)
+    mission_capacity: int | None = None  # None: vehicle.MAX_MISSION_ITEMS (724, DEFAULT_CAPACITY)
     storage_delay_s: float = 3.0  # mission uploads refused this long after boot
 
 

@@ -20,6 +20,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from missions.planfile import DEFAULT_CAPACITY
 from onboard.sim.clock import SimClock
 from onboard.sim.modes import (
     _MANUAL_INPUT_MODES,
@@ -85,7 +86,9 @@ class Faults:
 
 Geo = Callable[[float, float], tuple[float, float]]
 
-MAX_MISSION_ITEMS = 700  # ArduPilot's limit depends on storage; 700 is a SITL-like figure
+#: ArduPilot's limit depends on its storage; the simulator holds what a PixHawk with FRAM
+#: holds, the planner's and the executor's default too (one default: issue 28).
+MAX_MISSION_ITEMS = DEFAULT_CAPACITY
 
 
 class Vehicle:
