@@ -22,6 +22,8 @@ fall back to a default).
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
+import math
 import os
 import re
 import tomllib
@@ -44,8 +46,12 @@ ENV_PREFIX = "RIVERINE_"
 
 # pyserial's serial_for_url handlers plus plain device paths.
 _SERIAL_SCHEMES = ("socket://", "loop://", "rfc2217://", "spy://", "alt://", "hwgrep://")
-_BAUDS = (300, 600, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400,
-          460800, 921600)
+# The rates Linux's termios (and so pyserial, and MAVSDK's serial:// URLs) can set.
+_BAUDS = (50, 75, 110, 134, 150, 200, 300, 600, 1200, 1800, 2400, 4800, 9600, 19200, 38400,
+          57600, 115200, 230400, 460800, 500000, 576000, 921600, 1000000, 1152000, 1500000,
+          2000000, 2500000, 3000000, 3500000, 4000000)
+#: AF_UNIX's sun_path is 108 bytes on Linux, its terminating NUL included.
+UNIX_PATH_MAX_BYTES = 107
 
 Check = Callable[[Any], str | None]
 
@@ -80,6 +86,58 @@ def _baud(v: int) -> str | None:
     return None if v in _BAUDS else f"expected a standard baud rate ({', '.join(map(str, _BAUDS))})"
 
 
+def _socket_path(v: str) -> str | None:
+    if not v.startswith("/"):
+        return "expected an absolute path"
+    if "\0" in v:
+        return "a path cannot hold a NUL character"
+    n = len(os.fsencode(v))
+    if n > UNIX_PATH_MAX_BYTES:
+        return (f"{n} bytes long; an AF_UNIX socket path holds at most {UNIX_PATH_MAX_BYTES}"
+                " bytes on Linux (sun_path): choose a shorter path")
+    return None
+
+
+def _bind_address(v: str) -> str | None:
+    if v == "localhost":
+        return None
+    try:
+        ipaddress.ip_address(v)
+    except ValueError:
+        return "expected an IP address (127.0.0.1, 0.0.0.0, ::1, ::) or localhost"
+    return None
+
+
+def _uids(v: tuple[int, ...]) -> str | None:
+    bad = [u for u in v if not 0 <= u <= 2**32 - 2]
+    return f"expected uids from 0 to {2**32 - 2}, got {bad}" if bad else None
+
+
+def _vehicle_url(v: str) -> str | None:
+    """MAVSDK's URL forms, with the port and baud rate it would refuse at start."""
+    problem = url_problem(v)
+    if problem is not None:
+        return problem
+    scheme, rest = v.split("://", 1)
+    if "\0" in v or any(c.isspace() for c in v):
+        return "a connection URL cannot hold spaces or NUL characters"
+    if scheme == "serial":
+        path, sep, baud = rest.rpartition(":")
+        if not sep:
+            path, baud = rest, ""
+        if not path.startswith("/"):
+            return "expected serial:///dev/DEVICE:BAUD (an absolute device path)"
+        if baud and not (baud.isdigit() and int(baud) in _BAUDS):
+            return f"baud rate {baud!r}: expected one of {', '.join(map(str, _BAUDS))}"
+        return None
+    host, sep, port = rest.rpartition(":")
+    if not sep or (not host and scheme in ("udpout", "tcpout", "tcp")):
+        return f"expected {scheme}://HOST:PORT"
+    if not (port.isdigit() and 1 <= int(port) <= 65535):
+        return f"port {port!r}: expected 1-65535"
+    return None
+
+
 def _boat_id(v: str) -> str | None:
     return None if re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", v) else (
         "expected 1-64 letters, digits, '.', '_' or '-' (it goes into file names)")
@@ -88,7 +146,7 @@ def _boat_id(v: str) -> str | None:
 @dataclass(frozen=True, slots=True)
 class VehicleConfig:
     url: str = field(default="serial:///dev/ttyAMA0:921600",
-                     metadata=_meta("MAVSDK connection URL of the autopilot", url_problem))
+                     metadata=_meta("MAVSDK connection URL of the autopilot", _vehicle_url))
     connect_timeout_s: float = field(default=30.0, metadata=_meta(
         "how long to wait for the autopilot's first heartbeat", _range(1, 600)))
     position_rate_hz: float = field(default=10.0, metadata=_meta(
@@ -124,15 +182,15 @@ class DataConfig:
 @dataclass(frozen=True, slots=True)
 class ControlConfig:
     socket: str = field(default="/run/riverine/control.sock", metadata=_meta(
-        "Unix control socket (mode 0660)", _absolute))
+        "Unix control socket (mode 0660); at most 107 bytes (AF_UNIX)", _socket_path))
     group: str = field(default="riverine", metadata=_meta(
         "group owning the socket and allowed to use it; empty = the daemon's group"))
     allowed_uids: tuple[int, ...] = field(default=(), metadata=_meta(
-        "further uids allowed besides root, the daemon's user and members of group"))
+        "further uids allowed besides root, the daemon's user and members of group", _uids))
     tcp_port: int = field(default=0, metadata=_meta(
         "TCP control port; 0 = no TCP port (the default)", _range(0, 65535)))
     tcp_bind: str = field(default="127.0.0.1", metadata=_meta(
-        "address of the TCP port, when enabled"))
+        "address of the TCP port, when enabled", _bind_address))
     tcp_allow_commands: bool = field(default=False, metadata=_meta(
         "TCP has no peer credentials: without this, TCP clients may only read status and logs"))
 
@@ -177,7 +235,7 @@ class LiveConfig:
     enabled: bool = field(default=False, metadata=_meta(
         "serve the recorder's channels live to Foxglove (Foxglove WebSocket protocol)"))
     bind: str = field(default="127.0.0.1", metadata=_meta(
-        "address of the live view; keep it local and reach it with ssh -L"))
+        "address of the live view; keep it local and reach it with ssh -L", _bind_address))
     port: int = field(default=8765, metadata=_meta(
         "TCP port of the live view (Foxglove's default 8765; 0 = any free port)",
         _range(0, 65535)))
@@ -203,7 +261,7 @@ class ExecutorSection:
         "how long start waits for the autopilot to say it is ready (EKF position, pre-arm "
         "checks) before refusing with the autopilot's reason", _at_least(0)))
     max_mission_items: int = field(default=724, metadata=_meta(
-        "the autopilot's mission capacity, home included (724 fits 16 KiB); a longer plan "
+        "the autopilot's mission capacity, home included (724 fits 16 KiB; the planner's and the simulator's default too); a longer plan "
         "is flown in legs", _at_least(2)))
     water_tolerance_m: float = field(default=0.5, metadata=_meta(
         "how far a leg may stray outside the plan's water polygon", _at_least(0)))
@@ -328,6 +386,13 @@ def _build(cls: type[Any], raw: Mapping[str, Any], prefix: str, layered: _Layere
         if not ok:
             problems.append(f"{dotted} = {value!r} ({where}): expected {type_name(tp)}")
             continue
+        if isinstance(typed, float) and not math.isfinite(typed):
+            # TOML has nan and inf; no setting means "never" or "forever" by them.
+            problems.append(f"{dotted} = {value!r} ({where}): expected a finite number")
+            continue
+        if isinstance(typed, str) and "\0" in typed:
+            problems.append(f"{dotted} = {value!r} ({where}): a NUL character is not allowed")
+            continue
         check = names[key].metadata.get("check")
         msg = check(typed) if check else None
         if msg:
@@ -381,7 +446,33 @@ def _validate(layered: _Layered) -> tuple[Config | None, list[str]]:
     if problems:
         return None, problems
     cfg = dataclasses.replace(cfg_top, sensors=tuple(sensors), **sections)
+    problems.extend(_cross_checks(cfg, layered))
+    if problems:
+        return None, problems
     return cfg, []
+
+
+def _cross_checks(cfg: Config, layered: _Layered) -> list[str]:
+    """Limits the daemon meets at start that no single key shows."""
+    problems: list[str] = []
+    ctl, live = cfg.control, cfg.live
+
+    def where(key: str) -> str:
+        return layered.origin.get(key, "default")
+
+    if live.enabled and ctl.tcp_port and live.port == ctl.tcp_port:
+        problems.append(f"live.port = {live.port} ({where('live.port')}): the same port as"
+                        f" control.tcp_port ({where('control.tcp_port')}); one of them could"
+                        " not be opened")
+    if cfg.vehicle.url.startswith("serial://"):
+        device = cfg.vehicle.url.split("://", 1)[1].rpartition(":")[0] or \
+            cfg.vehicle.url.split("://", 1)[1]
+        for s in cfg.sensors:
+            if os.path.normpath(s.url) == os.path.normpath(device):
+                problems.append(f"sensors.{s.name}.url = {s.url!r} ({where(f'sensors.{s.name}.url')}):"
+                                f" the autopilot's port (vehicle.url = {cfg.vehicle.url!r});"
+                                " a serial port has one reader")
+    return problems
 
 
 def _moved_keys(table: dict[str, Any], layered: _Layered, problems: list[str]) -> dict[str, Any]:

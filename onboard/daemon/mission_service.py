@@ -227,6 +227,9 @@ class MissionService:
             if bat else {},
             "position": {"lat": pos.lat_deg, "lon": pos.lon_deg,
                          "sog_mps": round(pos.sog_mps, 2)} if pos else None,
-            # "ready to start", or the autopilot's own reason it is not (EKF, PreArm text).
-            "readiness": link.readiness().to_dict(),
+            # "ready to start" exactly when `mission start` would go (the executor's one
+            # decision: plan uploaded, autopilot ready, fix, home, battery, disk, required
+            # sensors), else why not.
+            "readiness": (self.executor.readiness() if self.executor is not None
+                          else link.readiness()).to_dict(),
         }

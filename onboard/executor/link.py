@@ -39,6 +39,10 @@ class ExecutorLink(Protocol):
 
     async def disarm(self, *, confirm_timeout_s: float = 5.0) -> None: ...
 
+    def readiness(self) -> Readiness:
+        """The autopilot's own readiness now (EKF position, pre-arm checks)."""
+        ...
+
     async def wait_ready(self, timeout_s: float) -> Readiness:
         """The autopilot's own readiness (EKF position, pre-arm checks), waited for."""
         ...
