@@ -49,6 +49,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         except json.JSONDecodeError as err:
             raise CommandError(f"{args.plan}: not JSON (line {err.lineno}): {err.msg}") from err
         extra["name"] = args.plan.name
+        _check_request_size(args.plan, len(raw), f"mission.{args.action}", extra)
     budget_s = 300.0  # start may wait for the operator to arm (executor.operator_arm_timeout_s, 120 s)
     if args.action in ("load", "resume"):  # a mission transfer: as long as the daemon may take
         from onboard.executor.executor import mission_reply_budget_s
@@ -65,3 +66,16 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     else:
         print(result.get("message") or f"mission {args.action}: ok")
     return 0
+
+
+def _check_request_size(path: Path, file_bytes: int, cmd: str, extra: dict[str, Any]) -> None:
+    """Refuse, before connecting, a plan the control socket would not take whole."""
+    from onboard.common import control_protocol as protocol
+    from onboard.common.errors import CommandError
+
+    size = len(protocol.encode_request(0, cmd, extra))
+    if size > protocol.MAX_LINE_BYTES:
+        raise CommandError(
+            f"{path}: a plan of {file_bytes} bytes ({size} bytes as a request) is over the"
+            f" daemon's control-socket request limit of {protocol.MAX_LINE_BYTES} bytes"
+            f" ({protocol.MAX_LINE_BYTES // 2**20} MiB); nothing was sent")

@@ -334,7 +334,9 @@ class ControlServer:
                 return
             if line is _TOO_LONG:
                 await _send(conn.writer, {"id": None, "ok": False, "code": BAD_INPUT,
-                                          "error": f"request longer than {protocol.MAX_LINE_BYTES} bytes"})
+                                          "error": f"request longer than {protocol.MAX_LINE_BYTES}"
+                                                   " bytes (the control socket's request limit,"
+                                                   f" {protocol.MAX_LINE_BYTES // 2**20} MiB)"})
                 continue
             if not line.strip():
                 continue
