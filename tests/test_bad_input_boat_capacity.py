@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
@@ -88,6 +90,18 @@ def _retries(caplog: pytest.LogCaptureFixture) -> int:
     return sum("failed (attempt" in r.getMessage() for r in caplog.records)
 
 
+@asynccontextmanager
+async def _sim_link(tmp_path: Path, speedup: float, sim_args: list[str],
+                    **link: Any) -> AsyncIterator[VehicleLink]:
+    """The simulator process and a real MAVSDK link to it."""
+    async with SimProcess.astart(DEMO_MAP, speedup=speedup, workdir=tmp_path / "sim",
+                                 extra_args=sim_args) as sim:
+        cfg = LinkConfig(url=sim.mavsdk_url, heartbeat_timeout_s=30.0, rates_hz={}, **link)
+        async with VehicleLink(cfg) as vehicle_link:
+            (tmp_path / "data").mkdir()
+            yield vehicle_link
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(120)
 async def test_no_space_is_not_retried_and_says_what_to_set(
@@ -98,16 +112,12 @@ async def test_no_space_is_not_retried_and_says_what_to_set(
     assert n > 10
     # An autopilot holding home + 9 items; the executor told it holds 1000 (a wrong
     # executor.max_mission_items): the upload is refused with NO_SPACE, every time.
-    async with SimProcess.astart(DEMO_MAP, speedup=5.0, workdir=tmp_path / "sim",
-                                 extra_args=["--mission-capacity", "10"]) as sim:
-        cfg = LinkConfig(url=sim.mavsdk_url, heartbeat_timeout_s=30.0, rates_hz={})
-        async with VehicleLink(cfg) as link:
-            await link.wait_ready(60.0)  # past the boot: its NO_SPACE is not this one
-            (tmp_path / "data").mkdir()
-            ex_cfg = executor_config(tmp_path / "data", max_mission_items=1000)
-            async with MissionExecutor(link, ex_cfg) as ex:
-                with pytest.raises(UploadFailed) as info:
-                    await ex.load(plan)
+    async with _sim_link(tmp_path, 5.0, ["--mission-capacity", "10"]) as link:
+        await link.wait_ready(60.0)  # past the boot: its NO_SPACE is not this one
+        ex_cfg = executor_config(tmp_path / "data", max_mission_items=1000)
+        async with MissionExecutor(link, ex_cfg) as ex:
+            with pytest.raises(UploadFailed) as info:
+                await ex.load(plan)
     message = str(info.value)
     assert "refused by the autopilot: TOO_MANY_MISSION_ITEMS (not retried)" in message, message
     assert "executor.max_mission_items" in message
@@ -121,15 +131,11 @@ async def test_the_no_space_of_a_booting_autopilot_is_retried_until_it_takes_the
 ) -> None:
     caplog.set_level(logging.INFO)
     plan, n = _plan(tmp_path)
-    # Storage up only 6 s after boot, and a link that waits just 0.5 s for it: the link
-    # gives up ("still starting"), the executor must retry, and the upload goes through.
-    async with SimProcess.astart(DEMO_MAP, speedup=1.0, workdir=tmp_path / "sim",
-                                 extra_args=["--storage-delay", "6"]) as sim:
-        cfg = LinkConfig(url=sim.mavsdk_url, heartbeat_timeout_s=30.0, boot_upload_wait_s=0.5,
-                         rates_hz={})
-        async with VehicleLink(cfg) as link:
-            (tmp_path / "data").mkdir()
-            async with MissionExecutor(link, executor_config(tmp_path / "data")) as ex:
-                loaded = await ex.load(plan)
+    # Storage up only 12 s after boot, and a link that waits just 0.5 s for it: the link
+    # gives up ("still starting"), the executor must retry (its five tries span ~13 s),
+    # and the upload goes through.
+    async with _sim_link(tmp_path, 1.0, ["--storage-delay", "12"], boot_upload_wait_s=0.5) as link:
+        async with MissionExecutor(link, executor_config(tmp_path / "data")) as ex:
+            loaded = await ex.load(plan)
     assert len(loaded.items) == n
     assert link.storage_not_ready_mono_ns is not None, "the boot refusal was seen"

@@ -13,15 +13,15 @@ from __future__ import annotations
 import asyncio
 import json
 import os
-import time
 import tty
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import jsonschema
 import pytest
 from mcap.reader import make_reader
 from recorder_helpers import FakeClock
+from test_drivers_pty import until
 
 from drivers.depth import DepthConfig, DepthReading, DepthSession, TemperatureReading
 from drivers.nmea import Sentence
@@ -76,14 +76,6 @@ def pty() -> Iterator[Pty]:
     p = Pty()
     yield p
     p.close()
-
-
-async def until(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timeout after {timeout_s}s waiting for {what}")
-        await asyncio.sleep(0.01)
 
 
 def _depth_items(items: list[object]) -> list[DepthReading]:
