@@ -58,7 +58,30 @@ def register(subparsers: Any) -> None:
         "--max-distance", type=float, default=20.0, metavar="M",
         help="leave nodes farther than this from any sounding empty (20 m)",
     )
+    datum_options(m)
+    m.add_argument("--bag", metavar="OUT.bag", help="also write a BAG 1.6 (elevation, uncertainty; needs a datum option)")
+    m.add_argument("--soundings-csv", metavar="FILE.csv",
+                   help="every corrected sounding with all its inputs (needs a datum option)")
     m.set_defaults(func=_map)
+
+    q = sub.add_parser("qc", help="crossline differences at crossings and spikes rejected along track")
+    logs_and_plan(q)
+    datum_options(q)
+    q.add_argument("--order", choices=("Exclusive", "Special", "1a", "1b", "2"), default="Special",
+                   help="S-44 order whose TVU the crossing differences are held to (Special)")
+    q.add_argument("--rejected-csv", metavar="FILE.csv", help="write the rejected soundings with their reasons")
+    q.set_defaults(func=_qc)
+
+    r = sub.add_parser("report", help="one self-contained HTML report: maps, S-44, crosslines, corrections")
+    logs_and_plan(r)
+    datum_options(r)
+    r.add_argument("-o", "--output", required=True, metavar="report.html", help="the HTML file to write")
+    r.add_argument("--order", choices=("Exclusive", "Special", "1a", "1b", "2"), default="Special",
+                   help="S-44 order for the crossline check (Special)")
+    r.add_argument("--resolution", type=float, default=2.0, metavar="M", help="grid cell size in metres (2)")
+    r.add_argument("--max-distance", type=float, default=20.0, metavar="M",
+                   help="leave nodes farther than this from any sounding empty (20 m)")
+    r.set_defaults(func=_report)
 
     c = sub.add_parser("coverage", help="area sounded against the plan, gaps, lines flown with the sonar off")
     logs_and_plan(c)
@@ -77,6 +100,65 @@ def register(subparsers: Any) -> None:
     f.add_argument("--footprint", type=float, metavar="M", help="swath width (default: the plan's footprint_m)")
     f.add_argument("--png", metavar="gaps.png", help="write an overlay of the gaps and the gap route")
     f.set_defaults(func=_fill)
+
+
+def datum_options(p: argparse.ArgumentParser) -> None:
+    """The corrections' options (docs/survey.md, "Corrections"): a vertical reference, sound speed, squat."""
+    g = p.add_argument_group("datum and corrections (bed elevation on a vertical datum)")
+    g.add_argument("--gauge", action="append", default=[], metavar="FILE.csv",
+                   help="water-level gauge CSV (repeatable: two or more give the slope along the river)")
+    g.add_argument("--gnss-heights", action="store_true",
+                   help="vertical reference from the antenna's GNSS ellipsoid heights (/gnss/raw)")
+    g.add_argument("--separation", type=float, metavar="M", help="datum height = ellipsoid height - M (GNSS mode)")
+    g.add_argument("--separation-grid", metavar="FILE", help="separation grid, GTX or GeoTIFF in WGS84 (GNSS mode)")
+    g.add_argument("--datum-name", default="", metavar="NAME", help="name of the vertical datum for the products")
+    g.add_argument("--sound-speed", type=float, metavar="M/S",
+                   help="a measured sound speed (default: from the logged water temperature)")
+    g.add_argument("--settlement", metavar="V:S[,V:S...]",
+                   help="settlement/squat table: speed m/s : settlement m (water-level mode)")
+    g.add_argument("--no-correction", action="append", default=[],
+                   choices=("lever_arm", "sound_speed", "draft", "vertical"),
+                   help="switch one correction off (to see what it does; repeatable)")
+
+
+def _datum(args: argparse.Namespace) -> Any:
+    """``DatumOptions`` from the command line, or None when no datum option was given."""
+    from missions.survey.corrections import CorrectionSwitches
+    from missions.survey.process import DatumOptions
+
+    if args.gauge and args.gnss_heights:
+        raise SurveyInputError("--gauge and --gnss-heights: choose one vertical reference")
+    if (args.separation is not None or args.separation_grid) and not args.gnss_heights:
+        raise SurveyInputError("--separation/--separation-grid: only with --gnss-heights")
+    if not args.gauge and not args.gnss_heights:
+        return None
+    table = None
+    if args.settlement:
+        try:
+            table = tuple(
+                (float(a), float(b)) for a, b in (pair.split(":") for pair in args.settlement.split(","))
+            )
+        except ValueError as err:
+            raise SurveyInputError(f"--settlement: expected V:S[,V:S...] (m/s : m), got {args.settlement!r}") from err
+    off = set(args.no_correction)
+    return DatumOptions(
+        vertical="gnss" if args.gnss_heights else "water_level",
+        gauges=tuple(args.gauge), separation_m=args.separation, separation_grid=args.separation_grid,
+        datum_name=args.datum_name, sound_speed_mps=args.sound_speed, settlement_table=table,
+        switches=CorrectionSwitches(lever_arm="lever_arm" not in off, sound_speed="sound_speed" not in off,
+                                    draft="draft" not in off, vertical="vertical" not in off),
+    )
+
+
+def _processed(args: argparse.Namespace, opts: Any) -> tuple[Any, Any, Any]:
+    from missions.survey.process import process
+    from missions.survey.sensors import read_sensors
+
+    log, plan = _load(args)
+    pr = process(log, read_sensors(args.logs), plan, opts)
+    for w in pr.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    return log, plan, pr
 
 
 #: Kriging solves a (K+3)-square system per node, 2,048 nodes at a time: K = 64
@@ -147,6 +229,11 @@ def _map(args: argparse.Namespace) -> int:
     if not 4 <= args.neighbours <= MAX_NEIGHBOURS:
         raise SurveyInputError(f"--neighbours: expected 4..{MAX_NEIGHBOURS}, got {args.neighbours}")
     _positive(args, "resolution", "max_distance")
+    opts = _datum(args)
+    if opts is not None:
+        return _map_datum(args, opts, out, png)
+    if args.bag or args.soundings_csv:
+        raise SurveyInputError("--bag/--soundings-csv: need a vertical datum (--gauge FILE or --gnss-heights)")
     t0 = time.perf_counter()
     log, plan = _load(args)
     t_read = time.perf_counter() - t0
@@ -299,4 +386,152 @@ def _fill(args: argparse.Namespace) -> int:
     if float(np.round(route.unfilled_gap_m2)) > 0:
         lines.append(f"gap area not on any survey line (left unplanned): {route.unfilled_gap_m2:.0f} m²")
     _emit(args, result, lines)
+    return 0
+
+
+def _bag_grid(prod: Any, title: str) -> Any:
+    from missions.survey.bag import BagGrid
+
+    pr = prod.processed
+    spec = prod.spec
+    return BagGrid(prod.elevation_m, prod.tvu95_m, spec.x0_m, spec.y0_m, spec.resolution_m,
+                   pr.frame.crs.to_wkt(version="WKT1_GDAL"), pr.options.datum_label, pr.lineage, title)
+
+
+def _soundings_csv(pr: Any) -> bytes:
+    import numpy as np
+
+    c = pr.corrected
+    i = c.inputs
+    cols = {
+        "time_utc_ns": i.t_ns, "longitude": pr.lon, "latitude": pr.lat, "easting_m": c.x, "northing_m": c.y,
+        "antenna_easting_m": i.x_antenna, "antenna_northing_m": i.y_antenna, "raw_range_m": i.raw_range_m,
+        "sound_speed_mps": i.sound_speed_mps, "range_m": c.range_m, "roll_deg": i.roll_deg,
+        "pitch_deg": i.pitch_deg, "heading_deg": i.heading_deg, "lever_north_m": c.lever_north_m,
+        "lever_east_m": c.lever_east_m, "lever_down_m": c.lever_down_m, "speed_mps": i.speed_mps,
+        "settlement_m": c.settlement_m, "transducer_depth_m": c.transducer_depth_m,
+        "water_surface_m": c.water_surface_m, "depth_below_surface_m": c.depth_below_surface_m,
+        "bed_elevation_m": c.bed_elevation_m, "depth_below_datum_m": c.depth_below_datum_m,
+        "tvu95_m": pr.tpu.tvu95_m, "thu95_m": pr.tpu.thu95_m,
+    }
+    if i.antenna_ellipsoid_h_m is not None:
+        cols["antenna_ellipsoid_h_m"] = i.antenna_ellipsoid_h_m
+        cols["separation_m"] = i.separation_m
+    reason = {r.index: r.reason for r in pr.rejections}
+    lines = [",".join([*cols, "rejected", "reason"])]
+    arr = [np.asarray(v) for v in cols.values()]
+    for k in range(c.n):
+        vals = [str(int(a[k])) if a.dtype.kind == "i" else f"{float(a[k]):.9g}" for a in arr]
+        why = reason.get(k, "")
+        lines.append(",".join([*vals, "1" if why else "0", '"' + why.replace('"', "'") + '"' if why else ""]))
+    return ("\n".join(lines) + "\n").encode()
+
+
+def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int:
+    import numpy as np
+
+    from missions.survey import raster
+    from missions.survey.bag import bag_bytes
+    from missions.survey.process import grid_product
+    from missions.survey.report import product_png
+
+    t0 = time.perf_counter()
+    log, plan, pr = _processed(args, opts)
+    prod = grid_product(pr, plan, resolution_m=args.resolution, k=args.neighbours, max_distance_m=args.max_distance)
+    title = Path(args.logs[0]).stem
+    outputs = [
+        (out, raster.geotiff_bands_bytes(prod.spec, pr.frame.epsg, pr.frame.name,
+                                         [("elevation_m", prod.elevation_m), ("tvu95_m", prod.tvu95_m)])),
+        (png, product_png(prod, title)),
+    ]
+    if args.bag:
+        outputs.append((Path(args.bag), bag_bytes(_bag_grid(prod, title))))
+    if args.soundings_csv:
+        outputs.append((Path(args.soundings_csv), _soundings_csv(pr)))
+    _write_all(outputs)
+    est = np.isfinite(prod.elevation_m)
+    result = {
+        "geotiff": str(out), "png": str(png), "bag": args.bag, "soundings_csv": args.soundings_csv,
+        "crs": f"EPSG:{pr.frame.epsg}", "vertical_datum": opts.datum_label, "bands": ["elevation_m", "tvu95_m"],
+        "resolution_m": args.resolution, "nodes_estimated": int(est.sum()), "soundings": pr.corrected.n,
+        "rejected": len(pr.rejections), "lineage": pr.lineage, "warnings": pr.warnings, "s44": prod.s44,
+        "elevation_min_m": float(np.nanmin(prod.elevation_m)) if est.any() else None,
+        "elevation_max_m": float(np.nanmax(prod.elevation_m)) if est.any() else None,
+        "tvu95_median_m": float(np.nanmedian(prod.tvu95_m)) if est.any() else None,
+        "seconds": round(time.perf_counter() - t0, 2),
+    }
+    _emit(args, result, [
+        f"{pr.corrected.n} soundings corrected ({len(pr.rejections)} rejected) -> {int(est.sum())} nodes, "
+        f"EPSG:{pr.frame.epsg}, heights on {opts.datum_label}",
+        *(f"  {s}" for s in pr.lineage),
+        f"S-44: every node meets {prod.s44['order_met_by_all_nodes']}, 95 % meet "
+        f"{prod.s44['order_met_by_95pct_of_nodes']} (uncertainty only; single-beam claims at most 1b)",
+        f"wrote {', '.join(str(p) for p, _ in outputs)}",
+    ])
+    return 0
+
+
+def _need_datum(args: argparse.Namespace) -> Any:
+    opts = _datum(args)
+    if opts is None:
+        raise SurveyInputError(f"survey {args.survey_command}: give a vertical reference (--gauge FILE or --gnss-heights)")
+    return opts
+
+
+def _qc(args: argparse.Namespace) -> int:
+    from missions.survey.process import crossline_check
+
+    opts = _need_datum(args)
+    _, _, pr = _processed(args, opts)
+    cs, stats = crossline_check(pr, args.order)
+    if args.rejected_csv:
+        import datetime as dt
+
+        rows = ["index,time_utc,value_m,median_m,reason"] + [
+            f"{r.index},{dt.datetime.fromtimestamp(r.t_ns / 1e9, dt.UTC).isoformat(timespec='milliseconds')},"
+            f"{r.value_m:.4f},{r.median_m:.4f},\"{r.reason}\"" for r in pr.rejections]
+        _write_all([(Path(args.rejected_csv), ("\n".join(rows) + "\n").encode())])
+    result = {
+        "crossings": stats,
+        "crossing_list": [{"x": c.x, "y": c.y, "depth_m": c.depth_m, "difference_m": c.difference_m,
+                           "allowed_m": c.allowed_m, "pairs": c.pairs, "within": c.within} for c in cs],
+        "soundings": pr.corrected.n,
+        "rejected": [{"index": r.index, "t_ns": r.t_ns, "value_m": r.value_m, "reason": r.reason}
+                     for r in pr.rejections],
+        "warnings": pr.warnings,
+    }
+    lines = [f"{stats['crossings']} crossing(s)"]
+    if cs:
+        lines.append(
+            f"difference mean {stats['mean_m']:+.3f} m, sigma {stats['sigma_m']:.3f} m, 95 % of |d| <= "
+            f"{stats['abs_p95_m']:.3f} m; {stats['within_pct']:.1f} % within the {args.order} TVU"
+        )
+    lines.append(f"{len(pr.rejections)} of {pr.corrected.n} soundings rejected")
+    lines.extend(f"  sounding {r.index}: {r.reason}" for r in pr.rejections[:50])
+    if len(pr.rejections) > 50:
+        lines.append(f"  ... {len(pr.rejections) - 50} more (--json or --rejected-csv for all)")
+    _emit(args, result, lines)
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from missions.survey.process import crossline_check, grid_product
+    from missions.survey.report import html_report, product_png
+    from missions.survey.sensors import read_sensors
+
+    _positive(args, "resolution", "max_distance")
+    opts = _need_datum(args)
+    t0 = time.perf_counter()
+    log, plan, pr = _processed(args, opts)
+    prod = grid_product(pr, plan, resolution_m=args.resolution, max_distance_m=args.max_distance)
+    _, stats = crossline_check(pr, args.order)
+    png = product_png(prod, Path(args.logs[0]).stem)
+    setup_raw = read_sensors(args.logs).setup_raw
+    body = html_report(prod, crossings=stats, png=png, logs=[str(p) for p in args.logs],
+                       config=setup_raw[0] if setup_raw else {},
+                       extra={"plan": plan.source if plan is not None else None,
+                              "gauges": list(opts.gauges), "separation_grid": opts.separation_grid})
+    _write_all([(Path(args.output), body)])
+    result = {"report": args.output, "s44": prod.s44, "crossings": stats, "seconds": round(time.perf_counter() - t0, 2)}
+    _emit(args, result, [f"wrote {args.output} ({len(body) // 1024} kB)"])
     return 0

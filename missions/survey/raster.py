@@ -41,24 +41,30 @@ BANDS = ("depth_m", "sigma_m")
 
 
 def geotiff_bytes(dm: DepthMap) -> bytes:
+    g = dm.grid
+    return geotiff_bands_bytes(g.spec, dm.frame.epsg, dm.frame.name, [(BANDS[0], g.depth_m), (BANDS[1], g.sigma_m)])
+
+
+def geotiff_bands_bytes(spec: Any, epsg: int, crs_name: str, bands: list[tuple[str, FloatArray]]) -> bytes:
+    """A float32 GeoTIFF of ``bands`` (name, north-row-first array) on ``spec``, in ``EPSG:epsg``."""
     import tifffile
 
-    spec = dm.grid.spec
-    citation = f"{dm.frame.name}|"
+    citation = f"{crs_name}|"
     keys = [
         (KEY_MODEL_TYPE, 0, 1, MODEL_TYPE_PROJECTED),
         (KEY_RASTER_TYPE, 0, 1, RASTER_PIXEL_IS_AREA),
         (KEY_CITATION, TAG_GEO_ASCII_PARAMS, len(citation), 0),
-        (KEY_PROJECTED_CRS, 0, 1, dm.frame.epsg),
+        (KEY_PROJECTED_CRS, 0, 1, epsg),
         (KEY_PROJ_LINEAR_UNITS, 0, 1, UNIT_METRE),
     ]
     directory = [1, 1, 0, len(keys)] + [v for key in keys for v in key]
     half = spec.resolution_m / 2.0
     gdal_meta = "<GDALMetadata>" + "".join(
         f'<Item name="DESCRIPTION" sample="{i}" role="description">{name}</Item>'
-        for i, name in enumerate(BANDS)
-    ) + '<Item name="UNITTYPE" sample="0" role="unittype">m</Item>' \
-        '<Item name="UNITTYPE" sample="1" role="unittype">m</Item></GDALMetadata>'
+        for i, (name, _) in enumerate(bands)
+    ) + "".join(
+        f'<Item name="UNITTYPE" sample="{i}" role="unittype">m</Item>' for i in range(len(bands))
+    ) + "</GDALMetadata>"
     extratags: list[tuple[int, int, int, Any, bool]] = [
         (TAG_MODEL_PIXEL_SCALE, 12, 3, (spec.resolution_m, spec.resolution_m, 0.0), True),
         (TAG_MODEL_TIEPOINT, 12, 6, (0.0, 0.0, 0.0, spec.x0_m - half, spec.y0_m + half, 0.0), True),
@@ -67,7 +73,7 @@ def geotiff_bytes(dm: DepthMap) -> bytes:
         (TAG_GDAL_METADATA, 2, 0, gdal_meta, True),
         (TAG_GDAL_NODATA, 2, 0, "nan", True),
     ]
-    data = np.stack([dm.grid.depth_m, dm.grid.sigma_m]).astype(np.float32)
+    data = np.stack([b for _, b in bands]).astype(np.float32)
     buf = io.BytesIO()
     tifffile.imwrite(
         buf,
