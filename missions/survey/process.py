@@ -90,8 +90,11 @@ def _interp_gap(t_src: IntArray, v: FloatArray, t: IntArray, max_gap_s: float) -
     base = ts[0]
     out = np.interp((t - base).astype(float), (ts - base).astype(float), vs)
     i = np.clip(np.searchsorted(ts, t), 1, len(ts) - 1)
-    ok = (t >= ts[0]) & (t <= ts[-1]) & ((ts[i] - ts[i - 1]) <= max_gap_s * 1e9)
-    return out, ok
+    gap = max_gap_s * 1e9
+    inside = (t >= ts[0]) & (t <= ts[-1]) & ((ts[i] - ts[i - 1]) <= gap)
+    # Just past either end the end value is held, up to the same gap.
+    ends = ((t < ts[0]) & (ts[0] - t <= gap)) | ((t > ts[-1]) & (t - ts[-1] <= gap))
+    return out, inside | ends
 
 
 def _pieces(t_ns: IntArray, run: IntArray, x: FloatArray, y: FloatArray) -> IntArray:
@@ -236,7 +239,7 @@ def process(log: SurveyLog, sensors: SensorLog, plan: SurveyPlan | None, opts: D
         warnings.extend(w)
         dist_gauge = np.min(np.abs(sch[:, None] - gch[None, :]), axis=1)
         lineage.append(
-            "water level: " + ", ".join(f"gauge {q.name!r} ({Path(q.source).name}, chainage {gch[i]:.0f} m)"
+            "water level: " + ", ".join(f"gauge {q.name!r} ({Path(q.source).name}, chainage {gch[i] + 0.0:.0f} m)"
                                         for i, q in enumerate(gauges))
             + f", interpolated in time and linearly along the centreline; levels {wl.min():.3f}..{wl.max():.3f} m"
             if opts.switches.vertical else "water level: NOT applied (switched off: one level for the whole run)"
