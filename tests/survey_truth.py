@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 import shapely
 from mcap.writer import Writer
+from survey_flight import T0_NS, Plan, Reach, fly, lines_plan, sim_reach
 
 from missions.survey.corrections import rotate_body_to_ned
 from missions.survey.soundspeed import fresh_water_sound_speed
-from survey_flight import T0_NS, Plan, Reach, fly, lines_plan, sim_reach
 
 LEVER = (1.0, 0.4, 0.3)
 DRAFT = 0.2

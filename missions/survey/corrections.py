@@ -100,8 +100,10 @@ def interp_angles(
         rad = np.unwrap(rad)
     ts = (np.asarray(t_src, np.int64) - t_src[0]).astype(float)
     tt = (np.asarray(t, np.int64) - t_src[0]).astype(float)
-    out = np.degrees(np.interp(tt, ts, rad))
-    return np.mod(out, 360.0) if wrap else out
+    out: FloatArray = np.degrees(np.interp(tt, ts, rad))
+    if wrap:
+        out = np.mod(out, 360.0)
+    return out
 
 
 def attitude_at(
@@ -173,7 +175,8 @@ def transducer_xy(
 
 def true_range(raw_m: FloatArray, assumed_mps: float, true_mps: FloatArray) -> FloatArray:
     """The range at the true sound speed: the travel time is what was measured."""
-    return np.asarray(raw_m, float) * np.asarray(true_mps, float) / float(assumed_mps)
+    out: FloatArray = np.asarray(raw_m, float) * np.asarray(true_mps, float) / float(assumed_mps)
+    return out
 
 
 def sound_speed_from_temperature(temperature_c: FloatArray) -> FloatArray:
@@ -198,7 +201,8 @@ def settlement(speed_mps: FloatArray, table: tuple[tuple[float, float], ...] | N
     if not table:
         return np.zeros_like(v)
     tab = np.asarray(sorted(table), float)
-    return np.interp(v, tab[:, 0], tab[:, 1])
+    out: FloatArray = np.interp(v, tab[:, 0], tab[:, 1])
+    return out
 
 
 # --------------------------------------------------------------------------- the chain
@@ -350,4 +354,5 @@ def speed_over_ground(t_ns: npt.NDArray[np.int64], x: FloatArray, y: FloatArray)
     dt = np.gradient(t)
     dt[dt <= 0] = np.nan
     v = np.hypot(np.gradient(x), np.gradient(y)) / dt
-    return np.nan_to_num(v, nan=0.0)
+    out: FloatArray = np.nan_to_num(v, nan=0.0)
+    return out

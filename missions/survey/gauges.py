@@ -70,7 +70,8 @@ class Gauge:
                 "extrapolated in time"
             )
         base = self.t_ns[0]
-        return np.interp((t - base).astype(float), (self.t_ns - base).astype(float), self.level_m)
+        out: FloatArray = np.interp((t - base).astype(float), (self.t_ns - base).astype(float), self.level_m)
+        return out
 
 
 def _iso(t_ns: int) -> str:

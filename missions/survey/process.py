@@ -101,7 +101,8 @@ def _pieces(t_ns: IntArray, run: IntArray, x: FloatArray, y: FloatArray) -> IntA
     if len(t_ns) < 2:
         return np.zeros(len(t_ns), np.int64)
     brk = (np.diff(run) != 0) | (np.diff(t_ns) > 2e9) | (np.hypot(np.diff(x), np.diff(y)) > 20.0)
-    return np.r_[0, np.cumsum(brk)].astype(np.int64)
+    out: IntArray = np.r_[0, np.cumsum(brk)].astype(np.int64)
+    return out
 
 
 def process(log: SurveyLog, sensors: SensorLog, plan: SurveyPlan | None, opts: DatumOptions) -> Processed:
@@ -157,7 +158,7 @@ def process(log: SurveyLog, sensors: SensorLog, plan: SurveyPlan | None, opts: D
                 f"{list(setup.lever_arm_m)} m with"
             )
         for i in np.flatnonzero(~att_ok):
-            reasons[i] = "no attitude within 1 s of the sounding"
+            reasons[int(i)] = "no attitude within 1 s of the sounding"
     conv = cor.meridian_convergence_deg(frame.epsg, lon_a, lat_a)
     lineage.append(
         f"lever arm: antenna to transducer {list(setup.lever_arm_m)} m (forward, starboard, down) rotated by "
@@ -291,9 +292,9 @@ def process(log: SurveyLog, sensors: SensorLog, plan: SurveyPlan | None, opts: D
     z = corrected.bed_elevation_m if opts.vertical != "none" else -corrected.depth_below_surface_m
     rej, med, sig = qcm.spikes(z, piece, window=opts.spike_window, k=opts.spike_k)
     rejections = qcm.rejections(t, z, rej, med, sig, opts.spike_k)
-    for i, why in sorted(reasons.items()):
-        rej[i] = True
-        rejections.append(qcm.Rejection(int(i), int(t[i]), float(z[i]), float("nan"), why))
+    for k, why in sorted(reasons.items()):
+        rej[k] = True
+        rejections.append(qcm.Rejection(k, int(t[k]), float(z[k]), float("nan"), why))
     rejections.sort(key=lambda r: r.index)
     lineage.append(f"QC: Hampel spike filter (moving median ± {opts.spike_k:g} x 1.4826 MAD, window "
                    f"{opts.spike_window}): {int(rej.sum())} of {len(t)} soundings rejected, listed with reasons")

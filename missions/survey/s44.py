@@ -34,10 +34,12 @@ class Order:
     single_beam_can_claim: bool
 
     def tvu_max(self, depth_m: FloatArray) -> FloatArray:
-        return np.sqrt(self.a_m ** 2 + (self.b * np.asarray(depth_m, float)) ** 2)
+        out: FloatArray = np.sqrt(self.a_m ** 2 + (self.b * np.asarray(depth_m, float)) ** 2)
+        return out
 
     def thu_max(self, depth_m: FloatArray) -> FloatArray:
-        return self.thu_c_m + self.thu_k * np.asarray(depth_m, float)
+        out: FloatArray = self.thu_c_m + self.thu_k * np.asarray(depth_m, float)
+        return out
 
 
 #: Highest first (S-44 6th ed., Table 1).

@@ -20,6 +20,7 @@ import os
 import struct
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -113,7 +114,7 @@ def read_geotiff_grid(path: str | os.PathLike[str]) -> SeparationGrid:
     p = Path(path)
     try:
         with tifffile.TiffFile(p) as tif:
-            page = tif.pages[0]
+            page: Any = tif.pages[0]
             data = np.asarray(page.asarray(), float)
             tags = page.tags
             scale = tags.get(33550)
