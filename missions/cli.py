@@ -61,6 +61,8 @@ def register(subparsers: Any) -> None:
                    help="the autopilot's mission capacity, home included: longer plans are split into "
                         "legs ending at line ends (default 724)")
     p.add_argument("--fixed-angle", type=float, default=45.0, metavar="DEG", help="fixed-angle baseline's angle (default 45)")
+    p.add_argument("--crosslines", type=float, metavar="PCT",
+                   help="add check lines across the main lines, PCT %% of their length (for `survey qc`)")
     p.set_defaults(func=cmd_plan)
 
     m = subparsers.add_parser("metrics", help="print a plan file's metrics",
@@ -112,7 +114,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
                                 f"directory {str(path.parent)!r} does not exist")
         check_target(path)  # before planning, not after: a directory, an unwritable place
     result = plan_outputs(Path(args.map), args.pattern, params, outputs, crs=args.crs,
-                          polarity=args.polarity, start=args.start, end=args.end)
+                          polarity=args.polarity, start=args.start, end=args.end,
+                          crosslines_pct=args.crosslines)
     _print(result, args.json)
     return 0
 

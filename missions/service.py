@@ -20,14 +20,24 @@ from missions.preview import caption_text, cluster_regions, detail_window, rende
 
 def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list[tuple[Path, str]], *,
                  crs: str | None = None, polarity: str = "white", start: LonLat | None = None,
-                 end: LonLat | None = None) -> dict[str, Any]:
+                 end: LonLat | None = None, crosslines_pct: float | None = None) -> dict[str, Any]:
     """Plan and write every output at once (all or nothing). Returns the metrics summary."""
     t0 = time.monotonic()
     river = load_map(map_path, crs=crs, polarity=polarity, start=start, end=end)
     path = plan_path(river, pattern, params)
+    crossline_ids: list[int] = []
+    if crosslines_pct is not None:  # check lines across the main lines (docs/survey.md, QC)
+        from missions.planner.crosslines import add_crosslines
+
+        path, crossline_ids = add_crosslines(path, crosslines_pct)
     m = metrics_mod.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
                             margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph)
     plan = to_plan(river, pattern, params, path, m, river.end_lonlat)
+    if crossline_ids:
+        from dataclasses import replace
+
+        plan = replace(plan, parameters={**plan.parameters,
+                                         "crosslines": {"pct": crosslines_pct, "lines": crossline_ids}})
     blobs: list[tuple[Path, bytes]] = []
     for target, what in outputs:
         if what == "plan":

@@ -72,3 +72,36 @@ def test_gauge_without_zone_stops_qc_naming_file_and_line(tmp_path: Path, capsys
     assert main(["survey", "qc", str(mc), "--gauge", str(gauges[0])]) == 2
     err = capsys.readouterr().err
     assert "gauge_upstream.csv:3: time" in err and "has no zone" in err
+
+
+def test_plan_crosslines_cross_the_main_lines(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import shapely.geometry
+    import survey_flight as sf
+
+    from missions.planfile import read_plan
+
+    reach = sf.meander_reach()
+    doc = {"type": "Feature", "properties": {"name": "meander"},
+           "geometry": shapely.geometry.mapping(reach.water_wgs84)}
+    m = tmp_path / "reach.geojson"
+    m.write_text(json.dumps(doc))
+    out = tmp_path / "x.plan"
+    assert main(["plan", str(m), "--pattern", "lcover", "--spacing", "10", "-o", str(out),
+                 "--crosslines", "8", "--json"]) == 0
+    capsys.readouterr()
+    plan = read_plan(out)
+    ids = plan.parameters["crosslines"]["lines"]
+    assert plan.parameters["crosslines"]["pct"] == 8.0 and len(ids) >= 2
+    lines = {ln.id: ln for ln in plan.lines}
+    main_m = sum(ln.length_m for i, ln in lines.items() if i not in ids)
+    cross_m = sum(lines[i].length_m for i in ids)
+    assert 0.04 * main_m <= cross_m <= 0.16 * main_m
+    x, y = reach.proj.to_local(np.asarray([it.lon for it in plan.items]), np.asarray([it.lat for it in plan.items]))
+    for i in ids:
+        k = [j for j, it in enumerate(plan.items) if it.line == i]
+        a, b = k[0] - 1, k[-1]
+        # Across the river: the reach runs along x, so a crossline runs mostly along y.
+        assert abs(y[b] - y[a]) > abs(x[b] - x[a])
+    assert main(["plan", str(m), "--pattern", "lcover", "--spacing", "10", "-o", str(out),
+                 "--crosslines", "80"]) == 2
+    assert "--crosslines" in capsys.readouterr().err
