@@ -88,6 +88,8 @@ def make_run(tmp: Path, *, seed: int = 3, with_temperature: bool = True,
              gauge_zone: bool = True) -> tuple[Truth, Path, list[Path]]:
     """Write ``run.mcap`` and two gauge CSVs into ``tmp``."""
     rng = np.random.default_rng(seed)
+    sep_err = rng.normal(0.0, 0.02)  # the separation model's error, one per run
+    lever_err = rng.normal(0.0, 0.01, 3)  # the lever arm as taped on the boat
     reach = sim_reach(tmp, seed=seed % 4)
     plan = with_crosslines(reach, lines_plan(reach))
     fl = fly(reach, plan, position_noise_m=0.0, depth_noise_m=0.0, seed=seed)
@@ -100,7 +102,7 @@ def make_run(tmp: Path, *, seed: int = 3, with_temperature: bool = True,
     heading = np.mod(np.degrees(np.arctan2(dx, dy)), 360.0)
     roll = 2.0 * np.sin(2 * np.pi * ts / 4.0)
     pitch = 1.0 * np.sin(2 * np.pi * ts / 6.0 + 1.0)
-    ln, le, ld = rotate_body_to_ned(LEVER, roll, pitch, heading)
+    ln, le, ld = rotate_body_to_ned(tuple(np.asarray(LEVER) + lever_err), roll, pitch, heading)
     xa, ya = xt - le, yt - ln  # local frame: x east, y north
     ch = truth.chainage(xt, yt)
     stage = truth.stage(t, ch)
@@ -114,7 +116,7 @@ def make_run(tmp: Path, *, seed: int = 3, with_temperature: bool = True,
     raw = (r_true + sounder) * ASSUMED / c_true
     temp_logged = TEMP_C + rng.normal(0.0, 0.3)  # one sensor bias
     # The antenna: a constant height above the (heaving) water surface.
-    h_ant = stage + heave + (H_WATERLINE - draft_err) + SEPARATION
+    h_ant = stage + heave + (H_WATERLINE + lever_err[2] - draft_err) + SEPARATION + sep_err
     g_h = 0.02
     g_v = 0.03
     xa_n = xa + rng.normal(0.0, g_h, len(t))

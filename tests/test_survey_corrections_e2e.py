@@ -95,3 +95,27 @@ def test_no_temperature_in_the_log_is_an_error_naming_the_file(tmp_path: Path) -
     pr = process(log, read_sensors([mc]), None,
                  DatumOptions(vertical="water_level", gauges=tuple(map(str, gauges)), sound_speed_mps=1439.0))
     assert "measured 1439.0 m/s" in pr.lineage[1]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["water_level", "gnss"])
+def test_nodes_meet_special_order_and_their_tvu_holds(run: tuple[st.Truth, Path, list[Path]], mode: str) -> None:
+    from missions.survey.process import grid_product
+
+    truth, mc, gauges = run
+    log = read_logs([mc])
+    plan = parse_plan(log.plans[0], "plan")
+    pr = process(log, read_sensors([mc]), plan,
+                 DatumOptions(vertical=mode, gauges=tuple(map(str, gauges)), separation_m=st.SEPARATION))  # type: ignore[arg-type]
+    prod = grid_product(pr, plan, max_distance_m=5.0)  # the CLI's default: half the 10 m line spacing
+    gx, gy = prod.spec.centres()  # type: ignore[attr-defined]
+    lon, lat = pr.frame.to_lonlat(gx, gy)
+    err = prod.elevation_m - truth.bed_lonlat(lon, lat)
+    ok = np.isfinite(err)
+    assert ok.sum() > 5000
+    special = np.mean(np.abs(err[ok]) <= SPECIAL.tvu_max(prod.depth_m[ok]))
+    within = np.mean(np.abs(err[ok]) <= prod.tvu95_m[ok])
+    assert special >= 0.95, special
+    # Measured 0.970-0.983 (seeds 1 and 3): a little cautious against the 93-97 %
+    # (the kriging sigma next to the lines is conservative); beyond 0.985 it is not a TPU.
+    assert 0.93 <= within <= 0.985, within

@@ -55,8 +55,9 @@ def register(subparsers: Any) -> None:
     m.add_argument("--resolution", type=float, default=2.0, metavar="M", help="grid cell size in metres (2)")
     m.add_argument("--neighbours", type=int, default=32, metavar="K", help="soundings bins per kriged node (32)")
     m.add_argument(
-        "--max-distance", type=float, default=20.0, metavar="M",
-        help="leave nodes farther than this from any sounding empty (20 m)",
+        "--max-distance", type=float, default=None, metavar="M",
+        help="leave nodes farther than this from any sounding empty (20 m; with a datum: half the plan's "
+        "line spacing, else 5 m — a hydrographic product does not extrapolate past its lines)",
     )
     datum_options(m)
     m.add_argument("--bag", metavar="OUT.bag", help="also write a BAG 1.6 (elevation, uncertainty; needs a datum option)")
@@ -79,8 +80,9 @@ def register(subparsers: Any) -> None:
     r.add_argument("--order", choices=("Exclusive", "Special", "1a", "1b", "2"), default="Special",
                    help="S-44 order for the crossline check (Special)")
     r.add_argument("--resolution", type=float, default=2.0, metavar="M", help="grid cell size in metres (2)")
-    r.add_argument("--max-distance", type=float, default=20.0, metavar="M",
-                   help="leave nodes farther than this from any sounding empty (20 m)")
+    r.add_argument("--max-distance", type=float, default=None, metavar="M",
+                   help="leave nodes farther than this from any sounding empty (half the plan's line spacing, "
+                   "else 5 m)")
     r.set_defaults(func=_report)
 
     c = sub.add_parser("coverage", help="area sounded against the plan, gaps, lines flown with the sonar off")
@@ -234,6 +236,8 @@ def _map(args: argparse.Namespace) -> int:
         return _map_datum(args, opts, out, png)
     if args.bag or args.soundings_csv:
         raise SurveyInputError("--bag/--soundings-csv: need a vertical datum (--gauge FILE or --gnss-heights)")
+    if args.max_distance is None:
+        args.max_distance = 20.0
     t0 = time.perf_counter()
     log, plan = _load(args)
     t_read = time.perf_counter() - t0
@@ -437,7 +441,8 @@ def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int
 
     t0 = time.perf_counter()
     log, plan, pr = _processed(args, opts)
-    prod = grid_product(pr, plan, resolution_m=args.resolution, k=args.neighbours, max_distance_m=args.max_distance)
+    prod = grid_product(pr, plan, resolution_m=args.resolution, k=args.neighbours,
+                        max_distance_m=_product_max_distance(args, plan))
     title = Path(args.logs[0]).stem
     outputs = [
         (out, raster.geotiff_bands_bytes(prod.spec, pr.frame.epsg, pr.frame.name,
@@ -469,6 +474,15 @@ def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int
         f"wrote {', '.join(str(p) for p, _ in outputs)}",
     ])
     return 0
+
+
+def _product_max_distance(args: argparse.Namespace, plan: Any) -> float:
+    """Nodes are kept within half a line spacing of a sounding: beyond the outer lines kriging
+    extrapolates towards the banks with a σ that was measured optimistic (docs/survey.md)."""
+    if args.max_distance is not None:
+        return float(args.max_distance)
+    spacing = plan.spacing_m if plan is not None else None
+    return float(spacing) / 2.0 if spacing else 5.0
 
 
 def _need_datum(args: argparse.Namespace) -> Any:
@@ -523,7 +537,7 @@ def _report(args: argparse.Namespace) -> int:
     opts = _need_datum(args)
     t0 = time.perf_counter()
     log, plan, pr = _processed(args, opts)
-    prod = grid_product(pr, plan, resolution_m=args.resolution, max_distance_m=args.max_distance)
+    prod = grid_product(pr, plan, resolution_m=args.resolution, max_distance_m=_product_max_distance(args, plan))
     _, stats = crossline_check(pr, args.order)
     png = product_png(prod, Path(args.logs[0]).stem)
     setup_raw = read_sensors(args.logs).setup_raw
