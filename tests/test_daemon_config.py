@@ -90,6 +90,16 @@ BAD = [
     ('[executor]\npause_mode = "hold"\n', "executor.pause_mode", "'hold'"),
     ('[recorder]\nflush_interval_s = 0\n', "recorder.flush_interval_s", "0"),
     ('vehicle = 1\n', "vehicle", "1"),
+    ('[geometry]\nantenna_to_transducer_m = [50.0, 0.4, 0.3]\n', "geometry.antenna_to_transducer_m",
+     "[50.0, 0.4, 0.3]"),
+    ('[geometry]\nantenna_to_transducer_m = [1.0, 0.4]\n', "geometry.antenna_to_transducer_m",
+     "[1.0, 0.4]"),
+    ('[geometry]\nantenna_to_transducer_m = [1.0, nan, 0.3]\n', "geometry.antenna_to_transducer_m",
+     "[1.0, nan, 0.3]"),
+    ('[geometry]\nantenna_height_above_waterline_m = -2\n', "geometry.antenna_height_above_waterline_m",
+     "-2"),
+    ('[geometry]\nmeasured_sound_speed_mps = 150\n', "geometry.measured_sound_speed_mps", "150"),
+    ('[sensors.depth]\nsound_speed_mps = 1200\n', "sensors.depth.sound_speed_mps", "1200"),
 ]
 
 
@@ -175,3 +185,34 @@ def test_the_executor_settings_are_one_section_the_check_shows_in_full(
     leaves = [k.rsplit(".", 1)[-1] for k in keys if not k.startswith("sensors.")]
     for old in ("data_dir", "pause_mode", "abort_mode", "arm", "min_free_disk_mb"):
         assert old not in leaves, old
+
+
+def test_a_50_m_lever_arm_is_refused_naming_key_value_and_axis(tmp_path: Path) -> None:
+    f = tmp_path / "boat.toml"
+    f.write_text('[geometry]\nantenna_to_transducer_m = [0.5, -50, 0.3]\n')
+    with pytest.raises(ConfigError) as info:
+        load_config(f, environ={})
+    msg = str(info.value)
+    assert "geometry.antenna_to_transducer_m = [0.5, -50, 0.3]" in msg and "starboard -50 m" in msg
+
+
+def test_the_geometry_and_the_sounder_settings_go_into_every_log(tmp_path: Path) -> None:
+    """The daemon's survey_setup metadata, from [geometry] and the depth sensor."""
+    from onboard.daemon.recording import settings
+
+    f = tmp_path / "boat.toml"
+    f.write_text('[geometry]\nantenna_to_transducer_m = [1.0, 0.4, 0.3]\n'
+                 'antenna_height_above_waterline_m = 1.25\n'
+                 '[sensors.depth]\nurl = "/dev/ttyUSB0"\noffset_m = 0.3\nlatency_s = 0.05\n'
+                 'sound_speed_mps = 1480\n')
+    cfg = load_config(f, environ={}, overrides={"data.dir": str(tmp_path)})
+    setup = {k: json.loads(v) for k, v in settings(cfg, "boat.toml").survey_setup.items()}
+    assert setup == {
+        "antenna_to_transducer_m": [1.0, 0.4, 0.3], "antenna_height_above_waterline_m": 1.25,
+        "transducer_draft_m": 0.3, "sounder_sound_speed_mps": 1480.0, "sound_speed_mps": None,
+        "sounder_latency_s": 0.05, "depth_sensor": "depth", "config_version": 1,
+        "source": "boat.toml",
+    }
+    defaults = {k: json.loads(v) for k, v in settings(Config()).survey_setup.items()}
+    assert defaults["antenna_to_transducer_m"] == [0.0, 0.0, 0.0]
+    assert defaults["sounder_sound_speed_mps"] == 1500.0 and defaults["transducer_draft_m"] is None

@@ -10,7 +10,10 @@ import jsonschema
 from mcap.reader import make_reader
 from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading, read_log, sidescan_status
 
+from drivers.depth import TemperatureReading
 from onboard.recorder import (
+    AttitudeSample,
+    GnssRaw,
     GpsTime,
     LogLine,
     MissionEvent,
@@ -44,7 +47,13 @@ EXPECTED = {
     "/log": "foxglove.Log",
     "/track": "foxglove.GeoJSON",
     "/mission/plan": "foxglove.GeoJSON",
+    "/attitude": "riverine.Attitude",
+    "/gnss/raw": "riverine.GnssRaw",
+    "/water/temperature": "riverine.WaterTemperature",
 }
+SETUP = {"antenna_to_transducer_m": "[1.0, 0.4, 0.3]", "antenna_height_above_waterline_m": "1.2",
+         "transducer_draft_m": "0.3", "sounder_sound_speed_mps": "1500.0", "sound_speed_mps": "null",
+         "sounder_latency_s": "0.05", "config_version": "1", "source": "test"}
 _WP = {"type": "SimpleItem", "command": 16, "frame": 3}
 PLAN = json.dumps({"fileType": "Plan", "version": 1, "riverine": {"format_version": 1},
                    "mission": {"items": [{**_WP, "params": [0, 0, 0, 0, 33.8, -80.85, 0]},
@@ -52,11 +61,12 @@ PLAN = json.dumps({"fileType": "Plan", "version": 1, "riverine": {"format_versio
                    }).encode()
 
 
-def write_everything(tmp_path: Path) -> Path:
+def write_everything(tmp_path: Path, compact: bool = True) -> Path:
     clock = FakeClock()
     rec = Recorder(
         RecorderSettings(logs_dir=tmp_path, min_free_bytes=0, boat_id="congaree-1",
-                         config_json='{"boat_id": "congaree-1"}', track_interval_s=1.0),
+                         config_json='{"boat_id": "congaree-1"}', track_interval_s=1.0,
+                         survey_setup=SETUP, compact_finished=compact),
         clock=clock,
     )
     rec.start()
@@ -70,6 +80,22 @@ def write_everything(tmp_path: Path) -> Path:
             mono = T0_MONO_NS + k * 100_000_000
             clock.advance_to(mono)
             utc = clock.time_ns()
+            # ATTITUDE at 10 Hz (before the first fix: stamped by receipt), heading through north.
+            rec.record_attitude(AttitudeSample(mono, utc, roll_deg=2.0 * (-1) ** k, pitch_deg=-0.5,
+                                               heading_deg=(355.0 + k) % 360.0,
+                                               time_boot_ms=500_000 + k * 100 - 20))
+            if k % 2 == 0:
+                # GPS_RAW_INT: RTK fixed after 2 s, time_usec 120 ms behind; none sent at first.
+                rtk = k >= 20
+                rec.record_gnss_raw(GnssRaw(
+                    mono, utc, 6 if rtk else 1, "rtk_fixed" if rtk else "no_fix",
+                    33.8 + k * 1e-5, -80.85 + k * 1e-5, time_boot_ms=500_000 + k * 100 - 120,
+                    satellites=17 if rtk else None, hdop=0.6 if rtk else None, vdop=None,
+                    alt_msl_m=21.5 if rtk else None, alt_ellipsoid_m=-10.2 if rtk else None,
+                    h_acc_m=0.014 if rtk else None, v_acc_m=0.021 if rtk else None))
+            if k % 10 == 0:
+                rec.record_water_temperature(TemperatureReading(k, "SD", 8.0 if k else None,
+                                                                "$SDMTW,8.0,C*0A", mono, utc))
             if k % 2 == 0:
                 rec.record_fix(PositionFix(mono, utc, 33.8 + k * 1e-5, -80.85 + k * 1e-5, 21.5,
                                            time_boot_ms=500_000 + k * 100))
@@ -139,11 +165,35 @@ def test_every_channel_reads_back_and_validates(tmp_path: Path) -> None:
         assert meta["riverine"]["software"].startswith("riverine ")
         assert json.loads(meta["riverine"]["config"]) == {"boat_id": "congaree-1"}
         assert meta["riverine"]["clock_source"] == "system"
+        assert meta["riverine.survey_setup"] == SETUP
+        assert json.loads(meta["riverine.survey_setup"]["antenna_to_transducer_m"]) == [1.0, 0.4, 0.3]
         (att,) = list(reader.iter_attachments())
         assert att.name == "plan.plan" and att.media_type == "application/json" and att.data == PLAN
     assert set(counts) == set(EXPECTED), f"every channel has messages: {counts}"
     assert counts["/depth"] == 62 and counts["/gps/fix"] == 30
     assert counts["/log"] == 2
+    assert counts["/attitude"] == 60 and counts["/gnss/raw"] == 30 and counts["/water/temperature"] == 6
+
+
+def test_attitude_and_gnss_are_stamped_like_the_fixes(tmp_path: Path) -> None:
+    """Timed by the autopilot's clock through the fixes' map, not by receipt."""
+    log = read_log(write_everything(tmp_path))
+    fixes = [m for _lt, m in log["/gps/fix"]]
+    att = [m for _lt, m in log["/attitude"]]
+    raw = [m for _lt, m in log["/gnss/raw"]]
+    offset = fixes[-1]["t_fix_mono_ns"] - fixes[-1]["time_boot_ms"] * 1_000_000
+    a = att[-1]
+    assert a["t_att_mono_ns"] == a["time_boot_ms"] * 1_000_000 + offset
+    assert att[0]["t_att_mono_ns"] == att[0]["t_mono_ns"], "no map before the first fix: receipt"
+    assert all(0 <= m["heading_deg"] < 360 for m in att) and att[5]["heading_deg"] == 0.0
+    assert raw[-1]["t_raw_mono_ns"] == raw[-1]["time_boot_ms"] * 1_000_000 + offset
+    first, last = raw[0], raw[-1]
+    assert first["fix_name"] == "no_fix" and first["alt_ellipsoid_m"] is None and first["h_acc_m"] is None
+    assert last["fix_type"] == 6 and last["fix_name"] == "rtk_fixed" and last["satellites"] == 17
+    assert (last["alt_ellipsoid_m"], last["h_acc_m"], last["v_acc_m"]) == (-10.2, 0.014, 0.021)
+    temps = [m for _lt, m in log["/water/temperature"]]
+    assert temps[0]["temperature_c"] is None and temps[1]["temperature_c"] == 8.0
+    assert temps[1]["talker"] == "SD" and temps[1]["sentence"].startswith("$SDMTW")
 
 
 def test_depth_samples_carry_the_contract_fields(tmp_path: Path) -> None:

@@ -22,6 +22,7 @@ fall back to a default).
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import re
 import tomllib
@@ -111,6 +112,41 @@ class SensorConfig:
         _range(0, 10)))
     required: bool = field(default=True, metadata=_meta(
         "a required sensor must open before the daemon reports READY"))
+    sound_speed_mps: float = field(default=1500.0, metadata=_meta(
+        "the sound speed the sounder assumes (its setting; depth sensors): the processing "
+        "rescales its ranges to the water's true speed", _range(1300, 1700)))
+
+
+# --- [geometry]: the boat's sensor geometry and correction settings (issue 21) -------------
+#: The longest lever arm accepted on any axis: a survey boat is a few metres long.
+MAX_LEVER_ARM_M = 10.0
+
+
+def _lever_arm(v: tuple[float, float, float]) -> str | None:
+    for axis, x in zip(("forward", "starboard", "down"), v, strict=True):
+        if not (math.isfinite(x) and abs(x) <= MAX_LEVER_ARM_M):
+            return (f"expected [forward, starboard, down] metres, each within "
+                    f"±{MAX_LEVER_ARM_M:g} m; {axis} {x:g} m is not a lever arm on a survey boat")
+    return None
+
+
+def _optional(check: Check) -> Check:
+    return lambda v: None if v is None else check(v)
+
+
+@dataclass(frozen=True, slots=True)
+class GeometryConfig:
+    """The ``[geometry]`` table, recorded in every MCAP file (``riverine.survey_setup``)."""
+
+    antenna_to_transducer_m: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata=_meta(
+        "from the GNSS antenna's phase centre to the transducer face, in the boat's frame: "
+        "[forward, starboard, down] metres", _lever_arm))
+    antenna_height_above_waterline_m: float | None = field(default=None, metadata=_meta(
+        "the antenna's phase centre above the waterline, boat at rest (for GNSS heights); "
+        "unset = unknown", _optional(_range(0, MAX_LEVER_ARM_M))))
+    measured_sound_speed_mps: float | None = field(default=None, metadata=_meta(
+        "a sound speed the crew measured (a probe cast), used instead of the logged water "
+        "temperature; unset = none", _optional(_range(1300, 1700))))
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,6 +271,7 @@ class Config:
         default="info", metadata=_meta("daemon log level"))
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     sensors: tuple[SensorConfig, ...] = ()
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
     data: DataConfig = field(default_factory=DataConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
@@ -257,7 +294,7 @@ class Config:
 _SECTIONS: dict[str, type[Any]] = {
     "vehicle": VehicleConfig, "data": DataConfig, "control": ControlConfig,
     "mission": MissionConfig, "link": LinkSection, "recorder": RecorderConfig,
-    "live": LiveConfig, "executor": ExecutorSection,
+    "live": LiveConfig, "executor": ExecutorSection, "geometry": GeometryConfig,
 }
 
 #: Keys the executor had in its own table before ``[executor]`` was a section: where they are now.

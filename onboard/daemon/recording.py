@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -31,13 +32,49 @@ log = logging.getLogger(__name__)
 
 MiB = 1024 * 1024
 
-def settings(cfg: Config) -> rec.RecorderSettings:
+def settings(cfg: Config, source: str = "") -> rec.RecorderSettings:
     return rec.RecorderSettings(
         logs_dir=cfg.logs_dir, boat_id=cfg.boat_id,
         config_json=json.dumps(cfg.to_dict(), sort_keys=True),
+        survey_setup=survey_setup(cfg, source),
         flush_interval_s=cfg.recorder.flush_interval_s,
         split_bytes=cfg.recorder.split_mb * MiB, split_s=cfg.recorder.split_minutes * 60,
         min_free_bytes=cfg.data.min_free_mb * MiB)
+
+
+def survey_setup(cfg: Config, source: str = "") -> dict[str, str]:
+    """The ``riverine.survey_setup`` metadata (docs/contracts.md): the boat's geometry
+    from ``[geometry]`` and the depth sounder's settings (the first depth sensor's)."""
+    depth = next((s for s in cfg.sensors if s.kind == "depth"), None)
+    g = cfg.geometry
+    values: dict[str, Any] = {
+        "antenna_to_transducer_m": list(g.antenna_to_transducer_m),
+        "antenna_height_above_waterline_m": g.antenna_height_above_waterline_m,
+        "transducer_draft_m": depth.offset_m if depth is not None else None,
+        "sounder_sound_speed_mps": depth.sound_speed_mps if depth is not None else 1500.0,
+        "sound_speed_mps": g.measured_sound_speed_mps,
+        "sounder_latency_s": depth.latency_s if depth is not None else None,
+        "depth_sensor": depth.name if depth is not None else None,
+        "config_version": cfg.version,
+        "source": source or "the daemon's configuration (in full: metadata riverine, key config)",
+    }
+    return {k: json.dumps(v) for k, v in values.items()}
+
+
+def attitude_input(a: tm.Attitude) -> rec.AttitudeSample:
+    return rec.AttitudeSample(
+        t_mono_ns=a.t_mono_ns, t_utc_ns=_utc_of(a.t_mono_ns), roll_deg=math.degrees(a.roll_rad),
+        pitch_deg=math.degrees(a.pitch_rad), heading_deg=math.degrees(a.yaw_rad) % 360.0,
+        time_boot_ms=a.time_boot_ms)
+
+
+def gnss_raw_input(g: tm.GpsFix) -> rec.GnssRaw:
+    return rec.GnssRaw(
+        t_mono_ns=g.t_mono_ns, t_utc_ns=_utc_of(g.t_mono_ns), fix_type=g.fix_type,
+        fix_name=g.fix_name, latitude_deg=g.lat_deg, longitude_deg=g.lon_deg,
+        time_boot_ms=g.time_boot_ms, satellites=g.satellites, hdop=g.hdop, vdop=g.vdop,
+        alt_msl_m=g.alt_msl_m, alt_ellipsoid_m=g.alt_ellipsoid_m, h_acc_m=g.h_acc_m,
+        v_acc_m=g.v_acc_m)
 
 
 def _utc_of(t_mono_ns: int) -> int:
@@ -130,7 +167,9 @@ class Recording:
             if ev is not None:
                 self.recorder.record_event(ev)
         elif isinstance(item, TemperatureReading):
-            pass  # carried on the next DepthReading (temperature_c)
+            # Its own channel (the sound-speed correction); also carried on the next
+            # DepthReading's temperature_c, as before.
+            self.recorder.record_water_temperature(item)
 
     def on_exec_event(self, ev: ExecEvent, plan_text: str | None) -> None:
         """Follow the run's explicit boundaries; every event is recorded (or waits for a file)."""
@@ -153,6 +192,14 @@ class Recording:
             async for hb in link.heartbeat.stream():
                 self.recorder.record_vehicle_state(state_input(link, hb))
 
+        async def attitudes() -> None:
+            async for a in link.attitude.stream():
+                self.recorder.record_attitude(attitude_input(a))
+
+        async def gnss_raw() -> None:
+            async for g in link.gps.stream():
+                self.recorder.record_gnss_raw(gnss_raw_input(g))
+
         async def gps_times() -> None:
             # The autopilot's GPS time: the log's clock when the Pi's is not synchronised.
             async for st in link.system_time.stream():
@@ -161,7 +208,9 @@ class Recording:
         loop = asyncio.get_running_loop()
         tasks = [loop.create_task(positions(), name="telemetry:positions"),
                  loop.create_task(states(), name="telemetry:states"),
-                 loop.create_task(gps_times(), name="telemetry:gps-time")]
+                 loop.create_task(gps_times(), name="telemetry:gps-time"),
+                 loop.create_task(attitudes(), name="telemetry:attitude"),
+                 loop.create_task(gnss_raw(), name="telemetry:gnss-raw")]
         try:
             done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_EXCEPTION)
             for t in done:

@@ -15,12 +15,12 @@ import logging
 import time
 from dataclasses import dataclass
 
-from drivers.depth import DepthReading
+from drivers.depth import DepthReading, TemperatureReading
 from drivers.sidescan import SidescanStatus
 from onboard.common.event_kinds import MISSION_EVENT_KINDS, EventKind
 
 __all__ = [
-    "DepthReading", "GpsTime", "LogLine", "MissionEvent", "MISSION_EVENT_KINDS", "PositionFix",
+    "AttitudeSample", "DepthReading", "GnssRaw", "GpsTime", "TemperatureReading", "LogLine", "MissionEvent", "MISSION_EVENT_KINDS", "PositionFix",
     "SidescanStatus", "VehicleState", "now_ns",
 ]
 
@@ -44,6 +44,39 @@ class PositionFix:
     #: Whether the autopilot's EKF vouched for a position when this fix arrived
     #: (EKF_STATUS_REPORT); None when it does not say.
     ekf_position_ok: bool | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeSample:
+    """One ATTITUDE from the autopilot, in degrees (roll starboard down, pitch bow up,
+    heading 0..360 clockwise from true north)."""
+
+    t_mono_ns: int
+    t_utc_ns: int
+    roll_deg: float
+    pitch_deg: float
+    heading_deg: float
+    time_boot_ms: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class GnssRaw:
+    """One GPS_RAW_INT: the receiver's solution and its quality (None = not sent)."""
+
+    t_mono_ns: int
+    t_utc_ns: int
+    fix_type: int  # MAVLink GPS_FIX_TYPE: 3 3D, 4 DGPS, 5 RTK float, 6 RTK fixed
+    fix_name: str
+    latitude_deg: float
+    longitude_deg: float
+    time_boot_ms: int | None = None
+    satellites: int | None = None
+    hdop: float | None = None
+    vdop: float | None = None
+    alt_msl_m: float | None = None
+    alt_ellipsoid_m: float | None = None
+    h_acc_m: float | None = None
+    v_acc_m: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -32,13 +32,16 @@ from onboard.recorder.clock import BootClock, Clock, ClockPolicy, SystemClock, T
 from onboard.recorder.compact import SHUTDOWN_WAIT_S, Compactor, remove_stale, statvfs_free
 from onboard.recorder.errors import RecorderSettingsError
 from onboard.recorder.inputs import (
+    AttitudeSample,
     DepthReading,
+    GnssRaw,
     GpsTime,
     LogLine,
     MissionEvent,
     MissionEventKind,
     PositionFix,
     SidescanStatus,
+    TemperatureReading,
     VehicleState,
 )
 from onboard.recorder.placement import FixVetter, Placement, PlacementSettings, Placer
@@ -82,6 +85,9 @@ class RecorderSettings:
     track_max_points: int = 2000
     track_min_step_m: float = 0.5
     placement: PlacementSettings = field(default_factory=PlacementSettings)
+    #: The boat's sensor geometry and correction settings (docs/contracts.md), written as
+    #: the ``riverine.survey_setup`` metadata record of every file; values JSON-encoded.
+    survey_setup: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         problems = []
@@ -302,6 +308,63 @@ class Recorder:
         else:
             self.dropped += 1
         self._write_placements(placed)
+
+    def _boot_to_mono(self, time_boot_ms: int | None) -> int | None:
+        """An autopilot time on the Pi's monotonic clock, mapped as the fixes' are (the
+        map is fed by GLOBAL_POSITION_INT and SYSTEM_TIME); None before it has one."""
+        return None if time_boot_ms is None else self.boot_clock.to_mono_ns(time_boot_ms)
+
+    def record_attitude(self, att: AttitudeSample) -> None:
+        """One ATTITUDE (``/attitude``), stamped by the autopilot's time like the fixes."""
+        self._observe(att.t_utc_ns, att.t_mono_ns)
+        roll, pitch, hdg = _finite(att.roll_deg), _finite(att.pitch_deg), _finite(att.heading_deg)
+        if roll is None or pitch is None or hdg is None:
+            log.debug("attitude not finite, not logged: %r", att)
+            return
+        mapped = self._boot_to_mono(att.time_boot_ms)
+        t_att = att.t_mono_ns if mapped is None else mapped
+        self._write("/attitude", att.t_mono_ns, {
+            "timestamp": schemas.time_field(self.timebase.utc_ns(t_att)),
+            "t_mono_ns": att.t_mono_ns,
+            "time_boot_ms": att.time_boot_ms,
+            "t_att_mono_ns": t_att,
+            "roll_deg": roll,
+            "pitch_deg": pitch,
+            "heading_deg": _heading(hdg),
+        })
+
+    def record_gnss_raw(self, g: GnssRaw) -> None:
+        """One GPS_RAW_INT (``/gnss/raw``): the receiver's solution and its quality."""
+        self._observe(g.t_utc_ns, g.t_mono_ns)
+        t_raw = self._boot_to_mono(g.time_boot_ms)
+        self._write("/gnss/raw", g.t_mono_ns, {
+            "timestamp": schemas.time_field(self.timebase.utc_ns(g.t_mono_ns if t_raw is None else t_raw)),
+            "t_mono_ns": g.t_mono_ns,
+            "time_boot_ms": g.time_boot_ms,
+            "t_raw_mono_ns": t_raw,
+            "fix_type": max(0, g.fix_type),
+            "fix_name": g.fix_name,
+            "satellites": g.satellites,
+            "hdop": _finite(g.hdop),
+            "vdop": _finite(g.vdop),
+            "latitude": _finite(g.latitude_deg) or 0.0,
+            "longitude": _finite(g.longitude_deg) or 0.0,
+            "alt_msl_m": _finite(g.alt_msl_m),
+            "alt_ellipsoid_m": _finite(g.alt_ellipsoid_m),
+            "h_acc_m": _finite(g.h_acc_m),
+            "v_acc_m": _finite(g.v_acc_m),
+        })
+
+    def record_water_temperature(self, t: TemperatureReading) -> None:
+        """One MTW sentence from the sounder (``/water/temperature``)."""
+        self._observe(t.t_utc_ns, t.t_mono_ns)
+        self._write("/water/temperature", t.t_mono_ns, {
+            "timestamp": schemas.time_field(self.timebase.utc_ns(t.t_mono_ns)),
+            "t_mono_ns": t.t_mono_ns,
+            "temperature_c": _finite(t.temperature_c),
+            "talker": t.talker,
+            "sentence": t.sentence,
+        })
 
     def record_gps_time(self, gt: GpsTime) -> None:
         self.boot_clock.observe(gt.time_boot_ms, gt.t_mono_ns)
@@ -607,6 +670,8 @@ class Recorder:
                 "clock_policy": self.settings.clock_policy,
                 "flush_interval_s": repr(self.settings.flush_interval_s),
             })
+            if self.settings.survey_setup:
+                sink.add_metadata(schemas.SURVEY_SETUP_METADATA, dict(self.settings.survey_setup))
             if self._plan is not None:
                 sink.add_attachment("plan.plan", "application/json", self._plan, self.timebase.utc_ns(now))
             sink.flush(fsync=True)
@@ -759,6 +824,12 @@ class RecorderLogHandler(logging.Handler):
 
 def _finite(x: float | None) -> float | None:
     return x if x is not None and math.isfinite(x) else None
+
+
+def _heading(deg: float) -> float:
+    """0 <= heading < 360 (``-1e-17 % 360`` is 360.0 in floating point)."""
+    h = deg % 360.0
+    return 0.0 if h >= 360.0 else h
 
 
 def _fsync_close(fd: int) -> None:

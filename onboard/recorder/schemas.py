@@ -183,6 +183,85 @@ VEHICLE_STATE: dict[str, Any] = {
     ],
 }
 
+_BOOT_MS: dict[str, Any] = {**_INT_OR_NULL, "description": "the autopilot's time_boot_ms"}
+
+ATTITUDE: dict[str, Any] = {
+    "title": "riverine.Attitude",
+    "description": "The boat's attitude (MAVLink ATTITUDE), for the lever-arm correction",
+    "type": "object",
+    "properties": {
+        "timestamp": {**_TIME, "description": "the sample's UTC time"},
+        "t_mono_ns": _MONO,
+        "time_boot_ms": _BOOT_MS,
+        "t_att_mono_ns": {
+            "type": "integer",
+            "description": "the sample's time on the Pi's monotonic clock (from time_boot_ms, "
+            "as /gps/fix's t_fix_mono_ns)",
+        },
+        "roll_deg": {"type": "number", "description": "starboard down positive"},
+        "pitch_deg": {"type": "number", "description": "bow up positive"},
+        "heading_deg": {
+            "type": "number", "minimum": 0, "exclusiveMaximum": 360,
+            "description": "clockwise from true north (ATTITUDE yaw)",
+        },
+    },
+    "required": [
+        "timestamp", "t_mono_ns", "time_boot_ms", "t_att_mono_ns", "roll_deg", "pitch_deg",
+        "heading_deg",
+    ],
+}
+
+FIX_NAMES = ["no_gps", "no_fix", "2d", "3d", "dgps", "rtk_float", "rtk_fixed", "static", "ppp"]
+
+GNSS_RAW: dict[str, Any] = {
+    "title": "riverine.GnssRaw",
+    "description": "The GNSS receiver's own solution and its quality (MAVLink GPS_RAW_INT)",
+    "type": "object",
+    "properties": {
+        "timestamp": {**_TIME, "description": "the solution's UTC time"},
+        "t_mono_ns": _MONO,
+        "time_boot_ms": _BOOT_MS,
+        "t_raw_mono_ns": {
+            **_INT_OR_NULL,
+            "description": "the solution's time on the Pi's monotonic clock, where time_usec "
+            "is the autopilot's boot time; else null",
+        },
+        "fix_type": {"type": "integer", "minimum": 0,
+                     "description": "GPS_FIX_TYPE: 3 3D, 4 DGPS, 5 RTK float, 6 RTK fixed"},
+        "fix_name": {"type": "string", "description": "; ".join(
+            f"{i} {n}" for i, n in enumerate(FIX_NAMES)) + "; else type_<n>"},
+        "satellites": _INT_OR_NULL,
+        "hdop": _NUM_OR_NULL,
+        "vdop": _NUM_OR_NULL,
+        "latitude": {"type": "number", "description": "degrees"},
+        "longitude": {"type": "number", "description": "degrees"},
+        "alt_msl_m": {**_NUM_OR_NULL, "description": "above mean sea level (the receiver's geoid)"},
+        "alt_ellipsoid_m": {**_NUM_OR_NULL,
+                            "description": "above the WGS84 ellipsoid; null when not sent"},
+        "h_acc_m": {**_NUM_OR_NULL, "description": "horizontal accuracy (1 sigma); null when not sent"},
+        "v_acc_m": {**_NUM_OR_NULL, "description": "vertical accuracy (1 sigma); null when not sent"},
+    },
+    "required": [
+        "timestamp", "t_mono_ns", "time_boot_ms", "t_raw_mono_ns", "fix_type", "fix_name",
+        "satellites", "hdop", "vdop", "latitude", "longitude", "alt_msl_m", "alt_ellipsoid_m",
+        "h_acc_m", "v_acc_m",
+    ],
+}
+
+WATER_TEMPERATURE: dict[str, Any] = {
+    "title": "riverine.WaterTemperature",
+    "description": "The water temperature at the transducer (NMEA MTW from the sounder)",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "t_mono_ns": _MONO,
+        "temperature_c": {**_NUM_OR_NULL, "description": "degrees Celsius"},
+        "talker": {"type": "string"},
+        "sentence": {"type": "string", "description": "the raw NMEA sentence"},
+    },
+    "required": ["timestamp", "t_mono_ns", "temperature_c", "talker", "sentence"],
+}
+
 
 def _mission_event(kinds: tuple[str, ...]) -> dict[str, Any]:
     return {
@@ -213,7 +292,17 @@ TOPICS: dict[str, dict[str, Any]] = {
     "/log": LOG,
     "/track": GEOJSON,
     "/mission/plan": GEOJSON,
+    "/attitude": ATTITUDE,
+    "/gnss/raw": GNSS_RAW,
+    "/water/temperature": WATER_TEMPERATURE,
 }
+
+#: Channels registered at their first message rather than when a file opens: a file
+#: without attitude, raw GNSS or water temperature stays what it was before they existed.
+LAZY_TOPICS = frozenset({"/attitude", "/gnss/raw", "/water/temperature"})
+
+#: The MCAP metadata record with the boat's geometry and correction settings.
+SURVEY_SETUP_METADATA = "riverine.survey_setup"
 
 
 def schema_name(topic: str) -> str:

@@ -66,15 +66,8 @@ class Sink:
         self._channels: dict[str, int] = {}
         self._seq: dict[str, int] = {}
         for topic in schemas.TOPICS:
-            sid = self._writer.register_schema(
-                name=schemas.schema_name(topic),
-                encoding=schemas.SCHEMA_ENCODING,
-                data=schemas.schema_bytes(topic),
-            )
-            self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding=schemas.MESSAGE_ENCODING, schema_id=sid
-            )
-            self._seq[topic] = 0
+            if topic not in schemas.LAZY_TOPICS:
+                self._register(topic)
         self._oldest_unsynced_ns: int | None = None
         # The reorder window: (log_time, arrival number, receipt, topic, data), a heap.
         self._held: list[tuple[int, int, int, str, bytes]] = []
@@ -86,6 +79,18 @@ class Sink:
         self.first_log_time: int | None = None
         self.last_log_time: int | None = None
         _fsync_dir(path.parent)
+
+    def _register(self, topic: str) -> int:
+        sid = self._writer.register_schema(
+            name=schemas.schema_name(topic),
+            encoding=schemas.SCHEMA_ENCODING,
+            data=schemas.schema_bytes(topic),
+        )
+        cid = self._channels[topic] = self._writer.register_channel(
+            topic=topic, message_encoding=schemas.MESSAGE_ENCODING, schema_id=sid
+        )
+        self._seq[topic] = 0
+        return cid
 
     # ------------------------------------------------------------------ writing
 
@@ -104,7 +109,7 @@ class Sink:
         receipt, not when it was placed): the flush deadline counts from it.
         """
         data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
-        if topic not in self._channels:
+        if topic not in schemas.TOPICS:
             raise ValueError(f"unknown topic {topic!r}")
         self._arrivals += 1
         heapq.heappush(self._held, (log_time, self._arrivals, receipt_mono_ns, topic, data))
@@ -138,9 +143,12 @@ class Sink:
         if self._last_written_log_time is not None and log_time < self._last_written_log_time:
             written = self._last_written_log_time
             self.late += 1
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self._register(topic)
         self._seq[topic] += 1
         self._writer.add_message(
-            channel_id=self._channels[topic], log_time=written, data=data,
+            channel_id=cid, log_time=written, data=data,
             publish_time=log_time, sequence=self._seq[topic],
         )
         self._last_written_log_time = written

@@ -172,8 +172,10 @@ class LinkConfig:
     rates_hz: dict[str, float] = field(
         default_factory=lambda: {
             "GLOBAL_POSITION_INT": 10.0,
-            "ATTITUDE": 5.0,
-            "GPS_RAW_INT": 2.0,
+            # Roll, pitch and heading for the lever-arm correction (issue 21): >= 10 Hz.
+            "ATTITUDE": 10.0,
+            # Every GNSS solution's quality and ellipsoid height (a 5 Hz receiver).
+            "GPS_RAW_INT": 5.0,
             "SYS_STATUS": 1.0,
             "MISSION_CURRENT": 2.0,
             "SYSTEM_TIME": 1.0,

@@ -44,18 +44,42 @@ class Attitude:
     yaw_rad: float
 
 
+#: MAVLink GPS_FIX_TYPE -> the name the log uses (``/gnss/raw``'s ``fix_name``).
+FIX_NAMES = ("no_gps", "no_fix", "2d", "3d", "dgps", "rtk_float", "rtk_fixed", "static", "ppp")
+#: GPS_RAW_INT's time_usec below this is the autopilot's boot time (ArduPilot sends
+#: the fix's time since boot: 9835000 µs in the Rover capture); above it, Unix time.
+_BOOT_TIME_LIMIT_US = 10**13
+
+
+def fix_name(fix_type: int) -> str:
+    return FIX_NAMES[fix_type] if 0 <= fix_type < len(FIX_NAMES) else f"type_{fix_type}"
+
+
 @dataclass(frozen=True, slots=True)
 class GpsFix:
-    """GPS_RAW_INT: fix type (3 = 3D), satellites, HDOP."""
+    """GPS_RAW_INT: the receiver's own solution and its quality (fix type 3 = 3D,
+    5 = RTK float, 6 = RTK fixed). Heights and accuracies are None when not sent."""
 
     t_mono_ns: int
     fix_type: int
     satellites: int | None
     hdop: float | None
+    vdop: float | None = None
+    time_boot_ms: int | None = None
+    lat_deg: float = 0.0
+    lon_deg: float = 0.0
+    alt_msl_m: float | None = None
+    alt_ellipsoid_m: float | None = None
+    h_acc_m: float | None = None
+    v_acc_m: float | None = None
 
     @property
     def has_3d_fix(self) -> bool:
         return self.fix_type >= 3
+
+    @property
+    def fix_name(self) -> str:
+        return fix_name(self.fix_type)
 
 
 @dataclass(frozen=True, slots=True)
@@ -190,11 +214,29 @@ def decode_attitude(d: dict[str, Any], t_mono_ns: int) -> Attitude:
 def decode_gps(d: dict[str, Any], t_mono_ns: int) -> GpsFix:
     sats = _i(d, "satellites_visible", 255)
     eph = _i(d, "eph", 65535)
+    epv = _i(d, "epv", 65535)
+    fix = _i(d, "fix_type")
+    usec = _i(d, "time_usec")
+    # MAVLink 2 zero-fills extensions an autopilot does not send: 0 is "not sent" for
+    # alt_ellipsoid (a survey at exactly 0.000 m above the ellipsoid is not worth the doubt)
+    # and for the accuracies; no height at all without a 3D fix.
+    has_3d = fix >= 3
+    alt_ell = _i(d, "alt_ellipsoid")
+    h_acc = _i(d, "h_acc")
+    v_acc = _i(d, "v_acc")
     return GpsFix(
         t_mono_ns,
-        _i(d, "fix_type"),
+        fix,
         None if sats == 255 else sats,
         None if eph == 65535 else eph / 100.0,
+        None if epv == 65535 else epv / 100.0,
+        usec // 1000 if 0 < usec < _BOOT_TIME_LIMIT_US else None,
+        _i(d, "lat") * 1e-7,
+        _i(d, "lon") * 1e-7,
+        _i(d, "alt") * 1e-3 if has_3d else None,
+        alt_ell * 1e-3 if has_3d and alt_ell != 0 else None,
+        h_acc * 1e-3 if h_acc > 0 else None,
+        v_acc * 1e-3 if v_acc > 0 else None,
     )
 
 
