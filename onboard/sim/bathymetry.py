@@ -124,3 +124,236 @@ class Bathymetry:
             out[ft.kind] = {"lon": round(float(lon), 7), "lat": round(float(lat), 7),
                             "sigma_m": round(ft.sigma_m, 1)}
         return out
+
+
+# --------------------------------------------------------------------------- hydrography
+# The truths of issue 21: a water level on a datum that rises in time and slopes along
+# the river, a transducer at a lever arm from the GNSS antenna, the water's sound speed.
+# Bed elevations on the datum are fixed: ``z_bed = level(chainage, t=0) - depth(x, y)``;
+# the depth below the surface at time t is ``depth(x, y) + stage rise(t)``.
+
+
+@dataclass(frozen=True)
+class HydroSettings:
+    """What the simulator's hydrographic truths are made of (docs/simulator.md).
+
+    The defaults are the simulator as it was before them: the transducer ``draft_m``
+    straight below an antenna at the waterline, a still level, no attitude, the sounder
+    using the water's true sound speed, no ellipsoid heights.
+    """
+
+    #: GNSS antenna phase centre -> transducer face, boat frame (forward, starboard, down) m;
+    #: None: (0, 0, draft), straight below an antenna at the waterline.
+    lever_arm_m: tuple[float, float, float] | None = None
+    draft_m: float = 0.2  # transducer face below the waterline, boat level
+    #: The water level on the datum at chainage 0 (the reach's upstream end) at t = 0, m.
+    level0_m: float = 100.0
+    stage_rise_m: float = 0.0  # the level rises this much ...
+    stage_rise_s: float = 3600.0  # ... linearly over these simulated seconds ...
+    stage_rise_start_s: float = 0.0  # ... from this simulated time on
+    slope_m_per_km: float = 0.0  # the level falls this much per km of chainage downstream
+    water_temperature_c: float = 12.5
+    #: The sound speed the sounder assumes; None: it knows the water's (no sound-speed error).
+    sounder_sound_speed_mps: float | None = None
+    #: Ellipsoid height minus datum height (a geoid separation), m.
+    geoid_separation_m: float = 0.0
+    #: GPS_RAW_INT reports ellipsoid heights (alt, alt_ellipsoid) and h_acc/v_acc.
+    gnss_heights: bool = False
+    gnss_fix_type: int = 3  # 3 3D, 5 RTK float, 6 RTK fixed
+    gnss_v_sigma_m: float = 0.03  # vertical error (1 sigma), a Gauss-Markov process
+    gnss_v_tau_s: float = 30.0
+    roll_amplitude_deg: float = 0.0  # roll = A sin(2 pi t / T): waves abeam
+    roll_period_s: float = 4.0
+    pitch_amplitude_deg: float = 0.0
+    pitch_period_s: float = 2.7
+    pitch_trim_deg: float = 0.0  # a constant bow-up trim
+
+    def __post_init__(self) -> None:
+        problems = []
+        arm = self.lever_arm
+        if not all(math.isfinite(v) and abs(v) <= 10.0 for v in arm):
+            problems.append(f"lever arm {arm}: expected three numbers within ±10 m")
+        elif self.antenna_height_m < 0:
+            problems.append(f"lever arm down {arm[2]} m is less than the draft {self.draft_m} m: "
+                            "the antenna would be under water")
+        if not 0 <= self.draft_m <= 10:
+            problems.append(f"draft {self.draft_m} m: expected 0..10")
+        if not 0 <= self.water_temperature_c <= 40:
+            problems.append(f"water temperature {self.water_temperature_c} °C: expected 0..40")
+        c = self.sounder_sound_speed_mps
+        if c is not None and not 1300 <= c <= 1700:
+            problems.append(f"sounder sound speed {c} m/s: expected 1300..1700")
+        if not self.stage_rise_s > 0:
+            problems.append(f"stage rise time {self.stage_rise_s} s: expected > 0")
+        if self.gnss_fix_type not in (3, 4, 5, 6):
+            problems.append(f"GNSS fix type {self.gnss_fix_type}: expected 3, 4, 5 or 6")
+        for name in ("level0_m", "stage_rise_m", "slope_m_per_km", "geoid_separation_m",
+                     "roll_amplitude_deg", "pitch_amplitude_deg", "pitch_trim_deg"):
+            if not math.isfinite(getattr(self, name)):
+                problems.append(f"{name} {getattr(self, name)}: expected a finite number")
+        for name in ("roll_period_s", "pitch_period_s", "gnss_v_tau_s"):
+            if not getattr(self, name) > 0:
+                problems.append(f"{name} {getattr(self, name)}: expected > 0")
+        if not 0 <= self.gnss_v_sigma_m <= 10:
+            problems.append(f"gnss_v_sigma_m {self.gnss_v_sigma_m}: expected 0..10")
+        if problems:
+            from onboard.sim.errors import SimConfigError
+
+            raise SimConfigError("hydrography: " + "; ".join(problems))
+
+    @property
+    def lever_arm(self) -> tuple[float, float, float]:
+        return self.lever_arm_m if self.lever_arm_m is not None else (0.0, 0.0, self.draft_m)
+
+    @property
+    def antenna_height_m(self) -> float:
+        """The antenna above the waterline, boat level: lever arm down minus draft."""
+        return self.lever_arm[2] - self.draft_m
+
+    @property
+    def true_sound_speed_mps(self) -> float:
+        from missions.survey.soundspeed import fresh_water_sound_speed
+
+        return float(fresh_water_sound_speed(self.water_temperature_c))
+
+    @property
+    def range_factor(self) -> float:
+        """reported range / true range (assumed speed over true speed; 1 without one)."""
+        c = self.sounder_sound_speed_mps
+        return 1.0 if c is None else c / self.true_sound_speed_mps
+
+    def stage_rise(self, t: Any) -> Any:
+        """The level's rise since t = 0 at simulated time ``t`` (s), m."""
+        frac = np.clip((np.asarray(t, float) - self.stage_rise_start_s) / self.stage_rise_s, 0.0, 1.0)
+        return self.stage_rise_m * frac
+
+    def attitude(self, t: float) -> tuple[float, float]:
+        """(roll, pitch) in radians at simulated time ``t``: small oscillations."""
+        roll = self.roll_amplitude_deg * math.sin(2 * math.pi * t / self.roll_period_s)
+        pitch = self.pitch_trim_deg + self.pitch_amplitude_deg * math.sin(
+            2 * math.pi * t / self.pitch_period_s + 1.0)
+        return math.radians(roll), math.radians(pitch)
+
+    def describe(self) -> dict[str, Any]:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d["lever_arm_m"] = list(self.lever_arm)
+        d["antenna_height_above_waterline_m"] = round(self.antenna_height_m, 6)
+        d["true_sound_speed_mps"] = round(self.true_sound_speed_mps, 4)
+        return d
+
+
+#: Issue 21's acceptance scenario (``riverine sim --scenario hydro21``).
+SCENARIOS: dict[str, dict[str, Any]] = {
+    "hydro21": {
+        "lever_arm_m": (1.0, 0.4, 0.3), "water_temperature_c": 8.0,
+        "sounder_sound_speed_mps": 1500.0, "stage_rise_m": 0.4, "stage_rise_s": 1200.0,
+        "slope_m_per_km": 0.2, "geoid_separation_m": 47.6, "gnss_heights": True,
+        "gnss_fix_type": 6, "gnss_v_sigma_m": 0.03, "roll_amplitude_deg": 2.0,
+        "pitch_amplitude_deg": 1.0, "pitch_trim_deg": 0.5,
+    },
+}
+#: What the scenario sets outside the hydrography: RTK-like horizontal error (m).
+SCENARIO_GPS_NOISE_M = {"hydro21": 0.02}
+
+
+def body_to_ned(roll: float, pitch: float, heading: float, v: tuple[float, float, float]
+                ) -> tuple[float, float, float]:
+    """A body-frame vector (forward, starboard, down) in north, east, down (ZYX Euler:
+    heading clockwise from north, pitch bow up, roll starboard down; radians)."""
+    f, s, d = v
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    ch, sh = math.cos(heading), math.sin(heading)
+    n = cp * ch * f + (sr * sp * ch - cr * sh) * s + (cr * sp * ch + sr * sh) * d
+    e = cp * sh * f + (sr * sp * sh + cr * ch) * s + (cr * sp * sh - sr * ch) * d
+    down = -sp * f + sr * cp * s + cr * cp * d
+    return n, e, down
+
+
+class Hydro:
+    """The truths: bed elevation on the datum, the water level, where the transducer is.
+
+    Pure functions of the map, the seed and :class:`HydroSettings`:
+    ``Hydro(Bathymetry.from_map(MAP, seed), settings)`` in a test is the simulator's.
+    """
+
+    def __init__(self, bathy: Bathymetry, settings: HydroSettings | None = None) -> None:
+        self.bathy = bathy
+        self.settings = settings or HydroSettings()
+
+    def chainage(self, x: Any, y: Any) -> FloatArray:
+        """Distance along the river from its upstream end, m: the simulator's flow field
+        (the shortest path through the water from the launch end), interpolated over the
+        wet cells only, so it is smooth up to the banks; NaN off the grid."""
+        f = self.bathy.river.field
+        xa, ya = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        fj = (xa - f.x0) / f.cell_m
+        fi = (ya - f.y0) / f.cell_m
+        j0 = np.clip(np.floor(fj).astype(np.int64), 0, f.nx - 2)
+        i0 = np.clip(np.floor(fi).astype(np.int64), 0, f.ny - 2)
+        tx = np.clip(fj - j0, 0.0, 1.0)
+        ty = np.clip(fi - i0, 0.0, 1.0)
+        num = np.zeros(xa.shape)
+        den = np.zeros(xa.shape)
+        for di, dj, w in ((0, 0, (1 - tx) * (1 - ty)), (0, 1, tx * (1 - ty)),
+                          (1, 0, (1 - tx) * ty), (1, 1, tx * ty)):
+            wet = f.wet[i0 + di, j0 + dj]
+            w = np.where(wet, w + 1e-9, 0.0)
+            num += w * f.along_m[i0 + di, j0 + dj]
+            den += w
+        inside = (fj >= 0) & (fj <= f.nx - 1) & (fi >= 0) & (fi <= f.ny - 1) & (den > 0)
+        return np.where(inside, num / np.where(den > 0, den, 1.0), np.nan)
+
+    def level_at_chainage(self, s: Any, t: Any) -> FloatArray:
+        st = self.settings
+        return np.asarray(st.level0_m - st.slope_m_per_km * np.asarray(s, float) / 1000.0
+                          + st.stage_rise(t), float)
+
+    def water_level(self, x: Any, y: Any, t: Any) -> FloatArray:
+        """The water surface's height on the datum at local (x, y) at simulated time t, m."""
+        return self.level_at_chainage(self.chainage(x, y), t)
+
+    def bed_elevation(self, x: Any, y: Any) -> FloatArray:
+        """The river bed's elevation on the datum at local (x, y), m (NaN outside the water)."""
+        return self.level_at_chainage(self.chainage(x, y), 0.0) - self.bathy.depth(x, y)
+
+    def bed_elevation_lonlat(self, lon: Any, lat: Any) -> FloatArray:
+        x, y = self.bathy.river.proj.to_local(lon, lat)
+        return self.bed_elevation(x, y)
+
+    def depth(self, x: Any, y: Any, t: Any) -> FloatArray:
+        """Depth below the water surface at time t, m."""
+        return np.asarray(self.bathy.depth(x, y) + self.settings.stage_rise(t), float)
+
+    def transducer(self, t: float, x: float, y: float, heading: float) -> dict[str, float]:
+        """Where the transducer is, the antenna at local (x, y) with ``heading`` (rad) at t."""
+        roll, pitch = self.settings.attitude(t)
+        n, e, down = body_to_ned(roll, pitch, heading, self.settings.lever_arm)
+        return {"x": x + e, "y": y + n, "below_waterline": down - self.settings.antenna_height_m,
+                "roll": roll, "pitch": pitch}
+
+    def antenna_ellipsoid_height(self, t: float, x: float, y: float) -> float:
+        """The antenna's true height above the ellipsoid (level + antenna height + separation)."""
+        st = self.settings
+        return float(self.water_level(x, y, t)) + st.antenna_height_m + st.geoid_separation_m
+
+    def gauges(self, fractions: tuple[float, ...] = (0.1, 0.9)) -> list[dict[str, Any]]:
+        """Two gauges mid-channel, at 10 % and 90 % of the reach's chainage."""
+        f = self.bathy.river.field
+        wet = f.wet & (f.dist_bank_m > 0)
+        ii, jj = np.nonzero(wet)
+        along = f.along_m[ii, jj]
+        cen = f.dist_bank_m[ii, jj] / np.maximum(f.half_width_m[ii, jj], 1e-9)
+        out = []
+        top = float(along.max()) if along.size else 0.0
+        for k, frac in enumerate(fractions):
+            target = frac * top
+            near = np.abs(along - target) <= max(2 * f.cell_m, 0.01 * top)
+            idx = np.nonzero(near)[0] if near.any() else np.array([int(np.argmin(np.abs(along - target)))])
+            best = idx[int(np.argmax(cen[idx]))]
+            x, y = float(f.x0 + jj[best] * f.cell_m), float(f.y0 + ii[best] * f.cell_m)
+            lon, lat = self.bathy.river.proj.to_wgs84(x, y)
+            name = "upstream" if k == 0 else "downstream" if k == len(fractions) - 1 else f"gauge{k}"
+            out.append({"name": name, "x": x, "y": y, "lon": float(lon), "lat": float(lat),
+                        "chainage_m": float(self.chainage(x, y))})
+        return out

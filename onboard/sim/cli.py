@@ -37,7 +37,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--current", type=float, default=0.5, metavar="MPS",
                    help="mid-channel surface current (default 0.5; 0 for still water)")
     p.add_argument("--wind", metavar="MPS,FROM_DEG", help="wind speed and the direction it blows from")
-    p.add_argument("--gps-noise", type=float, default=0.3, metavar="M", help="GPS position error sigma")
+    p.add_argument("--gps-noise", type=float, default=None, metavar="M",
+                   help="GPS position error sigma (default 0.3; 0.02 in --scenario hydro21)")
     p.add_argument("--max-speed", type=float, default=5.0, metavar="MPS", help="hull speed limit")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T[:ARG]",
                    help="inject a fault at simulated time T (e.g. link_drop@60:5); see docs/simulator.md")
@@ -45,6 +46,29 @@ def register(subparsers: Any) -> None:
                    help="mission items the autopilot stores, home included (default 700)")
     p.add_argument("--storage-delay", type=float, default=3.0, metavar="S",
                    help="simulated seconds after boot before mission uploads are accepted (default 3)")
+    h = p.add_argument_group("hydrographic truths (issue 21; any of these turns them on, docs/simulator.md)")
+    h.add_argument("--scenario", choices=["hydro21"],
+                   help="hydro21: lever arm (1.0, 0.4, 0.3) m, water at 8 °C with the sounder set to "
+                   "1500 m/s, stage rising 0.4 m over 1200 s, a 0.2 m/km slope, RTK fixed heights, "
+                   "roll 2° and pitch 1° oscillations; the options below change single values")
+    h.add_argument("--lever-arm", metavar="F,S,D", help="antenna -> transducer, forward, starboard, down (m)")
+    h.add_argument("--level0", type=float, metavar="M", help="water level on the datum at chainage 0, t=0 (100)")
+    h.add_argument("--stage-rise", type=float, metavar="M", help="the level rises this much (0) ...")
+    h.add_argument("--stage-rise-time", type=float, metavar="S", help="... over these simulated seconds (3600) ...")
+    h.add_argument("--stage-rise-start", type=float, metavar="S", help="... from this simulated time (0)")
+    h.add_argument("--slope", type=float, metavar="M_PER_KM", help="the level's fall along the river (0)")
+    h.add_argument("--water-temp", type=float, metavar="C", help="water temperature, MTW (12.5)")
+    h.add_argument("--sounder-sound-speed", type=float, metavar="MPS",
+                   help="sound speed the sounder assumes (default: the water's own, no error)")
+    h.add_argument("--geoid-separation", type=float, metavar="M", help="ellipsoid minus datum height (0)")
+    h.add_argument("--gnss-fix", choices=["3d", "dgps", "rtk_float", "rtk_fixed"],
+                   help="GPS_RAW_INT's fix type, with ellipsoid heights and h_acc/v_acc")
+    h.add_argument("--gnss-v-sigma", type=float, metavar="M", help="vertical GNSS error sigma (0.03)")
+    h.add_argument("--roll", type=float, metavar="DEG", help="roll oscillation amplitude (0)")
+    h.add_argument("--pitch", type=float, metavar="DEG", help="pitch oscillation amplitude (0)")
+    h.add_argument("--gauges", metavar="DIR", help="write two gauges' levels as CSV files into DIR")
+    h.add_argument("--gauge-interval", type=float, default=60.0, metavar="S",
+                   help="simulated seconds between gauge readings (default 60)")
     p.add_argument("--parent-pid", type=int, metavar="PID",
                    help="exit when process PID is no longer the parent (test harnesses)")
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
@@ -95,12 +119,64 @@ def _check_numbers(args: argparse.Namespace) -> None:
         raise SimConfigError(f"--mission-capacity {args.mission_capacity}: expected >= 2 (home and one item)")
 
 
+_FIX_TYPES = {"3d": 3, "dgps": 4, "rtk_float": 5, "rtk_fixed": 6}
+
+
+def hydro_settings(args: argparse.Namespace) -> Any:
+    """The :class:`~onboard.sim.bathymetry.HydroSettings` the options ask for, or None."""
+    import math
+
+    from onboard.sim.bathymetry import SCENARIOS, HydroSettings
+    from onboard.sim.errors import SimConfigError
+
+    given: dict[str, Any] = {}
+    if args.lever_arm is not None:
+        try:
+            arm = tuple(float(v) for v in args.lever_arm.split(","))
+        except ValueError as err:
+            raise SimConfigError(f"--lever-arm {args.lever_arm!r}: expected F,S,D metres") from err
+        if len(arm) != 3:
+            raise SimConfigError(f"--lever-arm {args.lever_arm!r}: expected three numbers F,S,D")
+        given["lever_arm_m"] = arm
+    for opt, key in (("level0", "level0_m"), ("stage_rise", "stage_rise_m"),
+                     ("stage_rise_time", "stage_rise_s"), ("stage_rise_start", "stage_rise_start_s"),
+                     ("slope", "slope_m_per_km"), ("water_temp", "water_temperature_c"),
+                     ("sounder_sound_speed", "sounder_sound_speed_mps"),
+                     ("geoid_separation", "geoid_separation_m"), ("gnss_v_sigma", "gnss_v_sigma_m"),
+                     ("roll", "roll_amplitude_deg"), ("pitch", "pitch_amplitude_deg")):
+        value = getattr(args, opt)
+        if value is not None:
+            if not math.isfinite(value):
+                raise SimConfigError(f"--{opt.replace('_', '-')} {value}: expected a finite number")
+            given[key] = value
+    if args.gnss_fix is not None:
+        given["gnss_heights"] = True
+        given["gnss_fix_type"] = _FIX_TYPES[args.gnss_fix]
+    if args.scenario is None and not given:
+        if args.gauges is not None:
+            raise SimConfigError("--gauges: needs the hydrographic truths (--scenario or --stage-rise, "
+                                 "--slope, ...)")
+        return None
+    base = dict(SCENARIOS[args.scenario]) if args.scenario else {}
+    return HydroSettings(**{**base, **given, "draft_m": args.draft})
+
+
+def _gps_noise(args: argparse.Namespace) -> float:
+    from onboard.sim.bathymetry import SCENARIO_GPS_NOISE_M
+
+    if args.gps_noise is not None:
+        return float(args.gps_noise)
+    return SCENARIO_GPS_NOISE_M.get(args.scenario or "", 0.3)
+
+
 def _check_paths(args: argparse.Namespace) -> None:
     """Files the simulator creates must have an existing directory (URLs are opened later)."""
     from pathlib import Path
 
     from onboard.sim.errors import SimConfigError
 
+    if args.gauges is not None and not Path(args.gauges).parent.is_dir():
+        raise SimConfigError(f"--gauges {args.gauges}: directory {Path(args.gauges).parent} does not exist")
     for flag, value in (("--truth", args.truth), ("--depth-link", args.depth_link),
                         ("--sidescan-link", args.sidescan_link), ("--control", args.control)):
         if value is None or "://" in value:
@@ -127,6 +203,9 @@ def _run(args: argparse.Namespace) -> int:
         raise SimConfigError(f"--wind {args.wind}: expected a speed >= 0 and a direction in degrees")
     for f in args.fault:
         parse_fault(f)
+    hydro = hydro_settings(args)
+    if not (math.isfinite(args.gauge_interval) and 1.0 <= args.gauge_interval <= 86400.0):
+        raise SimConfigError(f"--gauge-interval {args.gauge_interval}: expected 1..86400 s")
     cfg = SimConfig(
         map_path=args.map,
         listen=args.listen or ["tcpin://127.0.0.1:5760"],
@@ -144,11 +223,14 @@ def _run(args: argparse.Namespace) -> int:
         draft_m=args.draft,
         current_mps=args.current,
         wind=wind or (0.0, 0.0),
-        gps_noise_m=args.gps_noise,
+        gps_noise_m=_gps_noise(args),
         max_speed_mps=args.max_speed,
         faults=list(args.fault),
         parent_pid=args.parent_pid,
         mission_capacity=args.mission_capacity,
         storage_delay_s=args.storage_delay,
+        hydro=hydro,
+        gauges_dir=args.gauges,
+        gauge_interval_s=args.gauge_interval,
     )
     return asyncio.run(run(cfg))

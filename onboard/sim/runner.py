@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from onboard.common.signals import on_signals
-from onboard.sim.bathymetry import Bathymetry
+from onboard.sim.bathymetry import Bathymetry, Hydro, HydroSettings
 from onboard.sim.clock import SimClock
 from onboard.sim.endpoint import MavlinkEndpoint
 from onboard.sim.errors import SimConfigError
@@ -33,7 +33,7 @@ from onboard.sim.mavlink_io import Channel, Transports
 from onboard.sim.modes import MANUAL
 from onboard.sim.physics import Boat, BoatLimits, BoatState
 from onboard.sim.river import River
-from onboard.sim.sensors import Sidescan, Sounder
+from onboard.sim.sensors import Gauges, Sidescan, Sounder
 from onboard.sim.serialport import open_device
 from onboard.sim.vehicle import Vehicle
 
@@ -80,6 +80,11 @@ class SimConfig:
     parent_pid: int | None = None  # exit when this process is no longer our parent
     mission_capacity: int | None = None  # None: vehicle.MAX_MISSION_ITEMS (700)
     storage_delay_s: float = 3.0  # mission uploads refused this long after boot
+    #: The hydrographic truths (lever arm, water level, sound speed, attitude, GNSS
+    #: heights); None: the simulator as before them. Its draft_m is the sounder's.
+    hydro: HydroSettings | None = None
+    gauges_dir: str | None = None  # write gauge CSVs here (needs hydro)
+    gauge_interval_s: float = 60.0
 
 
 @dataclass(order=True)
@@ -160,6 +165,18 @@ class Simulator:
                                noise_m=cfg.depth_noise_m, truth=self.truth_file, seed=cfg.seed,
                                boot_ms_of=self.vehicle.time_boot_ms)
         self.sidescan = Sidescan(self.sidescan_dev, self.clock)
+        self.hydro: Hydro | None = None
+        self.gauges: Gauges | None = None
+        if cfg.hydro is not None:
+            self.hydro = Hydro(self.bathy, cfg.hydro)
+            self.vehicle.hydro = self.hydro
+            self.sounder.draft_m = cfg.hydro.draft_m
+            self.sounder.temperature_c = cfg.hydro.water_temperature_c
+            if cfg.gauges_dir is not None:
+                hydro = self.hydro
+                self.gauges = Gauges(cfg.gauges_dir, self.clock, hydro.gauges(),
+                                     lambda s, t: float(hydro.level_at_chainage(s, t)),
+                                     cfg.gauge_interval_s)
         self.control_path = cfg.control or str(self.tmpdir / "control.sock")
         self.faults: list[Scheduled] = sorted(parse_fault(f) for f in cfg.faults)
         self.t_phys = 0.0
@@ -186,6 +203,8 @@ class Simulator:
         t = min(self.next_gps, self.sounder.next_time(), self.sidescan.next_time(), self.mavlink.next_stream_time())
         if self.faults:
             t = min(t, self.faults[0].t)
+        if self.gauges is not None:
+            t = min(t, self.gauges.next_time())
         return t
 
     def run_due(self, t: float, until_wall: float = math.inf) -> bool:
@@ -205,9 +224,9 @@ class Simulator:
                 self.vehicle.gps_tick(te, GPS_PERIOD_S)
                 self.next_gps = te + GPS_PERIOD_S
             if self.sounder.next_sounding <= te:
-                s = self.boat.state
-                lon, lat = self.to_lonlat(s.x, s.y)
-                self.sounder.sound(te, s.x, s.y, lon, lat, float(self.bathy.depth(s.x, s.y)))
+                self._sound(te)
+            if self.gauges is not None and self.gauges.next_row <= te:
+                self.gauges.write(te)
             if self.sounder.next_mtw <= te:
                 self.sounder.mtw(te)
             self.sounder.flush_due(te)
@@ -221,6 +240,36 @@ class Simulator:
         self.clock.advance_to(t)
         self.advance(t)
         return True
+
+    def _sound(self, t: float) -> None:
+        s = self.boat.state
+        lon, lat = self.to_lonlat(s.x, s.y)
+        h = self.hydro
+        if h is None:
+            self.sounder.sound(t, s.x, s.y, lon, lat, float(self.bathy.depth(s.x, s.y)))
+            return
+        # The antenna is the boat's position; the sounder measures at the transducer.
+        tr = h.transducer(t, s.x, s.y, s.heading_rad)
+        tx, ty = tr["x"], tr["y"]
+        depth = float(h.depth(tx, ty, t))
+        tlon, tlat = self.to_lonlat(tx, ty)
+        level = float(h.water_level(tx, ty, t))
+        bed = float(h.bed_elevation(tx, ty))
+        extra = {
+            "transducer_x_m": round(tx, 4), "transducer_y_m": round(ty, 4),
+            "transducer_lon": round(tlon, 10), "transducer_lat": round(tlat, 10),
+            "transducer_below_waterline_m": round(tr["below_waterline"], 5),
+            "roll_deg": round(math.degrees(tr["roll"]), 5), "pitch_deg": round(math.degrees(tr["pitch"]), 5),
+            "heading_deg": round(math.degrees(s.heading_rad) % 360.0, 5),
+            "water_level_m": round(level, 5) if math.isfinite(level) else None,
+            "bed_elevation_m": round(bed, 5) if math.isfinite(bed) else None,
+            "chainage_m": _finite(float(h.chainage(tx, ty))),
+            "true_sound_speed_mps": round(h.settings.true_sound_speed_mps, 4),
+            "range_factor": round(h.settings.range_factor, 8),
+            "antenna_ellipsoid_height_m": round(h.antenna_ellipsoid_height(t, s.x, s.y), 5),
+        }
+        self.sounder.sound(t, s.x, s.y, lon, lat, depth, range_m=depth - tr["below_waterline"],
+                           range_factor=h.settings.range_factor, extra=extra)
 
     # -- faults -------------------------------------------------------------------------
 
@@ -361,6 +410,11 @@ class Simulator:
             "utc0": self.clock.utc0,
             "mono0_ns": self.clock.mono_ns_of(0.0),
             "bathymetry": self.bathy.describe(),
+            "hydro": None if self.hydro is None else {
+                **self.hydro.settings.describe(),
+                "gauges": [{**g, "csv": p} for g, p in zip(self.gauges.gauges, self.gauges.paths,
+                                                           strict=True)] if self.gauges else [],
+            },
         }
 
     async def loop(self) -> None:
@@ -386,6 +440,8 @@ class Simulator:
             await asyncio.sleep(delay)
 
     async def close(self) -> None:
+        if self.gauges is not None:
+            self.gauges.close(self.clock.now())
         if self._server is not None:
             self._server.close()
         await self.transports.close()

@@ -121,14 +121,23 @@ class Sounder:
             return "garbage"
         return "ok"
 
-    def sound(self, t: float, x: float, y: float, lon: float, lat: float, depth_m: float) -> None:
-        """Take a sounding at simulated time ``t`` at the true position given."""
+    def sound(self, t: float, x: float, y: float, lon: float, lat: float, depth_m: float, *,
+              range_m: float | None = None, range_factor: float = 1.0,
+              extra: dict[str, Any] | None = None) -> None:
+        """Take a sounding at simulated time ``t`` at the true position given.
+
+        ``depth_m`` is the true depth below the water surface there; ``range_m`` the true
+        range below the transducer (default ``depth_m - draft``); the sounder reports
+        ``range_m * range_factor`` (its assumed sound speed over the water's) plus noise.
+        ``extra`` goes into the truth record as it is.
+        """
         self.next_sounding = t + 1.0 / self.rate_hz
         self.seq += 1
-        valid = math.isfinite(depth_m) and depth_m > self.draft_m + 0.05
+        true_range = depth_m - self.draft_m if range_m is None else range_m
+        valid = math.isfinite(depth_m) and math.isfinite(true_range) and true_range > 0.05
         raw = None
         if valid:
-            raw = depth_m - self.draft_m + self.rng.gauss(0.0, self.noise_m + self.noise_frac * depth_m)
+            raw = true_range * range_factor + self.rng.gauss(0.0, self.noise_m + self.noise_frac * depth_m)
             raw = max(0.05, raw)
         if raw is None:
             body_dpt = f"SDDPT,,{self.draft_m:.2f}"
@@ -147,6 +156,9 @@ class Sounder:
             "offset_m": self.draft_m, "temperature_c": self.temperature_c,
             "sentence": dpt.decode().strip(),
         }
+        if extra:
+            truth.update(extra)
+            truth["true_range_m"] = round(true_range, 5) if valid else None
         mode = self.mode(t)
         if mode != "ok":
             self.suppressed += 1
@@ -245,3 +257,63 @@ class Sidescan:
     def flush_due(self, t: float) -> None:
         for p in self.wire.pop_due(t):
             self.wire.device.write(p.data)
+
+
+class Gauges:
+    """River gauges on the bank: each writes its water level on the datum to a CSV file.
+
+    Format (docs/contracts.md, contract of issue 21)::
+
+        # gauge: NAME, lat, lon, chainage_m
+        time,level_m
+        2026-06-01T10:00:00+00:00,101.234
+
+    One row every ``interval_s`` simulated seconds from t = 0, flushed as written; on
+    close one more row at the next interval after the end, so the series brackets every
+    sounding. Levels are the truth (no gauge error), in millimetres.
+    """
+
+    def __init__(self, directory: str, clock: SimClock, gauges: list[dict[str, Any]],
+                 level: Callable[[float, float], float], interval_s: float = 60.0) -> None:
+        import pathlib
+
+        self.clock = clock
+        self.interval_s = interval_s
+        self.level = level  # (chainage_m, t) -> level on the datum
+        self.gauges = gauges
+        d = pathlib.Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        self.paths = [str(d / f"gauge_{g['name']}.csv") for g in gauges]
+        self._files: list[IO[str]] = []
+        for g, path in zip(gauges, self.paths, strict=True):
+            f = open(path, "w", encoding="utf-8")
+            f.write(f"# gauge: {g['name']}, {g['lat']:.8f}, {g['lon']:.8f}, {g['chainage_m']:.2f}\n")
+            f.write("time,level_m\n")
+            f.flush()
+            self._files.append(f)
+        self.next_row = 0.0
+
+    def next_time(self) -> float:
+        return self.next_row if self._files else math.inf
+
+    def _iso(self, t: float) -> str:
+        import datetime
+
+        when = datetime.datetime.fromtimestamp(self.clock.utc_of(t), datetime.UTC)
+        return when.isoformat(timespec="milliseconds" if when.microsecond else "seconds")
+
+    def write(self, t: float) -> None:
+        """The rows at simulated time ``t``."""
+        for g, f in zip(self.gauges, self._files, strict=True):
+            f.write(f"{self._iso(t)},{self.level(g['chainage_m'], t):.3f}\n")
+            f.flush()
+        self.next_row = t + self.interval_s
+
+    def close(self, t_now: float) -> None:
+        if not self._files:
+            return
+        while self.next_row <= t_now + self.interval_s:
+            self.write(self.next_row)
+        for f in self._files:
+            f.close()
+        self._files = []

@@ -142,6 +142,17 @@ def build(v: Vehicle, msgid: int, t: float) -> Any | None:
         lon, lat = v.to_lonlat(gx, gy)
         vel = math.hypot(gvx, gvy)
         cog = (math.degrees(math.atan2(gvx, gvy)) + 360.0) % 360.0
+        h = v.hydro
+        if h is not None and h.settings.gnss_heights and v.gps_height is not None:
+            # As Rover SITL: the fix type, alt (MSL: here the datum), alt_ellipsoid, h_acc, v_acc.
+            st = h.settings
+            return mavlink.MAVLink_gps_raw_int_message(
+                max(0, int((gt - v.boot_t) * 1e6)), st.gnss_fix_type,
+                int(round(lat * 1e7)), int(round(lon * 1e7)),
+                int(round((v.gps_height - st.geoid_separation_m) * 1000)), 121, 200, int(vel * 100),
+                int(cog * 100) if vel > 0.2 else 0, 17, int(round(v.gps_height * 1000)),
+                max(1, int(round(1000 * v.gps_noise_m))), max(1, int(round(1000 * st.gnss_v_sigma_m))),
+                0, 0, 0)
         return mavlink.MAVLink_gps_raw_int_message(
             max(0, int((gt - v.boot_t) * 1e6)), mavlink.GPS_FIX_TYPE_3D_FIX,
             int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 121, 200, int(vel * 100),
@@ -163,7 +174,10 @@ def build(v: Vehicle, msgid: int, t: float) -> Any | None:
         return mavlink.MAVLink_local_position_ned_message(tb, y - hy, x - hx, 0.0, s.vy, s.vx, 0.0)
     if msgid == ATTITUDE:
         yaw = (s.heading_rad + math.pi) % (2 * math.pi) - math.pi
-        return mavlink.MAVLink_attitude_message(tb, 0.0, 0.0, yaw, 0.0, 0.0, s.yaw_rate_rps)
+        roll = pitch = 0.0
+        if v.hydro is not None:
+            roll, pitch = v.hydro.settings.attitude(t)
+        return mavlink.MAVLink_attitude_message(tb, roll, pitch, yaw, 0.0, 0.0, s.yaw_rate_rps)
     if msgid == VFR_HUD:
         gs = math.hypot(s.vx, s.vy)
         hdg = int(round(math.degrees(s.heading_rad) % 360.0)) % 360

@@ -16,7 +16,7 @@ import math
 import random
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -42,6 +42,9 @@ from onboard.sim.modes import (
 )
 from onboard.sim.params import ParamTable
 from onboard.sim.physics import Boat, Command
+
+if TYPE_CHECKING:
+    from onboard.sim.bathymetry import Hydro
 
 log = logging.getLogger(__name__)
 
@@ -118,6 +121,13 @@ class Vehicle:
         self.on_boot: list[Callable[[], None]] = []
         self.rng = random.Random(seed)
         self.gps_noise_m = gps_noise_m
+        #: The hydrographic truths (water level, attitude, GNSS heights); None: none.
+        self.hydro: Hydro | None = None
+        # Its own generator: the position noise's sequence stays what it was without heights.
+        self._height_rng = random.Random(seed + 4242)
+        self._v_err = 0.0
+        #: The latest GNSS solution's antenna ellipsoid height (m), when heights are simulated.
+        self.gps_height: float | None = None
         self.faults = Faults()
         #: Mission storage capacity (items incl. home); ArduPilot's depends on the board.
         self.max_mission_items = MAX_MISSION_ITEMS
@@ -248,6 +258,15 @@ class Vehicle:
                                s.x - s.vx * lag + self.gps_bias[0] + self.rng.gauss(0, white),
                                s.y - s.vy * lag + self.gps_bias[1] + self.rng.gauss(0, white),
                                s.vx, s.vy)
+            h = self.hydro
+            if h is not None and h.settings.gnss_heights:
+                # Vertical error: first-order Gauss-Markov (an RTK height wanders slowly).
+                st = h.settings
+                a = math.exp(-dt / st.gnss_v_tau_s)
+                self._v_err = a * self._v_err + self._height_rng.gauss(
+                    0.0, st.gnss_v_sigma_m * math.sqrt(max(0.0, 1 - a * a)))
+                self.gps_height = h.antenna_ellipsoid_height(
+                    t - lag, s.x - s.vx * lag, s.y - s.vy * lag) + self._v_err
         self.last_gps_t = t
 
     def home_item(self) -> MissionItem:
