@@ -132,3 +132,14 @@ def test_separation_grid_gtx_and_a_reach_it_does_not_cover(tmp_path: Path) -> No
     assert g.at(A([-81.0]), A([34.0]))[0] == pytest.approx(32.0)
     with pytest.raises(SurveyInputError, match=r"sep.gtx: separation grid covers .* 1 sounding\(s\) lie outside it"):
         g.at(A([-79.5]), A([33.5]))
+
+
+def test_a_50_m_lever_arm_in_the_log_is_refused_naming_the_log() -> None:
+    from missions.survey.sensors import setup_from_metadata
+
+    meta = {"antenna_to_transducer_m": "[1.0, 50.0, 0.3]", "transducer_draft_m": "0.2"}
+    with pytest.raises(SurveyInputError, match=r"run.mcap: riverine.survey_setup: antenna_to_transducer_m .* "
+                                               r"starboard offset 50.0 m is over 10 m"):
+        setup_from_metadata(meta, "run.mcap")
+    with pytest.raises(SurveyInputError, match=r"transducer_draft_m: '0,2' is not JSON"):
+        setup_from_metadata({"transducer_draft_m": "0,2"}, "run.mcap")

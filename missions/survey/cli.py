@@ -118,6 +118,8 @@ def datum_options(p: argparse.ArgumentParser) -> None:
                    help="a measured sound speed (default: from the logged water temperature)")
     g.add_argument("--settlement", metavar="V:S[,V:S...]",
                    help="settlement/squat table: speed m/s : settlement m (water-level mode)")
+    g.add_argument("--sounder-accuracy", metavar="A,B",
+                   help="the sounder's 1σ accuracy: A m + B × depth (default 0.05,0.002)")
     g.add_argument("--no-correction", action="append", default=[],
                    choices=("lever_arm", "sound_speed", "draft", "vertical"),
                    help="switch one correction off (to see what it does; repeatable)")
@@ -125,8 +127,11 @@ def datum_options(p: argparse.ArgumentParser) -> None:
 
 def _datum(args: argparse.Namespace) -> Any:
     """``DatumOptions`` from the command line, or None when no datum option was given."""
+    from dataclasses import replace
+
     from missions.survey.corrections import CorrectionSwitches
     from missions.survey.process import DatumOptions
+    from missions.survey.tpu import TpuParams
 
     if args.gauge and args.gnss_heights:
         raise SurveyInputError("--gauge and --gnss-heights: choose one vertical reference")
@@ -143,7 +148,18 @@ def _datum(args: argparse.Namespace) -> Any:
         except ValueError as err:
             raise SurveyInputError(f"--settlement: expected V:S[,V:S...] (m/s : m), got {args.settlement!r}") from err
     off = set(args.no_correction)
+    tpu = TpuParams()
+    if args.sounder_accuracy:
+        try:
+            a, b = (float(v) for v in args.sounder_accuracy.split(","))
+        except ValueError as err:
+            raise SurveyInputError(f"--sounder-accuracy: expected A,B (m, fraction of depth), got "
+                                   f"{args.sounder_accuracy!r}") from err
+        if not (0 <= a < 1 and 0 <= b < 0.1):
+            raise SurveyInputError(f"--sounder-accuracy: {args.sounder_accuracy}: expected 0 <= A < 1 m, 0 <= B < 0.1")
+        tpu = replace(tpu, sounder_a_m=a, sounder_b=b)
     return DatumOptions(
+        tpu=tpu,
         vertical="gnss" if args.gnss_heights else "water_level",
         gauges=tuple(args.gauge), separation_m=args.separation, separation_grid=args.separation_grid,
         datum_name=args.datum_name, sound_speed_mps=args.sound_speed, settlement_table=table,

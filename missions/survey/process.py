@@ -234,8 +234,17 @@ def process(log: SurveyLog, sensors: SensorLog, plan: SurveyPlan | None, opts: D
                           for i, q in enumerate(gauges)], float)
         sx, sy = cor.transducer_xy(xa, ya, *cor.rotate_body_to_ned(setup.lever_arm_m, roll, pitch, head)[:2], conv)
         sch = chainage(centre, sx, sy)
-        if any(q.chainage_m is not None for q in gauges) and not all(q.chainage_m is not None for q in gauges):
+        given = [q.chainage_m is not None for q in gauges]
+        if any(given) and not all(given):
             raise SurveyInputError("--gauge: give a chainage in every gauge's header or in none")
+        if all(given) and len(gauges) >= 2:
+            # The headers' chainages are another origin (and scale) along the river: map
+            # ours onto theirs through the gauges, so soundings and gauges share one axis.
+            own = chainage(centre, gx, gy)
+            i0, i1 = int(np.argmin(own)), int(np.argmax(own))
+            if own[i1] - own[i0] > 1.0:
+                scale = (gch[i1] - gch[i0]) / (own[i1] - own[i0])
+                sch = gch[i0] + (sch - own[i0]) * scale
         wl, w = level_at(gauges, gch, t, sch)
         warnings.extend(w)
         dist_gauge = np.min(np.abs(sch[:, None] - gch[None, :]), axis=1)
