@@ -102,6 +102,9 @@ def test_gps_raw_int_without_the_extensions_is_null_not_zero() -> None:
     assert (r.fix_name, r.time_boot_ms, r.alt_msl_m, r.alt_ellipsoid_m) == ("rtk_float", None, 60.0, None)
     assert (r.h_acc_m, r.v_acc_m, r.vdop, r.satellites, r.hdop) == (None, None, None, None, 0.8)
     assert tm.fix_name(9) == "type_9"
+    # Rover SITL at a home altitude of 0: a height of 0 with its accuracies is a height.
+    sitl = tm.decode_gps({"fix_type": 6, "alt": 0, "alt_ellipsoid": 0, "h_acc": 300, "v_acc": 300}, 1)
+    assert (sitl.alt_ellipsoid_m, sitl.h_acc_m, sitl.v_acc_m) == (0.0, 0.3, 0.3)
 
 
 def test_the_contract_lists_the_new_topics() -> None:

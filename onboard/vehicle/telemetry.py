@@ -217,13 +217,15 @@ def decode_gps(d: dict[str, Any], t_mono_ns: int) -> GpsFix:
     epv = _i(d, "epv", 65535)
     fix = _i(d, "fix_type")
     usec = _i(d, "time_usec")
-    # MAVLink 2 zero-fills extensions an autopilot does not send: 0 is "not sent" for
-    # alt_ellipsoid (a survey at exactly 0.000 m above the ellipsoid is not worth the doubt)
-    # and for the accuracies; no height at all without a 3D fix.
+    # MAVLink 2 zero-fills extensions an autopilot does not send: accuracies of 0 are "not
+    # sent", and so is an alt_ellipsoid of 0 unless an accuracy shows the extensions were
+    # filled in (Rover SITL at a home altitude of 0 sends 0 with h_acc/v_acc 300 mm).
+    # No height at all without a 3D fix.
     has_3d = fix >= 3
     alt_ell = _i(d, "alt_ellipsoid")
     h_acc = _i(d, "h_acc")
     v_acc = _i(d, "v_acc")
+    ell_sent = alt_ell != 0 or h_acc > 0 or v_acc > 0
     return GpsFix(
         t_mono_ns,
         fix,
@@ -234,7 +236,7 @@ def decode_gps(d: dict[str, Any], t_mono_ns: int) -> GpsFix:
         _i(d, "lat") * 1e-7,
         _i(d, "lon") * 1e-7,
         _i(d, "alt") * 1e-3 if has_3d else None,
-        alt_ell * 1e-3 if has_3d and alt_ell != 0 else None,
+        alt_ell * 1e-3 if has_3d and ell_sent else None,
         h_acc * 1e-3 if h_acc > 0 else None,
         v_acc * 1e-3 if v_acc > 0 else None,
     )
