@@ -38,21 +38,21 @@ def product_png(prod: Product, title: str) -> bytes:
     h = spec.ny * spec.resolution_m
     aspect = h / max(w, 1.0)
     fig, axes = plt.subplots(1, 3, figsize=(15, max(3.0, min(10.0, 5.0 * aspect + 1.5))))
-    im = axes[0].imshow(prod.elevation_m, extent=ext, cmap="viridis_r" if False else "viridis")
+    im = axes[0].imshow(prod.elevation_m, extent=ext, cmap="viridis", interpolation="nearest")
     fig.colorbar(im, ax=axes[0], shrink=0.8, label=f"bed elevation (m, {prod.processed.options.datum_label})")
     tr: Any = prod.track_xy
     for g in getattr(tr, "geoms", []):
         c = np.asarray(g.coords)
         axes[0].plot(c[:, 0] - x0, c[:, 1] - y1, color="k", lw=0.3, alpha=0.5)
     axes[0].set_title("bed elevation")
-    im = axes[1].imshow(prod.tvu95_m, extent=ext, cmap="magma_r")
+    im = axes[1].imshow(prod.tvu95_m, extent=ext, cmap="magma_r", interpolation="nearest")
     fig.colorbar(im, ax=axes[1], shrink=0.8, label="TVU 95 % (m)")
     axes[1].set_title("total vertical uncertainty (95 %)")
     cls = prod.order_index.astype(float)
     cls[~np.isfinite(prod.elevation_m)] = np.nan
     cmap = ListedColormap(["#1a9850", "#91cf60", "#d9ef8b", "#fee08b", "#fc8d59", "#d73027"])
     norm = BoundaryNorm(np.arange(-0.5, len(ORDERS) + 1.0, 1.0), cmap.N)
-    im = axes[2].imshow(cls, extent=ext, cmap=cmap, norm=norm)
+    im = axes[2].imshow(cls, extent=ext, cmap=cmap, norm=norm, interpolation="nearest")
     cb = fig.colorbar(im, ax=axes[2], shrink=0.8, ticks=range(len(ORDERS) + 1))
     cb.ax.set_yticklabels([o.name for o in ORDERS] + ["none"])
     axes[2].set_title("S-44 order met (uncertainty only)")
