@@ -70,9 +70,13 @@ def test_bag_opens_in_gdal_with_the_geotiffs_crs_and_values(
 
 
 def test_bag_needs_a_datum(run: tuple[st.Truth, Path, list[Path]], capsys: pytest.CaptureFixture[str]) -> None:
-    _, mc, _ = run
+    _, mc, gauges = run
     assert main(["survey", "map", str(mc), "-o", str(mc.parent / "x.tif"), "--bag", str(mc.parent / "x.bag")]) == 2
     assert "--bag/--soundings-csv: need a vertical datum" in capsys.readouterr().err
+    assert main(["survey", "map", str(mc), "-o", str(mc.parent / "x.tif"), "--gauge", str(gauges[0]),
+                 "--xyz", str(mc.parent / "x.xyz")]) == 2
+    assert "--xyz/--csv: the depth grids are not written with a datum" in capsys.readouterr().err
+    assert not (mc.parent / "x.tif").exists()
 
 
 def test_separation_grid_not_covering_the_reach_is_refused(

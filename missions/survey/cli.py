@@ -450,6 +450,10 @@ def _soundings_csv(pr: Any) -> bytes:
 def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int:
     import numpy as np
 
+    if args.xyz or args.csv:
+        raise SurveyInputError("--xyz/--csv: the depth grids are not written with a datum; the bed elevation "
+                               "is in the GeoTIFF and the BAG, every sounding in --soundings-csv")
+
     from missions.survey import raster
     from missions.survey.bag import bag_bytes
     from missions.survey.process import grid_product
