@@ -50,7 +50,8 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any) -> None:
     path = plan_path(river, pattern, params)
     t2 = time.monotonic()
     m = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
-                        margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph)
+                        margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph,
+                            bound_m=path.bound_m)
     t3 = time.monotonic()
     # The legality target on the full map: path length outside water minus margin, island crossings.
     import numpy as np
@@ -92,7 +93,7 @@ def run(map_path: Path, pattern: str, spacing: float, target: Any = _one, extra:
 
 HEADER = (f"{'map':34} {'pattern':12} {'load s':>6} {'plan s':>6} {'total s':>7} {'RSS MB':>7} "
           f"{'cov %':>6} {'reach %':>7} {'ret %':>6} {'km':>7} {'transit':>7} {'turns':>6} {'seg SD':>7} "
-          f"{'out m':>6} {'isl':>4} {'/ideal':>6} {'wp/km':>6} {'deg/km':>7} {'line°':>6} {'ovl %':>6} {'wps':>6}")
+          f"{'out m':>6} {'isl':>4} {'/ideal':>6} {'/bound':>6} {'wp/km':>6} {'deg/km':>7} {'line°':>6} {'ovl %':>6} {'wps':>6}")
 
 
 def _row(r: dict[str, Any]) -> str:
@@ -102,7 +103,8 @@ def _row(r: dict[str, Any]) -> str:
             f"{r['peak_rss_mb']:7.0f} {r['covered_area_pct']:6.1f} {r['covered_reachable_pct']:7.1f} "
             f"{r['return_path_pct']:6.1f} {r['path_length_m'] / 1000:7.1f} {r['transit_length_m'] / 1000:7.1f} "
             f"{r['turns_over_30deg']:6d} {r['segment_length_sd_m']:7.1f} {r['outside_m']:6.2f} "
-            f"{r['island_crossings']:4d} {r.get('path_to_ideal', 0):6.2f} {r.get('waypoints_per_km', 0):6.1f} "
+            f"{r['island_crossings']:4d} {r.get('path_to_ideal', 0):6.2f} {r.get('path_to_bound', 0):6.3f} "
+            f"{r.get('waypoints_per_km', 0):6.1f} "
             f"{r.get('turning_deg_per_km', 0):7.0f} {r.get('line_turning_deg_per_km', 0):6.0f} "
             f"{r.get('overlap_pct', 0):6.1f} {r['waypoints']:6d}")
 
@@ -111,13 +113,14 @@ def _row(r: dict[str, Any]) -> str:
 TARGETS = (
     ("covered_area_pct", 99.0, ("lcover", "tcover"), "min"),
     ("path_to_ideal", 1.15, ("lcover", "tcover"), "max"),
+    ("path_to_bound", 1.10, ("lcover", "tcover"), "max"),  # issue 23: within 1.10 × the pattern's own bound
     ("waypoints_per_km", 15.0, ("lcover",), "max"),
     ("turning_deg_per_km", 300.0, ("lcover",), "max"),
     ("waypoints_per_km", 20.0, ("tcover",), "max"),
     ("outside_m", 0.0, PATTERNS, "max"),
     ("plan_end_to_end_s", 10.0, PATTERNS, "max"),
 )
-COMPARE = ("covered_area_pct", "path_to_ideal", "waypoints_per_km", "turning_deg_per_km",
+COMPARE = ("covered_area_pct", "path_to_ideal", "path_to_bound", "waypoints_per_km", "turning_deg_per_km",
            "line_turning_deg_per_km", "overlap_pct", "waypoints", "plan_end_to_end_s")
 
 

@@ -158,6 +158,9 @@ def _print(result: dict[str, Any], as_json: bool) -> None:
     m = result["metrics"]
     print(f"{result.get('pattern', '')} plan: {m['waypoints']} waypoints, {m['path_length_m'] / 1000:.2f} km "
           f"(survey {m['survey_length_m'] / 1000:.2f} km, transit {m['transit_length_m'] / 1000:.2f} km)")
+    if m.get("bound_length_m"):
+        print(f"  path {m['path_to_bound']:.3f} × its pattern's bound ({m['bound_length_m'] / 1000:.2f} km), "
+              f"{m['path_to_ideal']:.3f} × the ideal ({m['ideal_length_m'] / 1000:.2f} km, area / footprint)")
     print(f"  covered {m['covered_area_pct']:.1f}% of the water, {m['covered_reachable_pct']:.1f}% of the reachable water")
     print(f"  return path {m['return_path_pct']:.1f}% ({m['return_path_m'] / 1000:.2f} km back to v_s)")
     print(f"  turns over 30°: {m['turns_over_30deg']}, total turning {m['total_turning_deg']:.0f}°")

@@ -18,6 +18,8 @@
   U-turn is 180° however it is flown) and round land.
 - ideal_length_m: water area / footprint, the length a boat sweeping the footprint
   without overlap or turns would need; path_to_ideal = path_length_m / ideal_length_m.
+- bound_length_m, path_to_bound: the pattern's own lower bound of path length on this
+  map (missions/planner/bounds.py; 0 when unknown) and the path over it.
 - overlap_pct: swept more than once, (path length × footprint − swept area) over the
   swept area (swept area = the footprint along the path, unclipped), × 100.
 
@@ -60,13 +62,15 @@ class Metrics:
     path_to_ideal: float = 0.0
     overlap_pct: float = 0.0
     line_turning_deg_per_km: float = 0.0
+    bound_length_m: float = 0.0
+    path_to_bound: float = 0.0
 
     def to_json(self) -> dict[str, float | int]:
         return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
 
 
 def compute(pts: FloatArray, roles: list[str], water: Polygon, *, footprint_m: float, margin_m: float,
-            start: tuple[float, float], graph: MedialGraph | None = None) -> Metrics:
+            start: tuple[float, float], graph: MedialGraph | None = None, bound_m: float = 0.0) -> Metrics:
     """Metrics of a path (local metres) over a water polygon (local metres)."""
     seg = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
     role_arr = np.asarray(roles[1:])
@@ -114,6 +118,8 @@ def compute(pts: FloatArray, roles: list[str], water: Polygon, *, footprint_m: f
         path_to_ideal=path_len / max(ideal, 1e-9),
         overlap_pct=100.0 * max(0.0, path_len * footprint_m - swept_area) / swept_area,
         line_turning_deg_per_km=float(turn_deg[on_line].sum()) / max(survey / 1000.0, 1e-9),
+        bound_length_m=bound_m,
+        path_to_bound=path_len / bound_m if bound_m > 0 else 0.0,
     )
 
 

@@ -26,7 +26,8 @@ def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list
     river = load_map(map_path, crs=crs, polarity=polarity, start=start, end=end)
     path = plan_path(river, pattern, params)
     m = metrics_mod.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
-                            margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph)
+                            margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph,
+                            bound_m=path.bound_m)
     plan = to_plan(river, pattern, params, path, m, river.end_lonlat)
     blobs: list[tuple[Path, bytes]] = []
     for target, what in outputs:
@@ -80,7 +81,8 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
     sx, sy = proj.to_local(*plan.start_lonlat)
     m = metrics_mod.compute(pts, [it.role for it in plan.items], water,
                             footprint_m=float(footprint),
-                            margin_m=float(p.get("margin_m", 0.0)), start=(float(sx), float(sy)))
+                            margin_m=float(p.get("margin_m", 0.0)), start=(float(sx), float(sy)),
+                            bound_m=float(plan.metrics.get("bound_length_m", 0.0) or 0.0))
     # Where the items lie: a plan edited by hand or a script still gives normal figures.
     checks: list[str] = []
     if fence is not None:

@@ -15,6 +15,7 @@ from missions.errors import BadInputError
 from missions.geo import FloatArray
 from missions.maps import RiverMap
 from missions.planner.base import PATTERNS, Cluster, PatternStrategy, PlanParams
+from missions.planner.bounds import bound_m
 from missions.planner.frame import ReachFrame
 from missions.planner.gapfill import GapFill
 from missions.planner.lcover import LCover
@@ -35,6 +36,7 @@ class PlannedPath:
     frame: ReachFrame
     clusters: list[Cluster] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    bound_m: float = 0.0  # the pattern's own lower bound of path length (bounds.py)
 
 
 def strategy_for(pattern: str, params: PlanParams) -> PatternStrategy:
@@ -105,4 +107,4 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
         warnings.append(f"{src}: {what} (at {lon:.6f}, {lat:.6f})")
     if router.routed:
         log.info("%s: %d legs routed round land", src, router.routed)
-    return PlannedPath(allpts, roles, lines, frame, proposal.clusters, warnings)
+    return PlannedPath(allpts, roles, lines, frame, proposal.clusters, warnings, bound_m(pattern, frame, params))

@@ -1,0 +1,115 @@
+"""Lower bounds of each pattern's own path length on a map (docs/planner.md, "Bounds").
+
+The ideal (water area / footprint) is what a boat sweeping without overlap or turns
+would need; no pattern reaches it on a narrow river. These bounds are what the
+pattern itself cannot go below on this map, from its frame's cross-sections:
+
+- L-Cover: a cross-section (station) needs n = FewestPasses.passes passes; a path from
+  v_s crosses it an odd number of times when it ends beyond it and an even number when
+  it ends before it (``far_end``: every station odd; ``return``: every station even, at
+  least 2). Each crossing is at least the station's share of the centreline, so the
+  bound is sum(c_i · Δu_i), c_i = n_i raised to the parity. Turns, ramps and gap fill
+  come on top.
+- T-Cover: lines at most s apart everywhere along them, so N ≥ G/s + 1 of them, G the
+  reach's length measured on whichever of the free chord's two ends and its middle has
+  gone furthest between stations (the outer bank of a bend); each line the free chord
+  wide where it lies; between lines the boat moves down the reach, L in all: the free
+  chords at N points evenly along G, summed, + L.
+- Z-Cover: every leg goes down the reach at an angle θ ≥ θ0 from the downriver
+  direction, so the path is at least (L − W) / cos θ0, W the typical width (the
+  zig-zag starts and ends at a bank; zcover-fixed: its fixed angle).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from missions.planner.base import PlanParams
+from missions.planner.frame import ReachFrame
+from missions.planner.lcover import FewestPasses
+
+
+def station_weights(u: np.ndarray) -> np.ndarray:
+    """Each station's share of the centreline: half the gap to each neighbour."""
+    if len(u) < 2:
+        return np.zeros(len(u))
+    mids = np.concatenate([[u[0]], 0.5 * (u[1:] + u[:-1]), [u[-1]]])
+    return np.diff(mids)
+
+
+def lcover_crossings(frame: ReachFrame, params: PlanParams) -> tuple[np.ndarray, np.ndarray]:
+    """(crossings per station with the plan's end parity, each station's share of the centreline)."""
+    obj = FewestPasses(params.spacing_m, params.margin_m)
+    n = np.asarray([obj.passes(st) for st in frame.stations], int)
+    if params.end_behaviour == "return":
+        c = np.where(n % 2 == 0, n, n + 1)
+    else:
+        c = np.where(n % 2 == 1, n, n + 1)
+    u = np.asarray([st.u_m for st in frame.stations], float)
+    return c, station_weights(u)
+
+
+def lcover_bound_m(frame: ReachFrame, params: PlanParams) -> float:
+    c, w = lcover_crossings(frame, params)
+    return float((c * w).sum())
+
+
+#: T-Cover's bound measures the free chord's ends' track over this much either way (m).
+END_SMOOTH_M = 25.0
+
+
+def tcover_bound_m(frame: ReachFrame, params: PlanParams) -> float:
+    sts = frame.stations
+    u = np.asarray([st.u_m for st in sts], float)
+    free = np.asarray([st.free_length_m for st in sts], float)
+    length = float(u[-1] - u[0]) if len(u) > 1 else 0.0
+    if length <= 0:
+        return float(free.max(initial=0.0))
+    # Lines at most s apart wherever they are, so at the free chord's ends too: on a bend the
+    # outer end's track between stations is longer than the centreline's.
+    right = np.asarray([st.point(st.intervals[0][0]) for st in sts], float)
+    left = np.asarray([st.point(st.intervals[-1][1]) for st in sts], float)
+    nrm = np.asarray([st.normal for st in sts], float)
+    tang = np.column_stack([nrm[:, 1], -nrm[:, 0]])
+    mid_t = 0.5 * (tang[1:] + tang[:-1])
+    mid_t /= np.maximum(np.hypot(*mid_t.T), 1e-12)[:, None]
+
+    def along(p: np.ndarray) -> np.ndarray:  # across the previous chord, as the pattern measures its gaps
+        # Over ±END_SMOOTH_M of stations: a wobbling bank or a bar's tip is not a longer track.
+        k = max(1, round(END_SMOOTH_M / max(float(np.median(np.diff(u))), 1e-6)))
+        d = np.einsum("ij,ij->i", np.diff(p, axis=0), mid_t)
+        ker = np.ones(2 * k + 1) / (2 * k + 1)
+        out: np.ndarray = np.abs(np.convolve(np.pad(d, k, mode="edge"), ker, mode="valid"))
+        return out
+
+    gap = np.maximum.reduce([np.diff(u), along(right), along(left)])
+    lines = math.ceil(float(gap.sum()) / params.spacing_m - 1e-9) + 1
+    # Where those lines fall: evenly in the worst-side distance along the reach.
+    at = np.linspace(0.0, float(gap.sum()), lines)
+    cum = np.concatenate([[0.0], np.cumsum(gap)])
+    return float(np.interp(at, cum, free).sum()) + length
+
+
+def zcover_bound_m(frame: ReachFrame, angle_deg: float) -> float:
+    u = [st.u_m for st in frame.stations]
+    # The zig-zag starts and ends at the bank, up to a river's width short of the reach's ends.
+    length = max(0.0, (u[-1] - u[0]) - frame.width_m) if len(u) > 1 else 0.0
+    return float(length / math.cos(math.radians(angle_deg)))
+
+
+def bound_m(pattern: str, frame: ReachFrame, params: PlanParams) -> float:
+    """The pattern's own lower bound of path length on this frame (metres); ``return`` plans
+    of T-Cover and Z-Cover add the reach's length (L-Cover's parity already has it)."""
+    if pattern == "lcover":
+        return lcover_bound_m(frame, params)
+    u = [st.u_m for st in frame.stations]
+    back = (u[-1] - u[0]) if params.end_behaviour == "return" and len(u) > 1 else 0.0
+    if pattern == "tcover":
+        return tcover_bound_m(frame, params) + back
+    if pattern == "zcover":
+        return zcover_bound_m(frame, params.z_theta0_deg) + back
+    if pattern == "zcover-fixed":
+        return zcover_bound_m(frame, params.z_fixed_deg) + back
+    raise ValueError(pattern)
