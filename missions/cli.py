@@ -60,6 +60,16 @@ def register(subparsers: Any) -> None:
     p.add_argument("--capacity", type=int, default=724, metavar="N",
                    help="the autopilot's mission capacity, home included: longer plans are split into "
                         "legs ending at line ends (default 724)")
+    p.add_argument("--current", metavar="SPEC",
+                   help="the river's current, for the time model and pass order: uniform:V (V m/s downstream, "
+                        "v_s → far end), profile:V (V in the thalweg, ∝ depth^(2/3) on a parabolic bed), "
+                        "profile:V:DEPTH.tif (depth from a survey map) or grid:FILE.tif (east, north m/s); "
+                        "docs/planner.md")
+    p.add_argument("--boat-speed", type=float, default=2.0, metavar="MPS",
+                   help="the boat's speed through the water at survey throttle (default 2)")
+    p.add_argument("--wp-speed", type=float, metavar="MPS",
+                   help="the autopilot's WP_SPEED over the ground (default: not limiting, the boat at "
+                        "--boat-speed through the water)")
     p.add_argument("--fixed-angle", type=float, default=45.0, metavar="DEG", help="fixed-angle baseline's angle (default 45)")
     p.set_defaults(func=cmd_plan)
 
@@ -92,6 +102,7 @@ def _params(args: argparse.Namespace) -> Any:
         z_rays=args.rays, z_alpha_deg=args.alpha, z_theta0_deg=args.theta0,
         z_delta_eps=args.delta_eps, z_fixed_deg=args.fixed_angle,
         simplify_m=args.tolerance, turn_radius_m=args.turn_radius, capacity=args.capacity,
+        current=args.current, boat_speed_mps=args.boat_speed, wp_speed_mps=args.wp_speed,
     )
 
 
@@ -102,6 +113,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     params = _params(args)
     params.check("command line")
+    if args.current is not None:
+        from missions.planner.current import CurrentSpec
+
+        CurrentSpec.parse(args.current)  # before the map loads: a typo is exit 2 at once
     outputs: list[tuple[Path, str]] = [(Path(args.output), "plan")]
     if args.preview:
         outputs.append((Path(args.preview), "preview"))
@@ -161,6 +176,10 @@ def _print(result: dict[str, Any], as_json: bool) -> None:
     if m.get("bound_length_m"):
         print(f"  path {m['path_to_bound']:.3f} × its pattern's bound ({m['bound_length_m'] / 1000:.2f} km), "
               f"{m['path_to_ideal']:.3f} × the ideal ({m['ideal_length_m'] / 1000:.2f} km, area / footprint)")
+    if m.get("predicted_time_s"):
+        bound = (f", {m['time_to_bound']:.3f} × its bound ({m['time_bound_s'] / 3600:.2f} h, no turns)"
+                 if m.get("time_bound_s") else "")
+        print(f"  predicted survey time {m['predicted_time_s'] / 3600:.2f} h{bound}")
     print(f"  covered {m['covered_area_pct']:.1f}% of the water, {m['covered_reachable_pct']:.1f}% of the reachable water")
     print(f"  return path {m['return_path_pct']:.1f}% ({m['return_path_m'] / 1000:.2f} km back to v_s)")
     print(f"  turns over 30°: {m['turns_over_30deg']}, total turning {m['total_turning_deg']:.0f}°")

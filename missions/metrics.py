@@ -20,6 +20,9 @@
   without overlap or turns would need; path_to_ideal = path_length_m / ideal_length_m.
 - bound_length_m, path_to_bound: the pattern's own lower bound of path length on this
   map (missions/planner/bounds.py; 0 when unknown) and the path over it.
+- predicted_time_s: the survey's time from the first waypoint to the last under the plan's
+  current at its boat speed (missions/planner/timing.py); time_bound_s: the pattern's lower
+  bound of it (bounds.time_bound_s, no turns); time_to_bound: the one over the other.
 - overlap_pct: swept more than once, (path length × footprint − swept area) over the
   swept area (swept area = the footprint along the path, unclipped), × 100.
 
@@ -64,6 +67,9 @@ class Metrics:
     line_turning_deg_per_km: float = 0.0
     bound_length_m: float = 0.0
     path_to_bound: float = 0.0
+    predicted_time_s: float = 0.0
+    time_bound_s: float = 0.0
+    time_to_bound: float = 0.0
 
     def to_json(self) -> dict[str, float | int]:
         return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
@@ -121,6 +127,14 @@ def compute(pts: FloatArray, roles: list[str], water: Polygon, *, footprint_m: f
         bound_length_m=bound_m,
         path_to_bound=path_len / bound_m if bound_m > 0 else 0.0,
     )
+
+
+def with_times(m: Metrics, predicted_s: float, bound_s: float) -> Metrics:
+    """``m`` with the time model's figures."""
+    from dataclasses import replace
+
+    return replace(m, predicted_time_s=predicted_s, time_bound_s=bound_s,
+                   time_to_bound=predicted_s / bound_s if bound_s > 0 else 0.0)
 
 
 #: Survey legs either side of a turn whose headings differ by more than this make a U-turn.

@@ -28,6 +28,8 @@ def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list
     m = metrics_mod.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
                             margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph,
                             bound_m=path.bound_m)
+    if path.time is not None:
+        m = metrics_mod.with_times(m, path.time.total_s, path.time_bound_s)
     plan = to_plan(river, pattern, params, path, m, river.end_lonlat)
     blobs: list[tuple[Path, bytes]] = []
     for target, what in outputs:
@@ -83,6 +85,7 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
                             footprint_m=float(footprint),
                             margin_m=float(p.get("margin_m", 0.0)), start=(float(sx), float(sy)),
                             bound_m=float(plan.metrics.get("bound_length_m", 0.0) or 0.0))
+    m = metrics_mod.with_times(m, *_plan_times(plan, pts, water, proj, map_path))
     # Where the items lie: a plan edited by hand or a script still gives normal figures.
     checks: list[str] = []
     if fence is not None:
@@ -91,3 +94,34 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
         checks += outside_warnings(pts, water, f"the water of {map_path.name} (ashore)")
     return {"pattern": plan.pattern, "plan": str(plan_path_), "metrics": m.to_json(),
             "warnings": [*checks, *plan.warnings, *plan.metrics.get("warnings", [])]}
+
+
+def _plan_times(plan: Any, pts: Any, water: Any, proj: LocalProjection, map_path: Path | None) -> tuple[float, float]:
+    """The time model on the plan's own current and boat speed (parameters ``current``,
+    ``boat_speed_mps``, ``wp_speed_mps``), the current laid on the measured water; the
+    time bound is the plan's own (it needs the pattern's frame)."""
+    from missions.errors import BadInputError
+    from missions.planner.current import CurrentSpec, StillWater, build_current
+    from missions.planner.timing import BoatModel, predict
+
+    p = plan.parameters
+    boat = BoatModel(float(p.get("boat_speed_mps", 2.0) or 2.0), p.get("wp_speed_mps"))
+    spec = p.get("current")
+    current: Any = StillWater()
+    if spec:
+        from missions.planner.frame import ReachFrame
+
+        start = proj.to_local(*plan.start_lonlat)
+        end_ll = p.get("end_lonlat") or (plan.items[-1].lon, plan.items[-1].lat)
+        end = proj.to_local(float(end_ll[0]), float(end_ll[1]))
+        frame = ReachFrame.build(water, (float(start[0]), float(start[1])), (float(end[0]), float(end[1])),
+                                 margin_m=float(p.get("margin_m", 3.0)), step_m=float(p.get("delta_w_m", 10.0)),
+                                 source=str(map_path or plan.source), extend_ends=True)
+        try:
+            current = build_current(CurrentSpec.parse(str(spec), "riverine.parameters.current", plan.source),
+                                    frame, proj, "riverine.parameters.current")
+        except BadInputError:  # its grid or depth map is not here: the planner's own figure
+            return (float(plan.metrics.get("predicted_time_s", 0.0) or 0.0),
+                    float(plan.metrics.get("time_bound_s", 0.0) or 0.0))
+    est = predict(pts, current, boat)
+    return est.total_s, float(plan.metrics.get("time_bound_s", 0.0) or 0.0)

@@ -40,6 +40,9 @@ class PlanParams:
         longer plans are split into legs that each end at a line end (docs/contracts.md).
     turn_radius_m : the boat's turning radius; survey lines are smoothed over at least
         twice this (and over the map's resolution), so their curvature is one it can follow.
+    current : the river's current (missions/planner/current.py); None: still water.
+    boat_speed_mps, wp_speed_mps : the boat's speed through the water and the autopilot's
+        WP_SPEED over the ground (None: not limiting), for the time model (timing.py).
     """
 
     spacing_m: float
@@ -56,6 +59,9 @@ class PlanParams:
     simplify_m: float | None = None
     turn_radius_m: float = 5.0
     capacity: int = 724
+    current: str | None = None  # missions/planner/current.py: uniform:V, profile:V[:DEPTH.tif], grid:FILE.tif
+    boat_speed_mps: float = 2.0  # through the water, at survey throttle (timing.py)
+    wp_speed_mps: float | None = None  # the autopilot's WP_SPEED over ground; None: not limiting
 
     @property
     def footprint(self) -> float:
@@ -95,6 +101,11 @@ class PlanParams:
             raise bad("margin_m", self.margin_m, "must be zero or positive")
         if self.end_behaviour not in END_BEHAVIOURS:
             raise bad("end_behaviour", self.end_behaviour, f"expected one of {END_BEHAVIOURS}")
+        if not math.isfinite(self.boat_speed_mps) or self.boat_speed_mps <= 0:
+            raise bad("boat_speed_mps", self.boat_speed_mps, "the boat's speed through the water must be a "
+                      "positive number of m/s")
+        if self.wp_speed_mps is not None and (not math.isfinite(self.wp_speed_mps) or self.wp_speed_mps <= 0):
+            raise bad("wp_speed_mps", self.wp_speed_mps, "WP_SPEED must be a positive number of m/s")
         if self.capacity < 2:
             raise bad("capacity", self.capacity, "the autopilot must hold home and one item")
         if self.z_rays < 1:

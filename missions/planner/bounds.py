@@ -27,8 +27,10 @@ import math
 import numpy as np
 
 from missions.planner.base import PlanParams
+from missions.planner.current import Current
 from missions.planner.frame import ReachFrame
 from missions.planner.lcover import FewestPasses
+from missions.planner.timing import BoatModel
 
 
 def station_weights(u: np.ndarray) -> np.ndarray:
@@ -113,3 +115,52 @@ def bound_m(pattern: str, frame: ReachFrame, params: PlanParams) -> float:
     if pattern == "zcover-fixed":
         return zcover_bound_m(frame, params.z_fixed_deg) + back
     raise ValueError(pattern)
+
+
+def _lane_speeds(frame: ReachFrame, current: Current, k: int = 9) -> tuple[np.ndarray, np.ndarray]:
+    """Per station, the slowest and fastest current along its downstream direction on its free chord."""
+    from missions.planner.current import StillWater
+
+    n = len(frame.stations)
+    if isinstance(current, StillWater):
+        return np.zeros(n), np.zeros(n)
+    pts, owner = [], []
+    for i, st in enumerate(frame.stations):
+        for a, b in st.intervals:
+            for t in np.linspace(a, b, k):
+                pts.append(st.point(float(t)))
+                owner.append(i)
+    own = np.asarray(owner)
+    v = current.at(np.asarray(pts, float))
+    nrm = np.asarray([st.normal for st in frame.stations], float)
+    tang = np.column_stack([nrm[:, 1], -nrm[:, 0]])
+    along = (v * tang[own]).sum(axis=1)
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    np.minimum.at(lo, own, along)
+    np.maximum.at(hi, own, along)
+    return lo, hi
+
+
+def time_bound_s(pattern: str, frame: ReachFrame, params: PlanParams, current: Current, boat: BoatModel) -> float:
+    """A lower bound of the survey's time under the current (turns and accelerations left out).
+
+    L-Cover: each station's crossings, (c + 1)/2 of them downstream for ``far_end`` (c/2 for
+    ``return``), the rest upstream; downstream ones in the fastest water of the chord, at
+    min(WP_SPEED, V + c_max), upstream ones in the slowest, at min(WP_SPEED, V − c_min), c
+    the current along the reach (v_s → far end; negative where it flows towards v_s).
+    Other patterns: their length bound at the fastest ground speed anywhere.
+    """
+    lo, hi = _lane_speeds(frame, current)
+    v = boat.boat_speed_mps
+    cap = boat.wp_speed_mps if boat.wp_speed_mps is not None else math.inf
+    if pattern != "lcover":
+        g = min(cap, v + float(np.abs(np.concatenate([lo, hi])).max(initial=0.0)))
+        return bound_m(pattern, frame, params) / g
+    c, w = lcover_crossings(frame, params)
+    down = (c + 1) // 2 if params.end_behaviour != "return" else c // 2
+    up = c - down
+    g_down = np.minimum(cap, v + hi)
+    g_up = np.minimum(cap, np.maximum(v - lo, 1e-3))
+    g_down = np.maximum(g_down, 1e-3)
+    return float((w * (down / g_down + up / g_up)).sum())

@@ -15,12 +15,14 @@ from missions.errors import BadInputError
 from missions.geo import FloatArray
 from missions.maps import RiverMap
 from missions.planner.base import PATTERNS, Cluster, PatternStrategy, PlanParams
-from missions.planner.bounds import bound_m
+from missions.planner.bounds import bound_m, time_bound_s
+from missions.planner.current import Current, CurrentSpec, StillWater, build_current, max_speed_mps
 from missions.planner.frame import ReachFrame
 from missions.planner.gapfill import GapFill
 from missions.planner.lcover import LCover
 from missions.planner.routing import Router
 from missions.planner.tcover import TANGENT_WIDTHS, TCover
+from missions.planner.timing import BoatModel, TimeEstimate, predict
 from missions.planner.zcover import zcover_equal_triangles, zcover_fixed
 
 log = logging.getLogger(__name__)
@@ -37,6 +39,10 @@ class PlannedPath:
     clusters: list[Cluster] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     bound_m: float = 0.0  # the pattern's own lower bound of path length (bounds.py)
+    current: Current = field(default_factory=StillWater)
+    boat: BoatModel = field(default_factory=BoatModel)
+    time: TimeEstimate | None = None  # predicted under the current (timing.py)
+    time_bound_s: float = 0.0
 
 
 def strategy_for(pattern: str, params: PlanParams) -> PatternStrategy:
@@ -65,6 +71,7 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     if params.spacing_m > widest:
         raise BadInputError(src, "spacing_m", f"{params.spacing_m:g} m is wider than the river "
                             f"(widest cross-section {widest:.0f} m)")
+    current = reach_current(params, frame, river)
     proposal = strategy.propose(frame, params)
     router = Router(frame.free, frame.free_check)
     pts: list[FloatArray] = []
@@ -107,4 +114,25 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
         warnings.append(f"{src}: {what} (at {lon:.6f}, {lat:.6f})")
     if router.routed:
         log.info("%s: %d legs routed round land", src, router.routed)
-    return PlannedPath(allpts, roles, lines, frame, proposal.clusters, warnings, bound_m(pattern, frame, params))
+    boat = boat_model(params)
+    return PlannedPath(allpts, roles, lines, frame, proposal.clusters, warnings, bound_m(pattern, frame, params),
+                       current, boat, predict(allpts, current, boat),
+                       time_bound_s(pattern, frame, params, current, boat))
+
+
+def boat_model(params: PlanParams) -> BoatModel:
+    return BoatModel(params.boat_speed_mps, params.wp_speed_mps)
+
+
+def reach_current(params: PlanParams, frame: ReachFrame, river: RiverMap) -> Current:
+    """The current of ``params.current`` on this reach, refused (exit 2) where the boat could
+    not stem it."""
+    if params.current is None:
+        return StillWater()
+    current = build_current(CurrentSpec.parse(params.current), frame, river.projection)
+    fastest = max_speed_mps(current, frame)
+    if fastest >= params.boat_speed_mps:
+        raise BadInputError("command line", "--current",
+                            f"{params.current}: {fastest:.2f} m/s on this reach is as fast as the boat "
+                            f"(--boat-speed {params.boat_speed_mps:g} m/s): it could not make way upstream")
+    return current

@@ -274,8 +274,10 @@ class River:
         n = math.hypot(fx, fy)
         if n < 1e-9:
             return 0.0, 0.0
-        # A smooth cross-channel profile, zero at the banks and flat near the middle.
-        speed = self.current_max_mps * math.sqrt(cen) * (1.5 - 0.5 * cen)
+        # The planner's profile (missions/planner/current.py, profile:V): Manning's u ∝ d^(2/3)
+        # on a parabolic bed, d ∝ 1 − η² with η = 1 − centrality, so (cen·(2 − cen))^(2/3):
+        # zero at the banks, flat near the middle.
+        speed = self.current_max_mps * (cen * (2.0 - cen)) ** (2.0 / 3.0)
         return speed * fx / n, speed * fy / n
 
     def nearest_water_start(self) -> tuple[float, float]:
