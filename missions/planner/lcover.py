@@ -1080,8 +1080,54 @@ class _Snake:
         return order if len(order) == len(self.lanes) else None
 
 
+#: Lanes are reordered for the current only where it differs across a section by this much (m/s).
+CURRENT_SPREAD_MPS = 0.05
+
+
+def lane_along(lay: Layout, velocity: Callable[[FloatArray], FloatArray]) -> FloatArray:
+    """Each lane's mean current along the reach (downriver +), from its points."""
+    g = lay.grid
+    pts = g.reshape(-1, 2)
+    v = velocity(pts).reshape(g.shape)
+    nrm = np.asarray([st.normal for st in lay.seg], float)
+    tang = np.column_stack([nrm[:, 1], -nrm[:, 0]])
+    out: FloatArray = np.einsum("ikj,ij->ik", v, tang).mean(axis=0)
+    return out
+
+
+def for_current(lay: Layout, along: FloatArray) -> Layout:
+    """The section's lanes reordered so that the snake (down on even columns, up on odd ones,
+    from either bank) runs upriver in the slowest water (or the most adverse: near the banks)
+    and downriver in the fastest (the thalweg). Each lane keeps its place across the river;
+    only the order the path takes them in changes, so the U-turns between them cross the lanes
+    between. Bands (right, left of the direction) are mirrored for lanes whose direction flips."""
+    c = lay.grid.shape[1]
+    if c < 3 or float(along.max() - along.min()) < CURRENT_SPREAD_MPS:
+        return lay
+    k_up = (c - 1) // 2
+    slow = np.argsort(along, kind="stable")
+    ups = sorted(int(k) for k in slow[:k_up])
+    downs = sorted(int(k) for k in slow[k_up:])
+    perm: list[int] = []
+    for i in range(c):
+        perm.append(downs[i // 2] if i % 2 == 0 else ups[i // 2])
+    bands: list[tuple[float, float] | None] = []
+    for j, k in enumerate(perm):
+        b = lay.bands[k]
+        bands.append(b if b is None or (j % 2) == (k % 2) else (-b[1], -b[0]))
+    return dataclasses.replace(lay, grid=lay.grid[:, perm], roles=[lay.roles[k] for k in perm],
+                               tols=[lay.tols[k] for k in perm], bands=bands)
+
+
 class LCover:
     name = "lcover"
+
+    def __init__(self, velocity: Callable[[FloatArray], FloatArray] | None = None, joins: bool = True) -> None:
+        #: With a current (``velocity``: points → east, north m/s) the lanes of a section on its
+        #: own go in the order the current favours (:func:`for_current`); ``joins`` False: every
+        #: section on its own (no snakes across section ends). None: as in still water.
+        self.velocity = velocity
+        self.joins = joins
 
     def station_step_m(self, params: PlanParams) -> float:
         return params.delta_w
@@ -1152,6 +1198,12 @@ class LCover:
 
         groups = choose_sections(u, counts, params, line, channels, waypoints)
         layouts = layouts_for(groups)
+        if self.velocity is not None:
+            velocity = self.velocity
+            ok = [self.joins and joinable(a, b) for a, b in zip(layouts[:-1], layouts[1:], strict=True)]
+            alone = [not ((k > 0 and ok[k - 1]) or (k < len(ok) and ok[k])) for k in range(len(layouts))]
+            layouts = [for_current(lay, lane_along(lay, velocity)) if alone[k] else lay
+                       for k, lay in enumerate(layouts)]
         clusters = [Cluster(lay.seg[0].u_m, lay.seg[-1].u_m, lay.n,
                             (lay.seg[0].point(lay.seg[0].intervals[0][0]), lay.seg[0].point(lay.seg[0].intervals[-1][1])))
                     for lay in layouts]
@@ -1160,7 +1212,7 @@ class LCover:
         while i < len(layouts):
             snake = self._start(layouts[i], b.cur)
             j = i
-            while j + 1 < len(layouts) and joinable(layouts[j], layouts[j + 1]):
+            while self.joins and j + 1 < len(layouts) and joinable(layouts[j], layouts[j + 1]):
                 joined = snake.join(layouts[j], layouts[j + 1], params, sigma)
                 if joined is None:
                     break

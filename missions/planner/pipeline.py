@@ -43,6 +43,7 @@ class PlannedPath:
     boat: BoatModel = field(default_factory=BoatModel)
     time: TimeEstimate | None = None  # predicted under the current (timing.py)
     time_bound_s: float = 0.0
+    blind_time_s: float = 0.0  # L-Cover under a current: the current-blind plan's predicted time
 
 
 def strategy_for(pattern: str, params: PlanParams) -> PatternStrategy:
@@ -58,6 +59,25 @@ def strategy_for(pattern: str, params: PlanParams) -> PatternStrategy:
 
 
 def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: ReachFrame | None = None) -> PlannedPath:
+    """The plan; under a current (``params.current``), L-Cover is planned both current-blind and
+    with its lanes ordered for the current (LCover(velocity)), and the faster by the time model
+    is kept (docs/planner.md, "Planning for time")."""
+    blind = _plan_path(river, pattern, params, frame=frame)
+    if pattern != "lcover" or isinstance(blind.current, StillWater):
+        return blind
+    best = blind
+    for joins in (True, False):
+        aware = _plan_path(river, pattern, params, frame=blind.frame, aware=True, joins=joins)
+        assert best.time is not None and aware.time is not None
+        if aware.time.total_s < best.time.total_s:
+            best = aware
+    assert blind.time is not None
+    best.blind_time_s = blind.time.total_s
+    return best
+
+
+def _plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: ReachFrame | None = None,
+               aware: bool = False, joins: bool = True) -> PlannedPath:
     src = river.provenance.source
     params.check("parameters")
     strategy = strategy_for(pattern, params)
@@ -72,6 +92,8 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
         raise BadInputError(src, "spacing_m", f"{params.spacing_m:g} m is wider than the river "
                             f"(widest cross-section {widest:.0f} m)")
     current = reach_current(params, frame, river)
+    if aware:
+        strategy = LCover(current.at, joins)
     proposal = strategy.propose(frame, params)
     router = Router(frame.free, frame.free_check)
     pts: list[FloatArray] = []
