@@ -5,6 +5,10 @@ Each (map, pattern) runs in its own process, so peak RSS is that plan's own
 
     python benchmarks/plan.py [--rivers DIR] [--spacing 10] [--json] [--only NAME]
                               [--save FILE.json] [--before FILE.json]
+                              [--current SPEC --boat-speed MPS [--wp-speed MPS]]
+
+``--current`` plans under that current (issue 23) and prints each plan's predicted time,
+the current-blind L-Cover's (``blind``, 0 for other patterns) and their ratio.
 
 ``--before`` prints the issue-14 measures (path / ideal, waypoints and turning per
 km, overlap, plan time) of a saved earlier run beside this one, per river and
@@ -35,7 +39,8 @@ RASTER_ENDS = {
 }
 
 
-def _one(map_path: str, pattern: str, spacing: float, queue: Any) -> None:
+def _one(map_path: str, pattern: str, spacing: float, queue: Any, current: tuple[str | None, float, float | None]
+         = (None, 2.0, None)) -> None:
     sys.path.insert(0, str(ROOT))
     from missions import metrics
     from missions.maps import load_map
@@ -46,12 +51,14 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any) -> None:
     ends = RASTER_ENDS.get(Path(map_path).stem, (None, None))
     river = load_map(map_path, start=ends[0], end=ends[1])
     t1 = time.monotonic()
-    params = PlanParams(spacing_m=spacing)
+    params = PlanParams(spacing_m=spacing, current=current[0], boat_speed_mps=current[1], wp_speed_mps=current[2])
     path = plan_path(river, pattern, params)
     t2 = time.monotonic()
     m = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
                         margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph,
                             bound_m=path.bound_m)
+    if path.time is not None:
+        m = metrics.with_times(m, path.time.total_s, path.time_bound_s)
     t3 = time.monotonic()
     # The legality target on the full map: path length outside water minus margin, island crossings.
     import numpy as np
@@ -75,14 +82,17 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any) -> None:
                "plan_end_to_end_s": round(t2 - t0, 2),
                "peak_rss_mb": round(rss_mb, 1), "outside_m": round(outside, 3),
                "island_crossings": crossings, "uturns": len(widths), "uturn_min_m": uturn_min,
-               "uturns_under_2r": narrow, **m.to_json()})
+               "uturns_under_2r": narrow, "blind_time_s": round(path.blind_time_s, 1),
+               "time_to_blind": round(path.time.total_s / path.blind_time_s, 4) if path.time and path.blind_time_s else None,
+               **m.to_json()})
 
 
-def run(map_path: Path, pattern: str, spacing: float, target: Any = _one, extra: tuple[Any, ...] = ()) -> dict[str, Any]:
-    """``target(map, pattern, spacing, *extra, queue)`` in a fresh process: its row."""
+def run(map_path: Path, pattern: str, spacing: float, target: Any = _one, extra: tuple[Any, ...] = (),
+        kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``target(map, pattern, spacing, *extra, queue, **kwargs)`` in a fresh process: its row."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    p = ctx.Process(target=target, args=(str(map_path), pattern, spacing, *extra, q))
+    p = ctx.Process(target=target, args=(str(map_path), pattern, spacing, *extra, q), kwargs=kwargs or {})
     p.start()
     result: dict[str, Any] = q.get() if p.is_alive() or not q.empty() else {}
     p.join()
@@ -107,6 +117,14 @@ def _row(r: dict[str, Any]) -> str:
             f"{r.get('waypoints_per_km', 0):6.1f} "
             f"{r.get('turning_deg_per_km', 0):7.0f} {r.get('line_turning_deg_per_km', 0):6.0f} "
             f"{r.get('overlap_pct', 0):6.1f} {r['waypoints']:6d}")
+
+
+def _times(r: dict[str, Any]) -> str:
+    if "error" in r:
+        return ""
+    ratio = r.get("time_to_blind")
+    return (f"  time {r['predicted_time_s'] / 3600:6.2f} h  blind {r['blind_time_s'] / 3600:6.2f} h"
+            f"  ×{ratio if ratio is not None else float('nan'):.3f}  /tbound {r.get('time_to_bound', 0):.3f}")
 
 
 #: The issue's targets: (key, bound, patterns it applies to, "max"/"min").
@@ -164,6 +182,10 @@ def main() -> int:
     ap.add_argument("--save", type=Path, help="write the rows as JSON here")
     ap.add_argument("--before", type=Path, help="a saved run to print beside this one")
     ap.add_argument("--no-raster", action="store_true", help="the polygons only")
+    ap.add_argument("--current", help="plan under this current (riverine plan --current): prints the predicted "
+                    "time, the current-blind plan's and their ratio")
+    ap.add_argument("--boat-speed", type=float, default=2.0)
+    ap.add_argument("--wp-speed", type=float)
     args = ap.parse_args()
     maps = select_maps(args.rivers, raster=not args.no_raster, only=args.only)
     rows = []
@@ -171,10 +193,10 @@ def main() -> int:
         print(HEADER, flush=True)
     for map_path in maps:
         for pat in args.patterns.split(","):
-            r = run(map_path, pat, args.spacing)
+            r = run(map_path, pat, args.spacing, kwargs={"current": (args.current, args.boat_speed, args.wp_speed)})
             rows.append(r)
             if not args.json:
-                print(_row(r), flush=True)
+                print(_row(r) + (_times(r) if args.current else ""), flush=True)
     if args.json:
         json.dump(rows, sys.stdout, indent=1)
         print()

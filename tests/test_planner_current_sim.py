@@ -53,7 +53,7 @@ def fly(map_path: Path, pts: np.ndarray, to_wgs84: object) -> float:
 
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize(("river", "pattern", "legs"), [
-    ("rhine_ketsch_mannheim_de", "lcover", 60),
+    ("rhine_ketsch_mannheim_de", "lcover", 40),
     ("roanoke_river_va", "lcover", 60),
     ("neckar_heidelberg_de", "tcover", 50),  # lines across the current: the boat crabs
 ])

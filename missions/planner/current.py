@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
+import shapely
 
 from missions.errors import BadInputError
 from missions.geo import FloatArray, LocalProjection
@@ -108,19 +109,18 @@ class SectionCurrent:
     t_hi: FloatArray  # (S,) chord's left bank
     shape: FloatArray  # (S, PROFILE_SAMPLES) speed / speed_mps across η = −1 … 1
     speed_mps: float
+    line: Any  # the centreline (LineString) and the stations' arc lengths along it
+    u: FloatArray
 
     def at(self, pts: FloatArray) -> FloatArray:
-        from scipy.spatial import cKDTree
-
         pts = np.asarray(pts, float).reshape(-1, 2)
         if not len(pts):
             return np.zeros((0, 2))
-        k = min(4, len(self.centres))
-        _, idx = cKDTree(self.centres).query(pts, k=k)
-        idx = np.asarray(idx).reshape(len(pts), k)
-        rel = pts[:, None, :] - self.centres[idx]
-        along = np.abs(np.einsum("nkj,nkj->nk", rel, self.tangents[idx]))
-        best = idx[np.arange(len(pts)), np.argmin(along, axis=1)]
+        # The cross-section a point is on: its station nearest along the centreline.
+        along = shapely.line_locate_point(self.line, shapely.points(pts))
+        j = np.clip(np.searchsorted(self.u, along), 1, max(len(self.u) - 1, 1))
+        best = np.where(np.abs(self.u[j - 1] - along) <= np.abs(self.u[np.minimum(j, len(self.u) - 1)] - along),
+                        j - 1, np.minimum(j, len(self.u) - 1))
         t = np.einsum("nj,nj->n", pts - self.centres[best], self.normals[best])
         lo, hi = self.t_lo[best], self.t_hi[best]
         eta = np.clip((2.0 * t - (lo + hi)) / np.maximum(hi - lo, 1e-9), -1.0, 1.0)
@@ -205,7 +205,8 @@ def build_current(spec: CurrentSpec | None, frame: ReachFrame, projection: Local
         shape = np.tile(parabolic_shape(), (n, 1))
         if spec.path is not None:
             shape = _depth_shapes(spec.path, centres, normals, t_lo, t_hi, shape, projection, field)
-    return SectionCurrent(centres, tangents, normals, t_lo, t_hi, shape, spec.speed_mps)
+    u = np.asarray([st.u_m for st in frame.stations], float)
+    return SectionCurrent(centres, tangents, normals, t_lo, t_hi, shape, spec.speed_mps, frame.centreline, u)
 
 
 def max_speed_mps(current: Current, frame: ReachFrame) -> float:

@@ -67,7 +67,7 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
         return blind
     best = blind
     for joins in (True, False):
-        aware = _plan_path(river, pattern, params, frame=blind.frame, aware=True, joins=joins)
+        aware = _plan_path(river, pattern, params, frame=blind.frame, aware=True, joins=joins, current=blind.current)
         assert best.time is not None and aware.time is not None
         if aware.time.total_s < best.time.total_s:
             best = aware
@@ -77,7 +77,7 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
 
 
 def _plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: ReachFrame | None = None,
-               aware: bool = False, joins: bool = True) -> PlannedPath:
+               aware: bool = False, joins: bool = True, current: Current | None = None) -> PlannedPath:
     src = river.provenance.source
     params.check("parameters")
     strategy = strategy_for(pattern, params)
@@ -91,7 +91,8 @@ def _plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reac
     if params.spacing_m > widest:
         raise BadInputError(src, "spacing_m", f"{params.spacing_m:g} m is wider than the river "
                             f"(widest cross-section {widest:.0f} m)")
-    current = reach_current(params, frame, river)
+    if current is None:
+        current = reach_current(params, frame, river)
     if aware:
         strategy = LCover(current.at, joins)
     proposal = strategy.propose(frame, params)
