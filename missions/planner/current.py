@@ -20,6 +20,7 @@ Everything here is in the planner's local frame (x east, y north, metres).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -116,11 +117,9 @@ class SectionCurrent:
         pts = np.asarray(pts, float).reshape(-1, 2)
         if not len(pts):
             return np.zeros((0, 2))
-        # The cross-section a point is on: its station nearest along the centreline.
-        along = shapely.line_locate_point(self.line, shapely.points(pts))
-        j = np.clip(np.searchsorted(self.u, along), 1, max(len(self.u) - 1, 1))
-        best = np.where(np.abs(self.u[j - 1] - along) <= np.abs(self.u[np.minimum(j, len(self.u) - 1)] - along),
-                        j - 1, np.minimum(j, len(self.u) - 1))
+        # The cross-section a point is on: the station whose centre is nearest (an STRtree of
+        # the centres, built once; on a bend's outer bank that may be a station or two off).
+        best = np.asarray(self._tree.query_nearest(shapely.points(pts), all_matches=False)[1], int)
         t = np.einsum("nj,nj->n", pts - self.centres[best], self.normals[best])
         lo, hi = self.t_lo[best], self.t_hi[best]
         eta = np.clip((2.0 * t - (lo + hi)) / np.maximum(hi - lo, 1e-9), -1.0, 1.0)
@@ -130,6 +129,10 @@ class SectionCurrent:
         sh = self.shape[best, j0] * (1 - f) + self.shape[best, j0 + 1] * f
         out: FloatArray = (self.speed_mps * sh)[:, None] * self.tangents[best]
         return out
+
+    @functools.cached_property
+    def _tree(self) -> Any:
+        return shapely.STRtree(shapely.points(self.centres))
 
     @property
     def max_speed_mps(self) -> float:
