@@ -6,6 +6,7 @@ physics, autopilot and mission protocol as the simulator process, with the missi
 uploaded and started over MAVLink, but no sockets and no real time (a 40-minute flight
 in a few seconds of CPU, and the same figures on a loaded machine). The planner's
 ``profile:V`` current and the simulator's ``--current V`` are the same rule (docs/planner.md).
+T-Cover's lines, across the current, are held within 3 m over the ground (the autopilot crabs).
 """
 
 from __future__ import annotations
@@ -25,8 +26,10 @@ from onboard.sim.runner import SimConfig
 BOAT, WP, CURRENT = 2.5, 4.0, 1.0
 
 
-def fly(map_path: Path, pts: np.ndarray, to_wgs84: object) -> float:
-    """Simulated seconds from AUTO to "Mission Complete" over the waypoints ``pts`` (local)."""
+def fly(map_path: Path, pts: np.ndarray, to_wgs84: object, track: list[tuple[float, float, int]] | None = None) -> float:
+    """Simulated seconds from AUTO to "Mission Complete" over the waypoints ``pts`` (local);
+    ``track``: gets the hull's true (lon, lat) and the leg it is on (k: pts[k] → pts[k + 1])
+    every half second of the flight."""
     lon, lat = to_wgs84(pts[:, 0], pts[:, 1])  # type: ignore[operator]
     sim = InProcessSim(SimConfig(map_path=str(map_path), home=(float(lon[0]), float(lat[0])), listen=[],
                                  current_mps=CURRENT, max_speed_mps=BOAT))
@@ -43,6 +46,10 @@ def fly(map_path: Path, pts: np.ndarray, to_wgs84: object) -> float:
             state = sim.vehicle.mission_state
             if t_start is None and state == "running":
                 t_start = sim.clock.t
+            if track is not None and t_start is not None:
+                b = sim.sim.boat.state
+                lo, la = sim.sim.river.proj.to_wgs84(b.x, b.y)
+                track.append((float(lo), float(la), sim.vehicle.cur - 2))  # seq 0 is home
             if state == "complete":
                 break
         assert t_start is not None and sim.vehicle.mission_state == "complete"
@@ -66,5 +73,30 @@ def test_predicted_time_is_within_5pct_of_flown(river: str, pattern: str, legs: 
     from missions.planner.timing import predict
 
     predicted = predict(pts, path.current, path.boat).total_s
-    flown = fly(map_path, pts, rmap.projection.to_wgs84)
+    track: list[tuple[float, float, int]] = []
+    flown = fly(map_path, pts, rmap.projection.to_wgs84, track)
     assert abs(predicted - flown) <= 0.05 * flown, (predicted, flown)
+    if pattern == "tcover":  # the lines across the current are held over the ground
+        t = np.asarray(track)
+        x, y = rmap.projection.to_local(t[:, 0], t[:, 1])
+        off = line_offsets(pts, path.roles[: legs + 1], np.column_stack([x, y]), t[:, 2].astype(int))
+        assert len(off) > 100 and float(off.max()) <= 3.0, float(off.max())
+
+
+def line_offsets(pts: np.ndarray, roles: list[str], xy: np.ndarray, leg: np.ndarray,
+                 trim_m: float = 10.0) -> np.ndarray:
+    """Distances from the track's points on each survey leg to that leg's line (more than
+    ``trim_m`` from its ends: the corners are the autopilot's to round)."""
+    out = []
+    for k, (a, b, role) in enumerate(zip(pts[:-1], pts[1:], roles[1:], strict=True)):
+        d = b - a
+        n = float(np.hypot(*d))
+        if role != "survey" or n < 3 * trim_m:
+            continue
+        u = d / n
+        rel = xy[leg == k] - a
+        along = rel @ u
+        across = np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0])
+        pick = (along > trim_m) & (along < n - trim_m)
+        out.extend(across[pick].tolist())
+    return np.asarray(out)
