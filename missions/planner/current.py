@@ -110,8 +110,6 @@ class SectionCurrent:
     t_hi: FloatArray  # (S,) chord's left bank
     shape: FloatArray  # (S, PROFILE_SAMPLES) speed / speed_mps across η = −1 … 1
     speed_mps: float
-    line: Any  # the centreline (LineString) and the stations' arc lengths along it
-    u: FloatArray
 
     def at(self, pts: FloatArray) -> FloatArray:
         pts = np.asarray(pts, float).reshape(-1, 2)
@@ -208,8 +206,7 @@ def build_current(spec: CurrentSpec | None, frame: ReachFrame, projection: Local
         shape = np.tile(parabolic_shape(), (n, 1))
         if spec.path is not None:
             shape = _depth_shapes(spec.path, centres, normals, t_lo, t_hi, shape, projection, field)
-    u = np.asarray([st.u_m for st in frame.stations], float)
-    return SectionCurrent(centres, tangents, normals, t_lo, t_hi, shape, spec.speed_mps, frame.centreline, u)
+    return SectionCurrent(centres, tangents, normals, t_lo, t_hi, shape, spec.speed_mps)
 
 
 def max_speed_mps(current: Current, frame: ReachFrame) -> float:
