@@ -15,11 +15,14 @@ from missions.errors import BadInputError
 from missions.geo import FloatArray
 from missions.maps import RiverMap
 from missions.planner.base import PATTERNS, Cluster, PatternStrategy, PlanParams
+from missions.planner.bounds import bound_m, time_bound_s
+from missions.planner.current import Current, CurrentSpec, StillWater, build_current, max_speed_mps
 from missions.planner.frame import ReachFrame
 from missions.planner.gapfill import GapFill
 from missions.planner.lcover import LCover
 from missions.planner.routing import Router
 from missions.planner.tcover import TANGENT_WIDTHS, TCover
+from missions.planner.timing import BoatModel, TimeEstimate, predict
 from missions.planner.zcover import zcover_equal_triangles, zcover_fixed
 
 log = logging.getLogger(__name__)
@@ -35,6 +38,12 @@ class PlannedPath:
     frame: ReachFrame
     clusters: list[Cluster] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    bound_m: float = 0.0  # the pattern's own lower bound of path length (bounds.py)
+    current: Current = field(default_factory=StillWater)
+    boat: BoatModel = field(default_factory=BoatModel)
+    time: TimeEstimate | None = None  # predicted under the current (timing.py)
+    time_bound_s: float = 0.0
+    blind_time_s: float = 0.0  # L-Cover under a current: the current-blind plan's predicted time
 
 
 def strategy_for(pattern: str, params: PlanParams) -> PatternStrategy:
@@ -50,6 +59,25 @@ def strategy_for(pattern: str, params: PlanParams) -> PatternStrategy:
 
 
 def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: ReachFrame | None = None) -> PlannedPath:
+    """The plan; under a current (``params.current``), L-Cover is planned both current-blind and
+    with its lanes ordered for the current (LCover(velocity)), and the faster by the time model
+    is kept (docs/planner.md, "Planning for time")."""
+    blind = _plan_path(river, pattern, params, frame=frame)
+    if pattern != "lcover" or isinstance(blind.current, StillWater):
+        return blind
+    best = blind
+    for joins in (True, False):
+        aware = _plan_path(river, pattern, params, frame=blind.frame, aware=True, joins=joins, current=blind.current)
+        assert best.time is not None and aware.time is not None
+        if aware.time.total_s < best.time.total_s:
+            best = aware
+    assert blind.time is not None
+    best.blind_time_s = blind.time.total_s
+    return best
+
+
+def _plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: ReachFrame | None = None,
+               aware: bool = False, joins: bool = True, current: Current | None = None) -> PlannedPath:
     src = river.provenance.source
     params.check("parameters")
     strategy = strategy_for(pattern, params)
@@ -63,6 +91,10 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     if params.spacing_m > widest:
         raise BadInputError(src, "spacing_m", f"{params.spacing_m:g} m is wider than the river "
                             f"(widest cross-section {widest:.0f} m)")
+    if current is None:
+        current = reach_current(params, frame, river)
+    if aware:
+        strategy = LCover(current.at, joins)
     proposal = strategy.propose(frame, params)
     router = Router(frame.free, frame.free_check)
     pts: list[FloatArray] = []
@@ -105,4 +137,25 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
         warnings.append(f"{src}: {what} (at {lon:.6f}, {lat:.6f})")
     if router.routed:
         log.info("%s: %d legs routed round land", src, router.routed)
-    return PlannedPath(allpts, roles, lines, frame, proposal.clusters, warnings)
+    boat = boat_model(params)
+    return PlannedPath(allpts, roles, lines, frame, proposal.clusters, warnings, bound_m(pattern, frame, params),
+                       current, boat, predict(allpts, current, boat),
+                       time_bound_s(pattern, frame, params, current, boat))
+
+
+def boat_model(params: PlanParams) -> BoatModel:
+    return BoatModel(params.boat_speed_mps, params.wp_speed_mps)
+
+
+def reach_current(params: PlanParams, frame: ReachFrame, river: RiverMap) -> Current:
+    """The current of ``params.current`` on this reach, refused (exit 2) where the boat could
+    not stem it."""
+    if params.current is None:
+        return StillWater()
+    current = build_current(CurrentSpec.parse(params.current), frame, river.projection)
+    fastest = max_speed_mps(current, frame)
+    if fastest >= params.boat_speed_mps:
+        raise BadInputError("command line", "--current",
+                            f"{params.current}: {fastest:.2f} m/s on this reach is as fast as the boat "
+                            f"(--boat-speed {params.boat_speed_mps:g} m/s): it could not make way upstream")
+    return current
