@@ -8,10 +8,13 @@ minutes). Prints a table, or ``--json``. Targets: <= 80 MB RSS, <= 5 % of one co
 
 With ``--live`` the daemon also serves its live view (``[live] enabled``) and one
 Foxglove WebSocket client, in this process, subscribes to every channel for the
-whole run (targets with it on: <= 100 MB RSS, <= 5 % of one core).
+whole run (targets with it on: <= 100 MB RSS, <= 5 % of one core). The client
+offers ``--live-subprotocol`` (default both names; ``foxglove.websocket.v1`` alone
+is what Lichtblick and the npm client offer, answered through the daemon's gate).
 
     .venv/bin/python benchmarks/daemon.py --duration 600
     .venv/bin/python benchmarks/daemon.py --duration 600 --live
+    .venv/bin/python benchmarks/daemon.py --duration 600 --live --live-subprotocol foxglove.websocket.v1
 """
 
 from __future__ import annotations
@@ -55,12 +58,13 @@ def proc_sample(pid: int) -> tuple[float, int, int]:
     return cpu, rss, hwm
 
 
-def live_client(url: str, stop: threading.Event, counts: dict[str, int]) -> None:
+def live_client(url: str, stop: threading.Event, counts: dict[str, int],
+                offer: list[str], answered: list[str]) -> None:
     """One Foxglove WebSocket client subscribed to every channel, counting messages."""
     from websockets.sync.client import connect
 
-    with connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],  # type: ignore[list-item]
-                 open_timeout=20) as ws:
+    with connect(url, subprotocols=offer, open_timeout=20) as ws:  # type: ignore[arg-type]
+        answered.append(str(ws.subprotocol))
         topics: dict[int, str] = {}
         while not stop.is_set():
             try:
@@ -108,8 +112,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plan", type=Path, help="a plan file (default: riverine plan lcover)")
     ap.add_argument("--live", action="store_true",
                     help="live view on, one Foxglove WebSocket client connected")
+    ap.add_argument("--live-subprotocol", action="append", metavar="NAME",
+                    help="with --live: the subprotocol the client offers (repeat for more; "
+                    "default foxglove.sdk.v1 and foxglove.websocket.v1)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    live_offer = args.live_subprotocol or ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
     from onboard.sim.harness import SimProcess
 
@@ -145,6 +153,7 @@ def main(argv: list[str] | None = None) -> int:
             f.write("\n[live]\nenabled = true\nport = 0\n")
     stop_client = threading.Event()
     live_counts: dict[str, int] = {}
+    live_answered: list[str] = []
     client_thread: threading.Thread | None = None
     log = open(work / "daemon.log", "wb")
     daemon = subprocess.Popen([*RIVERINE, "daemon", "--config", str(cfg)], stdout=log,
@@ -161,7 +170,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.live:
                 url = client.request("status")["live"]["url"]
                 client_thread = threading.Thread(target=live_client, name="live-client",
-                                                 args=(url, stop_client, live_counts))
+                                                 args=(url, stop_client, live_counts,
+                                                       live_offer, live_answered))
                 client_thread.start()
             t0 = time.monotonic()
             cpu0, _, _ = proc_sample(daemon.pid)
@@ -193,7 +203,9 @@ def main(argv: list[str] | None = None) -> int:
         "rss_mean_mb": round(sum(rss_vals) / len(rss_vals) / 1e6, 1),
         "rss_max_mb": round(max(rss_vals) / 1e6, 1), "rss_peak_hwm_mb": round(hwm / 1e6, 1),
         "mcap_bytes": mcap_bytes, "daemon_exit_on_sigterm": exit_code,
-        "live_view": args.live, "live_messages_received": sum(live_counts.values()),
+        "live_view": args.live, "live_offered": live_offer if args.live else None,
+        "live_answered": live_answered[0] if live_answered else None,
+        "live_messages_received": sum(live_counts.values()),
         "live_messages_by_topic": live_counts,
         "targets": {"rss_mb": 100 if args.live else 80, "cpu_pct": 5},
     }
@@ -209,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'RSS max, MB':28} {result['rss_max_mb']:>10.1f} {rss_target:>8}")
         print(f"{'RSS peak (VmHWM), MB':28} {result['rss_peak_hwm_mb']:>10.1f} {rss_target:>8}")
         if args.live:
-            print(f"{'live messages received':28} {result['live_messages_received']:>10d}")
+            print(f"{'live messages received':28} {result['live_messages_received']:>10d}"
+                  f"  ({result['live_answered']})")
         print(f"{'MCAP written, bytes':28} {mcap_bytes:>10d}")
         print(f"{'exit code on SIGTERM':28} {exit_code:>10d} {'0':>8}")
     return 0

@@ -319,7 +319,8 @@ class Daemon:
         if self.live is None:
             return {"enabled": self.cfg.live.enabled, "error": self.live_error or None}
         return {"enabled": True, "url": f"ws://{self.cfg.live.bind}:{self.live.port}",
-                "port": self.live.port, "sent": self.live.sent}
+                "port": self.live.port, "sent": self.live.sent,
+                "clients": self.live.clients, "refused": self.live.refused}
 
     def _health_status(self) -> dict[str, Any]:
         ok, detail = self.last_health

@@ -1,12 +1,16 @@
 """A live view of the survey in Foxglove: the recorder's channels over the
-Foxglove WebSocket protocol (``foxglove.websocket.v1``).
+Foxglove WebSocket protocol, offered as ``foxglove.websocket.v1`` (Lichtblick, the
+npm ``@foxglove/ws-protocol`` client, Foxglove Studio) or ``foxglove.sdk.v1``
+(current Foxglove): the same protocol under two names.
 
 The official ``foxglove-sdk`` serves them: its server runs in native threads, so
 the daemon's event loop only hands each message over (a JSON encoding and a copy,
-skipped while nobody subscribes). The topics, schemas and ``log_time`` are the
-MCAP log's (``onboard/recorder/schemas.py``), so one Foxglove layout
-(``docs/foxglove-layout.json``) opens both live and on a log. Messages go out as
-the recorder makes them, before the file's reorder window: a sounding can arrive
+skipped while nobody subscribes). The SDK answers only to ``foxglove.sdk.v1``, so it
+listens on a loopback port of its own behind :mod:`onboard.daemon.live_gate`, which
+owns the crew's port, takes either name and relays the bytes. The topics, schemas
+and ``log_time`` are the MCAP log's (``onboard/recorder/schemas.py``), so one Foxglove
+layout (``docs/foxglove-layout.json``) opens both live and on a log. Messages go out
+as the recorder makes them, before the file's reorder window: a sounding can arrive
 up to a fix interval after a newer fix, which Foxglove's panels take in their
 stride.
 
@@ -26,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 from onboard.common.config import LiveConfig
 from onboard.common.errors import OnboardError
+from onboard.daemon.live_gate import LiveGate
 from onboard.recorder import schemas
 
 if TYPE_CHECKING:
@@ -49,6 +54,7 @@ class LiveView:
         self.cfg = cfg
         self.name = name
         self._server: Any = None
+        self._gate: LiveGate | None = None
         self._context: Any = None
         self._channels: dict[str, foxglove.Channel] = {}
         self._latest: dict[str, tuple[bytes, int]] = {}
@@ -58,7 +64,18 @@ class LiveView:
 
     @property
     def port(self) -> int:
-        return int(self._server.port) if self._server is not None else 0
+        """The crew's port (the gate's), 0 when not serving."""
+        return self._gate.port if self._gate is not None else 0
+
+    @property
+    def refused(self) -> int:
+        """Connections refused at the handshake since start (neither name offered, plain HTTP)."""
+        return self._gate.refused if self._gate is not None else 0
+
+    @property
+    def clients(self) -> int:
+        """Viewers connected now."""
+        return self._gate.clients if self._gate is not None else 0
 
     def start(self) -> None:
         """Start serving; raises :class:`LiveViewError` if it cannot."""
@@ -74,14 +91,25 @@ class LiveView:
                 schema=Schema(name=schemas.schema_name(topic), encoding=schemas.SCHEMA_ENCODING,
                               data=schemas.schema_bytes(topic)))
         try:
+            # The SDK on a loopback port of its own: only the gate talks to it.
             self._server = foxglove.start_server(
-                name=self.name, host=self.cfg.bind, port=self.cfg.port, context=ctx,
+                name=self.name, host="127.0.0.1", port=0, context=ctx,
                 server_listener=_listener(self))
-        except Exception as err:  # the SDK raises its own error types for a busy port
+        except Exception as err:  # the SDK raises its own error types
+            raise LiveViewError(
+                f"live: cannot start the SDK's server on 127.0.0.1: {type(err).__name__}: {err}"
+            ) from err
+        gate = LiveGate(self.cfg.bind, self.cfg.port, int(self._server.port))
+        try:
+            gate.start()
+        except OSError as err:
+            self.stop()
             raise LiveViewError(
                 f"live: cannot serve on {self.cfg.bind}:{self.cfg.port}: {type(err).__name__}: {err}"
             ) from err
-        log.info("live view on ws://%s:%d (Foxglove WebSocket)", self.cfg.bind, self.port)
+        self._gate = gate
+        log.info("live view on ws://%s:%d (Foxglove WebSocket: foxglove.websocket.v1 or "
+                 "foxglove.sdk.v1)", self.cfg.bind, self.port)
 
     def publish(self, topic: str, log_time: int, message: dict[str, Any]) -> None:
         """Send one message to every subscriber of ``topic`` (the recorder's tap)."""
@@ -112,6 +140,9 @@ class LiveView:
             ch.log(latest[0], log_time=latest[1])
 
     def stop(self) -> None:
+        gate, self._gate = self._gate, None
+        if gate is not None:
+            gate.stop()  # the viewers first: their relays end, then the server
         server, self._server = self._server, None
         if server is not None:
             server.stop()
