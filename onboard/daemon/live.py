@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 from onboard.common.config import LiveConfig
 from onboard.common.errors import OnboardError
 from onboard.daemon.live_gate import LiveGate
+from onboard.daemon.live_layout import foxglove_layout
 from onboard.recorder import schemas
 
 if TYPE_CHECKING:
@@ -140,12 +141,14 @@ class LiveView:
             ch.log(latest[0], log_time=latest[1])
 
     def stop(self) -> None:
-        gate, self._gate = self._gate, None
-        if gate is not None:
-            gate.stop()  # the viewers first: their relays end, then the server
+        # The SDK's server first: it closes each viewer's WebSocket (the gate relays the
+        # close frames), then the gate stops.
         server, self._server = self._server, None
         if server is not None:
             server.stop()
+        gate, self._gate = self._gate, None
+        if gate is not None:
+            gate.stop()
 
 
 def _listener(view: LiveView) -> ServerListener:
@@ -164,55 +167,7 @@ def _listener(view: LiveView) -> ServerListener:
     return Listener()
 
 
-def foxglove_layout() -> str:
-    """The Foxglove layout shipped as ``docs/foxglove-layout.json`` (live and on a log).
-
-    Built with the SDK's own layout model, so Foxglove's format is the SDK's business.
-    Regenerate the file with ``python -m onboard.daemon.live > docs/foxglove-layout.json``;
-    a test checks that it is current.
-    """
-    import foxglove.layouts as fl
-
-    ts: Any = "receiveTime"  # log_time: the same clock live and on a log
-
-    def events(path: str, label: str) -> Any:
-        return fl.StateTransitionsSeries(value=path, label=label, timestamp_method=ts)
-
-    map_panel = fl.MapPanel(title="Boat, track and plan", config=fl.MapConfig(
-        follow_topic="/gps/fix", layer="map", zoom_level=18,
-        topic_colors={"/gps/fix": "#e6194b", "/track": "#4363d8", "/mission/plan": "#f58231"},
-        topic_config={"/gps/fix": fl.MapTopicSettings(history_mode="none",
-                                                      point_display_mode="pin")}))
-    depth = fl.PlotPanel(title="Depth (m below the surface)", config=fl.PlotConfig(
-        paths=[fl.PlotSeries(value="/depth.depth_m", timestamp_method=ts)],
-        min_y_value=0, show_legend=False, is_synced=True, x_axis_val="timestamp",
-        y_axis_label="depth m", following_view_width=300))
-    mission = fl.StateTransitionsPanel(title="Mission events and mode", config=fl.StateTransitionsConfig(
-        paths=[events("/mission/events.kind", "event"), events("/vehicle/state.mode", "mode"),
-               events("/vehicle/state.link_ok", "vehicle link")],
-        is_synced=True, show_points=True))
-    link = fl.IndicatorPanel(title="Link", config=fl.IndicatorConfig(
-        path="/vehicle/state.link_ok", style="background", fallback_color="#a0a0a0",
-        fallback_label="no state yet", rules=[
-            fl.IndicatorRule(raw_value="true", operator="=", color="#3cb44b", label="link ok"),
-            fl.IndicatorRule(raw_value="false", operator="=", color="#e6194b", label="LINK LOST"),
-        ]))
-    state = fl.RawMessagesPanel(title="Vehicle state", config=fl.RawMessagesConfig(
-        topic_path="/vehicle/state", expansion="all"))
-    last_event = fl.RawMessagesPanel(title="Last mission event", config=fl.RawMessagesConfig(
-        topic_path="/mission/events", expansion="all"))
-    logs = fl.LogPanel(title="Daemon log", config=fl.LogConfig(topic_to_render="/log"))
-
-    def split(direction: Any, *items: tuple[float, Any]) -> Any:
-        return fl.SplitContainer(direction=direction, items=[
-            fl.SplitItem(proportion=p, content=c) for p, c in items])
-
-    status = split("row", (1, split("column", (1, link), (3, state))), (1, last_event))
-    right = split("column", (3, depth), (2, mission), (3, status), (2, logs))
-    return fl.Layout(content=split("row", (3, map_panel), (2, right))).to_json()
-
-
-if __name__ == "__main__":
+if __name__ == "__main__":  # python -m onboard.daemon.live > docs/foxglove-layout.json
     import sys
 
     sys.stdout.write(json.dumps(json.loads(foxglove_layout()), indent=1) + "\n")

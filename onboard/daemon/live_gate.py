@@ -50,6 +50,8 @@ MAX_HEAD_BYTES = 16 * 1024
 CHUNK_BYTES = 64 * 1024
 #: A client must send its upgrade request, and the SDK answer it, within this.
 HANDSHAKE_TIMEOUT_S = 10.0
+#: On stop, how long viewers get to finish their close handshakes before they are cut.
+STOP_GRACE_S = 1.0
 #: Kinds of refusal remembered for log-once (beyond that every refusal logs at DEBUG).
 MAX_LOGGED_KINDS = 64
 
@@ -128,6 +130,7 @@ class LiveGate:
         self._thread: threading.Thread | None = None
         self._server: asyncio.Server | None = None
         self._tasks: set[asyncio.Task[None]] = set()
+        self._stopping: asyncio.Event
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -153,6 +156,7 @@ class LiveGate:
     def _run(self, started: Future[int]) -> None:
         loop = self._loop = asyncio.new_event_loop()
         try:
+            self._stopping = asyncio.Event()
             try:
                 self._server = loop.run_until_complete(asyncio.start_server(
                     self._serve, self.bind, self.requested_port, limit=CHUNK_BYTES))
@@ -160,18 +164,24 @@ class LiveGate:
                 started.set_exception(err)
                 return
             started.set_result(int(self._server.sockets[0].getsockname()[1]))
-            loop.run_until_complete(self._server.wait_closed())
-            # Give the connections' tasks their cancellation, then stop.
-            if self._tasks:
-                loop.run_until_complete(asyncio.wait(set(self._tasks), timeout=2.0))
+            loop.run_until_complete(self._stopping.wait())
+            self._server.close()
+            # The viewers' relays end once the SDK's server (stopped first) has said
+            # goodbye through them; what is left after a moment is cut.
+            loop.run_until_complete(self._finish_viewers(STOP_GRACE_S))
         finally:
             loop.close()
 
-    def _shutdown(self) -> None:
-        if self._server is not None:
-            self._server.close()
+    async def _finish_viewers(self, grace_s: float) -> None:
+        if self._tasks:
+            await asyncio.wait(set(self._tasks), timeout=grace_s)
         for task in list(self._tasks):
             task.cancel()
+        if self._tasks:
+            await asyncio.wait(set(self._tasks), timeout=grace_s)
+
+    def _shutdown(self) -> None:
+        self._stopping.set()
 
     # ------------------------------------------------------------------ one viewer
 
