@@ -146,14 +146,23 @@ def test_clients_offering_either_name_see_the_survey_live(
                 if not ev.wait(60):
                     futures[name].result(0)  # its error, if it failed
                     raise AssertionError(f"the {name} client did not subscribe within 60 s")
+            # A viewer that speaks neither name, retrying: refused each time, logged once.
+            port = int(live["port"])
+            for _ in range(3):
+                status, body = _raw_request(port, UPGRADE.format("Sec-WebSocket-Protocol: mqtt\r\n"))
+                assert status == 400 and SPEC in body and SDK in body, (status, body)
             assert d.cli("mission", "load", str(plan_path)).returncode == 0
             d.wait(lambda s: s["mission"]["state"] == "ready", 30, "upload")
             assert d.cli("mission", "start").returncode == 0
             d.wait(lambda s: s["mission"]["state"] == "running", 60, "start")
             results = {name: fut.result(200) for name, fut in futures.items()}
-        assert d.status()["live"]["refused"] == 0
+        live = d.wait(lambda s: s["live"]["clients"] == 0, 30, "the viewers to be gone")["live"]
+        assert live["refused"] == 3, live
     finally:
         assert d.stop() == 0
+    daemon_log = (tmp_path / "daemon.log").read_text()
+    assert daemon_log.count("offering WebSocket subprotocol(s) mqtt") == 1, daemon_log[-3000:]
+    assert "handshake failed" not in daemon_log  # nothing reached the SDK
 
     for name, (protocol, channels, got) in results.items():
         assert protocol == name, f"offered only {name}, the server answered in {protocol}"

@@ -19,8 +19,9 @@ the gate logs each kind of refusal once, at WARNING, then at DEBUG, and counts t
 
 Runs in its own thread and event loop, like the SDK's own threads: a slow viewer
 never delays the daemon's loop. Bounded: at most :data:`MAX_CLIENTS` viewers, a
-request head of at most :data:`MAX_HEAD_BYTES`, and per viewer and direction one
-read of :data:`CHUNK_BYTES` plus the transport's 64 KiB high-water mark in flight.
+request head of at most :data:`MAX_HEAD_BYTES`, and per viewer and direction the
+stream reader's buffer (reading pauses above 2 x :data:`CHUNK_BYTES`), one chunk in
+hand and the transport's 64 KiB high-water mark: a few hundred kB.
 A viewer that does not read is not buffered for: the gate stops reading from the
 SDK, whose per-client queue then drops the oldest messages (the SDK's policy).
 """
