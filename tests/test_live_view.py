@@ -487,3 +487,33 @@ def test_the_official_client_sees_the_demo_live(official_client: Path, tmp_path:
     assert sdk_protocol == SDK
     _check_channels(sdk_channels)
     _check_messages(sdk_got, enough, SDK)
+
+
+@pytest.mark.parametrize(("sdk_answer", "status"), [
+    (b"HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\n\r\n", 502),  # no name
+    (b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n", 400),
+])
+def test_an_sdk_answer_the_gate_did_not_ask_for_is_not_passed_on_as_a_switch(
+        sdk_answer: bytes, status: int) -> None:
+    """A stand-in for the SDK (the real one cannot be made to misbehave) answers oddly."""
+    with socket.socket() as upstream:
+        upstream.bind(("127.0.0.1", 0))
+        upstream.listen()
+
+        def answer() -> None:
+            conn, _ = upstream.accept()
+            with conn:
+                while b"\r\n\r\n" not in conn.recv(65536):
+                    pass
+                conn.sendall(sdk_answer)
+
+        server = threading.Thread(target=answer)
+        server.start()
+        gate = live_gate.LiveGate("127.0.0.1", 0, upstream.getsockname()[1])
+        gate.start()
+        try:
+            got, _body = _raw_request(gate.port, UPGRADE.format(f"Sec-WebSocket-Protocol: {SPEC}\r\n"))
+        finally:
+            gate.stop()
+            server.join(10)
+    assert got == status and gate.refused == 1 and gate.accepted == 0

@@ -290,10 +290,12 @@ class LiveGate:
                    f"a viewer: the SDK's server did not answer ({type(err).__name__}: {err})")
             return None
         answer = Head.parse(raw_answer)
-        if answer.first.split(" ")[1:2] != ["101"] or answer.tokens(
-                "Sec-WebSocket-Protocol") != [sdk_name]:
+        switched = answer.first.split(" ")[1:2] == ["101"]
+        if not switched or answer.tokens("Sec-WebSocket-Protocol") != [sdk_name]:
             upstream.close()
-            writer.write(raw_answer)  # the SDK's own refusal, as it gave it
+            # The SDK's own refusal as it gave it; never a 101 in a name not asked for.
+            writer.write(refusal("502 Bad Gateway", "riverine live view: its server answered "
+                                 f"{answer.first!r}") if switched else raw_answer)
             self._refused(f"sdk said {answer.first}", peer,
                           f"a viewer the SDK refused ({answer.first!r} to {sdk_name})")
             return None
