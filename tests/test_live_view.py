@@ -177,12 +177,16 @@ def test_clients_offering_either_name_see_the_survey_live(
         # log_time is UTC ns (the MCAP's), close to the fix's own timestamp.
         t, fix = got["/gps/fix"][-1]
         assert abs(t - (fix["timestamp"]["sec"] * 10**9 + fix["timestamp"]["nsec"])) < 5 * 10**9
-    # The file recorded meanwhile is as clean as without the live view.
+    # The file recorded meanwhile is as clean as without the live view. Stopped
+    # mid-mission, its compaction may be left to the next start (the recorder's
+    # close(compact_wait_s=0)): the doctor's advisory SMALL_CHUNKS is then expected
+    # (seen under load), nothing else.
     files = sorted((tmp_path / "data" / "logs").glob("*.mcap"))
     assert files
     for mcap_file in files:
         _summary, findings = mcap_doctor(mcap_file)
-        assert findings == [], (mcap_file, findings[:3])  # compacted when finished (compact.py)
+        findings = [f for f in findings if f["code"] != "SMALL_CHUNKS"]
+        assert findings == [], (mcap_file, findings[:3])
 
 
 def test_the_recorder_tap_streams_between_missions_too(tmp_path: Path) -> None:
