@@ -139,6 +139,9 @@ def test_the_sounder_measures_at_the_transducer_with_its_own_sound_speed(tmp_pat
         s = sim.sim.boat.state
         expect = hydro.antenna_ellipsoid_height(sim.clock.t, s.x, s.y)
         assert abs(last.alt_ellipsoid / 1000 - expect) < 0.15, "RTK-like: centimetres"
+        st = sim.sim.state()["hydro"]
+        assert st["stage_rise_m"] == pytest.approx(0.4 * 120 / 1200, abs=1e-3)
+        assert st["water_level_m"] - st["bed_elevation_m"] > 0.3
         dpt = (tmp_path / "truth.jsonl").read_text()
         assert '"temperature_c":8.0' in dpt
     finally:
@@ -175,3 +178,35 @@ def test_without_the_truths_the_simulator_is_as_it_was(tmp_path: Path) -> None:
     assert len(a) == len(b) > 100
     assert [r["sentence"] for r in a] == [r["sentence"] for r in b]
     assert "transducer_x_m" not in a[0] and not (tmp_path / "a" / "gauges").exists()
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--lever-arm", "50,0.4,0.3"], "lever arm (50.0, 0.4, 0.3)"),
+    (["--lever-arm", "1,0.4"], "--lever-arm '1,0.4': expected three numbers"),
+    (["--scenario", "hydro21", "--water-temp", "nan"], "--water-temp nan"),
+    (["--gauges", "/tmp"], "--gauges: needs the hydrographic truths"),
+    (["--scenario", "hydro21", "--sounder-sound-speed", "900"], "sounder sound speed 900"),
+])
+def test_riverine_sim_refuses_bad_truths_naming_the_option(args: list[str], message: str,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    from onboard.cli.main import main
+
+    assert main(["sim", "--map", MAP, *args]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_the_named_scenario_is_what_the_issue_asks_for() -> None:
+    import argparse
+
+    from onboard.sim.cli import _gps_noise, hydro_settings, register
+
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(["sim", "--map", MAP, "--scenario", "hydro21"])
+    st = hydro_settings(args)
+    assert st.lever_arm == (1.0, 0.4, 0.3) and st.water_temperature_c == 8.0
+    assert st.sounder_sound_speed_mps == 1500.0 and st.stage_rise_m == 0.4 and st.slope_m_per_km == 0.2
+    assert st.gnss_heights and st.gnss_fix_type == 6 and _gps_noise(args) == 0.02
+    one = hydro_settings(parser.parse_args(["sim", "--map", MAP, "--scenario", "hydro21", "--slope", "0"]))
+    assert one.slope_m_per_km == 0.0 and one.stage_rise_m == 0.4
+    assert hydro_settings(parser.parse_args(["sim", "--map", MAP])) is None

@@ -385,6 +385,18 @@ class Simulator:
             "wakeups": self.wakeups,
             "behind_passes": self.behind_passes,
         })
+        if self.hydro is not None:
+            b, t = self.boat.state, self.clock.now()
+            tr = self.hydro.transducer(t, b.x, b.y, b.heading_rad)
+            tlon, tlat = self.to_lonlat(tr["x"], tr["y"])
+            s["hydro"] = {
+                "water_level_m": _finite(float(self.hydro.water_level(tr["x"], tr["y"], t))),
+                "bed_elevation_m": _finite(float(self.hydro.bed_elevation(tr["x"], tr["y"]))),
+                "stage_rise_m": round(float(self.hydro.settings.stage_rise(t)), 4),
+                "transducer": [round(tlon, 9), round(tlat, 9)],
+                "roll_deg": round(math.degrees(tr["roll"]), 3),
+                "pitch_deg": round(math.degrees(tr["pitch"]), 3),
+            }
         return s
 
     # -- main ---------------------------------------------------------------------------
