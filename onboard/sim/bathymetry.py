@@ -287,22 +287,7 @@ class Hydro:
         wet cells only, so it is smooth up to the banks; NaN off the grid."""
         f = self.bathy.river.field
         xa, ya = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-        fj = (xa - f.x0) / f.cell_m
-        fi = (ya - f.y0) / f.cell_m
-        j0 = np.clip(np.floor(fj).astype(np.int64), 0, f.nx - 2)
-        i0 = np.clip(np.floor(fi).astype(np.int64), 0, f.ny - 2)
-        tx = np.clip(fj - j0, 0.0, 1.0)
-        ty = np.clip(fi - i0, 0.0, 1.0)
-        num = np.zeros(xa.shape)
-        den = np.zeros(xa.shape)
-        for di, dj, w in ((0, 0, (1 - tx) * (1 - ty)), (0, 1, tx * (1 - ty)),
-                          (1, 0, (1 - tx) * ty), (1, 1, tx * ty)):
-            wet = f.wet[i0 + di, j0 + dj]
-            w = np.where(wet, w + 1e-9, 0.0)
-            num += w * f.along_m[i0 + di, j0 + dj]
-            den += w
-        inside = (fj >= 0) & (fj <= f.nx - 1) & (fi >= 0) & (fi <= f.ny - 1) & (den > 0)
-        return np.where(inside, num / np.where(den > 0, den, 1.0), np.nan)
+        return f.sample(f.along_m, xa, ya, only=f.wet)
 
     def level_at_chainage(self, s: Any, t: Any) -> FloatArray:
         st = self.settings

@@ -192,8 +192,13 @@ class ChannelField:
 
     # -- lookups ----------------------------------------------------------------------
 
-    def sample(self, grid: FloatArray, x: Any, y: Any) -> FloatArray:
-        """Bilinear interpolation of a per-cell field at local (x, y); NaN off the grid."""
+    def sample(self, grid: FloatArray, x: Any, y: Any,
+               only: npt.NDArray[np.bool_] | None = None) -> FloatArray:
+        """Bilinear interpolation of a per-cell field at local (x, y); NaN off the grid.
+
+        With ``only`` (a per-cell mask, e.g. ``wet``) the weights are those of the masked
+        cells alone, renormalised: a field undefined on dry cells stays smooth up to the
+        bank (NaN where no neighbour is masked)."""
         x = np.asarray(x, float)
         y = np.asarray(y, float)
         fj = (x - self.x0) / self.cell_m
@@ -203,10 +208,19 @@ class ChannelField:
         tx = np.clip(fj - j0, 0.0, 1.0)
         ty = np.clip(fi - i0, 0.0, 1.0)
         g = grid
-        v = (g[i0, j0] * (1 - tx) * (1 - ty) + g[i0, j0 + 1] * tx * (1 - ty)
-             + g[i0 + 1, j0] * (1 - tx) * ty + g[i0 + 1, j0 + 1] * tx * ty)
         inside = (fj >= 0) & (fj <= self.nx - 1) & (fi >= 0) & (fi <= self.ny - 1)
-        return np.where(inside, v, np.nan)
+        if only is None:
+            v = (g[i0, j0] * (1 - tx) * (1 - ty) + g[i0, j0 + 1] * tx * (1 - ty)
+                 + g[i0 + 1, j0] * (1 - tx) * ty + g[i0 + 1, j0 + 1] * tx * ty)
+            return np.where(inside, v, np.nan)
+        num = np.zeros(np.shape(fj))
+        den = np.zeros(np.shape(fj))
+        for di, dj, w in ((0, 0, (1 - tx) * (1 - ty)), (0, 1, tx * (1 - ty)),
+                          (1, 0, (1 - tx) * ty), (1, 1, tx * ty)):
+            wm = np.where(only[i0 + di, j0 + dj], w + 1e-9, 0.0)
+            num += wm * g[i0 + di, j0 + dj]
+            den += wm
+        return np.where(inside & (den > 0), num / np.where(den > 0, den, 1.0), np.nan)
 
     def sample_scalar(self, grid: FloatArray, x: float, y: float) -> float:
         """:meth:`sample` for one point, ~50x faster than the array path."""
