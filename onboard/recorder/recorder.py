@@ -317,6 +317,9 @@ class Recorder:
     def record_attitude(self, att: AttitudeSample) -> None:
         """One ATTITUDE (``/attitude``), stamped by the autopilot's time like the fixes."""
         self._observe(att.t_utc_ns, att.t_mono_ns)
+        if self._sink is None and self.tap is None:
+            self.dropped += 1  # between runs: nothing to build (10 Hz on a slow CPU)
+            return
         roll, pitch, hdg = _finite(att.roll_deg), _finite(att.pitch_deg), _finite(att.heading_deg)
         if roll is None or pitch is None or hdg is None:
             log.debug("attitude not finite, not logged: %r", att)
@@ -336,6 +339,9 @@ class Recorder:
     def record_gnss_raw(self, g: GnssRaw) -> None:
         """One GPS_RAW_INT (``/gnss/raw``): the receiver's solution and its quality."""
         self._observe(g.t_utc_ns, g.t_mono_ns)
+        if self._sink is None and self.tap is None:
+            self.dropped += 1
+            return
         t_raw = self._boot_to_mono(g.time_boot_ms)
         self._write("/gnss/raw", g.t_mono_ns, {
             "timestamp": schemas.time_field(self.timebase.utc_ns(g.t_mono_ns if t_raw is None else t_raw)),
