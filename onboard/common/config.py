@@ -159,6 +159,10 @@ class LinkSection:
         _range(1, 255)))
     lost_after_s: float = field(default=3.0, metadata=_meta(
         "no vehicle heartbeat for this long = link lost", _range(0.5, 60)))
+    serial_relay: bool = field(default=True, metadata=_meta(
+        "with a serial:// vehicle.url, the daemon owns the UART in a reader thread and "
+        "hands MAVLink to MAVSDK over loopback (MAVSDK 4.1's own serial reader spins a "
+        "CPU core); false = MAVSDK opens the port itself"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -402,7 +406,7 @@ def vehicle_link_config(cfg: Config) -> LinkConfig:
     return LinkConfig(url=cfg.vehicle.url, connect_timeout_s=cfg.vehicle.connect_timeout_s,
                       heartbeat_timeout_s=cfg.link.lost_after_s,
                       gcs_heartbeats=cfg.link.gcs_heartbeats, system_id=cfg.link.system_id,
-                      rates_hz=rates)
+                      serial_relay=cfg.link.serial_relay, rates_hz=rates)
 
 
 def _env_keys(layered: _Layered) -> dict[str, tuple[str, Any]]:

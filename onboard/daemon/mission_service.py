@@ -45,6 +45,7 @@ class MissionService:
         self.recent: deque[MissionEvent] = deque(maxlen=EVENT_HISTORY)
         self.events.add_callback(self.recent.append)
         self.link: VehicleLink | None = None
+        self.last_link: dict[str, Any] | None = None
         self.executor: MissionExecutor | None = None
         self.ready = asyncio.Event()
         self.plans_dir = Path(cfg.data.dir) / "plans"
@@ -85,6 +86,7 @@ class MissionService:
         finally:
             self.ready.clear()
             self.executor = None
+            self.last_link = link.link_status()
             self.link = None  # `status` must not report a closed link as connected
             if executor is not None:
                 await asyncio.shield(executor.close())
@@ -206,7 +208,10 @@ class MissionService:
     def vehicle_status(self) -> dict[str, Any]:
         link = self.link
         if link is None:
-            return {"connected": False}
+            # Between attempts (a link that never came up is retried): what it last saw.
+            return {"connected": False, "url": self.cfg.vehicle.url,
+                    **({"link": self.last_link} if self.last_link else {})}
+        self.last_link = link.link_status()
         hb, gps, bat, pos = (link.heartbeat.latest, link.gps.latest, link.battery.latest,
                              link.position.latest)
         fix_names = {0: "none", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float",
@@ -229,4 +234,6 @@ class MissionService:
                          "sog_mps": round(pos.sog_mps, 2)} if pos else None,
             # "ready to start", or the autopilot's own reason it is not (EKF, PreArm text).
             "readiness": link.readiness().to_dict(),
+            # "up", or what is wrong with the link by name (uart-gone, uart-silent, ...).
+            "link": self.last_link,
         }

@@ -17,7 +17,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--map", required=True, metavar="FILE", help="GeoJSON water polygon of the river")
     p.add_argument("--listen", action="extend", nargs="+", metavar="URL",
                    help="MAVLink endpoint, MAVSDK-style: tcpin://HOST:PORT, tcpout://, udpin://, "
-                   "udpout:// (repeatable; port 0 picks a free port; default tcpin://127.0.0.1:5760)")
+                   "udpout://, serial:///PATH:BAUD (a pty published at PATH, as the autopilot's UART) "
+                   "(repeatable; port 0 picks a free port; default tcpin://127.0.0.1:5760)")
     p.add_argument("--speedup", type=float, default=1.0, metavar="N",
                    help="simulated seconds per wall second (default 1)")
     p.add_argument("--depth-link", metavar="PATH_OR_URL",

@@ -3,8 +3,9 @@
 ``tcpin://HOST:PORT`` (a server; every client is its own channel, like ArduPilot's
 SITL ports), ``tcpout://HOST:PORT`` (connect and reconnect), ``udpin://HOST:PORT``
 (bind; talk to whoever sent last) and ``udpout://HOST:PORT`` (send to that address;
-``udp://`` is an alias). Port 0 binds a free port; :attr:`Endpoint.url` then names
-the real one. Frames are MAVLink 2 from sysid 1 / compid 1, one encoder per channel
+``udp://`` is an alias) and ``serial://PATH:BAUD`` (a pty published at PATH, as the
+autopilot's UART: :class:`PtyLink`). Port 0 binds a free port; :attr:`Endpoint.url`
+then names the real one. Frames are MAVLink 2 from sysid 1 / compid 1, one encoder per channel
 (so sequence numbers are per channel, as on the autopilot).
 """
 
@@ -13,7 +14,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
+import random
 import socket
+import termios
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,6 +26,7 @@ from urllib.parse import urlsplit
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from onboard.sim.errors import SimConfigError, SimRuntimeError
+from onboard.sim.serialport import PtyDevice
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +42,9 @@ STREAM_BACKLOG = 8 * 1024
 #: The kernel's send buffer for a TCP client (Linux doubles it): bounds what waits
 #: there unseen by the backlog checks above (autotuned, it grows to megabytes).
 TCP_SNDBUF = 32 * 1024
+#: Unread bytes in the autopilot's pty after which old ones are discarded, as a UART's
+#: receiver overruns when nobody reads it (a daemon killed): nearly the tty's 4 KiB.
+PTY_STALE_BYTES = 3072
 
 Handler = Callable[["Channel", Any], None]
 
@@ -104,6 +112,8 @@ class Endpoint:
     @property
     def client_url(self) -> str:
         """The MAVSDK URL a client uses to reach this endpoint."""
+        if self.kind == "serial":
+            return self.url
         peer = {"tcpin": "tcpout", "tcpout": "tcpin", "udpin": "udpout", "udpout": "udpin"}[self.kind]
         return f"{peer}://{self.host}:{self.port}"
 
@@ -116,6 +126,12 @@ class Endpoint:
 
 
 def parse_url(url: str) -> tuple[str, str, int]:
+    if url.startswith("serial://"):
+        path, _, baud = url[len("serial://"):].rpartition(":")
+        if not path.startswith("/") or not baud.isdigit() or getattr(termios, f"B{baud}", None) is None:
+            raise SimConfigError(f"--listen {url!r}: expected serial:///ABSOLUTE/PATH:BAUD "
+                                 "with a standard baud rate")
+        return "serial", path, int(baud)
     parts = urlsplit(url)
     kind = parts.scheme
     if kind == "udp":
@@ -123,7 +139,7 @@ def parse_url(url: str) -> tuple[str, str, int]:
     if kind == "tcp":
         kind = "tcpout"
     if kind not in ("tcpin", "tcpout", "udpin", "udpout"):
-        raise SimConfigError(f"--listen {url!r}: scheme must be tcpin, tcpout, udpin or udpout")
+        raise SimConfigError(f"--listen {url!r}: scheme must be tcpin, tcpout, udpin, udpout or serial")
     host = parts.hostname or ("0.0.0.0" if kind.endswith("in") else "127.0.0.1")
     try:
         port = parts.port
@@ -143,6 +159,7 @@ class Transports:
         self.on_channel = on_channel
         self.on_close = on_close
         self.endpoints: list[Endpoint] = []
+        self.serial: list[PtyLink] = []
         self._tasks: set[asyncio.Task[None]] = set()
 
     async def open(self, url: str) -> Endpoint:
@@ -153,6 +170,8 @@ class Transports:
                 await self._tcpin(ep)
             elif kind == "tcpout":
                 self._spawn(self._tcpout(ep), f"mavlink-{ep.url}")
+            elif kind == "serial":
+                self.serial.append(PtyLink(self, ep))
             else:
                 await self._udp(ep)
         except OSError as err:
@@ -268,3 +287,82 @@ class Transports:
         ep.closers.append(transport.close)
         self.on_channel(ch)
 
+
+
+# -- serial -----------------------------------------------------------------------------
+
+class PtyLink:
+    """The autopilot's UART as a pty published at ``ep.host`` (a symlink), ``ep.port`` baud.
+
+    One channel for its whole life, as a UART has: nothing announces a reader coming or
+    going. Faults a serial line has and a socket has not: :meth:`hangup` (the cable
+    pulled / the adapter unplugged: the pty is closed, readers get EIO, the path goes),
+    :meth:`plug`, and :meth:`set_baud` (the autopilot's port speed). A pty carries
+    bytes at any speed, so a mismatch between the speed the reader set (termios, shared
+    by both ends of a pty) and the autopilot's is played as a UART plays it: the reader
+    gets noise, not MAVLink, and what it sends is noise to the autopilot.
+    """
+
+    def __init__(self, transports: Transports, ep: Endpoint) -> None:
+        self.ep = ep
+        self.baud = ep.port
+        self._on_message = transports.on_message
+        self.dev = PtyDevice(ep.host, ep.port, stale_bytes=PTY_STALE_BYTES)
+        self.channel = Channel(ep.url, self._write, self.dev.unread)
+        self._rng = random.Random(ep.host)
+        self.garbled = 0
+        ep.channels.append(self.channel)
+        ep.closers.append(self.close)
+        transports.on_channel(self.channel)
+        self._watch()
+
+    def _watch(self) -> None:
+        if self.dev.master is not None:
+            asyncio.get_running_loop().add_reader(self.dev.master, self._readable)
+
+    def _mismatched(self) -> bool:
+        speed = self.dev.reader_speed()
+        return speed is not None and speed != getattr(termios, f"B{self.baud}", None)
+
+    def _write(self, data: bytes) -> None:
+        if not self.dev.present:
+            raise RuntimeError("unplugged")
+        if self._mismatched():
+            self.garbled += len(data)
+            data = self._rng.randbytes(len(data))
+        self.dev.write(data)
+
+    def _readable(self) -> None:
+        fd = self.dev.master
+        if fd is None:
+            return
+        try:
+            data = os.read(fd, 4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            return  # EIO: nobody has the slave open (besides us); nothing to read
+        if not data or self._mismatched():
+            return
+        for m in self.channel.feed(data):
+            self._on_message(self.channel, m)
+
+    def hangup(self) -> None:
+        if self.dev.master is not None:
+            asyncio.get_running_loop().remove_reader(self.dev.master)
+        self.dev.hangup()
+
+    def plug(self) -> None:
+        if not self.dev.present:
+            self.dev.plug()
+            self._watch()
+
+    def set_baud(self, baud: int) -> None:
+        if getattr(termios, f"B{baud}", None) is None:
+            raise SimConfigError(f"uart_baud {baud}: not a standard baud rate")
+        self.baud = baud
+
+    def close(self) -> None:
+        with contextlib.suppress(RuntimeError):  # the loop may be closed already
+            self.hangup()
+        self.dev.close()

@@ -19,6 +19,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import termios
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,7 +54,8 @@ CATCH_UP_SLICE_S = 0.02
 
 FAULTS = ("link_drop", "gps_loss", "gps_restore", "mode_manual", "battery_failsafe", "reboot",
           "sounder_silent", "sounder_garbage", "sounder_hangup", "sounder_plug", "sidescan_stop",
-          "sidescan_start", "sidescan_hangup", "sidescan_plug")
+          "sidescan_start", "sidescan_hangup", "sidescan_plug", "uart_hangup", "uart_plug",
+          "uart_baud")
 
 
 @dataclass
@@ -264,6 +266,23 @@ class Simulator:
                 self.faults.sort()
         elif name == "sidescan_plug":
             self.sidescan_dev.plug()
+        elif name in ("uart_hangup", "uart_plug", "uart_baud"):
+            # The autopilot's serial MAVLink ports (--listen serial://...): the cable
+            # pulled (and put back after ARG s), put back, or the port's speed set to ARG.
+            if not self.transports.serial:
+                return {"ok": False, "error": f"fault {name}: no serial:// MAVLink port (--listen)"}
+            if name == "uart_baud" and (arg is None or getattr(termios, f"B{int(arg)}", None) is None):
+                return {"ok": False, "error": f"fault uart_baud: needs a standard baud rate, got {arg}"}
+            for pl in self.transports.serial:
+                if name == "uart_hangup":
+                    pl.hangup()
+                elif name == "uart_plug":
+                    pl.plug()
+                elif arg is not None:
+                    pl.set_baud(int(arg))
+            if name == "uart_hangup" and arg is not None:
+                self.faults.append(Scheduled(t + dur, "uart_plug"))
+                self.faults.sort()
         else:
             raise SimConfigError(f"fault {name!r}: unknown; one of {', '.join(FAULTS)}")
         return {"ok": True, "fault": name, "t_sim_s": round(t, 3)}
@@ -312,6 +331,8 @@ class Simulator:
             seconds = _opt_float(req.get("seconds"))
             if req.get("wall_seconds") is not None:
                 seconds = float(req["wall_seconds"]) * self.clock.speedup
+            if cmd == "uart_baud" and req.get("baud") is not None:
+                seconds = float(int(req["baud"]))
             if cmd == "sidescan_stop" and req.get("errors") is not None:
                 seconds = float(int(str(req["errors"]), 16))
         except (TypeError, ValueError) as err:
@@ -333,6 +354,9 @@ class Simulator:
             "mavlink": [{"name": c.name, "sent": c.sent, "received": c.received, "dropped": c.dropped,
                          "skipped": c.skipped}
                         for ep in self.transports.endpoints for c in ep.channels],
+            "uart": [{"path": pl.dev.path, "present": pl.dev.present, "baud": pl.baud,
+                      "bytes_written": pl.dev.bytes_written, "bytes_dropped": pl.dev.bytes_dropped,
+                      "garbled": pl.garbled} for pl in self.transports.serial],
             "wakeups": self.wakeups,
             "behind_passes": self.behind_passes,
         })

@@ -50,9 +50,10 @@ class Device(Protocol):
 class PtyDevice:
     """A pseudo-terminal published at ``path`` (a symlink to the slave)."""
 
-    def __init__(self, path: str | Path, baud: int = 4800) -> None:
+    def __init__(self, path: str | Path, baud: int = 4800, *, stale_bytes: int = STALE_BYTES) -> None:
         self.path = str(path)
         self.baud = baud
+        self.stale_bytes = stale_bytes
         self.master: int | None = None
         self.slave: int | None = None
         self.slave_name = ""
@@ -102,13 +103,31 @@ class PtyDevice:
                     os.close(fd)
             self.master = self.slave = None
 
+    def unread(self) -> int:
+        """Bytes written and not yet read by whoever has the slave open."""
+        if self.slave is None:
+            return 0
+        try:
+            return int(struct.unpack("i", fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0"))[0])
+        except OSError:
+            return 0
+
+    def reader_speed(self) -> int | None:
+        """The line speed the reader set (termios ``B…`` constant; a pty shares one set)."""
+        if self.slave is None:
+            return None
+        try:
+            return int(termios.tcgetattr(self.slave)[4])
+        except termios.error:
+            return None
+
     def write(self, data: bytes) -> None:
         if self.master is None or self.slave is None:
             self.bytes_dropped += len(data)
             return
         try:
             queued = struct.unpack("i", fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0"))[0]
-            if queued > STALE_BYTES:
+            if queued > self.stale_bytes:
                 termios.tcflush(self.slave, termios.TCIFLUSH)
                 self.bytes_dropped += queued
             n = os.write(self.master, data)

@@ -180,6 +180,10 @@ class LinkConfig:
             "EKF_STATUS_REPORT": 1.0,
         }
     )
+    serial_relay: bool = True
+    """With a ``serial://`` URL, own the UART in a reader thread and hand MAVLink to MAVSDK
+    over loopback (:mod:`onboard.vehicle.uart`): MAVSDK 4.1's own serial reader spins a
+    core. False: MAVSDK opens the port itself."""
     boot_upload_wait_s: float = 30.0
     """An upload the autopilot refuses while it is still starting ("Only 0 items are
     supported", MAV_MISSION_NO_SPACE) is retried for this long."""
@@ -195,6 +199,9 @@ class LinkState:
     t_mono_ns: int
     connected: bool
     reason: str
+    state: str = ""
+    """A name for it: ``up``, ``no-heartbeat``, or on a serial link the UART relay's
+    ``uart-gone``, ``uart-silent``, ``uart-not-mavlink``, ``relay-stopped``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -272,6 +279,7 @@ class VehicleLink:
         # of time_boot_ms (seen at 40x: a "reboot" of 3.5 s backwards).
         self._last_boot_ms: dict[str, int] = {}
         self._closing = False
+        self._relay: Any = None
 
     # -- lifecycle -------------------------------------------------------------------
 
@@ -293,14 +301,19 @@ class VehicleLink:
         cfg = Configuration.create_with_component_type(kind)
         cfg.system_id = c.system_id
         cfg.component_id = c.component_id
+        self._start_relay()
         self._mavsdk = Mavsdk(cfg)
         _set_message_timeout(self._mavsdk, c.message_timeout_s)
         await self._add_connection()
         system = await self._mavsdk.first_autopilot(timeout_s=c.connect_timeout_s)
         if system is None:
+            why = ""
+            if self._relay is not None:
+                state, detail = self._relay.status()
+                why = f" ({state}: {detail})"
             await self.close()
             raise LinkTimeout(
-                f"timeout waiting for an autopilot on {c.url} after {c.connect_timeout_s:g} s"
+                f"timeout waiting for an autopilot on {c.url} after {c.connect_timeout_s:g} s{why}"
             )
         self._system = system
         self._direct = MavlinkDirectAsync(system)
@@ -327,6 +340,7 @@ class VehicleLink:
                 log.warning("%d MAVSDK call(s) still unanswered after %g s; not destroying MAVSDK",
                             len(pending), CLOSE_CALLS_TIMEOUT_S)
                 self._direct = self._mission = self._mavsdk = None
+                await self._stop_relay()
                 return
         for plugin in (self._direct, self._mission):
             if plugin is not None:
@@ -335,6 +349,50 @@ class VehicleLink:
         if self._mavsdk is not None:
             self._mavsdk.destroy()
             self._mavsdk = None
+        await self._stop_relay()
+
+    async def _stop_relay(self) -> None:
+        if self._relay is not None:
+            relay, self._relay = self._relay, None
+            await asyncio.to_thread(relay.close)
+
+    def _start_relay(self) -> None:
+        """On a ``serial://`` URL: the UART relay, and a task naming what it sees."""
+        c = self.config
+        if not (c.url.startswith("serial://") and c.serial_relay) or self._relay is not None:
+            return
+        from onboard.vehicle.uart import UartRelay, parse_serial_url
+
+        device, baud = parse_serial_url(c.url)
+        try:
+            relay = UartRelay(device, baud, silent_after_s=min(2.0, c.heartbeat_timeout_s))
+        except ValueError as err:
+            raise LinkConfigError(f"vehicle.url {c.url!r}: {err}") from err
+        try:
+            self._relay = relay.start()
+        except OSError as err:
+            raise LinkConfigError(f"cannot start the UART relay for {c.url!r}: {err}") from err
+        self._spawn(self._relay_watch(), "link-uart")
+
+    async def _relay_watch(self) -> None:
+        """Publish the UART's state as soon as it changes: over a serial line silence
+        and noise are the only signs of a lost link, and they have names."""
+        from onboard.vehicle.uart import BAD_STATES
+
+        last = ""
+        while self._relay is not None:
+            state, detail = self._relay.status()
+            if state != last:
+                last = state
+                if state in BAD_STATES:
+                    self._connected = False
+                    self.link_state.publish(LinkState(time.monotonic_ns(), False, detail, state))
+            await asyncio.sleep(0.1)
+
+    @property
+    def mavsdk_url(self) -> str:
+        """What MAVSDK is told to open: the relay's loopback port on a relayed UART."""
+        return self._relay.url if self._relay is not None else self.config.url
 
     async def _call(self, coro: Awaitable[T]) -> T:
         """Await one MAVSDK call; if the caller gives up, the call still runs to its end
@@ -364,7 +422,7 @@ class VehicleLink:
         from mavsdk.asyncio import MavsdkConnectionError
 
         try:
-            self._conn_handle = await self._mavsdk.add_any_connection(self.config.url)
+            self._conn_handle = await self._mavsdk.add_any_connection(self.mavsdk_url)
         except MavsdkConnectionError as err:
             raise LinkConfigError(f"cannot open {self.config.url!r}: {err}") from err
 
@@ -463,7 +521,7 @@ class VehicleLink:
         self._last_hb_mono = time.monotonic()
         if not self._connected:
             self._connected = True
-            self.link_state.publish(LinkState(time.monotonic_ns(), True, "heartbeat received"))
+            self.link_state.publish(LinkState(time.monotonic_ns(), True, "heartbeat received", "up"))
 
     def _check_reboot(self, boot_ms: int, stream: str = "") -> None:
         # time_boot_ms going backwards by more than jitter means the autopilot rebooted.
@@ -498,9 +556,14 @@ class VehicleLink:
                 continue
             if self._connected:
                 self._connected = False
-                self.link_state.publish(
-                    LinkState(time.monotonic_ns(), False, f"no heartbeat for {c.heartbeat_timeout_s:g} s")
-                )
+                state, why = "no-heartbeat", f"no heartbeat for {c.heartbeat_timeout_s:g} s"
+                if self._relay is not None:
+                    from onboard.vehicle.uart import BAD_STATES
+
+                    rs, detail = self._relay.status()
+                    if rs in BAD_STATES:
+                        state, why = rs, detail
+                self.link_state.publish(LinkState(time.monotonic_ns(), False, why, state))
                 lost_since = now
             if lost_since is None:
                 lost_since = now
@@ -692,7 +755,30 @@ class VehicleLink:
             "armed": bool(hb.armed) if hb else None,
             "heartbeat_age_s": (time.monotonic() - self._last_hb_mono) if self._last_hb_mono else None,
             "reboots_seen": self.reboots,
+            **self.link_status(),
         }
+
+    def link_status(self) -> dict[str, Any]:
+        """The link's named state and why (``riverine status`` shows it)."""
+        ls = self.link_state.latest
+        if self._connected:
+            state, detail = "up", "heartbeat received"
+        elif ls is not None:
+            state, detail = ls.state or "down", ls.reason
+        else:
+            state, detail = "connecting", f"waiting for the autopilot on {self.config.url}"
+        if self._relay is not None and not self._connected:
+            rs, rd = self._relay.status()
+            if rs != "uart-up":
+                state, detail = rs, rd
+        out: dict[str, Any] = {"state": state, "detail": detail}
+        if self._relay is not None:
+            st = self._relay.stats
+            out["uart"] = {"device": self._relay.device, "baud": self._relay.baud,
+                           "relay": self._relay.url, "bytes_in": st.bytes_in,
+                           "bytes_out": st.bytes_out, "junk_bytes": st.junk_bytes,
+                           "opens": st.opens}
+        return out
 
 
 def _item_kwargs(it: RawItem) -> dict[str, Any]:
