@@ -35,9 +35,15 @@ def rivers_dir() -> Path:
 # Rover SITL (a fresh one per test, see executor_backend.py); without a SITL the
 # second run skips, saying how to point the suite at one.
 
+# Those also marked ``serial`` run twice more, over a UART as on the boat: the link opens
+# a pty bridged to the same vehicle ([sim-serial], [sitl-serial]).
+
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
     if metafunc.definition.get_closest_marker("sitl") and "riverine_backend" in metafunc.fixturenames:
-        metafunc.parametrize("riverine_backend", ["sim", "sitl"], indirect=True)
+        kinds = ["sim", "sitl"]
+        if metafunc.definition.get_closest_marker("serial"):
+            kinds += ["sim-serial", "sitl-serial"]
+        metafunc.parametrize("riverine_backend", kinds, indirect=True)
 
 
 #: A bound on the wall time all SITL runs of one session may take (CI has two busy
@@ -51,7 +57,8 @@ def riverine_backend(request: pytest.FixtureRequest) -> Iterator[str]:
     import executor_backend
 
     kind = str(getattr(request, "param", "sim"))
-    if kind == "sitl":
+    sitl = kind.startswith("sitl")
+    if sitl:
         reason = executor_backend.sitl_skip_reason()
         if reason is not None:
             pytest.skip(reason)
@@ -60,7 +67,7 @@ def riverine_backend(request: pytest.FixtureRequest) -> Iterator[str]:
                         f"{SITL_SESSION_BUDGET_S:g}; raise it to run the rest")
     executor_backend.BACKEND_KIND = kind
     with contextlib.ExitStack() as stack:
-        if kind == "sitl" and executor_backend.SITL_URL:
+        if sitl and executor_backend.SITL_URL:
             # One SITL the user started serves every test in turn (pytest-xdist's
             # workers included): a test holds it alone, as a boat has one crew.
             stack.enter_context(_exclusive(executor_backend.SITL_URL))
@@ -69,7 +76,7 @@ def riverine_backend(request: pytest.FixtureRequest) -> Iterator[str]:
             yield kind
         finally:
             executor_backend.BACKEND_KIND = "sim"
-            if kind == "sitl":
+            if sitl:
                 _sitl_used_s[0] += time.monotonic() - t0
 
 

@@ -11,6 +11,11 @@ so the same test runs on both: the link drop is the proxy cutting the link, the
 operator is another GCS whose MAVLink messages the proxy mixes in (RC to MANUAL
 looks the same to the autopilot's mode logic), the reboot is a MAVLink reboot
 command, and "nothing was uploaded" is the proxy's count of what the daemon sent.
+
+The serial backends (``sim-serial``, ``sitl-serial``; tests marked ``serial`` as well
+as ``sitl``) put the boat's wiring behind the proxy: a pty bridged byte for byte to
+it (:class:`~onboard.vehicle.proxy.PtyBridge`), which the link opens as
+``serial://PATH:921600`` — through its own UART relay, as on the boat.
 """
 
 from __future__ import annotations
@@ -39,15 +44,18 @@ from onboard.sim.river import River
 from onboard.sim.sitl import SitlProcess, find_binary
 from onboard.vehicle.link import LinkConfig, VehicleLink
 from onboard.vehicle.modes import RoverMode
-from onboard.vehicle.proxy import LinkProxy
+from onboard.vehicle.proxy import LinkProxy, PtyBridge
 
 SITL_URL = os.environ.get("RIVERINE_SITL_URL")
 SITL_SPEEDUP = float(os.environ.get("RIVERINE_SITL_SPEEDUP", "1"))
 RIVER_MAP = Path(__file__).resolve().parent / "data" / "rhine_ketsch_mannheim_de.geojson"
 REPO = Path(__file__).resolve().parents[1]
 
-#: Which backend the current test runs on ("sim" or "sitl"); set by conftest's fixture.
+#: Which backend the current test runs on ("sim", "sitl", "sim-serial" or
+#: "sitl-serial"); set by conftest's fixture.
 BACKEND_KIND = "sim"
+#: The autopilot's UART speed on the serial backends (the config's default, the Pi's).
+SERIAL_BAUD = 921600
 #: How long a vehicle waits for the autopilot to say it is ready (wall seconds).
 READY_TIMEOUT_S = 90.0
 
@@ -79,11 +87,13 @@ class Vehicle:
     is_sim: bool = True
     wp_speed_mps: float = 4.0
     sitl: SitlProcess | None = None
+    serial: PtyBridge | None = None
+    """On the serial backends: the pty the link opens (its UART), bridged to the proxy."""
     _op: Any = field(default=None, repr=False)
 
     @property
     def url(self) -> str:
-        return self.proxy.url
+        return self.serial.url if self.serial is not None else self.proxy.url
 
     def link_config(self, **kw: Any) -> LinkConfig:
         """Link settings scaled to the simulator's speed-up (its heartbeats come faster)."""
@@ -257,8 +267,24 @@ def plan_in_water(
 @asynccontextmanager
 async def vehicle(tmp_path: Path, *, speedup: float = 20.0, current_mps: float = 0.5,
                   wp_speed_mps: float = 4.0) -> AsyncIterator[Vehicle]:
-    """Start the simulator (or a SITL) behind a sniffing proxy; yields a :class:`Vehicle`."""
-    if BACKEND_KIND == "sitl" and not SITL_URL:
+    """Start the simulator (or a SITL) behind a sniffing proxy; yields a :class:`Vehicle`
+    (on the serial backends, one whose link goes through a pty bridged to the proxy)."""
+    async with _vehicle(tmp_path, speedup=speedup, current_mps=current_mps,
+                        wp_speed_mps=wp_speed_mps) as v:
+        if not BACKEND_KIND.endswith("-serial"):
+            yield v
+            return
+        async with PtyBridge("127.0.0.1", v.proxy.port, str(tmp_path / "autopilot-uart"),
+                             baud=SERIAL_BAUD) as bridge:
+            v.serial = bridge
+            yield v
+
+
+@asynccontextmanager
+async def _vehicle(tmp_path: Path, *, speedup: float, current_mps: float,
+                   wp_speed_mps: float) -> AsyncIterator[Vehicle]:
+    sitl_kind = BACKEND_KIND.startswith("sitl")
+    if sitl_kind and not SITL_URL:
         binary = find_binary()
         assert binary is not None, sitl_skip_reason()
         home = sim_home()
@@ -272,7 +298,8 @@ async def vehicle(tmp_path: Path, *, speedup: float = 20.0, current_mps: float =
         finally:
             await asyncio.to_thread(sitl.stop)
         return
-    if BACKEND_KIND == "sitl":
+    if sitl_kind:
+        assert SITL_URL is not None
         host, port = SITL_URL.split("://", 1)[1].rsplit(":", 1)
         async with LinkProxy(host, int(port), sniff=True) as proxy:
             v = Vehicle(host, int(port), SITL_SPEEDUP, (0.0, 0.0), Polygon(), proxy, is_sim=False)

@@ -377,7 +377,7 @@ class VehicleLink:
     async def _relay_watch(self) -> None:
         """Publish the UART's state as soon as it changes: over a serial line silence
         and noise are the only signs of a lost link, and they have names."""
-        from onboard.vehicle.uart import BAD_STATES
+        from onboard.vehicle.uart import BAD_STATES, STOPPED, UartRelay
 
         last = ""
         while self._relay is not None:
@@ -387,6 +387,13 @@ class VehicleLink:
                 if state in BAD_STATES:
                     self._connected = False
                     self.link_state.publish(LinkState(time.monotonic_ns(), False, detail, state))
+            if state == STOPPED and not self._closing and self._mavsdk is not None:
+                # Supervised: a relay that died (a bug) is replaced and MAVSDK moved to it.
+                log.error("%s; starting a new one", detail)
+                dead = self._relay
+                await asyncio.to_thread(dead.close)
+                self._relay = UartRelay(dead.device, dead.baud, silent_after_s=dead.silent_after_s).start()
+                await self._reconnect()
             await asyncio.sleep(0.1)
 
     @property
@@ -761,6 +768,7 @@ class VehicleLink:
     def link_status(self) -> dict[str, Any]:
         """The link's named state and why (``riverine status`` shows it)."""
         ls = self.link_state.latest
+        since = ls.t_mono_ns if ls is not None else None
         if self._connected:
             state, detail = "up", "heartbeat received"
         elif ls is not None:
@@ -769,9 +777,10 @@ class VehicleLink:
             state, detail = "connecting", f"waiting for the autopilot on {self.config.url}"
         if self._relay is not None and not self._connected:
             rs, rd = self._relay.status()
-            if rs != "uart-up":
-                state, detail = rs, rd
-        out: dict[str, Any] = {"state": state, "detail": detail}
+            if rs != "uart-up" and rs != state:
+                state, detail, since = rs, rd, self._relay.changed_mono_ns
+        # CLOCK_MONOTONIC of the change: a client on the boat can tell how long it has held.
+        out: dict[str, Any] = {"state": state, "detail": detail, "since_mono_ns": since}
         if self._relay is not None:
             st = self._relay.stats
             out["uart"] = {"device": self._relay.device, "baud": self._relay.baud,

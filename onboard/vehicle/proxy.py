@@ -219,3 +219,135 @@ class LinkProxy:
             with contextlib.suppress(asyncio.CancelledError, OSError):
                 await rt
             writer.close()
+
+
+class PtyBridge:
+    """A TCP MAVLink endpoint (a :class:`LinkProxy`, a SITL port) seen through a pty, as
+    the autopilot's UART: its slave is published at ``path`` (a symlink) and carries the
+    bytes both ways unchanged, the way a companion computer's UART carries them.
+
+    A UART outlives what is at its far end: when the TCP side closes (an autopilot
+    rebooting, a proxy dropping a pair) the pty stays and the bridge connects again; the
+    reader sees silence, then MAVLink. Unread bytes beyond ``stale_bytes`` are discarded,
+    as a UART's receiver overruns when nobody reads it.
+    """
+
+    def __init__(self, host: str, port: int, path: str, *, baud: int = 921600,
+                 stale_bytes: int = 3072) -> None:
+        self.upstream = (host, port)
+        self.path = path
+        self.baud = baud
+        self.stale_bytes = stale_bytes
+        self.master: int | None = None
+        self.slave: int | None = None
+        self.connections = 0
+        self.dropped_bytes = 0
+        self._task: asyncio.Task[None] | None = None
+
+    @property
+    def url(self) -> str:
+        return f"serial://{self.path}:{self.baud}"
+
+    async def start(self) -> PtyBridge:
+        import os
+        import termios
+        import tty
+
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        attrs = termios.tcgetattr(slave)
+        speed = getattr(termios, f"B{self.baud}")
+        attrs[4] = attrs[5] = speed
+        termios.tcsetattr(slave, termios.TCSANOW, attrs)
+        os.set_blocking(master, False)
+        self.master, self.slave = master, slave
+        tmp = f"{self.path}.tmp{os.getpid()}"
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        os.symlink(os.ttyname(slave), tmp)
+        os.replace(tmp, self.path)
+        self._task = asyncio.create_task(self._run(), name=f"pty-bridge-{self.path}")
+        return self
+
+    async def close(self) -> None:
+        import os
+
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+        with contextlib.suppress(OSError):
+            os.unlink(self.path)
+        for fd in (self.master, self.slave):
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self.master = self.slave = None
+
+    async def __aenter__(self) -> PtyBridge:
+        return await self.start()
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    async def _run(self) -> None:
+        while True:
+            try:
+                reader, writer = await asyncio.open_connection(*self.upstream)
+            except OSError:
+                await asyncio.sleep(0.2)
+                continue
+            self.connections += 1
+            try:
+                await self._pump(reader, writer)
+            finally:
+                writer.close()
+            await asyncio.sleep(0.1)
+
+    def _unread(self) -> int:
+        import fcntl
+        import struct
+        import termios
+
+        assert self.slave is not None
+        return int(struct.unpack("i", fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0"))[0])
+
+    async def _pump(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        import os
+        import termios
+
+        loop = asyncio.get_running_loop()
+        master, slave = self.master, self.slave
+        assert master is not None and slave is not None
+
+        def readable() -> None:
+            try:
+                data = os.read(master, 4096)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return  # EIO: the reader closed the slave; we hold it, so it passes
+            if data and not writer.is_closing():
+                writer.write(data)
+
+        loop.add_reader(master, readable)
+        try:
+            while True:
+                chunk = await reader.read(4096)
+                if not chunk:
+                    return
+                if self._unread() > self.stale_bytes:
+                    self.dropped_bytes += self._unread()
+                    termios.tcflush(slave, termios.TCIFLUSH)
+                view = memoryview(chunk)
+                while view:
+                    try:
+                        n = os.write(master, view)
+                        view = view[n:]
+                    except BlockingIOError:
+                        self.dropped_bytes += len(view)
+                        break
+        except (ConnectionError, OSError):
+            return
+        finally:
+            loop.remove_reader(master)
