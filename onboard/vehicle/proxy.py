@@ -17,6 +17,9 @@ would keep the next one waiting.
 Buffers are bounded: when the throttled direction is more than
 ``max_backlog_bytes`` behind, the oldest bytes are dropped and counted — a radio
 loses packets, it does not queue minutes of telemetry.
+
+:class:`PtyBridge` puts a pty in front of any TCP endpoint (this proxy, a SITL port):
+the autopilot's UART as the link sees it on the boat (``serial://PATH:BAUD``).
 """
 
 from __future__ import annotations
