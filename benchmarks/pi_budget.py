@@ -1,5 +1,8 @@
 """The daemon on a Raspberry Pi's budget, over TCP and over the autopilot's UART.
 
+``--links uart-mavsdk`` gives the UART to MAVSDK's own reader (``link.serial_relay =
+false``) for comparison.
+
 Flies an L-Cover plan on the simulator at 1x (10 Hz GLOBAL_POSITION_INT, 10 Hz
 soundings at 38400 baud) through the real daemon, its link either
 ``tcpout://`` or ``serial://`` (the simulator's own pty at 921600 baud, read by the
@@ -143,6 +146,9 @@ def run_once(link: str, caged: bool, args: argparse.Namespace) -> dict[str, Any]
     plan = json.loads(plan_path.read_text())
     start = plan["riverine"]["parameters"]["start_lonlat"]
     listen = ["tcpin://127.0.0.1:0"] if link == "tcp" else [f"serial://{work}/ttyAMA0:921600"]
+    # uart-mavsdk: the same UART opened by MAVSDK itself (link.serial_relay = false), the
+    # way it was before the relay: the figure the relay is measured against.
+    relay = "false" if link == "uart-mavsdk" else "true"
     sim = SimProcess.start(DEMO_MAP, speedup=1.0, workdir=work / "sim", listen=listen,
                            home=(float(start[0]), float(start[1])),
                            extra_args=["--depth-rate", "10", "--depth-baud", str(DEPTH_BAUD),
@@ -158,7 +164,7 @@ def run_once(link: str, caged: bool, args: argparse.Namespace) -> dict[str, Any]
     text = cfg.read_text().replace("baud = 4800\nlatency_s = 0.05",
                                    f"baud = {DEPTH_BAUD}\nlatency_s = "
                                    f"{SIM_DEPTH_LATENCY_S + 22 * 10 / DEPTH_BAUD:.4f}")
-    cfg.write_text(text + "\n[link]\nlost_after_s = 3.0\n")
+    cfg.write_text(text + f"\n[link]\nlost_after_s = 3.0\nserial_relay = {relay}\n")
     notify_path = work / "notify.sock"
     notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     notify.bind(str(notify_path))
@@ -275,7 +281,9 @@ def run_once(link: str, caged: bool, args: argparse.Namespace) -> dict[str, Any]
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=120.0, help="seconds of mission per run (120)")
-    ap.add_argument("--links", nargs="+", choices=("tcp", "uart"), default=["tcp", "uart"])
+    ap.add_argument("--links", nargs="+", choices=("tcp", "uart", "uart-mavsdk"),
+                    default=["tcp", "uart"],
+                    help="tcp, uart (the daemon's relay), uart-mavsdk (MAVSDK's own serial reader)")
     ap.add_argument("--budgets", nargs="+", choices=("free", "cage"), default=["free", "cage"])
     ap.add_argument("--repeat", type=int, default=1, help="runs of each combination (1)")
     ap.add_argument("--spacing", type=float, default=25.0)

@@ -205,3 +205,17 @@ def test_riverine_status_names_a_pulled_uart_and_a_wrong_baud_and_recovers(tmp_p
                 proc.kill()
                 proc.wait()
             log.close()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(90)
+async def test_a_second_link_on_the_same_uart_is_told_it_is_busy_and_the_first_flies_on(
+        uart_sim: tuple[SimProcess, str]) -> None:
+    _, url = uart_sim
+    async with VehicleLink(LinkConfig(url=url, connect_timeout_s=30.0)) as first:
+        second = VehicleLink(LinkConfig(url=url, connect_timeout_s=5.0))
+        with pytest.raises(LinkTimeout, match="uart-busy.*held by another process"):
+            await second.connect()
+        n = first.position.count
+        await first.position.next(lambda _: first.position.count > n + 3, 30.0, "positions")
+        assert first.connected and first.link_status()["state"] == "up"

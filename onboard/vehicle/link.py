@@ -302,9 +302,13 @@ class VehicleLink:
         cfg.system_id = c.system_id
         cfg.component_id = c.component_id
         self._start_relay()
-        self._mavsdk = Mavsdk(cfg)
-        _set_message_timeout(self._mavsdk, c.message_timeout_s)
-        await self._add_connection()
+        try:
+            self._mavsdk = Mavsdk(cfg)
+            _set_message_timeout(self._mavsdk, c.message_timeout_s)
+            await self._add_connection()
+        except BaseException:
+            await self.close()  # the relay's threads hold the UART: never leave them behind
+            raise
         system = await self._mavsdk.first_autopilot(timeout_s=c.connect_timeout_s)
         if system is None:
             why = ""

@@ -21,13 +21,16 @@ A serial line has no connection to close, so the relay names what it sees
 device cannot be opened or reads fail: unplugged, a pty closed), ``uart-silent`` (open,
 no bytes for ``silent_after_s``: a pulled cable on a fixed UART, an autopilot off) and
 ``uart-not-mavlink`` (bytes, but not MAVLink frames: a wrong baud rate or the wrong
-port). It re-opens the device every ``reopen_s`` while it is gone, so the link comes
+port) and ``uart-busy`` (another process holds the device's lock: the relay takes
+``flock(LOCK_EX)``, as pyserial's ``exclusive`` does). It re-opens the device every ``reopen_s`` while it is gone, so the link comes
 back by itself when the cable does.
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import fcntl
 import logging
 import os
 import select
@@ -40,15 +43,20 @@ from dataclasses import dataclass
 log = logging.getLogger(__name__)
 
 #: The relay's states (``LinkState.state`` on a serial link).
-UP, GONE, SILENT, NOT_MAVLINK, OPENING, STOPPED = (
-    "uart-up", "uart-gone", "uart-silent", "uart-not-mavlink", "uart-opening", "relay-stopped")
-BAD_STATES = (GONE, SILENT, NOT_MAVLINK, STOPPED)
+UP, GONE, SILENT, NOT_MAVLINK, BUSY, OPENING, STOPPED = (
+    "uart-up", "uart-gone", "uart-silent", "uart-not-mavlink", "uart-busy", "uart-opening",
+    "relay-stopped")
+BAD_STATES = (GONE, SILENT, NOT_MAVLINK, BUSY, STOPPED)
 
 #: How far back the framing verdict looks (seconds), and how many bytes it needs.
 WINDOW_S = 1.0
 MIN_VERDICT_BYTES = 64
 
 _MAGIC_V1, _MAGIC_V2 = 0xFE, 0xFD
+
+
+class _Busy(Exception):
+    """The device is locked by another process."""
 
 
 def parse_serial_url(url: str) -> tuple[str, int]:
@@ -224,6 +232,13 @@ class UartRelay:
     def _open(self) -> int:
         fd = os.open(self.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         try:
+            # One owner: an advisory lock, as pyserial's exclusive=True and other
+            # MAVLink routers take it; a second daemon on the same UART is told so.
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise _Busy(self.device) from None
+        try:
             a = termios.tcgetattr(fd)
             a[0] = 0  # iflag: no translation, no flow control
             a[1] = 0  # oflag
@@ -251,6 +266,11 @@ class UartRelay:
         while not self._stop.is_set():
             try:
                 fd = self._open()
+            except _Busy:
+                self._set(BUSY, f"{self.device} is held by another process (a second daemon, "
+                                "a MAVLink router, a serial console?)")
+                self._stop.wait(self.reopen_s)
+                continue
             except (OSError, termios.error) as err:
                 reason = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
                 self._set(GONE, f"{self.device} cannot be opened ({reason}): unplugged?")
@@ -327,9 +347,14 @@ class UartRelay:
             with self._lock:
                 old, self._client = self._client, conn
             if old is not None:
-                old.close()  # one client: a reconnected MAVSDK replaces the old one
+                # One client: a reconnected MAVSDK replaces the old connection (shut
+                # down, so its reader thread's recv returns at once).
+                with contextlib.suppress(OSError):
+                    old.shutdown(socket.SHUT_RDWR)
+                old.close()
             self.stats.clients += 1
-            self._from_client(conn)
+            threading.Thread(target=self._from_client, args=(conn,), daemon=True,
+                             name=f"uart-client:{self.device}").start()
 
     def _from_client(self, conn: socket.socket) -> None:
         """What MAVSDK sends goes to the UART, until it disconnects or another replaces it."""
