@@ -35,14 +35,16 @@ def rivers_dir() -> Path:
 # Rover SITL (a fresh one per test, see executor_backend.py); without a SITL the
 # second run skips, saying how to point the suite at one.
 
-# Those also marked ``serial`` run twice more, over a UART as on the boat: the link opens
-# a pty bridged to the same vehicle ([sim-serial], [sitl-serial]).
+# Those marked ``serial`` as well run over a UART instead, as on the boat: the link opens
+# a pty bridged to the same vehicle ([sim-serial], [sitl-serial]). The serial runs of
+# TCP tests live in their own files (test_*_serial.py import the TCP file's tests), so
+# that pytest-xdist (--dist loadfile) puts them on another worker.
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
     if metafunc.definition.get_closest_marker("sitl") and "riverine_backend" in metafunc.fixturenames:
         kinds = ["sim", "sitl"]
         if metafunc.definition.get_closest_marker("serial"):
-            kinds += ["sim-serial", "sitl-serial"]
+            kinds = ["sim-serial", "sitl-serial"]
         metafunc.parametrize("riverine_backend", kinds, indirect=True)
 
 
@@ -95,7 +97,7 @@ def _exclusive(url: str) -> Iterator[None]:
 # pytest-xdist keeps a file on one worker (--dist loadfile) and, with
 # --no-loadscope-reorder, hands files out in this order: started last, the longest
 # file would run alone on one worker at the end. Measured test times, longest first.
-LONGEST_FIRST = ("test_executor_sim.py", "test_legs_e2e.py", "test_sim_pymavlink.py",
+LONGEST_FIRST = ("test_executor_sim.py", "test_executor_serial.py", "test_legs_e2e.py", "test_sim_pymavlink.py",
                  "test_executor_reattach.py", "test_daemon_disk_full.py", "test_daemon_demo.py",
                  "test_sim_mavsdk.py", "test_daemon_mission_e2e.py", "test_over_ssh.py",
                  "test_recorder_durability.py", "test_recorder_compact.py",

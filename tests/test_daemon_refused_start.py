@@ -20,7 +20,7 @@ from executor_backend import vehicle
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_daemon_mission_e2e import Daemon
 
-pytestmark = [pytest.mark.slow, pytest.mark.sitl, pytest.mark.serial]
+pytestmark = [pytest.mark.slow, pytest.mark.sitl]
 
 
 def _config(tmp_path: Path, url: str) -> Path:

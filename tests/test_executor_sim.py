@@ -59,7 +59,6 @@ def kinds(ex: MissionExecutor) -> list[str]:
     return [e.kind.value for e in ex.events.history]
 
 
-@pytest.mark.serial
 @pytest.mark.timeout(90)
 async def test_full_mission_to_completion(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     async with vehicle(tmp_path) as v, v.link() as link:
@@ -114,7 +113,6 @@ def _pos(link: Any) -> tuple[float, float]:
     return p.lat_deg, p.lon_deg
 
 
-@pytest.mark.serial
 @pytest.mark.timeout(90)
 async def test_pause_in_a_current_loiter_holds_hold_drifts_and_resume_continues(tmp_path: Path) -> None:
     async with vehicle(tmp_path, current_mps=0.5) as v, v.link() as link:
@@ -216,7 +214,6 @@ async def test_abort_returns_home_and_refuses_what_no_longer_applies(tmp_path: P
             assert sum(1 for k in kinds(ex) if k == "command_refused") == 4
 
 
-@pytest.mark.serial
 @pytest.mark.timeout(90)
 async def test_operator_override_stands_down_until_explicit_resume(tmp_path: Path) -> None:
     async with vehicle(tmp_path) as v, v.link() as link:
@@ -243,7 +240,6 @@ async def test_operator_override_stands_down_until_explicit_resume(tmp_path: Pat
             await ex.abort()
 
 
-@pytest.mark.serial
 @pytest.mark.timeout(120)
 async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(
         tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
@@ -315,7 +311,6 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(
             assert v.proxy.sent["MISSION_COUNT"] == 1 + transfer_retries(caplog)
 
 
-@pytest.mark.serial
 @pytest.mark.timeout(120)
 async def test_executor_sigkill_and_restart_continues_the_same_mission_without_reupload(
     tmp_path: Path, riverine_backend: str,
