@@ -20,6 +20,7 @@ from onboard.cli.control_client import ControlClient
 from onboard.common.config import ControlConfig
 from onboard.common.errors import CommandError, ControlError
 from onboard.daemon.control import AccessPolicy, ControlServer, Peer
+from onboard.daemon.instance import AlreadyRunning
 
 NOBODY = 65534
 
@@ -190,13 +191,35 @@ async def test_stale_socket_is_replaced_and_a_live_one_is_not(sock_dir: Path) ->
     srv = ControlServer(ControlConfig(socket=str(path), group=""), _handler)
     await srv.start()
     try:
+        inode = path.stat().st_ino
         second = ControlServer(ControlConfig(socket=str(path), group=""), _handler)
-        with pytest.raises(ControlError, match="already listening"):
+        with pytest.raises(AlreadyRunning, match=f"pid {os.getpid()}"):
             await second.start()
+        await second.close()  # what a refused daemon does on its way out
+        assert path.stat().st_ino == inode, "a server that did not bind it leaves it alone"
         assert (await _client(path, "ping"))["cmd"] == "ping"
     finally:
         await srv.close()
     assert not path.exists()
+
+
+async def test_a_live_listener_without_the_lock_is_left_alone(sock_dir: Path) -> None:
+    # A process that serves the path without taking its lock (a riverine from before
+    # the lock): the socket is never deleted under it.
+    path = sock_dir / "c.sock"
+    other = socket.socket(socket.AF_UNIX)
+    other.bind(str(path))
+    other.listen()
+    try:
+        srv = ControlServer(ControlConfig(socket=str(path), group=""), _handler)
+        with pytest.raises(ControlError, match="does not hold its lock"):
+            await srv.start()
+        assert path.is_socket()
+        srv2 = ControlServer(ControlConfig(socket=str(path), group=""), _handler)
+        with pytest.raises(ControlError, match="does not hold its lock"):
+            await srv2.start()  # the lock was given back with the refusal
+    finally:
+        other.close()
 
 
 def test_client_errors_say_what_to_do(tmp_path: Path) -> None:

@@ -8,6 +8,7 @@ from onboard.cli.status_view import WIDTH, progress_bar, render
 
 FULL: dict[str, Any] = {
     "boat_id": "riverine-with-a-rather-long-boat-name-01",
+    "pid": 41234, "uptime_s": 7384.2,
     "mission": {"state": "running", "name": "neckar_heidelberg_reach_with_long_name.plan",
                 "progress": 0.437, "items": 63, "current_item": 27,
                 "line": {"id": 3, "index": 4, "count": 9, "role": "survey"}},
@@ -36,6 +37,7 @@ def test_every_line_fits_a_phone_and_shows_what_the_crew_needs() -> None:
     assert "batt  14.8 V  76 %" in text
     assert "12.4 MB" in text and ".mcap" in text
     assert "! sensor:sidescan: backoff" in text
+    assert "daemon pid 41234  up 2h03m" in text  # which process holds the boat
 
 
 def test_progress_bar_is_proportional() -> None:

@@ -26,6 +26,8 @@ def test_unit_has_notify_watchdog_restart_and_hardening() -> None:
     d = _directives()
     for key, value in {"Type": "notify", "Restart": "on-failure", "User": "riverine",
                        "RuntimeDirectory": "riverine", "StateDirectory": "riverine",
+                       # a refused second daemon must not have systemd delete the socket
+                       "RuntimeDirectoryPreserve": "yes",
                        "NoNewPrivileges": "yes", "ProtectSystem": "strict",
                        "ProtectHome": "yes", "PrivateTmp": "yes",
                        "DevicePolicy": "closed"}.items():

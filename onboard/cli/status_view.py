@@ -38,6 +38,13 @@ def _bytes(n: Any) -> str:
     return "--"
 
 
+def _uptime(s: Any) -> str:
+    if not isinstance(s, int | float):
+        return "--"
+    m = int(s) // 60
+    return f"{m // 60}h{m % 60:02d}m" if m >= 60 else f"{m}m{int(s) % 60:02d}s"
+
+
 def progress_bar(fraction: float, width: int) -> str:
     fraction = min(1.0, max(0.0, fraction))
     filled = round(fraction * width)
@@ -107,6 +114,8 @@ def render(status: dict[str, Any], width: int = WIDTH) -> list[str]:
     if len(fname) > room:
         fname = "~" + fname[-(room - 1):]
     lines.append(f"log   {fname}  {size}".rstrip())
+    if isinstance(status.get("pid"), int):  # the daemon that holds the boat (its lock)
+        lines.append(f"daemon pid {status['pid']}  up {_uptime(status.get('uptime_s'))}")
     for name, t in (status.get("tasks") or {}).items():
         if isinstance(t, dict) and t.get("state") not in ("running", None):
             lines.append(f"! {name}: {t.get('state')} {t.get('last_error') or ''}".rstrip())

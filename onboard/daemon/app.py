@@ -11,6 +11,10 @@ what it was doing — no mode change is sent, so a boat in AUTO keeps surveying 
 ArduPilot's own failsafes stay in charge — the sensors are closed, the MCAP file
 is finished (summary and footer written), the socket is removed, and the process
 exits 0.
+
+One daemon per boat: the data directory's lock (:mod:`onboard.daemon.instance`) is
+taken before anything else and held to the end; a daemon that does not get it (or the
+socket's) exits 1 naming the pid that holds it, and touches nothing.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from onboard.common.config import Config
 from onboard.common.errors import OnboardError
 from onboard.common.signals import on_signals
 from onboard.daemon.control import ControlServer, Peer
+from onboard.daemon.instance import LOCK_NAME, AlreadyRunning, InstanceLock
 from onboard.daemon.live import LiveView, LiveViewError
 from onboard.daemon.mission_service import MissionService
 from onboard.daemon.recording import Recording
@@ -59,6 +64,8 @@ class Daemon:
         self.notifier = notifier or SystemdNotifier()
         self.supervisor = Supervisor()
         self.control = ControlServer(cfg.control, self.handle)
+        data_dir = Path(cfg.data.dir)
+        self.instance = InstanceLock(data_dir / LOCK_NAME, f"the boat's data directory {data_dir}")
         self.started_mono = time.monotonic()
         self.stop_event = asyncio.Event()
         self.stop_reason = ""
@@ -87,6 +94,16 @@ class Daemon:
         loop = asyncio.get_running_loop()
         undo_signals = on_signals(loop, (signal.SIGTERM, signal.SIGINT), self.request_stop)
         exit_code = 0
+        try:
+            self._hold_boat()
+        except AlreadyRunning as err:
+            log.error("%s", err)
+            undo_signals()
+            return err.exit_code
+        except OSError as err:  # a data directory we may not write
+            log.error("cannot start: %s: %s", type(err).__name__, err)
+            undo_signals()
+            return 1
         stop: asyncio.Future[Any] = asyncio.ensure_future(self.stop_event.wait())
         try:
             self._prepare_dirs()
@@ -127,6 +144,7 @@ class Daemon:
             stop.cancel()
             self.notifier.stopping(f"Stopping: {self.stop_reason or 'shutdown'}.")
             await self.shutdown()
+            self.instance.release()  # last: the socket is gone, a successor may start
             undo_signals()
         log.info("stopped (exit %d)", exit_code)
         return exit_code
@@ -143,6 +161,12 @@ class Daemon:
             self.live = None
             return
         self.recording.recorder.tap = self.live.publish
+
+    def _hold_boat(self) -> None:
+        """The data directory's lock, before anything else: a second daemon must not touch
+        the running one's socket, files or logs, not even to tidy up on its way out."""
+        Path(self.cfg.data.dir).mkdir(parents=True, exist_ok=True)
+        self.instance.acquire(socket=str(self.control.path))
 
     def _prepare_dirs(self) -> None:
         Path(self.cfg.data.dir).mkdir(parents=True, exist_ok=True)
@@ -301,7 +325,8 @@ class Daemon:
         return {
             "boat_id": self.cfg.boat_id,
             "version": __version__,
-            "pid": os.getpid(),
+            "pid": os.getpid(),  # the one that holds the boat: its locks are in "locks"
+            "locks": [str(self.instance.path), str(self.control.lock_path)],
             "uptime_s": round(time.monotonic() - self.started_mono, 1),
             "sentence": self.sentence(),
             "health": self._health_status(),

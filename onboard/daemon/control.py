@@ -12,6 +12,11 @@ system already keeps others out; on top of that every connection's SO_PEERCRED
 (pid, uid, gid) is logged and checked against root, the daemon's own user, the
 configured ``allowed_uids`` and members of the group. A refused client gets one
 error line and the connection is closed.
+
+One server per socket path: :meth:`ControlServer.start` takes the path's lock
+(``<socket>.lock``, :mod:`onboard.daemon.instance`) before it binds, replaces a socket
+file a dead daemon left, and :meth:`ControlServer.close` removes only the socket it
+bound itself, before giving the lock up.
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ from onboard.common.control_protocol import (
     encode_reply,
 )
 from onboard.common.errors import ERROR_ROOTS, ControlError
+from onboard.daemon.instance import InstanceLock, socket_lock_path
 
 log = logging.getLogger(__name__)
 
@@ -174,9 +180,24 @@ class ControlServer:
         self.evicted = 0
         self.own_pid = os.getpid()  # connections from this process: the health check
         self.timed_out = 0
+        self._lock = InstanceLock(socket_lock_path(self.path), f"the control socket {self.path}")
+        self._bound: tuple[int, int] | None = None  # (st_dev, st_ino) of the socket we bound
 
     async def start(self) -> None:
+        """Take the socket's lock, then bind; the socket is ours from here to close().
+
+        Raises :class:`~onboard.daemon.instance.AlreadyRunning` (naming its pid) if
+        another daemon holds the lock: then nothing of its is touched.
+        """
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._lock.acquire(socket=str(self.path))
+        try:
+            await self._bind()
+        except BaseException:
+            await self.close()
+            raise
+
+    async def _bind(self) -> None:
         self._remove_stale()
         old_umask = os.umask(0o117)  # created 0660: no window where others may connect
         try:
@@ -185,6 +206,8 @@ class ControlServer:
         finally:
             os.umask(old_umask)
         self._servers.append(server)
+        st = os.stat(self.path)
+        self._bound = (st.st_dev, st.st_ino)
         os.chmod(self.path, 0o660)
         if self.group_gid is None:
             log.warning("control group %r does not exist: the socket keeps the daemon's "
@@ -205,18 +228,30 @@ class ControlServer:
                         "commands allowed" if self.cfg.tcp_allow_commands else "read-only")
 
     def _remove_stale(self) -> None:
+        """With the lock held, a socket file left at the path is a dead daemon's: remove it.
+
+        Unless something answers on it: a process that does not take the lock (a riverine
+        from before the lock) is serving there, and its socket is left alone.
+        """
         if not self.path.exists() and not self.path.is_socket():
             return
         probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         try:
-            probe.settimeout(0.5)
+            probe.settimeout(2.0)
             probe.connect(str(self.path))
         except OSError:
-            self.path.unlink(missing_ok=True)  # nobody listens: a leftover of a crash
+            log.info("control socket %s: removing what a daemon that is gone left behind",
+                     self.path)
+            self.path.unlink(missing_ok=True)
             return
         finally:
             probe.close()
-        raise ControlError(f"control socket {self.path}: another daemon is already listening")
+        raise ControlError(f"control socket {self.path}: a process that does not hold its lock "
+                           f"({self._lock.path}) is listening on it; left alone")
+
+    @property
+    def lock_path(self) -> Path:
+        return self._lock.path
 
     @property
     def serving(self) -> bool:
@@ -231,8 +266,15 @@ class ControlServer:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(server.wait_closed(), 2.0)
         self._servers.clear()
-        with contextlib.suppress(OSError):
-            self.path.unlink()
+        bound, self._bound = self._bound, None
+        if bound is not None:
+            # Only the socket this server bound (a file put there since is not ours)
+            # and only while its lock is held: a successor may bind the moment it goes.
+            with contextlib.suppress(OSError):
+                st = os.stat(self.path)
+                if (st.st_dev, st.st_ino) == bound:
+                    self.path.unlink()
+        self._lock.release()
 
     def _on_client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         conn = _Connection(writer)
