@@ -104,10 +104,30 @@ def sim_and_config(tmp_path: Path) -> Iterator[tuple[Any, Path, Path]]:
         sim.stop()
 
 
-@pytest.mark.timeout(150)
-def test_mission_over_the_cli_survives_sigterm_and_completes(
-        sim_and_config: tuple[Any, Path, Path], tmp_path: Path) -> None:
-    sim, cfg, plan_path = sim_and_config
+#: The simulator's speed in the test below. Its plan is flown in ~150 s of simulated
+#: time: at 20x that was 7.5 s of wall time, and on a loaded CI machine (two SITL missions
+#: beside it) the mission completed while the test's CLI calls were still starting, before
+#: it could see the resumed run (a race the test lost, not a fault of the daemon).
+INTERACTIVE_SPEEDUP = 10.0
+MISSION_STATE_COMPLETE = 5  # MAVLink MISSION_STATE
+
+
+@pytest.mark.timeout(180)
+def test_mission_over_the_cli_survives_sigterm_and_completes(tmp_path: Path) -> None:
+    # The boat flies on in the simulator's time whatever the test is doing: every moment
+    # the test spends while the mission runs is progress it cannot get back. So the run
+    # is only looked at while it runs where that is the claim (10 % progress; the resumed
+    # run, from the resume command's own reply); everything else is checked while paused
+    # (the boat holds station) or after the daemon has gone.
+    sim, cfg, plan_path = start_sim_and_config(tmp_path, INTERACTIVE_SPEEDUP)
+    try:
+        _fly_pause_resume_sigterm_reattach(sim, cfg, plan_path, tmp_path)
+    finally:
+        sim.stop()
+
+
+def _fly_pause_resume_sigterm_reattach(sim: Any, cfg: Path, plan_path: Path,
+                                       tmp_path: Path) -> None:
     d = Daemon(tmp_path, cfg)
     try:
         load = d.cli("mission", "load", str(plan_path))
@@ -121,18 +141,24 @@ def test_mission_over_the_cli_survives_sigterm_and_completes(
         assert st["vehicle"]["mode"] == "AUTO" and st["vehicle"]["armed"] is True
         assert st["recorder"]["file"], "a mission start opens its MCAP file"
 
-        assert d.cli("mission", "pause").returncode == 0
-        d.wait(lambda s: s["mission"]["state"] == "paused", 10, "pause")
+        pause = d.cli("mission", "pause")
+        assert pause.returncode == 0, (pause.stderr, st["mission"]["progress"])
+        st = d.wait(lambda s: s["mission"]["state"] == "paused", 10, "pause")
         assert sim.state()["mode"] == "LOITER", "pause holds station on moving water"
-        assert d.cli("mission", "resume").returncode == 0
-        d.wait(lambda s: s["mission"]["state"] == "running", 10, "resume")
+        assert st["mission"]["progress"] < 1.0
 
         watch = d.cli("status", "--watch", "--count", "1")
         assert max(len(ln) for ln in watch.stdout.splitlines()) <= 60
-        assert "AUTO armed" in watch.stdout and "depth " in watch.stdout
+        assert "LOITER armed" in watch.stdout and "depth " in watch.stdout
+
+        resume = d.cli("mission", "resume")
+        assert resume.returncode == 0, resume.stderr
+        assert "running" in resume.stdout, resume.stdout  # the daemon's state once resumed
 
         # SIGTERM mid-mission: exit 0, file finished, the boat carries on.
         before = sim.state()
+        assert before["mode"] == "AUTO" and before["armed"], before
+        assert before["mission_state"] != MISSION_STATE_COMPLETE, "SIGTERM must land mid-mission"
         assert d.stop() == 0
         files = sorted((tmp_path / "data" / "logs").glob("*.mcap"))
         assert files and all(describe(f).complete for f in files), files
