@@ -56,22 +56,30 @@ def _waypoints(at_sim_home: bool, home_lat: float, home_lon: float) -> list[tupl
 
 
 TEST_CAP_S = 240
-#: Upload results worth another try, as the executor's own transfers do (executor._transfer,
-#: link.upload_mission): a transfer that timed out on a loaded machine, and a SITL whose
-#: mission storage is not up yet (it refuses with TOO_MANY_MISSION_ITEMS while it boots).
-RETRY_UPLOAD = ("TIMEOUT", "TOO_MANY_MISSION_ITEMS")
-UPLOAD_ATTEMPTS = 3
+#: Transfer results worth another try, as the executor's own transfers retry every failed
+#: one (executor._transfer): a transfer that timed out on a loaded machine; a SITL whose
+#: mission storage is not up yet (it refuses with TOO_MANY_MISSION_ITEMS while it boots);
+#: and INVALID_SEQUENCE. ArduPilot re-sends its MISSION_REQUEST when no item came within
+#: 1 s of its own clock (MissionItemProtocol::update), which in a SITL is the sped-up clock:
+#: at 50x, 20 ms of wall time. On a loaded machine MAVSDK answers both requests, ArduPilot
+#: ACKs the duplicate item as MAV_MISSION_INVALID_SEQUENCE and carries on, and MAVSDK 4.1
+#: ends the upload with that result (here 1 run in 2-6 beside two CPU burners; once in CI
+#: with nothing else running). A real autopilot at 1x waits a real second. The mission is
+#: then uploaded, read back item by item and flown, as before.
+RETRY_TRANSFER = ("TIMEOUT", "TOO_MANY_MISSION_ITEMS", "INVALID_SEQUENCE")
+TRANSFER_ATTEMPTS = 3
 
 
-async def _upload(mission: MissionRawAsync, items: list[MissionItem]) -> None:
-    for attempt in range(1, UPLOAD_ATTEMPTS + 1):
+async def _transfer(op, what: str):  # type: ignore[no-untyped-def]
+    for attempt in range(1, TRANSFER_ATTEMPTS + 1):
         try:
-            await mission.upload_mission(items)
-            return
+            return await op()
         except MissionRawError as err:
-            if err.result.name not in RETRY_UPLOAD or attempt == UPLOAD_ATTEMPTS:
-                raise
+            if err.result.name not in RETRY_TRANSFER or attempt == TRANSFER_ATTEMPTS:
+                raise AssertionError(f"{what} failed (attempt {attempt} of {TRANSFER_ATTEMPTS}): "
+                                     f"{err.result.name}") from err
             await asyncio.sleep(1.0 * attempt)
+    raise AssertionError("unreachable")
 
 
 @pytest.mark.timeout(TEST_CAP_S)
@@ -112,8 +120,8 @@ async def test_mavsdk_flies_200_item_mission_to_completion(riverine_backend: str
             for k, (lat, lon) in enumerate(wps, start=1):
                 items.append(MissionItem(k, 6, 16, 0, 1, 0.0, 0.0, 0.0, 0.0,
                                          int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, 0))
-            await _upload(mission, items)
-            back = await mission.download_mission()
+            await _transfer(lambda: mission.upload_mission(items), "mission upload")
+            back = await _transfer(mission.download_mission, "mission download")
             assert len(back) == N_WAYPOINTS + 1
             assert [(it.x, it.y) for it in back[1:]] == [(it.x, it.y) for it in items[1:]]
 
