@@ -190,6 +190,13 @@ class LinkProxy:
             while True:
                 await data_ready.wait()
                 data_ready.clear()
+                # The line's clock starts again only after it was idle: while bytes wait,
+                # a late wake-up (a loaded machine) is caught up by the next pieces going
+                # out at once, as a UART keeps sending at its baud rate. Restarting it at
+                # every chunk lost each wake-up's lateness: under load the "19200 baud"
+                # radio carried 89 % of that, and the telemetry queued behind delayed
+                # MISSION_REQUESTs past MAVSDK's timeouts (uploads failed: TIMEOUT, in CI).
+                next_t = max(next_t, time.monotonic())
                 while backlog:
                     chunk = backlog.popleft()
                     size -= len(chunk)
@@ -198,8 +205,7 @@ class LinkProxy:
                         continue
                     if byte_s is not None:
                         # Pace in small slices against a deadline (sleep overshoot does not
-                        # accumulate); an idle line does not bank credit.
-                        next_t = max(next_t, time.monotonic())
+                        # accumulate); an idle line does not bank credit (above).
                         for i in range(0, len(chunk), 64):
                             piece = chunk[i : i + 64]
                             next_t += len(piece) / byte_s
