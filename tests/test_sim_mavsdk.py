@@ -8,6 +8,7 @@ budget follows the backend's real speed.
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 import os
 import time
@@ -78,6 +79,8 @@ async def _transfer(op, what: str):  # type: ignore[no-untyped-def]
             if err.result.name not in RETRY_TRANSFER or attempt == TRANSFER_ATTEMPTS:
                 raise AssertionError(f"{what} failed (attempt {attempt} of {TRANSFER_ATTEMPTS}): "
                                      f"{err.result.name}") from err
+            logging.getLogger(__name__).warning("%s: %s (attempt %d of %d), retrying", what,
+                                                err.result.name, attempt, TRANSFER_ATTEMPTS)
             await asyncio.sleep(1.0 * attempt)
     raise AssertionError("unreachable")
 
