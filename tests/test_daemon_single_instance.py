@@ -276,3 +276,45 @@ def test_a_lock_is_free_again_when_its_holder_is_gone_and_names_nobody_dead(tmp_
         assert holder(path)[0] == os.getpid()
     finally:
         mine.release()
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to run a child as another user")
+def test_another_user_is_told_who_holds_the_boat_not_only_permission_denied() -> None:
+    # A crew login (in the service's group, not its user) typing `riverine daemon` over
+    # SSH cannot even open the service's lock file for writing: it is still told the pid.
+    import shutil
+    import tempfile
+
+    work = Path(tempfile.mkdtemp(prefix="riverine-lock-"))
+    try:
+        work.chmod(0o755)  # the other user must reach the file, as the group reaches /var/lib/riverine
+        path = work / "daemon.lock"
+        mine = InstanceLock(path, "the boat's data directory")
+        mine.acquire()
+        path.chmod(0o644)
+        script = ("import os, sys\n"
+                  "from pathlib import Path\n"
+                  "from onboard.daemon.instance import AlreadyRunning, InstanceLock\n"
+                  "os.setgid(65534); os.setuid(65534)  # imported as root, locking as nobody\n"
+                  "try:\n"
+                  "    InstanceLock(Path(sys.argv[1]), 'x').acquire()\n"
+                  "except AlreadyRunning as err:\n"
+                  "    print('refused', err.pid)\n"
+                  "except PermissionError:\n"
+                  "    print('permission')\n")
+        root = str(Path(__file__).resolve().parents[1])
+
+        def attempt() -> str:
+            out = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True,
+                                 text=True, timeout=60, check=False, cwd=root,
+                                 env=dict(os.environ, PYTHONPATH=root))
+            assert out.returncode == 0, out.stderr
+            return out.stdout.strip()
+
+        try:
+            assert attempt() == f"refused {os.getpid()}"
+        finally:
+            mine.release()
+        assert attempt() == "permission", "a free lock names nobody: the error is the real one"
+    finally:
+        shutil.rmtree(work, ignore_errors=True)

@@ -77,7 +77,15 @@ class InstanceLock:
         """
         if self._fd is not None:
             return
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o640)
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o640)
+        except PermissionError:
+            # Another user (a crew login typing `riverine daemon` over SSH while the
+            # service runs): say who holds the boat, if anyone, rather than only EACCES.
+            pid, since = holder(self.path, known_held=False)
+            if pid is not None:
+                raise AlreadyRunning(self.path, self.what, pid, since) from None
+            raise
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -101,9 +109,15 @@ class InstanceLock:
             os.close(fd)
 
 
-def holder(path: Path) -> tuple[int | None, str | None]:
-    """(pid, start time) of whoever holds the lock on ``path``, as far as can be told."""
+def holder(path: Path, known_held: bool = True) -> tuple[int | None, str | None]:
+    """(pid, start time) of whoever holds the lock on ``path``, as far as can be told.
+
+    ``known_held``: the lock was found taken (so the file's pid is believed, if alive,
+    where the kernel's table does not name one); otherwise only the kernel's word counts.
+    """
     pid = _kernel_holder(path)
+    if pid is None and not known_held:
+        return None, None
     since: str | None = None
     try:
         record = json.loads(path.read_text())
