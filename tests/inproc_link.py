@@ -186,6 +186,15 @@ class InProcLink:
         return assess(connected=self._connected, ekf=self.broadcasts["ekf"].latest,
                       health=self._health, prearm_text=self._prearm_text, now_mono_ns=self._ns())
 
+    def link_status(self) -> dict[str, Any]:
+        """As VehicleLink.link_status: the link's named state (no UART relay in process)."""
+        ls = self.link_state.latest
+        if self._connected:
+            return {"state": "up", "detail": "heartbeat received", "since_mono_ns": None}
+        if ls is not None:
+            return {"state": ls.state or "down", "detail": ls.reason, "since_mono_ns": ls.t_mono_ns}
+        return {"state": "connecting", "detail": "in-process link", "since_mono_ns": None}
+
     async def wait_ready(self, timeout_s: float) -> Readiness:
         try:
             await self.until(lambda: self.readiness().ready, timeout_s, "the autopilot ready")
