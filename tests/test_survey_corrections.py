@@ -143,3 +143,19 @@ def test_a_50_m_lever_arm_in_the_log_is_refused_naming_the_log() -> None:
         setup_from_metadata(meta, "run.mcap")
     with pytest.raises(SurveyInputError, match=r"transducer_draft_m: '0,2' is not JSON"):
         setup_from_metadata({"transducer_draft_m": "0,2"}, "run.mcap")
+
+
+def test_speed_over_ground_through_bursty_receipt_times() -> None:
+    # 2 m/s, 5 soundings a second; their receipt times in bursts (5 ms apart, then the
+    # next second), as a sped-up simulator or a buffered serial read delivers them.
+    k = np.arange(200)
+    t_true = k * 0.2
+    t_rx = (k // 5) + (k % 5) * 0.005
+    x = 2.0 * t_true
+    v = cor.speed_over_ground((t_rx * 1e9).astype(np.int64), x, np.zeros_like(x))
+    # within 17.5 % (times up to 0.8 s off in a 6 s window): for the latency and settlement terms
+    assert np.all(np.abs(v[20:-20] - 2.0) < 0.35), v[20:-20]
+    # Evenly timed: exact; a single sounding: 0.
+    v = cor.speed_over_ground((t_true * 1e9).astype(np.int64), x, np.zeros_like(x))
+    assert np.allclose(v, 2.0)
+    assert cor.speed_over_ground(np.array([0], np.int64), np.array([0.0]), np.array([0.0])).tolist() == [0.0]

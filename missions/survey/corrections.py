@@ -345,14 +345,27 @@ def meridian_convergence_deg(epsg: int, lon: FloatArray, lat: FloatArray) -> Flo
     return np.asarray(f.meridian_convergence, float)
 
 
-def speed_over_ground(t_ns: npt.NDArray[np.int64], x: FloatArray, y: FloatArray) -> FloatArray:
-    """Speed (m/s) at each point from central differences, for settlement and latency."""
+#: Speed over ground is measured between the soundings this far either side (s).
+SPEED_WINDOW_S = 3.0
+
+
+def speed_over_ground(t_ns: npt.NDArray[np.int64], x: FloatArray, y: FloatArray,
+                      window_s: float = SPEED_WINDOW_S) -> FloatArray:
+    """Speed (m/s) at each point: the straight distance between the first and the last
+    sounding within ``window_s`` either side, over their time apart (for settlement and
+    latency). Not a central difference between neighbours: soundings' receipt times
+    come in bursts (a serial read returns several sentences; on the simulator at a
+    speed-up, several per second of its clock at nearly one wall time), and a distance
+    over a few milliseconds is no speed. Under 0.5 s of data in the window: 0."""
     n = len(t_ns)
     if n < 2:
         return np.zeros(n)
     t = (np.asarray(t_ns, np.int64) - t_ns[0]).astype(float) * 1e-9
-    dt = np.gradient(t)
-    dt[dt <= 0] = np.nan
-    v = np.hypot(np.gradient(x), np.gradient(y)) / dt
-    out: FloatArray = np.nan_to_num(v, nan=0.0)
+    lo = np.searchsorted(t, t - window_s, side="left")
+    hi = np.searchsorted(t, t + window_s, side="right") - 1
+    lo = np.clip(lo, 0, n - 1)
+    hi = np.clip(hi, 0, n - 1)
+    dt = t[hi] - t[lo]
+    dist = np.hypot(x[hi] - x[lo], y[hi] - y[lo])
+    out: FloatArray = np.where(dt >= 0.5, dist / np.where(dt > 0, dt, 1.0), 0.0)
     return out
