@@ -112,9 +112,25 @@ def test_nodes_meet_special_order_and_their_tvu_holds(run: tuple[st.Truth, Path,
     lon, lat = pr.frame.to_lonlat(gx, gy)
     err = prod.elevation_m - truth.bed_lonlat(lon, lat)
     ok = np.isfinite(err)
-    assert ok.sum() > 5000
+    # The product holds the nodes a sounding supports (within one 2 m node spacing); the
+    # kriged surface beyond them is interpolation, kept for the picture (docs/survey.md).
+    assert prod.interpolated_m is not None and prod.interpolated_tvu95_m is not None
+    assert prod.support_m == 2.0
+    assert 3000 < ok.sum() < np.isfinite(prod.interpolated_m).sum()
     special = np.mean(np.abs(err[ok]) <= SPECIAL.tvu_max(prod.depth_m[ok]))
     within = np.mean(np.abs(err[ok]) <= prod.tvu95_m[ok])
+    assert special >= 0.95, special  # measured 0.9997 / 1.0
+    # Near the lines the node TVU is dominated by the systematic terms (draft, lever arm,
+    # separation), drawn once per run here: above 95 % in one run (measured 0.983 / 0.992).
+    assert within >= 0.93, within
+    # The kriged surface out to half the line spacing, as this test checked before the
+    # product kept only supported nodes: same checks, same bounds.
+    err = prod.interpolated_m - truth.bed_lonlat(lon, lat)
+    ok = np.isfinite(err)
+    assert ok.sum() > 5000
+    assert prod.interpolated_depth_m is not None
+    special = np.mean(np.abs(err[ok]) <= SPECIAL.tvu_max(prod.interpolated_depth_m[ok]))
+    within = np.mean(np.abs(err[ok]) <= prod.interpolated_tvu95_m[ok])
     assert special >= 0.95, special
     # Measured 0.970-0.983 (seeds 1 and 3): a little cautious against the 93-97 %
     # (the kriging sigma next to the lines is conservative); beyond 0.985 it is not a TPU.

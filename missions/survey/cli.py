@@ -120,6 +120,10 @@ def datum_options(p: argparse.ArgumentParser) -> None:
                    help="settlement/squat table: speed m/s : settlement m (water-level mode)")
     g.add_argument("--sounder-accuracy", metavar="A,B",
                    help="the sounder's 1σ accuracy: A m + B × depth (default 0.05,0.002)")
+    g.add_argument("--support-distance", type=float, default=None, metavar="M",
+                   help="with a datum: a node is in the product (GeoTIFF, BAG, S-44) when a sounding lies "
+                   "within M of it (default: the resolution); farther nodes are interpolation, drawn "
+                   "faded in the picture only")
     g.add_argument("--no-correction", action="append", default=[],
                    choices=("lever_arm", "sound_speed", "draft", "vertical"),
                    help="switch one correction off (to see what it does; repeatable)")
@@ -246,12 +250,14 @@ def _map(args: argparse.Namespace) -> int:
         raise SurveyInputError(f"-o {out}, --png {png}, --xyz {xyz}, --csv {csv}: two outputs are one file")
     if not 4 <= args.neighbours <= MAX_NEIGHBOURS:
         raise SurveyInputError(f"--neighbours: expected 4..{MAX_NEIGHBOURS}, got {args.neighbours}")
-    _positive(args, "resolution", "max_distance")
+    _positive(args, "resolution", "max_distance", "support_distance")
     opts = _datum(args)
     if opts is not None:
         return _map_datum(args, opts, out, png)
     if args.bag or args.soundings_csv:
         raise SurveyInputError("--bag/--soundings-csv: need a vertical datum (--gauge FILE or --gnss-heights)")
+    if args.support_distance is not None:
+        raise SurveyInputError("--support-distance: needs a vertical datum (--gauge FILE or --gnss-heights)")
     if args.max_distance is None:
         args.max_distance = 20.0
     t0 = time.perf_counter()
@@ -409,13 +415,14 @@ def _fill(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bag_grid(prod: Any, title: str) -> Any:
+def product_bag_grid(prod: Any, title: str) -> Any:
+    """The BAG grid of a datum product (elevation and TVU95, the product's CRS, datum and lineage)."""
     from missions.survey.bag import BagGrid
 
     pr = prod.processed
     spec = prod.spec
     return BagGrid(prod.elevation_m, prod.tvu95_m, spec.x0_m, spec.y0_m, spec.resolution_m,
-                   pr.frame.crs.to_wkt(version="WKT1_GDAL"), pr.options.datum_label, pr.lineage, title)
+                   pr.frame.crs.to_wkt(version="WKT1_GDAL"), pr.options.datum_label, prod.lineage, title)
 
 
 def _soundings_csv(pr: Any) -> bytes:
@@ -462,7 +469,7 @@ def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int
     t0 = time.perf_counter()
     log, plan, pr = _processed(args, opts)
     prod = grid_product(pr, plan, resolution_m=args.resolution, k=args.neighbours,
-                        max_distance_m=_product_max_distance(args, plan))
+                        max_distance_m=_product_max_distance(args, plan), support_m=args.support_distance)
     title = Path(args.logs[0]).stem
     outputs = [
         (out, raster.geotiff_bands_bytes(prod.spec, pr.frame.epsg, pr.frame.name,
@@ -470,7 +477,7 @@ def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int
         (png, product_png(prod, title)),
     ]
     if args.bag:
-        outputs.append((Path(args.bag), bag_bytes(_bag_grid(prod, title))))
+        outputs.append((Path(args.bag), bag_bytes(product_bag_grid(prod, title))))
     if args.soundings_csv:
         outputs.append((Path(args.soundings_csv), _soundings_csv(pr)))
     _write_all(outputs)
@@ -479,7 +486,8 @@ def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int
         "geotiff": str(out), "png": str(png), "bag": args.bag, "soundings_csv": args.soundings_csv,
         "crs": f"EPSG:{pr.frame.epsg}", "vertical_datum": opts.datum_label, "bands": ["elevation_m", "tvu95_m"],
         "resolution_m": args.resolution, "nodes_estimated": int(est.sum()), "soundings": pr.corrected.n,
-        "rejected": len(pr.rejections), "lineage": pr.lineage, "warnings": pr.warnings, "s44": prod.s44,
+        "rejected": len(pr.rejections), "lineage": prod.lineage, "support_m": prod.support_m,
+        "nodes_interpolated": int(np.isfinite(prod.interpolated_m).sum()) if prod.interpolated_m is not None else None, "warnings": pr.warnings, "s44": prod.s44,
         "elevation_min_m": float(np.nanmin(prod.elevation_m)) if est.any() else None,
         "elevation_max_m": float(np.nanmax(prod.elevation_m)) if est.any() else None,
         "tvu95_median_m": float(np.nanmedian(prod.tvu95_m)) if est.any() else None,
@@ -488,7 +496,7 @@ def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int
     _emit(args, result, [
         f"{pr.corrected.n} soundings corrected ({len(pr.rejections)} rejected) -> {int(est.sum())} nodes, "
         f"EPSG:{pr.frame.epsg}, heights on {opts.datum_label}",
-        *(f"  {s}" for s in pr.lineage),
+        *(f"  {s}" for s in prod.lineage),
         f"S-44: every node meets {prod.s44['order_met_by_all_nodes']}, 95 % meet "
         f"{prod.s44['order_met_by_95pct_of_nodes']} (uncertainty only; single-beam claims at most 1b)",
         f"wrote {', '.join(str(p) for p, _ in outputs)}",
@@ -553,13 +561,14 @@ def _report(args: argparse.Namespace) -> int:
     from missions.survey.report import html_report, product_png
     from missions.survey.sensors import read_sensors
 
-    _positive(args, "resolution", "max_distance")
+    _positive(args, "resolution", "max_distance", "support_distance")
     opts = _need_datum(args)
     t0 = time.perf_counter()
     log, plan, pr = _processed(args, opts)
-    prod = grid_product(pr, plan, resolution_m=args.resolution, max_distance_m=_product_max_distance(args, plan))
-    _, stats = crossline_check(pr, args.order)
-    png = product_png(prod, Path(args.logs[0]).stem)
+    prod = grid_product(pr, plan, resolution_m=args.resolution, max_distance_m=_product_max_distance(args, plan),
+                        support_m=args.support_distance)
+    cs, stats = crossline_check(pr, args.order)
+    png = product_png(prod, Path(args.logs[0]).stem, cs)
     setup_raw = read_sensors(args.logs).setup_raw
     body = html_report(prod, crossings=stats, png=png, logs=[str(p) for p in args.logs],
                        config=setup_raw[0] if setup_raw else {},

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -350,10 +350,37 @@ class Product:
     s44: dict[str, object]
     water_xy: object
     track_xy: object
+    #: The kriged surface out to ``max_distance_m`` (the picture's faded layer): between the
+    #: lines, where no sounding supports a node, it is interpolation, not the product.
+    interpolated_m: FloatArray | None = None
+    support_m: float = 0.0  # a node is in the product when a sounding lies this close
+    interpolated_tvu95_m: FloatArray | None = None  # the node TVU95 of ``interpolated_m``
+    interpolated_depth_m: FloatArray | None = None  # its depth below the surface
+
+    @property
+    def lineage(self) -> list[str]:
+        """The corrections applied, then how the grid was made (for the BAG and the report)."""
+        n = int(np.isfinite(self.elevation_m).sum())
+        m = int(np.isfinite(self.interpolated_m).sum()) if self.interpolated_m is not None else n
+        spec: Any = self.spec
+        return [*self.processed.lineage,
+                f"grid: {spec.resolution_m:g} m nodes, local ordinary kriging of the accepted soundings; "
+                f"a node is in the product when a sounding lies within {self.support_m:g} m of it "
+                f"({n} of {m} kriged nodes; the rest, between the lines, is interpolation and is left "
+                f"out); node TVU95 = 1.96 sqrt(kriging sigma^2 + systematic sigma^2)"]
+
+
+#: A node is in the datum product when an accepted sounding lies within this many node
+#: spacings of its centre (docs/survey.md, "Which nodes the product claims").
+SUPPORT_NODES = 1.0
 
 
 def grid_product(pr: Processed, plan: SurveyPlan | None, *, resolution_m: float = 2.0, k: int = 32,
-                 max_distance_m: float = 20.0) -> Product:
+                 max_distance_m: float = 20.0, support_m: float | None = None) -> Product:
+    """The bed on the datum at nodes of ``resolution_m``: kriged out to ``max_distance_m``
+    from the soundings (``interpolated_m``, for the picture), and in the product
+    (elevation, TVU, THU, S-44) only where a sounding lies within ``support_m`` (default
+    :data:`SUPPORT_NODES` × the resolution) — the nodes the soundings support."""
     import shapely
     from scipy.spatial import cKDTree
 
@@ -378,16 +405,27 @@ def grid_product(pr: Processed, plan: SurveyPlan | None, *, resolution_m: float 
                         _subset_tpu(pr.tpu, acc))
     ok = np.isfinite(elev.ravel())
     depth = np.full(elev.size, np.nan)
+    support = float(SUPPORT_NODES * resolution_m if support_m is None else support_m)
+    supported = np.zeros(elev.size, bool)
     if ok.any():
         tree = cKDTree(np.column_stack([x, y]))
-        _, nn = tree.query(np.column_stack([gx.ravel()[ok], gy.ravel()[ok]]), k=min(8, len(x)))
+        dist, nn = tree.query(np.column_stack([gx.ravel()[ok], gy.ravel()[ok]]), k=min(8, len(x)))
         nn = np.asarray(nn).reshape(int(ok.sum()), -1)
         surf = (c.water_surface_m[acc] if surface else np.zeros(len(x)))[nn].mean(axis=1)
         depth[ok] = surf - elev.ravel()[ok]
+        supported[ok] = np.asarray(dist).reshape(int(ok.sum()), -1)[:, 0] <= support
+    interpolated = elev.copy()
+    interpolated_tvu = tvu.reshape(elev.shape).copy()
+    interpolated_depth = depth.reshape(elev.shape).copy()
+    elev = np.where(supported.reshape(elev.shape), elev, np.nan)
+    tvu = np.where(supported, tvu, np.nan)
+    thu = np.where(supported, thu, np.nan)
+    depth = np.where(supported, depth, np.nan)
     order_idx = s44.classify(depth, tvu, thu).reshape(elev.shape)
     summary = s44.survey_summary(depth, tvu, thu)
     return Product(pr, spec, elev, g.sigma_m, tvu.reshape(elev.shape), thu.reshape(elev.shape),
-                   depth.reshape(elev.shape), order_idx, summary, water, track)
+                   depth.reshape(elev.shape), order_idx, summary, water, track, interpolated, support,
+                   interpolated_tvu, interpolated_depth)
 
 
 def _subset_tpu(t: SoundingTpu, sel: BoolArray) -> SoundingTpu:

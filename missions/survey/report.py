@@ -12,16 +12,20 @@ import base64
 import datetime as _dt
 import html
 import json
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from missions.survey.process import Product
+from missions.survey.qc import Crossing
 from missions.survey.s44 import ORDERS
 
 
-def product_png(prod: Product, title: str) -> bytes:
-    """Bed elevation (with the track), TVU95 and the S-44 order per node, side by side."""
+def product_png(prod: Product, title: str, crossings: Sequence[Crossing] = ()) -> bytes:
+    """Bed elevation (with the track), TVU95 and the S-44 order per node — side by side,
+    or one above the other for a reach much wider than tall — and, given the crossline
+    check's ``crossings``, their differences against the TVU allowed."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -37,14 +41,27 @@ def product_png(prod: Product, title: str) -> bytes:
     w = spec.nx * spec.resolution_m
     h = spec.ny * spec.resolution_m
     aspect = h / max(w, 1.0)
-    fig, axes = plt.subplots(1, 3, figsize=(15, max(3.0, min(10.0, 5.0 * aspect + 1.5))))
-    im = axes[0].imshow(prod.elevation_m, extent=ext, cmap="viridis", interpolation="nearest")
+    n = 4 if crossings else 3
+    if aspect < 0.6:  # a reach along the x axis: full-width panels, one above the other
+        fig, ax_ = plt.subplots(n, 1, figsize=(11, n * max(2.5, min(6.0, 9.5 * aspect + 1.0))))
+    else:
+        fig, ax_ = plt.subplots(1, n, figsize=(5 * n, max(3.0, min(10.0, 5.0 * aspect + 1.5))))
+    axes = list(ax_)
+    fin = np.isfinite(prod.elevation_m)
+    vmin = float(np.nanmin(prod.elevation_m)) if fin.any() else None
+    vmax = float(np.nanmax(prod.elevation_m)) if fin.any() else None
+    if prod.interpolated_m is not None:  # between the lines: interpolation, not the product
+        axes[0].imshow(prod.interpolated_m, extent=ext, cmap="viridis", interpolation="nearest",
+                       alpha=0.3, vmin=vmin, vmax=vmax)
+    im = axes[0].imshow(prod.elevation_m, extent=ext, cmap="viridis", interpolation="nearest",
+                        vmin=vmin, vmax=vmax)
     fig.colorbar(im, ax=axes[0], shrink=0.8, label=f"bed elevation (m, {prod.processed.options.datum_label})")
     tr: Any = prod.track_xy
     for g in getattr(tr, "geoms", []):
         c = np.asarray(g.coords)
         axes[0].plot(c[:, 0] - x0, c[:, 1] - y1, color="k", lw=0.3, alpha=0.5)
-    axes[0].set_title("bed elevation")
+    axes[0].set_title(f"bed elevation (nodes within {prod.support_m:g} m of a sounding;\nfaded: "
+                      "interpolated, not in the product)", fontsize=9)
     im = axes[1].imshow(prod.tvu95_m, extent=ext, cmap="magma_r", interpolation="nearest")
     fig.colorbar(im, ax=axes[1], shrink=0.8, label="TVU 95 % (m)")
     axes[1].set_title("total vertical uncertainty (95 %)")
@@ -56,10 +73,36 @@ def product_png(prod: Product, title: str) -> bytes:
     cb = fig.colorbar(im, ax=axes[2], shrink=0.8, ticks=range(len(ORDERS) + 1))
     cb.ax.set_yticklabels([o.name for o in ORDERS] + ["none"])
     axes[2].set_title("S-44 order met (uncertainty only)")
-    for ax in axes:
+    if crossings:
+        ok = [c for c in crossings if c.within]
+        bad = [c for c in crossings if not c.within]
+        for group, colour, label in ((ok, "#1a9850", "within"), (bad, "#d73027", "outside")):
+            if group:
+                axes[2].plot([c.x - x0 for c in group], [c.y - y1 for c in group], "o", mfc="none",
+                             mec=colour, ms=8, mew=1.5, label=f"crossing, {label} TVU")
+        axes[2].legend(loc="lower right", fontsize=7)
+    for ax in axes[:3]:
         ax.set_xlabel("m")
         ax.set_aspect("equal")
+    if crossings:
+        ax = axes[3]
+        d = np.array([c.depth_m for c in crossings])
+        diff = np.array([c.difference_m for c in crossings])
+        allowed = np.array([c.allowed_m for c in crossings])
+        order = np.argsort(d)
+        ax.fill_between(d[order], -allowed[order], allowed[order], color="#91cf60", alpha=0.35,
+                        label="TVU allowed")
+        inside = np.abs(diff) <= allowed
+        ax.plot(d[inside], diff[inside], "o", color="#1a9850", label="within")
+        if (~inside).any():
+            ax.plot(d[~inside], diff[~inside], "o", color="#d73027", label="outside")
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_xlabel("depth below the surface at the crossing (m)")
+        ax.set_ylabel("later - earlier pass (m)")
+        ax.set_title(f"crosslines: {int(inside.sum())} of {len(crossings)} crossings within the TVU allowed")
+        ax.legend(fontsize=7)
     fig.suptitle(title)
+    fig.tight_layout()
     return _png(fig)
 
 
@@ -110,7 +153,7 @@ def html_report(prod: Product, *, crossings: dict[str, object], png: bytes, logs
         "<h2>Crosslines</h2>",
         _table([[k, _fmt(v)] for k, v in crossings.items()], ["statistic", "value"]),
         "<h2>Corrections applied</h2><ol>",
-        *(f"<li>{html.escape(s)}</li>" for s in pr.lineage),
+        *(f"<li>{html.escape(s)}</li>" for s in prod.lineage),
         "</ol>",
         _table([[k, _fmt(v)] for k, v in pr.corrections.items()], ["correction", "values"]),
         "<h2>Uncertainty components (median 1σ per sounding, m)</h2>",
