@@ -1,4 +1,5 @@
-"""`riverine demo`: the README's main command, end to end, with --json."""
+"""`riverine demo`: the README's main command, end to end, with --json: the flight, the
+log, and the corrected product (issue 21) scored against the simulator's truth."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 from executor_plans import make_plan_doc
@@ -66,3 +68,50 @@ def test_demo_flies_records_and_summarises(tmp_path: Path) -> None:
         assert summary["messages"] > 0 and findings == [], f"{f}: {findings[:5]}"
     png = Path(s["picture"]).read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+    _assert_corrected_product(s["product"])
+
+
+def _assert_corrected_product(p: dict[str, Any]) -> None:
+    """Bed elevations on the gauges' datum with TPU, crosslines, S-44, GeoTIFF, BAG, report."""
+    import h5py
+    import numpy as np
+    import tifffile
+
+    lineage = " | ".join(p["lineage"])
+    for applied in ("lever arm: antenna to transducer [1.0, 0.4, 0.3]", "Marczak", "1500.0 m/s",
+                    "draft: 0.200 m", "gauge 'upstream'", "gauge 'downstream'"):
+        assert applied in lineage, (applied, lineage)
+    assert p["vertical_datum"] == "gauge datum (simulated)"
+    # The simulator's levels: 100.0 m at the upstream end, rising 0.4 m during the run.
+    assert p["soundings"] > 200 and p["rejected"] < 0.02 * p["soundings"]
+    assert 85.0 < p["elevation_min_m"] < p["elevation_max_m"] < 100.5
+    # Crosslines: the check lines' differences within the Special TVU at >= 95 % of crossings.
+    cx = p["crosslines"]
+    assert cx["crossings"] >= 4, cx
+    assert cx["within_pct"] >= 95.0 and abs(cx["mean_m"]) < 0.1, cx
+    # Against the simulator's bed: the nodes the product claims meet Special TVU at >= 95 %,
+    # and their own TVU95 holds the error (calibrated: not far above 95 %, not below 90 %).
+    tr = p["truth"]
+    assert tr["nodes"] > 500 and tr["nodes"] == p["nodes"], tr
+    assert tr["within_special_pct"] >= 95.0, tr
+    assert 90.0 <= tr["within_tvu95_pct"] <= 99.5, tr
+    assert abs(tr["bias_m"]) < 0.05 and tr["abs_error_median_m"] < 0.1, tr
+    s44 = p["s44"]
+    assert s44["pct_meeting"]["Special"] >= 50.0, s44
+    assert s44["single_beam_survey_order"] in ("1b", "2", "none")
+    assert "cannot claim feature detection" in p["single_beam_statement"]
+    # The files: GeoTIFF (elevation, TVU95) equal to the BAG's bands; the report.
+    with tifffile.TiffFile(p["geotiff"]) as tf:
+        bands = tf.asarray()
+    elev, tvu = (bands[..., 0], bands[..., 1]) if bands.shape[-1] == 2 else (bands[0], bands[1])
+    assert int(np.isfinite(elev).sum()) == p["nodes"]
+    with h5py.File(p["bag"]) as bag:
+        be = bag["BAG_root/elevation"][()][::-1]
+        bu = bag["BAG_root/uncertainty"][()][::-1]
+    fin = np.isfinite(elev)
+    assert np.allclose(be[fin], elev[fin], atol=1e-4) and np.allclose(bu[fin], tvu[fin], atol=1e-4)
+    assert np.all(be[~fin] == 1e6)
+    html = Path(p["report"]).read_text()
+    assert "IHO S-44" in html and "Crosslines" in html and "data:image/png;base64," in html
+    pic = Path(p["picture"]).read_bytes()
+    assert pic[:8] == b"\x89PNG\r\n\x1a\n" and len(pic) > 20_000

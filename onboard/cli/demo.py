@@ -12,7 +12,14 @@
 6. stops the daemon with SIGTERM (the MCAP file is finished) and the simulator;
 7. reads the MCAP file back and prints a summary — distance, duration, soundings,
    coverage achieved, where the files are (``--json`` for JSON) — and draws the
-   track over the plan to a PNG (:mod:`onboard.cli.demo_report`).
+   track over the plan to a PNG (:mod:`onboard.cli.demo_report`);
+8. makes the corrected product a hydrographer signs (issue 21): the simulator flies
+   its ``hydro21`` truths (transducer 1.0, 0.4, 0.3 m from the antenna, water at 8 °C
+   with the sounder set to 1500 m/s, the stage rising 0.4 m during the run, a
+   0.2 m/km slope, two gauges written as CSV), the plan has crosslines, and
+   ``missions.survey`` turns the log and the gauges into bed elevations on the
+   gauges' datum with their TVU (GeoTIFF + BAG), the crossline check, the S-44
+   orders met and the HTML report — scored against the simulator's truth.
 
 The helpers that run the real daemon against the simulator (:func:`write_config`,
 :func:`load_and_start`, ...) serve the end-to-end tests and benchmarks too.
@@ -30,10 +37,17 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from onboard.cli.demo_report import DemoError, DemoSummary, format_summary, summarise
+from onboard.cli.demo_report import (
+    DemoError,
+    DemoSummary,
+    corrected_product,
+    format_summary,
+    summarise,
+)
 
 DEMO_MAP = Path(__file__).resolve().parents[1] / "data" / "demo" / "neckar_heidelberg_demo.geojson"
 RIVERINE = [sys.executable, "-m", "onboard.cli"]
@@ -44,6 +58,16 @@ STALL_S = 60.0  # no progress for this long while flying: something is wrong
 SIM_QUERY_TIMEOUT_S = 30.0
 READY_TIMEOUT_S = 90.0  # the daemon's READY: link connect + sensors (its own STARTUP_WAIT_S is 20)
 FIX_TIMEOUT_S = 120.0  # the simulator's 3D fix and home, in wall time at its speed-up
+#: Crosslines added to the demo's plan, % of the main lines' length (``plan --crosslines``).
+DEMO_CROSSLINES_PCT = 8.0
+#: The boat's cruise speed on the simulator (the simulated Rover's WP_SPEED), m/s.
+CRUISE_MPS = 2.0
+#: Simulated seconds from the simulator's start to the mission's start (boot, EKF, upload):
+#: the stage starts rising then, and rises its 0.4 m over the planned mission.
+STAGE_RISE_START_S = 40.0
+#: The simulated sounder's latency, ping to the end of its DPT sentence, *simulated* s:
+#: 0.05 s to the first byte (``riverine sim --depth-latency``) and ~21 bytes at 4800 baud.
+SIM_SOUNDER_LATENCY_S = 0.05 + 21 * 10 / 4800
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -66,6 +90,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--live", type=int, metavar="PORT",
                    help="also serve the live view on ws://127.0.0.1:PORT for Foxglove "
                    "(docs/foxglove-layout.json); e.g. 8765")
+    p.add_argument("--crosslines", type=float, default=DEMO_CROSSLINES_PCT, metavar="PCT",
+                   help=f"check lines across the main lines, %% of their length (default "
+                   f"{DEMO_CROSSLINES_PCT:g}; 0 for none)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_demo)
 
@@ -73,7 +100,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def _cmd_demo(args: argparse.Namespace) -> int:
     summary = run_demo(args.map, args.out, spacing_m=args.spacing, speedup=args.speedup,
                        timeout_s=args.timeout, quiet=args.json, plan_file=args.plan,
-                       live_port=args.live)
+                       live_port=args.live, crosslines_pct=args.crosslines)
     if args.json:
         print(json.dumps(summary.to_dict(), indent=2))
     else:
@@ -116,9 +143,53 @@ def drain(notify: socket.socket) -> threading.Thread:
     return t
 
 
+def sounder_latency_s(speedup: float) -> float:
+    """The simulated sounder's latency as the daemon must be told it, in *wall* seconds.
+
+    The depth driver subtracts its configured ``latency_s`` from each sentence's receipt
+    time on the monotonic clock, which is wall time; the simulator's sounder is late by
+    :data:`SIM_SOUNDER_LATENCY_S` of *its* clock, which runs ``speedup`` times faster.
+    Configuring the simulated 0.05 s at 40x would place every sounding 2 simulated s
+    (4 m at cruise) behind where it was taken. On a real boat (1x) the two are one."""
+    return SIM_SOUNDER_LATENCY_S / speedup
+
+
+def hydro_sim_args(gauges_dir: Path, *, stage_rise_s: float, draft_m: float = 0.2) -> list[str]:
+    """``riverine sim`` options for the hydrographic truths (docs/simulator.md): the
+    ``hydro21`` scenario with the stage rising over ``stage_rise_s`` from the mission's
+    start, and the two gauges written as CSV into ``gauges_dir``."""
+    return ["--scenario", "hydro21", "--draft", repr(draft_m), "--gauges", str(gauges_dir),
+            "--stage-rise-time", repr(stage_rise_s), "--stage-rise-start", repr(STAGE_RISE_START_S)]
+
+
+def hydro_settings(stage_rise_s: float, draft_m: float = 0.2) -> Any:
+    """The simulator's :class:`~onboard.sim.bathymetry.HydroSettings` for :func:`hydro_sim_args`."""
+    from onboard.sim.bathymetry import SCENARIOS, HydroSettings
+
+    return HydroSettings(**{**SCENARIOS["hydro21"], "stage_rise_s": stage_rise_s,
+                            "stage_rise_start_s": STAGE_RISE_START_S, "draft_m": draft_m})
+
+
 def write_config(path: Path, *, vehicle_url: str, depth: str, sidescan: str, data_dir: Path,
-                 socket_path: Path) -> None:
-    """The daemon's config for the demo: the simulator's ports, everything else default."""
+                 socket_path: Path, speedup: float | None = None, geometry: Any = None) -> None:
+    """The daemon's config for the demo: the simulator's ports, the sounder's latency in
+    wall seconds at ``speedup`` (:func:`sounder_latency_s`; without it the fixed 0.05 s
+    the other callers of this helper were written with), and with ``geometry`` (the simulator's
+    ``HydroSettings``) the boat's ``[geometry]``, draft and the sounder's assumed sound
+    speed, as a crew would measure and configure them; everything else default."""
+    if geometry is not None:
+        st = geometry
+        boat = f"""
+[geometry]
+antenna_to_transducer_m = {json.dumps([float(v) for v in st.lever_arm])}
+antenna_height_above_waterline_m = {round(float(st.antenna_height_m), 6)!r}
+"""
+        sounder = f"offset_m = {float(st.draft_m)!r}\nsound_speed_mps = {float(st.sounder_sound_speed_mps or 1500.0)!r}\n"
+    else:
+        boat, sounder = "", ""
+    latency = "latency_s = 0.05" if speedup is None else (
+        f"# the simulated sounder's {SIM_SOUNDER_LATENCY_S:.4f} s at {speedup:g}x, in wall seconds\n"
+        f"latency_s = {sounder_latency_s(speedup)!r}")
     path.write_text(f"""# Written by riverine demo: the daemon against the simulator.
 version = 1
 boat_id = "demo"
@@ -126,13 +197,13 @@ boat_id = "demo"
 [vehicle]
 url = "{vehicle_url}"
 connect_timeout_s = 20
-
+{boat}
 [sensors.depth]
 kind = "depth"
 url = "{depth}"
 baud = 4800
-latency_s = 0.05
-
+{latency}
+{sounder}
 [sensors.sidescan]
 kind = "sidescan"
 url = "{sidescan}"
@@ -156,7 +227,8 @@ flush_interval_s = 1.0
 
 def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: float = 40.0,
              timeout_s: float = DEMO_TIMEOUT_S, quiet: bool = False,
-             plan_file: Path | None = None, live_port: int | None = None) -> DemoSummary:
+             plan_file: Path | None = None, live_port: int | None = None,
+             crosslines_pct: float = DEMO_CROSSLINES_PCT) -> DemoSummary:
     from onboard.cli.control_client import ControlClient
     from onboard.sim.harness import SimProcess
 
@@ -167,6 +239,8 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
     out = out.resolve()
     if out.exists():
         shutil.rmtree(out / "data", ignore_errors=True)
+        shutil.rmtree(out / "gauges", ignore_errors=True)
+        shutil.rmtree(out / "sim", ignore_errors=True)
     out.mkdir(parents=True, exist_ok=True)
     river = json.loads(map_path.read_text())["features"][0]["properties"]
     attribution = str(river.get("attribution") or river.get("title") or map_path.name)
@@ -176,10 +250,12 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
     if plan_file is not None:
         shutil.copyfile(plan_file, plan_path)
     else:
-        _say(quiet, f"planning an L-Cover survey of {river.get('title', map_path.name)} ...")
+        _say(quiet, f"planning an L-Cover survey of {river.get('title', map_path.name)} "
+                    f"with {crosslines_pct:g} % crosslines ...")
+        cross = ["--crosslines", repr(crosslines_pct)] if crosslines_pct > 0 else []
         planned = subprocess.run(
             [*RIVERINE, "plan", str(map_path), "--pattern", "lcover", "--spacing",
-             str(spacing_m), "-o", str(plan_path)],
+             str(spacing_m), *cross, "-o", str(plan_path)],
             capture_output=True, text=True, timeout=120, check=False)
         if planned.returncode != 0 or not plan_path.exists():
             raise DemoError(f"riverine plan failed ({planned.returncode}): "
@@ -190,8 +266,16 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
 
     start = (meta.get("parameters") or {}).get("start_lonlat") or river.get("start_lonlat")
     home = (float(start[0]), float(start[1])) if start else None
-    _say(quiet, f"starting the simulator at {speedup:g}x ...")
-    sim = SimProcess.start(map_path, speedup=speedup, workdir=out / "sim", home=home)
+    # The stage rises its 0.4 m over the mission as planned (its length at cruise speed).
+    stage_rise_s = max(60.0, float(metrics.get("path_length_m") or 2000.0) / CRUISE_MPS)
+    settings = hydro_settings(stage_rise_s)
+    gauges_dir = out / "gauges"
+    _say(quiet, f"starting the simulator at {speedup:g}x (hydro21: lever arm "
+                f"{tuple(settings.lever_arm)} m, water {settings.water_temperature_c:g} °C, "
+                f"stage +{settings.stage_rise_m:g} m, slope {settings.slope_m_per_km:g} m/km) ...")
+    sim = SimProcess.start(map_path, speedup=speedup, workdir=out / "sim", home=home,
+                           extra_args=hydro_sim_args(gauges_dir, stage_rise_s=stage_rise_s,
+                                                     draft_m=settings.draft_m))
     daemon: subprocess.Popen[bytes] | None = None
     notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     notify_path = out / "notify.sock"
@@ -202,7 +286,8 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
         cfg_path = out / "riverine.toml"
         sock_path = out / "control.sock"
         write_config(cfg_path, vehicle_url=sim.mavsdk_url, depth=sim.depth_path,
-                     sidescan=sim.sidescan_path, data_dir=out / "data", socket_path=sock_path)
+                     sidescan=sim.sidescan_path, data_dir=out / "data", socket_path=sock_path,
+                     speedup=speedup, geometry=settings)
         if live_port is not None:
             with cfg_path.open("a") as f:
                 f.write(f"\n[live]\nenabled = true\nport = {int(live_port)}\n")
@@ -259,8 +344,18 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
         raise DemoError(f"the daemon exited {daemon_exit} on SIGTERM; see {daemon_log}")
     finish_compaction(out / "data" / "logs")
     wall_s = time.monotonic() - t_start
-    return summarise(out, map_path, plan_path, plan, metrics, attribution, simulated_s, wall_s,
-                     spacing_m, daemon_log, daemon_exit, cfg_path)
+    summary = summarise(out, map_path, plan_path, plan, metrics, attribution, simulated_s, wall_s,
+                        spacing_m, daemon_log, daemon_exit, cfg_path)
+    _say(quiet, "correcting the soundings and making the product (bed on the datum, TPU, "
+                "crosslines, S-44, GeoTIFF, BAG, report) ...")
+    from onboard.sim.bathymetry import Bathymetry, Hydro
+
+    gauges = sorted(gauges_dir.glob("gauge_*.csv"), reverse=True)  # upstream, downstream
+    if len(gauges) < 2:
+        raise DemoError(f"{gauges_dir}: the simulator wrote {len(gauges)} gauge file(s), expected 2")
+    product = corrected_product(out, [Path(f) for f in summary.mcap], gauges, map_path,
+                                Hydro(Bathymetry.from_map(map_path, 0), settings))
+    return replace(summary, product=product, wall_s=round(time.monotonic() - t_start, 1))
 
 
 def finish_compaction(logs_dir: Path) -> None:

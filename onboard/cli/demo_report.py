@@ -1,5 +1,8 @@
 """What ``riverine demo`` reports: the run's MCAP files read back (distance, duration,
-soundings, coverage achieved) and the track drawn over the plan.
+soundings, coverage achieved) and the track drawn over the plan; then the corrected
+product (:func:`corrected_product`): bed elevations on the gauges' datum with their TVU
+(GeoTIFF + BAG), the crossline check, the S-44 orders met, the HTML report, and the
+product scored against the simulator's own bed.
 
 Standard library only at module level (``riverine --help`` imports the command that
 imports this); shapely, matplotlib and the MCAP reader load inside :func:`summarise`.
@@ -46,6 +49,8 @@ class DemoSummary:
     config: str
     daemon_log: str
     daemon_exit: int
+    #: The corrected product (:func:`corrected_product`), None when not made.
+    product: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -69,7 +74,44 @@ def format_summary(s: DemoSummary) -> str:
         f"  config     {s.config}; daemon log {s.daemon_log} (exit {s.daemon_exit})",
         f"  map data   {s.attribution}",
     ]
+    if s.product is not None:
+        lines += format_product(s.product)
     return "\n".join(lines)
+
+
+def format_product(p: dict[str, Any]) -> list[str]:
+    """The corrected product's lines of the summary."""
+    def m(v: Any, fmt: str = "+.3f") -> str:
+        return "n/a" if v is None else f"{v:{fmt}} m"
+
+    cx = p["crosslines"]
+    s44 = p["s44"]
+    pct = s44["pct_meeting"]
+    tr = p["truth"]
+    cross = (f"{cx['crossings']} crossings, {cx['within_pct']:.0f} % within {cx['order']} TVU; "
+             f"mean {m(cx['mean_m'])}, sigma {m(cx['sigma_m'], '.3f')}, 95 % of |d| <= "
+             f"{m(cx['abs_p95_m'], '.3f')}" if cx["crossings"] else "no crossings")
+    return [
+        f"Corrected product (bed elevation on the {p['vertical_datum']}, "
+        f"EPSG:{p['epsg']}, {p['resolution_m']:g} m nodes)",
+        f"  soundings  {p['soundings']:8d} corrected ({p['rejected']} rejected, listed in the report)",
+        *(f"    {c}" for c in p["lineage"]),
+        f"  bed        {p['elevation_min_m']:.2f}..{p['elevation_max_m']:.2f} m at {p['nodes']} nodes "
+        f"within {p['support_m']:g} m of a sounding (of {p['nodes_interpolated']} kriged), "
+        f"median TVU95 {p['tvu95_median_m']:.3f} m",
+        f"  crosslines {cross}",
+        f"  S-44       nodes meeting Exclusive {pct['Exclusive']:.0f} %, Special {pct['Special']:.0f} %, "
+        f"1a {pct['1a']:.0f} %; 95 % meet {s44['order_met_by_95pct_of_nodes']}, every node "
+        f"{s44['order_met_by_all_nodes']} (uncertainty only: single-beam claims at most "
+        f"1b as a survey -> {s44['single_beam_survey_order']})",
+        f"  vs truth   {tr['nodes']} nodes vs the simulator's bed: median |error| "
+        f"{tr['abs_error_median_m']:.3f} m; {tr['within_special_pct']:.1f} % within Special TVU, "
+        f"{tr['within_tvu95_pct']:.1f} % within their own TVU95",
+        f"  files      {p['geotiff']}, {p['bag']}",
+        f"  report     {p['report']}",
+        f"  picture    {p['picture']}",
+        f"  again      {p['command']}",
+    ]
 
 
 def summarise(out: Path, map_path: Path, plan_path: Path, plan: dict[str, Any],
@@ -181,3 +223,108 @@ def _draw(path: Path, water: Any, proj: Any, plan: dict[str, Any], track: Any,
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def corrected_product(out: Path, runs: list[Path], gauges: list[Path], map_path: Path,
+                      hydro: Any, *, sounder_accuracy: tuple[float, float] = (0.02, 0.005),
+                      order: str = "Special") -> dict[str, Any]:
+    """Issue 21's product from the demo's log and the simulator's gauges, as
+    ``riverine survey map --gauge ... --bag`` and ``riverine survey report`` make it
+    (the same functions, run once): corrections, TPU, spike filter, the kriged bed on the
+    datum with its node TVU, the crossline check, S-44 per node, GeoTIFF, BAG, PNG and
+    HTML. ``hydro`` is the simulator's :class:`~onboard.sim.bathymetry.Hydro` (the truth
+    the product is scored against; a demo on the simulator can say how right it is).
+    ``sounder_accuracy`` (1σ, m and fraction of depth) is the simulated sounder's
+    specification (``riverine sim``: 0.02 m + 0.5 %), as a crew takes their sounder's."""
+    import time
+    from dataclasses import replace
+
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from missions.fileio import write_all
+    from missions.survey import raster
+    from missions.survey.bag import bag_bytes
+    from missions.survey.cli import product_bag_grid
+    from missions.survey.logs import read_logs
+    from missions.survey.plans import parse_plan
+    from missions.survey.process import DatumOptions, crossline_check, grid_product, process
+    from missions.survey.report import html_report, product_png
+    from missions.survey.s44 import ORDERS
+    from missions.survey.sensors import read_sensors
+    from missions.survey.tpu import TpuParams
+
+    t0 = time.perf_counter()
+    names = [str(f) for f in runs]
+    log = read_logs(names)
+    if not log.plans:
+        raise DemoError(f"{runs[0]}: no plan attached to the log")
+    plan = parse_plan(log.plans[0], f"{runs[0]}:plan.plan")
+    a, b = sounder_accuracy
+    opts = DatumOptions(vertical="water_level", gauges=tuple(str(g) for g in gauges),
+                        datum_name="gauge datum (simulated)",
+                        tpu=replace(TpuParams(), sounder_a_m=a, sounder_b=b))
+    sensors = read_sensors(names)
+    pr = process(log, sensors, plan, opts)
+    # Nodes within half a line spacing of a sounding (survey map's rule, docs/survey.md).
+    max_d = (plan.spacing_m or 10.0) / 2.0
+    prod = grid_product(pr, plan, resolution_m=2.0, max_distance_m=max_d)
+    cs, stats = crossline_check(pr, order)
+    title = runs[0].stem
+    png = product_png(prod, f"riverine demo: the corrected product ({title})", cs)
+    report = html_report(prod, crossings=stats, png=png, logs=names,
+                         config=sensors.setup_raw[0] if sensors.setup_raw else {},
+                         extra={"plan": plan.source, "gauges": [str(g) for g in gauges]})
+    tif, bag = out / "bed.tif", out / "bed.bag"
+    html, pic = out / "report.html", out / "bed.png"
+    write_all([
+        (tif, raster.geotiff_bands_bytes(prod.spec, pr.frame.epsg, pr.frame.name,
+                                         [("elevation_m", prod.elevation_m), ("tvu95_m", prod.tvu95_m)])),
+        (bag, bag_bytes(product_bag_grid(prod, title))),
+        (pic, png), (html, report),
+    ])
+    # Score the nodes against the simulator's bed (truth: its bathymetry on the datum).
+    spec: Any = prod.spec
+    gx, gy = spec.centres()
+    ok = np.isfinite(prod.elevation_m)
+    lon, lat = pr.frame.to_lonlat(gx[ok], gy[ok])
+    err = prod.elevation_m[ok] - np.asarray(hydro.bed_elevation_lonlat(lon, lat), float)
+    depth = prod.depth_m[ok]
+    special = next(o for o in ORDERS if o.name == "Special")
+    scored = np.isfinite(err) & np.isfinite(depth)
+    acc = pr.accepted
+    dist, _ = cKDTree(np.column_stack([pr.corrected.x[acc], pr.corrected.y[acc]])).query(
+        np.column_stack([gx[ok], gy[ok]]))
+    near = scored & (dist <= 5.0)
+
+    def pct(sel: Any) -> float:
+        return round(float(np.mean(sel)) * 100.0, 1) if sel.size else 0.0
+
+    e, d, t = err[scored], depth[scored], prod.tvu95_m[ok][scored]
+    truth = {
+        "nodes": int(scored.sum()),
+        "abs_error_median_m": round(float(np.median(np.abs(e))), 4) if e.size else None,
+        "bias_m": round(float(np.median(e)), 4) if e.size else None,
+        "within_special_pct": pct(np.abs(e) <= special.tvu_max(d)),
+        "within_tvu95_pct": pct(np.abs(e) <= t),
+        "nodes_within_5m": int(near.sum()),
+        "within_special_within_5m_pct": pct(np.abs(err[near]) <= special.tvu_max(depth[near])),
+    }
+    est = ok
+    gauge_args = " ".join(f"--gauge {g}" for g in gauges)
+    return {
+        "vertical_datum": opts.datum_label, "epsg": pr.frame.epsg, "resolution_m": 2.0,
+        "max_distance_m": max_d, "sounder_accuracy": [a, b],
+        "soundings": pr.corrected.n, "rejected": len(pr.rejections), "lineage": prod.lineage,
+        "warnings": list(pr.warnings), "nodes": int(est.sum()), "support_m": prod.support_m,
+        "nodes_interpolated": int(np.isfinite(prod.interpolated_m).sum()) if prod.interpolated_m is not None else None,
+        "elevation_min_m": round(float(np.nanmin(prod.elevation_m)), 3) if est.any() else None,
+        "elevation_max_m": round(float(np.nanmax(prod.elevation_m)), 3) if est.any() else None,
+        "tvu95_median_m": round(float(np.nanmedian(prod.tvu95_m)), 4) if est.any() else None,
+        "crosslines": stats, "s44": {k: v for k, v in prod.s44.items() if k not in ("table", "statement")},
+        "single_beam_statement": prod.s44["statement"], "truth": truth,
+        "geotiff": str(tif), "bag": str(bag), "picture": str(pic), "report": str(html),
+        "command": f"riverine survey report {' '.join(names)} {gauge_args} "
+                   f"--sounder-accuracy {a:g},{b:g} -o report.html",
+        "seconds": round(time.perf_counter() - t0, 2),
+    }
