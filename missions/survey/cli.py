@@ -63,7 +63,7 @@ def register(subparsers: Any) -> None:
     m.add_argument("--bag", metavar="OUT.bag", help="also write a BAG 1.6 (elevation, uncertainty; needs a datum option)")
     m.add_argument("--soundings-csv", metavar="FILE.csv",
                    help="every corrected sounding with all its inputs (needs a datum option)")
-    m.set_defaults(func=_map)
+    m.set_defaults(func=_with_progress(_map))
 
     q = sub.add_parser("qc", help="crossline differences at crossings and spikes rejected along track")
     logs_and_plan(q)
@@ -71,7 +71,7 @@ def register(subparsers: Any) -> None:
     q.add_argument("--order", choices=("Exclusive", "Special", "1a", "1b", "2"), default="Special",
                    help="S-44 order whose TVU the crossing differences are held to (Special)")
     q.add_argument("--rejected-csv", metavar="FILE.csv", help="write the rejected soundings with their reasons")
-    q.set_defaults(func=_qc)
+    q.set_defaults(func=_with_progress(_qc))
 
     r = sub.add_parser("report", help="one self-contained HTML report: maps, S-44, crosslines, corrections")
     logs_and_plan(r)
@@ -83,7 +83,7 @@ def register(subparsers: Any) -> None:
     r.add_argument("--max-distance", type=float, default=None, metavar="M",
                    help="leave nodes farther than this from any sounding empty (half the plan's line spacing, "
                    "else 5 m)")
-    r.set_defaults(func=_report)
+    r.set_defaults(func=_with_progress(_report))
 
     c = sub.add_parser("coverage", help="area sounded against the plan, gaps, lines flown with the sonar off")
     logs_and_plan(c)
@@ -172,15 +172,42 @@ def _datum(args: argparse.Namespace) -> Any:
     )
 
 
-def _processed(args: argparse.Namespace, opts: Any) -> tuple[Any, Any, Any]:
+def _processed(args: argparse.Namespace, opts: Any, bar: Any = None) -> tuple[Any, Any, Any]:
     from missions.survey.process import process
     from missions.survey.sensors import read_sensors
 
+    if bar is not None:
+        bar.stage("reading the logs", 0.0, 0.1)
     log, plan = _load(args)
+    if bar is not None:
+        bar.stage("corrections, TPU, spike filter", 0.1, 0.25)
     pr = process(log, read_sensors(args.logs), plan, opts)
+    if bar is not None and pr.warnings:
+        bar.close()
     for w in pr.warnings:
         print(f"warning: {w}", file=sys.stderr)
     return log, plan, pr
+
+
+def _progress(args: argparse.Namespace) -> Any:
+    """The command's progress bar on stderr (drawn on a terminal only)."""
+    from missions.survey.progress import Progress
+
+    bar = Progress(f"survey {args.survey_command}")
+    args.progress_bar = bar
+    return bar
+
+
+def _with_progress(fn: Any) -> Any:
+    """Run a command; its bar's line is cleared however it ends (an error is printed after)."""
+    def run(args: argparse.Namespace) -> int:
+        try:
+            return int(fn(args))
+        finally:
+            bar = getattr(args, "progress_bar", None)
+            if bar is not None:
+                bar.close()
+    return run
 
 
 #: Kriging solves a (K+3)-square system per node, 2,048 nodes at a time: K = 64
@@ -261,12 +288,17 @@ def _map(args: argparse.Namespace) -> int:
     if args.max_distance is None:
         args.max_distance = 20.0
     t0 = time.perf_counter()
+    bar = _progress(args)
+    bar.stage("reading the logs", 0.0, 0.15)
     log, plan = _load(args)
     t_read = time.perf_counter() - t0
+    bar.stage("kriging", 0.15, 0.9)
     dm = build_depth_map(
-        log, plan, resolution_m=args.resolution, k=args.neighbours, max_distance_m=args.max_distance
+        log, plan, resolution_m=args.resolution, k=args.neighbours, max_distance_m=args.max_distance,
+        progress=bar,
     )
     t_grid = time.perf_counter() - t0 - t_read
+    bar.stage("writing", 0.9, 1.0)
     _write_all([
         (out, raster.geotiff_bytes(dm)),
         (xyz, raster.xyz_bytes(dm)),
@@ -275,6 +307,7 @@ def _map(args: argparse.Namespace) -> int:
         (csv.with_suffix(".prj"), raster.prj_bytes(dm)),
         (png, render.depth_png(dm, Path(args.logs[0]).stem)),
     ])
+    bar.close()
     g = dm.grid
     est = np.isfinite(g.depth_m)
     result = {
@@ -467,9 +500,13 @@ def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int
     from missions.survey.report import product_png
 
     t0 = time.perf_counter()
-    log, plan, pr = _processed(args, opts)
+    bar = _progress(args)
+    log, plan, pr = _processed(args, opts, bar)
+    bar.stage("kriging the bed", 0.25, 0.9)
     prod = grid_product(pr, plan, resolution_m=args.resolution, k=args.neighbours,
-                        max_distance_m=_product_max_distance(args, plan), support_m=args.support_distance)
+                        max_distance_m=_product_max_distance(args, plan), support_m=args.support_distance,
+                        progress=bar)
+    bar.stage("writing the products", 0.9, 1.0)
     title = Path(args.logs[0]).stem
     outputs = [
         (out, raster.geotiff_bands_bytes(prod.spec, pr.frame.epsg, pr.frame.name,
@@ -481,6 +518,7 @@ def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int
     if args.soundings_csv:
         outputs.append((Path(args.soundings_csv), _soundings_csv(pr)))
     _write_all(outputs)
+    bar.close()
     est = np.isfinite(prod.elevation_m)
     result = {
         "geotiff": str(out), "png": str(png), "bag": args.bag, "soundings_csv": args.soundings_csv,
@@ -524,8 +562,11 @@ def _qc(args: argparse.Namespace) -> int:
     from missions.survey.process import crossline_check
 
     opts = _need_datum(args)
-    _, _, pr = _processed(args, opts)
+    bar = _progress(args)
+    _, _, pr = _processed(args, opts, bar)
+    bar.stage("crossings", 0.25, 1.0)
     cs, stats = crossline_check(pr, args.order)
+    bar.close()
     if args.rejected_csv:
         import datetime as dt
 
@@ -564,9 +605,12 @@ def _report(args: argparse.Namespace) -> int:
     _positive(args, "resolution", "max_distance", "support_distance")
     opts = _need_datum(args)
     t0 = time.perf_counter()
-    log, plan, pr = _processed(args, opts)
+    bar = _progress(args)
+    log, plan, pr = _processed(args, opts, bar)
+    bar.stage("kriging the bed", 0.25, 0.85)
     prod = grid_product(pr, plan, resolution_m=args.resolution, max_distance_m=_product_max_distance(args, plan),
-                        support_m=args.support_distance)
+                        support_m=args.support_distance, progress=bar)
+    bar.stage("crossings, pictures, report", 0.85, 1.0)
     cs, stats = crossline_check(pr, args.order)
     png = product_png(prod, Path(args.logs[0]).stem, cs)
     setup_raw = read_sensors(args.logs).setup_raw
@@ -575,6 +619,7 @@ def _report(args: argparse.Namespace) -> int:
                        extra={"plan": plan.source if plan is not None else None,
                               "gauges": list(opts.gauges), "separation_grid": opts.separation_grid})
     _write_all([(Path(args.output), body)])
+    bar.close()
     result = {"report": args.output, "s44": prod.s44, "crossings": stats, "seconds": round(time.perf_counter() - t0, 2)}
     _emit(args, result, [f"wrote {args.output} ({len(body) // 1024} kB)"])
     return 0

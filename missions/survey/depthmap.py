@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,6 +72,7 @@ def build_depth_map(
     bin_m: float = DEFAULT_BIN_M,
     k: int = 32,
     max_distance_m: float = 20.0,
+    progress: Callable[[int, int], None] | None = None,
 ) -> DepthMap:
     lon, lat, z = log.valid_soundings()
     frame = UtmFrame.for_lonlat(float(np.median(lon)), float(np.median(lat)))
@@ -98,7 +100,7 @@ def build_depth_map(
         )
     gx, gy = spec.centres()
     mask = shapely.contains_xy(water, gx, gy)
-    grid = grid_depth(x, y, z, spec, mask, bin_m=bin_m, k=k, max_distance_m=max_distance_m)
+    grid = grid_depth(x, y, z, spec, mask, bin_m=bin_m, k=k, max_distance_m=max_distance_m, progress=progress)
     return DepthMap(grid, frame, water, track, x, y, z)
 
 

@@ -426,12 +426,14 @@ def grid_depth(
     max_distance_m: float = 20.0,
     calibrate: bool = True,
     seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
 ) -> DepthGrid:
     """Grid soundings (local metres, acquisition order) onto ``spec`` where ``mask`` is set.
 
     Nodes farther than ``max_distance_m`` from any sounding are left NaN: beyond
     the data the map would only show the prior. Depths are clamped at 0 (the
     surface). With ``calibrate`` the sigma is scaled by :func:`calibrate_sigma`.
+    ``progress(done, total)`` is called as the nodes are kriged.
     """
     x, y, z = (np.asarray(v, float) for v in (x, y, z))
     if len(z) < 10:
@@ -448,7 +450,7 @@ def grid_depth(
     sigma = np.full(spec.nx * spec.ny, np.nan)
     scale = 1.0
     if len(sel):
-        d, s, near = krige(bins, gx.ravel()[sel], gy.ravel()[sel], vario, k=k)
+        d, s, near = krige(bins, gx.ravel()[sel], gy.ravel()[sel], vario, k=k, progress=progress)
         far = near > max_distance_m
         if calibrate:
             scale = calibrate_sigma(bins, vario, k=k, seed=seed)

@@ -8,6 +8,7 @@ bed elevations and combines the grid's σ with the soundings' TPU per node.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -376,7 +377,8 @@ SUPPORT_NODES = 1.0
 
 
 def grid_product(pr: Processed, plan: SurveyPlan | None, *, resolution_m: float = 2.0, k: int = 32,
-                 max_distance_m: float = 20.0, support_m: float | None = None) -> Product:
+                 max_distance_m: float = 20.0, support_m: float | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> Product:
     """The bed on the datum at nodes of ``resolution_m``: kriged out to ``max_distance_m``
     from the soundings (``interpolated_m``, for the picture), and in the product
     (elevation, TVU, THU, S-44) only where a sounding lies within ``support_m`` (default
@@ -399,7 +401,7 @@ def grid_product(pr: Processed, plan: SurveyPlan | None, *, resolution_m: float 
     spec = GridSpec.covering(minx, miny, maxx, maxy, resolution_m)
     gx, gy = spec.centres()
     mask = shapely.contains_xy(water, gx, gy)
-    g = grid_depth(x, y, ref - z, spec, mask, k=k, max_distance_m=max_distance_m)
+    g = grid_depth(x, y, ref - z, spec, mask, k=k, max_distance_m=max_distance_m, progress=progress)
     elev = ref - g.depth_m
     tvu, thu = node_tpu(gx.ravel(), gy.ravel(), g.sigma_m.ravel(), x, y,
                         _subset_tpu(pr.tpu, acc))
