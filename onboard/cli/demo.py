@@ -73,8 +73,11 @@ SIM_SOUNDER_LATENCY_S = 0.05 + 21 * 10 / 4800
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "demo", help="a whole simulated survey: plan, fly, record, summarise (about a minute)",
-        description="Plan an L-Cover survey of a real river reach, fly it on the simulator "
-        "through the real daemon, record it to MCAP, and summarise it with a picture.")
+        description="Plan an L-Cover survey of a real river reach with crosslines, fly it on the "
+        "simulator (with its hydrographic truths: lever arm, cold water, rising stage, slope, "
+        "gauges) through the real daemon, record it to MCAP, summarise it with a picture, and "
+        "make the corrected product: bed elevations on the datum with TPU (GeoTIFF, BAG), the "
+        "crossline check, IHO S-44 orders and the HTML report, scored against the simulator's bed.")
     p.add_argument("--map", type=Path, default=DEMO_MAP,
                    help="river GeoJSON (default: a 450 m reach of the Neckar at Heidelberg)")
     p.add_argument("--spacing", type=float, default=25.0, help="pass spacing, m (default 25)")
@@ -92,7 +95,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    "(docs/foxglove-layout.json); e.g. 8765")
     p.add_argument("--crosslines", type=float, default=DEMO_CROSSLINES_PCT, metavar="PCT",
                    help=f"check lines across the main lines, %% of their length (default "
-                   f"{DEMO_CROSSLINES_PCT:g}; 0 for none)")
+                   f"{DEMO_CROSSLINES_PCT:g}; 0 for none; a --plan is flown as it is)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_demo)
 
