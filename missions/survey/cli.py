@@ -63,7 +63,7 @@ def register(subparsers: Any) -> None:
     m.add_argument("--bag", metavar="OUT.bag", help="also write a BAG 1.6 (elevation, uncertainty; needs a datum option)")
     m.add_argument("--soundings-csv", metavar="FILE.csv",
                    help="every corrected sounding with all its inputs (needs a datum option)")
-    m.set_defaults(func=_map)
+    m.set_defaults(func=_with_progress(_map))
 
     q = sub.add_parser("qc", help="crossline differences at crossings and spikes rejected along track")
     logs_and_plan(q)
@@ -71,7 +71,7 @@ def register(subparsers: Any) -> None:
     q.add_argument("--order", choices=("Exclusive", "Special", "1a", "1b", "2"), default="Special",
                    help="S-44 order whose TVU the crossing differences are held to (Special)")
     q.add_argument("--rejected-csv", metavar="FILE.csv", help="write the rejected soundings with their reasons")
-    q.set_defaults(func=_qc)
+    q.set_defaults(func=_with_progress(_qc))
 
     r = sub.add_parser("report", help="one self-contained HTML report: maps, S-44, crosslines, corrections")
     logs_and_plan(r)
@@ -83,7 +83,7 @@ def register(subparsers: Any) -> None:
     r.add_argument("--max-distance", type=float, default=None, metavar="M",
                    help="leave nodes farther than this from any sounding empty (half the plan's line spacing, "
                    "else 5 m)")
-    r.set_defaults(func=_report)
+    r.set_defaults(func=_with_progress(_report))
 
     c = sub.add_parser("coverage", help="area sounded against the plan, gaps, lines flown with the sonar off")
     logs_and_plan(c)
@@ -120,6 +120,10 @@ def datum_options(p: argparse.ArgumentParser) -> None:
                    help="settlement/squat table: speed m/s : settlement m (water-level mode)")
     g.add_argument("--sounder-accuracy", metavar="A,B",
                    help="the sounder's 1σ accuracy: A m + B × depth (default 0.05,0.002)")
+    g.add_argument("--support-distance", type=float, default=None, metavar="M",
+                   help="with a datum: a node is in the product (GeoTIFF, BAG, S-44) when a sounding lies "
+                   "within M of it (default: the resolution); farther nodes are interpolation, drawn "
+                   "faded in the picture only")
     g.add_argument("--no-correction", action="append", default=[],
                    choices=("lever_arm", "sound_speed", "draft", "vertical"),
                    help="switch one correction off (to see what it does; repeatable)")
@@ -168,15 +172,42 @@ def _datum(args: argparse.Namespace) -> Any:
     )
 
 
-def _processed(args: argparse.Namespace, opts: Any) -> tuple[Any, Any, Any]:
+def _processed(args: argparse.Namespace, opts: Any, bar: Any = None) -> tuple[Any, Any, Any]:
     from missions.survey.process import process
     from missions.survey.sensors import read_sensors
 
+    if bar is not None:
+        bar.stage("reading the logs", 0.0, 0.1)
     log, plan = _load(args)
+    if bar is not None:
+        bar.stage("corrections, TPU, spike filter", 0.1, 0.25)
     pr = process(log, read_sensors(args.logs), plan, opts)
+    if bar is not None and pr.warnings:
+        bar.close()
     for w in pr.warnings:
         print(f"warning: {w}", file=sys.stderr)
     return log, plan, pr
+
+
+def _progress(args: argparse.Namespace) -> Any:
+    """The command's progress bar on stderr (drawn on a terminal only)."""
+    from missions.survey.progress import Progress
+
+    bar = Progress(f"survey {args.survey_command}")
+    args.progress_bar = bar
+    return bar
+
+
+def _with_progress(fn: Any) -> Any:
+    """Run a command; its bar's line is cleared however it ends (an error is printed after)."""
+    def run(args: argparse.Namespace) -> int:
+        try:
+            return int(fn(args))
+        finally:
+            bar = getattr(args, "progress_bar", None)
+            if bar is not None:
+                bar.close()
+    return run
 
 
 #: Kriging solves a (K+3)-square system per node, 2,048 nodes at a time: K = 64
@@ -246,21 +277,28 @@ def _map(args: argparse.Namespace) -> int:
         raise SurveyInputError(f"-o {out}, --png {png}, --xyz {xyz}, --csv {csv}: two outputs are one file")
     if not 4 <= args.neighbours <= MAX_NEIGHBOURS:
         raise SurveyInputError(f"--neighbours: expected 4..{MAX_NEIGHBOURS}, got {args.neighbours}")
-    _positive(args, "resolution", "max_distance")
+    _positive(args, "resolution", "max_distance", "support_distance")
     opts = _datum(args)
     if opts is not None:
         return _map_datum(args, opts, out, png)
     if args.bag or args.soundings_csv:
         raise SurveyInputError("--bag/--soundings-csv: need a vertical datum (--gauge FILE or --gnss-heights)")
+    if args.support_distance is not None:
+        raise SurveyInputError("--support-distance: needs a vertical datum (--gauge FILE or --gnss-heights)")
     if args.max_distance is None:
         args.max_distance = 20.0
     t0 = time.perf_counter()
+    bar = _progress(args)
+    bar.stage("reading the logs", 0.0, 0.15)
     log, plan = _load(args)
     t_read = time.perf_counter() - t0
+    bar.stage("kriging", 0.15, 0.9)
     dm = build_depth_map(
-        log, plan, resolution_m=args.resolution, k=args.neighbours, max_distance_m=args.max_distance
+        log, plan, resolution_m=args.resolution, k=args.neighbours, max_distance_m=args.max_distance,
+        progress=bar,
     )
     t_grid = time.perf_counter() - t0 - t_read
+    bar.stage("writing", 0.9, 1.0)
     _write_all([
         (out, raster.geotiff_bytes(dm)),
         (xyz, raster.xyz_bytes(dm)),
@@ -269,6 +307,7 @@ def _map(args: argparse.Namespace) -> int:
         (csv.with_suffix(".prj"), raster.prj_bytes(dm)),
         (png, render.depth_png(dm, Path(args.logs[0]).stem)),
     ])
+    bar.close()
     g = dm.grid
     est = np.isfinite(g.depth_m)
     result = {
@@ -409,13 +448,14 @@ def _fill(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bag_grid(prod: Any, title: str) -> Any:
+def product_bag_grid(prod: Any, title: str) -> Any:
+    """The BAG grid of a datum product (elevation and TVU95, the product's CRS, datum and lineage)."""
     from missions.survey.bag import BagGrid
 
     pr = prod.processed
     spec = prod.spec
     return BagGrid(prod.elevation_m, prod.tvu95_m, spec.x0_m, spec.y0_m, spec.resolution_m,
-                   pr.frame.crs.to_wkt(version="WKT1_GDAL"), pr.options.datum_label, pr.lineage, title)
+                   pr.frame.crs.to_wkt(version="WKT1_GDAL"), pr.options.datum_label, prod.lineage, title)
 
 
 def _soundings_csv(pr: Any) -> bytes:
@@ -460,9 +500,13 @@ def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int
     from missions.survey.report import product_png
 
     t0 = time.perf_counter()
-    log, plan, pr = _processed(args, opts)
+    bar = _progress(args)
+    log, plan, pr = _processed(args, opts, bar)
+    bar.stage("kriging the bed", 0.25, 0.9)
     prod = grid_product(pr, plan, resolution_m=args.resolution, k=args.neighbours,
-                        max_distance_m=_product_max_distance(args, plan))
+                        max_distance_m=_product_max_distance(args, plan), support_m=args.support_distance,
+                        progress=bar)
+    bar.stage("writing the products", 0.9, 1.0)
     title = Path(args.logs[0]).stem
     outputs = [
         (out, raster.geotiff_bands_bytes(prod.spec, pr.frame.epsg, pr.frame.name,
@@ -470,16 +514,18 @@ def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int
         (png, product_png(prod, title)),
     ]
     if args.bag:
-        outputs.append((Path(args.bag), bag_bytes(_bag_grid(prod, title))))
+        outputs.append((Path(args.bag), bag_bytes(product_bag_grid(prod, title))))
     if args.soundings_csv:
         outputs.append((Path(args.soundings_csv), _soundings_csv(pr)))
     _write_all(outputs)
+    bar.close()
     est = np.isfinite(prod.elevation_m)
     result = {
         "geotiff": str(out), "png": str(png), "bag": args.bag, "soundings_csv": args.soundings_csv,
         "crs": f"EPSG:{pr.frame.epsg}", "vertical_datum": opts.datum_label, "bands": ["elevation_m", "tvu95_m"],
         "resolution_m": args.resolution, "nodes_estimated": int(est.sum()), "soundings": pr.corrected.n,
-        "rejected": len(pr.rejections), "lineage": pr.lineage, "warnings": pr.warnings, "s44": prod.s44,
+        "rejected": len(pr.rejections), "lineage": prod.lineage, "support_m": prod.support_m,
+        "nodes_interpolated": int(np.isfinite(prod.interpolated_m).sum()) if prod.interpolated_m is not None else None, "warnings": pr.warnings, "s44": prod.s44,
         "elevation_min_m": float(np.nanmin(prod.elevation_m)) if est.any() else None,
         "elevation_max_m": float(np.nanmax(prod.elevation_m)) if est.any() else None,
         "tvu95_median_m": float(np.nanmedian(prod.tvu95_m)) if est.any() else None,
@@ -488,7 +534,7 @@ def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int
     _emit(args, result, [
         f"{pr.corrected.n} soundings corrected ({len(pr.rejections)} rejected) -> {int(est.sum())} nodes, "
         f"EPSG:{pr.frame.epsg}, heights on {opts.datum_label}",
-        *(f"  {s}" for s in pr.lineage),
+        *(f"  {s}" for s in prod.lineage),
         f"S-44: every node meets {prod.s44['order_met_by_all_nodes']}, 95 % meet "
         f"{prod.s44['order_met_by_95pct_of_nodes']} (uncertainty only; single-beam claims at most 1b)",
         f"wrote {', '.join(str(p) for p, _ in outputs)}",
@@ -516,8 +562,11 @@ def _qc(args: argparse.Namespace) -> int:
     from missions.survey.process import crossline_check
 
     opts = _need_datum(args)
-    _, _, pr = _processed(args, opts)
+    bar = _progress(args)
+    _, _, pr = _processed(args, opts, bar)
+    bar.stage("crossings", 0.25, 1.0)
     cs, stats = crossline_check(pr, args.order)
+    bar.close()
     if args.rejected_csv:
         import datetime as dt
 
@@ -553,19 +602,24 @@ def _report(args: argparse.Namespace) -> int:
     from missions.survey.report import html_report, product_png
     from missions.survey.sensors import read_sensors
 
-    _positive(args, "resolution", "max_distance")
+    _positive(args, "resolution", "max_distance", "support_distance")
     opts = _need_datum(args)
     t0 = time.perf_counter()
-    log, plan, pr = _processed(args, opts)
-    prod = grid_product(pr, plan, resolution_m=args.resolution, max_distance_m=_product_max_distance(args, plan))
-    _, stats = crossline_check(pr, args.order)
-    png = product_png(prod, Path(args.logs[0]).stem)
+    bar = _progress(args)
+    log, plan, pr = _processed(args, opts, bar)
+    bar.stage("kriging the bed", 0.25, 0.85)
+    prod = grid_product(pr, plan, resolution_m=args.resolution, max_distance_m=_product_max_distance(args, plan),
+                        support_m=args.support_distance, progress=bar)
+    bar.stage("crossings, pictures, report", 0.85, 1.0)
+    cs, stats = crossline_check(pr, args.order)
+    png = product_png(prod, Path(args.logs[0]).stem, cs)
     setup_raw = read_sensors(args.logs).setup_raw
     body = html_report(prod, crossings=stats, png=png, logs=[str(p) for p in args.logs],
                        config=setup_raw[0] if setup_raw else {},
                        extra={"plan": plan.source if plan is not None else None,
                               "gauges": list(opts.gauges), "separation_grid": opts.separation_grid})
     _write_all([(Path(args.output), body)])
+    bar.close()
     result = {"report": args.output, "s44": prod.s44, "crossings": stats, "seconds": round(time.perf_counter() - t0, 2)}
     _emit(args, result, [f"wrote {args.output} ({len(body) // 1024} kB)"])
     return 0
