@@ -97,7 +97,9 @@ def _params(args: argparse.Namespace) -> Any:
 
 def cmd_plan(args: argparse.Namespace) -> int:
     from missions.errors import BadInputError
-    from missions.fileio import check_target
+    from missions.exports import markers_path
+    from missions.fileio import check_distinct, check_target
+    from missions.maps import map_files
     from missions.service import plan_outputs
 
     params = _params(args)
@@ -106,6 +108,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.preview:
         outputs.append((Path(args.preview), "preview"))
     outputs.extend((Path(e), "export") for e in args.export)
+    # Before anything is read or written: no output may be the map (or its world file,
+    # its .prj) nor another output, however the two are named.
+    named = [("-o" if what == "plan" else f"--{what}", path) for path, what in outputs]
+    named += [("--export (its markers file)", markers_path(path)) for path, what in outputs
+              if what == "export" and path.suffix.lower() in (".geojson", ".json")]
+    check_distinct([("MAP", f) for f in map_files(args.map)], named)
     for path, what in outputs:
         if not path.parent.exists() and str(path.parent):
             raise BadInputError(str(path), f"--{'output' if what == 'plan' else what}",

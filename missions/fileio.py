@@ -127,3 +127,47 @@ def write_all(outputs: Iterable[tuple[Path, bytes]]) -> None:
         for tmp, _ in staged:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp)
+
+
+def _identity(path: Path) -> tuple[str, tuple[int, int] | None]:
+    """How to tell ``path`` from another: its resolved path, and (st_dev, st_ino) if it exists.
+
+    The inode catches hard links and bind mounts; the resolved path (symlinks, ``..``
+    and relative parts undone) catches two names of a file that does not exist yet.
+    """
+    try:
+        resolved = str(path.resolve(strict=False))
+    except (OSError, RuntimeError):  # a symlink loop: compare the name as given
+        resolved = os.path.abspath(path)
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return resolved, None
+    return resolved, (st.st_dev, st.st_ino)
+
+
+def check_distinct(inputs: Iterable[tuple[str, str | os.PathLike[str]]],
+                   outputs: Iterable[tuple[str, str | os.PathLike[str]]]) -> None:
+    """Refuse (``OutputPathError``, exit 2) an output that is an input or another output.
+
+    Each entry is ``(what, path)``, ``what`` naming the option ("-o", "--preview", "MAP").
+    The same file however it is named is caught: relative paths, ``..``, symlinks
+    (followed), hard links. Call it before reading or writing anything heavy, so a
+    command never overwrites the map it was given, nor one output with another.
+    """
+    seen: list[tuple[str, Path, str, tuple[int, int] | None, bool]] = []
+    for is_output, entries in ((False, inputs), (True, outputs)):
+        for what, raw in entries:
+            p = Path(raw)
+            resolved, inode = _identity(p)
+            for w0, p0, r0, i0, out0 in seen:
+                same = r0 == resolved or (inode is not None and i0 == inode)
+                if not same or not (is_output or out0):
+                    continue
+                kind = "another output" if out0 else "an input"
+                raise OutputPathError(
+                    f"{what} {p} is the same file as {w0} {p0} ({kind}); writing it would "
+                    f"{'overwrite the input' if not out0 else 'leave one output in place of the other'}: "
+                    "give a different file name; nothing was written"
+                )
+            seen.append((what, p, resolved, inode, is_output))

@@ -16,7 +16,6 @@ end is upstream from a mask alone: give ``--start`` when it matters.
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +28,7 @@ from shapely.geometry.base import BaseGeometry
 
 from missions.errors import MapError
 from missions.geo import MIN_PART_M2, XY, LocalProjection, LonLat
+from missions.jsontext import load_json
 from missions.medial import MedialGraph
 
 log = logging.getLogger(__name__)
@@ -112,6 +112,20 @@ def sha256_file(path: Path) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+def map_files(path: str | Path) -> list[Path]:
+    """The files reading the map at ``path`` reads: itself, and a grid's world file and ``.prj``."""
+    p = Path(path)
+    out = [p]
+    if p.suffix.lower() in RASTER_SUFFIXES:
+        from missions.raster import WORLD_SUFFIXES
+
+        for suf in (*WORLD_SUFFIXES.get(p.suffix.lower(), (".wld",)), ".prj"):
+            side = p.with_suffix(suf)
+            if side.exists():
+                out.append(side)
+    return out
 
 
 def load_map(
@@ -297,11 +311,10 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
         raise MapError(src, "file", f"{size / 2**20:.0f} MiB; at most {MAX_MAP_BYTES / 2**20:.0f} MiB "
                        "for a GeoJSON map: cut the reach shorter or simplify the map")
     try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
+        text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
         raise MapError(src, "file", f"cannot be read ({err})") from err
-    except json.JSONDecodeError as err:
-        raise MapError(src, f"line {err.lineno}", f"not JSON: {err.msg}") from err
+    doc = load_json(text, src, MapError)
     if not isinstance(doc, dict) or "type" not in doc:
         raise MapError(src, "type", f"expected a GeoJSON object, got {type(doc).__name__}")
     props: dict[str, Any] = {}
@@ -320,9 +333,10 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
         props = dict(doc.get("properties") or {})
     else:
         geoms.append(_geometry(src, "geometry", doc))
+    _check_antimeridian(src, geoms)
     notes: list[str] = []
     parts: list[Polygon] = []
-    for g in geoms:
+    for i, g in enumerate(geoms):
         if not g.is_valid:
             reason = shapely.is_valid_reason(g)
             before = g.area
@@ -330,6 +344,13 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
             polys = [q for q in shapely.get_parts(fixed) if isinstance(q, Polygon)]
             if not polys:
                 raise MapError(src, "geometry", f"invalid ({reason}) and cannot be repaired into a polygon")
+            if "Self-intersection" in reason and len(polys) > len(shapely.get_parts(g)):
+                # A bank crossing itself (a bow tie): repairing it cuts the water in
+                # pieces that would read as "disconnected water bodies".
+                where = reason.split("[", 1)[-1].rstrip("]") if "[" in reason else "?"
+                raise MapError(src, f"features[{i}].geometry" if len(geoms) > 1 else "geometry",
+                               f"self-intersecting: its outline crosses itself at lon, lat {where} "
+                               f"(repairing it would cut the water into {len(polys)} pieces); fix the outline")
             g = MultiPolygon(polys) if len(polys) > 1 else polys[0]
             notes.append(f"repaired invalid geometry ({reason}); area {before:.3g} -> {g.area:.3g} deg²")
         parts.extend(q for q in shapely.get_parts(g) if isinstance(q, Polygon) and not q.is_empty)
@@ -364,6 +385,16 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
     )
 
 
+def _check_antimeridian(src: str, geoms: list[BaseGeometry]) -> None:
+    """Refuse a map that crosses 180° longitude: its halves would read as separate bodies of water."""
+    lon0 = min(g.bounds[0] for g in geoms)
+    lon1 = max(g.bounds[2] for g in geoms)
+    if lon0 < -179.0 and lon1 > 179.0 and lon1 - lon0 > 180.0:
+        raise MapError(src, "geometry", f"crosses the antimeridian (180° longitude; longitudes "
+                       f"{lon0:g} to {lon1:g}): a reach across 180° is not supported; cut the map there "
+                       "and plan each side")
+
+
 def _fast_shape(g: dict[str, Any]) -> BaseGeometry:
     """A GeoJSON (Multi)Polygon through numpy arrays: ``shape`` converts a 1e6-vertex ring point
     by point in Python (5 s); arrays go to GEOS in one call. Odd input: ``shape`` words the error."""
@@ -380,6 +411,9 @@ def _fast_shape(g: dict[str, Any]) -> BaseGeometry:
             a = np.asarray(ring, dtype=float)
             if a.ndim != 2 or a.shape[1] < 2:
                 return shape(g)
+            if not np.isfinite(a[:, :2]).all():  # GEOS would warn, then fail in the repair
+                k = int(np.flatnonzero(~np.isfinite(a[:, :2]).all(axis=1))[0])
+                raise ValueError(f"vertex {k} of a ring is ({a[k, 0]}, {a[k, 1]}): not a finite lon, lat")
             arrays.append(a[:, :2])
         out.append(Polygon(arrays[0], arrays[1:]))
     return out[0] if g.get("type") == "Polygon" else MultiPolygon(out)
@@ -395,6 +429,13 @@ def _geometry(src: str, field_name: str, g: Any) -> BaseGeometry:
         geom = _fast_shape(g)
     except (ValueError, TypeError, AttributeError, IndexError) as err:
         raise MapError(src, f"{field_name}.coordinates", f"malformed: {err}") from err
+    xy = shapely.get_coordinates(geom)
+    bad = np.flatnonzero(~np.isfinite(xy).all(axis=1))
+    if len(bad):
+        k = int(bad[0])
+        raise MapError(src, f"{field_name}.coordinates",
+                       f"vertex {k} is ({float(xy[k, 0])}, {float(xy[k, 1])}): not a finite lon, lat"
+                       + (f" ({len(bad)} such vertices)" if len(bad) > 1 else ""))
     if geom.is_empty or (geom.is_valid and geom.area == 0):
         raise MapError(src, f"{field_name}.coordinates", "empty: the polygon has no area")
     lon0, lat0, lon1, lat1 = geom.bounds

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeGuard
 
 from missions.errors import PlanFileError
 from missions.fileio import atomic_write
+from missions.jsontext import load_json
 
 if TYPE_CHECKING:
     import numpy as np
@@ -344,6 +345,8 @@ def write_plan(path: str | Path, plan: Plan) -> None:
     atomic_write(path, dumps(plan))
 
 
+#: Larger plan files are refused before parsing, naming the file.
+MAX_PLAN_CHARS = 64 * 2**20
 def read_plan(path: str | Path) -> Plan:
     """Read and check a plan file; errors name the file, the field and the value."""
     src = str(path)
@@ -360,11 +363,10 @@ def read_plan(path: str | Path) -> Plan:
 
 def parse_plan(text: str, source: str = "<plan>") -> Plan:
     """Check plan text (see :func:`read_plan`); the plan keeps the text, for its hash."""
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise PlanFileError(source, f"line {err.lineno}",
-                            f"not JSON: {err.msg} (column {err.colno})") from err
+    if len(text) > MAX_PLAN_CHARS:
+        raise PlanFileError(source, "file", f"{len(text):,} characters; at most {MAX_PLAN_CHARS:,} for a plan "
+                            "file (a plan of 100,000 items is ~25 MB)")
+    doc = load_json(text, source, PlanFileError)
     return replace(from_json(doc, source), text=text)
 
 
@@ -382,6 +384,18 @@ def _check_versions(doc: dict[str, Any], src: str) -> None:
         if isinstance(obj, dict) and key in obj and (obj[key] != known or isinstance(obj[key], bool)):
             raise PlanFileError(src, dotted, f"format version {obj[key]!r} is not known to this "
                                 f"Riverine (expected {known})")
+
+
+#: The plan's numeric parameters: lower bound and unit (docs/contracts.md). A footprint
+#: of -5 m or NaN would otherwise give "covered 0.0 %", or a traceback from the geometry.
+PARAMETER_UNITS: dict[str, str] = {
+    "spacing_m": "metres", "footprint_m": "metres", "margin_m": "metres", "delta_w_m": "metres",
+    "min_cluster_m": "metres", "simplify_m": "metres", "turn_radius_m": "metres",
+    "z_alpha_deg": "degrees", "z_theta0_deg": "degrees", "z_fixed_deg": "degrees", "z_delta_eps": "fraction",
+}
+NON_NEGATIVE = frozenset({"margin_m", "simplify_m", "z_delta_eps"})
+#: Upper bounds: a river reach is not wider than 100 km; angles are under 90 degrees.
+PARAMETER_MAX = {"metres": 100_000.0, "degrees": 90.0, "fraction": 1_000.0}
 
 
 def _is_number(x: object) -> bool:
@@ -419,6 +433,23 @@ class _Reader:
     def latlon(self, field: str, lat: float, lon: float) -> None:
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or (lat == 0.0 and lon == 0.0):
             self.fail(field, f"expected a WGS84 (lat, lon), got ({lat!r}, {lon!r})")
+
+    def parameters(self, params: dict[str, Any]) -> None:
+        """The numbers the metrics and the survey take from the file, checked like the command line's."""
+        for key, unit in PARAMETER_UNITS.items():
+            if params.get(key) is None:
+                continue
+            v = params[key]
+            positive = key not in NON_NEGATIVE
+            if not (_is_number(v) and (v > 0 if positive else v >= 0) and v <= PARAMETER_MAX[unit]):
+                self.fail(f"riverine.parameters.{key}",
+                          f"expected a finite number of {unit}, {'more than 0' if positive else 'zero or more'} "
+                          f"and at most {PARAMETER_MAX[unit]:g}, got {_short(v)}")
+        end = params.get("end_lonlat")
+        if end is not None:
+            if not isinstance(end, list) or len(end) != 2 or not all(_is_number(c) for c in end):
+                self.fail("riverine.parameters.end_lonlat", f"expected [lon, lat], got {_short(end)}")
+            self.latlon("riverine.parameters.end_lonlat", float(end[1]), float(end[0]))
 
     def item(self, k: int, raw: object, meta: object) -> PlanItem:
         f = f"mission.items[{k}]"
@@ -576,6 +607,8 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
     start = params_rv.get("start_lonlat")
     if not isinstance(start, list) or len(start) != 2 or not all(_is_number(c) for c in start):
         r.fail("riverine.parameters.start_lonlat", f"expected [lon, lat], got {_short(start)}")
+    r.latlon("riverine.parameters.start_lonlat", float(start[1]), float(start[0]))
+    r.parameters(params_rv)
     inc, exc = r.fence(doc.get("geoFence"))
     capacity = rv.get("capacity", DEFAULT_CAPACITY)
     if not _is_int(capacity) or capacity < 2:

@@ -13,6 +13,11 @@ from missions.geo import FloatArray
 from missions.planner.frame import ReachFrame, Station
 
 PATTERNS = ("lcover", "zcover", "zcover-fixed", "tcover")
+#: Smallest spacing, footprint and cross-section step (m): a single-beam sounder's
+#: footprint is decimetres even in shallow water; below this a plan "covers" 0 %.
+MIN_SPACING_M = 0.1
+#: Most Z-Cover rays per step (one per degree of a quarter turn).
+MAX_RAYS = 90
 END_BEHAVIOURS = ("far_end", "return")
 
 
@@ -89,6 +94,13 @@ class PlanParams:
             v = getattr(self, name)
             if v is not None and (not math.isfinite(v) or v <= 0):
                 raise bad(name, v, "must be a positive number")
+        for name in ("spacing_m", "footprint_m", "delta_w_m"):
+            v = getattr(self, name)
+            if v is not None and v < MIN_SPACING_M:
+                raise bad(name, v, f"below {MIN_SPACING_M:g} m (no sounder's footprint is that small: "
+                          "a plan at that scale covers nothing)")
+        if self.z_rays > MAX_RAYS:
+            raise bad("z_rays", self.z_rays, f"at most {MAX_RAYS}")
         if self.simplify_m is not None and (not math.isfinite(self.simplify_m) or self.simplify_m < 0):
             raise bad("simplify_m", self.simplify_m, "must be zero or positive")
         if not math.isfinite(self.margin_m) or self.margin_m < 0:

@@ -15,6 +15,7 @@ from missions.errors import BadInputError
 from missions.geo import FloatArray
 from missions.maps import RiverMap
 from missions.planner.base import PATTERNS, Cluster, PatternStrategy, PlanParams
+from missions.planner.budget import check_budget
 from missions.planner.frame import ReachFrame
 from missions.planner.gapfill import GapFill
 from missions.planner.lcover import LCover
@@ -53,7 +54,8 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     src = river.provenance.source
     params.check("parameters")
     strategy = strategy_for(pattern, params)
-    if frame is None:
+    if frame is None:  # a frame given was built already: its work is done
+        check_budget(river.water_local, pattern, params, strategy, src)
         frame = ReachFrame.build(river.water_local, river.start_local, river.end_local,
                                  margin_m=params.margin_m, step_m=strategy.station_step_m(params), source=src,
                                  resolution_m=river.provenance.resolution_m,

@@ -100,6 +100,16 @@ def _usage(parser: argparse.ArgumentParser) -> int:
     return 2
 
 
+def _check_outputs(args: argparse.Namespace, outputs: list[tuple[str, Path]]) -> None:
+    """Before reading anything: no output is a log, the plan, or another output (exit 2)."""
+    from missions.fileio import check_distinct
+
+    inputs = [("RUN.mcap", Path(p)) for p in args.logs]
+    if getattr(args, "plan", None):
+        inputs.append(("--plan", Path(args.plan)))
+    check_distinct(inputs, outputs)
+
+
 def _write_all(outputs: list[tuple[Path, bytes]]) -> None:
     """All outputs or none (temp file, fsync, rename): ``missions.fileio``."""
     from missions.fileio import write_all
@@ -115,6 +125,8 @@ def _load(args: argparse.Namespace) -> tuple[SurveyLog, SurveyPlan | None]:
     from missions.survey.plans import parse_plan, read_plan
 
     log = read_logs(args.logs)
+    for warning in log.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
     plan = None
     if args.plan:
         plan = read_plan(args.plan)
@@ -142,8 +154,9 @@ def _map(args: argparse.Namespace) -> int:
     png = Path(args.png) if args.png else out.with_suffix(".png")
     xyz = Path(args.xyz) if args.xyz else out.with_suffix(".xyz")
     csv = Path(args.csv) if args.csv else out.with_suffix(".csv")
-    if len({out.resolve(), png.resolve(), xyz.resolve(), csv.resolve()}) < 4:
-        raise SurveyInputError(f"-o {out}, --png {png}, --xyz {xyz}, --csv {csv}: two outputs are one file")
+    _check_outputs(args, [("-o", out), ("--png", png), ("--xyz", xyz),
+                          ("--xyz (its .aux.xml)", xyz.with_name(xyz.name + ".aux.xml")),
+                          ("--csv", csv), ("--csv (its .prj)", csv.with_suffix(".prj"))])
     if not 4 <= args.neighbours <= MAX_NEIGHBOURS:
         raise SurveyInputError(f"--neighbours: expected 4..{MAX_NEIGHBOURS}, got {args.neighbours}")
     _positive(args, "resolution", "max_distance")
@@ -194,6 +207,8 @@ def _coverage(args: argparse.Namespace) -> int:
     from missions.survey.coverage import assess_coverage
 
     _positive(args, "footprint")
+    if args.png:
+        _check_outputs(args, [("--png", Path(args.png))])
     log, plan = _load(args)
     rep = assess_coverage(log, plan, footprint_m=args.footprint)
     result = rep.to_dict()
@@ -249,6 +264,7 @@ def _fill(args: argparse.Namespace) -> int:
     from missions.survey.planout import fill_plan
 
     _positive(args, "footprint")
+    _check_outputs(args, [("-o", Path(args.output)), *([("--png", Path(args.png))] if args.png else [])])
     log, plan = _load(args)
     assert plan is not None  # --plan is required
     rep = assess_coverage(log, plan, footprint_m=args.footprint)

@@ -6,7 +6,9 @@ Several files (a split run, or a day of runs) are read as one survey, in time or
 
 from __future__ import annotations
 
+import hashlib
 import json
+import math
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -48,6 +50,8 @@ class SurveyLog:
     fix_run: IntArray
     plans: tuple[str, ...]
     files: tuple[str, ...]
+    #: Said while reading: a log given twice under two names (counted once), and the like.
+    warnings: tuple[str, ...] = ()
 
     @property
     def n_valid(self) -> int:
@@ -92,8 +96,22 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
     f_lat: list[float] = []
     f_lon: list[float] = []
     plans: list[str] = []
+    warnings: list[str] = []
+    # A log is recognised by its content, not its name: a copy, a hard link or a pulled
+    # duplicate of a file already read adds nothing (its soundings would count twice in
+    # the grid, the variogram and the coverage). The same sounding (same time, place and
+    # depth) from a second file -- a recovered copy, overlapping parts -- is dropped too.
+    by_hash: dict[str, Path] = {}
+    sounding_keys: dict[tuple[float, ...], int] = {}
     for run, path in enumerate(paths):
         p = Path(path)
+        digest = _content_hash(p)
+        if digest is not None and digest in by_hash:
+            warnings.append(f"{p}: same content as {by_hash[digest]} (already read); counted once")
+            continue
+        if digest is not None:
+            by_hash[digest] = p
+        repeats: dict[int, int] = {}
         try:
             with p.open("rb") as fh:
                 # CRCs checked: a damaged chunk is an error here, never soundings made of noise.
@@ -108,9 +126,15 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
                     if channel.topic == DEPTH_TOPIC:
                         lat, lon = _num(body.get("latitude")), _num(body.get("longitude"))
                         depth = _num(body.get("depth_m"))
+                        t_ns = _stamp_ns(body.get("timestamp"), msg.log_time)
+                        key = (t_ns, *(v if v == v else math.inf for v in (lat, lon, depth)))
+                        first = sounding_keys.setdefault(key, run)
+                        if first != run:
+                            repeats[first] = repeats.get(first, 0) + 1
+                            continue
                         # Order by the sounding's own time where given: the recorder
                         # logs a sounding once its bracketing fix has arrived.
-                        s_t.append(_stamp_ns(body.get("timestamp"), msg.log_time))
+                        s_t.append(t_ns)
                         s_run.append(run)
                         s_lat.append(lat)
                         s_lon.append(lon)
@@ -130,6 +154,9 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
                             f_lon.append(lon)
                 fh.seek(0)
                 plans.extend(_plan_attachments(make_reader(fh).iter_attachments()))
+            for first, n in repeats.items():
+                warnings.append(f"{p}: {n:,} sounding(s) already read from {paths[first]} "
+                                "(same time, position and depth); counted once")
         except FileNotFoundError as err:
             raise SurveyInputError(f"{p}: no such log file") from err
         except SurveyInputError:
@@ -159,7 +186,20 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
         fix_run=frun[forder],
         plans=tuple(plans),
         files=tuple(str(p) for p in paths),
+        warnings=tuple(warnings),
     )
+
+
+def _content_hash(path: Path) -> str | None:
+    """SHA-256 of the file's bytes (None if it cannot be read: the reader says why)."""
+    h = hashlib.sha256()
+    try:
+        with path.open("rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    except OSError:
+        return None
+    return h.hexdigest()
 
 
 def _damage_errors() -> tuple[type[BaseException], ...]:

@@ -129,8 +129,11 @@ def _print_list(files: list[Any], logs_dir: Path) -> None:
 
 
 def _cmd_pull(args: argparse.Namespace) -> int:
+    from missions.fileio import check_distinct
     from onboard.recorder.pull import pull
 
+    if Path(args.source).is_dir():  # a local copy: copying a directory onto itself truncates its files
+        check_distinct([("SOURCE", args.source)], [("DEST", args.dest)])
     got = pull(args.source, Path(args.dest))
     if args.json:
         _dump_json([g.to_json() for g in got])
@@ -145,11 +148,14 @@ def _cmd_pull(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    from missions.fileio import check_distinct
     from onboard.recorder.catalog import export_depth, run_files
     from onboard.recorder.errors import RecorderError
 
     output = _output_path(args.output, "-o") if args.output else None
     paths = run_files(_logs_dir(args), args.run)
+    if output is not None:  # before the temp file: -o onto the run's own log would replace it
+        check_distinct([("RUN", p) for p in paths], [("-o", output), ("-o (its temp file)", output.with_name(output.name + ".tmp"))])
     valid_only = False if args.all else None
     if output is not None:
         tmp = output.with_name(output.name + ".tmp")
@@ -172,9 +178,12 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_recover(args: argparse.Namespace) -> int:
+    from missions.fileio import check_distinct
     from onboard.recorder.recover import recover
 
     output = _output_path(args.output, "-o") if args.output else None
+    if output is not None:  # -o is the copy beside an untouched original: never the original itself
+        check_distinct([("FILE", args.file)], [("-o", output)])
     rep = recover(Path(args.file), output, force=args.force)
     if args.json:
         _dump_json(rep.to_json())

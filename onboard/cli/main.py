@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from onboard import __version__
 from onboard.common.errors import ERROR_ROOTS
@@ -37,8 +39,36 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
+class RiverineArgumentParser(argparse.ArgumentParser):
+    """``argparse`` with two traps for users closed; subcommand parsers inherit it.
+
+    - A negative coordinate pair (``--start -80.0,37.2``, every start west of Greenwich
+      or south of the equator) is a value, not an unknown option: argparse takes only
+      ``-5`` and ``-5.0`` for negative numbers, so ``-80.0,37.2`` read as an option and
+      "expected one argument" followed. Numbers separated by commas are values too.
+    - ``--spacing=--`` gives the value ``--`` to the option's type (which refuses it:
+      exit 2); argparse would drop the ``--`` and hand the handler an empty list.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBERS
+
+    def _get_values(self, action: argparse.Action, arg_strings: list[str]) -> Any:
+        if action.nargs is None and arg_strings == ["--"] and action.option_strings:
+            return self._get_value(action, "--")
+        return super()._get_values(action, arg_strings)
+
+
+#: A negative number, or numbers separated by commas the first of which is negative
+#: (``-80.0,37.2``, ``-1e-3``): values, never options.
+NEGATIVE_NUMBERS = re.compile(
+    r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)*$"
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = RiverineArgumentParser(
         prog="riverine",
         description="Plan, fly and record bathymetric river surveys with an autonomous boat.",
     )

@@ -35,7 +35,13 @@ def _cmd_mission(args: argparse.Namespace) -> int:
 
     extra: dict[str, Any] = {}
     if args.action == "load":
+        from missions.planfile import MAX_PLAN_CHARS
+
         try:
+            size = args.plan.stat().st_size
+            if size > MAX_PLAN_CHARS:  # before reading it: a wrong file given by mistake
+                raise CommandError(f"{args.plan}: {size:,} bytes; a plan file is at most "
+                                   f"{MAX_PLAN_CHARS:,} bytes (100,000 items are ~25 MB)")
             raw = args.plan.read_bytes()
         except OSError as err:
             raise CommandError(f"{args.plan}: cannot read: {err.strerror or err}") from err
@@ -44,10 +50,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         except UnicodeDecodeError as err:
             raise CommandError(f"{args.plan}: not a plan file: not UTF-8 text (byte "
                                f"0x{raw[err.start]:02x} at offset {err.start})") from err
-        try:
-            extra["plan"] = json.loads(text)
-        except json.JSONDecodeError as err:
-            raise CommandError(f"{args.plan}: not JSON (line {err.lineno}): {err.msg}") from err
+        extra["plan"] = _checked_plan(args.plan, text)
         extra["name"] = args.plan.name
     budget_s = 300.0  # start may wait for the operator to arm (executor.operator_arm_timeout_s, 120 s)
     if args.action in ("load", "resume"):  # a mission transfer: as long as the daemon may take
@@ -65,3 +68,25 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     else:
         print(result.get("message") or f"mission {args.action}: ok")
     return 0
+
+
+#: How far (m) outside its own geofence an item may lie before the client refuses the
+#: plan. The daemon checks again against its configured tolerance (executor.
+#: water_tolerance_m, 0.5 m by default); this catches, before anything is sent, a plan
+#: whose fence and items plainly disagree (edited, or a fence from another reach),
+#: without second-guessing a daemon configured more leniently.
+CLIENT_FENCE_TOLERANCE_M = 25.0
+
+
+def _checked_plan(path: Path, text: str) -> Any:
+    """The plan's JSON, after the checks the daemon makes (file, field and value; exit 2).
+
+    Nothing is sent for a plan that is not JSON, too deep, breaks the plan-file
+    contract (numbers not finite or out of range included) or has items far outside
+    its geofence.
+    """
+    from missions.planfile import flyable_here, parse_plan
+
+    plan = parse_plan(text, str(path))  # JSON syntax and depth too: PlanFileError, exit 2
+    flyable_here(plan, max_items=plan.capacity, water_tolerance_m=CLIENT_FENCE_TOLERANCE_M)
+    return json.loads(text)
