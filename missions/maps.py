@@ -29,7 +29,7 @@ from shapely.geometry.base import BaseGeometry
 from missions.errors import MapError
 from missions.geo import MIN_PART_M2, XY, LocalProjection, LonLat
 from missions.jsontext import load_json
-from missions.medial import MedialGraph
+from missions.medial import MedialGraph, medial_spacing_m, typical_width_m
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +46,10 @@ POLYGON_RESOLUTION_M = 0.5
 #: More vertices than this after simplification: refused (the medial axis and every
 #: later step grow with the vertex count; the shared rivers have <= 4,200).
 MAX_VERTICES = 100_000
+#: Widest water (typical width, 2 x area / outline) a map may describe.
+MAX_TYPICAL_WIDTH_M = 3_000.0
+#: Most outline samples for the medial axis (~10 s of Voronoi diagram on a laptop).
+MAX_MEDIAL_SAMPLES = 60_000
 #: A map file larger than this is refused before it is parsed (JSON needs ~10x in RAM).
 MAX_MAP_BYTES = 256 * 2**20
 _M_PER_DEG_LAT = 111_320.0
@@ -198,6 +202,21 @@ def _finish(
 ) -> RiverMap:
     proj = LocalProjection.around(water)
     local = proj.geometry_to_local(water)
+    width = typical_width_m(local)
+    if width > MAX_TYPICAL_WIDTH_M:
+        # Not a reach: the medial axis of a lake-sized blob takes minutes (a 1° triangle
+        # did not finish in 60 s), and no boat survey plans it in one piece.
+        raise MapError(src, "geometry", f"typically {width / 1000:.1f} km wide (2 x area / outline); a river "
+                       f"reach is at most {MAX_TYPICAL_WIDTH_M / 1000:g} km wide: is this the right map, in lon, "
+                       "lat degrees? Cut it to the reach to survey")
+    step = medial_spacing_m(local)
+    samples = float(local.length) / step
+    if samples > MAX_MEDIAL_SAMPLES:
+        # The centreline comes from a Voronoi diagram of the outline sampled every
+        # ``step``: measured 7.6 s for 50,000 samples; a 5,000 km sliver did not finish.
+        raise MapError(src, "geometry", f"its outline is {local.length / 1000:,.0f} km long: "
+                       f"{samples:,.0f} samples at {step:g} m for its centreline, at most "
+                       f"{MAX_MEDIAL_SAMPLES:,}; cut the reach shorter")
     endpoints_from = "given"
     graph: MedialGraph | None = None
     defaults: tuple[LonLat, LonLat] | None = None

@@ -26,6 +26,11 @@ def typical_width_m(poly: Polygon) -> float:
     return float(2.0 * poly.area / max(poly.length, 1e-9))
 
 
+def medial_spacing_m(poly: Polygon) -> float:
+    """How finely :meth:`MedialGraph.build` samples the outline by default: a quarter width, 0.5-25 m."""
+    return min(25.0, max(0.5, typical_width_m(poly) / 4.0))
+
+
 @dataclass(frozen=True)
 class MedialGraph:
     """Nodes (x, y) and undirected weighted edges on the medial axis of a polygon."""
@@ -38,7 +43,7 @@ class MedialGraph:
     @classmethod
     def build(cls, poly: Polygon, spacing_m: float | None = None) -> MedialGraph:
         if spacing_m is None:
-            spacing_m = min(25.0, max(0.5, typical_width_m(poly) / 4.0))
+            spacing_m = medial_spacing_m(poly)
         dense = shapely.segmentize(poly, spacing_m)
         pts = shapely.get_coordinates(dense.boundary)
         pts = np.unique(np.round(pts, 3), axis=0)

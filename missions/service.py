@@ -87,5 +87,6 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
         checks += outside_warnings(pts, proj.geometry_to_local(fence), "the plan's geofence")
     if map_path is not None:
         checks += outside_warnings(pts, water, f"the water of {map_path.name} (ashore)")
+    checks = [f"{plan_path_}: {c}" for c in checks]  # the crew may measure several plans at once
     return {"pattern": plan.pattern, "plan": str(plan_path_), "metrics": m.to_json(),
             "warnings": [*checks, *plan.warnings, *plan.metrics.get("warnings", [])]}
