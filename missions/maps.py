@@ -170,7 +170,10 @@ def load_map(
                            f"detail; at most {MAX_VERTICES:,}: crop the grid or coarsen it")
         provenance = MapProvenance(p.name, sha256_file(p), "grid", grid.crs, None, grid.resolution_m)
     elif suffix in {".geojson", ".json"}:
-        water, props, gnotes = _read_geojson(p, start)
+        try:
+            water, props, gnotes = _read_geojson(p, start)
+        except shapely.errors.GEOSException as err:  # geometry GEOS refuses that the checks let by
+            raise MapError(src, "geometry", f"cannot be used: {err}") from err
         notes.extend(gnotes)
         provenance = MapProvenance(p.name, sha256_file(p), "polygon", "EPSG:4326", _attribution(props))
     else:
@@ -344,12 +347,14 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
         if not isinstance(feats, list) or not feats:
             raise MapError(src, "features", "empty: no water polygon in the file")
         for i, f in enumerate(feats):
-            geoms.append(_geometry(src, f"features[{i}].geometry", (f or {}).get("geometry")))
+            if not isinstance(f, dict):
+                raise MapError(src, f"features[{i}]", f"expected a GeoJSON Feature, got {f!r:.60}")
+            geoms.append(_geometry(src, f"features[{i}].geometry", f.get("geometry")))
             if not props and isinstance(f.get("properties"), dict):
                 props = dict(f["properties"])
     elif kind == "Feature":
         geoms.append(_geometry(src, "geometry", doc.get("geometry")))
-        props = dict(doc.get("properties") or {})
+        props = dict(doc["properties"]) if isinstance(doc.get("properties"), dict) else {}
     else:
         geoms.append(_geometry(src, "geometry", doc))
     _check_antimeridian(src, geoms)
@@ -363,13 +368,15 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
             polys = [q for q in shapely.get_parts(fixed) if isinstance(q, Polygon)]
             if not polys:
                 raise MapError(src, "geometry", f"invalid ({reason}) and cannot be repaired into a polygon")
-            if "Self-intersection" in reason and len(polys) > len(shapely.get_parts(g)):
+            hint = start if start is not None else props.get("start_lonlat") if props else None
+            if "Self-intersection" in reason and len(polys) > len(shapely.get_parts(g)) and hint is None:
                 # A bank crossing itself (a bow tie): repairing it cuts the water in
                 # pieces that would read as "disconnected water bodies".
                 where = reason.split("[", 1)[-1].rstrip("]") if "[" in reason else "?"
                 raise MapError(src, f"features[{i}].geometry" if len(geoms) > 1 else "geometry",
                                f"self-intersecting: its outline crosses itself at lon, lat {where} "
-                               f"(repairing it would cut the water into {len(polys)} pieces); fix the outline")
+                               f"(repairing it would cut the water into {len(polys)} pieces); fix the outline, or give "
+                               "--start (lon,lat) inside the piece to plan")
             g = MultiPolygon(polys) if len(polys) > 1 else polys[0]
             notes.append(f"repaired invalid geometry ({reason}); area {before:.3g} -> {g.area:.3g} deg²")
         parts.extend(q for q in shapely.get_parts(g) if isinstance(q, Polygon) and not q.is_empty)
@@ -393,6 +400,7 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
         return big[0], props, notes
     hint = start if start is not None else props.get("start_lonlat")
     if hint is not None:
+        hint = _lonlat(src, "properties.start_lonlat", hint)
         pt = Point(float(hint[0]), float(hint[1]))
         chosen = min(big, key=lambda q: q.distance(pt))
         notes.append(f"{len(big)} disconnected water bodies; planning the one at the start point")
@@ -446,7 +454,7 @@ def _geometry(src: str, field_name: str, g: Any) -> BaseGeometry:
         raise MapError(src, f"{field_name}.type", f"expected Polygon or MultiPolygon, got {t!r}")
     try:
         geom = _fast_shape(g)
-    except (ValueError, TypeError, AttributeError, IndexError) as err:
+    except (ValueError, TypeError, AttributeError, IndexError, KeyError, shapely.errors.GEOSException) as err:
         raise MapError(src, f"{field_name}.coordinates", f"malformed: {err}") from err
     xy = shapely.get_coordinates(geom)
     bad = np.flatnonzero(~np.isfinite(xy).all(axis=1))

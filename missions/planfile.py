@@ -434,6 +434,13 @@ class _Reader:
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or (lat == 0.0 and lon == 0.0):
             self.fail(field, f"expected a WGS84 (lat, lon), got ({lat!r}, {lon!r})")
 
+    def metrics(self, raw: object) -> dict[str, Any]:
+        m = dict(self.obj(raw, "riverine.metrics"))
+        warnings = m.get("warnings", [])
+        if not isinstance(warnings, list) or not all(isinstance(w, str) for w in warnings):
+            self.fail("riverine.metrics.warnings", f"expected a list of sentences, got {_short(warnings)}")
+        return m
+
     def parameters(self, params: dict[str, Any]) -> None:
         """The numbers the metrics and the survey take from the file, checked like the command line's."""
         for key, unit in PARAMETER_UNITS.items():
@@ -616,7 +623,7 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
     legs = r.legs(rv.get("legs"), n, capacity)
     return Plan(
         items=tuple(items), pattern=str(pattern), parameters=params_rv,
-        map=dict(rv.get("map") or {}), metrics=dict(rv.get("metrics") or {}),
+        map=r.obj(rv.get("map") or {}, "riverine.map"), metrics=r.metrics(rv.get("metrics") or {}),
         fence_inclusion=inc, fence_exclusion=exc, home=home, cruise_speed_mps=float(cruise),
         software=str(rv.get("software", "")), created_utc=str(rv.get("created_utc", "")),
         lines=lines, warnings=warnings, legs=legs, capacity=capacity, source=src, legs_in_file=bool(legs),

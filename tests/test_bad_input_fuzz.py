@@ -145,3 +145,21 @@ def test_hostile_maps_are_bad_input_or_fine(tmp_path: Path, data: st.DataObject)
     except MissionsError as err:
         assert err.exit_code == 2, err
         assert str(m) in str(err), err
+
+
+@pytest.mark.timeout(170)
+@FUZZ
+@given(doc=st.one_of(values, st.fixed_dictionaries(
+    {"type": st.sampled_from(["FeatureCollection", "Feature", "Polygon", "MultiPolygon", "Point"])},
+    optional={"features": st.one_of(values, st.lists(values, max_size=3)), "properties": values,
+              "geometry": values, "coordinates": values})))
+def test_hostile_geojson_documents_are_bad_input_or_fine(tmp_path: Path, doc: Any) -> None:
+    from missions.maps import load_map
+
+    m = tmp_path / "doc.geojson"
+    m.write_text(json.dumps(doc, allow_nan=True))
+    try:
+        load_map(m)
+    except MissionsError as err:
+        assert err.exit_code == 2, err
+        assert str(m) in str(err), err

@@ -108,7 +108,8 @@ def test_self_intersecting_polygon_is_repaired_with_warning(tmp_path: Path) -> N
     bowtie = [[0, 0], [0.01, 0.001], [0.01, 0], [0, 0.001], [0, 0]]
     p = tmp_path / "bow.geojson"
     p.write_text(json.dumps({"type": "Polygon", "coordinates": [bowtie]}))
-    with pytest.raises(MapError, match="disconnected water bodies"):
+    # Named for what it is, with where (issue 28), not as "2 disconnected water bodies".
+    with pytest.raises(MapError, match=r"self-intersecting: its outline crosses itself at lon, lat 0\.005 0\.0005"):
         load_map(p)
     m = load_map(p, start=(0.001, 0.0005))
     assert any("repaired invalid geometry (Self-intersection" in n for n in m.warnings)
