@@ -188,6 +188,7 @@ def _map(args: argparse.Namespace) -> int:
         "depth_max_m": float(np.nanmax(g.depth_m)) if est.any() else None,
         "sigma_median_m": float(np.nanmedian(g.sigma_m)) if est.any() else None,
         "read_s": round(t_read, 2), "grid_s": round(t_grid, 2),
+        "warnings": list(log.warnings),
     }
     v = g.variogram
     _emit(args, result, [
@@ -213,6 +214,7 @@ def _coverage(args: argparse.Namespace) -> int:
     rep = assess_coverage(log, plan, footprint_m=args.footprint)
     result = rep.to_dict()
     result["plan"] = plan.source if plan is not None else None
+    result["warnings"] = list(log.warnings)
     if args.png:
         _write_all([(Path(args.png), render.coverage_png(rep, Path(args.logs[0]).stem))])
         result["png"] = args.png
