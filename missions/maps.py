@@ -205,21 +205,7 @@ def _finish(
 ) -> RiverMap:
     proj = LocalProjection.around(water)
     local = proj.geometry_to_local(water)
-    width = typical_width_m(local)
-    if width > MAX_TYPICAL_WIDTH_M:
-        # Not a reach: the medial axis of a lake-sized blob takes minutes (a 1° triangle
-        # did not finish in 60 s), and no boat survey plans it in one piece.
-        raise MapError(src, "geometry", f"typically {width / 1000:.1f} km wide (2 x area / outline); a river "
-                       f"reach is at most {MAX_TYPICAL_WIDTH_M / 1000:g} km wide: is this the right map, in lon, "
-                       "lat degrees? Cut it to the reach to survey")
-    step = medial_spacing_m(local)
-    samples = float(local.length) / step
-    if samples > MAX_MEDIAL_SAMPLES:
-        # The centreline comes from a Voronoi diagram of the outline sampled every
-        # ``step``: measured 7.6 s for 50,000 samples; a 5,000 km sliver did not finish.
-        raise MapError(src, "geometry", f"its outline is {local.length / 1000:,.0f} km long: "
-                       f"{samples:,.0f} samples at {step:g} m for its centreline, at most "
-                       f"{MAX_MEDIAL_SAMPLES:,}; cut the reach shorter")
+    check_extent(src, "geometry", local)
     endpoints_from = "given"
     graph: MedialGraph | None = None
     defaults: tuple[LonLat, LonLat] | None = None
@@ -255,6 +241,25 @@ def _finish(
     for n in notes:
         log.warning("%s: %s", src, n)
     return RiverMap(water, proj, local, provenance, s, e, endpoints_from, tuple(notes))
+
+
+def check_extent(src: str, field_name: str, local: BaseGeometry) -> None:
+    """Refuse (``MapError``) water no reach is, before a medial axis is built on it (local metres)."""
+    width = typical_width_m(local)
+    if width > MAX_TYPICAL_WIDTH_M:
+        # Not a reach: the medial axis of a lake-sized blob takes minutes (a 1° triangle
+        # did not finish in 60 s), and no boat survey plans it in one piece.
+        raise MapError(src, field_name, f"typically {width / 1000:.1f} km wide (2 x area / outline); a river "
+                       f"reach is at most {MAX_TYPICAL_WIDTH_M / 1000:g} km wide: is this the right map, in lon, "
+                       "lat degrees? Cut it to the reach to survey")
+    step = medial_spacing_m(local)
+    samples = float(local.length) / step
+    if samples > MAX_MEDIAL_SAMPLES:
+        # The centreline comes from a Voronoi diagram of the outline sampled every
+        # ``step``: measured 7.6 s for 50,000 samples; a 5,000 km sliver did not finish.
+        raise MapError(src, field_name, f"its outline is {local.length / 1000:,.0f} km long: "
+                       f"{samples:,.0f} samples at {step:g} m for its centreline, at most "
+                       f"{MAX_MEDIAL_SAMPLES:,}; cut the reach shorter")
 
 
 def _dist(proj: LocalProjection, a: LonLat, b: LonLat) -> float:

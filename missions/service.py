@@ -73,6 +73,9 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
             raise PlanFileError(str(plan_path_), "geoFence.polygons", "no inclusion polygon; give --map")
         proj = LocalProjection.around(fence)
         water = proj.geometry_to_local(fence)
+        from missions.maps import check_extent
+
+        check_extent(str(plan_path_), "geoFence.polygons", water)  # an edited fence the size of a country
     import numpy as np
 
     x, y = proj.to_local(np.asarray([it.lon for it in plan.items]), np.asarray([it.lat for it in plan.items]))

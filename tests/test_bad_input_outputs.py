@@ -119,3 +119,19 @@ def test_check_distinct_names_both(tmp_path: Path) -> None:
     with pytest.raises(OutputPathError):
         check_distinct([], [("-o", loop), ("--png", loop)])
 
+
+
+def test_demo_refuses_a_plan_it_would_delete_first(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "riverine-demo"
+    (out / "data").mkdir(parents=True)
+    last = out / "demo.plan"
+    last.write_text('{"fileType": "Plan"}')
+    kept = out / "data" / "kept.plan"
+    kept.write_text("{}")
+    before = _digest(out)
+    assert main(["demo", "--out", str(out), "--plan", str(last)]) == 2
+    err = capsys.readouterr().err
+    assert "--out (its demo.plan)" in err and "is the same file as --plan" in err, err
+    assert main(["demo", "--out", str(out), "--plan", str(kept)]) == 2
+    assert "which the demo clears" in capsys.readouterr().err
+    assert _digest(out) == before and kept.exists()

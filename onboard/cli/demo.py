@@ -154,6 +154,26 @@ flush_interval_s = 1.0
 """)
 
 
+def _check_inputs_apart(out: Path, map_path: Path, plan_file: Path | None) -> None:
+    """Before anything is removed or written: no input is one of the demo's files (exit 2).
+
+    The demo replaces ``OUT/demo.plan`` and clears ``OUT/data`` and ``OUT/sim``; a
+    ``--plan OUT/demo.plan`` (last run's plan, given back) would be deleted before it
+    was copied.
+    """
+    from missions.fileio import OutputPathError, check_distinct
+
+    inputs = [("--map", map_path), *([("--plan", plan_file)] if plan_file is not None else [])]
+    names = ("demo.plan", "demo.png", "riverine.toml", "daemon.log", "control.sock", "notify.sock")
+    check_distinct(inputs, [(f"--out (its {n})", out / n) for n in names])
+    for what, path in inputs:
+        real = Path(path).resolve()
+        for sub in ("data", "sim"):
+            if real.is_relative_to(out / sub):
+                raise OutputPathError(f"{what} {path} is inside {out / sub}, which the demo clears or writes into: "
+                                      "copy it elsewhere first; nothing was removed")
+
+
 def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: float = 40.0,
              timeout_s: float = DEMO_TIMEOUT_S, quiet: bool = False,
              plan_file: Path | None = None, live_port: int | None = None) -> DemoSummary:
@@ -165,6 +185,7 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
     if not map_path.exists():
         raise DemoError(f"{map_path}: no such river map")
     out = out.resolve()
+    _check_inputs_apart(out, map_path, plan_file)
     if out.exists():
         shutil.rmtree(out / "data", ignore_errors=True)
     out.mkdir(parents=True, exist_ok=True)
