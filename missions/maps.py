@@ -16,7 +16,6 @@ end is upstream from a mask alone: give ``--start`` when it matters.
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +28,8 @@ from shapely.geometry.base import BaseGeometry
 
 from missions.errors import MapError
 from missions.geo import MIN_PART_M2, XY, LocalProjection, LonLat
-from missions.medial import MedialGraph
+from missions.jsontext import load_json
+from missions.medial import MedialGraph, medial_spacing_m, typical_width_m
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +46,10 @@ POLYGON_RESOLUTION_M = 0.5
 #: More vertices than this after simplification: refused (the medial axis and every
 #: later step grow with the vertex count; the shared rivers have <= 4,200).
 MAX_VERTICES = 100_000
+#: Widest water (typical width, 2 x area / outline) a map may describe.
+MAX_TYPICAL_WIDTH_M = 3_000.0
+#: Most outline samples for the medial axis (~10 s of Voronoi diagram on a laptop).
+MAX_MEDIAL_SAMPLES = 60_000
 #: A map file larger than this is refused before it is parsed (JSON needs ~10x in RAM).
 MAX_MAP_BYTES = 256 * 2**20
 _M_PER_DEG_LAT = 111_320.0
@@ -114,6 +118,20 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
+def map_files(path: str | Path) -> list[Path]:
+    """The files reading the map at ``path`` reads: itself, and a grid's world file and ``.prj``."""
+    p = Path(path)
+    out = [p]
+    if p.suffix.lower() in RASTER_SUFFIXES:
+        from missions.raster import WORLD_SUFFIXES
+
+        for suf in (*WORLD_SUFFIXES.get(p.suffix.lower(), (".wld",)), ".prj"):
+            side = p.with_suffix(suf)
+            if side.exists():
+                out.append(side)
+    return out
+
+
 def load_map(
     path: str | Path,
     *,
@@ -152,7 +170,10 @@ def load_map(
                            f"detail; at most {MAX_VERTICES:,}: crop the grid or coarsen it")
         provenance = MapProvenance(p.name, sha256_file(p), "grid", grid.crs, None, grid.resolution_m)
     elif suffix in {".geojson", ".json"}:
-        water, props, gnotes = _read_geojson(p, start)
+        try:
+            water, props, gnotes = _read_geojson(p, start)
+        except shapely.errors.GEOSException as err:  # geometry GEOS refuses that the checks let by
+            raise MapError(src, "geometry", f"cannot be used: {err}") from err
         notes.extend(gnotes)
         provenance = MapProvenance(p.name, sha256_file(p), "polygon", "EPSG:4326", _attribution(props))
     else:
@@ -184,6 +205,7 @@ def _finish(
 ) -> RiverMap:
     proj = LocalProjection.around(water)
     local = proj.geometry_to_local(water)
+    check_extent(src, "geometry", local)
     endpoints_from = "given"
     graph: MedialGraph | None = None
     defaults: tuple[LonLat, LonLat] | None = None
@@ -219,6 +241,25 @@ def _finish(
     for n in notes:
         log.warning("%s: %s", src, n)
     return RiverMap(water, proj, local, provenance, s, e, endpoints_from, tuple(notes))
+
+
+def check_extent(src: str, field_name: str, local: BaseGeometry) -> None:
+    """Refuse (``MapError``) water no reach is, before a medial axis is built on it (local metres)."""
+    width = typical_width_m(local)
+    if width > MAX_TYPICAL_WIDTH_M:
+        # Not a reach: the medial axis of a lake-sized blob takes minutes (a 1° triangle
+        # did not finish in 60 s), and no boat survey plans it in one piece.
+        raise MapError(src, field_name, f"typically {width / 1000:.1f} km wide (2 x area / outline); a river "
+                       f"reach is at most {MAX_TYPICAL_WIDTH_M / 1000:g} km wide: is this the right map, in lon, "
+                       "lat degrees? Cut it to the reach to survey")
+    step = medial_spacing_m(local)
+    samples = float(local.length) / step
+    if samples > MAX_MEDIAL_SAMPLES:
+        # The centreline comes from a Voronoi diagram of the outline sampled every
+        # ``step``: measured 7.6 s for 50,000 samples; a 5,000 km sliver did not finish.
+        raise MapError(src, field_name, f"its outline is {local.length / 1000:,.0f} km long: "
+                       f"{samples:,.0f} samples at {step:g} m for its centreline, at most "
+                       f"{MAX_MEDIAL_SAMPLES:,}; cut the reach shorter")
 
 
 def _dist(proj: LocalProjection, a: LonLat, b: LonLat) -> float:
@@ -297,11 +338,10 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
         raise MapError(src, "file", f"{size / 2**20:.0f} MiB; at most {MAX_MAP_BYTES / 2**20:.0f} MiB "
                        "for a GeoJSON map: cut the reach shorter or simplify the map")
     try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
+        text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
         raise MapError(src, "file", f"cannot be read ({err})") from err
-    except json.JSONDecodeError as err:
-        raise MapError(src, f"line {err.lineno}", f"not JSON: {err.msg}") from err
+    doc = load_json(text, src, MapError)
     if not isinstance(doc, dict) or "type" not in doc:
         raise MapError(src, "type", f"expected a GeoJSON object, got {type(doc).__name__}")
     props: dict[str, Any] = {}
@@ -312,17 +352,20 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
         if not isinstance(feats, list) or not feats:
             raise MapError(src, "features", "empty: no water polygon in the file")
         for i, f in enumerate(feats):
-            geoms.append(_geometry(src, f"features[{i}].geometry", (f or {}).get("geometry")))
+            if not isinstance(f, dict):
+                raise MapError(src, f"features[{i}]", f"expected a GeoJSON Feature, got {f!r:.60}")
+            geoms.append(_geometry(src, f"features[{i}].geometry", f.get("geometry")))
             if not props and isinstance(f.get("properties"), dict):
                 props = dict(f["properties"])
     elif kind == "Feature":
         geoms.append(_geometry(src, "geometry", doc.get("geometry")))
-        props = dict(doc.get("properties") or {})
+        props = dict(doc["properties"]) if isinstance(doc.get("properties"), dict) else {}
     else:
         geoms.append(_geometry(src, "geometry", doc))
+    _check_antimeridian(src, geoms)
     notes: list[str] = []
     parts: list[Polygon] = []
-    for g in geoms:
+    for i, g in enumerate(geoms):
         if not g.is_valid:
             reason = shapely.is_valid_reason(g)
             before = g.area
@@ -330,6 +373,15 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
             polys = [q for q in shapely.get_parts(fixed) if isinstance(q, Polygon)]
             if not polys:
                 raise MapError(src, "geometry", f"invalid ({reason}) and cannot be repaired into a polygon")
+            hint = start if start is not None else props.get("start_lonlat") if props else None
+            if "Self-intersection" in reason and len(polys) > len(shapely.get_parts(g)) and hint is None:
+                # A bank crossing itself (a bow tie): repairing it cuts the water in
+                # pieces that would read as "disconnected water bodies".
+                where = reason.split("[", 1)[-1].rstrip("]") if "[" in reason else "?"
+                raise MapError(src, f"features[{i}].geometry" if len(geoms) > 1 else "geometry",
+                               f"self-intersecting: its outline crosses itself at lon, lat {where} "
+                               f"(repairing it would cut the water into {len(polys)} pieces); fix the outline, or give "
+                               "--start (lon,lat) inside the piece to plan")
             g = MultiPolygon(polys) if len(polys) > 1 else polys[0]
             notes.append(f"repaired invalid geometry ({reason}); area {before:.3g} -> {g.area:.3g} deg²")
         parts.extend(q for q in shapely.get_parts(g) if isinstance(q, Polygon) and not q.is_empty)
@@ -353,6 +405,7 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
         return big[0], props, notes
     hint = start if start is not None else props.get("start_lonlat")
     if hint is not None:
+        hint = _lonlat(src, "properties.start_lonlat", hint)
         pt = Point(float(hint[0]), float(hint[1]))
         chosen = min(big, key=lambda q: q.distance(pt))
         notes.append(f"{len(big)} disconnected water bodies; planning the one at the start point")
@@ -362,6 +415,16 @@ def _read_geojson(p: Path, start: LonLat | None) -> tuple[Polygon, dict[str, Any
         src, "geometry",
         f"{len(big)} disconnected water bodies ({sizes}); give --start (lon,lat) inside the one to plan",
     )
+
+
+def _check_antimeridian(src: str, geoms: list[BaseGeometry]) -> None:
+    """Refuse a map that crosses 180° longitude: its halves would read as separate bodies of water."""
+    lon0 = min(g.bounds[0] for g in geoms)
+    lon1 = max(g.bounds[2] for g in geoms)
+    if lon0 < -179.0 and lon1 > 179.0 and lon1 - lon0 > 180.0:
+        raise MapError(src, "geometry", f"crosses the antimeridian (180° longitude; longitudes "
+                       f"{lon0:g} to {lon1:g}): a reach across 180° is not supported; cut the map there "
+                       "and plan each side")
 
 
 def _fast_shape(g: dict[str, Any]) -> BaseGeometry:
@@ -380,6 +443,9 @@ def _fast_shape(g: dict[str, Any]) -> BaseGeometry:
             a = np.asarray(ring, dtype=float)
             if a.ndim != 2 or a.shape[1] < 2:
                 return shape(g)
+            if not np.isfinite(a[:, :2]).all():  # GEOS would warn, then fail in the repair
+                k = int(np.flatnonzero(~np.isfinite(a[:, :2]).all(axis=1))[0])
+                raise ValueError(f"vertex {k} of a ring is ({a[k, 0]}, {a[k, 1]}): not a finite lon, lat")
             arrays.append(a[:, :2])
         out.append(Polygon(arrays[0], arrays[1:]))
     return out[0] if g.get("type") == "Polygon" else MultiPolygon(out)
@@ -393,8 +459,15 @@ def _geometry(src: str, field_name: str, g: Any) -> BaseGeometry:
         raise MapError(src, f"{field_name}.type", f"expected Polygon or MultiPolygon, got {t!r}")
     try:
         geom = _fast_shape(g)
-    except (ValueError, TypeError, AttributeError, IndexError) as err:
+    except (ValueError, TypeError, AttributeError, IndexError, KeyError, shapely.errors.GEOSException) as err:
         raise MapError(src, f"{field_name}.coordinates", f"malformed: {err}") from err
+    xy = shapely.get_coordinates(geom)
+    bad = np.flatnonzero(~np.isfinite(xy).all(axis=1))
+    if len(bad):
+        k = int(bad[0])
+        raise MapError(src, f"{field_name}.coordinates",
+                       f"vertex {k} is ({float(xy[k, 0])}, {float(xy[k, 1])}): not a finite lon, lat"
+                       + (f" ({len(bad)} such vertices)" if len(bad) > 1 else ""))
     if geom.is_empty or (geom.is_valid and geom.area == 0):
         raise MapError(src, f"{field_name}.coordinates", "empty: the polygon has no area")
     lon0, lat0, lon1, lat1 = geom.bounds

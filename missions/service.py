@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -86,6 +87,9 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
             raise PlanFileError(str(plan_path_), "geoFence.polygons", "no inclusion polygon; give --map")
         proj = LocalProjection.around(fence)
         water = proj.geometry_to_local(fence)
+        from missions.maps import check_extent
+
+        check_extent(str(plan_path_), "geoFence.polygons", water)  # an edited fence the size of a country
     import numpy as np
 
     x, y = proj.to_local(np.asarray([it.lon for it in plan.items]), np.asarray([it.lat for it in plan.items]))
@@ -102,6 +106,7 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
         checks += outside_warnings(pts, proj.geometry_to_local(fence), "the plan's geofence")
     if map_path is not None:
         checks += outside_warnings(pts, water, f"the water of {map_path.name} (ashore)")
+    checks = [f"{plan_path_}: {c}" for c in checks]  # the crew may measure several plans at once
     return {"pattern": plan.pattern, "plan": str(plan_path_), "metrics": m.to_json(),
             "warnings": [*checks, *plan.warnings, *plan.metrics.get("warnings", [])]}
 
@@ -114,7 +119,10 @@ def _plan_times(plan: Any, pts: Any, water: Any, proj: LocalProjection, map_path
     from missions.planner.current import CurrentSpec, StillWater, build_current
     from missions.planner.timing import BoatModel, predict
 
-    p = plan.parameters
+    def number(x: object) -> float:  # the planner's figures, which the file may not hold
+        return float(x) if isinstance(x, (int, float)) and math.isfinite(x) else 0.0
+
+    p = plan.parameters  # speeds and current checked by planfile (finite, in range, a string)
     boat = BoatModel(float(p.get("boat_speed_mps", 2.0) or 2.0), p.get("wp_speed_mps"))
     spec = p.get("current")
     current: Any = StillWater()
@@ -131,7 +139,7 @@ def _plan_times(plan: Any, pts: Any, water: Any, proj: LocalProjection, map_path
             current = build_current(CurrentSpec.parse(str(spec), "riverine.parameters.current", plan.source),
                                     frame, proj, "riverine.parameters.current")
         except BadInputError:  # its grid or depth map is not here: the planner's own figure
-            return (float(plan.metrics.get("predicted_time_s", 0.0) or 0.0),
-                    float(plan.metrics.get("time_bound_s", 0.0) or 0.0))
+            return (number(plan.metrics.get("predicted_time_s")),
+                    number(plan.metrics.get("time_bound_s")))
     est = predict(pts, current, boat)
-    return est.total_s, float(plan.metrics.get("time_bound_s", 0.0) or 0.0)
+    return est.total_s, number(plan.metrics.get("time_bound_s"))

@@ -35,7 +35,13 @@ def _cmd_mission(args: argparse.Namespace) -> int:
 
     extra: dict[str, Any] = {}
     if args.action == "load":
+        from missions.planfile import MAX_PLAN_CHARS
+
         try:
+            size = args.plan.stat().st_size
+            if size > MAX_PLAN_CHARS:  # before reading it: a wrong file given by mistake
+                raise CommandError(f"{args.plan}: {size:,} bytes; a plan file is at most "
+                                   f"{MAX_PLAN_CHARS:,} bytes (100,000 items are ~25 MB)")
             raw = args.plan.read_bytes()
         except OSError as err:
             raise CommandError(f"{args.plan}: cannot read: {err.strerror or err}") from err
@@ -44,12 +50,12 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         except UnicodeDecodeError as err:
             raise CommandError(f"{args.plan}: not a plan file: not UTF-8 text (byte "
                                f"0x{raw[err.start]:02x} at offset {err.start})") from err
-        try:
-            extra["plan"] = json.loads(text)
-        except json.JSONDecodeError as err:
-            raise CommandError(f"{args.plan}: not JSON (line {err.lineno}): {err.msg}") from err
+        extra["plan"] = _plan_json(args.plan, text)
         extra["name"] = args.plan.name
+        # Too large for the socket first (the plan may be fine otherwise), then the plan
+        # file's own contract: either way nothing is sent.
         _check_request_size(args.plan, len(raw), f"mission.{args.action}", extra)
+        _check_plan(args.plan, text)
     budget_s = 300.0  # start may wait for the operator to arm (executor.operator_arm_timeout_s, 120 s)
     if args.action in ("load", "resume"):  # a mission transfer: as long as the daemon may take
         from onboard.executor.executor import mission_reply_budget_s
@@ -79,3 +85,38 @@ def _check_request_size(path: Path, file_bytes: int, cmd: str, extra: dict[str, 
             f"{path}: a plan of {file_bytes} bytes ({size} bytes as a request) is over the"
             f" daemon's control-socket request limit of {protocol.MAX_LINE_BYTES} bytes"
             f" ({protocol.MAX_LINE_BYTES // 2**20} MiB); nothing was sent")
+
+
+#: How far (m) outside its own geofence an item may lie before the client refuses the
+#: plan. The daemon checks again against its configured tolerance (executor.
+#: water_tolerance_m, 0.5 m by default); this catches, before anything is sent, a plan
+#: whose fence and items plainly disagree (edited, or a fence from another reach),
+#: without second-guessing a daemon configured more leniently.
+CLIENT_FENCE_TOLERANCE_M = 25.0
+
+
+def _checked_plan(path: Path, text: str) -> Any:
+    """The plan's JSON after every check the client makes but the request size."""
+    doc = _plan_json(path, text)
+    _check_plan(path, text)
+    return doc
+
+
+def _plan_json(path: Path, text: str) -> Any:
+    """The plan file's JSON (syntax and nesting depth checked: exit 2 naming the file)."""
+    from missions.errors import PlanFileError
+    from missions.jsontext import load_json
+
+    return load_json(text, str(path), PlanFileError)
+
+
+def _check_plan(path: Path, text: str) -> None:
+    """The checks the daemon makes, before anything is sent (file, field and value; exit 2).
+
+    Refuses a plan that breaks the plan-file contract (numbers not finite or out of
+    range included) or has items far outside its geofence.
+    """
+    from missions.planfile import flyable_here, parse_plan
+
+    plan = parse_plan(text, str(path))
+    flyable_here(plan, max_items=plan.capacity, water_tolerance_m=CLIENT_FENCE_TOLERANCE_M)
