@@ -97,11 +97,14 @@ def _exclusive(url: str) -> Iterator[None]:
 # pytest-xdist keeps a file on one worker (--dist loadfile) and, with
 # --no-loadscope-reorder, hands files out in this order: started last, the longest
 # file would run alone on one worker at the end. Measured test times, longest first.
-LONGEST_FIRST = ("test_executor_sim.py", "test_executor_serial.py", "test_legs_e2e.py", "test_sim_pymavlink.py",
+LONGEST_FIRST = ("test_executor_sim.py", "test_executor_serial.py", "test_survey_corrections_sim.py",
+                 "test_legs_e2e.py", "test_sim_pymavlink.py", "test_daemon_mission_e2e.py",
                  "test_executor_reattach.py", "test_daemon_disk_full.py", "test_daemon_demo.py",
-                 "test_sim_mavsdk.py", "test_daemon_mission_e2e.py", "test_over_ssh.py",
+                 "test_live_view.py", "test_sim_mavsdk.py", "test_planner_current_sim.py",
+                 "test_bad_input_boat_config.py", "test_vehicle_uart.py", "test_over_ssh.py",
                  "test_recorder_durability.py", "test_recorder_compact.py",
-                 "test_daemon_control_starve.py", "test_sim_faults.py")
+                 "test_daemon_control_starve.py", "test_planner_current_order.py",
+                 "test_recorder_link_rates.py", "test_sim_faults.py", "test_survey_report.py")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
