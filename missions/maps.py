@@ -205,6 +205,7 @@ def _finish(
 ) -> RiverMap:
     proj = LocalProjection.around(water)
     local = proj.geometry_to_local(water)
+    check_local_valid(src, "geometry", local, proj)
     check_extent(src, "geometry", local)
     endpoints_from = "given"
     graph: MedialGraph | None = None
@@ -241,6 +242,31 @@ def _finish(
     for n in notes:
         log.warning("%s: %s", src, n)
     return RiverMap(water, proj, local, provenance, s, e, endpoints_from, tuple(notes))
+
+
+def check_local_valid(src: str, field_name: str, local: BaseGeometry, proj: LocalProjection) -> None:
+    """Refuse water whose outline crosses itself once in local metres (valid in degrees).
+
+    Near a pole a ring spanning many degrees of longitude is valid in lon, lat but folds
+    over itself in any metric frame; the planner's overlays then fail (GEOS "side
+    location conflict") after minutes and gigabytes (fuzz: a 0.6° sliver at 89.9° N).
+    """
+    if local.is_valid:
+        return
+    from shapely.validation import explain_validity
+
+    why = explain_validity(local)
+    where = ""
+    loc = why.partition("[")[2].rstrip("]").split()
+    if len(loc) == 2:
+        try:
+            lon, lat = _xy_to_lonlat(proj, (float(loc[0]), float(loc[1])))
+            where = f" near ({lon:.6f}, {lat:.6f})"
+        except ValueError:
+            pass
+    raise MapError(src, field_name, f"its outline crosses itself{where} once projected to metres "
+                   f"({why.partition('[')[0]}): a polygon valid in lon, lat degrees that spans too much "
+                   "longitude near a pole folds over itself; cut it to the reach to survey")
 
 
 def check_extent(src: str, field_name: str, local: BaseGeometry) -> None:

@@ -2,7 +2,11 @@
 
 The Voronoi diagram of points sampled densely along the banks has its interior
 edges on the medial axis; shortest paths in that graph run mid-channel, round
-islands and past side arms. From such a path we get a reach's centreline (the
+islands and past side arms. The diagram is built as the dual of the Delaunay
+triangulation (:func:`voronoi_edges`), O(n log n) in the samples: GEOS's own
+Voronoi diagram clips every cell to a frame in one overlay, which grew as n² on
+thin shapes (4,900 samples of a 60 km triangle: 5 s; a 21,000-sample polar
+sliver: minutes), while its Delaunay triangulation takes 0.1 s. From such a path we get a reach's centreline (the
 planners' along-river coordinate) and, pulled taut, the shortest distance
 *through the water* between two points (the return-path metric).
 """
@@ -31,6 +35,41 @@ def medial_spacing_m(poly: Polygon) -> float:
     return min(25.0, max(0.5, typical_width_m(poly) / 4.0))
 
 
+def voronoi_edges(pts: FloatArray) -> np.ndarray:
+    """The finite edges of the Voronoi diagram of distinct points, as an array of LineStrings.
+
+    Each edge joins the circumcentres of two Delaunay triangles that share a side
+    (the rays of the hull's sides are left out: they leave the points' hull, so no
+    water polygon sampled at these points contains them). Zero-length edges (four
+    points on a circle) are left out, as GEOS's diagram leaves them out.
+    """
+    tris = shapely.get_parts(shapely.delaunay_triangles(MultiPoint(pts)))
+    if len(tris) == 0:
+        return np.zeros(0, dtype=object)
+    corners = shapely.get_coordinates(tris).reshape(-1, 4, 2)[:, :3, :]
+    a, b, c = corners[:, 0, :], corners[:, 1, :], corners[:, 2, :]
+    # Circumcentres relative to the first corner (keeps the digits of far-off frames).
+    bx, by = (b - a).T
+    cx, cy = (c - a).T
+    d = 2.0 * (bx * cy - by * cx)
+    bb, cc = bx * bx + by * by, cx * cx + cy * cy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        centres = a + np.stack([(cy * bb - by * cc) / d, (bx * cc - cx * bb) / d], axis=1)
+    # Triangles sharing a side: the side's two corner ids, sorted, as one key.
+    _, ids = np.unique(corners.reshape(-1, 2), axis=0, return_inverse=True)
+    ids = ids.reshape(-1, 3)
+    sides = np.concatenate([ids[:, [0, 1]], ids[:, [1, 2]], ids[:, [2, 0]]])
+    sides.sort(axis=1)
+    key = sides[:, 0].astype(np.int64) * (int(ids.max()) + 1) + sides[:, 1]
+    tri_of = np.tile(np.arange(len(ids)), 3)
+    order = np.argsort(key, kind="stable")
+    key, tri_of = key[order], tri_of[order]
+    shared = np.nonzero(key[1:] == key[:-1])[0]
+    p, q = centres[tri_of[shared]], centres[tri_of[shared + 1]]
+    keep = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1) & np.any(p != q, axis=1)
+    return np.asarray(shapely.linestrings(np.stack([p[keep], q[keep]], axis=1)))
+
+
 @dataclass(frozen=True)
 class MedialGraph:
     """Nodes (x, y) and undirected weighted edges on the medial axis of a polygon."""
@@ -47,8 +86,7 @@ class MedialGraph:
         dense = shapely.segmentize(poly, spacing_m)
         pts = shapely.get_coordinates(dense.boundary)
         pts = np.unique(np.round(pts, 3), axis=0)
-        edges = shapely.voronoi_polygons(MultiPoint(pts), only_edges=True)
-        lines = np.asarray(shapely.get_parts(edges))
+        lines = voronoi_edges(pts)
         shapely.prepare(poly)
         inside = shapely.contains_properly(poly, lines)
         lines = lines[inside]
