@@ -48,7 +48,9 @@ POLYGON_RESOLUTION_M = 0.5
 MAX_VERTICES = 100_000
 #: Widest water (typical width, 2 x area / outline) a map may describe.
 MAX_TYPICAL_WIDTH_M = 3_000.0
-#: Most outline samples for the medial axis (~10 s of Voronoi diagram on a laptop).
+#: Most outline samples for the medial axis: its graph and two Dijkstra passes take
+#: 4.5 s at 60,000 samples (a 750 km x 200 m wedge, 2 busy cores; GEOS's own Voronoi
+#: diagram, used before, took 33 s there), and the planner's steps grow with them.
 MAX_MEDIAL_SAMPLES = 60_000
 #: A map file larger than this is refused before it is parsed (JSON needs ~10x in RAM).
 MAX_MAP_BYTES = 256 * 2**20
@@ -282,7 +284,8 @@ def check_extent(src: str, field_name: str, local: BaseGeometry) -> None:
     samples = float(local.length) / step
     if samples > MAX_MEDIAL_SAMPLES:
         # The centreline comes from a Voronoi diagram of the outline sampled every
-        # ``step``: measured 7.6 s for 50,000 samples; a 5,000 km sliver did not finish.
+        # ``step`` (the Delaunay dual, O(n log n): 4.5 s for 60,000 samples with its
+        # Dijkstra passes); a 5,000 km sliver needs 400,000 at 25 m.
         raise MapError(src, field_name, f"its outline is {local.length / 1000:,.0f} km long: "
                        f"{samples:,.0f} samples at {step:g} m for its centreline, at most "
                        f"{MAX_MEDIAL_SAMPLES:,}; cut the reach shorter")
