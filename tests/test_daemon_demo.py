@@ -83,7 +83,13 @@ def _assert_corrected_product(p: dict[str, Any]) -> None:
         assert applied in lineage, (applied, lineage)
     assert p["vertical_datum"] == "gauge datum (simulated)"
     # The simulator's levels: 100.0 m at the upstream end, rising 0.4 m during the run.
-    assert p["soundings"] > 200 and p["rejected"] < 0.02 * p["soundings"]
+    # Rejected soundings are listed by reason. The QC filter's spikes stay under 2 %. Soundings
+    # the log lacks an input for (no attitude within 1 s, ...) are rejected, never corrected
+    # wrongly: 22-23 of 6,567 idle or beside 5 CPU burners, but 468 once in a CI run at load
+    # 10, where the simulator at 40x thins its telemetry streams so that replies get through.
+    n, by = p["soundings"], p["rejected_by_reason"]
+    assert n > 200 and sum(by.values()) == p["rejected"] < 0.10 * n, by
+    assert by.get("spike", 0) < 0.02 * n, by
     assert 85.0 < p["elevation_min_m"] < p["elevation_max_m"] < 100.5
     # Crosslines: the check lines' differences within the Special TVU at >= 95 % of crossings.
     cx = p["crosslines"]

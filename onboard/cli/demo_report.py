@@ -10,6 +10,7 @@ imports this); shapely, matplotlib and the MCAP reader load inside :func:`summar
 
 from __future__ import annotations
 
+import collections
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -315,7 +316,10 @@ def corrected_product(out: Path, runs: list[Path], gauges: list[Path], map_path:
     return {
         "vertical_datum": opts.datum_label, "epsg": pr.frame.epsg, "resolution_m": 2.0,
         "max_distance_m": max_d, "sounder_accuracy": [a, b],
-        "soundings": pr.corrected.n, "rejected": len(pr.rejections), "lineage": prod.lineage,
+        "soundings": pr.corrected.n, "rejected": len(pr.rejections),
+        # By kind: the QC filter's spikes, and soundings the log lacks a correction's input for.
+        "rejected_by_reason": dict(collections.Counter(r.reason.split(":")[0] for r in pr.rejections)),
+        "lineage": prod.lineage,
         "warnings": list(pr.warnings), "nodes": int(est.sum()), "support_m": prod.support_m,
         "nodes_interpolated": int(np.isfinite(prod.interpolated_m).sum()) if prod.interpolated_m is not None else None,
         "elevation_min_m": round(float(np.nanmin(prod.elevation_m)), 3) if est.any() else None,
