@@ -218,3 +218,20 @@ def test_depth_samples_carry_the_contract_fields(tmp_path: Path) -> None:
     assert line["geometry"]["coordinates"][0] == [-80.85, 33.8], "GeoJSON is [lon, lat]"
     (plan,) = [json.loads(m["geojson"]) for _lt, m in read_log(path)["/mission/plan"]]
     assert plan["geometry"]["coordinates"] == [[-80.85, 33.8], [-80.85, 33.801]], "the plan's path"
+
+
+def test_every_flag_the_recorder_or_the_driver_sets_is_in_the_depth_schema() -> None:
+    """A flag the schema does not list makes the message invalid for every reader that checks
+    (the live view's test caught ``position_not_vouched`` this way)."""
+    import re
+
+    from onboard.recorder.schemas import DEPTH_FLAGS
+
+    root = Path(__file__).resolve().parents[1]
+    set_flags: set[str] = set()
+    for rel in ("onboard/recorder/placement.py", "drivers/depth.py"):
+        text = (root / rel).read_text()
+        set_flags |= set(re.findall(r'flags\.append\("([a-z_]+)"\)', text))
+        set_flags |= set(re.findall(r'\["([a-z_]+)"\]\s*$', text, flags=re.M))
+    assert {"long_gap", "position_not_vouched", "no_position", "out_of_range"} <= set_flags
+    assert set_flags <= set(DEPTH_FLAGS), set_flags - set(DEPTH_FLAGS)

@@ -104,8 +104,8 @@ DEPTH_FLAGS = [
     "out_of_range", "no_bottom", "unknown_draft",
     # ... a sentence it rejected ("rejected" and the reason: never a depth) ...
     "rejected", *REJECT_REASONS,
-    # ... and the placement's
-    "wide_bracket", "extrapolated", "no_position", "stale_link",
+    # ... and the placement's (onboard/recorder/placement.py)
+    "wide_bracket", "long_gap", "extrapolated", "no_position", "stale_link", "position_not_vouched",
 ]
 
 DEPTH_SAMPLE: dict[str, Any] = {
