@@ -213,13 +213,18 @@ class Simulator:
         """Run every event due at or before ``t``, in time order, physics kept exact.
 
         Stops early, physics at the last event run, once ``time.monotonic()`` passes
-        ``until_wall``; returns whether it reached ``t``."""
+        ``until_wall``; returns whether it reached ``t``. A pass runs at least one due
+        event, so a process descheduled past its slice before the first one still moves
+        on (it ran none, once, in a CI run beside another).
+        """
+        ran = False
         while True:
             te = self.next_event()
             if te > t:
                 break
-            if time.monotonic() > until_wall:
+            if ran and time.monotonic() > until_wall:
                 return False
+            ran = True
             self.clock.advance_to(te)
             self.advance(te)
             if self.next_gps <= te:
