@@ -216,6 +216,62 @@ async def test_busy_clients_beyond_the_limit_are_refused_and_the_health_ping_get
         busy.close()
 
 
+@pytest.mark.timeout(60)
+async def test_a_client_whose_request_is_on_its_way_is_not_the_one_closed_for_a_newcomer(
+        served: tuple[ControlServer, Handler], monkeypatch: pytest.MonkeyPatch) -> None:
+    # The CI flake of the 200-idle-connections test: a crowd that reconnects in bursts
+    # evicted the crew's `status` between its connect and the daemon reading its line
+    # ("the daemon closed the connection"). The longest-waiting connection that has
+    # sent nothing goes first; one that has started its request stays.
+    srv, _ = served
+    monkeypatch.setattr(control, "MAX_CLIENTS", 2)
+    monkeypatch.setattr(control_protocol, "IDLE_TIMEOUT_S", 60.0)
+    srv.own_pid = -1  # the test's own connections count as others
+    sender_r, sender_w = await _open(srv)
+    sender_w.write(b'{"id":7,"cmd":"sta')  # the first bytes of its request: on its way
+    await _wait(lambda: len(srv._conns) == 1 and not next(iter(srv._conns)).silent(), 10,
+                "the sender's bytes to arrive")
+    silent_r, _silent_w = await _open(srv)
+    await _wait(lambda: sum(c.checked for c in srv._conns) == 2, 10, "two admitted")
+    newcomer_r, newcomer_w = await _open(srv)  # the third: someone must make room
+    await _wait(lambda: srv.evicted == 1, 10, "an eviction")
+    told = await _reply(silent_r)  # the one that had sent nothing, though it came later
+    assert told["ok"] is False and told["retry"] is True and "not read" in told["error"]
+    assert await _closed(silent_r, 10)
+    sender_w.write(b'tus"}\n')
+    assert (await _reply(sender_r))["id"] == 7, "the sender's request is answered"
+    newcomer_w.write(b'{"id":8,"cmd":"ping"}\n')
+    assert (await _reply(newcomer_r))["id"] == 8
+    for w in (sender_w, newcomer_w):
+        w.close()
+
+
+@pytest.mark.timeout(60)
+async def test_the_client_sends_again_what_the_daemon_had_no_room_to_read(
+        served: tuple[ControlServer, Handler], monkeypatch: pytest.MonkeyPatch) -> None:
+    # Every connection busy: a newcomer is refused "try again" (retry: true); the crew's
+    # client does so by itself until its deadline instead of failing the command.
+    srv, handler = served
+    monkeypatch.setattr(control, "MAX_CLIENTS", 1)
+    busy = Others(srv.path, 1, r'{"id":1,"cmd":"mission.start"}\n')
+    try:
+        await busy.connected()
+        await _wait(lambda: handler.busy == 1, 20, "a busy request")
+        srv.own_pid = -1
+        loop = asyncio.get_running_loop()
+        asked = loop.run_in_executor(None, lambda: ControlClient(srv.path, timeout_s=20)
+                                     .request("status"))
+        await _wait(lambda: srv.refused >= 2, 20, "the client refused and trying again")
+        assert not asked.done()
+        handler.release.set()  # the busy request finishes; its connection goes idle
+        busy.close()
+        assert (await asyncio.wait_for(asked, 20))["cmd"] == "status"
+    finally:
+        handler.release.set()
+        if busy.proc.poll() is None:
+            busy.close()
+
+
 MALFORMED = [
     (b'{"cmd": ["status"]}', "unknown command ['status']"),
     (b'{"cmd": {"a": 1}}', "unknown command"),

@@ -13,9 +13,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from drivers.backoff import Backoff
 from onboard.common import control_protocol as protocol
 from onboard.common.control_protocol import (
     BAD_INPUT,
+    RETRY,
     SOCKET_ENV,
     encode_request,
     socket_path,
@@ -86,7 +88,31 @@ class ControlClient:
         return sock
 
     def request(self, cmd: str, **args: Any) -> dict[str, Any]:
-        """Send one command; the result, or raise ControlError/CommandError."""
+        """Send one command; the result, or raise ControlError/CommandError.
+
+        A reply saying the request was not acted on for want of room (``retry``: a crowd
+        of connections) is not the answer: the request goes again on a new connection,
+        after a short pause, until ``timeout_s`` has passed since the first try.
+        """
+        deadline = time.monotonic() + self.timeout_s
+        backoff = Backoff(0.05, 1.0)
+        while True:
+            obj = self._exchange(cmd, args)
+            pause = backoff.take()
+            if obj.get("ok") or obj.get(RETRY) is not True or time.monotonic() + pause > deadline:
+                break
+            self.close()
+            time.sleep(pause)
+        if not obj.get("ok"):
+            msg = str(obj.get("error", "unknown error"))
+            if obj.get("code") == BAD_INPUT:
+                raise CommandError(msg)
+            raise ControlError(msg)
+        result = obj.get("result", {})
+        return result if isinstance(result, dict) else {"value": result}
+
+    def _exchange(self, cmd: str, args: dict[str, Any]) -> dict[str, Any]:
+        """One request and its reply line, as an object."""
         sock = self._connect()
         rid = self._next_id
         self._next_id += 1
@@ -118,13 +144,7 @@ class ControlClient:
                                f"{err}") from err
         if not isinstance(obj, dict):
             raise ControlError(f"control socket {self.path}: {cmd}: the reply is not an object")
-        if not obj.get("ok"):
-            msg = str(obj.get("error", "unknown error"))
-            if obj.get("code") == BAD_INPUT:
-                raise CommandError(msg)
-            raise ControlError(msg)
-        result = obj.get("result", {})
-        return result if isinstance(result, dict) else {"value": result}
+        return obj
 
     def _read_line(self, sock: socket.socket) -> bytes:
         while b"\n" not in self._buf:

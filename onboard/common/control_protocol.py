@@ -7,7 +7,9 @@ JSON lines: one request per line, one reply per line::
     <- {"id": 2, "ok": false, "error": "no mission loaded", "code": 2}
 
 ``code`` is the exit code the command should end with: ``BAD_INPUT`` (2) for a request
-the daemon refuses as given, ``FAILED`` (1) for a failure at run time. Standard library
+the daemon refuses as given, ``FAILED`` (1) for a failure at run time. ``"retry": true``
+on an error says the request was not acted on and may be sent again as it is (the
+daemon was out of room for connections); the client does so until its deadline. Standard library
 only: the CLI imports this at start-up.
 """
 
@@ -39,6 +41,9 @@ COMMANDS = frozenset({"status", "logs", "ping", "mission.load", "mission.start",
 
 BAD_INPUT = 2
 FAILED = 1
+# A reply's key, true when the daemon did not act on the request and it may be sent
+# again as it is: the connection was closed or refused for room, not for what it asked.
+RETRY = "retry"
 
 
 def socket_path(explicit: str | None, environ: Mapping[str, str]) -> str:

@@ -21,8 +21,10 @@ bound itself, before giving the lock up.
 
 from __future__ import annotations
 
+import array
 import asyncio
 import contextlib
+import fcntl
 import functools
 import grp
 import json
@@ -31,6 +33,7 @@ import os
 import pwd
 import socket
 import struct
+import termios
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
@@ -44,6 +47,7 @@ from onboard.common.control_protocol import (
     COMMANDS,
     FAILED,
     READ_ONLY_COMMANDS,
+    RETRY,
     encode_reply,
 )
 from onboard.common.errors import ERROR_ROOTS, ControlError
@@ -135,11 +139,44 @@ class AccessPolicy:
         return False, "not root, not the daemon's user, not in allowed_uids nor the group"
 
 
+class _CountingReader(asyncio.StreamReader):
+    """A stream reader that counts the bytes its transport has handed it.
+
+    A request can sit in here (read off the socket, its task not yet resumed) while a
+    burst of newcomers is admitted: the count is how admission sees it.
+    """
+
+    received = 0
+    consumed = 0
+
+    def feed_data(self, data: bytes) -> None:  # type: ignore[override]  # it is given bytes
+        self.received += len(data)
+        super().feed_data(data)
+
+    async def read(self, n: int = -1) -> bytes:
+        data = await super().read(n)
+        self.consumed += len(data)
+        return data
+
+
+def _kernel_pending(sock: socket.socket | None) -> int:
+    """Bytes the kernel holds for ``sock``, not yet read (0 if it cannot say)."""
+    if sock is None:
+        return 0
+    buf = array.array("i", [0])
+    try:
+        fcntl.ioctl(sock.fileno(), termios.FIONREAD, buf, True)
+    except OSError:
+        return 0
+    return buf[0]
+
+
 @dataclass(slots=True, eq=False)
 class _Connection:
     """One accepted connection, as the admission policy sees it."""
 
     writer: asyncio.StreamWriter
+    reader: asyncio.StreamReader | None = None
     task: asyncio.Task[None] | None = None
     own: bool = False
     """The daemon's own process (its health check): never counted, never evicted."""
@@ -150,6 +187,16 @@ class _Connection:
     """Monotonic time since which it has been waiting for (or still receiving) a request;
     None while its request is being handled. Only such connections are evicted: a
     request being handled is never cut off, a slow sender may be."""
+    received_at_idle: int = 0
+    """The reader's byte count when it last became idle: more since means it is sending."""
+    evicted: bool = False
+    """Closed to let a newcomer in: it is told so (its request, if any, was not read)."""
+
+    def silent(self) -> bool:
+        """Idle, and not one byte of a request arrived since (none read, none waiting)."""
+        received = self.reader.received if isinstance(self.reader, _CountingReader) else 0
+        return (self.idle_since is not None and received == self.received_at_idle
+                and _kernel_pending(self.writer.get_extra_info("socket")) == 0)
 
 
 class ControlServer:
@@ -201,8 +248,8 @@ class ControlServer:
         self._remove_stale()
         old_umask = os.umask(0o117)  # created 0660: no window where others may connect
         try:
-            server = await asyncio.start_unix_server(self._on_client, path=str(self.path),
-                                                     limit=protocol.MAX_LINE_BYTES, backlog=BACKLOG)
+            server = await asyncio.get_running_loop().create_unix_server(
+                self._protocol, path=str(self.path), backlog=BACKLOG)
         finally:
             os.umask(old_umask)
         self._servers.append(server)
@@ -220,8 +267,8 @@ class ControlServer:
         log.info("control socket %s (mode 0660, group %s)", self.path, self.cfg.group or
                  os.getegid())
         if self.cfg.tcp_port:
-            tcp = await asyncio.start_server(self._on_client, host=self.cfg.tcp_bind,
-                                             port=self.cfg.tcp_port, limit=protocol.MAX_LINE_BYTES)
+            tcp = await asyncio.get_running_loop().create_server(
+                self._protocol, host=self.cfg.tcp_bind, port=self.cfg.tcp_port)
             self._servers.append(tcp)
             self.tcp_port = tcp.sockets[0].getsockname()[1]
             log.warning("TCP control port %s:%d open (%s)", self.cfg.tcp_bind, self.tcp_port,
@@ -276,8 +323,13 @@ class ControlServer:
                     self.path.unlink()
         self._lock.release()
 
+    def _protocol(self) -> asyncio.StreamReaderProtocol:
+        """What ``asyncio.start_server`` builds, with a reader that counts its bytes."""
+        reader = _CountingReader(limit=protocol.MAX_LINE_BYTES)
+        return asyncio.StreamReaderProtocol(reader, self._on_client)
+
     def _on_client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        conn = _Connection(writer)
+        conn = _Connection(writer, reader)
         task = asyncio.get_running_loop().create_task(
             self._serve(reader, conn), name=f"control-client-{id(writer):x}")
         conn.task = task
@@ -307,8 +359,13 @@ class ControlServer:
         idle = [c for c in others if c.idle_since is not None]
         if not idle:
             return False
-        victim = min(idle, key=lambda c: c.idle_since or 0.0)
+        # One that has sent nothing goes first: a client whose request is on its way
+        # (read off the socket or waiting in the kernel, its task not yet run) stays,
+        # however long a crowd that reconnects in bursts has kept it waiting.
+        silent = [c for c in idle if c.silent()]
+        victim = min(silent or idle, key=lambda c: c.idle_since or 0.0)
         victim.closing = True
+        victim.evicted = True
         self.evicted += 1
         level = logging.WARNING if self.evicted == 1 else logging.DEBUG
         log.log(level, "control: %d connections: closing the one idle longest to let a new "
@@ -330,7 +387,7 @@ class ControlServer:
                     conn.closing = True
                     self.refused += 1
                     log.warning("control: refused %s: %s", peer.describe(), why)
-                    await _refuse(reader, writer,
+                    await _refuse(reader, writer, retry=False, why=
                                   f"permission denied for uid {peer.uid}: {why}")
                     return
                 # Connections are not news (the health check makes one a second, a crowd
@@ -342,12 +399,21 @@ class ControlServer:
             if not conn.own and not self._admit(conn):
                 conn.closing = True
                 self.refused += 1
-                await _refuse(reader, writer, f"too many control clients ({MAX_CLIENTS} busy); "
+                await _refuse(reader, writer, retry=True, why=f"too many control clients ({MAX_CLIENTS} busy); "
                               "try again")
                 return
             await self._requests(reader, conn, peer)
         except (ConnectionError, asyncio.IncompleteReadError):
             pass
+        except asyncio.CancelledError:
+            if not conn.evicted:
+                raise
+            # Not a word of its request was acted on: say so, and it may send it again.
+            with contextlib.suppress(Exception):
+                writer.write(encode_reply({
+                    "id": None, "ok": False, "code": FAILED, RETRY: True,
+                    "error": f"closed to let a new client in ({MAX_CLIENTS} connections "
+                             "waiting); the request was not read: send it again"}))
         except TimeoutError:
             self.timed_out += 1
             log.debug("control: a client did not read its reply within %g s", SEND_TIMEOUT_S)
@@ -364,6 +430,9 @@ class ControlServer:
         lines = _LineReader(reader)
         while True:
             conn.idle_since = time.monotonic()
+            if isinstance(conn.reader, _CountingReader):
+                # What was read but is not yet a whole line is a request on its way.
+                conn.received_at_idle = conn.reader.consumed - len(lines.buf)
             try:
                 line = await lines.next_line(protocol.IDLE_TIMEOUT_S, protocol.REQUEST_TIMEOUT_S)
             except _LineTimeout as err:
@@ -483,10 +552,12 @@ def _short(x: object, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-async def _refuse(reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
-                  why: str) -> None:
-    """One error line, then close; cheap and bounded (a second at most)."""
-    await _send(writer, {"id": None, "ok": False, "code": FAILED, "error": why}, timeout_s=1.0)
+async def _refuse(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *,
+                  retry: bool, why: str) -> None:
+    """One error line, then close; cheap and bounded (a second at most). ``retry``: the
+    refusal is of the moment (the client may send the request again), not of who it is."""
+    await _send(writer, {"id": None, "ok": False, "code": FAILED, RETRY: retry, "error": why},
+                timeout_s=1.0)
     # Closing with the client's request unread would break its pipe before it reads
     # why: take (a bounded piece of) its line first.
     with contextlib.suppress(Exception):
