@@ -48,10 +48,17 @@ from onboard.executor.link import ExecutorLink
 from onboard.executor.machine import (
     ACTIVE,
     FOLLOWING,
+    Command,
+    CommandFacts,
     Decision,
     ExecState,
+    Refusal,
     VehicleView,
+    attached,
+    leg_failed,
+    on_command,
     on_heartbeat,
+    on_item_reached,
     on_mission_current,
     reconcile,
 )
@@ -249,17 +256,25 @@ class MissionExecutor:
         run_id = self.record.run_id if self.record is not None else None
         self.events.publish(make_event(kind, message, run_id=run_id, boundary=boundary, **data))
 
-    def _set_state(self, state: ExecState) -> None:
-        self.state = state
-        if state != ExecState.RUNNING:
+    def _set_state(self, d: Decision) -> None:
+        """The one place the state changes: to a decision of the machine (machine.py)."""
+        self.state = d.state
+        if d.state != ExecState.RUNNING:
             self._complete_seen = None
         if self.record is not None:
-            self.record.state = state.value
+            self.record.state = d.state.value
 
-    def _refuse(self, command: str, why: str) -> CommandRefused:
-        msg = f"{command} refused: {why} (state {self.state.value})"
-        self._emit(EventKind.COMMAND_REFUSED, msg, command=command, state=self.state.value)
-        return CommandRefused(msg)
+    def _facts(self) -> CommandFacts:
+        hb = self._hb()
+        return CommandFacts(plan_loaded=self.plan is not None, armed=hb is not None and hb.armed)
+
+    def _decide(self, command: Command) -> Decision:
+        """The machine's decision on ``command`` now; a refusal is raised (and announced)."""
+        d = on_command(self.state, command, self._facts())
+        if isinstance(d, Refusal):
+            self._emit(EventKind.COMMAND_REFUSED, d.message, command=command.value, state=d.state.value)
+            raise CommandRefused(d.message)
+        return d
 
     async def _persist(self, *, force: bool = False, wait: bool = True) -> None:
         """Save the mission record: now (``force``), else at most every ``persist_interval_s``.
@@ -341,8 +356,7 @@ class MissionExecutor:
     async def load(self, path: str | Path, *, upload: bool = True) -> Plan:
         """Validate a plan (nothing is sent if it fails), then upload and verify it."""
         async with self._lock:
-            if self.state in (ExecState.STARTING, *ACTIVE):
-                raise self._refuse("load", "a mission is in progress; abort it first")
+            d = self._decide(Command.LOAD)
             try:
                 plan = await asyncio.to_thread(
                     load_plan,
@@ -356,7 +370,7 @@ class MissionExecutor:
             self.plan = plan
             self.record = MissionRecord(plan.sha256, plan.source, len(plan.items), secrets.token_hex(4))
             self._leg_epochs = [(0, 0)]
-            self._set_state(ExecState.LOADED)
+            self._set_state(d.done())
             await asyncio.to_thread(self.store.save_plan, plan.text)
             await self._persist(force=True)
             self._emit(
@@ -370,16 +384,12 @@ class MissionExecutor:
                 length_m=plan.total_length_m,
             )
             if upload:
-                await self._upload()
+                await self._upload(self._decide(Command.UPLOAD))
             return plan
 
     async def upload(self) -> None:
         async with self._lock:
-            if self.plan is None:
-                raise self._refuse("upload", "no plan loaded")
-            if self.state in (ExecState.STARTING, *ACTIVE):
-                raise self._refuse("upload", "a mission is in progress; abort it first")
-            await self._upload()
+            await self._upload(self._decide(Command.UPLOAD))
 
     async def _upload_leg(self, leg: int, *, fence: bool) -> None:
         """Upload (and verify) leg ``leg`` of the plan; the record names it as on the vehicle."""
@@ -407,20 +417,31 @@ class MissionExecutor:
                                  lambda: self.link.upload_geofence(fitems))
             self._emit(EventKind.GEOFENCE_UPLOADED, f"uploaded geofence, {len(fitems)} vertices")
 
-    async def _upload(self) -> None:
+    async def _upload(self, d: Decision) -> None:
+        """The upload command's work (``d`` its decision): ready once the plan is up and
+        read back identical; loaded if not."""
+        try:
+            await self._upload_plan()
+        except UploadFailed:
+            assert self.record is not None
+            self.record.uploaded = False
+            self._set_state(d.failed())
+            await self._persist(force=True)
+            raise
+        self._set_state(d.done())
+        await self._persist(force=True)
+
+    async def _upload_plan(self) -> None:
+        """Upload the plan's first leg (and the geofence), verified; progress starts over."""
         plan, rec = self.plan, self.record
         assert plan is not None and rec is not None
         try:
             await self._upload_leg(0, fence=True)
         except VehicleError as err:
-            self._set_state(ExecState.LOADED)
             rec.uploaded = False
-            await self._persist(force=True)
             raise UploadFailed(f"upload of {plan.source} failed: {err}") from err
         rec.uploaded = True
         rec.current_index, rec.reached_index, rec.along_m, rec.resume_index = None, -1, 0.0, None
-        self._set_state(ExecState.READY)
-        await self._persist(force=True)
 
     async def _transfer(self, what: str, n_items: int, op: Callable[[], Awaitable[T]]) -> T:
         """A mission transfer with a deadline from its size, retried: a busy autopilot, a
@@ -560,42 +581,32 @@ class MissionExecutor:
     def readiness(self) -> Readiness:
         """What ``riverine status`` shows: "ready to start" exactly when ``start`` would go
         (the state allows it and :meth:`start_problems` finds nothing)."""
-        why = self._start_refusal()
-        if why is not None:
-            return Readiness(False, why)
+        d = on_command(self.state, Command.START, self._facts())
+        if isinstance(d, Refusal):
+            return Readiness(False, d.why)
         problems = self.start_problems()
         return Readiness(not problems, "; ".join(problems) or READY)
-
-    def _start_refusal(self) -> str | None:
-        if self.state == ExecState.READY:
-            return None
-        return {
-            ExecState.IDLE: "no plan loaded",
-            ExecState.LOADED: "the plan is not uploaded",
-        }.get(self.state, "a mission is already in progress")
 
     async def start(self) -> None:
         """Pre-start checks, arm (or wait for the operator to arm), then AUTO from item 1."""
         async with self._lock:
-            why = self._start_refusal()
-            if why is not None:
-                raise self._refuse("start", why)
+            d = self._decide(Command.START)
             problems = await self.preflight()
             if problems:
                 msg = "pre-start checks failed: " + "; ".join(problems)
                 self._emit(EventKind.PREFLIGHT_FAILED, msg, problems=problems)
                 raise PreflightFailed(msg)
-            self._set_state(ExecState.STARTING)
+            self._set_state(d)
             try:
                 await self._arm_and_go(seq=1)
             except (VehicleError, ExecutorError):
-                self._set_state(ExecState.READY)
+                self._set_state(d.failed())
                 self._expected_mode = None
                 raise
             rec = self.record
             assert rec is not None
             rec.current_index, rec.reached_index, rec.along_m = 0, -1, 0.0
-            self._set_state(ExecState.RUNNING)
+            self._set_state(d.done())
             self._emit(EventKind.STARTED, f"mission started, run {rec.run_id}", boundary="open")
             await self._persist(force=True)
 
@@ -654,11 +665,10 @@ class MissionExecutor:
 
     async def pause(self) -> None:
         async with self._lock:
-            if self.state != ExecState.RUNNING:
-                raise self._refuse("pause", "the mission is not running")
+            d = self._decide(Command.PAUSE)
             mode = RoverMode.LOITER if self.config.mission.pause == "loiter" else RoverMode.HOLD
             await self._command_mode(mode)
-            self._set_state(ExecState.PAUSED)
+            self._set_state(d.done())
             pos = self.link.position.latest
             self._emit(
                 EventKind.PAUSED,
@@ -673,13 +683,11 @@ class MissionExecutor:
         """Continue the mission: at the same item after a pause; from the resume point otherwise."""
         async with self._lock:
             rec, plan = self.record, self.plan
-            if self.state not in (ExecState.PAUSED, ExecState.OVERRIDDEN, ExecState.INTERRUPTED):
-                raise self._refuse("resume", "nothing to resume")
+            d = self._decide(Command.RESUME)
             assert rec is not None and plan is not None
-            hb = self._hb()
-            if self.state == ExecState.PAUSED and hb is not None and hb.armed:
+            if d.event == EventKind.RESUMED:  # paused and armed: AUTO at the same item
                 await self._command_mode(RoverMode.AUTO)
-                self._set_state(ExecState.RUNNING)
+                self._set_state(d.done())
                 self._emit(EventKind.RESUMED, "resumed in AUTO at the same item", index=rec.current_index)
                 await self._persist(force=True)
                 return None
@@ -692,14 +700,14 @@ class MissionExecutor:
                     except VehicleError as err:
                         raise UploadFailed(f"upload of leg {leg + 1} of {plan.source} failed: {err}") from err
                 else:
-                    await self._upload()
+                    await self._upload_plan()
             rec.resume_index = rp.index
             await self._arm_and_go(seq=rp.index - self._leg_bounds()[0] + 1)
             # Progress rewinds with the boat: the items from the resume point are flown again.
             rec.current_index = rp.index
             rec.reached_index = min(rec.reached_index, rp.index - 1)
             rec.along_m = float(plan.cum_m[rp.index - 1]) if rp.index > 0 else 0.0
-            self._set_state(ExecState.RUNNING)
+            self._set_state(d.done())
             self._emit(
                 EventKind.RESEATED,
                 f"re-seated at item {rp.index} (seq {rp.seq}): {rp.reason}",
@@ -756,7 +764,7 @@ class MissionExecutor:
                 await self._persist(force=True)
                 await self._arm_and_go(seq=1)
             except (VehicleError, ExecutorError) as err:
-                self._interrupt(f"leg {nxt + 1} of {n_legs} could not be started: {err}")
+                self._apply(leg_failed(f"leg {nxt + 1} of {n_legs} could not be started: {err}"))
                 await self._persist(force=True)
                 return
             self._emit(
@@ -769,13 +777,12 @@ class MissionExecutor:
 
     async def abort(self) -> None:
         async with self._lock:
-            if self.state not in (ExecState.STARTING, *ACTIVE):
-                raise self._refuse("abort", "no mission in progress")
+            d = self._decide(Command.ABORT)
             mode = {"rtl": RoverMode.RTL, "hold": RoverMode.HOLD, "smart_rtl": RoverMode.SMART_RTL}[
                 self.config.mission.abort
             ]
             await self._command_mode(mode)
-            self._set_state(ExecState.ABORTED)
+            self._set_state(d.done())
             self._expected_mode = None
             self._emit(EventKind.ABORTED, f"aborted: {mode.name}", boundary="close", mode=mode.name)
             await self._persist(force=True)
@@ -807,6 +814,7 @@ class MissionExecutor:
         state the vehicle is now: running, paused, overridden or interrupted).
         """
         async with self._lock:
+            self._decide(Command.ATTACH)
             rec = await asyncio.to_thread(self.store.load)
             if rec is None or rec.state in ("complete", "aborted", "idle"):
                 return False
@@ -832,7 +840,7 @@ class MissionExecutor:
                 pass
             on_vehicle = await self._vehicle_has_plan()
             if rec.state in ("loaded", "ready"):
-                self._set_state(ExecState.READY if on_vehicle else ExecState.LOADED)
+                self._apply(attached(ExecState(rec.state), on_vehicle=on_vehicle, v=self._view()))
                 await self._persist(force=True)
                 self._emit(EventKind.REATTACHED,
                            f"re-attached: plan {'on' if on_vehicle else 'not on'} the vehicle",
@@ -853,10 +861,7 @@ class MissionExecutor:
                 index=at,
                 leg=rec.leg,
             )
-            if on_vehicle:
-                self._reconcile(was)
-            else:
-                self._interrupt("the mission is no longer on the vehicle")
+            self._apply(attached(was, on_vehicle=on_vehicle, v=self._view()))
             await self._persist(force=True)
             return True
 
@@ -881,16 +886,16 @@ class MissionExecutor:
         """Carry out a decision of the state machine (onboard/executor/machine.py)."""
         rec = self.record
         if d.event == EventKind.COMPLETED:
-            self._complete()
+            self._complete(d)
         elif d.event == EventKind.INTERRUPTED:
-            self._interrupt(d.why)
+            self._interrupt(d)
         elif d.event == EventKind.OVERRIDE:
-            self._override(d.why)
+            self._override(d)
         elif d.event == EventKind.LEG:
-            self._set_state(d.state)
+            self._set_state(d)
             self._begin_next_leg()
         else:
-            self._set_state(d.state)
+            self._set_state(d)
             if d.expected_mode is not None:
                 self._expected_mode = RoverMode(d.expected_mode)
             if d.current_index is not None and rec is not None:
@@ -898,8 +903,9 @@ class MissionExecutor:
 
     # -- supervision -----------------------------------------------------------------
 
-    def _override(self, why: str) -> None:
-        self._set_state(ExecState.OVERRIDDEN)
+    def _override(self, d: Decision) -> None:
+        why = d.why
+        self._set_state(d)
         self._expected_mode = None
         hb = self._hb()
         self._emit(
@@ -908,10 +914,10 @@ class MissionExecutor:
             mode=mode_name(hb.custom_mode if hb else None),
         )
 
-    def _interrupt(self, why: str) -> None:
-        rec, plan = self.record, self.plan
+    def _interrupt(self, d: Decision) -> None:
+        rec, plan, why = self.record, self.plan, d.why
         assert rec is not None and plan is not None
-        self._set_state(ExecState.INTERRUPTED)
+        self._set_state(d)
         self._expected_mode = None
         self._reboots_seen = self.link.reboots
         rp = resume_point(plan, rec.current_index or 0, rec.along_m, self.config.executor.resume_rewind_m)
@@ -924,9 +930,9 @@ class MissionExecutor:
             rewind_m=rp.rewind_m,
         )
 
-    def _complete(self) -> None:
+    def _complete(self, d: Decision) -> None:
         rec = self.record
-        self._set_state(ExecState.COMPLETE)
+        self._set_state(d)
         self._expected_mode = None
         if rec is not None and self.plan is not None:
             # reached_index is left alone: the last MISSION_ITEM_REACHED may still be on
@@ -1004,10 +1010,10 @@ class MissionExecutor:
                     self._emit(EventKind.LINE_STARTED, f"survey line {line.id} started", line=line.id)
                 if line.last_item == idx:
                     self._emit(EventKind.LINE_FINISHED, f"survey line {line.id} finished", line=line.id)
-            if idx == len(plan.items) - 1 and self.state == ExecState.RUNNING:
-                self._complete()
-            elif idx == last and not last_leg and leg == rec.leg and self.state == ExecState.RUNNING:
-                self._begin_next_leg()
+            d = on_item_reached(self.state, index=idx, n_items=len(plan.items), leg_last_item=last,
+                                last_leg=last_leg, current_leg=leg == rec.leg)
+            if d is not None:
+                self._apply(d)
             await self._persist(force=True, wait=False)
 
     async def _follow_position(self) -> None:
