@@ -29,6 +29,10 @@ class Progress:
     eta_s: float | None
 
 
+#: Before a plan is loaded: nothing done, nothing to do.
+NO_PROGRESS = Progress(None, None, None, 0, 0, 0.0, 0.0, None, None)
+
+
 @dataclass(frozen=True, slots=True)
 class ResumePoint:
     """Where to re-seat the mission after an interruption.
