@@ -21,12 +21,15 @@ from typing import Any
 
 import zstandard
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 
 MAGIC = b"\x89MCAP0\r\n"
-_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
-_OP_CHUNK, _OP_MESSAGE_INDEX, _OP_CHUNK_INDEX, _OP_ATTACHMENT = 0x06, 0x07, 0x08, 0x09
-_OP_METADATA, _OP_DATA_END = 0x0C, 0x0F
-_KNOWN_OPS = frozenset(range(0x01, 0x10))
+# The record opcodes are the mcap package's (the names below keep the scanner short).
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL = Opcode.HEADER, Opcode.FOOTER, Opcode.SCHEMA, Opcode.CHANNEL
+_OP_MESSAGE, _OP_CHUNK, _OP_MESSAGE_INDEX = Opcode.MESSAGE, Opcode.CHUNK, Opcode.MESSAGE_INDEX
+_OP_CHUNK_INDEX, _OP_ATTACHMENT, _OP_METADATA, _OP_DATA_END = (
+    Opcode.CHUNK_INDEX, Opcode.ATTACHMENT, Opcode.METADATA, Opcode.DATA_END)
+_KNOWN_OPS = frozenset(int(op) for op in Opcode)
 FOOTER_LEN = 9 + 20  # opcode, length, summary_start, summary_offset_start, summary_crc
 # A chunk claiming more than this uncompressed is damaged (the recorder writes ~256 kB
 # chunks, the mcap default is 1 MiB): never let a flipped size field allocate gigabytes.
