@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from drivers.backoff import Backoff
 from onboard.recorder.errors import RecorderError
 
 DEFAULT_REMOTE_DIR = "/var/lib/riverine/logs"
@@ -124,7 +125,7 @@ def _fetch(host: str, remote: str, part: Path) -> bool:
     """
     name = Path(remote).name
     resumed = part.exists() and part.stat().st_size > 0
-    delay = RETRY_DELAY_S
+    backoff = Backoff(RETRY_DELAY_S, RETRY_DELAY_S * 2 ** ATTEMPTS)
     for attempt in range(1, ATTEMPTS + 1):
         have = part.stat().st_size if part.exists() else 0
         resumed = resumed or have > 0
@@ -144,8 +145,7 @@ def _fetch(host: str, remote: str, part: Path) -> bool:
                 f"pull: {host}: copying {name}: the connection dropped {ATTEMPTS} times ({why}); "
                 f"{part} keeps the {part.stat().st_size} bytes copied and the next pull resumes it"
             )
-        time.sleep(delay)
-        delay *= 2
+        time.sleep(backoff.take())
     if resumed:
         _check_prefix(host, remote, part)
     return resumed

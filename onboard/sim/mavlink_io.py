@@ -3,7 +3,8 @@
 ``tcpin://HOST:PORT`` (a server; every client is its own channel, like ArduPilot's
 SITL ports), ``tcpout://HOST:PORT`` (connect and reconnect), ``udpin://HOST:PORT``
 (bind; talk to whoever sent last) and ``udpout://HOST:PORT`` (send to that address;
-``udp://`` is an alias) and ``serial://PATH:BAUD`` (a pty published at PATH, as the
+``udp://`` is ``udpin://`` and ``tcp://`` is ``tcpout://``, as MAVSDK reads them:
+:func:`onboard.vehicle.urls.parse_endpoint`) and ``serial://PATH:BAUD`` (a pty published at PATH, as the
 autopilot's UART: :class:`PtyLink`). Port 0 binds a free port; :attr:`Endpoint.url`
 then names the real one. Frames are MAVLink 2 from sysid 1 / compid 1, one encoder per channel
 (so sequence numbers are per channel, as on the autopilot).
@@ -21,12 +22,13 @@ import termios
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
-from urllib.parse import urlsplit
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from drivers.backoff import Backoff
 from onboard.sim.errors import SimConfigError, SimRuntimeError
 from onboard.sim.serialport import PtyDevice
+from onboard.vehicle.urls import parse_endpoint
 
 log = logging.getLogger(__name__)
 
@@ -126,28 +128,14 @@ class Endpoint:
 
 
 def parse_url(url: str) -> tuple[str, str, int]:
-    if url.startswith("serial://"):
-        path, _, baud = url[len("serial://"):].rpartition(":")
-        if not path.startswith("/") or not baud.isdigit() or getattr(termios, f"B{baud}", None) is None:
-            raise SimConfigError(f"--listen {url!r}: expected serial:///ABSOLUTE/PATH:BAUD "
-                                 "with a standard baud rate")
-        return "serial", path, int(baud)
-    parts = urlsplit(url)
-    kind = parts.scheme
-    if kind == "udp":
-        kind = "udpout"
-    if kind == "tcp":
-        kind = "tcpout"
-    if kind not in ("tcpin", "tcpout", "udpin", "udpout"):
-        raise SimConfigError(f"--listen {url!r}: scheme must be tcpin, tcpout, udpin, udpout or serial")
-    host = parts.hostname or ("0.0.0.0" if kind.endswith("in") else "127.0.0.1")
+    """An endpoint to open (``--listen``): kind, host (or device) and port (or baud rate)."""
     try:
-        port = parts.port
+        ep = parse_endpoint(url)
+        if ep.kind == "serial" and getattr(termios, f"B{ep.port}", None) is None:
+            raise ValueError("expected serial:///ABSOLUTE/PATH:BAUD with a standard baud rate")
     except ValueError as err:
-        raise SimConfigError(f"--listen {url!r}: bad port") from err
-    if port is None:
-        raise SimConfigError(f"--listen {url!r}: a port is required (0 picks a free one)")
-    return kind, host, port
+        raise SimConfigError(f"--listen {url!r}: {err}") from err
+    return ep.kind, ep.host, ep.port
 
 
 class Transports:
@@ -208,18 +196,17 @@ class Transports:
         ep.closers.append(server.close)
 
     async def _tcpout(self, ep: Endpoint) -> None:
-        delay = 0.5
+        backoff = Backoff(0.5, 5.0)
         while True:
             try:
                 reader, writer = await asyncio.open_connection(ep.host, ep.port)
             except OSError as err:
                 log.debug("%s: connect failed: %s", ep.url, err)
-                await asyncio.sleep(delay)
-                delay = min(5.0, delay * 2)
+                await asyncio.sleep(backoff.take())
                 continue
-            delay = 0.5
+            backoff.reset()
             await self._serve_stream(ep, ep.url, reader, writer)
-            await asyncio.sleep(delay)
+            await asyncio.sleep(backoff.delay_s)
 
     async def _serve_stream(self, ep: Endpoint, name: str, reader: asyncio.StreamReader,
                             writer: asyncio.StreamWriter) -> None:
