@@ -37,6 +37,7 @@ from typing import Any
 
 from onboard.sim.errors import SimRuntimeError
 from onboard.sim.procs import terminate
+from onboard.vehicle.urls import parse_endpoint
 
 START_TIMEOUT_S = 30.0
 
@@ -120,8 +121,7 @@ class SimProcess:
 
     @property
     def pymavlink_url(self) -> str:
-        kind, rest = self.mavsdk_url.split("://", 1)
-        return {"tcpout": "tcp:", "udpin": "udpin:", "udpout": "udpout:", "tcpin": "tcpin:"}[kind] + rest
+        return parse_endpoint(self.mavsdk_url).pymavlink
 
     @property
     def depth_path(self) -> str:
@@ -235,15 +235,10 @@ SITL_ENV = "RIVERINE_SITL_URL"
 
 def mavsdk_to_pymavlink(url: str) -> str:
     """``tcpout://H:P`` -> ``tcp:H:P`` and friends (pymavlink spells URLs its own way)."""
-    kind, rest = url.split("://", 1)
-    table = {"tcpout": "tcp:", "tcp": "tcp:", "tcpin": "tcpin:", "udpin": "udpin:", "udp": "udpin:",
-             "udpout": "udpout:", "serial": ""}
-    if kind not in table:
-        raise ValueError(f"{url!r}: unsupported scheme {kind!r}")
-    if kind == "serial":
-        dev, _, baud = rest.rpartition(":")
-        return f"{dev},{baud}" if dev else rest
-    return table[kind] + rest
+    try:
+        return parse_endpoint(url).pymavlink
+    except ValueError as err:
+        raise ValueError(f"{url!r}: {err}") from err
 
 
 class Backend:
