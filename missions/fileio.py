@@ -92,6 +92,23 @@ def fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
+def replace_file(tmp: str | os.PathLike[str], target: str | os.PathLike[str]) -> None:
+    """Put a finished temp file (written by a streaming writer, too big for
+    :func:`atomic_write`) in place of ``target`` as ``atomic_write`` does: fsync it,
+    rename it over the target, fsync the directory. Readers and a power cut see the old
+    file or the new one, never half. Raises ``OSError`` if the file cannot be synced or
+    renamed; the directory's fsync, after the rename, is best effort.
+    """
+    fd = os.open(tmp, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.replace(tmp, target)
+    with contextlib.suppress(OSError):
+        fsync_dir(Path(target).parent)
+
+
 def write_all(outputs: Iterable[tuple[Path, bytes]]) -> None:
     """Write several files so that a failure leaves none of them half-written.
 

@@ -148,7 +148,7 @@ def _cmd_pull(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from missions.fileio import check_distinct
+    from missions.fileio import check_distinct, replace_file
     from onboard.recorder.catalog import export_depth, run_files
     from onboard.recorder.errors import RecorderError
 
@@ -162,7 +162,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
         try:
             with open(tmp, "w", encoding="utf-8", newline="") as f:
                 n = export_depth(paths, args.format, f, valid_only)
-            os.replace(tmp, output)
+            replace_file(tmp, output)  # fsynced, as every output
         except OSError as err:
             raise RecorderError(f"-o {output}: cannot write: {err.strerror or err}") from err
         finally:

@@ -38,12 +38,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from missions.fileio import replace_file
 from onboard.recorder.errors import FileBusyError, LogFileError
 from onboard.recorder.mcapscan import DECODE_ERRORS, scan_file
 from onboard.recorder.recover import (
     Interrupted,
     RecoveryReport,
-    _fsync_dir,
     _mapped,
     _write,
     is_complete,
@@ -150,8 +150,7 @@ def compact(
                 with contextlib.suppress(OSError):
                     tmp.unlink()
                 raise
-            os.replace(tmp, path)
-        _fsync_dir(path.parent)
+            replace_file(tmp, path)
     except Interrupted:
         return done("interrupted", "stopped (shutting down); the original is kept")
     except FileBusyError:

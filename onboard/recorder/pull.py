@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from drivers.backoff import Backoff
+from missions.fileio import replace_file
 from onboard.recorder.errors import RecorderError
 
 DEFAULT_REMOTE_DIR = "/var/lib/riverine/logs"
@@ -111,7 +112,7 @@ def pull(source: str, dest: Path) -> list[Pulled]:
         if complete and got != size:
             part.unlink(missing_ok=True)
             raise RecorderError(f"pull: {name}: expected {size} bytes, got {got}")
-        os.replace(part, local)
+        replace_file(part, local)  # the local copy (shutil) was not fsynced
         out.append(Pulled(name, got, action, complete, resumed))
     return out
 

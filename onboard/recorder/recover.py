@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from missions.fileio import fsync_dir
+from missions.fileio import fsync_dir, replace_file
 from onboard.recorder.errors import FileBusyError, LogFileError, RecorderError, RecoveryWriteError
 from onboard.recorder.mcapscan import (
     DECODE_ERRORS,
@@ -273,13 +273,12 @@ def _rebuild(path: Path, data: bytes | mmap.mmap, output: Path | None, force: bo
         _write(tmp, scan, report)
         if in_place and (backup_cut_files or not _only_cut_short(scan)):
             report.backup = _keep_original(path)
-        os.replace(tmp, target)
+        replace_file(tmp, target)
     except OSError as err:
         tmp.unlink(missing_ok=True)  # e.g. no room for the copy: the original is intact
         raise RecoveryWriteError(
             f"{target}: cannot write the rebuilt file ({err.strerror or err}); {path} is unchanged"
         ) from err
-    _fsync_dir(target.parent)
     report.written = target
     return report
 
@@ -303,12 +302,6 @@ def _keep_original(path: Path) -> Path:
     except OSError:
         os.rename(path, backup)  # a filesystem without hard links (FAT on an SD card)
     return backup
-
-
-def _fsync_dir(directory: Path) -> None:
-    """Best effort: the data are already fsynced; a directory that refuses is not an error here."""
-    with contextlib.suppress(OSError):
-        fsync_dir(directory)
 
 
 class Interrupted(Exception):
