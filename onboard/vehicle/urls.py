@@ -17,7 +17,7 @@ _PYMAVLINK = {"tcpout": "tcp:", "tcpin": "tcpin:", "udpin": "udpin:", "udpout": 
 
 
 @dataclass(frozen=True, slots=True)
-class Endpoint:
+class MavlinkUrl:
     """One end of a MAVLink connection, as a URL names it."""
 
     kind: str
@@ -35,13 +35,13 @@ class Endpoint:
         return f"{_PYMAVLINK[self.kind]}{self.host}:{self.port}"
 
 
-def parse_endpoint(url: str) -> Endpoint:
+def parse_endpoint(url: str) -> MavlinkUrl:
     """Read a MAVSDK-style URL; ValueError says what is wrong with it."""
     if url.startswith("serial://"):
         path, _, baud = url[len("serial://"):].rpartition(":")
         if not path.startswith("/") or not baud.isdigit():
             raise ValueError("expected serial:///ABSOLUTE/PATH:BAUD with a standard baud rate")
-        return Endpoint("serial", path, int(baud))
+        return MavlinkUrl("serial", path, int(baud))
     parts = urlsplit(url)
     kind = SCHEME_ALIASES.get(parts.scheme, parts.scheme)
     if kind not in _PYMAVLINK:
@@ -53,7 +53,7 @@ def parse_endpoint(url: str) -> Endpoint:
         raise ValueError("bad port") from err
     if port is None:
         raise ValueError("a port is required (0 picks a free one)")
-    return Endpoint(kind, host, port)
+    return MavlinkUrl(kind, host, port)
 
 
 def url_problem(url: str) -> str | None:
