@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from drivers.backoff import Backoff
+from missions.fileio import replace_file
 from onboard.recorder.errors import RecorderError
 
 DEFAULT_REMOTE_DIR = "/var/lib/riverine/logs"
@@ -110,7 +112,7 @@ def pull(source: str, dest: Path) -> list[Pulled]:
         if complete and got != size:
             part.unlink(missing_ok=True)
             raise RecorderError(f"pull: {name}: expected {size} bytes, got {got}")
-        os.replace(part, local)
+        replace_file(part, local)  # the local copy (shutil) was not fsynced
         out.append(Pulled(name, got, action, complete, resumed))
     return out
 
@@ -124,7 +126,7 @@ def _fetch(host: str, remote: str, part: Path) -> bool:
     """
     name = Path(remote).name
     resumed = part.exists() and part.stat().st_size > 0
-    delay = RETRY_DELAY_S
+    backoff = Backoff(RETRY_DELAY_S, RETRY_DELAY_S * 2 ** ATTEMPTS)
     for attempt in range(1, ATTEMPTS + 1):
         have = part.stat().st_size if part.exists() else 0
         resumed = resumed or have > 0
@@ -144,8 +146,7 @@ def _fetch(host: str, remote: str, part: Path) -> bool:
                 f"pull: {host}: copying {name}: the connection dropped {ATTEMPTS} times ({why}); "
                 f"{part} keeps the {part.stat().st_size} bytes copied and the next pull resumes it"
             )
-        time.sleep(delay)
-        delay *= 2
+        time.sleep(backoff.take())
     if resumed:
         _check_prefix(host, remote, part)
     return resumed
