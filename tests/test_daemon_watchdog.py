@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import os
 import socket
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -33,6 +34,20 @@ async def _collect(sock: socket.socket, seconds: float) -> list[str]:
     return out
 
 
+async def _until(sock: socket.socket, seconds: float, pred: Callable[[str], bool]) -> bool:
+    """Read messages until one satisfies ``pred`` (True) or ``seconds`` pass (False)."""
+    loop = asyncio.get_running_loop()
+    end = loop.time() + seconds
+    while (left := end - loop.time()) > 0:
+        try:
+            data = await asyncio.wait_for(loop.sock_recv(sock, 4096), left)
+        except TimeoutError:
+            return False
+        if any(pred(m) for m in data.decode().split("\n")):
+            return True
+    return False
+
+
 @pytest.mark.timeout(30)
 async def test_watchdog_stops_when_the_health_check_fails(tmp_path: Path) -> None:
     notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
@@ -54,11 +69,13 @@ async def test_watchdog_stops_when_the_health_check_fails(tmp_path: Path) -> Non
         # Break something the health check really exercises: the socket file vanishes,
         # so no client can reach the daemon any more.
         os.unlink(cfg.control.socket)
-        await asyncio.sleep(0.25)  # the check in flight may still pass
+        # Pings sent before the daemon noticed (a check in flight, or datagrams queued on
+        # a busy machine) may still arrive: from its "unhealthy" on, not one more.
+        noticed = await _until(notify, 10.0, lambda m: m.startswith("STATUS=") and
+                               "unhealthy: control socket round trip failed" in m)
+        assert noticed, "the daemon did not report the failed health check"
         broken = await _collect(notify, 1.0)
         assert "WATCHDOG=1" not in broken, broken
-        assert any(m.startswith("STATUS=") and "unhealthy: control socket round trip failed"
-                   in m for m in broken), broken
         assert daemon.last_health[0] is False
     finally:
         daemon.request_stop("test over")
