@@ -225,7 +225,7 @@ def test_every_flag_the_recorder_or_the_driver_sets_is_in_the_depth_schema() -> 
     (the live view's test caught ``position_not_vouched`` this way)."""
     import re
 
-    from onboard.recorder.schemas import DEPTH_FLAGS
+    from onboard.sensors.depth import DEPTH_FLAGS
 
     root = Path(__file__).resolve().parents[1]
     set_flags: set[str] = set()

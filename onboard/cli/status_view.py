@@ -8,6 +8,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from onboard.sensors import registry as sensor_kinds
+from onboard.sensors.registry import fmt_num as _num
+
 WIDTH = 60
 
 
@@ -17,15 +20,6 @@ def _get(d: Any, *path: str) -> Any:
             return None
         d = d.get(p)
     return d
-
-
-def _num(v: Any, fmt: str, unit: str = "", missing: str = "--") -> str:
-    if v is None:
-        return missing
-    try:
-        return f"{format(float(v), fmt)}{unit}"
-    except (TypeError, ValueError):
-        return missing
 
 
 def _bytes(n: Any) -> str:
@@ -53,6 +47,21 @@ def progress_bar(fraction: float, width: int) -> str:
 
 def render(status: dict[str, Any], width: int = WIDTH) -> list[str]:
     """The status as lines of at most ``width`` columns."""
+    lines = [*_mission_lines(status, width), *_sensor_lines(status), *_vehicle_lines(status),
+             _log_line(status.get("recorder") or {}, width)]
+    if isinstance(status.get("pid"), int):  # the daemon that holds the boat (its lock)
+        lines.append(f"daemon pid {status['pid']}  up {_uptime(status.get('uptime_s'))}")
+    for name, t in (status.get("tasks") or {}).items():
+        if isinstance(t, dict) and t.get("state") not in ("running", None):
+            lines.append(f"! {name}: {t.get('state')} {t.get('last_error') or ''}".rstrip())
+    health = status.get("health") or {}
+    if health and not health.get("ok") and health.get("detail") != "starting":
+        lines.append(f"! {health.get('detail')}")
+    return [ln[:width] for ln in lines]
+
+
+def _mission_lines(status: dict[str, Any], width: int) -> list[str]:
+    """The boat, its mode, the plan, the progress bar and the survey line."""
     m = status.get("mission") or {}
     v = status.get("vehicle") or {}
     lines: list[str] = []
@@ -83,31 +92,23 @@ def render(status: dict[str, Any], width: int = WIDTH) -> list[str]:
         lines.append(f"line  {line.get('index', 0)}/{line['count']}{role}")
     else:
         lines.append("line  --")
-    d = status.get("depth") or {}
-    depth = _num(d.get("depth_m"), ".2f", " m")
-    age = _num(d.get("age_s"), ".1f", " s ago", "")
-    temp = _num(d.get("temperature_c"), ".1f", " C", "")
-    if d and "depth_m" not in d:
-        depth = str(d.get("state", "--"))
-    flags = d.get("flags") or []
-    if "rejected" in flags:  # the sounder's last sentence was unusable: no depth, and why
-        depth = "rejected " + (str(flags[1]) if len(flags) > 1 else "")
-    if d.get("state") not in (None, "connected") and "depth_m" in d:
-        age = f"{age} {d['state']}".strip()
-    lines.append(f"depth {depth}  {age}  {temp}".rstrip())
+    return lines
+
+
+def _sensor_lines(status: dict[str, Any]) -> list[str]:
+    """One line a sensor kind (``onboard/sensors``), as the kind writes it."""
+    lines = []
+    for kind in sensor_kinds.kinds().values():
+        d = status.get(kind.status_key)
+        lines.append(kind.status_line(d if isinstance(d, dict) else {}))
+    return lines
+
+
+def _vehicle_lines(status: dict[str, Any]) -> list[str]:
+    v = status.get("vehicle") or {}
     fix = v.get("fix") or {}
-    lines.append(f"fix   {fix.get('type') or '--'}  sats {fix.get('satellites', '--')}  "
-                 f"hdop {_num(fix.get('hdop'), '.1f')}")
-    s = status.get("sonar") or {}
-    if s and "recording" not in s:
-        lines.append(f"sonar {s.get('state', '--')}")
-    elif s:
-        rec = "REC" if s.get("recording") else "idle"
-        errs = ",".join(s.get("errors") or []) or "ok"
-        lines.append(f"sonar {rec} {_num(s.get('ping_hz'), '.0f', ' Hz')} "
-                     f"{_num(s.get('range_m'), '.0f', ' m')} {errs}")
-    else:
-        lines.append("sonar --")
+    lines = [f"fix   {fix.get('type') or '--'}  sats {fix.get('satellites', '--')}  "
+             f"hdop {_num(fix.get('hdop'), '.1f')}"]
     ready = v.get("readiness") or {}
     if ready and not v.get("armed"):
         # The executor's own decision (MissionExecutor.readiness): never "ready" when
@@ -116,19 +117,13 @@ def render(status: dict[str, Any], width: int = WIDTH) -> list[str]:
     b = v.get("battery") or {}
     lines.append(f"batt  {_num(b.get('voltage_v'), '.1f', ' V')}  "
                  f"{_num(b.get('remaining_pct'), '.0f', ' %')}")
-    r = status.get("recorder") or {}
+    return lines
+
+
+def _log_line(r: dict[str, Any], width: int) -> str:
     fname = r.get("file") or "not recording"
     size = _bytes(r.get("bytes")) if r.get("file") else ""
     room = width - 6 - len(size) - 2
     if len(fname) > room:
         fname = "~" + fname[-(room - 1):]
-    lines.append(f"log   {fname}  {size}".rstrip())
-    if isinstance(status.get("pid"), int):  # the daemon that holds the boat (its lock)
-        lines.append(f"daemon pid {status['pid']}  up {_uptime(status.get('uptime_s'))}")
-    for name, t in (status.get("tasks") or {}).items():
-        if isinstance(t, dict) and t.get("state") not in ("running", None):
-            lines.append(f"! {name}: {t.get('state')} {t.get('last_error') or ''}".rstrip())
-    health = status.get("health") or {}
-    if health and not health.get("ok") and health.get("detail") != "starting":
-        lines.append(f"! {health.get('detail')}")
-    return [ln[:width] for ln in lines]
+    return f"log   {fname}  {size}".rstrip()

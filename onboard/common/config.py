@@ -22,20 +22,32 @@ fall back to a default).
 from __future__ import annotations
 
 import dataclasses
-import ipaddress
 import math
 import os
 import re
 import tomllib
 import typing
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from drivers.settings import coerce, type_name
+from onboard.common.config_checks import (
+    at_least,
+    bind_address,
+    boat_id_check,
+    in_range,
+    meta,
+    socket_path,
+    uids,
+)
+from onboard.common.config_sections import DataConfig as DataConfig
+from onboard.common.config_sections import GeometryConfig as GeometryConfig
+from onboard.common.config_sections import SensorConfig as SensorConfig
+from onboard.common.config_sections import VehicleConfig as VehicleConfig
 from onboard.common.errors import ConfigError
-from onboard.vehicle.urls import url_problem
+from onboard.sensors import registry as sensor_kinds
 
 if TYPE_CHECKING:
     from onboard.vehicle.link import LinkConfig
@@ -44,199 +56,29 @@ CONFIG_VERSION = 1
 DEFAULT_CONFIG_PATH = Path("/etc/riverine/riverine.toml")
 ENV_PREFIX = "RIVERINE_"
 
-# pyserial's serial_for_url handlers plus plain device paths.
-_SERIAL_SCHEMES = ("socket://", "loop://", "rfc2217://", "spy://", "alt://", "hwgrep://")
-# The rates Linux's termios (and so pyserial, and MAVSDK's serial:// URLs) can set.
-_BAUDS = (50, 75, 110, 134, 150, 200, 300, 600, 1200, 1800, 2400, 4800, 9600, 19200, 38400,
-          57600, 115200, 230400, 460800, 500000, 576000, 921600, 1000000, 1152000, 1500000,
-          2000000, 2500000, 3000000, 3500000, 4000000)
-#: AF_UNIX's sun_path is 108 bytes on Linux, its terminating NUL included.
-UNIX_PATH_MAX_BYTES = 107
-
-Check = Callable[[Any], str | None]
-
-
-def _meta(doc: str, check: Check | None = None) -> dict[str, Any]:
-    return {"doc": doc, "check": check}
-
-
-def _range(lo: float, hi: float) -> Check:
-    def check(v: Any) -> str | None:
-        return None if lo <= v <= hi else f"expected a number from {lo:g} to {hi:g}"
-    return check
-
-
-def _at_least(lo: float) -> Check:
-    def check(v: Any) -> str | None:
-        return None if v >= lo else f"expected a number >= {lo:g}"
-    return check
-
-
-def _serial_url(v: str) -> str | None:
-    if v.startswith("/") or v.startswith(_SERIAL_SCHEMES):
-        return None
-    return f"expected a device path (/dev/ttyUSB0) or a pyserial URL ({', '.join(_SERIAL_SCHEMES)})"
-
-
-def _absolute(v: str) -> str | None:
-    return None if v.startswith("/") else "expected an absolute path"
-
-
-def _baud(v: int) -> str | None:
-    return None if v in _BAUDS else f"expected a standard baud rate ({', '.join(map(str, _BAUDS))})"
-
-
-def _socket_path(v: str) -> str | None:
-    if not v.startswith("/"):
-        return "expected an absolute path"
-    if "\0" in v:
-        return "a path cannot hold a NUL character"
-    n = len(os.fsencode(v))
-    if n > UNIX_PATH_MAX_BYTES:
-        return (f"{n} bytes long; an AF_UNIX socket path holds at most {UNIX_PATH_MAX_BYTES}"
-                " bytes on Linux (sun_path): choose a shorter path")
-    return None
-
-
-def _bind_address(v: str) -> str | None:
-    if v == "localhost":
-        return None
-    try:
-        ipaddress.ip_address(v)
-    except ValueError:
-        return "expected an IP address (127.0.0.1, 0.0.0.0, ::1, ::) or localhost"
-    return None
-
-
-def _uids(v: tuple[int, ...]) -> str | None:
-    bad = [u for u in v if not 0 <= u <= 2**32 - 2]
-    return f"expected uids from 0 to {2**32 - 2}, got {bad}" if bad else None
-
-
-def _vehicle_url(v: str) -> str | None:
-    """MAVSDK's URL forms, with the port and baud rate it would refuse at start."""
-    problem = url_problem(v)
-    if problem is not None:
-        return problem
-    scheme, rest = v.split("://", 1)
-    if "\0" in v or any(c.isspace() for c in v):
-        return "a connection URL cannot hold spaces or NUL characters"
-    if scheme == "serial":
-        path, sep, baud = rest.rpartition(":")
-        if not sep:
-            path, baud = rest, ""
-        if not path.startswith("/"):
-            return "expected serial:///dev/DEVICE:BAUD (an absolute device path)"
-        if baud and not (baud.isdigit() and int(baud) in _BAUDS):
-            return f"baud rate {baud!r}: expected one of {', '.join(map(str, _BAUDS))}"
-        return None
-    host, sep, port = rest.rpartition(":")
-    if not sep or (not host and scheme in ("udpout", "tcpout", "tcp")):
-        return f"expected {scheme}://HOST:PORT"
-    if not (port.isdigit() and 1 <= int(port) <= 65535):
-        return f"port {port!r}: expected 1-65535"
-    return None
-
-
-def _boat_id(v: str) -> str | None:
-    return None if re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", v) else (
-        "expected 1-64 letters, digits, '.', '_' or '-' (it goes into file names)")
-
-
-@dataclass(frozen=True, slots=True)
-class VehicleConfig:
-    url: str = field(default="serial:///dev/ttyAMA0:921600",
-                     metadata=_meta("MAVSDK connection URL of the autopilot", _vehicle_url))
-    connect_timeout_s: float = field(default=30.0, metadata=_meta(
-        "how long to wait for the autopilot's first heartbeat", _range(1, 600)))
-    position_rate_hz: float = field(default=10.0, metadata=_meta(
-        "GLOBAL_POSITION_INT rate; Rover refuses intervals under 25 ms", _range(1, 40)))
-
-
-@dataclass(frozen=True, slots=True)
-class SensorConfig:
-    name: str
-    kind: Literal["depth", "sidescan"] = field(default="depth", metadata=_meta(
-        "depth: NMEA 0183 sounder (DPT/DBT/DBS/MTW); sidescan: side-scan status sentence"))
-    url: str = field(default="/dev/ttyUSB0", metadata=_meta(
-        "serial device or pyserial URL", _serial_url))
-    baud: int = field(default=4800, metadata=_meta("baud rate", _baud))
-    latency_s: float = field(default=0.0, metadata=_meta(
-        "fixed delay from measurement to the end of its sentence, subtracted when "
-        "placing a sample", _range(0, 4.9)))
-    offset_m: float = field(default=0.0, metadata=_meta(
-        "transducer depth below the water surface, added to DBT (depth sensors)",
-        _range(0, 10)))
-    required: bool = field(default=True, metadata=_meta(
-        "a required sensor must open before the daemon reports READY"))
-    sound_speed_mps: float = field(default=1500.0, metadata=_meta(
-        "the sound speed the sounder assumes (its setting; depth sensors): the processing "
-        "rescales its ranges to the water's true speed", _range(1300, 1700)))
-
-
-# --- [geometry]: the boat's sensor geometry and correction settings (issue 21) -------------
-#: The longest lever arm accepted on any axis: a survey boat is a few metres long.
-MAX_LEVER_ARM_M = 10.0
-
-
-def _lever_arm(v: tuple[float, float, float]) -> str | None:
-    for axis, x in zip(("forward", "starboard", "down"), v, strict=True):
-        if not (math.isfinite(x) and abs(x) <= MAX_LEVER_ARM_M):
-            return (f"expected [forward, starboard, down] metres, each within "
-                    f"±{MAX_LEVER_ARM_M:g} m; {axis} {x:g} m is not a lever arm on a survey boat")
-    return None
-
-
-def _optional(check: Check) -> Check:
-    return lambda v: None if v is None else check(v)
-
-
-@dataclass(frozen=True, slots=True)
-class GeometryConfig:
-    """The ``[geometry]`` table, recorded in every MCAP file (``riverine.survey_setup``)."""
-
-    antenna_to_transducer_m: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata=_meta(
-        "from the GNSS antenna's phase centre to the transducer face, in the boat's frame: "
-        "[forward, starboard, down] metres", _lever_arm))
-    antenna_height_above_waterline_m: float | None = field(default=None, metadata=_meta(
-        "the antenna's phase centre above the waterline, boat at rest (for GNSS heights); "
-        "unset = unknown", _optional(_range(0, MAX_LEVER_ARM_M))))
-    measured_sound_speed_mps: float | None = field(default=None, metadata=_meta(
-        "a sound speed the crew measured (a probe cast), used instead of the logged water "
-        "temperature; unset = none", _optional(_range(1300, 1700))))
-
-
-@dataclass(frozen=True, slots=True)
-class DataConfig:
-    dir: str = field(default="/var/lib/riverine", metadata=_meta(
-        "state, plans and MCAP logs (logs under <dir>/logs)", _absolute))
-    min_free_mb: int = field(default=200, metadata=_meta(
-        "stop recording new files below this much free space", _range(0, 1_000_000)))
-
-
 @dataclass(frozen=True, slots=True)
 class ControlConfig:
-    socket: str = field(default="/run/riverine/control.sock", metadata=_meta(
-        "Unix control socket (mode 0660); at most 107 bytes (AF_UNIX)", _socket_path))
-    group: str = field(default="riverine", metadata=_meta(
+    socket: str = field(default="/run/riverine/control.sock", metadata=meta(
+        "Unix control socket (mode 0660); at most 107 bytes (AF_UNIX)", socket_path))
+    group: str = field(default="riverine", metadata=meta(
         "group owning the socket and allowed to use it; empty = the daemon's group"))
-    allowed_uids: tuple[int, ...] = field(default=(), metadata=_meta(
-        "further uids allowed besides root, the daemon's user and members of group", _uids))
-    tcp_port: int = field(default=0, metadata=_meta(
-        "TCP control port; 0 = no TCP port (the default)", _range(0, 65535)))
-    tcp_bind: str = field(default="127.0.0.1", metadata=_meta(
-        "address of the TCP port, when enabled", _bind_address))
-    tcp_allow_commands: bool = field(default=False, metadata=_meta(
+    allowed_uids: tuple[int, ...] = field(default=(), metadata=meta(
+        "further uids allowed besides root, the daemon's user and members of group", uids))
+    tcp_port: int = field(default=0, metadata=meta(
+        "TCP control port; 0 = no TCP port (the default)", in_range(0, 65535)))
+    tcp_bind: str = field(default="127.0.0.1", metadata=meta(
+        "address of the TCP port, when enabled", bind_address))
+    tcp_allow_commands: bool = field(default=False, metadata=meta(
         "TCP has no peer credentials: without this, TCP clients may only read status and logs"))
 
 
 @dataclass(frozen=True, slots=True)
 class MissionConfig:
-    pause: Literal["loiter", "hold"] = field(default="loiter", metadata=_meta(
+    pause: Literal["loiter", "hold"] = field(default="loiter", metadata=meta(
         "pause mode; on moving water HOLD drifts downstream, LOITER holds position"))
-    abort: Literal["rtl", "smart_rtl", "hold"] = field(default="rtl", metadata=_meta(
+    abort: Literal["rtl", "smart_rtl", "hold"] = field(default="rtl", metadata=meta(
         "what abort does"))
-    arming: Literal["operator", "daemon"] = field(default="operator", metadata=_meta(
+    arming: Literal["operator", "daemon"] = field(default="operator", metadata=meta(
         "operator: start requires an armed vehicle; daemon: start sets HOLD and arms"))
 
 
@@ -244,15 +86,15 @@ class MissionConfig:
 class LinkSection:
     """The ``[link]`` table; :func:`vehicle_link_config` turns it into the link's ``LinkConfig``."""
 
-    gcs_heartbeats: bool = field(default=True, metadata=_meta(
+    gcs_heartbeats: bool = field(default=True, metadata=meta(
         "send 1 Hz GCS heartbeats so ArduPilot's GCS failsafe (FS_GCS_ENABLE) fires if "
         "the daemon or the link dies; false = none, and the GCS failsafe never fires"))
-    system_id: int = field(default=245, metadata=_meta(
+    system_id: int = field(default=245, metadata=meta(
         "the daemon's MAVLink system id; set the autopilot's SYSID_MYGCS to it",
-        _range(1, 255)))
-    lost_after_s: float = field(default=3.0, metadata=_meta(
-        "no vehicle heartbeat for this long = link lost", _range(0.5, 60)))
-    serial_relay: bool = field(default=True, metadata=_meta(
+        in_range(1, 255)))
+    lost_after_s: float = field(default=3.0, metadata=meta(
+        "no vehicle heartbeat for this long = link lost", in_range(0.5, 60)))
+    serial_relay: bool = field(default=True, metadata=meta(
         "with a serial:// vehicle.url, the daemon owns the UART in a reader thread and "
         "hands MAVLink to MAVSDK over loopback (MAVSDK 4.1's own serial reader spins a "
         "CPU core); false = MAVSDK opens the port itself"))
@@ -260,24 +102,24 @@ class LinkSection:
 
 @dataclass(frozen=True, slots=True)
 class RecorderConfig:
-    flush_interval_s: float = field(default=1.0, metadata=_meta(
+    flush_interval_s: float = field(default=1.0, metadata=meta(
         "flush and fsync the MCAP file this often (data at risk in a power cut)",
-        _range(0.1, 60)))
-    split_mb: int = field(default=512, metadata=_meta(
-        "start a new part after this many MiB", _range(1, 100_000)))
-    split_minutes: float = field(default=60.0, metadata=_meta(
-        "start a new part after this many minutes", _range(1, 24 * 60)))
+        in_range(0.1, 60)))
+    split_mb: int = field(default=512, metadata=meta(
+        "start a new part after this many MiB", in_range(1, 100_000)))
+    split_minutes: float = field(default=60.0, metadata=meta(
+        "start a new part after this many minutes", in_range(1, 24 * 60)))
 
 
 @dataclass(frozen=True, slots=True)
 class LiveConfig:
-    enabled: bool = field(default=False, metadata=_meta(
+    enabled: bool = field(default=False, metadata=meta(
         "serve the recorder's channels live to Foxglove (Foxglove WebSocket protocol)"))
-    bind: str = field(default="127.0.0.1", metadata=_meta(
-        "address of the live view; keep it local and reach it with ssh -L", _bind_address))
-    port: int = field(default=8765, metadata=_meta(
+    bind: str = field(default="127.0.0.1", metadata=meta(
+        "address of the live view; keep it local and reach it with ssh -L", bind_address))
+    port: int = field(default=8765, metadata=meta(
         "TCP port of the live view (Foxglove's default 8765; 0 = any free port)",
-        _range(0, 65535)))
+        in_range(0, 65535)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,46 +132,46 @@ class ExecutorSection:
     ``mission.arming`` says.
     """
 
-    operator_arm_timeout_s: float = field(default=120.0, metadata=_meta(
-        "with mission.arming = operator: how long start waits for the operator to arm", _at_least(0)))
-    min_battery_pct: float = field(default=30.0, metadata=_meta(
-        "start refuses below this battery charge", _range(0, 100)))
-    preflight_wait_s: float = field(default=5.0, metadata=_meta(
-        "how long start waits for telemetry it has not seen yet (fix, home, battery)", _at_least(0)))
-    ready_wait_s: float = field(default=30.0, metadata=_meta(
+    operator_arm_timeout_s: float = field(default=120.0, metadata=meta(
+        "with mission.arming = operator: how long start waits for the operator to arm", at_least(0)))
+    min_battery_pct: float = field(default=30.0, metadata=meta(
+        "start refuses below this battery charge", in_range(0, 100)))
+    preflight_wait_s: float = field(default=5.0, metadata=meta(
+        "how long start waits for telemetry it has not seen yet (fix, home, battery)", at_least(0)))
+    ready_wait_s: float = field(default=30.0, metadata=meta(
         "how long start waits for the autopilot to say it is ready (EKF position, pre-arm "
-        "checks) before refusing with the autopilot's reason", _at_least(0)))
-    max_mission_items: int = field(default=724, metadata=_meta(
+        "checks) before refusing with the autopilot's reason", at_least(0)))
+    max_mission_items: int = field(default=724, metadata=meta(
         "the autopilot's mission capacity, home included (724 fits 16 KiB; the planner's and the simulator's default too); a longer plan "
-        "is flown in legs", _at_least(2)))
-    water_tolerance_m: float = field(default=0.5, metadata=_meta(
-        "how far a leg may stray outside the plan's water polygon", _at_least(0)))
-    resume_rewind_m: float = field(default=15.0, metadata=_meta(
-        "resume re-flies this much of the survey line before the interruption", _at_least(0)))
-    upload_geofence: bool = field(default=False, metadata=_meta(
+        "is flown in legs", at_least(2)))
+    water_tolerance_m: float = field(default=0.5, metadata=meta(
+        "how far a leg may stray outside the plan's water polygon", at_least(0)))
+    resume_rewind_m: float = field(default=15.0, metadata=meta(
+        "resume re-flies this much of the survey line before the interruption", at_least(0)))
+    upload_geofence: bool = field(default=False, metadata=meta(
         "also upload the plan's water as the autopilot's fence"))
-    verify_upload: bool = field(default=True, metadata=_meta(
+    verify_upload: bool = field(default=True, metadata=meta(
         "read the mission back after upload and compare it item by item"))
-    verify_on_attach: bool = field(default=True, metadata=_meta(
+    verify_on_attach: bool = field(default=True, metadata=meta(
         "on re-attach, read the autopilot's mission back and compare it with the stored plan"))
-    persist_interval_s: float = field(default=2.0, metadata=_meta(
-        "write the mission record at most this often while running", _at_least(0)))
-    mode_settle_s: float = field(default=3.0, metadata=_meta(
+    persist_interval_s: float = field(default=2.0, metadata=meta(
+        "write the mission record at most this often while running", at_least(0)))
+    mode_settle_s: float = field(default=3.0, metadata=meta(
         "after the daemon commands a mode, how long a different reported mode is not an "
-        "override", _at_least(0)))
-    mode_command_timeout_s: float = field(default=5.0, metadata=_meta(
-        "how long a mode change may take to be reported", _at_least(0)))
-    on_link_regained: Literal["continue", "pause"] = field(default="continue", metadata=_meta(
+        "override", at_least(0)))
+    mode_command_timeout_s: float = field(default=5.0, metadata=meta(
+        "how long a mode change may take to be reported", at_least(0)))
+    on_link_regained: Literal["continue", "pause"] = field(default="continue", metadata=meta(
         "after a link loss the autopilot carries on; on reconnect continue re-attaches, "
         "pause re-attaches and pauses until the operator resumes"))
 
 
 @dataclass(frozen=True, slots=True)
 class Config:
-    version: int = field(default=CONFIG_VERSION, metadata=_meta("config format version"))
-    boat_id: str = field(default="riverine", metadata=_meta("name of this boat", _boat_id))
+    version: int = field(default=CONFIG_VERSION, metadata=meta("config format version"))
+    boat_id: str = field(default="riverine", metadata=meta("name of this boat", boat_id_check))
     log_level: Literal["debug", "info", "warning", "error"] = field(
-        default="info", metadata=_meta("daemon log level"))
+        default="info", metadata=meta("daemon log level"))
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     sensors: tuple[SensorConfig, ...] = ()
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
@@ -348,7 +190,7 @@ class Config:
     def to_dict(self) -> dict[str, Any]:
         """Plain data (for the MCAP metadata record and ``config check --json``)."""
         d = dataclasses.asdict(self)
-        d["sensors"] = {s.pop("name"): s for s in d["sensors"]}
+        d["sensors"] = {s.name: s.as_dict() for s in self.sensors}
         return d
 
 
@@ -409,16 +251,26 @@ def _from_string(tp: Any, text: str) -> Any:
         return text
 
 
+def _keys(cls: type[Any]) -> dict[str, dataclasses.Field[Any]]:
+    """The settable keys of a section (a sensor's name is its table's, not a key)."""
+    return {f.name: f for f in dataclasses.fields(cls)
+            if f.name != "name" and not f.metadata.get("internal")}
+
+
 def _build(cls: type[Any], raw: Mapping[str, Any], prefix: str, layered: _Layered,
-           problems: list[str], extra: Mapping[str, Any] | None = None) -> Any:
+           problems: list[str], extra: Mapping[str, Any] | None = None,
+           others: frozenset[str] = frozenset()) -> Any:
+    """``others``: keys of the same table that another class builds (a sensor kind's own)."""
     hints = _hints(cls)
-    names = {f.name: f for f in dataclasses.fields(cls) if f.name != "name"}
+    names = _keys(cls)
     kwargs: dict[str, Any] = dict(extra or {})
     for key, value in raw.items():
         dotted = f"{prefix}{key}"
+        if key in others:
+            continue
         if key not in names:
             problems.append(f"{dotted} = {value!r} ({layered.origin.get(dotted, '?')}): "
-                            f"unknown key; known keys: {', '.join(sorted(names))}")
+                            f"unknown key; known keys: {', '.join(sorted({*names, *others}))}")
             continue
         tp = hints[key]
         ok, typed = coerce(tp, value)
@@ -469,8 +321,7 @@ def _validate(layered: _Layered) -> tuple[Config | None, list[str]]:
                     problems.append(f"sensors.{name} = {name!r}: a sensor name is 1-32 "
                                     "lower-case letters, digits or '_', starting with a letter")
                     continue
-                sensors.append(_build(SensorConfig, body, f"sensors.{name}.", layered,
-                                      problems, extra={"name": name}))
+                sensors.append(_build_sensor(name, body, layered, problems))
         else:
             top[key] = value
     cfg_top = _build(Config, {k: v for k, v in top.items()}, "", layered, problems)
@@ -490,6 +341,31 @@ def _validate(layered: _Layered) -> tuple[Config | None, list[str]]:
     if problems:
         return None, problems
     return cfg, []
+
+
+def _build_sensor(name: str, body: Mapping[str, Any], layered: _Layered,
+                  problems: list[str]) -> SensorConfig:
+    """``[sensors.<name>]``: the common keys, and the kind's own (its ``settings`` class)."""
+    prefix = f"sensors.{name}."
+    kind = sensor_kinds.kinds().get(body.get("kind", "depth"))  # a bad kind: _build says so
+    own = kind.settings if kind is not None else None
+    own_keys = frozenset(_keys(own)) if own is not None else frozenset()
+    cfg: SensorConfig = _build(SensorConfig, body, prefix, layered, problems,
+                               extra={"name": name}, others=own_keys)
+    if own is None:
+        return cfg
+    settings = _build(own, {k: v for k, v in body.items() if k in own_keys}, prefix, layered,
+                      problems)
+    return dataclasses.replace(cfg, settings=settings)
+
+
+def _sensor_hints(kind: str | None = None) -> dict[str, Any]:
+    """Key -> type of a sensor's table: the common keys and the kind's (every kind's: None)."""
+    hints = {k: v for k, v in _hints(SensorConfig).items() if k in _keys(SensorConfig)}
+    for k in sensor_kinds.kinds().values():
+        if k.settings is not None and kind in (None, k.name):
+            hints.update({n: t for n, t in _hints(k.settings).items() if n in _keys(k.settings)})
+    return hints
 
 
 def _cross_checks(cfg: Config, layered: _Layered) -> list[str]:
@@ -549,12 +425,11 @@ def _env_keys(layered: _Layered) -> dict[str, tuple[str, Any]]:
             out[f"{ENV_PREFIX}{sec.upper()}_{f.name.upper()}"] = (f"{sec}.{f.name}", hints[f.name])
     sensors = layered.tree.get("sensors")
     if isinstance(sensors, dict):
-        hints = _hints(SensorConfig)
-        for name in sensors:
-            for f in dataclasses.fields(SensorConfig):
-                if f.name != "name":
-                    out[f"{ENV_PREFIX}SENSORS_{name.upper()}_{f.name.upper()}"] = (
-                        f"sensors.{name}.{f.name}", hints[f.name])
+        for name, body in sensors.items():
+            kind = body.get("kind", "depth") if isinstance(body, dict) else None
+            for key, tp in _sensor_hints(kind if isinstance(kind, str) else None).items():
+                out[f"{ENV_PREFIX}SENSORS_{name.upper()}_{key.upper()}"] = (
+                    f"sensors.{name}.{key}", tp)
     return out
 
 
@@ -566,7 +441,7 @@ def _field_type(dotted: str) -> Any:
         if parts[0] in _SECTIONS and len(parts) == 2:
             return _hints(_SECTIONS[parts[0]])[parts[1]]
         if parts[0] == "sensors" and len(parts) == 3:
-            return _hints(SensorConfig)[parts[2]]
+            return _sensor_hints()[parts[2]]
     except KeyError:
         pass
     return str
@@ -648,18 +523,21 @@ def describe_keys() -> list[tuple[str, str, str, str]]:
     """(key, type, default, meaning) for every key, for ``riverine config keys``."""
     rows: list[tuple[str, str, str, str]] = []
 
-    def add(prefix: str, cls: type[Any], skip: tuple[str, ...] = ()) -> None:
+    def add(prefix: str, cls: type[Any], skip: tuple[str, ...] = (), note: str = "") -> None:
         hints = _hints(cls)
-        for f in dataclasses.fields(cls):
-            if f.name in skip or f.name == "name":
+        for f in _keys(cls).values():
+            if f.name in skip:
                 continue
             default: Any = f.default if f.default is not dataclasses.MISSING else ""
             rows.append((f"{prefix}{f.name}", type_name(hints[f.name]), repr(default),
-                         f.metadata.get("doc", "")))
+                         note + f.metadata.get("doc", "")))
 
     add("", Config, skip=(*_SECTIONS, "sensors"))
     for sec, cls in _SECTIONS.items():
         add(f"{sec}.", cls)
     add("sensors.<name>.", SensorConfig)
+    for kind in sensor_kinds.kinds().values():
+        if kind.settings is not None:
+            add("sensors.<name>.", kind.settings, note=f"({kind.name} sensors) ")
     return rows
 

@@ -40,8 +40,10 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-#: Topics whose latest message a new subscriber gets at once.
-LATCHED = ("/mission/plan", "/track", "/vehicle/state")
+#: Topics whose latest message a new subscriber gets at once (``Topic.latched``).
+def _latched(topic: str) -> bool:
+    t = schemas.TOPICS.all().get(topic)
+    return t is not None and t.latched
 
 
 class LiveViewError(OnboardError):
@@ -117,7 +119,7 @@ class LiveView:
         ch = self._channels.get(topic)
         if ch is None:
             return
-        latched = topic in LATCHED
+        latched = _latched(topic)
         if not latched and not ch.has_sinks():
             return  # nobody looks: not even the encoding is paid
         try:
@@ -157,7 +159,7 @@ def _listener(view: LiveView) -> ServerListener:
 
     class Listener(ServerListener):
         def on_subscribe(self, client: Client, channel: ChannelView) -> None:
-            if channel.topic in LATCHED:
+            if _latched(channel.topic):
                 try:
                     view._resend_latest(channel.topic)
                 except Exception as err:  # never let an error escape into the SDK's thread

@@ -17,14 +17,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from drivers.depth import DepthReading as DriverDepth
-from drivers.depth import TemperatureReading
-from drivers.session import SessionEvent, SessionState
-from drivers.sidescan import SidescanStatus as DriverSidescan
+from drivers.session import SessionEvent
 from onboard import recorder as rec
 from onboard.common.config import Config
 from onboard.executor import EventKind
 from onboard.executor import MissionEvent as ExecEvent
+from onboard.sensors import registry as sensor_kinds
 from onboard.vehicle import telemetry as tm
 from onboard.vehicle.link import VehicleLink
 
@@ -82,16 +80,15 @@ def _utc_of(t_mono_ns: int) -> int:
     return time.time_ns() - (time.monotonic_ns() - t_mono_ns)
 
 
-def sensor_event_input(name: str, ev: SessionEvent) -> rec.MissionEvent | None:
-    if ev.kind == "state":
-        kind = EventKind.SENSOR_REGAINED if ev.state == SessionState.CONNECTED else EventKind.SENSOR_LOST
-    elif ev.kind in ("not_recording", "no_status", "errors"):
-        kind = EventKind.SENSOR_LOST
-    elif ev.kind in ("resumed", "recording", "status_resumed"):
-        kind = EventKind.SENSOR_REGAINED
-    else:
-        kind = EventKind.OTHER
-    return rec.MissionEvent(ev.t_mono_ns, ev.t_utc_ns, kind, f"{name}: {ev.kind}: {ev.message}")
+_MEANING = {"lost": EventKind.SENSOR_LOST, "regained": EventKind.SENSOR_REGAINED,
+            "other": EventKind.OTHER}
+
+
+def sensor_event_input(name: str, ev: SessionEvent,
+                       kind: sensor_kinds.SensorKind | None = None) -> rec.MissionEvent | None:
+    """A session's event as the log's: lost or regained as the sensor's ``kind`` says."""
+    meaning = _MEANING[sensor_kinds.event_meaning(ev, kind)]
+    return rec.MissionEvent(ev.t_mono_ns, ev.t_utc_ns, meaning, f"{name}: {ev.kind}: {ev.message}")
 
 
 def exec_event_input(ev: ExecEvent) -> rec.MissionEvent:
@@ -130,6 +127,7 @@ class Recording:
 
     def __init__(self, cfg: Config) -> None:
         self.cfg = cfg
+        self._kinds = {s.name: sensor_kinds.get(s.kind) for s in cfg.sensors}
         self.recorder = rec.Recorder(settings(cfg))
         self._handler = rec.RecorderLogHandler(self.recorder)
         self.plan_text: str | None = None
@@ -158,18 +156,13 @@ class Recording:
     # ------------------------------------------------------------ inputs
 
     def on_sensor(self, name: str, item: Any) -> None:
-        if isinstance(item, DriverDepth):
-            self.recorder.record_depth(item)  # the drivers' records, as the recorder takes them
-        elif isinstance(item, DriverSidescan):
-            self.recorder.record_sidescan(item)
-        elif isinstance(item, SessionEvent):
-            ev = sensor_event_input(name, item)
+        """A sensor's reading (stored as its kind says) or its session's event."""
+        if isinstance(item, SessionEvent):
+            ev = sensor_event_input(name, item, self._kinds.get(name))
             if ev is not None:
                 self.recorder.record_event(ev)
-        elif isinstance(item, TemperatureReading):
-            # Its own channel (the sound-speed correction); also carried on the next
-            # DepthReading's temperature_c, as before.
-            self.recorder.record_water_temperature(item)
+        else:
+            self.recorder.record_reading(item)  # the drivers' records, as the recorder takes them
 
     def on_exec_event(self, ev: ExecEvent, plan_text: str | None) -> None:
         """Follow the run's explicit boundaries; every event is recorded (or waits for a file)."""

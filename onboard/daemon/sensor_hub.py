@@ -16,23 +16,20 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.depth import DepthConfig, DepthReading, DepthSession, TemperatureReading
-from drivers.session import PortConfig, SerialSession, SessionEvent, SessionState
-from drivers.sidescan import SidescanSession, SidescanStatus
+from drivers.session import SerialSession, SessionEvent, SessionState
 from onboard.common.config import SensorConfig
+from onboard.sensors import registry as sensor_kinds
 
 log = logging.getLogger(__name__)
 
-Reading = DepthReading | TemperatureReading | SidescanStatus
+#: What a sensor's session publishes: a reading of its kind (``onboard/sensors``).
+Reading = Any
 Sink = Callable[[str, Reading | SessionEvent], None]
 
 
 def make_session(cfg: SensorConfig) -> SerialSession[Any]:
-    port = PortConfig(cfg.url, baudrate=cfg.baud)
-    if cfg.kind == "depth":
-        return DepthSession(port, DepthConfig(transducer_draft_m=cfg.offset_m,
-                                              sensor_latency_s=cfg.latency_s))
-    return SidescanSession(port)
+    """The session of the sensor's kind (``onboard/sensors``)."""
+    return sensor_kinds.get(cfg.kind).session(cfg)
 
 
 @dataclass(slots=True)
@@ -111,13 +108,11 @@ class SensorHub:
 
     async def _readings(self, name: str, session: SerialSession[Any]) -> None:
         st = self.states[name]
+        kind = sensor_kinds.get(st.cfg.kind)
         async for item in session.readings():
-            # A rejected sentence's record (flags "rejected", REASON) is not a reading,
-            # but it is the latest thing the sensor said: status shows it, never the
-            # depth before it.
-            if not (isinstance(item, DepthReading) and "rejected" in item.flags):
+            if kind.counts(item):
                 st.readings += 1
-            if not isinstance(item, TemperatureReading):
+            if kind.is_latest(item):
                 st.latest = item
                 st.latest_mono_ns = item.t_mono_ns
             self._fan_out(name, item)
@@ -148,32 +143,16 @@ class SensorHub:
 
     # ------------------------------------------------------------------ status
 
-    def depth_status(self) -> dict[str, Any]:
+    def kind_status(self) -> dict[str, dict[str, Any]]:
+        """Each kind's entry in the status (``depth``, ``sonar``, ...), ``{}`` when the
+        kind has no sensor configured."""
         now = time.monotonic_ns()
-        for st in self.states.values():
-            if st.cfg.kind == "depth" and isinstance(st.latest, DepthReading):
-                r = st.latest
-                return {"depth_m": r.depth_m, "valid": r.valid, "flags": list(r.flags),
-                        "temperature_c": r.temperature_c, "source": r.source,
-                        "age_s": round((now - st.latest_mono_ns) / 1e9, 1),
-                        "sensor": st.cfg.name, "state": st.state}
-        for st in self.states.values():
-            if st.cfg.kind == "depth":
-                return {"sensor": st.cfg.name, "state": st.state}
-        return {}
+        return {k.status_key: k.status([st for st in self.states.values() if st.cfg.kind == name], now)
+                for name, k in sensor_kinds.kinds().items()}
 
-    def sonar_status(self) -> dict[str, Any]:
-        now = time.monotonic_ns()
-        for st in self.states.values():
-            if st.cfg.kind == "sidescan":
-                d: dict[str, Any] = {"sensor": st.cfg.name, "state": st.state}
-                if isinstance(st.latest, SidescanStatus):
-                    s = st.latest
-                    d.update(recording=s.recording, ping_hz=s.ping_hz, range_m=s.range_m,
-                             file=s.file, errors=list(s.errors),
-                             age_s=round((now - st.latest_mono_ns) / 1e9, 1))
-                return d
-        return {}
+    def depth_status(self) -> dict[str, Any]:
+        """The depth sounder's entry alone (``kind_status()["depth"]``)."""
+        return self.kind_status()[sensor_kinds.get("depth").status_key]
 
     def as_dict(self) -> dict[str, Any]:
         return {n: st.as_dict() for n, st in self.states.items()}

@@ -11,42 +11,37 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import errno
-import json
 import logging
-import math
 import os
 import re
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from onboard import __version__
 from onboard.common.event_kinds import EventKind
 from onboard.common.repeats import RepeatLimiter, counted
-from onboard.recorder import schemas
-from onboard.recorder.clock import BootClock, Clock, ClockPolicy, SystemClock, TimeBase
-from onboard.recorder.compact import SHUTDOWN_WAIT_S, Compactor, remove_stale, statvfs_free
-from onboard.recorder.errors import RecorderSettingsError
+from onboard.recorder import messages, schemas
+from onboard.recorder.clock import BootClock, Clock, SystemClock, TimeBase
+from onboard.recorder.compact import Compactor, remove_stale, statvfs_free
+from onboard.recorder.diskguard import DiskGuard, Resume
 from onboard.recorder.inputs import (
     AttitudeSample,
-    DepthReading,
     GnssRaw,
     GpsTime,
     LogLine,
     MissionEvent,
     MissionEventKind,
     PositionFix,
-    SidescanStatus,
-    TemperatureReading,
     VehicleState,
 )
-from onboard.recorder.placement import FixVetter, Placement, PlacementSettings, Placer
+from onboard.recorder.placement import FixVetter, Placement, Placer
 from onboard.recorder.recover import RecoveryReport, recover_unfinished
+from onboard.recorder.settings import RecorderSettings as RecorderSettings
 from onboard.recorder.sink import Sink
+from onboard.recorder.track import Track
+from onboard.sensors import registry as sensor_kinds
 
 log = logging.getLogger(__name__)
 
@@ -60,86 +55,7 @@ _RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9-]{0,63}")
 MiB = 1024 * 1024
 
 
-@dataclass(frozen=True, slots=True)
-class RecorderSettings:
-    """What the recorder needs; the daemon builds it from its configuration."""
-
-    logs_dir: Path
-    boat_id: str = "riverine"
-    software: str = f"riverine {__version__}"
-    config_json: str = "{}"  # the daemon's configuration, recorded in the metadata
-    flush_interval_s: float = 1.0  # data older than this is on disk (fsynced)
-    chunk_size_bytes: int = 256 * 1024  # upper bound; chunks close at each flush anyway
-    compression: Literal["zstd", "lz4", "none"] = "zstd"
-    split_bytes: int = 512 * MiB
-    split_s: float = 3600.0
-    min_free_bytes: int = 200 * MiB  # stop writing below this much free space
-    record_idle: bool = False  # also record between missions, into "<stamp>_idle.mcap"
-    # Rewrite each finished file in ~1 MiB chunks (a worker thread; see compact.py).
-    compact_finished: bool = True
-    compact_shutdown_wait_s: float = SHUTDOWN_WAIT_S  # close() lets it finish this long
-    clock_policy: ClockPolicy = "auto"
-    clock_split_threshold_s: float = 2.0
-    state_interval_s: float = 1.0
-    track_interval_s: float = 5.0
-    track_max_points: int = 2000
-    track_min_step_m: float = 0.5
-    placement: PlacementSettings = field(default_factory=PlacementSettings)
-    #: The boat's sensor geometry and correction settings (docs/contracts.md), written as
-    #: the ``riverine.survey_setup`` metadata record of every file; values JSON-encoded.
-    survey_setup: dict[str, str] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        problems = []
-
-        def need(ok: bool, name: str, expected: str) -> None:
-            if not ok:
-                problems.append(f"{name}: expected {expected}, got {getattr(self, name, None)!r}")
-
-        need(0.1 <= self.flush_interval_s <= 60, "flush_interval_s", "0.1..60 s")
-        need(self.chunk_size_bytes >= 1024, "chunk_size_bytes", ">= 1024")
-        need(self.compression in ("zstd", "lz4", "none"), "compression", "zstd, lz4 or none")
-        need(self.split_bytes >= 64 * 1024, "split_bytes", ">= 65536")
-        need(self.split_s >= 1, "split_s", ">= 1 s")
-        need(self.min_free_bytes >= 0, "min_free_bytes", ">= 0")
-        need(self.clock_policy in ("auto", "system", "gps"), "clock_policy", "auto, system or gps")
-        need(self.clock_split_threshold_s >= 0.5, "clock_split_threshold_s", ">= 0.5 s")
-        need(self.state_interval_s > 0, "state_interval_s", "> 0")
-        need(self.track_interval_s > 0, "track_interval_s", "> 0")
-        need(self.track_max_points >= 2, "track_max_points", ">= 2")
-        wait = self.placement.max_wait_s
-        if not 0 <= wait <= self.flush_interval_s / 2:
-            # A sounding waiting for its fix is in memory only: the wait and the flush
-            # together must stay within the promised interval.
-            problems.append(
-                f"placement.max_wait_s: expected 0..flush_interval_s/2 "
-                f"({self.flush_interval_s / 2:g} s), got {wait!r}"
-            )
-        if problems:
-            raise RecorderSettingsError("recorder settings: " + "; ".join(problems))
-
-
-# After a full disk: look for room again this often, and resume once this much more
-# than ``min_free_bytes`` is free.
-RESUME_CHECK_S = 1.0
-RESUME_MARGIN_BYTES = 512 * 1024
-
-
-@dataclass(slots=True)
-class _Resume:
-    wanted: bool = False  # the run's file was stopped by a full disk
-    next_check_ns: int = 0
-    failures: int = 0
-
-
-@dataclass(slots=True)
-class _Track:
-    points: list[tuple[float, float]] = field(default_factory=list)
-    last_emit_ns: int | None = None
-    dirty: bool = False
-
-
-class Recorder:
+class Recorder(DiskGuard):
     """Writes one MCAP file per mission run (split into parts), optionally an idle file."""
 
     def __init__(
@@ -166,7 +82,7 @@ class Recorder:
         self._part = 1
         self._plan: bytes | None = None
         self._opened_mono_ns = 0
-        self._track = _Track()
+        self._track = Track()
         self._last_state: VehicleState | None = None
         self._last_state_written_ns: int | None = None
         self._state_unwritten = False
@@ -178,7 +94,7 @@ class Recorder:
         # Gets every message as it is made, recording or not (the live view).
         self.tap: Callable[[str, int, dict[str, Any]], None] | None = None
         self.files: list[Path] = []  # every file this recorder opened
-        self._resume = _Resume()
+        self._resume = Resume()
         self.compactor: Compactor | None = (
             Compactor(settings.min_free_bytes, self._free_bytes) if settings.compact_finished else None)
 
@@ -291,19 +207,7 @@ class Recorder:
             self._event(EventKind.RECORDER, "position vouched for again", fix.t_mono_ns)
         placed = self.placer.add_fix(t_fix, fix.latitude_deg, fix.longitude_deg, fix.t_mono_ns)
         if self._sink is not None or self.tap is not None:
-            msg: dict[str, Any] = {
-                "timestamp": schemas.time_field(self.timebase.utc_ns(t_fix)),
-                "frame_id": "wgs84",
-                "latitude": fix.latitude_deg,
-                "longitude": fix.longitude_deg,
-                "altitude": fix.altitude_m,
-                "position_covariance": [0.0] * 9,
-                "position_covariance_type": 0,
-                "t_mono_ns": fix.t_mono_ns,
-                "time_boot_ms": fix.time_boot_ms,
-                "t_fix_mono_ns": t_fix,
-            }
-            self._write("/gps/fix", fix.t_mono_ns, msg)
+            self._write("/gps/fix", fix.t_mono_ns, messages.fix_message(fix, t_fix, self.stamp))
             self._track_add(fix.latitude_deg, fix.longitude_deg)
         else:
             self.dropped += 1
@@ -320,21 +224,10 @@ class Recorder:
         if self._sink is None and self.tap is None:
             self.dropped += 1  # between runs: nothing to build (10 Hz on a slow CPU)
             return
-        roll, pitch, hdg = _finite(att.roll_deg), _finite(att.pitch_deg), _finite(att.heading_deg)
-        if roll is None or pitch is None or hdg is None:
-            log.debug("attitude not finite, not logged: %r", att)
-            return
         mapped = self._boot_to_mono(att.time_boot_ms)
-        t_att = att.t_mono_ns if mapped is None else mapped
-        self._write("/attitude", att.t_mono_ns, {
-            "timestamp": schemas.time_field(self.timebase.utc_ns(t_att)),
-            "t_mono_ns": att.t_mono_ns,
-            "time_boot_ms": att.time_boot_ms,
-            "t_att_mono_ns": t_att,
-            "roll_deg": roll,
-            "pitch_deg": pitch,
-            "heading_deg": _heading(hdg),
-        })
+        msg = messages.attitude_message(att, att.t_mono_ns if mapped is None else mapped, self.stamp)
+        if msg is not None:
+            self._write("/attitude", att.t_mono_ns, msg)
 
     def record_gnss_raw(self, g: GnssRaw) -> None:
         """One GPS_RAW_INT (``/gnss/raw``): the receiver's solution and its quality."""
@@ -342,35 +235,8 @@ class Recorder:
         if self._sink is None and self.tap is None:
             self.dropped += 1
             return
-        t_raw = self._boot_to_mono(g.time_boot_ms)
-        self._write("/gnss/raw", g.t_mono_ns, {
-            "timestamp": schemas.time_field(self.timebase.utc_ns(g.t_mono_ns if t_raw is None else t_raw)),
-            "t_mono_ns": g.t_mono_ns,
-            "time_boot_ms": g.time_boot_ms,
-            "t_raw_mono_ns": t_raw,
-            "fix_type": max(0, g.fix_type),
-            "fix_name": g.fix_name,
-            "satellites": g.satellites,
-            "hdop": _finite(g.hdop),
-            "vdop": _finite(g.vdop),
-            "latitude": _finite(g.latitude_deg) or 0.0,
-            "longitude": _finite(g.longitude_deg) or 0.0,
-            "alt_msl_m": _finite(g.alt_msl_m),
-            "alt_ellipsoid_m": _finite(g.alt_ellipsoid_m),
-            "h_acc_m": _finite(g.h_acc_m),
-            "v_acc_m": _finite(g.v_acc_m),
-        })
-
-    def record_water_temperature(self, t: TemperatureReading) -> None:
-        """One MTW sentence from the sounder (``/water/temperature``)."""
-        self._observe(t.t_utc_ns, t.t_mono_ns)
-        self._write("/water/temperature", t.t_mono_ns, {
-            "timestamp": schemas.time_field(self.timebase.utc_ns(t.t_mono_ns)),
-            "t_mono_ns": t.t_mono_ns,
-            "temperature_c": _finite(t.temperature_c),
-            "talker": t.talker,
-            "sentence": t.sentence,
-        })
+        self._write("/gnss/raw", g.t_mono_ns,
+                    messages.gnss_raw_message(g, self._boot_to_mono(g.time_boot_ms), self.stamp))
 
     def record_gps_time(self, gt: GpsTime) -> None:
         self.boot_clock.observe(gt.time_boot_ms, gt.t_mono_ns)
@@ -379,23 +245,30 @@ class Recorder:
             self.timebase.observe_gps(gt.time_unix_usec * 1000, mapped if mapped else gt.t_mono_ns)
         self._observe(gt.t_utc_ns, gt.t_mono_ns)
 
-    def record_depth(self, reading: DepthReading) -> None:
-        self._observe(reading.t_utc_ns, reading.t_mono_ns)
-        self._write_placements(self.placer.add_depth(reading))
+    def record_reading(self, item: Any) -> None:
+        """One reading of a serial sensor, stored as its kind says (``onboard/sensors``);
+        a reading of no registered kind is a bug upstream: logged, dropped."""
+        kind = sensor_kinds.for_reading(item)
+        if kind is None:
+            log.error("recorder: no sensor kind records a %s", type(item).__name__)
+            return
+        kind.record(self, item)
 
-    def record_sidescan(self, st: SidescanStatus) -> None:
-        self._observe(st.t_utc_ns, st.t_mono_ns)
-        self._write("/sidescan/status", st.t_mono_ns, {
-            "timestamp": schemas.time_field(self.timebase.utc_ns(st.t_mono_ns)),
-            "t_mono_ns": st.t_mono_ns,
-            "recording": st.recording,
-            "ping_hz": _finite(st.ping_hz),
-            "range_m": _finite(st.range_m),
-            "file": st.file,
-            "error_mask": st.error_mask,
-            "errors": list(st.errors),
-            "sentence": st.sentence,
-        })
+    # The names the recorder's users have always called (each is record_reading).
+    record_depth = record_sidescan = record_water_temperature = record_reading
+
+    # The recorder as a kind's record() sees it (onboard.sensors.registry.Recording).
+    def observe(self, utc_ns: int, mono_ns: int) -> None:
+        self._observe(utc_ns, mono_ns)
+
+    def stamp(self, mono_ns: int) -> dict[str, int]:
+        return schemas.time_field(self.timebase.utc_ns(mono_ns))
+
+    def write(self, topic: str, mono_ns: int, message: dict[str, Any]) -> None:
+        self._write(topic, mono_ns, message)
+
+    def place(self, reading: Any) -> None:
+        self._write_placements(self.placer.add_depth(reading))
 
     def record_vehicle_state(self, vs: VehicleState) -> None:
         self._observe(vs.t_utc_ns, vs.t_mono_ns)
@@ -427,14 +300,7 @@ class Recorder:
         self._write_event(ev)
 
     def _write_event(self, ev: MissionEvent) -> None:
-        self._write("/mission/events", ev.t_mono_ns, {
-            "timestamp": schemas.time_field(self.timebase.utc_ns(ev.t_mono_ns)),
-            "t_mono_ns": ev.t_mono_ns,
-            "kind": ev.kind.value,
-            "item": ev.item,
-            "detail": ev.detail,
-            "run_id": ev.run_id,
-        })
+        self._write("/mission/events", ev.t_mono_ns, messages.event_message(ev, self.stamp))
 
     def _write_backlog(self) -> None:
         while self._backlog and self._sink is not None:
@@ -442,15 +308,7 @@ class Recorder:
 
     def record_log(self, line: LogLine) -> None:
         self._observe(line.t_utc_ns, line.t_mono_ns)
-        self._write("/log", line.t_mono_ns, {
-            "timestamp": schemas.time_field(self.timebase.utc_ns(line.t_mono_ns)),
-            "level": schemas.foxglove_log_level(line.level),
-            "message": line.message,
-            "name": line.name,
-            "file": line.file,
-            "line": max(0, line.line),
-            "t_mono_ns": line.t_mono_ns,
-        })
+        self._write("/log", line.t_mono_ns, messages.log_message(line, self.stamp))
 
     # ----------------------------------------------------------------- tick
 
@@ -567,71 +425,24 @@ class Recorder:
         self._state_unwritten = False
         # A repeat (``now`` given) is logged when it is made: a state received up to
         # ``state_interval_s`` ago would otherwise land behind newer messages.
-        self._write("/vehicle/state", self._last_state_written_ns, {
-            "timestamp": schemas.time_field(self.timebase.utc_ns(vs.t_mono_ns)),
-            "t_mono_ns": vs.t_mono_ns,
-            "mode": vs.mode,
-            "armed": vs.armed,
-            "battery_voltage_v": _finite(vs.battery_voltage_v),
-            "battery_remaining_pct": _finite(vs.battery_remaining_pct),
-            "fix_type": vs.fix_type,
-            "satellites": vs.satellites,
-            "hdop": _finite(vs.hdop),
-            "link_ok": vs.link_ok,
-        })
+        self._write("/vehicle/state", self._last_state_written_ns,
+                    messages.vehicle_state_message(vs, self.stamp))
 
     def _write_placements(self, placed: list[Placement]) -> None:
         for p in placed:
-            r = p.reading
-            self._write("/depth", r.t_mono_ns, {
-                "timestamp": schemas.time_field(self.timebase.utc_ns(p.t_sounding_mono_ns)),
-                "t_mono_ns": r.t_mono_ns,
-                "t_sounding_mono_ns": p.t_sounding_mono_ns,
-                "depth_m": _finite(r.depth_m),
-                "raw_depth_m": _finite(r.raw_depth_m),
-                "offset_m": _finite(r.offset_m),
-                "temperature_c": _finite(r.temperature_c),
-                "sentence": r.sentence,
-                "talker": r.talker,
-                "source": r.source,
-                "latitude": p.latitude,
-                "longitude": p.longitude,
-                "position_age_s": p.position_age_s,
-                "bracket_s": p.bracket_s,
-                "flags": list(p.flags),
-                "valid": p.valid,
-            })
+            kind = sensor_kinds.for_reading(p.reading)
+            if kind is not None:
+                kind.write_placed(self, p)
 
     # ---------------------------------------------------------------- track
 
     def _track_add(self, lat: float, lon: float) -> None:
-        pts = self._track.points
-        if pts:
-            plat, plon = pts[-1]
-            dy = (lat - plat) * 111_320.0
-            dx = (lon - plon) * 111_320.0 * math.cos(math.radians(lat))
-            if dx * dx + dy * dy < self.settings.track_min_step_m**2:
-                return
-        pts.append((lat, lon))
-        self._track.dirty = True
-        if len(pts) > self.settings.track_max_points:
-            # Halve the resolution, keep the newest point: the Map panel needs the shape.
-            self._track.points = pts[:-1:2] + [pts[-1]]
+        self._track.add(lat, lon, self.settings.track_min_step_m, self.settings.track_max_points)
 
     def _track_emit(self, now: int) -> None:
-        tr = self._track
-        if not tr.dirty or len(tr.points) < 2:
-            return
-        if tr.last_emit_ns is not None and now - tr.last_emit_ns < int(self.settings.track_interval_s * 1e9):
-            return
-        tr.last_emit_ns = now
-        tr.dirty = False
-        geo = {
-            "type": "Feature",
-            "properties": {"name": "track", "run": self._run_id},
-            "geometry": {"type": "LineString", "coordinates": [[lon, lat] for lat, lon in tr.points]},
-        }
-        self._write("/track", now, {"geojson": json.dumps(geo, separators=(",", ":")), "t_mono_ns": now})
+        geo = self._track.due(now, self.settings.track_interval_s, self._run_id)
+        if geo is not None:
+            self._write("/track", now, {"geojson": geo, "t_mono_ns": now})
 
     # ---------------------------------------------------------------- files
 
@@ -691,7 +502,7 @@ class Recorder:
             return
         self._sink = sink
         self._opened_mono_ns = now
-        self._track = _Track()
+        self._track = Track()
         self._last_state_written_ns = None
         self.files.append(path)
         self.state = "recording"
@@ -735,82 +546,6 @@ class Recorder:
             return
         self._compact(sink.path)
 
-    def _compact(self, path: Path) -> None:
-        if self.compactor is not None:
-            self.compactor.submit(path)
-
-    def _resume_if_room(self, now: int) -> None:
-        """After a full disk stopped the run's file: a new part once there is room again."""
-        if now < self._resume.next_check_ns:
-            return
-        # A quota or a file-size limit does not show in the free space: back off
-        # after attempts that failed anyway (1, 2, 4, 8 s).
-        wait_s = RESUME_CHECK_S * 2 ** min(self._resume.failures, 3)
-        self._resume.next_check_ns = now + int(wait_s * 1e9)
-        try:
-            free = self._free_bytes(self.settings.logs_dir)
-        except OSError:
-            return
-        # Some room above the minimum, so that one flush does not fill it at once again.
-        if free < self.settings.min_free_bytes + RESUME_MARGIN_BYTES:
-            return
-        self._resume.wanted = False
-        self.state = "idle"
-        self._part += 1
-        self._open_part()
-        if self._sink is None:
-            self._part -= 1  # the part that could not start was removed: reuse its number
-            self._resume.failures += 1
-        else:
-            self._resume.failures = 0
-            log.warning("recorder: room on the disk again (%d kB free): recording resumed in "
-                        "%s", free // 1024, self._sink.path.name)
-            self._event(EventKind.RECORDER, f"resumed after a full disk: {self._sink.path.name}")
-            self.stop_reason = ""
-
-    def _space_ok(self) -> bool:
-        try:
-            free = self._free_bytes(self.settings.logs_dir)
-        except OSError:
-            return True
-        if free >= self.settings.min_free_bytes:
-            return True
-        self._stop(f"disk nearly full: {free // MiB} MiB free, "
-                   f"minimum {self.settings.min_free_bytes // MiB} MiB")
-        self._resume.wanted = True
-        return False
-
-    def _disk_guard(self) -> None:
-        self._space_ok()
-
-    def _stop(self, reason: str) -> None:
-        """Stop writing cleanly: event into the file, summary written, file closed."""
-        self.stop_reason = reason
-        log.error("recorder stopped: %s", reason)
-        self._event(EventKind.DISK_FULL, reason)
-        sink, self._sink = self._sink, None
-        self.state = "stopped"
-        if sink is not None:
-            try:
-                sink.close()
-            except OSError:
-                sink.abandon()
-            else:
-                self._compact(sink.path)  # skipped, unless the disk has room for the copy
-
-    def _fail(self, err: OSError) -> None:
-        """A write failed: keep what is on disk (``recover`` rebuilds it), raise the event."""
-        sink, self._sink = self._sink, None
-        if sink is not None:
-            sink.abandon()
-        self.state = "stopped"
-        full = err.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
-        self.stop_reason = f"{'disk full' if full else 'write error'}: {err}"
-        log.error("recorder stopped: %s", self.stop_reason)
-        self._event(EventKind.DISK_FULL if full else EventKind.RECORDER, self.stop_reason)
-        self._resume.wanted = full
-
-
 class RecorderLogHandler(logging.Handler):
     """A logging handler that sends the daemon's log lines to ``/log``."""
 
@@ -826,16 +561,6 @@ class RecorderLogHandler(logging.Handler):
             self.recorder.record_log(LogLine.from_record(record, clock.monotonic_ns(), clock.time_ns()))
         except Exception:
             self.handleError(record)
-
-
-def _finite(x: float | None) -> float | None:
-    return x if x is not None and math.isfinite(x) else None
-
-
-def _heading(deg: float) -> float:
-    """0 <= heading < 360 (``-1e-17 % 360`` is 360.0 in floating point)."""
-    h = deg % 360.0
-    return 0.0 if h >= 360.0 else h
 
 
 def _fsync_close(fd: int) -> None:

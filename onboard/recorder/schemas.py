@@ -9,30 +9,21 @@ required: a field that is unknown is ``null``, never absent.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator, Mapping
 from typing import Any
 
-from drivers.errors import REJECT_REASONS
-from onboard.recorder.inputs import MISSION_EVENT_KINDS
+from onboard.common.event_kinds import MISSION_EVENT_KINDS
+from onboard.sensors import registry as sensor_kinds
+from onboard.sensors.registry import INT_OR_NULL, MONO, NUM_OR_NULL, TIME, Topic
 
 MESSAGE_ENCODING = "json"
 SCHEMA_ENCODING = "jsonschema"
 PROFILE = ""
 
-_TIME: dict[str, Any] = {
-    "type": "object",
-    "title": "time",
-    "properties": {
-        "sec": {"type": "integer", "minimum": 0},
-        "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999},
-    },
-    "required": ["sec", "nsec"],
-}
-_MONO: dict[str, Any] = {
-    "type": "integer",
-    "description": "the Pi's monotonic receipt time, ns (CLOCK_MONOTONIC)",
-}
-_NUM_OR_NULL: dict[str, Any] = {"type": ["number", "null"]}
-_INT_OR_NULL: dict[str, Any] = {"type": ["integer", "null"]}
+_TIME = TIME
+_MONO = MONO
+_NUM_OR_NULL = NUM_OR_NULL
+_INT_OR_NULL = INT_OR_NULL
 
 
 def _enum(title: str, names: list[str]) -> dict[str, Any]:
@@ -97,71 +88,6 @@ GEOJSON: dict[str, Any] = {
         "t_mono_ns": _MONO,
     },
     "required": ["geojson"],
-}
-
-DEPTH_FLAGS = [
-    # the depth driver's (drivers/depth.py) ...
-    "out_of_range", "no_bottom", "unknown_draft",
-    # ... a sentence it rejected ("rejected" and the reason: never a depth) ...
-    "rejected", *REJECT_REASONS,
-    # ... and the placement's (onboard/recorder/placement.py)
-    "wide_bracket", "long_gap", "extrapolated", "no_position", "stale_link", "position_not_vouched",
-]
-
-DEPTH_SAMPLE: dict[str, Any] = {
-    "title": "riverine.DepthSample",
-    "description": "One sounding, placed at the boat's position at the sounding's time",
-    "type": "object",
-    "properties": {
-        "timestamp": {**_TIME, "description": "the sounding's UTC time"},
-        "t_mono_ns": _MONO,
-        "t_sounding_mono_ns": {
-            "type": "integer",
-            "description": "receipt time minus the sounder's latency, monotonic ns",
-        },
-        "depth_m": {**_NUM_OR_NULL, "description": "below the water surface"},
-        "raw_depth_m": {**_NUM_OR_NULL, "description": "below the transducer"},
-        "offset_m": {**_NUM_OR_NULL, "description": "transducer depth below the surface"},
-        "temperature_c": _NUM_OR_NULL,
-        "sentence": {"type": "string", "description": "the raw NMEA sentence"},
-        "talker": {"type": "string"},
-        "source": {"enum": ["DPT", "DBT", "DBS"]},
-        "latitude": {**_NUM_OR_NULL, "description": "degrees, at the sounding's time"},
-        "longitude": {**_NUM_OR_NULL, "description": "degrees, at the sounding's time"},
-        "position_age_s": {
-            **_NUM_OR_NULL,
-            "description": "sounding time minus the time of the earlier fix used",
-        },
-        "bracket_s": {**_NUM_OR_NULL, "description": "time between the bracketing fixes"},
-        "flags": {"type": "array", "items": {"enum": DEPTH_FLAGS}, "uniqueItems": True},
-        "valid": {"type": "boolean", "description": "usable for the depth map"},
-    },
-    "required": [
-        "timestamp", "t_mono_ns", "t_sounding_mono_ns", "depth_m", "raw_depth_m", "offset_m",
-        "temperature_c", "sentence", "talker", "source", "latitude", "longitude",
-        "position_age_s", "bracket_s", "flags", "valid",
-    ],
-}
-
-SIDESCAN_STATUS: dict[str, Any] = {
-    "title": "riverine.SidescanStatus",
-    "description": "One side-scan sonar status sentence",
-    "type": "object",
-    "properties": {
-        "timestamp": _TIME,
-        "t_mono_ns": _MONO,
-        "recording": {"type": ["boolean", "null"]},
-        "ping_hz": _NUM_OR_NULL,
-        "range_m": {**_NUM_OR_NULL, "description": "range per side"},
-        "file": {"type": ["string", "null"], "description": "current recording file"},
-        "error_mask": {**_INT_OR_NULL, "description": "the sonar's error bitmask"},
-        "errors": {"type": "array", "items": {"type": "string"}, "description": "error names"},
-        "sentence": {"type": "string"},
-    },
-    "required": [
-        "timestamp", "t_mono_ns", "recording", "ping_hz", "range_m", "file", "error_mask",
-        "errors", "sentence",
-    ],
 }
 
 VEHICLE_STATE: dict[str, Any] = {
@@ -251,21 +177,6 @@ GNSS_RAW: dict[str, Any] = {
     ],
 }
 
-WATER_TEMPERATURE: dict[str, Any] = {
-    "title": "riverine.WaterTemperature",
-    "description": "The water temperature at the transducer (NMEA MTW from the sounder)",
-    "type": "object",
-    "properties": {
-        "timestamp": _TIME,
-        "t_mono_ns": _MONO,
-        "temperature_c": {**_NUM_OR_NULL, "description": "degrees Celsius"},
-        "talker": {"type": "string"},
-        "sentence": {"type": "string", "description": "the raw NMEA sentence"},
-    },
-    "required": ["timestamp", "t_mono_ns", "temperature_c", "talker", "sentence"],
-}
-
-
 def _mission_event(kinds: tuple[str, ...]) -> dict[str, Any]:
     return {
         "title": "riverine.MissionEvent",
@@ -285,24 +196,54 @@ def _mission_event(kinds: tuple[str, ...]) -> dict[str, Any]:
 
 MISSION_EVENT: dict[str, Any] = _mission_event(MISSION_EVENT_KINDS)
 
-#: topic -> JSON schema, in the order channels are registered.
-TOPICS: dict[str, dict[str, Any]] = {
-    "/gps/fix": LOCATION_FIX,
-    "/depth": DEPTH_SAMPLE,
-    "/sidescan/status": SIDESCAN_STATUS,
-    "/vehicle/state": VEHICLE_STATE,
-    "/mission/events": MISSION_EVENT,
-    "/log": LOG,
-    "/track": GEOJSON,
-    "/mission/plan": GEOJSON,
-    "/attitude": ATTITUDE,
-    "/gnss/raw": GNSS_RAW,
-    "/water/temperature": WATER_TEMPERATURE,
-}
+#: The topics that are no sensor kind's (the kinds' are in onboard/sensors), by their
+#: place among the log's channels: channels are registered in ``order`` (the sensor
+#: kinds' slot in: /depth 20, /sidescan/status 30, /water/temperature 110, a new kind
+#: after all of these), lazy ones at their first message.
+CORE_TOPICS = (
+    Topic("/gps/fix", LOCATION_FIX, order=10, lazy=False),
+    Topic("/vehicle/state", VEHICLE_STATE, order=40, lazy=False, latched=True),
+    Topic("/mission/events", MISSION_EVENT, order=50, lazy=False),
+    Topic("/log", LOG, order=60, lazy=False),
+    Topic("/track", GEOJSON, order=70, lazy=False, latched=True),
+    Topic("/mission/plan", GEOJSON, order=80, lazy=False, latched=True),
+    Topic("/attitude", ATTITUDE, order=90),
+    Topic("/gnss/raw", GNSS_RAW, order=100),
+)
 
-#: Channels registered at their first message rather than when a file opens: a file
-#: without attitude, raw GNSS or water temperature stays what it was before they existed.
-LAZY_TOPICS = frozenset({"/attitude", "/gnss/raw", "/water/temperature"})
+
+class _Topics(Mapping[str, dict[str, Any]]):
+    """topic -> JSON schema, in the order channels are registered: the core topics and
+    every registered sensor kind's (read again when a kind is registered)."""
+
+    def __init__(self) -> None:
+        self._generation = -1
+        self._topics: dict[str, Topic] = {}
+
+    def all(self) -> dict[str, Topic]:
+        if self._generation != sensor_kinds.generation():
+            merged = sorted((*CORE_TOPICS, *sensor_kinds.topics()), key=lambda t: t.order)
+            self._topics = {t.name: t for t in merged}
+            self._generation = sensor_kinds.generation()
+        return self._topics
+
+    def __getitem__(self, topic: str) -> dict[str, Any]:
+        return self.all()[topic].schema
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.all())
+
+    def __len__(self) -> int:
+        return len(self.all())
+
+
+TOPICS = _Topics()
+
+
+def topic(name: str) -> Topic:
+    """The topic called ``name`` (KeyError if there is none)."""
+    return TOPICS.all()[name]
+
 
 #: The MCAP metadata record with the boat's geometry and correction settings.
 SURVEY_SETUP_METADATA = "riverine.survey_setup"
@@ -344,10 +285,7 @@ def plan_geojson(plan: bytes) -> str | None:
     }, separators=(",", ":"))
 
 
-def time_field(utc_ns: int) -> dict[str, int]:
-    """A Foxglove ``time`` ({sec, nsec}) from UTC nanoseconds."""
-    sec, nsec = divmod(max(utc_ns, 0), 1_000_000_000)
-    return {"sec": sec, "nsec": nsec}
+time_field = sensor_kinds.time_field
 
 
 def foxglove_log_level(python_level: int) -> int:

@@ -65,9 +65,9 @@ class Sink:
         self._writer.start(profile=schemas.PROFILE, library=library)
         self._channels: dict[str, int] = {}
         self._seq: dict[str, int] = {}
-        for topic in schemas.TOPICS:
-            if topic not in schemas.LAZY_TOPICS:
-                self._register(topic)
+        for topic in schemas.TOPICS.all().values():
+            if not topic.lazy:
+                self._register(topic.name)
         self._oldest_unsynced_ns: int | None = None
         # The reorder window: (log_time, arrival number, receipt, topic, data), a heap.
         self._held: list[tuple[int, int, int, str, bytes]] = []
