@@ -35,19 +35,20 @@ import enum
 import logging
 import time
 from collections.abc import AsyncIterator, Callable, Mapping
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any, Generic, Self, TypeVar
 
 from drivers.backoff import Backoff
-from drivers.errors import DriverConfigError, DriverRuntimeError
-from drivers.nmea import MAX_LINE_BYTES, NmeaDecoder
-from drivers.settings import wrong_types
+from drivers.errors import DriverRuntimeError
+from drivers.nmea import NmeaDecoder
+from drivers.port import PortConfig as PortConfig
+from drivers.port import check_field_types as check_field_types
+from drivers.port import config_from_dict as config_from_dict
 from drivers.transport import PortLost, PortReader, Received, open_port_async
 
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
-C = TypeVar("C")
 
 #: How often the supervisor wakes when nothing arrives (state and timer checks).
 TICK_S = 0.1
@@ -65,64 +66,6 @@ class SessionState(enum.StrEnum):
     DISCONNECTED = "disconnected"
     CONNECTED = "connected"
     SILENT = "silent"
-
-
-def check_field_types(obj: Any, where: str) -> None:
-    """Reject values of the wrong type (a TOML string where a number belongs)."""
-    for name, hint, value in wrong_types(obj):
-        raise DriverConfigError(f"{where} {name}: expected {hint}, got {value!r}")
-
-
-def config_from_dict(cls: type[C], data: Mapping[str, Any], where: str) -> C:
-    """Build a config dataclass from a TOML/JSON table; unknown keys and wrong
-    types are :class:`DriverConfigError` naming ``where`` and the key."""
-    if not isinstance(data, Mapping):
-        raise DriverConfigError(f"{where}: expected a table, got {data!r}")
-    known = {f.name: f for f in fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - set(known))
-    if unknown:
-        raise DriverConfigError(f"{where}: unknown keys {unknown}; expected some of {sorted(known)}")
-    try:
-        return cls(**data)
-    except TypeError as err:
-        raise DriverConfigError(f"{where}: {err}") from err
-
-
-@dataclass(frozen=True, slots=True)
-class PortConfig:
-    """Where and how to open the device. Validated on construction."""
-
-    url: str
-    baudrate: int = 4800
-    require_checksum: bool = True
-    max_line_bytes: int = MAX_LINE_BYTES
-    silent_after_s: float = 3.0
-    open_timeout_s: float = 2.0
-    backoff_initial_s: float = 0.1
-    backoff_max_s: float = 1.0
-    queue_size: int = 256
-
-    def __post_init__(self) -> None:
-        check_field_types(self, "port")
-        if not self.url:
-            raise DriverConfigError("port url: expected a device path or URL, got ''")
-        if not 50 <= self.baudrate <= 4_000_000:
-            raise DriverConfigError(f"port baudrate: expected 50..4000000, got {self.baudrate}")
-        if not 8 <= self.max_line_bytes <= 65536:
-            raise DriverConfigError(
-                f"port max_line_bytes: expected 8..65536, got {self.max_line_bytes}"
-            )
-        for name in ("silent_after_s", "open_timeout_s", "backoff_initial_s", "backoff_max_s"):
-            value = getattr(self, name)
-            if not value > 0:
-                raise DriverConfigError(f"port {name}: expected > 0, got {value}")
-        if self.backoff_max_s < self.backoff_initial_s:
-            raise DriverConfigError(
-                f"port backoff_max_s: expected >= backoff_initial_s ({self.backoff_initial_s}),"
-                f" got {self.backoff_max_s}"
-            )
-        if self.queue_size < 1:
-            raise DriverConfigError(f"port queue_size: expected >= 1, got {self.queue_size}")
 
 
 @dataclass(frozen=True, slots=True)

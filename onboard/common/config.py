@@ -529,8 +529,10 @@ def describe_keys() -> list[tuple[str, str, str, str]]:
             if f.name in skip:
                 continue
             default: Any = f.default if f.default is not dataclasses.MISSING else ""
-            rows.append((f"{prefix}{f.name}", type_name(hints[f.name]), repr(default),
-                         note + f.metadata.get("doc", "")))
+            choices = f.metadata.get("choices")
+            tp = "one of " + ", ".join(map(repr, choices())) if choices else type_name(hints[f.name])
+            doc = f.metadata["doc_of"]() if "doc_of" in f.metadata else f.metadata.get("doc", "")
+            rows.append((f"{prefix}{f.name}", tp, repr(default), note + doc))
 
     add("", Config, skip=(*_SECTIONS, "sensors"))
     for sec, cls in _SECTIONS.items():

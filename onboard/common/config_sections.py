@@ -42,9 +42,11 @@ class SensorConfig:
     in ``onboard/sensors``) are in ``settings``, None for a kind without any."""
 
     name: str
-    kind: str = field(default="depth", metadata=meta(
-        "the sensor's kind (onboard/sensors): depth: NMEA 0183 sounder (DPT/DBT/DBS/MTW); "
-        "sidescan: side-scan status sentence", _sensor_kind))
+    kind: str = field(default="depth", metadata={
+        **meta("the sensor's kind (onboard/sensors)", _sensor_kind),
+        # `riverine config keys` lists the registered kinds and what each is
+        "choices": sensor_kinds.names,
+        "doc_of": lambda: "; ".join(f"{k.name}: {k.doc}" for k in sensor_kinds.kinds().values())})
     url: str = field(default="/dev/ttyUSB0", metadata=meta(
         "serial device or pyserial URL", serial_url))
     baud: int = field(default=4800, metadata=meta("baud rate", baud_rate))
