@@ -215,6 +215,9 @@ def register(kind: SensorKind) -> SensorKind:
     """Add ``kind`` (a second kind of the same name replaces the first: a reload)."""
     if not kind.name or not kind.name.isidentifier():
         raise ValueError(f"sensor kind {kind.name!r}: expected a lower-case identifier")
+    if not kind.status_key or kind.status_key in RESERVED_STATUS_KEYS:
+        raise ValueError(f"sensor kind {kind.name!r}: status_key {kind.status_key!r} is "
+                         "empty or the daemon's own")
     taken = {t.name for k in _KINDS.values() if k.name != kind.name for t in k.topics}
     clash = sorted(taken & {t.name for t in kind.topics})
     if clash:
@@ -224,6 +227,20 @@ def register(kind: SensorKind) -> SensorKind:
     _BY_TYPE.clear()
     _generation += 1
     return kind
+
+
+def unregister(name: str) -> None:
+    """Remove the kind called ``name`` (a test's kind, after the test)."""
+    global _generation
+    if _KINDS.pop(name, None) is not None:
+        _BY_TYPE.clear()
+        _generation += 1
+
+
+#: Status keys the daemon's status already has: no kind may take one.
+RESERVED_STATUS_KEYS = frozenset({"boat_id", "version", "pid", "locks", "uptime_s", "sentence",
+                                  "health", "mission", "vehicle", "tasks", "sensors",
+                                  "recorder", "live"})
 
 
 def _load() -> None:

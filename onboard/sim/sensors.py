@@ -1,4 +1,6 @@
-"""The simulated depth sounder and side-scan, as they appear on their serial lines.
+"""The simulated depth sounder and side-scan, as they appear on their serial lines,
+and what any sensor kind's simulated twin is (:class:`Twin`, from its kind's
+``twin()`` in ``onboard/sensors``; :func:`run_twins` runs twins on their own clock).
 
 **Depth sounder** (CruzPro-style NMEA 0183, talker ``SD``): every sounding produces
 ``$SDDPT,<depth below transducer m>,<transducer offset m>`` and
@@ -26,7 +28,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import reduce
-from typing import IO, Any
+from typing import IO, Any, Protocol
 
 from onboard.sim.clock import SimClock
 from onboard.sim.serialport import Device
@@ -36,6 +38,47 @@ def nmea(body: str) -> bytes:
     """``$<body>*hh\\r\\n`` with the XOR checksum of ``body``."""
     cs = reduce(lambda a, c: a ^ ord(c), body, 0)
     return f"${body}*{cs:02X}\r\n".encode("ascii")
+
+
+@dataclass(frozen=True, slots=True)
+class World:
+    """What a simulated sensor may measure at simulated time ``t`` (None: not simulated)."""
+
+    t: float
+    lon: float | None = None
+    lat: float | None = None
+    depth_m: float | None = None
+    water_temperature_c: float = 12.5
+
+
+class Twin(Protocol):
+    """A sensor kind's simulated device (``SensorKind.twin(device, clock, **options)``):
+    the next simulated time it has something to do, and doing what is due by ``t``."""
+
+    def next_time(self) -> float: ...
+
+    def run_due(self, t: float, world: World) -> None: ...
+
+
+async def run_twins(twins: list[Twin], clock: SimClock, world: Callable[[float], World],
+                    stop: Callable[[], bool], idle_s: float = 0.05) -> None:
+    """Run ``twins`` on ``clock`` until ``stop()``: each due event at its simulated time,
+    the wall clock followed (a sensor's twin without the boat around it)."""
+    import asyncio
+
+    while not stop():
+        target = clock.target()
+        while True:
+            t = min((tw.next_time() for tw in twins), default=math.inf)
+            if t > target:
+                break
+            clock.advance_to(t)
+            here = world(t)
+            for tw in twins:
+                if tw.next_time() <= t:
+                    tw.run_due(t, here)
+        clock.advance_to(target)
+        await asyncio.sleep(idle_s)
 
 
 @dataclass
@@ -207,6 +250,17 @@ class Sounder:
                 self.sent += 1
                 self._write_truth(p.truth, sent=True, reason=None, t_sent=t)
 
+    def run_due(self, t: float, world: World) -> None:
+        """As a :class:`Twin` (the runner sounds itself, with its hydrography): a sounding
+        of ``world.depth_m`` when due, the MTW, then the wire."""
+        if self.next_sounding <= t:
+            depth = math.nan if world.depth_m is None else world.depth_m
+            self.sound(t, 0.0, 0.0, world.lon or 0.0, world.lat or 0.0, depth)
+        if self.next_mtw <= t:
+            self.temperature_c = world.water_temperature_c
+            self.mtw(t)
+        self.flush_due(t)
+
     def _write_truth(self, truth: dict[str, Any], *, sent: bool, reason: str | None,
                      t_sent: float | None) -> None:
         if self.truth is None:
@@ -257,6 +311,12 @@ class Sidescan:
     def flush_due(self, t: float) -> None:
         for p in self.wire.pop_due(t):
             self.wire.device.write(p.data)
+
+    def run_due(self, t: float, world: World) -> None:
+        """As a :class:`Twin`: the status sentence when due, then the wire."""
+        if self.next_status <= t:
+            self.status(t)
+        self.flush_due(t)
 
 
 class Gauges:
