@@ -211,3 +211,40 @@ def _status(sock: str) -> dict[str, Any]:
     with contextlib.redirect_stdout(js):
         assert main(["status", "--socket", sock, "--json"]) == 0
     return {"text": text.getvalue(), "json": json.loads(js.getvalue())}
+
+
+def test_the_simulator_runs_a_kinds_twin_found_in_the_registry(
+        thermometer: ModuleType, tmp_path: Path) -> None:
+    """``riverine sim --twin thermometer:PATH``: the simulator asks the registry for the
+    kind's twin and runs it on its clock, on a pty published at PATH."""
+    import os
+
+    from onboard.sim.errors import SimConfigError
+    from onboard.sim.inproc import InProcessSim
+    from onboard.sim.runner import SimConfig
+
+    reach = str(Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson")
+    cfg = SimConfig(map_path=reach, listen=[], depth_link=str(tmp_path / "depth"),
+                    sidescan_link=str(tmp_path / "sidescan"),
+                    twins=[f"thermometer:{tmp_path / 'therm'}"])
+    sim = InProcessSim(cfg)
+    try:
+        fd = os.open(tmp_path / "therm", os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+        got = b""
+        end = sim.clock.t + 5.0
+        while sim.clock.t < end:
+            sim.run_until(min(end, sim.clock.t + 0.5))
+            try:
+                got += os.read(fd, 65536)
+            except BlockingIOError:
+                pass
+        os.close(fd)
+    finally:
+        sim.close()
+    lines = [ln for ln in got.split(b"\r\n") if ln]
+    assert len(lines) >= 8, lines  # 2 a second for 5 simulated seconds
+    assert all(ln.startswith(b"$YXMTW,12.50,C*") for ln in lines), lines[:3]
+
+    with pytest.raises(SimConfigError, match="no sensor kind 'lidar'"):
+        InProcessSim(SimConfig(map_path=reach, listen=[], depth_link=str(tmp_path / "d2"),
+                               sidescan_link=str(tmp_path / "s2"), twins=["lidar:/tmp/x"]))

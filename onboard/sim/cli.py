@@ -25,6 +25,9 @@ def register(subparsers: Any) -> None:
                    help="where the sounder writes: a path (a pty is published there as a symlink) "
                    "or a serial port / pyserial URL (default: a pty in a temporary directory)")
     p.add_argument("--sidescan-link", metavar="PATH_OR_URL", help="same, for the side-scan status")
+    p.add_argument("--twin", action="append", default=[], metavar="KIND:PATH",
+                   help="also simulate a sensor of a registered kind (onboard/sensors) on a pty "
+                   "published at PATH (repeatable)")
     p.add_argument("--truth", metavar="FILE", help="append ground truth of every sounding (JSON lines)")
     p.add_argument("--home", metavar="LON,LAT", help="launch point (default: mid-channel at the upstream end)")
     p.add_argument("--control", metavar="PATH", help="Unix socket of the fault-control interface")
@@ -213,6 +216,7 @@ def _run(args: argparse.Namespace) -> int:
         speedup=args.speedup,
         depth_link=args.depth_link,
         sidescan_link=args.sidescan_link,
+        twins=list(args.twin),
         truth=args.truth,
         home=_pair(args.home, "--home"),
         control=args.control,

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from onboard.common.signals import on_signals
+from onboard.sensors import registry as sensor_kinds
 from onboard.sim.bathymetry import Bathymetry, Hydro, HydroSettings
 from onboard.sim.clock import SimClock
 from onboard.sim.endpoint import MavlinkEndpoint
@@ -34,7 +35,7 @@ from onboard.sim.mavlink_io import Channel, Transports
 from onboard.sim.modes import MANUAL
 from onboard.sim.physics import Boat, BoatLimits, BoatState
 from onboard.sim.river import River
-from onboard.sim.sensors import Gauges, Sidescan, Sounder
+from onboard.sim.sensors import Gauges, Sidescan, Sounder, Twin, World
 from onboard.sim.serialport import open_device
 from onboard.sim.vehicle import Vehicle
 
@@ -87,6 +88,9 @@ class SimConfig:
     hydro: HydroSettings | None = None
     gauges_dir: str | None = None  # write gauge CSVs here (needs hydro)
     gauge_interval_s: float = 60.0
+    #: Further sensors, ``KIND:PATH``: the twin of a registered sensor kind
+    #: (``onboard/sensors``) writing to a pty published at PATH (or a port or URL).
+    twins: list[str] = field(default_factory=list)
 
 
 @dataclass(order=True)
@@ -111,6 +115,10 @@ def parse_fault(spec: str) -> Scheduled:
 class Simulator:
     def __init__(self, cfg: SimConfig, clock: SimClock | None = None) -> None:
         self.cfg = cfg
+        unknown = [t for t in cfg.twins if t.partition(":")[0] not in sensor_kinds.names()]
+        if unknown:  # before any device is opened
+            raise SimConfigError(f"--twin {unknown[0]!r}: no sensor kind {unknown[0].partition(':')[0]!r};"
+                                 f" known: {', '.join(sensor_kinds.names())}")
         self.clock = clock if clock is not None else SimClock(cfg.speedup)
         self.river = _load_river(cfg.map_path, cfg.current_mps)
         self.bathy = Bathymetry(self.river, cfg.seed)
@@ -167,6 +175,7 @@ class Simulator:
                                noise_m=cfg.depth_noise_m, truth=self.truth_file, seed=cfg.seed,
                                boot_ms_of=self.vehicle.time_boot_ms)
         self.sidescan = Sidescan(self.sidescan_dev, self.clock)
+        self.twins: list[tuple[str, Any, Twin]] = [self._twin(spec) for spec in cfg.twins]
         self.hydro: Hydro | None = None
         self.gauges: Gauges | None = None
         if cfg.hydro is not None:
@@ -207,7 +216,7 @@ class Simulator:
             t = min(t, self.faults[0].t)
         if self.gauges is not None:
             t = min(t, self.gauges.next_time())
-        return t
+        return min([t, *(tw.next_time() for _n, _d, tw in self.twins)])
 
     def run_due(self, t: float, until_wall: float = math.inf) -> bool:
         """Run every event due at or before ``t``, in time order, physics kept exact.
@@ -240,6 +249,9 @@ class Simulator:
             if self.sidescan.next_status <= te:
                 self.sidescan.status(te)
             self.sidescan.flush_due(te)
+            for _name, _dev, twin in self.twins:
+                if twin.next_time() <= te:
+                    twin.run_due(te, self._world(te))
             while self.faults and self.faults[0].t <= te:
                 f = self.faults.pop(0)
                 self.inject(f.name, f.arg)
@@ -247,6 +259,16 @@ class Simulator:
         self.clock.advance_to(t)
         self.advance(t)
         return True
+
+    def _twin(self, spec: str) -> tuple[str, Any, Twin]:
+        name, _, link = spec.partition(":")
+        dev = open_device(link or str(self.tmpdir / name), 4800)
+        return name, dev, sensor_kinds.get(name).twin(dev, self.clock)
+
+    def _world(self, t: float) -> World:
+        s = self.boat.state
+        lon, lat = self.to_lonlat(s.x, s.y)
+        return World(t, lon, lat, float(self.bathy.depth(s.x, s.y)), self.sounder.temperature_c)
 
     def _sound(self, t: float) -> None:
         s = self.boat.state
@@ -443,6 +465,8 @@ class Simulator:
                       "rate_hz": self.cfg.depth_rate_hz, "latency_s": self.cfg.depth_latency_s,
                       "pty": getattr(self.depth_dev, "slave_name", None)},
             "sidescan": {"path": self.sidescan_dev.path, "pty": getattr(self.sidescan_dev, "slave_name", None)},
+            "twins": {name: {"path": dev.path, "pty": getattr(dev, "slave_name", None)}
+                      for name, dev, _t in self.twins},
             "control": self.control_path,
             "truth": self.cfg.truth,
             "home": [round(home_lon, 8), round(home_lat, 8)],
@@ -486,7 +510,7 @@ class Simulator:
         if self._server is not None:
             self._server.close()
         await self.transports.close()
-        for dev in (self.depth_dev, self.sidescan_dev):
+        for dev in (self.depth_dev, self.sidescan_dev, *(d for _n, d, _t in self.twins)):
             dev.close()
         if self.truth_file is not None:
             self.truth_file.close()
