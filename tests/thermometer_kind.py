@@ -25,7 +25,6 @@ from onboard.sensors.registry import (
     Recording,
     SensorConfig,
     SensorKind,
-    SensorLike,
     Topic,
     finite,
     fmt_num,
@@ -126,16 +125,9 @@ class ThermometerKind(SensorKind):
             "timestamp": rec.stamp(item.t_mono_ns), "t_mono_ns": item.t_mono_ns,
             "temperature_c": finite(item.temperature_c), "sentence": item.sentence})
 
-    def status(self, sensors: list[SensorLike], now_ns: int) -> dict[str, Any]:
-        for st in sensors:
-            d: dict[str, Any] = {"sensor": st.cfg.name, "state": st.state}
-            r = st.latest
-            if r is not None:
-                hot = r.temperature_c is not None and r.temperature_c > st.cfg.settings.max_temperature_c
-                d.update(temperature_c=r.temperature_c, hot=hot,
-                         age_s=round((now_ns - st.latest_mono_ns) / 1e9, 1))
-            return d
-        return {}
+    def latest_fields(self, latest: Any, cfg: SensorConfig) -> dict[str, Any]:
+        t = latest.temperature_c
+        return {"temperature_c": t, "hot": t is not None and t > cfg.settings.max_temperature_c}
 
     def status_line(self, d: Mapping[str, Any]) -> str:
         if "temperature_c" not in d:

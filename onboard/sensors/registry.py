@@ -180,12 +180,18 @@ class SensorKind:
 
     # -- status -----------------------------------------------------------------------
     def status(self, sensors: list[SensorLike], now_ns: int) -> dict[str, Any]:
-        """This kind's entry in ``riverine status`` (``{}`` when none is configured)."""
+        """This kind's entry in ``riverine status`` (``{}`` when none is configured): the
+        first sensor's name and state, and with a reading :meth:`latest_fields` and its age."""
         for st in sensors:
             d: dict[str, Any] = {"sensor": st.cfg.name, "state": st.state}
             if st.latest is not None:
+                d.update(self.latest_fields(st.latest, st.cfg))
                 d["age_s"] = round((now_ns - st.latest_mono_ns) / 1e9, 1)
             return d
+        return {}
+
+    def latest_fields(self, latest: Any, cfg: SensorConfig) -> dict[str, Any]:
+        """What :meth:`status` shows of the latest reading."""
         return {}
 
     def status_line(self, d: Mapping[str, Any]) -> str:

@@ -20,7 +20,6 @@ from onboard.sensors.registry import (
     Recording,
     SensorConfig,
     SensorKind,
-    SensorLike,
     Topic,
     finite,
     fmt_num,
@@ -85,16 +84,10 @@ class SidescanKind(SensorKind):
             "sentence": item.sentence,
         })
 
-    def status(self, sensors: list[SensorLike], now_ns: int) -> dict[str, Any]:
-        for st in sensors:
-            d: dict[str, Any] = {"sensor": st.cfg.name, "state": st.state}
-            s = st.latest
-            if s is not None:
-                d.update(recording=s.recording, ping_hz=s.ping_hz, range_m=s.range_m,
-                         file=s.file, errors=list(s.errors),
-                         age_s=round((now_ns - st.latest_mono_ns) / 1e9, 1))
-            return d
-        return {}
+    def latest_fields(self, latest: Any, cfg: SensorConfig) -> dict[str, Any]:
+        s = latest
+        return {"recording": s.recording, "ping_hz": s.ping_hz, "range_m": s.range_m,
+                "file": s.file, "errors": list(s.errors)}
 
     def status_line(self, d: Mapping[str, Any]) -> str:
         if d and "recording" not in d:
