@@ -248,3 +248,21 @@ def test_the_simulator_runs_a_kinds_twin_found_in_the_registry(
     with pytest.raises(SimConfigError, match="no sensor kind 'lidar'"):
         InProcessSim(SimConfig(map_path=reach, listen=[], depth_link=str(tmp_path / "d2"),
                                sidescan_link=str(tmp_path / "s2"), twins=["lidar:/tmp/x"]))
+
+
+def test_the_places_that_handle_sensors_name_no_kind() -> None:
+    """The hub, the daemon's recording, the recorder, its topic table, the live view, the
+    status view, the config and the simulator's runner find kinds in the registry: none
+    imports a kind's driver or module, or dispatches on a kind's reading type."""
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    places = ["onboard/daemon/sensor_hub.py", "onboard/daemon/recording.py", "onboard/daemon/app.py",
+              "onboard/daemon/live.py", "onboard/recorder/recorder.py", "onboard/recorder/schemas.py",
+              "onboard/recorder/sink.py", "onboard/cli/status_view.py", "onboard/cli/config.py",
+              "onboard/common/config.py", "onboard/common/config_sections.py"]
+    kind_code = re.compile(r"drivers\.(depth|sidescan)\b|onboard\.sensors\.(depth|sidescan)\b|"
+                           r"\b(DepthReading|TemperatureReading|SidescanStatus|DepthSession|"
+                           r"SidescanSession)\b|kind\s*==\s*.(depth|sidescan)|Literal\[.depth")
+    found = {p: kind_code.findall((root / p).read_text(encoding="utf-8")) for p in places}
+    assert {p: f for p, f in found.items() if f} == {}

@@ -42,8 +42,9 @@ def settings(cfg: Config, source: str = "") -> rec.RecorderSettings:
 
 def survey_setup(cfg: Config, source: str = "") -> dict[str, str]:
     """The ``riverine.survey_setup`` metadata (docs/contracts.md): the boat's geometry
-    from ``[geometry]`` and the depth sounder's settings (the first depth sensor's)."""
-    depth = next((s for s in cfg.sensors if s.kind == "depth"), None)
+    from ``[geometry]`` and the depth sounder's settings (the first sensor of a kind that
+    is the survey's ``sounder``)."""
+    depth = next((s for s in cfg.sensors if sensor_kinds.get(s.kind).sounder), None)
     g = cfg.geometry
     values: dict[str, Any] = {
         "antenna_to_transducer_m": list(g.antenna_to_transducer_m),

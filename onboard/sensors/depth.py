@@ -97,6 +97,7 @@ class DepthKind(SensorKind):
     topics = (Topic("/depth", DEPTH_SAMPLE, order=20, lazy=False),
               Topic("/water/temperature", WATER_TEMPERATURE, order=110))
     status_key = "depth"
+    sounder = True
 
     def session(self, cfg: SensorConfig) -> SerialSession[Any]:
         from drivers.depth import DepthConfig, DepthSession

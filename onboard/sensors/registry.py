@@ -152,6 +152,9 @@ class SensorKind:
     status_key: str = ""
     lost_events: frozenset[str] = frozenset()
     regained_events: frozenset[str] = frozenset()
+    #: The survey's sounder: the first sensor of such a kind gives ``riverine.survey_setup``
+    #: its draft (``offset_m``), latency and assumed sound speed (docs/contracts.md).
+    sounder: bool = False
 
     # -- the daemon -------------------------------------------------------------------
     def session(self, cfg: SensorConfig) -> SerialSession[Any]:
