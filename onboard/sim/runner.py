@@ -112,13 +112,18 @@ def parse_fault(spec: str) -> Scheduled:
         raise SimConfigError(f"--fault {spec!r}: T and ARG must be numbers") from err
 
 
+def _twins_checked(cfg: SimConfig) -> SimConfig:
+    """``cfg``, once every ``--twin`` names a registered sensor kind."""
+    unknown = [t for t in cfg.twins if t.partition(":")[0] not in sensor_kinds.names()]
+    if unknown:
+        raise SimConfigError(f"--twin {unknown[0]!r}: no sensor kind {unknown[0].partition(':')[0]!r};"
+                             f" known: {', '.join(sensor_kinds.names())}")
+    return cfg
+
+
 class Simulator:
     def __init__(self, cfg: SimConfig, clock: SimClock | None = None) -> None:
-        self.cfg = cfg
-        unknown = [t for t in cfg.twins if t.partition(":")[0] not in sensor_kinds.names()]
-        if unknown:  # before any device is opened
-            raise SimConfigError(f"--twin {unknown[0]!r}: no sensor kind {unknown[0].partition(':')[0]!r};"
-                                 f" known: {', '.join(sensor_kinds.names())}")
+        self.cfg = _twins_checked(cfg)  # before any device is opened
         self.clock = clock if clock is not None else SimClock(cfg.speedup)
         self.river = _load_river(cfg.map_path, cfg.current_mps)
         self.bathy = Bathymetry(self.river, cfg.seed)
