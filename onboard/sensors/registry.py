@@ -222,6 +222,7 @@ def generation() -> int:
 
 def register(kind: SensorKind) -> SensorKind:
     """Add ``kind`` (a second kind of the same name replaces the first: a reload)."""
+    global _generation
     if not kind.name or not kind.name.isidentifier():
         raise ValueError(f"sensor kind {kind.name!r}: expected a lower-case identifier")
     if not kind.status_key or kind.status_key in RESERVED_STATUS_KEYS:
@@ -231,7 +232,6 @@ def register(kind: SensorKind) -> SensorKind:
     clash = sorted(taken & {t.name for t in kind.topics})
     if clash:
         raise ValueError(f"sensor kind {kind.name!r}: topics {clash} belong to another kind")
-    global _generation
     _KINDS[kind.name] = kind
     _BY_TYPE.clear()
     _generation += 1
@@ -310,8 +310,8 @@ def event_meaning(ev: SessionEvent, kind: SensorKind | None) -> str:
     return "other"
 
 
-#: Each kind's check of the config's ``kind`` value.
 def kind_problem(value: str) -> str | None:
+    """The config's check of a ``kind`` value: None, or the kinds it may be."""
     known = names()
     return None if value in known else f"expected one of {', '.join(known)}"
 
