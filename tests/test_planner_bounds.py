@@ -15,7 +15,7 @@ from shapely.geometry import Polygon
 from missions.geo import LocalProjection
 from missions.maps import MapProvenance, RiverMap, from_polygon
 from missions.planner.base import PlanParams
-from missions.planner.bounds import lcover_crossings
+from missions.planner.bounds import lcover_crossings, lcover_lanes
 from missions.planner.pipeline import plan_path
 from onboard.cli.main import main
 
@@ -38,10 +38,31 @@ def test_lcover_bound_is_the_passes_with_parity(width: float, passes: int) -> No
     c, w = lcover_crossings(path.frame, params)
     assert set(c.tolist()) == {passes}
     length = float(path.frame.stations[-1].u_m - path.frame.stations[0].u_m)
-    assert path.bound_m == pytest.approx(passes * length, rel=1e-6)
+    # The passes, and the U-turns joining them at both ends: (passes - 1) / 2 at each, each across
+    # the gap between neighbouring lanes (the free chord less the outer lanes' inset, over passes - 1).
+    e0 = 10.0 / 2 - params.margin_m - 0.5 - params.tolerance_m
+    free = path.frame.stations[0].free_length_m
+    assert path.bound_m == pytest.approx(passes * length + (free - 2 * e0), rel=1e-4)
     plan_len = float(sum(math.hypot(*(b - a)) for a, b in zip(path.pts[:-1], path.pts[1:], strict=True)))
     # A bound: the plan is never shorter, and on a plain strip it is close to it.
     assert path.bound_m <= plan_len <= 1.10 * path.bound_m
+
+
+def test_lcover_bound_charges_lanes_that_end() -> None:
+    """A strip 40 m wide for 300 m and 20 m wide for 300 m: the bound's lanes go from 5 to 3 (the
+    two that end are joined by a U-turn), not 5 all the way, and the bound is at least the passes'."""
+    poly = Polygon([(0, -20), (300, -20), (300, -10), (600, -10), (600, 10), (300, 10), (300, 20), (0, 20)])
+    wgs = PROJ.geometry_to_wgs84(poly)
+    s, e = PROJ.to_wgs84(0.0, 0.0), PROJ.to_wgs84(600.0, 0.0)
+    river = from_polygon(wgs, PROV, start=(float(s[0]), float(s[1])), end=(float(e[0]), float(e[1])))
+    params = PlanParams(spacing_m=10.0)
+    path = plan_path(river, "lcover", params)
+    k, total = lcover_lanes(path.frame, params)
+    c, w = lcover_crossings(path.frame, params)
+    assert (k >= c).all() and set(k.tolist()) == {5, 3}
+    assert float((c * w).sum()) < total == path.bound_m
+    plan_len = float(sum(math.hypot(*(b - a)) for a, b in zip(path.pts[:-1], path.pts[1:], strict=True)))
+    assert path.bound_m <= plan_len
 
 
 def test_return_plans_bound_even_crossings() -> None:

@@ -28,7 +28,7 @@ import numpy as np
 
 from missions.planner.base import PlanParams
 from missions.planner.current import Current
-from missions.planner.frame import ReachFrame
+from missions.planner.frame import INSET_M, ReachFrame
 from missions.planner.lcover import FewestPasses
 from missions.planner.timing import BoatModel
 
@@ -53,9 +53,55 @@ def lcover_crossings(frame: ReachFrame, params: PlanParams) -> tuple[np.ndarray,
     return c, station_weights(u)
 
 
-def lcover_bound_m(frame: ReachFrame, params: PlanParams) -> float:
+def lane_gaps(frame: ReachFrame, params: PlanParams, k: np.ndarray) -> np.ndarray:
+    """(stations, len(k)): the gap between neighbouring lanes of a k-lane layout at each station.
+
+    The pattern spreads its lanes (passes, and an even count's middle transit) evenly over the
+    free chord, the outer ones ``e0`` in from its ends (:func:`missions.planner.lcover.pass_point`)."""
+    s = params.spacing_m
+    e0 = max(0.0, s / 2.0 - params.margin_m - INSET_M - params.tolerance_m)
+    free = np.asarray([st.free_length_m for st in frame.stations], float)
+    span = np.maximum(free - 2.0 * np.minimum(e0, free / 2.0), 0.0)
+    out: np.ndarray = span[:, None] / np.maximum(np.asarray(k, float)[None, :] - 1.0, 1.0)
+    return out
+
+
+def lcover_lanes(frame: ReachFrame, params: PlanParams) -> tuple[np.ndarray, float]:
+    """The cheapest lane counts k_i ≥ c_i (same parity) and their length: the L-Cover bound.
+
+    Lanes start and end only in pairs, each pair joined by a U-turn across the gap between
+    neighbouring lanes (:func:`lane_gaps`, at the larger of the two counts): going from k to
+    k' lanes at a station costs |k − k'|/2 of them, and the reach's first and last stations
+    (k_0 − 1)/2 and (k_end − 1)/2 (the lanes there are joined pairwise, but the one the path
+    starts or ends on). Exact dynamic programming over the stations (docs/planner.md, Bounds).
+    """
     c, w = lcover_crossings(frame, params)
-    return float((c * w).sum())
+    if not len(c):
+        return c, 0.0
+    ks = np.arange(int(c.min()), int(c.max()) + 1, 2)
+    gaps = lane_gaps(frame, params, ks)
+    big = np.maximum.outer(np.arange(len(ks)), np.arange(len(ks)))  # the larger count's index
+    pairs = np.abs(np.subtract.outer(ks, ks)) / 2.0
+    first = 0 if params.end_behaviour != "return" else 1  # ``return`` ends beside v_s: no end U-turns owed
+    cost = np.where(ks >= c[0], ks * w[0] + gaps[0] * (ks - 1) / 2.0, np.inf)
+    arg = np.zeros((len(c), len(ks)), int)
+    for i in range(1, len(c)):
+        step = cost[:, None] + pairs * gaps[i][big]  # from k (rows) to k' (columns)
+        arg[i] = np.argmin(step, axis=0)
+        cost = np.where(ks >= c[i], step[arg[i], np.arange(len(ks))] + ks * w[i], np.inf)
+    if not first:
+        cost = cost + gaps[-1] * (ks - 1) / 2.0
+    j = int(np.argmin(cost))
+    total = float(cost[j])
+    out = np.empty(len(c), int)
+    for i in range(len(c) - 1, -1, -1):
+        out[i] = ks[j]
+        j = int(arg[i, j])
+    return out, total
+
+
+def lcover_bound_m(frame: ReachFrame, params: PlanParams) -> float:
+    return lcover_lanes(frame, params)[1]
 
 
 #: T-Cover's bound measures the free chord's ends' track over this much either way (m).

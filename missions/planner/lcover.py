@@ -134,6 +134,12 @@ TURNING_BUDGET_DEG_PER_KM = 300.0
 #: ... but fewer U-turns may lengthen the path by at most this fraction: U-turns are
 #: at line ends, not on the lines, and time on the water costs more.
 MAX_LENGTH_FOR_TURNS = 0.05
+#: ... and the waypoints' price never past this multiple of the passes' own length (Σ crossings ×
+#: station share: the pattern's bound without its U-turns, bounds.py): issue 23 holds each plan
+#: within 1.10 × its bound, and the sections' traversal leaves room for U-turns, ramps, transits
+#: and gap fill. Thames 1.119 → 1.087 × bound, its waypoints 14.8 → 16.9 per km (over issue 14's
+#: 15: the two targets do not meet there); no other shared river's waypoints set its price.
+MAX_TRAVERSAL_TO_PASSES = 1.06
 
 
 #: Waypoints per km a plan should stay under (issue 14: ≤ 15) ...
@@ -171,6 +177,15 @@ def lane_estimates(layouts: list[Layout], tolerance_m: float) -> tuple[float, fl
     points = int(shapely.get_num_points(shapely.simplify(geoms, [t for _, t in lanes])).sum()) - len(geoms)
     km = max(length / 1000.0, 1e-9)
     return LINE_TURNING_SCALE * turn / km, points / km
+
+
+def station_shares(u: FloatArray) -> FloatArray:
+    """Each station's share of the centreline: half the gap to each neighbour."""
+    if len(u) < 2:
+        return np.zeros(len(u))
+    mids = np.concatenate([[u[0]], 0.5 * (u[1:] + u[:-1]), [u[-1]]])
+    out: FloatArray = np.diff(mids)
+    return out
 
 
 def snake_uturns(sections: list[tuple[int, int, int]], channels: np.ndarray) -> float:
@@ -223,6 +238,8 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
         return line_deg_per_km + 180.0 * snake_uturns(sections, channels) / km <= TURNING_BUDGET_DEG_PER_KM
 
     blocks = 0  # the shortest wide section, in blocks: set at the cheapest price
+    c = np.asarray(counts, int)
+    passes = float(((c + (c % 2 == 0)) * station_shares(u)).sum())
     for _ in range(16):
         dp = ShortestSections(params.delta_w, price, min_blocks=max(blocks, 1), wide_passes=MIN_SECTION_PASSES)
         sections = off_tips(dp.clusters(u, counts), counts, channels, u, price)
@@ -233,7 +250,7 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
                 sections = off_tips(dp.clusters(u, counts), counts, channels, u, price)
         total = traversed(sections)
         base = min(base, total)
-        if chosen and total > (1.0 + MAX_LENGTH_FOR_TURNS) * base:
+        if chosen and (total > (1.0 + MAX_LENGTH_FOR_TURNS) * base or (turning_pick is not None and total > MAX_TRAVERSAL_TO_PASSES * passes)):
             break
         chosen = sections
         if not turning_ok:
@@ -261,6 +278,10 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
 #: grew, 1.458 → 1.460; applied whatever the turning, the Neckar 2 m grid's grew 1.149 → 1.151).
 MIN_SECTION_BLOCKS = 3
 MIN_SECTION_PASSES = 12
+#: Section boundaries every this many metres (ShortestSections' blocks; a block takes its widest
+#: station's count). 20 m gave the Roanoke 1.118 → 1.101 × bound but the Thames 304°/km and
+#: 17.6 waypoints/km, and one Vistula leg found no path through the free water: left at 50 m.
+SECTION_BLOCK_M = 50.0
 
 
 #: A boundary between sections within the ramp's reach of an island's (a pier's) tip moves
@@ -324,7 +345,7 @@ class ShortestSections:
 
     delta_w_m: float
     uturn_m: float
-    block_m: float = 50.0
+    block_m: float = SECTION_BLOCK_M
     lookback_m: float = 8000.0
     min_blocks: int = 1
     wide_passes: int = 12
