@@ -86,7 +86,7 @@ def test_pairs_that_end_or_start_turn_as_wide_as_the_boat_needs(radius: float) -
 
 
 def test_sections_lengthen_for_waypoints_only_when_the_budget_is_within_reach() -> None:
-    from missions.planner.lcover import choose_sections
+    from missions.planner.sections import choose_sections
 
     u = np.arange(0.0, 6000.0, 10.0)
     counts = [7 if k % 120 >= 100 else 9 for k in range(len(u))]  # 9 passes, narrowing to 7 for 200 m

@@ -21,8 +21,9 @@ from rivercrops import CROPS, crop
 from missions import metrics
 from missions.maps import RiverMap, load_map
 from missions.planner.base import PlanParams
-from missions.planner.lcover import ShortestSections, WidthClustering
+from missions.planner.lanes import WidthClustering
 from missions.planner.pipeline import plan_path
+from missions.planner.sections import ShortestSections
 
 SPACING, MARGIN = 10.0, 3.0
 

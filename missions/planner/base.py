@@ -84,7 +84,7 @@ class PlanParams:
         An outer pass runs at the footprint's edge on the bank, so a cut corner
         leaves a strip of the bank unswept (and the margin keeps its points); an
         inner pass's neighbours sweep what a cut corner leaves where they are
-        closer than the footprint (pass counts round up): see lcover.pass_tolerances.
+        closer than the footprint (pass counts round up): see lanes.pass_tolerances.
         """
         return self.simplify_m if self.simplify_m is not None else min(2.0, self.footprint / 5.0)
 

@@ -29,7 +29,7 @@ import numpy as np
 from missions.planner.base import PlanParams
 from missions.planner.current import Current
 from missions.planner.frame import INSET_M, ReachFrame
-from missions.planner.lcover import FewestPasses
+from missions.planner.lanes import FewestPasses
 from missions.planner.timing import BoatModel
 
 
@@ -57,7 +57,7 @@ def lane_gaps(frame: ReachFrame, params: PlanParams, k: np.ndarray) -> np.ndarra
     """(stations, len(k)): the gap between neighbouring lanes of a k-lane layout at each station.
 
     The pattern spreads its lanes (passes, and an even count's middle transit) evenly over the
-    free chord, the outer ones ``e0`` in from its ends (:func:`missions.planner.lcover.pass_point`)."""
+    free chord, the outer ones ``e0`` in from its ends (:func:`missions.planner.lanes.pass_point`)."""
     s = params.spacing_m
     e0 = max(0.0, s / 2.0 - params.margin_m - INSET_M - params.tolerance_m)
     free = np.asarray([st.free_length_m for st in frame.stations], float)
