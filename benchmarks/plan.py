@@ -8,7 +8,10 @@ Each (map, pattern) runs in its own process, so peak RSS is that plan's own
                               [--current SPEC --boat-speed MPS [--wp-speed MPS]]
 
 ``--current`` plans under that current (issue 23) and prints each plan's predicted time,
-the current-blind L-Cover's (``blind``, 0 for other patterns) and their ratio.
+the current-blind L-Cover's (``blind``, 0 for other patterns), their ratio, and ``best ×``:
+the least ratio any plan on the blind plan's lanes can reach (each station's crossings sent
+the best way, its turns and transits as the blind plan's: bounds.lane_assignment_s).
+``plan cpu`` is the planning's CPU seconds (the wall time is inflated on a busy machine).
 
 ``--before`` prints the issue-14 measures (path / ideal, waypoints and turning per
 km, overlap, plan time) of a saved earlier run beside this one, per river and
@@ -51,9 +54,11 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any, current: tuple
     ends = RASTER_ENDS.get(Path(map_path).stem, (None, None))
     river = load_map(map_path, start=ends[0], end=ends[1])
     t1 = time.monotonic()
+    c1 = time.process_time()
     params = PlanParams(spacing_m=spacing, current=current[0], boat_speed_mps=current[1], wp_speed_mps=current[2])
     path = plan_path(river, pattern, params)
     t2 = time.monotonic()
+    cpu_plan = time.process_time() - c1
     m = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
                         margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph,
                             bound_m=path.bound_m)
@@ -84,6 +89,8 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any, current: tuple
                "island_crossings": crossings, "uturns": len(widths), "uturn_min_m": uturn_min,
                "uturns_under_2r": narrow, "blind_time_s": round(path.blind_time_s, 1),
                "time_to_blind": round(path.time.total_s / path.blind_time_s, 4) if path.time and path.blind_time_s else None,
+               "best_to_blind": round(path.best_ratio, 4) if path.best_ratio is not None else None,
+               "plan_cpu_s": round(cpu_plan, 2),
                **m.to_json()})
 
 
@@ -123,8 +130,11 @@ def _times(r: dict[str, Any]) -> str:
     if "error" in r:
         return ""
     ratio = r.get("time_to_blind")
+    best = r.get("best_to_blind")
     return (f"  time {r['predicted_time_s'] / 3600:6.2f} h  blind {r['blind_time_s'] / 3600:6.2f} h"
-            f"  ×{ratio if ratio is not None else float('nan'):.3f}  /tbound {r.get('time_to_bound', 0):.3f}")
+            f"  ×{ratio if ratio is not None else float('nan'):.3f}"
+            f"  best ×{best if best is not None else float('nan'):.3f}  /tbound {r.get('time_to_bound', 0):.3f}"
+            f"  plan cpu {r.get('plan_cpu_s', 0):.1f} s")
 
 
 #: The issue's targets: (key, bound, patterns it applies to, "max"/"min").

@@ -101,3 +101,22 @@ def test_metrics_prints_the_bound_from_the_plan(tmp_path: Path, capsys: pytest.C
     assert main(["metrics", str(plan)]) == 0
     text = capsys.readouterr().out
     assert "× its pattern's bound" in text and "× the ideal" in text
+
+
+def test_lane_assignment_bound_under_a_current() -> None:
+    """The blind plan's lanes with their directions chosen for the current: no plan on them is
+    faster than the best assignment, the alternating one is what the blind plan's lanes take, and
+    with no current the two are the same."""
+    from missions.planner.bounds import lane_assignment_s
+    from missions.planner.current import StillWater
+
+    river = strip(60.0, 800.0)  # 6 passes (7 crossings): 3 upstream, in the slack water by the banks
+    params = PlanParams(spacing_m=10.0, current="profile:1.0", boat_speed_mps=2.5)
+    path = plan_path(river, "lcover", params)
+    best, alt = lane_assignment_s(path.frame, params, path.current, path.boat)
+    assert 0 < best < 0.95 * alt
+    still = lane_assignment_s(path.frame, params, StillWater(), path.boat)
+    assert still[0] == pytest.approx(still[1])
+    ratio = path.best_ratio
+    assert ratio is not None and 0.5 < ratio < 1.0
+    assert path.time is not None and path.time.total_s >= ratio * path.blind_time_s - 1e-6

@@ -210,3 +210,70 @@ def time_bound_s(pattern: str, frame: ReachFrame, params: PlanParams, current: C
     g_up = np.minimum(cap, np.maximum(v - lo, 1e-3))
     g_down = np.maximum(g_down, 1e-3)
     return float((w * (down / g_down + up / g_up)).sum())
+
+
+def lane_assignment_s(frame: ReachFrame, params: PlanParams, current: Current, boat: BoatModel,
+                      passes: np.ndarray | None = None) -> tuple[float, float]:
+    """(best, alternating): the lanes' time under the current with each station's crossings
+    sent the best way and the current-blind way, turns left out (docs/planner.md, "Planning for time").
+
+    At each station the pattern's lanes are fixed by coverage: c_i crossings (bounds' parity),
+    the n passes spread evenly over the free chord as the pattern lays them and, for an even n,
+    a transit the path may put anywhere (here in the chord's fastest water, downstream). Of the
+    crossings (c_i − 1)/2 go upstream (``far_end``; c_i/2 for ``return``). *Best*: the upstream
+    ones in the lanes with the slowest current, the rest downstream; *alternating*: lanes
+    downstream and upstream in turn from the right bank, as a snake flies them blind. Lanes run
+    along the river, so each goes at min(WP_SPEED, V ± a), a the current along the reach there.
+    ``passes``: each station's pass count (default its own, FewestPasses; a plan's sections'
+    counts give that plan's lane set).
+    """
+    s = params.spacing_m
+    e0 = max(0.0, s / 2.0 - params.margin_m - INSET_M - params.tolerance_m)
+    obj = FewestPasses(s, params.margin_m)
+    w = station_weights(np.asarray([st.u_m for st in frame.stations], float))
+    v = boat.boat_speed_mps
+    cap = boat.wp_speed_mps if boat.wp_speed_mps is not None else math.inf
+    pts, owner, counts = [], [], []
+    for i, st in enumerate(frame.stations):
+        n = obj.passes(st) if passes is None else int(passes[i])
+        f = st.free_length_m
+        e = min(e0, f / 2.0)
+        pos = [f / 2.0] if n == 1 else [e + k * (f - 2 * e) / (n - 1) for k in range(n)]
+        counts.append(n)
+        for p in pos:
+            pts.append(st.at_free_coordinate(p))
+            owner.append(i)
+        for t in np.linspace(0.0, f, 9):  # where an even count's transit may go
+            pts.append(st.at_free_coordinate(float(t)))
+            owner.append(-1 - i)
+    xy = np.asarray(pts, float)
+    own = np.asarray(owner)
+    nrm = np.asarray([st.normal for st in frame.stations], float)
+    tang = np.column_stack([nrm[:, 1], -nrm[:, 0]])
+    a = (current.at(xy) * tang[np.where(own >= 0, own, -1 - own)]).sum(axis=1)
+    g_down = np.maximum(np.minimum(cap, v + a), 1e-3)
+    g_up = np.maximum(np.minimum(cap, v - a), 1e-3)
+    best = alt = 0.0
+    ret = params.end_behaviour == "return"
+    for i, n in enumerate(counts):
+        lanes = np.flatnonzero(own == i)
+        down, up = 1.0 / g_down[lanes], 1.0 / g_up[lanes]
+        spare = np.flatnonzero(own == -1 - i)
+        # Alternating from the right bank: lane 0 downstream (a snake ends on the far side of odd n).
+        is_up = np.arange(n) % 2 == 1
+        t_alt = float(np.where(is_up, up, down).sum())
+        # Best: the slowest-current lanes upstream, as many as the parity leaves.
+        k = n + (1 if (n % 2 == 0) != ret else 0)  # crossings: n, or n + 1 with a transit
+        n_up = k // 2 if ret else (k - 1) // 2
+        extra = k - n  # 0 or 1: a transit, downstream in the fastest water (or upstream in the slowest)
+        fast = float((1.0 / g_down[spare]).min())
+        slow = float((1.0 / g_up[spare]).min())
+        order = np.argsort(up - down)  # the lanes upstream costs least extra in
+        lanes_up = n_up - (extra if ret else 0)  # ``return``: its transit goes upstream, in the slowest water
+        t_best = float(down.sum() + (up - down)[order[: max(0, min(lanes_up, n))]].sum())
+        if extra:
+            t_alt += slow if ret else fast
+            t_best += slow if ret else fast
+        best += w[i] * t_best
+        alt += w[i] * t_alt
+    return best, alt

@@ -15,7 +15,7 @@ from missions.errors import BadInputError
 from missions.geo import FloatArray
 from missions.maps import RiverMap
 from missions.planner.base import PATTERNS, Cluster, PatternStrategy, PlanParams
-from missions.planner.bounds import bound_m, time_bound_s
+from missions.planner.bounds import bound_m, lane_assignment_s, time_bound_s
 from missions.planner.budget import check_budget
 from missions.planner.current import Current, CurrentSpec, StillWater, build_current, max_speed_mps
 from missions.planner.frame import ReachFrame
@@ -45,6 +45,19 @@ class PlannedPath:
     time: TimeEstimate | None = None  # predicted under the current (timing.py)
     time_bound_s: float = 0.0
     blind_time_s: float = 0.0  # L-Cover under a current: the current-blind plan's predicted time
+    #: L-Cover under a current: the blind plan's lanes (its sections' counts) timed with every
+    #: station's crossings sent the best way and alternating, turns left out (bounds.lane_assignment_s)
+    lanes_best_s: float = 0.0
+    lanes_alternating_s: float = 0.0
+
+    @property
+    def best_ratio(self) -> float | None:
+        """The least time / blind time any plan on the blind plan's lanes can reach: the best
+        directions' lane time plus what the blind plan spends beyond its alternating lanes
+        (turns, transits, gap fill), over the blind plan's time."""
+        if not self.blind_time_s or not self.lanes_alternating_s:
+            return None
+        return (self.lanes_best_s + self.blind_time_s - self.lanes_alternating_s) / self.blind_time_s
 
 
 def strategy_for(pattern: str, params: PlanParams) -> PatternStrategy:
@@ -74,7 +87,29 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
             best = aware
     assert blind.time is not None
     best.blind_time_s = blind.time.total_s
+    best.lanes_best_s, best.lanes_alternating_s = lane_assignment_s(blind.frame, params, blind.current, blind.boat,
+                                                                    section_passes(blind, params))
     return best
+
+
+def section_passes(path: PlannedPath, params: PlanParams) -> np.ndarray:
+    """Each station's pass count in the plan's sections (the largest where two overlap; a
+    station in none, past a wedge's start, its own)."""
+    from missions.planner.lanes import FewestPasses
+
+    sts = path.frame.stations
+    u = np.asarray([st.u_m for st in sts], float)
+    obj = FewestPasses(params.spacing_m, params.margin_m)
+    out = np.asarray([obj.passes(st) for st in sts], int)
+    inside = np.zeros(len(sts), bool)
+    for cl in path.clusters:
+        m = (u >= cl.u0_m - 1e-6) & (u <= cl.u1_m + 1e-6)
+        out[m & ~inside] = 0
+        inside |= m
+    for cl in path.clusters:
+        m = (u >= cl.u0_m - 1e-6) & (u <= cl.u1_m + 1e-6)
+        out[m] = np.maximum(out[m], cl.passes)
+    return out
 
 
 def _plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: ReachFrame | None = None,

@@ -142,15 +142,16 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
         return line_deg_per_km + 180.0 * snake_uturns(sections, channels) / km <= TURNING_BUDGET_DEG_PER_KM
 
     blocks = 0  # the shortest wide section, in blocks: set at the cheapest price
+    block_m = section_block_m(counts, params.delta_w)
     c = np.asarray(counts, int)
     passes = float(((c + (c % 2 == 0)) * station_shares(u)).sum())
     for _ in range(16):
-        dp = ShortestSections(params.delta_w, price, min_blocks=max(blocks, 1), wide_passes=MIN_SECTION_PASSES)
+        dp = ShortestSections(params.delta_w, price, block_m, min_blocks=max(blocks, 1), wide_passes=MIN_SECTION_PASSES)
         sections = off_tips(dp.clusters(u, counts), counts, channels, u, price)
         if not blocks:  # over the turning budget there: no short wide sections
             blocks = 1 if turns_ok(sections, traversed(sections)) else MIN_SECTION_BLOCKS
             if blocks > 1:
-                dp = ShortestSections(params.delta_w, price, min_blocks=blocks, wide_passes=MIN_SECTION_PASSES)
+                dp = ShortestSections(params.delta_w, price, block_m, min_blocks=blocks, wide_passes=MIN_SECTION_PASSES)
                 sections = off_tips(dp.clusters(u, counts), counts, channels, u, price)
         total = traversed(sections)
         base = min(base, total)
@@ -183,9 +184,18 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
 MIN_SECTION_BLOCKS = 3
 MIN_SECTION_PASSES = 12
 #: Section boundaries every this many metres (ShortestSections' blocks; a block takes its widest
-#: station's count). 20 m gave the Roanoke 1.118 → 1.101 × bound but the Thames 304°/km and
-#: 17.6 waypoints/km, and one Vistula leg found no path through the free water: left at 50 m.
+#: station's count). 20 m everywhere gave the Roanoke 1.118 → 1.101 × bound but the Thames 304°/km
+#: and 17.6 waypoints/km, and one Vistula leg found no path through the free water ...
 SECTION_BLOCK_M = 50.0
+#: ... so only a narrow reach, whose median station needs fewer passes than this, has its
+#: boundaries at every station: there two more lanes over a block's spare 40 m are a large part
+#: of its length (the Roanoke, 3-7 passes at s = 10: 1.118 → … × bound).
+NARROW_PASSES = 8
+
+
+def section_block_m(counts: list[int], delta_w_m: float) -> float:
+    """Where sections may start and end: every SECTION_BLOCK_M, or every station on a narrow reach."""
+    return delta_w_m if counts and float(np.median(counts)) < NARROW_PASSES else SECTION_BLOCK_M
 
 
 #: A boundary between sections within the ramp's reach of an island's (a pier's) tip moves
