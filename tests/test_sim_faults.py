@@ -204,6 +204,8 @@ def test_cli_bad_input_exits_2_naming_the_problem(tmp_path: Path, capsys: pytest
                         ("--wind", "nan,90")):
         code, err = run("--map", str(MAP), flag, value)
         assert code == 2 and f"{flag} " in err, (flag, err)
+    code, err = run("--map", str(MAP), "--current", "3", "--max-speed", "2.5")  # no way upstream
+    assert code == 2 and "--current 3" in err and "--max-speed 2.5" in err, err
     code, err = run("--map", str(MAP), "--truth", str(tmp_path / "no-dir" / "t.jsonl"))
     assert code == 2 and f"directory {tmp_path / 'no-dir'} does not exist" in err
 

@@ -112,6 +112,9 @@ def _check_numbers(args: argparse.Namespace) -> None:
         if not (math.isfinite(value) and above and value <= high):
             bracket = "[" if low_ok else "("
             raise SimConfigError(f"{flag} {value}: expected a number in {bracket}{low:g}, {high:g}]")
+    if args.current >= args.max_speed:  # the hull could never make way upstream
+        raise SimConfigError(f"--current {args.current:g}: as fast as the hull (--max-speed {args.max_speed:g} m/s): "
+                             "the boat could not make way upstream")
     if not 50 <= args.depth_baud <= 4_000_000:
         raise SimConfigError(f"--depth-baud {args.depth_baud}: expected 50..4000000")
     if not (math.isfinite(args.storage_delay) and 0.0 <= args.storage_delay <= 3600.0):
