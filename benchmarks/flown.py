@@ -7,7 +7,8 @@
 Each river's crop (tests/rivercrops.py: a ~2 km square window of the shared river, planned
 from its upstream end) is planned under ``profile:V`` (the simulator's ``--current V`` is the
 same rule, docs/planner.md) and the whole plan (or its first ``--legs`` legs) flown by the
-simulator in-process on a hand-driven clock (onboard/sim/inproc.py: its physics, autopilot
+simulator in-process on a hand-driven clock (tests/test_planner_current_sim.py's ``fly`` with
+onboard/sim/inproc.py: its physics, autopilot
 and mission protocol over MAVLink, no sockets, no wall time): simulated seconds from AUTO to
 "Mission Complete" beside the time model's prediction (missions/planner/timing.py). The
 issue's target (23): within 5 % on all five rivers at 1.0 m/s.
@@ -33,38 +34,9 @@ RIVERS = ("neckar_heidelberg_de", "rhine_ketsch_mannheim_de", "roanoke_river_va"
           "vistula_warsaw_pl")
 
 
-def fly(map_path: Path, pts: np.ndarray, to_wgs84: Any, current: float, boat: float, wp: float) -> float:
-    """Simulated seconds from AUTO to "Mission Complete" over ``pts`` (local metres)."""
-    from onboard.sim.inproc import InProcessSim
-    from onboard.sim.runner import SimConfig
-
-    lon, lat = to_wgs84(pts[:, 0], pts[:, 1])
-    sim = InProcessSim(SimConfig(map_path=str(map_path), home=(float(lon[0]), float(lat[0])), listen=[],
-                                 current_mps=current, max_speed_mps=boat))
-    try:
-        gcs = sim.gcs()
-        sim.run_until(30.0)  # boot, GPS fix, pre-arm checks
-        sim.vehicle.params.set("WP_SPEED", wp)
-        gcs.upload_mission([(float(a), float(b)) for a, b in zip(lat, lon, strict=True)])
-        gcs.start_mission()
-        t_start = None
-        limit = sim.clock.t + 200000.0
-        while sim.clock.t < limit:
-            sim.run_until(sim.clock.t + 5.0)
-            state = sim.vehicle.mission_state
-            if t_start is None and state == "running":
-                t_start = sim.clock.t
-            if state == "complete":
-                break
-        if t_start is None or sim.vehicle.mission_state != "complete":
-            raise RuntimeError(f"{map_path.name}: the mission did not complete ({sim.vehicle.mission_state})")
-        return float(sim.clock.t - t_start)
-    finally:
-        sim.close()
-
-
 def one(river: str, pattern: str, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     from rivercrops import write_crop
+    from test_planner_current_sim import fly
 
     from missions.maps import load_map
     from missions.planner.base import PlanParams
@@ -79,7 +51,8 @@ def one(river: str, pattern: str, args: argparse.Namespace, tmp: Path) -> dict[s
     pts = path.pts if args.legs is None else path.pts[: args.legs + 1]
     predicted = predict(pts, path.current, path.boat).total_s
     t0 = time.process_time()
-    flown = fly(map_path, pts, rmap.projection.to_wgs84, args.current, args.boat_speed, args.wp_speed)
+    flown = fly(map_path, pts, rmap.projection.to_wgs84, current=args.current, boat=args.boat_speed,
+                wp=args.wp_speed, limit_s=200000.0)
     length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
     return {"river": river, "pattern": pattern, "legs": len(pts) - 1, "km": round(length / 1000, 2),
             "predicted_s": round(predicted, 1), "flown_s": round(flown, 1),

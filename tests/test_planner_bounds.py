@@ -120,3 +120,21 @@ def test_lane_assignment_bound_under_a_current() -> None:
     ratio = path.best_ratio
     assert ratio is not None and 0.5 < ratio < 1.0
     assert path.time is not None and path.time.total_s >= ratio * path.blind_time_s - 1e-6
+
+
+def test_narrow_reach_sections_end_at_any_station() -> None:
+    """On a narrow reach (3 passes, a 20 m wide spot of 5) the wide section is only as long as the
+    wide spot: its boundaries are not rounded out to 50 m blocks (each spare metre there is two
+    more lanes of a three-lane river)."""
+    import numpy as np
+
+    from missions.planner.sections import SECTION_BLOCK_M, ShortestSections, section_block_m
+
+    counts = [3] * 103 + [5] * 2 + [3] * 100
+    u = np.arange(len(counts)) * 10.0
+    assert section_block_m(counts, 10.0) == 10.0
+    assert section_block_m([12] * 50, 10.0) == SECTION_BLOCK_M
+    for block, longest in ((10.0, 20.0), (SECTION_BLOCK_M, 50.0)):
+        secs = ShortestSections(10.0, 5.0, block).clusters(u, counts)
+        wide = [(u[i1] - u[i0] + 10.0) for i0, i1, n in secs if n == 5]
+        assert len(wide) == 1 and wide[0] >= 20.0 and (wide[0] <= longest if block == 10.0 else wide[0] >= longest)

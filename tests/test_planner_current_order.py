@@ -46,6 +46,7 @@ def mean_current(path: PlannedPath, upriver: bool) -> float:
 
 def test_passes_go_upriver_near_the_banks_and_the_plan_is_faster(river: RiverMap) -> None:
     blind = _plan_path(river, "lcover", PARAMS)
+    assert blind is not None
     best = plan_path(river, "lcover", PARAMS)
     assert best.time is not None and blind.time is not None
     assert best.blind_time_s == pytest.approx(blind.time.total_s)
@@ -78,6 +79,7 @@ def test_the_faster_plan_flies_faster_on_the_simulator(river: RiverMap, tmp_path
         "start_lonlat": list(river.start_lonlat), "end_lonlat": list(river.end_lonlat)},
         "geometry": shapely.geometry.mapping(river.water_wgs84)}))
     blind = _plan_path(river, "lcover", PARAMS)
+    assert blind is not None
     best = plan_path(river, "lcover", PARAMS)
     assert best.time is not None and blind.time is not None
     flown_blind = fly(mp, blind.pts, river.projection.to_wgs84)

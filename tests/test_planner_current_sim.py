@@ -26,21 +26,22 @@ from onboard.sim.runner import SimConfig
 BOAT, WP, CURRENT = 2.5, 4.0, 1.0
 
 
-def fly(map_path: Path, pts: np.ndarray, to_wgs84: object, track: list[tuple[float, float, int]] | None = None) -> float:
+def fly(map_path: Path, pts: np.ndarray, to_wgs84: object, track: list[tuple[float, float, int]] | None = None,
+        *, current: float = CURRENT, boat: float = BOAT, wp: float = WP, limit_s: float = 20000.0) -> float:
     """Simulated seconds from AUTO to "Mission Complete" over the waypoints ``pts`` (local);
     ``track``: gets the hull's true (lon, lat) and the leg it is on (k: pts[k] → pts[k + 1])
-    every half second of the flight."""
+    every half second of the flight. benchmarks/flown.py flies whole plans with it."""
     lon, lat = to_wgs84(pts[:, 0], pts[:, 1])  # type: ignore[operator]
     sim = InProcessSim(SimConfig(map_path=str(map_path), home=(float(lon[0]), float(lat[0])), listen=[],
-                                 current_mps=CURRENT, max_speed_mps=BOAT))
+                                 current_mps=current, max_speed_mps=boat))
     try:
         gcs = sim.gcs()
         sim.run_until(30.0)  # boot, GPS fix, pre-arm checks
-        sim.vehicle.params.set("WP_SPEED", WP)
+        sim.vehicle.params.set("WP_SPEED", wp)
         gcs.upload_mission([(float(a), float(b)) for a, b in zip(lat, lon, strict=True)])
         gcs.start_mission()
         t_start = None
-        limit = sim.clock.t + 20000.0
+        limit = sim.clock.t + limit_s
         while sim.clock.t < limit:
             sim.run_until(sim.clock.t + 0.5)
             state = sim.vehicle.mission_state

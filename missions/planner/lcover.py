@@ -55,6 +55,9 @@ class LCover:
         #: section on its own (no snakes across section ends). None: as in still water.
         self.velocity = velocity
         self.joins = joins
+        #: Set by :meth:`propose` when, with the current, no section is on its own to reorder:
+        #: the plan would be the current-blind one's (the pipeline then skips it).
+        self.same_as_blind = False
 
     def station_step_m(self, params: PlanParams) -> float:
         return params.delta_w
@@ -129,6 +132,9 @@ class LCover:
             velocity = self.velocity
             ok = [self.joins and joinable(a, b) for a, b in zip(layouts[:-1], layouts[1:], strict=True)]
             alone = [not ((k > 0 and ok[k - 1]) or (k < len(ok) and ok[k])) for k in range(len(layouts))]
+            if self.joins and not any(alone):
+                self.same_as_blind = True
+                return Proposal([], [])
             layouts = [for_current(lay, lane_along(lay, velocity)) if alone[k] else lay
                        for k, lay in enumerate(layouts)]
         clusters = [Cluster(lay.seg[0].u_m, lay.seg[-1].u_m, lay.n,

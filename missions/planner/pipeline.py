@@ -77,11 +77,14 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     with its lanes ordered for the current (LCover(velocity)), and the faster by the time model
     is kept (docs/planner.md, "Planning for time")."""
     blind = _plan_path(river, pattern, params, frame=frame)
+    assert blind is not None
     if pattern != "lcover" or isinstance(blind.current, StillWater):
         return blind
     best = blind
     for joins in (True, False):
         aware = _plan_path(river, pattern, params, frame=blind.frame, aware=True, joins=joins, current=blind.current)
+        if aware is None:  # every section joined: nothing to reorder, the blind plan's own
+            continue
         assert best.time is not None and aware.time is not None
         if aware.time.total_s < best.time.total_s:
             best = aware
@@ -113,7 +116,7 @@ def section_passes(path: PlannedPath, params: PlanParams) -> np.ndarray:
 
 
 def _plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: ReachFrame | None = None,
-               aware: bool = False, joins: bool = True, current: Current | None = None) -> PlannedPath:
+               aware: bool = False, joins: bool = True, current: Current | None = None) -> PlannedPath | None:
     src = river.provenance.source
     params.check("parameters")
     strategy = strategy_for(pattern, params)
@@ -133,6 +136,8 @@ def _plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reac
     if aware:
         strategy = LCover(current.at, joins)
     proposal = strategy.propose(frame, params)
+    if isinstance(strategy, LCover) and strategy.same_as_blind:
+        return None
     router = Router(frame.free, frame.free_check)
     pts: list[FloatArray] = []
     roles: list[str] = []
