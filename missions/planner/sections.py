@@ -177,8 +177,8 @@ def choose_sections(u: FloatArray, counts: list[int], params: PlanParams, line_d
 
 
 #: Where the turning is over budget at the cheapest price, sections of at least
-#: MIN_SECTION_PASSES passes (but the reach's first and last) are at least this many 50 m blocks
-#: long: long enough to be joined (3·JOIN_RAMP_STATIONS stations) instead of turning every pass
+#: MIN_SECTION_PASSES passes (but the reach's first and last) are at least this many blocks (50 m; a station on a narrow reach,
+#: section_block_m) long: long enough to be joined (3·JOIN_RAMP_STATIONS stations) instead of turning every pass
 #: at both ends of a short wide spot (Vistula 360 → 338°/km; from 8 passes the Roanoke's path
 #: grew, 1.458 → 1.460; applied whatever the turning, the Neckar 2 m grid's grew 1.149 → 1.151).
 MIN_SECTION_BLOCKS = 3
@@ -189,7 +189,7 @@ MIN_SECTION_PASSES = 12
 SECTION_BLOCK_M = 50.0
 #: ... so only a narrow reach, whose median station needs fewer passes than this, has its
 #: boundaries at every station: there two more lanes over a block's spare 40 m are a large part
-#: of its length (the Roanoke, 3-7 passes at s = 10: 1.118 → … × bound).
+#: of its length (the Roanoke, 3-7 passes at s = 10: 1.118 → 1.092 × bound, 99.33 % covered).
 NARROW_PASSES = 8
 
 
