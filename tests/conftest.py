@@ -100,7 +100,7 @@ def _exclusive(url: str) -> Iterator[None]:
 LONGEST_FIRST = ("test_executor_sim.py", "test_executor_serial.py", "test_survey_corrections_sim.py",
                  "test_legs_e2e.py", "test_sim_pymavlink.py", "test_daemon_mission_e2e.py",
                  "test_executor_reattach.py", "test_daemon_disk_full.py", "test_daemon_demo.py",
-                 "test_live_view.py", "test_sim_mavsdk.py", "test_planner_current_sim.py",
+                 "test_live_view.py", "test_sim_mavsdk.py", "test_planner_current_sim.py", "test_planner_current_sitl.py",
                  "test_bad_input_boat_config.py", "test_vehicle_uart.py", "test_over_ssh.py",
                  "test_recorder_durability.py", "test_recorder_compact.py",
                  "test_daemon_control_starve.py", "test_planner_current_order.py",
