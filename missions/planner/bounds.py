@@ -28,8 +28,8 @@ import numpy as np
 
 from missions.planner.base import PlanParams
 from missions.planner.current import Current
-from missions.planner.frame import ReachFrame
-from missions.planner.lcover import FewestPasses
+from missions.planner.frame import INSET_M, ReachFrame
+from missions.planner.lanes import FewestPasses
 from missions.planner.timing import BoatModel
 
 
@@ -53,9 +53,55 @@ def lcover_crossings(frame: ReachFrame, params: PlanParams) -> tuple[np.ndarray,
     return c, station_weights(u)
 
 
-def lcover_bound_m(frame: ReachFrame, params: PlanParams) -> float:
+def lane_gaps(frame: ReachFrame, params: PlanParams, k: np.ndarray) -> np.ndarray:
+    """(stations, len(k)): the gap between neighbouring lanes of a k-lane layout at each station.
+
+    The pattern spreads its lanes (passes, and an even count's middle transit) evenly over the
+    free chord, the outer ones ``e0`` in from its ends (:func:`missions.planner.lanes.pass_point`)."""
+    s = params.spacing_m
+    e0 = max(0.0, s / 2.0 - params.margin_m - INSET_M - params.tolerance_m)
+    free = np.asarray([st.free_length_m for st in frame.stations], float)
+    span = np.maximum(free - 2.0 * np.minimum(e0, free / 2.0), 0.0)
+    out: np.ndarray = span[:, None] / np.maximum(np.asarray(k, float)[None, :] - 1.0, 1.0)
+    return out
+
+
+def lcover_lanes(frame: ReachFrame, params: PlanParams) -> tuple[np.ndarray, float]:
+    """The cheapest lane counts k_i ≥ c_i (same parity) and their length: the L-Cover bound.
+
+    Lanes start and end only in pairs, each pair joined by a U-turn across the gap between
+    neighbouring lanes (:func:`lane_gaps`, at the larger of the two counts): going from k to
+    k' lanes at a station costs |k − k'|/2 of them, and the reach's first and last stations
+    (k_0 − 1)/2 and (k_end − 1)/2 (the lanes there are joined pairwise, but the one the path
+    starts or ends on). Exact dynamic programming over the stations (docs/planner.md, Bounds).
+    """
     c, w = lcover_crossings(frame, params)
-    return float((c * w).sum())
+    if not len(c):
+        return c, 0.0
+    ks = np.arange(int(c.min()), int(c.max()) + 1, 2)
+    gaps = lane_gaps(frame, params, ks)
+    big = np.maximum.outer(np.arange(len(ks)), np.arange(len(ks)))  # the larger count's index
+    pairs = np.abs(np.subtract.outer(ks, ks)) / 2.0
+    first = 0 if params.end_behaviour != "return" else 1  # ``return`` ends beside v_s: no end U-turns owed
+    cost = np.where(ks >= c[0], ks * w[0] + gaps[0] * (ks - 1) / 2.0, np.inf)
+    arg = np.zeros((len(c), len(ks)), int)
+    for i in range(1, len(c)):
+        step = cost[:, None] + pairs * gaps[i][big]  # from k (rows) to k' (columns)
+        arg[i] = np.argmin(step, axis=0)
+        cost = np.where(ks >= c[i], step[arg[i], np.arange(len(ks))] + ks * w[i], np.inf)
+    if not first:
+        cost = cost + gaps[-1] * (ks - 1) / 2.0
+    j = int(np.argmin(cost))
+    total = float(cost[j])
+    out = np.empty(len(c), int)
+    for i in range(len(c) - 1, -1, -1):
+        out[i] = ks[j]
+        j = int(arg[i, j])
+    return out, total
+
+
+def lcover_bound_m(frame: ReachFrame, params: PlanParams) -> float:
+    return lcover_lanes(frame, params)[1]
 
 
 #: T-Cover's bound measures the free chord's ends' track over this much either way (m).
@@ -164,3 +210,70 @@ def time_bound_s(pattern: str, frame: ReachFrame, params: PlanParams, current: C
     g_up = np.minimum(cap, np.maximum(v - lo, 1e-3))
     g_down = np.maximum(g_down, 1e-3)
     return float((w * (down / g_down + up / g_up)).sum())
+
+
+def lane_assignment_s(frame: ReachFrame, params: PlanParams, current: Current, boat: BoatModel,
+                      passes: np.ndarray | None = None) -> tuple[float, float]:
+    """(best, alternating): the lanes' time under the current with each station's crossings
+    sent the best way and the current-blind way, turns left out (docs/planner.md, "Planning for time").
+
+    At each station the pattern's lanes are fixed by coverage: c_i crossings (bounds' parity),
+    the n passes spread evenly over the free chord as the pattern lays them and, for an even n,
+    a transit the path may put anywhere (here in the chord's fastest water, downstream). Of the
+    crossings (c_i − 1)/2 go upstream (``far_end``; c_i/2 for ``return``). *Best*: the upstream
+    ones in the lanes with the slowest current, the rest downstream; *alternating*: lanes
+    downstream and upstream in turn from the right bank, as a snake flies them blind. Lanes run
+    along the river, so each goes at min(WP_SPEED, V ± a), a the current along the reach there.
+    ``passes``: each station's pass count (default its own, FewestPasses; a plan's sections'
+    counts give that plan's lane set).
+    """
+    s = params.spacing_m
+    e0 = max(0.0, s / 2.0 - params.margin_m - INSET_M - params.tolerance_m)
+    obj = FewestPasses(s, params.margin_m)
+    w = station_weights(np.asarray([st.u_m for st in frame.stations], float))
+    v = boat.boat_speed_mps
+    cap = boat.wp_speed_mps if boat.wp_speed_mps is not None else math.inf
+    pts, owner, counts = [], [], []
+    for i, st in enumerate(frame.stations):
+        n = obj.passes(st) if passes is None else int(passes[i])
+        f = st.free_length_m
+        e = min(e0, f / 2.0)
+        pos = [f / 2.0] if n == 1 else [e + k * (f - 2 * e) / (n - 1) for k in range(n)]
+        counts.append(n)
+        for p in pos:
+            pts.append(st.at_free_coordinate(p))
+            owner.append(i)
+        for t in np.linspace(0.0, f, 9):  # where an even count's transit may go
+            pts.append(st.at_free_coordinate(float(t)))
+            owner.append(-1 - i)
+    xy = np.asarray(pts, float)
+    own = np.asarray(owner)
+    nrm = np.asarray([st.normal for st in frame.stations], float)
+    tang = np.column_stack([nrm[:, 1], -nrm[:, 0]])
+    a = (current.at(xy) * tang[np.where(own >= 0, own, -1 - own)]).sum(axis=1)
+    g_down = np.maximum(np.minimum(cap, v + a), 1e-3)
+    g_up = np.maximum(np.minimum(cap, v - a), 1e-3)
+    best = alt = 0.0
+    ret = params.end_behaviour == "return"
+    for i, n in enumerate(counts):
+        lanes = np.flatnonzero(own == i)
+        down, up = 1.0 / g_down[lanes], 1.0 / g_up[lanes]
+        spare = np.flatnonzero(own == -1 - i)
+        # Alternating from the right bank: lane 0 downstream (a snake ends on the far side of odd n).
+        is_up = np.arange(n) % 2 == 1
+        t_alt = float(np.where(is_up, up, down).sum())
+        # Best: the slowest-current lanes upstream, as many as the parity leaves.
+        k = n + (1 if (n % 2 == 0) != ret else 0)  # crossings: n, or n + 1 with a transit
+        n_up = k // 2 if ret else (k - 1) // 2
+        extra = k - n  # 0 or 1: a transit, downstream in the fastest water (or upstream in the slowest)
+        fast = float((1.0 / g_down[spare]).min())
+        slow = float((1.0 / g_up[spare]).min())
+        order = np.argsort(up - down)  # the lanes upstream costs least extra in
+        lanes_up = n_up - (extra if ret else 0)  # ``return``: its transit goes upstream, in the slowest water
+        t_best = float(down.sum() + (up - down)[order[: max(0, min(lanes_up, n))]].sum())
+        if extra:
+            t_alt += slow if ret else fast
+            t_best += slow if ret else fast
+        best += w[i] * t_best
+        alt += w[i] * t_alt
+    return best, alt
