@@ -13,6 +13,8 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from missions.survey.cli_datum import datum_from_args as _datum
+from missions.survey.cli_datum import datum_options, soundings_csv
 from missions.survey.errors import SurveyInputError
 
 if TYPE_CHECKING:
@@ -29,8 +31,12 @@ def register(subparsers: Any) -> None:
     sub = survey.add_subparsers(dest="survey_command", metavar="SUBCOMMAND")
     survey.set_defaults(func=lambda _args: _usage(survey))
 
-    def logs_and_plan(p: argparse.ArgumentParser, plan_required: bool = False) -> None:
-        p.add_argument("logs", nargs="+", metavar="RUN.mcap", help="MCAP logs of one survey")
+    from missions.season import cli as season_cli
+
+    def logs_and_plan(p: argparse.ArgumentParser, plan_required: bool = False, dataset: str = "") -> None:
+        p.add_argument("logs", nargs="*" if dataset else "+", metavar="RUN.mcap", help="MCAP logs of one survey")
+        if dataset:
+            season_cli.dataset_options(p, dataset)
         p.add_argument(
             "--plan", metavar="FILE.plan", required=plan_required,
             help="the plan flown (default: the plan attached to the first log)"
@@ -39,7 +45,7 @@ def register(subparsers: Any) -> None:
         p.add_argument("--json", action="store_true", help="print the results as JSON")
 
     m = sub.add_parser("map", help="bathymetric grid with uncertainty: GeoTIFF, PNG, XYZ, CSV")
-    logs_and_plan(m)
+    logs_and_plan(m, dataset="map")
     m.add_argument("-o", "--output", required=True, metavar="depth.tif", help="GeoTIFF (bands: depth_m, sigma_m)")
     m.add_argument("--png", metavar="depth.png", help="picture (default: beside the GeoTIFF)")
     m.add_argument(
@@ -63,7 +69,8 @@ def register(subparsers: Any) -> None:
     m.add_argument("--bag", metavar="OUT.bag", help="also write a BAG 1.6 (elevation, uncertainty; needs a datum option)")
     m.add_argument("--soundings-csv", metavar="FILE.csv",
                    help="every corrected sounding with all its inputs (needs a datum option)")
-    m.set_defaults(func=_with_progress(_map))
+    m.set_defaults(func=_with_progress(_logs_or_dataset(_map)))
+    season_cli.register_ingest(sub, datum_options)
 
     q = sub.add_parser("qc", help="crossline differences at crossings and spikes rejected along track")
     logs_and_plan(q)
@@ -86,13 +93,13 @@ def register(subparsers: Any) -> None:
     r.set_defaults(func=_with_progress(_report))
 
     c = sub.add_parser("coverage", help="area sounded against the plan, gaps, lines flown with the sonar off")
-    logs_and_plan(c)
+    logs_and_plan(c, dataset="coverage")
     c.add_argument("--footprint", type=float, metavar="M", help="swath width (default: the plan's footprint_m)")
     c.add_argument("--png", metavar="coverage.png", help="write an overlay picture")
-    c.set_defaults(func=_coverage)
+    c.set_defaults(func=_logs_or_dataset(_coverage))
 
     f = sub.add_parser("fill", help="a plan that covers only what was missed")
-    logs_and_plan(f, plan_required=True)
+    logs_and_plan(f, plan_required=True, dataset="fill")
     f.add_argument("-o", "--output", required=True, metavar="gaps.plan", help="the gap plan to write")
     f.add_argument(
         "--start", metavar="LON,LAT",
@@ -101,75 +108,7 @@ def register(subparsers: Any) -> None:
     f.add_argument("--return", dest="return_to_start", action="store_true", help="end back at the start")
     f.add_argument("--footprint", type=float, metavar="M", help="swath width (default: the plan's footprint_m)")
     f.add_argument("--png", metavar="gaps.png", help="write an overlay of the gaps and the gap route")
-    f.set_defaults(func=_fill)
-
-
-def datum_options(p: argparse.ArgumentParser) -> None:
-    """The corrections' options (docs/survey.md, "Corrections"): a vertical reference, sound speed, squat."""
-    g = p.add_argument_group("datum and corrections (bed elevation on a vertical datum)")
-    g.add_argument("--gauge", action="append", default=[], metavar="FILE.csv",
-                   help="water-level gauge CSV (repeatable: two or more give the slope along the river)")
-    g.add_argument("--gnss-heights", action="store_true",
-                   help="vertical reference from the antenna's GNSS ellipsoid heights (/gnss/raw)")
-    g.add_argument("--separation", type=float, metavar="M", help="datum height = ellipsoid height - M (GNSS mode)")
-    g.add_argument("--separation-grid", metavar="FILE", help="separation grid, GTX or GeoTIFF in WGS84 (GNSS mode)")
-    g.add_argument("--datum-name", default="", metavar="NAME", help="name of the vertical datum for the products")
-    g.add_argument("--sound-speed", type=float, metavar="M/S",
-                   help="a measured sound speed (default: from the logged water temperature)")
-    g.add_argument("--settlement", metavar="V:S[,V:S...]",
-                   help="settlement/squat table: speed m/s : settlement m (water-level mode)")
-    g.add_argument("--sounder-accuracy", metavar="A,B",
-                   help="the sounder's 1σ accuracy: A m + B × depth (default 0.05,0.002)")
-    g.add_argument("--support-distance", type=float, default=None, metavar="M",
-                   help="with a datum: a node is in the product (GeoTIFF, BAG, S-44) when a sounding lies "
-                   "within M of it (default: the resolution); farther nodes are interpolation, drawn "
-                   "faded in the picture only")
-    g.add_argument("--no-correction", action="append", default=[],
-                   choices=("lever_arm", "sound_speed", "draft", "vertical"),
-                   help="switch one correction off (to see what it does; repeatable)")
-
-
-def _datum(args: argparse.Namespace) -> Any:
-    """``DatumOptions`` from the command line, or None when no datum option was given."""
-    from dataclasses import replace
-
-    from missions.survey.corrections import CorrectionSwitches
-    from missions.survey.process import DatumOptions
-    from missions.survey.tpu import TpuParams
-
-    if args.gauge and args.gnss_heights:
-        raise SurveyInputError("--gauge and --gnss-heights: choose one vertical reference")
-    if (args.separation is not None or args.separation_grid) and not args.gnss_heights:
-        raise SurveyInputError("--separation/--separation-grid: only with --gnss-heights")
-    if not args.gauge and not args.gnss_heights:
-        return None
-    table = None
-    if args.settlement:
-        try:
-            table = tuple(
-                (float(a), float(b)) for a, b in (pair.split(":") for pair in args.settlement.split(","))
-            )
-        except ValueError as err:
-            raise SurveyInputError(f"--settlement: expected V:S[,V:S...] (m/s : m), got {args.settlement!r}") from err
-    off = set(args.no_correction)
-    tpu = TpuParams()
-    if args.sounder_accuracy:
-        try:
-            a, b = (float(v) for v in args.sounder_accuracy.split(","))
-        except ValueError as err:
-            raise SurveyInputError(f"--sounder-accuracy: expected A,B (m, fraction of depth), got "
-                                   f"{args.sounder_accuracy!r}") from err
-        if not (0 <= a < 1 and 0 <= b < 0.1):
-            raise SurveyInputError(f"--sounder-accuracy: {args.sounder_accuracy}: expected 0 <= A < 1 m, 0 <= B < 0.1")
-        tpu = replace(tpu, sounder_a_m=a, sounder_b=b)
-    return DatumOptions(
-        tpu=tpu,
-        vertical="gnss" if args.gnss_heights else "water_level",
-        gauges=tuple(args.gauge), separation_m=args.separation, separation_grid=args.separation_grid,
-        datum_name=args.datum_name, sound_speed_mps=args.sound_speed, settlement_table=table,
-        switches=CorrectionSwitches(lever_arm="lever_arm" not in off, sound_speed="sound_speed" not in off,
-                                    draft="draft" not in off, vertical="vertical" not in off),
-    )
+    f.set_defaults(func=_logs_or_dataset(_fill))
 
 
 def _processed(args: argparse.Namespace, opts: Any, bar: Any = None) -> tuple[Any, Any, Any]:
@@ -196,6 +135,19 @@ def _progress(args: argparse.Namespace) -> Any:
     bar = Progress(f"survey {args.survey_command}")
     args.progress_bar = bar
     return bar
+
+
+def _logs_or_dataset(fn: Any) -> Any:
+    """The command on its logs, or on a season's dataset (``--dataset``: ``missions.season.cli``)."""
+    def run(args: argparse.Namespace) -> int:
+        if getattr(args, "dataset", None) is not None:
+            from missions.season import cli as season_cli
+
+            return season_cli.run_on_dataset(args)
+        if not args.logs:
+            raise SurveyInputError(f"survey {args.survey_command}: give the RUN.mcap logs, or --dataset DIR")
+        return int(fn(args))
+    return run
 
 
 def _with_progress(fn: Any) -> Any:
@@ -253,6 +205,9 @@ def _write_all(outputs: list[tuple[Path, bytes]]) -> None:
 
 def _load(args: argparse.Namespace) -> tuple[SurveyLog, SurveyPlan | None]:
     from missions.survey.logs import read_logs
+
+    if getattr(args, "preloaded", None) is not None:  # --dataset: read by missions.season.cli
+        return args.preloaded  # type: ignore[no-any-return]
     from missions.survey.plans import parse_plan, read_plan
 
     log = read_logs(args.logs)
@@ -476,35 +431,6 @@ def product_bag_grid(prod: Any, title: str) -> Any:
                    pr.frame.crs.to_wkt(version="WKT1_GDAL"), pr.options.datum_label, prod.lineage, title)
 
 
-def _soundings_csv(pr: Any) -> bytes:
-    import numpy as np
-
-    c = pr.corrected
-    i = c.inputs
-    cols = {
-        "time_utc_ns": i.t_ns, "longitude": pr.lon, "latitude": pr.lat, "easting_m": c.x, "northing_m": c.y,
-        "antenna_easting_m": i.x_antenna, "antenna_northing_m": i.y_antenna, "raw_range_m": i.raw_range_m,
-        "sound_speed_mps": i.sound_speed_mps, "range_m": c.range_m, "roll_deg": i.roll_deg,
-        "pitch_deg": i.pitch_deg, "heading_deg": i.heading_deg, "lever_north_m": c.lever_north_m,
-        "lever_east_m": c.lever_east_m, "lever_down_m": c.lever_down_m, "speed_mps": i.speed_mps,
-        "settlement_m": c.settlement_m, "transducer_depth_m": c.transducer_depth_m,
-        "water_surface_m": c.water_surface_m, "depth_below_surface_m": c.depth_below_surface_m,
-        "bed_elevation_m": c.bed_elevation_m, "depth_below_datum_m": c.depth_below_datum_m,
-        "tvu95_m": pr.tpu.tvu95_m, "thu95_m": pr.tpu.thu95_m,
-    }
-    if i.antenna_ellipsoid_h_m is not None:
-        cols["antenna_ellipsoid_h_m"] = i.antenna_ellipsoid_h_m
-        cols["separation_m"] = i.separation_m
-    reason = {r.index: r.reason for r in pr.rejections}
-    lines = [",".join([*cols, "rejected", "reason"])]
-    arr = [np.asarray(v) for v in cols.values()]
-    for k in range(c.n):
-        vals = [str(int(a[k])) if a.dtype.kind == "i" else f"{float(a[k]):.9g}" for a in arr]
-        why = reason.get(k, "")
-        lines.append(",".join([*vals, "1" if why else "0", '"' + why.replace('"', "'") + '"' if why else ""]))
-    return ("\n".join(lines) + "\n").encode()
-
-
 def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int:
     import numpy as np
 
@@ -534,7 +460,7 @@ def _map_datum(args: argparse.Namespace, opts: Any, out: Path, png: Path) -> int
     if args.bag:
         outputs.append((Path(args.bag), bag_bytes(product_bag_grid(prod, title))))
     if args.soundings_csv:
-        outputs.append((Path(args.soundings_csv), _soundings_csv(pr)))
+        outputs.append((Path(args.soundings_csv), soundings_csv(pr)))
     _write_all(outputs)
     bar.close()
     est = np.isfinite(prod.elevation_m)

@@ -213,14 +213,23 @@ class Bins:
     pass_id: IntArray  # stretch of track (PASS_M long) the bin's first sounding is on
 
 
-def bin_soundings(x: FloatArray, y: FloatArray, z: FloatArray, bin_m: float) -> Bins:
-    """Average soundings (in acquisition order) per ``bin_m`` cell."""
+def bin_soundings(x: FloatArray, y: FloatArray, z: FloatArray, bin_m: float,
+                  origin: tuple[float, float] | None = None) -> Bins:
+    """Average soundings (in acquisition order) per ``bin_m`` cell.
+
+    The cells start at ``origin`` (default: the soundings' own minimum); a tiled map
+    (``missions.season``) gives every tile the same origin, so a bin is the same
+    soundings whichever tile holds it.
+    """
     if bin_m <= 0:
         raise SurveyInputError(f"bin size must be positive, got {bin_m} m")
     along = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
     passes = (along // PASS_M).astype(np.int64)
-    ix = np.floor((x - x.min()) / bin_m).astype(np.int64)
-    iy = np.floor((y - y.min()) / bin_m).astype(np.int64)
+    ox, oy = (float(x.min()), float(y.min())) if origin is None else origin
+    ix = np.floor((x - ox) / bin_m).astype(np.int64)
+    iy = np.floor((y - oy) / bin_m).astype(np.int64)
+    ix -= ix.min()
+    iy -= iy.min()
     key = ix * (int(iy.max()) + 1) + iy
     _, first, inv, count = np.unique(key, return_index=True, return_inverse=True, return_counts=True)
     c = count.astype(float)
@@ -373,6 +382,24 @@ def calibrate_sigma(
     return float(np.clip(np.quantile(z, 0.95) / 1.96, 0.25, 4.0))
 
 
+def fit_model_variogram(x: FloatArray, y: FloatArray, z: FloatArray, bin_m: float, *,
+                        seed: int = 0) -> Variogram:
+    """The variogram :func:`grid_depth` fits to soundings in acquisition order."""
+    extent = float(np.hypot(np.ptp(x), np.ptp(y)))
+    max_lag = float(np.clip(extent / 3.0, 10.0 * bin_m, 150.0))
+    emp = empirical_variogram(x, y, z, max_lag_m=max_lag, seed=seed)
+    return fit_variogram(emp, min_range_m=bin_m, max_range_m=2.0 * max_lag)
+
+
+def fit_model(x: FloatArray, y: FloatArray, z: FloatArray, *, bin_m: float = DEFAULT_BIN_M,
+              k: int = 32, seed: int = 0) -> tuple[Variogram, float]:
+    """The model of a map, as :func:`grid_depth` fits it: variogram and sigma scale."""
+    if len(z) < 10:
+        raise NoSoundingsError(f"need at least 10 valid soundings to grid, got {len(z)}")
+    vario = fit_model_variogram(x, y, z, bin_m, seed=seed)
+    return vario, calibrate_sigma(bin_soundings(x, y, z, bin_m), vario, k=k, seed=seed)
+
+
 @dataclass(frozen=True, slots=True)
 class GridSpec:
     """A north-up raster in local metres: cell centres at ``x0 + i*res``, ``y0 - j*res``.
@@ -427,6 +454,9 @@ def grid_depth(
     calibrate: bool = True,
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
+    variogram: Variogram | None = None,
+    sigma_scale: float | None = None,
+    bin_origin: tuple[float, float] | None = None,
 ) -> DepthGrid:
     """Grid soundings (local metres, acquisition order) onto ``spec`` where ``mask`` is set.
 
@@ -434,16 +464,22 @@ def grid_depth(
     the data the map would only show the prior. Depths are clamped at 0 (the
     surface). With ``calibrate`` the sigma is scaled by :func:`calibrate_sigma`.
     ``progress(done, total)`` is called as the nodes are kriged.
+
+    A tile of a larger map (``missions.season``) passes the map's ``variogram``,
+    ``sigma_scale`` and ``bin_origin``, fitted once (:func:`fit_model`), so every tile
+    kriges with the same model and bins as the whole would.
     """
     x, y, z = (np.asarray(v, float) for v in (x, y, z))
-    if len(z) < 10:
-        raise NoSoundingsError(f"need at least 10 valid soundings to grid, got {len(z)}")
     bin_m = bin_m if bin_m is not None else DEFAULT_BIN_M
-    extent = float(np.hypot(np.ptp(x), np.ptp(y)))
-    max_lag = float(np.clip(extent / 3.0, 10.0 * bin_m, 150.0))
-    emp = empirical_variogram(x, y, z, max_lag_m=max_lag, seed=seed)
-    vario = fit_variogram(emp, min_range_m=bin_m, max_range_m=2.0 * max_lag)
-    bins = bin_soundings(x, y, z, bin_m)
+    if variogram is None:
+        if len(z) < 10:
+            raise NoSoundingsError(f"need at least 10 valid soundings to grid, got {len(z)}")
+        vario = fit_model_variogram(x, y, z, bin_m, seed=seed)
+    else:
+        vario = variogram
+        if len(z) == 0:
+            raise NoSoundingsError("no valid soundings to grid")
+    bins = bin_soundings(x, y, z, bin_m, bin_origin)
     gx, gy = spec.centres()
     sel = np.flatnonzero(mask.ravel())
     depth = np.full(spec.nx * spec.ny, np.nan)
@@ -452,7 +488,9 @@ def grid_depth(
     if len(sel):
         d, s, near = krige(bins, gx.ravel()[sel], gy.ravel()[sel], vario, k=k, progress=progress)
         far = near > max_distance_m
-        if calibrate:
+        if sigma_scale is not None:
+            scale = sigma_scale
+        elif calibrate:
             scale = calibrate_sigma(bins, vario, k=k, seed=seed)
         d[far] = np.nan
         s[far] = np.nan
