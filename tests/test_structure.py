@@ -52,7 +52,8 @@ def test_the_cli_starts_with_the_standard_library_only() -> None:
         "import sys\n"
         "from onboard.cli.main import build_parser\n"
         "build_parser()\n"
-        "heavy = ('numpy', 'shapely', 'mavsdk', 'pyproj', 'matplotlib', 'mcap', 'serial', 'grpc')\n"
+        "heavy = ('numpy', 'shapely', 'mavsdk', 'pyproj', 'matplotlib', 'mcap', 'serial', 'grpc', "
+        "'dask', 'distributed', 'pyarrow')\n"
         "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in heavy)))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

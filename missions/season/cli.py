@@ -90,22 +90,16 @@ def _ingest(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_on_dataset(args: argparse.Namespace) -> int:
-    if args.logs:
-        raise SurveyInputError(f"survey {args.survey_command}: give RUN.mcap logs or --dataset, not both")
-    if args.survey_command == "map":
-        return _map(args)
-    return _coverage_or_fill(args)
-
-
-def _map(args: argparse.Namespace) -> int:
+def map_dataset(args: argparse.Namespace) -> int:
+    """``survey map --dataset``: the tiles on dask, one GeoTIFF (depth_m, sigma_m) and its PNG."""
     import numpy as np
 
+    from missions.fileio import check_distinct, write_all
     from missions.season.dataset import select
     from missions.season.tiles import connect, grid_season
     from missions.survey import raster, render
-    from missions.survey.cli import _check_outputs, _progress, _write_all
     from missions.survey.cli_datum import datum_from_args
+    from missions.survey.progress import Progress
 
     for opt, value in (("--bag", args.bag), ("--soundings-csv", args.soundings_csv), ("--xyz", args.xyz),
                        ("--csv", args.csv), ("--plan", args.plan), ("--support-distance", args.support_distance)):
@@ -120,12 +114,14 @@ def _map(args: argparse.Namespace) -> int:
         raise SurveyInputError(f"--workers: expected 1..256, got {args.workers}")
     out = Path(args.output)
     png = Path(args.png) if args.png else out.with_suffix(".png")
-    _check_outputs(args, [("-o", out), ("--png", png)])
+    if not 4 <= args.neighbours <= 64:
+        raise SurveyInputError(f"--neighbours: expected 4..64, got {args.neighbours}")
+    check_distinct([("--dataset", Path(args.dataset))], [("-o", out), ("--png", png)])
     maxd = 20.0 if args.max_distance is None else float(args.max_distance)
     root = Path(args.dataset).absolute()  # the workers open it: the same path on a shared disk
     sel = select(root, reach=args.reach, since=args.since, until=args.until)
     t0 = time.perf_counter()
-    bar = _progress(args)
+    bar = args.progress_bar = Progress("survey map")
     bar.stage("starting the dask cluster" if not args.scheduler else f"connecting to {args.scheduler}", 0.0, 0.05)
     client, cluster = connect(workers=args.workers, scheduler=args.scheduler)
     try:
@@ -139,7 +135,7 @@ def _map(args: argparse.Namespace) -> int:
             cluster.close()
     t_grid = time.perf_counter() - t0
     bar.stage("writing", 0.95, 1.0)
-    _write_all([(out, raster.geotiff_bands_bytes(g.spec, g.epsg, _crs_name(g.epsg),
+    write_all([(out, raster.geotiff_bands_bytes(g.spec, g.epsg, _crs_name(g.epsg),
                                                  [("depth_m", g.depth_m), ("sigma_m", g.sigma_m)])),
                 (png, render.depth_png(_picture(g), f"{root.name} ({sel.rows} soundings)"))])
     bar.close()
@@ -192,12 +188,12 @@ def _picture(g: Any) -> Any:
     return DepthMap(grid, UtmFrame(g.epsg), box(s.x0_m, y1, x1, s.y0_m), MultiLineString([]), e, e, e)
 
 
-def _coverage_or_fill(args: argparse.Namespace) -> int:
-    """Coverage or a gap plan from the dataset's soundings on the plan's water (the reach's)."""
+def load_dataset(args: argparse.Namespace) -> None:
+    """For ``survey coverage|fill --dataset``: the selection's soundings on the plan's water
+    (all of them without a plan) as one ``SurveyLog`` in ``args.preloaded``."""
     import numpy as np
 
     from missions.season.dataset import select
-    from missions.survey import cli as survey_cli
     from missions.survey.frame import UtmFrame
     from missions.survey.logs import SurveyLog
     from missions.survey.plans import read_plan
@@ -227,6 +223,3 @@ def _coverage_or_fill(args: argparse.Namespace) -> int:
     args.preloaded = (log, plan)
     args.logs = [str(root)]
     print(f"{root}: {len(t)} soundings of {len(sel.run_order)} run(s)", file=sys.stderr)
-    if args.survey_command == "coverage":
-        return int(survey_cli._coverage(args))
-    return int(survey_cli._fill(args))

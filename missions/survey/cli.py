@@ -143,8 +143,12 @@ def _logs_or_dataset(fn: Any) -> Any:
         if getattr(args, "dataset", None) is not None:
             from missions.season import cli as season_cli
 
-            return season_cli.run_on_dataset(args)
-        if not args.logs:
+            if args.logs:
+                raise SurveyInputError(f"survey {args.survey_command}: give RUN.mcap logs or --dataset, not both")
+            if args.survey_command == "map":
+                return season_cli.map_dataset(args)
+            season_cli.load_dataset(args)  # the dataset's soundings as one log: coverage, fill
+        elif not args.logs:
             raise SurveyInputError(f"survey {args.survey_command}: give the RUN.mcap logs, or --dataset DIR")
         return int(fn(args))
     return run
