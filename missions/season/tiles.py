@@ -265,8 +265,11 @@ def connect(*, workers: int | None, scheduler: str | None, timeout_s: float = 10
 def grid_season(sel: Selection, client: Any, *, resolution_m: float = 2.0, k: int = 32,
                 max_distance_m: float = 20.0, tile_m: float = DEFAULT_TILE_M, halo_m: float = DEFAULT_HALO_M,
                 progress: Callable[[int, int], None] | None = None,
-                on_tile: Callable[[int], None] | None = None) -> SeasonGrid:
-    """The map of ``sel``, tile by tile on ``client``'s workers, stitched."""
+                on_tile: Callable[[TileResult], None] | None = None) -> SeasonGrid:
+    """The map of ``sel``, tile by tile on ``client``'s workers, stitched.
+
+    A worker lost mid-run loses only its tiles in flight; the scheduler runs them again on
+    another (``retries``), and a tile's answer does not depend on where it ran."""
     from distributed import as_completed
 
     if not (math.isfinite(tile_m) and tile_m > 0) or not (math.isfinite(halo_m) and halo_m > 0):
@@ -292,7 +295,7 @@ def grid_season(sel: Selection, client: Any, *, resolution_m: float = 2.0, k: in
         if progress is not None:
             progress(done, len(jobs))
         if on_tile is not None:
-            on_tile(done)
+            on_tile(r)
     return out
 
 
