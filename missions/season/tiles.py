@@ -140,34 +140,39 @@ def fit_selection_model(sel: Selection, *, bin_m: float = DEFAULT_BIN_M, k: int 
 
 
 def _neighbour_reach(bx: FloatArray, by: FloatArray, gx: FloatArray, gy: FloatArray, k_search: int,
-                     max_distance_m: float) -> tuple[npt.NDArray[np.bool_], FloatArray]:
-    """For each node: is a bin within ``max_distance_m`` (it is kriged), and how far is its
-    ``k_search``-th nearest bin (the farthest the neighbour search looks)."""
+                     support_m: float) -> tuple[npt.NDArray[np.bool_], FloatArray]:
+    """For each node: is a bin within ``support_m`` (it is kriged), and, for those, how far is
+    its ``k_search``-th nearest bin (the farthest the neighbour search looks)."""
     from scipy.spatial import cKDTree
 
     tree = cKDTree(np.column_stack([bx, by]))
     q = np.column_stack([gx, gy])
-    near = np.empty(len(q))
-    far = np.empty(len(q))
-    for a in range(0, len(q), 8192):
-        d, _ = tree.query(q[a:a + 8192], k=k_search)
-        d = np.asarray(d, float).reshape(len(q[a:a + 8192]), -1)
-        near[a:a + 8192] = d[:, 0]
-        far[a:a + 8192] = d[:, -1]
-    return near <= max_distance_m, far
+    near, _ = tree.query(q, k=1, distance_upper_bound=support_m)
+    mask = np.isfinite(np.asarray(near, float))
+    far = np.full(len(q), np.nan)
+    sel = np.flatnonzero(mask)
+    for a in range(0, len(sel), 8192):
+        idx = sel[a:a + 8192]
+        d, _ = tree.query(q[idx], k=k_search)
+        far[idx] = np.asarray(d, float).reshape(len(idx), -1)[:, -1]
+    return mask, far
 
 
 def _grid(x: FloatArray, y: FloatArray, z: FloatArray, spec: GridSpec, model: Model, k: int,
           max_distance_m: float, check: Callable[[FloatArray, FloatArray, FloatArray, int], bool] | None,
           ) -> tuple[FloatArray, FloatArray] | None:
     """Krige ``spec``'s nodes with ``grid_depth`` and the map's model; None if ``check`` fails."""
+    from missions.survey.depthmap import TRACK_ONLY_HALF_WIDTH_M
     from missions.survey.gridding import bin_soundings, grid_depth
 
     bins = bin_soundings(x, y, z, model.bin_m, model.origin)
     gx, gy = spec.centres()
     kk = min(k, len(bins.z))
     k_search = min(len(bins.z), 4 * kk)
-    mask, reach = _neighbour_reach(bins.x, bins.y, gx.ravel(), gy.ravel(), k_search, max_distance_m)
+    # The nodes kriged: within the no-plan map's half-width of the track (depthmap.py) of a bin,
+    # and never beyond max_distance_m.
+    support = min(max_distance_m, TRACK_ONLY_HALF_WIDTH_M)
+    mask, reach = _neighbour_reach(bins.x, bins.y, gx.ravel(), gy.ravel(), k_search, support)
     if check is not None and not check(gx.ravel()[mask], gy.ravel()[mask], reach[mask], len(bins.z)):
         return None
     g = grid_depth(x, y, z, spec, mask.reshape(spec.ny, spec.nx), bin_m=model.bin_m, k=k,
