@@ -171,3 +171,26 @@ def test_the_daemon_and_survey_map_without_a_dataset_load_neither_dask_nor_pyarr
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=50, check=True)
     loaded = [ln for ln in out.stdout.splitlines() if ln.startswith("LOADED:")]
     assert loaded == ["LOADED:"], out.stdout
+
+
+def test_coverage_and_the_gap_plan_over_the_dataset_are_the_logs_own(tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    logs = season_fixture.season_runs(tmp_path, 2, silent_lines=(2,))
+    plan = tmp_path / "plan.plan"
+    ds = tmp_path / "ds"
+    assert _ingest(logs, ds, capsys)[0] == 0
+
+    def coverage(*src: str) -> dict[str, object]:
+        assert main(["survey", "coverage", *src, "--plan", str(plan), "--json"]) == 0
+        out: dict[str, object] = json.loads(capsys.readouterr().out)
+        return out
+
+    from_logs = coverage(*map(str, logs))
+    from_ds = coverage("--dataset", str(ds), "--reach", "meander")
+    assert from_ds["sounded_area_m2"] == from_logs["sounded_area_m2"]
+    assert from_ds["gap_area_m2"] == from_logs["gap_area_m2"] > 100
+    assert len(from_ds["gaps"]) == len(from_logs["gaps"]) >= 1  # type: ignore[arg-type]
+    gaps = tmp_path / "gaps.plan"
+    assert main(["survey", "fill", "--dataset", str(ds), "--plan", str(plan), "-o", str(gaps), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert gaps.exists() and res["lines"] and res["survey_length_m"] > 100
