@@ -194,3 +194,33 @@ def test_coverage_and_the_gap_plan_over_the_dataset_are_the_logs_own(tmp_path: P
     assert main(["survey", "fill", "--dataset", str(ds), "--plan", str(plan), "-o", str(gaps), "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert gaps.exists() and res["lines"] and res["survey_length_m"] > 100
+
+
+def test_with_a_datum_the_dataset_stores_the_corrected_soundings_and_their_tpu(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import pyarrow.compute as pc
+    import survey_truth as st
+
+    from missions.survey.logs import read_logs
+    from missions.survey.process import DatumOptions, process
+    from missions.survey.sensors import read_sensors
+
+    _, log, gauges = st.make_run(tmp_path)
+    ds = tmp_path / "ds"
+    rc, out, err = _ingest([log], ds, capsys, *(a for g in gauges for a in ("--gauge", str(g))), "--datum-name", "D")
+    assert rc == 0, err
+    run = load_catalogue(ds)["runs"][0]
+    assert run["corrected"] and "D" in run["vertical_datum"]
+    tables = [pq.read_table(ds / p["path"]) for p in run["partitions"]]
+    import pyarrow as pa
+
+    t = pa.concat_tables(tables).sort_by([("seq", "ascending")])
+    pr = process(read_logs([log]), read_sensors([log]), None,
+                 DatumOptions(vertical="water_level", gauges=tuple(map(str, gauges)), datum_name="D"))
+    assert t.num_rows == pr.corrected.n
+    np.testing.assert_array_equal(t.column("bed_elevation_m").to_numpy(), pr.corrected.bed_elevation_m)
+    np.testing.assert_array_equal(t.column("tvu95_m").to_numpy(), pr.tpu.tvu95_m)
+    np.testing.assert_array_equal(t.column("x_m").to_numpy(), pr.corrected.x)
+    rejected = pc.bit_wise_and(t.column("flags"), 1).to_numpy().astype(bool)
+    np.testing.assert_array_equal(rejected, pr.rejected)
+    assert run["rejected"] == int(pr.rejected.sum())
