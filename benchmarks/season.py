@@ -21,6 +21,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import sys
 import tempfile
 import time
@@ -122,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dir", help="where to build the dataset (default: a temp dir, removed)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    load0 = round(os.getloadavg()[0], 1)  # a shared machine: the figures depend on it
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         root = Path(tmp) / "season"
         t_ingest, n, runs = build(root, args.soundings, args.length)
@@ -151,6 +153,11 @@ def main(argv: list[str] | None = None) -> int:
         "subset_nodes": int(both.sum()), "subset_same_nodes": same_mask,
         "subset_max_abs_depth_diff_m": dd, "subset_max_abs_sigma_diff_m": ds,
         "max_abs_diff_1_vs_2_workers_m": same12,
+        "model_s_1_worker": round(g1.model_s, 2), "tiles_s_1_worker": round(g1.tiles_s, 2),  # type: ignore[attr-defined]
+        "model_s_2_workers": round(g2.model_s, 2), "tiles_s_2_workers": round(g2.tiles_s, 2),  # type: ignore[attr-defined]
+        "tile_cpu_s_1_worker": round(sum(g1.cpu_s_by_worker.values()), 1),  # type: ignore[attr-defined]
+        "tile_cpu_s_by_worker_2": sorted(round(v, 1) for v in g2.cpu_s_by_worker.values()),  # type: ignore[attr-defined]
+        "load_average_start_end": [load0, round(os.getloadavg()[0], 1)],
     }
     if args.json:
         print(json.dumps(res, indent=2))

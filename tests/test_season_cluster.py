@@ -60,13 +60,10 @@ def cluster() -> Iterator[str]:
         _wait_workers(addr, 2)
         yield addr
     finally:
-        for p in reversed(procs):
-            p.terminate()
+        for p in procs:  # test processes of ours, nothing to keep: no graceful close
+            p.kill()
         for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+            p.wait(timeout=20)
 
 
 @pytest.fixture(scope="module")

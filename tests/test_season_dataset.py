@@ -151,7 +151,8 @@ def test_a_scheduler_that_does_not_answer_is_named(runs: list[Path], tmp_path: P
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     addr = f"tcp://127.0.0.1:{port}"
-    rc = main(["survey", "map", "--dataset", str(ds), "--scheduler", addr, "-o", str(tmp_path / "m.tif")])
+    rc = main(["survey", "map", "--dataset", str(ds), "--scheduler", addr, "--connect-timeout", "3",
+               "-o", str(tmp_path / "m.tif")])
     err = capsys.readouterr().err
     assert rc == 2 and addr in err and "no dask scheduler answered" in err, err
     assert not (tmp_path / "m.tif").exists()

@@ -30,6 +30,8 @@ def dataset_options(p: argparse.ArgumentParser, kind: str) -> None:
     g.add_argument("--workers", type=int, metavar="N",
                    help="a local dask cluster of N worker processes (default: one per core)")
     g.add_argument("--scheduler", metavar="tcp://HOST:8786", help="a running dask.distributed scheduler instead")
+    g.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for --scheduler to answer (10)")
     g.add_argument("--tile", type=float, default=500.0, metavar="M", help="tile side (500 m)")
     g.add_argument("--halo", type=float, default=100.0, metavar="M",
                    help="soundings read around each tile to start with (100 m; widened where the "
@@ -110,6 +112,8 @@ def map_dataset(args: argparse.Namespace) -> int:
                                "`survey ingest` (give them there)")
     if args.workers is not None and args.scheduler:
         raise SurveyInputError("--workers and --scheduler: choose one")
+    if not (0 < args.connect_timeout <= 600):
+        raise SurveyInputError(f"--connect-timeout: expected 0 < S <= 600 seconds, got {args.connect_timeout}")
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise SurveyInputError(f"--workers: expected 1..256, got {args.workers}")
     out = Path(args.output)
@@ -123,7 +127,7 @@ def map_dataset(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     bar = args.progress_bar = Progress("survey map")
     bar.stage("starting the dask cluster" if not args.scheduler else f"connecting to {args.scheduler}", 0.0, 0.05)
-    client, cluster = connect(workers=args.workers, scheduler=args.scheduler)
+    client, cluster = connect(workers=args.workers, scheduler=args.scheduler, timeout_s=args.connect_timeout)
     try:
         nworkers = len(client.scheduler_info().get("workers", {}))
         bar.stage(f"gridding tiles on {nworkers} worker(s)", 0.05, 0.95)
@@ -151,7 +155,8 @@ def map_dataset(args: argparse.Namespace) -> int:
         "depth_max_m": float(np.nanmax(g.depth_m)) if est.any() else None,
         "sigma_median_m": float(np.nanmedian(g.sigma_m)) if est.any() else None,
         "peak_rss_mb_by_worker": {k: round(v / 2**20, 1) for k, v in g.peak_rss_by_worker.items()},
-        "seconds": round(t_grid, 2),
+        "cpu_s_by_worker": {k: round(v, 2) for k, v in g.cpu_s_by_worker.items()},
+        "model_s": round(g.model_s, 2), "tiles_s": round(g.tiles_s, 2), "seconds": round(t_grid, 2),
     }
     _emit(args, result, [
         f"{sel.rows} soundings of {len(sel.run_order)} run(s) -> {int(est.sum())} nodes at "

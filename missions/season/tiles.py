@@ -20,8 +20,10 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -71,6 +73,7 @@ class TileResult:
     halo_m: float  # the halo the tile needed
     pid: int
     peak_rss_bytes: int
+    cpu_s: float  # this tile's CPU time on its worker
 
 
 @dataclass(slots=True)
@@ -83,6 +86,9 @@ class SeasonGrid:
     tiles: int = 0
     halo_max_m: float = 0.0
     peak_rss_by_worker: dict[str, int] = field(default_factory=dict)
+    cpu_s_by_worker: dict[str, float] = field(default_factory=dict)
+    model_s: float = 0.0  # wall time of the model (sampling and fit)
+    tiles_s: float = 0.0  # wall time of the tiles
 
 
 def map_spec(sel: Selection, resolution_m: float, max_distance_m: float) -> GridSpec:
@@ -103,19 +109,19 @@ def map_spec(sel: Selection, resolution_m: float, max_distance_m: float) -> Grid
     return spec
 
 
-def fit_selection_model(sel: Selection, *, bin_m: float = DEFAULT_BIN_M, k: int = 32) -> Model:
-    """``gridding.fit_model`` on a bounded sample: whole blocks of consecutive soundings of every
-    run, one block in ``stride``, read partition by partition (a worker's memory: the sample)."""
+def model_stride(sel: Selection) -> int:
+    """One block of BLOCK consecutive soundings in ``stride`` goes into the model's sample."""
+    return max(1, math.ceil(sel.rows / MODEL_SAMPLE))
+
+
+def sample_parts(sel: Selection, first: int, stop: int, stride: int) -> dict[str, Any]:
+    """The model's sample from partitions ``first:stop`` (one task; read one file at a time)."""
     import pyarrow.parquet as pq
 
-    from missions.survey.gridding import fit_model
-
-    stride = max(1, math.ceil(sel.rows / MODEL_SAMPLE))
-    keep: dict[str, list[Any]] = {c: [] for c in ("x_m", "y_m", "depth_m", "seq", "flags", "run_id")}
-    from pathlib import Path
-
-    for rel, _ext, _rows in sel.parts:
-        t = pq.read_table(Path(sel.root) / rel, columns=[*keep, "t_ns"])
+    rank = {r: i for i, r in enumerate(sel.run_order)}
+    keep: dict[str, list[Any]] = {c: [] for c in ("x_m", "y_m", "depth_m", "seq", "run")}
+    for rel, _ext, _rows in sel.parts[first:stop]:
+        t = pq.read_table(Path(sel.root) / rel, columns=["x_m", "y_m", "depth_m", "seq", "flags", "run_id", "t_ns"])
         seq = t.column("seq").to_numpy()
         m = ((seq // BLOCK) % stride == 0) & ((t.column("flags").to_numpy() & 1) == 0)
         if sel.since_ns is not None:
@@ -123,13 +129,20 @@ def fit_selection_model(sel: Selection, *, bin_m: float = DEFAULT_BIN_M, k: int 
         if sel.until_ns is not None:
             m &= t.column("t_ns").to_numpy() < sel.until_ns
         idx = np.flatnonzero(m)
-        for c in keep:
-            col = t.column(c)
-            keep[c].append(np.asarray(col.to_pylist(), object)[idx] if c == "run_id" else col.to_numpy()[idx])
-    rank = {r: i for i, r in enumerate(sel.run_order)}
-    cat = {c: np.concatenate(v) if v else np.zeros(0) for c, v in keep.items()}
-    runs = np.array([rank[str(r)] for r in cat["run_id"]], np.int64)
-    order = np.lexsort((cat["seq"], runs))
+        for c in ("x_m", "y_m", "depth_m", "seq"):
+            keep[c].append(t.column(c).to_numpy()[idx])
+        rid = str(t.column("run_id")[0]) if t.num_rows else ""  # one run per partition file
+        keep["run"].append(np.full(len(idx), rank.get(rid, -1), np.int64))
+    return {c: np.concatenate(v) if v else np.zeros(0) for c, v in keep.items()}
+
+
+def fit_sample(sel: Selection, samples: list[dict[str, Any]], *, bin_m: float = DEFAULT_BIN_M,
+               k: int = 32) -> Model:
+    """``gridding.fit_model`` on the samples, in acquisition order (runs by start, then ``seq``)."""
+    from missions.survey.gridding import fit_model
+
+    cat = {c: np.concatenate([s[c] for s in samples]) for c in ("x_m", "y_m", "depth_m", "seq", "run")}
+    order = np.lexsort((cat["seq"], cat["run"]))
     x, y, z = (np.asarray(cat[c], float)[order] for c in ("x_m", "y_m", "depth_m"))
     if len(z) < 10:
         raise NoSoundingsError(f"{sel.root}: {len(z)} valid soundings selected; need at least 10 to grid")
@@ -137,6 +150,13 @@ def fit_selection_model(sel: Selection, *, bin_m: float = DEFAULT_BIN_M, k: int 
     minx, miny, _, _ = sel.extent()
     origin = (math.floor(minx / bin_m) * bin_m, math.floor(miny / bin_m) * bin_m)
     return Model(vario, scale, bin_m, origin, len(z))
+
+
+def fit_selection_model(sel: Selection, *, bin_m: float = DEFAULT_BIN_M, k: int = 32) -> Model:
+    """The map's model in one process: a bounded sample, whole blocks of consecutive soundings of
+    every run, one block in ``model_stride``; ``grid_season`` samples on the workers in parallel,
+    with the same answer."""
+    return fit_sample(sel, [sample_parts(sel, 0, len(sel.parts), model_stride(sel))], bin_m=bin_m, k=k)
 
 
 def _neighbour_reach(bx: FloatArray, by: FloatArray, gx: FloatArray, gy: FloatArray, k_search: int,
@@ -192,6 +212,7 @@ def grid_tile(job: TileJob, sel: Selection) -> TileResult:
     """Grid one tile on a worker: read its halo'd box of ``sel``, krige, check the halo, widen if short."""
     import resource
 
+    cpu0 = time.process_time()
     s = job.spec
     xa, xb = s.x0_m, s.x0_m + (s.nx - 1) * s.resolution_m
     yb, ya = s.y0_m, s.y0_m - (s.ny - 1) * s.resolution_m
@@ -221,7 +242,8 @@ def grid_tile(job: TileJob, sel: Selection) -> TileResult:
             out = _grid(d["x_m"], d["y_m"], d["depth_m"], s, job.model, job.k, job.max_distance_m, check)
         if out is not None:
             peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-            return TileResult(job.row0, job.col0, out[0], out[1], len(d["depth_m"]), halo, os.getpid(), peak)
+            return TileResult(job.row0, job.col0, out[0], out[1], len(d["depth_m"]), halo, os.getpid(), peak,
+                              time.process_time() - cpu0)
         halo = max(2 * halo, need[0] + 2 * job.model.bin_m)
 
 
@@ -280,13 +302,20 @@ def grid_season(sel: Selection, client: Any, *, resolution_m: float = 2.0, k: in
     if not (math.isfinite(tile_m) and tile_m > 0) or not (math.isfinite(halo_m) and halo_m > 0):
         raise SurveyInputError(f"--tile/--halo: expected finite numbers > 0 (m), got {tile_m}, {halo_m}")
     spec = map_spec(sel, resolution_m, max_distance_m)
-    model = client.submit(fit_selection_model, sel, k=k, pure=False).result()
+    t0 = time.perf_counter()
+    # The selection (the catalogue's partition list) goes to the workers once, not per task.
+    sel_f = client.scatter(sel, broadcast=True)
+    n = max(1, len(client.scheduler_info().get("workers", {})))
+    cuts = np.linspace(0, len(sel.parts), min(len(sel.parts), 4 * n) + 1).astype(int)
+    stride = model_stride(sel)
+    samples = [client.submit(sample_parts, sel_f, int(a), int(b), stride, pure=False, retries=2)
+               for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    model = client.submit(fit_sample, sel_f, samples, k=k, pure=False, retries=2).result()
+    t_model = time.perf_counter() - t0
     jobs = tile_jobs(sel, spec, model, k=k, max_distance_m=max_distance_m, tile_m=tile_m, halo_m=halo_m)
     depth = np.full((spec.ny, spec.nx), np.nan)
     sigma = np.full((spec.ny, spec.nx), np.nan)
-    out = SeasonGrid(spec, sel.epsg, depth, sigma, model, tiles=len(jobs))
-    # The selection (the catalogue's partition list) goes to the workers once, not per tile.
-    sel_f = client.scatter(sel, broadcast=True)
+    out = SeasonGrid(spec, sel.epsg, depth, sigma, model, tiles=len(jobs), model_s=t_model)
     futures = [client.submit(grid_tile, j, sel_f, pure=False, retries=2) for j in jobs]
     done = 0
     for _fut, res in as_completed(futures, with_results=True):  # type: ignore[no-untyped-call]
@@ -296,11 +325,13 @@ def grid_season(sel: Selection, client: Any, *, resolution_m: float = 2.0, k: in
         out.halo_max_m = max(out.halo_max_m, r.halo_m)
         key = str(r.pid)
         out.peak_rss_by_worker[key] = max(out.peak_rss_by_worker.get(key, 0), r.peak_rss_bytes)
+        out.cpu_s_by_worker[key] = out.cpu_s_by_worker.get(key, 0.0) + r.cpu_s
         done += 1
         if progress is not None:
             progress(done, len(jobs))
         if on_tile is not None:
             on_tile(r)
+    out.tiles_s = time.perf_counter() - t0 - t_model
     return out
 
 
