@@ -52,6 +52,16 @@ def register_ingest(sub: Any, datum_options: Any) -> None:
     i.set_defaults(func=_ingest)
 
 
+def _need_extra(*modules: str) -> None:
+    """The office extra is installed (``pip install 'riverine[season]'``), or say so (exit 2)."""
+    import importlib.util
+
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        raise SurveyInputError(f"survey ingest/--dataset needs {', '.join(missing)}: "
+                               "pip install 'riverine[season]'")
+
+
 def _emit(args: argparse.Namespace, result: dict[str, Any], lines: list[str]) -> None:
     print(json.dumps(result, indent=2, allow_nan=False) if args.json else "\n".join(lines))
 
@@ -62,6 +72,7 @@ def _ingest(args: argparse.Namespace) -> int:
     from missions.survey.cli_datum import datum_from_args
     from missions.survey.progress import Progress
 
+    _need_extra("pyarrow")
     root = Path(args.into)
     check_dataset_path(root, must_exist=False)
     opts = datum_from_args(args)
@@ -107,6 +118,7 @@ def map_dataset(args: argparse.Namespace) -> int:
                        ("--csv", args.csv), ("--plan", args.plan), ("--support-distance", args.support_distance)):
         if value is not None:
             raise SurveyInputError(f"{opt}: not with --dataset (the dataset map writes the GeoTIFF and its PNG)")
+    _need_extra("pyarrow", "distributed")
     if datum_from_args(args) is not None:
         raise SurveyInputError("--gauge/--gnss-heights: with --dataset the corrections are applied at "
                                "`survey ingest` (give them there)")
@@ -203,6 +215,7 @@ def load_dataset(args: argparse.Namespace) -> None:
     from missions.survey.logs import SurveyLog
     from missions.survey.plans import read_plan
 
+    _need_extra("pyarrow")
     root = Path(args.dataset)
     sel = select(root, reach=args.reach, since=args.since, until=args.until)
     plan = read_plan(args.plan) if args.plan else None
