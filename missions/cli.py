@@ -73,6 +73,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--fixed-angle", type=float, default=45.0, metavar="DEG", help="fixed-angle baseline's angle (default 45)")
     p.add_argument("--crosslines", type=float, metavar="PCT",
                    help="add check lines across the main lines, PCT %% of their length (for `survey qc`)")
+    _fleet_options(p)
     p.set_defaults(func=cmd_plan)
 
     m = subparsers.add_parser("metrics", help="print a plan file's metrics",
@@ -93,6 +94,44 @@ def register(subparsers: Any) -> None:
     d.add_argument("-o", "--outdir", default="riverine-demo", metavar="DIR", help="where to write (default ./riverine-demo)")
     d.add_argument("--json", action="store_true", help="print the metrics as JSON")
     d.set_defaults(func=cmd_demo)
+
+
+def _fleet_options(p: Any) -> None:
+    """Several boats on one reach (missions/planner/split.py)."""
+    g = p.add_argument_group("several boats (docs/planner.md, 'Several boats')")
+    g.add_argument("--boats", type=int, metavar="N", help="cut the reach into N parts balanced by predicted time, "
+                   "one plan per boat (-o out.plan gives out.boat1.plan, ...)")
+    g.add_argument("--boat-speeds", metavar="V1,V2,...", help="each boat's speed through the water (m/s); the "
+                   "number of boats when --boats is not given")
+    g.add_argument("--seam-overlap", type=float, default=20.0, metavar="M",
+                   help="how far each part reaches into its neighbours' at a seam, flown across as a crossline (default 20)")
+    g.add_argument("--launch", type=_lonlat, action="append", default=[], metavar="LON,LAT",
+                   help="a boat's launch point, once per boat in boat order: its part is flown from the end nearer it")
+
+
+def _fleet(args: argparse.Namespace) -> Any:
+    """The fleet of ``--boats``/``--boat-speeds``, or None for one boat."""
+    from missions.errors import BadInputError
+    from missions.planner.split import Fleet
+
+    if args.boats is None and args.boat_speeds is None:
+        if args.launch:
+            raise BadInputError("command line", "--launch", "is for several boats: give --boats N or --boat-speeds")
+        return None
+    speeds: tuple[float, ...]
+    if args.boat_speeds is not None:
+        try:
+            speeds = tuple(float(v) for v in args.boat_speeds.split(","))
+        except ValueError:
+            raise BadInputError("command line", "--boat-speeds",
+                                f"{args.boat_speeds!r}: expected speeds in m/s, comma-separated") from None
+        if args.boats is not None and args.boats != len(speeds):
+            raise BadInputError("command line", "--boats", f"{args.boats}: --boat-speeds gives {len(speeds)} boats")
+    else:
+        speeds = (args.boat_speed,) * args.boats
+    fleet = Fleet(speeds, args.seam_overlap, tuple(args.launch) or (None,) * len(speeds))
+    fleet.check()
+    return fleet
 
 
 def _params(args: argparse.Namespace) -> Any:
@@ -117,6 +156,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     params = _params(args)
     params.check("command line")
+    fleet = _fleet(args)
     if args.current is not None:
         from missions.planner.current import CurrentSpec
 
@@ -130,12 +170,27 @@ def cmd_plan(args: argparse.Namespace) -> int:
     named = [("-o" if what == "plan" else f"--{what}", path) for path, what in outputs]
     named += [("--export (its markers file)", markers_path(path)) for path, what in outputs
               if what == "export" and path.suffix.lower() in (".geojson", ".json")]
+    if fleet is not None:
+        from missions.planner.splitout import boat_outputs
+
+        every = boat_outputs(outputs, len(fleet.speeds))
+        named = [("-o" if what == "plan" else f"--{what}", path) for path, what, _ in every]
+        named += [("--export (its markers file)", markers_path(path)) for path, what, _ in every
+                  if what == "export" and path.suffix.lower() in (".geojson", ".json")]
+        outputs = [(path, what) for path, what, _ in every]
     check_distinct([("MAP", f) for f in map_files(args.map)], named)
     for path, what in outputs:
         if not path.parent.exists() and str(path.parent):
             raise BadInputError(str(path), f"--{'output' if what == 'plan' else what}",
                                 f"directory {str(path.parent)!r} does not exist")
         check_target(path)  # before planning, not after: a directory, an unwritable place
+    if fleet is not None:
+        from missions.planner.splitout import plan_fleet_outputs
+
+        fleet_result = plan_fleet_outputs(Path(args.map), args.pattern, params, fleet, every, crs=args.crs,
+                                          polarity=args.polarity, start=args.start, end=args.end)
+        _print_fleet(fleet_result, args.json)
+        return 0
     result = plan_outputs(Path(args.map), args.pattern, params, outputs, crs=args.crs,
                           polarity=args.polarity, start=args.start, end=args.end,
                           crosslines_pct=args.crosslines)
@@ -172,6 +227,28 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"wrote {', '.join(str(p) for p, _ in outputs)}")
     _print(result, args.json)
     return 0
+
+
+def _print_fleet(result: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        json.dump(result, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+        return
+    for w in result.get("warnings", []):
+        print(f"warning: {w}", file=sys.stderr)
+    single = result["single_predicted_time_s"]
+    print(f"{result['pattern']} plan for {result['boats']} boats (seam overlap {result['seam_overlap_m']:g} m; "
+          f"one boat: {single / 3600:.2f} h)")
+    for p in result["parts"]:
+        m = p["metrics"]
+        print(f"  boat {p['boat']}: {p['plan']}, {p['u0_m']:.0f}-{p['u1_m']:.0f} m along the reach, "
+              f"{p['boat_speed_mps']:g} m/s, predicted {p['predicted_time_s'] / 3600:.2f} h, "
+              f"{m['path_length_m'] / 1000:.2f} km, {m['waypoints']} waypoints, seam crosslines {p['crosslines']}")
+    c = result["coverage"]
+    print(f"  times within {result['time_spread_pct']:.1f}% of each other; the fleet takes "
+          f"{result['fleet_time_to_single']:.2f} × one boat's time")
+    print(f"  the boats cover {c['union_of_single_pct']:.2f}% of what one boat's plan covers "
+          f"({c['union_covered_area_pct']:.1f}% of the water)")
 
 
 def _print(result: dict[str, Any], as_json: bool) -> None:
