@@ -36,6 +36,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "onboard.cli.mission",
     "onboard.cli.config",
     "onboard.cli.demo",
+    "onboard.cli.fleet",
 )
 
 
