@@ -235,8 +235,8 @@ def boat_action(b: Boat, action: str, plan: bytes | None = None) -> Outcome:
             code, out, err = _riverine(b, ["mission", "load", str(target), "--json"], ACTION_TIMEOUT_S)
         else:
             code, out, err = _riverine(b, ["mission", action, "--json"], ACTION_TIMEOUT_S)
-    except Exception as err:  # one boat's bug must not hide the others
-        return Outcome(b.name, False, error=f"{type(err).__name__}: {err}", exit_code=1)
+    except Exception as bug:  # one boat's bug must not hide the others
+        return Outcome(b.name, False, error=f"{type(bug).__name__}: {bug}", exit_code=1)
     if code != 0:
         return Outcome(b.name, False, error=_last(err) or f"exit {code}", exit_code=code)
     try:
