@@ -138,3 +138,49 @@ def test_bad_fleet_files_exit_2(tmp_path: Path) -> None:
     r = riverine("fleet", "load", "--fleet", str(fleet_file(tmp_path / "noplan.toml", [("a", tmp_path / "s",
                                                                                         tmp_path / "none.plan")])))
     assert r.returncode == 2 and "none.plan" in r.stderr
+
+
+@pytest.mark.timeout(300)
+def test_one_boat_over_ssh_one_on_a_socket(tmp_path: Path) -> None:
+    """The SSH path: the plan copied with the real ``scp``, loaded and started with the real
+    ``ssh`` against a real SSH server standing in for the boat's (tests/ssh_boat.py)."""
+    ssh_boat = pytest.importorskip("ssh_boat", reason="asyncssh (a test dependency) is not installed")
+    if ssh_boat.SSH is None or ssh_boat.SCP is None:
+        pytest.skip("no OpenSSH ssh/scp on this machine")
+    from test_over_ssh import boat_env
+
+    p1, p2 = plans(tmp_path)
+    starts = [json.loads(p.read_text())["riverine"]["parameters"]["start_lonlat"] for p in (p1, p2)]
+    running = [boat(tmp_path, "alpha", starts[0]), boat(tmp_path, "bravo", starts[1])]
+    (_, da), (_, db) = running
+    home = tmp_path / "pi"
+    home.mkdir()
+    try:
+        env = boat_env(HOME=str(home), RIVERINE_CONTROL_SOCKET=str(da.sock))
+        with ssh_boat.BoatSSH.running(home, env) as sshd:
+            opts = json.dumps(["-p", str(sshd.port), *sshd.options()])
+            fleet = tmp_path / "fleet.toml"
+            fleet.write_text(f'[[boat]]\nname = "alpha"\nssh = "pi@127.0.0.1"\nssh_options = {opts}\n'
+                             f'plan = "{p1}"\n\n[[boat]]\nname = "bravo"\nsocket = "{db.sock}"\nplan = "{p2}"\n')
+            r = riverine("fleet", "load", "--fleet", str(fleet))
+            assert r.returncode == 0, r.stdout + r.stderr
+            assert (home / p1.name).read_bytes() == p1.read_bytes()  # scp'd onto the boat
+            for d in (da, db):
+                d.wait(lambda s: s["mission"]["state"] == "ready", 60, "the upload")
+            r = riverine("fleet", "start", "--fleet", str(fleet))
+            assert r.returncode == 0, r.stdout + r.stderr
+            for d in (da, db):
+                d.wait(lambda s: s["mission"]["state"] == "running", 60, "the start")
+            sts = fleet_status(fleet)
+            assert [s["boat"] for s in sts] == ["alpha", "bravo"]
+            assert [s["result"]["mission"]["name"] for s in sts] == [p1.name, p2.name]
+            r = riverine("fleet", "abort", "--fleet", str(fleet))
+            assert r.returncode == 0, r.stdout + r.stderr
+            ran = [c.split()[:3] for c in sshd.commands]
+            assert ["riverine", "mission", "start"] in ran and ["riverine", "mission", "abort"] in ran
+    finally:
+        for sim, d in running:
+            try:
+                assert d.stop() == 0
+            finally:
+                sim.stop()
