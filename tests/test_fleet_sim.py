@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from recorder_helpers import mcap_doctor
 from test_daemon_mission_e2e import Daemon
 
 from onboard.cli.demo import DEMO_MAP, write_config
@@ -118,6 +119,19 @@ def test_two_boats_fly_their_parts_at_once(tmp_path: Path) -> None:
                 assert d.stop() == 0
             finally:
                 sim.stop()
+    # The two boats' logs are one survey: their plans merged (the qc of the seams: tests/test_demo_fleet.py).
+    logs = [str(f) for n in ("alpha", "bravo") for f in sorted((tmp_path / n / "data" / "logs").glob("*.mcap"))
+            if "_idle" not in f.name]
+    assert len(logs) >= 2
+    for f in logs:  # the MCAP spec's checks on each boat's log
+        summary, findings = mcap_doctor(Path(f))
+        assert summary["messages"] > 0
+        assert not [x for x in findings if x.get("severity") not in ("info", "warning")], (f, findings[:5])
+    cov = riverine("survey", "coverage", *logs, "--json", timeout_s=300)
+    assert cov.returncode == 0, cov.stderr
+    res = json.loads(cov.stdout)
+    assert res["plan"].startswith("2 boats' plans of")
+    print(cov.stdout[:3000])
 
 
 def test_bad_fleet_files_exit_2(tmp_path: Path) -> None:

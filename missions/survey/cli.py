@@ -253,7 +253,7 @@ def _write_all(outputs: list[tuple[Path, bytes]]) -> None:
 
 def _load(args: argparse.Namespace) -> tuple[SurveyLog, SurveyPlan | None]:
     from missions.survey.logs import read_logs
-    from missions.survey.plans import parse_plan, read_plan
+    from missions.survey.plans import plan_of_logs, read_plan
 
     log = read_logs(args.logs)
     for warning in log.warnings:
@@ -262,7 +262,7 @@ def _load(args: argparse.Namespace) -> tuple[SurveyLog, SurveyPlan | None]:
     if args.plan:
         plan = read_plan(args.plan)
     elif log.plans:
-        plan = parse_plan(log.plans[0], f"{args.logs[0]}:plan.plan")
+        plan = plan_of_logs(log.plans, args.logs)  # several boats' plans of one reach: merged
     for warning in plan.plan.warnings if plan is not None else ():
         print(f"warning: {warning}", file=sys.stderr)
     return log, plan
