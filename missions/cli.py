@@ -129,7 +129,7 @@ def _fleet(args: argparse.Namespace) -> Any:
             raise BadInputError("command line", "--boats", f"{args.boats}: --boat-speeds gives {len(speeds)} boats")
     else:
         speeds = (args.boat_speed,) * args.boats
-    fleet = Fleet(speeds, args.seam_overlap, tuple(args.launch) or (None,) * len(speeds))
+    fleet = Fleet(speeds, args.seam_overlap, tuple(args.launch) or (None,) * len(speeds), args.crosslines)
     fleet.check()
     return fleet
 

@@ -70,6 +70,7 @@ class Fleet:
     speeds: tuple[float, ...]
     overlap_m: float = 20.0
     launches: tuple[LonLat | None, ...] = ()
+    crosslines_pct: float | None = None  # check lines across each part's own lines too (plan --crosslines)
 
     def __post_init__(self) -> None:
         if not self.launches:
@@ -296,11 +297,19 @@ def _plan_parts(river: RiverMap, frame: ReachFrame, pattern: str, params: PlanPa
             start, end, launch_m = _from_launch(river, frame, k, launch, start, end, a, b)
         sub = _region_map(river, region, k, start, end)
         path = plan_path(sub, pattern, replace(params, boat_speed_mps=speed))
+        own: list[int] = []
+        if fleet.crosslines_pct is not None:
+            from missions.planner.crosslines import add_crosslines
+            from missions.planner.timing import predict
+
+            with_lines, own = add_crosslines(path, fleet.crosslines_pct)
+            path = replace(path, pts=with_lines.pts, roles=with_lines.roles, lines=with_lines.lines,
+                           time=predict(with_lines.pts, path.current, path.boat))
         path, ids = _seam_crosslines(path, sub, river, frame, [] if first else [u0 - ov / 2],
                                      [] if last else [u1 + ov / 2]) if ov > 0 and len(fleet.speeds) > 1 \
             else (path, [])
-        parts.append(BoatPart(k + 1, speed, max(u0, us[0]), min(u1, us[-1]), part, region, sub, path, ids,
-                              launch_m))
+        parts.append(BoatPart(k + 1, speed, max(u0, us[0]), min(u1, us[-1]), part, region, sub, path,
+                              own + ids, launch_m))
     return parts, warnings
 
 

@@ -130,7 +130,7 @@ def boat_plan(fp: FleetPlan, p: BoatPart, pattern: str, params: PlanParams, flee
         "fleet": {"boat": p.boat, "boats": len(fp.parts), "u0_m": round(p.u0_m, 1), "u1_m": round(p.u1_m, 1),
                   "seam_overlap_m": fleet.overlap_m, "reach": fp.river.provenance.to_json()}}
     if p.crosslines:
-        extra["crosslines"] = {"pct": None, "lines": p.crosslines, "at": "seams"}
+        extra["crosslines"] = {"pct": fleet.crosslines_pct, "lines": p.crosslines, "at": "seams"}
     return replace(plan, parameters={**plan.parameters, **extra})
 
 

@@ -96,11 +96,16 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--crosslines", type=float, default=DEMO_CROSSLINES_PCT, metavar="PCT",
                    help=f"check lines across the main lines, %% of their length (default "
                    f"{DEMO_CROSSLINES_PCT:g}; 0 for none; a --plan is flown as it is)")
+    p.add_argument("--boats", type=int, default=1, metavar="N",
+                   help="fly N simulated boats at once, the reach split between them (plan --boats N), "
+                   "each with its own simulator and daemon under OUT/boatK/ (default 1)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_demo)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    if args.boats != 1:
+        return _cmd_fleet_demo(args)
     summary = run_demo(args.map, args.out, spacing_m=args.spacing, speedup=args.speedup,
                        timeout_s=args.timeout, quiet=args.json, plan_file=args.plan,
                        live_port=args.live, crosslines_pct=args.crosslines)
@@ -108,6 +113,22 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         print(json.dumps(summary.to_dict(), indent=2))
     else:
         print(format_summary(summary))
+    return 0
+
+
+def _cmd_fleet_demo(args: argparse.Namespace) -> int:
+    from onboard.cli.demo_fleet import format_fleet, run_fleet_demo
+    from onboard.common.errors import CommandError
+
+    if not 2 <= args.boats <= 4:
+        raise CommandError(f"--boats: {args.boats}: the demo flies 1 to 4 boats")
+    for given, what in ((args.plan, "--plan"), (args.live, "--live")):
+        if given is not None:
+            raise CommandError(f"{what}: not with --boats {args.boats} (the boats' plans come from plan --boats; "
+                               "one live view per daemon)")
+    res = run_fleet_demo(args.map, args.out, args.boats, spacing_m=args.spacing, speedup=args.speedup,
+                         timeout_s=args.timeout, quiet=args.json)
+    print(json.dumps(res, indent=2) if args.json else format_fleet(res))
     return 0
 
 
@@ -252,134 +273,200 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
              timeout_s: float = DEMO_TIMEOUT_S, quiet: bool = False,
              plan_file: Path | None = None, live_port: int | None = None,
              crosslines_pct: float = DEMO_CROSSLINES_PCT) -> DemoSummary:
-    from onboard.cli.control_client import ControlClient
-    from onboard.sim.harness import SimProcess
-
     t_start = time.monotonic()
     map_path = Path(map_path)
-    if not map_path.exists():
-        raise DemoError(f"{map_path}: no such river map")
-    out = out.resolve()
-    _check_inputs_apart(out, map_path, plan_file)
-    if out.exists():
-        shutil.rmtree(out / "data", ignore_errors=True)
-        shutil.rmtree(out / "gauges", ignore_errors=True)
-        shutil.rmtree(out / "sim", ignore_errors=True)
-    out.mkdir(parents=True, exist_ok=True)
-    river = json.loads(map_path.read_text())["features"][0]["properties"]
-    attribution = str(river.get("attribution") or river.get("title") or map_path.name)
-
+    out, river, attribution = prepare_out(map_path, out, plan_file)
     plan_path = out / "demo.plan"
-    plan_path.unlink(missing_ok=True)
     if plan_file is not None:
         shutil.copyfile(plan_file, plan_path)
     else:
         _say(quiet, f"planning an L-Cover survey of {river.get('title', map_path.name)} "
                     f"with {crosslines_pct:g} % crosslines ...")
-        cross = ["--crosslines", repr(crosslines_pct)] if crosslines_pct > 0 else []
-        planned = subprocess.run(
-            [*RIVERINE, "plan", str(map_path), "--pattern", "lcover", "--spacing",
-             str(spacing_m), *cross, "-o", str(plan_path)],
-            capture_output=True, text=True, timeout=120, check=False)
-        if planned.returncode != 0 or not plan_path.exists():
-            raise DemoError(f"riverine plan failed ({planned.returncode}): "
-                            f"{(planned.stderr or planned.stdout).strip()[-800:]}")
-    plan = json.loads(plan_path.read_text())
-    meta = plan.get("riverine", {})
-    metrics = meta.get("metrics", {})
-
-    start = (meta.get("parameters") or {}).get("start_lonlat") or river.get("start_lonlat")
-    home = (float(start[0]), float(start[1])) if start else None
-    # The stage rises its 0.4 m over the mission as planned (its length at cruise speed).
-    stage_rise_s = max(60.0, float(metrics.get("path_length_m") or 2000.0) / CRUISE_MPS)
-    settings = hydro_settings(stage_rise_s)
-    gauges_dir = out / "gauges"
+        plan_demo(map_path, plan_path, spacing_m, crosslines_pct)
+        if not plan_path.exists():
+            raise DemoError(f"riverine plan wrote no {plan_path}")
+    rig = SimBoat(out, plan_path)
+    settings = hydro_settings(rig.stage_rise_s)
     _say(quiet, f"starting the simulator at {speedup:g}x (hydro21: lever arm "
                 f"{tuple(settings.lever_arm)} m, water {settings.water_temperature_c:g} °C, "
                 f"stage +{settings.stage_rise_m:g} m, slope {settings.slope_m_per_km:g} m/km) ...")
-    sim = SimProcess.start(map_path, speedup=speedup, workdir=out / "sim", home=home,
-                           extra_args=hydro_sim_args(gauges_dir, stage_rise_s=stage_rise_s,
-                                                     draft_m=settings.draft_m))
-    daemon: subprocess.Popen[bytes] | None = None
-    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    notify_path = out / "notify.sock"
-    notify_path.unlink(missing_ok=True)
-    notify.bind(str(notify_path))
-    daemon_log = out / "daemon.log"
     try:
-        cfg_path = out / "riverine.toml"
-        sock_path = out / "control.sock"
-        write_config(cfg_path, vehicle_url=sim.mavsdk_url, depth=sim.depth_path,
-                     sidescan=sim.sidescan_path, data_dir=out / "data", socket_path=sock_path,
-                     speedup=speedup, geometry=settings)
-        if live_port is not None:
-            with cfg_path.open("a") as f:
-                f.write(f"\n[live]\nenabled = true\nport = {int(live_port)}\n")
-            _say(quiet, f"live view for Foxglove on ws://127.0.0.1:{live_port}")
-        _say(quiet, "starting the daemon ...")
-        env = dict(os.environ, NOTIFY_SOCKET=str(notify_path))
-        with open(daemon_log, "wb") as logf:
-            daemon = subprocess.Popen([*RIVERINE, "daemon", "--config", str(cfg_path)],
-                                      stdout=logf, stderr=subprocess.STDOUT, env=env)
-        _wait_ready(notify, daemon, READY_TIMEOUT_S)
-        drain(notify)
-        n_items = len(plan.get("mission", {}).get("items", []))
-        # `mission.load` answers after the upload and its read-back, each with retries.
-        with ControlClient(sock_path, timeout_s=load_timeout_s(n_items)) as client:
-            load_and_start(client, plan, plan_path.name, fix_timeout_s=FIX_TIMEOUT_S)
-            t_sim_start = _sim_time(sim)
-            _say(quiet, "flying the mission ...")
-            deadline = t_start + timeout_s
-            last = ""
-            best, best_t = -1.0, time.monotonic()
-            while True:
-                st = client.request("status")
-                m = st.get("mission", {})
-                if m.get("state") == "complete":
-                    simulated_s = _sim_time(sim) - t_sim_start
-                    break
-                if m.get("state") in ("aborted", "overridden", "interrupted", "idle"):
-                    raise DemoError(f"the mission ended {m.get('state')}: {m.get('last_event')}")
-                progress = float(m.get("progress") or 0.0)
-                if progress > best:
-                    best, best_t = progress, time.monotonic()
-                if time.monotonic() > deadline:
-                    raise DemoError(f"the mission did not complete within {timeout_s:.0f} s "
-                                    f"(at {progress * 100:.0f} %)")
-                if time.monotonic() - best_t > STALL_S:
-                    raise DemoError(f"no progress for {STALL_S:.0f} s (at {progress * 100:.0f} %, "
-                                    f"state {m.get('state')}: {m.get('last_event')})")
-                line = f"  {m.get('progress', 0) * 100:3.0f} %  item {m.get('current_item')}/" \
-                       f"{m.get('items')}  depth {st.get('depth', {}).get('depth_m')}"
-                if line != last:
-                    _say(quiet, line)
-                    last = line
-                time.sleep(0.5)
-        daemon.send_signal(signal.SIGTERM)
-        daemon_exit = daemon.wait(30)
+        rig.start(map_path, speedup, settings, out / "gauges", live_port, quiet)
+        rig.load_and_start()
+        _say(quiet, "flying the mission ...")
+        follow([rig], t_start + timeout_s, timeout_s, quiet)
+        rig.stop_daemon()
     finally:
-        if daemon is not None and daemon.poll() is None:
-            daemon.kill()
-            daemon.wait()
-        sim.stop()
-        notify.close()
-        notify_path.unlink(missing_ok=True)
-    if daemon_exit != 0:
-        raise DemoError(f"the daemon exited {daemon_exit} on SIGTERM; see {daemon_log}")
+        rig.close()
     finish_compaction(out / "data" / "logs")
-    wall_s = time.monotonic() - t_start
-    summary = summarise(out, map_path, plan_path, plan, metrics, attribution, simulated_s, wall_s,
-                        spacing_m, daemon_log, daemon_exit, cfg_path)
+    summary = summarise(out, map_path, plan_path, rig.plan, rig.metrics, attribution, rig.simulated_s,
+                        time.monotonic() - t_start, spacing_m, rig.daemon_log, rig.daemon_exit, rig.cfg_path)
     _say(quiet, "correcting the soundings and making the product (bed on the datum, TPU, "
                 "crosslines, S-44, GeoTIFF, BAG, report) ...")
+    product = make_product(out, [Path(f) for f in summary.mcap], out / "gauges", map_path, settings)
+    return replace(summary, product=product, wall_s=round(time.monotonic() - t_start, 1))
+
+
+def prepare_out(map_path: Path, out: Path, plan_file: Path | None) -> tuple[Path, dict[str, Any], str]:
+    """The output directory, last run's data, simulator and gauges cleared (after the inputs
+    are checked apart from it); the map's properties and attribution."""
+    if not map_path.exists():
+        raise DemoError(f"{map_path}: no such river map")
+    out = out.resolve()
+    _check_inputs_apart(out, map_path, plan_file)
+    if out.exists():
+        for sub in ("data", "gauges", "sim"):
+            shutil.rmtree(out / sub, ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "demo.plan").unlink(missing_ok=True)
+    river = json.loads(map_path.read_text())["features"][0]["properties"]
+    return out, river, str(river.get("attribution") or river.get("title") or map_path.name)
+
+
+def plan_demo(map_path: Path, plan_path: Path, spacing_m: float, crosslines_pct: float,
+              extra: tuple[str, ...] = ()) -> None:
+    """``riverine plan`` of the demo's L-Cover survey (``extra``: e.g. ``--boats 2``)."""
+    cross = ["--crosslines", repr(crosslines_pct)] if crosslines_pct > 0 else []
+    planned = subprocess.run(
+        [*RIVERINE, "plan", str(map_path), "--pattern", "lcover", "--spacing",
+         str(spacing_m), *cross, *extra, "-o", str(plan_path)],
+        capture_output=True, text=True, timeout=120, check=False)
+    if planned.returncode != 0:
+        raise DemoError(f"riverine plan failed ({planned.returncode}): "
+                        f"{(planned.stderr or planned.stdout).strip()[-800:]}")
+
+
+def make_product(out: Path, runs: list[Path], gauges_dir: Path, map_path: Path, settings: Any) -> dict[str, Any]:
+    """The corrected product (issue 21) of the runs, with the simulator's gauges and truth."""
     from onboard.sim.bathymetry import Bathymetry, Hydro
 
     gauges = sorted(gauges_dir.glob("gauge_*.csv"), reverse=True)  # upstream, downstream
     if len(gauges) < 2:
         raise DemoError(f"{gauges_dir}: the simulator wrote {len(gauges)} gauge file(s), expected 2")
-    product = corrected_product(out, [Path(f) for f in summary.mcap], gauges, map_path,
-                                Hydro(Bathymetry.from_map(map_path, 0), settings))
-    return replace(summary, product=product, wall_s=round(time.monotonic() - t_start, 1))
+    return corrected_product(out, runs, [Path(f) for f in gauges], map_path,
+                             Hydro(Bathymetry.from_map(map_path, 0), settings))
+
+
+class SimBoat:
+    """One simulated boat: its simulator, its real daemon (config, control socket, data
+    directory and notify socket all under ``work``) and the plan it flies."""
+
+    def __init__(self, work: Path, plan_path: Path, label: str = "") -> None:
+        self.work = work
+        self.label = label  # "boat 1: " in a fleet's messages
+        self.plan_path = plan_path
+        self.plan: dict[str, Any] = json.loads(plan_path.read_text())
+        meta = self.plan.get("riverine", {})
+        self.metrics: dict[str, Any] = meta.get("metrics", {})
+        start = (meta.get("parameters") or {}).get("start_lonlat")
+        self.home = (float(start[0]), float(start[1])) if start else None
+        self.cfg_path, self.sock_path = work / "riverine.toml", work / "control.sock"
+        self.daemon_log = work / "daemon.log"
+        self.sim: Any = None
+        self.daemon: subprocess.Popen[bytes] | None = None
+        self.notify: socket.socket | None = None
+        self.client: Any = None
+        self.simulated_s = 0.0
+        self.t_sim_start = 0.0
+        self.daemon_exit = -1
+        self.done = False
+
+    @property
+    def stage_rise_s(self) -> float:
+        """The stage rises its 0.4 m over the mission as planned (its length at cruise speed)."""
+        return max(60.0, float(self.metrics.get("path_length_m") or 2000.0) / CRUISE_MPS)
+
+    def start(self, map_path: Path, speedup: float, settings: Any, gauges_dir: Path,
+              live_port: int | None, quiet: bool) -> None:
+        from onboard.sim.harness import SimProcess
+
+        self.sim = SimProcess.start(map_path, speedup=speedup, workdir=self.work / "sim", home=self.home,
+                                    extra_args=hydro_sim_args(gauges_dir, stage_rise_s=settings.stage_rise_s,
+                                                              draft_m=settings.draft_m))
+        notify_path = self.work / "notify.sock"
+        notify_path.unlink(missing_ok=True)
+        self.notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.notify.bind(str(notify_path))
+        write_config(self.cfg_path, vehicle_url=self.sim.mavsdk_url, depth=self.sim.depth_path,
+                     sidescan=self.sim.sidescan_path, data_dir=self.work / "data", socket_path=self.sock_path,
+                     speedup=speedup, geometry=settings)
+        if live_port is not None:
+            with self.cfg_path.open("a") as f:
+                f.write(f"\n[live]\nenabled = true\nport = {int(live_port)}\n")
+            _say(quiet, f"live view for Foxglove on ws://127.0.0.1:{live_port}")
+        _say(quiet, "starting the daemon ...")
+        env = dict(os.environ, NOTIFY_SOCKET=str(notify_path))
+        with open(self.daemon_log, "wb") as logf:
+            self.daemon = subprocess.Popen([*RIVERINE, "daemon", "--config", str(self.cfg_path)],
+                                           stdout=logf, stderr=subprocess.STDOUT, env=env)
+        _wait_ready(self.notify, self.daemon, READY_TIMEOUT_S)
+        drain(self.notify)
+
+    def load_and_start(self) -> None:
+        from onboard.cli.control_client import ControlClient
+
+        n_items = len(self.plan.get("mission", {}).get("items", []))
+        # `mission.load` answers after the upload and its read-back, each with retries.
+        self.client = ControlClient(self.sock_path, timeout_s=load_timeout_s(n_items))
+        load_and_start(self.client, self.plan, self.plan_path.name, fix_timeout_s=FIX_TIMEOUT_S)
+        self.t_sim_start = _sim_time(self.sim)
+
+    def poll(self) -> dict[str, Any]:
+        """The daemon's status; marks the boat done (and when) once its mission is complete."""
+        st: dict[str, Any] = self.client.request("status")
+        m = st.get("mission", {})
+        if m.get("state") == "complete" and not self.done:
+            self.simulated_s = _sim_time(self.sim) - self.t_sim_start
+            self.done = True
+        elif m.get("state") in ("aborted", "overridden", "interrupted", "idle"):
+            raise DemoError(f"{self.label}the mission ended {m.get('state')}: {m.get('last_event')}")
+        return st
+
+    def stop_daemon(self) -> None:
+        assert self.daemon is not None
+        self.daemon.send_signal(signal.SIGTERM)
+        self.daemon_exit = self.daemon.wait(30)
+        if self.daemon_exit != 0:
+            raise DemoError(f"the daemon exited {self.daemon_exit} on SIGTERM; see {self.daemon_log}")
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.daemon is not None and self.daemon.poll() is None:
+            self.daemon.kill()
+            self.daemon.wait()
+        if self.sim is not None:
+            self.sim.stop()
+        if self.notify is not None:
+            self.notify.close()
+            (self.work / "notify.sock").unlink(missing_ok=True)
+
+
+def follow(rigs: list[SimBoat], deadline: float, timeout_s: float, quiet: bool) -> None:
+    """Until every boat's mission is complete; a stall or the deadline is an error."""
+    last = ""
+    best, best_t = -1.0, time.monotonic()
+    while True:
+        sts = [rig.poll() for rig in rigs]
+        if all(rig.done for rig in rigs):
+            return
+        progress = sum(float(st.get("mission", {}).get("progress") or 0.0) for st in sts)
+        if progress > best:
+            best, best_t = progress, time.monotonic()
+        if time.monotonic() > deadline:
+            raise DemoError(f"the mission did not complete within {timeout_s:.0f} s "
+                            f"(at {progress / len(rigs) * 100:.0f} %)")
+        if time.monotonic() - best_t > STALL_S:
+            m = sts[0].get("mission", {})
+            raise DemoError(f"no progress for {STALL_S:.0f} s (at {progress / len(rigs) * 100:.0f} %, "
+                            f"state {m.get('state')}: {m.get('last_event')})")
+        line = "  ".join(f"{st.get('mission', {}).get('progress', 0) * 100:3.0f} %  item "
+                         f"{st.get('mission', {}).get('current_item')}/{st.get('mission', {}).get('items')}  "
+                         f"depth {st.get('depth', {}).get('depth_m')}" for st in sts)
+        if line != last:
+            _say(quiet, "  " + line)
+            last = line
+        time.sleep(0.5)
 
 
 def finish_compaction(logs_dir: Path) -> None:

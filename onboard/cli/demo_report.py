@@ -248,7 +248,7 @@ def corrected_product(out: Path, runs: list[Path], gauges: list[Path], map_path:
     from missions.survey.bag import bag_bytes
     from missions.survey.cli import product_bag_grid
     from missions.survey.logs import read_logs
-    from missions.survey.plans import parse_plan
+    from missions.survey.plans import plan_of_logs
     from missions.survey.process import DatumOptions, crossline_check, grid_product, process
     from missions.survey.report import html_report, product_png
     from missions.survey.s44 import ORDERS
@@ -260,7 +260,7 @@ def corrected_product(out: Path, runs: list[Path], gauges: list[Path], map_path:
     log = read_logs(names)
     if not log.plans:
         raise DemoError(f"{runs[0]}: no plan attached to the log")
-    plan = parse_plan(log.plans[0], f"{runs[0]}:plan.plan")
+    plan = plan_of_logs(log.plans, [str(r) for r in runs])  # several boats' logs: their plans merged
     a, b = sounder_accuracy
     opts = DatumOptions(vertical="water_level", gauges=tuple(str(g) for g in gauges),
                         datum_name="gauge datum (simulated)",
