@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from recorder_helpers import mcap_doctor
 from test_daemon_mission_e2e import Daemon
@@ -131,7 +132,23 @@ def test_two_boats_fly_their_parts_at_once(tmp_path: Path) -> None:
     assert cov.returncode == 0, cov.stderr
     res = json.loads(cov.stdout)
     assert res["plan"].startswith("2 boats' plans of")
-    print(cov.stdout[:3000])
+    # Corrected boat by boat: each sounding placed with its own boat's fixes and attitude.
+    from missions.survey.boats import boat_groups, process_boats
+    from missions.survey.logs import read_logs
+    from missions.survey.plans import plan_of_logs
+    from missions.survey.process import DatumOptions, process
+    from missions.survey.sensors import read_sensors
+
+    groups = boat_groups(logs)
+    assert [len(g) for g in groups] == [len([f for f in logs if "/alpha/" in f]), len([f for f in logs if "/bravo/" in f])]
+    log = read_logs(logs)
+    plan = plan_of_logs(log.plans, logs)
+    merged = process_boats(logs, log, plan, DatumOptions())
+    apart = [process(read_logs(g), read_sensors(g), plan, DatumOptions()) for g in groups]
+    assert merged.corrected.n == sum(a.corrected.n for a in apart) > 1000
+    assert np.array_equal(merged.corrected.x, np.concatenate([a.corrected.x for a in apart]))
+    assert np.array_equal(merged.rejected, np.concatenate([a.rejected for a in apart]))
+    assert len(set(merged.piece[: apart[0].corrected.n]) & set(merged.piece[apart[0].corrected.n:])) == 0
 
 
 def test_bad_fleet_files_exit_2(tmp_path: Path) -> None:

@@ -173,15 +173,14 @@ def _datum(args: argparse.Namespace) -> Any:
 
 
 def _processed(args: argparse.Namespace, opts: Any, bar: Any = None) -> tuple[Any, Any, Any]:
-    from missions.survey.process import process
-    from missions.survey.sensors import read_sensors
+    from missions.survey.boats import process_boats
 
     if bar is not None:
         bar.stage("reading the logs", 0.0, 0.1)
     log, plan = _load(args)
     if bar is not None:
         bar.stage("corrections, TPU, spike filter", 0.1, 0.25)
-    pr = process(log, read_sensors(args.logs), plan, opts)
+    pr = process_boats(args.logs, log, plan, opts)  # several boats' logs: each boat's on its own
     if bar is not None and pr.warnings:
         bar.close()
     for w in pr.warnings:

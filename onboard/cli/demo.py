@@ -21,6 +21,9 @@
    gauges' datum with their TVU (GeoTIFF + BAG), the crossline check, the S-44
    orders met and the HTML report — scored against the simulator's truth.
 
+``--boats N`` flies N boats at once, the reach split between them
+(:mod:`onboard.cli.demo_fleet`, docs/fleet.md).
+
 The helpers that run the real daemon against the simulator (:func:`write_config`,
 :func:`load_and_start`, ...) serve the end-to-end tests and benchmarks too.
 """

@@ -246,6 +246,7 @@ def corrected_product(out: Path, runs: list[Path], gauges: list[Path], map_path:
     from missions.fileio import write_all
     from missions.survey import raster
     from missions.survey.bag import bag_bytes
+    from missions.survey.boats import process_boats
     from missions.survey.cli import product_bag_grid
     from missions.survey.logs import read_logs
     from missions.survey.plans import plan_of_logs
@@ -266,7 +267,7 @@ def corrected_product(out: Path, runs: list[Path], gauges: list[Path], map_path:
                         datum_name="gauge datum (simulated)",
                         tpu=replace(TpuParams(), sounder_a_m=a, sounder_b=b))
     sensors = read_sensors(names)
-    pr = process(log, sensors, plan, opts)
+    pr = process_boats(names, log, plan, opts) if len(names) > 1 else process(log, sensors, plan, opts)
     # Nodes within half a line spacing of a sounding (survey map's rule, docs/survey.md).
     max_d = (plan.spacing_m or 10.0) / 2.0
     prod = grid_product(pr, plan, resolution_m=2.0, max_distance_m=max_d)
