@@ -189,7 +189,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
         fleet_result = plan_fleet_outputs(Path(args.map), args.pattern, params, fleet, every, crs=args.crs,
                                           polarity=args.polarity, start=args.start, end=args.end)
-        _print_fleet(fleet_result, args.json)
+        _print(fleet_result, args.json)
         return 0
     result = plan_outputs(Path(args.map), args.pattern, params, outputs, crs=args.crs,
                           polarity=args.polarity, start=args.start, end=args.end,
@@ -229,13 +229,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_fleet(result: dict[str, Any], as_json: bool) -> None:
-    if as_json:
-        json.dump(result, sys.stdout, indent=1)
-        sys.stdout.write("\n")
-        return
-    for w in result.get("warnings", []):
-        print(f"warning: {w}", file=sys.stderr)
+def _print_fleet(result: dict[str, Any]) -> None:
     single = result["single_predicted_time_s"]
     print(f"{result['pattern']} plan for {result['boats']} boats (seam overlap {result['seam_overlap_m']:g} m; "
           f"one boat: {single / 3600:.2f} h)")
@@ -258,6 +252,9 @@ def _print(result: dict[str, Any], as_json: bool) -> None:
         return
     for w in result.get("warnings", []):
         print(f"warning: {w}", file=sys.stderr)
+    if "parts" in result:  # plan --boats N
+        _print_fleet(result)
+        return
     m = result["metrics"]
     print(f"{result.get('pattern', '')} plan: {m['waypoints']} waypoints, {m['path_length_m'] / 1000:.2f} km "
           f"(survey {m['survey_length_m'] / 1000:.2f} km, transit {m['transit_length_m'] / 1000:.2f} km)")

@@ -52,6 +52,17 @@ def boat(tmp_path: Path, name: str, start: list[float]) -> tuple[Any, Daemon]:
     return sim, Daemon(work, cfg)
 
 
+def stop_all(running: list[tuple[Any, Daemon]]) -> None:
+    """Every daemon (each must exit 0 on SIGTERM) and simulator, whatever fails."""
+    codes = []
+    for sim, d in running:
+        try:
+            codes.append(d.stop())
+        finally:
+            sim.stop()
+    assert codes == [0] * len(running), codes
+
+
 def fleet_status(fleet: Path) -> list[dict[str, Any]]:
     r = riverine("fleet", "status", "--fleet", str(fleet), "--json", timeout_s=120)
     return list(json.loads(r.stdout))
@@ -115,11 +126,7 @@ def test_two_boats_fly_their_parts_at_once(tmp_path: Path) -> None:
         names = [s["result"]["mission"]["name"] for s in fleet_status(fleet)]
         assert names == ["reach.boat1.plan", "reach.boat2.plan"]
     finally:
-        for sim, d in running:
-            try:
-                assert d.stop() == 0
-            finally:
-                sim.stop()
+        stop_all(running)
     # The two boats' logs are one survey: their plans merged (the qc of the seams: tests/test_demo_fleet.py).
     logs = [str(f) for n in ("alpha", "bravo") for f in sorted((tmp_path / n / "data" / "logs").glob("*.mcap"))
             if "_idle" not in f.name]
@@ -210,8 +217,4 @@ def test_one_boat_over_ssh_one_on_a_socket(tmp_path: Path) -> None:
             ran = [c.split()[:3] for c in sshd.commands]
             assert ["riverine", "mission", "start"] in ran and ["riverine", "mission", "abort"] in ran
     finally:
-        for sim, d in running:
-            try:
-                assert d.stop() == 0
-            finally:
-                sim.stop()
+        stop_all(running)
