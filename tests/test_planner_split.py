@@ -45,9 +45,16 @@ def test_parts_balanced_covering_and_apart(name: str) -> None:
         for i in range(n):
             for j in range(i + 1, n):
                 assert parts[i].intersection(parts[j]).area < 1.0
-        # Each seam is crossed by a crossline of each boat beside it.
-        assert all(p.crosslines for p in fp.parts)
-        assert sum(len(p.crosslines) for p in fp.parts) == 2 * (n - 1)
+        # Each seam is crossed by one crossline, of the boat before it, in the next one's part.
+        assert [len(p.crosslines) for p in fp.parts] == [1] * (n - 1) + [0]
+        for p, nxt in zip(fp.parts, fp.parts[1:], strict=False):
+            ids = set(p.crosslines)
+            pts = p.pts_in(river)
+            on = [k for k, ln in enumerate(p.path.lines) if ln in ids]
+            cross = shapely.LineString(pts[min(on) - 1: max(on) + 1])
+            # It crosses the next boat's lines (what the crossline check pairs).
+            hits = shapely.get_num_geometries(cross.intersection(shapely.LineString(nxt.pts_in(river))))
+            assert hits >= 2, (name, n, p.boat, hits)
 
 
 def test_faster_boat_takes_a_longer_part() -> None:
@@ -86,7 +93,7 @@ def test_cli_writes_one_plan_per_boat_with_its_fence(tmp_path: Path, capsys: pyt
         pts = shapely.points([(it.lon, it.lat) for it in plan.items])
         assert shapely.covered_by(pts, fence.buffer(1e-6)).all()  # the path inside its own fence
         assert plan.parameters["fleet"]["boats"] == 2
-        assert plan.parameters["crosslines"]["lines"]
+    assert plans[0].parameters["crosslines"]["lines"] and "crosslines" not in plans[1].parameters
     # The fences overlap only at the seam: far less than either part.
     assert fences[0].intersection(fences[1]).area < 0.2 * min(f.area for f in fences)
     # Boat 2 starts at the end nearer its launch: the reach's far end.
@@ -99,9 +106,10 @@ def test_cli_writes_one_plan_per_boat_with_its_fence(tmp_path: Path, capsys: pyt
 def test_too_many_boats_exit_2_names_the_value(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     reach = write_crop("neckar_heidelberg_de", tmp_path / "neckar.geojson")
     out = tmp_path / "out.plan"
-    assert main(["plan", str(reach), "--pattern", "lcover", "--spacing", "10", "--boats", "12", "-o", str(out)]) == 2
+    assert main(["plan", str(reach), "--pattern", "lcover", "--spacing", "10", "--boats", "12", "--seam-overlap", "60",
+                 "-o", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "--boats" in err and "12" in err and "at most" in err
+    assert "--boats" in err and "12" in err and "at most 10 boat" in err, err
     assert list(tmp_path.iterdir()) == [reach]
 
 

@@ -14,8 +14,8 @@ slowest part is within ``BALANCE`` of the fastest (or ``ROUNDS`` rounds: the bes
 
 Each plan's geofence is its part grown by the overlap (and nothing else: the planner's
 margin keeps its path inside that), so neither path nor fence enters another part
-beyond the overlap. At each seam the boat also flies a crossline (bank to bank) in the
-middle of the overlap on its neighbour's side, after its own lines: it crosses the
+beyond the overlap. At each seam the boat before it also flies a crossline (bank to bank)
+in the middle of the overlap on its neighbour's side, after its own lines: it crosses the
 neighbour's lines, so ``survey qc`` over the boats' logs checks one against the other.
 """
 
@@ -49,6 +49,8 @@ ROUNDS = 8
 #: expected (a part's turns and sections change in steps as its ends move: undamped, the
 #: cuts swung back and forth on a Rhine crop).
 DAMPING = 0.5
+#: Plans at most per seam when the rounds leave the parts apart (bisection of its cut).
+BISECT_STEPS = 7
 #: Most boats on one reach.
 MAX_BOATS = 16
 #: The water is cut into pieces by chords at least this far apart along the centreline (m).
@@ -59,8 +61,9 @@ CROSSLINE_STEP_M = 20.0
 
 def min_part_m(params: PlanParams, overlap_m: float, width_m: float) -> float:
     """The shortest part along the centreline: its own lines need room to turn and its
-    overlaps must not meet: max(100 m, 4·s, 2·typical width, 3·overlap)."""
-    return max(100.0, 4.0 * params.spacing_m, 2.0 * width_m, 3.0 * overlap_m)
+    overlaps must not meet: max(100 m, 4·s, the typical width, 3·overlap). (Twice the width
+    kept the demo's 450 m reach's cut within 70 m, where its parts could not be balanced.)"""
+    return max(100.0, 4.0 * params.spacing_m, width_m, 3.0 * overlap_m)
 
 
 @dataclass(frozen=True)
@@ -220,7 +223,7 @@ def plan_fleet(river: RiverMap, pattern: str, params: PlanParams, fleet: Fleet, 
     if n > 1 and length < n * need:
         most = max(1, int(length // need))
         raise BadInputError(src, "--boats", f"{n}: this reach is {length:.0f} m along its centreline and each "
-                            f"part needs at least {need:.0f} m (max(100 m, 4 × spacing, 2 × typical width "
+                            f"part needs at least {need:.0f} m (max(100 m, 4 × spacing, the typical width "
                             f"{frame.width_m:.0f} m, 3 × seam overlap)): at most {most} boat(s)")
     us, per = _time_curve(frame, single)
     base_v = fleet.speeds[0]
@@ -252,7 +255,43 @@ def plan_fleet(river: RiverMap, pattern: str, params: PlanParams, fleet: Fleet, 
                 per[sel] *= (p.time_s / expected) ** DAMPING
         cuts = _cuts_for(us, per, fleet.speeds)
     assert best is not None
+    if best_spread > BALANCE and n > 1:  # a part's time jumps as its cut moves: bisect each seam
+        best, best_spread, warnings, extra = _bisect_seams(river, frame, pattern, params, fleet, best, best_spread,
+                                                           warnings, pieces, need, say)
+        rounds += extra
     return FleetPlan(river, single, best, rounds, fleet.overlap_m, warnings)
+
+
+def _bisect_seams(river: RiverMap, frame: ReachFrame, pattern: str, params: PlanParams, fleet: Fleet,
+                  best: list[BoatPart], best_spread: float, warnings: list[str], pieces: Pieces, need: float,
+                  say: Callable[[str], None]) -> tuple[list[BoatPart], float, list[str], int]:
+    """Each seam in turn moved by bisection (the others held) until its two parts' times
+    meet, BISECT_STEPS plans at most each; the best split found is kept."""
+    us = [st.u_m for st in frame.stations]
+    rounds = 0
+    for k in range(len(best) - 1):
+        cuts = [p.u1_m for p in best[:-1]]
+        lo = (cuts[k - 1] if k > 0 else us[0]) + need
+        hi = (cuts[k + 1] if k + 1 < len(cuts) else us[-1]) - need
+        for _ in range(BISECT_STEPS):
+            if hi - lo < 1.0:
+                break
+            cuts[k] = 0.5 * (lo + hi)
+            parts, warn = _plan_parts(river, frame, pattern, params, fleet, cuts, pieces)
+            rounds += 1
+            times = [p.time_s for p in parts]
+            spread = (max(times) - min(times)) / max(min(times), 1e-9)
+            say(f"seam {k + 1} at {cuts[k]:.0f} m: predicted {', '.join(f'{t / 3600:.2f}' for t in times)} h "
+                f"(spread {100 * spread:.1f} %)")
+            if spread < best_spread:
+                best, best_spread, warnings = parts, spread, warn
+            if parts[k].time_s > parts[k + 1].time_s:
+                hi = cuts[k]
+            else:
+                lo = cuts[k]
+            if spread <= BALANCE:
+                return best, best_spread, warnings, rounds
+    return best, best_spread, warnings, rounds
 
 
 def _spread_cuts(cuts: list[float], us: FloatArray, need: float) -> list[float]:
@@ -305,7 +344,9 @@ def _plan_parts(river: RiverMap, frame: ReachFrame, pattern: str, params: PlanPa
             with_lines, own = add_crosslines(path, fleet.crosslines_pct)
             path = replace(path, pts=with_lines.pts, roles=with_lines.roles, lines=with_lines.lines,
                            time=predict(with_lines.pts, path.current, path.boat))
-        path, ids = _seam_crosslines(path, sub, river, frame, [] if first else [u0 - ov / 2],
+        # One crossline a seam, flown by the boat upstream of it (it ends there, unless launched
+        # from the other end) in its neighbour's overlap: it crosses the neighbour's lines.
+        path, ids = _seam_crosslines(path, sub, river, frame, [],
                                      [] if last else [u1 + ov / 2]) if ov > 0 and len(fleet.speeds) > 1 \
             else (path, [])
         parts.append(BoatPart(k + 1, speed, max(u0, us[0]), min(u1, us[-1]), part, region, sub, path,
