@@ -141,3 +141,14 @@ def test_launch_on_land_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture
                  "--boats", "2", "--launch", f"{s[0]},{s[1]}", "--launch", f"{land[0]},{land[1]}"]) == 2
     assert "boat 2" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == [reach]
+
+
+def test_balanced_under_a_current() -> None:
+    """With --current the parts are timed by the current-aware model (upstream legs slower)."""
+    river = crop("neckar_heidelberg_de")
+    still = plan_fleet(river, "lcover", PlanParams(spacing_m=10.0), Fleet((2.0, 2.0), OVERLAP_M))
+    fp = plan_fleet(river, "lcover", PlanParams(spacing_m=10.0, current="uniform:0.5"), Fleet((2.0, 2.0), OVERLAP_M))
+    times = [p.time_s for p in fp.parts]
+    assert (max(times) - min(times)) / min(times) <= 0.10, times
+    assert min(times) > 1.02 * max(p.time_s for p in still.parts)  # half the legs stem the current
+    assert all(p.path.time is not None and p.time_s == p.path.time.total_s for p in fp.parts)
