@@ -1,8 +1,9 @@
 """``riverine fleet``: two simulated boats, each with its own simulator and its own real
 daemon (its own control socket and data directory), driven at once from one fleet file
-with plans from ``riverine plan --boats 2`` (issue 24). Both missions complete; the fleet
-view shows both; a third boat that is unreachable is reported beside them and hides
-neither; bad fleet files exit 2 with nothing sent to any boat."""
+with plans from ``riverine plan --boats 2`` (issue 24). A boat that refuses the start
+(no plan loaded) does not stop the other's; both missions complete; the fleet view shows
+both; a third boat that is unreachable is reported beside them and hides neither; bad
+fleet files exit 2 with nothing sent to any boat."""
 
 from __future__ import annotations
 
@@ -91,11 +92,20 @@ def test_two_boats_fly_their_parts_at_once(tmp_path: Path) -> None:
         for d in (da, db):
             assert d.status()["mission"]["state"] == "idle"
 
-        r = riverine("fleet", "load", "--fleet", str(fleet))
+        # Only alpha's plan loaded: bravo refuses the start, alpha starts all the same.
+        r = riverine("fleet", "load", "--fleet", str(fleet), "--boat", "alpha")
         assert r.returncode == 0, r.stdout + r.stderr
-        for d in (da, db):
-            d.wait(lambda s: s["mission"]["state"] == "ready", 60, "the upload")
+        da.wait(lambda s: s["mission"]["state"] == "ready", 60, "alpha's upload")
+        assert db.status()["mission"]["state"] == "idle"
         r = riverine("fleet", "start", "--fleet", str(fleet))
+        assert r.returncode == 1, r.stdout + r.stderr
+        out = dict(ln.split(": ", 1) for ln in r.stdout.splitlines() if ": " in ln)
+        assert out["bravo"].startswith("FAILED") and not out["alpha"].startswith("FAILED"), r.stdout
+        da.wait(lambda s: s["mission"]["state"] == "running", 60, "alpha's start")
+        r = riverine("fleet", "load", "--fleet", str(fleet), "--boat", "bravo")
+        assert r.returncode == 0, r.stdout + r.stderr
+        db.wait(lambda s: s["mission"]["state"] == "ready", 60, "bravo's upload")
+        r = riverine("fleet", "start", "--fleet", str(fleet), "--boat", "bravo")
         assert r.returncode == 0, r.stdout + r.stderr
 
         # A third boat whose daemon is not there: reported, and the two others still shown.
