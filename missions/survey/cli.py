@@ -112,15 +112,14 @@ def register(subparsers: Any) -> None:
 
 
 def _processed(args: argparse.Namespace, opts: Any, bar: Any = None) -> tuple[Any, Any, Any]:
-    from missions.survey.process import process
-    from missions.survey.sensors import read_sensors
+    from missions.survey.boats import process_boats
 
     if bar is not None:
         bar.stage("reading the logs", 0.0, 0.1)
     log, plan = _load(args)
     if bar is not None:
         bar.stage("corrections, TPU, spike filter", 0.1, 0.25)
-    pr = process(log, read_sensors(args.logs), plan, opts)
+    pr = process_boats(args.logs, log, plan, opts)  # several boats' logs: each boat's on its own
     if bar is not None and pr.warnings:
         bar.close()
     for w in pr.warnings:
@@ -212,7 +211,7 @@ def _load(args: argparse.Namespace) -> tuple[SurveyLog, SurveyPlan | None]:
 
     if getattr(args, "preloaded", None) is not None:  # --dataset: read by missions.season.cli
         return args.preloaded  # type: ignore[no-any-return]
-    from missions.survey.plans import parse_plan, read_plan
+    from missions.survey.plans import plan_of_logs, read_plan
 
     log = read_logs(args.logs)
     for warning in log.warnings:
@@ -221,7 +220,7 @@ def _load(args: argparse.Namespace) -> tuple[SurveyLog, SurveyPlan | None]:
     if args.plan:
         plan = read_plan(args.plan)
     elif log.plans:
-        plan = parse_plan(log.plans[0], f"{args.logs[0]}:plan.plan")
+        plan = plan_of_logs(log.plans, args.logs)  # several boats' plans of one reach: merged
     for warning in plan.plan.warnings if plan is not None else ():
         print(f"warning: {warning}", file=sys.stderr)
     return log, plan
