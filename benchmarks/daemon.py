@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     live_offer = args.live_subprotocol or ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
-    from onboard.sim.harness import SimProcess
+    from onboard.sim.launcher import SimProcess
 
     work = Path(tempfile.mkdtemp(prefix="riverine-bench-daemon-"))
     plan_path = work / "bench.plan"

@@ -15,9 +15,13 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import sys
 import time
+from pathlib import Path
 
-from onboard.vehicle.proxy import LinkProxy
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test support (tests/support/)
+
+from support.proxy import LinkProxy
 
 
 async def measure(baud: int, offered: float, seconds: float) -> dict[str, float]:

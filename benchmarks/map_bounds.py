@@ -96,7 +96,7 @@ def fuzz(n: int, seed: int, seconds: float, limit_s: float, keep: Path,
     sys.path.insert(0, str(ROOT / "tests"))
     import test_bad_input_fuzz as fuzz_tests
 
-    import missions.maps as maps_mod
+    import missions.river.maps as maps_mod
     from missions.errors import MissionsError
 
     keep.mkdir(parents=True, exist_ok=True)

@@ -30,8 +30,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test support (tests/support/)
+
+from support.proxy import LinkProxy
+
 from onboard.vehicle.link import LinkConfig, RawItem, VehicleLink
-from onboard.vehicle.proxy import LinkProxy
 
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 # Bytes on the wire per item: MISSION_ITEM_INT (38-byte payload + 12 of MAVLink 2 framing)

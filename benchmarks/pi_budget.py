@@ -135,7 +135,7 @@ def pct(xs: list[float], q: float) -> float:
 
 def run_once(link: str, caged: bool, args: argparse.Namespace) -> dict[str, Any]:
     from onboard.recorder.catalog import iter_topic
-    from onboard.sim.harness import SimProcess
+    from onboard.sim.launcher import SimProcess
 
     work = Path(tempfile.mkdtemp(prefix=f"riverine-pi-{link}-"))
     plan_path = work / "bench.plan"

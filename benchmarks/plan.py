@@ -42,10 +42,10 @@ RASTER_ENDS = {
 def _one(map_path: str, pattern: str, spacing: float, queue: Any, current: tuple[str | None, float, float | None]
          = (None, 2.0, None)) -> None:
     sys.path.insert(0, str(ROOT))
-    from missions import metrics
-    from missions.maps import load_map
     from missions.planner.base import PlanParams
     from missions.planner.pipeline import plan_path
+    from missions.plans import metrics
+    from missions.river.maps import load_map
 
     t0 = time.monotonic()
     ends = RASTER_ENDS.get(Path(map_path).stem, (None, None))

@@ -28,9 +28,9 @@ def _one(map_path: str, pattern: str, spacing: float, out: str, queue: Any) -> N
     sys.path.insert(0, str(ROOT))
     import numpy as np
 
-    from missions.maps import load_map
     from missions.planner.base import PlanParams
     from missions.planner.pipeline import plan_path
+    from missions.river.maps import load_map
 
     ends = RASTER_ENDS.get(Path(map_path).stem, (None, None))
     w0, c0 = time.monotonic(), time.process_time()

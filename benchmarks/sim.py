@@ -23,9 +23,11 @@ from pymavlink import mavutil
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))  # the test support (tests/support/)
 
-from onboard.sim.harness import SimProcess  # noqa: E402
-from onboard.sim.missiongen import river_survey  # noqa: E402
+from support.missiongen import river_survey  # noqa: E402
+
+from onboard.sim.launcher import SimProcess  # noqa: E402
 from onboard.sim.river import River  # noqa: E402
 
 MAP = ROOT / "tests" / "data" / "rhine_ketsch_mannheim_de.geojson"

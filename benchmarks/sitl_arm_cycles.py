@@ -4,7 +4,7 @@
 
     python benchmarks/sitl_arm_cycles.py --cycles 40 --speedup 50 [--burners 3] [--keep-logs DIR]
 
-Starts one :class:`~onboard.sim.sitl.SitlProcess` and repeats HOLD / arm / (watch) /
+Starts one :class:`~support.sitl.SitlProcess` and repeats HOLD / arm / (watch) /
 disarm over pymavlink. ``LOG_FILE_DSRMROT 1`` makes the autopilot close its
 DataFlash log at every disarm, so every arm opens a new one, as the first arm of a
 fresh (or rebooted) autopilot does. After the cycles the ARM messages of the
@@ -26,7 +26,9 @@ from typing import Any
 
 from pymavlink import DFReader, mavutil
 
-from onboard.sim.sitl import SitlProcess, find_binary, wait_until_ready
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test support (tests/support/)
+
+from support.sitl import SitlProcess, find_binary, wait_until_ready
 
 HOME = (8.53, 49.36)  # (lon, lat); any open water does for arming
 #: ArduPilot's AP_Arming::Method names for the numbers seen so far (AP_Arming.h).

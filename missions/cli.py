@@ -110,9 +110,9 @@ def _params(args: argparse.Namespace) -> Any:
 
 def cmd_plan(args: argparse.Namespace) -> int:
     from missions.errors import BadInputError
-    from missions.exports import markers_path
     from missions.fileio import check_distinct, check_target
-    from missions.maps import map_files
+    from missions.plans.exports import markers_path
+    from missions.river.maps import map_files
     from missions.service import plan_outputs
 
     params = _params(args)

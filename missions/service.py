@@ -7,16 +7,16 @@ import time
 from pathlib import Path
 from typing import Any
 
-from missions import metrics as metrics_mod
-from missions.assemble import to_plan
-from missions.exports import export_files
 from missions.fileio import write_all
-from missions.geo import LocalProjection, LonLat
-from missions.maps import load_map
-from missions.planfile import dumps, read_plan
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import plan_path
-from missions.preview import caption_text, cluster_regions, detail_window, render_png
+from missions.plans import metrics as metrics_mod
+from missions.plans.assemble import to_plan
+from missions.plans.exports import export_files
+from missions.plans.planfile import dumps, read_plan
+from missions.plans.preview import caption_text, cluster_regions, detail_window, render_png
+from missions.river.geo import LocalProjection, LonLat
+from missions.river.maps import load_map
 
 
 def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list[tuple[Path, str]], *,
@@ -66,7 +66,7 @@ def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list
 
 def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None,
                  footprint_m: float | None = None) -> dict[str, Any]:
-    from missions.plancheck import fence_polygon, outside_warnings
+    from missions.plans.plancheck import fence_polygon, outside_warnings
 
     plan = read_plan(plan_path_)
     fence = fence_polygon(plan.fence_inclusion, plan.fence_exclusion)
@@ -87,7 +87,7 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
             raise PlanFileError(str(plan_path_), "geoFence.polygons", "no inclusion polygon; give --map")
         proj = LocalProjection.around(fence)
         water = proj.geometry_to_local(fence)
-        from missions.maps import check_extent
+        from missions.river.maps import check_extent
 
         check_extent(str(plan_path_), "geoFence.polygons", water)  # an edited fence the size of a country
     import numpy as np

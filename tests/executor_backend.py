@@ -6,7 +6,7 @@ and a real ArduPilot Rover SITL — a fresh one per test, started here from
 ``../shared/sitl/ardurover`` (or ``$RIVERINE_SITL_BINARY``) at the simulator's
 home on the same river, or, with ``RIVERINE_SITL_URL=tcpout://host:port``, one
 the user started. Either way the executor talks to it through a
-:class:`~onboard.vehicle.proxy.LinkProxy`, which is where the faults are injected,
+:class:`~support.proxy.LinkProxy`, which is where the faults are injected,
 so the same test runs on both: the link drop is the proxy cutting the link, the
 operator is another GCS whose MAVLink messages the proxy mixes in (RC to MANUAL
 looks the same to the autopilot's mode logic), the reboot is a MAVLink reboot
@@ -14,7 +14,7 @@ command, and "nothing was uploaded" is the proxy's count of what the daemon sent
 
 The serial backends (``sim-serial``, ``sitl-serial``; tests marked ``serial`` as well
 as ``sitl``) put the boat's wiring behind the proxy: a pty bridged byte for byte to
-it (:class:`~onboard.vehicle.proxy.PtyBridge`), which the link opens as
+it (:class:`~support.proxy.PtyBridge`), which the link opens as
 ``serial://PATH:921600`` — through its own UART relay, as on the boat.
 """
 
@@ -38,13 +38,13 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from shapely.geometry import LineString, Polygon, shape
 from shapely.geometry.base import BaseGeometry
+from support.proxy import LinkProxy, PtyBridge
+from support.sitl import SitlProcess, find_binary
 
-from missions.geo import LocalProjection
+from missions.river.geo import LocalProjection
 from onboard.sim.river import River
-from onboard.sim.sitl import SitlProcess, find_binary
 from onboard.vehicle.link import LinkConfig, VehicleLink
 from onboard.vehicle.modes import RoverMode
-from onboard.vehicle.proxy import LinkProxy, PtyBridge
 
 SITL_URL = os.environ.get("RIVERINE_SITL_URL")
 SITL_SPEEDUP = float(os.environ.get("RIVERINE_SITL_SPEEDUP", "1"))

@@ -13,7 +13,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from missions.geo import LocalProjection
+from missions.river.geo import LocalProjection
 
 LON0, LAT0 = 8.6900, 49.4100
 

@@ -50,7 +50,7 @@ from onboard.cli.demo import (
     load_timeout_s,
 )
 from onboard.sim.bathymetry import SCENARIOS, Bathymetry, Hydro, HydroSettings
-from onboard.sim.harness import SimProcess
+from onboard.sim.launcher import SimProcess
 
 #: The scenario's cruise speed (the simulated Rover's WP_SPEED), m/s.
 CRUISE_MPS = 2.0

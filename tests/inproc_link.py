@@ -1,7 +1,7 @@
 """A deterministic rig: the executor's vehicle link, in-process, on a simulated clock.
 
 :class:`InProcLink` implements :class:`onboard.executor.link.ExecutorLink` over the
-simulator of :mod:`onboard.sim.inproc` (the same autopilot model the subprocess
+simulator of :mod:`support.inproc` (the same autopilot model the subprocess
 simulator runs), talking real MAVLink messages (packed and parsed by pymavlink) but
 with no sockets and no MAVSDK: a fake of the link layer, because MAVSDK needs a
 real socket and a real clock. Time is the simulator's: it moves only while
@@ -21,8 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from support.inproc import InProcessSim
 
-from onboard.sim.inproc import InProcessSim
 from onboard.sim.runner import SimConfig
 from onboard.vehicle import telemetry as tm
 from onboard.vehicle.errors import CommandRejected, LinkTimeout, MissionTransferError

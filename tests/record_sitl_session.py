@@ -22,8 +22,7 @@ from pymavlink import mavutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from executor_backend import sim_home
-
-from onboard.sim.sitl import SitlProcess, find_binary
+from support.sitl import SitlProcess, find_binary
 
 M = mavutil.mavlink
 DATA = Path(__file__).parent / "data"
@@ -89,7 +88,7 @@ def main() -> None:
     import subprocess
     import tempfile
 
-    from onboard.sim.sitl import _claim_instance
+    from support.sitl import _claim_instance
 
     n, lock = _claim_instance()
     wd = Path(tempfile.mkdtemp(prefix="riverine-sitl-rec-"))

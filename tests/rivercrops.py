@@ -9,7 +9,7 @@ from pathlib import Path
 import shapely
 from shapely.geometry import Point, Polygon, box, shape
 
-from missions.maps import MapProvenance, RiverMap, from_polygon
+from missions.river.maps import MapProvenance, RiverMap, from_polygon
 
 DATA = Path(__file__).parent / "data" / "rivers"
 #: Per river: the crop's centre as a fraction along start → end and its half-size in degrees.

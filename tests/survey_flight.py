@@ -21,7 +21,7 @@ import shapely.geometry
 from mcap.writer import Writer
 from shapely.geometry import LineString, Polygon
 
-from missions.geo import LocalProjection
+from missions.river.geo import LocalProjection
 
 Truth = Callable[[np.ndarray, np.ndarray], np.ndarray]
 T0_NS = 1_797_000_000_000_000_000  # 2026-12-11, any fixed UTC time will do

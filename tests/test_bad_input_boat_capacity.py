@@ -21,14 +21,14 @@ import pytest
 from executor_config import executor_config
 from executor_plans import make_plan_doc
 from pymavlink.dialects.v20 import ardupilotmega as M
+from support.inproc import InProcessSim
 
-from missions.planfile import DEFAULT_CAPACITY
+from missions.plans.planfile import DEFAULT_CAPACITY
 from onboard.cli.demo import DEMO_MAP
 from onboard.common.config import ExecutorSection
 from onboard.executor import MissionExecutor
 from onboard.executor.errors import UploadFailed
-from onboard.sim.harness import SimProcess
-from onboard.sim.inproc import InProcessSim
+from onboard.sim.launcher import SimProcess
 from onboard.sim.runner import SimConfig
 from onboard.vehicle.link import LinkConfig, VehicleLink
 

@@ -121,7 +121,7 @@ rings = st.lists(st.lists(coords, min_size=2, max_size=3), min_size=0, max_size=
 @FUZZ
 @given(data=st.data())
 def test_hostile_maps_are_bad_input_or_fine(tmp_path: Path, data: st.DataObject) -> None:
-    from missions.maps import load_map
+    from missions.river.maps import load_map
 
     kind = data.draw(st.sampled_from(["Polygon", "MultiPolygon", "box"]), label="kind")
     if kind == "box":  # a plausible reach with one hostile corner or a wrap across 180°
@@ -154,7 +154,7 @@ def test_hostile_maps_are_bad_input_or_fine(tmp_path: Path, data: st.DataObject)
     optional={"features": st.one_of(values, st.lists(values, max_size=3)), "properties": values,
               "geometry": values, "coordinates": values})))
 def test_hostile_geojson_documents_are_bad_input_or_fine(tmp_path: Path, doc: Any) -> None:
-    from missions.maps import load_map
+    from missions.river.maps import load_map
 
     m = tmp_path / "doc.geojson"
     m.write_text(json.dumps(doc, allow_nan=True))

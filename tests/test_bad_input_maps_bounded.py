@@ -44,7 +44,7 @@ def test_polar_sliver_is_refused_naming_file_and_fold(tmp_path: Path, capsys: py
 
 @pytest.mark.timeout(90)
 def test_polar_sliver_is_a_map_error_from_load_map() -> None:
-    from missions.maps import load_map
+    from missions.river.maps import load_map
 
     src = MAPS / "polar_sliver_voronoi_hang.geojson"
     with pytest.raises(MissionsError) as err:
@@ -55,7 +55,7 @@ def test_polar_sliver_is_a_map_error_from_load_map() -> None:
 @pytest.mark.timeout(90)
 def test_wedge_centreline_runs_apex_to_base() -> None:
     """The wedge loads; its medial axis (the three angle bisectors) ends at the apex and a base corner."""
-    from missions.maps import load_map
+    from missions.river.maps import load_map
 
     m = load_map(MAPS / "wedge_100km_voronoi_slow.geojson")
     assert m.endpoints_from == "medial-axis"
@@ -71,8 +71,8 @@ def test_wedge_centreline_runs_apex_to_base() -> None:
 @pytest.mark.parametrize("river", SHARED, ids=[p.stem for p in SHARED])
 def test_voronoi_edges_inside_the_water_are_geos_s(river: Path) -> None:
     """On the real rivers the Delaunay dual keeps exactly GEOS's interior Voronoi edges (at 0.1 mm)."""
-    from missions.maps import load_map
-    from missions.medial import medial_spacing_m, voronoi_edges
+    from missions.river.maps import load_map
+    from missions.river.medial import medial_spacing_m, voronoi_edges
 
     poly = load_map(river).water_local
     pts = shapely.get_coordinates(shapely.segmentize(poly, medial_spacing_m(poly)).boundary)
@@ -93,7 +93,7 @@ def test_voronoi_edges_inside_the_water_are_geos_s(river: Path) -> None:
 
 
 def test_voronoi_edges_of_a_square_meet_in_its_centre() -> None:
-    from missions.medial import voronoi_edges
+    from missions.river.medial import voronoi_edges
 
     pts = np.asarray([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0], [1.0, 1.0 + 1e-9]])
     lines = voronoi_edges(pts)

@@ -116,9 +116,9 @@ def test_a_spacing_too_fine_is_refused_with_the_estimate_before_planning(
 
 def test_the_budget_estimate_refuses_before_any_cross_section_is_built(monkeypatch: pytest.MonkeyPatch) -> None:
     from missions.errors import BadInputError
-    from missions.maps import load_map
     from missions.planner import pipeline
     from missions.planner.base import PlanParams
+    from missions.river.maps import load_map
 
     def no_frame(*_a: object, **_k: object) -> None:
         raise AssertionError("the frame was built")
@@ -146,7 +146,7 @@ def test_json_nested_10000_deep_is_bad_input_naming_the_file(
 
 
 def test_an_oversized_plan_file_is_refused_naming_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from missions.planfile import MAX_PLAN_CHARS
+    from missions.plans.planfile import MAX_PLAN_CHARS
 
     big = tmp_path / "big.plan"
     with big.open("wb") as f:

@@ -1,7 +1,7 @@
 """Plans edited elsewhere: a ``.plan`` without its ``riverine`` block.
 
 QGroundControl drops the keys it does not know when it saves a plan, and other
-planners never write one. Every reader (``missions.planfile``, the executor's
+planners never write one. Every reader (``missions.plans.planfile``, the executor's
 ``onboard.executor.plan``, the survey's ``missions.survey.plans``) then takes each
 leg as a survey line and says so; metrics, mission load on the simulator and
 survey coverage/fill work on such a plan.
@@ -20,7 +20,7 @@ import survey_flight as sf
 from rivercrops import write_crop
 from test_daemon_mission_e2e import Daemon, sim_and_config  # noqa: F401 (a fixture)
 
-from missions.planfile import read_plan
+from missions.plans.planfile import read_plan
 from onboard.cli.main import main
 from onboard.executor.plan import parse_plan as executor_parse_plan
 

@@ -18,7 +18,7 @@ from onboard.cli.demo import DEMO_MAP
 from onboard.cli.main import build_parser
 from onboard.recorder.catalog import describe
 
-pytest.importorskip("onboard.sim.harness")
+pytest.importorskip("onboard.sim.launcher")
 
 
 def _have_planner() -> bool:

@@ -26,7 +26,7 @@ from executor_plans import demo_reach_plan
 from onboard.cli.demo import DEMO_MAP, write_config
 from onboard.recorder.catalog import describe, iter_topic
 
-harness = pytest.importorskip("onboard.sim.harness")
+harness = pytest.importorskip("onboard.sim.launcher")
 
 RIVERINE = [sys.executable, "-m", "onboard.cli"]
 SPEEDUP = 20.0
@@ -207,7 +207,7 @@ class ThreadedProxy:
         import asyncio
         import threading
 
-        from onboard.vehicle.proxy import LinkProxy
+        from support.proxy import LinkProxy
 
         self.proxy = LinkProxy(host, port, baud=baud, sniff=True)
         self.loop = asyncio.new_event_loop()

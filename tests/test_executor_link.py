@@ -11,13 +11,13 @@ import time
 from pathlib import Path
 
 import pytest
+from support.proxy import LinkProxy
 
 from onboard.executor.events import EventBus, EventKind, make_event
 from onboard.vehicle import telemetry as tm
 from onboard.vehicle.errors import LinkConfigError, LinkTimeout
 from onboard.vehicle.link import Broadcast, LinkConfig
 from onboard.vehicle.modes import RoverMode, mode_name, parse_mode
-from onboard.vehicle.proxy import LinkProxy
 
 
 def test_decode_messages_as_mavlink_direct_delivers_them() -> None:

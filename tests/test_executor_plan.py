@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 from executor_plans import make_plan_doc, write_plan
 
-from missions.geo import LocalProjection
+from missions.river.geo import LocalProjection
 from onboard.executor import PlanRejected, load_plan
 from onboard.executor.plan import parse_plan
 from onboard.executor.upload import compare_missions, fence_items, mission_items
@@ -176,7 +176,7 @@ def test_a_plan_longer_than_the_autopilot_holds_is_split_into_legs_at_line_ends(
 
 
 def test_plans_written_by_the_planner_module_load(tmp_path: Path) -> None:
-    from missions.planfile import dumps, from_json
+    from missions.plans.planfile import dumps, from_json
 
     doc = make_plan_doc(island=True)
     planner_plan = from_json(doc)
@@ -224,7 +224,7 @@ def test_a_plan_from_riverine_plan_passes_validation(tmp_path: Path) -> None:
 def test_a_fence_polygon_without_inclusion_is_water_for_the_executor_as_for_the_plan_reader(
         tmp_path: Path) -> None:
     """QGroundControl reads a polygon without ``inclusion`` as an inclusion polygon, and so
-    does ``missions.planfile``; the executor read it as an island, so a plan the planner's
+    does ``missions.plans.planfile``; the executor read it as an island, so a plan the planner's
     tools accept had its whole river turned into an island on the boat."""
     doc = make_plan_doc()
     for poly in doc["geoFence"]["polygons"]:
@@ -242,10 +242,10 @@ FLYABLE_ONLY = {"no geofence", "no inclusion", "waypoint on land", "waypoint on 
 @pytest.mark.parametrize(("name", "mutate", "field"), BAD, ids=[b[0] for b in BAD])
 def test_the_laptop_and_the_boat_refuse_a_bad_file_with_the_same_words(
         name: str, mutate: Callable[[Doc], None], field: str) -> None:
-    """One reader: what ``riverine metrics`` (missions.planfile) says of a broken file is
+    """One reader: what ``riverine metrics`` (missions.plans.planfile) says of a broken file is
     what ``riverine mission load`` (the executor) says; the boat adds only its own checks."""
     from missions.errors import PlanFileError
-    from missions.planfile import from_json
+    from missions.plans.planfile import from_json
 
     doc = make_plan_doc(island=True)
     mutate(doc)

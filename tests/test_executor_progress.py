@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from missions.fileio import OutputError, atomic_write
-from missions.planfile import Plan
+from missions.plans.planfile import Plan
 from onboard.common.config import load_config
 from onboard.common.errors import ConfigError
 from onboard.executor import load_plan

@@ -277,7 +277,7 @@ async def test_autopilot_reboot_resumes_from_the_right_line_with_rewind(
                 # A SITL the user started (RIVERINE_SITL_URL) with its DataFlash log on can undo
                 # the first arm after a reboot at once ("Throttle armed", "Throttle disarmed", no
                 # reason): its main loop waits for the log file to open and Rover's lockup check
-                # disarms (see onboard.sim.sitl.BOOT_PARAMS; the SITLs started here log nothing).
+                # disarms (see support.sitl.BOOT_PARAMS; the SITLs started here log nothing).
                 # The executor refused the resume and disarmed, as designed, and stays interrupted
                 # with its resume point; the crew starts it again. So does the test, once.
                 if v.is_sim or v.sitl is not None:
@@ -482,7 +482,7 @@ async def test_preflight_refuses_then_operator_arms(tmp_path: Path) -> None:
                     await asyncio.wait_for(asyncio.shield(starting), v.wall(30) + 10)
                 except TimeoutError:
                     # A SITL the user started, with its DataFlash log on, can undo an arm at
-                    # once (see onboard.sim.sitl.BOOT_PARAMS; ours log nothing). The daemon
+                    # once (see support.sitl.BOOT_PARAMS; ours log nothing). The daemon
                     # must simply go on waiting; the operator arms again.
                     if v.sitl is not None:
                         raise

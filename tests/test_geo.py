@@ -3,7 +3,7 @@
 import numpy as np
 from shapely.geometry import Polygon
 
-from missions.geo import LocalProjection
+from missions.river.geo import LocalProjection
 
 
 def test_round_trip_and_scale() -> None:

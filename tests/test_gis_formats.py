@@ -18,7 +18,7 @@ import shapely
 import survey_flight as sf
 from rivercrops import write_crop
 
-from missions.planfile import read_plan
+from missions.plans.planfile import read_plan
 from missions.survey.raster import read_geotiff
 from onboard.cli.main import main
 

@@ -33,7 +33,7 @@ from test_daemon_mission_e2e import Daemon
 from onboard.cli.demo import DEMO_MAP, write_config
 from onboard.recorder.catalog import describe, iter_topic
 
-harness = pytest.importorskip("onboard.sim.harness")
+harness = pytest.importorskip("onboard.sim.launcher")
 
 SPEEDUP = 10.0  # ~40 items a second (at 6x, before the record writer coalesced saves)
 N_LINES, PER_LINE = 10, 300

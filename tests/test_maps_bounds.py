@@ -16,7 +16,7 @@ import shapely
 from shapely.geometry import Polygon, mapping, shape
 
 from missions.errors import MapError
-from missions.maps import MAX_VERTICES, load_map
+from missions.river.maps import MAX_VERTICES, load_map
 from onboard.cli.main import main
 
 DATA = Path(__file__).parent / "data" / "rivers"

@@ -10,7 +10,7 @@ import pytest
 from PIL import Image, TiffImagePlugin
 
 from missions.errors import MapError
-from missions.maps import load_map
+from missions.river.maps import load_map
 
 DATA = Path(__file__).parent / "data" / "rivers"
 

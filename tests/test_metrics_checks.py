@@ -17,7 +17,7 @@ import shapely
 from rivercrops import write_crop
 from shapely.geometry import Point
 
-from missions.geo import LocalProjection
+from missions.river.geo import LocalProjection
 from onboard.cli.main import main
 
 pytestmark = pytest.mark.timeout(120)

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from missions.errors import PlanFileError
-from missions.planfile import (
+from missions.plans.planfile import (
     Plan,
     PlanItem,
     dumps,

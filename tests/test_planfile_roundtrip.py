@@ -8,7 +8,15 @@ from pathlib import Path
 import pytest
 
 from missions.errors import PlanFileError
-from missions.planfile import Plan, PlanItem, dumps, from_json, read_plan, survey_lines, write_plan
+from missions.plans.planfile import (
+    Plan,
+    PlanItem,
+    dumps,
+    from_json,
+    read_plan,
+    survey_lines,
+    write_plan,
+)
 
 
 def _plan() -> Plan:

@@ -12,11 +12,11 @@ import shapely
 from rivercrops import crop
 from shapely.geometry import Polygon
 
-from missions.geo import LocalProjection
-from missions.maps import MapProvenance, RiverMap, from_polygon
 from missions.planner.base import PlanParams
 from missions.planner.bounds import lcover_crossings
 from missions.planner.pipeline import plan_path
+from missions.river.geo import LocalProjection
+from missions.river.maps import MapProvenance, RiverMap, from_polygon
 from onboard.cli.main import main
 
 PROJ = LocalProjection(10.0, 45.0)

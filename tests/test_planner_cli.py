@@ -12,7 +12,7 @@ import shapely
 from PIL import Image
 from rivercrops import crop
 
-from missions.planfile import read_plan
+from missions.plans.planfile import read_plan
 from onboard.cli.main import main
 
 

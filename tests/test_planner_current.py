@@ -14,11 +14,11 @@ from pyproj import Transformer
 from shapely.geometry import Polygon
 
 from missions.errors import BadInputError
-from missions.geo import LocalProjection
-from missions.maps import MapProvenance, RiverMap, from_polygon
 from missions.planner.current import CurrentSpec, build_current, velocity_geotiff_bytes
 from missions.planner.frame import ReachFrame
 from missions.planner.timing import BoatModel, predict
+from missions.river.geo import LocalProjection
+from missions.river.maps import MapProvenance, RiverMap, from_polygon
 from onboard.cli.main import main
 
 PROJ = LocalProjection(10.0, 45.0)

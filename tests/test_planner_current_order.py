@@ -13,11 +13,11 @@ import shapely
 from shapely.geometry import LineString, Polygon
 from test_planner_current_sim import fly
 
-from missions import metrics
-from missions.geo import LocalProjection
-from missions.maps import MapProvenance, RiverMap, from_polygon
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import PlannedPath, _plan_path, plan_path
+from missions.plans import metrics
+from missions.river.geo import LocalProjection
+from missions.river.maps import MapProvenance, RiverMap, from_polygon
 
 PROJ = LocalProjection(10.0, 45.0)
 PROV = MapProvenance("strip", "0" * 64, "polygon", "EPSG:4326", None)

@@ -1,7 +1,7 @@
 """The time model against flown time: plans flown by our simulator (onboard/sim) under a
 1.0 m/s current with a 2.5 m/s boat, predicted within 5 %.
 
-The simulator runs in-process on a hand-driven clock (onboard/sim/inproc.py): the same
+The simulator runs in-process on a hand-driven clock (tests/support/inproc.py): the same
 physics, autopilot and mission protocol as the simulator process, with the mission
 uploaded and started over MAVLink, but no sockets and no real time (a 40-minute flight
 in a few seconds of CPU, and the same figures on a loaded machine). The planner's
@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rivercrops import write_crop
+from support.inproc import InProcessSim
 
-from missions.maps import load_map
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import plan_path
-from onboard.sim.inproc import InProcessSim
+from missions.river.maps import load_map
 from onboard.sim.runner import SimConfig
 
 BOAT, WP, CURRENT = 2.5, 4.0, 1.0

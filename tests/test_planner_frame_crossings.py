@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import shapely
 
-from missions.maps import load_map
 from missions.planner import frame
+from missions.river.maps import load_map
 
 MAP = Path(__file__).parent / "data" / "rivers" / "vistula_warsaw_pl.geojson"
 

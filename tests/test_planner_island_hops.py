@@ -17,9 +17,9 @@ import shapely
 from shapely.geometry import LineString, Polygon
 from test_planner_passcount import _map
 
-from missions import metrics
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import plan_path
+from missions.plans import metrics
 
 SPACING, MARGIN = 10.0, 3.0
 

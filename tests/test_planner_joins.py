@@ -13,10 +13,10 @@ import shapely
 from shapely.geometry import LineString, Polygon
 from test_planner_passcount import _map
 
-from missions import metrics
-from missions.maps import RiverMap
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import PlannedPath, plan_path
+from missions.plans import metrics
+from missions.river.maps import RiverMap
 
 SPACING, MARGIN = 10.0, 3.0
 

@@ -10,11 +10,11 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
-from missions.geo import LocalProjection
-from missions.maps import MapProvenance, RiverMap, from_polygon
 from missions.planner.base import PlanParams
 from missions.planner.frame import INSET_M, ReachFrame
 from missions.planner.lcover import LCover
+from missions.river.geo import LocalProjection
+from missions.river.maps import MapProvenance, RiverMap, from_polygon
 
 PROJ = LocalProjection(10.0, 45.0)
 PROV = MapProvenance("strip", "0" * 64, "polygon", "EPSG:4326", None)

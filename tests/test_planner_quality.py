@@ -18,11 +18,11 @@ from hypothesis import strategies as st
 from PIL import Image
 from rivercrops import CROPS, crop
 
-from missions import metrics
-from missions.maps import RiverMap, load_map
 from missions.planner.base import PlanParams
 from missions.planner.lcover import ShortestSections, WidthClustering
 from missions.planner.pipeline import plan_path
+from missions.plans import metrics
+from missions.river.maps import RiverMap, load_map
 
 SPACING, MARGIN = 10.0, 3.0
 
@@ -123,7 +123,7 @@ def _corner_map(width_m: float) -> RiverMap:
     import shapely
     from shapely.geometry import Polygon, box
 
-    from missions.maps import MapProvenance, from_polygon
+    from missions.river.maps import MapProvenance, from_polygon
 
     water = shapely.union(box(0, 0, 600, width_m), box(600 - width_m, 0, 600, 600))
     lat0, lon0 = 49.4, 8.7

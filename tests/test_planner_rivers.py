@@ -15,10 +15,10 @@ import shapely
 from rivercrops import CROPS, crop
 from shapely.geometry import LineString
 
-from missions import metrics
-from missions.maps import load_map
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import PlannedPath, plan_path
+from missions.plans import metrics
+from missions.river.maps import load_map
 
 PATTERNS = ("lcover", "tcover", "zcover", "zcover-fixed")
 SPACING, MARGIN = 10.0, 3.0
@@ -97,8 +97,8 @@ def test_return_behaviour_ends_at_start() -> None:
 
 def test_narrows_are_skipped_and_reported() -> None:
     """A stretch narrower than 2 × margin is not entered; the warning says where."""
-    from missions.geo import LocalProjection
-    from missions.maps import MapProvenance, from_polygon
+    from missions.river.geo import LocalProjection
+    from missions.river.maps import MapProvenance, from_polygon
 
     proj = LocalProjection(10.0, 45.0)
     # 600 m long, 40 m wide, pinched to 6 m (< 2 × 5 m margin) at x = 300.

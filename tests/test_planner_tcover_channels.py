@@ -15,12 +15,12 @@ import pytest
 from shapely.geometry import Polygon
 from test_planner_passcount import _map
 
-from missions import metrics
-from missions.maps import RiverMap
 from missions.planner.base import PlanParams
 from missions.planner.frame import ReachFrame, Station
 from missions.planner.pipeline import plan_path
 from missions.planner.tcover import TANGENT_WIDTHS
+from missions.plans import metrics
+from missions.river.maps import RiverMap
 
 ISLAND_HALF_M = 500.0  # the island spans x in ±500 m (local metres, centred)
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 from test_planner_passcount import curved, straight
 
-from missions import metrics
-from missions.maps import RiverMap
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import plan_path
+from missions.plans import metrics
+from missions.river.maps import RiverMap
 
 
 def _measure(river: RiverMap) -> metrics.Metrics:

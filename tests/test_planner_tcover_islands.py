@@ -7,9 +7,9 @@ import pytest
 from shapely.geometry import Polygon
 from test_planner_passcount import _map
 
-from missions import metrics
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import plan_path
+from missions.plans import metrics
 
 
 @pytest.mark.timeout(120)

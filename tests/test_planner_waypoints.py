@@ -12,11 +12,11 @@ import pytest
 import shapely
 from shapely.geometry import Polygon
 
-from missions import metrics
-from missions.maps import MapProvenance, RiverMap, from_polygon
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import plan_path
 from missions.planner.routing import Router
+from missions.plans import metrics
+from missions.river.maps import MapProvenance, RiverMap, from_polygon
 
 
 def _sector(r0: float, r1: float, deg: float, n: int = 400) -> Polygon:

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from recorder_helpers import T0_MONO_NS, FakeClock, depth_reading, read_log, tick_until
 
-from missions.geo import LocalProjection
+from missions.river.geo import LocalProjection
 from onboard.recorder import (
     MissionEvent,
     PlacementSettings,
@@ -248,9 +248,9 @@ def test_soundings_from_the_simulator_land_on_its_truth(tmp_path: Path) -> None:
     (its true position at the ping) scores it. The Pi-side receipt times are the
     simulator's clock plus a seeded 1-21 ms link jitter for the fixes."""
     from pymavlink.dialects.v20 import ardupilotmega as mav
+    from support.inproc import InProcessSim
+    from support.missiongen import river_survey
 
-    from onboard.sim.inproc import InProcessSim
-    from onboard.sim.missiongen import river_survey
     from onboard.sim.runner import SimConfig
 
     latency_s = 0.08

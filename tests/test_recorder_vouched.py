@@ -119,7 +119,7 @@ async def test_through_an_autopilot_reboot_every_valid_sounding_is_on_the_river(
     from executor_config import executor_config
     from shapely.geometry import Point
 
-    from missions.geo import LocalProjection
+    from missions.river.geo import LocalProjection
     from onboard.daemon.recording import fix_input
     from onboard.executor import MissionExecutor
 

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 import shapely
 
-from missions.geo import FloatArray
-from missions.maps import load_map
 from missions.planner.routing import _Visibility
+from missions.river.geo import FloatArray
+from missions.river.maps import load_map
 
 MAP = Path(__file__).parent / "data" / "rivers" / "vistula_warsaw_pl.geojson"
 

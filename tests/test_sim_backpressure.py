@@ -18,7 +18,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from onboard.cli.demo import DEMO_MAP
-from onboard.sim.harness import SimProcess
+from onboard.sim.launcher import SimProcess
 
 STREAMS = (33, 24, 30, 74, 1, 125, 147)  # GLOBAL_POSITION_INT, GPS_RAW_INT, ATTITUDE, VFR_HUD, ...
 
@@ -71,7 +71,8 @@ def test_catching_up_comes_in_slices_with_nothing_skipped(tmp_path: Path) -> Non
     # it served its sockets and ptys again: seconds of silence at 60x on a busy two-core
     # machine (14 s in a CI demo). Now a pass stops after a slice of wall time, physics at
     # its last event, and the next pass goes on from there.
-    from onboard.sim.inproc import InProcessSim
+    from support.inproc import InProcessSim
+
     from onboard.sim.runner import SimConfig
 
     s = InProcessSim(SimConfig(map_path=str(DEMO_MAP), listen=[], depth_link=str(tmp_path / "depth"),

@@ -18,8 +18,8 @@ from typing import Any
 
 import pytest
 from pymavlink import mavutil
+from support.inproc import InProcessSim
 
-from onboard.sim.inproc import InProcessSim
 from onboard.sim.runner import SimConfig
 from onboard.sim.telemetry import CAPABILITIES, DEFAULT_STREAMS, FLIGHT_SW_VERSION
 

@@ -15,7 +15,7 @@ from pymavlink import mavutil
 
 from onboard.cli.main import main
 from onboard.sim.errors import SimRuntimeError
-from onboard.sim.harness import SimProcess
+from onboard.sim.launcher import SimProcess
 
 MAP = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"
 M = mavutil.mavlink
@@ -239,7 +239,7 @@ def test_several_listen_urls_at_once() -> None:
 def test_simulator_exits_when_its_parent_dies(tmp_path: Path) -> None:
     code = (
         f"import sys, time; sys.path.insert(0, {str(Path(__file__).resolve().parent.parent)!r})\n"
-        "from onboard.sim.harness import SimProcess\n"
+        "from onboard.sim.launcher import SimProcess\n"
         f"s = SimProcess.start({str(MAP)!r}, workdir={str(tmp_path)!r}, truth=False)\n"
         "print(s.proc.pid, flush=True)\n"
         "time.sleep(60)\n"

@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from support.inproc import InProcessSim
 
 from missions.survey.soundspeed import fresh_water_sound_speed
 from onboard.sim.bathymetry import SCENARIOS, Bathymetry, Hydro, HydroSettings, body_to_ned
 from onboard.sim.errors import SimConfigError
-from onboard.sim.inproc import InProcessSim
 from onboard.sim.runner import SimConfig
 
 MAP = str(Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson")

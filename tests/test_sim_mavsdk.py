@@ -26,9 +26,9 @@ from mavsdk.asyncio.plugins.telemetry.telemetry import TelemetryAsync  # noqa: E
 from mavsdk.autopilot import Autopilot  # noqa: E402
 from mavsdk.plugins.mission_raw import MissionItem  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
+from support.backends import backend  # noqa: E402
+from support.missiongen import open_water_survey, river_survey  # noqa: E402
 
-from onboard.sim.harness import backend  # noqa: E402
-from onboard.sim.missiongen import open_water_survey, river_survey  # noqa: E402
 from onboard.sim.river import River  # noqa: E402
 
 MAP = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"
@@ -142,7 +142,7 @@ async def test_mavsdk_flies_200_item_mission_to_completion(riverine_backend: str
                 await act.arm()
                 await mission.start_mission()
                 # A Rover SITL that opens its DataFlash log at arming can undo the arm at once on a
-                # busy machine (see onboard.sim.sitl.BOOT_PARAMS): say so rather than time out below.
+                # busy machine (see support.sitl.BOOT_PARAMS): say so rather than time out below.
                 try:
                     await _until(tel.subscribe_armed(), bool, 30.0, "the boat armed")
                 except AssertionError as err:

@@ -16,9 +16,9 @@ from typing import Any
 
 import pytest
 from pymavlink import mavutil
+from support.backends import backend
+from support.missiongen import open_water_survey, river_survey
 
-from onboard.sim.harness import backend
-from onboard.sim.missiongen import open_water_survey, river_survey
 from onboard.sim.river import River
 
 MAP = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"

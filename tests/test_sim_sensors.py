@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from support.inproc import InProcessSim
 
 from onboard.sim.bathymetry import Bathymetry
-from onboard.sim.inproc import InProcessSim
 from onboard.sim.runner import SimConfig
 from onboard.sim.sensors import nmea
 
@@ -241,8 +241,7 @@ def test_bathymetry_is_a_seeded_vectorised_river_bed(tmp_path: Path) -> None:
 def test_truth_lets_a_test_score_georeferencing(tmp_path: Path) -> None:
     """Interpolating GLOBAL_POSITION_INT at each sounding's time lands on the truth."""
     from pymavlink.dialects.v20 import ardupilotmega as mav
-
-    from onboard.sim.missiongen import river_survey
+    from support.missiongen import river_survey
 
     sim = make(tmp_path, gps_noise_m=0.0)
     try:

@@ -22,8 +22,8 @@ from typing import Any
 import pytest
 from executor_backend import RIVER_MAP, sim_home
 from pymavlink import mavutil
+from support.inproc import InProcessSim
 
-from onboard.sim.inproc import InProcessSim
 from onboard.sim.runner import SimConfig
 
 DATA = Path(__file__).parent / "data"

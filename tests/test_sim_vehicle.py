@@ -8,10 +8,10 @@ from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
+from support.inproc import FakeGcs, InProcessSim
+from support.missiongen import river_survey
 
-from missions.planfile import DEFAULT_CAPACITY
-from onboard.sim.inproc import FakeGcs, InProcessSim
-from onboard.sim.missiongen import river_survey
+from missions.plans.planfile import DEFAULT_CAPACITY
 from onboard.sim.runner import SimConfig
 
 MAP = str(Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson")

@@ -154,19 +154,84 @@ def test_onboard_folders_say_where_the_code_runs() -> None:
     assert bad == []
 
 
+
+def _imports_of(path: object) -> list[tuple[int, str]]:
+    """Every module a file imports (lazy and TYPE_CHECKING ones too), with its line."""
+    import ast
+    from pathlib import Path
+
+    assert isinstance(path, Path)
+    out: list[tuple[int, str]] = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.append((node.lineno, node.module))
+        elif (isinstance(node, ast.Call) and isinstance(node.func, (ast.Name, ast.Attribute))
+              and (getattr(node.func, "id", None) or getattr(node.func, "attr", None)) in (
+                  "import_module", "importorskip", "__import__")
+              and node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+            out.append((node.lineno, node.args[0].value))
+    return out
+
+
+def test_no_product_module_imports_the_test_support() -> None:
+    """The launchers tests use (ArduPilot SITL, the in-process simulator, the faulty link
+    relay, generated missions: ``tests/support/``) are not part of what the boat or the crew
+    run: no module of ``onboard``, ``missions`` or ``drivers`` imports them, and none of
+    those packages holds them any more."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    support = {p.stem for p in (root / "tests" / "support").glob("*.py")} - {"__init__"}
+    assert {"sitl", "inproc", "missiongen", "proxy", "backends"} <= support
+    bad = sorted(f"{p.relative_to(root)}:{line} imports {mod}"
+                 for pkg in PACKAGES for p in (root / pkg).rglob("*.py")
+                 for line, mod in _imports_of(p)
+                 if mod.split(".")[0] == "support" or mod.startswith(("tests.", "conftest")) or mod == "tests")
+    assert bad == []
+    strays = sorted(str(p.relative_to(root)) for pkg in PACKAGES for p in (root / pkg).rglob("*.py")
+                    if p.stem in support)
+    assert strays == []
+
+
+def test_missions_folders_say_what_they_hold() -> None:
+    """``missions/`` holds its entry point (``cli.py``, what its commands do: ``service.py``),
+    its errors, and folders by what they are: ``river/`` (maps, rasters, projections),
+    ``plans/`` (the plan model, exports, checks, metrics, previews), ``planner/``, ``survey/``."""
+    from pathlib import Path
+
+    top = Path(__file__).resolve().parents[1] / "missions"
+    loose = sorted(p.name for p in top.glob("*.py"))
+    assert loose == ["__init__.py", "cli.py", "errors.py", "service.py"]
+    folders = sorted(p.name for p in top.iterdir() if (p / "__init__.py").exists())
+    assert folders == ["planner", "plans", "river", "survey"]
+    graph = _import_graph()
+    # the lower rooms never reach up: maps know nothing of planners, planners nothing of
+    # plan files (``plans.assemble`` turns a planned path into a plan), plans nothing of surveys
+    top_rooms = ("missions.survey", "missions.service", "missions.cli")
+    rules = {"missions.river": ("missions.plans", "missions.planner", *top_rooms),
+             "missions.planner": ("missions.plans", *top_rooms),
+             "missions.plans": top_rooms}
+    bad = sorted(f"{m} -> {t}" for m, targets in graph.items() for t in targets
+                 for src, banned in rules.items()
+                 if m.startswith(src + ".") and any(t == b or t.startswith(b + ".") for b in banned))
+    assert bad == []
+
+
 #: Concepts with one definition in the code (issue 13): the name, and the one module that
 #: defines it. A second class or function of the same name anywhere in the packages (a
 #: second plan model, a second reader's ``SurveyLine``, ...) fails here, naming both.
 ONE_DEFINITION = {
-    "Plan": "missions.planfile",
-    "PlanItem": "missions.planfile",
-    "SurveyLine": "missions.planfile",
-    "Leg": "missions.planfile",
-    "split_legs": "missions.planfile",
-    "plan_sha256": "missions.planfile",
-    "fence_water": "missions.planfile",
-    "flyable_here": "missions.planfile",
-    "bare_riverine_block": "missions.planfile",
+    "Plan": "missions.plans.planfile",
+    "PlanItem": "missions.plans.planfile",
+    "SurveyLine": "missions.plans.planfile",
+    "Leg": "missions.plans.planfile",
+    "split_legs": "missions.plans.planfile",
+    "plan_sha256": "missions.plans.planfile",
+    "fence_water": "missions.plans.planfile",
+    "flyable_here": "missions.plans.planfile",
+    "bare_riverine_block": "missions.plans.planfile",
     "LinkConfig": "onboard.vehicle.link",
     "LinkState": "onboard.vehicle.link",
     "SessionState": "drivers.session",

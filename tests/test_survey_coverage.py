@@ -12,7 +12,7 @@ import shapely
 import survey_flight as sf
 from shapely.geometry import LineString, Point
 
-from missions import planfile
+from missions.plans import planfile
 from missions.survey.coverage import CoverageReport, assess_coverage
 from missions.survey.fill import WaterRouter, _order, plan_fill, route_metrics
 from missions.survey.logs import read_logs

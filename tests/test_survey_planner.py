@@ -16,7 +16,7 @@ import pytest
 import shapely
 import survey_flight as sf
 
-from missions import planfile
+from missions.plans import planfile
 from onboard.cli.main import main
 
 SILENT = 3

@@ -78,7 +78,7 @@ def test_plan_crosslines_cross_the_main_lines(tmp_path: Path, capsys: pytest.Cap
     import shapely.geometry
     import survey_flight as sf
 
-    from missions.planfile import read_plan
+    from missions.plans.planfile import read_plan
 
     reach = sf.meander_reach()
     doc = {"type": "Feature", "properties": {"name": "meander"},

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from onboard.sim.harness import SimProcess
+from onboard.sim.launcher import SimProcess
 from onboard.vehicle import telemetry as tm
 from onboard.vehicle.errors import MissionTransferError
 from onboard.vehicle.link import LinkConfig, RawItem, VehicleLink

@@ -23,7 +23,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from onboard.cli.demo import DEMO_MAP, write_config
-from onboard.sim.harness import SimProcess
+from onboard.sim.launcher import SimProcess
 from onboard.vehicle.errors import LinkTimeout
 from onboard.vehicle.link import LinkConfig, LinkState, VehicleLink
 from onboard.vehicle.uart import FrameCounter, parse_serial_url

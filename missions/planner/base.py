@@ -9,8 +9,8 @@ from typing import Protocol
 import numpy as np
 
 from missions.errors import BadInputError
-from missions.geo import FloatArray
 from missions.planner.frame import ReachFrame, Station
+from missions.river.geo import FloatArray
 
 PATTERNS = ("lcover", "zcover", "zcover-fixed", "tcover")
 #: Smallest spacing, footprint and cross-section step (m): a single-beam sounder's

@@ -16,9 +16,9 @@ import math
 import numpy as np
 
 from missions.errors import BadInputError
-from missions.geo import FloatArray
 from missions.planner.pipeline import PlannedPath
 from missions.planner.routing import Router
+from missions.river.geo import FloatArray
 
 #: Largest share of the main lines' length flown again as crosslines.
 MAX_CROSSLINES_PCT = 50.0

@@ -30,8 +30,8 @@ import numpy as np
 import shapely
 
 from missions.errors import BadInputError
-from missions.geo import FloatArray, LocalProjection
 from missions.planner.frame import INSET_M, ReachFrame
+from missions.river.geo import FloatArray, LocalProjection
 
 KINDS = ("uniform", "profile", "grid")
 #: Samples across each cross-section of the profile's shape.

@@ -19,8 +19,8 @@ from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import nearest_points
 
 from missions.errors import BadInputError
-from missions.geo import FloatArray
-from missions.medial import MedialGraph, typical_width_m
+from missions.river.geo import FloatArray
+from missions.river.medial import MedialGraph, typical_width_m
 
 XY = tuple[float, float]
 

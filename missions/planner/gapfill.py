@@ -15,9 +15,9 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString, Polygon
 
-from missions.geo import FloatArray
 from missions.planner.frame import ReachFrame
 from missions.planner.routing import Router
+from missions.river.geo import FloatArray
 
 #: Path points per piece when the swept area is built (see GapFill.apply).
 SWEPT_CHUNK = 200

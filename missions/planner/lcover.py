@@ -18,7 +18,6 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from missions.geo import FloatArray
 from missions.planner.base import (
     Cluster,
     PlanParams,
@@ -29,6 +28,7 @@ from missions.planner.base import (
     smooth_across,
 )
 from missions.planner.frame import INSET_M, ReachFrame, Station
+from missions.river.geo import FloatArray
 
 SLACK_PASSES = 0.02
 #: Inner passes are smoothed over this many spacings (see LCover.propose).

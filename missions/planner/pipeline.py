@@ -12,8 +12,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from missions.errors import BadInputError
-from missions.geo import FloatArray
-from missions.maps import RiverMap
 from missions.planner.base import PATTERNS, Cluster, PatternStrategy, PlanParams
 from missions.planner.bounds import bound_m, time_bound_s
 from missions.planner.budget import check_budget
@@ -25,6 +23,8 @@ from missions.planner.routing import Router
 from missions.planner.tcover import TANGENT_WIDTHS, TCover
 from missions.planner.timing import BoatModel, TimeEstimate, predict
 from missions.planner.zcover import zcover_equal_triangles, zcover_fixed
+from missions.river.geo import FloatArray
+from missions.river.maps import RiverMap
 
 log = logging.getLogger(__name__)
 

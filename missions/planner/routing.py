@@ -18,7 +18,7 @@ from shapely.geometry import LineString, Point, Polygon, box
 from shapely.geometry.polygon import orient
 
 from missions.errors import PlanningError
-from missions.geo import FloatArray
+from missions.river.geo import FloatArray
 
 XY = tuple[float, float]
 #: Visibility-graph size cap per routing window (pairs grow with its square).

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from missions.geo import FloatArray
 from missions.planner.base import PlanParams, Proposal, RunBuilder, middle_points
 from missions.planner.frame import ReachFrame, Station
+from missions.river.geo import FloatArray
 
 #: Lines are placed where the largest gap reaches this fraction of s: the gap is
 #: linear between stations only approximately, and a bend's gap opens on the far

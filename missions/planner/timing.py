@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from missions.geo import FloatArray
 from missions.planner.current import Current
+from missions.river.geo import FloatArray
 
 #: Legs are timed in pieces of at most this length (m), each with the current at its middle.
 PIECE_M = 20.0

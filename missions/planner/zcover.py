@@ -15,9 +15,9 @@ from typing import Protocol
 import numpy as np
 from shapely.geometry import LineString
 
-from missions.geo import FloatArray
 from missions.planner.base import PlanParams, Proposal, RunBuilder, middle_points
 from missions.planner.frame import ReachFrame, nearest_inside
+from missions.river.geo import FloatArray
 
 
 def triangle_area(a: FloatArray, b: FloatArray, c: FloatArray) -> float:

@@ -405,7 +405,7 @@ def _fill(args: argparse.Namespace) -> int:
     import numpy as np
     from shapely.geometry import Point
 
-    from missions import planfile
+    from missions.plans import planfile
     from missions.survey import render
     from missions.survey.coverage import assess_coverage
     from missions.survey.fill import NothingToFill, plan_fill, route_metrics

@@ -8,7 +8,7 @@ from missions.errors import MissionsError
 class SurveyError(MissionsError):
     """Root of the post-survey errors: a failure at run time (exit code 1).
 
-    Plan files are read by ``missions.planfile``, whose ``PlanFileError`` (exit
+    Plan files are read by ``missions.plans.planfile``, whose ``PlanFileError`` (exit
     code 2) passes through unchanged.
     """
 

@@ -1,6 +1,6 @@
 """The metric frame of the post-survey products: the reach's UTM zone.
 
-Products are gridded in UTM rather than in ``missions.geo``'s local transverse
+Products are gridded in UTM rather than in ``missions.river.geo``'s local transverse
 Mercator so that the GeoTIFF names a plain EPSG code every GIS knows; within a
 zone UTM's scale error (< 0.04 %) is far below anything a depth map can show.
 """

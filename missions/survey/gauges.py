@@ -21,7 +21,7 @@ the two gauges either side of it (and extrapolated with the end pair's slope bey
 the outer gauges, with a warning when that is farther than a tenth of their spacing),
 so a slope between gauges is honoured; with one gauge the level is the same
 everywhere. Chainage is the distance along a centreline (the reach's medial axis
-from ``missions.medial`` when the plan's water is known, else the straight line
+from ``missions.river.medial`` when the plan's water is known, else the straight line
 through the gauges).
 """
 

@@ -1,4 +1,4 @@
-"""The gap plan as a plan file, built with ``missions.planfile`` (the contract's writer).
+"""The gap plan as a plan file, built with ``missions.plans.planfile`` (the contract's writer).
 
 The gap plan keeps the source plan's water (geofence), map provenance, pattern
 and parameters, so it opens and validates like any other plan; the mission
@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from missions import planfile
+from missions.plans import planfile
 from missions.survey.fill import FillRoute
 from missions.survey.frame import UtmFrame
 from missions.survey.plans import SurveyPlan

@@ -1,6 +1,6 @@
 """What the post-survey products need from a plan file (docs/contracts.md).
 
-Plans are read with ``missions.planfile`` (the one plan model, reader and
+Plans are read with ``missions.plans.planfile`` (the one plan model, reader and
 writer); :class:`SurveyPlan` is a view of that ``Plan`` with what the products
 ask for: the water (``planfile.fence_water``, in lon/lat), the waypoints as
 arrays and each survey line as a polyline.
@@ -16,7 +16,7 @@ import numpy.typing as npt
 from shapely.geometry import LineString
 from shapely.geometry.base import BaseGeometry
 
-from missions import planfile
+from missions.plans import planfile
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -67,7 +67,7 @@ def _opt_float(v: object) -> float | None:
 
 
 def from_plan(plan: planfile.Plan, source: str) -> SurveyPlan:
-    """The survey's view of a plan read by :mod:`missions.planfile` (which checked it)."""
+    """The survey's view of a plan read by :mod:`missions.plans.planfile` (which checked it)."""
     water = planfile.fence_water(replace(plan, source=source), local=False, repair=True)
     return SurveyPlan(
         source=source,
@@ -79,7 +79,7 @@ def from_plan(plan: planfile.Plan, source: str) -> SurveyPlan:
 
 
 def parse_plan(text: str, source: str) -> SurveyPlan:
-    """A plan's text (the one attached to an MCAP log): :func:`missions.planfile.parse_plan`."""
+    """A plan's text (the one attached to an MCAP log): :func:`missions.plans.planfile.parse_plan`."""
     return from_plan(planfile.parse_plan(text, source), source)
 
 

@@ -319,7 +319,7 @@ def _centreline(plan: SurveyPlan | None, frame: UtmFrame, gx: FloatArray, gy: Fl
     if len(gx) < 2:
         return LineString([(gx[0] - 1.0, gy[0]), (gx[0] + 1.0, gy[0])])
     if plan is not None:
-        from missions.medial import MedialGraph
+        from missions.river.medial import MedialGraph
 
         water = frame.geometry_to_xy(plan.water_wgs84)
         polys = [water] if isinstance(water, Polygon) else list(getattr(water, "geoms", []))

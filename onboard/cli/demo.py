@@ -253,7 +253,7 @@ def run_demo(map_path: Path, out: Path, *, spacing_m: float = 25.0, speedup: flo
              plan_file: Path | None = None, live_port: int | None = None,
              crosslines_pct: float = DEMO_CROSSLINES_PCT) -> DemoSummary:
     from onboard.cli.control_client import ControlClient
-    from onboard.sim.harness import SimProcess
+    from onboard.sim.launcher import SimProcess
 
     t_start = time.monotonic()
     map_path = Path(map_path)

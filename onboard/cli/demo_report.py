@@ -122,7 +122,7 @@ def summarise(out: Path, map_path: Path, plan_path: Path, plan: dict[str, Any],
     """Read the run's MCAP back: distance, duration, soundings, coverage; draw the PNG."""
     from shapely.geometry import LineString, shape
 
-    from missions.geo import LocalProjection
+    from missions.river.geo import LocalProjection
     from onboard.recorder.catalog import iter_topic
 
     files = sorted((out / "data" / "logs").glob("*.mcap"))

@@ -35,7 +35,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
 
     extra: dict[str, Any] = {}
     if args.action == "load":
-        from missions.planfile import MAX_PLAN_CHARS
+        from missions.plans.planfile import MAX_PLAN_CHARS
 
         try:
             size = args.plan.stat().st_size
@@ -116,7 +116,7 @@ def _check_plan(path: Path, text: str) -> None:
     Refuses a plan that breaks the plan-file contract (numbers not finite or out of
     range included) or has items far outside its geofence.
     """
-    from missions.planfile import flyable_here, parse_plan
+    from missions.plans.planfile import flyable_here, parse_plan
 
     plan = parse_plan(text, str(path))
     flyable_here(plan, max_items=plan.capacity, water_tolerance_m=CLIENT_FENCE_TOLERANCE_M)

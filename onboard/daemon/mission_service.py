@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from missions.fileio import OutputError, atomic_write
-from missions.planfile import plan_sha256
+from missions.plans.planfile import plan_sha256
 from onboard.common.config import Config, vehicle_link_config
 from onboard.common.errors import CommandError, OnboardError
 from onboard.executor import EventBus, MissionEvent, MissionExecutor

@@ -18,7 +18,7 @@ from onboard.executor.errors import (
 from onboard.executor.events import EventBus, EventKind, MissionEvent
 from onboard.executor.executor import ExecutorStatus, MissionExecutor
 from onboard.executor.machine import ExecState
-from onboard.executor.plan import Plan, load_plan, parse_plan  # Plan: missions.planfile's
+from onboard.executor.plan import Plan, load_plan, parse_plan  # Plan: missions.plans.planfile's
 from onboard.executor.progress import Progress, ResumePoint
 
 __all__ = [

@@ -33,7 +33,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
-from missions.planfile import Plan
+from missions.plans.planfile import Plan
 from onboard.common.config import Config, ExecutorSection
 from onboard.common.repeats import RepeatLimiter, counted
 from onboard.executor.errors import (

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from missions.planfile import Plan
+from missions.plans.planfile import Plan
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,7 +1,7 @@
 """Synthetic, seeded river bathymetry over a water polygon.
 
 ``Bathymetry.from_map(path, seed).depth(x, y)`` is a pure function of local metric
-coordinates (``missions.geo.LocalProjection.around`` the map's water polygon),
+coordinates (``missions.river.geo.LocalProjection.around`` the map's water polygon),
 vectorised over numpy arrays, NaN outside the water. The simulator's sounder reads
 it; the post-survey tool and the tests compare measured depth maps against it.
 

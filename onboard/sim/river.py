@@ -1,8 +1,8 @@
 """The river the simulated boat floats on: water polygon, channel fields, current.
 
-Maps are read by ``missions.maps.load_map`` (through :func:`load_water_polygon`,
+Maps are read by ``missions.river.maps.load_map`` (through :func:`load_water_polygon`,
 the one place that touches it); everything else works on the map's local metric
-frame (``missions.geo.LocalProjection``).
+frame (``missions.river.geo.LocalProjection``).
 
 :class:`ChannelField` rasterises the water once at start-up into a coarse grid
 (about 40 000 water cells whatever the reach) holding, per cell, the distance to
@@ -25,7 +25,7 @@ import numpy.typing as npt
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
-from missions.geo import LocalProjection
+from missions.river.geo import LocalProjection
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -50,12 +50,12 @@ class RiverMap:
 
 
 def load_water_polygon(path: str | Path) -> RiverMap:
-    """Read a river map with ``missions.maps.load_map`` (GeoJSON polygon or grid).
+    """Read a river map with ``missions.river.maps.load_map`` (GeoJSON polygon or grid).
 
     The one place the simulator reads maps: the planner, the simulator and the
     post-survey tool then agree on the water and on the local frame.
     """
-    from missions.maps import load_map
+    from missions.river.maps import load_map
 
     m = load_map(path)
     return RiverMap(

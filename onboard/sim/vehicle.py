@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from missions.planfile import DEFAULT_CAPACITY
+from missions.plans.planfile import DEFAULT_CAPACITY
 from onboard.sim.clock import SimClock
 from onboard.sim.modes import (
     _MANUAL_INPUT_MODES,

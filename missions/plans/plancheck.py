@@ -3,7 +3,7 @@
 A plan read back from disk may have been edited by hand or by a script: items
 moved ashore or far outside the fence still give "normal-looking" metrics. These
 checks say so, item by item, for ``riverine metrics``. Geometry in, sentences out;
-the metrics themselves are ``missions.metrics``.
+the metrics themselves are ``missions.plans.metrics``.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 ::
 
-    from onboard.sim.sitl import SitlProcess, find_binary
+    from support.sitl import SitlProcess, find_binary
 
     binary = find_binary()                  # $RIVERINE_SITL_BINARY or ../shared/sitl/ardurover
     with SitlProcess.start(binary, home=(lon, lat), speedup=20) as sitl:
@@ -34,7 +34,7 @@ from types import TracebackType
 from typing import IO, Any
 
 from onboard.sim.errors import SimRuntimeError
-from onboard.sim.procs import terminate
+from onboard.sim.launcher import terminate
 
 BINARY_ENV = "RIVERINE_SITL_BINARY"
 #: Where a checkout finds the project's SITL: ``<repo>/../shared/sitl/ardurover``.

@@ -39,8 +39,8 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString, Polygon
 
-from missions.geo import FloatArray
-from missions.medial import MedialGraph, water_distance_m
+from missions.river.geo import FloatArray
+from missions.river.medial import MedialGraph, water_distance_m
 
 
 @dataclass(frozen=True)

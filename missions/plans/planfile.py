@@ -42,7 +42,7 @@ if TYPE_CHECKING:
     import numpy.typing as npt
     from shapely.geometry.base import BaseGeometry
 
-    from missions.geo import LocalProjection
+    from missions.river.geo import LocalProjection
 
     FloatArray = npt.NDArray[np.float64]
 
@@ -186,7 +186,7 @@ class Plan:
     @cached_property
     def projection(self) -> LocalProjection:
         """A local metric frame centred on the fence's inclusion rings (on the items without a fence)."""
-        from missions.geo import LocalProjection
+        from missions.river.geo import LocalProjection
 
         pts = [p for r in self.fence_inclusion for p in r] or [(it.lat, it.lon) for it in self.items]
         pts = pts or [self.home]

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from missions.geo import LocalProjection
+from missions.river.geo import LocalProjection
 from onboard.sim.river import River
 
 

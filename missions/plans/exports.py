@@ -7,7 +7,12 @@ from pathlib import Path
 from xml.sax.saxutils import escape
 
 from missions.errors import BadInputError
-from missions.planfile import MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT, Plan, PlanItem
+from missions.plans.planfile import (
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    Plan,
+    PlanItem,
+)
 
 ROLE_COLOURS_KML = {"survey": "ffb46414", "turn": "ff00a5ff", "transit": "ff3c14dc"}  # aabbggrr
 

@@ -1,4 +1,4 @@
-"""Turn a planned path into the plan file's :class:`~missions.planfile.Plan` (all WGS84)."""
+"""Turn a planned path into the plan file's :class:`~missions.plans.planfile.Plan` (all WGS84)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from missions.maps import RiverMap
-from missions.metrics import Metrics
-from missions.planfile import Plan, PlanItem, split_legs, survey_lines
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import PlannedPath
+from missions.plans.metrics import Metrics
+from missions.plans.planfile import Plan, PlanItem, split_legs, survey_lines
+from missions.river.maps import RiverMap
 
 SOFTWARE = "riverine 0.1.0"
 

@@ -11,7 +11,7 @@ import shapely
 from shapely.geometry import Polygon
 from shapely.ops import substring
 
-from missions.geo import FloatArray
+from missions.river.geo import FloatArray
 
 ROLE_STYLE: dict[str, dict[str, Any]] = {
     "survey": {"color": "#1f4e9c", "lw": 0.8, "ls": "-"},

@@ -20,7 +20,7 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString, MultiPoint, Polygon
 
-from missions.geo import FloatArray
+from missions.river.geo import FloatArray
 
 IntArray = np.ndarray
 

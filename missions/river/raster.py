@@ -25,7 +25,7 @@ from pyproj.exceptions import CRSError
 from shapely.geometry import Point, Polygon, box
 
 from missions.errors import MapError
-from missions.geo import MIN_PART_M2, LonLat
+from missions.river.geo import MIN_PART_M2, LonLat
 
 log = logging.getLogger(__name__)
 

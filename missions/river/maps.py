@@ -2,7 +2,7 @@
 
 Every consumer (planner, simulator, executor, survey tool) loads maps through
 :func:`load_map`. A map exposes the water in WGS84 and in a local metric frame,
-its :class:`~missions.geo.LocalProjection`, where it came from, and the reach's
+its :class:`~missions.river.geo.LocalProjection`, where it came from, and the reach's
 default start and end points.
 
 Default end points: a shared GeoJSON file's feature properties ``start_lonlat``
@@ -27,9 +27,9 @@ from shapely.geometry import MultiPolygon, Point, Polygon, shape
 from shapely.geometry.base import BaseGeometry
 
 from missions.errors import MapError
-from missions.geo import MIN_PART_M2, XY, LocalProjection, LonLat
 from missions.jsontext import load_json
-from missions.medial import MedialGraph, medial_spacing_m, typical_width_m
+from missions.river.geo import MIN_PART_M2, XY, LocalProjection, LonLat
+from missions.river.medial import MedialGraph, medial_spacing_m, typical_width_m
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +40,7 @@ RASTER_SUFFIXES = {".png", ".tif", ".tiff"}
 
 #: A polygon map has no resolution of its own: banks are kept to this (m), well under
 #: a survey boat's GNSS error and the accuracy of hydrography sources (OSM, NHD: metres).
-#: (Grids are simplified at one cell by ``missions.raster``.) Applied on loading, before
+#: (Grids are simplified at one cell by ``missions.river.raster``.) Applied on loading, before
 #: anything costly: a boundary densified to 1e6 collinear points becomes its own shape.
 POLYGON_RESOLUTION_M = 0.5
 #: More vertices than this after simplification: refused (the medial axis and every
@@ -125,7 +125,7 @@ def map_files(path: str | Path) -> list[Path]:
     p = Path(path)
     out = [p]
     if p.suffix.lower() in RASTER_SUFFIXES:
-        from missions.raster import WORLD_SUFFIXES
+        from missions.river.raster import WORLD_SUFFIXES
 
         for suf in (*WORLD_SUFFIXES.get(p.suffix.lower(), (".wld",)), ".prj"):
             side = p.with_suffix(suf)
@@ -160,7 +160,7 @@ def load_map(
     notes: list[str] = []
     props: dict[str, Any] = {}
     if suffix in RASTER_SUFFIXES:
-        from missions.raster import load_grid
+        from missions.river.raster import load_grid
 
         hint = start
         grid = load_grid(p, crs=crs, polarity=polarity, near_lonlat=hint)

@@ -1,0 +1,1 @@
+"""River maps: water polygons and occupancy grids, their geometry and projections."""
