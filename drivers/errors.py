@@ -1,4 +1,4 @@
-"""The one exception root of ``drivers``, grouped by what the caller can do.
+"""The exceptions of ``drivers`` (below ``drivers.shared.errors.RiverineError``), grouped by what the caller can do.
 
 - :class:`DriverConfigError` — bad input (a URL, a mapping, a range): fix the
   configuration; ``exit_code = 2``.
@@ -11,9 +11,11 @@
 
 from __future__ import annotations
 
+from drivers.shared.errors import RiverineError
 
-class DriverError(Exception):
-    """Root of every exception raised by ``drivers``."""
+
+class DriverError(RiverineError):
+    """Every exception raised by ``drivers`` (below the one root, ``RiverineError``)."""
 
     exit_code = 1
 

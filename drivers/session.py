@@ -38,10 +38,10 @@ from collections.abc import AsyncIterator, Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Generic, Self, TypeVar
 
-from drivers.backoff import Backoff
 from drivers.errors import DriverConfigError, DriverRuntimeError
 from drivers.nmea import MAX_LINE_BYTES, NmeaDecoder
-from drivers.settings import wrong_types
+from drivers.shared.backoff import Backoff
+from drivers.shared.settings import wrong_types
 from drivers.transport import PortLost, PortReader, Received, open_port_async
 
 log = logging.getLogger(__name__)

@@ -109,8 +109,8 @@ def _params(args: argparse.Namespace) -> Any:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
+    from drivers.shared.fileio import check_distinct, check_target
     from missions.errors import BadInputError
-    from missions.fileio import check_distinct, check_target
     from missions.plans.exports import markers_path
     from missions.river.maps import map_files
     from missions.service import plan_outputs

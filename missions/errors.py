@@ -8,9 +8,11 @@ the value.
 
 from __future__ import annotations
 
+from drivers.shared.errors import RiverineError
 
-class MissionsError(Exception):
-    """Root of every error raised by ``missions``."""
+
+class MissionsError(RiverineError):
+    """Every error raised by ``missions`` (below the one root, ``RiverineError``)."""
 
     exit_code = 1
 

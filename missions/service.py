@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from missions.fileio import write_all
+from drivers.shared.fileio import write_all
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import plan_path
 from missions.plans import metrics as metrics_mod

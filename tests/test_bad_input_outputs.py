@@ -104,7 +104,7 @@ def test_survey_and_logs_refuse_to_write_over_an_input(
 
 
 def test_check_distinct_names_both(tmp_path: Path) -> None:
-    from missions.fileio import OutputPathError, check_distinct
+    from drivers.shared.fileio import OutputPathError, check_distinct
 
     a = tmp_path / "a.txt"
     a.write_text("x")

@@ -11,7 +11,7 @@ from executor_plans import write_plan
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from missions.fileio import OutputError, atomic_write
+from drivers.shared.fileio import OutputError, atomic_write
 from missions.plans.planfile import Plan
 from onboard.common.config import load_config
 from onboard.common.errors import ConfigError

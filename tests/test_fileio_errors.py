@@ -115,7 +115,7 @@ def test_one_atomic_write_fsyncs_the_file_and_then_its_directory(
     rename and bring the old record back. The fsyncs are observed, not mocked away."""
     import stat
 
-    from missions import fileio
+    from drivers.shared import fileio
     from onboard.executor.state import MissionRecord, StateStore
 
     real_fsync = os.fsync

@@ -29,20 +29,29 @@ def _modules() -> list[str]:
     return names
 
 
-def test_every_error_with_an_exit_code_is_below_a_package_root() -> None:
-    """The CLI and the control server turn exactly ``ERROR_ROOTS`` into exit codes; an
-    error class with its own ``exit_code`` outside them would become a traceback."""
-    from onboard.common.errors import ERROR_ROOTS
+def test_every_error_with_an_exit_code_is_below_the_one_root() -> None:
+    """The CLI and the control server turn exactly ``RiverineError`` into exit codes; an
+    error class with its own ``exit_code`` outside it would become a traceback. It is the
+    one root: no other class starts an ``exit_code`` of its own (the packages' own
+    ``OnboardError``, ``MissionsError`` and ``DriverError`` are below it)."""
+    from drivers.errors import DriverError
+    from drivers.shared.errors import RiverineError
+    from missions.errors import MissionsError
+    from onboard.common.errors import OnboardError
 
-    strays = []
+    strays, roots = [], []
     for name in _modules():
         mod = importlib.import_module(name)
         for obj in vars(mod).values():
             if (isinstance(obj, type) and issubclass(obj, BaseException)
-                    and obj.__module__ == name and "exit_code" in vars(obj)
-                    and not issubclass(obj, ERROR_ROOTS)):
-                strays.append(f"{name}.{obj.__name__}")
+                    and obj.__module__ == name and "exit_code" in vars(obj)):
+                if not issubclass(obj, RiverineError):
+                    strays.append(f"{name}.{obj.__name__}")
+                if not any("exit_code" in vars(b) for b in obj.__mro__[1:]):
+                    roots.append(f"{name}.{obj.__name__}")
     assert strays == []
+    assert roots == ["drivers.shared.errors.RiverineError"]
+    assert all(issubclass(e, RiverineError) for e in (OnboardError, MissionsError, DriverError))
 
 
 def test_the_cli_starts_with_the_standard_library_only() -> None:
@@ -62,7 +71,7 @@ def test_the_cli_starts_with_the_standard_library_only() -> None:
 
 def test_one_backoff_doubles_to_its_cap_and_starts_again_after_a_success() -> None:
     """The supervisor, the serial session and the vehicle link's reconnect share it."""
-    from drivers.backoff import Backoff
+    from drivers.shared.backoff import Backoff
 
     b = Backoff(0.5, 3.0)
     assert [b.take() for _ in range(5)] == [0.5, 1.0, 2.0, 3.0, 3.0]
@@ -236,10 +245,10 @@ ONE_DEFINITION = {
     "LinkState": "onboard.vehicle.link",
     "SessionState": "drivers.session",
     "ConfigError": "onboard.common.errors",
-    "atomic_write": "missions.fileio",
-    "Backoff": "drivers.backoff",
-    "coerce": "drivers.settings",
-    "type_name": "drivers.settings",
+    "atomic_write": "drivers.shared.fileio",
+    "Backoff": "drivers.shared.backoff",
+    "coerce": "drivers.shared.settings",
+    "type_name": "drivers.shared.settings",
 }
 
 
@@ -284,12 +293,12 @@ def test_every_timeout_error_is_a_timeout_error() -> None:
 
 def test_one_type_check_for_the_daemons_config_and_the_drivers_settings() -> None:
     """A TOML ``true`` is no baud rate and ``"4800"`` no number, for the daemon's config and
-    for a driver's own settings alike (both call ``drivers.settings``)."""
+    for a driver's own settings alike (both call ``drivers.shared.settings``)."""
     from typing import Literal
 
     from drivers.errors import DriverConfigError
     from drivers.session import PortConfig
-    from drivers.settings import coerce
+    from drivers.shared.settings import coerce
     from onboard.common.config import load_config
     from onboard.common.errors import ConfigError
 

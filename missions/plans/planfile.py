@@ -33,9 +33,9 @@ from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeGuard
 
+from drivers.shared.fileio import atomic_write
+from drivers.shared.jsontext import load_json
 from missions.errors import PlanFileError
-from missions.fileio import atomic_write
-from missions.jsontext import load_json
 
 if TYPE_CHECKING:
     import numpy as np

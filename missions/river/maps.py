@@ -26,8 +26,8 @@ import shapely
 from shapely.geometry import MultiPolygon, Point, Polygon, shape
 from shapely.geometry.base import BaseGeometry
 
+from drivers.shared.jsontext import load_json
 from missions.errors import MapError
-from missions.jsontext import load_json
 from missions.river.geo import MIN_PART_M2, XY, LocalProjection, LonLat
 from missions.river.medial import MedialGraph, medial_spacing_m, typical_width_m
 

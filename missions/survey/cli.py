@@ -233,7 +233,7 @@ def _usage(parser: argparse.ArgumentParser) -> int:
 
 def _check_outputs(args: argparse.Namespace, outputs: list[tuple[str, Path]]) -> None:
     """Before reading anything: no output is a log, the plan, or another output (exit 2)."""
-    from missions.fileio import check_distinct
+    from drivers.shared.fileio import check_distinct
 
     inputs = [("RUN.mcap", Path(p)) for p in args.logs]
     if getattr(args, "plan", None):
@@ -242,8 +242,8 @@ def _check_outputs(args: argparse.Namespace, outputs: list[tuple[str, Path]]) ->
 
 
 def _write_all(outputs: list[tuple[Path, bytes]]) -> None:
-    """All outputs or none (temp file, fsync, rename): ``missions.fileio``."""
-    from missions.fileio import write_all
+    """All outputs or none (temp file, fsync, rename): ``drivers.shared.fileio``."""
+    from drivers.shared.fileio import write_all
 
     for target, _ in outputs:
         if not target.parent.is_dir():

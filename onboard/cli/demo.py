@@ -235,7 +235,7 @@ def _check_inputs_apart(out: Path, map_path: Path, plan_file: Path | None) -> No
     ``--plan OUT/demo.plan`` (last run's plan, given back) would be deleted before it
     was copied.
     """
-    from missions.fileio import OutputPathError, check_distinct
+    from drivers.shared.fileio import OutputPathError, check_distinct
 
     inputs = [("--map", map_path), *([("--plan", plan_file)] if plan_file is not None else [])]
     names = ("demo.plan", "demo.png", "riverine.toml", "daemon.log", "control.sock", "notify.sock")

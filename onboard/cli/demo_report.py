@@ -243,7 +243,7 @@ def corrected_product(out: Path, runs: list[Path], gauges: list[Path], map_path:
     import numpy as np
     from scipy.spatial import cKDTree
 
-    from missions.fileio import write_all
+    from drivers.shared.fileio import write_all
     from missions.survey import raster
     from missions.survey.bag import bag_bytes
     from missions.survey.cli import product_bag_grid

@@ -129,7 +129,7 @@ def _print_list(files: list[Any], logs_dir: Path) -> None:
 
 
 def _cmd_pull(args: argparse.Namespace) -> int:
-    from missions.fileio import check_distinct
+    from drivers.shared.fileio import check_distinct
     from onboard.recorder.pull import pull
 
     if Path(args.source).is_dir():  # a local copy: copying a directory onto itself truncates its files
@@ -148,7 +148,7 @@ def _cmd_pull(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from missions.fileio import check_distinct
+    from drivers.shared.fileio import check_distinct
     from onboard.recorder.catalog import export_depth, run_files
     from onboard.recorder.errors import RecorderError
 
@@ -178,7 +178,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_recover(args: argparse.Namespace) -> int:
-    from missions.fileio import check_distinct
+    from drivers.shared.fileio import check_distinct
     from onboard.recorder.recover import recover
 
     output = _output_path(args.output, "-o") if args.output else None

@@ -6,8 +6,8 @@ handler ``(argparse.Namespace) -> int``. Registering modules must import only th
 standard library at module level: heavy imports (numpy, shapely, matplotlib,
 mavsdk) go inside the handlers so that ``riverine status`` over SSH starts fast.
 
-Exit codes: 0 success, 2 bad input, 1 failure at run time. An error below one of
-the packages' roots (``onboard.common.errors.ERROR_ROOTS``) is reported as one line on
+Exit codes: 0 success, 2 bad input, 1 failure at run time. An error below the one
+root (``drivers.shared.errors.RiverineError``) is reported as one line on
 stderr and exits with its ``exit_code``; anything else is a bug and keeps its
 traceback.
 """
@@ -21,8 +21,8 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from drivers.shared.errors import RiverineError
 from onboard import __version__
-from onboard.common.errors import ERROR_ROOTS
 
 # Order is the order of ``riverine --help``.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -90,7 +90,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(func(args))
     except KeyboardInterrupt:
         return 130
-    except ERROR_ROOTS as err:
+    except RiverineError as err:
         print(f"riverine: {err}", file=sys.stderr)
         return err.exit_code
 

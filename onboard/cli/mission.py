@@ -104,8 +104,8 @@ def _checked_plan(path: Path, text: str) -> Any:
 
 def _plan_json(path: Path, text: str) -> Any:
     """The plan file's JSON (syntax and nesting depth checked: exit 2 naming the file)."""
+    from drivers.shared.jsontext import load_json
     from missions.errors import PlanFileError
-    from missions.jsontext import load_json
 
     return load_json(text, str(path), PlanFileError)
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from drivers.settings import coerce, type_name
+from drivers.shared.settings import coerce, type_name
 from onboard.common.errors import ConfigError
 from onboard.vehicle.urls import url_problem
 

@@ -1,25 +1,24 @@
-"""The exception root of the ``onboard`` package.
+"""The errors of the ``onboard`` package, below the one root ``RiverineError``.
 
 Grouped by what the caller can do about it: ``exit_code`` 2 means the input was
 wrong (fix the file or the command line), 1 means something failed at run time
 (a device, the link, the disk). The ``riverine`` dispatcher prints the message and
 exits with the code.
 
-Every package has one root carrying ``exit_code`` (``OnboardError`` here, with the
-executor's, the vehicle link's, the recorder's and the simulator's errors below it;
-``missions.errors.MissionsError``; ``drivers.errors.DriverError``): ``ERROR_ROOTS``
-names them for the two places that turn an error into an exit code or an answer,
-the CLI and the control server.
+``OnboardError`` holds the executor's, the vehicle link's, the recorder's and the
+simulator's errors; it, ``missions.errors.MissionsError`` and
+``drivers.errors.DriverError`` are below ``drivers.shared.errors.RiverineError``, the
+one class the two places that turn an error into an exit code or an answer (the CLI
+and the control server) catch.
 """
 
 from __future__ import annotations
 
-from drivers.errors import DriverError
-from missions.errors import MissionsError
+from drivers.shared.errors import RiverineError
 
 
-class OnboardError(Exception):
-    """Root of every error raised on purpose by ``onboard``."""
+class OnboardError(RiverineError):
+    """Every error raised on purpose by ``onboard``."""
 
     exit_code = 1
 
@@ -47,7 +46,3 @@ class CommandError(OnboardError):
 
     exit_code = 2
 
-
-#: The root of each package's deliberate errors; each defines ``exit_code`` (2 input, 1 run time).
-ERROR_ROOTS: tuple[type[DriverError | MissionsError | OnboardError], ...] = (
-    OnboardError, MissionsError, DriverError)

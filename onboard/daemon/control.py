@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from drivers.shared.errors import RiverineError
 from onboard.common import control_protocol as protocol
 from onboard.common.config import ControlConfig
 from onboard.common.control_protocol import (
@@ -46,7 +47,7 @@ from onboard.common.control_protocol import (
     READ_ONLY_COMMANDS,
     encode_reply,
 )
-from onboard.common.errors import ERROR_ROOTS, ControlError
+from onboard.common.errors import ControlError
 from onboard.daemon.instance import InstanceLock, socket_lock_path
 
 log = logging.getLogger(__name__)
@@ -410,7 +411,7 @@ class ControlServer:
             log.info("control: %s from %s", cmd, peer.describe())
         try:
             result = await self.handler(cmd, req, peer)
-        except ERROR_ROOTS as err:  # every package's root carries exit_code: input (2), run time (1)
+        except RiverineError as err:  # the one root carries exit_code: input (2), run time (1)
             log.info("control: %s failed: %s", cmd, err)
             return {"id": rid, "ok": False, "code": err.exit_code, "error": str(err)}
         except Exception as err:  # a supervision point: one bad request must not kill us

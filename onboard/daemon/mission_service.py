@@ -22,7 +22,7 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
-from missions.fileio import OutputError, atomic_write
+from drivers.shared.fileio import OutputError, atomic_write
 from missions.plans.planfile import plan_sha256
 from onboard.common.config import Config, vehicle_link_config
 from onboard.common.errors import CommandError, OnboardError

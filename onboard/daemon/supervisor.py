@@ -18,7 +18,7 @@ import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
-from drivers.backoff import Backoff
+from drivers.shared.backoff import Backoff
 
 log = logging.getLogger(__name__)
 

@@ -18,8 +18,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from drivers.shared.errors import RiverineError
 from onboard.common.config import load_config, parse_set_options
-from onboard.common.errors import ERROR_ROOTS, ConfigError
+from onboard.common.errors import ConfigError
 from onboard.common.signals import on_signals
 from onboard.common.threads import run_to_exit
 from onboard.executor.events import MissionEvent
@@ -98,7 +99,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     try:
         return run_to_exit(_run(args))
-    except ERROR_ROOTS as err:
+    except RiverineError as err:
         print(f"error: {err}", file=sys.stderr)
         return int(getattr(err, "exit_code", 1))
     except KeyboardInterrupt:

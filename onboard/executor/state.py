@@ -2,7 +2,7 @@
 
 One JSON file, ``<data_dir>/executor/mission.json``, plus a copy of the plan it
 refers to (``current.plan``), so a restarted daemon can re-attach even if the
-original plan file has moved. Writes go through ``missions.fileio.atomic_write`` (temporary file in the same
+original plan file has moved. Writes go through ``drivers.shared.fileio.atomic_write`` (temporary file in the same
 directory, fsync, rename, fsync of the directory): after a power cut the record
 is either the old one or the new one, never half.
 """
@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from missions.fileio import OutputError, atomic_write, is_disk_full
+from drivers.shared.fileio import OutputError, atomic_write, is_disk_full
 
 log = logging.getLogger(__name__)
 

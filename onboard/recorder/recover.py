@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from missions.fileio import fsync_dir
+from drivers.shared.fileio import fsync_dir
 from onboard.recorder.errors import FileBusyError, LogFileError, RecorderError, RecoveryWriteError
 from onboard.recorder.mcapscan import (
     DECODE_ERRORS,

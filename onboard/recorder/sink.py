@@ -32,7 +32,7 @@ from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
-from missions.fileio import fsync_dir
+from drivers.shared.fileio import fsync_dir
 from onboard.recorder import schemas
 
 #: Every message waits at least this long for earlier ones (events and state

@@ -27,7 +27,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
-from drivers.backoff import Backoff
+from drivers.shared.backoff import Backoff
 from onboard.vehicle import telemetry as tm
 from onboard.vehicle.errors import (
     CommandRejected,

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Callable
 from typing import Any
-
-from missions.errors import BadInputError
 
 _TOKENS = re.compile(r'"(?:[^"\\]|\\.)*"|[\[{]|[\]}]')
 
@@ -25,7 +24,7 @@ def json_depth(text: str) -> int:
     return deepest
 
 
-def load_json(text: str, source: str, error: type[BadInputError]) -> Any:
+def load_json(text: str, source: str, error: Callable[[str, str, str], Exception]) -> Any:
     """``json.loads`` with its failures as ``error(source, field, message)``: bad syntax, too deep.
 
     Python's parser recurses once per level: JSON nested deeper than the interpreter's

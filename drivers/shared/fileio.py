@@ -16,13 +16,13 @@ import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
-from missions.errors import MissionsError
+from drivers.shared.errors import RiverineError
 
 # The disk, not the path, refused: the same command can work once there is room.
 _RUNTIME_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EFBIG})
 
 
-class OutputError(MissionsError):
+class OutputError(RiverineError):
     """An output file cannot be written; the message names it, nothing was written.
 
     ``errno`` is the operating system's error number (``None`` for a path refused
