@@ -13,8 +13,9 @@ with the items; a plan without one has each leg taken as a survey line,
 :func:`bare_riverine_block`, and a warning), each item (command 16, frame 3,
 finite coordinates), home, cruise speed, the fence's rings, capacity and legs.
 Whether a plan may be flown by *this* boat is a separate question over the same
-:class:`Plan`: :func:`flyable_here` (the autopilot's item limit, every item
-inside the geofence, every leg inside the water). Every error names the file,
+:class:`Plan`: :func:`missions.plans.flyable.flyable_here` (the autopilot's item limit,
+every item inside the geofence, every leg inside the water); the single fields'
+checks are :mod:`missions.plans.fields`. Every error names the file,
 the field and the value (:class:`~missions.errors.PlanFileError`, exit code 2).
 
 The module imports the standard library only (``riverine`` builds its parser
@@ -31,16 +32,20 @@ from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeGuard
+from typing import TYPE_CHECKING, Any, Protocol
 
 from drivers.shared.fileio import atomic_write
 from drivers.shared.jsontext import load_json
 from missions.errors import PlanFileError
+from missions.plans.fields import FieldChecks
+from missions.plans.fields import check_versions as _check_versions
+from missions.plans.fields import is_int as _is_int
+from missions.plans.fields import is_number as _is_number
+from missions.plans.fields import short as _short
 
 if TYPE_CHECKING:
     import numpy as np
     import numpy.typing as npt
-    from shapely.geometry.base import BaseGeometry
 
     from missions.river.geo import LocalProjection
 
@@ -370,98 +375,8 @@ def parse_plan(text: str, source: str = "<plan>") -> Plan:
     return replace(from_json(doc, source), text=text)
 
 
-#: The QGroundControl plan-file format versions this reader knows (absent: accepted).
-_QGC_VERSIONS = (("version", 1), ("mission.version", 2), ("geoFence.version", 2))
-
-
-def _check_versions(doc: dict[str, Any], src: str) -> None:
-    """Refuse a file of a format version we do not know, rather than misread it."""
-    for dotted, known in _QGC_VERSIONS:
-        obj: Any = doc
-        *parents, key = dotted.split(".")
-        for name in parents:
-            obj = obj.get(name) if isinstance(obj, dict) else None
-        if isinstance(obj, dict) and key in obj and (obj[key] != known or isinstance(obj[key], bool)):
-            raise PlanFileError(src, dotted, f"format version {obj[key]!r} is not known to this "
-                                f"Riverine (expected {known})")
-
-
-#: The plan's numeric parameters: lower bound and unit (docs/contracts.md). A footprint
-#: of -5 m or NaN would otherwise give "covered 0.0 %", or a traceback from the geometry.
-PARAMETER_UNITS: dict[str, str] = {
-    "spacing_m": "metres", "footprint_m": "metres", "margin_m": "metres", "delta_w_m": "metres",
-    "min_cluster_m": "metres", "simplify_m": "metres", "turn_radius_m": "metres",
-    "z_alpha_deg": "degrees", "z_theta0_deg": "degrees", "z_fixed_deg": "degrees", "z_delta_eps": "fraction",
-    "boat_speed_mps": "m/s", "wp_speed_mps": "m/s",
-}
-NON_NEGATIVE = frozenset({"margin_m", "simplify_m", "z_delta_eps"})
-#: Upper bounds: a river reach is not wider than 100 km; angles are under 90 degrees.
-PARAMETER_MAX = {"metres": 100_000.0, "degrees": 90.0, "fraction": 1_000.0, "m/s": 50.0}
-
-
-def _is_number(x: object) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _is_int(x: object) -> TypeGuard[int]:
-    return isinstance(x, int) and not isinstance(x, bool)
-
-
-def _short(x: object) -> str:
-    s = repr(x)
-    return s if len(s) <= 60 else s[:57] + "..."
-
-
-class _Reader:
+class _Reader(FieldChecks):
     """The checks, each failing with the file, the field and the value."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, field: str, message: str) -> NoReturn:
-        raise PlanFileError(self.source, field, message)
-
-    def obj(self, x: object, field: str) -> dict[str, Any]:
-        if not isinstance(x, dict):
-            self.fail(field, f"expected a JSON object, got {_short(x)}")
-        return x
-
-    def equal(self, obj: dict[str, Any], key: str, want: object, prefix: str = "") -> None:
-        got = obj.get(key)
-        if got != want or isinstance(got, bool):
-            self.fail(prefix + key, f"expected {want!r}, got {_short(got)}")
-
-    def latlon(self, field: str, lat: float, lon: float) -> None:
-        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or (lat == 0.0 and lon == 0.0):
-            self.fail(field, f"expected a WGS84 (lat, lon), got ({lat!r}, {lon!r})")
-
-    def metrics(self, raw: object) -> dict[str, Any]:
-        m = dict(self.obj(raw, "riverine.metrics"))
-        warnings = m.get("warnings", [])
-        if not isinstance(warnings, list) or not all(isinstance(w, str) for w in warnings):
-            self.fail("riverine.metrics.warnings", f"expected a list of sentences, got {_short(warnings)}")
-        return m
-
-    def parameters(self, params: dict[str, Any]) -> None:
-        """The numbers the metrics and the survey take from the file, checked like the command line's."""
-        for key, unit in PARAMETER_UNITS.items():
-            if params.get(key) is None:
-                continue
-            v = params[key]
-            positive = key not in NON_NEGATIVE
-            if not (_is_number(v) and (v > 0 if positive else v >= 0) and v <= PARAMETER_MAX[unit]):
-                self.fail(f"riverine.parameters.{key}",
-                          f"expected a finite number of {unit}, {'more than 0' if positive else 'zero or more'} "
-                          f"and at most {PARAMETER_MAX[unit]:g}, got {_short(v)}")
-        current = params.get("current")
-        if current is not None and not isinstance(current, str):
-            self.fail("riverine.parameters.current",
-                      f"expected a current as `riverine plan --current` takes it, got {_short(current)}")
-        end = params.get("end_lonlat")
-        if end is not None:
-            if not isinstance(end, list) or len(end) != 2 or not all(_is_number(c) for c in end):
-                self.fail("riverine.parameters.end_lonlat", f"expected [lon, lat], got {_short(end)}")
-            self.latlon("riverine.parameters.end_lonlat", float(end[1]), float(end[0]))
 
     def item(self, k: int, raw: object, meta: object) -> PlanItem:
         f = f"mission.items[{k}]"
@@ -520,7 +435,7 @@ class _Reader:
         return tuple(out)
 
     def fence(self, raw: object) -> tuple[tuple[tuple[LatLon, ...], ...], tuple[tuple[LatLon, ...], ...]]:
-        """The inclusion and exclusion rings; a plan without a ``geoFence`` has none (see :func:`flyable_here`)."""
+        """The inclusion and exclusion rings; a plan without a ``geoFence`` has none (see :func:`missions.plans.flyable.flyable_here`)."""
         if raw is None:
             return (), ()
         polys = self.obj(raw, "geoFence").get("polygons")
@@ -633,86 +548,3 @@ def from_json(doc: Any, src: str = "<plan>") -> Plan:
         software=str(rv.get("software", "")), created_utc=str(rv.get("created_utc", "")),
         lines=lines, warnings=warnings, legs=legs, capacity=capacity, source=src, legs_in_file=bool(legs),
     )
-
-
-# Flyable here: the same Plan, against this boat's autopilot and the fence's water.
-
-
-def fence_water(plan: Plan, *, local: bool = True, repair: bool = False) -> BaseGeometry:
-    """The water the fence describes: inside any inclusion ring, outside every exclusion.
-
-    QGroundControl's meaning. In :attr:`Plan.projection`'s metres (``local``) or in
-    lon/lat. A ring that is not a simple ring fails, naming it; ``repair`` mends it
-    instead (``buffer(0)``), for reading logs of a plan already flown.
-    """
-    from shapely.geometry import Polygon
-
-    def ring(r: tuple[LatLon, ...]) -> list[tuple[float, float]]:
-        if not local:
-            return [(lon, lat) for lat, lon in r]
-        x, y = plan.projection.to_local([lon for _, lon in r], [lat for lat, _ in r])
-        return list(zip(x.tolist(), y.tolist(), strict=True))
-
-    def polygon(r: tuple[LatLon, ...], what: str) -> BaseGeometry:
-        shape = Polygon(ring(r))
-        if shape.is_valid:
-            return shape
-        if repair:
-            return shape.buffer(0)
-        raise PlanFileError(plan.source, f"geoFence.polygons ({what})", f"{what.split()[0]} polygon is not "
-                            "a valid (simple) ring")
-
-    if not plan.fence_inclusion:
-        raise PlanFileError(plan.source, "geoFence.polygons", "no inclusion polygon (the water's outer ring)")
-    out: BaseGeometry | None = None
-    for k, r in enumerate(plan.fence_inclusion):
-        shape = polygon(r, f"inclusion {k}")
-        out = shape if out is None else out.union(shape)
-    assert out is not None
-    for k, r in enumerate(plan.fence_exclusion):
-        out = out.difference(polygon(r, f"exclusion {k}"))
-    return out
-
-
-def legs_for(plan: Plan, capacity: int) -> tuple[Leg, ...]:
-    """The legs to fly on an autopilot of ``capacity`` items: the file's own when each fits,
-    else (a file without legs, or made for a bigger autopilot) the plan split for this one."""
-    if plan.legs_in_file and all(lg.last_item - lg.first_item + 1 <= capacity - 1 for lg in plan.legs):
-        return plan.legs
-    return split_legs(plan.items, plan.lines, capacity)
-
-
-def flyable_here(plan: Plan, *, max_items: int = DEFAULT_CAPACITY, water_tolerance_m: float = 0.5) -> Plan:
-    """Check that this boat may fly ``plan``; the plan, with its legs for this autopilot.
-
-    Parameters
-    ----------
-    max_items
-        The most mission items the autopilot stores, home (seq 0) included. A plan
-        made for a bigger autopilot is split into more legs (:func:`legs_for`).
-    water_tolerance_m
-        How far a leg may stray outside the water polygon (rounding of coordinates
-        to 1e-7 degrees moves points by ~1 cm).
-    """
-    from shapely.geometry import LineString, Point
-
-    if max_items < 2:  # home occupies seq 0 on ArduPilot: nothing to fly in a leg
-        raise PlanFileError(plan.source, "mission.items", f"the autopilot's limit of {max_items} items "
-                            "(config executor.max_mission_items) leaves no room beside home")
-    legs = legs_for(plan, max_items)
-    if legs != plan.legs:
-        plan = replace(plan, legs=legs, capacity=max_items)
-    inside_water = fence_water(plan)
-    inside = inside_water.buffer(water_tolerance_m)
-    xy = plan.xy
-    for k, (it, (x, y)) in enumerate(zip(plan.items, xy, strict=True)):
-        if not inside.covers(Point(x, y)):
-            edge = inside_water.boundary.distance(Point(x, y))
-            raise PlanFileError(plan.source, f"mission.items[{k}]", f"waypoint ({it.lat:.7f}, {it.lon:.7f}) "
-                                f"is outside the geofence ({edge:.1f} m from the water's edge)")
-    for k in range(1, len(plan.items)):
-        leg = LineString([xy[k - 1], xy[k]])
-        if not inside.covers(leg):
-            raise PlanFileError(plan.source, f"mission.items[{k}]", f"leg from item {k - 1} to item {k} "
-                                f"leaves the water for {leg.difference(inside).length:.1f} m")
-    return plan

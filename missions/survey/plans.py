@@ -2,7 +2,7 @@
 
 Plans are read with ``missions.plans.planfile`` (the one plan model, reader and
 writer); :class:`SurveyPlan` is a view of that ``Plan`` with what the products
-ask for: the water (``planfile.fence_water``, in lon/lat), the waypoints as
+ask for: the water (``flyable.fence_water``, in lon/lat), the waypoints as
 arrays and each survey line as a polyline.
 """
 
@@ -16,7 +16,7 @@ import numpy.typing as npt
 from shapely.geometry import LineString
 from shapely.geometry.base import BaseGeometry
 
-from missions.plans import planfile
+from missions.plans import flyable, planfile
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -68,7 +68,7 @@ def _opt_float(v: object) -> float | None:
 
 def from_plan(plan: planfile.Plan, source: str) -> SurveyPlan:
     """The survey's view of a plan read by :mod:`missions.plans.planfile` (which checked it)."""
-    water = planfile.fence_water(replace(plan, source=source), local=False, repair=True)
+    water = flyable.fence_water(replace(plan, source=source), local=False, repair=True)
     return SurveyPlan(
         source=source,
         plan=plan,

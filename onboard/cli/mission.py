@@ -116,7 +116,8 @@ def _check_plan(path: Path, text: str) -> None:
     Refuses a plan that breaks the plan-file contract (numbers not finite or out of
     range included) or has items far outside its geofence.
     """
-    from missions.plans.planfile import flyable_here, parse_plan
+    from missions.plans.flyable import flyable_here
+    from missions.plans.planfile import parse_plan
 
     plan = parse_plan(text, str(path))
     flyable_here(plan, max_items=plan.capacity, water_tolerance_m=CLIENT_FENCE_TOLERANCE_M)

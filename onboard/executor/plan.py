@@ -2,7 +2,7 @@
 
 The plan model, its reader and the "flyable here" checks are
 ``missions.plans.planfile`` (:class:`~missions.plans.planfile.Plan`,
-:func:`~missions.plans.planfile.parse_plan`, :func:`~missions.plans.planfile.flyable_here`);
+:func:`~missions.plans.planfile.parse_plan`, :func:`~missions.plans.flyable.flyable_here`);
 this module only runs both, before anything is sent to the vehicle, and turns
 their error (file, field, value) into the executor's :class:`PlanRejected`
 (exit code 2): a plan that fails here leaves the autopilot untouched.
@@ -13,7 +13,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from missions.errors import PlanFileError
-from missions.plans.planfile import DEFAULT_CAPACITY, Plan, flyable_here, read_plan
+from missions.plans.flyable import flyable_here
+from missions.plans.planfile import DEFAULT_CAPACITY, Plan, read_plan
 from missions.plans.planfile import parse_plan as read_plan_text
 from onboard.executor.errors import PlanRejected
 
@@ -24,7 +25,7 @@ def load_plan(path: str | Path, *, max_items: int = DEFAULT_CAPACITY, water_tole
     """Read a plan file and check it may be flown here. Raises :class:`PlanRejected`.
 
     ``max_items`` is the most mission items the autopilot stores, home included;
-    see :func:`missions.plans.planfile.flyable_here`.
+    see :func:`missions.plans.flyable.flyable_here`.
     """
     try:
         return flyable_here(read_plan(path), max_items=max_items, water_tolerance_m=water_tolerance_m)
