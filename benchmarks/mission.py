@@ -34,7 +34,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the te
 
 from support.proxy import LinkProxy
 
-from onboard.vehicle.link import LinkConfig, RawItem, VehicleLink
+from onboard.vehicle.commands import RawItem
+from onboard.vehicle.link import LinkConfig, VehicleLink
 
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 # Bytes on the wire per item: MISSION_ITEM_INT (38-byte payload + 12 of MAVLink 2 framing)

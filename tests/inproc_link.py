@@ -25,8 +25,10 @@ from support.inproc import InProcessSim
 
 from onboard.sim.runner import SimConfig
 from onboard.vehicle import telemetry as tm
+from onboard.vehicle.broadcast import Broadcast
+from onboard.vehicle.commands import RawItem
 from onboard.vehicle.errors import CommandRejected, LinkTimeout, MissionTransferError
-from onboard.vehicle.link import Broadcast, LinkState, RawItem
+from onboard.vehicle.link import LinkState
 from onboard.vehicle.modes import RoverMode
 from onboard.vehicle.readiness import Readiness, assess
 

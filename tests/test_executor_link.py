@@ -15,8 +15,9 @@ from support.proxy import LinkProxy
 
 from onboard.executor.events import EventBus, EventKind, make_event
 from onboard.vehicle import telemetry as tm
+from onboard.vehicle.broadcast import Broadcast
 from onboard.vehicle.errors import LinkConfigError, LinkTimeout
-from onboard.vehicle.link import Broadcast, LinkConfig
+from onboard.vehicle.link import LinkConfig
 from onboard.vehicle.modes import RoverMode, mode_name, parse_mode
 
 

@@ -13,8 +13,9 @@ import pytest
 
 from onboard.sim.launcher import SimProcess
 from onboard.vehicle import telemetry as tm
+from onboard.vehicle.commands import RawItem
 from onboard.vehicle.errors import MissionTransferError
-from onboard.vehicle.link import LinkConfig, RawItem, VehicleLink
+from onboard.vehicle.link import LinkConfig, VehicleLink
 from onboard.vehicle.readiness import READY, assess
 
 MAP = Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson"

@@ -72,8 +72,8 @@ from onboard.executor.upload import (
     refusal_hint,
 )
 from onboard.vehicle import telemetry as tm
+from onboard.vehicle.broadcast import Broadcast
 from onboard.vehicle.errors import CommandRejected, LinkTimeout, MissionTransferError, VehicleError
-from onboard.vehicle.link import Broadcast
 from onboard.vehicle.modes import RoverMode, mode_name
 from onboard.vehicle.readiness import READY, Readiness
 

@@ -12,7 +12,9 @@ from collections.abc import Sequence
 from typing import Protocol
 
 from onboard.vehicle import telemetry as tm
-from onboard.vehicle.link import Broadcast, LinkState, RawItem
+from onboard.vehicle.broadcast import Broadcast
+from onboard.vehicle.commands import RawItem
+from onboard.vehicle.link import LinkState
 from onboard.vehicle.modes import RoverMode
 from onboard.vehicle.readiness import Readiness
 

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from missions.plans.planfile import MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT, Plan
-from onboard.vehicle.link import RawItem
+from onboard.vehicle.commands import RawItem
 
 MAV_FRAME_GLOBAL = 0
 MAV_MISSION_TYPE_FENCE = 1
