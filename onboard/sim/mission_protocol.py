@@ -16,8 +16,9 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from onboard.sim.mission_run import MissionItem
 from onboard.sim.modes import GUIDED
-from onboard.sim.vehicle import MissionItem, Vehicle
+from onboard.sim.vehicle import Vehicle
 
 if TYPE_CHECKING:
     from onboard.sim.clock import SimClock
