@@ -32,12 +32,12 @@ from typing import Any
 
 from drivers.shared.fileio import fsync_dir
 from onboard.recorder.errors import FileBusyError, LogFileError, RecorderError, RecoveryWriteError
+from onboard.recorder.lost import LostSpan
 from onboard.recorder.mcapscan import (
     DECODE_ERRORS,
     FOOTER_LEN,
     MAGIC,
     ChunkItem,
-    LostSpan,
     Scan,
     footer_ok,
     scan_file,
