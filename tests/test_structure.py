@@ -228,6 +228,40 @@ def test_missions_folders_say_what_they_hold() -> None:
     assert bad == []
 
 
+
+#: Sizes a newcomer can read in one sitting (issue 26): lines in a product file, and lines
+#: (from ``def`` to its last line) in a function of the onboard code.
+MAX_FILE_LINES = 600
+MAX_ONBOARD_FUNCTION_LINES = 80
+
+
+def test_no_product_file_is_over_600_lines() -> None:
+    """Every offender is listed with its size, so a failure says what to split."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    sizes = {str(p.relative_to(root)): len(p.read_text(encoding="utf-8").splitlines())
+             for pkg in PACKAGES for p in sorted((root / pkg).rglob("*.py"))}
+    over = [f"{path}: {n} lines" for path, n in sorted(sizes.items()) if n > MAX_FILE_LINES]
+    assert over == [], f"over {MAX_FILE_LINES} lines:\n  " + "\n  ".join(over)
+
+
+def test_no_onboard_function_is_over_80_lines() -> None:
+    """Every offender is listed (file, line, name and size), so a failure says what to split."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    over = []
+    for p in sorted((root / "onboard").rglob("*.py")):
+        for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = (node.end_lineno or node.lineno) - node.lineno + 1
+                if n > MAX_ONBOARD_FUNCTION_LINES:
+                    over.append(f"{p.relative_to(root)}:{node.lineno} {node.name}: {n} lines")
+    assert over == [], f"over {MAX_ONBOARD_FUNCTION_LINES} lines:\n  " + "\n  ".join(over)
+
+
 #: Concepts with one definition in the code (issue 13): the name, and the one module that
 #: defines it. A second class or function of the same name anywhere in the packages (a
 #: second plan model, a second reader's ``SurveyLine``, ...) fails here, naming both.

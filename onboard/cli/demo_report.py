@@ -226,6 +226,42 @@ def _draw(path: Path, water: Any, proj: Any, plan: dict[str, Any], track: Any,
     plt.close(fig)
 
 
+def _truth_score(prod: Any, pr: Any, hydro: Any) -> dict[str, Any]:
+    """The product's nodes scored against the simulator's bed (its bathymetry on the datum)."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from missions.survey.s44 import ORDERS
+
+    spec: Any = prod.spec
+    gx, gy = spec.centres()
+    ok = np.isfinite(prod.elevation_m)
+    lon, lat = pr.frame.to_lonlat(gx[ok], gy[ok])
+    err = prod.elevation_m[ok] - np.asarray(hydro.bed_elevation_lonlat(lon, lat), float)
+    depth = prod.depth_m[ok]
+    special = next(o for o in ORDERS if o.name == "Special")
+    scored = np.isfinite(err) & np.isfinite(depth)
+    acc = pr.accepted
+    dist, _ = cKDTree(np.column_stack([pr.corrected.x[acc], pr.corrected.y[acc]])).query(
+        np.column_stack([gx[ok], gy[ok]]))
+    near = scored & (dist <= 5.0)
+
+    def pct(sel: Any) -> float:
+        return round(float(np.mean(sel)) * 100.0, 1) if sel.size else 0.0
+
+    e, d, t = err[scored], depth[scored], prod.tvu95_m[ok][scored]
+    truth = {
+        "nodes": int(scored.sum()),
+        "abs_error_median_m": round(float(np.median(np.abs(e))), 4) if e.size else None,
+        "bias_m": round(float(np.median(e)), 4) if e.size else None,
+        "within_special_pct": pct(np.abs(e) <= special.tvu_max(d)),
+        "within_tvu95_pct": pct(np.abs(e) <= t),
+        "nodes_within_5m": int(near.sum()),
+        "within_special_within_5m_pct": pct(np.abs(err[near]) <= special.tvu_max(depth[near])),
+    }
+    return truth
+
+
 def corrected_product(out: Path, runs: list[Path], gauges: list[Path], map_path: Path,
                       hydro: Any, *, sounder_accuracy: tuple[float, float] = (0.02, 0.005),
                       order: str = "Special") -> dict[str, Any]:
@@ -241,7 +277,6 @@ def corrected_product(out: Path, runs: list[Path], gauges: list[Path], map_path:
     from dataclasses import replace
 
     import numpy as np
-    from scipy.spatial import cKDTree
 
     from drivers.shared.fileio import write_all
     from missions.survey import raster
@@ -251,7 +286,6 @@ def corrected_product(out: Path, runs: list[Path], gauges: list[Path], map_path:
     from missions.survey.plans import parse_plan
     from missions.survey.process import DatumOptions, crossline_check, grid_product, process
     from missions.survey.report import html_report, product_png
-    from missions.survey.s44 import ORDERS
     from missions.survey.sensors import read_sensors
     from missions.survey.tpu import TpuParams
 
@@ -284,34 +318,8 @@ def corrected_product(out: Path, runs: list[Path], gauges: list[Path], map_path:
         (bag, bag_bytes(product_bag_grid(prod, title))),
         (pic, png), (html, report),
     ])
-    # Score the nodes against the simulator's bed (truth: its bathymetry on the datum).
-    spec: Any = prod.spec
-    gx, gy = spec.centres()
-    ok = np.isfinite(prod.elevation_m)
-    lon, lat = pr.frame.to_lonlat(gx[ok], gy[ok])
-    err = prod.elevation_m[ok] - np.asarray(hydro.bed_elevation_lonlat(lon, lat), float)
-    depth = prod.depth_m[ok]
-    special = next(o for o in ORDERS if o.name == "Special")
-    scored = np.isfinite(err) & np.isfinite(depth)
-    acc = pr.accepted
-    dist, _ = cKDTree(np.column_stack([pr.corrected.x[acc], pr.corrected.y[acc]])).query(
-        np.column_stack([gx[ok], gy[ok]]))
-    near = scored & (dist <= 5.0)
-
-    def pct(sel: Any) -> float:
-        return round(float(np.mean(sel)) * 100.0, 1) if sel.size else 0.0
-
-    e, d, t = err[scored], depth[scored], prod.tvu95_m[ok][scored]
-    truth = {
-        "nodes": int(scored.sum()),
-        "abs_error_median_m": round(float(np.median(np.abs(e))), 4) if e.size else None,
-        "bias_m": round(float(np.median(e)), 4) if e.size else None,
-        "within_special_pct": pct(np.abs(e) <= special.tvu_max(d)),
-        "within_tvu95_pct": pct(np.abs(e) <= t),
-        "nodes_within_5m": int(near.sum()),
-        "within_special_within_5m_pct": pct(np.abs(err[near]) <= special.tvu_max(depth[near])),
-    }
-    est = ok
+    truth = _truth_score(prod, pr, hydro)
+    est = np.isfinite(prod.elevation_m)
     gauge_args = " ".join(f"--gauge {g}" for g in gauges)
     return {
         "vertical_datum": opts.datum_label, "epsg": pr.frame.epsg, "resolution_m": 2.0,

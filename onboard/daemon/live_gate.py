@@ -230,15 +230,13 @@ class LiveGate:
             writer.write(reply)
             self._refused(kind, peer, why)
 
+        raw: bytes | None = None
         try:
             async with asyncio.timeout(HANDSHAKE_TIMEOUT_S):
                 raw = await reader.readuntil(b"\r\n\r\n")
         except asyncio.LimitOverrunError:
-            refuse("head too large", refusal("431 Request Header Fields Too Large",
-                   f"riverine live view: request head over {MAX_HEAD_BYTES} bytes"),
-                   f"a request head over {MAX_HEAD_BYTES} bytes")
-            return None
-        if len(raw) > MAX_HEAD_BYTES:
+            pass  # over the reader's limit: refused as too large, below
+        if raw is None or len(raw) > MAX_HEAD_BYTES:
             refuse("head too large", refusal("431 Request Header Fields Too Large",
                    f"riverine live view: request head over {MAX_HEAD_BYTES} bytes"),
                    f"a request head over {MAX_HEAD_BYTES} bytes")

@@ -117,25 +117,11 @@ class CommandProtocol:
                 result = A.MAV_RESULT_DENIED
             else:
                 self.vehicle.guided_to(p[5], p[4])
-        elif cmd == A.MAV_CMD_REQUEST_MESSAGE:
-            mid = int(p[0])
-            if mid == HOME_POSITION:
-                after = (lambda: self._send(self.home_msg(), link)) if self.vehicle.home is not None else None
-            elif mid in (AUTOPILOT_VERSION, *DEFAULT_STREAMS, GPS_GLOBAL_ORIGIN):
-                built = self.build(mid, self.clock.now())
-                after = (lambda: self._send(built, link)) if built is not None else None
-            else:
-                result = A.MAV_RESULT_DENIED
-        elif cmd == A.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            built = self.build(AUTOPILOT_VERSION, self.clock.now())
-            after = lambda: self._send(built, link)  # noqa: E731
+        elif cmd in (A.MAV_CMD_REQUEST_MESSAGE, A.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                     A.MAV_CMD_GET_MESSAGE_INTERVAL):
+            result, after = self._request(link, cmd, p)
         elif cmd == A.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_interval(link, int(p[0]), p[1])
-        elif cmd == A.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = int(p[0])
-            iv = link.streams.get(mid, 0.0)
-            after = lambda: self._send(mavlink.MAVLink_message_interval_message(  # noqa: E731
-                mid, int(iv * 1e6) if iv > 0 else -1), link)
         elif cmd == A.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             if int(p[0]) not in (1, 3):
                 result = A.MAV_RESULT_UNSUPPORTED
@@ -154,6 +140,30 @@ class CommandProtocol:
             self._send(self.heartbeat_msg())
         if after is not None:
             after()
+
+    def _request(self, link: LinkLike, cmd: int, p: list[float]) -> tuple[int, Callable[[], None] | None]:
+        """A command asking for a message (sent after the ACK): the result, and what to send."""
+        A = mavlink
+        result = A.MAV_RESULT_ACCEPTED
+        after: Callable[[], None] | None = None
+        if cmd == A.MAV_CMD_REQUEST_MESSAGE:
+            mid = int(p[0])
+            if mid == HOME_POSITION:
+                after = (lambda: self._send(self.home_msg(), link)) if self.vehicle.home is not None else None
+            elif mid in (AUTOPILOT_VERSION, *DEFAULT_STREAMS, GPS_GLOBAL_ORIGIN):
+                built = self.build(mid, self.clock.now())
+                after = (lambda: self._send(built, link)) if built is not None else None
+            else:
+                result = A.MAV_RESULT_DENIED
+        elif cmd == A.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            built = self.build(AUTOPILOT_VERSION, self.clock.now())
+            after = lambda: self._send(built, link)  # noqa: E731
+        elif cmd == A.MAV_CMD_GET_MESSAGE_INTERVAL:
+            mid = int(p[0])
+            iv = link.streams.get(mid, 0.0)
+            after = lambda: self._send(mavlink.MAVLink_message_interval_message(  # noqa: E731
+                mid, int(iv * 1e6) if iv > 0 else -1), link)
+        return result, after
 
     def _set_interval(self, link: LinkLike, mid: int, interval_us: float) -> int:
         known = set(DEFAULT_STREAMS) | {HOME_POSITION, GPS_GLOBAL_ORIGIN, AUTOPILOT_VERSION}

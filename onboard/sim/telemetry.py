@@ -107,6 +107,72 @@ def heartbeat_msg(v: Vehicle) -> Any:
                                              mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                              base, v.mode, status, 3)
 
+def sys_status_msg(v: Vehicle) -> Any:
+    health = _SENSORS_HEALTH if v.has_fix else _SENSORS_HEALTH & ~_GPS_BIT
+    if not v.prearm_ok:
+        health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    return mavlink.MAVLink_sys_status_message(
+        _SENSORS_PRESENT, _SENSORS_ENABLED, health, 0, int(v.voltage() * 1000),
+        int(getattr(v, "current_a", 0.8) * 100), v.battery_remaining(),
+        0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+def battery_status_msg(v: Vehicle) -> Any:
+    mv = int(v.voltage() * 1000)
+    return mavlink.MAVLink_battery_status_message(
+        0, 0, 0, 32767, [mv] + [65535] * 9, int(getattr(v, "current_a", 0.8) * 100),
+        int(v.consumed_mah), int(v.consumed_mah * 0.012 * 36), v.battery_remaining(),
+        0, 3 if v.batt_failsafe else 1, [0, 0, 0, 0], 0, 0)
+
+def gps_raw_msg(v: Vehicle, t: float) -> Any:
+    if not v.has_fix or v.gps_sample is None or v.gps_sample[0] < v.fix_t - 0.2:
+        return mavlink.MAVLink_gps_raw_int_message(
+            0, 1 if t >= v.fix_t else 0, 0, 0, 0, 65535, 65535, 0, 0, 0 if t < v.fix_t else 3,
+            0, 0, 0, 0, 0, 0)
+    gt, gx, gy, gvx, gvy = v.gps_sample
+    lon, lat = v.to_lonlat(gx, gy)
+    vel = math.hypot(gvx, gvy)
+    cog = (math.degrees(math.atan2(gvx, gvy)) + 360.0) % 360.0
+    h = v.hydro
+    if h is not None and h.settings.gnss_heights and v.gps_height is not None:
+        # As Rover SITL: the fix type, alt (MSL: here the datum), alt_ellipsoid, h_acc, v_acc.
+        st = h.settings
+        return mavlink.MAVLink_gps_raw_int_message(
+            max(0, int((gt - v.boot_t) * 1e6)), st.gnss_fix_type,
+            int(round(lat * 1e7)), int(round(lon * 1e7)),
+            int(round((v.gps_height - st.geoid_separation_m) * 1000)), 121, 200, int(vel * 100),
+            int(cog * 100) if vel > 0.2 else 0, 17, int(round(v.gps_height * 1000)),
+            max(1, int(round(1000 * v.gps_noise_m))), max(1, int(round(1000 * st.gnss_v_sigma_m))),
+            0, 0, 0)
+    return mavlink.MAVLink_gps_raw_int_message(
+        max(0, int((gt - v.boot_t) * 1e6)), mavlink.GPS_FIX_TYPE_3D_FIX,
+        int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 121, 200, int(vel * 100),
+        int(cog * 100) if vel > 0.2 else 0, 10, 0, int(1000 * max(0.3, v.gps_noise_m)), 300, 0, 0, 0)
+
+def ekf_status_msg(v: Vehicle, t: float) -> Any:
+    # As Rover SITL: uninitialised, then constant-position mode (0xa7) until the EKF
+    # uses GPS (0x33f); back to 0xa7 when it loses it.
+    if t < v.alive_t + 1.0:
+        flags = 0x400
+    elif t < v.ekf_t or v.ekf_failsafe:
+        flags = 0x0A7
+    else:
+        flags = 0x33F
+    var = 0.1 if not v.ekf_failsafe else 1.2
+    return mavlink.MAVLink_ekf_status_report_message(flags, var, var, var, 0.05, 0.0, 0.0)
+
+def nav_msg(v: Vehicle, msgid: int, tb: int) -> Any | None:
+    if v.mode not in _NAV_MODES or not v.armed:
+        return None
+    x, y = v.ekf_xy()
+    target = v.nav_target or v.loiter_point or (x, y)
+    brg = int(round(math.degrees(bearing_rad(x, y, *target)))) % 360
+    if msgid == NAV_CONTROLLER_OUTPUT:
+        dist = int(min(65535, math.hypot(target[0] - x, target[1] - y)))
+        return mavlink.MAVLink_nav_controller_output_message(0.0, 0.0, brg, brg, dist, 0.0, 0.0, 0.0)
+    lon, lat = v.to_lonlat(*target)
+    return mavlink.MAVLink_position_target_global_int_message(
+        tb, 0, 65016, int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, 0, 0, 0, 0, 0, 0, 0, 0)
+
 def build(v: Vehicle, msgid: int, t: float) -> Any | None:
     """The message ``msgid`` as it stands at simulated time ``t`` (None: not now)."""
     s = v.boat.state
@@ -116,47 +182,15 @@ def build(v: Vehicle, msgid: int, t: float) -> Any | None:
     if msgid == MISSION_CURRENT:
         return mission_current_msg(v)
     if msgid == SYS_STATUS:
-        health = _SENSORS_HEALTH if v.has_fix else _SENSORS_HEALTH & ~_GPS_BIT
-        if not v.prearm_ok:
-            health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        return mavlink.MAVLink_sys_status_message(
-            _SENSORS_PRESENT, _SENSORS_ENABLED, health, 0, int(v.voltage() * 1000),
-            int(getattr(v, "current_a", 0.8) * 100), v.battery_remaining(),
-            0, 0, 0, 0, 0, 0, 0, 0, 0)
+        return sys_status_msg(v)
     if msgid == BATTERY_STATUS:
-        mv = int(v.voltage() * 1000)
-        return mavlink.MAVLink_battery_status_message(
-            0, 0, 0, 32767, [mv] + [65535] * 9, int(getattr(v, "current_a", 0.8) * 100),
-            int(v.consumed_mah), int(v.consumed_mah * 0.012 * 36), v.battery_remaining(),
-            0, 3 if v.batt_failsafe else 1, [0, 0, 0, 0], 0, 0)
+        return battery_status_msg(v)
     if msgid == POWER_STATUS:
         return mavlink.MAVLink_power_status_message(5000, 0, 0)
     if msgid == MEMINFO:
         return mavlink.MAVLink_meminfo_message(0, 65535, 131072)
     if msgid == GPS_RAW_INT:
-        if not v.has_fix or v.gps_sample is None or v.gps_sample[0] < v.fix_t - 0.2:
-            return mavlink.MAVLink_gps_raw_int_message(
-                0, 1 if t >= v.fix_t else 0, 0, 0, 0, 65535, 65535, 0, 0, 0 if t < v.fix_t else 3,
-                0, 0, 0, 0, 0, 0)
-        gt, gx, gy, gvx, gvy = v.gps_sample
-        lon, lat = v.to_lonlat(gx, gy)
-        vel = math.hypot(gvx, gvy)
-        cog = (math.degrees(math.atan2(gvx, gvy)) + 360.0) % 360.0
-        h = v.hydro
-        if h is not None and h.settings.gnss_heights and v.gps_height is not None:
-            # As Rover SITL: the fix type, alt (MSL: here the datum), alt_ellipsoid, h_acc, v_acc.
-            st = h.settings
-            return mavlink.MAVLink_gps_raw_int_message(
-                max(0, int((gt - v.boot_t) * 1e6)), st.gnss_fix_type,
-                int(round(lat * 1e7)), int(round(lon * 1e7)),
-                int(round((v.gps_height - st.geoid_separation_m) * 1000)), 121, 200, int(vel * 100),
-                int(cog * 100) if vel > 0.2 else 0, 17, int(round(v.gps_height * 1000)),
-                max(1, int(round(1000 * v.gps_noise_m))), max(1, int(round(1000 * st.gnss_v_sigma_m))),
-                0, 0, 0)
-        return mavlink.MAVLink_gps_raw_int_message(
-            max(0, int((gt - v.boot_t) * 1e6)), mavlink.GPS_FIX_TYPE_3D_FIX,
-            int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 121, 200, int(vel * 100),
-            int(cog * 100) if vel > 0.2 else 0, 10, 0, int(1000 * max(0.3, v.gps_noise_m)), 300, 0, 0, 0)
+        return gps_raw_msg(v, t)
     if msgid == GLOBAL_POSITION_INT:
         if t < v.fix_t:
             return mavlink.MAVLink_global_position_int_message(tb, 0, 0, 0, 0, 0, 0, 0, 0)
@@ -190,16 +224,7 @@ def build(v: Vehicle, msgid: int, t: float) -> Any | None:
     if msgid == HOME_POSITION:
         return home_msg(v)
     if msgid == EKF_STATUS_REPORT:
-        # As Rover SITL: uninitialised, then constant-position mode (0xa7) until the EKF
-        # uses GPS (0x33f); back to 0xa7 when it loses it.
-        if t < v.alive_t + 1.0:
-            flags = 0x400
-        elif t < v.ekf_t or v.ekf_failsafe:
-            flags = 0x0A7
-        else:
-            flags = 0x33F
-        var = 0.1 if not v.ekf_failsafe else 1.2
-        return mavlink.MAVLink_ekf_status_report_message(flags, var, var, var, 0.05, 0.0, 0.0)
+        return ekf_status_msg(v, t)
     if msgid == RC_CHANNELS:
         return mavlink.MAVLink_rc_channels_message(tb, 16, *([1500] * 18), 0)
     if msgid == SERVO_OUTPUT_RAW:
@@ -207,17 +232,7 @@ def build(v: Vehicle, msgid: int, t: float) -> Any | None:
         return mavlink.MAVLink_servo_output_raw_message(int(t * 1e6) & 0xFFFFFFFF, 0, 1500, 0, thr,
                                                         *([0] * 13))
     if msgid in _NAV_ONLY:
-        if v.mode not in _NAV_MODES or not v.armed:
-            return None
-        x, y = v.ekf_xy()
-        target = v.nav_target or v.loiter_point or (x, y)
-        brg = int(round(math.degrees(bearing_rad(x, y, *target)))) % 360
-        if msgid == NAV_CONTROLLER_OUTPUT:
-            dist = int(min(65535, math.hypot(target[0] - x, target[1] - y)))
-            return mavlink.MAVLink_nav_controller_output_message(0.0, 0.0, brg, brg, dist, 0.0, 0.0, 0.0)
-        lon, lat = v.to_lonlat(*target)
-        return mavlink.MAVLink_position_target_global_int_message(
-            tb, 0, 65016, int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        return nav_msg(v, msgid, tb)
     if msgid == AUTOPILOT_VERSION:
         return mavlink.MAVLink_autopilot_version_message(
             CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, list(b"riverine"), [0] * 8, [0] * 8, 0, 0, 0,
