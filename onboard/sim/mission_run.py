@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -46,8 +46,9 @@ class MissionItem:
         return self.y / 1e7
 
 
-class _Vehicle(Protocol):
-    """What the mission reads and sets of the vehicle (:class:`~onboard.sim.vehicle.Vehicle`)."""
+class MissionRunner:
+    """The mission's storage and execution; the vehicle (a subclass) holds the state and
+    what the mission calls of it (declared here for the type checker)."""
 
     missions: dict[int, list[MissionItem]]
     mission_state: str
@@ -63,34 +64,17 @@ class _Vehicle(Protocol):
     home: tuple[float, float] | None
     params: ParamTable
     on_item_reached: list[Callable[[int], None]]
+    to_xy: Callable[[float, float], tuple[float, float]]
 
-    @property
-    def to_xy(self) -> Callable[[float, float], tuple[float, float]]: ...
-    def statustext(self, severity: int, text: str) -> None: ...
-    def ekf_xy(self) -> tuple[float, float]: ...
-    def set_home_here(self) -> None: ...
-    def set_home(self, lon: float, lat: float) -> None: ...
-    def set_mode(self, mode: int, reason: str = "gcs") -> bool: ...
-    def home_item(self) -> MissionItem: ...
-    def start_or_resume(self) -> None: ...
-    def start_item(self, seq: int) -> None: ...
-    def _mission_complete(self) -> None: ...
+    if TYPE_CHECKING:
+        def statustext(self, severity: int, text: str) -> None: ...
+        def ekf_xy(self) -> tuple[float, float]: ...
+        def set_home_here(self) -> None: ...
+        def set_home(self, lon: float, lat: float) -> None: ...
+        def set_mode(self, mode: int, reason: str = "gcs") -> bool: ...
+        def home_item(self) -> MissionItem: ...
 
-
-class MissionRunner:
-    """The mission's storage and execution; the vehicle (a subclass) holds the state."""
-
-    missions: dict[int, list[MissionItem]]
-    mission_state: str
-    cur: int
-    speed_override: float | None
-    nav_origin: tuple[float, float] | None
-    nav_target: tuple[float, float] | None
-    loiter_point: tuple[float, float] | None
-    hold_until: float | None
-    reached_destination: bool
-
-    def start_or_resume(self: _Vehicle) -> None:
+    def start_or_resume(self) -> None:
         items = self.missions[0]
         if self.mission_state == "complete" or self.cur == 0 or self.cur >= len(items):
             self.start_item(1)
@@ -98,7 +82,7 @@ class MissionRunner:
             self.start_item(self.cur)
         self.mission_state = "running"
 
-    def start_item(self: _Vehicle, seq: int) -> None:
+    def start_item(self, seq: int) -> None:
         items = self.missions[0]
         hops = 0
         while True:
@@ -151,7 +135,7 @@ class MissionRunner:
             # Any other DO command: executed instantly (no effect on the simulated boat).
             seq += 1
 
-    def _mission_complete(self: _Vehicle) -> None:
+    def _mission_complete(self) -> None:
         self.mission_state = "complete"
         self.statustext(mavlink.MAV_SEVERITY_NOTICE, "Mission Complete")
         behave = int(self.params.get("MIS_DONE_BEHAVE"))
@@ -168,7 +152,7 @@ class MissionRunner:
             # Stays in AUTO holding position at the last waypoint.
             self.loiter_point = last if last is not None else (x, y)
 
-    def _reached(self: _Vehicle, it: MissionItem) -> None:
+    def _reached(self, it: MissionItem) -> None:
         for cb in self.on_item_reached:
             cb(it.seq)
         self.statustext(mavlink.MAV_SEVERITY_INFO, f"Reached waypoint #{it.seq}")
@@ -176,7 +160,7 @@ class MissionRunner:
 
     # -- mission storage ----------------------------------------------------------------
 
-    def store_mission(self: _Vehicle, mtype: int, items: list[MissionItem]) -> None:
+    def store_mission(self, mtype: int, items: list[MissionItem]) -> None:
         """A complete upload of ``mtype`` (0 mission, 1 fence, 2 rally) replaces what is stored."""
         if mtype == 0:
             items[0] = self.home_item()  # whatever came at seq 0 is replaced by home
@@ -193,7 +177,7 @@ class MissionRunner:
         else:
             self.missions[mtype] = items
 
-    def clear_mission(self: _Vehicle, mtype: int) -> None:
+    def clear_mission(self, mtype: int) -> None:
         if mtype == 0:
             self.missions[0] = [self.home_item()]
             self.params.set("MIS_TOTAL", 1)
