@@ -33,11 +33,11 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
 
-    from missions.maps import load_map
     from missions.planner.base import PlanParams
     from missions.planner.pipeline import plan_path
     from missions.planner.split import Fleet, plan_fleet
-    from missions.planner.splitout import coverage_figures, intrusion_figures
+    from missions.plans.fleet import coverage_figures, intrusion_figures
+    from missions.river.maps import load_map
 
     rows: list[dict[str, Any]] = []
     params = PlanParams(spacing_m=args.spacing)

@@ -8,7 +8,7 @@ Each river's crop (tests/rivercrops.py: a ~2 km square window of the shared rive
 from its upstream end) is planned under ``profile:V`` (the simulator's ``--current V`` is the
 same rule, docs/planner.md) and the whole plan (or its first ``--legs`` legs) flown by the
 simulator in-process on a hand-driven clock (tests/test_planner_current_sim.py's ``fly`` with
-onboard/sim/inproc.py: its physics, autopilot
+tests/support/inproc.py: its physics, autopilot
 and mission protocol over MAVLink, no sockets, no wall time): simulated seconds from AUTO to
 "Mission Complete" beside the time model's prediction (missions/planner/timing.py). The
 issue's target (23): within 5 % on all five rivers at 1.0 m/s.
@@ -38,10 +38,10 @@ def one(river: str, pattern: str, args: argparse.Namespace, tmp: Path) -> dict[s
     from rivercrops import write_crop
     from test_planner_current_sim import fly
 
-    from missions.maps import load_map
     from missions.planner.base import PlanParams
     from missions.planner.pipeline import plan_path
     from missions.planner.timing import predict
+    from missions.river.maps import load_map
 
     map_path = write_crop(river, tmp / f"{river}.geojson")
     rmap = load_map(map_path)

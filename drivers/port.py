@@ -9,7 +9,7 @@ from typing import Any, TypeVar
 
 from drivers.errors import DriverConfigError
 from drivers.nmea import MAX_LINE_BYTES
-from drivers.settings import wrong_types
+from drivers.shared.settings import wrong_types
 
 C = TypeVar("C")
 

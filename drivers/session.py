@@ -38,12 +38,12 @@ from collections.abc import AsyncIterator, Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any, Generic, Self, TypeVar
 
-from drivers.backoff import Backoff
 from drivers.errors import DriverRuntimeError
 from drivers.nmea import NmeaDecoder
 from drivers.port import PortConfig as PortConfig
 from drivers.port import check_field_types as check_field_types
 from drivers.port import config_from_dict as config_from_dict
+from drivers.shared.backoff import Backoff
 from drivers.transport import PortLost, PortReader, Received, open_port_async
 
 log = logging.getLogger(__name__)

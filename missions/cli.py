@@ -148,10 +148,10 @@ def _params(args: argparse.Namespace) -> Any:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
+    from drivers.shared.fileio import check_distinct, check_target
     from missions.errors import BadInputError
-    from missions.exports import markers_path
-    from missions.fileio import check_distinct, check_target
-    from missions.maps import map_files
+    from missions.plans.exports import markers_path
+    from missions.river.maps import map_files
     from missions.service import plan_outputs
 
     params = _params(args)
@@ -171,7 +171,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     named += [("--export (its markers file)", markers_path(path)) for path, what in outputs
               if what == "export" and path.suffix.lower() in (".geojson", ".json")]
     if fleet is not None:
-        from missions.planner.splitout import boat_outputs
+        from missions.plans.fleet import boat_outputs
 
         every = boat_outputs(outputs, len(fleet.speeds))
         named = [("-o" if what == "plan" else f"--{what}", path) for path, what, _ in every]
@@ -185,7 +185,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
                                 f"directory {str(path.parent)!r} does not exist")
         check_target(path)  # before planning, not after: a directory, an unwritable place
     if fleet is not None:
-        from missions.planner.splitout import plan_fleet_outputs
+        from missions.plans.fleet import plan_fleet_outputs
 
         fleet_result = plan_fleet_outputs(Path(args.map), args.pattern, params, fleet, every, crs=args.crs,
                                           polarity=args.polarity, start=args.start, end=args.end)

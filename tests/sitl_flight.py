@@ -7,8 +7,7 @@ import time
 from typing import Any
 
 from pymavlink import mavutil
-
-from onboard.sim.sitl import SitlProcess
+from support.sitl import SitlProcess
 
 M = mavutil.mavlink
 ROVER_AUTO = 10

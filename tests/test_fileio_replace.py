@@ -1,4 +1,4 @@
-"""One way to put a finished file in place: ``missions.fileio`` (atomic_write for bytes,
+"""One way to put a finished file in place: ``drivers.shared.fileio`` (atomic_write for bytes,
 replace_file for what a streaming writer made), not temp-file-plus-rename by hand."""
 
 from __future__ import annotations
@@ -9,14 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from missions.fileio import replace_file
+from drivers.shared.fileio import replace_file
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Renames that are not a file written in place: atomic symlink swaps (a pty's
 #: published name) and the recovery's backup name for the original.
 NOT_A_WRITE = {
     ("onboard/sim/serialport.py", "os.replace"),
-    ("onboard/vehicle/proxy.py", "os.replace"),
+    ("tests/support/proxy.py", "os.replace"),
     ("onboard/recorder/recover.py", "os.rename"),
 }
 
@@ -57,10 +57,10 @@ def test_no_hand_written_rename_in_the_product_code() -> None:
     for pkg in ("onboard", "missions", "drivers"):
         for p in (ROOT / pkg).rglob("*.py"):
             rel = p.relative_to(ROOT).as_posix()
-            if rel == "missions/fileio.py":
+            if rel == "drivers/shared/fileio.py":
                 continue
             for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
                 if isinstance(node, ast.Call) and ast.unparse(node.func) in ("os.replace", "os.rename"):
                     if (rel, ast.unparse(node.func)) not in NOT_A_WRITE:
                         found.append(f"{rel}:{node.lineno}: {ast.unparse(node)}")
-    assert found == [], "use missions.fileio.atomic_write or replace_file"
+    assert found == [], "use drivers.shared.fileio.atomic_write or replace_file"

@@ -21,7 +21,7 @@ from test_daemon_mission_e2e import Daemon
 
 from onboard.cli.demo import DEMO_MAP, write_config
 
-harness = pytest.importorskip("onboard.sim.harness")
+harness = pytest.importorskip("onboard.sim.launcher")
 
 RIVERINE = [sys.executable, "-m", "onboard.cli"]
 SPEEDUP = 30.0

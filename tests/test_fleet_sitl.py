@@ -21,7 +21,7 @@ from test_daemon_mission_e2e import Daemon
 
 from onboard.cli.demo import DEMO_MAP
 
-sitl_mod = pytest.importorskip("onboard.sim.sitl")
+sitl_mod = pytest.importorskip("support.sitl")
 pytestmark = [pytest.mark.slow]
 
 RIVERINE = [sys.executable, "-m", "onboard.cli"]

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import pytest
+from support.backends import mavsdk_to_pymavlink
 
 from onboard.sim.errors import SimConfigError
-from onboard.sim.harness import mavsdk_to_pymavlink
 from onboard.sim.mavlink_io import parse_url
 from onboard.vehicle.urls import MavlinkUrl, parse_endpoint
 

@@ -19,12 +19,12 @@ import numpy as np
 import pytest
 from rivercrops import write_crop
 from sitl_flight import fly
+from support.sitl import SitlProcess, find_binary
 
-from missions.maps import load_map
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import plan_path
 from missions.planner.timing import predict
-from onboard.sim.sitl import SitlProcess, find_binary
+from missions.river.maps import load_map
 
 pytestmark = pytest.mark.skipif(find_binary() is None, reason="no ArduPilot SITL (../shared/sitl/ardurover)")
 

@@ -14,11 +14,11 @@ import shapely
 from rivercrops import CROPS, crop, write_crop
 from shapely.geometry import Point, Polygon
 
-from missions.planfile import read_plan
 from missions.planner.base import PlanParams
 from missions.planner.pipeline import plan_path
 from missions.planner.split import Fleet, plan_fleet
-from missions.planner.splitout import boat_path, coverage_figures, intrusion_figures
+from missions.plans.fleet import boat_path, coverage_figures, intrusion_figures
+from missions.plans.planfile import read_plan
 from onboard.cli.main import main
 
 OVERLAP_M = 20.0

@@ -18,7 +18,7 @@ import pytest
 import season_fixture
 import survey_flight as sf
 
-from missions.geo import LocalProjection
+from missions.river.geo import LocalProjection
 from missions.season.dataset import load_catalogue, read_box, select
 from onboard.cli.main import main
 

@@ -219,8 +219,9 @@ def test_the_simulator_runs_a_kinds_twin_found_in_the_registry(
     kind's twin and runs it on its clock, on a pty published at PATH."""
     import os
 
+    from support.inproc import InProcessSim
+
     from onboard.sim.errors import SimConfigError
-    from onboard.sim.inproc import InProcessSim
     from onboard.sim.runner import SimConfig
 
     reach = str(Path(__file__).parent / "data" / "rhine_ketsch_mannheim_de.geojson")

@@ -29,20 +29,29 @@ def _modules() -> list[str]:
     return names
 
 
-def test_every_error_with_an_exit_code_is_below_a_package_root() -> None:
-    """The CLI and the control server turn exactly ``ERROR_ROOTS`` into exit codes; an
-    error class with its own ``exit_code`` outside them would become a traceback."""
-    from onboard.common.errors import ERROR_ROOTS
+def test_every_error_with_an_exit_code_is_below_the_one_root() -> None:
+    """The CLI and the control server turn exactly ``RiverineError`` into exit codes; an
+    error class with its own ``exit_code`` outside it would become a traceback. It is the
+    one root: no other class starts an ``exit_code`` of its own (the packages' own
+    ``OnboardError``, ``MissionsError`` and ``DriverError`` are below it)."""
+    from drivers.errors import DriverError
+    from drivers.shared.errors import RiverineError
+    from missions.errors import MissionsError
+    from onboard.common.errors import OnboardError
 
-    strays = []
+    strays, roots = [], []
     for name in _modules():
         mod = importlib.import_module(name)
         for obj in vars(mod).values():
             if (isinstance(obj, type) and issubclass(obj, BaseException)
-                    and obj.__module__ == name and "exit_code" in vars(obj)
-                    and not issubclass(obj, ERROR_ROOTS)):
-                strays.append(f"{name}.{obj.__name__}")
+                    and obj.__module__ == name and "exit_code" in vars(obj)):
+                if not issubclass(obj, RiverineError):
+                    strays.append(f"{name}.{obj.__name__}")
+                if not any("exit_code" in vars(b) for b in obj.__mro__[1:]):
+                    roots.append(f"{name}.{obj.__name__}")
     assert strays == []
+    assert roots == ["drivers.shared.errors.RiverineError"]
+    assert all(issubclass(e, RiverineError) for e in (OnboardError, MissionsError, DriverError))
 
 
 def test_the_cli_starts_with_the_standard_library_only() -> None:
@@ -63,7 +72,7 @@ def test_the_cli_starts_with_the_standard_library_only() -> None:
 
 def test_one_backoff_doubles_to_its_cap_and_starts_again_after_a_success() -> None:
     """The supervisor, the serial session and the vehicle link's reconnect share it."""
-    from drivers.backoff import Backoff
+    from drivers.shared.backoff import Backoff
 
     b = Backoff(0.5, 3.0)
     assert [b.take() for _ in range(5)] == [0.5, 1.0, 2.0, 3.0, 3.0]
@@ -155,27 +164,127 @@ def test_onboard_folders_say_where_the_code_runs() -> None:
     assert bad == []
 
 
+
+def _imports_of(path: object) -> list[tuple[int, str]]:
+    """Every module a file imports (lazy and TYPE_CHECKING ones too), with its line."""
+    import ast
+    from pathlib import Path
+
+    assert isinstance(path, Path)
+    out: list[tuple[int, str]] = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.append((node.lineno, node.module))
+        elif (isinstance(node, ast.Call) and isinstance(node.func, (ast.Name, ast.Attribute))
+              and (getattr(node.func, "id", None) or getattr(node.func, "attr", None)) in (
+                  "import_module", "importorskip", "__import__")
+              and node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+            out.append((node.lineno, node.args[0].value))
+    return out
+
+
+def test_no_product_module_imports_the_test_support() -> None:
+    """The launchers tests use (ArduPilot SITL, the in-process simulator, the faulty link
+    relay, generated missions: ``tests/support/``) are not part of what the boat or the crew
+    run: no module of ``onboard``, ``missions`` or ``drivers`` imports them, and none of
+    those packages holds them any more."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    support = {p.stem for p in (root / "tests" / "support").glob("*.py")} - {"__init__"}
+    assert {"sitl", "inproc", "missiongen", "proxy", "backends"} <= support
+    bad = sorted(f"{p.relative_to(root)}:{line} imports {mod}"
+                 for pkg in PACKAGES for p in (root / pkg).rglob("*.py")
+                 for line, mod in _imports_of(p)
+                 if mod.split(".")[0] == "support" or mod.startswith(("tests.", "conftest")) or mod == "tests")
+    assert bad == []
+    strays = sorted(str(p.relative_to(root)) for pkg in PACKAGES for p in (root / pkg).rglob("*.py")
+                    if p.stem in support)
+    assert strays == []
+
+
+def test_missions_folders_say_what_they_hold() -> None:
+    """``missions/`` holds its entry point (``cli.py``, what its commands do: ``service.py``),
+    its errors, and folders by what they are: ``river/`` (maps, rasters, projections),
+    ``plans/`` (the plan model, exports, checks, metrics, previews), ``planner/``, ``survey/``,
+    ``season/`` (many runs' soundings as a dataset, gridded in tiles on dask)."""
+    from pathlib import Path
+
+    top = Path(__file__).resolve().parents[1] / "missions"
+    loose = sorted(p.name for p in top.glob("*.py"))
+    assert loose == ["__init__.py", "cli.py", "errors.py", "service.py"]
+    folders = sorted(p.name for p in top.iterdir() if (p / "__init__.py").exists())
+    assert folders == ["planner", "plans", "river", "season", "survey"]
+    graph = _import_graph()
+    # the lower rooms never reach up: maps know nothing of planners, planners nothing of
+    # plan files (``plans.assemble`` turns a planned path into a plan), plans nothing of surveys
+    top_rooms = ("missions.survey", "missions.season", "missions.service", "missions.cli")
+    rules = {"missions.river": ("missions.plans", "missions.planner", *top_rooms),
+             "missions.planner": ("missions.plans", *top_rooms),
+             "missions.plans": top_rooms}
+    bad = sorted(f"{m} -> {t}" for m, targets in graph.items() for t in targets
+                 for src, banned in rules.items()
+                 if m.startswith(src + ".") and any(t == b or t.startswith(b + ".") for b in banned))
+    assert bad == []
+
+
+
+#: Sizes a newcomer can read in one sitting (issue 26): lines in a product file, and lines
+#: (from ``def`` to its last line) in a function of the onboard code.
+MAX_FILE_LINES = 600
+MAX_ONBOARD_FUNCTION_LINES = 80
+
+
+def test_no_product_file_is_over_600_lines() -> None:
+    """Every offender is listed with its size, so a failure says what to split."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    sizes = {str(p.relative_to(root)): len(p.read_text(encoding="utf-8").splitlines())
+             for pkg in PACKAGES for p in sorted((root / pkg).rglob("*.py"))}
+    over = [f"{path}: {n} lines" for path, n in sorted(sizes.items()) if n > MAX_FILE_LINES]
+    assert over == [], f"over {MAX_FILE_LINES} lines:\n  " + "\n  ".join(over)
+
+
+def test_no_onboard_function_is_over_80_lines() -> None:
+    """Every offender is listed (file, line, name and size), so a failure says what to split."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    over = []
+    for p in sorted((root / "onboard").rglob("*.py")):
+        for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = (node.end_lineno or node.lineno) - node.lineno + 1
+                if n > MAX_ONBOARD_FUNCTION_LINES:
+                    over.append(f"{p.relative_to(root)}:{node.lineno} {node.name}: {n} lines")
+    assert over == [], f"over {MAX_ONBOARD_FUNCTION_LINES} lines:\n  " + "\n  ".join(over)
+
+
 #: Concepts with one definition in the code (issue 13): the name, and the one module that
 #: defines it. A second class or function of the same name anywhere in the packages (a
 #: second plan model, a second reader's ``SurveyLine``, ...) fails here, naming both.
 ONE_DEFINITION = {
-    "Plan": "missions.planfile",
-    "PlanItem": "missions.planfile",
-    "SurveyLine": "missions.planfile",
-    "Leg": "missions.planfile",
-    "split_legs": "missions.planfile",
-    "plan_sha256": "missions.planfile",
-    "fence_water": "missions.planfile",
-    "flyable_here": "missions.planfile",
-    "bare_riverine_block": "missions.planfile",
+    "Plan": "missions.plans.planfile",
+    "PlanItem": "missions.plans.planfile",
+    "SurveyLine": "missions.plans.planfile",
+    "Leg": "missions.plans.planfile",
+    "split_legs": "missions.plans.planfile",
+    "plan_sha256": "missions.plans.planfile",
+    "fence_water": "missions.plans.flyable",
+    "flyable_here": "missions.plans.flyable",
+    "bare_riverine_block": "missions.plans.planfile",
     "LinkConfig": "onboard.vehicle.link",
     "LinkState": "onboard.vehicle.link",
     "SessionState": "drivers.session",
     "ConfigError": "onboard.common.errors",
-    "atomic_write": "missions.fileio",
-    "Backoff": "drivers.backoff",
-    "coerce": "drivers.settings",
-    "type_name": "drivers.settings",
+    "atomic_write": "drivers.shared.fileio",
+    "Backoff": "drivers.shared.backoff",
+    "coerce": "drivers.shared.settings",
+    "type_name": "drivers.shared.settings",
 }
 
 
@@ -220,12 +329,12 @@ def test_every_timeout_error_is_a_timeout_error() -> None:
 
 def test_one_type_check_for_the_daemons_config_and_the_drivers_settings() -> None:
     """A TOML ``true`` is no baud rate and ``"4800"`` no number, for the daemon's config and
-    for a driver's own settings alike (both call ``drivers.settings``)."""
+    for a driver's own settings alike (both call ``drivers.shared.settings``)."""
     from typing import Literal
 
     from drivers.errors import DriverConfigError
     from drivers.session import PortConfig
-    from drivers.settings import coerce
+    from drivers.shared.settings import coerce
     from onboard.common.config import load_config
     from onboard.common.errors import ConfigError
 

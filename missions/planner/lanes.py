@@ -11,13 +11,13 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from missions.geo import FloatArray
 from missions.planner.base import (
     PlanParams,
     middle_points,
     smooth_across,
 )
 from missions.planner.frame import INSET_M, Station
+from missions.river.geo import FloatArray
 
 SLACK_PASSES = 0.02
 #: Inner passes are smoothed over this many spacings (see LCover.propose).

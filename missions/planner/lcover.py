@@ -14,7 +14,6 @@ from collections.abc import Callable
 
 import numpy as np
 
-from missions.geo import FloatArray
 from missions.planner.base import (
     Cluster,
     PlanParams,
@@ -44,6 +43,7 @@ from missions.planner.sections import (
     lane_estimates,
 )
 from missions.planner.snake import _Snake, emit, for_current, joinable, lane_along
+from missions.river.geo import FloatArray
 
 
 class LCover:

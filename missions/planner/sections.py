@@ -11,11 +11,11 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from missions.geo import FloatArray
 from missions.planner.base import (
     PlanParams,
 )
 from missions.planner.lanes import Layout
+from missions.river.geo import FloatArray
 
 #: Where two sections meet and the channel is single (no island), their passes are
 #: joined instead of turned: the lanes ramp from the wider section's layout to the

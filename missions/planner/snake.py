@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from missions.geo import FloatArray
 from missions.planner.base import (
     PlanParams,
     RunBuilder,
@@ -18,6 +17,7 @@ from missions.planner.base import (
 from missions.planner.frame import Station
 from missions.planner.lanes import Layout, channel_counts, fit_pairs, lane_channels, section_layout
 from missions.planner.sections import JOIN_RAMP_STATIONS, max_join_pairs
+from missions.river.geo import FloatArray
 
 #: A pair that ends (starts) where sections join U-turns at least 2·turn_radius_m across,
 #: this far inside its neighbours (a fraction of that width), where the chord has the room ...

@@ -32,12 +32,12 @@ from shapely.geometry import LineString, MultiLineString, Point, Polygon
 from shapely.ops import split as split_geometry
 
 from missions.errors import BadInputError
-from missions.geo import FloatArray, LonLat
-from missions.maps import RiverMap, from_polygon
 from missions.planner.base import PlanParams
 from missions.planner.frame import ReachFrame, nearest_inside
 from missions.planner.pipeline import PlannedPath, plan_path
 from missions.planner.routing import Router
+from missions.river.geo import FloatArray, LonLat
+from missions.river.maps import RiverMap, from_polygon
 
 log = logging.getLogger(__name__)
 

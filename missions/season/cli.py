@@ -107,7 +107,7 @@ def map_dataset(args: argparse.Namespace) -> int:
     """``survey map --dataset``: the tiles on dask, one GeoTIFF (depth_m, sigma_m) and its PNG."""
     import numpy as np
 
-    from missions.fileio import check_distinct, write_all
+    from drivers.shared.fileio import check_distinct, write_all
     from missions.season.dataset import select
     from missions.season.tiles import connect, grid_season
     from missions.survey import raster, render

@@ -8,7 +8,7 @@ Layout (docs/survey.md, "A season of surveys")::
 
 A run is named by the SHA-256 of its log's bytes (``run_id``), so a log ingested twice,
 under any name, is stored once. Each partition file is written whole through a temp
-file and a rename (``missions.fileio.atomic_write``); the catalogue is rewritten the
+file and a rename (``drivers.shared.fileio.atomic_write``); the catalogue is rewritten the
 same way after the run's last partition, and readers read only the files the
 catalogue lists: a kill mid-ingest leaves files no reader sees, and the next ingest
 of that log writes them again under the same names.
@@ -117,7 +117,7 @@ def load_catalogue(root: Path) -> dict[str, Any]:
 
 
 def _save_catalogue(root: Path, cat: dict[str, Any]) -> None:
-    from missions.fileio import atomic_write
+    from drivers.shared.fileio import atomic_write
 
     atomic_write(root / CATALOGUE, (json.dumps(cat, indent=1, allow_nan=False) + "\n").encode())
 
@@ -189,7 +189,7 @@ def write_run(root: Path, cat: dict[str, Any], run: Run, reach: str) -> dict[str
     uniq, inv = np.unique(key, axis=0, return_inverse=True)
     inv = inv.ravel()
     parts = []
-    from missions.fileio import atomic_write
+    from drivers.shared.fileio import atomic_write
 
     for j, (e, nn, d) in enumerate(uniq):
         idx = np.flatnonzero(inv == j)

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from drivers.backoff import Backoff
+from drivers.shared.backoff import Backoff
 from onboard.common import control_protocol as protocol
 from onboard.common.control_protocol import (
     BAD_INPUT,

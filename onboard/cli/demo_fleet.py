@@ -99,7 +99,7 @@ def draw_fleet(path: Path, map_path: Path, rigs: list[SimBoat], summaries: list[
     import matplotlib.pyplot as plt
     from shapely.geometry import shape
 
-    from missions.geo import LocalProjection
+    from missions.river.geo import LocalProjection
     from onboard.recorder.catalog import iter_topic
 
     water = shape(json.loads(map_path.read_text())["features"][0]["geometry"])

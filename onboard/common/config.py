@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from drivers.settings import coerce, type_name
+from drivers.shared.settings import coerce, type_name
 from onboard.common.config_checks import (
     at_least,
     bind_address,

@@ -10,7 +10,7 @@ import logging
 import secrets
 from pathlib import Path
 
-from missions.planfile import Plan
+from missions.plans.planfile import Plan
 from onboard.executor.errors import (
     ExecutorError,
     PlanRejected,

@@ -15,7 +15,7 @@ from collections.abc import Awaitable, Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from missions.planfile import Plan
+from missions.plans.planfile import Plan
 from onboard.common.config import Config
 from onboard.executor.errors import CommandRefused
 from onboard.executor.events import Boundary, EventBus, EventKind, make_event

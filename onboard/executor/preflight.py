@@ -21,8 +21,8 @@ from onboard.executor.machine import (
     on_command,
 )
 from onboard.executor.transfers import Transfers
+from onboard.vehicle.broadcast import Broadcast
 from onboard.vehicle.errors import CommandRejected, VehicleError
-from onboard.vehicle.link import Broadcast
 from onboard.vehicle.modes import RoverMode
 from onboard.vehicle.readiness import READY, Readiness
 

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from missions.fileio import replace_file
+from drivers.shared.fileio import replace_file
 from onboard.recorder.errors import FileBusyError, LogFileError
 from onboard.recorder.mcapscan import DECODE_ERRORS, scan_file
 from onboard.recorder.recover import (

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from drivers.backoff import Backoff
-from missions.fileio import replace_file
+from drivers.shared.backoff import Backoff
+from drivers.shared.fileio import replace_file
 from onboard.recorder.errors import RecorderError
 
 DEFAULT_REMOTE_DIR = "/var/lib/riverine/logs"

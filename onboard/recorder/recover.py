@@ -30,14 +30,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from missions.fileio import fsync_dir, replace_file
+from drivers.shared.fileio import fsync_dir, replace_file
 from onboard.recorder.errors import FileBusyError, LogFileError, RecorderError, RecoveryWriteError
+from onboard.recorder.lost import LostSpan
 from onboard.recorder.mcapscan import (
     DECODE_ERRORS,
     FOOTER_LEN,
     MAGIC,
     ChunkItem,
-    LostSpan,
     Scan,
     footer_ok,
     scan_file,

@@ -25,7 +25,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from drivers.backoff import Backoff
+from drivers.shared.backoff import Backoff
 from onboard.sim.errors import SimConfigError, SimRuntimeError
 from onboard.sim.serialport import PtyDevice
 from onboard.vehicle.urls import parse_endpoint

@@ -12,15 +12,15 @@ from typing import Any
 import shapely
 from shapely.geometry import LineString
 
-from missions import metrics as metrics_mod
-from missions.assemble import to_plan
-from missions.exports import export_files
-from missions.fileio import write_all
-from missions.geo import LonLat
-from missions.maps import load_map
-from missions.planfile import Plan, dumps
+from drivers.shared.fileio import write_all
 from missions.planner.base import PlanParams
 from missions.planner.split import BoatPart, Fleet, FleetPlan, plan_fleet
+from missions.plans import metrics as metrics_mod
+from missions.plans.assemble import to_plan
+from missions.plans.exports import export_files
+from missions.plans.planfile import Plan, dumps
+from missions.river.geo import LonLat
+from missions.river.maps import load_map
 
 
 def boat_path(path: Path, boat: int) -> Path:
