@@ -10,7 +10,9 @@ Each (map, pattern) runs in its own process, so peak RSS is that plan's own
 ``--current`` plans under that current (issue 23) and prints each plan's predicted time,
 the current-blind L-Cover's (``blind``, 0 for other patterns), their ratio, and ``best ×``:
 the least ratio any plan on the blind plan's lanes can reach (each station's crossings sent
-the best way, its turns and transits as the blind plan's: bounds.lane_assignment_s).
+the best way, its turns and transits as the blind plan's: bounds.lane_assignment_s) and
+``aware/blind bound``: a strict lower bound of any L-Cover plan's time at the coverage spacing
+(any lane count and places, turns at zero: timebound.lcover_time_lower_s) over the blind plan's.
 ``plan cpu`` is the planning's CPU seconds (the wall time is inflated on a busy machine).
 
 ``--before`` prints the issue-14 measures (path / ideal, waypoints and turning per
@@ -59,6 +61,11 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any, current: tuple
     path = plan_path(river, pattern, params)
     t2 = time.monotonic()
     cpu_plan = time.process_time() - c1
+    lower = None  # L-Cover under a current: any L-Cover plan's least time over the blind plan's (not in plan cpu)
+    if pattern == "lcover" and path.blind_time_s:
+        from missions.planner.timebound import lcover_time_lower_s
+
+        lower = lcover_time_lower_s(path.frame, params, path.current, path.boat) / path.blind_time_s
     m = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
                         margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph,
                             bound_m=path.bound_m)
@@ -90,6 +97,7 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any, current: tuple
                "uturns_under_2r": narrow, "blind_time_s": round(path.blind_time_s, 1),
                "time_to_blind": round(path.time.total_s / path.blind_time_s, 4) if path.time and path.blind_time_s else None,
                "best_to_blind": round(path.best_ratio, 4) if path.best_ratio is not None else None,
+               "bound_to_blind": round(lower, 4) if lower is not None else None,
                "plan_cpu_s": round(cpu_plan, 2),
                **m.to_json()})
 
@@ -131,9 +139,11 @@ def _times(r: dict[str, Any]) -> str:
         return ""
     ratio = r.get("time_to_blind")
     best = r.get("best_to_blind")
+    low = r.get("bound_to_blind")
     return (f"  time {r['predicted_time_s'] / 3600:6.2f} h  blind {r['blind_time_s'] / 3600:6.2f} h"
             f"  ×{ratio if ratio is not None else float('nan'):.3f}"
-            f"  best ×{best if best is not None else float('nan'):.3f}  /tbound {r.get('time_to_bound', 0):.3f}"
+            f"  best ×{best if best is not None else float('nan'):.3f}"
+            f"  aware/blind bound ×{low if low is not None else float('nan'):.3f}  /tbound {r.get('time_to_bound', 0):.3f}"
             f"  plan cpu {r.get('plan_cpu_s', 0):.1f} s")
 
 
