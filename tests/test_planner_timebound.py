@@ -81,3 +81,28 @@ def test_islands_each_channel_covered() -> None:
     pooled = float((c * w).sum()) / V
     got = lcover_time_lower_s(path.frame, params, StillWater(), path.boat)
     assert got > pooled
+
+
+@pytest.mark.parametrize("pattern", ["tcover", "zcover"])
+def test_return_plan_flown_the_other_way_when_faster(pattern: str) -> None:
+    """A ``return`` plan under the current goes down the middle with the thalweg's current and
+    surveys on the way back, when that is faster: never slower than as proposed, the same lines,
+    and it still starts and ends by v_s."""
+    import numpy as np
+
+    river = strip(60.0, 800.0)
+    params = PlanParams(spacing_m=10.0, current="profile:1.0", boat_speed_mps=V, end_behaviour="return")
+    fwd = _plan_path(river, pattern, params)
+    assert fwd is not None and fwd.time is not None
+    path = plan_path(river, pattern, params)
+    assert path.time is not None
+    assert path.time.total_s < 0.99 * fwd.time.total_s  # the return transit was against the thalweg
+    assert path.blind_time_s == pytest.approx(fwd.time.total_s)
+    survey = [i for i, r in enumerate(path.roles) if r == "survey"]
+    assert len(survey) == pytest.approx(len([r for r in fwd.roles if r == "survey"]), rel=0.05)
+    # Down the middle first: the first survey leg starts at the far end; the plan ends by v_s.
+    start = np.asarray(river.start_local, float)
+    assert np.hypot(*(path.pts[survey[0] - 1] - start)) > 600.0
+    assert np.hypot(*(path.pts[-1] - start)) < 60.0
+    still = plan_path(river, pattern, PlanParams(spacing_m=10.0, end_behaviour="return"))
+    assert np.array_equal(still.pts, _plan_path(river, pattern, PlanParams(spacing_m=10.0, end_behaviour="return")).pts)

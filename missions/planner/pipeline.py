@@ -6,6 +6,7 @@ thin waypoints) → a :class:`PlannedPath` in local metres with a role per point
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 
@@ -44,7 +45,9 @@ class PlannedPath:
     boat: BoatModel = field(default_factory=BoatModel)
     time: TimeEstimate | None = None  # predicted under the current (timing.py)
     time_bound_s: float = 0.0
-    blind_time_s: float = 0.0  # L-Cover under a current: the current-blind plan's predicted time
+    #: L-Cover under a current: the current-blind plan's predicted time; other patterns: the plan as
+    #: proposed's, where the plan kept is a ``return`` plan reversed (reversed_path); else 0
+    blind_time_s: float = 0.0
     #: L-Cover under a current: the blind plan's lanes (its sections' counts) timed with every
     #: station's crossings sent the best way and alternating, turns left out (bounds.lane_assignment_s)
     lanes_best_s: float = 0.0
@@ -74,12 +77,15 @@ def strategy_for(pattern: str, params: PlanParams) -> PatternStrategy:
 
 def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: ReachFrame | None = None) -> PlannedPath:
     """The plan; under a current (``params.current``), L-Cover is planned both current-blind and
-    with its lanes ordered for the current (LCover(velocity)), and the faster by the time model
+    with its lanes ordered for the current (LCover(velocity)), and a ``return`` plan of any pattern
+    is also tried flown the other way round (:func:`reversed_path`); the fastest by the time model
     is kept (docs/planner.md, "Planning for time")."""
     blind = _plan_path(river, pattern, params, frame=frame)
     assert blind is not None
-    if pattern != "lcover" or isinstance(blind.current, StillWater):
+    if isinstance(blind.current, StillWater):
         return blind
+    if pattern != "lcover":
+        return _faster_reversed(blind, params)
     best = blind
     for joins in (True, False):
         aware = _plan_path(river, pattern, params, frame=blind.frame, aware=True, joins=joins, current=blind.current)
@@ -89,10 +95,45 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
         if aware.time.total_s < best.time.total_s:
             best = aware
     assert blind.time is not None
+    best = _faster_reversed(best, params)
     best.blind_time_s = blind.time.total_s
     best.lanes_best_s, best.lanes_alternating_s = lane_assignment_s(blind.frame, params, blind.current, blind.boat,
                                                                     section_passes(blind, params))
     return best
+
+
+def _faster_reversed(path: PlannedPath, params: PlanParams) -> PlannedPath:
+    """A ``return`` plan, or the same flown the other way round if that is faster by the time
+    model (then with ``blind_time_s`` the plan's as proposed)."""
+    if params.end_behaviour != "return":
+        return path
+    back = reversed_path(path)
+    assert back.time is not None and path.time is not None
+    if back.time.total_s >= path.time.total_s:
+        return path
+    back.blind_time_s = path.time.total_s
+    return back
+
+
+def reversed_path(path: PlannedPath) -> PlannedPath:
+    """The same waypoints flown the other way round: a ``return`` plan that went down the river
+    over its lines and back up the middle goes down the middle first and surveys on the way back
+    up (under a current the transit then has the thalweg's current with it, not against it). Every
+    leg keeps its role (the leg ending at waypoint k ends at n − 1 − k); lines are numbered in
+    the new order. The legal, thinned path is reversed as it is: routing round land and the
+    waypoints' tolerances do not depend on the direction."""
+    n = len(path.pts)
+    pts = path.pts[::-1].copy()
+    roles = ["transit"] + [path.roles[n - j] for j in range(1, n)]
+    old = [None] + [path.lines[n - j] for j in range(1, n)]
+    renumber: dict[int, int] = {}
+    lines: list[int | None] = []
+    for ln in old:
+        if ln is not None and ln not in renumber:
+            renumber[ln] = len(renumber)
+        lines.append(None if ln is None else renumber[ln])
+    return dataclasses.replace(path, pts=pts, roles=roles, lines=lines, time=predict(pts, path.current, path.boat),
+                               blind_time_s=0.0)
 
 
 def section_passes(path: PlannedPath, params: PlanParams) -> np.ndarray:
