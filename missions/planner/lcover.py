@@ -43,23 +43,18 @@ from missions.planner.sections import (
     choose_sections,
     lane_estimates,
 )
-from missions.planner.snake import _Snake, current_order, emit, for_current, joinable, lane_along
+from missions.planner.snake import _Snake, emit, for_current, joinable, lane_along
 
 
 class LCover:
     name = "lcover"
 
-    def __init__(self, velocity: Callable[[FloatArray], FloatArray] | None = None, joins: bool = True,
-                 chains: bool = False) -> None:
+    def __init__(self, velocity: Callable[[FloatArray], FloatArray] | None = None, joins: bool = True) -> None:
         #: With a current (``velocity``: points → east, north m/s) the lanes of a section on its
         #: own go in the order the current favours (:func:`for_current`); ``joins`` False: every
         #: section on its own (no snakes across section ends). None: as in still water.
         self.velocity = velocity
         self.joins = joins
-        #: With the current and ``joins``: joined sections' lanes too go in the order the current
-        #: favours, their free ends at the snake's top and bottom paired by :func:`current_order`
-        #: (the U-turns there cross the lanes between); the pairs that end or start at joins keep theirs.
-        self.chains = chains
         #: Set by :meth:`propose` when, with the current, no section is on its own to reorder:
         #: the plan would be the current-blind one's (the pipeline then skips it).
         self.same_as_blind = False
@@ -137,7 +132,7 @@ class LCover:
             velocity = self.velocity
             ok = [self.joins and joinable(a, b) for a, b in zip(layouts[:-1], layouts[1:], strict=True)]
             alone = [not ((k > 0 and ok[k - 1]) or (k < len(ok) and ok[k])) for k in range(len(layouts))]
-            if self.joins and not any(alone) and not self.chains:
+            if self.joins and not any(alone):
                 self.same_as_blind = True
                 return Proposal([], [])
             layouts = [for_current(lay, lane_along(lay, velocity)) if alone[k] else lay
@@ -148,9 +143,7 @@ class LCover:
         b = RunBuilder()
         i = 0
         while i < len(layouts):
-            chain = self.velocity is not None and self.chains and i + 1 < len(layouts) and joinable(layouts[i],
-                                                                                                 layouts[i + 1])
-            snake = self._start(layouts[i], b.cur, self._order(layouts[i]) if chain else None)
+            snake = self._start(layouts[i], b.cur)
             j = i
             while self.joins and j + 1 < len(layouts) and joinable(layouts[j], layouts[j + 1]):
                 joined = snake.join(layouts[j], layouts[j + 1], params, sigma)
@@ -158,7 +151,7 @@ class LCover:
                     break
                 layouts[j + 1] = joined
                 j += 1
-            order = self._end(snake, layouts[j], self._order(layouts[j]) if chain and j > i else None)
+            order = self._end(snake, layouts[j])
             if order is None:  # the joins made a loop: every section on its own
                 for k in range(i, j + 1):
                     one = self._start(layouts[k], b.cur)
@@ -170,18 +163,13 @@ class LCover:
             b.add(middle_points(sts[::-1]), "transit", straddle=EITHER_SIDE)
         return Proposal(b.runs, clusters)
 
-    def _order(self, lay: Layout) -> list[int] | None:
-        """The layout's columns in the order the current favours (None: as a plain snake)."""
-        assert self.velocity is not None
-        return current_order(lane_along(lay, self.velocity))
-
     @staticmethod
-    def _start(lay: Layout, cur: FloatArray | None, order: list[int] | None = None) -> _Snake:
+    def _start(lay: Layout, cur: FloatArray | None) -> _Snake:
         flip = cur is not None and float(np.hypot(*(lay.grid[0, -1] - cur))) < float(np.hypot(*(lay.grid[0, 0] - cur)))
-        return _Snake(lay, flip, len(lay.seg) - 1, order)
+        return _Snake(lay, flip, len(lay.seg) - 1)
 
     @staticmethod
-    def _end(snake: _Snake, last: Layout, order: list[int] | None = None) -> list[tuple[int, bool]] | None:
+    def _end(snake: _Snake, last: Layout) -> list[tuple[int, bool]] | None:
         c = last.grid.shape[1]
         snake.add_rows(last, len(last.seg) - 1, len(last.seg), list(range(c)))
-        return snake.finish(order)
+        return snake.finish()

@@ -87,9 +87,8 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     if pattern != "lcover":
         return _faster_reversed(blind, params)
     best = blind
-    for joins, chains in ((True, False), (True, True), (False, False)):
-        aware = _plan_path(river, pattern, params, frame=blind.frame, aware=True, joins=joins, chains=chains,
-                           current=blind.current)
+    for joins in (True, False):
+        aware = _plan_path(river, pattern, params, frame=blind.frame, aware=True, joins=joins, current=blind.current)
         if aware is None:  # every section joined: nothing to reorder, the blind plan's own
             continue
         assert best.time is not None and aware.time is not None
@@ -158,8 +157,7 @@ def section_passes(path: PlannedPath, params: PlanParams) -> np.ndarray:
 
 
 def _plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: ReachFrame | None = None,
-               aware: bool = False, joins: bool = True, chains: bool = False,
-               current: Current | None = None) -> PlannedPath | None:
+               aware: bool = False, joins: bool = True, current: Current | None = None) -> PlannedPath | None:
     src = river.provenance.source
     params.check("parameters")
     strategy = strategy_for(pattern, params)
@@ -177,7 +175,7 @@ def _plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reac
     if current is None:
         current = reach_current(params, frame, river)
     if aware:
-        strategy = LCover(current.at, joins, chains)
+        strategy = LCover(current.at, joins)
     proposal = strategy.propose(frame, params)
     if isinstance(strategy, LCover) and strategy.same_as_blind:
         return None

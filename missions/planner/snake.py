@@ -84,33 +84,20 @@ class _Lane:
     chunks: list[tuple[FloatArray, str, float | None, tuple[float, float] | None]]
     top: int | None = None  # the lane joined at this lane's upriver end (None: the start or unjoined)
     bottom: int | None = None
-    #: Its column's parity in its layouts (kept across joins): the layouts' bands are for even
-    #: columns downriver, odd ones upriver (a lane flown the other way has them mirrored).
-    even: bool = True
 
 
 class _Snake:
     """Lanes of joined sections, in one continuous path from the first lane's top to the last's bottom."""
 
-    def __init__(self, first: Layout, flip: bool, upto: int, order: list[int] | None = None) -> None:
-        """``order``: the first layout's columns in the order the path takes their lanes (down,
-        up, down, …: :func:`current_order`), the top joins between them; None: a plain snake."""
+    def __init__(self, first: Layout, flip: bool, upto: int) -> None:
         self.lanes: list[_Lane] = []
         self.flip = flip
         c = first.grid.shape[1]
         self.present = [self._new() for _ in range(c)]
-        for k, lane in enumerate(self.present):
-            self.lanes[lane].even = k % 2 == 0
         self.parent = list(range(c))
-        if order is not None:
-            path = order[::-1] if flip else order
-            self.start = self.present[path[0]]
-            for k in range(1, c - 1, 2):
-                self._join(self.present[path[k]], self.present[path[k + 1]], "top")
-        else:
-            self.start = self.present[c - 1 if flip else 0]
-            for k in range(0 if flip else 1, c - 1, 2):  # top joins in the snake's order
-                self._join(self.present[k], self.present[k + 1], "top")
+        self.start = self.present[c - 1 if flip else 0]
+        for k in range(0 if flip else 1, c - 1, 2):  # top joins in the snake's order
+            self._join(self.present[k], self.present[k + 1], "top")
         self.add_rows(first, 0, upto, list(range(c)))
 
     def _new(self) -> int:
@@ -275,9 +262,7 @@ class _Snake:
                     new = [self._new(), self._new()]
                     self.parent.extend(new)
                     self._join(new[0], new[1], "top")
-                    for lane in new:
-                        self.lanes[lane].even = len(present) % 2 == 0
-                        present.append(lane)
+                    present.extend(new)
             self.present = present
             self.add_rows(b, 0, 0, list(range(cb)), (1 - ramp) * full + ramp * wide)
             self.add_rows(b, mb, len(b.seg) - 1, list(range(cb)))
@@ -347,18 +332,11 @@ class _Snake:
         ends = np.concatenate([[0], np.cumsum(kn)])
         return out, [(int(ends[c]), int(ends[c + 1])) for c in range(nch) if ends[c + 1] > ends[c]]
 
-    def finish(self, order: list[int] | None = None) -> list[tuple[int, bool]] | None:
-        """Join the last lanes' ends (``order``: the last layout's columns in path order, as for
-        __init__, the bottom joins between them); the lanes in path order with their direction
-        (True: downriver). None: the joins made a loop."""
+    def finish(self) -> list[tuple[int, bool]] | None:
+        """Join the last lanes' ends; the lanes in path order with their direction (True: downriver)."""
         c = len(self.present)
-        if order is not None:
-            path = order[::-1] if self.flip else order
-            pairs = [(path[k], path[k + 1]) for k in range(0, c - 1, 2)]
-        else:
-            pairs = [(k, k + 1) for k in range(1 if self.flip else 0, c - 1, 2)]
-        for x, y in pairs:
-            if not self._join(self.present[x], self.present[y], "bottom"):
+        for k in range(1 if self.flip else 0, c - 1, 2):
+            if not self._join(self.present[k], self.present[k + 1], "bottom"):
                 return None
         order: list[tuple[int, bool]] = []
         lane: int | None = self.start
@@ -383,21 +361,6 @@ def lane_along(lay: Layout, velocity: Callable[[FloatArray], FloatArray]) -> Flo
     tang = np.column_stack([nrm[:, 1], -nrm[:, 0]])
     out: FloatArray = np.einsum("ikj,ij->ik", v, tang).mean(axis=0)
     return out
-
-
-def current_order(along: FloatArray) -> list[int] | None:
-    """Columns in the order a path takes them so that it runs upriver in the slowest water and
-    downriver in the fastest: of c (odd) lanes the (c − 1)/2 slowest up, the rest down, in turn
-    from the right bank (down, up, down, …). None: fewer than 3 lanes, or the current about the
-    same in all (CURRENT_SPREAD_MPS)."""
-    c = len(along)
-    if c < 3 or c % 2 == 0 or float(along.max() - along.min()) < CURRENT_SPREAD_MPS:
-        return None
-    k_up = (c - 1) // 2
-    slow = np.argsort(along, kind="stable")
-    ups = sorted(int(k) for k in slow[:k_up])
-    downs = sorted(int(k) for k in slow[k_up:])
-    return [downs[i // 2] if i % 2 == 0 else ups[i // 2] for i in range(c)]
 
 
 def for_current(lay: Layout, along: FloatArray) -> Layout:
@@ -449,8 +412,6 @@ def emit(b: RunBuilder, snake: _Snake, order: list[tuple[int, bool]]) -> None:
                 pieces[-1] = (np.vstack([pieces[-1][0], pts[1:]]), role, tol, band)
             else:
                 pieces.append((pts, role, tol, band))
-        if down != snake.lanes[lane].even:  # flown the other way than its layout's bands are for
-            pieces = [(p, r, t, None if bd is None else (-bd[1], -bd[0])) for p, r, t, bd in pieces]
         if not down:
             pieces = [(p[::-1], r, t, bd) for p, r, t, bd in pieces[::-1]]
         for pts, role, tol, band in pieces:
