@@ -7,12 +7,12 @@ import pytest
 from shapely.geometry import Polygon
 from test_planner_bounds import PROJ, PROV, strip
 
-from missions.maps import from_polygon
 from missions.planner.base import PlanParams
 from missions.planner.bounds import lcover_crossings
 from missions.planner.current import StillWater
 from missions.planner.pipeline import _plan_path, plan_path
 from missions.planner.timebound import lcover_time_lower_s
+from missions.river.maps import from_polygon
 
 V = 2.5
 
