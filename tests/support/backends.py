@@ -15,21 +15,17 @@ from typing import Any
 
 from onboard.sim.errors import SimRuntimeError
 from onboard.sim.launcher import SimProcess
+from onboard.vehicle.urls import parse_endpoint
 
 SITL_ENV = "RIVERINE_SITL_URL"
 
 
 def mavsdk_to_pymavlink(url: str) -> str:
     """``tcpout://H:P`` -> ``tcp:H:P`` and friends (pymavlink spells URLs its own way)."""
-    kind, rest = url.split("://", 1)
-    table = {"tcpout": "tcp:", "tcp": "tcp:", "tcpin": "tcpin:", "udpin": "udpin:", "udp": "udpin:",
-             "udpout": "udpout:", "serial": ""}
-    if kind not in table:
-        raise ValueError(f"{url!r}: unsupported scheme {kind!r}")
-    if kind == "serial":
-        dev, _, baud = rest.rpartition(":")
-        return f"{dev},{baud}" if dev else rest
-    return table[kind] + rest
+    try:
+        return parse_endpoint(url).pymavlink
+    except ValueError as err:
+        raise ValueError(f"{url!r}: {err}") from err
 
 
 class Backend:
