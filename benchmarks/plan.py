@@ -61,16 +61,14 @@ def _one(map_path: str, pattern: str, spacing: float, queue: Any, current: tuple
     path = plan_path(river, pattern, params)
     t2 = time.monotonic()
     cpu_plan = time.process_time() - c1
-    lower = None  # L-Cover under a current: any L-Cover plan's least time over the blind plan's (not in plan cpu)
-    if pattern == "lcover" and path.blind_time_s:
-        from missions.planner.timebound import lcover_time_lower_s
-
-        lower = lcover_time_lower_s(path.frame, params, path.current, path.boat) / path.blind_time_s
+    lower = None  # L-Cover under a current: any L-Cover plan's least time over the blind plan's (in plan cpu)
+    if pattern == "lcover" and path.blind_time_s and path.time_lower_bound_s:
+        lower = path.time_lower_bound_s / path.blind_time_s
     m = metrics.compute(path.pts, path.roles, river.water_local, footprint_m=params.footprint,
                         margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph,
                             bound_m=path.bound_m)
     if path.time is not None:
-        m = metrics.with_times(m, path.time.total_s, path.time_bound_s)
+        m = metrics.with_times(m, path.time.total_s, path.time_bound_s, path.time_lower_bound_s)
     t3 = time.monotonic()
     # The legality target on the full map: path length outside water minus margin, island crossings.
     import numpy as np
@@ -144,6 +142,7 @@ def _times(r: dict[str, Any]) -> str:
             f"  ×{ratio if ratio is not None else float('nan'):.3f}"
             f"  best ×{best if best is not None else float('nan'):.3f}"
             f"  aware/blind bound ×{low if low is not None else float('nan'):.3f}  /tbound {r.get('time_to_bound', 0):.3f}"
+            f"  /tlower {r.get('time_to_lower_bound', 0):.3f}"
             f"  plan cpu {r.get('plan_cpu_s', 0):.1f} s")
 
 

@@ -265,6 +265,9 @@ def _print(result: dict[str, Any], as_json: bool) -> None:
         bound = (f", {m['time_to_bound']:.3f} × its bound ({m['time_bound_s'] / 3600:.2f} h, no turns)"
                  if m.get("time_bound_s") else "")
         print(f"  predicted survey time {m['predicted_time_s'] / 3600:.2f} h{bound}")
+        if m.get("time_lower_bound_s"):
+            print(f"  {m['time_to_lower_bound']:.3f} × the least time any L-Cover plan could take here "
+                  f"({m['time_lower_bound_s'] / 3600:.2f} h: any lanes coverage allows, no turns)")
     print(f"  covered {m['covered_area_pct']:.1f}% of the water, {m['covered_reachable_pct']:.1f}% of the reachable water")
     print(f"  return path {m['return_path_pct']:.1f}% ({m['return_path_m'] / 1000:.2f} km back to v_s)")
     print(f"  turns over 30°: {m['turns_over_30deg']}, total turning {m['total_turning_deg']:.0f}°")

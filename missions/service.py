@@ -35,7 +35,7 @@ def plan_outputs(map_path: Path, pattern: str, params: PlanParams, outputs: list
                             margin_m=params.margin_m, start=river.start_local, graph=path.frame.graph,
                             bound_m=path.bound_m)
     if path.time is not None:
-        m = metrics_mod.with_times(m, path.time.total_s, path.time_bound_s)
+        m = metrics_mod.with_times(m, path.time.total_s, path.time_bound_s, path.time_lower_bound_s)
     plan = to_plan(river, pattern, params, path, m, river.end_lonlat)
     if crossline_ids:
         from dataclasses import replace
@@ -111,10 +111,12 @@ def plan_metrics(plan_path_: Path, map_path: Path | None, crs: str | None = None
             "warnings": [*checks, *plan.warnings, *plan.metrics.get("warnings", [])]}
 
 
-def _plan_times(plan: Any, pts: Any, water: Any, proj: LocalProjection, map_path: Path | None) -> tuple[float, float]:
+def _plan_times(plan: Any, pts: Any, water: Any, proj: LocalProjection,
+                map_path: Path | None) -> tuple[float, float, float]:
     """The time model on the plan's own current and boat speed (parameters ``current``,
     ``boat_speed_mps``, ``wp_speed_mps``), the current laid on the measured water; the
-    time bound is the plan's own (it needs the pattern's frame)."""
+    time bounds (the pattern's, and L-Cover's strict one) are the plan's own (they need the
+    pattern's frame)."""
     from missions.errors import BadInputError
     from missions.planner.current import CurrentSpec, StillWater, build_current
     from missions.planner.timing import BoatModel, predict
@@ -139,7 +141,7 @@ def _plan_times(plan: Any, pts: Any, water: Any, proj: LocalProjection, map_path
             current = build_current(CurrentSpec.parse(str(spec), "riverine.parameters.current", plan.source),
                                     frame, proj, "riverine.parameters.current")
         except BadInputError:  # its grid or depth map is not here: the planner's own figure
-            return (number(plan.metrics.get("predicted_time_s")),
-                    number(plan.metrics.get("time_bound_s")))
+            return (number(plan.metrics.get("predicted_time_s")), number(plan.metrics.get("time_bound_s")),
+                    number(plan.metrics.get("time_lower_bound_s")))
     est = predict(pts, current, boat)
-    return est.total_s, number(plan.metrics.get("time_bound_s"))
+    return est.total_s, number(plan.metrics.get("time_bound_s")), number(plan.metrics.get("time_lower_bound_s"))

@@ -22,6 +22,7 @@ from missions.planner.gapfill import GapFill
 from missions.planner.lcover import LCover
 from missions.planner.routing import Router
 from missions.planner.tcover import TANGENT_WIDTHS, TCover
+from missions.planner.timebound import lcover_time_lower_s
 from missions.planner.timing import BoatModel, TimeEstimate, predict
 from missions.planner.zcover import zcover_equal_triangles, zcover_fixed
 from missions.river.geo import FloatArray
@@ -52,6 +53,9 @@ class PlannedPath:
     #: station's crossings sent the best way and alternating, turns left out (bounds.lane_assignment_s)
     lanes_best_s: float = 0.0
     lanes_alternating_s: float = 0.0
+    #: L-Cover under a current: the strict lower bound of any L-Cover plan's time on this frame
+    #: (timebound.lcover_time_lower_s); else 0
+    time_lower_bound_s: float = 0.0
 
     @property
     def best_ratio(self) -> float | None:
@@ -99,6 +103,7 @@ def plan_path(river: RiverMap, pattern: str, params: PlanParams, *, frame: Reach
     best.blind_time_s = blind.time.total_s
     best.lanes_best_s, best.lanes_alternating_s = lane_assignment_s(blind.frame, params, blind.current, blind.boat,
                                                                     section_passes(blind, params))
+    best.time_lower_bound_s = lcover_time_lower_s(blind.frame, params, blind.current, blind.boat)
     return best
 
 

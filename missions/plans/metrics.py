@@ -23,6 +23,9 @@
 - predicted_time_s: the survey's time from the first waypoint to the last under the plan's
   current at its boat speed (missions/planner/timing.py); time_bound_s: the pattern's lower
   bound of it (bounds.time_bound_s, no turns); time_to_bound: the one over the other.
+- time_lower_bound_s, time_to_lower_bound (L-Cover under a current; 0 otherwise): the strict
+  lower bound of any L-Cover plan's time on this reach (timebound.lcover_time_lower_s: any
+  lane count and places coverage allows, turns at zero) and the plan's time over it.
 - overlap_pct: swept more than once, (path length × footprint − swept area) over the
   swept area (swept area = the footprint along the path, unclipped), × 100.
 
@@ -70,6 +73,8 @@ class Metrics:
     predicted_time_s: float = 0.0
     time_bound_s: float = 0.0
     time_to_bound: float = 0.0
+    time_lower_bound_s: float = 0.0
+    time_to_lower_bound: float = 0.0
 
     def to_json(self) -> dict[str, float | int]:
         return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
@@ -129,12 +134,14 @@ def compute(pts: FloatArray, roles: list[str], water: Polygon, *, footprint_m: f
     )
 
 
-def with_times(m: Metrics, predicted_s: float, bound_s: float) -> Metrics:
-    """``m`` with the time model's figures."""
+def with_times(m: Metrics, predicted_s: float, bound_s: float, lower_s: float = 0.0) -> Metrics:
+    """``m`` with the time model's figures; ``lower_s``: the strict bound of any L-Cover plan's
+    time (0: none)."""
     from dataclasses import replace
 
     return replace(m, predicted_time_s=predicted_s, time_bound_s=bound_s,
-                   time_to_bound=predicted_s / bound_s if bound_s > 0 else 0.0)
+                   time_to_bound=predicted_s / bound_s if bound_s > 0 else 0.0,
+                   time_lower_bound_s=lower_s, time_to_lower_bound=predicted_s / lower_s if lower_s > 0 else 0.0)
 
 
 #: Survey legs either side of a turn whose headings differ by more than this make a U-turn.
