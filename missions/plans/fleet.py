@@ -124,7 +124,7 @@ def boat_plan(fp: FleetPlan, p: BoatPart, pattern: str, params: PlanParams, flee
                             margin_m=bp.margin_m, start=sub.start_local, graph=p.path.frame.graph,
                             bound_m=p.path.bound_m)
     if p.path.time is not None:
-        m = metrics_mod.with_times(m, p.path.time.total_s, p.path.time_bound_s)
+        m = metrics_mod.with_times(m, p.path.time.total_s, p.path.time_bound_s, p.path.time_lower_bound_s)
     plan = to_plan(sub, pattern, bp, p.path, m, sub.end_lonlat)
     extra: dict[str, Any] = {
         "fleet": {"boat": p.boat, "boats": len(fp.parts), "u0_m": round(p.u0_m, 1), "u1_m": round(p.u1_m, 1),
