@@ -402,11 +402,16 @@ def follow(rigs: list[SimBoat], deadline: float, timeout_s: float, quiet: bool) 
                             f"state {m.get('state')}: {m.get('last_event')})")
         line = "  ".join(f"{st.get('mission', {}).get('progress', 0) * 100:3.0f} %  item "
                          f"{st.get('mission', {}).get('current_item')}/{st.get('mission', {}).get('items')}  "
-                         f"depth {st.get('depth', {}).get('depth_m')}" for st in sts)
+                         f"depth {_metres(st.get('depth', {}).get('depth_m'))}" for st in sts)
         if line != last:
             _say(quiet, "  " + line)
             last = line
         time.sleep(0.5)
+
+
+def _metres(value: Any) -> str:
+    """A depth as the crew reads it: ``2.82 m`` (the status gives a float: 2.8200000000000003)."""
+    return f"{value:.2f} m" if isinstance(value, int | float) else "-"
 
 
 def finish_compaction(logs_dir: Path) -> None:
