@@ -34,7 +34,7 @@ def test_demo_flies_two_boats_and_makes_one_product(tmp_path: Path) -> None:
     assert 20 < boats[0]["coverage_pct"] < 90 and 20 < boats[1]["coverage_pct"] < 90
     assert res["simulated_duration_s"] == max(b["simulated_duration_s"] for b in boats)
     img = Image.open(res["picture"])
-    assert img.size[0] > 800 and len(set(img.convert("RGB").getdata())) > 50
+    assert img.size[0] > 800 and len(img.convert("RGB").getcolors(maxcolors=1 << 24) or []) > 50
     p = res["product"]
     assert p["nodes"] > 300 and p["crosslines"]["crossings"] >= 2, p["crosslines"]
 
