@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
-import hashlib
 import json
 import re
 from collections.abc import Iterator, Sequence
@@ -75,16 +74,15 @@ class Soundings:
 
 def run_id_of(path: Path) -> str:
     """The run's id: the first 16 hex digits of the SHA-256 of the log's bytes."""
-    h = hashlib.sha256()
+    from missions.survey.logs import content_hash
+
     try:
-        with path.open("rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
+        digest = content_hash(path)
     except FileNotFoundError as err:
         raise SurveyInputError(f"{path}: no such log file") from err
     except OSError as err:
         raise SurveyInputError(f"{path}: cannot read: {err.strerror or err}") from err
-    return h.hexdigest()[:16]
+    return digest[:16]
 
 
 def check_dataset_path(root: Path, *, must_exist: bool) -> None:

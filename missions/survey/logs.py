@@ -105,7 +105,10 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
     sounding_keys: dict[tuple[float, ...], int] = {}
     for run, path in enumerate(paths):
         p = Path(path)
-        digest = _content_hash(p)
+        try:
+            digest: str | None = content_hash(p)
+        except OSError:
+            digest = None  # the reader says why
         if digest is not None and digest in by_hash:
             warnings.append(f"{p}: same content as {by_hash[digest]} (already read); counted once")
             continue
@@ -190,15 +193,13 @@ def read_logs(paths: Sequence[str | os.PathLike[str]]) -> SurveyLog:
     )
 
 
-def _content_hash(path: Path) -> str | None:
-    """SHA-256 of the file's bytes (None if it cannot be read: the reader says why)."""
+def content_hash(path: Path) -> str:
+    """SHA-256 (hex) of the file's bytes, read in 1 MiB blocks: how a log is known by its
+    content, here and in a season's dataset (raises OSError)."""
     h = hashlib.sha256()
-    try:
-        with path.open("rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
-    except OSError:
-        return None
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
     return h.hexdigest()
 
 
